@@ -1,0 +1,16 @@
+"""lift3d_rl: Lift3D (CVPR 2025) as a TorchRL environment-and-trainer composition.
+
+Importing the package is cheap: no simulator, no backbone and no GL context is touched.
+torch, tensordict and torchrl are imported first on purpose: with a CUDA torch build,
+importing mujoco before them while ``MUJOCO_GL=osmesa`` crashes inside triton.
+"""
+
+from __future__ import annotations
+
+import tensordict  # noqa: F401  (import order, see module docstring)
+import torch  # noqa: F401
+import torchrl  # noqa: F401
+
+__version__ = "0.1.0"
+
+__all__ = ["__version__"]

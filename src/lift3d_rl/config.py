@@ -1,0 +1,147 @@
+"""Plain dataclass schemas for every configurable part, plus hydra registration.
+
+Library code takes these dataclasses (never ``DictConfig``), so it is importable and
+testable without hydra. Recipes call :func:`register_configs` before ``@hydra.main``
+and convert once with ``OmegaConf.to_object``. Every field is consumed somewhere:
+a field nobody reads is a bug (see tests).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+# World-frame workspace box (metres) that keeps the Sawyer's reachable table-top space:
+# table top (z = 0), floor and walls fall outside, goal markers stay inside.
+DEFAULT_CROP_LOW = (-0.6, 0.25, 0.005)
+DEFAULT_CROP_HIGH = (0.6, 1.0, 0.9)
+
+
+@dataclass
+class EnvConfig:
+    """One MetaWorld point-cloud environment (see ``envs/metaworld.yaml``)."""
+
+    task: str = "button-press"
+    camera: str = "corner"
+    image_size: int = 224
+    num_points: int = 1024
+    max_episode_steps: int = 200
+    crop_low: list[float] = field(default_factory=lambda: list(DEFAULT_CROP_LOW))
+    crop_high: list[float] = field(default_factory=lambda: list(DEFAULT_CROP_HIGH))
+    point_rgb: bool = False  # also emit per-point colour (needs a lit RGB render)
+    render_rgb: bool = False  # also emit ``pixels`` (video, 2D baselines)
+    fast_rgb: bool = True  # shadows/reflections/skybox/MSAA off for RGB renders
+    terminate_on_success: bool = False
+    device: str = "cpu"
+
+
+@dataclass
+class EncoderConfig:
+    """Observation encoder. ``name`` picks an entry of the encoder registry."""
+
+    name: str = "lift3d"
+    backbone: str = "tiny"  # lifted-ViT backbone name (tiny, clip_vit_b32, dinov2_vit_b14, ...)
+    pretrained: bool = False  # load pretrained weights (timm hub cache or ``checkpoint``)
+    checkpoint: str | None = None  # local weights file (state dict), overrides the hub
+    num_tokens: int = 128
+    tokenizer_stages: int = 3
+    knn: int = 64
+    num_planes: int = 6  # 1, 2, 4 or 6 virtual planes
+    positional_embedding: str = "lifted"  # "lifted" | "learned"
+    update: str = "lora"  # "lora" | "frozen" | "full"
+    lora_rank: int = 4
+    lora_alpha: float = 8.0
+    lora_dropout: float = 0.0
+    pooling: str = "cls"  # "cls" | "mean" | "max"
+    normalize: str = "workspace"  # "workspace" (fixed box -> [-1, 1]^3) | "unit_sphere"
+
+
+@dataclass
+class HeadConfig:
+    name: str = "mlp"  # "mlp" (paper, 3 layers) | "bn_mlp" (official code)
+    hidden: list[int] = field(default_factory=lambda: [256, 256, 256])
+    dropout: float = 0.0
+
+
+@dataclass
+class PolicyConfig:
+    encoder: EncoderConfig = field(default_factory=EncoderConfig)
+    head: HeadConfig = field(default_factory=HeadConfig)
+    use_robot_state: bool = True
+
+
+@dataclass
+class DataConfig:
+    """Demonstration dataset on disk (see :mod:`lift3d_rl.data`)."""
+
+    root: str = "data/demos"
+    train_episodes: int = 25
+    val_episodes: int = 5
+    train_seed_start: int = 0
+    val_seed_start: int = 10_000
+    min_success_steps: int = 5
+    max_retries: int = 50
+    collect_if_missing: bool = True
+    store_depth: bool = False
+    store_pixels: bool = False
+
+
+@dataclass
+class OptimConfig:
+    lr: float = 1e-3
+    betas: list[float] = field(default_factory=lambda: [0.9, 0.999])
+    weight_decay: float = 0.0
+    schedule: str = "constant"  # "constant" | "cosine"
+    warmup_fraction: float = 0.0
+    grad_clip: float | None = None
+    batch_size: int = 16
+    epochs: int = 100
+    max_steps: int | None = None  # cap on gradient steps (tests, quick runs)
+
+
+@dataclass
+class EvalConfig:
+    every_epochs: int = 10
+    episodes: int = 25
+    seed_start: int = 100_000
+    num_envs: int = 1
+    parallel: bool = False  # ParallelEnv instead of SerialEnv
+    stop_on_success: bool = True
+    videos: int = 2
+
+
+@dataclass
+class LoggerConfig:
+    backend: str = "csv"  # "csv" | "wandb" | "none"
+    project: str = "lift3d_rl"
+    exp_name: str = "bc"
+
+
+@dataclass
+class BCConfig:
+    env: EnvConfig = field(default_factory=EnvConfig)
+    policy: PolicyConfig = field(default_factory=PolicyConfig)
+    data: DataConfig = field(default_factory=DataConfig)
+    optim: OptimConfig = field(default_factory=OptimConfig)
+    eval: EvalConfig = field(default_factory=EvalConfig)
+    logger: LoggerConfig = field(default_factory=LoggerConfig)
+    seed: int = 0
+    device: str = "cpu"
+    run_dir: str | None = None  # default: hydra's output dir
+    resume: str | None = None  # a run dir to continue
+
+
+@dataclass
+class CollectConfig:
+    env: EnvConfig = field(default_factory=EnvConfig)
+    data: DataConfig = field(default_factory=DataConfig)
+    tasks: list[str] = field(default_factory=list)  # several tasks; empty = env.task
+    cameras: list[str] = field(default_factory=list)  # several cameras; empty = env.camera
+
+
+def register_configs() -> None:
+    """Store the schemas in hydra's ConfigStore (imports hydra lazily)."""
+    from hydra.core.config_store import ConfigStore
+
+    cs = ConfigStore.instance()
+    cs.store(name="bc_schema", node=BCConfig)
+    cs.store(name="collect_schema", node=CollectConfig)

@@ -1,0 +1,32 @@
+"""Every TensorDict key the library reads or writes, in one place.
+
+Shapes are per environment step (no batch or time dimensions; those live in
+``batch_size``). Demonstration datasets use exactly these keys, so a replay-buffer
+sample and an env step feed the same policy unchanged.
+"""
+
+from __future__ import annotations
+
+# --- written by the environment stack ------------------------------------------------
+RAW_OBS = "observation"  # (39,) float32  MetaWorld's native state vector (used by the scripted expert)
+ROBOT_STATE = "robot_state"  # (4,) float32  end-effector xyz (m, world) + gripper opening in [0, 1]
+DEPTH = "depth"  # (H, W) float32  metric z-depth in metres along the optical axis
+PIXELS = "pixels"  # (H, W, 3) uint8  RGB image (optional; video and 2D baselines)
+POINT_CLOUD = "point_cloud"  # (N, 3) float32  metres, world frame, after crop + sampling
+POINT_RGB = "point_rgb"  # (N, 3) float32  colour of each point in [0, 1] (optional)
+NUM_VALID_POINTS = "num_valid_points"  # (1,) int64  points that survived the crop (before padding)
+SUCCESS = "success"  # (1,) bool  MetaWorld's info["success"], also read as ("next", "success")
+ACTION = "action"  # (4,) float32  in [-1, 1] for MetaWorld
+
+# --- written by demonstration collection ---------------------------------------------
+EPISODE = "episode"  # (1,) int64  episode index inside a dataset
+STEP = "step_count"  # (1,) int64  TorchRL StepCounter's key
+SEED = "seed"  # (1,) int64  layout seed of the episode
+
+# --- model intermediates: namespaced, dropped from rollouts ---------------------------
+TOKENS = ("policy", "tokens")  # (T, D)
+CENTERS = ("policy", "centers")  # (T, 3)
+EMBEDDING = ("policy", "embedding")  # (D,)
+
+# root keys left to TorchRL: "reward", "done", "terminated", "truncated", "next",
+# "step_count", "episode_reward", "is_init".
