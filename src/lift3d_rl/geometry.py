@@ -1,0 +1,73 @@
+"""Batched point-cloud primitives in pure torch: farthest point sampling, kNN, gather.
+
+Shared by the env-side sampling fallback, the Lift3D tokenizer and the point-cloud
+baselines. Every function treats each batch element independently (no statistics are
+shared across the batch), and is deterministic: FPS starts from a fixed index.
+"""
+
+from __future__ import annotations
+
+import torch
+
+
+def farthest_point_sample(xyz: torch.Tensor, num_samples: int, start: int = 0) -> torch.Tensor:
+    """Indices of ``num_samples`` farthest points, per batch element.
+
+    Args:
+        xyz: ``(B, N, 3)`` points.
+        num_samples: how many indices to return; must be ``<= N``.
+        start: index of the first selected point (deterministic start).
+
+    Returns:
+        ``(B, num_samples)`` int64 indices into ``N``, without repetition.
+    """
+    if xyz.dim() != 3 or xyz.shape[-1] < 3:
+        raise ValueError(f"xyz must have shape (B, N, 3); got {tuple(xyz.shape)}")
+    b, n, _ = xyz.shape
+    if not 0 < num_samples <= n:
+        raise ValueError(f"num_samples must be in [1, {n}] for {n} points; got {num_samples}")
+    pts = xyz[..., :3]
+    idx = torch.empty(b, num_samples, dtype=torch.long, device=xyz.device)
+    dist = torch.full((b, n), float("inf"), dtype=pts.dtype, device=xyz.device)
+    cur = torch.full((b,), start, dtype=torch.long, device=xyz.device)
+    ar = torch.arange(b, device=xyz.device)
+    for i in range(num_samples):
+        idx[:, i] = cur
+        d = (pts - pts[ar, cur].unsqueeze(1)).square().sum(-1)
+        dist = torch.minimum(dist, d)
+        cur = dist.argmax(-1)
+    return idx
+
+
+def knn(query: torch.Tensor, ref: torch.Tensor, k: int) -> torch.Tensor:
+    """Indices of the ``k`` nearest ``ref`` points of each ``query`` point.
+
+    Args:
+        query: ``(B, M, 3)``.
+        ref: ``(B, N, 3)`` with ``N >= k``.
+        k: neighbours per query.
+
+    Returns:
+        ``(B, M, k)`` int64 indices into ``N``, nearest first.
+    """
+    if k > ref.shape[1]:
+        raise ValueError(f"k={k} exceeds the {ref.shape[1]} reference points")
+    d = torch.cdist(query[..., :3], ref[..., :3])
+    return d.topk(k, dim=-1, largest=False, sorted=True).indices
+
+
+def gather(x: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
+    """Gather rows of ``x`` (B, N, C) with ``idx`` (B, *S) -> (B, *S, C)."""
+    b = x.shape[0]
+    flat = idx.reshape(b, -1)
+    out = torch.gather(x, 1, flat.unsqueeze(-1).expand(-1, -1, x.shape[-1]))
+    return out.reshape(*idx.shape, x.shape[-1])
+
+
+def normalize_to_box(
+    xyz: torch.Tensor, low: torch.Tensor | list[float], high: torch.Tensor | list[float]
+) -> torch.Tensor:
+    """Map world-frame points from the box ``[low, high]`` to ``[-1, 1]^3`` (sample-independent)."""
+    low_t = torch.as_tensor(low, dtype=xyz.dtype, device=xyz.device)
+    high_t = torch.as_tensor(high, dtype=xyz.dtype, device=xyz.device)
+    return (xyz - low_t) / (high_t - low_t) * 2 - 1
