@@ -30,6 +30,9 @@ class EnvConfig:
     point_rgb: bool = False  # also emit per-point colour (needs a lit RGB render)
     render_rgb: bool = False  # also emit ``pixels`` (video, 2D baselines)
     fast_rgb: bool = True  # shadows/reflections/skybox/MSAA off for RGB renders
+    keep_depth: bool = False  # keep the ``depth`` map in the TensorDict (demos with store_depth)
+    # entries of MetaWorld's 39-D observation that form ``robot_state`` (EE xyz + gripper)
+    robot_state_indices: list[int] = field(default_factory=lambda: [0, 1, 2, 3])
     terminate_on_success: bool = False
     device: str = "cpu"
 
@@ -60,6 +63,7 @@ class HeadConfig:
     name: str = "mlp"  # "mlp" (paper, 3 layers) | "bn_mlp" (official code)
     hidden: list[int] = field(default_factory=lambda: [256, 256, 256])
     dropout: float = 0.0
+    output_init_scale: float | None = None  # scale the final Linear's init (e.g. 0.01)
 
 
 @dataclass
@@ -107,6 +111,7 @@ class EvalConfig:
     parallel: bool = False  # ParallelEnv instead of SerialEnv
     stop_on_success: bool = True
     videos: int = 2
+    mode: str = "collector"  # "collector" (TorchRL Collector over Serial/ParallelEnv) | "loop"
 
 
 @dataclass
@@ -136,6 +141,8 @@ class CollectConfig:
     data: DataConfig = field(default_factory=DataConfig)
     tasks: list[str] = field(default_factory=list)  # several tasks; empty = env.task
     cameras: list[str] = field(default_factory=list)  # several cameras; empty = env.camera
+    overwrite: bool = False  # recollect datasets that already exist
+    progress: bool = True  # tqdm bars per split
 
 
 def register_configs() -> None:

@@ -1,0 +1,63 @@
+"""Scripted-expert demonstration datasets: collection, storage and loading.
+
+Data flows the TorchRL way: env (same transforms as at evaluation) -> TensorDict
+trajectories -> memory-mapped TensorDict on disk -> ``TensorDictReplayBuffer``.
+
+Examples:
+    >>> from lift3d_rl.config import DataConfig, EnvConfig
+    >>> from lift3d_rl.data import ensure_demos, load_demos
+    >>> env_cfg, data_cfg = EnvConfig(task="button-press"), DataConfig()
+    >>> ensure_demos(env_cfg, data_cfg)  # doctest: +SKIP
+    >>> rb = load_demos(env_cfg, data_cfg, batch_size=16, seed=0)  # doctest: +SKIP
+    >>> batch = rb.sample()  # batch["point_cloud"]: (16, 1024, 3)  # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+# torchrl.data / torchrl.envs import mujoco, which reads MUJOCO_GL once: pick it first.
+from lift3d_rl.envs.gl import configure_mujoco_gl
+
+configure_mujoco_gl()
+
+from lift3d_rl.data.collect import (  # noqa: E402
+    SplitResult,
+    collect_demos,
+    collect_episode,
+    collect_split,
+    dataset_summary,
+    ensure_demos,
+)
+from lift3d_rl.data.expert import ScriptedExpert, expert_task_names, make_expert  # noqa: E402
+from lift3d_rl.data.replay import load_demos, load_split  # noqa: E402
+from lift3d_rl.data.storage import (  # noqa: E402
+    DatasetCorruptedError,
+    DatasetError,
+    DatasetMismatchError,
+    DatasetNotFoundError,
+    check_dataset,
+    collect_command,
+    dataset_dir,
+    read_metadata,
+)
+
+__all__ = [
+    "DatasetCorruptedError",
+    "DatasetError",
+    "DatasetMismatchError",
+    "DatasetNotFoundError",
+    "ScriptedExpert",
+    "SplitResult",
+    "check_dataset",
+    "collect_command",
+    "collect_demos",
+    "collect_episode",
+    "collect_split",
+    "dataset_dir",
+    "dataset_summary",
+    "ensure_demos",
+    "expert_task_names",
+    "load_demos",
+    "load_split",
+    "make_expert",
+    "read_metadata",
+]

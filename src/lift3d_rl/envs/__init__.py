@@ -1,0 +1,69 @@
+"""TorchRL environments that turn MuJoCo depth renders into world-frame point clouds.
+
+Importing this package first picks MuJoCo's GL back-end (:func:`configure_mujoco_gl`: the
+user's ``MUJOCO_GL``, else a probed egl/osmesa, exported to child processes), because
+``import torchrl.envs`` already imports ``mujoco``, which reads ``MUJOCO_GL`` once.
+
+Examples:
+    >>> from lift3d_rl.envs import make_metaworld_env
+    >>> env = make_metaworld_env("button-press", camera="corner", num_points=1024, seed=0)
+    >>> td = env.reset(seed=3)
+    >>> td["point_cloud"].shape, td["robot_state"].shape
+    (torch.Size([1024, 3]), torch.Size([4]))
+"""
+
+from __future__ import annotations
+
+# ruff: noqa: E402  (configure_mujoco_gl must run before torchrl.envs imports mujoco)
+from lift3d_rl.envs.gl import MujocoGLError, configure_mujoco_gl
+
+configure_mujoco_gl()  # before torchrl.envs (and so mujoco) is imported below
+
+from lift3d_rl.envs.benchmark import load_benchmark
+from lift3d_rl.envs.cameras import CAMERAS, PinholeCamera, camera_from_mujoco, pixel_rays
+from lift3d_rl.envs.info import SuccessReader
+from lift3d_rl.envs.metaworld import (
+    METAWORLD_TASKS,
+    MetaWorldGym,
+    make_env,
+    make_metaworld_env,
+    make_raw_metaworld,
+    metaworld_gym,
+    unwrap_metaworld,
+)
+from lift3d_rl.envs.transforms import (
+    CropBox,
+    DepthToPointCloud,
+    FarthestPointSample,
+    MujocoDepthRender,
+    NormalizePointCloud,
+    RobotState,
+    backproject,
+    fps_indices,
+)
+
+__all__ = [
+    "CAMERAS",
+    "CropBox",
+    "DepthToPointCloud",
+    "FarthestPointSample",
+    "METAWORLD_TASKS",
+    "MetaWorldGym",
+    "MujocoDepthRender",
+    "MujocoGLError",
+    "NormalizePointCloud",
+    "PinholeCamera",
+    "RobotState",
+    "SuccessReader",
+    "backproject",
+    "camera_from_mujoco",
+    "configure_mujoco_gl",
+    "fps_indices",
+    "load_benchmark",
+    "make_env",
+    "make_metaworld_env",
+    "make_raw_metaworld",
+    "metaworld_gym",
+    "pixel_rays",
+    "unwrap_metaworld",
+]

@@ -1,0 +1,38 @@
+"""Policy models: the Lift3D encoder, heads, losses and the policy builder."""
+
+from __future__ import annotations
+
+from lift3d_rl.models.backbones import BACKBONES, build_backbone, load_checkpoint
+from lift3d_rl.models.encoders.lift3d import Lift3DEncoder, LiftedViT, PointTokenize
+from lift3d_rl.models.heads import HEADS, BatchNormMLPHead, MLPHead, build_head
+from lift3d_rl.models.lifting import LearnedPositionalEmbedding, MultiPlaneLifting
+from lift3d_rl.models.lora import UPDATE_STRATEGIES, apply_update_strategy, inject_lora, merge_lora
+from lift3d_rl.models.losses import LOSSES, ActionMSELoss, PoseActionLoss, build_loss
+from lift3d_rl.models.policy import count_parameters, make_policy
+from lift3d_rl.models.tokenizer import PointTokenizer
+
+__all__ = [
+    "BACKBONES",
+    "HEADS",
+    "LOSSES",
+    "UPDATE_STRATEGIES",
+    "ActionMSELoss",
+    "BatchNormMLPHead",
+    "LearnedPositionalEmbedding",
+    "Lift3DEncoder",
+    "LiftedViT",
+    "MLPHead",
+    "MultiPlaneLifting",
+    "PointTokenize",
+    "PointTokenizer",
+    "PoseActionLoss",
+    "apply_update_strategy",
+    "build_backbone",
+    "build_head",
+    "build_loss",
+    "count_parameters",
+    "inject_lora",
+    "load_checkpoint",
+    "make_policy",
+    "merge_lora",
+]

@@ -1,0 +1,49 @@
+"""Behaviour cloning of a point-cloud policy on MetaWorld, with periodic evaluation.
+
+    python recipes/bc_metaworld.py                                  # quickstart (CPU, ~20 min)
+    python recipes/bc_metaworld.py --config-name paper env.task=assembly
+    python recipes/bc_metaworld.py env.task=drawer-open policy.encoder.name=pointnet
+    python recipes/bc_metaworld.py resume=runs/quickstart/2026-01-01_12-00-00
+    torchrun --nproc_per_node=2 recipes/bc_metaworld.py optim.batch_size=8
+
+Demonstrations are collected on first use (``data.collect_if_missing``). Each run writes
+``config.yaml``, ``checkpoints/{last,best}.pt``, ``metrics.csv``, ``success_rate.png``,
+``videos/*.mp4`` and ``summary.json`` into ``runs/<logger.exp_name>/<date_time>`` (hydra's
+run dir; override with ``run_dir=...``). The loop itself is
+:func:`lift3d_rl.training.run.train`: build env/data/policy/loss/optimizer with
+``make_*``, then for each epoch train on shuffled mini-batches, every
+``eval.every_epochs`` epochs evaluate with a TorchRL collector and log, checkpoint.
+"""
+
+from __future__ import annotations
+
+import json
+from typing import Any
+
+import hydra
+from omegaconf import DictConfig
+
+from lift3d_rl.config import BCConfig, register_configs
+
+register_configs()
+
+
+def main(cfg: BCConfig | DictConfig) -> dict[str, Any]:
+    """Run behaviour cloning for ``cfg``; returns the run summary (also ``summary.json``)."""
+    from lift3d_rl.envs.gl import configure_mujoco_gl
+
+    configure_mujoco_gl()  # before anything imports mujoco
+    from lift3d_rl.training import train
+
+    return train(cfg)
+
+
+@hydra.main(config_path="conf", config_name="quickstart", version_base="1.3")
+def hydra_main(cfg: DictConfig) -> None:
+    summary = main(cfg)
+    keys = ("best_success_rate", "best_epoch", "last_success_rate", "wall_time_s", "run_dir")
+    print(json.dumps({k: summary.get(k) for k in keys}, indent=2))
+
+
+if __name__ == "__main__":
+    hydra_main()

@@ -1,0 +1,49 @@
+"""Collect scripted-expert MetaWorld demonstrations for every (task, camera) asked for.
+
+Usage::
+
+    python recipes/collect_metaworld.py env.task=button-press env.camera=corner
+    python recipes/collect_metaworld.py tasks=[assembly,hammer] cameras=[corner,corner2]
+    python recipes/collect_metaworld.py data.train_episodes=10 data.train_seed_start=0
+
+Complete datasets that already exist are skipped (``overwrite=true`` recollects).
+"""
+
+from __future__ import annotations
+
+from lift3d_rl.envs.gl import configure_mujoco_gl
+
+configure_mujoco_gl()  # before anything imports mujoco (torchrl.data/envs do)
+
+import dataclasses  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import hydra  # noqa: E402
+from omegaconf import DictConfig, OmegaConf  # noqa: E402
+
+from lift3d_rl.config import CollectConfig, register_configs  # noqa: E402
+from lift3d_rl.data import collect_demos, dataset_summary, read_metadata  # noqa: E402
+
+register_configs()
+
+
+def run(cfg: CollectConfig) -> list[Path]:
+    """Collect (or skip) one dataset per task x camera; returns their directories."""
+    data_cfg = dataclasses.replace(cfg.data, root=hydra.utils.to_absolute_path(cfg.data.root))
+    paths = []
+    for task in cfg.tasks or [cfg.env.task]:
+        for camera in cfg.cameras or [cfg.env.camera]:
+            env_cfg = dataclasses.replace(cfg.env, task=task, camera=camera)
+            path = collect_demos(env_cfg, data_cfg, overwrite=cfg.overwrite, progress=cfg.progress)
+            print(f"{path}: {dataset_summary(read_metadata(path))}")
+            paths.append(path)
+    return paths
+
+
+@hydra.main(config_path="conf", config_name="collect", version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    run(OmegaConf.to_object(cfg))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,39 @@
+# Scripted-expert demonstrations for MetaWorld (see lift3d_rl.data).
+#   python recipes/collect_metaworld.py env.task=button-press env.camera=corner
+#   python recipes/collect_metaworld.py tasks=[button-press,drawer-open] cameras=[corner,corner2]
+#   python recipes/collect_metaworld.py -m env.task=assembly,hammer     # hydra sweep
+# Paper defaults: 25 train + 5 val episodes of 200 steps, kept if successful on >= 5 steps.
+defaults:
+  - collect_schema
+  - _self_
+
+env:
+  task: button-press
+  camera: corner
+  num_points: 1024
+  image_size: 224
+  max_episode_steps: 200
+
+data:
+  root: data/demos          # relative to the launch directory
+  train_episodes: 25
+  val_episodes: 5
+  train_seed_start: 0
+  val_seed_start: 10000
+  min_success_steps: 5
+  max_retries: 50
+  store_depth: false
+  store_pixels: false
+
+tasks: []                   # empty: env.task
+cameras: []                 # empty: env.camera
+overwrite: false
+progress: true
+
+hydra:
+  job:
+    chdir: false
+  run:
+    dir: outputs/collect/${now:%Y-%m-%d}/${now:%H-%M-%S}
+  sweep:
+    dir: outputs/collect/multirun/${now:%Y-%m-%d}/${now:%H-%M-%S}

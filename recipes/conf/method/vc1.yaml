@@ -1,0 +1,16 @@
+# @package _global_
+# 2D baseline VC-1: MAE ViT-B/16 on the 224x224 RGB image, frozen. The weights come only
+# from the official checkpoint file: VC1_CHECKPOINT=/path/to/vc1_vitb.pth (environment variable, so one
+# sweep can run R3M and VC-1), or policy.encoder.checkpoint=/path/to/vc1_vitb.pth
+env:
+  render_rgb: true
+  image_size: 224
+data:
+  store_pixels: true
+policy:
+  encoder:
+    name: vc1
+    backbone: vit_b16
+    pretrained: true
+    checkpoint: ${oc.env:VC1_CHECKPOINT}
+    update: frozen

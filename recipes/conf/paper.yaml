@@ -1,0 +1,62 @@
+# The paper's MetaWorld protocol (Lift3D, CVPR 2025):
+#   python recipes/bc_metaworld.py --config-name paper env.task=assembly
+# CLIP ViT-B/32 lifted to 3D, LoRA; Adam (0.9, 0.999), lr 1e-3 constant, 100 epochs,
+# batch 16; 25 evaluation rollouts every 10 epochs. Report the best success rate over the
+# evaluations (the paper's figure) and the last one (both are in summary.json).
+# pretrained=true needs the CLIP weights in the local timm/HF cache or
+# policy.encoder.checkpoint=<state dict file>; nothing is downloaded.
+defaults:
+  - bc_schema
+  - _self_
+
+env:
+  task: button-press
+  camera: corner
+  image_size: 224
+  num_points: 1024
+  max_episode_steps: 200
+
+policy:
+  encoder:
+    name: lift3d
+    backbone: clip_vit_b32
+    pretrained: true
+    num_tokens: 128
+    update: lora
+  head:
+    name: mlp
+    hidden: [256, 256, 256]
+
+data:
+  train_episodes: 25
+  val_episodes: 5
+
+optim:
+  lr: 1.0e-3
+  betas: [0.9, 0.999]
+  weight_decay: 0.0
+  schedule: constant          # optim.schedule=cosine optim.warmup_fraction=0.1 (RLBench)
+  warmup_fraction: 0.0
+  grad_clip: null
+  batch_size: 16
+  epochs: 100
+
+eval:
+  every_epochs: 10
+  episodes: 25
+  num_envs: 1
+  stop_on_success: true
+  videos: 2
+
+logger:
+  backend: csv
+  exp_name: paper
+
+hydra:
+  job:
+    chdir: false
+  run:
+    dir: runs/${logger.exp_name}/${now:%Y-%m-%d_%H-%M-%S}
+  sweep:
+    dir: runs/${logger.exp_name}/multirun/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra.job.num}

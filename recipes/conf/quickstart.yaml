@@ -1,0 +1,62 @@
+# The README's main command: python recipes/bc_metaworld.py
+# Offline, CPU, random-init tiny lifted ViT, one easy task. Collects its demos (25 + 5),
+# trains, evaluates 25 rollouts and writes its results in about 20 minutes on 2 cores.
+defaults:
+  - bc_schema
+  - _self_
+
+env:
+  task: button-press
+  camera: corner
+  image_size: 128
+  num_points: 512
+  max_episode_steps: 200
+
+policy:
+  encoder:
+    name: lift3d
+    backbone: tiny            # random-init CLIP-style ViT, width 128, 2 blocks
+    pretrained: false
+    num_tokens: 32
+    knn: 16
+    update: full              # nothing pretrained to protect: train every weight
+    pooling: cls
+  head:
+    name: mlp
+    hidden: [256, 256]
+
+data:
+  root: data/demos
+  train_episodes: 25
+  val_episodes: 5
+
+optim:
+  lr: 3.0e-4
+  schedule: constant
+  warmup_fraction: 0.1
+  grad_clip: 1.0
+  batch_size: 16
+  epochs: 6
+
+eval:
+  every_epochs: 3
+  episodes: 25
+  num_envs: 1
+  stop_on_success: true
+  videos: 2
+
+logger:
+  backend: csv
+  exp_name: quickstart
+
+seed: 0
+device: cpu
+
+hydra:
+  job:
+    chdir: false
+  run:
+    dir: runs/${logger.exp_name}/${now:%Y-%m-%d_%H-%M-%S}
+  sweep:
+    dir: runs/${logger.exp_name}/multirun/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra.job.num}

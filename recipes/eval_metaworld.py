@@ -1,0 +1,36 @@
+"""Evaluate a saved checkpoint on fixed evaluation layouts.
+
+    python recipes/eval_metaworld.py checkpoint=runs/quickstart/<time>/checkpoints/best.pt
+    python recipes/eval_metaworld.py checkpoint=... eval.episodes=50 eval.num_envs=2
+
+The env and policy are rebuilt from the config stored in the checkpoint; ``eval.*`` here
+sets the protocol (default: 25 episodes on seeds 100000..., stop at first success).
+Results go to ``<run dir>/eval/<checkpoint>_<time>.json`` (or ``output=...``).
+"""
+
+from __future__ import annotations
+
+import json
+
+import hydra
+from omegaconf import DictConfig, OmegaConf
+
+from lift3d_rl.training.evaluate_checkpoint import EvalRunConfig, register_eval_config
+
+register_eval_config()
+
+
+@hydra.main(config_path="conf", config_name="eval", version_base="1.3")
+def hydra_main(cfg: DictConfig) -> None:
+    from lift3d_rl.envs.gl import configure_mujoco_gl
+
+    configure_mujoco_gl()
+    from lift3d_rl.training.evaluate_checkpoint import evaluate_checkpoint
+
+    run_cfg: EvalRunConfig = OmegaConf.to_object(cfg)
+    result = evaluate_checkpoint(run_cfg)
+    print(json.dumps({k: v for k, v in result.items() if k != "episodes"}, indent=2))
+
+
+if __name__ == "__main__":
+    hydra_main()

@@ -1,0 +1,58 @@
+"""Summarise training runs into the paper's tables.
+
+Usage::
+
+    python recipes/summarize.py runs/sweep_baselines [more dirs or 'globs/*'] \\
+        [--out results] [--method-key auto|exp_name|policy.encoder.name,...] \\
+        [--tasks metaworld|button-press,drawer-open] [--cameras corner,corner2] \\
+        [--seeds 0,1,2] [--no-plot]
+
+Prints the Markdown tables (MetaWorld Easy (7) / Medium (5) / Hard (2) / Very hard (1)
+group means and Mean S.R., then per-task success; best and last success) and writes
+``results.md``, ``results.csv`` and ``success_curves.png`` under ``--out``. A cell that
+lacks any expected run (task x camera x seed) says which instead of averaging over the
+rest. ``--tasks metaworld`` asks for the paper's 15 tasks, so absent tasks show as n/a.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from lift3d_rl.results import build_tables, load_runs, metaworld_groups, write_outputs
+
+
+def _csv(text: str | None) -> list[str] | None:
+    return [t for t in text.split(",") if t] if text else None
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("runs", nargs="+", help="run directories, parents of runs, or globs")
+    parser.add_argument("--out", default="results", help="output directory (default: results)")
+    parser.add_argument(
+        "--method-key",
+        default="auto",
+        help="how to name methods: auto (encoder + ablation fields), exp_name "
+        "(logger.exp_name) or comma-separated config paths",
+    )
+    parser.add_argument("--tasks", help="'metaworld' (the paper's 15) or comma-separated tasks")
+    parser.add_argument("--cameras", help="expected cameras (default: every camera seen)")
+    parser.add_argument("--seeds", help="expected seeds (default: every seed seen)")
+    parser.add_argument("--no-plot", action="store_true", help="skip success_curves.png")
+    args = parser.parse_args(argv)
+
+    tasks = _csv(args.tasks)
+    if tasks == ["metaworld"]:
+        tasks = [t for group in metaworld_groups().values() for t in group]
+    seeds = [int(s) for s in _csv(args.seeds)] if args.seeds else None
+    runs = load_runs(args.runs, method_key=args.method_key)
+    tables = build_tables(runs, tasks=tasks, cameras=_csv(args.cameras), seeds=seeds)
+    print(tables.markdown())
+    for path in write_outputs(tables, args.out, plot=not args.no_plot):
+        print(f"wrote {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

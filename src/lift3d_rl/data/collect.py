@@ -1,0 +1,421 @@
+"""Roll out the scripted expert through the TorchRL env stack and store the demos.
+
+Demos go through exactly the env (and transforms) the policy sees at evaluation, one
+seeded episode at a time on a single env, so every episode is reproducible from its
+recorded layout seed and the same configuration yields a byte-identical dataset.
+
+What a stored step holds (batch_size ``[T_total]``, episodes concatenated):
+
+* every root key the env emits at step t (``observation``, ``robot_state``,
+  ``point_cloud``, ``num_valid_points``, optional ``point_rgb``, ...), except ``depth``
+  and ``pixels`` unless ``data.store_depth`` / ``data.store_pixels`` ask for them;
+* ``action``: the action the env executed, i.e. the scripted expert's action clipped to
+  the action bounds [-1, 1] (the raw expert reaches about +-2);
+* ``episode``, ``seed`` (layout seed) and ``step_count`` (step index), all (1,) int64;
+* ``("next", k)`` for ``reward``, ``done``, ``terminated``, ``truncated``, ``success``.
+  The ``("next", <observation>)`` copies are not stored (they duplicate step t+1 and
+  would double the size on disk); the last step's next observation is dropped with them.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import logging
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import torch
+from tensordict import TensorDict
+from tensordict.nn import TensorDictModuleBase
+from torchrl.envs import EnvBase
+
+import lift3d_rl
+from lift3d_rl import keys
+from lift3d_rl.config import DataConfig, EnvConfig
+from lift3d_rl.data.storage import (
+    DatasetError,
+    DatasetMismatchError,
+    check_dataset,
+    data_signature,
+    dataset_dir,
+    env_signature,
+    write_dataset,
+)
+
+__all__ = [
+    "SplitResult",
+    "torch_threads",
+    "collect_demos",
+    "collect_episode",
+    "collect_split",
+    "dataset_summary",
+    "ensure_demos",
+]
+
+log = logging.getLogger(__name__)
+
+_NEXT_KEYS = ("reward", "done", "terminated", "truncated", keys.SUCCESS)
+_ACTION_NOTE = (
+    "action = the action the env executed: the scripted expert's action clipped to the "
+    "action bounds [-1, 1]"
+)
+
+
+@dataclass
+class SplitResult:
+    """Accepted episodes of one split.
+
+    Attributes:
+        data: concatenated steps, batch_size ``[T_total]``.
+        seeds: layout seed of each accepted episode, in episode order.
+        rejected_seeds: seeds whose episode failed the success filter.
+        success_steps: number of successful steps of each accepted episode.
+    """
+
+    data: TensorDict
+    seeds: list[int] = field(default_factory=list)
+    rejected_seeds: list[int] = field(default_factory=list)
+    success_steps: list[int] = field(default_factory=list)
+
+
+@contextlib.contextmanager
+def torch_threads(num_threads: int | None) -> Iterator[None]:
+    """Temporarily set torch's intra-op thread count (``None``: leave it unchanged).
+
+    Collection does little tensor work, and torch's worker threads contend with the
+    software renderer's (llvmpipe) threads: on 2 cores, gathering 1024 cloud rows took
+    ~11 ms with 2 torch threads and ~0.03 ms with 1 (benchmarks/bench_collect.py).
+    """
+    previous = torch.get_num_threads()
+    if num_threads is not None:
+        torch.set_num_threads(num_threads)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(previous)
+
+
+def collect_episode(
+    env: EnvBase,
+    expert: TensorDictModuleBase,
+    seed: int,
+    *,
+    max_steps: int,
+    episode: int = 0,
+    store_depth: bool = False,
+    store_pixels: bool = False,
+) -> TensorDict:
+    """Roll out one seeded episode and format it as stored demo steps.
+
+    Args:
+        env: unbatched TorchRL env following the lift3d_rl key contract.
+        expert: module reading ``observation`` and writing ``action`` (already clipped).
+        seed: layout seed passed to ``env.reset(seed=seed)``.
+        max_steps: rollout length (the env's own truncation may end it earlier).
+        episode: value written under ``episode``.
+        store_depth: keep ``depth`` (the env must emit it).
+        store_pixels: keep ``pixels`` (the env must emit it).
+
+    Returns:
+        TensorDict with batch_size ``[T]``, laid out as in the module docstring.
+    """
+    if env.batch_size != torch.Size([]):
+        raise ValueError(f"collect with an unbatched env; got batch_size {tuple(env.batch_size)}")
+    reset = env.reset(seed=seed)
+    traj = env.rollout(
+        max_steps, expert, tensordict=reset, auto_reset=False, break_when_any_done=True
+    )
+    drop = [k for k, keep in ((keys.DEPTH, store_depth), (keys.PIXELS, store_pixels)) if not keep]
+    for key, wanted in ((keys.DEPTH, store_depth), (keys.PIXELS, store_pixels)):
+        if wanted and key not in traj.keys():
+            raise DatasetError(
+                f"data asks to store {key!r} but the env does not emit it; enable it in the "
+                f"env config or set data.store_{'depth' if key == keys.DEPTH else 'pixels'}=false"
+            )
+    nxt = traj.get("next")
+    missing = [k for k in ("reward", "done", keys.SUCCESS) if k not in nxt.keys()]
+    if missing:
+        raise DatasetError(f"env rollout lacks ('next', k) for k in {missing}")
+    out = traj.exclude("next", *drop).contiguous()
+    out.set("next", nxt.select(*_NEXT_KEYS, strict=False).contiguous())
+    steps = out.shape[0]
+    if keys.STEP not in out.keys():
+        out.set(keys.STEP, torch.arange(steps, dtype=torch.int64).unsqueeze(-1))
+    out.set(keys.EPISODE, torch.full((steps, 1), episode, dtype=torch.int64))
+    out.set(keys.SEED, torch.full((steps, 1), seed, dtype=torch.int64))
+    return out
+
+
+def collect_split(
+    env: EnvBase,
+    expert: TensorDictModuleBase,
+    *,
+    num_episodes: int,
+    seed_start: int,
+    max_steps: int,
+    min_success_steps: int,
+    max_retries: int,
+    name: str = "demos",
+    progress: bool = True,
+    store_depth: bool = False,
+    store_pixels: bool = False,
+    num_threads: int | None = 1,
+) -> SplitResult:
+    """Collect ``num_episodes`` accepted episodes from seeds ``seed_start, seed_start+1, ...``.
+
+    An episode is accepted when ``("next", "success")`` is true on at least
+    ``min_success_steps`` steps; a rejected seed is skipped for the next unused one.
+
+    Args:
+        env, expert: see :func:`collect_episode`.
+        num_episodes: accepted episodes wanted (>= 1).
+        seed_start: first layout seed.
+        max_steps: steps per episode.
+        min_success_steps: success filter threshold.
+        max_retries: rejections tolerated; one more raises.
+        name: label used in the progress bar and errors (e.g. ``"button-press/corner train"``).
+        progress: show a tqdm bar (one tick per accepted episode).
+        store_depth, store_pixels: see :func:`collect_episode`.
+        num_threads: torch intra-op threads while collecting (see :func:`torch_threads`).
+
+    Raises:
+        DatasetError: more than ``max_retries`` episodes were rejected.
+    """
+    from tqdm.auto import tqdm
+
+    if num_episodes < 1:
+        raise ValueError(f"num_episodes must be >= 1; got {num_episodes}")
+    result = SplitResult(data=TensorDict())
+    episodes: list[TensorDict] = []
+    seed = seed_start
+    bar = tqdm(total=num_episodes, desc=name, unit="ep", disable=not progress)
+    with bar, torch_threads(num_threads):
+        while len(episodes) < num_episodes:
+            td = collect_episode(
+                env,
+                expert,
+                seed,
+                max_steps=max_steps,
+                episode=len(episodes),
+                store_depth=store_depth,
+                store_pixels=store_pixels,
+            )
+            n_success = int(td.get(("next", keys.SUCCESS)).sum())
+            if n_success >= min_success_steps:
+                episodes.append(td)
+                result.seeds.append(seed)
+                result.success_steps.append(n_success)
+                bar.update(1)
+            else:
+                result.rejected_seeds.append(seed)
+                bar.set_postfix(rejected=len(result.rejected_seeds))
+                if len(result.rejected_seeds) > max_retries:
+                    raise DatasetError(
+                        f"{name}: {len(result.rejected_seeds)} episodes (seeds "
+                        f"{result.rejected_seeds[:10]}...) succeeded on fewer than "
+                        f"{min_success_steps} steps, more than data.max_retries={max_retries}; "
+                        "the scripted expert does not solve this task/camera reliably. "
+                        "Raise data.max_retries or lower data.min_success_steps."
+                    )
+            seed += 1
+    result.data = torch.cat(episodes, 0)
+    return result
+
+
+def _validate(env_cfg: EnvConfig, data_cfg: DataConfig) -> None:
+    if data_cfg.train_episodes < 1 or data_cfg.val_episodes < 0:
+        raise ValueError(
+            "need data.train_episodes >= 1 and data.val_episodes >= 0; got "
+            f"{data_cfg.train_episodes} and {data_cfg.val_episodes}"
+        )
+    if data_cfg.max_retries < 0 or data_cfg.min_success_steps < 0:
+        raise ValueError("data.max_retries and data.min_success_steps must be >= 0")
+    if env_cfg.max_episode_steps < 1:
+        raise ValueError(f"env.max_episode_steps must be >= 1; got {env_cfg.max_episode_steps}")
+    # Seeds each split may use at most; the ranges must not overlap.
+    train = range(
+        data_cfg.train_seed_start,
+        data_cfg.train_seed_start + data_cfg.train_episodes + data_cfg.max_retries + 1,
+    )
+    val = range(
+        data_cfg.val_seed_start,
+        data_cfg.val_seed_start + data_cfg.val_episodes + data_cfg.max_retries + 1,
+    )
+    if data_cfg.val_episodes > 0 and train.start < val.stop and val.start < train.stop:
+        raise ValueError(
+            f"train seeds {train.start}..{train.stop - 1} and val seeds {val.start}.."
+            f"{val.stop - 1} (episodes + max_retries) overlap; move data.val_seed_start"
+        )
+
+
+def _collection_env_cfg(env_cfg: EnvConfig, data_cfg: DataConfig) -> EnvConfig:
+    """Env settings for collection: full-length CPU episodes, depth/RGB only if stored."""
+    return dataclasses.replace(
+        env_cfg,
+        device="cpu",
+        terminate_on_success=False,
+        render_rgb=data_cfg.store_pixels,
+        keep_depth=data_cfg.store_depth,
+    )
+
+
+def _metadata(env_cfg: EnvConfig, data_cfg: DataConfig, results: dict[str, SplitResult]) -> dict:
+    import tensordict
+    import torchrl
+
+    first = next(iter(results.values())).data
+    stored = {
+        ".".join(k) if isinstance(k, tuple) else k: {
+            "shape": list(first.get(k).shape[1:]),
+            "dtype": str(first.get(k).dtype).removeprefix("torch."),
+        }
+        for k in sorted(first.keys(True, True), key=str)
+    }
+    return {
+        "task": env_cfg.task,
+        "camera": env_cfg.camera,
+        "num_points": env_cfg.num_points,
+        "image_size": env_cfg.image_size,
+        "crop_low": list(env_cfg.crop_low),
+        "crop_high": list(env_cfg.crop_high),
+        "env": env_signature(env_cfg),
+        "env_full": dict(sorted(dataclasses.asdict(env_cfg).items())),
+        "data": data_signature(data_cfg),
+        "splits": {
+            name: {
+                "episodes": len(r.seeds),
+                "steps": int(r.data.shape[0]),
+                "seeds": r.seeds,
+                "rejected_seeds": r.rejected_seeds,
+                "success_steps": r.success_steps,
+            }
+            for name, r in results.items()
+        },
+        "keys": stored,
+        "action": _ACTION_NOTE,
+        "next_observation_stored": False,
+        "expert": f"metaworld.policies.ENV_POLICY_MAP['{env_cfg.task}-v3']",
+        "versions": {
+            "lift3d_rl": lift3d_rl.__version__,
+            "torch": torch.__version__,
+            "torchrl": torchrl.__version__,
+            "tensordict": tensordict.__version__,
+            "metaworld": _dist_version("metaworld"),
+            "mujoco": _dist_version("mujoco"),
+        },
+    }
+
+
+def _dist_version(name: str) -> str:
+    """Installed version of a distribution, without importing it (mujoco reads MUJOCO_GL)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version(name)
+    except PackageNotFoundError:
+        return "not installed"
+
+
+def collect_demos(
+    env_cfg: EnvConfig,
+    data_cfg: DataConfig,
+    *,
+    env: EnvBase | None = None,
+    expert: TensorDictModuleBase | None = None,
+    overwrite: bool = False,
+    progress: bool = True,
+) -> Path:
+    """Collect the train and val splits for one task/camera and write them to disk.
+
+    Args:
+        env_cfg: env settings; the env is built with ``make_env`` unless ``env`` is given.
+        data_cfg: episodes, seed starts, success filter, retries, root, stored extras.
+        env: an already built unbatched env (it is left open); ``None`` builds and closes one.
+        expert: action source; ``None`` uses :func:`~lift3d_rl.data.expert.make_expert`.
+        overwrite: recollect even if a complete dataset exists.
+        progress: tqdm bars per split.
+
+    Returns:
+        The dataset directory (:func:`~lift3d_rl.data.storage.dataset_dir`).
+
+    Raises:
+        DatasetMismatchError: a complete dataset with other settings exists and
+            ``overwrite`` is false.
+        DatasetError: the expert failed the success filter more than ``max_retries`` times.
+    """
+    _validate(env_cfg, data_cfg)
+    path = dataset_dir(env_cfg, data_cfg)
+    if not overwrite and path.exists():
+        try:
+            check_dataset(path, env_cfg, data_cfg, verify=False)
+            log.info("dataset %s is complete; skipping collection", path)
+            return path
+        except DatasetMismatchError:
+            raise
+        except DatasetError:
+            log.warning("dataset %s is incomplete or corrupted; recollecting", path)
+    own_env = env is None
+    if own_env:
+        from lift3d_rl.envs import make_env
+
+        env = make_env(_collection_env_cfg(env_cfg, data_cfg))
+    if expert is None:
+        from lift3d_rl.data.expert import make_expert
+
+        expert = make_expert(env_cfg.task)
+    try:
+        results = {}
+        for split in ("train", "val"):
+            num = getattr(data_cfg, f"{split}_episodes")
+            if num == 0:
+                continue
+            results[split] = collect_split(
+                env,
+                expert,
+                num_episodes=num,
+                seed_start=getattr(data_cfg, f"{split}_seed_start"),
+                max_steps=env_cfg.max_episode_steps,
+                min_success_steps=data_cfg.min_success_steps,
+                max_retries=data_cfg.max_retries,
+                name=f"{env_cfg.task}/{env_cfg.camera} {split}",
+                progress=progress,
+                store_depth=data_cfg.store_depth,
+                store_pixels=data_cfg.store_pixels,
+            )
+    finally:
+        if own_env:
+            env.close()
+    splits = {name: r.data for name, r in results.items()}
+    return write_dataset(path, splits, _metadata(env_cfg, data_cfg, results))
+
+
+def ensure_demos(env_cfg: EnvConfig, data_cfg: DataConfig, *, progress: bool = True) -> Path:
+    """Return the dataset directory, collecting it first if missing and allowed.
+
+    Raises:
+        DatasetNotFoundError: missing and ``data.collect_if_missing`` is false (the
+            message gives the collect command).
+        DatasetMismatchError, DatasetCorruptedError: see
+            :func:`~lift3d_rl.data.storage.check_dataset`.
+    """
+    path = dataset_dir(env_cfg, data_cfg)
+    try:
+        check_dataset(path, env_cfg, data_cfg, verify=False)
+        return path
+    except DatasetMismatchError:
+        raise
+    except DatasetError:  # missing, incomplete or corrupted
+        if not data_cfg.collect_if_missing:
+            raise
+    return collect_demos(env_cfg, data_cfg, progress=progress)
+
+
+def dataset_summary(meta: dict[str, Any]) -> str:
+    """One line describing a dataset's metadata (for logs and the recipe)."""
+    parts = [f"{meta['task']}/{meta['camera']}"]
+    for name, info in meta.get("splits", {}).items():
+        parts.append(f"{name}: {info['episodes']} eps, {info['steps']} steps")
+    return ", ".join(parts)

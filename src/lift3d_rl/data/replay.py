@@ -1,0 +1,112 @@
+"""Load demonstration datasets as TensorDicts and TorchRL replay buffers."""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDict
+from torchrl.data import (
+    SamplerWithoutReplacement,
+    TensorDictReplayBuffer,
+    TensorStorage,
+)
+
+from lift3d_rl.config import DataConfig, EnvConfig
+from lift3d_rl.data.storage import (
+    SPLITS,
+    DatasetCorruptedError,
+    DatasetNotFoundError,
+    check_dataset,
+    dataset_dir,
+    load_split_dir,
+)
+
+__all__ = ["load_demos", "load_split"]
+
+
+def load_split(
+    env_cfg: EnvConfig,
+    data_cfg: DataConfig,
+    split: str = "train",
+    *,
+    in_memory: bool = True,
+    verify: bool = True,
+) -> TensorDict:
+    """Load one split as a flat TensorDict of all its steps.
+
+    Args:
+        env_cfg: env settings the dataset must match (task, camera, points, size, crop).
+        data_cfg: dataset settings (``root``, episode counts, seed starts, ...).
+        split: ``"train"`` or ``"val"``.
+        in_memory: copy into RAM (default) instead of keeping read-only memory maps.
+        verify: check every file's sha256 against the metadata first.
+
+    Returns:
+        TensorDict with batch_size ``[T_total]``: the env keys at the root
+        (``observation`` (T,39), ``robot_state`` (T,4), ``point_cloud`` (T,N,3), ...,
+        ``action`` (T,4), ``episode``/``step_count``/``seed`` (T,1) int64) and
+        ``("next", k)`` for ``reward``, ``done``, ``terminated``, ``truncated``, ``success``.
+
+    Raises:
+        ValueError: unknown split name.
+        DatasetNotFoundError: no dataset (the message gives the collect command), or the
+            split was collected with 0 episodes.
+        DatasetCorruptedError: incomplete, unreadable or failing its checksums.
+        DatasetMismatchError: collected with other settings (the message lists them).
+    """
+    if split not in SPLITS:
+        raise ValueError(f"unknown split {split!r}; expected one of {SPLITS}")
+    path = dataset_dir(env_cfg, data_cfg)
+    meta = check_dataset(path, env_cfg, data_cfg, verify=verify)
+    info = meta.get("splits", {}).get(split)
+    if not info or info.get("episodes", 0) == 0:
+        raise DatasetNotFoundError(
+            f"dataset {path} has no {split!r} episodes; collect with data.{split}_episodes > 0"
+        )
+    td = load_split_dir(path, split)
+    if td.batch_size != torch.Size([info["steps"]]):
+        raise DatasetCorruptedError(
+            f"split {split!r} of {path} has {tuple(td.batch_size)} steps, metadata says "
+            f"{info['steps']}; delete the dataset and recollect"
+        )
+    return td.clone() if in_memory else td
+
+
+def load_demos(
+    env_cfg: EnvConfig,
+    data_cfg: DataConfig,
+    *,
+    batch_size: int,
+    split: str = "train",
+    seed: int | None = None,
+    drop_last: bool = False,
+    in_memory: bool = True,
+    verify: bool = True,
+) -> TensorDictReplayBuffer:
+    """A replay buffer over one split, sampling epochs without replacement.
+
+    Args:
+        env_cfg: see :func:`load_split`.
+        data_cfg: see :func:`load_split`.
+        batch_size: samples per ``rb.sample()``; each sample has batch_size ``[B]`` and
+            the same root keys as an env step.
+        split: ``"train"`` or ``"val"``.
+        seed: seeds the buffer's own ``torch.Generator`` (same seed -> same batches);
+            ``None`` uses torch's global generator.
+        drop_last: drop the last incomplete batch of each epoch.
+        in_memory: see :func:`load_split`.
+        verify: see :func:`load_split`.
+
+    Returns:
+        ``TensorDictReplayBuffer(storage=TensorStorage(td), sampler=SamplerWithoutReplacement)``;
+        iterating over it yields one epoch.
+    """
+    if batch_size < 1:
+        raise ValueError(f"batch_size must be >= 1; got {batch_size}")
+    td = load_split(env_cfg, data_cfg, split, in_memory=in_memory, verify=verify)
+    generator = torch.Generator().manual_seed(seed) if seed is not None else None
+    return TensorDictReplayBuffer(
+        storage=TensorStorage(td),
+        sampler=SamplerWithoutReplacement(drop_last=drop_last, shuffle=True),
+        batch_size=batch_size,
+        generator=generator,
+    )

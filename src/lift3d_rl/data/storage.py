@@ -1,0 +1,335 @@
+"""On-disk layout of demonstration datasets: memory-mapped TensorDicts + metadata.
+
+A dataset is one directory per (task, camera, point count, image size)::
+
+    <root>/<task>_<camera>_<num_points>pts_<image_size>px/
+        metadata.json          # task, camera, seeds per split, counts, settings, checksums
+        train/                 # TensorDict.memmap() directory, batch_size [T_total]
+        val/                   # same layout (absent when val_episodes == 0)
+
+Everything is written into a hidden temporary sibling directory and renamed into place
+only once every file and the metadata (``"complete": true``) are on disk, so an
+interrupted collection never leaves a directory that loads. No pickles: tensors are raw
+``.memmap`` files described by tensordict's ``meta.json``, and the metadata is JSON.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import os
+import shutil
+import uuid
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from tensordict import TensorDict, TensorDictBase
+
+from lift3d_rl.config import DataConfig, EnvConfig
+
+__all__ = [
+    "FORMAT_VERSION",
+    "METADATA_FILE",
+    "SPLITS",
+    "DatasetCorruptedError",
+    "DatasetError",
+    "DatasetMismatchError",
+    "DatasetNotFoundError",
+    "check_dataset",
+    "collect_command",
+    "data_signature",
+    "dataset_dir",
+    "dataset_name",
+    "env_signature",
+    "is_complete",
+    "read_metadata",
+    "write_dataset",
+]
+
+FORMAT_VERSION = 1
+METADATA_FILE = "metadata.json"
+SPLITS = ("train", "val")
+_TMP_MARK = ".tmp-"
+# EnvConfig fields that do not change what a demo step stores.
+_ENV_FIELDS_NOT_STORED = frozenset(
+    {"device", "terminate_on_success", "render_rgb", "keep_depth"}  # store_* decide instead
+)
+_DATA_FIELDS_STORED = (
+    "train_episodes",
+    "val_episodes",
+    "train_seed_start",
+    "val_seed_start",
+    "min_success_steps",
+    "store_depth",
+    "store_pixels",
+)
+
+
+class DatasetError(RuntimeError):
+    """Base class of every demonstration-dataset error."""
+
+
+class DatasetNotFoundError(DatasetError, FileNotFoundError):
+    """No dataset directory for the requested configuration."""
+
+
+class DatasetCorruptedError(DatasetError):
+    """The directory exists but is incomplete, unreadable or fails its checksums."""
+
+
+class DatasetMismatchError(DatasetError):
+    """The dataset was collected with settings other than the requested ones."""
+
+
+def dataset_name(env_cfg: EnvConfig) -> str:
+    """Directory name ``<task>_<camera>_<num_points>pts_<image_size>px``."""
+    return f"{env_cfg.task}_{env_cfg.camera}_{env_cfg.num_points}pts_{env_cfg.image_size}px"
+
+
+def dataset_dir(env_cfg: EnvConfig, data_cfg: DataConfig) -> Path:
+    """Where the dataset for ``env_cfg`` lives under ``data_cfg.root``."""
+    return Path(data_cfg.root) / dataset_name(env_cfg)
+
+
+def collect_command(env_cfg: EnvConfig, data_cfg: DataConfig) -> str:
+    """The shell command that collects the dataset described by the two configs."""
+    return (
+        "python recipes/collect_metaworld.py "
+        f"env.task={env_cfg.task} env.camera={env_cfg.camera} "
+        f"env.num_points={env_cfg.num_points} env.image_size={env_cfg.image_size} "
+        f"data.root={data_cfg.root} data.train_episodes={data_cfg.train_episodes} "
+        f"data.val_episodes={data_cfg.val_episodes}"
+    )
+
+
+def env_signature(env_cfg: EnvConfig) -> dict[str, Any]:
+    """EnvConfig fields that determine the stored observations (JSON-friendly)."""
+    sig = dataclasses.asdict(env_cfg)
+    skip = set(_ENV_FIELDS_NOT_STORED)
+    if not sig.get("point_rgb", False):
+        skip.add("fast_rgb")  # RGB style only matters for stored colours
+    return {k: _jsonable(v) for k, v in sorted(sig.items()) if k not in skip}
+
+
+def data_signature(data_cfg: DataConfig) -> dict[str, Any]:
+    """DataConfig fields that determine the dataset's content."""
+    return {k: _jsonable(getattr(data_cfg, k)) for k in _DATA_FIELDS_STORED}
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, tuple | list):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, float):
+        return float(value)
+    return value
+
+
+def _data_files(root: Path) -> list[Path]:
+    return sorted(
+        p
+        for p in root.rglob("*")
+        if p.is_file() and p.relative_to(root).as_posix() != METADATA_FILE
+    )
+
+
+def _file_sizes(root: Path) -> dict[str, int]:
+    """``{relative posix path: size in bytes}`` of every file under ``root`` but the metadata."""
+    return {p.relative_to(root).as_posix(): p.stat().st_size for p in _data_files(root)}
+
+
+def _hash_files(root: Path) -> dict[str, str]:
+    """``{relative posix path: sha256}`` of every file under ``root`` but the metadata."""
+    out = {}
+    for path in _data_files(root):
+        digest = hashlib.sha256()
+        with path.open("rb") as f:
+            for chunk in iter(lambda: f.read(1 << 22), b""):
+                digest.update(chunk)
+        out[path.relative_to(root).as_posix()] = digest.hexdigest()
+    return out
+
+
+def _remove_stale_tmp_dirs(path: Path) -> None:
+    """Delete temporary dirs of ``path`` left by collections whose process is gone."""
+    for tmp in path.parent.glob(f".{path.name}{_TMP_MARK}*"):
+        pid_text = tmp.name.rsplit(_TMP_MARK, 1)[-1].split("-", 1)[0]
+        if pid_text.isdigit() and int(pid_text) != os.getpid() and _pid_alive(int(pid_text)):
+            continue
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def write_dataset(
+    path: str | os.PathLike, splits: Mapping[str, TensorDictBase], metadata: Mapping[str, Any]
+) -> Path:
+    """Write splits + metadata atomically: temp directory first, then rename.
+
+    Args:
+        path: final dataset directory (replaced if it exists).
+        splits: ``{"train": td, "val": td}``; each td has batch_size ``[T_total]``.
+        metadata: JSON-serialisable description; ``files`` (sha256 per file),
+            ``format_version`` and ``complete`` are added here.
+
+    Returns:
+        ``path`` as a ``Path``.
+    """
+    path = Path(path)
+    unknown = set(splits) - set(SPLITS)
+    if unknown:
+        raise ValueError(f"unknown split names {sorted(unknown)}; expected a subset of {SPLITS}")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    _remove_stale_tmp_dirs(path)
+    tmp = path.parent / f".{path.name}{_TMP_MARK}{os.getpid()}-{uuid.uuid4().hex[:8]}"
+    try:
+        tmp.mkdir()
+        for name in SPLITS:
+            if name in splits:
+                splits[name].memmap(prefix=tmp / name, num_threads=0)
+        meta = dict(metadata)
+        meta.update(
+            format_version=FORMAT_VERSION,
+            files=_hash_files(tmp),
+            file_sizes=_file_sizes(tmp),
+            complete=True,
+        )
+        (tmp / METADATA_FILE).write_text(json.dumps(meta, indent=2, sort_keys=True) + "\n")
+        _replace_dir(tmp, path)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return path
+
+
+def _replace_dir(src: Path, dst: Path) -> None:
+    """Move ``src`` to ``dst``; an existing ``dst`` is moved aside first, then deleted."""
+    if dst.exists():
+        old = dst.parent / f".{dst.name}{_TMP_MARK}{os.getpid()}-old-{uuid.uuid4().hex[:8]}"
+        os.replace(dst, old)
+        os.replace(src, dst)
+        shutil.rmtree(old, ignore_errors=True)
+    else:
+        os.replace(src, dst)
+
+
+def read_metadata(path: str | os.PathLike, *, command: str | None = None) -> dict[str, Any]:
+    """Read ``metadata.json`` of a complete dataset.
+
+    Args:
+        path: dataset directory.
+        command: collect command quoted in error messages.
+
+    Raises:
+        DatasetNotFoundError: ``path`` does not exist.
+        DatasetCorruptedError: no/unreadable metadata, not marked complete, or another
+            format version.
+    """
+    path = Path(path)
+    redo = f"delete {path} and re-run: {command}" if command else f"delete {path} and recollect"
+    if not path.is_dir():
+        hint = f"collect it with: {command}" if command else "collect it first"
+        raise DatasetNotFoundError(f"no demonstration dataset at {path}; {hint}")
+    try:
+        meta = json.loads((path / METADATA_FILE).read_text())
+    except FileNotFoundError as err:
+        raise DatasetCorruptedError(f"{path} has no {METADATA_FILE} (incomplete); {redo}") from err
+    except (OSError, ValueError) as err:
+        raise DatasetCorruptedError(
+            f"{path}/{METADATA_FILE} is unreadable ({err}); {redo}"
+        ) from err
+    if not isinstance(meta, dict) or meta.get("complete") is not True:
+        raise DatasetCorruptedError(f"{path} is not marked complete; {redo}")
+    if meta.get("format_version") != FORMAT_VERSION:
+        raise DatasetCorruptedError(
+            f"{path} has format version {meta.get('format_version')!r}, this library reads "
+            f"{FORMAT_VERSION}; {redo}"
+        )
+    return meta
+
+
+def is_complete(path: str | os.PathLike) -> bool:
+    """Whether ``path`` holds a dataset marked complete (metadata only, no checksums)."""
+    try:
+        read_metadata(path)
+    except DatasetError:
+        return False
+    return True
+
+
+def check_dataset(
+    path: str | os.PathLike,
+    env_cfg: EnvConfig,
+    data_cfg: DataConfig,
+    *,
+    verify: bool = True,
+) -> dict[str, Any]:
+    """Check that ``path`` is complete, intact and matches the requested configs.
+
+    Args:
+        path: dataset directory.
+        env_cfg: requested env settings (task, camera, point count, size, crop, ...).
+        data_cfg: requested dataset settings (episode counts, seed starts, ...).
+        verify: also recompute every file's sha256 against the metadata (file sizes
+            are always checked).
+
+    Returns:
+        The metadata dict.
+
+    Raises:
+        DatasetNotFoundError, DatasetCorruptedError, DatasetMismatchError.
+    """
+    path = Path(path)
+    command = collect_command(env_cfg, data_cfg)
+    meta = read_metadata(path, command=command)
+    diffs = _signature_diffs(meta.get("env", {}), env_signature(env_cfg), "env")
+    diffs += _signature_diffs(meta.get("data", {}), data_signature(data_cfg), "data")
+    if diffs:
+        raise DatasetMismatchError(
+            f"dataset {path} was collected with other settings: {'; '.join(diffs)}. "
+            f"Use the dataset's settings, point data.root elsewhere, or recollect with "
+            f"overwrite=true: {command} overwrite=true"
+        )
+    # Sizes always (cheap): torch maps a truncated file by silently re-extending it.
+    checks = [("sizes", _file_sizes(path), meta.get("file_sizes", {}))]
+    if verify:
+        checks.append(("checksums", _hash_files(path), meta.get("files", {})))
+    for what, actual, expected in checks:
+        bad = sorted(k for k in set(actual) | set(expected) if actual.get(k) != expected.get(k))
+        if bad:
+            raise DatasetCorruptedError(
+                f"{path} fails its file {what} ({len(bad)} files differ, e.g. {bad[:3]}); "
+                f"delete it and re-run: {command}"
+            )
+    return meta
+
+
+def _signature_diffs(
+    stored: Mapping[str, Any], wanted: Mapping[str, Any], section: str
+) -> list[str]:
+    return [
+        f"{section}.{k}: dataset has {stored.get(k)!r}, requested {v!r}"
+        for k, v in wanted.items()
+        if stored.get(k) != v
+    ]
+
+
+def load_split_dir(path: str | os.PathLike, split: str) -> TensorDict:
+    """Memory-map ``<path>/<split>`` (no checks; see :func:`check_dataset`)."""
+    split_dir = Path(path) / split
+    try:
+        return TensorDict.load_memmap(split_dir)
+    except Exception as err:  # tensordict raises various types on damaged dirs
+        raise DatasetCorruptedError(
+            f"cannot load split {split!r} from {split_dir} ({type(err).__name__}: {err}); "
+            "delete the dataset and recollect"
+        ) from err

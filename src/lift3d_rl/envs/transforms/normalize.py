@@ -1,0 +1,77 @@
+"""Optional point normalisation (the encoders normalise by themselves by default)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import torch
+from tensordict import TensorDictBase
+from torchrl.data import Composite
+
+from lift3d_rl import geometry, keys
+from lift3d_rl.envs.transforms._base import ObservationStepTransform
+from lift3d_rl.envs.transforms.crop import check_box
+
+__all__ = ["NormalizePointCloud", "NORMALIZE_MODES"]
+
+NORMALIZE_MODES: tuple[str, ...] = ("box", "unit_sphere")
+"""``box``: the fixed world box ``[low, high]`` -> ``[-1, 1]^3`` (sample-independent);
+``unit_sphere``: per cloud, subtract the centroid and divide by the largest radius."""
+
+
+class NormalizePointCloud(ObservationStepTransform):
+    """Normalise a ``(..., N, 3)`` cloud; simulator-free (env, batches, replay buffers).
+
+    Args:
+        mode: one of :data:`NORMALIZE_MODES`.
+        low: ``(3,)`` box lower corner (``box`` mode).
+        high: ``(3,)`` box upper corner (``box`` mode).
+        in_key: cloud key.
+        out_key: output key (default: overwrite ``in_key``).
+
+    Examples:
+        >>> t = NormalizePointCloud("box", low=[0, 0, 0], high=[2, 2, 2])
+        >>> t(TensorDict({"point_cloud": torch.ones(1, 3)}))["point_cloud"]
+        tensor([[0., 0., 0.]])
+    """
+
+    def __init__(
+        self,
+        mode: str = "box",
+        *,
+        low: Sequence[float] | None = None,
+        high: Sequence[float] | None = None,
+        in_key: str = keys.POINT_CLOUD,
+        out_key: str | None = None,
+    ) -> None:
+        if mode not in NORMALIZE_MODES:
+            raise ValueError(f"unknown mode {mode!r}; expected one of {list(NORMALIZE_MODES)}")
+        if mode == "box":
+            if low is None or high is None:
+                raise ValueError("mode='box' needs low and high (e.g. EnvConfig.crop_low/high)")
+            low, high = check_box(low, high)
+        super().__init__(in_keys=[in_key], out_keys=[out_key or in_key])
+        self.mode, self.low, self.high = mode, low, high
+
+    def _apply_transform(self, points: torch.Tensor) -> torch.Tensor:
+        if self.mode == "box":
+            return geometry.normalize_to_box(points, self.low, self.high)  # type: ignore[arg-type]
+        centred = points - points.mean(dim=-2, keepdim=True)
+        radius = centred.norm(dim=-1, keepdim=True).amax(dim=-2, keepdim=True)
+        return centred / radius.clamp_min(1e-8)
+
+    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
+        value = next_tensordict.get(self.in_keys[0], None)
+        if value is None:
+            if self.missing_tolerance:
+                return next_tensordict
+            raise KeyError(f"{type(self).__name__}: {self.in_keys[0]!r} not found in tensordict")
+        next_tensordict.set(self.out_keys[0], self._apply_transform(value))
+        return next_tensordict
+
+    def transform_observation_spec(self, observation_spec: Composite) -> Composite:
+        src: Any = observation_spec[self.in_keys[0]]
+        if self.out_keys[0] != self.in_keys[0]:
+            observation_spec[self.out_keys[0]] = src.clone()
+        return observation_spec

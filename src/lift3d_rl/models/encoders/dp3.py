@@ -1,0 +1,53 @@
+"""The point encoder of 3D Diffusion Policy (DP3, Ze et al., RSS 2024).
+
+DP3's ``PointNetEncoderXYZ``: a per-point MLP ``3 -> 64 -> 128 -> 256``, each layer
+followed by LayerNorm and ReLU, a max-pool over points, then a projection
+``Linear(256, 64) -> LayerNorm(64)``. DP3 feeds raw (cropped) xyz; here the points are
+first mapped to ``[-1, 1]^3`` with the fixed workspace box like every other encoder
+(``cfg.normalize``), which changes only an affine input scale.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
+
+import torch
+from torch import nn
+
+from lift3d_rl.models.encoders.pointnet import PointCloudEncoder, SharedMLP
+
+if TYPE_CHECKING:
+    from lift3d_rl.config import EncoderConfig, EnvConfig
+
+
+class DP3Encoder(PointCloudEncoder):
+    """DP3 point encoder: LayerNorm MLP, max-pool, projection to 64 channels.
+
+    Args:
+        cfg: encoder config.
+        env_cfg: env config.
+        widths: per-point MLP widths.
+        out_dim: projection size (DP3's ``encoder_output_dim``); ``embed_dim = out_dim``.
+    """
+
+    def __init__(
+        self,
+        cfg: EncoderConfig,
+        env_cfg: EnvConfig,
+        widths: Sequence[int] = (64, 128, 256),
+        out_dim: int = 64,
+    ) -> None:
+        super().__init__(cfg, env_cfg)
+        self.mlp = SharedMLP(3, widths, norm="layer")
+        self.projection = nn.Sequential(nn.Linear(self.mlp.out_dim, out_dim), nn.LayerNorm(out_dim))
+        self.embed_dim = out_dim
+
+    def encode(self, xyz: torch.Tensor) -> torch.Tensor:
+        """``(B, N, 3) -> (B, 64)``."""
+        return self.projection(self.mlp(xyz).amax(dim=1))
+
+
+def build(cfg: EncoderConfig, env_cfg: EnvConfig) -> DP3Encoder:
+    """Registry entry ``dp3``."""
+    return DP3Encoder(cfg, env_cfg)

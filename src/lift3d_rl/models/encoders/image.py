@@ -1,0 +1,392 @@
+"""2D image baseline encoders over the rendered RGB camera image (``pixels``).
+
+Three registry entries, all reading :data:`lift3d_rl.keys.PIXELS` ``(*B, H, W, 3)`` uint8
+(rendered with ``env.render_rgb=true``; ``env.fast_rgb`` picks the cheap lighting):
+
+* ``image_vit`` -- a timm ViT on the image: ``policy.encoder.backbone`` is a name of
+  :data:`VIT_BACKBONES` (the lifted-ViT backbones of :mod:`lift3d_rl.models.backbones`,
+  e.g. ``clip_vit_b32``, ``dinov2_vit_b14``, ``tiny``, plus ``clip_vit_b16``).
+* ``r3m`` -- R3M's ResNet (timm ``resnet18/34/50`` architecture, ``tiny`` for tests),
+  weights only from a local checkpoint (the official ``model.pt``: keys under ``"r3m"``,
+  prefixed ``module.convnet.``).
+* ``vc1`` -- VC-1's MAE ViT (timm ``vit_base_patch16_224`` / ``vit_large_patch16_224``,
+  ``tiny`` for tests), weights only from a local checkpoint (``vc1_vitb.pth``: keys under
+  ``"model"``; MAE decoder keys are ignored).
+
+Weights follow the Lift3D backbone rule: nothing is downloaded at build time.
+``pretrained=true`` reads the local Hugging Face cache (ViTs only), ``checkpoint=PATH``
+loads a local file, and a clear error names both switches when neither works. The image
+is scaled to [0, 1] and normalised with the weights' mean/std inside :meth:`forward`.
+
+``policy.encoder.update``: ``frozen`` (backbone fixed and kept in eval mode), ``full``, or
+``lora`` (ViTs only; LoRA on the attention ``qkv`` projections, :mod:`lift3d_rl.models.lora`).
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import torch
+from torch import nn
+
+from lift3d_rl.keys import PIXELS
+
+if TYPE_CHECKING:
+    from tensordict.utils import NestedKey
+
+    from lift3d_rl.config import EncoderConfig, EnvConfig
+
+logger = logging.getLogger(__name__)
+
+IMAGENET_MEAN = (0.485, 0.456, 0.406)
+IMAGENET_STD = (0.229, 0.224, 0.225)
+POOLING = {"cls": "token", "mean": "avg", "max": "max"}  # EncoderConfig.pooling -> timm
+
+
+@dataclass(frozen=True)
+class ArchSpec:
+    """A timm architecture (``timm_name`` + kwargs) with its weight prefixes and norm."""
+
+    timm_name: str
+    kwargs: dict[str, Any] = field(default_factory=dict)
+    strip_prefixes: tuple[str, ...] = ()
+    ignore_prefixes: tuple[str, ...] = ()
+
+
+_TINY_RESNET = "tiny_resnet"  # ResNet with BasicBlocks [1, 1, 1, 1] (4.9M params, tests)
+
+R3M_ARCHS: dict[str, ArchSpec] = {
+    name: ArchSpec(timm, strip_prefixes=("module.convnet.", "convnet.", "module."))
+    for name, timm in [
+        ("resnet50", "resnet50"),
+        ("resnet34", "resnet34"),
+        ("resnet18", "resnet18"),
+        ("tiny", _TINY_RESNET),
+    ]
+}
+_VC1_IGNORE = ("decoder", "mask_token", "head.", "fc_norm.")
+VC1_ARCHS: dict[str, ArchSpec] = {
+    "vit_b16": ArchSpec("vit_base_patch16_224", {}, ("module.", "backbone."), _VC1_IGNORE),
+    "vit_l16": ArchSpec("vit_large_patch16_224", {}, ("module.", "backbone."), _VC1_IGNORE),
+    "tiny": ArchSpec(
+        "vit_base_patch16_224",
+        dict(embed_dim=64, depth=2, num_heads=2, mlp_ratio=2.0),
+        ("module.", "backbone."),
+        _VC1_IGNORE,
+    ),
+}
+
+
+def _vit_backbones() -> dict[str, Any]:
+    """The lifted-ViT backbone table plus CLIP ViT-B/16 (image baselines only)."""
+    from lift3d_rl.models.backbones import BACKBONES, BackboneSpec
+
+    extra = {
+        "clip_vit_b16": BackboneSpec(
+            "vit_base_patch16_clip_quickgelu_224", "openai", {}, "OpenAI CLIP ViT-B/16"
+        )
+    }
+    return {**BACKBONES, **extra}
+
+
+class ImageEncoder(nn.Module):
+    """Normalise an RGB image and embed it with a 2D backbone.
+
+    Args:
+        backbone: a timm model with ``num_classes=0`` (returns pooled ``(B, D)`` features)
+            and ``num_features``.
+        image_size: the expected square image side ``H = W`` (``env.image_size``).
+        mean: per-channel mean of the backbone's input normalisation (in [0, 1] units).
+        std: per-channel std.
+        update: ``"frozen"`` | ``"full"`` | ``"lora"`` (LoRA must already be injected).
+
+    Attributes:
+        in_keys: ``[PIXELS]``.
+        embed_dim: ``backbone.num_features``.
+    """
+
+    def __init__(
+        self,
+        backbone: nn.Module,
+        image_size: int,
+        mean: Sequence[float],
+        std: Sequence[float],
+        update: str,
+    ) -> None:
+        super().__init__()
+        self.in_keys: list[NestedKey] = [PIXELS]
+        self.backbone = backbone
+        self.image_size = image_size
+        self.update = update
+        self.embed_dim = int(backbone.num_features)
+        self.register_buffer("mean", torch.tensor(mean, dtype=torch.float32).view(3, 1, 1))
+        self.register_buffer("std", torch.tensor(std, dtype=torch.float32).view(3, 1, 1))
+
+    def train(self, mode: bool = True) -> ImageEncoder:
+        """Like ``nn.Module.train``, but a frozen backbone stays in eval mode (BN stats)."""
+        super().train(mode)
+        if self.update == "frozen":
+            self.backbone.eval()
+        return self
+
+    def forward(self, pixels: torch.Tensor) -> torch.Tensor:
+        """Embed images.
+
+        Args:
+            pixels: ``(*batch, H, W, 3)`` uint8 RGB in [0, 255] (or float in [0, 1]), with
+                ``H = W = image_size``; any number of leading batch dimensions.
+
+        Returns:
+            ``(*batch, embed_dim)`` float embeddings.
+        """
+        s = self.image_size
+        if pixels.dim() < 3 or tuple(pixels.shape[-3:]) != (s, s, 3):
+            raise ValueError(
+                f"{type(self).__name__} expects pixels of shape (*batch, {s}, {s}, 3); got "
+                f"{tuple(pixels.shape)} (render with env.render_rgb=true, "
+                f"env.image_size={s})"
+            )
+        batch_shape = pixels.shape[:-3]
+        x = pixels.reshape(-1, s, s, 3).permute(0, 3, 1, 2)
+        x = x.float() / 255.0 if x.dtype == torch.uint8 else x.float()
+        x = (x - self.mean) / self.std
+        return self.backbone(x).reshape(*batch_shape, self.embed_dim)
+
+
+def _offline_error(what: str, cfg: EncoderConfig, hint: str = "") -> RuntimeError:
+    return RuntimeError(
+        f"pretrained weights for {cfg.name} backbone {cfg.backbone!r} ({what}) are not "
+        "available locally and are never downloaded at build time. Set "
+        "policy.encoder.pretrained=false for random init, or "
+        "policy.encoder.checkpoint=/path/to/weights.pth for a local file." + hint
+    )
+
+
+def load_prefixed_checkpoint(
+    model: nn.Module,
+    path: str | Path,
+    strip_prefixes: Sequence[str] = (),
+    ignore_prefixes: Sequence[str] = (),
+    convert: Callable[[dict[str, torch.Tensor]], dict[str, torch.Tensor]] | None = None,
+) -> list[str]:
+    """Load a local checkpoint whose keys carry a wrapper prefix (R3M, VC-1, DDP saves).
+
+    The file is read with ``torch.load(weights_only=True)``; a dict wrapped under
+    ``"r3m"``, ``"model"`` or ``"state_dict"`` is unwrapped; the first matching prefix of
+    ``strip_prefixes`` is removed from each key; keys starting with ``ignore_prefixes``
+    (after stripping) and keys the model lacks are skipped.
+
+    Args:
+        model: the module to load into.
+        path: the checkpoint file.
+        strip_prefixes: prefixes to strip (e.g. ``"module.convnet."``).
+        ignore_prefixes: keys to drop silently (e.g. MAE ``"decoder"`` weights).
+        convert: optional state-dict converter applied after stripping (e.g. timm's
+            ``checkpoint_filter_fn``).
+
+    Returns:
+        The checkpoint keys (after stripping) that were not used.
+
+    Raises:
+        FileNotFoundError: no such file.
+        RuntimeError: a model parameter is missing from the checkpoint, or shapes differ.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(
+            f"encoder checkpoint {str(path)!r} not found (policy.encoder.checkpoint=...)"
+        )
+    state = torch.load(path, map_location="cpu", weights_only=True)
+    for wrapper in ("r3m", "model", "state_dict"):
+        if isinstance(state, dict) and isinstance(state.get(wrapper), dict):
+            state = state[wrapper]
+            break
+    stripped: dict[str, torch.Tensor] = {}
+    for key, value in state.items():
+        for prefix in strip_prefixes:
+            if key.startswith(prefix):
+                key = key[len(prefix) :]
+                break
+        if not key.startswith(tuple(ignore_prefixes)):
+            stripped[key] = value
+    if convert is not None:
+        stripped = convert(stripped)
+    own = model.state_dict()
+    missing = [k for k in own if k not in stripped]
+    if missing:
+        raise RuntimeError(
+            f"checkpoint {str(path)!r} lacks {len(missing)} of the model's {len(own)} tensors "
+            f"(first: {missing[:5]}); checkpoint keys look like {list(stripped)[:5]}"
+        )
+    bad = [k for k in own if stripped[k].shape != own[k].shape]
+    if bad:
+        raise RuntimeError(
+            f"checkpoint {str(path)!r} has shape mismatches: "
+            + ", ".join(
+                f"{k}: {tuple(stripped[k].shape)} vs {tuple(own[k].shape)}" for k in bad[:5]
+            )
+            + " (is env.image_size the checkpoint's resolution?)"
+        )
+    model.load_state_dict({k: stripped[k] for k in own}, strict=True)
+    unused = [k for k in stripped if k not in own]
+    logger.info("loaded %s (%d tensors, %d unused)", path, len(own), len(unused))
+    return unused
+
+
+def _apply_update(encoder: ImageEncoder, cfg: EncoderConfig, allow_lora: bool) -> ImageEncoder:
+    """Set trainable flags for ``cfg.update`` with :mod:`lift3d_rl.models.lora`."""
+    from lift3d_rl.models.lora import apply_update_strategy
+
+    if cfg.update == "lora" and not allow_lora:
+        raise ValueError(
+            f"policy.encoder.update=lora is supported for ViT backbones only; "
+            f"{cfg.name} is a ResNet: set policy.encoder.update=frozen or full"
+        )
+    apply_update_strategy(
+        encoder.backbone,
+        cfg.update,
+        rank=cfg.lora_rank,
+        alpha=cfg.lora_alpha,
+        dropout=cfg.lora_dropout,
+    )
+    if cfg.update == "frozen":
+        encoder.backbone.eval()
+    return encoder
+
+
+def _check_size(cfg: EncoderConfig, env_cfg: EnvConfig, patch: int) -> int:
+    size = env_cfg.image_size
+    if size % patch:
+        raise ValueError(
+            f"{cfg.name} backbone {cfg.backbone!r} has patch size {patch}; env.image_size="
+            f"{size} is not a multiple of it (use env.image_size=224)"
+        )
+    return size
+
+
+def build_vit(cfg: EncoderConfig, env_cfg: EnvConfig) -> ImageEncoder:
+    """Registry entry ``image_vit``: a timm ViT (CLIP, DINOv2, tiny) on the RGB image."""
+    import timm
+
+    table = _vit_backbones()
+    if cfg.backbone not in table:
+        raise ValueError(
+            f"unknown image_vit backbone {cfg.backbone!r}; expected one of {sorted(table)} "
+            "(set policy.encoder.backbone=...)"
+        )
+    if cfg.pooling not in POOLING:
+        raise ValueError(
+            f"unknown pooling {cfg.pooling!r}; expected one of {list(POOLING)} "
+            "(set policy.encoder.pooling=...)"
+        )
+    spec = table[cfg.backbone]
+    kwargs = dict(spec.kwargs, num_classes=0, global_pool=POOLING[cfg.pooling])
+    kwargs["img_size"] = env_cfg.image_size
+    if cfg.checkpoint is None and cfg.pretrained:
+        model = _pretrained_vit(spec, cfg, kwargs)
+    else:
+        model = timm.create_model(spec.timm_name, pretrained=False, **kwargs)
+    _check_size(cfg, env_cfg, model.patch_embed.patch_size[0])
+    if cfg.checkpoint is not None:
+        from timm.models.vision_transformer import checkpoint_filter_fn
+
+        load_prefixed_checkpoint(
+            model,
+            cfg.checkpoint,
+            ("module.",),
+            ("head.",),
+            lambda s: checkpoint_filter_fn(s, model),
+        )
+    mean = model.pretrained_cfg.get("mean", IMAGENET_MEAN)
+    std = model.pretrained_cfg.get("std", IMAGENET_STD)
+    encoder = ImageEncoder(model, env_cfg.image_size, mean, std, cfg.update)
+    return _apply_update(encoder, cfg, allow_lora=True)
+
+
+def _pretrained_vit(spec: Any, cfg: EncoderConfig, kwargs: dict[str, Any]) -> nn.Module:
+    """The ViT with weights from the local HF cache (never the network)."""
+    import timm
+
+    from lift3d_rl.models.backbones import _cached_hub_file
+
+    if spec.pretrained_tag is None:
+        raise ValueError(
+            f"image_vit backbone {cfg.backbone!r} has no pretrained weights; set "
+            "policy.encoder.pretrained=false or pick clip_vit_b32, clip_vit_b16, dinov2_vit_b14"
+        )
+    path = _cached_hub_file(spec)
+    if path is None:
+        raise _offline_error(
+            f"{spec.timm_name}.{spec.pretrained_tag}",
+            cfg,
+            f" To fill the cache once online: timm.create_model('{spec.timm_name}."
+            f"{spec.pretrained_tag}', pretrained=True).",
+        )
+    return timm.create_model(
+        f"{spec.timm_name}.{spec.pretrained_tag}",
+        pretrained=True,
+        pretrained_cfg_overlay=dict(file=path),
+        **kwargs,
+    )
+
+
+def _checkpoint_backbone(
+    cfg: EncoderConfig, archs: dict[str, ArchSpec], make: Callable[[ArchSpec], nn.Module]
+) -> nn.Module:
+    """Build ``archs[cfg.backbone]`` and load ``cfg.checkpoint`` (the only weight source)."""
+    if cfg.backbone not in archs:
+        raise ValueError(
+            f"unknown {cfg.name} backbone {cfg.backbone!r}; expected one of {sorted(archs)} "
+            "(set policy.encoder.backbone=...)"
+        )
+    spec = archs[cfg.backbone]
+    if cfg.checkpoint is None and cfg.pretrained:
+        raise _offline_error(
+            "official release, not on the timm hub",
+            cfg,
+            " R3M: the 'model.pt' of facebookresearch/r3m; VC-1: 'vc1_vitb.pth' of "
+            "facebookresearch/eai-vc.",
+        )
+    model = make(spec)
+    if cfg.checkpoint is not None:
+        load_prefixed_checkpoint(model, cfg.checkpoint, spec.strip_prefixes, spec.ignore_prefixes)
+    return model
+
+
+def build_r3m(cfg: EncoderConfig, env_cfg: EnvConfig) -> ImageEncoder:
+    """Registry entry ``r3m``: R3M's ResNet on the RGB image (ImageNet normalisation)."""
+    import timm
+    from timm.models.resnet import BasicBlock, ResNet
+
+    def make(spec: ArchSpec) -> nn.Module:
+        if spec.timm_name == _TINY_RESNET:
+            return ResNet(BasicBlock, [1, 1, 1, 1], num_classes=0)
+        return timm.create_model(spec.timm_name, pretrained=False, num_classes=0)
+
+    model = _checkpoint_backbone(cfg, R3M_ARCHS, make)
+    encoder = ImageEncoder(model, env_cfg.image_size, IMAGENET_MEAN, IMAGENET_STD, cfg.update)
+    return _apply_update(encoder, cfg, allow_lora=False)
+
+
+def build_vc1(cfg: EncoderConfig, env_cfg: EnvConfig) -> ImageEncoder:
+    """Registry entry ``vc1``: VC-1's MAE ViT (class token after the final norm)."""
+    import timm
+
+    def make(spec: ArchSpec) -> nn.Module:
+        return timm.create_model(
+            spec.timm_name,
+            pretrained=False,
+            num_classes=0,
+            global_pool="token",
+            img_size=env_cfg.image_size,
+            **spec.kwargs,
+        )
+
+    model = _checkpoint_backbone(cfg, VC1_ARCHS, make)
+    _check_size(cfg, env_cfg, model.patch_embed.patch_size[0])
+    encoder = ImageEncoder(model, env_cfg.image_size, IMAGENET_MEAN, IMAGENET_STD, cfg.update)
+    return _apply_update(encoder, cfg, allow_lora=True)

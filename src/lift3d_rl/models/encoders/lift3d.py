@@ -1,0 +1,191 @@
+"""The Lift3D encoder: point cloud -> tokens + centres -> lifted ViT -> embedding.
+
+Two stages, each a plain ``nn.Module`` (testable without TensorDict) and each wrapped in
+its own ``TensorDictModule`` by :meth:`Lift3DEncoder.td_modules`:
+
+1. :class:`PointTokenize`: normalise world-frame points (``normalize="workspace"``: the
+   fixed crop box -> ``[-1, 1]^3``, sample-independent; ``"unit_sphere"``: per-sample
+   centroid and max radius, like the official code), then :class:`PointTokenizer`.
+   ``point_cloud`` -> ``("policy", "tokens")``, ``("policy", "centers")`` (normalised).
+2. :class:`LiftedViT`: token + positional embedding (lifted from the backbone's own 2D
+   grid, or newly learned), the backbone's class token with its own position row,
+   ``norm_pre``, blocks and ``norm``; pooled (class token, mean or max over tokens).
+   ``tokens``, ``centers`` -> ``("policy", "embedding")``.
+
+Leading batch dimensions are arbitrary (``(*B, N, 3)`` in, ``(*B, D)`` out), so a single
+env step (``batch_size=[]``) and a replay-buffer batch both work.
+"""
+
+from __future__ import annotations
+
+import torch
+from tensordict.nn import TensorDictModule
+from torch import nn
+
+from lift3d_rl.config import EncoderConfig, EnvConfig
+from lift3d_rl.geometry import normalize_to_box
+from lift3d_rl.keys import CENTERS, EMBEDDING, POINT_CLOUD, TOKENS
+from lift3d_rl.models.backbones import build_backbone, class_position, positional_grid
+from lift3d_rl.models.lifting import LearnedPositionalEmbedding, MultiPlaneLifting
+from lift3d_rl.models.lora import apply_update_strategy
+from lift3d_rl.models.tokenizer import PointTokenizer
+
+NORMALIZATIONS = ("workspace", "unit_sphere")
+POOLINGS = ("cls", "mean", "max")
+POSITIONAL_EMBEDDINGS = ("lifted", "learned")
+
+
+def _check(value: str, choices: tuple[str, ...], option: str) -> None:
+    if value not in choices:
+        raise ValueError(
+            f"unknown {option} {value!r}; expected one of {list(choices)} "
+            f"(set policy.encoder.{option}=...)"
+        )
+
+
+class PointTokenize(nn.Module):
+    """Normalise world-frame points, then tokenize.
+
+    Args:
+        tokenizer: the point tokenizer.
+        normalize: ``"workspace"`` or ``"unit_sphere"``.
+        crop_low, crop_high: the workspace box (metres, world frame) for ``"workspace"``.
+    """
+
+    def __init__(
+        self,
+        tokenizer: PointTokenizer,
+        *,
+        normalize: str = "workspace",
+        crop_low: list[float] | tuple[float, ...] = (-1.0, -1.0, -1.0),
+        crop_high: list[float] | tuple[float, ...] = (1.0, 1.0, 1.0),
+    ) -> None:
+        super().__init__()
+        _check(normalize, NORMALIZATIONS, "normalize")
+        self.tokenizer = tokenizer
+        self.normalize = normalize
+        self.register_buffer("crop_low", torch.tensor(list(crop_low), dtype=torch.float32))
+        self.register_buffer("crop_high", torch.tensor(list(crop_high), dtype=torch.float32))
+
+    def normalise(self, points: torch.Tensor) -> torch.Tensor:
+        """``(B, N, 3)`` world-frame metres -> the encoder's ``[-1, 1]^3`` frame."""
+        if self.normalize == "workspace":
+            return normalize_to_box(points, self.crop_low, self.crop_high)
+        centred = points - points.mean(dim=1, keepdim=True)
+        radius = centred.norm(dim=-1).amax(dim=1).clamp_min(1e-6)
+        return centred / radius[:, None, None]
+
+    def forward(self, points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(*B, N, 3)`` -> tokens ``(*B, T, D)``, centres ``(*B, T, 3)`` (normalised)."""
+        if points.dim() < 2 or points.shape[-1] != 3:
+            raise ValueError(f"point_cloud must have shape (*B, N, 3); got {tuple(points.shape)}")
+        lead = points.shape[:-2]
+        flat = points.reshape(-1, *points.shape[-2:]).float()
+        tokens, centres = self.tokenizer(self.normalise(flat))
+        return tokens.reshape(*lead, *tokens.shape[1:]), centres.reshape(*lead, *centres.shape[1:])
+
+
+class LiftedViT(nn.Module):
+    """The backbone's transformer on ``[CLS] + 3D tokens`` with lifted positions.
+
+    Args:
+        backbone: a ViT from :func:`build_backbone`.
+        positional: :class:`MultiPlaneLifting` or :class:`LearnedPositionalEmbedding`.
+        pooling: ``"cls"``, ``"mean"`` or ``"max"`` (the latter two over the 3D tokens).
+    """
+
+    def __init__(self, backbone: nn.Module, positional: nn.Module, *, pooling: str = "cls") -> None:
+        super().__init__()
+        _check(pooling, POOLINGS, "pooling")
+        self.backbone = backbone
+        self.positional = positional
+        self.pooling = pooling
+        self.embed_dim = int(backbone.embed_dim)
+
+    def positional_embedding(self, centres: torch.Tensor) -> torch.Tensor:
+        """``(B, T, 3)`` normalised centres -> ``(B, T, D)`` positional embeddings."""
+        return self.positional(centres, positional_grid(self.backbone))
+
+    def forward(self, tokens: torch.Tensor, centres: torch.Tensor) -> torch.Tensor:
+        """``(*B, T, D)`` tokens and ``(*B, T, 3)`` centres -> ``(*B, D)`` embedding."""
+        if tokens.shape[-1] != self.embed_dim:
+            raise ValueError(f"tokens have width {tokens.shape[-1]}; expected {self.embed_dim}")
+        lead = tokens.shape[:-2]
+        tokens = tokens.reshape(-1, *tokens.shape[-2:])
+        centres = centres.reshape(-1, *centres.shape[-2:])
+        vit = self.backbone
+        x = tokens + self.positional_embedding(centres)
+        cls = (vit.cls_token + class_position(vit)).expand(x.shape[0], -1, -1)
+        x = vit.norm_pre(torch.cat([cls, x], dim=1))
+        x = vit.norm(vit.blocks(x))
+        if self.pooling == "cls":
+            out = x[:, 0]
+        elif self.pooling == "mean":
+            out = x[:, 1:].mean(dim=1)
+        else:
+            out = x[:, 1:].amax(dim=1)
+        return out.reshape(*lead, self.embed_dim)
+
+
+class Lift3DEncoder(nn.Module):
+    """Point cloud -> embedding (registry contract: ``in_keys``, ``embed_dim``).
+
+    Args:
+        tokenize: :class:`PointTokenize`.
+        lifted_vit: :class:`LiftedViT`.
+    """
+
+    def __init__(self, tokenize: PointTokenize, lifted_vit: LiftedViT) -> None:
+        super().__init__()
+        self.tokenize = tokenize
+        self.lifted_vit = lifted_vit
+        self.in_keys = [POINT_CLOUD]
+        self.embed_dim = lifted_vit.embed_dim
+
+    @property
+    def backbone(self) -> nn.Module:
+        """The timm ViT (for :func:`lift3d_rl.models.lora.merge_lora` and friends)."""
+        return self.lifted_vit.backbone
+
+    def forward(self, points: torch.Tensor) -> torch.Tensor:
+        """``(*B, N, 3)`` world-frame points (metres) -> ``(*B, embed_dim)``."""
+        return self.lifted_vit(*self.tokenize(points))
+
+    def td_modules(self) -> list[TensorDictModule]:
+        """The encoder as two TensorDictModules sharing this module's parameters."""
+        return [
+            TensorDictModule(self.tokenize, in_keys=[POINT_CLOUD], out_keys=[TOKENS, CENTERS]),
+            TensorDictModule(self.lifted_vit, in_keys=[TOKENS, CENTERS], out_keys=[EMBEDDING]),
+        ]
+
+
+def build(cfg: EncoderConfig, env_cfg: EnvConfig) -> Lift3DEncoder:
+    """Registry entry: build the Lift3D encoder from its config section.
+
+    Args:
+        cfg: encoder config (backbone, tokenizer, lifting, update strategy, pooling).
+        env_cfg: env config (the crop box for ``normalize="workspace"``).
+
+    Returns:
+        The encoder, with the update strategy's ``requires_grad`` flags applied.
+    """
+    _check(cfg.positional_embedding, POSITIONAL_EMBEDDINGS, "positional_embedding")
+    _check(cfg.pooling, POOLINGS, "pooling")
+    _check(cfg.normalize, NORMALIZATIONS, "normalize")
+    backbone = build_backbone(cfg.backbone, pretrained=cfg.pretrained, checkpoint=cfg.checkpoint)
+    apply_update_strategy(
+        backbone, cfg.update, rank=cfg.lora_rank, alpha=cfg.lora_alpha, dropout=cfg.lora_dropout
+    )
+    dim = int(backbone.embed_dim)
+    tokenizer = PointTokenizer(
+        dim, num_tokens=cfg.num_tokens, num_stages=cfg.tokenizer_stages, knn=cfg.knn
+    )
+    tokenizer.centre_schedule(env_cfg.num_points)  # fail at build time, not at the first step
+    if cfg.positional_embedding == "lifted":
+        positional: nn.Module = MultiPlaneLifting(cfg.num_planes)
+    else:
+        positional = LearnedPositionalEmbedding(dim)
+    tokenize = PointTokenize(
+        tokenizer, normalize=cfg.normalize, crop_low=env_cfg.crop_low, crop_high=env_cfg.crop_high
+    )
+    return Lift3DEncoder(tokenize, LiftedViT(backbone, positional, pooling=cfg.pooling))

@@ -1,0 +1,86 @@
+"""Assemble a policy: encoder (registry) -> head, as a ``TensorDictSequential``.
+
+The chain reads the encoder's observation keys (e.g. ``point_cloud``) plus ``robot_state``
+and writes ``action`` (raw linear output). Intermediates live under the ``"policy"``
+namespace (:data:`lift3d_rl.keys.EMBEDDING`, ``TOKENS``, ``CENTERS``) and are dropped from
+the output with ``selected_out_keys=[ACTION]``.
+"""
+
+from __future__ import annotations
+
+import logging
+
+from tensordict.nn import TensorDictModule, TensorDictSequential
+from torch import nn
+
+from lift3d_rl.config import EnvConfig, PolicyConfig
+from lift3d_rl.keys import ACTION, EMBEDDING, ROBOT_STATE
+from lift3d_rl.models.encoders import build_encoder
+from lift3d_rl.models.heads import build_head
+
+logger = logging.getLogger(__name__)
+
+
+def count_parameters(module: nn.Module) -> tuple[int, int]:
+    """Return ``(trainable, total)`` parameter counts of ``module`` (shared tensors once)."""
+    seen: set[int] = set()
+    trainable = total = 0
+    for p in module.parameters():
+        if id(p) in seen:
+            continue
+        seen.add(id(p))
+        total += p.numel()
+        if p.requires_grad:
+            trainable += p.numel()
+    return trainable, total
+
+
+def _encoder_modules(encoder: nn.Module) -> list[TensorDictModule]:
+    """The encoder as TensorDictModules: its own chain if it offers one, else one module."""
+    if hasattr(encoder, "td_modules"):
+        return list(encoder.td_modules())
+    return [TensorDictModule(encoder, in_keys=list(encoder.in_keys), out_keys=[EMBEDDING])]
+
+
+def make_policy(
+    cfg: PolicyConfig, env_cfg: EnvConfig, *, action_dim: int = 4, state_dim: int = 4
+) -> TensorDictSequential:
+    """Build encoder + head as a TensorDict chain ending in ``action``.
+
+    Args:
+        cfg: policy config (``cfg.encoder.name`` picks the encoder registry entry).
+        env_cfg: the environment config (crop box, number of points, ...).
+        action_dim: action size (``env.action_spec.shape[-1]``).
+        state_dim: robot-state size, used when ``cfg.use_robot_state``.
+
+    Returns:
+        ``TensorDictSequential`` reading ``encoder.in_keys`` (+ ``robot_state``) and
+        returning only ``action`` (``(*B, action_dim)`` float32). The encoder and head are
+        reachable as ``policy.encoder`` and ``policy.head`` (plain ``nn.Module``).
+    """
+    encoder = build_encoder(cfg.encoder, env_cfg)
+    head_state_dim = state_dim if cfg.use_robot_state else 0
+    head = build_head(cfg.head, encoder.embed_dim, action_dim, state_dim=head_state_dim)
+    head_in_keys = [EMBEDDING, ROBOT_STATE] if cfg.use_robot_state else [EMBEDDING]
+    policy = TensorDictSequential(
+        *_encoder_modules(encoder),
+        TensorDictModule(head, in_keys=head_in_keys, out_keys=[ACTION]),
+        selected_out_keys=[ACTION],
+    )
+    # Plain (unregistered) attributes for callers: optimiser groups, merge_lora, counts.
+    # Bypassing nn.Module.__setattr__ keeps state_dict keys unique (no duplicate entries).
+    object.__setattr__(policy, "encoder", encoder)
+    object.__setattr__(policy, "head", head)
+    trainable, total = count_parameters(policy)
+    logger.info(
+        "policy %s+%s: %s trainable / %s total parameters",
+        cfg.encoder.name,
+        cfg.head.name,
+        f"{trainable:,}",
+        f"{total:,}",
+    )
+    print(
+        f"[lift3d_rl] policy {cfg.encoder.name}+{cfg.head.name}: "
+        f"{trainable:,} trainable / {total:,} total parameters"
+    )
+    return policy

@@ -1,0 +1,503 @@
+"""Turn run directories into the paper's results tables (Markdown, CSV) and curves (PNG).
+
+A run directory is what :func:`lift3d_rl.training.train` writes; the fields read here are
+named once in :data:`RUN_FORMAT`. Runs are grouped by *method* (see :func:`method_label`),
+task, camera and seed. A table cell is the mean over the expected cameras x seeds; a
+cell with any expected run missing shows ``n/a (missing: corner2 seed 1)`` instead of a
+mean over whatever happens to be there, and a group mean over an incomplete cell is
+``n/a`` too. Success rates are printed in percent.
+
+Examples:
+    >>> from lift3d_rl.results import load_runs, build_tables  # doctest: +SKIP
+    >>> tables = build_tables(load_runs(["runs/sweep"]))  # doctest: +SKIP
+    >>> print(tables.markdown())  # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+import csv
+import glob
+import io
+import json
+import math
+import os
+import tempfile
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+from lift3d_rl.config import EncoderConfig
+from lift3d_rl.envs.benchmark import load_benchmark  # (envs first: it fixes MuJoCo's GL)
+from lift3d_rl.training import metrics as M
+
+
+@dataclass(frozen=True)
+class RunFormat:
+    """File and field names of a run directory (the training recipe's output)."""
+
+    config: str = "config.yaml"  # the resolved BCConfig
+    summary: str = "summary.json"  # written when the run finishes
+    metrics: str = "metrics.csv"  # one row per logged epoch
+    best: str = "best_success_rate"  # summary.json: max over evaluations, fraction in [0, 1]
+    last: str = "last_success_rate"  # summary.json: the last evaluation, fraction in [0, 1]
+    curve_x: str = M.EPOCH  # metrics.csv column for the x axis
+    curve_y: str = M.EVAL_SUCCESS_RATE  # metrics.csv column, fraction in [0, 1]
+
+
+RUN_FORMAT = RunFormat()
+
+# Fallback copy of the MetaWorld difficulty groups of the paper's Table 4 (15 tasks); the
+# definition read first is the env package's (``lift3d_rl.envs.benchmark``).
+METAWORLD_GROUPS: dict[str, tuple[str, ...]] = {
+    "Easy": (
+        "button-press",
+        "drawer-open",
+        "reach",
+        "handle-pull",
+        "peg-unplug-side",
+        "lever-pull",
+        "dial-turn",
+    ),
+    "Medium": ("hammer", "sweep-into", "bin-picking", "push-wall", "box-close"),
+    "Hard": ("assembly", "hand-insert"),
+    "Very hard": ("shelf-place",),
+}
+METRICS = ("best", "last")
+
+# Encoder fields that name a method, per encoder (shown when they differ from defaults).
+_METHOD_FIELDS: dict[str, tuple[str, ...]] = {
+    "lift3d": (
+        "backbone",
+        "pretrained",
+        "num_planes",
+        "positional_embedding",
+        "tokenizer_stages",
+        "update",
+        "num_tokens",
+    ),
+    "image_vit": ("backbone", "pretrained", "update", "pooling"),
+    "r3m": ("backbone", "pretrained", "update"),
+    "vc1": ("backbone", "pretrained", "update"),
+    "pointnet": ("normalize",),
+    "pointnet2": ("normalize",),
+    "dp3": ("normalize",),
+}
+_ALWAYS_SHOWN = ("backbone",)
+
+
+def metaworld_groups() -> dict[str, tuple[str, ...]]:
+    """The benchmark's difficulty groups, from the env package's ``metaworld.yaml``.
+
+    Falls back to :data:`METAWORLD_GROUPS` (the same lists) only if the env package's
+    benchmark definition cannot be loaded. Group names are shown as ``Easy``, ``Very hard``.
+    """
+    try:
+        groups = load_benchmark("metaworld")["groups"]
+    except (OSError, KeyError):
+        return dict(METAWORLD_GROUPS)
+    return {str(k).replace("_", " ").capitalize(): tuple(v) for k, v in groups.items()}
+
+
+@dataclass
+class Run:
+    """One run directory: identity, outcome (``None`` if unfinished) and its curve."""
+
+    path: Path
+    method: str
+    task: str
+    camera: str
+    seed: int
+    best: float | None = None  # fraction in [0, 1]
+    last: float | None = None
+    curve: list[tuple[float, float]] = field(default_factory=list)  # (epoch, fraction)
+
+    @property
+    def finished(self) -> bool:
+        return self.best is not None and self.last is not None
+
+
+def _get(d: dict[str, Any], dotted: str) -> Any:
+    for part in dotted.split("."):
+        if not isinstance(d, dict) or part not in d:
+            raise KeyError(dotted)
+        d = d[part]
+    return d
+
+
+def method_label(config: dict[str, Any], method_key: str = "auto") -> str:
+    """Name the method of a run from its resolved config.
+
+    Args:
+        config: the run's ``config.yaml`` as a dict.
+        method_key: ``"auto"``: the encoder name, its backbone, and the encoder fields
+            that define a method (ablations: ``num_planes``, ``positional_embedding``,
+            ``tokenizer_stages``, ``update``, ...) where they differ from the defaults;
+            ``"exp_name"``: ``logger.exp_name``; otherwise comma-separated dotted config
+            paths, e.g. ``"policy.encoder.name,policy.encoder.num_planes"``.
+
+    Returns:
+        A label such as ``"lift3d/clip_vit_b32 num_planes=1"``.
+    """
+    if method_key == "exp_name":
+        return str(_get(config, "logger.exp_name"))
+    if method_key != "auto":
+        try:
+            return " ".join(
+                f"{k.rsplit('.', 1)[-1]}={_get(config, k)}" for k in method_key.split(",")
+            )
+        except KeyError as err:
+            raise ValueError(f"--method-key: no config field {err.args[0]!r} in the run") from err
+    enc = _get(config, "policy.encoder")
+    name = str(enc["name"])
+    defaults = {f.name: f.default for f in fields(EncoderConfig)}
+    shown = _METHOD_FIELDS.get(name, tuple(k for k in defaults if k != "name"))
+    label = name
+    if "backbone" in shown:
+        label += f"/{enc.get('backbone')}"
+    extras = [
+        f"{k}={enc[k]}"
+        for k in shown
+        if k not in _ALWAYS_SHOWN and k in enc and enc[k] != defaults.get(k)
+    ]
+    return " ".join([label, *extras])
+
+
+def find_run_dirs(paths: Iterable[str | os.PathLike]) -> list[Path]:
+    """Expand globs; a directory with a ``config.yaml`` is a run, others are searched.
+
+    Raises:
+        FileNotFoundError: a path or glob matches nothing, or holds no run.
+    """
+    found: list[Path] = []
+    for pattern in paths:
+        matches = sorted(glob.glob(str(pattern))) or []
+        if not matches:
+            raise FileNotFoundError(f"no such run directory or glob: {str(pattern)!r}")
+        for m in map(Path, matches):
+            if (m / RUN_FORMAT.config).is_file():
+                found.append(m)
+                continue
+            nested = sorted(p.parent for p in m.rglob(RUN_FORMAT.config))
+            if not nested:
+                raise FileNotFoundError(f"{str(m)!r} holds no run ({RUN_FORMAT.config} missing)")
+            found.extend(nested)
+    return sorted(set(found))
+
+
+def load_run(path: str | os.PathLike, method_key: str = "auto") -> Run:
+    """Read one run directory (an unfinished run has ``best = last = None``)."""
+    import yaml
+
+    path = Path(path)
+    config = yaml.safe_load((path / RUN_FORMAT.config).read_text())
+    run = Run(
+        path=path,
+        method=method_label(config, method_key),
+        task=str(_get(config, "env.task")),
+        camera=str(_get(config, "env.camera")),
+        seed=int(_get(config, "seed")),
+    )
+    summary_path = path / RUN_FORMAT.summary
+    if summary_path.is_file():
+        summary = json.loads(summary_path.read_text())
+        best, last = summary.get(RUN_FORMAT.best), summary.get(RUN_FORMAT.last)
+        if best is not None and last is not None:
+            run.best, run.last = float(best), float(last)
+    metrics_path = path / RUN_FORMAT.metrics
+    if metrics_path.is_file():
+        with open(metrics_path, newline="") as f:
+            run.curve = [
+                (float(r[RUN_FORMAT.curve_x]), float(r[RUN_FORMAT.curve_y]))
+                for r in csv.DictReader(f)
+                if r.get(RUN_FORMAT.curve_y, "") not in ("", None)
+            ]
+    return run
+
+
+def load_runs(paths: Iterable[str | os.PathLike], method_key: str = "auto") -> list[Run]:
+    """:func:`find_run_dirs` + :func:`load_run`; duplicate (method, task, camera, seed) raise."""
+    runs = [load_run(p, method_key) for p in find_run_dirs(paths)]
+    seen: dict[tuple[str, str, str, int], Path] = {}
+    for r in runs:
+        key = (r.method, r.task, r.camera, r.seed)
+        if key in seen:
+            raise ValueError(
+                f"two runs for method {r.method!r}, task {r.task}, camera {r.camera}, seed "
+                f"{r.seed}: {seen[key]} and {r.path}; pass one of them, or tell the methods "
+                "apart with --method-key (e.g. exp_name)"
+            )
+        seen[key] = r.path
+    return runs
+
+
+@dataclass
+class Cell:
+    """Mean success (%) of one (method, column) over its expected runs, or what is missing."""
+
+    value: float | None
+    std: float | None
+    n: int
+    expected: int
+    missing: str = ""  # human-readable list of missing runs / tasks
+
+    def text(self) -> str:
+        if self.value is None:
+            return f"n/a ({self.missing})"
+        return f"{self.value:.1f}"
+
+
+def _mean_std(xs: Sequence[float]) -> tuple[float, float]:
+    m = sum(xs) / len(xs)
+    return m, math.sqrt(sum((x - m) ** 2 for x in xs) / len(xs))
+
+
+def _describe_missing(missing: list[tuple[str, int]], expected: int) -> str:
+    if len(missing) == expected:
+        return "no runs"
+    by_cam: dict[str, list[int]] = {}
+    for cam, seed in missing:
+        by_cam.setdefault(cam, []).append(seed)
+    parts = [
+        f"{cam} seed{'s' if len(s) > 1 else ''} {', '.join(map(str, sorted(s)))}"
+        for cam, s in sorted(by_cam.items())
+    ]
+    return "missing: " + "; ".join(parts)
+
+
+@dataclass
+class Tables:
+    """Per-task and group tables for ``best`` and ``last`` success, plus the runs behind."""
+
+    methods: list[str]
+    tasks: list[str]
+    cameras: list[str]
+    seeds: list[int]
+    groups: dict[str, tuple[str, ...]]
+    task_cells: dict[tuple[str, str, str], Cell]  # (metric, method, task)
+    group_cells: dict[tuple[str, str, str], Cell]  # (metric, method, group | "Mean")
+    runs: list[Run]
+
+    def _header(self) -> str:
+        n = len(self.cameras) * len(self.seeds)
+        return (
+            f"{len(self.runs)} runs. Success rate (%) per cell: mean over cameras "
+            f"{{{', '.join(self.cameras)}}} x seeds {{{', '.join(map(str, self.seeds))}}} "
+            f"(n = {n} runs per task cell); a cell with a missing run is n/a. Group means "
+            "and Mean average the per-task cells (Mean over all tasks of the table)."
+        )
+
+    def _group_columns(self) -> list[str]:
+        return [f"{g} ({len(t)})" for g, t in self.groups.items()] + ["Mean S.R."]
+
+    def rows(self, metric: str, kind: str) -> tuple[list[str], list[list[str]]]:
+        """``(header, rows)`` of one table; ``kind`` is ``"groups"`` or ``"tasks"``."""
+        if kind == "groups":
+            header = ["Method", "Seeds", *self._group_columns()]
+            keys = [*self.groups, "Mean"]
+            cells = self.group_cells
+        else:
+            header = ["Method", "Seeds", *self.tasks]
+            keys, cells = self.tasks, self.task_cells
+        body = []
+        for m in self.methods:
+            seeds = sorted({r.seed for r in self.runs if r.method == m and r.finished})
+            body.append([m, str(len(seeds)), *(cells[(metric, m, k)].text() for k in keys)])
+        return header, body
+
+    def markdown(self) -> str:
+        """The tables as Markdown (groups then per-task, for best then last success)."""
+        out = ["# Results", "", self._header(), ""]
+        for metric in METRICS:
+            title = "max over evaluations" if metric == "best" else "last evaluation"
+            for kind in ("groups", "tasks") if self.groups else ("tasks",):
+                header, body = self.rows(metric, kind)
+                what = "MetaWorld groups" if kind == "groups" else "per task"
+                out += [f"## {metric.capitalize()} success rate ({title}), {what}", ""]
+                out.append("| " + " | ".join(header) + " |")
+                out.append("|" + "|".join(["---"] * len(header)) + "|")
+                out += ["| " + " | ".join(r) + " |" for r in body]
+                out.append("")
+        unfinished = [r for r in self.runs if not r.finished]
+        if unfinished:
+            out += ["## Unfinished runs (no summary.json; counted as missing)", ""]
+            out += [
+                f"- {r.method} / {r.task} / {r.camera} / seed {r.seed}: {r.path}"
+                for r in unfinished
+            ]
+            out.append("")
+        return "\n".join(out)
+
+    def csv_text(self) -> str:
+        """Long-format CSV: one row per (metric, method, column)."""
+        buf = io.StringIO()
+        w = csv.writer(buf)
+        w.writerow(
+            [
+                "metric",
+                "method",
+                "kind",
+                "column",
+                "success_rate",
+                "std",
+                "runs",
+                "expected_runs",
+                "missing",
+            ]
+        )
+        for (metric, method, task), c in self.task_cells.items():
+            w.writerow(_csv_row(metric, method, "task", task, c))
+        for (metric, method, group), c in self.group_cells.items():
+            w.writerow(_csv_row(metric, method, "group" if group != "Mean" else "mean", group, c))
+        return buf.getvalue()
+
+
+def _csv_row(metric: str, method: str, kind: str, column: str, c: Cell) -> list[Any]:
+    value = "" if c.value is None else f"{c.value:.4f}"
+    std = "" if c.std is None else f"{c.std:.4f}"
+    return [metric, method, kind, column, value, std, c.n, c.expected, c.missing]
+
+
+def _task_order(tasks: Iterable[str], groups: dict[str, tuple[str, ...]]) -> list[str]:
+    bench = [t for g in groups.values() for t in g]
+    tasks = set(tasks)
+    return [t for t in bench if t in tasks] + sorted(tasks - set(bench))
+
+
+def build_tables(
+    runs: Sequence[Run],
+    *,
+    tasks: Sequence[str] | None = None,
+    cameras: Sequence[str] | None = None,
+    seeds: Sequence[int] | None = None,
+    groups: dict[str, tuple[str, ...]] | None = None,
+) -> Tables:
+    """Aggregate runs into cells (in percent) without averaging over missing runs.
+
+    Args:
+        runs: loaded runs.
+        tasks: the tasks of the table (default: every task seen, benchmark order first).
+        cameras: expected cameras per cell (default: every camera seen).
+        seeds: expected seeds per cell (default: every seed seen).
+        groups: difficulty groups (default: :func:`metaworld_groups`, dropped when no table
+            task belongs to them; ``{}`` disables the group table).
+
+    Returns:
+        The :class:`Tables`.
+    """
+    if not runs:
+        raise ValueError("no runs to summarise")
+    groups = metaworld_groups() if groups is None else groups
+    tasks = _task_order(tasks or {r.task for r in runs}, groups)
+    if groups and not any(t in tasks for g in groups.values() for t in g):
+        groups = {}
+    cameras = sorted(cameras or {r.camera for r in runs})
+    seeds = sorted(seeds or {r.seed for r in runs})
+    methods = sorted({r.method for r in runs})
+    index = {(r.method, r.task, r.camera, r.seed): r for r in runs if r.finished}
+    expected = [(c, s) for c in cameras for s in seeds]
+    task_cells: dict[tuple[str, str, str], Cell] = {}
+    group_cells: dict[tuple[str, str, str], Cell] = {}
+    for metric in METRICS:
+        for m in methods:
+            for t in tasks:
+                got = [index.get((m, t, c, s)) for c, s in expected]
+                missing = [cs for cs, r in zip(expected, got, strict=True) if r is None]
+                vals = [100.0 * getattr(r, metric) for r in got if r is not None]
+                if missing:
+                    cell = Cell(
+                        None,
+                        None,
+                        len(vals),
+                        len(expected),
+                        _describe_missing(missing, len(expected)),
+                    )
+                else:
+                    cell = Cell(*_mean_std(vals), len(vals), len(expected))
+                task_cells[(metric, m, t)] = cell
+            for g, members in [*groups.items(), ("Mean", tuple(tasks))]:
+                group_cells[(metric, m, g)] = _group_cell(
+                    [task_cells.get((metric, m, t)) for t in members], members
+                )
+    return Tables(methods, tasks, cameras, seeds, groups, task_cells, group_cells, list(runs))
+
+
+def _group_cell(cells: list[Cell | None], members: Sequence[str]) -> Cell:
+    """Mean of per-task means; ``n/a`` naming the incomplete tasks if any."""
+    bad = [t for t, c in zip(members, cells, strict=True) if c is None or c.value is None]
+    n = sum(c.n for c in cells if c is not None)
+    expected = sum(c.expected for c in cells if c is not None)
+    if bad:
+        return Cell(
+            None,
+            None,
+            n,
+            expected,
+            f"{len(bad)}/{len(members)} tasks incomplete: {', '.join(bad[:3])}"
+            + (", ..." if len(bad) > 3 else ""),
+        )
+    vals = [c.value for c in cells if c is not None and c.value is not None]
+    return Cell(sum(vals) / len(vals), None, n, expected)
+
+
+def _write_atomic(path: Path, data: str | bytes) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    with os.fdopen(fd, "wb") as f:
+        f.write(data.encode() if isinstance(data, str) else data)
+    os.replace(tmp, path)
+
+
+def plot_curves(tables: Tables, path: str | os.PathLike) -> Path:
+    """Success-rate curves per method, one panel per task (mean over the cell's runs).
+
+    A method's curve in a panel uses only the epochs every one of its finished runs
+    evaluated; the legend gives runs found / expected. Written as PNG (temp file + rename).
+    """
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    n = len(tables.tasks)
+    expected = len(tables.cameras) * len(tables.seeds)
+    cols = min(n, 4)
+    rows_ = math.ceil(n / cols)
+    fig, axes = plt.subplots(rows_, cols, figsize=(4 * cols, 3 * rows_), squeeze=False, dpi=100)
+    for ax, task in zip(axes.flat, tables.tasks, strict=False):
+        for m in tables.methods:
+            curves = [
+                dict(r.curve) for r in tables.runs if r.method == m and r.task == task and r.curve
+            ]
+            if not curves:
+                continue
+            xs = sorted(set.intersection(*(set(c) for c in curves)))
+            ys = [100.0 * sum(c[x] for c in curves) / len(curves) for x in xs]
+            ax.plot(xs, ys, "o-", ms=3, label=f"{m} ({len(curves)}/{expected} runs)")
+        ax.set_title(task)
+        ax.set_xlabel(RUN_FORMAT.curve_x)
+        ax.set_ylabel("success rate (%)")
+        ax.set_ylim(-2, 102)
+        ax.grid(alpha=0.3)
+        if ax.lines:
+            ax.legend(fontsize=7)
+    for ax in list(axes.flat)[n:]:
+        ax.axis("off")
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png")
+    plt.close(fig)
+    path = Path(path)
+    _write_atomic(path, buf.getvalue())
+    return path
+
+
+def write_outputs(tables: Tables, out_dir: str | os.PathLike, plot: bool = True) -> list[Path]:
+    """Write ``results.md``, ``results.csv`` and (optionally) ``success_curves.png``."""
+    out = Path(out_dir)
+    written = [out / "results.md", out / "results.csv"]
+    _write_atomic(written[0], tables.markdown())
+    _write_atomic(written[1], tables.csv_text())
+    if plot:
+        written.append(plot_curves(tables, out / "success_curves.png"))
+    return written

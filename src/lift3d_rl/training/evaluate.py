@@ -1,0 +1,235 @@
+"""Policy evaluation on fixed, seeded layouts: TorchRL collector over batched envs, or a loop.
+
+An episode is a success if ``("next", "success")`` is true at any step; with
+``eval.stop_on_success`` the env terminates it at that step. Seeds are assigned to
+workers up front (worker ``i`` plays ``seeds[i::num_envs]`` in order), and every worker
+env tags each episode with the seed it was assigned (:class:`EpisodeSeedTag`), so the
+count covers *exactly* the assigned seeds whatever order episodes complete in: a fast
+worker's surplus episodes (which would otherwise over-represent short, successful
+episodes) carry the tag ``-1`` and are dropped.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import time
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+from torchrl.data import Unbounded
+from torchrl.envs import EnvBase, ExplorationType, ParallelEnv, SerialEnv, set_exploration_type
+from torchrl.envs.transforms import Transform
+from tqdm.auto import tqdm
+
+from lift3d_rl import keys
+from lift3d_rl.config import EnvConfig, EvalConfig
+from lift3d_rl.training import distributed
+from lift3d_rl.training import metrics as M
+
+EVAL_SEED = "eval_seed"  # (1,) int64: layout seed assigned to the episode, -1 = surplus
+EVAL_MODES = ("collector", "loop")
+
+EnvFactory = Callable[..., EnvBase]
+
+
+def default_env_factory() -> EnvFactory:
+    """``lift3d_rl.envs.make_env`` (imported lazily: it pulls in MuJoCo)."""
+    from lift3d_rl.envs import make_env
+
+    return make_env
+
+
+def eval_seeds(cfg: EvalConfig) -> list[int]:
+    """The evaluation layout seeds: ``seed_start, seed_start + 1, ...`` (``episodes`` of them)."""
+    if cfg.episodes < 1:
+        raise ValueError(f"eval.episodes must be >= 1; got {cfg.episodes}")
+    return list(range(cfg.seed_start, cfg.seed_start + cfg.episodes))
+
+
+class EpisodeSeedTag(Transform):
+    """Writes :data:`EVAL_SEED` = the seed of the worker's k-th episode (``-1`` past the list).
+
+    Args:
+        seeds: the seeds this (unbatched) env plays, in reset order.
+    """
+
+    def __init__(self, seeds: Sequence[int]) -> None:
+        super().__init__(in_keys=[], out_keys=[EVAL_SEED])
+        self.seeds = [int(s) for s in seeds]
+        self._episode = -1
+
+    def _current(self) -> torch.Tensor:
+        k = self._episode
+        return torch.tensor([self.seeds[k] if 0 <= k < len(self.seeds) else -1])
+
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase):
+        self._episode += 1
+        tensordict_reset.set(EVAL_SEED, self._current())
+        return tensordict_reset
+
+    def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase):
+        next_tensordict.set(EVAL_SEED, self._current())
+        return next_tensordict
+
+    def transform_observation_spec(self, observation_spec):
+        observation_spec[EVAL_SEED] = Unbounded(
+            (*observation_spec.shape, 1), dtype=torch.int64, device=observation_spec.device
+        )
+        return observation_spec
+
+
+def _tagged_env(env_factory: EnvFactory, env_cfg: EnvConfig, seeds: Sequence[int]) -> EnvBase:
+    env = env_factory(env_cfg, episode_seeds=list(seeds))
+    env.append_transform(EpisodeSeedTag(seeds))
+    return env
+
+
+def make_eval_env(env_cfg: EnvConfig, cfg: EvalConfig, seeds: Sequence[int],
+                  env_factory: EnvFactory | None = None) -> EnvBase:
+    """``SerialEnv``/``ParallelEnv`` of ``min(num_envs, len(seeds))`` tagged workers.
+
+    Worker ``i`` plays ``seeds[i::n]``; one worker gives the plain env (no batching).
+    """
+    factory = env_factory or default_env_factory()
+    env_cfg = dataclasses.replace(env_cfg, terminate_on_success=cfg.stop_on_success)
+    n = max(1, min(cfg.num_envs, len(seeds)))
+    makers = [functools.partial(_tagged_env, factory, env_cfg, list(seeds[i::n])) for i in range(n)]
+    if n == 1:
+        return makers[0]()
+    cls = ParallelEnv if cfg.parallel else SerialEnv
+    return cls(n, makers)
+
+
+def _episodes_from_padded(batch: TensorDictBase) -> list[dict[str, Any]]:
+    """Per-trajectory records from a ``(N, T)`` padded collector batch."""
+    mask = batch.get(("collector", "mask"))
+    succ = batch.get(("next", keys.SUCCESS)).reshape(mask.shape) & mask
+    reward = batch.get(("next", "reward"), None)
+    ret = ((reward.reshape(mask.shape) * mask).sum(-1) if reward is not None
+           else torch.zeros(mask.shape[0]))
+    seed = batch.get(EVAL_SEED)[:, 0].reshape(-1)
+    if keys.SEED in batch.keys():
+        env_seed = batch.get(keys.SEED)[:, 0].reshape(-1)
+        tagged = seed >= 0
+        if not torch.equal(env_seed[tagged], seed[tagged]):
+            raise RuntimeError(
+                f"evaluation seed bookkeeping is off: env seeds {env_seed[tagged].tolist()} vs "
+                f"assigned {seed[tagged].tolist()}"
+            )
+    return [
+        {"seed": int(seed[i]), "success": bool(succ[i].any()), "return": float(ret[i]),
+         "length": int(mask[i].sum())}
+        for i in range(mask.shape[0])
+    ]
+
+
+def _collect(env: EnvBase, policy: TensorDictModuleBase, seeds: Sequence[int],
+             max_steps: int) -> list[dict[str, Any]]:
+    from torchrl.collectors import Collector
+
+    n_envs = env.batch_size.numel() if env.batch_size else 1
+    wanted = {int(s) for s in seeds}
+    found: dict[int, dict[str, Any]] = {}
+    collector = Collector(
+        env, policy, frames_per_batch=n_envs * max_steps, total_frames=-1,
+        trajs_per_batch=n_envs, traj_format="padded",
+        exploration_type=ExplorationType.DETERMINISTIC, auto_register_policy_transforms=False,
+    )
+    bar = tqdm(total=len(wanted), desc="eval episodes", leave=False,
+               disable=not distributed.current().is_main)
+    try:
+        # each batch holds n_envs complete episodes; a fast worker's surplus is tagged -1.
+        # Every worker finishes its own list within len(wanted) batches.
+        for _ in range(len(wanted) + 1):
+            for ep in _episodes_from_padded(collector.next()):
+                if ep["seed"] in wanted and ep["seed"] not in found:
+                    found[ep["seed"]] = ep
+                    bar.update()
+            if len(found) == len(wanted):
+                break
+        else:
+            raise RuntimeError(f"evaluation never played seeds {sorted(wanted - set(found))}")
+    finally:
+        bar.close()
+        collector.shutdown()
+    return [found[int(s)] for s in seeds]
+
+
+def _loop(env: EnvBase, policy: TensorDictModuleBase, seeds: Sequence[int],
+          max_steps: int) -> list[dict[str, Any]]:
+    out = []
+    for _ in tqdm(seeds, desc="eval episodes", leave=False,
+                  disable=not distributed.current().is_main):
+        # the env's episode_seeds order fixes the layout; the tag reports it
+        td = env.rollout(max_steps, policy, auto_reset=True, break_when_any_done=True)
+        td = td.unsqueeze(0)
+        td.set(("collector", "mask"), torch.ones(td.shape, dtype=torch.bool))
+        out.extend(_episodes_from_padded(td))
+    return out
+
+
+def evaluate(policy: TensorDictModuleBase, env_cfg: EnvConfig, cfg: EvalConfig, *,
+             seeds: Sequence[int] | None = None, env_factory: EnvFactory | None = None,
+             split_across_ranks: bool = True) -> dict[str, Any]:
+    """Play one episode per seed and report success rate, return and length.
+
+    Runs under ``torch.no_grad()``, deterministic exploration and ``policy.eval()``. Under
+    ``torchrun`` rank ``r`` plays ``seeds[r::world_size]`` and the results are gathered.
+
+    Args:
+        policy: reads the env's observation keys, writes ``action``.
+        env_cfg: the environment (``terminate_on_success`` is taken from ``cfg``).
+        cfg: ``episodes``, ``seed_start``, ``num_envs``, ``parallel``, ``mode``,
+            ``stop_on_success``.
+        seeds: overrides :func:`eval_seeds` (e.g. a known subset in tests).
+        env_factory: ``make_env``-like callable ``(env_cfg, *, episode_seeds) -> env``.
+        split_across_ranks: share the seeds between DDP ranks.
+
+    Returns:
+        ``{eval/success_rate, eval/episode_return, eval/episode_length, eval/num_episodes,
+        eval/env_steps_per_s, "episodes": [{"seed", "success", "return", "length"}, ...]}``.
+    """
+    mode = getattr(cfg, "mode", "collector")
+    if mode not in EVAL_MODES:
+        raise ValueError(f"unknown eval.mode {mode!r}; expected one of {EVAL_MODES}")
+    seeds = list(eval_seeds(cfg) if seeds is None else seeds)
+    info = distributed.current()
+    mine = seeds[info.rank :: info.world_size] if split_across_ranks else seeds
+    start = time.perf_counter()
+    episodes: list[dict[str, Any]] = []
+    if mine:
+        was_training = policy.training
+        policy.eval()
+        env = make_eval_env(env_cfg, cfg if mode == "collector" else
+                            dataclasses.replace(cfg, num_envs=1), mine, env_factory)
+        try:
+            with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+                run = _collect if mode == "collector" else _loop
+                episodes = run(env, policy, mine, env_cfg.max_episode_steps)
+        finally:
+            env.close(raise_if_closed=False)  # the collector may have closed it
+            policy.train(was_training)
+    elapsed = time.perf_counter() - start
+    if split_across_ranks:
+        gathered = distributed.gather_objects((episodes, elapsed))
+        episodes = sorted((e for part, _ in gathered for e in part), key=lambda e: e["seed"])
+        elapsed = max(t for _, t in gathered)
+    return summarize(episodes, elapsed)
+
+
+def summarize(episodes: list[dict[str, Any]], elapsed: float) -> dict[str, Any]:
+    """Metric dict (names from :mod:`metrics`) from per-episode records."""
+    n = len(episodes)
+    steps = sum(e["length"] for e in episodes)
+    return {
+        M.EVAL_SUCCESS_RATE: sum(e["success"] for e in episodes) / max(n, 1),
+        M.EVAL_EPISODE_RETURN: sum(e["return"] for e in episodes) / max(n, 1),
+        M.EVAL_EPISODE_LENGTH: steps / max(n, 1),
+        M.EVAL_NUM_EPISODES: n,
+        M.EVAL_ENV_STEPS_PER_S: steps / elapsed if elapsed > 0 else float("nan"),
+        "episodes": episodes,
+    }

@@ -1,0 +1,40 @@
+"""Every metric name the training loop logs, in one place.
+
+Loggers, the metrics CSV, the success-rate plot and ``summary.json`` all read these
+constants, so a dashboard name is spelled exactly once.
+"""
+
+from __future__ import annotations
+
+TRAIN_LOSS = "train/loss"  # mean BC loss over the epoch's steps (MSE on the action)
+TRAIN_GRAD_NORM = "train/grad_norm"  # mean total gradient norm (before clipping)
+TRAIN_LR = "train/lr"  # learning rate at the end of the epoch
+VAL_LOSS = "val/loss"  # BC loss on the held-out demonstrations
+EVAL_SUCCESS_RATE = "eval/success_rate"  # fraction of evaluation episodes with any success
+EVAL_EPISODE_RETURN = "eval/episode_return"  # mean undiscounted return per episode
+EVAL_EPISODE_LENGTH = "eval/episode_length"  # mean steps per episode (ends at first success)
+EVAL_NUM_EPISODES = "eval/num_episodes"  # episodes counted
+EVAL_ENV_STEPS_PER_S = "eval/env_steps_per_s"  # evaluation throughput
+TIME_EPOCH = "time/epoch_s"  # wall time of the training part of the epoch
+TIME_EVAL = "time/eval_s"  # wall time of one evaluation (rollouts + validation loss)
+TIME_TOTAL = "time/total_s"  # wall time since the run (or its first part) started
+TIME_TRAIN_SAMPLES_PER_S = "time/train_samples_per_s"  # training throughput of the epoch
+
+EPOCH = "epoch"  # counters written next to the metrics
+STEP = "step"
+
+ALL_METRICS: tuple[str, ...] = (
+    TRAIN_LOSS,
+    TRAIN_GRAD_NORM,
+    TRAIN_LR,
+    VAL_LOSS,
+    EVAL_SUCCESS_RATE,
+    EVAL_EPISODE_RETURN,
+    EVAL_EPISODE_LENGTH,
+    EVAL_NUM_EPISODES,
+    EVAL_ENV_STEPS_PER_S,
+    TIME_EPOCH,
+    TIME_EVAL,
+    TIME_TOTAL,
+    TIME_TRAIN_SAMPLES_PER_S,
+)

@@ -1,0 +1,104 @@
+"""Shared test set-up: MuJoCo GL choice, a simulator-free depth env, tiny configs.
+
+``configure_mujoco_gl()`` runs at import time, before any test module imports
+``torchrl.envs`` (which imports ``mujoco``, and MuJoCo reads ``MUJOCO_GL`` only once).
+"""
+
+from __future__ import annotations
+
+from lift3d_rl.envs.gl import configure_mujoco_gl
+
+configure_mujoco_gl()
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+import torch  # noqa: E402
+from tensordict import TensorDict, TensorDictBase  # noqa: E402
+from torchrl.data import Bounded, Composite, Unbounded  # noqa: E402
+from torchrl.envs import EnvBase  # noqa: E402
+
+from lift3d_rl import keys  # noqa: E402
+from lift3d_rl.config import EnvConfig  # noqa: E402
+from lift3d_rl.envs.cameras import PinholeCamera  # noqa: E402
+
+TOY_HEIGHT = 1.0  # camera height above the floor (m)
+TOY_BOX_TOP = 0.1  # height of the box top (m)
+
+
+def toy_camera(size: int = 32) -> PinholeCamera:
+    """A camera 1 m above the floor looking straight down (camera axes = world axes)."""
+    return PinholeCamera.from_arrays(60.0, size, size, [0.0, 0.0, TOY_HEIGHT], np.eye(3), far=50.0)
+
+
+def toy_depth(size: int, box_row: int, box_col: int, box_size: int = 6) -> np.ndarray:
+    """Depth of the toy scene: floor at z = 0, a box top at z = 0.1, and bad pixels.
+
+    Row 0 holds one NaN, one +inf, one far-plane (49 m) and one zero pixel.
+    """
+    depth = np.full((size, size), TOY_HEIGHT, dtype=np.float32)
+    depth[box_row : box_row + box_size, box_col : box_col + box_size] = TOY_HEIGHT - TOY_BOX_TOP
+    depth[0, :4] = [np.nan, np.inf, 49.0, 0.0]
+    return depth
+
+
+class ToyDepthEnv(EnvBase):
+    """A simulator-free env emitting a synthetic depth map of a floor and a moving box.
+
+    The box moves one pixel to the right per step (wrapping), so transformed outputs change
+    between steps. ``observation`` is a 39-D float32 vector whose first 4 entries are the
+    step index, to test :class:`~lift3d_rl.envs.RobotState`.
+    """
+
+    def __init__(self, size: int = 32, max_steps: int = 5) -> None:
+        super().__init__(batch_size=torch.Size([]))
+        self.size = size
+        self.max_steps = max_steps
+        self.observation_spec = Composite(
+            {
+                keys.RAW_OBS: Unbounded((39,), dtype=torch.float32),
+                keys.DEPTH: Unbounded((size, size), dtype=torch.float32),
+            }
+        )
+        self.action_spec = Bounded(-1.0, 1.0, (4,), dtype=torch.float32)
+        self.reward_spec = Unbounded((1,), dtype=torch.float32)
+        self._t = 0
+
+    def _obs(self) -> TensorDict:
+        col = 4 + self._t % (self.size - 10)
+        obs = torch.zeros(39)
+        obs[:4] = float(self._t)
+        return TensorDict(
+            {keys.RAW_OBS: obs, keys.DEPTH: torch.from_numpy(toy_depth(self.size, 10, col))},
+            batch_size=[],
+        )
+
+    def _reset(self, tensordict: TensorDictBase | None, **kwargs) -> TensorDictBase:
+        self._t = 0
+        td = self._obs()
+        td.set("done", torch.zeros(1, dtype=torch.bool))
+        td.set("terminated", torch.zeros(1, dtype=torch.bool))
+        return td
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        self._t += 1
+        td = self._obs()
+        done = torch.tensor([self._t >= self.max_steps])
+        td.set("reward", torch.zeros(1))
+        td.set("done", done)
+        td.set("terminated", done.clone())
+        return td
+
+    def _set_seed(self, seed: int | None) -> None:
+        return None
+
+
+@pytest.fixture
+def toy_env() -> ToyDepthEnv:
+    """A fresh 32x32 :class:`ToyDepthEnv`."""
+    return ToyDepthEnv()
+
+
+@pytest.fixture
+def tiny_env_cfg() -> EnvConfig:
+    """A small, fast MetaWorld env config (64x64 depth, 128 points, 20-step episodes)."""
+    return EnvConfig(task="button-press", image_size=64, num_points=128, max_episode_steps=20)

@@ -1,0 +1,491 @@
+"""Baseline encoders (PointNet, PointNet++, DP3, 2D image ViT / R3M / VC-1) and ablations.
+
+Every encoder: output shapes (any leading batch dims), gradients, batch independence in
+eval mode, a BC training step through ``make_policy``; point encoders also through the
+training loop on the toy env. Image encoders: weight loading from checkpoint files the
+tests write, the offline-weights error, update strategies. Ablations and methods: each
+override composes with hydra from ``recipes/conf`` and takes effect in the built policy.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from tensordict import TensorDict
+
+from lift3d_rl import keys
+from lift3d_rl.config import EncoderConfig, EnvConfig, PolicyConfig, register_configs
+from lift3d_rl.models.encoders import ENCODERS, build_encoder
+from lift3d_rl.models.encoders.pointnet import normalize_points
+from lift3d_rl.models.encoders.pointnet2 import ball_query
+from lift3d_rl.models.policy import make_policy
+
+ROOT = Path(__file__).resolve().parents[1]
+CONF = str(ROOT / "recipes" / "conf")
+IMG = 64  # image side for the tiny image encoders (multiple of the tiny ViT's patch 32)
+N = 128  # points per cloud in the point-encoder tests
+
+# (registry name, EncoderConfig overrides, embed_dim)
+CASES = {
+    "pointnet": ("pointnet", {}, 256),
+    "pointnet2": ("pointnet2", {}, 1024),
+    "dp3": ("dp3", {}, 64),
+    "image_vit": ("image_vit", dict(backbone="tiny", update="full"), 128),
+    "image_vit_lora": ("image_vit", dict(backbone="tiny", update="lora"), 128),
+    "r3m": ("r3m", dict(backbone="tiny", update="full"), 512),
+    "vc1": ("vc1", dict(backbone="tiny", update="full"), 64),
+}
+POINT_ENCODERS = ("pointnet", "pointnet2", "dp3")
+
+
+def env_cfg(**kw) -> EnvConfig:
+    return EnvConfig(image_size=IMG, num_points=N, **kw)
+
+
+def build(case: str, **over) -> torch.nn.Module:
+    name, fields, _ = CASES[case]
+    torch.manual_seed(0)
+    return build_encoder(EncoderConfig(name=name, **{**fields, **over}), env_cfg())
+
+
+def sample_input(enc: torch.nn.Module, batch: tuple[int, ...] = (4,), seed: int = 1):
+    g = torch.Generator().manual_seed(seed)
+    if enc.in_keys == [keys.PIXELS]:
+        return torch.randint(0, 256, (*batch, IMG, IMG, 3), generator=g, dtype=torch.uint8)
+    low, high = torch.tensor(EnvConfig().crop_low), torch.tensor(EnvConfig().crop_high)
+    return low + (high - low) * torch.rand(*batch, N, 3, generator=g)
+
+
+def test_registry_lists_every_baseline():
+    assert {"pointnet", "pointnet2", "dp3", "image_vit", "r3m", "vc1"} <= set(ENCODERS)
+    with pytest.raises(ValueError, match="expected one of .*'pointnet2'"):
+        build_encoder(EncoderConfig(name="pointnet3"), env_cfg())
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_shapes_and_leading_dims(case):
+    enc = build(case).eval()
+    _, _, dim = CASES[case]
+    assert enc.embed_dim == dim
+    x = sample_input(enc, (2, 3))
+    with torch.no_grad():
+        out = enc(x)
+        single = enc(x[0, 0])
+    assert out.shape == (2, 3, dim) and out.dtype == torch.float32
+    assert single.shape == (dim,)
+    torch.testing.assert_close(single, out[0, 0], atol=1e-5, rtol=1e-4)
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_gradients_reach_every_trainable_parameter(case):
+    enc = build(case).train()
+    trainable = {n: p for n, p in enc.named_parameters() if p.requires_grad}
+    assert trainable
+    enc(sample_input(enc)).square().mean().backward()
+    for name, p in trainable.items():
+        assert p.grad is not None and torch.isfinite(p.grad).all(), name
+    if case == "image_vit_lora":  # B starts at zero, so only B gets a gradient at step 0
+        assert all(p.grad.abs().sum() > 0 for n, p in trainable.items() if "lora_B" in n)
+    else:
+        zero = [n for n, p in trainable.items() if not p.grad.abs().sum() > 0]
+        if case == "r3m":  # timm zero-initialises each residual block's last BN gamma, so
+            # the layers feeding it start without gradient; the gammas themselves have one.
+            assert all(".bn2." in n or ".conv" in n or ".bn1." in n for n in zero), zero
+            assert all(p.grad.abs().sum() > 0 for n, p in trainable.items() if "bn2.weight" in n)
+        else:
+            assert not zero
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_batch_independence_in_eval_mode(case):
+    enc = build(case).eval()
+    x = sample_input(enc, (5,))
+    with torch.no_grad():
+        batched = enc(x)
+        alone = torch.cat([enc(x[i : i + 1]) for i in range(5)])
+        other = x.clone()
+        other[1:] = sample_input(enc, (4,), seed=7)
+        changed = enc(other)
+    torch.testing.assert_close(batched, alone, atol=1e-5, rtol=1e-4)
+    torch.testing.assert_close(changed[0], batched[0], atol=1e-5, rtol=1e-4)
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_same_seed_same_model(case):
+    a, b = build(case).eval(), build(case).eval()
+    x = sample_input(a)
+    with torch.no_grad():
+        torch.testing.assert_close(a(x), b(x))
+
+
+def hand_made_batch(enc_in_key, batch: int = 8) -> TensorDict:
+    g = torch.Generator().manual_seed(3)
+    obs = (
+        torch.randint(0, 256, (batch, IMG, IMG, 3), generator=g, dtype=torch.uint8)
+        if enc_in_key == keys.PIXELS
+        else torch.rand(batch, N, 3, generator=g) * 0.5 + torch.tensor([-0.25, 0.4, 0.1])
+    )
+    return TensorDict(
+        {
+            enc_in_key: obs,
+            keys.ROBOT_STATE: torch.rand(batch, 4, generator=g),
+            keys.ACTION: torch.rand(batch, 4, generator=g) * 2 - 1,
+        },
+        batch_size=[batch],
+    )
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_training_step_through_make_policy(case):
+    from lift3d_rl.training.bc import BCUpdater, make_loss
+
+    name, fields, _ = CASES[case]
+    torch.manual_seed(0)
+    cfg = PolicyConfig(encoder=EncoderConfig(name=name, **fields))
+    cfg.head.hidden = [64]
+    policy = make_policy(cfg, env_cfg())
+    batch = hand_made_batch(policy.encoder.in_keys[0], batch=6)
+    out = policy(batch.exclude(keys.ACTION))
+    assert out[keys.ACTION].shape == (6, 4)
+    assert keys.EMBEDDING not in out.keys(True)  # intermediates are not returned
+    loss = make_loss(policy)
+    params = [p for p in policy.parameters() if p.requires_grad]
+    updater = BCUpdater(loss, torch.optim.Adam(params, lr=1e-3))
+    before = [p.detach().clone() for p in params]
+    losses = [float(updater.update(batch, step)["loss"]) for step in range(6)]
+    assert all(torch.isfinite(torch.tensor(losses)))
+    assert losses[-1] < losses[0]  # a fixed batch is fitted
+    assert any(not torch.equal(b, p) for b, p in zip(before, params, strict=True))
+
+
+# --- point encoders ------------------------------------------------------------------
+
+
+def test_normalisations():
+    low, high = torch.tensor(EnvConfig().crop_low), torch.tensor(EnvConfig().crop_high)
+    corners = torch.stack([low, high, (low + high) / 2])[None]
+    torch.testing.assert_close(
+        normalize_points(corners, "workspace", low, high)[0],
+        torch.tensor([[-1.0, -1, -1], [1, 1, 1], [0, 0, 0]]),
+    )
+    pts = torch.randn(2, 50, 3) * 3 + 5
+    unit = normalize_points(pts, "unit_sphere", low, high)
+    torch.testing.assert_close(unit.mean(1), torch.zeros(2, 3), atol=1e-5, rtol=0)
+    torch.testing.assert_close(unit.norm(dim=-1).amax(1), torch.ones(2))
+    with pytest.raises(ValueError, match="unit_sphere"):
+        normalize_points(pts, "minmax", low, high)
+    with pytest.raises(ValueError, match="policy.encoder.normalize"):
+        build("pointnet", normalize="minmax")
+
+
+@pytest.mark.parametrize("case", POINT_ENCODERS)
+def test_unit_sphere_mode_ignores_position_and_scale(case):
+    enc = build(case, normalize="unit_sphere").eval()
+    x = sample_input(enc, (2,))
+    with torch.no_grad():
+        torch.testing.assert_close(enc(x * 0.5 + 0.3), enc(x), atol=1e-4, rtol=1e-4)
+        ws = build(case).eval()  # workspace mode: a moved object is a different scene
+        assert not torch.allclose(ws(x + 0.1), ws(x), atol=1e-3)
+
+
+@pytest.mark.parametrize("case", ["pointnet", "dp3"])
+def test_max_pool_encoders_ignore_order_and_repeated_points(case):
+    enc = build(case).eval()
+    x = sample_input(enc, (2,))
+    perm = torch.randperm(N, generator=torch.Generator().manual_seed(0))
+    padded = torch.cat([x, x[:, :10]], dim=1)  # padding by repeating real points
+    with torch.no_grad():
+        torch.testing.assert_close(enc(x[:, perm]), enc(x), atol=1e-5, rtol=1e-5)
+        torch.testing.assert_close(enc(padded), enc(x), atol=1e-5, rtol=1e-5)
+
+
+def test_ball_query_keeps_neighbours_inside_the_radius():
+    g = torch.Generator().manual_seed(0)
+    xyz = torch.rand(2, 200, 3, generator=g) * 2 - 1
+    centres = xyz[:, :10]
+    idx = ball_query(centres, xyz, radius=0.3, k=16)
+    assert idx.shape == (2, 10, 16)
+    d = torch.cdist(centres, xyz)
+    for b in range(2):
+        for m in range(10):
+            inside = set((d[b, m] <= 0.3).nonzero().flatten().tolist())
+            got = set(idx[b, m].tolist())
+            assert got <= inside
+            assert len(got) == min(16, len(inside))  # all neighbours when fewer than k
+            assert m in got  # the centre itself pads short neighbourhoods
+
+
+@pytest.mark.parametrize("case", POINT_ENCODERS)
+def test_point_encoders_reject_bad_shapes(case):
+    enc = build(case)
+    with pytest.raises(ValueError, match=r"\(\*batch, N, 3\)"):
+        enc(torch.zeros(2, N, 6))
+    with pytest.raises(ValueError, match=r"\(\*batch, N, 3\)"):
+        enc(torch.zeros(3))
+
+
+# --- image encoders ------------------------------------------------------------------
+
+
+def test_image_input_checks_and_scaling():
+    enc = build("image_vit").eval()
+    x = sample_input(enc, (2,))
+    with torch.no_grad():
+        torch.testing.assert_close(enc(x), enc(x.float() / 255.0))
+    with pytest.raises(ValueError, match="env.image_size=64"):
+        enc(torch.zeros(2, 32, 32, 3, dtype=torch.uint8))
+    with pytest.raises(ValueError, match="not a multiple"):
+        build_encoder(EncoderConfig(name="image_vit", backbone="tiny"), EnvConfig(image_size=48))
+    with pytest.raises(ValueError, match="expected one of .*clip_vit_b16"):
+        build("image_vit", backbone="vit_huge")
+    with pytest.raises(ValueError, match="expected one of .*resnet50"):
+        build("r3m", backbone="resnet9000")
+
+
+def test_update_strategies_for_image_encoders():
+    frozen = build("r3m", update="frozen").train()
+    assert not any(p.requires_grad for p in frozen.parameters())
+    assert not frozen.backbone.training  # BatchNorm statistics stay fixed
+    stats = frozen.backbone.bn1.running_mean.clone()
+    frozen(sample_input(frozen))
+    torch.testing.assert_close(frozen.backbone.bn1.running_mean, stats)
+    lora = build("image_vit", update="lora")
+    names = [n for n, p in lora.named_parameters() if p.requires_grad]
+    assert names and all("lora_" in n for n in names)
+    full = build("vc1", update="full")
+    assert all(p.requires_grad for p in full.parameters())
+    with pytest.raises(ValueError, match="update=frozen or full"):
+        build("r3m", update="lora")
+    with pytest.raises(ValueError, match="policy.encoder.update"):
+        build("vc1", update="partial")
+
+
+def test_pretrained_without_local_weights_is_a_clear_error(monkeypatch, tmp_path):
+    import huggingface_hub.constants
+
+    monkeypatch.setattr(huggingface_hub.constants, "HF_HUB_CACHE", str(tmp_path))
+    cases = [
+        ("image_vit", "clip_vit_b32"),
+        ("image_vit", "dinov2_vit_b14"),
+        ("r3m", "resnet50"),
+        ("vc1", "vit_b16"),
+    ]
+    for name, backbone in cases:
+        cfg = EncoderConfig(name=name, backbone=backbone, pretrained=True, update="frozen")
+        with pytest.raises(RuntimeError) as err:
+            build_encoder(cfg, EnvConfig())
+        msg = str(err.value)
+        assert "policy.encoder.pretrained=false" in msg, name
+        assert "policy.encoder.checkpoint=" in msg, name
+    with pytest.raises(ValueError, match="no pretrained weights"):
+        build("image_vit", pretrained=True)  # the tiny ViT has none
+
+
+def _save(obj, path: Path) -> str:
+    torch.save(obj, path)
+    return str(path)
+
+
+def test_r3m_loads_the_official_checkpoint_layout(tmp_path):
+    src = build("r3m").eval()
+    state = {f"module.convnet.{k}": v for k, v in src.backbone.state_dict().items()}
+    state["module.lang_enc.weight"] = torch.zeros(3)  # R3M's language parts are skipped
+    path = _save({"r3m": state}, tmp_path / "model.pt")
+    torch.manual_seed(123)  # a different random init, overwritten by the file
+    enc = build_encoder(
+        EncoderConfig(name="r3m", backbone="tiny", checkpoint=path, update="frozen"), env_cfg()
+    ).eval()
+    x = sample_input(enc)
+    with torch.no_grad():
+        torch.testing.assert_close(enc(x), src(x))
+    del state["module.convnet.layer1.0.conv1.weight"]
+    path = _save({"r3m": state}, tmp_path / "broken.pt")
+    with pytest.raises(RuntimeError, match="lacks 1 of"):
+        build("r3m", checkpoint=path)
+    with pytest.raises(FileNotFoundError, match="policy.encoder.checkpoint"):
+        build("r3m", checkpoint=str(tmp_path / "absent.pt"))
+
+
+def test_vc1_loads_an_mae_checkpoint_and_ignores_the_decoder(tmp_path):
+    src = build("vc1").eval()
+    state = dict(src.backbone.state_dict())
+    state["decoder_embed.weight"] = torch.zeros(2, 2)
+    state["mask_token"] = torch.zeros(1, 1, 64)
+    path = _save({"model": state}, tmp_path / "vc1_vitb.pth")
+    torch.manual_seed(321)
+    enc = build_encoder(
+        EncoderConfig(name="vc1", backbone="tiny", checkpoint=path, update="frozen"), env_cfg()
+    ).eval()
+    x = sample_input(enc)
+    with torch.no_grad():
+        torch.testing.assert_close(enc(x), src(x))
+    state["pos_embed"] = torch.zeros(1, 5, 64)  # another resolution
+    path = _save({"model": state}, tmp_path / "other_res.pth")
+    with pytest.raises(RuntimeError, match="shape mismatches: pos_embed"):
+        build("vc1", checkpoint=path)
+
+
+def test_image_vit_loads_a_local_state_dict(tmp_path):
+    src = build("image_vit").eval()
+    path = _save(
+        {f"module.{k}": v for k, v in src.backbone.state_dict().items()}, tmp_path / "vit.pth"
+    )
+    torch.manual_seed(5)
+    enc = build("image_vit", checkpoint=path).eval()
+    x = sample_input(enc)
+    with torch.no_grad():
+        torch.testing.assert_close(enc(x), src(x))
+
+
+# --- the training loop on the toy env --------------------------------------------------
+
+
+def _toys():
+    spec = importlib.util.spec_from_file_location("toys", ROOT / "tests" / "test_training_toys.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.mark.parametrize("name", POINT_ENCODERS)
+def test_point_encoder_trains_through_the_recipe_loop(name, tmp_path):
+    from lift3d_rl.results import load_run
+    from lift3d_rl.training import train
+
+    toys = _toys()
+    cfg = toys.tiny_bc_config(tmp_path, **{"policy.encoder.name": name, "optim.epochs": 1})
+    cfg.eval.episodes, cfg.eval.num_envs, cfg.eval.videos = 2, 1, 0
+    summary = train(cfg, env_factory=toys.make_toy_env, data_factory=toys.toy_data_factory)
+    assert summary["encoder"] == name and summary["steps"] > 0
+    assert 0.0 <= summary["last_success_rate"] <= summary["best_success_rate"] <= 1.0
+    run = load_run(cfg.run_dir)  # the summarizer reads the run directory it wrote
+    assert run.method == name and run.finished and run.best == summary["best_success_rate"]
+
+
+# --- ablations and methods as configuration --------------------------------------------
+
+TINY = [
+    "env.num_points=256",
+    "policy.encoder.num_tokens=16",
+    "policy.encoder.knn=8",
+    "policy.head.hidden=[32]",
+]
+
+
+def _policy(overrides: list[str], name: str = "quickstart"):
+    from lift3d_rl.training.trainer import as_bc_config
+
+    register_configs()
+    with initialize_config_dir(CONF, version_base="1.3"):
+        cfg = as_bc_config(compose(name, overrides=[*TINY, *overrides]))
+    torch.manual_seed(0)
+    return cfg, make_policy(cfg.policy, cfg.env)
+
+
+@pytest.mark.parametrize("planes", [1, 2, 4, 6])
+def test_ablation_virtual_planes(planes):
+    _, policy = _policy([f"policy.encoder.num_planes={planes}"])
+    assert len(policy.encoder.lifted_vit.positional.plane_names) == planes
+
+
+def test_ablation_positional_embedding():
+    from lift3d_rl.models.lifting import LearnedPositionalEmbedding, MultiPlaneLifting
+
+    _, lifted = _policy(["policy.encoder.positional_embedding=lifted"])
+    _, learned = _policy(["policy.encoder.positional_embedding=learned"])
+    assert isinstance(lifted.encoder.lifted_vit.positional, MultiPlaneLifting)
+    assert isinstance(learned.encoder.lifted_vit.positional, LearnedPositionalEmbedding)
+
+
+@pytest.mark.parametrize("stages", [1, 2, 3, 4])
+def test_ablation_tokenizer_stages(stages):
+    _, policy = _policy([f"policy.encoder.tokenizer_stages={stages}"])
+    tok = policy.encoder.tokenize.tokenizer
+    assert len(tok.stages) == stages
+    assert tok.widths == [tok.widths[0] * 2**s for s in range(stages)]
+    x = torch.rand(2, 256, 3) * 0.4 + torch.tensor([-0.2, 0.4, 0.1])
+    tokens, _ = policy.encoder.tokenize(x)
+    assert tokens.shape == (2, 16, policy.encoder.embed_dim)  # projected to the backbone
+
+
+def test_ablation_update_strategy():
+    counts = {}
+    for update in ("lora", "frozen", "full"):
+        _, policy = _policy([f"policy.encoder.update={update}"])
+        backbone = policy.encoder.backbone
+        counts[update] = sum(p.numel() for p in backbone.parameters() if p.requires_grad)
+        has_lora = any("lora_" in n for n, _ in backbone.named_parameters())
+        assert has_lora == (update == "lora")
+    assert counts["frozen"] == 0 < counts["lora"] < counts["full"]
+
+
+METHODS = {  # method preset -> (encoder name, observation key)
+    "lift3d_tiny": ("lift3d", keys.POINT_CLOUD),
+    "lift3d_clip": ("lift3d", keys.POINT_CLOUD),
+    "lift3d_dinov2": ("lift3d", keys.POINT_CLOUD),
+    "pointnet": ("pointnet", keys.POINT_CLOUD),
+    "pointnet2": ("pointnet2", keys.POINT_CLOUD),
+    "dp3": ("dp3", keys.POINT_CLOUD),
+    "clip": ("image_vit", keys.PIXELS),
+    "dinov2": ("image_vit", keys.PIXELS),
+    "r3m": ("r3m", keys.PIXELS),
+    "vc1": ("vc1", keys.PIXELS),
+}
+
+
+@pytest.mark.parametrize("method", list(METHODS))
+def test_method_presets_compose_and_build(method, monkeypatch):
+    monkeypatch.setenv("R3M_CHECKPOINT", "/weights/r3m/model.pt")
+    monkeypatch.setenv("VC1_CHECKPOINT", "/weights/vc1_vitb.pth")
+    register_configs()
+    with initialize_config_dir(CONF, version_base="1.3"):
+        from lift3d_rl.training.trainer import as_bc_config
+
+        full = as_bc_config(compose("paper", overrides=[f"+method={method}"]))
+    name, key = METHODS[method]
+    enc = full.policy.encoder
+    assert enc.name == name
+    assert full.env.render_rgb == (key == keys.PIXELS) == full.data.store_pixels
+    if method in ("r3m", "vc1"):
+        assert enc.checkpoint.startswith("/weights/")
+    # Build it CPU-sized: tiny backbone, no weights.
+    small = [
+        f"+method={method}",
+        "policy.encoder.pretrained=false",
+        "policy.encoder.checkpoint=null",
+        "policy.encoder.backbone=tiny",
+        f"env.image_size={IMG}",
+    ]
+    _, policy = _policy(small)
+    assert policy.encoder.in_keys == [key]
+
+
+@pytest.mark.parametrize(
+    "sweep, key, values",
+    [
+        ("sweep_planes", "policy.encoder.num_planes", "1,2,4,6"),
+        ("sweep_positional", "policy.encoder.positional_embedding", "lifted,learned"),
+        ("sweep_tokenizer", "policy.encoder.tokenizer_stages", "1,2,3,4"),
+        ("sweep_update", "policy.encoder.update", "lora,frozen,full"),
+        (
+            "sweep_baselines",
+            "+method",
+            "lift3d_clip,lift3d_dinov2,clip,r3m,vc1,pointnet,pointnet2,dp3",
+        ),
+        ("sweep_quick", "+method", "lift3d_tiny,pointnet,pointnet2,dp3"),
+    ],
+)
+def test_sweep_presets(sweep, key, values):
+    register_configs()
+    with initialize_config_dir(CONF, version_base="1.3"):
+        cfg = compose(sweep, return_hydra_config=True)
+    params = cfg.hydra.sweeper.params
+    assert params[key] == values
+    assert "env.camera" in params and "seed" in params and "env.task" in params
+    for value in values.split(","):  # every swept value is valid for the schema
+        with initialize_config_dir(CONF, version_base="1.3"):
+            compose(sweep, overrides=[f"{key}={value}"])

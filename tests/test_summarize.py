@@ -1,0 +1,216 @@
+"""The results summarizer on synthetic run directories with known numbers."""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import importlib.util
+import io
+import json
+from pathlib import Path
+
+import pytest
+import yaml
+
+from lift3d_rl.config import BCConfig
+from lift3d_rl.results import (
+    RUN_FORMAT,
+    build_tables,
+    find_run_dirs,
+    load_runs,
+    method_label,
+    write_outputs,
+)
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def make_run(
+    root: Path,
+    encoder: str,
+    task: str,
+    camera: str,
+    seed: int,
+    best: float | None,
+    last: float | None,
+    curve=(),
+    exp_name: str = "bc",
+    **encoder_fields,
+) -> Path:
+    """A run directory as the recipe writes it (``summary.json`` only if ``best`` given)."""
+    cfg = BCConfig()
+    cfg.env.task, cfg.env.camera, cfg.seed = task, camera, seed
+    cfg.policy.encoder.name = encoder
+    cfg.logger.exp_name = exp_name
+    for k, v in encoder_fields.items():
+        setattr(cfg.policy.encoder, k, v)
+    suffix = "_".join(f"{k}{v}" for k, v in encoder_fields.items())
+    path = root / f"{encoder}{suffix}_{exp_name}" / task / camera / f"seed{seed}"
+    path.mkdir(parents=True)
+    (path / RUN_FORMAT.config).write_text(yaml.safe_dump(dataclasses.asdict(cfg)))
+    if best is not None:
+        summary = {RUN_FORMAT.best: best, RUN_FORMAT.last: last, "task": task}
+        (path / RUN_FORMAT.summary).write_text(json.dumps(summary))
+    with open(path / RUN_FORMAT.metrics, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow([RUN_FORMAT.curve_x, "step", RUN_FORMAT.curve_y, "train/loss"])
+        for epoch, rate in curve:
+            w.writerow([epoch, epoch * 10, rate, 0.1])
+        w.writerow([99, 990, "", 0.05])  # a training-only row: no evaluation
+    return path
+
+
+# (encoder, task) -> [(camera, seed, best, last)], cameras corner/corner2 x seeds 0/1
+KNOWN = {
+    ("pointnet", "button-press"): [
+        ("corner", 0, 1.0, 0.8),
+        ("corner", 1, 0.8, 0.8),
+        ("corner2", 0, 0.6, 0.4),
+        ("corner2", 1, 0.4, 0.4),
+    ],
+    ("pointnet", "shelf-place"): [
+        ("corner", 0, 0.2, 0.0),
+        ("corner", 1, 0.4, 0.4),
+        ("corner2", 0, 0.0, 0.0),
+        ("corner2", 1, 0.2, 0.0),
+    ],
+    ("dp3", "button-press"): [
+        ("corner", 0, 1.0, 1.0),
+        ("corner", 1, 1.0, 1.0),
+        ("corner2", 0, 1.0, 0.96),
+        ("corner2", 1, 0.92, 0.92),
+    ],
+    # corner2 seed 1 is missing
+    ("dp3", "shelf-place"): [
+        ("corner", 0, 0.5, 0.5),
+        ("corner", 1, 0.5, 0.5),
+        ("corner2", 0, 0.5, 0.5),
+    ],
+}
+
+
+@pytest.fixture
+def sweep(tmp_path: Path) -> Path:
+    for (enc, task), rows in KNOWN.items():
+        for cam, seed, best, last in rows:
+            make_run(tmp_path, enc, task, cam, seed, best, last, curve=[(0, best / 2), (5, best)])
+    return tmp_path
+
+
+def test_known_numbers(sweep: Path) -> None:
+    t = build_tables(load_runs([sweep]))
+    assert t.methods == ["dp3", "pointnet"]
+    assert t.tasks == ["button-press", "shelf-place"]  # benchmark order
+    assert t.cameras == ["corner", "corner2"] and t.seeds == [0, 1]
+    cell = t.task_cells[("best", "pointnet", "button-press")]
+    assert cell.value == pytest.approx(70.0) and cell.n == 4 and cell.expected == 4
+    assert cell.std == pytest.approx(22.3607, abs=1e-3)
+    assert t.task_cells[("last", "pointnet", "button-press")].value == pytest.approx(60.0)
+    assert t.task_cells[("best", "dp3", "button-press")].value == pytest.approx(98.0)
+    assert t.task_cells[("last", "dp3", "button-press")].value == pytest.approx(97.0)
+    # Very hard (1) is shelf-place alone; Mean is over the table's two tasks.
+    assert t.group_cells[("best", "pointnet", "Very hard")].value == pytest.approx(20.0)
+    assert t.group_cells[("best", "pointnet", "Mean")].value == pytest.approx(45.0)
+    assert t.group_cells[("last", "pointnet", "Mean")].value == pytest.approx(35.0)
+    # Easy (7) has only one of its seven tasks here: incomplete, not a mean of one task.
+    easy = t.group_cells[("best", "pointnet", "Easy")]
+    assert easy.value is None and "6/7" in easy.missing
+
+
+def test_missing_run_is_reported_not_averaged(sweep: Path) -> None:
+    t = build_tables(load_runs([sweep]))
+    cell = t.task_cells[("best", "dp3", "shelf-place")]
+    assert cell.value is None and cell.n == 3 and cell.expected == 4
+    assert cell.text() == "n/a (missing: corner2 seed 1)"
+    assert t.group_cells[("best", "dp3", "Very hard")].value is None
+    mean = t.group_cells[("best", "dp3", "Mean")]
+    assert mean.value is None and "shelf-place" in mean.missing
+    md = t.markdown()
+    assert "n/a (missing: corner2 seed 1)" in md
+    rows = list(csv.DictReader(io.StringIO(t.csv_text())))
+    row = next(
+        r
+        for r in rows
+        if r["metric"] == "best" and r["method"] == "dp3" and r["column"] == "shelf-place"
+    )
+    assert row["success_rate"] == "" and row["runs"] == "3" and "corner2 seed 1" in row["missing"]
+    ok = next(
+        r
+        for r in rows
+        if r["metric"] == "best" and r["method"] == "pointnet" and r["column"] == "button-press"
+    )
+    assert float(ok["success_rate"]) == pytest.approx(70.0)
+
+
+def test_unfinished_run_counts_as_missing(sweep: Path) -> None:
+    make_run(sweep, "dp3", "shelf-place", "corner2", 1, None, None)  # no summary.json
+    t = build_tables(load_runs([sweep]))
+    assert t.task_cells[("best", "dp3", "shelf-place")].text() == "n/a (missing: corner2 seed 1)"
+    assert "Unfinished runs" in t.markdown()
+    make_run(sweep / "more", "pointnet", "shelf-place", "corner2", 2, 1.0, 1.0)
+    t = build_tables(load_runs([sweep]))
+    assert t.seeds == [0, 1, 2]  # a new seed is expected in every cell
+    assert "seeds 1, 2" in t.task_cells[("best", "dp3", "shelf-place")].missing
+
+
+def test_expected_sets_and_benchmark_tasks(sweep: Path) -> None:
+    runs = load_runs([sweep])
+    t = build_tables(runs, seeds=[0], cameras=["corner"])
+    assert t.task_cells[("best", "dp3", "shelf-place")].value == pytest.approx(50.0)
+    assert t.group_cells[("best", "pointnet", "Mean")].value == pytest.approx(60.0)
+    t = build_tables(runs, tasks=["button-press", "reach"])
+    assert t.task_cells[("best", "pointnet", "reach")].text() == "n/a (no runs)"
+    t = build_tables(runs, groups={})
+    assert "MetaWorld groups" not in t.markdown()
+
+
+def test_duplicates_and_bad_paths(sweep: Path, tmp_path: Path) -> None:
+    make_run(sweep / "copy", "pointnet", "button-press", "corner", 0, 0.1, 0.1)
+    with pytest.raises(ValueError, match="two runs for method 'pointnet'"):
+        load_runs([sweep])
+    with pytest.raises(FileNotFoundError, match="no such run directory"):
+        find_run_dirs([tmp_path / "nope"])
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(FileNotFoundError, match="holds no run"):
+        find_run_dirs([tmp_path / "empty"])
+
+
+def test_method_labels(tmp_path: Path) -> None:
+    base = yaml.safe_load(yaml.safe_dump(dataclasses.asdict(BCConfig())))
+    assert method_label(base) == "lift3d/tiny"
+    base["policy"]["encoder"]["num_planes"] = 1
+    base["policy"]["encoder"]["update"] = "frozen"
+    assert method_label(base) == "lift3d/tiny num_planes=1 update=frozen"
+    base["policy"]["encoder"]["name"] = "pointnet"
+    assert method_label(base) == "pointnet"  # ViT fields do not name a PointNet
+    assert method_label(base, "exp_name") == "bc"
+    assert method_label(base, "policy.encoder.name,seed") == "name=pointnet seed=0"
+    with pytest.raises(ValueError, match="no config field 'policy.nope'"):
+        method_label(base, "policy.nope")
+    make_run(tmp_path, "lift3d", "reach", "corner", 0, 1.0, 1.0, num_planes=1)
+    make_run(tmp_path, "lift3d", "reach", "corner", 0, 0.5, 0.5)
+    t = build_tables(load_runs([tmp_path]))
+    assert t.methods == ["lift3d/tiny", "lift3d/tiny num_planes=1"]
+
+
+def test_cli_writes_markdown_csv_png(sweep: Path, tmp_path: Path, capsys) -> None:
+    spec = importlib.util.spec_from_file_location("summarize", REPO / "recipes" / "summarize.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    out = tmp_path / "out"
+    assert mod.main([str(sweep / "*"), "--out", str(out), "--tasks", "metaworld"]) == 0
+    printed = capsys.readouterr().out
+    assert (
+        "| Method | Seeds | Easy (7) | Medium (5) | Hard (2) | Very hard (1) | Mean S.R. |"
+        in printed
+    )
+    md = (out / "results.md").read_text()
+    assert "| dp3 | 2 |" in md and "n/a (no runs)" in md  # 13 of the 15 tasks never ran
+    assert (out / "results.csv").read_text().startswith("metric,method,")
+    assert (out / "success_curves.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert not [p for p in out.iterdir() if p.name.startswith(".")]  # no temp files left
+
+
+def test_write_outputs_without_plot(sweep: Path, tmp_path: Path) -> None:
+    paths = write_outputs(build_tables(load_runs([sweep])), tmp_path / "o", plot=False)
+    assert [p.name for p in paths] == ["results.md", "results.csv"]

@@ -1,0 +1,69 @@
+"""Evaluation counting: a scripted policy with known successes gives the known rate."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+from test_training_toys import always_right_policy, always_right_succeeds, make_toy_env
+
+from lift3d_rl.config import EnvConfig, EvalConfig
+from lift3d_rl.training import evaluate, eval_seeds
+from lift3d_rl.training import metrics as M
+
+HORIZON = 12
+ENV = EnvConfig(num_points=8, max_episode_steps=HORIZON)
+SEEDS = list(range(40, 50))
+
+
+def expected_rate(seeds):
+    return sum(always_right_succeeds(s, HORIZON) for s in seeds) / len(seeds)
+
+
+@pytest.mark.parametrize(
+    "num_envs,mode,stop", [(1, "collector", True), (3, "collector", True),
+                           (2, "collector", False), (1, "loop", True)])
+def test_scripted_policy_gives_known_rate(num_envs, mode, stop):
+    cfg = EvalConfig(episodes=len(SEEDS), seed_start=SEEDS[0], num_envs=num_envs, mode=mode,
+                     stop_on_success=stop)
+    out = evaluate(always_right_policy(), ENV, cfg, env_factory=make_toy_env)
+    rate = expected_rate(SEEDS)
+    assert 0.0 < rate < 1.0  # the seed set mixes successes and failures
+    assert out[M.EVAL_SUCCESS_RATE] == pytest.approx(rate)
+    assert [e["seed"] for e in out["episodes"]] == SEEDS  # exactly the assigned seeds
+    assert [e["success"] for e in out["episodes"]] == [
+        always_right_succeeds(s, HORIZON) for s in SEEDS]
+    assert out[M.EVAL_NUM_EPISODES] == len(SEEDS)
+    lengths = [e["length"] for e in out["episodes"]]
+    if stop:
+        assert min(lengths) < HORIZON  # successes end at their first success
+    else:
+        assert set(lengths) == {HORIZON}
+
+
+def test_fast_worker_surplus_is_not_counted():
+    # worker 0 plays only quick successes, worker 1 only slow failures: a naive
+    # "first N completed trajectories" count would over-represent worker 0
+    fast = [s for s in range(200) if always_right_succeeds(s, HORIZON)][:3]
+    slow = [s for s in range(200) if not always_right_succeeds(s, HORIZON)][:3]
+    seeds = [x for pair in zip(fast, slow, strict=True) for x in pair]
+    cfg = EvalConfig(num_envs=2, stop_on_success=True)
+    out = evaluate(always_right_policy(), ENV, cfg, seeds=seeds, env_factory=make_toy_env)
+    assert out[M.EVAL_SUCCESS_RATE] == pytest.approx(0.5)
+    assert sorted(e["seed"] for e in out["episodes"]) == sorted(seeds)
+
+
+@pytest.mark.slow
+def test_parallel_env_matches_serial():
+    cfg = EvalConfig(episodes=6, seed_start=SEEDS[0], num_envs=2, parallel=True)
+    out = evaluate(always_right_policy(), ENV, cfg, env_factory=make_toy_env)
+    assert out[M.EVAL_SUCCESS_RATE] == pytest.approx(expected_rate(SEEDS[:6]))
+
+
+def test_eval_seeds_and_bad_input():
+    assert eval_seeds(EvalConfig(episodes=3, seed_start=7)) == [7, 8, 9]
+    with pytest.raises(ValueError, match="eval.episodes"):
+        eval_seeds(EvalConfig(episodes=0))
+    with pytest.raises(ValueError, match="expected one of"):
+        evaluate(always_right_policy(), ENV, dataclasses.replace(EvalConfig(), mode="fast"),
+                 env_factory=make_toy_env)
