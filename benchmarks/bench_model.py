@@ -33,7 +33,7 @@ CONFIGS = {"tiny": "tiny", "vit_b32": "clip_vit_b32"}
 
 def _fps_knn(tokenizer, xyz: torch.Tensor) -> None:
     with torch.no_grad():
-        for stage, m in zip(tokenizer.stages, tokenizer.centre_schedule(xyz.shape[1])):
+        for stage, m in zip(tokenizer.stages, tokenizer.centre_schedule(xyz.shape[1]), strict=True):
             centres = gather(xyz, farthest_point_sample(xyz, m, backend=FPS_BACKEND))
             knn(centres, xyz, min(stage.knn, xyz.shape[1]))
             xyz = centres
@@ -64,7 +64,7 @@ def bench_config(name: str, batch: int, points: int, steps: int) -> dict[str, fl
         _fps_knn(enc.tokenize.tokenizer, enc.tokenize.normalise(pts))
         t4 = time.perf_counter()
         if step:
-            for key, value in zip(rows, (t1 - t0, t3 - t2, t2 - t1, t4 - t3)):
+            for key, value in zip(rows, (t1 - t0, t3 - t2, t2 - t1, t4 - t3), strict=True):
                 rows[key].append(value)
     med = {k: float(torch.tensor(v).median()) for k, v in rows.items()}
     med["step"] = med["tok_fwd"] + med["tok_bwd"] + med["vit"]

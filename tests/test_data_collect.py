@@ -30,6 +30,7 @@ from lift3d_rl.data import (
     DatasetMismatchError,
     DatasetNotFoundError,
     collect_demos,
+    collect_episode,
     collect_split,
     dataset_dir,
     ensure_demos,
@@ -350,3 +351,12 @@ def test_no_pickles_on_disk(tmp_path):
     path = collect(env_cfg, data_cfg)
     suffixes = {p.suffix for p in path.rglob("*") if p.is_file()}
     assert suffixes <= {".memmap", ".json"}, suffixes
+
+
+def test_store_depth_needs_env_depth():
+    with pytest.raises(DatasetError, match="data.store_depth=true but the env does not emit"):
+        collect_episode(make_toy_env(), goal_expert(), 0, max_steps=3, store_depth=True)
+    with pytest.raises(ValueError, match="unbatched env"):
+        from torchrl.envs import SerialEnv
+
+        collect_episode(SerialEnv(1, make_toy_env), goal_expert(), 0, max_steps=3)

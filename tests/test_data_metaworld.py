@@ -113,6 +113,7 @@ def test_splits_disjoint_and_metadata(cfgs):
     assert meta["num_points"] == 256 and meta["image_size"] == 128
     assert meta["env"]["crop_low"] == list(env_cfg.crop_low)
     assert "clipped" in meta["action"] and meta["versions"]["lift3d_rl"]
+    assert any("FarthestPointSample(num_points=256" in t for t in meta["transforms"])
 
 
 def test_same_config_byte_identical(cfgs, tmp_path):
@@ -178,3 +179,15 @@ def test_recipe_command_line(tmp_path):
     )  # fmt: skip
     assert rerun.returncode == 0, rerun.stderr[-3000:]
     assert (path / "metadata.json").stat().st_mtime_ns == mtime  # complete dataset skipped
+
+
+@pytest.mark.slow
+def test_paper_default_dataset(tmp_path):
+    """25 + 5 episodes x 200 steps, 224 px, 1024 points: about 2 min on 2 cores."""
+    env_cfg, data_cfg = EnvConfig(task="button-press"), DataConfig(root=str(tmp_path))
+    collect_demos(env_cfg, data_cfg, progress=False)
+    meta = read_metadata(dataset_dir(env_cfg, data_cfg))
+    assert meta["splits"]["train"]["steps"] == 5000 and meta["splits"]["val"]["steps"] == 1000
+    assert meta["splits"]["train"]["seeds"][0] == 0 and meta["splits"]["val"]["seeds"][0] == 10_000
+    rb = load_demos(env_cfg, data_cfg, batch_size=16, seed=0)
+    assert len(rb) == 5000 and rb.sample()[keys.POINT_CLOUD].shape == (16, 1024, 3)

@@ -366,6 +366,42 @@ def test_point_encoder_trains_through_the_recipe_loop(name, tmp_path):
     assert run.method == name and run.finished and run.best == summary["best_success_rate"]
 
 
+def _pixel_data_factory(toys):
+    """Toy expert demos that also keep the rendered ``pixels`` (the toy env's 16x16 image)."""
+
+    def factory(env_cfg, data_cfg):
+        def demos(first, count):
+            env, steps = toys.make_toy_env(env_cfg), []
+            for seed in range(first, first + count):
+                td = env.reset(seed=seed)
+                for _ in range(env_cfg.max_episode_steps):
+                    td[keys.ACTION] = toys.expert_action(td[keys.ROBOT_STATE], toys.goal_of(seed))
+                    steps.append(td.select(keys.PIXELS, keys.ROBOT_STATE, keys.ACTION).clone())
+                    td = env.step(td)["next"]
+            return torch.stack(steps)
+
+        return (
+            demos(data_cfg.train_seed_start, data_cfg.train_episodes),
+            demos(data_cfg.val_seed_start, data_cfg.val_episodes),
+        )
+
+    return factory
+
+
+@pytest.mark.parametrize("name", ["vc1", "r3m"])
+def test_image_encoder_trains_through_the_recipe_loop(name, tmp_path):
+    from lift3d_rl.training import train
+
+    toys = _toys()
+    over = {"policy.encoder.name": name, "policy.encoder.backbone": "tiny", "optim.epochs": 1,
+            "policy.encoder.update": "full", "env.render_rgb": True, "env.image_size": 16}
+    cfg = toys.tiny_bc_config(tmp_path, **over)
+    cfg.eval.episodes, cfg.eval.num_envs, cfg.eval.videos = 2, 1, 0
+    summary = train(cfg, env_factory=toys.make_toy_env, data_factory=_pixel_data_factory(toys))
+    assert summary["encoder"] == name and summary["steps"] > 0
+    assert summary["parameters_trainable"] > 1_000
+
+
 # --- ablations and methods as configuration --------------------------------------------
 
 TINY = [
@@ -403,10 +439,15 @@ def test_ablation_positional_embedding():
 
 @pytest.mark.parametrize("stages", [1, 2, 3, 4])
 def test_ablation_tokenizer_stages(stages):
+    from lift3d_rl.models.tokenizer import PointTokenizer
+
     _, policy = _policy([f"policy.encoder.tokenizer_stages={stages}"])
     tok = policy.encoder.tokenize.tokenizer
     assert len(tok.stages) == stages
     assert tok.widths == [tok.widths[0] * 2**s for s in range(stages)]
+    vit_b = PointTokenizer(768, num_stages=stages)  # the paper's widths for ViT-B
+    assert vit_b.widths == [192, 384, 768, 1536][:stages]
+    assert isinstance(vit_b.proj, torch.nn.Linear) == (stages != 3)
     x = torch.rand(2, 256, 3) * 0.4 + torch.tensor([-0.2, 0.4, 0.1])
     tokens, _ = policy.encoder.tokenize(x)
     assert tokens.shape == (2, 16, policy.encoder.embed_dim)  # projected to the backbone

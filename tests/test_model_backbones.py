@@ -43,7 +43,8 @@ def test_checkpoint_round_trip_and_key_report(tmp_path):
     # report on a fresh model, with patch_embed still present
     import timm
 
-    model = timm.create_model("vit_base_patch32_clip_224", num_classes=0, **BACKBONES["tiny"].kwargs)
+    kwargs = BACKBONES["tiny"].kwargs
+    model = timm.create_model("vit_base_patch32_clip_224", num_classes=0, **kwargs)
     missing, unexpected = load_checkpoint(model, path)
     assert unexpected == ["extra.weight"]
     assert missing == []  # the checkpoint lacks patch_embed (never run, not saved): no report

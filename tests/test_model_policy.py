@@ -64,16 +64,15 @@ def test_without_robot_state():
     assert policy(batch().exclude(keys.ROBOT_STATE))[keys.ACTION].shape == (4, 4)
 
 
-@pytest.mark.parametrize("head", ["mlp", "bn_mlp"])
-@pytest.mark.parametrize("pooling", ["cls", "mean"])
+@pytest.mark.parametrize(("head", "pooling"), [("mlp", "cls"), ("bn_mlp", "mean"), ("mlp", "max")])
 def test_a_sample_alone_equals_the_sample_in_a_batch(head, pooling):
     cfg = tiny_cfg(pooling=pooling)
     cfg.head = HeadConfig(name=head)
     policy = build(cfg).eval()
-    td = batch((5,))
+    td = batch((3,))
     with torch.no_grad():
         full = policy(td.clone())[keys.ACTION]
-        for i in range(5):
+        for i in range(3):
             alone = policy(td[i : i + 1].clone())[keys.ACTION]
             torch.testing.assert_close(alone[0], full[i], rtol=1e-4, atol=1e-5)
 

@@ -164,6 +164,14 @@ def test_expected_sets_and_benchmark_tasks(sweep: Path) -> None:
     assert "MetaWorld groups" not in t.markdown()
 
 
+def test_hydra_folders_are_not_runs(sweep: Path) -> None:
+    run = next(p.parent for p in sweep.rglob(RUN_FORMAT.config))
+    (run / ".hydra").mkdir()
+    (run / ".hydra" / RUN_FORMAT.config).write_text((run / RUN_FORMAT.config).read_text())
+    assert len(find_run_dirs([sweep])) == 15
+    assert len(load_runs([sweep])) == 15
+
+
 def test_duplicates_and_bad_paths(sweep: Path, tmp_path: Path) -> None:
     make_run(sweep / "copy", "pointnet", "button-press", "corner", 0, 0.1, 0.1)
     with pytest.raises(ValueError, match="two runs for method 'pointnet'"):

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import torch
 
-
 FPS_BACKENDS = ("torch", "fpsample", "auto")
 
 

@@ -164,7 +164,8 @@ def method_label(config: dict[str, Any], method_key: str = "auto") -> str:
 
 
 def find_run_dirs(paths: Iterable[str | os.PathLike]) -> list[Path]:
-    """Expand globs; a directory with a ``config.yaml`` is a run, others are searched.
+    """Expand globs; a directory with a ``config.yaml`` is a run, others are searched
+    (skipping hidden folders such as hydra's ``.hydra``).
 
     Raises:
         FileNotFoundError: a path or glob matches nothing, or holds no run.
@@ -178,7 +179,11 @@ def find_run_dirs(paths: Iterable[str | os.PathLike]) -> list[Path]:
             if (m / RUN_FORMAT.config).is_file():
                 found.append(m)
                 continue
-            nested = sorted(p.parent for p in m.rglob(RUN_FORMAT.config))
+            nested = sorted(
+                p.parent
+                for p in m.rglob(RUN_FORMAT.config)
+                if not any(part.startswith(".") for part in p.relative_to(m).parts)
+            )  # hidden folders (hydra's ``.hydra/config.yaml``) are not runs
             if not nested:
                 raise FileNotFoundError(f"{str(m)!r} holds no run ({RUN_FORMAT.config} missing)")
             found.extend(nested)

@@ -128,13 +128,17 @@ def collect_episode(
     traj = env.rollout(
         max_steps, expert, tensordict=reset, auto_reset=False, break_when_any_done=True
     )
-    drop = [k for k, keep in ((keys.DEPTH, store_depth), (keys.PIXELS, store_pixels)) if not keep]
-    for key, wanted in ((keys.DEPTH, store_depth), (keys.PIXELS, store_pixels)):
+    optional = {
+        keys.DEPTH: ("store_depth", store_depth),
+        keys.PIXELS: ("store_pixels", store_pixels),
+    }
+    for key, (flag, wanted) in optional.items():
         if wanted and key not in traj.keys():
             raise DatasetError(
-                f"data asks to store {key!r} but the env does not emit it; enable it in the "
-                f"env config or set data.store_{'depth' if key == keys.DEPTH else 'pixels'}=false"
+                f"data.{flag}=true but the env does not emit {key!r}; build the env with it "
+                f"(collect_demos does so itself) or set data.{flag}=false"
             )
+    drop = [key for key, (_, wanted) in optional.items() if not wanted]
     nxt = traj.get("next")
     missing = [k for k in ("reward", "done", keys.SUCCESS) if k not in nxt.keys()]
     if missing:
@@ -262,7 +266,25 @@ def _collection_env_cfg(env_cfg: EnvConfig, data_cfg: DataConfig) -> EnvConfig:
     )
 
 
-def _metadata(env_cfg: EnvConfig, data_cfg: DataConfig, results: dict[str, SplitResult]) -> dict:
+def _transform_reprs(env: EnvBase) -> list[str]:
+    """One-line reprs of the env's transform stack (class names where a repr has an address)."""
+    transform = getattr(env, "transform", None)
+    if transform is None:
+        return []
+    items = list(transform) if hasattr(transform, "__iter__") else [transform]
+    out = []
+    for t in items:
+        text = " ".join(repr(t).split())
+        out.append(type(t).__name__ if "0x" in text else text)
+    return out
+
+
+def _metadata(
+    env_cfg: EnvConfig,
+    data_cfg: DataConfig,
+    results: dict[str, SplitResult],
+    transforms: list[str],
+) -> dict:
     import tensordict
     import torchrl
 
@@ -295,6 +317,7 @@ def _metadata(env_cfg: EnvConfig, data_cfg: DataConfig, results: dict[str, Split
             for name, r in results.items()
         },
         "keys": stored,
+        "transforms": transforms,
         "action": _ACTION_NOTE,
         "next_observation_stored": False,
         "expert": f"metaworld.policies.ENV_POLICY_MAP['{env_cfg.task}-v3']",
@@ -367,6 +390,7 @@ def collect_demos(
 
         expert = make_expert(env_cfg.task)
     try:
+        transforms = _transform_reprs(env)
         results = {}
         for split in ("train", "val"):
             num = getattr(data_cfg, f"{split}_episodes")
@@ -389,7 +413,7 @@ def collect_demos(
         if own_env:
             env.close()
     splits = {name: r.data for name, r in results.items()}
-    return write_dataset(path, splits, _metadata(env_cfg, data_cfg, results))
+    return write_dataset(path, splits, _metadata(env_cfg, data_cfg, results, transforms))
 
 
 def ensure_demos(env_cfg: EnvConfig, data_cfg: DataConfig, *, progress: bool = True) -> Path:

@@ -11,8 +11,9 @@ Each stage computes, for centre ``i`` and its neighbours ``j``::
 which is a shared Linear on ``concat(f_j, p_j - p_i)`` followed by ReLU and max-pooling.
 Because ReLU is monotonic and ``W_p p_i`` does not depend on ``j``, the Linear runs once
 per *source point* (not per neighbour), and the max over the neighbours is found without
-autograd; gradients then flow through a gather of the arg-max rows. This is the same function and the same (sub)gradient as the direct form at a
-fraction of its cost (the official tokenizer took ~75% of a ViT-B/32 training step).
+autograd; gradients then flow through a gather of the arg-max rows. This is the same
+function and the same (sub)gradient as the direct form at a fraction of its cost (the
+official tokenizer took ~75% of a ViT-B/32 training step).
 
 Normalisation is per token (LayerNorm): no statistics are shared across the batch, so a
 sample's tokens do not depend on the other samples, in train and eval mode alike. Centres
@@ -137,7 +138,9 @@ class PointTokenizer(nn.Module):
             nn.Linear(3, embed), nn.LayerNorm(embed), nn.GELU(), nn.Linear(embed, embed)
         )
         ins = [embed, *widths[:-1]]
-        self.stages = nn.ModuleList(TokenizerStage(i, w, knn) for i, w in zip(ins, widths))
+        self.stages = nn.ModuleList(
+            TokenizerStage(i, w, knn) for i, w in zip(ins, widths, strict=True)
+        )
         self.proj = nn.Linear(widths[-1], out_dim) if widths[-1] != out_dim else nn.Identity()
 
     def centre_schedule(self, num_points: int) -> list[int]:
@@ -167,6 +170,6 @@ class PointTokenizer(nn.Module):
         if xyz.dim() != 3 or xyz.shape[-1] != 3:
             raise ValueError(f"points must have shape (B, N, 3); got {tuple(xyz.shape)}")
         feats = self.embed(xyz)
-        for stage, m in zip(self.stages, self.centre_schedule(xyz.shape[1])):
+        for stage, m in zip(self.stages, self.centre_schedule(xyz.shape[1]), strict=True):
             xyz, feats = stage(xyz, feats, m)
         return self.proj(feats), xyz
