@@ -2,10 +2,11 @@
 
 For each encoder a full policy is built with ``make_policy`` (encoder + the default MLP
 head) and trained on a fixed random batch (``--batch`` 16, 1024 points or 224x224 RGB):
-forward, MSE on the action, backward, Adam step. Reported: training samples per second
-(median over ``--steps`` timed steps after one warm-up step) and the trainable / total
-parameter counts. ViT-B-sized encoders take seconds per step on a 2-core CPU, so they run
-``--full-steps`` steps (and only with ``--full``).
+forward, MSE on the action, backward, Adam step. The encoders are stepped round-robin
+(one step each per round, ``--steps`` rounds after a warm-up step), so a change in machine
+load affects every encoder alike. Reported: training samples per second (median step) and
+the trainable / total parameter counts. ViT-B-sized encoders take seconds per step on a
+2-core CPU, so they form a second round-robin group of ``--full-steps`` rounds (``--full``).
 
 ``--render`` also times the lit RGB camera render at ``--image-size`` with the default
 visuals against ``env.fast_rgb`` (shadows, reflections, skybox and MSAA off), on a real
@@ -74,28 +75,52 @@ def _batch(in_key, batch: int, env_cfg: EnvConfig) -> TensorDict:
     )
 
 
-def bench_encoder(fields: dict, env_cfg: EnvConfig, batch: int, steps: int) -> dict:
-    """Train ``steps`` timed steps (after one warm-up) of a fresh policy on a fixed batch."""
-    torch.manual_seed(0)
-    policy = make_policy(PolicyConfig(encoder=EncoderConfig(**fields)), env_cfg)
-    policy.train()
-    trainable, total = count_parameters(policy)
-    params = [p for p in policy.parameters() if p.requires_grad]
-    opt = torch.optim.Adam(params, lr=1e-4)
-    td = _batch(policy.encoder.in_keys[0], batch, env_cfg)
-    target = td[keys.ACTION]
-    times = []
-    for i in range(steps + 1):
+class Trainee:
+    """A fresh policy, its Adam optimiser and a fixed batch; :meth:`step` times one update."""
+
+    def __init__(self, fields: dict, env_cfg: EnvConfig, batch: int) -> None:
+        torch.manual_seed(0)
+        self.policy = make_policy(PolicyConfig(encoder=EncoderConfig(**fields)), env_cfg).train()
+        self.trainable, self.total = count_parameters(self.policy)
+        params = [p for p in self.policy.parameters() if p.requires_grad]
+        self.opt = torch.optim.Adam(params, lr=1e-4)
+        self.td = _batch(self.policy.encoder.in_keys[0], batch, env_cfg)
+        self.batch = batch
+        self.times: list[float] = []
+
+    def step(self, record: bool = True) -> None:
         t0 = time.perf_counter()
-        opt.zero_grad(set_to_none=True)
-        out = policy(td.exclude(keys.ACTION))
-        loss = torch.nn.functional.mse_loss(out[keys.ACTION], target)
-        loss.backward()
-        opt.step()
-        if i:  # the first step pays for lazy allocation
-            times.append(time.perf_counter() - t0)
-    step_s = statistics.median(times)
-    return dict(trainable=trainable, total=total, step_s=step_s, samples_s=batch / step_s)
+        self.opt.zero_grad(set_to_none=True)
+        out = self.policy(self.td.exclude(keys.ACTION))
+        torch.nn.functional.mse_loss(out[keys.ACTION], self.td[keys.ACTION]).backward()
+        self.opt.step()
+        if record:
+            self.times.append(time.perf_counter() - t0)
+
+    def result(self) -> dict:
+        step_s = statistics.median(self.times)
+        return dict(
+            trainable=self.trainable,
+            total=self.total,
+            step_s=step_s,
+            samples_s=self.batch / step_s,
+            steps=len(self.times),
+        )
+
+
+def bench_group(plan: dict[str, dict], env_cfg: EnvConfig, batch: int, rounds: int) -> dict:
+    """Round-robin: every round trains each encoder one step, so load drifts hit all alike.
+
+    One untimed warm-up step per encoder (lazy allocation), then ``rounds`` timed rounds.
+    """
+    trainees = {label: Trainee(fields, env_cfg, batch) for label, fields in plan.items()}
+    for t in trainees.values():
+        t.step(record=False)
+    for r in range(rounds):
+        for t in trainees.values():
+            t.step()
+        print(f"  round {r + 1}/{rounds} done", flush=True)
+    return {label: t.result() for label, t in trainees.items()}
 
 
 def bench_render(task: str, camera: str, size: int, frames: int, out: Path) -> None:
@@ -154,39 +179,32 @@ def main() -> None:
     args = parser.parse_args()
 
     env_cfg = EnvConfig(num_points=args.points, image_size=args.image_size)
-    plan = [(k, v, args.steps) for k, v in SMALL.items()]
-    if args.full:
-        plan += [(k, v, args.full_steps) for k, v in FULL.items()]
+    small, full = dict(SMALL), dict(FULL) if args.full else {}
     if args.only:
         wanted = set(args.only.split(","))
         unknown = wanted - set(SMALL) - set(FULL)
         if unknown:
             raise SystemExit(f"unknown labels {sorted(unknown)}; expected {[*SMALL, *FULL]}")
-        plan = [
-            (k, v, args.full_steps if k in FULL else args.steps)
-            for k, v in {**SMALL, **FULL}.items()
-            if k in wanted
-        ]
+        small = {k: v for k, v in SMALL.items() if k in wanted}
+        full = {k: v for k, v in FULL.items() if k in wanted}
     print(
         f"batch {args.batch}, {args.points} points / {args.image_size}^2 RGB, "
-        f"{torch.get_num_threads()} threads, Adam, MSE on the action"
+        f"{torch.get_num_threads()} threads, Adam, MSE on the action; median step time"
     )
-    rows = []
-    for label, fields, steps in plan:
-        r = bench_encoder(fields, env_cfg, args.batch, steps)
-        rows.append((label, r, steps))
-        print(f"  done {label}", flush=True)
-    base = next(
-        (r["samples_s"] for lbl, r, _ in rows if lbl == "pointnet"), rows[0][1]["samples_s"]
-    )
+    results = {}
+    if small:
+        results.update(bench_group(small, env_cfg, args.batch, args.steps))
+    if full:
+        results.update(bench_group(full, env_cfg, args.batch, args.full_steps))
+    base = results.get("pointnet", next(iter(results.values())))["samples_s"]
     print(
         f"\n{'encoder':34s} {'trainable':>12s} {'total':>12s} {'s/step':>8s} "
         f"{'samples/s':>10s} {'vs pointnet':>11s} {'steps':>5s}"
     )
-    for label, r, steps in rows:
+    for label, r in results.items():
         print(
             f"{label:34s} {r['trainable']:12,d} {r['total']:12,d} {r['step_s']:8.3f} "
-            f"{r['samples_s']:10.1f} {r['samples_s'] / base:10.3f}x {steps:5d}"
+            f"{r['samples_s']:10.1f} {r['samples_s'] / base:10.3f}x {r['steps']:5d}"
         )
     if args.render:
         bench_render(args.render_task, args.camera, args.image_size, 10, Path(args.out))

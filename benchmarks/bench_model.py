@@ -19,6 +19,7 @@ Usage::
 from __future__ import annotations
 
 import argparse
+import resource
 import time
 
 import torch
@@ -26,7 +27,7 @@ import torch
 from lift3d_rl.config import EncoderConfig, EnvConfig, PolicyConfig
 from lift3d_rl.geometry import farthest_point_sample, gather, knn
 from lift3d_rl.models import count_parameters, make_policy
-from lift3d_rl.models.tokenizer import FPS_BACKEND, neighbour_max
+from lift3d_rl.models.tokenizer import FPS_BACKEND, KNN_BACKEND, neighbour_max
 
 CONFIGS = {"tiny": "tiny", "vit_b32": "clip_vit_b32"}
 
@@ -35,15 +36,18 @@ def _fps_knn(tokenizer, xyz: torch.Tensor) -> None:
     with torch.no_grad():
         for stage, m in zip(tokenizer.stages, tokenizer.centre_schedule(xyz.shape[1]), strict=True):
             centres = gather(xyz, farthest_point_sample(xyz, m, backend=FPS_BACKEND))
-            knn(centres, xyz, min(stage.knn, xyz.shape[1]))
+            knn(centres, xyz, min(stage.knn, xyz.shape[1]), backend=KNN_BACKEND)
             xyz = centres
 
 
-def bench_config(name: str, batch: int, points: int, steps: int) -> dict[str, float]:
+def bench_config(
+    name: str, batch: int, points: int, steps: int, **encoder: int
+) -> dict[str, float]:
     """Median seconds of each part of a training step for one configuration."""
     torch.manual_seed(0)
     env_cfg = EnvConfig(num_points=points)
-    policy = make_policy(PolicyConfig(encoder=EncoderConfig(backbone=CONFIGS[name])), env_cfg)
+    enc_cfg = EncoderConfig(backbone=CONFIGS[name], **encoder)
+    policy = make_policy(PolicyConfig(encoder=enc_cfg), env_cfg)
     enc, head = policy.encoder, policy.head
     low, high = torch.tensor(env_cfg.crop_low), torch.tensor(env_cfg.crop_high)
     pts = low + (high - low) * torch.rand(batch, points, 3)
@@ -94,11 +98,18 @@ def main() -> None:
     parser.add_argument("--batch", type=int, default=16)
     parser.add_argument("--points", type=int, default=1024)
     parser.add_argument("--steps", type=int, default=3)
+    parser.add_argument("--tokens", type=int, default=128, help="policy.encoder.num_tokens")
+    parser.add_argument("--knn", type=int, default=64, help="policy.encoder.knn")
+    parser.add_argument("--threads", type=int, default=None, help="torch intra-op threads")
     args = parser.parse_args()
+    if args.threads:
+        torch.set_num_threads(args.threads)  # 1 is steadier when other jobs share the cores
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, batch {args.batch}, "
-          f"{args.points} points, median of {args.steps} steps")
+          f"{args.points} points, {args.tokens} tokens, k={args.knn}, median of {args.steps} steps")
     for name in args.configs:
-        r = bench_config(name, args.batch, args.points, args.steps)
+        r = bench_config(
+            name, args.batch, args.points, args.steps, num_tokens=args.tokens, knn=args.knn
+        )
         tok = r["tok_fwd"] + r["tok_bwd"]
         print(
             f"{name:8s} params {r['trainable'] / 1e6:.3f}M/{r['total'] / 1e6:.2f}M | "
@@ -108,6 +119,8 @@ def main() -> None:
             f"{100 * r['fps_knn'] / r['step']:.1f}%) | ViT+head {r['vit']:.3f}s "
             f"({100 * r['vit'] / r['step']:.1f}%)"
         )
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20  # KiB -> GiB (Linux)
+    print(f"peak resident memory of this process: {peak:.2f} GiB")
     fast, direct = bench_neighbour_max(args.batch)
     print(f"neighbour max-pool, stage-1 ViT-B shapes, fwd+bwd: {fast:.3f}s vs direct "
           f"gather+amax {direct:.3f}s (ratio {direct / fast:.2f})")

@@ -402,6 +402,30 @@ def test_image_encoder_trains_through_the_recipe_loop(name, tmp_path):
     assert summary["parameters_trainable"] > 1_000
 
 
+@pytest.mark.mujoco
+def test_image_policy_rolls_out_on_rendered_metaworld_frames():
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    from lift3d_rl.envs import make_metaworld_env
+
+    env = make_metaworld_env(
+        "button-press", camera="corner", image_size=IMG, num_points=256, render_rgb=True, seed=0
+    )
+    try:
+        cfg = PolicyConfig(encoder=EncoderConfig(name="image_vit", backbone="tiny"))
+        policy = make_policy(cfg, env_cfg()).eval()
+        with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+            ro = env.rollout(3, policy, tensordict=env.reset(seed=3), auto_reset=False)
+            frames = ro[keys.PIXELS]
+            assert frames.shape == (3, IMG, IMG, 3) and frames.dtype == torch.uint8
+            assert frames.float().std() > 10  # a real rendered scene, not a blank frame
+            emb = policy.encoder(frames)
+            assert not torch.allclose(emb, policy.encoder(torch.zeros_like(frames)))
+        assert torch.isfinite(ro[keys.ACTION]).all()
+    finally:
+        env.close()
+
+
 # --- ablations and methods as configuration --------------------------------------------
 
 TINY = [

@@ -9,7 +9,7 @@ from tensordict import TensorDict
 from lift3d_rl import keys
 from lift3d_rl.config import EncoderConfig, EnvConfig, HeadConfig, PolicyConfig
 from lift3d_rl.models import count_parameters, make_policy, merge_lora
-from lift3d_rl.models.lora import has_lora, inject_lora
+from lift3d_rl.models.lora import has_lora, inject_lora, restart_lora
 
 NUM_POINTS = 256
 
@@ -143,9 +143,18 @@ def test_lora_merge_leaves_outputs_unchanged_and_allows_a_fresh_adapter():
         after = policy(td.clone())[keys.ACTION]
     torch.testing.assert_close(after, before, rtol=1e-4, atol=1e-5)
     assert not backbone.blocks[0].attn.qkv.weight.requires_grad
-    inject_lora(backbone, rank=2, alpha=2.0)
+    with pytest.raises(ValueError, match="merge_lora"):
+        inject_lora(inject_lora(backbone, rank=2, alpha=2.0), rank=2, alpha=2.0)
+    for n, p in backbone.named_parameters():
+        if "lora_B" in n:
+            torch.nn.init.normal_(p, std=0.2)
     with torch.no_grad():
-        torch.testing.assert_close(policy(td.clone())[keys.ACTION], before, rtol=1e-4, atol=1e-5)
+        second = policy(td.clone())[keys.ACTION]
+        restart_lora(backbone, rank=3)  # merge the second adapter, start a fresh one
+        torch.testing.assert_close(policy(td.clone())[keys.ACTION], second, rtol=1e-4, atol=1e-5)
+    trainable = {n for n, p in backbone.named_parameters() if p.requires_grad}
+    assert trainable and all("lora_" in n for n in trainable)
+    assert backbone.blocks[0].attn.qkv.lora_A["default"].weight.shape == (3, 128)
 
 
 def test_parameter_counts_for_a_vit_b32_shaped_backbone():
@@ -195,3 +204,70 @@ def test_unit_sphere_normalisation_is_scale_and_shift_invariant():
         torch.testing.assert_close(
             policy(moved)[keys.ACTION], policy(td.clone())[keys.ACTION], rtol=1e-4, atol=1e-4
         )
+
+
+def test_sizes_can_come_from_the_env_specs():
+    from types import SimpleNamespace
+
+    from torchrl.data import Bounded, Composite, Unbounded
+
+    from lift3d_rl.models import make_policy_for_env
+
+    env = SimpleNamespace(
+        action_spec=Bounded(-1.0, 1.0, (7,)),
+        observation_spec=Composite(
+            {keys.POINT_CLOUD: Unbounded((NUM_POINTS, 3)), keys.ROBOT_STATE: Unbounded((6,))}
+        ),
+    )
+    torch.manual_seed(0)
+    policy = make_policy_for_env(tiny_cfg(), env_cfg(), env)
+    td = batch((2,))
+    td[keys.ROBOT_STATE] = torch.rand(2, 6)
+    assert policy(td)[keys.ACTION].shape == (2, 7)
+    env.observation_spec = Composite({keys.POINT_CLOUD: Unbounded((NUM_POINTS, 3))})
+    with pytest.raises(ValueError, match="use_robot_state=false"):
+        make_policy_for_env(tiny_cfg(), env_cfg(), env)
+
+
+def test_a_few_adam_steps_fit_a_fixed_batch():
+    """The whole chain learns: the BC loss on one batch drops by more than half."""
+    policy = build(tiny_cfg(update="full"))
+    opt = torch.optim.Adam([p for p in policy.parameters() if p.requires_grad], lr=1e-3)
+    td = batch((8,), seed=3)
+    target = torch.rand(8, 4, generator=torch.Generator().manual_seed(4)) * 2 - 1
+    losses = []
+    for _ in range(30):
+        opt.zero_grad()
+        loss = torch.nn.functional.mse_loss(policy(td.clone())[keys.ACTION], target)
+        loss.backward()
+        opt.step()
+        losses.append(loss.item())
+    assert losses[-1] < 0.5 * losses[0], losses
+
+
+def test_lifted_positions_read_the_backbones_own_grid():
+    """A centre at a face corner gets exactly that corner's pretrained pos_embed row."""
+    policy = build(tiny_cfg(num_planes=1))
+    vit = policy.encoder.lifted_vit
+    pos = vit.backbone.pos_embed[0]  # row 0 is the class token's; then 7 x 7 row-major
+    centres = torch.tensor([[[-1.0, 0.2, 1.0], [1.0, -0.4, -1.0], [0.0, 0.9, 0.0]]])
+    with torch.no_grad():
+        pe = vit.positional_embedding(centres)[0]
+    torch.testing.assert_close(pe[0], pos[1])  # front face top-left cell
+    torch.testing.assert_close(pe[1], pos[49])  # bottom-right cell
+    torch.testing.assert_close(pe[2], pos[1 + 3 * 7 + 3])  # centre cell
+
+
+@pytest.mark.mujoco
+def test_policy_rolls_out_in_metaworld_without_intermediates():
+    from lift3d_rl.envs import make_metaworld_env
+    from lift3d_rl.models import make_policy_for_env
+
+    env = make_metaworld_env("button-press", num_points=1024, image_size=128, seed=0)
+    torch.manual_seed(0)
+    policy = make_policy_for_env(PolicyConfig(), EnvConfig(image_size=128), env).eval()
+    with torch.no_grad():
+        rollout = env.rollout(3, policy)
+    assert rollout[keys.ACTION].shape == (3, 4)
+    assert "policy" not in rollout.keys() and "policy" not in rollout["next"].keys()
+    env.close()

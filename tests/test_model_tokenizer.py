@@ -113,3 +113,16 @@ def test_fast_fps_backend_matches_the_torch_reference():
     assert torch.equal(farthest_point_sample(pts, 50, start=3, backend="auto"), ref)
     with pytest.raises(ValueError, match="'torch', 'fpsample', 'auto'"):
         farthest_point_sample(pts, 50, backend="cuda")
+
+
+def test_fast_knn_backend_matches_the_torch_reference():
+    from lift3d_rl.geometry import knn
+
+    pts = cloud(b=2, n=300, seed=6)
+    query = pts[:, :40]
+    ref = knn(query, pts, 16, backend="torch")
+    assert torch.equal(knn(query, pts, 16, backend="numpy"), ref)
+    assert torch.equal(knn(query, pts, 16, backend="auto"), ref)
+    assert torch.equal(knn(query, pts[:, :16], 16, backend="numpy"), knn(query, pts[:, :16], 16))
+    with pytest.raises(ValueError, match="'torch', 'numpy', 'auto'"):
+        knn(query, pts, 16, backend="faiss")

@@ -62,21 +62,46 @@ def _fpsample_fps(xyz: torch.Tensor, num_samples: int, start: int) -> torch.Tens
     return torch.from_numpy(np.stack(idx).astype(np.int64))
 
 
-def knn(query: torch.Tensor, ref: torch.Tensor, k: int) -> torch.Tensor:
+KNN_BACKENDS = ("torch", "numpy", "auto")
+
+
+def knn(query: torch.Tensor, ref: torch.Tensor, k: int, *, backend: str = "torch") -> torch.Tensor:
     """Indices of the ``k`` nearest ``ref`` points of each ``query`` point.
 
     Args:
         query: ``(B, M, 3)``.
         ref: ``(B, N, 3)`` with ``N >= k``.
         k: neighbours per query.
+        backend: ``"torch"`` (``topk``, any device; the reference), ``"numpy"``
+            (``np.argpartition`` then a sort of the ``k`` winners, CPU tensors only; ~3x
+            faster than CPU ``topk`` for 64 of 1024; the same sets except where points at
+            the k-th distance tie), or ``"auto"`` (numpy on CPU, torch elsewhere).
 
     Returns:
         ``(B, M, k)`` int64 indices into ``N``, nearest first.
     """
     if k > ref.shape[1]:
         raise ValueError(f"k={k} exceeds the {ref.shape[1]} reference points")
+    if backend not in KNN_BACKENDS:
+        raise ValueError(f"unknown kNN backend {backend!r}; expected one of {KNN_BACKENDS}")
     d = torch.cdist(query[..., :3], ref[..., :3])
+    if backend == "numpy" or (backend == "auto" and d.device.type == "cpu"):
+        return _numpy_topk_smallest(d, k)
     return d.topk(k, dim=-1, largest=False, sorted=True).indices
+
+
+def _numpy_topk_smallest(d: torch.Tensor, k: int) -> torch.Tensor:
+    import numpy as np
+
+    if d.device.type != "cpu":
+        raise ValueError("the numpy kNN backend needs CPU tensors; use backend='torch'")
+    dn = d.detach().numpy()
+    if k < dn.shape[-1]:
+        part = np.argpartition(dn, k - 1, axis=-1)[..., :k]
+    else:
+        part = np.broadcast_to(np.arange(dn.shape[-1]), dn.shape)
+    order = np.argsort(np.take_along_axis(dn, part, axis=-1), axis=-1, kind="stable")
+    return torch.from_numpy(np.take_along_axis(part, order, axis=-1).astype(np.int64))
 
 
 def gather(x: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:

@@ -47,22 +47,6 @@ class RunFormat:
 
 RUN_FORMAT = RunFormat()
 
-# Fallback copy of the MetaWorld difficulty groups of the paper's Table 4 (15 tasks); the
-# definition read first is the env package's (``lift3d_rl.envs.benchmark``).
-METAWORLD_GROUPS: dict[str, tuple[str, ...]] = {
-    "Easy": (
-        "button-press",
-        "drawer-open",
-        "reach",
-        "handle-pull",
-        "peg-unplug-side",
-        "lever-pull",
-        "dial-turn",
-    ),
-    "Medium": ("hammer", "sweep-into", "bin-picking", "push-wall", "box-close"),
-    "Hard": ("assembly", "hand-insert"),
-    "Very hard": ("shelf-place",),
-}
 METRICS = ("best", "last")
 
 # Encoder fields that name a method, per encoder (shown when they differ from defaults).
@@ -87,15 +71,12 @@ _ALWAYS_SHOWN = ("backbone",)
 
 
 def metaworld_groups() -> dict[str, tuple[str, ...]]:
-    """The benchmark's difficulty groups, from the env package's ``metaworld.yaml``.
+    """The paper's MetaWorld difficulty groups, from the env package's benchmark definition.
 
-    Falls back to :data:`METAWORLD_GROUPS` (the same lists) only if the env package's
-    benchmark definition cannot be loaded. Group names are shown as ``Easy``, ``Very hard``.
+    Group names are shown as in the paper's Table 4: ``Easy``, ``Medium``, ``Hard``,
+    ``Very hard`` (7, 5, 2 and 1 tasks).
     """
-    try:
-        groups = load_benchmark("metaworld")["groups"]
-    except (OSError, KeyError):
-        return dict(METAWORLD_GROUPS)
+    groups = load_benchmark("metaworld")["groups"]
     return {str(k).replace("_", " ").capitalize(): tuple(v) for k, v in groups.items()}
 
 

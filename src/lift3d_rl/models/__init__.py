@@ -6,9 +6,15 @@ from lift3d_rl.models.backbones import BACKBONES, build_backbone, load_checkpoin
 from lift3d_rl.models.encoders.lift3d import Lift3DEncoder, LiftedViT, PointTokenize
 from lift3d_rl.models.heads import HEADS, BatchNormMLPHead, MLPHead, build_head
 from lift3d_rl.models.lifting import LearnedPositionalEmbedding, MultiPlaneLifting
-from lift3d_rl.models.lora import UPDATE_STRATEGIES, apply_update_strategy, inject_lora, merge_lora
+from lift3d_rl.models.lora import (
+    UPDATE_STRATEGIES,
+    apply_update_strategy,
+    inject_lora,
+    merge_lora,
+    restart_lora,
+)
 from lift3d_rl.models.losses import LOSSES, ActionMSELoss, PoseActionLoss, build_loss
-from lift3d_rl.models.policy import count_parameters, make_policy
+from lift3d_rl.models.policy import count_parameters, make_policy, make_policy_for_env
 from lift3d_rl.models.tokenizer import PointTokenizer
 
 __all__ = [
@@ -34,5 +40,7 @@ __all__ = [
     "inject_lora",
     "load_checkpoint",
     "make_policy",
+    "make_policy_for_env",
     "merge_lora",
+    "restart_lora",
 ]

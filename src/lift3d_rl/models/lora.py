@@ -120,3 +120,15 @@ def apply_update_strategy(
     for name, param in backbone.named_parameters():
         param.requires_grad_(update == "full" or (update == "lora" and _LORA_MARK in name))
     return backbone
+
+
+def restart_lora(
+    backbone: nn.Module, *, rank: int = 4, alpha: float = 8.0, dropout: float = 0.0
+) -> nn.Module:
+    """Merge the current adapters into the backbone, then start fresh trainable ones.
+
+    The paper's hand-over from the pretraining stage (its LoRA merged into the ViT) to
+    imitation learning (a new LoRA). Outputs are unchanged by the call.
+    """
+    merge_lora(backbone)
+    return apply_update_strategy(backbone, "lora", rank=rank, alpha=alpha, dropout=dropout)

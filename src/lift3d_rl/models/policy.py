@@ -9,6 +9,7 @@ the output with ``selected_out_keys=[ACTION]``.
 from __future__ import annotations
 
 import logging
+from typing import Any
 
 from tensordict.nn import TensorDictModule, TensorDictSequential
 from torch import nn
@@ -84,3 +85,23 @@ def make_policy(
         f"{trainable:,} trainable / {total:,} total parameters"
     )
     return policy
+
+
+def make_policy_for_env(cfg: PolicyConfig, env_cfg: EnvConfig, env: Any) -> TensorDictSequential:
+    """:func:`make_policy` with the action and robot-state sizes read from ``env``'s specs.
+
+    Args:
+        cfg: policy config.
+        env_cfg: the env config ``env`` was built from.
+        env: a TorchRL env (``action_spec`` and, with ``cfg.use_robot_state``, a
+            ``robot_state`` entry in ``observation_spec``).
+    """
+    action_dim = int(env.action_spec.shape[-1])
+    state_dim = 0
+    if cfg.use_robot_state:
+        if ROBOT_STATE not in env.observation_spec.keys(True):
+            raise ValueError(
+                f"the env has no {ROBOT_STATE!r} observation; set policy.use_robot_state=false"
+            )
+        state_dim = int(env.observation_spec[ROBOT_STATE].shape[-1])
+    return make_policy(cfg, env_cfg, action_dim=action_dim, state_dim=state_dim)

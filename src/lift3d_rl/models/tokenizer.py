@@ -27,8 +27,9 @@ from torch import nn
 
 from lift3d_rl.geometry import farthest_point_sample, gather, knn
 
-# The compiled CPU kernel where it applies (same sequence as the torch loop up to ties).
+# Faster CPU paths of the shared primitives (same results as the torch reference up to ties).
 FPS_BACKEND = "auto"
+KNN_BACKEND = "auto"  # numpy argpartition on CPU (~3x faster than topk), topk elsewhere
 # Cap on the elements of one no-grad (B, m, k, C) neighbour block (128 MiB of float32).
 _BLOCK_ELEMENTS = 1 << 25
 # Relative offsets inside a neighbourhood are a few hundredths of the [-1, 1] workspace;
@@ -92,7 +93,7 @@ class TokenizerStage(nn.Module):
         """
         centre_idx = farthest_point_sample(xyz, num_centres, backend=FPS_BACKEND)
         centres = gather(xyz, centre_idx)
-        neighbours = knn(centres, xyz, min(self.knn, xyz.shape[1]))
+        neighbours = knn(centres, xyz, min(self.knn, xyz.shape[1]), backend=KNN_BACKEND)
         per_point = self.feature(features) + self.position(xyz * POSITION_GAIN)
         pooled = neighbour_max(per_point, neighbours) - self.position(centres * POSITION_GAIN)
         return centres, self.norm(torch.relu(pooled))
