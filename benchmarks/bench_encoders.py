@@ -4,9 +4,11 @@ For each encoder a full policy is built with ``make_policy`` (encoder + the defa
 head) and trained on a fixed random batch (``--batch`` 16, 1024 points or 224x224 RGB):
 forward, MSE on the action, backward, Adam step. The encoders are stepped round-robin
 (one step each per round, ``--steps`` rounds after a warm-up step), so a change in machine
-load affects every encoder alike. Reported: training samples per second (median step) and
-the trainable / total parameter counts. ViT-B-sized encoders take seconds per step on a
-2-core CPU, so they form a second round-robin group of ``--full-steps`` rounds (``--full``).
+load affects every encoder alike. Reported: training samples per second of the fastest
+step (the one least disturbed by other processes; the median is printed too), and the
+encoder's and the policy's parameter counts. ViT-B-sized encoders take seconds per step on
+a 2-core CPU, so they form a second round-robin group of ``--full-steps`` rounds
+(``--full``).
 
 ``--render`` also times the lit RGB camera render at ``--image-size`` with the default
 visuals against ``env.fast_rgb`` (shadows, reflections, skybox and MSAA off), on a real
@@ -82,6 +84,7 @@ class Trainee:
         torch.manual_seed(0)
         self.policy = make_policy(PolicyConfig(encoder=EncoderConfig(**fields)), env_cfg).train()
         self.trainable, self.total = count_parameters(self.policy)
+        self.encoder_total = count_parameters(self.policy.encoder)[1]
         params = [p for p in self.policy.parameters() if p.requires_grad]
         self.opt = torch.optim.Adam(params, lr=1e-4)
         self.td = _batch(self.policy.encoder.in_keys[0], batch, env_cfg)
@@ -98,11 +101,13 @@ class Trainee:
             self.times.append(time.perf_counter() - t0)
 
     def result(self) -> dict:
-        step_s = statistics.median(self.times)
+        step_s = min(self.times)  # the least-disturbed step (timeit's rule on a shared CPU)
         return dict(
+            encoder=self.encoder_total,
             trainable=self.trainable,
             total=self.total,
             step_s=step_s,
+            median_s=statistics.median(self.times),
             samples_s=self.batch / step_s,
             steps=len(self.times),
         )
@@ -189,7 +194,7 @@ def main() -> None:
         full = {k: v for k, v in FULL.items() if k in wanted}
     print(
         f"batch {args.batch}, {args.points} points / {args.image_size}^2 RGB, "
-        f"{torch.get_num_threads()} threads, Adam, MSE on the action; median step time"
+        f"{torch.get_num_threads()} threads, Adam, MSE on the action; samples/s of the fastest step"
     )
     results = {}
     if small:
@@ -198,12 +203,14 @@ def main() -> None:
         results.update(bench_group(full, env_cfg, args.batch, args.full_steps))
     base = results.get("pointnet", next(iter(results.values())))["samples_s"]
     print(
-        f"\n{'encoder':34s} {'trainable':>12s} {'total':>12s} {'s/step':>8s} "
+        f"\n{'encoder':34s} {'encoder params':>14s} {'policy trainable':>16s} "
+        f"{'policy total':>12s} {'min s/step':>10s} {'median':>8s} "
         f"{'samples/s':>10s} {'vs pointnet':>11s} {'steps':>5s}"
     )
     for label, r in results.items():
         print(
-            f"{label:34s} {r['trainable']:12,d} {r['total']:12,d} {r['step_s']:8.3f} "
+            f"{label:34s} {r['encoder']:14,d} {r['trainable']:16,d} {r['total']:12,d} "
+            f"{r['step_s']:10.3f} {r['median_s']:8.3f} "
             f"{r['samples_s']:10.1f} {r['samples_s'] / base:10.3f}x {r['steps']:5d}"
         )
     if args.render:

@@ -19,24 +19,12 @@ from lift3d_rl.envs.gl import configure_mujoco_gl
 configure_mujoco_gl()
 
 import torch  # noqa: E402
+from bench_train import preset  # noqa: E402
 
-from lift3d_rl.config import BCConfig, EvalConfig  # noqa: E402
+from lift3d_rl.config import EvalConfig  # noqa: E402
 from lift3d_rl.training import evaluate  # noqa: E402
 from lift3d_rl.training import metrics as M  # noqa: E402
-from lift3d_rl.training.trainer import as_bc_config, make_policy_default  # noqa: E402
-
-
-def quickstart_config() -> BCConfig:
-    from pathlib import Path
-
-    from hydra import compose, initialize_config_dir
-
-    from lift3d_rl.config import register_configs
-
-    register_configs()
-    conf = Path(__file__).resolve().parents[1] / "recipes" / "conf"
-    with initialize_config_dir(str(conf), version_base="1.3"):
-        return as_bc_config(compose("quickstart"))
+from lift3d_rl.training.trainer import make_policy_default  # noqa: E402
 
 
 def main() -> None:
@@ -45,10 +33,12 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=50)
     ap.add_argument("--workers", type=int, default=2)
     args = ap.parse_args()
-    cfg = quickstart_config()
+    cfg = preset("quickstart")
     cfg.env.max_episode_steps = args.steps
     torch.manual_seed(0)
     policy = make_policy_default(cfg)
+    warm = EvalConfig(mode="loop", episodes=1, stop_on_success=False)
+    evaluate(policy, cfg.env, warm)  # one-time costs (kernel builds, first renders)
     variants = {
         "plain loop (1 env)": EvalConfig(mode="loop", num_envs=1),
         f"Collector + SerialEnv({args.workers})": EvalConfig(num_envs=args.workers),
@@ -65,13 +55,12 @@ def main() -> None:
         out = evaluate(policy, cfg.env, ecfg)
         total = time.perf_counter() - t0
         steps = out[M.EVAL_EPISODE_LENGTH] * out[M.EVAL_NUM_EPISODES]
-        results[name] = steps / total
-        print(f"{name:32s} {steps / total:8.1f} env steps/s (incl. env start-up; "
-              f"rollouts only {out[M.EVAL_ENV_STEPS_PER_S]:.1f}/s), {total:6.1f} s, "
-              f"success {out[M.EVAL_SUCCESS_RATE]:.2f}")
+        results[name] = out[M.EVAL_ENV_STEPS_PER_S]
+        print(f"{name:32s} {out[M.EVAL_ENV_STEPS_PER_S]:7.1f} env steps/s in rollouts, "
+              f"{steps / total:7.1f} incl. env start-up ({total:5.1f} s)")
     base = results["plain loop (1 env)"]
     for name, v in results.items():
-        print(f"ratio {name:32s} / plain loop = {v / base:5.2f}")
+        print(f"ratio {name:32s} / plain loop = {v / base:5.2f} (rollout steps/s)")
 
 
 if __name__ == "__main__":

@@ -1,6 +1,6 @@
 """Training throughput: samples/s of the BC update for the tiny and ViT-B/32-shaped policies.
 
-    python benchmarks/bench_train.py                 # batch 16, 3 warm-up + 5 timed steps
+    python benchmarks/bench_train.py                 # batch 16, 1 warm-up + 3 timed steps
 
 Synthetic batches (random points in the workspace box, random states/actions), so no
 dataset is needed; the ViT-B/32-shaped model is random-init (same compute as pretrained).
@@ -10,16 +10,29 @@ Both are measured side by side in one run; the ratio is what transfers across ma
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import time
 
 import torch
 from tensordict import TensorDict
 
 from lift3d_rl import keys
-from lift3d_rl.config import BCConfig, EncoderConfig, OptimConfig, PolicyConfig
+from lift3d_rl.config import BCConfig
 from lift3d_rl.training import BCUpdater, make_loss, make_optimizer
-from lift3d_rl.training.trainer import make_policy_default
+from lift3d_rl.training.trainer import as_bc_config, make_policy_default
+
+
+def preset(name: str) -> BCConfig:
+    """A preset of ``recipes/conf`` as a :class:`BCConfig`."""
+    from pathlib import Path
+
+    from hydra import compose, initialize_config_dir
+
+    from lift3d_rl.config import register_configs
+
+    register_configs()
+    conf = Path(__file__).resolve().parents[1] / "recipes" / "conf"
+    with initialize_config_dir(str(conf), version_base="1.3"):
+        return as_bc_config(compose(name))
 
 
 def synthetic_batch(cfg: BCConfig, batch: int) -> TensorDict:
@@ -46,27 +59,28 @@ def measure(cfg: BCConfig, batch: int, warmup: int, steps: int) -> tuple[float, 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--batch", type=int, default=16)
-    ap.add_argument("--warmup", type=int, default=2)
-    ap.add_argument("--steps", type=int, default=5)
+    ap.add_argument("--warmup", type=int, default=1)
+    ap.add_argument("--steps", type=int, default=3)
+    ap.add_argument("--threads", default="1,2", help="intra-op thread counts to compare")
     args = ap.parse_args()
-    base = BCConfig(optim=OptimConfig(lr=1e-3))
+    paper = preset("paper")
+    paper.policy.encoder.pretrained = False  # same compute; no weights needed
     configs = {
-        "tiny (quickstart: 512 pts, 32 tokens, width 128 x 2 blocks, full)": dataclasses.replace(
-            base, env=dataclasses.replace(base.env, num_points=512),
-            policy=PolicyConfig(encoder=EncoderConfig(backbone="tiny", num_tokens=32, knn=16,
-                                                      update="full"))),
-        "ViT-B/32-shaped (paper: 1024 pts, 128 tokens, 768 x 12, LoRA)": dataclasses.replace(
-            base, policy=PolicyConfig(encoder=EncoderConfig(backbone="clip_vit_b32",
-                                                            pretrained=False, update="lora"))),
+        "tiny (quickstart preset)": preset("quickstart"),
+        "ViT-B/32-shaped (paper preset, random init)": paper,
     }
-    print(f"batch {args.batch}, torch threads {torch.get_num_threads()}")
+    print(f"batch {args.batch}, {args.warmup} warm-up + {args.steps} timed steps")
     rates = {}
-    for name, cfg in configs.items():
-        rate, trainable = measure(cfg, args.batch, args.warmup, args.steps)
-        rates[name] = rate
-        print(f"{name}: {rate:8.2f} samples/s ({trainable:,} trainable params)")
-    names = list(rates)
-    print(f"ratio tiny / ViT-B/32 = {rates[names[0]] / rates[names[1]]:.1f}")
+    for threads in (int(t) for t in args.threads.split(",")):
+        torch.set_num_threads(threads)
+        for name, cfg in configs.items():
+            rate, trainable = measure(cfg, args.batch, args.warmup, args.steps)
+            rates[name, threads] = rate
+            print(f"{threads} thread(s)  {name:45s} {rate:8.2f} samples/s "
+                  f"({trainable:,} trainable params)")
+        names = list(configs)
+        print(f"{threads} thread(s)  ratio tiny / ViT-B/32 = "
+              f"{rates[names[0], threads] / rates[names[1], threads]:.1f}")
 
 
 if __name__ == "__main__":

@@ -18,6 +18,7 @@ run dir; override with ``run_dir=...``). The loop itself is
 from __future__ import annotations
 
 import json
+import os
 from typing import Any
 
 import hydra
@@ -41,8 +42,9 @@ def main(cfg: BCConfig | DictConfig) -> dict[str, Any]:
 @hydra.main(config_path="conf", config_name="quickstart", version_base="1.3")
 def hydra_main(cfg: DictConfig) -> None:
     summary = main(cfg)
-    keys = ("best_success_rate", "best_epoch", "last_success_rate", "wall_time_s", "run_dir")
-    print(json.dumps({k: summary.get(k) for k in keys}, indent=2))
+    if int(os.environ.get("RANK", "0")) == 0:  # torchrun: rank 0 reports
+        keys = ("best_success_rate", "best_epoch", "last_success_rate", "wall_time_s", "run_dir")
+        print(json.dumps({k: summary.get(k) for k in keys}, indent=2))
 
 
 if __name__ == "__main__":

@@ -393,8 +393,14 @@ def test_image_encoder_trains_through_the_recipe_loop(name, tmp_path):
     from lift3d_rl.training import train
 
     toys = _toys()
-    over = {"policy.encoder.name": name, "policy.encoder.backbone": "tiny", "optim.epochs": 1,
-            "policy.encoder.update": "full", "env.render_rgb": True, "env.image_size": 16}
+    over = {
+        "policy.encoder.name": name,
+        "policy.encoder.backbone": "tiny",
+        "optim.epochs": 1,
+        "policy.encoder.update": "full",
+        "env.render_rgb": True,
+        "env.image_size": 16,
+    }
     cfg = toys.tiny_bc_config(tmp_path, **over)
     cfg.eval.episodes, cfg.eval.num_envs, cfg.eval.videos = 2, 1, 0
     summary = train(cfg, env_factory=toys.make_toy_env, data_factory=_pixel_data_factory(toys))
@@ -515,6 +521,8 @@ def test_method_presets_compose_and_build(method, monkeypatch):
     enc = full.policy.encoder
     assert enc.name == name
     assert full.env.render_rgb == (key == keys.PIXELS) == full.data.store_pixels
+    if key == keys.PIXELS:  # the paper's fully lit 224x224 frames
+        assert not full.env.fast_rgb and full.env.image_size == 224
     if method in ("r3m", "vc1"):
         assert enc.checkpoint.startswith("/weights/")
     # Build it CPU-sized: tiny backbone, no weights.

@@ -233,16 +233,16 @@ def test_a_few_adam_steps_fit_a_fixed_batch():
     """The whole chain learns: the BC loss on one batch drops by more than half."""
     policy = build(tiny_cfg(update="full"))
     opt = torch.optim.Adam([p for p in policy.parameters() if p.requires_grad], lr=1e-3)
-    td = batch((8,), seed=3)
-    target = torch.rand(8, 4, generator=torch.Generator().manual_seed(4)) * 2 - 1
+    td = batch((4,), seed=3)
+    target = torch.rand(4, 4, generator=torch.Generator().manual_seed(4)) * 2 - 1
     losses = []
-    for _ in range(30):
+    for _ in range(20):
         opt.zero_grad()
         loss = torch.nn.functional.mse_loss(policy(td.clone())[keys.ACTION], target)
         loss.backward()
         opt.step()
         losses.append(loss.item())
-    assert losses[-1] < 0.5 * losses[0], losses
+    assert losses[-1] < 0.4 * losses[0], losses
 
 
 def test_lifted_positions_read_the_backbones_own_grid():

@@ -8,7 +8,7 @@ import pytest
 from test_training_toys import always_right_policy, always_right_succeeds, make_toy_env
 
 from lift3d_rl.config import EnvConfig, EvalConfig
-from lift3d_rl.training import evaluate, eval_seeds
+from lift3d_rl.training import eval_seeds, evaluate
 from lift3d_rl.training import metrics as M
 
 HORIZON = 12
@@ -67,3 +67,27 @@ def test_eval_seeds_and_bad_input():
     with pytest.raises(ValueError, match="expected one of"):
         evaluate(always_right_policy(), ENV, dataclasses.replace(EvalConfig(), mode="fast"),
                  env_factory=make_toy_env)
+
+
+def test_rollouts_use_the_configured_threads_and_restore_them():
+    import torch
+
+    from lift3d_rl.training.evaluate import torch_threads
+
+    before = torch.get_num_threads()
+    seen = []
+
+    class Probe(torch.nn.Module):
+        def forward(self, robot_state):
+            seen.append(torch.get_num_threads())
+            return torch.ones_like(robot_state)
+
+    from tensordict.nn import TensorDictModule
+
+    from lift3d_rl import keys
+
+    policy = TensorDictModule(Probe(), [keys.ROBOT_STATE], [keys.ACTION])
+    evaluate(policy, ENV, EvalConfig(episodes=1, torch_threads=1), env_factory=make_toy_env)
+    assert set(seen) == {1} and torch.get_num_threads() == before
+    with pytest.raises(ValueError, match="torch_threads"), torch_threads(0):
+        pass

@@ -44,6 +44,7 @@ eval:
   num_envs: 1
   stop_on_success: true
   videos: 2
+  torch_threads: 1
 
 logger:
   backend: csv
@@ -51,6 +52,8 @@ logger:
 
 seed: 0
 device: cpu
+torch_threads: 1            # one intra-op thread: the tiny model gains little from more, and
+                            # OpenMP threads stall badly when the 2 cores are shared
 
 hydra:
   job:

@@ -112,6 +112,7 @@ class EvalConfig:
     stop_on_success: bool = True
     videos: int = 2
     mode: str = "collector"  # "collector" (TorchRL Collector over Serial/ParallelEnv) | "loop"
+    torch_threads: int = 1  # intra-op threads during rollouts (batch-1 inference + renderer)
 
 
 @dataclass
@@ -133,6 +134,7 @@ class BCConfig:
     device: str = "cpu"
     run_dir: str | None = None  # default: hydra's output dir
     resume: str | None = None  # a run dir to continue
+    torch_threads: int | None = None  # intra-op threads for training (None: torch's default)
 
 
 @dataclass

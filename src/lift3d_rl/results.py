@@ -30,15 +30,19 @@ from typing import Any
 from lift3d_rl.config import EncoderConfig
 from lift3d_rl.envs.benchmark import load_benchmark  # (envs first: it fixes MuJoCo's GL)
 from lift3d_rl.training import metrics as M
+from lift3d_rl.training.trainer import RunDir
+
+
+_RUN = RunDir(".")  # the training package's file names
 
 
 @dataclass(frozen=True)
 class RunFormat:
     """File and field names of a run directory (the training recipe's output)."""
 
-    config: str = "config.yaml"  # the resolved BCConfig
-    summary: str = "summary.json"  # written when the run finishes
-    metrics: str = "metrics.csv"  # one row per logged epoch
+    config: str = _RUN.config.name  # config.yaml: the resolved BCConfig
+    summary: str = _RUN.summary.name  # summary.json: written when the run finishes
+    metrics: str = _RUN.metrics.name  # metrics.csv: one row per logged epoch
     best: str = "best_success_rate"  # summary.json: max over evaluations, fraction in [0, 1]
     last: str = "last_success_rate"  # summary.json: the last evaluation, fraction in [0, 1]
     curve_x: str = M.EPOCH  # metrics.csv column for the x axis

@@ -4,6 +4,10 @@
 env:
   render_rgb: true
   image_size: 224
+  # Fully lit frames like the paper's (skybox, shadows, reflections, MSAA): the fast mode
+  # leaves ~40% of the 224x224 corner frame black and is out of the pretrained encoders'
+  # image distribution; env.fast_rgb=true renders ~8x faster on a CPU.
+  fast_rgb: false
 data:
   store_pixels: true
 policy:

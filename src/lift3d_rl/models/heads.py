@@ -17,6 +17,7 @@ Both output the raw linear action (no squashing). Leading batch dimensions are a
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
 
 import torch
 from torch import nn
@@ -103,7 +104,7 @@ class BatchNormMLPHead(MLPHead):
     train-mode batch of one sample raises in torch. Arguments as :class:`MLPHead`.
     """
 
-    def __init__(self, embed_dim: int, out_dim: int, **kwargs) -> None:
+    def __init__(self, embed_dim: int, out_dim: int, **kwargs: Any) -> None:
         super().__init__(embed_dim, out_dim, **kwargs)
         self.input_norm = nn.BatchNorm1d(self.in_dim)  # gamma = 1, beta = 0 (torch default)
 

@@ -12,6 +12,8 @@ weighted (the official RLBench code used 10, 0.1, 0.01 with an MSE gripper term)
 
 from __future__ import annotations
 
+from typing import Any
+
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -89,7 +91,7 @@ class PoseActionLoss(nn.Module):
 LOSSES: dict[str, type[nn.Module]] = {"mse": ActionMSELoss, "pose": PoseActionLoss}
 
 
-def build_loss(name: str, **kwargs) -> nn.Module:
+def build_loss(name: str, **kwargs: Any) -> nn.Module:
     """Build the loss named ``name`` (``"mse"`` or ``"pose"``) with ``kwargs``."""
     if name not in LOSSES:
         raise ValueError(f"unknown loss {name!r}; expected one of {sorted(LOSSES)}")

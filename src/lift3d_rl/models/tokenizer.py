@@ -44,8 +44,8 @@ def neighbour_max(features: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
     ``(B, m, k, C)`` neighbour values are gathered and reduced in one ``max``); the result
     is then one differentiable ``gather`` of the winning rows, so the gradient equals
     ``torch.amax``'s while autograd never stores the ``(B, M, k, C)`` block. (A running
-    maximum over the ``k`` slots is ~2x faster on an idle CPU but 4-50x slower on a busy
-    one: its many small ops stall on thread synchronisation.)
+    maximum over the ``k`` slots was up to ~1.5x faster on an idle 2-core CPU but 4-50x
+    slower on a busy one: its 4k small ops stall on thread synchronisation.)
 
     Args:
         features: ``(B, N, C)`` per-point values.

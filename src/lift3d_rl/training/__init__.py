@@ -28,7 +28,7 @@ from lift3d_rl.training.checkpoint import (  # noqa: E402
     load_checkpoint,
     save_checkpoint,
 )
-from lift3d_rl.training.evaluate import evaluate, eval_seeds, make_eval_env  # noqa: E402
+from lift3d_rl.training.evaluate import eval_seeds, evaluate, make_eval_env  # noqa: E402
 from lift3d_rl.training.logger import make_logger  # noqa: E402
 from lift3d_rl.training.run import train  # noqa: E402
 from lift3d_rl.training.trainer import EpochSampler, RunDir, seed_everything  # noqa: E402

@@ -111,9 +111,11 @@ class BCUpdater:
         """
         self.optimizer.zero_grad(set_to_none=True)
         loss = self.loss(batch)[LOSS_KEY]
-        if not torch.isfinite(loss):
+        if not distributed.all_true(bool(torch.isfinite(loss))):
+            where = "" if torch.isfinite(loss) else f" {loss.item()}"
             raise NonFiniteLossError(
-                f"non-finite BC loss {loss.item()} at step {step}; batch statistics: "
+                f"non-finite BC loss{where} at step {step}; batch statistics (rank "
+                f"{distributed.current().rank}): "
                 f"{batch_statistics(batch)}. Lower optim.lr, set optim.grad_clip, or check "
                 "the demonstrations for NaNs."
             )

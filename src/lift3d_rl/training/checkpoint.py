@@ -11,13 +11,14 @@ from __future__ import annotations
 import contextlib
 import os
 import random
-import tempfile
 from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
+
+from lift3d_rl.training.atomic import atomic_path
 
 FORMAT_VERSION = 1
 
@@ -36,6 +37,8 @@ RESUMABLE_KEYS: tuple[str, ...] = (
     "data.collect_if_missing",
     "device",
     "env.device",
+    "torch_threads",
+    "eval.torch_threads",
 )
 
 
@@ -94,17 +97,9 @@ def _to_plain(x: Any) -> Any:
 
 def atomic_torch_save(obj: Any, path: str | os.PathLike) -> Path:
     """``torch.save`` to a temporary file next to ``path``, then rename it into place."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
+    with atomic_path(path) as tmp:
         torch.save(obj, tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    return Path(path)
 
 
 def save_checkpoint(

@@ -113,6 +113,15 @@ def all_reduce_mean(value: float) -> float:
     return float(t.item()) / info.world_size
 
 
+def all_true(flag: bool) -> bool:
+    """Whether ``flag`` holds on every rank (so all ranks stop together on an error)."""
+    if not current().enabled:
+        return flag
+    t = torch.tensor([1 if flag else 0], dtype=torch.int32)
+    dist.all_reduce(t, op=dist.ReduceOp.MIN)
+    return bool(t.item())
+
+
 def gather_objects(obj: Any) -> list[Any]:
     """Every rank's ``obj`` (picklable), in rank order; ``[obj]`` on one process."""
     info = current()

@@ -11,10 +11,11 @@ episodes) carry the tag ``-1`` and are dropped.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
 import torch
@@ -82,6 +83,27 @@ class EpisodeSeedTag(Transform):
         return observation_spec
 
 
+@contextlib.contextmanager
+def torch_threads(n: int | None) -> Iterator[None]:
+    """Run a block with ``n`` intra-op threads (``None``: unchanged).
+
+    Batch-1 policy calls gain nothing from more threads, and OpenMP workers that compete
+    with the software renderer (or other processes) for the cores stall: on a busy 2-core
+    machine the tiny policy took 0.85 s per call with 2 threads and 0.009 s with 1.
+    """
+    if n is None:
+        yield
+        return
+    if n < 1:
+        raise ValueError(f"torch_threads must be >= 1 or null; got {n}")
+    before = torch.get_num_threads()
+    torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
+
+
 def _tagged_env(env_factory: EnvFactory, env_cfg: EnvConfig, seeds: Sequence[int]) -> EnvBase:
     env = env_factory(env_cfg, episode_seeds=list(seeds))
     env.append_transform(EpisodeSeedTag(seeds))
@@ -142,9 +164,10 @@ def _collect(env: EnvBase, policy: TensorDictModuleBase, seeds: Sequence[int],
     bar = tqdm(total=len(wanted), desc="eval episodes", leave=False,
                disable=not distributed.current().is_main)
     try:
-        # each batch holds n_envs complete episodes; a fast worker's surplus is tagged -1.
-        # Every worker finishes its own list within len(wanted) batches.
-        for _ in range(len(wanted) + 1):
+        # Each batch holds n_envs complete episodes; a fast worker's surplus is tagged -1.
+        # Workers step in lockstep, so all assigned episodes end within
+        # len(wanted) * max_steps steps, i.e. at most that many batches (a safety net).
+        for _ in range(len(wanted) * max_steps + 1):
             for ep in _episodes_from_padded(collector.next()):
                 if ep["seed"] in wanted and ep["seed"] not in found:
                     found[ep["seed"]] = ep
@@ -199,8 +222,8 @@ def evaluate(policy: TensorDictModuleBase, env_cfg: EnvConfig, cfg: EvalConfig, 
     seeds = list(eval_seeds(cfg) if seeds is None else seeds)
     info = distributed.current()
     mine = seeds[info.rank :: info.world_size] if split_across_ranks else seeds
-    start = time.perf_counter()
     episodes: list[dict[str, Any]] = []
+    elapsed = 0.0
     if mine:
         was_training = policy.training
         policy.eval()
@@ -209,11 +232,13 @@ def evaluate(policy: TensorDictModuleBase, env_cfg: EnvConfig, cfg: EvalConfig, 
         try:
             with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
                 run = _collect if mode == "collector" else _loop
-                episodes = run(env, policy, mine, env_cfg.max_episode_steps)
+                start = time.perf_counter()  # rollouts only, not the env start-up
+                with torch_threads(cfg.torch_threads):
+                    episodes = run(env, policy, mine, env_cfg.max_episode_steps)
+                elapsed = time.perf_counter() - start
         finally:
             env.close(raise_if_closed=False)  # the collector may have closed it
             policy.train(was_training)
-    elapsed = time.perf_counter() - start
     if split_across_ranks:
         gathered = distributed.gather_objects((episodes, elapsed))
         episodes = sorted((e for part, _ in gathered for e in part), key=lambda e: e["seed"])

@@ -11,13 +11,13 @@ import csv
 import math
 import netrc
 import os
-import tempfile
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 from lift3d_rl.config import LoggerConfig
 from lift3d_rl.training import metrics as M
+from lift3d_rl.training.atomic import atomic_path
 
 BACKENDS = ("csv", "wandb", "none")
 
@@ -97,13 +97,10 @@ class MetricsCSV:
         self.write()
 
     def write(self) -> None:
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=self.path.parent, prefix=".metrics.", suffix=".tmp")
-        with os.fdopen(fd, "w", newline="") as f:
+        with atomic_path(self.path) as tmp, open(tmp, "w", newline="") as f:
             writer = csv.DictWriter(f, fieldnames=self.columns, restval="")
             writer.writeheader()
             writer.writerows(self.rows)
-        os.replace(tmp, self.path)
 
 
 def read_metrics_csv(path: str | os.PathLike) -> list[dict[str, float]]:

@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 import os
-import tempfile
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 from lift3d_rl.training import metrics as M
+from lift3d_rl.training.atomic import atomic_path
 
 
 def plot_success_curve(rows: Sequence[Mapping[str, Any]], path: str | os.PathLike,
@@ -42,11 +42,7 @@ def plot_success_curve(rows: Sequence[Mapping[str, Any]], path: str | os.PathLik
     if title:
         ax.set_title(title)
     fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".plot.", suffix=".png")
-    os.close(fd)
-    fig.savefig(tmp, format="png")
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png")
     plt.close(fig)
-    os.replace(tmp, path)
-    return path
+    return Path(path)

@@ -10,20 +10,40 @@ from __future__ import annotations
 import time
 from typing import Any
 
+import torch
 from tqdm.auto import tqdm
 
 from lift3d_rl.training import distributed
 from lift3d_rl.training import metrics as M
-from lift3d_rl.training.bc import BCUpdater, make_loss, make_optimizer, make_scheduler
-from lift3d_rl.training.bc import validation_loss
+from lift3d_rl.training.bc import (
+    BCUpdater,
+    make_loss,
+    make_optimizer,
+    make_scheduler,
+    validation_loss,
+)
 from lift3d_rl.training.checkpoint import get_rng_state, preserve_rng
-from lift3d_rl.training.evaluate import EnvFactory, evaluate, eval_seeds
+from lift3d_rl.training.evaluate import EnvFactory, eval_seeds, evaluate
 from lift3d_rl.training.logger import MetricsCSV, log_metrics, make_logger
 from lift3d_rl.training.plots import plot_success_curve
 from lift3d_rl.training.trainer import (
-    DataFactory, EpochSampler, PolicyFactory, Timer, TrainState, as_bc_config,
-    load_demo_splits, make_policy_default, resolve_run_dir, restore, save, seed_everything,
-    summary, validate_config, write_config_yaml, write_json_atomic)
+    DataFactory,
+    EpochSampler,
+    PolicyFactory,
+    Timer,
+    TrainState,
+    as_bc_config,
+    load_demo_splits,
+    make_policy_default,
+    resolve_run_dir,
+    restore,
+    save,
+    seed_everything,
+    summary,
+    validate_config,
+    write_config_yaml,
+    write_json_atomic,
+)
 from lift3d_rl.training.video import record_videos
 
 
@@ -48,6 +68,8 @@ def train(cfg: Any, *, env_factory: EnvFactory | None = None,
     info = distributed.init_distributed(cfg.device)
     run = resolve_run_dir(cfg)
     train_td, val_td = (data_factory or load_demo_splits)(cfg.env, cfg.data)
+    if cfg.torch_threads is not None:
+        torch.set_num_threads(cfg.torch_threads)
     seed_everything(cfg.seed)
     policy = (policy_factory or make_policy_default)(cfg).to(cfg.device)
     loss = make_loss(policy)
@@ -98,7 +120,8 @@ def train(cfg: Any, *, env_factory: EnvFactory | None = None,
                 row[M.VAL_LOSS] = validation_loss(loss, val_td, cfg.optim.batch_size)
             row |= {k: v for k, v in results.items() if k != "episodes"}
             row[M.TIME_EVAL] = eval_timer.seconds
-            state.last_success_rate, state.last_eval_epoch = results[M.EVAL_SUCCESS_RATE], state.epoch
+            state.last_success_rate = results[M.EVAL_SUCCESS_RATE]
+            state.last_eval_epoch = state.epoch
             if state.last_success_rate > state.best_success_rate:
                 state.best_success_rate, state.best_epoch = state.last_success_rate, state.epoch
                 if info.is_main:

@@ -12,7 +12,6 @@ import json
 import math
 import os
 import random
-import tempfile
 import time
 from collections.abc import Callable, Iterator
 from datetime import datetime
@@ -27,7 +26,7 @@ from tensordict.nn import TensorDictModuleBase
 from lift3d_rl.config import BCConfig, DataConfig, EnvConfig
 from lift3d_rl.training import checkpoint as ckpt
 from lift3d_rl.training import distributed
-from lift3d_rl.training import metrics as M
+from lift3d_rl.training.atomic import write_text_atomic
 from lift3d_rl.training.distributed import DistInfo
 
 PolicyFactory = Callable[[BCConfig], TensorDictModuleBase]
@@ -59,7 +58,8 @@ def validate_config(cfg: BCConfig) -> None:
         (cfg.optim.epochs >= 1, f"optim.epochs must be >= 1; got {cfg.optim.epochs}"),
         (cfg.optim.max_steps is None or cfg.optim.max_steps >= 1,
          f"optim.max_steps must be >= 1 or null; got {cfg.optim.max_steps}"),
-        (cfg.eval.every_epochs >= 1, f"eval.every_epochs must be >= 1; got {cfg.eval.every_epochs}"),
+        (cfg.eval.every_epochs >= 1,
+         f"eval.every_epochs must be >= 1; got {cfg.eval.every_epochs}"),
         (cfg.eval.num_envs >= 1, f"eval.num_envs must be >= 1; got {cfg.eval.num_envs}"),
         (cfg.eval.videos >= 0, f"eval.videos must be >= 0; got {cfg.eval.videos}"),
     ]
@@ -205,14 +205,6 @@ def write_config_yaml(cfg: BCConfig, path: Path) -> None:
     from omegaconf import OmegaConf
 
     write_text_atomic(OmegaConf.to_yaml(OmegaConf.structured(cfg)), path)
-
-
-def write_text_atomic(text: str, path: Path) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    with os.fdopen(fd, "w") as f:
-        f.write(text)
-    os.replace(tmp, path)
 
 
 def write_json_atomic(data: dict[str, Any], path: Path) -> None:

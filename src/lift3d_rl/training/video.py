@@ -20,7 +20,8 @@ from torchrl.envs import ExplorationType, set_exploration_type
 
 from lift3d_rl import keys
 from lift3d_rl.config import EnvConfig
-from lift3d_rl.training.evaluate import EnvFactory, default_env_factory
+from lift3d_rl.training.atomic import atomic_path
+from lift3d_rl.training.evaluate import EnvFactory, default_env_factory, torch_threads
 
 
 def write_mp4(frames: np.ndarray, path: str | os.PathLike, fps: int = 20) -> Path:
@@ -30,14 +31,12 @@ def write_mp4(frames: np.ndarray, path: str | os.PathLike, fps: int = 20) -> Pat
     frames = np.asarray(frames)
     if frames.ndim != 4 or frames.shape[-1] != 3 or frames.dtype != np.uint8:
         raise ValueError(f"frames must be (T, H, W, 3) uint8; got {frames.shape} {frames.dtype}")
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
-    with imageio.get_writer(tmp, fps=fps, format="FFMPEG", macro_block_size=1) as writer:
+    with atomic_path(path) as tmp, imageio.get_writer(
+        tmp, fps=fps, format="FFMPEG", macro_block_size=1
+    ) as writer:
         for frame in frames:
             writer.append_data(frame)
-    os.replace(tmp, path)
-    return path
+    return Path(path)
 
 
 def record_videos(policy: TensorDictModuleBase, env_cfg: EnvConfig, seeds: Sequence[int],
@@ -57,7 +56,8 @@ def record_videos(policy: TensorDictModuleBase, env_cfg: EnvConfig, seeds: Seque
     policy.eval()
     paths = []
     try:
-        with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC), \
+                torch_threads(1):
             for seed in seeds:
                 td = env.rollout(cfg.max_episode_steps, policy, break_when_any_done=True)
                 frames = torch.cat([td.get(keys.PIXELS), td.get(("next", keys.PIXELS))[-1:]])

@@ -3,9 +3,9 @@
 Three registry entries, all reading :data:`lift3d_rl.keys.PIXELS` ``(*B, H, W, 3)`` uint8
 (rendered with ``env.render_rgb=true``; ``env.fast_rgb`` picks the cheap lighting):
 
-* ``image_vit`` -- a timm ViT on the image: ``policy.encoder.backbone`` is a name of
-  :data:`VIT_BACKBONES` (the lifted-ViT backbones of :mod:`lift3d_rl.models.backbones`,
-  e.g. ``clip_vit_b32``, ``dinov2_vit_b14``, ``tiny``, plus ``clip_vit_b16``).
+* ``image_vit`` -- a timm ViT on the image: ``policy.encoder.backbone`` is a name of the
+  lifted-ViT table :data:`lift3d_rl.models.backbones.BACKBONES` (``clip_vit_b32``,
+  ``dinov2_vit_b14``, ``tiny``, ...) or ``clip_vit_b16``.
 * ``r3m`` -- R3M's ResNet (timm ``resnet18/34/50`` architecture, ``tiny`` for tests),
   weights only from a local checkpoint (the official ``model.pt``: keys under ``"r3m"``,
   prefixed ``module.convnet.``).

@@ -12,8 +12,9 @@ SA3    all (global max-pool)     --       --   256, 512, 1024
 
 Radii are in the normalised frame (the workspace box mapped to ``[-1, 1]^3``, or the
 unit sphere). Centres come from :func:`lift3d_rl.geometry.farthest_point_sample`
-(deterministic start); neighbourhoods are a ball query done with
-:func:`lift3d_rl.geometry.knn`: the ``k`` nearest points, with those outside the radius
+(deterministic start; ``backend="auto"``: compiled fpsample on CPU); neighbourhoods are a
+ball query done with :func:`lift3d_rl.geometry.knn`: the ``k`` nearest points, with those
+outside the radius
 replaced by the nearest one (the centre itself), which is PointNet++'s padding rule.
 Each neighbour's feature is its offset from the centre concatenated with its features.
 """
@@ -63,7 +64,7 @@ def ball_query(centres: torch.Tensor, xyz: torch.Tensor, radius: float, k: int) 
     Returns:
         ``(B, M, k)`` int64 indices into ``N``.
     """
-    idx = knn(centres, xyz, k)
+    idx = knn(centres, xyz, k, backend="auto")
     dist = (gather(xyz, idx) - centres.unsqueeze(2)).norm(dim=-1)
     return torch.where(dist > radius, idx[..., :1], idx)
 
@@ -88,7 +89,7 @@ class SetAbstraction(nn.Module):
         """``(B, N, 3), (B, N, C) | None -> centres (B, M, 3), features (B, M, C_out)``."""
         n = xyz.shape[1]
         m = max(1, int(n * self.level.fraction))
-        centres = gather(xyz, farthest_point_sample(xyz, m))
+        centres = gather(xyz, farthest_point_sample(xyz, m, backend="auto"))
         k = min(self.level.k, n)
         idx = ball_query(centres, xyz, self.level.radius, k)
         grouped = gather(xyz, idx) - centres.unsqueeze(2)  # (B, M, k, 3)
