@@ -126,11 +126,18 @@ def test_eval_recipe_on_saved_checkpoint(smoke_run, tmp_path):
 def test_recipe_command_line(demo_root, tmp_path):
     cmd = [sys.executable, str(ROOT / "recipes" / "bc_metaworld.py"), *TINY,
            "optim.max_steps=1", "eval.episodes=1", "eval.videos=0",
-           f"data.root={demo_root}", f"run_dir={tmp_path / 'cli'}"]
+           f"data.root={demo_root}", f"hydra.run.dir={tmp_path / 'cli'}"]  # outputs there
     out = subprocess.run(cmd, capture_output=True, text=True, timeout=600, cwd=ROOT)
     assert out.returncode == 0, out.stderr[-3000:]
     assert json.loads((tmp_path / "cli" / "summary.json").read_text())["steps"] == 1
     assert torch.load(tmp_path / "cli" / "checkpoints" / "last.pt", weights_only=True)
+    cmd = [sys.executable, str(ROOT / "recipes" / "eval_metaworld.py"),
+           f"checkpoint={tmp_path / 'cli' / 'checkpoints' / 'last.pt'}", "eval.episodes=1",
+           f"output={tmp_path / 'eval.json'}", f"hydra.run.dir={tmp_path / 'eval_hydra'}"]
+    out = subprocess.run(cmd, capture_output=True, text=True, timeout=600, cwd=ROOT)
+    assert out.returncode == 0, out.stderr[-3000:]
+    result = json.loads((tmp_path / "eval.json").read_text())
+    assert result[M.EVAL_NUM_EPISODES] == 1 and result["step"] == 1
 
 
 @pytest.mark.mujoco

@@ -41,8 +41,10 @@ def test_none_and_csv_backends(tmp_path):
 
 @pytest.mark.slow
 def test_wandb_offline_without_account(no_wandb_credentials, tmp_path):
-    logger = make_logger(LoggerConfig(backend="wandb", exp_name="t"), tmp_path)
+    logger = make_logger(LoggerConfig(backend="wandb", exp_name="t"), tmp_path,
+                         run_id="abc123")
     log_metrics(logger, {M.TRAIN_LOSS: 0.5}, step=1)
+    assert logger.experiment.id == "abc123"  # a resumed run continues its wandb run
     logger.experiment.finish()
     assert "WANDB_MODE" not in os.environ  # nothing leaks into later runs
     assert list((tmp_path / "wandb").glob("offline-run-*"))

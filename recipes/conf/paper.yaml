@@ -52,6 +52,11 @@ logger:
   backend: csv
   exp_name: paper
 
+# Outputs (config.yaml, checkpoints/, metrics.csv, success_rate.png, videos/, summary.json)
+# go to hydra's run dir below (one per job in a -m sweep); run_dir=<dir> writes them
+# elsewhere (hydra's own .hydra/ and log stay in its dir).
+run_dir: null
+
 hydra:
   job:
     chdir: false

@@ -55,6 +55,11 @@ device: cpu
 torch_threads: 1            # one intra-op thread: the tiny model gains little from more, and
                             # OpenMP threads stall badly when the 2 cores are shared
 
+# Outputs (config.yaml, checkpoints/, metrics.csv, success_rate.png, videos/, summary.json)
+# go to hydra's run dir below (one per job in a -m sweep); run_dir=<dir> writes them
+# elsewhere (hydra's own .hydra/ and log stay in its dir).
+run_dir: null
+
 hydra:
   job:
     chdir: false

@@ -110,7 +110,6 @@ def save_checkpoint(
     scheduler: torch.optim.lr_scheduler.LRScheduler | None,
     config: Mapping[str, Any],
     counters: Mapping[str, Any],
-    sampler_state: Mapping[str, Any] | None = None,
     rng_state: Mapping[str, Any] | None = None,
 ) -> Path:
     """Write a checkpoint of plain containers atomically.
@@ -122,7 +121,6 @@ def save_checkpoint(
         scheduler: its ``state_dict`` is stored when given.
         config: the resolved run config as a plain dict (``dataclasses.asdict``).
         counters: epoch, step, best success rate, metric history, ... (plain data).
-        sampler_state: state of the epoch sampler (see ``trainer.EpochSampler``).
         rng_state: RNG states; defaults to the current ones (:func:`get_rng_state`).
 
     Returns:
@@ -135,7 +133,6 @@ def save_checkpoint(
         "scheduler": scheduler.state_dict() if scheduler is not None else None,
         "config": dict(config),
         "counters": dict(counters),
-        "sampler": dict(sampler_state) if sampler_state is not None else None,
         "rng": dict(rng_state) if rng_state is not None else get_rng_state(),
     }
     return atomic_torch_save(payload, path)

@@ -41,12 +41,19 @@ def wandb_mode() -> str:
     return "offline"
 
 
-def make_logger(cfg: LoggerConfig, run_dir: str | os.PathLike) -> Any | None:
+def make_logger(cfg: LoggerConfig, run_dir: str | os.PathLike,
+                run_id: str | None = None) -> Any | None:
     """A torchrl logger for ``cfg.backend`` writing under ``run_dir``, or ``None``.
 
     wandb runs offline (files under ``run_dir/wandb``) unless credentials are configured;
     the mode is passed to ``wandb.init`` directly, so ``WANDB_MODE`` is not changed for
     the rest of the process (``WandbLogger(offline=True)`` would set it globally).
+
+    Args:
+        cfg: ``backend`` ("csv" | "wandb" | "none"), ``project``, ``exp_name``.
+        run_dir: the run directory (CSV scalars go to ``run_dir/logs``, wandb files to
+            ``run_dir/wandb``).
+        run_id: wandb run id to continue (a resumed run logs into the same wandb run).
 
     Raises:
         ValueError: for an unknown backend (lists the valid ones).
@@ -63,7 +70,8 @@ def make_logger(cfg: LoggerConfig, run_dir: str | os.PathLike) -> Any | None:
     from torchrl.record.loggers import WandbLogger
 
     return WandbLogger(exp_name=cfg.exp_name, offline=False, save_dir=str(run_dir),
-                       project=cfg.project, mode=wandb_mode(), log_env_packages=False)
+                       project=cfg.project, id=run_id, mode=wandb_mode(),
+                       log_env_packages=False)
 
 
 def log_metrics(logger: Any | None, values: Mapping[str, float], step: int) -> None:

@@ -67,11 +67,12 @@ def train(cfg: Any, *, env_factory: EnvFactory | None = None,
     start = time.perf_counter()
     info = distributed.init_distributed(cfg.device)
     run = resolve_run_dir(cfg)
-    train_td, val_td = (data_factory or load_demo_splits)(cfg.env, cfg.data)
     if cfg.torch_threads is not None:
         torch.set_num_threads(cfg.torch_threads)
     seed_everything(cfg.seed)
-    policy = (policy_factory or make_policy_default)(cfg).to(cfg.device)
+    policy = (policy_factory or make_policy_default)(cfg).to(cfg.device)  # fail fast
+    with preserve_rng():  # collecting or loading demos leaves the training RNG alone
+        train_td, val_td = (data_factory or load_demo_splits)(cfg.env, cfg.data)
     loss = make_loss(policy)
     optimizer = make_optimizer(cfg.optim, policy.parameters())
     sampler = EpochSampler(train_td.batch_size[0], cfg.optim.batch_size, cfg.seed, info)
@@ -80,7 +81,8 @@ def train(cfg: Any, *, env_factory: EnvFactory | None = None,
     state = restore(run, cfg, policy, optimizer, scheduler) if cfg.resume else TrainState()
     elapsed_before = state.elapsed_s
     distributed.broadcast_module(policy)
-    logger = make_logger(cfg.logger, run.root) if info.is_main else None
+    logger = make_logger(cfg.logger, run.root, state.logger_run_id) if info.is_main else None
+    state.logger_run_id = getattr(getattr(logger, "experiment", None), "id", None)
     csv = MetricsCSV(run.metrics, state.rows)
     if info.is_main:
         write_config_yaml(cfg, run.config)

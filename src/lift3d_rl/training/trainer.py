@@ -150,6 +150,7 @@ class TrainState:
     last_success_rate: float = float("nan")
     last_eval_epoch: int = -1
     elapsed_s: float = 0.0  # wall time of earlier parts of a resumed run
+    logger_run_id: str | None = None  # wandb run id, reused on resume
     rows: list[dict[str, Any]] = dataclasses.field(default_factory=list)
 
     def to_dict(self) -> dict[str, Any]:
