@@ -124,3 +124,15 @@ def normalize_to_box(
     low_t = torch.as_tensor(low, dtype=xyz.dtype, device=xyz.device)
     high_t = torch.as_tensor(high, dtype=xyz.dtype, device=xyz.device)
     return (xyz - low_t) / (high_t - low_t) * 2 - 1
+
+
+def normalize_unit_sphere(xyz: torch.Tensor, eps: float = 1e-6) -> torch.Tensor:
+    """Per cloud: subtract the centroid and divide by the largest radius (official Lift3D).
+
+    Args:
+        xyz: ``(..., N, 3)`` points; each cloud (last two dims) is normalised on its own.
+        eps: lower bound on the radius (a cloud of identical points maps to the origin).
+    """
+    centred = xyz - xyz.mean(dim=-2, keepdim=True)
+    radius = centred.norm(dim=-1, keepdim=True).amax(dim=-2, keepdim=True)
+    return centred / radius.clamp_min(eps)

@@ -8,7 +8,7 @@ sample and an env step feed the same policy unchanged.
 from __future__ import annotations
 
 # --- written by the environment stack ------------------------------------------------
-RAW_OBS = "observation"  # (39,) float32  MetaWorld's native state vector (used by the scripted expert)
+RAW_OBS = "observation"  # (39,) float32  MetaWorld state vector (read by the scripted expert)
 ROBOT_STATE = "robot_state"  # (4,) float32  end-effector xyz (m, world) + gripper opening in [0, 1]
 DEPTH = "depth"  # (H, W) float32  metric z-depth in metres along the optical axis
 PIXELS = "pixels"  # (H, W, 3) uint8  RGB image (optional; video and 2D baselines)

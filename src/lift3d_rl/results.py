@@ -32,7 +32,6 @@ from lift3d_rl.envs.benchmark import load_benchmark  # (envs first: it fixes MuJ
 from lift3d_rl.training import metrics as M
 from lift3d_rl.training.trainer import RunDir
 
-
 _RUN = RunDir(".")  # the training package's file names
 
 

@@ -57,9 +57,7 @@ class NormalizePointCloud(ObservationStepTransform):
     def _apply_transform(self, points: torch.Tensor) -> torch.Tensor:
         if self.mode == "box":
             return geometry.normalize_to_box(points, self.low, self.high)  # type: ignore[arg-type]
-        centred = points - points.mean(dim=-2, keepdim=True)
-        radius = centred.norm(dim=-1, keepdim=True).amax(dim=-2, keepdim=True)
-        return centred / radius.clamp_min(1e-8)
+        return geometry.normalize_unit_sphere(points)
 
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
         value = next_tensordict.get(self.in_keys[0], None)

@@ -23,7 +23,7 @@ from tensordict.nn import TensorDictModule
 from torch import nn
 
 from lift3d_rl.config import EncoderConfig, EnvConfig
-from lift3d_rl.geometry import normalize_to_box
+from lift3d_rl.geometry import normalize_to_box, normalize_unit_sphere
 from lift3d_rl.keys import CENTERS, EMBEDDING, POINT_CLOUD, TOKENS
 from lift3d_rl.models.backbones import build_backbone, class_position, positional_grid
 from lift3d_rl.models.lifting import LearnedPositionalEmbedding, MultiPlaneLifting
@@ -71,9 +71,7 @@ class PointTokenize(nn.Module):
         """``(B, N, 3)`` world-frame metres -> the encoder's ``[-1, 1]^3`` frame."""
         if self.normalize == "workspace":
             return normalize_to_box(points, self.crop_low, self.crop_high)
-        centred = points - points.mean(dim=1, keepdim=True)
-        radius = centred.norm(dim=-1).amax(dim=1).clamp_min(1e-6)
-        return centred / radius[:, None, None]
+        return normalize_unit_sphere(points)
 
     def forward(self, points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """``(*B, N, 3)`` -> tokens ``(*B, T, D)``, centres ``(*B, T, 3)`` (normalised)."""

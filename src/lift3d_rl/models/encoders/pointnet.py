@@ -11,13 +11,14 @@ batch dimensions. Subclasses implement :meth:`PointCloudEncoder.encode`.
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
 import torch
 from torch import nn
 
-from lift3d_rl.geometry import normalize_to_box
+from lift3d_rl.geometry import normalize_to_box, normalize_unit_sphere
 from lift3d_rl.keys import POINT_CLOUD
 
 if TYPE_CHECKING:
@@ -48,9 +49,7 @@ def normalize_points(
     if mode == "workspace":
         return normalize_to_box(points, low, high)
     if mode == "unit_sphere":
-        centred = points - points.mean(dim=-2, keepdim=True)
-        radius = centred.norm(dim=-1).amax(dim=-1, keepdim=True).clamp_min(1e-6)
-        return centred / radius.unsqueeze(-1)
+        return normalize_unit_sphere(points)
     raise ValueError(
         f"unknown point normalisation {mode!r}; expected one of {list(NORMALIZATIONS)} "
         "(set policy.encoder.normalize=...)"
@@ -95,7 +94,7 @@ class _PointBatchNorm(nn.BatchNorm1d):
         return super().forward(x.reshape(-1, x.shape[-1])).reshape(x.shape)
 
 
-class PointCloudEncoder(nn.Module):
+class PointCloudEncoder(nn.Module, ABC):
     """Base of the point-cloud baselines: normalisation and batch handling.
 
     Args:
@@ -141,9 +140,9 @@ class PointCloudEncoder(nn.Module):
         xyz = normalize_points(flat, self.normalize, self.crop_low, self.crop_high)
         return self.encode(xyz).reshape(*batch_shape, self.embed_dim)
 
+    @abstractmethod
     def encode(self, xyz: torch.Tensor) -> torch.Tensor:
-        """Embed normalised clouds ``(B, N, 3) -> (B, embed_dim)``."""
-        raise NotImplementedError
+        """Embed normalised clouds ``(B, N, 3) -> (B, embed_dim)`` (each subclass's network)."""
 
 
 class PointNetEncoder(PointCloudEncoder):
