@@ -1,6 +1,7 @@
 # The README's main command: python recipes/bc_metaworld.py
 # Offline, CPU, random-init tiny lifted ViT, one easy task. Collects its demos (25 + 5),
-# trains, evaluates 25 rollouts and writes its results in about 20 minutes on 2 cores.
+# trains, evaluates 25 rollouts and writes its results in about 3 minutes on 2 cores
+# (measured: 2 min 44 s, 100 % success at epochs 3 and 6; budget: 20 minutes).
 defaults:
   - bc_schema
   - _self_
