@@ -43,6 +43,15 @@ def test_yaml_defaults_are_paper_defaults():
         compose_cfg(["env.nmu_points=3"])
 
 
+def test_shorthands_set_env_and_data_fields():
+    load_recipe()
+    cfg = compose_cfg(["task=reach", "camera=corner2", "episodes=3", "seed=7"])
+    assert (cfg.env.task, cfg.env.camera) == ("reach", "corner2")
+    assert (cfg.data.train_episodes, cfg.data.train_seed_start) == (3, 7)
+    full = compose_cfg(["env.task=hammer"])  # the full key still wins over the shorthand
+    assert (full.env.task, full.env.camera, full.data.train_episodes) == ("hammer", "corner", 25)
+
+
 def test_recipe_loops_over_tasks_and_cameras(tmp_path, monkeypatch):
     recipe = load_recipe()
     calls = []

@@ -1,5 +1,6 @@
 # Scripted-expert demonstrations for MetaWorld (see lift3d_rl.data).
-#   python recipes/collect_metaworld.py env.task=button-press env.camera=corner
+#   python recipes/collect_metaworld.py task=button-press camera=corner episodes=25 seed=0
+#   (shorthands for env.task, env.camera, data.train_episodes, data.train_seed_start)
 #   python recipes/collect_metaworld.py tasks=[button-press,drawer-open] cameras=[corner,corner2]
 #   python recipes/collect_metaworld.py -m env.task=assembly,hammer     # hydra sweep
 # Paper defaults: 25 train + 5 val episodes of 200 steps, kept if successful on >= 5 steps.
@@ -7,18 +8,23 @@ defaults:
   - collect_schema
   - _self_
 
+task: button-press
+camera: corner
+episodes: 25
+seed: 0
+
 env:
-  task: button-press
-  camera: corner
+  task: ${task}
+  camera: ${camera}
   num_points: 1024
   image_size: 224
   max_episode_steps: 200
 
 data:
   root: data/demos          # relative to the launch directory
-  train_episodes: 25
+  train_episodes: ${episodes}
   val_episodes: 5
-  train_seed_start: 0
+  train_seed_start: ${seed}
   val_seed_start: 10000
   min_success_steps: 5
   max_retries: 50

@@ -145,6 +145,12 @@ class CollectConfig:
     cameras: list[str] = field(default_factory=list)  # several cameras; empty = env.camera
     overwrite: bool = False  # recollect datasets that already exist
     progress: bool = True  # tqdm bars per split
+    # Command-line shorthands; collect.yaml points env.task, env.camera,
+    # data.train_episodes and data.train_seed_start at them by interpolation.
+    task: str = "button-press"
+    camera: str = "corner"
+    episodes: int = 25
+    seed: int = 0
 
 
 def register_configs() -> None:

@@ -1,0 +1,60 @@
+"""Config schemas: every field is read somewhere, and hydra rejects typos and bad types."""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+from pathlib import Path
+
+import pytest
+
+from lift3d_rl import config
+
+ROOT = Path(__file__).resolve().parents[1]
+# Shorthands that collect.yaml maps onto other fields by interpolation.
+YAML_ALIASES = {("CollectConfig", "task"), ("CollectConfig", "camera"),
+                ("CollectConfig", "episodes"), ("CollectConfig", "seed")}  # fmt: skip
+
+
+def _schemas() -> list[type]:
+    return [
+        obj
+        for obj in vars(config).values()
+        if dataclasses.is_dataclass(obj) and obj.__module__ == config.__name__
+    ]
+
+
+def _code() -> str:
+    files = [p for p in (ROOT / "src" / "lift3d_rl").rglob("*.py") if p.name != "config.py"]
+    files += list((ROOT / "recipes").glob("*.py"))
+    return "\n".join(p.read_text() for p in files)
+
+
+@pytest.mark.parametrize("schema", _schemas(), ids=lambda s: s.__name__)
+def test_every_field_is_read(schema):
+    code = _code()
+    unread = [
+        f.name
+        for f in dataclasses.fields(schema)
+        if (schema.__name__, f.name) not in YAML_ALIASES
+        and not re.search(rf"\.{f.name}\b|[\"']{f.name}[\"']", code)
+    ]
+    assert not unread, f"{schema.__name__} fields nobody reads: {unread}"
+
+
+def test_collect_aliases_are_interpolated():
+    text = (ROOT / "recipes" / "conf" / "collect.yaml").read_text()
+    for _, name in YAML_ALIASES:
+        assert "${" + name + "}" in text
+
+
+def test_hydra_rejects_typos_and_bad_types():
+    from hydra import compose, initialize_config_dir
+    from hydra.errors import ConfigCompositionException
+
+    config.register_configs()
+    with initialize_config_dir(config_dir=str(ROOT / "recipes" / "conf"), version_base="1.3"):
+        with pytest.raises(ConfigCompositionException, match="nmu_points"):
+            compose("quickstart", overrides=["env.nmu_points=3"])
+        with pytest.raises(ConfigCompositionException, match="num_points"):
+            compose("quickstart", overrides=["env.num_points=lots"])
