@@ -72,6 +72,35 @@ def test_resume_equals_straight_run(tmp_path):
     assert [r[M.STEP] for r in rows] == [2, 4]
 
 
+def test_crash_mid_epoch_resumes_from_the_periodic_checkpoint(tmp_path, monkeypatch):
+    over = {"optim.max_steps": 5, "eval.episodes": 2, "eval.videos": 0,
+            "policy.head.dropout": 0.2, "checkpoint_every_steps": 2}
+    straight = tiny_bc_config(tmp_path / "a", **over)
+    train(straight, **TOYS)
+
+    from lift3d_rl.training import run as run_module
+
+    real_update = run_module.BCUpdater.update
+
+    def crash_at_step_3(self, batch, step):
+        if step == 3:
+            raise KeyboardInterrupt("simulated interruption")
+        return real_update(self, batch, step)
+
+    crashed = tiny_bc_config(tmp_path / "b", **over)
+    monkeypatch.setattr(run_module.BCUpdater, "__call__", crash_at_step_3)
+    with pytest.raises(KeyboardInterrupt):
+        train(crashed, **TOYS)
+    counters = load_checkpoint(RunDir(crashed.run_dir).last)["counters"]
+    assert (counters["step"], counters["step_in_epoch"], counters["epoch"]) == (2, 2, 0)
+    monkeypatch.setattr(run_module.BCUpdater, "__call__", real_update)
+    crashed.resume = crashed.run_dir
+    assert train(crashed, **TOYS)["steps"] == 5
+    a, b = _params(straight.run_dir), _params(crashed.run_dir)
+    for k in a:
+        assert torch.equal(a[k], b[k]), k
+
+
 def test_resume_with_other_config_or_architecture_fails(tmp_path):
     cfg = tiny_bc_config(tmp_path, **{"optim.max_steps": 1, "eval.episodes": 1,
                                       "eval.videos": 0})

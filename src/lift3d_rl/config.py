@@ -134,6 +134,7 @@ class BCConfig:
     device: str = "cpu"
     run_dir: str | None = None  # default: hydra's output dir
     resume: str | None = None  # a run dir to continue
+    checkpoint_every_steps: int | None = None  # also write last.pt every N steps (mid-epoch)
     torch_threads: int | None = None  # intra-op threads for training (None: torch's default)
 
 

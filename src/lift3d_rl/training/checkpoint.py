@@ -28,6 +28,7 @@ RESUMABLE_KEYS: tuple[str, ...] = (
     "resume",
     "run_dir",
     "optim.max_steps",
+    "checkpoint_every_steps",
     "logger",
     "eval.num_envs",
     "eval.parallel",

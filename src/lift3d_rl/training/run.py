@@ -87,6 +87,7 @@ def train(cfg: Any, *, env_factory: EnvFactory | None = None,
     if info.is_main:
         write_config_yaml(cfg, run.config)
     max_steps = cfg.optim.max_steps if cfg.optim.max_steps is not None else float("inf")
+    every = cfg.checkpoint_every_steps
     train_td, val_td = train_td.to(cfg.device), val_td.to(cfg.device)
 
     bar = tqdm(range(state.epoch, cfg.optim.epochs), desc="epochs", disable=not info.is_main)
@@ -103,6 +104,9 @@ def train(cfg: Any, *, env_factory: EnvFactory | None = None,
                 state.step_in_epoch += 1
                 if state.step >= max_steps:
                     break
+                if every and state.step % every == 0 and info.is_main:  # mid-epoch resume point
+                    state.elapsed_s = elapsed_before + time.perf_counter() - start
+                    save(run.last, cfg, state, policy, optimizer, scheduler, get_rng_state())
         distributed.broadcast_module(policy, buffers_only=True)
         if state.step_in_epoch >= sampler.steps_per_epoch:
             state.epoch, state.step_in_epoch = epoch + 1, 0

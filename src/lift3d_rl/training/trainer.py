@@ -62,6 +62,8 @@ def validate_config(cfg: BCConfig) -> None:
          f"eval.every_epochs must be >= 1; got {cfg.eval.every_epochs}"),
         (cfg.eval.num_envs >= 1, f"eval.num_envs must be >= 1; got {cfg.eval.num_envs}"),
         (cfg.eval.videos >= 0, f"eval.videos must be >= 0; got {cfg.eval.videos}"),
+        (cfg.checkpoint_every_steps is None or cfg.checkpoint_every_steps >= 1,
+         f"checkpoint_every_steps must be >= 1 or null; got {cfg.checkpoint_every_steps}"),
     ]
     for ok, msg in checks:
         if not ok:
