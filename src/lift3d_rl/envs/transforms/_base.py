@@ -28,6 +28,17 @@ class ObservationStepTransform(Transform):
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         return self._call(tensordict)
 
+    def _input(self, tensordict: TensorDictBase, key: Any) -> Any:
+        """``tensordict[key]``; None if it is missing while missing keys are tolerated.
+
+        Raises:
+            KeyError: ``key`` is missing and missing keys are not tolerated.
+        """
+        value = tensordict.get(key, None)
+        if value is None and not self.missing_tolerance:
+            raise KeyError(f"{type(self).__name__}: {key!r} not found in tensordict")
+        return value
+
 
 def find_mujoco_sim(transform: Transform) -> tuple[Any, Any]:
     """The ``(mujoco.MjModel, mujoco.MjData)`` of the simulator under ``transform``'s env.

@@ -80,10 +80,8 @@ class CropBox(ObservationStepTransform):
 
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
         for key in self.in_keys:
-            value = next_tensordict.get(key, None)
+            value = self._input(next_tensordict, key)
             if value is None:
-                if not self.missing_tolerance:
-                    raise KeyError(f"{type(self).__name__}: {key!r} not found in tensordict")
                 continue
             next_tensordict.set(key, self._apply_transform(value))
         return next_tensordict

@@ -60,11 +60,9 @@ class NormalizePointCloud(ObservationStepTransform):
         return geometry.normalize_unit_sphere(points)
 
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
-        value = next_tensordict.get(self.in_keys[0], None)
+        value = self._input(next_tensordict, self.in_keys[0])
         if value is None:
-            if self.missing_tolerance:
-                return next_tensordict
-            raise KeyError(f"{type(self).__name__}: {self.in_keys[0]!r} not found in tensordict")
+            return next_tensordict
         next_tensordict.set(self.out_keys[0], self._apply_transform(value))
         return next_tensordict
 

@@ -135,11 +135,9 @@ class DepthToPointCloud(ObservationStepTransform):
         return camera_from_mujoco(*self._sim, self.camera, height, width)
 
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
-        depth = next_tensordict.get(self.depth_key, None)
+        depth = self._input(next_tensordict, self.depth_key)
         if depth is None:
-            if self.missing_tolerance:
-                return next_tensordict
-            raise KeyError(f"{type(self).__name__}: {self.depth_key!r} not found in tensordict")
+            return next_tensordict
         if depth.dim() > 2 and not isinstance(self.camera, PinholeCamera):
             raise ValueError(
                 f"a camera given by name ({self.camera!r}) is read from one simulator, but the "

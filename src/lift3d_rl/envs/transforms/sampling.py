@@ -136,11 +136,9 @@ class FarthestPointSample(ObservationStepTransform):
         return valid[ar if is_numpy else torch.as_tensor(ar, device=points.device)], count
 
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
-        cloud = next_tensordict.get(self.in_key, None)
+        cloud = self._input(next_tensordict, self.in_key)
         if cloud is None:
-            if self.missing_tolerance:
-                return next_tensordict
-            raise KeyError(f"{type(self).__name__}: {self.in_key!r} not found in tensordict")
+            return next_tensordict
         if cloud.shape[-1] != 3 or cloud.dim() < 2:
             raise ValueError(
                 f"{self.in_key!r} must have shape (..., M, 3); got {tuple(cloud.shape)}"

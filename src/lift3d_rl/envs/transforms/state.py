@@ -44,11 +44,9 @@ class RobotState(ObservationStepTransform):
         self.register_buffer("_index", torch.tensor(self.indices, dtype=torch.long))
 
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
-        obs = next_tensordict.get(self.in_keys[0], None)
+        obs = self._input(next_tensordict, self.in_keys[0])
         if obs is None:
-            if self.missing_tolerance:
-                return next_tensordict
-            raise KeyError(f"{type(self).__name__}: {self.in_keys[0]!r} not found in tensordict")
+            return next_tensordict
         state = obs.index_select(-1, self._index.to(obs.device)).to(torch.float32)
         next_tensordict.set(self.out_keys[0], state)
         return next_tensordict
