@@ -19,6 +19,7 @@ from lift3d_rl.envs.gl import MujocoGLError, configure_mujoco_gl
 
 configure_mujoco_gl()  # before torchrl.envs (and so mujoco) is imported below
 
+from lift3d_rl.envs.adroit import ADROIT_TASKS, make_adroit_env
 from lift3d_rl.envs.benchmark import load_benchmark
 from lift3d_rl.envs.cameras import CAMERAS, PinholeCamera, camera_from_mujoco, pixel_rays
 from lift3d_rl.envs.info import SuccessReader
@@ -43,6 +44,7 @@ from lift3d_rl.envs.transforms import (
 )
 
 __all__ = [
+    "ADROIT_TASKS",
     "CAMERAS",
     "CropBox",
     "DepthToPointCloud",
@@ -60,6 +62,7 @@ __all__ = [
     "configure_mujoco_gl",
     "fps_indices",
     "load_benchmark",
+    "make_adroit_env",
     "make_env",
     "make_metaworld_env",
     "make_raw_metaworld",

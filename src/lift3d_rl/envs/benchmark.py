@@ -8,7 +8,7 @@ from typing import Any
 
 __all__ = ["BENCHMARKS", "benchmark_path", "load_benchmark", "benchmark_tasks"]
 
-BENCHMARKS: tuple[str, ...] = ("metaworld",)
+BENCHMARKS: tuple[str, ...] = ("metaworld", "adroit")
 """Names accepted by :func:`load_benchmark` (files ``lift3d_rl/conf/envs/<name>.yaml``)."""
 
 
