@@ -1,0 +1,1 @@
+../src/lift3d_rl/conf/envs/adroit.yaml
