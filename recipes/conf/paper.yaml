@@ -7,14 +7,11 @@
 # policy.encoder.checkpoint=<state dict file>; nothing is downloaded.
 defaults:
   - bc_schema
+  - env: metaworld            # recipes/conf/env/metaworld.yaml = envs/metaworld.yaml's env
   - _self_
 
 env:
   task: button-press
-  camera: corner
-  image_size: 224
-  num_points: 1024
-  max_episode_steps: 200
 
 policy:
   encoder:

@@ -4,6 +4,7 @@
 # (measured: 2 min 44 s, 100 % success at epochs 3 and 6; budget: 20 minutes).
 defaults:
   - bc_schema
+  - env: metaworld            # the paper's env settings, then the CPU-sized overrides below
   - _self_
 
 env:
@@ -11,7 +12,6 @@ env:
   camera: corner
   image_size: 128
   num_points: 512
-  max_episode_steps: 200
 
 policy:
   encoder:
