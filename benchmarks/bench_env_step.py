@@ -1,9 +1,10 @@
 """Break one point-cloud env step into its parts and compare with the official lit-render path.
 
 Parts (medians over ``--reps`` repetitions, same scene, measured side by side in one run):
-physics (one MetaWorld step), depth render (``mujoco.Renderer``), back-projection, crop
-(the extra cost of the fused crop mask), FPS to N points (NaN drop + FPS + gather), then
-the whole observation through the env's own transforms and the whole TorchRL ``env.step``.
+physics (one MetaWorld step), depth render (``mujoco.Renderer``), back-projection + crop
+(the env's static-camera path; the dense path for reference), FPS to N points (NaN drop +
+FPS + gather), then the whole observation through the env's own transforms and the whole
+TorchRL ``env.step``.
 The reference is what the official Lift3D wrapper does each step: a default-lit RGB frame
 plus a depth frame through gymnasium's ``MujocoRenderer`` (it does this three times per
 step; one RGB + one depth is counted here, which favours the reference).
@@ -118,10 +119,16 @@ def main() -> None:
     parts = {
         "physics step": median_ms(physics, args.reps),
         "depth render": median_ms(render.render, args.reps),
-        "back-projection": median_ms(lambda: backproject(depth, cam), args.reps),
+        "back-projection, dense (ref.)": median_ms(lambda: backproject(depth, cam), args.reps),
+        "back-proj + crop, dense (ref.)": median_ms(
+            lambda: backproject(depth, cam, low=low, high=high), args.reps
+        ),
+        # What DepthToPointCloud runs for a world-fixed camera (corner, corner2): the box
+        # as a per-pixel depth range, then only the pixels in range are back-projected.
+        "back-proj + crop (env path)": median_ms(
+            lambda: backproject(depth, cam, low=low, high=high, static=True), args.reps
+        ),
     }
-    fused = median_ms(lambda: backproject(depth, cam, low=low, high=high), args.reps)
-    parts["crop (fused mask)"] = max(fused - parts["back-projection"], 0.0)
     parts["FPS + gather"] = median_ms(
         lambda: sample._call(TensorDict({keys.POINT_CLOUD: dense.clone()})), args.reps
     )
@@ -144,7 +151,7 @@ def main() -> None:
     )
     for name, ms in parts.items():
         print(f"  {name:<30s} {ms:8.3f} ms")
-    post = parts["back-projection"] + parts["crop (fused mask)"] + parts["FPS + gather"]
+    post = parts["back-proj + crop (env path)"] + parts["FPS + gather"]
     post_ratio = post / parts["depth render"]
     speedup = lit / parts["whole observation"]
     print(f"post-render work / depth render = {post_ratio:.1%}  (target <= 25%)")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 from typing import Any
 
@@ -25,6 +26,7 @@ def backproject(
     far_fraction: float = 0.5,
     low: Sequence[float] | None = None,
     high: Sequence[float] | None = None,
+    static: bool = False,
 ) -> np.ndarray:
     """Back-project upright metric z-depth to world-frame points.
 
@@ -39,6 +41,10 @@ def backproject(
         far_fraction: background threshold as a fraction of the far plane.
         low: optional ``(3,)`` crop box lower corner (world frame, metres).
         high: optional ``(3,)`` crop box upper corner.
+        static: the camera keeps this pose over many calls (e.g. a world-fixed camera).
+            With a box and one ``(H, W)`` image, the box is then turned once into a
+            per-pixel depth range, and only the pixels in range are back-projected; the
+            result is identical, several times cheaper.
 
     Returns:
         ``(..., H * W, 3)`` float32 points, NaN rows where there is no valid point.
@@ -52,14 +58,51 @@ def backproject(
     d = depth.reshape(*lead, -1).astype(np.float32, copy=False)
     rays = camera.rays_world()
     pos = camera.position
+    far = far_fraction * camera.far
+    if static and not lead and low is not None and high is not None:
+        # Candidates: pixels whose depth lies in the (slightly widened) box range; the
+        # exact tests below then run on those alone, with the same arithmetic as the
+        # dense path, so both paths return the same points bit for bit.
+        d_lo, d_hi = _box_depth_range(camera, tuple(low), tuple(high))
+        sel = np.flatnonzero((d >= d_lo) & (d <= d_hi))
+        ds = d[sel]
+        coords = [pos[i] + ds * rays[i][sel] for i in range(3)]
+        keep = (ds > 0) & (ds < far) & np.isfinite(ds) & box_mask(*coords, low, high)
+        points = np.full((d.shape[0], 3), np.nan, dtype=np.float32)
+        points[sel[keep]] = np.stack(coords, axis=-1)[keep]
+        return points
     # NaN compares False, so NaN depth is dropped by the same test.
-    valid = (d > 0) & (d < far_fraction * camera.far) & np.isfinite(d)
+    valid = (d > 0) & (d < far) & np.isfinite(d)
     coords = [pos[i] + d * rays[i] for i in range(3)]
     if low is not None and high is not None:
         valid &= box_mask(*coords, low, high)
     points = np.stack(coords, axis=-1)
     np.copyto(points, np.float32(np.nan), where=~valid[..., None])
     return points
+
+
+@functools.lru_cache(maxsize=8)
+def _box_depth_range(
+    camera: PinholeCamera, low: tuple[float, ...], high: tuple[float, ...]
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per pixel, the z-depth range ``[d_lo, d_hi]`` whose point lies in the box.
+
+    Slab method per axis in float64, widened by a relative 1e-4 so that it is a superset
+    of the exact float32 box test (which the caller re-applies). Returns ``(H * W,)``
+    float32 arrays; an empty range has ``d_lo > d_hi``.
+    """
+    rays = camera.rays_world().astype(np.float64)
+    pos = np.asarray(camera.position, dtype=np.float64)[:, None]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t1 = (np.asarray(low, dtype=np.float64)[:, None] - pos) / rays
+        t2 = (np.asarray(high, dtype=np.float64)[:, None] - pos) / rays
+    # A zero ray component gives +-inf (no constraint, or an empty slab) or, with the
+    # camera exactly on a face, NaN: treat that as no constraint (the exact test decides).
+    enter = np.nan_to_num(np.minimum(t1, t2), nan=-np.inf).max(axis=0)
+    leave = np.nan_to_num(np.maximum(t1, t2), nan=np.inf).min(axis=0)
+    d_lo = enter - 1e-4 * np.abs(enter) - 1e-6
+    d_hi = leave + 1e-4 * np.abs(leave) + 1e-6
+    return d_lo.astype(np.float32), d_hi.astype(np.float32)
 
 
 class DepthToPointCloud(ObservationStepTransform):
@@ -120,6 +163,7 @@ class DepthToPointCloud(ObservationStepTransform):
         self.rgb_key = rgb_key
         self.point_rgb_key = point_rgb_key
         self._sim: tuple[Any, Any] | None = None
+        self._last_camera: PinholeCamera | None = None
 
     def __getstate__(self) -> dict[str, Any]:
         state = super().__getstate__()
@@ -146,9 +190,13 @@ class DepthToPointCloud(ObservationStepTransform):
             )
         camera = self.current_camera(depth.shape[-2], depth.shape[-1])
         low, high = self.crop if self.crop is not None else (None, None)
+        # A camera with the same pose as on the previous call is taken as static (world-
+        # fixed cameras); tracking cameras move every step and keep the dense path.
+        static = camera == self._last_camera
+        self._last_camera = camera
         points = backproject(
             depth.detach().cpu().numpy(), camera, far_fraction=self.far_fraction, low=low,
-            high=high,
+            high=high, static=static,
         )  # fmt: skip
         next_tensordict.set(self.out_key, torch.from_numpy(points).to(depth.device))
         if self.rgb_key is not None:
