@@ -21,12 +21,12 @@ import io
 import json
 import math
 import os
-import tempfile
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
+from lift3d_rl.atomic import atomic_path, write_text_atomic
 from lift3d_rl.config import EncoderConfig
 from lift3d_rl.envs.benchmark import load_benchmark  # (envs first: it fixes MuJoCo's GL)
 from lift3d_rl.training import metrics as M
@@ -429,14 +429,6 @@ def _group_cell(cells: list[Cell | None], members: Sequence[str]) -> Cell:
     return Cell(sum(vals) / len(vals), None, n, expected)
 
 
-def _write_atomic(path: Path, data: str | bytes) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    with os.fdopen(fd, "wb") as f:
-        f.write(data.encode() if isinstance(data, str) else data)
-    os.replace(tmp, path)
-
-
 def plot_curves(tables: Tables, path: str | os.PathLike) -> Path:
     """Success-rate curves per method, one panel per task (mean over the cell's runs).
 
@@ -477,7 +469,8 @@ def plot_curves(tables: Tables, path: str | os.PathLike) -> Path:
     fig.savefig(buf, format="png")
     plt.close(fig)
     path = Path(path)
-    _write_atomic(path, buf.getvalue())
+    with atomic_path(path) as tmp:
+        tmp.write_bytes(buf.getvalue())
     return path
 
 
@@ -485,8 +478,8 @@ def write_outputs(tables: Tables, out_dir: str | os.PathLike, plot: bool = True)
     """Write ``results.md``, ``results.csv`` and (optionally) ``success_curves.png``."""
     out = Path(out_dir)
     written = [out / "results.md", out / "results.csv"]
-    _write_atomic(written[0], tables.markdown())
-    _write_atomic(written[1], tables.csv_text())
+    write_text_atomic(tables.markdown(), written[0])
+    write_text_atomic(tables.csv_text(), written[1])
     if plot:
         written.append(plot_curves(tables, out / "success_curves.png"))
     return written

@@ -19,10 +19,8 @@ What a stored step holds (batch_size ``[T_total]``, episodes concatenated):
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import logging
-from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -44,6 +42,7 @@ from lift3d_rl.data.storage import (
     env_signature,
     write_dataset,
 )
+from lift3d_rl.threads import torch_threads
 
 __all__ = [
     "SplitResult",
@@ -79,23 +78,6 @@ class SplitResult:
     seeds: list[int] = field(default_factory=list)
     rejected_seeds: list[int] = field(default_factory=list)
     success_steps: list[int] = field(default_factory=list)
-
-
-@contextlib.contextmanager
-def torch_threads(num_threads: int | None) -> Iterator[None]:
-    """Temporarily set torch's intra-op thread count (``None``: leave it unchanged).
-
-    Collection does little tensor work, and torch's worker threads contend with the
-    software renderer's (llvmpipe) threads: on 2 cores, gathering 1024 cloud rows took
-    ~11 ms with 2 torch threads and ~0.03 ms with 1 (benchmarks/bench_collect.py).
-    """
-    previous = torch.get_num_threads()
-    if num_threads is not None:
-        torch.set_num_threads(num_threads)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(previous)
 
 
 def collect_episode(

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from lift3d_rl.training.atomic import atomic_path
+from lift3d_rl.atomic import atomic_path
 
 FORMAT_VERSION = 1
 

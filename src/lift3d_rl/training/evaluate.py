@@ -11,11 +11,10 @@ episodes) carry the tag ``-1`` and are dropped.
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import functools
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import torch
@@ -28,6 +27,7 @@ from tqdm.auto import tqdm
 
 from lift3d_rl import keys
 from lift3d_rl.config import EnvConfig, EvalConfig
+from lift3d_rl.threads import torch_threads
 from lift3d_rl.training import distributed
 from lift3d_rl.training import metrics as M
 
@@ -81,27 +81,6 @@ class EpisodeSeedTag(Transform):
             (*observation_spec.shape, 1), dtype=torch.int64, device=observation_spec.device
         )
         return observation_spec
-
-
-@contextlib.contextmanager
-def torch_threads(n: int | None) -> Iterator[None]:
-    """Run a block with ``n`` intra-op threads (``None``: unchanged).
-
-    Batch-1 policy calls gain nothing from more threads, and OpenMP workers that compete
-    with the software renderer (or other processes) for the cores stall: on a busy 2-core
-    machine the tiny policy took 0.85 s per call with 2 threads and 0.009 s with 1.
-    """
-    if n is None:
-        yield
-        return
-    if n < 1:
-        raise ValueError(f"torch_threads must be >= 1 or null; got {n}")
-    before = torch.get_num_threads()
-    torch.set_num_threads(n)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(before)
 
 
 def _tagged_env(env_factory: EnvFactory, env_cfg: EnvConfig, seeds: Sequence[int]) -> EnvBase:

@@ -15,9 +15,9 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+from lift3d_rl.atomic import atomic_path
 from lift3d_rl.config import LoggerConfig
 from lift3d_rl.training import metrics as M
-from lift3d_rl.training.atomic import atomic_path
 
 BACKENDS = ("csv", "wandb", "none")
 

@@ -23,10 +23,10 @@ import torch
 from tensordict import TensorDict
 from tensordict.nn import TensorDictModuleBase
 
+from lift3d_rl.atomic import write_text_atomic
 from lift3d_rl.config import BCConfig, DataConfig, EnvConfig
 from lift3d_rl.training import checkpoint as ckpt
 from lift3d_rl.training import distributed
-from lift3d_rl.training.atomic import write_text_atomic
 from lift3d_rl.training.distributed import DistInfo
 
 PolicyFactory = Callable[[BCConfig], TensorDictModuleBase]

@@ -19,9 +19,10 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.envs import ExplorationType, set_exploration_type
 
 from lift3d_rl import keys
+from lift3d_rl.atomic import atomic_path
 from lift3d_rl.config import EnvConfig
-from lift3d_rl.training.atomic import atomic_path
-from lift3d_rl.training.evaluate import EnvFactory, default_env_factory, torch_threads
+from lift3d_rl.threads import torch_threads
+from lift3d_rl.training.evaluate import EnvFactory, default_env_factory
 
 
 def write_mp4(frames: np.ndarray, path: str | os.PathLike, fps: int = 20) -> Path:
