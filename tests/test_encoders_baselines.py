@@ -19,8 +19,8 @@ from tensordict import TensorDict
 
 from lift3d_rl import keys
 from lift3d_rl.config import EncoderConfig, EnvConfig, PolicyConfig, register_configs
+from lift3d_rl.geometry import normalize_points
 from lift3d_rl.models.encoders import ENCODERS, build_encoder
-from lift3d_rl.models.encoders.pointnet import normalize_points
 from lift3d_rl.models.encoders.pointnet2 import ball_query
 from lift3d_rl.models.policy import make_policy
 

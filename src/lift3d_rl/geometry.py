@@ -136,3 +136,33 @@ def normalize_unit_sphere(xyz: torch.Tensor, eps: float = 1e-6) -> torch.Tensor:
     centred = xyz - xyz.mean(dim=-2, keepdim=True)
     radius = centred.norm(dim=-1, keepdim=True).amax(dim=-2, keepdim=True)
     return centred / radius.clamp_min(eps)
+
+
+NORMALIZATIONS: tuple[str, ...] = ("workspace", "unit_sphere")
+"""Point normalisations of the encoders (``policy.encoder.normalize``)."""
+
+
+def normalize_points(
+    points: torch.Tensor, mode: str, low: torch.Tensor, high: torch.Tensor
+) -> torch.Tensor:
+    """Normalise world-frame points, each sample on its own.
+
+    Args:
+        points: ``(B, N, 3)`` world-frame points in metres.
+        mode: ``"workspace"`` maps the fixed box ``[low, high]`` to ``[-1, 1]^3`` (the same
+            affine map for every sample); ``"unit_sphere"`` subtracts each sample's centroid
+            and divides by its largest radius.
+        low: ``(3,)`` lower corner of the workspace box.
+        high: ``(3,)`` upper corner of the workspace box.
+
+    Returns:
+        ``(B, N, 3)`` normalised points.
+    """
+    if mode == "workspace":
+        return normalize_to_box(points, low, high)
+    if mode == "unit_sphere":
+        return normalize_unit_sphere(points)
+    raise ValueError(
+        f"unknown point normalisation {mode!r}; expected one of {list(NORMALIZATIONS)} "
+        "(set policy.encoder.normalize=...)"
+    )

@@ -23,14 +23,13 @@ from tensordict.nn import TensorDictModule
 from torch import nn
 
 from lift3d_rl.config import EncoderConfig, EnvConfig
-from lift3d_rl.geometry import normalize_to_box, normalize_unit_sphere
+from lift3d_rl.geometry import NORMALIZATIONS, normalize_points
 from lift3d_rl.keys import CENTERS, EMBEDDING, POINT_CLOUD, TOKENS
 from lift3d_rl.models.backbones import build_backbone, class_position, positional_grid
 from lift3d_rl.models.lifting import LearnedPositionalEmbedding, MultiPlaneLifting
 from lift3d_rl.models.lora import apply_update_strategy
 from lift3d_rl.models.tokenizer import PointTokenizer
 
-NORMALIZATIONS = ("workspace", "unit_sphere")
 POOLINGS = ("cls", "mean", "max")
 POSITIONAL_EMBEDDINGS = ("lifted", "learned")
 
@@ -69,9 +68,7 @@ class PointTokenize(nn.Module):
 
     def normalise(self, points: torch.Tensor) -> torch.Tensor:
         """``(B, N, 3)`` world-frame metres -> the encoder's ``[-1, 1]^3`` frame."""
-        if self.normalize == "workspace":
-            return normalize_to_box(points, self.crop_low, self.crop_high)
-        return normalize_unit_sphere(points)
+        return normalize_points(points, self.normalize, self.crop_low, self.crop_high)
 
     def forward(self, points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """``(*B, N, 3)`` -> tokens ``(*B, T, D)``, centres ``(*B, T, 3)`` (normalised)."""

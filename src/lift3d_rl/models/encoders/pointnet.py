@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING
 import torch
 from torch import nn
 
-from lift3d_rl.geometry import normalize_to_box, normalize_unit_sphere
+from lift3d_rl.geometry import NORMALIZATIONS, normalize_points
 from lift3d_rl.keys import POINT_CLOUD
 
 if TYPE_CHECKING:
@@ -26,34 +26,7 @@ if TYPE_CHECKING:
 
     from lift3d_rl.config import EncoderConfig, EnvConfig
 
-NORMALIZATIONS = ("workspace", "unit_sphere")
 NORMS = ("batch", "layer", "none")
-
-
-def normalize_points(
-    points: torch.Tensor, mode: str, low: torch.Tensor, high: torch.Tensor
-) -> torch.Tensor:
-    """Normalise world-frame points, each sample on its own.
-
-    Args:
-        points: ``(B, N, 3)`` world-frame points in metres.
-        mode: ``"workspace"`` maps the fixed box ``[low, high]`` to ``[-1, 1]^3`` (the same
-            affine map for every sample); ``"unit_sphere"`` subtracts each sample's centroid
-            and divides by its largest radius.
-        low: ``(3,)`` lower corner of the workspace box.
-        high: ``(3,)`` upper corner of the workspace box.
-
-    Returns:
-        ``(B, N, 3)`` normalised points.
-    """
-    if mode == "workspace":
-        return normalize_to_box(points, low, high)
-    if mode == "unit_sphere":
-        return normalize_unit_sphere(points)
-    raise ValueError(
-        f"unknown point normalisation {mode!r}; expected one of {list(NORMALIZATIONS)} "
-        "(set policy.encoder.normalize=...)"
-    )
 
 
 class SharedMLP(nn.Sequential):
