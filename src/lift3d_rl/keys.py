@@ -23,6 +23,11 @@ EPISODE = "episode"  # (1,) int64  episode index inside a dataset
 STEP = "step_count"  # (1,) int64  TorchRL StepCounter's key
 SEED = "seed"  # (1,) int64  layout seed of the episode
 
+# --- written by stage-1 frame datasets (lift3d_rl.data.frames) --------------------------
+AFFORDANCE = "affordance"  # (H, W) bool  pixels of the task's objects and the gripper (sim)
+TASK_INDEX = "task_index"  # (1,) int64  index into the dataset's task descriptions
+FRAME_INDEX = "frame_index"  # (1,) int64  frame index inside its episode
+
 # --- model intermediates: namespaced, dropped from rollouts ---------------------------
 TOKENS = ("policy", "tokens")  # (T, D)
 CENTERS = ("policy", "centers")  # (T, 3)

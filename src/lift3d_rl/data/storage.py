@@ -45,6 +45,7 @@ __all__ = [
     "env_signature",
     "is_complete",
     "read_metadata",
+    "verify_files",
     "write_dataset",
 ]
 
@@ -222,12 +223,15 @@ def _replace_dir(src: Path, dst: Path) -> None:
         os.replace(src, dst)
 
 
-def read_metadata(path: str | os.PathLike, *, command: str | None = None) -> dict[str, Any]:
+def read_metadata(
+    path: str | os.PathLike, *, command: str | None = None, what: str = "demonstration dataset"
+) -> dict[str, Any]:
     """Read ``metadata.json`` of a complete dataset.
 
     Args:
         path: dataset directory.
         command: collect command quoted in error messages.
+        what: what the dataset is, for error messages.
 
     Raises:
         DatasetNotFoundError: ``path`` does not exist.
@@ -238,7 +242,7 @@ def read_metadata(path: str | os.PathLike, *, command: str | None = None) -> dic
     redo = f"delete {path} and re-run: {command}" if command else f"delete {path} and recollect"
     if not path.is_dir():
         hint = f"collect it with: {command}" if command else "collect it first"
-        raise DatasetNotFoundError(f"no demonstration dataset at {path}; {hint}")
+        raise DatasetNotFoundError(f"no {what} at {path}; {hint}")
     try:
         meta = json.loads((path / METADATA_FILE).read_text())
     except FileNotFoundError as err:
@@ -299,7 +303,26 @@ def check_dataset(
             f"Use the dataset's settings, point data.root elsewhere, or recollect with "
             f"overwrite=true: {command} overwrite=true"
         )
-    # Sizes always (cheap): torch maps a truncated file by silently re-extending it.
+    verify_files(path, meta, verify=verify, redo=f"delete it and re-run: {command}")
+    return meta
+
+
+def verify_files(
+    path: str | os.PathLike, meta: Mapping[str, Any], *, verify: bool = True, redo: str = ""
+) -> None:
+    """Check the files under ``path`` against the sizes (and sha256) in ``meta``.
+
+    Args:
+        path: dataset directory written by :func:`write_dataset`.
+        meta: its metadata (``file_sizes``, ``files``).
+        verify: also recompute every checksum (sizes are always checked: torch maps a
+            truncated file by silently re-extending it).
+        redo: what the error message tells the user to do.
+
+    Raises:
+        DatasetCorruptedError: a file is missing, extra, or differs.
+    """
+    path = Path(path)
     checks = [("sizes", _file_sizes(path), meta.get("file_sizes", {}))]
     if verify:
         checks.append(("checksums", _hash_files(path), meta.get("files", {})))
@@ -308,9 +331,8 @@ def check_dataset(
         if bad:
             raise DatasetCorruptedError(
                 f"{path} fails its file {what} ({len(bad)} files differ, e.g. {bad[:3]}); "
-                f"delete it and re-run: {command}"
+                f"{redo or 'delete it and rebuild it'}"
             )
-    return meta
 
 
 def _signature_diffs(

@@ -168,7 +168,11 @@ def _create_pretrained(name: str, spec: BackboneSpec) -> nn.Module:
 
 
 def build_backbone(
-    name: str, *, pretrained: bool = False, checkpoint: str | Path | None = None
+    name: str,
+    *,
+    pretrained: bool = False,
+    checkpoint: str | Path | None = None,
+    keep_patch_embed: bool = False,
 ) -> nn.Module:
     """Build the timm ViT named ``name`` (a key of :data:`BACKBONES`), without its head.
 
@@ -176,11 +180,12 @@ def build_backbone(
         name: backbone name.
         pretrained: load the pretrained weights from the local hub cache.
         checkpoint: local state-dict file; takes precedence over ``pretrained``.
+        keep_patch_embed: keep the image patch embedding (stage-1 MAE on images).
 
     Returns:
         The ``VisionTransformer`` with ``patch_embed`` replaced by ``nn.Identity`` (it is
-        never used on point tokens). Attributes ``grid_size`` ``(G_h, G_w)`` and
-        ``backbone_name`` are added.
+        never used on point tokens) unless ``keep_patch_embed``. Attributes
+        ``grid_size`` ``(G_h, G_w)`` and ``backbone_name`` are added.
 
     Raises:
         ValueError: unknown name, or ``pretrained=True`` for a backbone without weights.
@@ -196,7 +201,8 @@ def build_backbone(
         if checkpoint is not None:
             load_checkpoint(model, checkpoint)
     grid = tuple(model.patch_embed.grid_size)
-    model.patch_embed = nn.Identity()
+    if not keep_patch_embed:
+        model.patch_embed = nn.Identity()
     model.grid_size = grid
     model.backbone_name = name
     if getattr(model, "no_embed_class", False) or model.num_prefix_tokens != 1:

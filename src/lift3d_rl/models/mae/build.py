@@ -1,0 +1,69 @@
+"""Build the task-aware MAE from its config, and export its encoder for stage 2."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from lift3d_rl.config import MAEModelConfig
+from lift3d_rl.models.mae.model import MAEEncoder, TaskAwareMAE
+
+__all__ = ["ENCODER_FORMAT", "build_mae", "export_encoder"]
+
+ENCODER_FORMAT = "lift3d_rl.mae_encoder"
+
+
+def build_mae(cfg: MAEModelConfig, image_size: int) -> TaskAwareMAE:
+    """The backbone (stage-2 names and weights) with fresh LoRA adapters, plus a decoder.
+
+    Only the adapters and the decoder train (``requires_grad``); every other backbone
+    weight, the patch embedding and the positions included, is frozen (the paper's rule).
+
+    Args:
+        cfg: the ``mae`` config section.
+        image_size: the frames' square side.
+    """
+    from lift3d_rl.models.backbones import build_backbone
+    from lift3d_rl.models.lora import inject_lora
+
+    vit = build_backbone(cfg.backbone, pretrained=cfg.pretrained, checkpoint=cfg.checkpoint,
+                         keep_patch_embed=True)
+    for param in vit.parameters():
+        param.requires_grad_(False)
+    inject_lora(vit, rank=cfg.lora_rank, alpha=cfg.lora_alpha, dropout=cfg.lora_dropout)
+    for name, param in vit.named_parameters():
+        param.requires_grad_("lora_" in name)
+    model = TaskAwareMAE(
+        MAEEncoder(vit, image_size), target=cfg.target, distill=cfg.distill,
+        distill_weight=cfg.distill_weight, recon_weight=cfg.recon_weight,
+        distill_cls=cfg.distill_cls, depth_norm=cfg.depth_norm, max_depth=cfg.max_depth,
+        decoder_dim=cfg.decoder_dim, decoder_depth=cfg.decoder_depth,
+        decoder_heads=cfg.decoder_heads,
+    )
+    return model
+
+
+def export_encoder(model: TaskAwareMAE, path: str | os.PathLike,
+                   meta: dict[str, Any] | None = None) -> Path:
+    """Write the encoder with its adapters merged, as a timm state dict (atomic).
+
+    The file is ``{"state_dict": <timm ViT keys>, "meta": {...}}`` (tensors and plain
+    data only), which ``policy.encoder.checkpoint=<file>`` loads into the same backbone
+    for stage 2; stage 2 then applies its own update strategy (a fresh LoRA by default).
+    """
+    from lift3d_rl.training.checkpoint import atomic_torch_save
+
+    vit = model.merged_backbone()
+    state = {k: v.detach().cpu().contiguous() for k, v in vit.state_dict().items()}
+    info = {"format": ENCODER_FORMAT, "backbone": getattr(vit, "backbone_name", None),
+            **(meta or {})}
+    return atomic_torch_save({"state_dict": state, "meta": info}, path)
+
+
+def load_encoder_state(path: str | os.PathLike) -> dict[str, torch.Tensor]:
+    """The timm state dict of an exported encoder file."""
+    payload = torch.load(path, map_location="cpu", weights_only=True)
+    return payload["state_dict"]
