@@ -24,7 +24,7 @@ from bench_train import preset  # noqa: E402
 from lift3d_rl.config import EvalConfig  # noqa: E402
 from lift3d_rl.training import evaluate  # noqa: E402
 from lift3d_rl.training import metrics as M  # noqa: E402
-from lift3d_rl.training.trainer import make_policy_default  # noqa: E402
+from lift3d_rl.training.run import make_policy_default  # noqa: E402
 
 
 def main() -> None:

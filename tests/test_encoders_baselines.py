@@ -443,7 +443,7 @@ TINY = [
 
 
 def _policy(overrides: list[str], name: str = "quickstart"):
-    from lift3d_rl.training.trainer import as_bc_config
+    from lift3d_rl.training.run import as_bc_config
 
     register_configs()
     with initialize_config_dir(CONF, version_base="1.3"):
@@ -514,7 +514,7 @@ def test_method_presets_compose_and_build(method, monkeypatch):
     monkeypatch.setenv("VC1_CHECKPOINT", "/weights/vc1_vitb.pth")
     register_configs()
     with initialize_config_dir(CONF, version_base="1.3"):
-        from lift3d_rl.training.trainer import as_bc_config
+        from lift3d_rl.training.run import as_bc_config
 
         full = as_bc_config(compose("paper", overrides=[f"+method={method}"]))
     name, key = METHODS[method]

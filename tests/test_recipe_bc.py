@@ -17,7 +17,7 @@ from lift3d_rl.config import register_configs
 from lift3d_rl.training import RunDir, load_checkpoint
 from lift3d_rl.training import metrics as M
 from lift3d_rl.training.logger import read_metrics_csv
-from lift3d_rl.training.trainer import as_bc_config
+from lift3d_rl.training.run import as_bc_config
 
 ROOT = Path(__file__).resolve().parents[1]
 CONF = str(ROOT / "recipes" / "conf")

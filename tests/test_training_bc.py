@@ -19,8 +19,8 @@ from lift3d_rl.training import (
     make_scheduler,
     validation_loss,
 )
-from lift3d_rl.training.bc import lr_factor
 from lift3d_rl.training.distributed import DistInfo
+from lift3d_rl.training.optim import lr_factor
 
 
 def _setup(tmp_path, **over):

@@ -42,7 +42,7 @@ def test_train_writes_every_output(tmp_path):
     assert summary["parameters_trainable"] == sum(
         p.numel() for p in toy_policy_factory(cfg).parameters())
     best = load_checkpoint(run.best)
-    assert best["counters"]["best_success_rate"] == summary["best_success_rate"]
+    assert best["counters"]["best_score"] == summary["best_success_rate"]
     assert best["config"]["env"]["num_points"] == cfg.env.num_points
 
 
@@ -78,9 +78,9 @@ def test_crash_mid_epoch_resumes_from_the_periodic_checkpoint(tmp_path, monkeypa
     straight = tiny_bc_config(tmp_path / "a", **over)
     train(straight, **TOYS)
 
-    from lift3d_rl.training import run as run_module
+    from lift3d_rl.training.optim import GradientStep
 
-    real_update = run_module.BCUpdater.update
+    real_update = GradientStep.update
 
     def crash_at_step_3(self, batch, step):
         if step == 3:
@@ -88,12 +88,12 @@ def test_crash_mid_epoch_resumes_from_the_periodic_checkpoint(tmp_path, monkeypa
         return real_update(self, batch, step)
 
     crashed = tiny_bc_config(tmp_path / "b", **over)
-    monkeypatch.setattr(run_module.BCUpdater, "__call__", crash_at_step_3)
+    monkeypatch.setattr(GradientStep, "__call__", crash_at_step_3)
     with pytest.raises(KeyboardInterrupt):
         train(crashed, **TOYS)
     counters = load_checkpoint(RunDir(crashed.run_dir).last)["counters"]
     assert (counters["step"], counters["step_in_epoch"], counters["epoch"]) == (2, 2, 0)
-    monkeypatch.setattr(run_module.BCUpdater, "__call__", real_update)
+    monkeypatch.setattr(GradientStep, "__call__", real_update)
     crashed.resume = crashed.run_dir
     assert train(crashed, **TOYS)["steps"] == 5
     a, b = _params(straight.run_dir), _params(crashed.run_dir)

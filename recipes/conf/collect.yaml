@@ -40,6 +40,6 @@ hydra:
   job:
     chdir: false
   run:
-    dir: outputs/collect/${now:%Y-%m-%d}/${now:%H-%M-%S}
+    dir: outputs/collect/${now:%Y-%m-%d}/${now:%H-%M-%S-%f}
   sweep:
-    dir: outputs/collect/multirun/${now:%Y-%m-%d}/${now:%H-%M-%S}
+    dir: outputs/collect/multirun/${now:%Y-%m-%d}/${now:%H-%M-%S-%f}

@@ -17,4 +17,4 @@ hydra:
   job:
     chdir: false
   run:
-    dir: outputs/eval/${now:%Y-%m-%d}/${now:%H-%M-%S}
+    dir: outputs/eval/${now:%Y-%m-%d}/${now:%H-%M-%S-%f}

@@ -65,7 +65,7 @@ hydra:
   job:
     chdir: false
   run:
-    dir: runs/${logger.exp_name}/${now:%Y-%m-%d_%H-%M-%S}
+    dir: runs/${logger.exp_name}/${now:%Y-%m-%d_%H-%M-%S-%f}
   sweep:
-    dir: runs/${logger.exp_name}/multirun/${now:%Y-%m-%d_%H-%M-%S}
+    dir: runs/${logger.exp_name}/multirun/${now:%Y-%m-%d_%H-%M-%S-%f}
     subdir: ${hydra.job.num}

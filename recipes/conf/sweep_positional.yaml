@@ -12,7 +12,7 @@ logger:
 
 hydra:
   sweep:
-    dir: runs/${logger.exp_name}/${now:%Y-%m-%d_%H-%M-%S}
+    dir: runs/${logger.exp_name}/${now:%Y-%m-%d_%H-%M-%S-%f}
     subdir: ${hydra.job.override_dirname}
   sweeper:
     params:

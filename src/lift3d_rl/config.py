@@ -123,19 +123,32 @@ class LoggerConfig:
 
 
 @dataclass
-class BCConfig:
-    env: EnvConfig = field(default_factory=EnvConfig)
-    policy: PolicyConfig = field(default_factory=PolicyConfig)
-    data: DataConfig = field(default_factory=DataConfig)
+class RunConfig:
+    """What every training recipe shares (BC, stage-1 MAE): the generic loop reads these.
+
+    ``resume``: a run directory to continue, or ``"auto"`` (continue ``run_dir`` if it holds
+    an unfinished run, return its summary if it is finished, else start it). A run
+    directory that already holds results is never reused without ``resume`` or
+    ``overwrite=true``.
+    """
+
     optim: OptimConfig = field(default_factory=OptimConfig)
-    eval: EvalConfig = field(default_factory=EvalConfig)
     logger: LoggerConfig = field(default_factory=LoggerConfig)
     seed: int = 0
     device: str = "cpu"
-    run_dir: str | None = None  # default: hydra's output dir
-    resume: str | None = None  # a run dir to continue
+    run_dir: str | None = None  # default: hydra's output dir, else runs/<exp_name>/<time>
+    resume: str | None = None  # a run dir to continue, or "auto"
+    overwrite: bool = False  # replace the results already in run_dir
     checkpoint_every_steps: int | None = None  # also write last.pt every N steps (mid-epoch)
     torch_threads: int | None = None  # intra-op threads for training (None: torch's default)
+
+
+@dataclass
+class BCConfig(RunConfig):
+    env: EnvConfig = field(default_factory=EnvConfig)
+    policy: PolicyConfig = field(default_factory=PolicyConfig)
+    data: DataConfig = field(default_factory=DataConfig)
+    eval: EvalConfig = field(default_factory=EvalConfig)
 
 
 @dataclass

@@ -30,7 +30,7 @@ from lift3d_rl.atomic import atomic_path, write_text_atomic
 from lift3d_rl.config import EncoderConfig
 from lift3d_rl.envs.benchmark import load_benchmark  # (envs first: it fixes MuJoCo's GL)
 from lift3d_rl.training import metrics as M
-from lift3d_rl.training.trainer import RunDir
+from lift3d_rl.training.rundir import RunDir
 
 _RUN = RunDir(".")  # the training package's file names
 

@@ -15,14 +15,7 @@ from lift3d_rl.envs.gl import configure_mujoco_gl
 # process: pick it first (idempotent; honours a user-set MUJOCO_GL).
 configure_mujoco_gl()
 
-from lift3d_rl.training.bc import (  # noqa: E402
-    BCUpdater,
-    NonFiniteLossError,
-    make_loss,
-    make_optimizer,
-    make_scheduler,
-    validation_loss,
-)
+from lift3d_rl.training.bc import BCObjective, BCUpdater, make_loss, validation_loss  # noqa: E402
 from lift3d_rl.training.checkpoint import (  # noqa: E402
     CheckpointMismatchError,
     load_checkpoint,
@@ -30,17 +23,37 @@ from lift3d_rl.training.checkpoint import (  # noqa: E402
 )
 from lift3d_rl.training.evaluate import eval_seeds, evaluate, make_eval_env  # noqa: E402
 from lift3d_rl.training.logger import make_logger  # noqa: E402
+from lift3d_rl.training.loop import (  # noqa: E402
+    EpochSampler,
+    Objective,
+    TrainState,
+    fit,
+    seed_everything,
+)
+from lift3d_rl.training.optim import (  # noqa: E402
+    GradientStep,
+    NonFiniteLossError,
+    make_optimizer,
+    make_scheduler,
+)
 from lift3d_rl.training.run import train  # noqa: E402
-from lift3d_rl.training.trainer import EpochSampler, RunDir, seed_everything  # noqa: E402
+from lift3d_rl.training.rundir import RunDir, RunDirError, claim_run_dir  # noqa: E402
 
 __all__ = [
+    "BCObjective",
     "BCUpdater",
     "CheckpointMismatchError",
     "EpochSampler",
+    "GradientStep",
     "NonFiniteLossError",
+    "Objective",
     "RunDir",
+    "RunDirError",
+    "TrainState",
+    "claim_run_dir",
     "eval_seeds",
     "evaluate",
+    "fit",
     "load_checkpoint",
     "make_eval_env",
     "make_logger",

@@ -1,15 +1,16 @@
-"""Behaviour-cloning pieces: TorchRL ``BCLoss``, Adam, the lr schedule, ``update(batch)``.
+"""Behaviour cloning as an objective of the generic loop (:mod:`lift3d_rl.training.loop`).
 
 The training step is a small function of a batch TensorDict: zero_grad, forward through
-``BCLoss`` (MSE between the policy's ``action`` and the demonstrated ``action``),
-backward, gradient averaging across ranks, optional clipping, step.
+TorchRL's ``BCLoss`` (MSE between the policy's ``action`` and the demonstrated ``action``),
+backward, gradient averaging across ranks, optional clipping, step
+(:class:`~lift3d_rl.training.optim.GradientStep`). Evaluation plays seeded episodes with a
+TorchRL collector and adds the validation loss on held-out demonstrations.
 """
 
 from __future__ import annotations
 
-import math
 import warnings
-from collections.abc import Callable
+from typing import Any
 
 import torch
 from tensordict import TensorDict, TensorDictBase
@@ -17,15 +18,14 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.objectives import BCLoss
 
 from lift3d_rl import keys
-from lift3d_rl.config import OptimConfig
+from lift3d_rl.config import BCConfig
 from lift3d_rl.training import distributed
+from lift3d_rl.training import metrics as M
+from lift3d_rl.training.evaluate import EnvFactory, evaluate
+from lift3d_rl.training.loop import EpochSampler, Objective
+from lift3d_rl.training.optim import GradientStep, make_optimizer, make_scheduler
 
-SCHEDULES = ("constant", "cosine")
 LOSS_KEY = "loss_bc"
-
-
-class NonFiniteLossError(FloatingPointError):
-    """The BC loss became NaN/inf; the message names the step and the batch statistics."""
 
 
 def make_loss(policy: TensorDictModuleBase) -> BCLoss:
@@ -37,51 +37,7 @@ def make_loss(policy: TensorDictModuleBase) -> BCLoss:
     return loss
 
 
-def make_optimizer(cfg: OptimConfig, params) -> torch.optim.Adam:
-    """Adam with ``cfg.lr``, ``cfg.betas`` and ``cfg.weight_decay`` over trainable params."""
-    if len(cfg.betas) != 2:
-        raise ValueError(f"optim.betas must have two entries; got {cfg.betas!r}")
-    trainable = [p for p in params if p.requires_grad]
-    if not trainable:
-        raise ValueError("the policy has no trainable parameters")
-    return torch.optim.Adam(trainable, lr=cfg.lr, betas=tuple(cfg.betas),
-                            weight_decay=cfg.weight_decay)
-
-
-def lr_factor(cfg: OptimConfig, total_steps: int) -> Callable[[int], float]:
-    """Multiplier of ``cfg.lr`` at a given step: linear warm-up, then constant or cosine.
-
-    Args:
-        cfg: ``schedule`` ("constant" | "cosine") and ``warmup_fraction`` in [0, 1).
-        total_steps: planned gradient steps of the whole run (epochs x steps per epoch).
-    """
-    if cfg.schedule not in SCHEDULES:
-        raise ValueError(f"unknown optim.schedule {cfg.schedule!r}; expected one of {SCHEDULES}")
-    if not 0.0 <= cfg.warmup_fraction < 1.0:
-        raise ValueError(f"optim.warmup_fraction must be in [0, 1); got {cfg.warmup_fraction}")
-    total = max(int(total_steps), 1)
-    warmup = int(round(cfg.warmup_fraction * total))
-    cosine = cfg.schedule == "cosine"
-
-    def factor(step: int) -> float:
-        if step < warmup:
-            return (step + 1) / warmup
-        if not cosine:
-            return 1.0
-        progress = min((step - warmup) / max(total - warmup, 1), 1.0)
-        return 0.5 * (1.0 + math.cos(math.pi * progress))
-
-    return factor
-
-
-def make_scheduler(
-    cfg: OptimConfig, optimizer: torch.optim.Optimizer, total_steps: int
-) -> torch.optim.lr_scheduler.LambdaLR:
-    """``LambdaLR`` stepping once per gradient step with :func:`lr_factor`."""
-    return torch.optim.lr_scheduler.LambdaLR(optimizer, lr_factor(cfg, total_steps))
-
-
-class BCUpdater:
+class BCUpdater(GradientStep):
     """One gradient step of behaviour cloning.
 
     Args:
@@ -94,57 +50,8 @@ class BCUpdater:
     def __init__(self, loss: BCLoss, optimizer: torch.optim.Optimizer,
                  scheduler: torch.optim.lr_scheduler.LRScheduler | None = None,
                  grad_clip: float | None = None) -> None:
+        super().__init__(loss, optimizer, scheduler, grad_clip, loss_key=LOSS_KEY, name="BC")
         self.loss = loss
-        self.optimizer = optimizer
-        self.scheduler = scheduler
-        self.grad_clip = grad_clip
-        self.params = [p for g in optimizer.param_groups for p in g["params"]]
-
-    def update(self, batch: TensorDictBase, step: int) -> TensorDict:
-        """Train on ``batch`` (batch size ``[B]``; the policy's in_keys + ``action``).
-
-        Returns:
-            Detached TensorDict with ``loss`` (), ``grad_norm`` () and ``lr`` ().
-
-        Raises:
-            NonFiniteLossError: if the loss is NaN/inf (names ``step`` and batch stats).
-        """
-        self.optimizer.zero_grad(set_to_none=True)
-        loss = self.loss(batch)[LOSS_KEY]
-        if not distributed.all_true(bool(torch.isfinite(loss))):
-            where = "" if torch.isfinite(loss) else f" {loss.item()}"
-            raise NonFiniteLossError(
-                f"non-finite BC loss{where} at step {step}; batch statistics (rank "
-                f"{distributed.current().rank}): "
-                f"{batch_statistics(batch)}. Lower optim.lr, set optim.grad_clip, or check "
-                "the demonstrations for NaNs."
-            )
-        loss.backward()
-        distributed.average_gradients(self.params)
-        max_norm = self.grad_clip if self.grad_clip is not None else float("inf")
-        grad_norm = torch.nn.utils.clip_grad_norm_(self.params, max_norm)
-        self.optimizer.step()
-        lr = self.optimizer.param_groups[0]["lr"]
-        if self.scheduler is not None:
-            self.scheduler.step()
-        return TensorDict(loss=loss.detach(), grad_norm=grad_norm.detach(),
-                          lr=torch.tensor(lr))
-
-    __call__ = update
-
-
-def batch_statistics(batch: TensorDictBase) -> dict[str, str]:
-    """Per floating leaf: shape, min/max/mean and the count of non-finite values."""
-    stats = {}
-    for key, value in batch.items(include_nested=True, leaves_only=True):
-        if not torch.is_tensor(value) or not value.is_floating_point():
-            continue
-        finite = torch.isfinite(value)
-        v = value[finite]
-        rng = (f"min={v.min().item():.4g} max={v.max().item():.4g} mean={v.mean().item():.4g}"
-               if v.numel() else "no finite values")
-        stats[str(key)] = f"shape={tuple(value.shape)} {rng} non_finite={int((~finite).sum())}"
-    return stats
 
 
 @torch.no_grad()
@@ -167,3 +74,41 @@ def validation_loss(loss: BCLoss, data: TensorDictBase, batch_size: int) -> floa
     finally:
         module.train(was_training)
     return total / count
+
+
+class BCObjective(Objective):
+    """Behaviour cloning of ``policy`` on demonstrations, scored by evaluation success.
+
+    Args:
+        cfg: the run config (``optim``, ``eval``, ``env``).
+        policy: reads observation keys, writes ``action``.
+        train_data: demonstration steps, batch ``[N]`` (observation keys + ``action``).
+        val_data: held-out demonstration steps, batch ``[M]``.
+        env_factory: replaces ``lift3d_rl.envs.make_env`` for evaluation (tests).
+    """
+
+    name = "bc"
+    score_key = M.EVAL_SUCCESS_RATE
+    metric_names = M.BC_METRICS
+
+    def __init__(self, cfg: BCConfig, policy: TensorDictModuleBase, train_data: TensorDictBase,
+                 val_data: TensorDictBase, *, env_factory: EnvFactory | None = None) -> None:
+        self.cfg, self.env_factory = cfg, env_factory
+        self.model = policy
+        self.train_data, self.val_data = train_data, val_data
+        self.batch_size = cfg.optim.batch_size
+        self.eval_every_epochs = cfg.eval.every_epochs
+        self.loss = make_loss(policy)
+        self.optimizer = make_optimizer(cfg.optim, policy.parameters())
+        steps = EpochSampler(train_data.batch_size[0], self.batch_size, cfg.seed,
+                             distributed.current()).steps_per_epoch
+        self.scheduler = make_scheduler(cfg.optim, self.optimizer, cfg.optim.epochs * steps)
+        self.step_fn = BCUpdater(self.loss, self.optimizer, self.scheduler, cfg.optim.grad_clip)
+
+    def update(self, batch: TensorDictBase, step: int) -> TensorDict:
+        return self.step_fn(batch, step)
+
+    def evaluate(self, epoch: int) -> dict[str, Any]:
+        results = evaluate(self.model, self.cfg.env, self.cfg.eval, env_factory=self.env_factory)
+        results[M.VAL_LOSS] = validation_loss(self.loss, self.val_data, self.batch_size)
+        return results

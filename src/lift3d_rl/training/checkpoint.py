@@ -26,6 +26,7 @@ FORMAT_VERSION = 1
 # change where/how long/how visibly the run goes, not what it computes.
 RESUMABLE_KEYS: tuple[str, ...] = (
     "resume",
+    "overwrite",
     "run_dir",
     "optim.max_steps",
     "checkpoint_every_steps",

@@ -10,7 +10,8 @@ from typing import Any
 from lift3d_rl.config import BCConfig, EvalConfig
 from lift3d_rl.training.checkpoint import load_checkpoint, load_model_state
 from lift3d_rl.training.evaluate import EnvFactory, eval_seeds, evaluate
-from lift3d_rl.training.trainer import PolicyFactory, make_policy_default, write_json_atomic
+from lift3d_rl.training.run import PolicyFactory, make_policy_default
+from lift3d_rl.training.rundir import write_json_atomic
 from lift3d_rl.training.video import record_videos
 
 

@@ -84,18 +84,23 @@ def log_metrics(logger: Any | None, values: Mapping[str, float], step: int) -> N
 
 
 class MetricsCSV:
-    """``metrics.csv``: columns ``epoch, step`` + :data:`metrics.ALL_METRICS`.
+    """``metrics.csv``: columns ``epoch, step`` + the objective's metric names.
 
     The whole file is rewritten (temp file + rename) on every row so a crash never
     leaves a half-written line; rows are also kept in memory (``rows``) for the plot
     and for resumption.
+
+    Args:
+        path: the CSV file.
+        rows: rows already written (a resumed run).
+        columns: column names (default ``epoch, step`` + :data:`metrics.ALL_METRICS`).
     """
 
-    columns = (M.EPOCH, M.STEP, *M.ALL_METRICS)
-
-    def __init__(self, path: str | os.PathLike, rows: list[dict[str, Any]] | None = None) -> None:
+    def __init__(self, path: str | os.PathLike, rows: list[dict[str, Any]] | None = None,
+                 columns: tuple[str, ...] | None = None) -> None:
         self.path = Path(path)
         self.rows: list[dict[str, Any]] = [dict(r) for r in rows or []]
+        self.columns = columns or (M.EPOCH, M.STEP, *M.ALL_METRICS)
 
     def append(self, row: Mapping[str, Any]) -> None:
         unknown = set(row) - set(self.columns)

@@ -23,6 +23,27 @@ TIME_TRAIN_SAMPLES_PER_S = "time/train_samples_per_s"  # training throughput of 
 EPOCH = "epoch"  # counters written next to the metrics
 STEP = "step"
 
+# What the generic loop (``training/loop.py``) writes for every objective.
+LOOP_METRICS: tuple[str, ...] = (
+    TRAIN_LOSS,
+    TRAIN_GRAD_NORM,
+    TRAIN_LR,
+    TIME_EPOCH,
+    TIME_EVAL,
+    TIME_TOTAL,
+    TIME_TRAIN_SAMPLES_PER_S,
+)
+
+# What behaviour cloning adds.
+BC_METRICS: tuple[str, ...] = (
+    VAL_LOSS,
+    EVAL_SUCCESS_RATE,
+    EVAL_EPISODE_RETURN,
+    EVAL_EPISODE_LENGTH,
+    EVAL_NUM_EPISODES,
+    EVAL_ENV_STEPS_PER_S,
+)
+
 ALL_METRICS: tuple[str, ...] = (
     TRAIN_LOSS,
     TRAIN_GRAD_NORM,

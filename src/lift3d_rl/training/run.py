@@ -1,50 +1,86 @@
 """``train(cfg)``: behaviour cloning with periodic collector-based evaluation.
 
-This is the loop ``recipes/bc_metaworld.py`` runs, kept short and visible in the style of
-TorchRL's sota-implementations: build everything with ``make_*``, then loop over epochs,
-evaluate every ``eval.every_epochs`` epochs (and at the end), log, checkpoint.
+This is what ``recipes/bc_metaworld.py`` runs, in the style of TorchRL's
+sota-implementations: validate the config, claim the run directory, build the policy and
+the demonstrations with ``make_*``, hand a :class:`~lift3d_rl.training.bc.BCObjective` to
+the generic loop (:func:`~lift3d_rl.training.loop.fit`), then write videos, the
+success-rate plot and ``summary.json``.
 """
 
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from typing import Any
 
 import torch
-from tqdm.auto import tqdm
+from tensordict import TensorDict
+from tensordict.nn import TensorDictModuleBase
 
+from lift3d_rl.config import BCConfig, DataConfig, EnvConfig
+from lift3d_rl.training import checkpoint as ckpt
 from lift3d_rl.training import distributed
-from lift3d_rl.training import metrics as M
-from lift3d_rl.training.bc import (
-    BCUpdater,
-    make_loss,
-    make_optimizer,
-    make_scheduler,
-    validation_loss,
-)
-from lift3d_rl.training.checkpoint import get_rng_state, preserve_rng
-from lift3d_rl.training.evaluate import EnvFactory, eval_seeds, evaluate
-from lift3d_rl.training.logger import MetricsCSV, log_metrics, make_logger
+from lift3d_rl.training.bc import BCObjective
+from lift3d_rl.training.evaluate import EnvFactory, eval_seeds
+from lift3d_rl.training.loop import TrainState, config_dict, fit, seed_everything
 from lift3d_rl.training.plots import plot_success_curve
-from lift3d_rl.training.trainer import (
-    DataFactory,
-    EpochSampler,
-    PolicyFactory,
-    Timer,
-    TrainState,
-    as_bc_config,
-    load_demo_splits,
-    make_policy_default,
-    resolve_run_dir,
-    restore,
-    save,
-    seed_everything,
-    summary,
-    validate_config,
-    write_config_yaml,
-    write_json_atomic,
-)
+from lift3d_rl.training.rundir import RunDir, claim_run_dir, write_json_atomic
 from lift3d_rl.training.video import record_videos
+
+PolicyFactory = Callable[[BCConfig], TensorDictModuleBase]
+DataFactory = Callable[[EnvConfig, DataConfig], tuple[TensorDict, TensorDict]]
+
+
+def as_bc_config(cfg: Any) -> BCConfig:
+    """A :class:`BCConfig` from itself or a hydra ``DictConfig`` of the ``bc_schema``."""
+    if isinstance(cfg, BCConfig):
+        return cfg
+    from omegaconf import OmegaConf
+
+    obj = OmegaConf.to_object(cfg)
+    if not isinstance(obj, BCConfig):
+        raise TypeError(f"expected a BCConfig (compose with bc_schema); got {type(obj).__name__}")
+    return obj
+
+
+def validate_config(cfg: BCConfig) -> None:
+    """Reject settings the loop cannot run with, naming the option to fix."""
+    checks = [
+        (cfg.optim.epochs >= 1, f"optim.epochs must be >= 1; got {cfg.optim.epochs}"),
+        (cfg.optim.max_steps is None or cfg.optim.max_steps >= 1,
+         f"optim.max_steps must be >= 1 or null; got {cfg.optim.max_steps}"),
+        (cfg.eval.every_epochs >= 1,
+         f"eval.every_epochs must be >= 1; got {cfg.eval.every_epochs}"),
+        (cfg.eval.num_envs >= 1, f"eval.num_envs must be >= 1; got {cfg.eval.num_envs}"),
+        (cfg.eval.videos >= 0, f"eval.videos must be >= 0; got {cfg.eval.videos}"),
+        (cfg.checkpoint_every_steps is None or cfg.checkpoint_every_steps >= 1,
+         f"checkpoint_every_steps must be >= 1 or null; got {cfg.checkpoint_every_steps}"),
+    ]
+    for ok, msg in checks:
+        if not ok:
+            raise ValueError(msg)
+
+
+def make_policy_default(cfg: BCConfig) -> TensorDictModuleBase:
+    """``lift3d_rl.models.make_policy(cfg.policy, cfg.env)``."""
+    from lift3d_rl.models import make_policy
+
+    return make_policy(cfg.policy, cfg.env)
+
+
+def load_demo_splits(env_cfg: EnvConfig, data_cfg: DataConfig) -> tuple[TensorDict, TensorDict]:
+    """Train and validation demos as flat TensorDicts, collecting them first if missing.
+
+    Under DDP rank 0 collects while the others wait. Without ``data.collect_if_missing``
+    a missing dataset raises the data package's error, which names the collect command.
+    """
+    from lift3d_rl.data import ensure_demos, load_split
+
+    if data_cfg.collect_if_missing:
+        if distributed.current().is_main:
+            ensure_demos(env_cfg, data_cfg)
+        distributed.barrier()
+    return load_split(env_cfg, data_cfg, "train"), load_split(env_cfg, data_cfg, "val")
 
 
 def train(cfg: Any, *, env_factory: EnvFactory | None = None,
@@ -61,92 +97,60 @@ def train(cfg: Any, *, env_factory: EnvFactory | None = None,
 
     Returns:
         The dict written to ``summary.json`` (best/last success rate, epoch of best, ...).
+        With ``resume=auto`` on a finished run, that run's summary (nothing is trained).
     """
     cfg = as_bc_config(cfg)
     validate_config(cfg)
     start = time.perf_counter()
-    info = distributed.init_distributed(cfg.device)
-    run = resolve_run_dir(cfg)
-    if cfg.torch_threads is not None:
-        torch.set_num_threads(cfg.torch_threads)
-    seed_everything(cfg.seed)
-    policy = (policy_factory or make_policy_default)(cfg).to(cfg.device)  # fail fast
-    with preserve_rng():  # collecting or loading demos leaves the training RNG alone
-        train_td, val_td = (data_factory or load_demo_splits)(cfg.env, cfg.data)
-    loss = make_loss(policy)
-    optimizer = make_optimizer(cfg.optim, policy.parameters())
-    sampler = EpochSampler(train_td.batch_size[0], cfg.optim.batch_size, cfg.seed, info)
-    scheduler = make_scheduler(cfg.optim, optimizer, cfg.optim.epochs * sampler.steps_per_epoch)
-    update = BCUpdater(loss, optimizer, scheduler, cfg.optim.grad_clip)
-    state = restore(run, cfg, policy, optimizer, scheduler) if cfg.resume else TrainState()
-    elapsed_before = state.elapsed_s
-    distributed.broadcast_module(policy)
-    logger = make_logger(cfg.logger, run.root, state.logger_run_id) if info.is_main else None
-    state.logger_run_id = getattr(getattr(logger, "experiment", None), "id", None)
-    csv = MetricsCSV(run.metrics, state.rows)
-    if info.is_main:
-        write_config_yaml(cfg, run.config)
-    max_steps = cfg.optim.max_steps if cfg.optim.max_steps is not None else float("inf")
-    every = cfg.checkpoint_every_steps
-    train_td, val_td = train_td.to(cfg.device), val_td.to(cfg.device)
-
-    bar = tqdm(range(state.epoch, cfg.optim.epochs), desc="epochs", disable=not info.is_main)
-    for epoch in bar:
-        losses, norms, timer = [], [], Timer()
-        with timer:
-            for idx in tqdm(sampler.batches(epoch, skip=state.step_in_epoch), desc="steps",
-                            total=sampler.steps_per_epoch - state.step_in_epoch, leave=False,
-                            disable=not info.is_main):
-                out = update(train_td[idx], step=state.step)
-                losses.append(out["loss"].item())
-                norms.append(out["grad_norm"].item())
-                state.step += 1
-                state.step_in_epoch += 1
-                if state.step >= max_steps:
-                    break
-                if every and state.step % every == 0 and info.is_main:  # mid-epoch resume point
-                    state.elapsed_s = elapsed_before + time.perf_counter() - start
-                    save(run.last, cfg, state, policy, optimizer, scheduler, get_rng_state())
-        distributed.broadcast_module(policy, buffers_only=True)
-        if state.step_in_epoch >= sampler.steps_per_epoch:
-            state.epoch, state.step_in_epoch = epoch + 1, 0
-        done = state.epoch >= cfg.optim.epochs or state.step >= max_steps
-        row = {M.EPOCH: state.epoch, M.STEP: state.step, M.TIME_EPOCH: timer.seconds,
-               M.TRAIN_LR: optimizer.param_groups[0]["lr"]}
-        if losses:
-            row |= {M.TRAIN_LOSS: distributed.all_reduce_mean(sum(losses) / len(losses)),
-                    M.TRAIN_GRAD_NORM: sum(norms) / len(norms),
-                    M.TIME_TRAIN_SAMPLES_PER_S:
-                        len(losses) * cfg.optim.batch_size * info.world_size / timer.seconds}
-        rng_after_training = get_rng_state()
-        if done or (state.epoch > 0 and state.epoch % cfg.eval.every_epochs == 0
-                    and state.step_in_epoch == 0):
-            with preserve_rng(), Timer() as eval_timer:
-                results = evaluate(policy, cfg.env, cfg.eval, env_factory=env_factory)
-                row[M.VAL_LOSS] = validation_loss(loss, val_td, cfg.optim.batch_size)
-            row |= {k: v for k, v in results.items() if k != "episodes"}
-            row[M.TIME_EVAL] = eval_timer.seconds
-            state.last_success_rate = results[M.EVAL_SUCCESS_RATE]
-            state.last_eval_epoch = state.epoch
-            if state.last_success_rate > state.best_success_rate:
-                state.best_success_rate, state.best_epoch = state.last_success_rate, state.epoch
-                if info.is_main:
-                    save(run.best, cfg, state, policy, optimizer, scheduler, rng_after_training)
-            bar.set_postfix(success=f"{state.last_success_rate:.2f}")
-        state.elapsed_s = elapsed_before + time.perf_counter() - start
-        row[M.TIME_TOTAL] = state.elapsed_s
-        if info.is_main:
-            csv.append(row)
-            log_metrics(logger, row, step=state.step)
-            state.rows = csv.rows
-            save(run.last, cfg, state, policy, optimizer, scheduler, rng_after_training)
-        if done:
-            break
-    state.elapsed_s = elapsed_before + time.perf_counter() - start
-    return finish(cfg, run, state, policy, env_factory)
+    distributed.init_distributed(cfg.device)
+    run, mode = claim_run_dir(cfg.resume, cfg.run_dir, cfg.overwrite, cfg.logger.exp_name)
+    if mode == "finished":
+        print(f"[lift3d_rl] {run.root} is finished (summary.json); nothing to do")
+        return run.read_summary()
+    try:
+        if mode == "resume":  # compare configs before any expensive work
+            ckpt.check_config_matches(ckpt.load_checkpoint(run.last)["config"],
+                                      config_dict(cfg))
+        if cfg.torch_threads is not None:
+            torch.set_num_threads(cfg.torch_threads)
+        seed_everything(cfg.seed)
+        policy = (policy_factory or make_policy_default)(cfg).to(cfg.device)  # fail fast
+        with ckpt.preserve_rng():  # collecting or loading demos leaves the training RNG alone
+            train_td, val_td = (data_factory or load_demo_splits)(cfg.env, cfg.data)
+        objective = BCObjective(cfg, policy, train_td.to(cfg.device), val_td.to(cfg.device),
+                                env_factory=env_factory)
+        state = fit(cfg, objective, run, resume=mode == "resume", start_time=start)
+        return finish(cfg, run, state, policy, env_factory)
+    finally:
+        run.release()
 
 
-def finish(cfg, run, state: TrainState, policy, env_factory: EnvFactory | None) -> dict[str, Any]:
+def summary(cfg: BCConfig, state: TrainState, policy: torch.nn.Module, wall_s: float,
+            run: RunDir, videos: list) -> dict[str, Any]:
+    """What ``summary.json`` holds: best and last success rate, epoch of best, times, sizes."""
+    from lift3d_rl.models.policy import count_parameters
+
+    trainable, total = count_parameters(policy)
+    d = cfg.data
+    return {
+        "task": cfg.env.task, "camera": cfg.env.camera,
+        "encoder": cfg.policy.encoder.name, "backbone": cfg.policy.encoder.backbone,
+        "best_success_rate": state.best_score, "best_epoch": state.best_epoch,
+        "last_success_rate": state.last_score, "last_epoch": state.last_eval_epoch,
+        "num_evals": state.num_evals,
+        "epochs_completed": state.epoch, "steps": state.step,
+        "wall_time_s": wall_s,
+        "parameters_total": total, "parameters_trainable": trainable,
+        "eval_episodes": cfg.eval.episodes,
+        "eval_seeds": [cfg.eval.seed_start, cfg.eval.seed_start + cfg.eval.episodes - 1],
+        "train_seed_start": d.train_seed_start, "val_seed_start": d.val_seed_start,
+        "seed": cfg.seed, "world_size": distributed.current().world_size,
+        "run_dir": str(run.root), "videos": [str(p.relative_to(run.root)) for p in videos],
+    }
+
+
+def finish(cfg: BCConfig, run: RunDir, state: TrainState, policy: torch.nn.Module,
+           env_factory: EnvFactory | None) -> dict[str, Any]:
     """Videos, the success-rate plot and ``summary.json`` (rank 0); returns the summary."""
     info = distributed.current()
     result: dict[str, Any] = {}

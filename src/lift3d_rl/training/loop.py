@@ -1,0 +1,306 @@
+"""The objective-agnostic training loop: epochs, evaluation schedule, checkpoints, logging.
+
+An :class:`Objective` says *what* is trained (behaviour cloning in
+:mod:`lift3d_rl.training.bc`, the stage-1 masked autoencoder in
+:mod:`lift3d_rl.training.mae`): the model, its optimiser and scheduler, the training
+samples, one gradient step, and an evaluation that returns metrics. :func:`fit` says
+*how*: seeded shuffled mini-batches (:class:`EpochSampler`, sharded across DDP ranks),
+evaluation every ``objective.eval_every_epochs`` epochs and at the end, ``best.pt`` when
+the objective's score improves, ``last.pt`` after every epoch (and every
+``checkpoint_every_steps`` steps), ``metrics.csv`` and the logger, bit-exact resume.
+
+Examples:
+    >>> state = fit(cfg, objective, run)  # doctest: +SKIP
+    >>> state.best_score, state.best_epoch  # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+import abc
+import dataclasses
+import math
+import random
+import sys
+import time
+from collections.abc import Iterator
+from typing import Any, ClassVar
+
+import numpy as np
+import torch
+from tensordict import TensorDict, TensorDictBase
+from tqdm.auto import tqdm
+
+from lift3d_rl.config import RunConfig
+from lift3d_rl.training import checkpoint as ckpt
+from lift3d_rl.training import distributed
+from lift3d_rl.training import metrics as M
+from lift3d_rl.training.distributed import DistInfo
+from lift3d_rl.training.logger import MetricsCSV, log_metrics, make_logger
+from lift3d_rl.training.rundir import RunDir, write_config_yaml
+
+
+def seed_everything(seed: int) -> None:
+    """Seed python, numpy and torch (all devices)."""
+    random.seed(seed)
+    np.random.seed(seed % 2**32)
+    torch.manual_seed(seed)
+
+
+def config_dict(cfg: Any) -> dict[str, Any]:
+    """The config as plain data (what checkpoints and ``config.yaml`` store)."""
+    return dataclasses.asdict(cfg)
+
+
+class EpochSampler:
+    """Seeded shuffled mini-batches of one epoch, sharded across DDP ranks.
+
+    Epoch ``e``'s permutation comes from a generator seeded with ``(seed, e)``, so a
+    resumed run replays exactly the same batches without storing generator state. Rank
+    ``r`` of ``w`` takes ``perm[r::w]`` (truncated to equal length, like
+    ``DistributedSampler(drop_last=True)``). A trailing batch of one sample is dropped
+    (BatchNorm heads cannot train on it).
+
+    Args:
+        num_samples: training-split size.
+        batch_size: per-rank batch size.
+        seed: run seed.
+        dist_info: rank and world size.
+    """
+
+    def __init__(self, num_samples: int, batch_size: int, seed: int,
+                 dist_info: DistInfo | None = None) -> None:
+        info = dist_info or DistInfo()
+        if batch_size < 1:
+            raise ValueError(f"optim.batch_size must be >= 1; got {batch_size}")
+        self.per_rank = num_samples // info.world_size
+        if self.per_rank < 2:
+            raise ValueError(f"{num_samples} training samples are too few for "
+                             f"{info.world_size} rank(s); collect more data")
+        self.num_samples, self.batch_size, self.seed, self.info = (
+            num_samples, batch_size, seed, info)
+        full, rest = divmod(self.per_rank, batch_size)
+        self.steps_per_epoch = full + (1 if rest >= 2 else 0)
+
+    def permutation(self, epoch: int) -> torch.Tensor:
+        """This rank's sample order for ``epoch`` (``(per_rank,)`` int64)."""
+        g = torch.Generator().manual_seed(self.seed * 1_000_003 + epoch)
+        perm = torch.randperm(self.num_samples, generator=g)
+        return perm[self.info.rank :: self.info.world_size][: self.per_rank]
+
+    def batches(self, epoch: int, skip: int = 0) -> Iterator[torch.Tensor]:
+        """Index batches of ``epoch``, starting after the first ``skip`` ones."""
+        perm = self.permutation(epoch)
+        for i in range(skip, self.steps_per_epoch):
+            yield perm[i * self.batch_size : (i + 1) * self.batch_size]
+
+
+@dataclasses.dataclass
+class TrainState:
+    """Counters saved in checkpoints (plain data)."""
+
+    epoch: int = 0  # completed epochs
+    step: int = 0  # gradient steps so far
+    step_in_epoch: int = 0  # steps done in the current (unfinished) epoch
+    best_score: float = float("nan")  # best value of the objective's score so far
+    best_epoch: int = -1
+    last_score: float = float("nan")
+    last_eval_epoch: int = -1
+    num_evals: int = 0  # evaluations so far ("best" is the best of these many)
+    elapsed_s: float = 0.0  # wall time of earlier parts of a resumed run
+    logger_run_id: str | None = None  # wandb run id, reused on resume
+    rows: list[dict[str, Any]] = dataclasses.field(default_factory=list)
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> TrainState:
+        return cls(**d)
+
+
+class Timer:
+    """``with timer: ...`` accumulates seconds in ``timer.seconds``."""
+
+    def __init__(self) -> None:
+        self.seconds = 0.0
+
+    def __enter__(self) -> Timer:
+        self._t = time.perf_counter()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.seconds += time.perf_counter() - self._t
+
+
+class Objective(abc.ABC):
+    """What one training objective contributes to :func:`fit`.
+
+    Subclasses set the attributes in ``__init__`` and implement :meth:`update` and
+    :meth:`evaluate`.
+
+    Attributes:
+        model: the module that trains; its ``state_dict`` is the checkpoint's ``model``.
+        optimizer, scheduler: stepped by :meth:`update`; saved and restored by the loop.
+        train_data: the training samples, a TensorDict of batch size ``[N]`` (on the
+            training device); the loop indexes it with :class:`EpochSampler` batches.
+        eval_every_epochs: evaluate after every this many epochs (and at the end).
+        batch_size: per-rank mini-batch size.
+        score_key: the metric of :meth:`evaluate` that picks ``best.pt``.
+        score_mode: ``"max"`` or ``"min"``.
+        metric_names: every metric name the objective reports (``metrics.csv`` columns).
+        name: short name for messages and progress bars ("bc", "mae").
+    """
+
+    name: ClassVar[str] = "objective"
+    model: torch.nn.Module
+    optimizer: torch.optim.Optimizer
+    scheduler: torch.optim.lr_scheduler.LRScheduler | None
+    train_data: TensorDictBase
+    eval_every_epochs: int
+    batch_size: int
+    score_key: str
+    score_mode: str = "max"
+    metric_names: tuple[str, ...] = ()
+
+    @abc.abstractmethod
+    def update(self, batch: TensorDictBase, step: int) -> TensorDict:
+        """One gradient step; returns scalars ``loss``, ``grad_norm``, ``lr`` (+ others)."""
+
+    @abc.abstractmethod
+    def evaluate(self, epoch: int) -> dict[str, Any]:
+        """Metrics after ``epoch`` completed epochs; must hold :attr:`score_key`."""
+
+    def improved(self, score: float, best: float) -> bool:
+        """True when ``score`` beats ``best`` (``nan`` = no evaluation yet)."""
+        if math.isnan(best):
+            return not math.isnan(score)
+        return score > best if self.score_mode == "max" else score < best
+
+    def train_metrics(self, means: dict[str, float]) -> dict[str, float]:
+        """Map the epoch means of :meth:`update`'s scalars to metric names.
+
+        ``loss`` -> ``train/loss``, ``grad_norm`` -> ``train/grad_norm``, any other key
+        ``k`` -> ``train/k``; ``lr`` is reported separately.
+        """
+        return {f"train/{k}": v for k, v in means.items() if k != "lr"}
+
+
+def _restore(run: RunDir, cfg: RunConfig, objective: Objective) -> TrainState:
+    payload = ckpt.load_checkpoint(run.last)
+    ckpt.check_config_matches(payload["config"], config_dict(cfg))
+    ckpt.load_model_state(objective.model, payload["model"])
+    objective.optimizer.load_state_dict(payload["optimizer"])
+    if payload["scheduler"] is not None and objective.scheduler is not None:
+        objective.scheduler.load_state_dict(payload["scheduler"])
+    ckpt.set_rng_state(payload["rng"])
+    return TrainState.from_dict(payload["counters"])
+
+
+def _save(path, cfg: RunConfig, state: TrainState, objective: Objective,
+          rng_state: dict[str, Any]) -> None:
+    ckpt.save_checkpoint(path, model=objective.model, optimizer=objective.optimizer,
+                         scheduler=objective.scheduler, config=config_dict(cfg),
+                         counters=state.to_dict(), rng_state=rng_state)
+
+
+def _progress(iterable, *, desc: str, total: int | None = None, leave: bool = True,
+              disable: bool = False):
+    """A tqdm bar on a terminal; when the output is redirected, no bar at all."""
+    return tqdm(iterable, desc=desc, total=total, leave=leave,
+                disable=disable or not sys.stderr.isatty())
+
+
+def fit(cfg: RunConfig, objective: Objective, run: RunDir, *, resume: bool = False,
+        start_time: float | None = None) -> TrainState:
+    """Train ``objective`` for ``cfg.optim.epochs`` epochs (or ``cfg.optim.max_steps``).
+
+    Args:
+        cfg: the run config (``optim``, ``logger``, ``seed``, ``checkpoint_every_steps``).
+        objective: what to train and how to evaluate it.
+        run: the claimed run directory.
+        resume: continue from ``run.last`` (config compared first).
+        start_time: ``time.perf_counter()`` when the run started (default: now).
+
+    Returns:
+        The final counters (best/last score, epochs, steps, metric rows).
+    """
+    start = time.perf_counter() if start_time is None else start_time
+    info = distributed.current()
+    sampler = EpochSampler(objective.train_data.batch_size[0], objective.batch_size, cfg.seed,
+                           info)
+    state = _restore(run, cfg, objective) if resume else TrainState()
+    elapsed_before = state.elapsed_s
+    distributed.broadcast_module(objective.model)
+    logger = make_logger(cfg.logger, run.root, state.logger_run_id) if info.is_main else None
+    state.logger_run_id = getattr(getattr(logger, "experiment", None), "id", None)
+    columns = (M.EPOCH, M.STEP, *dict.fromkeys((*M.LOOP_METRICS, *objective.metric_names)))
+    csv = MetricsCSV(run.metrics, state.rows, columns=columns)
+    if info.is_main:
+        write_config_yaml(cfg, run.config)
+    max_steps = cfg.optim.max_steps if cfg.optim.max_steps is not None else float("inf")
+    every = cfg.checkpoint_every_steps
+
+    def save(path, rng_state):
+        _save(path, cfg, state, objective, rng_state)
+
+    bar = _progress(range(state.epoch, cfg.optim.epochs), desc="epochs",
+                    disable=not info.is_main)
+    for epoch in bar:
+        sums: dict[str, float] = {}
+        n_steps, timer = 0, Timer()
+        with timer:
+            for idx in _progress(sampler.batches(epoch, skip=state.step_in_epoch), desc="steps",
+                                 total=sampler.steps_per_epoch - state.step_in_epoch,
+                                 leave=False, disable=not info.is_main):
+                out = objective.update(objective.train_data[idx], step=state.step)
+                for k, v in out.items():
+                    sums[k] = sums.get(k, 0.0) + float(v)
+                n_steps += 1
+                state.step += 1
+                state.step_in_epoch += 1
+                if state.step >= max_steps:
+                    break
+                if every and state.step % every == 0 and info.is_main:  # mid-epoch resume point
+                    state.elapsed_s = elapsed_before + time.perf_counter() - start
+                    save(run.last, ckpt.get_rng_state())
+        distributed.broadcast_module(objective.model, buffers_only=True)
+        if state.step_in_epoch >= sampler.steps_per_epoch:
+            state.epoch, state.step_in_epoch = epoch + 1, 0
+        done = state.epoch >= cfg.optim.epochs or state.step >= max_steps
+        row: dict[str, Any] = {M.EPOCH: state.epoch, M.STEP: state.step,
+                               M.TIME_EPOCH: timer.seconds,
+                               M.TRAIN_LR: objective.optimizer.param_groups[0]["lr"]}
+        if n_steps:
+            means = {k: v / n_steps for k, v in sums.items()}
+            if "loss" in means:
+                means["loss"] = distributed.all_reduce_mean(means["loss"])
+            row |= objective.train_metrics(means)
+            row[M.TIME_TRAIN_SAMPLES_PER_S] = (
+                n_steps * objective.batch_size * info.world_size / timer.seconds)
+        rng_after_training = ckpt.get_rng_state()
+        if done or (state.epoch > 0 and state.epoch % objective.eval_every_epochs == 0
+                    and state.step_in_epoch == 0):
+            with ckpt.preserve_rng(), Timer() as eval_timer:
+                results = objective.evaluate(state.epoch)
+            row |= {k: v for k, v in results.items() if isinstance(v, int | float)}
+            row[M.TIME_EVAL] = eval_timer.seconds
+            state.last_score = float(results[objective.score_key])
+            state.last_eval_epoch = state.epoch
+            state.num_evals += 1
+            if objective.improved(state.last_score, state.best_score):
+                state.best_score, state.best_epoch = state.last_score, state.epoch
+                if info.is_main:
+                    save(run.best, rng_after_training)
+            if hasattr(bar, "set_postfix"):
+                bar.set_postfix({objective.score_key.split("/")[-1]: f"{state.last_score:.3g}"})
+        state.elapsed_s = elapsed_before + time.perf_counter() - start
+        row[M.TIME_TOTAL] = state.elapsed_s
+        if info.is_main:
+            csv.append(row)
+            log_metrics(logger, row, step=state.step)
+            state.rows = csv.rows
+            save(run.last, rng_after_training)
+        if done:
+            break
+    state.elapsed_s = elapsed_before + time.perf_counter() - start
+    return state

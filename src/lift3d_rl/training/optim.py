@@ -1,0 +1,148 @@
+"""Objective-agnostic optimisation: Adam, the lr schedule, and one gradient step.
+
+:class:`GradientStep` is the small pure training step every objective uses (BC, stage-1
+MAE): zero_grad, loss, a finiteness check that names the step and the batch statistics,
+backward, gradient averaging across DDP ranks, optional clipping, optimiser and scheduler
+step.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterable
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+
+from lift3d_rl.config import OptimConfig
+from lift3d_rl.training import distributed
+
+SCHEDULES = ("constant", "cosine")
+
+LossFn = Callable[[TensorDictBase], TensorDictBase]
+
+
+class NonFiniteLossError(FloatingPointError):
+    """The loss became NaN/inf; the message names the step and the batch statistics."""
+
+
+def make_optimizer(cfg: OptimConfig, params: Iterable[torch.nn.Parameter]) -> torch.optim.Adam:
+    """Adam with ``cfg.lr``, ``cfg.betas`` and ``cfg.weight_decay`` over trainable params."""
+    if len(cfg.betas) != 2:
+        raise ValueError(f"optim.betas must have two entries; got {cfg.betas!r}")
+    trainable = [p for p in params if p.requires_grad]
+    if not trainable:
+        raise ValueError("the model has no trainable parameters")
+    return torch.optim.Adam(trainable, lr=cfg.lr, betas=tuple(cfg.betas),
+                            weight_decay=cfg.weight_decay)
+
+
+def lr_factor(cfg: OptimConfig, total_steps: int) -> Callable[[int], float]:
+    """Multiplier of ``cfg.lr`` at a given step: linear warm-up, then constant or cosine.
+
+    Args:
+        cfg: ``schedule`` ("constant" | "cosine") and ``warmup_fraction`` in [0, 1).
+        total_steps: planned gradient steps of the whole run (epochs x steps per epoch).
+    """
+    if cfg.schedule not in SCHEDULES:
+        raise ValueError(f"unknown optim.schedule {cfg.schedule!r}; expected one of {SCHEDULES}")
+    if not 0.0 <= cfg.warmup_fraction < 1.0:
+        raise ValueError(f"optim.warmup_fraction must be in [0, 1); got {cfg.warmup_fraction}")
+    total = max(int(total_steps), 1)
+    warmup = int(round(cfg.warmup_fraction * total))
+    cosine = cfg.schedule == "cosine"
+
+    def factor(step: int) -> float:
+        if step < warmup:
+            return (step + 1) / warmup
+        if not cosine:
+            return 1.0
+        progress = min((step - warmup) / max(total - warmup, 1), 1.0)
+        return 0.5 * (1.0 + math.cos(math.pi * progress))
+
+    return factor
+
+
+def make_scheduler(
+    cfg: OptimConfig, optimizer: torch.optim.Optimizer, total_steps: int
+) -> torch.optim.lr_scheduler.LambdaLR:
+    """``LambdaLR`` stepping once per gradient step with :func:`lr_factor`."""
+    return torch.optim.lr_scheduler.LambdaLR(optimizer, lr_factor(cfg, total_steps))
+
+
+class GradientStep:
+    """One gradient step on a batch TensorDict.
+
+    Args:
+        loss_fn: ``batch -> TensorDict`` holding the scalar to minimise under
+            ``loss_key`` and, optionally, other scalars to report (loss components).
+        optimizer: over the trainable parameters.
+        scheduler: stepped after every optimiser step (or ``None``).
+        grad_clip: max total gradient norm, or ``None`` for no clipping.
+        loss_key: entry of ``loss_fn``'s output that is minimised.
+        name: what the loss is called in error messages ("BC", "MAE").
+    """
+
+    def __init__(self, loss_fn: LossFn, optimizer: torch.optim.Optimizer,
+                 scheduler: torch.optim.lr_scheduler.LRScheduler | None = None,
+                 grad_clip: float | None = None, *, loss_key: str = "loss",
+                 name: str = "training") -> None:
+        self.loss_fn = loss_fn
+        self.optimizer = optimizer
+        self.scheduler = scheduler
+        self.grad_clip = grad_clip
+        self.loss_key = loss_key
+        self.name = name
+        self.params = [p for g in optimizer.param_groups for p in g["params"]]
+
+    def update(self, batch: TensorDictBase, step: int) -> TensorDict:
+        """Train on ``batch`` (batch size ``[B]``).
+
+        Returns:
+            Detached TensorDict with ``loss`` (), ``grad_norm`` (), ``lr`` () and the other
+            scalar entries of the loss output.
+
+        Raises:
+            NonFiniteLossError: if the loss is NaN/inf (names ``step`` and batch stats).
+        """
+        self.optimizer.zero_grad(set_to_none=True)
+        out = self.loss_fn(batch)
+        loss = out[self.loss_key]
+        if not distributed.all_true(bool(torch.isfinite(loss))):
+            where = "" if torch.isfinite(loss) else f" {loss.item()}"
+            raise NonFiniteLossError(
+                f"non-finite {self.name} loss{where} at step {step}; batch statistics (rank "
+                f"{distributed.current().rank}): "
+                f"{batch_statistics(batch)}. Lower optim.lr, set optim.grad_clip, or check "
+                "the training data for NaNs."
+            )
+        loss.backward()
+        distributed.average_gradients(self.params)
+        max_norm = self.grad_clip if self.grad_clip is not None else float("inf")
+        grad_norm = torch.nn.utils.clip_grad_norm_(self.params, max_norm)
+        self.optimizer.step()
+        lr = self.optimizer.param_groups[0]["lr"]
+        if self.scheduler is not None:
+            self.scheduler.step()
+        result = TensorDict(loss=loss.detach(), grad_norm=grad_norm.detach(),
+                            lr=torch.tensor(lr))
+        for key, value in out.items():
+            if key != self.loss_key and torch.is_tensor(value) and value.numel() == 1:
+                result[key] = value.detach().reshape(())
+        return result
+
+    __call__ = update
+
+
+def batch_statistics(batch: TensorDictBase) -> dict[str, str]:
+    """Per floating leaf: shape, min/max/mean and the count of non-finite values."""
+    stats = {}
+    for key, value in batch.items(include_nested=True, leaves_only=True):
+        if not torch.is_tensor(value) or not value.is_floating_point():
+            continue
+        finite = torch.isfinite(value)
+        v = value[finite]
+        rng = (f"min={v.min().item():.4g} max={v.max().item():.4g} mean={v.mean().item():.4g}"
+               if v.numel() else "no finite values")
+        stats[str(key)] = f"shape={tuple(value.shape)} {rng} non_finite={int((~finite).sum())}"
+    return stats
