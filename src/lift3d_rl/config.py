@@ -245,21 +245,14 @@ class MAEEvalConfig:
 
 
 @dataclass
-class PretrainConfig:
+class PretrainConfig(RunConfig):
     """Stage 1: task-aware MAE pretraining (``recipes/pretrain_mae.py``)."""
 
     frames: FramesConfig = field(default_factory=FramesConfig)
     affordance: AffordanceConfig = field(default_factory=AffordanceConfig)
     mae: MAEModelConfig = field(default_factory=MAEModelConfig)
     eval: MAEEvalConfig = field(default_factory=MAEEvalConfig)
-    optim: OptimConfig = field(default_factory=OptimConfig)
     logger: LoggerConfig = field(default_factory=lambda: LoggerConfig(exp_name="mae"))
-    seed: int = 0
-    device: str = "cpu"
-    run_dir: str | None = None
-    resume: str | None = None
-    checkpoint_every_steps: int | None = None
-    torch_threads: int | None = None
 
 
 def register_configs() -> None:

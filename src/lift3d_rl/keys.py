@@ -32,6 +32,7 @@ FRAME_INDEX = "frame_index"  # (1,) int64  frame index inside its episode
 TOKENS = ("policy", "tokens")  # (T, D)
 CENTERS = ("policy", "centers")  # (T, 3)
 EMBEDDING = ("policy", "embedding")  # (D,)
+AFFORDANCE_SCORES = ("mae", "affordance_scores")  # (N_patches,) float  patch affordance, [0, 1]
 
 # root keys left to TorchRL: "reward", "done", "terminated", "truncated", "next",
 # "step_count", "episode_reward", "is_init".

@@ -57,9 +57,11 @@ from lift3d_rl.data.storage import (
 
 __all__ = [
     "FRAMES_FORMAT",
+    "FRAME_SOURCES",
     "FrameSet",
     "block_sample",
     "check_frames",
+    "ensure_frames",
     "frames_signature_hash",
     "load_frames",
     "resize_depth",
@@ -306,3 +308,34 @@ def resize_depth(depth: torch.Tensor, size: int, *, crop: bool = True) -> torch.
     if tuple(x.shape[-2:]) != (size, size):
         x = F.interpolate(x, size=(size, size), mode="nearest-exact")
     return x[:, 0].contiguous()
+
+
+FRAME_SOURCES = ("metaworld", "lerobot", "path")
+
+
+def ensure_frames(cfg: Any, *, progress: bool = True) -> Path:
+    """The frame dataset ``cfg`` (a :class:`~lift3d_rl.config.FramesConfig`) describes.
+
+    ``metaworld`` renders it if missing (:func:`~lift3d_rl.data.frames_sim.ensure_sim_frames`),
+    ``lerobot`` converts ``cfg.path`` once
+    (:func:`~lift3d_rl.data.frames_lerobot.ensure_lerobot_frames`), ``path`` checks the
+    frame dataset at ``cfg.path``.
+
+    Raises:
+        ValueError: unknown source, or ``path``/``lerobot`` without ``frames.path``.
+    """
+    if cfg.source not in FRAME_SOURCES:
+        raise ValueError(f"unknown frames.source {cfg.source!r}; expected one of "
+                         f"{list(FRAME_SOURCES)}")
+    if cfg.source == "metaworld":
+        from lift3d_rl.data.frames_sim import ensure_sim_frames
+
+        return ensure_sim_frames(cfg, progress=progress)
+    if not cfg.path:
+        raise ValueError(f"frames.source={cfg.source} needs frames.path=<directory>")
+    if cfg.source == "lerobot":
+        from lift3d_rl.data.frames_lerobot import ensure_lerobot_frames
+
+        return ensure_lerobot_frames(cfg, progress=progress)
+    check_frames(cfg.path, verify=False)
+    return Path(cfg.path)

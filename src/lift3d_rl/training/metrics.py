@@ -44,6 +44,21 @@ BC_METRICS: tuple[str, ...] = (
     EVAL_ENV_STEPS_PER_S,
 )
 
+# What the stage-1 masked autoencoder adds (train/loss is the weighted sum of the two).
+TRAIN_LOSS_RECON = "train/loss_recon"  # L1 reconstruction of the masked patches' target
+TRAIN_LOSS_DISTILL = "train/loss_distill"  # L1 of adapted vs frozen encoder tokens
+VAL_LOSS_RECON = "val/loss_recon"  # the same on held-out frames (fixed masks)
+VAL_LOSS_DISTILL = "val/loss_distill"
+VAL_AFFORDANCE_FRACTION = "val/affordance_fraction"  # affordance patches / all patches
+MAE_METRICS: tuple[str, ...] = (
+    TRAIN_LOSS_RECON,
+    TRAIN_LOSS_DISTILL,
+    VAL_LOSS,
+    VAL_LOSS_RECON,
+    VAL_LOSS_DISTILL,
+    VAL_AFFORDANCE_FRACTION,
+)
+
 ALL_METRICS: tuple[str, ...] = (
     TRAIN_LOSS,
     TRAIN_GRAD_NORM,

@@ -1,0 +1,66 @@
+# Stage 1 on a CPU, offline, in about 6 minutes (budget: 10): python recipes/pretrain_mae.py
+# Renders its own frames (5 MetaWorld tasks, 2 cameras, lit RGB + depth + segmentation along
+# scripted-expert rollouts, 1 frame in 9), then trains LoRA adapters on the random-init tiny
+# ViT and a small depth decoder with simulator affordance masking (r = 75 %) and
+# distillation. The tiny ViT has no pretrained prior: this shows the pipeline, not the gain.
+defaults:
+  - pretrain_schema
+  - _self_
+
+frames:
+  source: metaworld
+  root: data/frames
+  tasks: [button-press, drawer-open, reach, hammer, box-close]
+  cameras: [corner, corner2]
+  image_size: 224
+  every: 9
+  train_episodes: 2
+  val_episodes: 1
+
+affordance:
+  source: sim                 # sim | clip | random
+
+mae:
+  backbone: tiny
+  pretrained: false
+  lora_rank: 4
+  lora_alpha: 8.0
+  mask_ratio: 0.75
+  target: depth               # depth | rgb | rgb+depth
+  distill: true
+  depth_norm: image
+  max_depth: 3.0
+  decoder_dim: 128
+  decoder_depth: 2
+  decoder_heads: 4
+
+optim:
+  lr: 1.0e-3
+  weight_decay: 0.0
+  schedule: cosine
+  warmup_fraction: 0.05
+  grad_clip: 1.0
+  batch_size: 32
+  epochs: 30
+
+eval:
+  every_epochs: 5
+  grid_frames: 4
+
+logger:
+  backend: csv
+  exp_name: mae
+
+seed: 0
+device: cpu
+torch_threads: 1
+run_dir: null
+
+hydra:
+  job:
+    chdir: false
+  run:
+    dir: runs/${logger.exp_name}/${now:%Y-%m-%d_%H-%M-%S}
+  sweep:
+    dir: runs/${logger.exp_name}/multirun/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra.job.num}

@@ -1,0 +1,121 @@
+"""``reconstructions.png``: what the stage-1 MAE sees and rebuilds, for a few frames.
+
+One row per validation frame, five columns:
+
+1. the RGB frame (its task text above);
+2. the **affordance-guided mask** the model trains with: masked patches greyed, the
+   affordance patches (score above the threshold) outlined in red;
+3. a **random mask** at the same ratio (plain MAE), for comparison;
+4. the reconstruction **target** (normalised depth, or RGB for ``mae.target=rgb``);
+5. the **reconstruction**: the model's prediction on the masked patches, the target
+   pasted on the visible ones (as in MAE's figures).
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from lift3d_rl.atomic import atomic_path
+from lift3d_rl.models.mae.targets import unpatchify
+
+__all__ = ["plot_reconstructions"]
+
+
+def _masked_rgb(rgb: np.ndarray, mask: np.ndarray, grid: int, patch: int) -> np.ndarray:
+    out = rgb.astype(np.float32).copy()
+    m = np.kron(mask.reshape(grid, grid).astype(np.float32), np.ones((patch, patch)))
+    out = out * (1 - 0.7 * m[..., None]) + 0.7 * 128 * m[..., None]
+    return out.clip(0, 255).astype(np.uint8)
+
+
+def _outline(ax, affordance: np.ndarray, grid: int, patch: int) -> None:
+    import matplotlib.patches as mpatches
+
+    for idx in np.flatnonzero(affordance):
+        r, c = divmod(int(idx), grid)
+        ax.add_patch(mpatches.Rectangle((c * patch - 0.5, r * patch - 0.5), patch, patch,
+                                        fill=False, edgecolor="red", linewidth=0.8))
+
+
+def _image(values: torch.Tensor, patch: int, channels: int) -> np.ndarray:
+    """``(N, P * P * C)`` patches -> ``(S, S)`` or ``(S, S, 3)`` array for display."""
+    img = unpatchify(values.unsqueeze(0).float(), patch, channels)[0]
+    return img[0].numpy() if channels == 1 else img.permute(1, 2, 0).numpy()
+
+
+def plot_reconstructions(
+    path: str | os.PathLike,
+    *,
+    pixels: torch.Tensor,
+    texts: list[str],
+    mask: torch.Tensor,
+    random_mask: torch.Tensor,
+    affordance: torch.Tensor,
+    target: torch.Tensor,
+    pred: torch.Tensor,
+    patch: int,
+    target_kind: str,
+    title: str = "",
+) -> Path:
+    """Write the grid (see the module docstring) atomically.
+
+    Args:
+        path: the PNG.
+        pixels: ``(K, S, S, 3)`` uint8 frames.
+        texts: their task texts.
+        mask, random_mask, affordance: ``(K, N)`` bool.
+        target, pred: ``(K, N, P * P * C)`` (C = 1, 3 or 4; depth shown when present).
+        patch: patch side.
+        target_kind: ``"depth"``, ``"rgb"`` or ``"rgb+depth"``.
+        title: figure title (epoch, losses).
+    """
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    k, n = mask.shape
+    grid = int(round(n**0.5))
+    depth_shown = "depth" in target_kind
+    pp = patch * patch
+    if depth_shown:  # the depth values are the last P*P of each patch
+        target, pred = target[..., -pp:], pred[..., -pp:]
+    else:
+        target, pred = target[..., :3 * pp], pred[..., :3 * pp]
+    channels = 1 if depth_shown else 3
+    mixed = torch.where(mask.unsqueeze(-1), pred, target)
+    names = ["RGB", "affordance mask", "random mask", "target", "reconstruction"]
+    fig, axes = plt.subplots(k, 5, figsize=(10, 2.1 * k + 0.4), dpi=100, squeeze=False)
+    for i in range(k):
+        rgb = pixels[i].numpy()
+        panels = [rgb, _masked_rgb(rgb, mask[i].numpy(), grid, patch),
+                  _masked_rgb(rgb, random_mask[i].numpy(), grid, patch),
+                  _image(target[i], patch, channels), _image(mixed[i], patch, channels)]
+        if depth_shown:
+            lo, hi = float(target[i].min()), float(target[i].max())
+        for j, (ax, panel) in enumerate(zip(axes[i], panels, strict=True)):
+            if j >= 3 and depth_shown:
+                ax.imshow(panel, cmap="viridis", vmin=lo, vmax=hi)
+            elif j >= 3:  # backbone-normalised RGB: stretch to [0, 1] for display
+                ax.imshow((panel - panel.min()) / max(float(np.ptp(panel)), 1e-6))
+            else:
+                ax.imshow(panel)
+            if j == 1:
+                _outline(ax, affordance[i].numpy(), grid, patch)
+            ax.set_xticks([])
+            ax.set_yticks([])
+            if i == 0:
+                ax.set_title(names[j], fontsize=9)
+        axes[i][0].set_ylabel(texts[i][:40] + ("..." if len(texts[i]) > 40 else ""),
+                              fontsize=6)
+    if title:
+        fig.suptitle(title, fontsize=9)
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png")
+    plt.close(fig)
+    return Path(path)
