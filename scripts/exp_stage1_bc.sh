@@ -1,0 +1,38 @@
+#!/usr/bin/env bash
+# Evidence for stage 1 on a CPU: BC with the tiny lifted ViT initialised at random vs from a
+# stage-1 run on MetaWorld frames; 2 tasks x 2 seeds, 25-rollout evaluations (quickstart BC).
+#   nice -n 10 bash scripts/exp_stage1_bc.sh [out_dir]
+set -euo pipefail
+cd "$(dirname "$0")/.."
+OUT="${1:-runs/exp_stage1_bc}"
+TASKS="${TASKS:-drawer-open hammer}"
+SEEDS="${SEEDS:-0 1}"
+PY="${PYTHON:-python3}"
+mkdir -p "$OUT"
+if [ ! -f "$OUT/stage1/summary.json" ]; then
+  $PY recipes/pretrain_mae.py 'frames.tasks=[]' run_dir="$OUT/stage1" resume=auto \
+      > "$OUT/stage1.log" 2>&1
+fi
+ENC="$OUT/stage1/checkpoints/encoder.pt"
+for task in $TASKS; do
+  for seed in $SEEDS; do
+    for init in random stage1; do
+      dir="$OUT/bc_${task}_${init}_s${seed}"
+      extra=()
+      if [ "$init" = stage1 ]; then extra=(policy.encoder.checkpoint="$ENC"); fi
+      $PY recipes/bc_metaworld.py env.task="$task" seed="$seed" run_dir="$dir" resume=auto \
+          eval.videos=0 "${extra[@]}" > "$dir.log" 2>&1
+    done
+  done
+done
+$PY - "$OUT" <<'PY'
+import json, sys, pathlib
+out = pathlib.Path(sys.argv[1])
+s1 = json.loads((out / "stage1" / "summary.json").read_text())
+print(f"stage 1: {s1['train_frames']} frames, val loss {s1['best_val_loss']:.4f}, "
+      f"{s1['wall_time_s']:.0f} s")
+for p in sorted(out.glob("bc_*/summary.json")):
+    s = json.loads(p.read_text())
+    print(f"{p.parent.name:40s} best {s['best_success_rate']:.2f} (epoch {s['best_epoch']}) "
+          f"last {s['last_success_rate']:.2f}  {s['wall_time_s']:.0f} s")
+PY

@@ -1,0 +1,353 @@
+"""Convert a LeRobot dataset on disk into a stage-1 frame dataset (no ``lerobot`` import).
+
+The ``lerobot`` package pins other versions of torch, numpy and huggingface_hub than this
+library (``pip install --dry-run lerobot`` downgrades torch to 2.10), so its on-disk
+layout is read directly: ``meta/info.json`` (``codebase_version``, ``fps``,
+``features``, ``data_path``, ``video_path``, ``chunks_size``), parquet tables (pyarrow)
+and mp4 videos (the ffmpeg shipped with ``imageio-ffmpeg``, which decodes AV1, H.264 and
+HEVC). Both layouts are supported:
+
+* **v2.x**: one parquet file and one video per episode (``data/chunk-000/episode_000000.parquet``,
+  ``videos/chunk-000/<key>/episode_000000.mp4``); ``meta/episodes.jsonl``,
+  ``meta/tasks.jsonl``;
+* **v3.0**: many episodes per file (``data/chunk-000/file-000.parquet``,
+  ``videos/<key>/chunk-000/file-000.mp4``); ``meta/episodes/*/*.parquet`` gives each
+  episode's rows and video time span, ``meta/tasks.parquet`` the task texts.
+
+A feature can hold the RGB image or the depth map as a ``video``, an ``image`` (PNG/JPEG
+bytes in the parquet; 16-bit PNG for depth) or a plain array column. Depth is converted to
+metres with ``depth_scale`` (metres per stored unit: ``0.001`` for millimetres; a depth
+video is decoded as 16-bit when its ``video.pix_fmt`` has 16 bits, else 8-bit); readings
+of 0 stay 0 (no reading). From each episode one random frame of every block of ``every``
+is kept (seeded), RGB is centre-cropped and resized to ``image_size`` (antialiased
+bilinear) and depth by nearest neighbour. A seeded subset of episodes
+(``val_fraction``) forms the validation split. The task text is each frame's
+``task_index`` entry of the task table.
+
+Command line (the converter; training converts on first use by itself)::
+
+    python -m lift3d_rl.data.frames_lerobot /data/my_lerobot_set --root data/frames \\
+        --depth-key observation.images.depth --depth-scale 0.001 --every 9 --image-size 224
+"""
+
+from __future__ import annotations
+
+import argparse
+import io
+import json
+import logging
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from tensordict import TensorDict
+
+from lift3d_rl import keys
+from lift3d_rl.data.frames import (
+    block_sample,
+    check_frames,
+    frames_signature_hash,
+    resize_depth,
+    resize_rgb,
+    write_frames,
+)
+from lift3d_rl.data.storage import DatasetError, DatasetMismatchError
+
+__all__ = ["LeRobotLayout", "convert_lerobot", "ensure_lerobot_frames", "lerobot_signature"]
+
+log = logging.getLogger(__name__)
+
+
+def _pyarrow():
+    try:
+        import pyarrow.parquet as pq
+    except ImportError as err:
+        raise ImportError("reading LeRobot datasets needs pyarrow: pip install "
+                          "'lift3d_rl[frames]' (or pip install pyarrow)") from err
+    return pq
+
+
+class LeRobotLayout:
+    """Read-only access to a LeRobot dataset directory (v2.x or v3.0).
+
+    Args:
+        root: the dataset directory (holds ``meta/info.json``).
+
+    Raises:
+        DatasetError: not a LeRobot dataset, or an unsupported version.
+    """
+
+    def __init__(self, root: str | Path) -> None:
+        self.root = Path(root)
+        info_path = self.root / "meta" / "info.json"
+        if not info_path.is_file():
+            raise DatasetError(f"{self.root} is not a LeRobot dataset (no meta/info.json)")
+        self.info: dict[str, Any] = json.loads(info_path.read_text())
+        self.version = str(self.info.get("codebase_version", ""))
+        if not self.version.startswith(("v2", "v3")):
+            raise DatasetError(f"{self.root}: LeRobot codebase_version {self.version!r} is not "
+                               "supported; expected v2.x or v3.0")
+        self.v3 = self.version.startswith("v3")
+        self.fps = float(self.info["fps"])
+        self.features: dict[str, Any] = self.info["features"]
+
+    # -- metadata ---------------------------------------------------------------------
+    def tasks(self) -> dict[int, str]:
+        """``task_index -> text``."""
+        meta = self.root / "meta"
+        if not self.v3:
+            lines = (meta / "tasks.jsonl").read_text().splitlines()
+            rows = [json.loads(line) for line in lines if line.strip()]
+            return {int(r["task_index"]): str(r["task"]) for r in rows}
+        table = _pyarrow().read_table(meta / "tasks.parquet").to_pydict()
+        text_col = "task" if "task" in table else "__index_level_0__"
+        if text_col not in table:
+            raise DatasetError(f"{meta / 'tasks.parquet'} has no task text column")
+        return {int(i): str(t) for i, t in zip(table["task_index"], table[text_col], strict=True)}
+
+    def episodes(self) -> list[dict[str, Any]]:
+        """One dict per episode (``episode_index``, ``length`` and, for v3, file indices)."""
+        meta = self.root / "meta"
+        if not self.v3:
+            lines = (meta / "episodes.jsonl").read_text().splitlines()
+            return [json.loads(line) for line in lines if line.strip()]
+        pq = _pyarrow()
+        rows: list[dict[str, Any]] = []
+        for path in sorted((meta / "episodes").glob("*/*.parquet")):
+            table = pq.read_table(path).to_pydict()
+            names = list(table)
+            rows += [{k: table[k][i] for k in names} for i in range(len(table[names[0]]))]
+        return sorted(rows, key=lambda r: int(r["episode_index"]))
+
+    def feature_key(self, wanted: str | None, kind: str) -> str:
+        """The RGB (``kind="rgb"``) or depth feature: ``wanted``, else the only candidate."""
+        if wanted is not None:
+            if wanted not in self.features:
+                raise DatasetError(f"no feature {wanted!r} in {self.root}; features: "
+                                   f"{sorted(self.features)}")
+            return wanted
+        visual = [k for k, f in self.features.items() if f.get("dtype") in ("video", "image")]
+        depthish = [k for k in visual if "depth" in k.lower()
+                    or self.features[k].get("info", {}).get("video.is_depth_map")]
+        candidates = depthish if kind == "depth" else [k for k in visual if k not in depthish]
+        if kind == "depth" and not candidates:
+            candidates = [k for k in self.features if "depth" in k.lower()]
+        if len(candidates) != 1:
+            flag = "frames.rgb_key" if kind == "rgb" else "frames.depth_key"
+            raise DatasetError(f"cannot tell which feature of {self.root} is the {kind} image "
+                               f"(candidates {candidates}); set {flag}=<feature name>")
+        return candidates[0]
+
+    # -- data -------------------------------------------------------------------------
+    def episode_rows(self, episode: dict[str, Any], columns: Sequence[str]) -> dict[str, list]:
+        """The parquet columns of one episode's frames, in frame order."""
+        pq, ep = _pyarrow(), int(episode["episode_index"])
+        chunks = int(self.info.get("chunks_size", 1000))
+        if self.v3:
+            path = self.info["data_path"].format(chunk_index=int(episode["data/chunk_index"]),
+                                                 file_index=int(episode["data/file_index"]))
+        else:
+            path = self.info["data_path"].format(episode_chunk=ep // chunks, episode_index=ep)
+        table = pq.read_table(self.root / path, columns=list({*columns, "episode_index"}))
+        data = table.to_pydict()
+        keep = [i for i, e in enumerate(data["episode_index"]) if int(e) == ep]
+        order = sorted(keep, key=lambda i: int(data["frame_index"][i]))
+        return {c: [data[c][i] for i in order] for c in columns}
+
+    def video_frames(self, episode: dict[str, Any], key: str, timestamps: Sequence[float],
+                     *, depth: bool = False) -> np.ndarray:
+        """Decode the frames of ``key`` at ``timestamps`` (seconds in the episode).
+
+        Returns:
+            ``(K, H, W, 3)`` uint8 (RGB), or ``(K, H, W)`` uint16/uint8 for depth.
+        """
+        import imageio_ffmpeg
+
+        ep, chunks = int(episode["episode_index"]), int(self.info.get("chunks_size", 1000))
+        start = 0.0
+        if self.v3:
+            path = self.info["video_path"].format(
+                video_key=key, chunk_index=int(episode[f"videos/{key}/chunk_index"]),
+                file_index=int(episode[f"videos/{key}/file_index"]))
+            start = float(episode[f"videos/{key}/from_timestamp"])
+        else:
+            path = self.info["video_path"].format(episode_chunk=ep // chunks, video_key=key,
+                                                  episode_index=ep)
+        info = self.features[key].get("info", {})
+        sixteen = depth and "16" in str(info.get("video.pix_fmt", ""))
+        pix_fmt = ("gray16le" if sixteen else "gray") if depth else "rgb24"
+        wanted = {int(round(t * self.fps)): i for i, t in enumerate(timestamps)}
+        last = max(wanted)
+        reader = imageio_ffmpeg.read_frames(str(self.root / path), pix_fmt=pix_fmt,
+                                            input_params=["-ss", f"{start:.6f}"])
+        meta = next(reader)
+        w, h = meta["size"]
+        dtype = np.uint16 if sixteen else np.uint8
+        shape = (h, w) if depth else (h, w, 3)
+        out: list[np.ndarray | None] = [None] * len(timestamps)
+        try:
+            for n, buf in enumerate(reader):
+                if n in wanted:
+                    out[wanted[n]] = np.frombuffer(buf, dtype=dtype).reshape(shape).copy()
+                if n >= last:
+                    break
+        finally:
+            reader.close()
+        if any(o is None for o in out):
+            raise DatasetError(f"{path}: the video ends before timestamp {max(timestamps):.3f}s")
+        return np.stack(out)
+
+    def decode(self, episode: dict[str, Any], key: str, rows: dict[str, list],
+               idx: np.ndarray, *, depth: bool) -> np.ndarray:
+        """Frames ``idx`` of ``key`` as ``(K, H, W, 3)`` RGB or ``(K, H, W)`` depth values."""
+        dtype = self.features[key].get("dtype")
+        if dtype == "video":
+            return self.video_frames(episode, key, [rows["timestamp"][i] for i in idx],
+                                     depth=depth)
+        values = [rows[key][i] for i in idx]
+        if dtype == "image":
+            from PIL import Image
+
+            def load(v: Any) -> np.ndarray:
+                blob = v["bytes"] if isinstance(v, dict) and v.get("bytes") else None
+                img = Image.open(io.BytesIO(blob)) if blob else Image.open(self.root / v["path"])
+                arr = np.asarray(img if depth else img.convert("RGB"))
+                return arr[..., 0] if depth and arr.ndim == 3 else arr
+
+            return np.stack([load(v) for v in values])
+        arr = np.asarray(values, dtype=np.float32 if depth else np.uint8)
+        if depth and arr.ndim == 4 and arr.shape[-1] == 1:
+            arr = arr[..., 0]
+        if not depth and arr.ndim == 4 and arr.shape[1] == 3:  # (K, 3, H, W)
+            arr = arr.transpose(0, 2, 3, 1)
+        return arr
+
+
+def lerobot_signature(cfg: Any) -> dict[str, Any]:
+    """What determines a converted dataset: the source and the conversion settings."""
+    import hashlib
+
+    root = Path(cfg.path).resolve()
+    info = (root / "meta" / "info.json").read_bytes()
+    return {"source": "lerobot", "path": str(root), "info_sha256": hashlib.sha256(info).hexdigest(),
+            "rgb_key": cfg.rgb_key, "depth_key": cfg.depth_key, "depth_scale": cfg.depth_scale,
+            "image_size": cfg.image_size, "every": cfg.every, "val_fraction": cfg.val_fraction,
+            "seed_start": cfg.seed_start}
+
+
+def _episode_frames(layout: LeRobotLayout, episode: dict[str, Any], rgb_key: str,
+                    depth_key: str, cfg: Any, rng: np.random.Generator) -> TensorDict:
+    visual = {rgb_key, depth_key}
+    columns = ["timestamp", "frame_index", "task_index"] + [
+        k for k in visual if layout.features[k].get("dtype") != "video"]
+    rows = layout.episode_rows(episode, columns)
+    n = len(rows["frame_index"])
+    idx = block_sample(n, cfg.every, rng)
+    rgb = torch.from_numpy(layout.decode(episode, rgb_key, rows, idx, depth=False))
+    depth = layout.decode(episode, depth_key, rows, idx, depth=True).astype(np.float32)
+    depth = torch.from_numpy(depth * np.float32(cfg.depth_scale))
+    if rgb.shape[1:3] != depth.shape[1:3]:
+        raise DatasetError(f"{rgb_key} frames are {tuple(rgb.shape[1:3])} but {depth_key} "
+                           f"frames are {tuple(depth.shape[1:3])}; they must be aligned")
+    k = len(idx)
+    return TensorDict({
+        keys.PIXELS: resize_rgb(rgb, cfg.image_size),
+        keys.DEPTH: resize_depth(depth, cfg.image_size),
+        keys.TASK_INDEX: torch.tensor([rows["task_index"][i] for i in idx]).reshape(k, 1),
+        keys.EPISODE: torch.full((k, 1), int(episode["episode_index"]), dtype=torch.int64),
+        keys.FRAME_INDEX: torch.tensor([rows["frame_index"][i] for i in idx]).reshape(k, 1),
+    }, batch_size=[k])
+
+
+def convert_lerobot(cfg: Any, dst: str | Path, *, progress: bool = True) -> Path:
+    """Convert the LeRobot dataset at ``cfg.path`` into a frame dataset at ``dst``.
+
+    Args:
+        cfg: a :class:`~lift3d_rl.config.FramesConfig` (``path``, ``rgb_key``,
+            ``depth_key``, ``depth_scale``, ``image_size``, ``every``, ``val_fraction``,
+            ``seed_start``).
+        dst: the frame dataset directory to write (atomically).
+    """
+    from tqdm.auto import tqdm
+
+    if cfg.depth_scale <= 0 or not 0 <= cfg.val_fraction < 1:
+        raise ValueError("need frames.depth_scale > 0 and 0 <= frames.val_fraction < 1")
+    layout = LeRobotLayout(cfg.path)
+    rgb_key = layout.feature_key(cfg.rgb_key, "rgb")
+    depth_key = layout.feature_key(cfg.depth_key, "depth")
+    task_table = layout.tasks()
+    episodes = layout.episodes()
+    rng = np.random.default_rng(cfg.seed_start)
+    n_val = int(round(cfg.val_fraction * len(episodes))) if len(episodes) > 1 else 0
+    val_ids = set(rng.permutation(len(episodes))[:n_val].tolist())
+    splits: dict[str, list[TensorDict]] = {"train": [], "val": []}
+    for i, episode in enumerate(tqdm(episodes, desc="convert LeRobot", disable=not progress)):
+        ep_rng = np.random.default_rng([cfg.seed_start, int(episode["episode_index"])])
+        td = _episode_frames(layout, episode, rgb_key, depth_key, cfg, ep_rng)
+        splits["val" if i in val_ids else "train"].append(td)
+    order = sorted(task_table)
+    remap = torch.full((max(order) + 1,), -1, dtype=torch.int64)
+    remap[torch.tensor(order)] = torch.arange(len(order))
+    out = {}
+    for name, tds in splits.items():
+        if tds:
+            td = torch.cat(tds, 0)
+            td.set(keys.TASK_INDEX, remap[td.get(keys.TASK_INDEX).long()])
+            out[name] = td
+    return write_frames(
+        dst, out, tasks=[task_table[i] for i in order], source="lerobot",
+        signature=lerobot_signature(cfg),
+        extra={"lerobot_version": layout.version, "rgb_key": rgb_key, "depth_key": depth_key,
+               "fps": layout.fps, "episodes": len(episodes), "val_episodes": n_val},
+    )
+
+
+def lerobot_frames_dir(cfg: Any) -> Path:
+    """``<frames.root>/lerobot_<name>_<S>px_<hash of the signature>``."""
+    name = Path(cfg.path).resolve().name
+    digest = frames_signature_hash(lerobot_signature(cfg))
+    return Path(cfg.root) / f"lerobot_{name}_{cfg.image_size}px_{digest}"
+
+
+def ensure_lerobot_frames(cfg: Any, *, overwrite: bool = False, progress: bool = True) -> Path:
+    """The converted frames of ``cfg.path``, converting them first if missing."""
+    LeRobotLayout(cfg.path)  # fails early and clearly on a directory that is not LeRobot's
+    path = lerobot_frames_dir(cfg)
+    if not overwrite and path.exists():
+        try:
+            check_frames(path, lerobot_signature(cfg), verify=False)
+            return path
+        except DatasetMismatchError:
+            raise
+        except DatasetError:
+            log.warning("frame dataset %s is incomplete or corrupted; converting again", path)
+    return convert_lerobot(cfg, path, progress=progress)
+
+
+def main(argv: Sequence[str] | None = None) -> Path:
+    """``python -m lift3d_rl.data.frames_lerobot SRC [options]``: convert and print the path."""
+    from lift3d_rl.config import FramesConfig
+
+    p = argparse.ArgumentParser(description="Convert a LeRobot dataset into stage-1 frames.")
+    p.add_argument("path", help="LeRobot dataset directory (holds meta/info.json)")
+    p.add_argument("--root", default="data/frames", help="where frame datasets are written")
+    p.add_argument("--rgb-key")
+    p.add_argument("--depth-key")
+    p.add_argument("--depth-scale", type=float, default=1.0, help="metres per depth unit")
+    p.add_argument("--every", type=int, default=9, help="keep 1 random frame in every k")
+    p.add_argument("--image-size", type=int, default=224)
+    p.add_argument("--val-fraction", type=float, default=0.1)
+    p.add_argument("--seed", type=int, default=200_000)
+    a = p.parse_args(argv)
+    cfg = FramesConfig(source="lerobot", path=a.path, root=a.root, rgb_key=a.rgb_key,
+                       depth_key=a.depth_key, depth_scale=a.depth_scale, every=a.every,
+                       image_size=a.image_size, val_fraction=a.val_fraction, seed_start=a.seed)
+    out = ensure_lerobot_frames(cfg)
+    print(out)
+    return out
+
+
+if __name__ == "__main__":
+    main()
