@@ -135,7 +135,8 @@ def _check(frames_path, depth_of_global):
         assert fs.texts() == [TASKS[int(e) % 2] for e in ep]
         for e in ep.unique():  # one frame in every block of 4
             idx = fi[ep == e]
-            assert len(idx) == -(-LENGTHS[int(e)] // 4) and ((idx // 4) == torch.arange(len(idx))).all()
+            assert len(idx) == -(-LENGTHS[int(e)] // 4)
+            assert ((idx // 4) == torch.arange(len(idx))).all()
         total += len(fs)
     assert len(load_frames(frames_path, "val").data.get(keys.EPISODE).unique()) == 1
     return total

@@ -2,45 +2,29 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 from pathlib import Path
 
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
 from test_data_frames import make_frames
+from test_recipe_bc import _compose, _recipe
 
-from lift3d_rl.config import register_configs
 from lift3d_rl.data.frames import write_frames
 from lift3d_rl.training import RunDir, load_checkpoint
 from lift3d_rl.training import metrics as M
 from lift3d_rl.training.logger import read_metrics_csv
 from lift3d_rl.training.mae import as_pretrain_config
 
-ROOT = Path(__file__).resolve().parents[1]
-CONF = str(ROOT / "recipes" / "conf")
 SIZE = 96  # tiny ViT (patch 32): 3 x 3 patches
-
-
-def _recipe(name: str):
-    spec = importlib.util.spec_from_file_location(name, ROOT / "recipes" / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-def _compose(name: str, overrides: list[str]):
-    register_configs()
-    with initialize_config_dir(CONF, version_base="1.3"):
-        return compose(name, overrides=overrides)
 
 
 @pytest.fixture(scope="module")
 def frames_dir(tmp_path_factory) -> Path:
     """24 + 8 random frames at 96 px with simulator-style affordance masks."""
     root = tmp_path_factory.mktemp("frames")
-    return write_frames(root / "toy", {"train": make_frames(24, SIZE), "val": make_frames(8, SIZE, 1)},
+    splits = {"train": make_frames(24, SIZE), "val": make_frames(8, SIZE, 1)}
+    return write_frames(root / "toy", splits,
                         tasks=["push the cube", "open the drawer"], source="test", signature={})
 
 
@@ -66,7 +50,8 @@ def test_presets_compose_to_the_schema():
 
 
 def test_smoke_run_writes_every_output(frames_dir, tmp_path):
-    summary = _recipe("pretrain_mae").main(_compose("pretrain_mae", _tiny(frames_dir, tmp_path / "r")))
+    cfg = _compose("pretrain_mae", _tiny(frames_dir, tmp_path / "r"))
+    summary = _recipe("pretrain_mae").main(cfg)
     run = RunDir(tmp_path / "r")
     for p in (run.config, run.last, run.best, run.metrics, run.summary,
               run.checkpoints / "encoder.pt", run.root / "reconstructions.png"):
@@ -103,8 +88,9 @@ def test_resume_is_bit_exact(frames_dir, tmp_path):
 
 def test_random_masking_and_bad_settings(frames_dir, tmp_path):
     main = _recipe("pretrain_mae").main
-    out = main(_compose("pretrain_mae", _tiny(frames_dir, tmp_path / "r", "affordance.source=random",
-                                              "mae.target=rgb", "optim.max_steps=1")))
+    out = main(_compose("pretrain_mae", _tiny(frames_dir, tmp_path / "r",
+                                              "affordance.source=random", "mae.target=rgb",
+                                              "optim.max_steps=1")))
     assert out["affordance_patch_fraction"] == 0.0 and out["target"] == "rgb"
     with pytest.raises(ValueError, match="affordance.source"):
         main(_compose("pretrain_mae", _tiny(frames_dir, tmp_path / "s", "affordance.source=cilp")))
@@ -114,7 +100,8 @@ def test_random_masking_and_bad_settings(frames_dir, tmp_path):
 
 def test_stage1_encoder_hands_over_to_stage2_with_a_fresh_adapter(frames_dir, tmp_path):
     from lift3d_rl.models import LiftedViT, make_policy
-    from lift3d_rl.models.backbones import build_backbone, load_checkpoint as load_backbone
+    from lift3d_rl.models.backbones import build_backbone
+    from lift3d_rl.models.backbones import load_checkpoint as load_backbone
     from lift3d_rl.training.run import as_bc_config
 
     _recipe("pretrain_mae").main(_compose("pretrain_mae", _tiny(
@@ -138,3 +125,19 @@ def test_stage1_encoder_hands_over_to_stage2_with_a_fresh_adapter(frames_dir, tm
     x = torch.randn(2, 5, plain.embed_dim)
     with torch.no_grad():
         torch.testing.assert_close(backbone.blocks(x), plain.blocks(x))
+
+
+@pytest.mark.slow
+@pytest.mark.mujoco
+def test_end_to_end_rendered_frames_then_bc_with_the_stage1_encoder(tmp_path):
+    from test_recipe_bc import TINY
+
+    s1 = _recipe("pretrain_mae").main(_compose("pretrain_mae", [
+        f"frames.root={tmp_path}/frames", "frames.tasks=[button-press]", "frames.cameras=[corner]",
+        "frames.train_episodes=1", "frames.val_episodes=1", "frames.max_steps=40",
+        "frames.every=10", "optim.epochs=1", "optim.batch_size=4", f"run_dir={tmp_path}/s1"]))
+    assert s1["train_frames"] == 4 and s1["affordance_patch_fraction"] > 0
+    bc = _recipe("bc_metaworld").main(_compose("quickstart", [
+        *TINY, f"data.root={tmp_path}/demos", f"run_dir={tmp_path}/bc", "eval.videos=0",
+        f"policy.encoder.checkpoint={s1['encoder']}", "policy.encoder.update=lora"]))
+    assert bc["steps"] == 3 and 0.0 <= bc["best_success_rate"] <= 1.0

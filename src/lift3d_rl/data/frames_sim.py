@@ -241,7 +241,8 @@ def sim_signature(cfg: FramesConfig) -> dict[str, Any]:
 
 def sim_frames_dir(cfg: FramesConfig) -> Path:
     """``<frames.root>/metaworld_<S>px_<hash of the signature>``."""
-    return Path(cfg.root) / f"metaworld_{cfg.image_size}px_{frames_signature_hash(sim_signature(cfg))}"
+    digest = frames_signature_hash(sim_signature(cfg))
+    return Path(cfg.root) / f"metaworld_{cfg.image_size}px_{digest}"
 
 
 def _validate(cfg: FramesConfig) -> None:

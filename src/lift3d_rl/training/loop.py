@@ -36,7 +36,7 @@ from lift3d_rl.training import distributed
 from lift3d_rl.training import metrics as M
 from lift3d_rl.training.distributed import DistInfo
 from lift3d_rl.training.logger import MetricsCSV, log_metrics, make_logger
-from lift3d_rl.training.rundir import RunDir, write_config_yaml
+from lift3d_rl.training.rundir import RunDir, claim_run_dir, write_config_yaml
 
 
 def seed_everything(seed: int) -> None:
@@ -49,6 +49,40 @@ def seed_everything(seed: int) -> None:
 def config_dict(cfg: Any) -> dict[str, Any]:
     """The config as plain data (what checkpoints and ``config.yaml`` store)."""
     return dataclasses.asdict(cfg)
+
+
+def start_run(cfg: RunConfig) -> tuple[RunDir, str]:
+    """Begin a run of any objective: DDP, the run directory, the resume check, threads, seed.
+
+    Args:
+        cfg: the run config (``device``, ``resume``, ``run_dir``, ``overwrite``,
+            ``logger.exp_name``, ``torch_threads``, ``seed``).
+
+    Returns:
+        ``(run, mode)`` as :func:`~lift3d_rl.training.rundir.claim_run_dir` returns them.
+        For ``"finished"`` nothing else happens (the caller returns the run's summary);
+        otherwise the directory is locked, and the caller releases it
+        (``run.release()``, in a ``finally``) when the run ends.
+
+    Raises:
+        CheckpointMismatchError: a resumed run's config differs (the lock is released).
+    """
+    distributed.init_distributed(cfg.device)
+    run, mode = claim_run_dir(cfg.resume, cfg.run_dir, cfg.overwrite, cfg.logger.exp_name)
+    if mode == "finished":
+        print(f"[lift3d_rl] {run.root} is finished (summary.json); nothing to do")
+        return run, mode
+    if mode == "resume":  # compare configs before any expensive work
+        try:
+            ckpt.check_config_matches(ckpt.load_checkpoint(run.last)["config"],
+                                      config_dict(cfg))
+        except BaseException:
+            run.release()
+            raise
+    if cfg.torch_threads is not None:
+        torch.set_num_threads(cfg.torch_threads)
+    seed_everything(cfg.seed)
+    return run, mode
 
 
 class EpochSampler:

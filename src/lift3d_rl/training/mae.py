@@ -27,9 +27,9 @@ from lift3d_rl.config import PretrainConfig
 from lift3d_rl.training import checkpoint as ckpt
 from lift3d_rl.training import distributed
 from lift3d_rl.training import metrics as M
-from lift3d_rl.training.loop import EpochSampler, Objective, TrainState, fit, seed_everything
+from lift3d_rl.training.loop import EpochSampler, Objective, TrainState, fit, start_run
 from lift3d_rl.training.optim import GradientStep, make_optimizer, make_scheduler
-from lift3d_rl.training.rundir import RunDir, claim_run_dir, write_json_atomic
+from lift3d_rl.training.rundir import RunDir, write_json_atomic
 
 __all__ = ["MAEObjective", "encoder_path", "frame_tensors", "pretrain"]
 
@@ -201,7 +201,8 @@ def _frames_and_scores(cfg: PretrainConfig, run: RunDir, patch: int):
 def _validate(cfg: PretrainConfig) -> None:
     checks = [
         (cfg.optim.epochs >= 1, f"optim.epochs must be >= 1; got {cfg.optim.epochs}"),
-        (cfg.eval.every_epochs >= 1, f"eval.every_epochs must be >= 1; got {cfg.eval.every_epochs}"),
+        (cfg.eval.every_epochs >= 1,
+         f"eval.every_epochs must be >= 1; got {cfg.eval.every_epochs}"),
         (cfg.eval.grid_frames >= 0, f"eval.grid_frames must be >= 0; got {cfg.eval.grid_frames}"),
         (cfg.eval.max_frames is None or cfg.eval.max_frames >= 1,
          f"eval.max_frames must be >= 1 or null; got {cfg.eval.max_frames}"),
@@ -229,20 +230,10 @@ def pretrain(cfg: Any) -> dict[str, Any]:
     cfg = as_pretrain_config(cfg)
     _validate(cfg)
     start = time.perf_counter()
-    distributed.init_distributed(cfg.device)
-    run, mode = claim_run_dir(cfg.resume, cfg.run_dir, cfg.overwrite, cfg.logger.exp_name)
+    run, mode = start_run(cfg)
     if mode == "finished":
-        print(f"[lift3d_rl] {run.root} is finished (summary.json); nothing to do")
         return run.read_summary()
     try:
-        if mode == "resume":
-            from lift3d_rl.training.loop import config_dict
-
-            ckpt.check_config_matches(ckpt.load_checkpoint(run.last)["config"],
-                                      config_dict(cfg))
-        if cfg.torch_threads is not None:
-            torch.set_num_threads(cfg.torch_threads)
-        seed_everything(cfg.seed)
         model = build_mae(cfg.mae, cfg.frames.image_size).to(cfg.device)
         with ckpt.preserve_rng():  # rendering/loading frames leaves the training RNG alone
             path, ((train, train_scores), (val, val_scores)) = _frames_and_scores(

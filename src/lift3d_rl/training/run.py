@@ -22,9 +22,9 @@ from lift3d_rl.training import checkpoint as ckpt
 from lift3d_rl.training import distributed
 from lift3d_rl.training.bc import BCObjective
 from lift3d_rl.training.evaluate import EnvFactory, eval_seeds
-from lift3d_rl.training.loop import TrainState, config_dict, fit, seed_everything
+from lift3d_rl.training.loop import TrainState, fit, start_run
 from lift3d_rl.training.plots import plot_success_curve
-from lift3d_rl.training.rundir import RunDir, claim_run_dir, write_json_atomic
+from lift3d_rl.training.rundir import RunDir, write_json_atomic
 from lift3d_rl.training.video import record_videos
 
 PolicyFactory = Callable[[BCConfig], TensorDictModuleBase]
@@ -102,18 +102,10 @@ def train(cfg: Any, *, env_factory: EnvFactory | None = None,
     cfg = as_bc_config(cfg)
     validate_config(cfg)
     start = time.perf_counter()
-    distributed.init_distributed(cfg.device)
-    run, mode = claim_run_dir(cfg.resume, cfg.run_dir, cfg.overwrite, cfg.logger.exp_name)
+    run, mode = start_run(cfg)
     if mode == "finished":
-        print(f"[lift3d_rl] {run.root} is finished (summary.json); nothing to do")
         return run.read_summary()
     try:
-        if mode == "resume":  # compare configs before any expensive work
-            ckpt.check_config_matches(ckpt.load_checkpoint(run.last)["config"],
-                                      config_dict(cfg))
-        if cfg.torch_threads is not None:
-            torch.set_num_threads(cfg.torch_threads)
-        seed_everything(cfg.seed)
         policy = (policy_factory or make_policy_default)(cfg).to(cfg.device)  # fail fast
         with ckpt.preserve_rng():  # collecting or loading demos leaves the training RNG alone
             train_td, val_td = (data_factory or load_demo_splits)(cfg.env, cfg.data)

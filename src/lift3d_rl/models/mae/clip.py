@@ -17,8 +17,9 @@ patch shows what the text names. No gradients, one forward per image:
 4. min-max normalise each image's map to [0, 1] (so the paper's threshold 0.5 means
    "in the upper half of this image's similarities").
 
-The map has CLIP's patch grid (7 x 7 for ViT-B/32); :func:`~lift3d_rl.models.mae.masking.patch_scores`
-resizes it bilinearly to the image and averages it per backbone patch, as the paper says.
+The map has CLIP's patch grid (7 x 7 for ViT-B/32);
+:func:`~lift3d_rl.models.mae.masking.patch_scores` resizes it bilinearly to the image
+and averages it per backbone patch, as the paper says.
 
 Weights come from the Hugging Face hub through ``transformers`` (``from_pretrained``:
 cache first; ``HF_HOME``, ``HF_HUB_OFFLINE`` and ``HF_ENDPOINT`` respected) or from a
