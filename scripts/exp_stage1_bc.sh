@@ -10,8 +10,10 @@ SEEDS="${SEEDS:-0 1}"
 PY="${PYTHON:-python3}"
 mkdir -p "$OUT"
 if [ ! -f "$OUT/stage1/summary.json" ]; then
+  # STAGE1_ARGS: extra overrides (the 2-core run used optim.epochs=8 to fit its time budget)
+  # shellcheck disable=SC2086
   $PY recipes/pretrain_mae.py 'frames.tasks=[]' run_dir="$OUT/stage1" resume=auto \
-      > "$OUT/stage1.log" 2>&1
+      ${STAGE1_ARGS:-} > "$OUT/stage1.log" 2>&1
 fi
 ENC="$OUT/stage1/checkpoints/encoder.pt"
 for task in $TASKS; do

@@ -146,3 +146,20 @@ def test_sim_frames_are_built_once_with_texts_and_seeds(tmp_path):
     mtime = (path / "metadata.json").stat().st_mtime_ns
     assert ensure_frames(cfg, progress=False) == path  # cached: not rendered again
     assert (path / "metadata.json").stat().st_mtime_ns == mtime
+
+
+@pytest.mark.parametrize("over, match", [
+    ({"val_seed_start": 200_001}, "overlap"),
+    ({"cameras": ["front"]}, "frames.cameras"),
+    ({"tasks": ["fly"]}, "frames.tasks"),
+    ({"every": 0}, "frames.every"),
+])
+def test_bad_sim_frame_settings_name_the_option(tmp_path, over, match):
+    from lift3d_rl.config import FramesConfig
+    from lift3d_rl.data.frames import ensure_frames
+
+    cfg = FramesConfig(**{"root": str(tmp_path), "tasks": ["reach"], "train_episodes": 2, **over})
+    with pytest.raises(ValueError, match=match):
+        ensure_frames(cfg, progress=False)
+    with pytest.raises(ValueError, match="frames.source"):
+        ensure_frames(FramesConfig(source="oxe"))

@@ -141,3 +141,15 @@ def test_end_to_end_rendered_frames_then_bc_with_the_stage1_encoder(tmp_path):
         *TINY, f"data.root={tmp_path}/demos", f"run_dir={tmp_path}/bc", "eval.videos=0",
         f"policy.encoder.checkpoint={s1['encoder']}", "policy.encoder.update=lora"]))
     assert bc["steps"] == 3 and 0.0 <= bc["best_success_rate"] <= 1.0
+
+
+def test_clip_affordance_through_the_recipe(frames_dir, tmp_path):
+    from test_mae_model import _tiny_clip
+
+    clip = _tiny_clip(tmp_path / "clip")
+    over = _tiny(frames_dir, tmp_path / "r", "affordance.source=clip",
+                 f"affordance.clip_model={clip}", "optim.max_steps=1", "eval.grid_frames=1")
+    out = _recipe("pretrain_mae").main(_compose("pretrain_mae", over))
+    assert out["threshold"] == 0.5 and 0 < out["affordance_patch_fraction"] < 1
+    cache = torch.load(tmp_path / "r" / "affordance_clip_train.pt", weights_only=True)
+    assert cache["scores"].shape == (24, 9) and len(cache["key"]) == 64

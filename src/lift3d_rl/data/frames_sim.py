@@ -259,8 +259,11 @@ def _validate(cfg: FramesConfig) -> None:
     bad = [t for t in _tasks(cfg) if t not in METAWORLD_TASKS]
     if bad:
         raise ValueError(f"unknown frames.tasks {bad}; expected MetaWorld tasks without -v3")
-    if cfg.val_episodes and cfg.val_seed_start < cfg.seed_start + cfg.train_episodes:
-        raise ValueError("frames.val_seed_start overlaps the training layout seeds")
+    train_end, val_end = cfg.seed_start + cfg.train_episodes, cfg.val_seed_start + cfg.val_episodes
+    if cfg.val_episodes and cfg.seed_start < val_end and cfg.val_seed_start < train_end:
+        raise ValueError(f"validation layout seeds {cfg.val_seed_start}..{val_end - 1} overlap "
+                         f"the training seeds {cfg.seed_start}..{train_end - 1}; move "
+                         "frames.val_seed_start")
     if cfg.max_steps < 1:
         raise ValueError(f"frames.max_steps must be >= 1; got {cfg.max_steps}")
 

@@ -175,7 +175,14 @@ def as_pretrain_config(cfg: Any) -> PretrainConfig:
 
 
 def _frames_and_scores(cfg: PretrainConfig, run: RunDir, patch: int):
-    """Frames of both splits and their affordance scores (CLIP scores cached in the run)."""
+    """Frames of both splits and their affordance scores (CLIP scores cached in the run).
+
+    The CLIP cache (``<run>/affordance_clip_<split>.pt``) is keyed by the frames' checksums,
+    the CLIP model, the prompt and the patch grid, so a changed setting recomputes it.
+    """
+    import hashlib
+    import json
+
     from lift3d_rl.data.frames import ensure_frames, load_frames
     from lift3d_rl.models.mae.affordance import affordance_scores
 
@@ -186,14 +193,21 @@ def _frames_and_scores(cfg: PretrainConfig, run: RunDir, patch: int):
     out = []
     for split in ("train", "val"):
         frames = load_frames(path, split)
-        cache = run.root / f"affordance_{cfg.affordance.source}_{split}.pt"
-        if cfg.affordance.source == "clip" and cache.is_file():
-            scores = torch.load(cache, weights_only=True)
+        size = cfg.frames.image_size
+        if list(frames.meta["image_size"]) != [size, size]:
+            raise ValueError(f"the frames at {path} are {frames.meta['image_size']} px; set "
+                             f"frames.image_size={frames.meta['image_size'][0]}")
+        cache = run.root / f"affordance_clip_{split}.pt"
+        key = hashlib.sha256(json.dumps([frames.meta["files"], cfg.affordance.clip_model,
+                                         cfg.affordance.prompt, size, patch],
+                                        sort_keys=True).encode()).hexdigest()
+        stored = torch.load(cache, weights_only=True) if cache.is_file() else {}
+        if cfg.affordance.source == "clip" and stored.get("key") == key:
+            scores = stored["scores"]
         else:
-            scores = affordance_scores(frames, cfg.affordance, image_size=cfg.frames.image_size,
-                                       patch_size=patch)
+            scores = affordance_scores(frames, cfg.affordance, image_size=size, patch_size=patch)
             if cfg.affordance.source == "clip" and distributed.current().is_main:
-                ckpt.atomic_torch_save(scores, cache)
+                ckpt.atomic_torch_save({"key": key, "scores": scores}, cache)
         out.append((frames, scores))
     return path, out
 
