@@ -10,6 +10,9 @@ from __future__ import annotations
 import torch
 
 FPS_BACKENDS = ("torch", "fpsample", "auto")
+FPS_FLOAT32_LIMIT = 1e18
+"""Coordinates (m) beyond which float32 squared distances may overflow (12 * L**2 > 3.4e38);
+the env-side FPS then scales the cloud by a power of two first."""
 
 
 def farthest_point_sample(
@@ -129,13 +132,40 @@ def normalize_to_box(
 def normalize_unit_sphere(xyz: torch.Tensor, eps: float = 1e-6) -> torch.Tensor:
     """Per cloud: subtract the centroid and divide by the largest radius (official Lift3D).
 
+    Rows with a NaN/inf coordinate (what :class:`~lift3d_rl.envs.CropBox` emits for
+    cropped points) are ignored: the centroid and radius come from the valid rows only,
+    and invalid rows come out as NaN rows. A cloud without any valid row stays all NaN.
+
     Args:
         xyz: ``(..., N, 3)`` points; each cloud (last two dims) is normalised on its own.
         eps: lower bound on the radius (a cloud of identical points maps to the origin).
+
+    Returns:
+        ``(..., N, 3)``: valid rows inside the unit ball, invalid rows NaN.
+
+    Raises:
+        ValueError: ``xyz`` is not ``(..., N, 3)`` with ``N >= 1``.
+
+    Examples:
+        >>> normalize_unit_sphere(torch.tensor([[0.0, 0, 0], [2, 0, 0], [float("nan"), 0, 0]]))
+        tensor([[-1.,  0.,  0.],
+                [ 1.,  0.,  0.],
+                [nan, nan, nan]])
     """
-    centred = xyz - xyz.mean(dim=-2, keepdim=True)
-    radius = centred.norm(dim=-1, keepdim=True).amax(dim=-2, keepdim=True)
-    return centred / radius.clamp_min(eps)
+    if xyz.dim() < 2 or xyz.shape[-1] != 3 or xyz.shape[-2] == 0:
+        raise ValueError(
+            f"unit-sphere normalisation needs clouds of shape (..., N, 3) with N >= 1; got "
+            f"{tuple(xyz.shape)}"
+        )
+    # Branch-free masking (no host sync on GPU); for clouds without invalid rows it computes
+    # exactly mean-centring and max-radius scaling.
+    valid = torch.isfinite(xyz).all(-1, keepdim=True)  # (..., N, 1)
+    zeroed = torch.where(valid, xyz, 0.0)
+    count = valid.sum(dim=-2, keepdim=True).clamp_min(1)
+    centred = zeroed - zeroed.sum(dim=-2, keepdim=True) / count
+    dist = torch.where(valid, centred.norm(dim=-1, keepdim=True), 0.0)
+    radius = dist.amax(dim=-2, keepdim=True)
+    return torch.where(valid, centred / radius.clamp_min(eps), torch.nan)
 
 
 NORMALIZATIONS: tuple[str, ...] = ("workspace", "unit_sphere")

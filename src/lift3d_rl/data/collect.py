@@ -42,6 +42,7 @@ from lift3d_rl.data.storage import (
     env_signature,
     write_dataset,
 )
+from lift3d_rl.disk import check_free_space
 from lift3d_rl.threads import torch_threads
 
 __all__ = [
@@ -212,29 +213,26 @@ def collect_split(
 
 
 def _validate(env_cfg: EnvConfig, data_cfg: DataConfig) -> None:
-    if data_cfg.train_episodes < 1 or data_cfg.val_episodes < 0:
-        raise ValueError(
-            "need data.train_episodes >= 1 and data.val_episodes >= 0; got "
-            f"{data_cfg.train_episodes} and {data_cfg.val_episodes}"
-        )
-    if data_cfg.max_retries < 0 or data_cfg.min_success_steps < 0:
-        raise ValueError("data.max_retries and data.min_success_steps must be >= 0")
-    if env_cfg.max_episode_steps < 1:
-        raise ValueError(f"env.max_episode_steps must be >= 1; got {env_cfg.max_episode_steps}")
-    # Seeds each split may use at most; the ranges must not overlap.
-    train = range(
-        data_cfg.train_seed_start,
-        data_cfg.train_seed_start + data_cfg.train_episodes + data_cfg.max_retries + 1,
-    )
-    val = range(
-        data_cfg.val_seed_start,
-        data_cfg.val_seed_start + data_cfg.val_episodes + data_cfg.max_retries + 1,
-    )
-    if data_cfg.val_episodes > 0 and train.start < val.stop and val.start < train.stop:
-        raise ValueError(
-            f"train seeds {train.start}..{train.stop - 1} and val seeds {val.start}.."
-            f"{val.stop - 1} (episodes + max_retries) overlap; move data.val_seed_start"
-        )
+    from lift3d_rl.validate import ConfigError, data_problems, env_problems
+
+    problems = env_problems(env_cfg) + data_problems(data_cfg, env_cfg)
+    if problems:
+        raise ConfigError(problems)
+
+
+def estimated_nbytes(env: EnvBase, env_cfg: EnvConfig, data_cfg: DataConfig) -> int:
+    """Upper bound on the dataset's size from the env's specs (full-length episodes).
+
+    One stored step holds the env's root entries (those the env emits: ``depth``/``pixels``
+    only when stored), the ``("next", k)`` flags and three int64 counters.
+    """
+    from lift3d_rl.data.storage import split_nbytes
+
+    fake = env.fake_tensordict()
+    step = split_nbytes(fake.exclude("next")) + 3 * 8
+    step += split_nbytes(fake.get("next").select(*_NEXT_KEYS, strict=False))
+    episodes = data_cfg.train_episodes + data_cfg.val_episodes
+    return step * env_cfg.max_episode_steps * episodes
 
 
 def _collection_env_cfg(env_cfg: EnvConfig, data_cfg: DataConfig) -> EnvConfig:
@@ -372,6 +370,10 @@ def collect_demos(
 
         expert = make_expert(env_cfg.task)
     try:
+        # Before a long collection: would the dataset fit? (checked exactly again on write)
+        check_free_space(path.parent, estimated_nbytes(env, env_cfg, data_cfg),
+                         what=f"dataset {path.name} (estimated from the env's specs)",
+                         option="data.root")
         transforms = _transform_reprs(env)
         results = {}
         for split in ("train", "val"):

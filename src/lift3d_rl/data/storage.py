@@ -11,6 +11,12 @@ Everything is written into a hidden temporary sibling directory and renamed into
 only once every file and the metadata (``"complete": true``) are on disk, so an
 interrupted collection never leaves a directory that loads. No pickles: tensors are raw
 ``.memmap`` files described by tensordict's ``meta.json``, and the metadata is JSON.
+
+Full disks: the free space is checked before anything is written (the split sizes plus a
+margin), and the tensor files are filled with ordinary ``write`` calls rather than
+through memory maps, so a disk that fills up anyway raises one
+:class:`~lift3d_rl.disk.DiskFullError` (a write through a memory map would kill the
+process with SIGBUS) and the temporary directory is removed.
 """
 
 from __future__ import annotations
@@ -19,15 +25,18 @@ import dataclasses
 import hashlib
 import json
 import os
+import shlex
 import shutil
 import uuid
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from tensordict import TensorDict, TensorDictBase
+import torch
+from tensordict import MemoryMappedTensor, TensorDict, TensorDictBase
 
 from lift3d_rl.config import DataConfig, EnvConfig
+from lift3d_rl.disk import check_free_space, disk_full_guard
 
 __all__ = [
     "FORMAT_VERSION",
@@ -93,15 +102,31 @@ def dataset_dir(env_cfg: EnvConfig, data_cfg: DataConfig) -> Path:
     return Path(data_cfg.root) / dataset_name(env_cfg)
 
 
+def _override(value: Any) -> str:
+    """A value as hydra's command-line grammar reads it (``true``, ``[1,2]``, ``null``)."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if value is None:
+        return "null"
+    if isinstance(value, list | tuple):
+        return "[" + ",".join(_override(v) for v in value) + "]"
+    return str(value)
+
+
 def collect_command(env_cfg: EnvConfig, data_cfg: DataConfig) -> str:
-    """The shell command that collects the dataset described by the two configs."""
-    return (
-        "python recipes/collect_metaworld.py "
-        f"env.task={env_cfg.task} env.camera={env_cfg.camera} "
-        f"env.num_points={env_cfg.num_points} env.image_size={env_cfg.image_size} "
-        f"data.root={data_cfg.root} data.train_episodes={data_cfg.train_episodes} "
-        f"data.val_episodes={data_cfg.val_episodes}"
-    )
+    """The shell command that collects exactly the dataset the two configs describe.
+
+    Every field of the stored signature (:func:`env_signature`, :func:`data_signature`:
+    crop box, state indices, seed starts, stored extras, ...) is spelled out, so running
+    it yields a dataset that passes :func:`check_dataset` for these configs.
+    """
+    sig = env_signature(env_cfg)
+    first = [k for k in ("suite", "task", "camera", "num_points", "image_size") if k in sig]
+    order = first + [k for k in sig if k not in first]
+    args = [f"env.{k}={_override(sig[k])}" for k in order]
+    args.append(f"data.root={data_cfg.root}")
+    args += [f"data.{k}={_override(v)}" for k, v in data_signature(data_cfg).items()]
+    return "python recipes/collect_metaworld.py " + " ".join(shlex.quote(a) for a in args)
 
 
 def env_signature(env_cfg: EnvConfig) -> dict[str, Any]:
@@ -170,6 +195,31 @@ def _pid_alive(pid: int) -> bool:
     return True
 
 
+def split_nbytes(td: TensorDictBase) -> int:
+    """Bytes of every tensor in ``td`` (what its ``.memmap`` files take on disk)."""
+    return sum(v.numel() * v.element_size() for v in td.values(True, True)
+               if isinstance(v, torch.Tensor))
+
+
+def _write_split(td: TensorDictBase, prefix: Path) -> None:
+    """Write ``td`` in tensordict's memmap layout without writing through a memory map.
+
+    ``memmap_like`` lays out the directory (``meta.json`` files and sparse ``.memmap``
+    files of the right sizes); the bytes then go in with plain writes and an ``fsync``,
+    so a full disk raises ``ENOSPC`` here instead of SIGBUS on a page fault.
+    """
+    like = td.memmap_like(prefix=prefix, num_threads=0)
+    files = [(key, Path(v.filename)) for key, v in like.items(True, True)
+             if isinstance(v, MemoryMappedTensor)]
+    del like  # unmap before writing: nothing of the sparse files was touched
+    for key, filename in files:
+        flat = td.get(key).detach().cpu().contiguous().reshape(-1)
+        with open(filename, "r+b") as f:
+            f.write(flat.view(torch.uint8).numpy().data)
+            f.flush()
+            os.fsync(f.fileno())
+
+
 def write_dataset(
     path: str | os.PathLike, splits: Mapping[str, TensorDictBase], metadata: Mapping[str, Any]
 ) -> Path:
@@ -183,6 +233,11 @@ def write_dataset(
 
     Returns:
         ``path`` as a ``Path``.
+
+    Raises:
+        DiskFullError: less free space than the splits need plus a margin (checked before
+            writing), or the disk filled up while writing (the temporary directory is
+            removed; an existing dataset at ``path`` is left as it was).
     """
     path = Path(path)
     unknown = set(splits) - set(SPLITS)
@@ -190,20 +245,25 @@ def write_dataset(
         raise ValueError(f"unknown split names {sorted(unknown)}; expected a subset of {SPLITS}")
     path.parent.mkdir(parents=True, exist_ok=True)
     _remove_stale_tmp_dirs(path)
+    need = sum(split_nbytes(td) for td in splits.values())
+    what = f"dataset {path.name}"
+    check_free_space(path.parent, need, what=what, option="data.root")
     tmp = path.parent / f".{path.name}{_TMP_MARK}{os.getpid()}-{uuid.uuid4().hex[:8]}"
+    kept = f"the existing {path} is unchanged" if path.exists() else "no dataset was created"
     try:
-        tmp.mkdir()
-        for name in SPLITS:
-            if name in splits:
-                splits[name].memmap(prefix=tmp / name, num_threads=0)
-        meta = dict(metadata)
-        meta.update(
-            format_version=FORMAT_VERSION,
-            files=_hash_files(tmp),
-            file_sizes=_file_sizes(tmp),
-            complete=True,
-        )
-        (tmp / METADATA_FILE).write_text(json.dumps(meta, indent=2, sort_keys=True) + "\n")
+        with disk_full_guard(tmp, what=what, option="data.root", need=need, kept=kept):
+            tmp.mkdir()
+            for name in SPLITS:
+                if name in splits:
+                    _write_split(splits[name], tmp / name)
+            meta = dict(metadata)
+            meta.update(
+                format_version=FORMAT_VERSION,
+                files=_hash_files(tmp),
+                file_sizes=_file_sizes(tmp),
+                complete=True,
+            )
+            (tmp / METADATA_FILE).write_text(json.dumps(meta, indent=2, sort_keys=True) + "\n")
         _replace_dir(tmp, path)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
@@ -295,9 +355,9 @@ def check_dataset(
     diffs += _signature_diffs(meta.get("data", {}), data_signature(data_cfg), "data")
     if diffs:
         raise DatasetMismatchError(
-            f"dataset {path} was collected with other settings: {'; '.join(diffs)}. "
-            f"Use the dataset's settings, point data.root elsewhere, or recollect with "
-            f"overwrite=true: {command} overwrite=true"
+            f"dataset {path} was collected with other settings: {'; '.join(diffs)}. Either "
+            "use the dataset's settings, or use a fresh data.root (the dataset is collected "
+            f"there), or recollect it in place (replacing it): {command} overwrite=true"
         )
     # Sizes always (cheap): torch maps a truncated file by silently re-extending it.
     checks = [("sizes", _file_sizes(path), meta.get("file_sizes", {}))]

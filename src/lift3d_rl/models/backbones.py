@@ -110,6 +110,8 @@ def load_checkpoint(
 
     Raises:
         FileNotFoundError: the file does not exist.
+        CheckpointCorruptedError: unreadable, failing a lift3d_rl checkpoint's digest, or
+            non-finite tensors.
         ValueError: no key of the checkpoint matches the model.
     """
     path = Path(path)
@@ -117,7 +119,9 @@ def load_checkpoint(
         raise FileNotFoundError(
             f"backbone checkpoint {str(path)!r} not found (policy.encoder.checkpoint=...)"
         )
-    state = torch.load(path, map_location="cpu", weights_only=True)
+    from lift3d_rl.training.checkpoint import load_weights_file  # verifies our checkpoints
+
+    state = load_weights_file(path)
     for wrapper in ("state_dict", "model"):
         if isinstance(state, dict) and isinstance(state.get(wrapper), dict):
             state = state[wrapper]

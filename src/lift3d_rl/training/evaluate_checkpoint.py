@@ -47,15 +47,19 @@ def evaluate_checkpoint(cfg: EvalRunConfig, *, env_factory: EnvFactory | None = 
         The evaluation metrics, ``episodes`` (per-seed records), ``checkpoint`` and
         ``counters`` (epoch/step at which it was saved).
     """
+    from lift3d_rl.validate import check_eval_config
+
     path = Path(cfg.checkpoint)
-    payload = load_checkpoint(path)
+    run_root = path.parent.parent
+    out_dir = Path(cfg.output).parent if cfg.output else run_root / "eval"
+    check_eval_config(cfg.eval, cfg.device, cfg.checkpoint, out_dir)
+    payload = load_checkpoint(path)  # verifies the digest: a damaged file is refused
     bc_cfg = bc_config_from_dict(payload["config"])
     policy = (policy_factory or make_policy_default)(bc_cfg).to(cfg.device)
     load_model_state(policy, payload["model"])
     result = evaluate(policy, bc_cfg.env, cfg.eval, env_factory=env_factory)
     counters = payload["counters"]
     result |= {"checkpoint": str(path), "epoch": counters["epoch"], "step": counters["step"]}
-    run_root = path.parent.parent
     if cfg.eval.videos:
         videos = record_videos(policy, bc_cfg.env, eval_seeds(cfg.eval)[: cfg.eval.videos],
                                run_root / "eval" / "videos",

@@ -76,6 +76,12 @@ class EpochSampler:
         if self.per_rank < 2:
             raise ValueError(f"{num_samples} training samples are too few for "
                              f"{info.world_size} rank(s); collect more data")
+        if batch_size > self.per_rank:  # one short batch per epoch would pose as an epoch
+            raise ValueError(
+                f"optim.batch_size={batch_size} is larger than the {self.per_rank} training "
+                f"samples per rank ({num_samples} samples, {info.world_size} rank(s)); lower "
+                "optim.batch_size or collect more episodes"
+            )
         self.num_samples, self.batch_size, self.seed, self.info = (
             num_samples, batch_size, seed, info)
         full, rest = divmod(self.per_rank, batch_size)
@@ -247,7 +253,7 @@ def fit(cfg: RunConfig, objective: Objective, run: RunDir, *, resume: bool = Fal
                     disable=not info.is_main)
     for epoch in bar:
         sums: dict[str, float] = {}
-        n_steps, timer = 0, Timer()
+        n_steps, n_samples, timer = 0, 0, Timer()
         with timer:
             for idx in _progress(sampler.batches(epoch, skip=state.step_in_epoch), desc="steps",
                                  total=sampler.steps_per_epoch - state.step_in_epoch,
@@ -256,6 +262,7 @@ def fit(cfg: RunConfig, objective: Objective, run: RunDir, *, resume: bool = Fal
                 for k, v in out.items():
                     sums[k] = sums.get(k, 0.0) + float(v)
                 n_steps += 1
+                n_samples += int(idx.shape[0])
                 state.step += 1
                 state.step_in_epoch += 1
                 if state.step >= max_steps:
@@ -275,8 +282,7 @@ def fit(cfg: RunConfig, objective: Objective, run: RunDir, *, resume: bool = Fal
             if "loss" in means:
                 means["loss"] = distributed.all_reduce_mean(means["loss"])
             row |= objective.train_metrics(means)
-            row[M.TIME_TRAIN_SAMPLES_PER_S] = (
-                n_steps * objective.batch_size * info.world_size / timer.seconds)
+            row[M.TIME_TRAIN_SAMPLES_PER_S] = n_samples * info.world_size / timer.seconds
         rng_after_training = ckpt.get_rng_state()
         if done or (state.epoch > 0 and state.epoch % objective.eval_every_epochs == 0
                     and state.step_in_epoch == 0):

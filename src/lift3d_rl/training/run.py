@@ -44,21 +44,14 @@ def as_bc_config(cfg: Any) -> BCConfig:
 
 
 def validate_config(cfg: BCConfig) -> None:
-    """Reject settings the loop cannot run with, naming the option to fix."""
-    checks = [
-        (cfg.optim.epochs >= 1, f"optim.epochs must be >= 1; got {cfg.optim.epochs}"),
-        (cfg.optim.max_steps is None or cfg.optim.max_steps >= 1,
-         f"optim.max_steps must be >= 1 or null; got {cfg.optim.max_steps}"),
-        (cfg.eval.every_epochs >= 1,
-         f"eval.every_epochs must be >= 1; got {cfg.eval.every_epochs}"),
-        (cfg.eval.num_envs >= 1, f"eval.num_envs must be >= 1; got {cfg.eval.num_envs}"),
-        (cfg.eval.videos >= 0, f"eval.videos must be >= 0; got {cfg.eval.videos}"),
-        (cfg.checkpoint_every_steps is None or cfg.checkpoint_every_steps >= 1,
-         f"checkpoint_every_steps must be >= 1 or null; got {cfg.checkpoint_every_steps}"),
-    ]
-    for ok, msg in checks:
-        if not ok:
-            raise ValueError(msg)
+    """Reject every setting the run cannot use, naming each option, before any work.
+
+    Raises:
+        ConfigError: see :func:`lift3d_rl.validate.check_bc_config`.
+    """
+    from lift3d_rl.validate import check_bc_config
+
+    check_bc_config(cfg)
 
 
 def make_policy_default(cfg: BCConfig) -> TensorDictModuleBase:
@@ -109,8 +102,11 @@ def train(cfg: Any, *, env_factory: EnvFactory | None = None,
         return run.read_summary()
     try:
         if mode == "resume":  # compare configs before any expensive work
-            ckpt.check_config_matches(ckpt.load_checkpoint(run.last)["config"],
-                                      config_dict(cfg))
+            saved = ckpt.load_checkpoint(run.last)["config"]
+            ckpt.check_config_matches(saved, config_dict(cfg))
+            note = ckpt.resume_note(saved, config_dict(cfg))
+            if note and distributed.current().is_main:
+                print(note)
         if cfg.torch_threads is not None:
             torch.set_num_threads(cfg.torch_threads)
         seed_everything(cfg.seed)

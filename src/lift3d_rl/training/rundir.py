@@ -111,12 +111,19 @@ def _hydra_output_dir() -> str | None:
 
 
 def _unique(root: Path) -> Path:
-    """``root`` if it holds no results, else ``root-1``, ``root-2``, ..."""
+    """Create ``root``, else ``root-1``, ``root-2``, ... exclusively (``mkdir`` is atomic).
+
+    Two processes that race for one default name (same microsecond, a parallel sweep)
+    get two directories: only one ``mkdir`` of a name succeeds.
+    """
     candidate, k = root, 0
-    while RunDir(candidate).results() or RunDir(candidate).lock.exists():
-        k += 1
-        candidate = root.with_name(f"{root.name}-{k}")
-    return candidate
+    while True:
+        try:
+            candidate.mkdir(parents=True, exist_ok=False)
+            return candidate
+        except FileExistsError:
+            k += 1
+            candidate = root.with_name(f"{root.name}-{k}")
 
 
 def _decide(resume: str | None, run_dir: str | None, overwrite: bool,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import Any
 
@@ -19,11 +20,17 @@ def check_box(low: Sequence[float], high: Sequence[float]) -> tuple[list[float],
     """Validate a crop box; returns ``(low, high)`` as float lists.
 
     Raises:
-        ValueError: not three values each, or ``low >= high`` on some axis.
+        ValueError: not three finite values each, or ``low >= high`` on some axis (a NaN
+            corner would compare False everywhere and pass that test).
     """
     low_l, high_l = [float(v) for v in low], [float(v) for v in high]
     if len(low_l) != 3 or len(high_l) != 3:
         raise ValueError(f"crop box needs 3 values per corner; got low={low!r}, high={high!r}")
+    if not all(math.isfinite(v) for v in (*low_l, *high_l)):
+        raise ValueError(
+            f"crop box corners must be finite numbers (metres); got low={low_l}, high={high_l}; "
+            "use a large finite bound for an open axis (EnvConfig.crop_low/crop_high)"
+        )
     if any(lo >= hi for lo, hi in zip(low_l, high_l, strict=True)):
         raise ValueError(f"crop box must have low < high on every axis; got {low_l} / {high_l}")
     return low_l, high_l

@@ -57,7 +57,10 @@ class MujocoDepthRender(ObservationStepTransform):
         rgb_key: str = keys.PIXELS,
     ) -> None:
         if height <= 0 or (width is not None and width <= 0):
-            raise ValueError(f"image size must be positive; got {height}x{width}")
+            raise ValueError(
+                f"image size must be >= 1 pixel (env.image_size); got height={height}, "
+                f"width={width}"
+            )
         out_keys = [depth_key] + ([rgb_key] if rgb else [])
         super().__init__(in_keys=[], out_keys=out_keys)
         self.camera = camera

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import warnings
 from collections.abc import Sequence
 from typing import Any
@@ -16,12 +17,14 @@ from lift3d_rl.envs.transforms._base import ObservationStepTransform
 
 __all__ = ["FarthestPointSample", "fps_indices", "FPS_METHODS"]
 
+_BUCKET_HEIGHT = 5
 FPS_METHODS: tuple[str, ...] = ("bucket", "exact", "torch")
 """``bucket``: fpsample's QuickFPS (KD-tree buckets; the exact FPS sequence, fast);
 ``exact``: fpsample's plain O(N * n) loop; ``torch``:
 :func:`lift3d_rl.geometry.farthest_point_sample`. ``exact`` and ``torch`` start at index 0;
 fpsample 1.0.2's bucket method maps ``start_idx`` through its KD ordering, so it starts at
-another (deterministic) point and then gives exactly the FPS sequence from there."""
+another (deterministic) point and then gives exactly the FPS sequence from there. Clouds of
+fewer than 32 points (the bucket method's minimum) use ``exact``."""
 
 
 def fps_indices(points: np.ndarray | torch.Tensor, num_samples: int, method: str = "bucket") -> Any:
@@ -34,20 +37,37 @@ def fps_indices(points: np.ndarray | torch.Tensor, num_samples: int, method: str
 
     Returns:
         ``(num_samples,)`` int64 indices (numpy for fpsample methods, torch for ``torch``).
+
+    Raises:
+        ValueError: unknown method, or ``num_samples`` not in ``[1, M]``.
     """
+    if method not in FPS_METHODS:
+        raise ValueError(f"unknown FPS method {method!r}; expected one of {list(FPS_METHODS)}")
+    n = int(points.shape[0])
+    if not 0 < num_samples <= n:
+        raise ValueError(f"cannot pick {num_samples} of {n} points by FPS (need 1..{n})")
+    # float32 squared distances overflow beyond ~1e18 m (fpsample computes in float32 even
+    # for float64 input). FPS is scale-invariant, so huge (broken, but finite) coordinates
+    # are scaled by a power of two (exact) into [-1, 1] and still get the true sequence.
     if method == "torch":
         pts = torch.as_tensor(points)
+        top = float(pts.abs().amax())
+        if top > geometry.FPS_FLOAT32_LIMIT:
+            pts = pts * 2.0 ** -math.ceil(math.log2(top))
         return geometry.farthest_point_sample(pts.unsqueeze(0), num_samples, start=0)[0]
     import fpsample
 
     pts_np = np.ascontiguousarray(points, dtype=np.float32)
-    if method == "bucket":
-        # h = 5 (32-point buckets) is fpsample's recommendation for a few thousand points.
-        idx = fpsample.bucket_fps_kdline_sampling(pts_np, num_samples, h=5, start_idx=0)
-    elif method == "exact":
-        idx = fpsample.fps_sampling(pts_np, num_samples, start_idx=0)
+    top = float(np.abs(pts_np).max())
+    if top > geometry.FPS_FLOAT32_LIMIT:
+        pts_np = pts_np * np.float32(2.0 ** -math.ceil(math.log2(top)))
+    if method == "bucket" and n >= 2**_BUCKET_HEIGHT:
+        # h = 5 (32-point buckets) is fpsample's recommendation for a few thousand points;
+        # it needs at least 2**h points, smaller clouds take the exact loop (just as fast).
+        idx = fpsample.bucket_fps_kdline_sampling(pts_np, num_samples, h=_BUCKET_HEIGHT,
+                                                  start_idx=0)
     else:
-        raise ValueError(f"unknown FPS method {method!r}; expected one of {list(FPS_METHODS)}")
+        idx = fpsample.fps_sampling(pts_np, num_samples, start_idx=0)
     return np.asarray(idx, dtype=np.int64)
 
 
@@ -110,8 +130,9 @@ class FarthestPointSample(ObservationStepTransform):
         """``(num_points,)`` indices into one ``(M, 3)`` cloud and its valid count."""
         # A row is valid when all its coordinates are finite; the row sum (one BLAS
         # mat-vec, much cheaper than a reduction over a length-3 axis) is finite iff so.
+        # Weights of 1/4 keep the sum of three finite float32 values from overflowing.
         if is_numpy:
-            valid = np.flatnonzero(np.isfinite(points @ np.ones(3, dtype=points.dtype)))
+            valid = np.flatnonzero(np.isfinite(points @ np.full(3, 0.25, dtype=points.dtype)))
         else:
             valid = torch.nonzero(torch.isfinite(points).all(-1)).squeeze(-1)
         count = int(valid.shape[0])
@@ -142,6 +163,11 @@ class FarthestPointSample(ObservationStepTransform):
         if cloud.shape[-1] != 3 or cloud.dim() < 2:
             raise ValueError(
                 f"{self.in_key!r} must have shape (..., M, 3); got {tuple(cloud.shape)}"
+            )
+        if cloud.shape[-2] == 0:
+            raise ValueError(
+                f"{self.in_key!r} has no points (shape {tuple(cloud.shape)}): the camera "
+                "produced an empty cloud; check the image size and the depth render"
             )
         companions = {
             k: v for k in self.companion_keys if (v := next_tensordict.get(k, None)) is not None
