@@ -76,14 +76,15 @@ def _copy_run(run: RunDir, dest: Path) -> RunDir:
     return RunDir(dest)
 
 
-def _flip_tensor_byte(path: Path) -> None:
-    """Flip an exponent bit of a float32 in the first tensor record: the model's first weight.
+def _flip_tensor_byte(path: Path, record: str = "/data/0") -> None:
+    """Flip an exponent bit of a float32 in a zip record (default: the model's first weight).
 
     torch stores each tensor as an uncompressed zip record ``<archive>/data/<k>``, numbered
-    in pickling order; the payload's first entry with tensors is ``model``.
+    in pickling order (the payload's first entry with tensors is ``model``), and the
+    structure as ``<archive>/data.pkl``.
     """
     with zipfile.ZipFile(path) as z:
-        info = next(i for i in z.infolist() if i.filename.endswith("/data/0"))
+        info = next(i for i in z.infolist() if i.filename.endswith(record))
     raw = bytearray(path.read_bytes())
     header = raw[info.header_offset + 26 : info.header_offset + 30]
     name_len, extra_len = struct.unpack("<HH", header)
@@ -130,6 +131,19 @@ def test_flipped_bytes_in_last_pt_refuse_resume_before_any_work(finished_run, tm
     cfg.resume, cfg.optim.max_steps = str(run.root), 4
     with pytest.raises(CheckpointCorruptedError, match=r"last\.pt.*best\.pt.*overwrite=true"):
         train(cfg, env_factory=_never, policy_factory=toy_policy_factory, data_factory=_never)
+
+
+def test_flipped_byte_in_the_checkpoint_structure_is_refused(finished_run, tmp_path):
+    run = _copy_run(finished_run, tmp_path / "run")
+    _flip_tensor_byte(run.last, record="/data.pkl")
+    with pytest.raises(CheckpointCorruptedError, match=r"last\.pt is corrupted"):
+        ckpt.load_checkpoint(run.last)
+
+
+def test_evaluating_a_run_directory_points_at_its_checkpoint(finished_run, tmp_path):
+    cfg = EvalRunConfig(checkpoint=str(finished_run.root), output=str(tmp_path / "e.json"))
+    with pytest.raises(ConfigError, match=r"a directory; point it at a \.pt file.*best\.pt"):
+        evaluate_checkpoint(cfg, env_factory=_never, policy_factory=_never)
 
 
 @pytest.mark.parametrize("damage", ["truncated", "garbage", "empty"])
@@ -435,6 +449,17 @@ def test_read_only_mount_is_reported_before_any_work(tmp_path):
         cfg.run_dir = str(tmp_path / "run")
         with pytest.raises(ConfigError, match=r"data\.root=.*cannot write into.*Read-only"):
             train(cfg, env_factory=_never, policy_factory=_never, data_factory=_never)
+
+
+def test_a_complete_dataset_on_a_read_only_mount_is_usable(tmp_path):
+    with _tmpfs(tmp_path / "shared", size="16m") as shared:
+        env_cfg, data_cfg = configs(shared)
+        collect(env_cfg, data_cfg)
+        subprocess.run(["mount", "-o", "remount,ro", str(shared)], check=True)
+        cfg = tiny_bc_config(tmp_path, **QUICK)
+        cfg.env, cfg.data = env_cfg, dataclasses.replace(data_cfg, val_episodes=2)
+        check_bc_config(cfg)  # nothing to write into data.root: not refused
+        assert load_split(env_cfg, data_cfg).shape[0] == 3 * env_cfg.max_episode_steps
 
 
 def test_evaluation_into_an_unwritable_dir_is_refused_before_playing(finished_run, tmp_path):

@@ -321,7 +321,12 @@ def check_eval_config(eval_cfg: EvalConfig, device: str, checkpoint: str | None 
         ConfigError: listing every invalid option.
     """
     problems = eval_problems(eval_cfg) + _device(device, "device")
-    if checkpoint is not None and not Path(checkpoint).is_file():
+    if checkpoint is not None and Path(checkpoint).is_dir():
+        inside = [str(p) for p in (Path(checkpoint) / "checkpoints" / "best.pt",
+                                   Path(checkpoint) / "best.pt") if p.is_file()]
+        hint = f" (e.g. checkpoint={inside[0]})" if inside else ""
+        problems.append(f"checkpoint={checkpoint!r}: a directory; point it at a .pt file{hint}")
+    elif checkpoint is not None and not Path(checkpoint).is_file():
         problems.append(f"checkpoint={checkpoint!r}: no such file")
     if output_dir is not None:
         problems += [p for p in [writable_problem(output_dir, "output")] if p]
