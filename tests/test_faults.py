@@ -30,7 +30,8 @@ import pytest
 import torch
 from tensordict import TensorDict
 from test_data_collect import collect, configs
-from test_training_toys import make_toy_env, tiny_bc_config, toy_data_factory, toy_policy_factory
+from test_training_rundir import QUICK, TOYS
+from test_training_toys import tiny_bc_config, toy_policy_factory
 
 from lift3d_rl import disk, geometry, keys
 from lift3d_rl.config import EnvConfig
@@ -47,10 +48,6 @@ from lift3d_rl.training.checkpoint import (
 from lift3d_rl.training.evaluate_checkpoint import EvalRunConfig, evaluate_checkpoint
 from lift3d_rl.training.logger import read_metrics_csv
 from lift3d_rl.validate import ConfigError, check_bc_config
-
-TOYS = dict(env_factory=make_toy_env, policy_factory=toy_policy_factory,
-            data_factory=toy_data_factory)
-QUICK = {"optim.max_steps": 2, "eval.episodes": 1, "eval.videos": 0}
 
 
 class ExpensiveWorkStarted(AssertionError):
@@ -74,6 +71,15 @@ def _copy_run(run: RunDir, dest: Path) -> RunDir:
 
     shutil.copytree(run.root, dest, ignore=shutil.ignore_patterns(".lock"))
     return RunDir(dest)
+
+
+def _saved_linear(path: Path) -> dict:
+    """Save a small model's checkpoint (step 1) at ``path``; returns the save arguments."""
+    model = torch.nn.Linear(3, 2)
+    kw = dict(model=model, optimizer=torch.optim.Adam(model.parameters()), scheduler=None,
+              config={})
+    ckpt.save_checkpoint(path, counters={"step": 1}, **kw)
+    return kw
 
 
 def _flip_tensor_byte(path: Path, record: str = "/data/0") -> None:
@@ -168,17 +174,13 @@ def test_nonfinite_weights_in_a_checkpoint_are_refused(finished_run, tmp_path):
 
 
 def test_saving_nonfinite_weights_keeps_the_previous_checkpoint(tmp_path):
-    model = torch.nn.Linear(3, 2)
-    opt = torch.optim.Adam(model.parameters())
     path = tmp_path / "last.pt"
-    ckpt.save_checkpoint(path, model=model, optimizer=opt, scheduler=None, config={},
-                         counters={"step": 1})
+    kw = _saved_linear(path)
     good = path.read_bytes()
     with torch.no_grad():
-        model.weight[0, 0] = float("inf")
+        kw["model"].weight[0, 0] = float("inf")
     with pytest.raises(NonFiniteWeightsError, match=r"weight.*previous last\.pt is unchanged"):
-        ckpt.save_checkpoint(path, model=model, optimizer=opt, scheduler=None, config={},
-                             counters={"step": 2})
+        ckpt.save_checkpoint(path, counters={"step": 2}, **kw)
     assert path.read_bytes() == good and sorted(p.name for p in tmp_path.iterdir()) == ["last.pt"]
 
 
@@ -206,11 +208,8 @@ def test_checkpoint_from_a_newer_format_is_named(finished_run, tmp_path):
 
 
 def test_ctrl_c_during_checkpoint_save_leaves_the_previous_one(tmp_path, monkeypatch):
-    model = torch.nn.Linear(3, 2)
-    opt = torch.optim.Adam(model.parameters())
     path = tmp_path / "last.pt"
-    kw = dict(model=model, optimizer=opt, scheduler=None, config={})
-    ckpt.save_checkpoint(path, counters={"step": 1}, **kw)
+    kw = _saved_linear(path)
 
     def interrupted_save(obj, f):
         Path(f).write_bytes(b"PK\x03\x04 half")
@@ -267,11 +266,8 @@ def test_full_tmpfs_during_dataset_write_raises_instead_of_sigbus(tmp_path, monk
 
 
 def test_checkpoint_save_on_a_full_disk_is_one_error_and_no_half_file(tmp_path, monkeypatch):
-    model = torch.nn.Linear(3, 2)
-    opt = torch.optim.Adam(model.parameters())
     path = tmp_path / "last.pt"
-    kw = dict(model=model, optimizer=opt, scheduler=None, config={})
-    ckpt.save_checkpoint(path, counters={"step": 1}, **kw)
+    kw = _saved_linear(path)
     monkeypatch.setattr(disk, "free_bytes", lambda p: 100_000)  # < the 1 MB margin
     with pytest.raises(DiskFullError, match=r"checkpoint last\.pt.*free on .*run_dir"):
         ckpt.save_checkpoint(path, counters={"step": 2}, **kw)
