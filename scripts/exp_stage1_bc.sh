@@ -5,7 +5,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT="${1:-runs/exp_stage1_bc}"
-TASKS="${TASKS:-drawer-open hammer}"
+TASKS="${TASKS:-drawer-open button-press}"
 SEEDS="${SEEDS:-0 1}"
 PY="${PYTHON:-python3}"
 mkdir -p "$OUT"
@@ -22,8 +22,10 @@ for task in $TASKS; do
       dir="$OUT/bc_${task}_${init}_s${seed}"
       extra=()
       if [ "$init" = stage1 ]; then extra=(policy.encoder.checkpoint="$ENC"); fi
+      # BC_ARGS: extra overrides (the 2-core run used optim.epochs=2 eval.every_epochs=2)
+      # shellcheck disable=SC2086
       $PY recipes/bc_metaworld.py env.task="$task" seed="$seed" run_dir="$dir" resume=auto \
-          eval.videos=0 "${extra[@]}" > "$dir.log" 2>&1
+          eval.videos=0 ${BC_ARGS:-} "${extra[@]}" > "$dir.log" 2>&1
     done
   done
 done

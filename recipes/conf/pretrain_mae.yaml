@@ -1,8 +1,11 @@
-# Stage 1 on a CPU, offline, in about 6 minutes (budget: 10): python recipes/pretrain_mae.py
-# Renders its own frames (5 MetaWorld tasks, 2 cameras, lit RGB + depth + segmentation along
-# scripted-expert rollouts, 1 frame in 9), then trains LoRA adapters on the random-init tiny
-# ViT and a small depth decoder with simulator affordance masking (r = 75 %) and
-# distillation. The tiny ViT has no pretrained prior: this shows the pipeline, not the gain.
+# Stage 1 on a CPU, offline: python recipes/pretrain_mae.py (budget: 10 minutes on 2 cores;
+# estimated ~5 min on an idle machine from the measured parts: ~0.2 s per lit 224 px frame,
+# ~0.3 s per batch-32 step; on the shared machine it was built on, 5-6x slower).
+# Renders its own frames (4 MetaWorld tasks, 2 cameras, lit RGB + depth + segmentation along
+# scripted-expert rollouts, 1 frame in 9: 552 frames), then trains LoRA adapters on the
+# random-init tiny ViT and a small depth decoder with simulator affordance masking
+# (r = 75 %) and distillation. The tiny ViT has no pretrained prior: this shows the
+# pipeline, not the gain.
 defaults:
   - pretrain_schema
   - _self_
@@ -10,7 +13,7 @@ defaults:
 frames:
   source: metaworld
   root: data/frames
-  tasks: [button-press, drawer-open, reach, hammer, box-close]
+  tasks: [button-press, drawer-open, reach, hammer]
   cameras: [corner, corner2]
   image_size: 224
   every: 9
@@ -41,7 +44,7 @@ optim:
   warmup_fraction: 0.05
   grad_clip: 1.0
   batch_size: 32
-  epochs: 30
+  epochs: 25
 
 eval:
   every_epochs: 5
