@@ -25,8 +25,10 @@ import hydra
 from omegaconf import DictConfig
 
 from lift3d_rl.config import BCConfig, register_configs
+from lift3d_rl.launchers import quiet_schema_matching_warning
 
 register_configs()
+quiet_schema_matching_warning()  # hydra/launcher=joblib etc. share the plugins' names
 
 
 def main(cfg: BCConfig | DictConfig) -> dict[str, Any]:
@@ -48,4 +50,7 @@ def hydra_main(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
+    from lift3d_rl.envs.gl import configure_mujoco_gl
+
+    configure_mujoco_gl()  # here too, so sweep jobs (joblib, submitit) inherit MUJOCO_GL
     hydra_main()

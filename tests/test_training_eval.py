@@ -91,3 +91,38 @@ def test_rollouts_use_the_configured_threads_and_restore_them():
     assert set(seen) == {1} and torch.get_num_threads() == before
     with pytest.raises(ValueError, match="torch_threads"), torch_threads(0):
         pass
+
+
+def test_parallel_wait_sleeps_until_every_worker_is_done_and_clears_the_flags():
+    import multiprocessing as mp
+    import threading
+
+    from lift3d_rl.training.evaluate import SharedMemoryParallelEnv
+
+    class Worker:
+        def __init__(self, alive=True):
+            self.alive = alive
+
+        def is_alive(self):
+            return self.alive
+
+    waiter = SharedMemoryParallelEnv.__new__(SharedMemoryParallelEnv)  # no processes
+    waiter._use_buffers, waiter.BATCHED_PIPE_TIMEOUT = True, 30.0
+    waiter._shm_done_flags, waiter._worker_indices = mp.RawArray("b", 3), [0, 1, 2]
+    waiter._workers = [Worker(), Worker(), Worker()]
+    done = []
+
+    def finish():
+        for i in (2, 0):
+            waiter._shm_done_flags[i] = 1
+        done.append(True)
+
+    t = threading.Timer(0.05, finish)
+    t.start()
+    waiter._wait_for_workers(range(0, 3, 2))  # workers 0 and 2, not 1
+    assert done and list(waiter._shm_done_flags) == [0, 0, 0]
+    waiter._workers[1].alive = False
+    waiter._shutdown_workers = lambda: None
+    waiter.MAX_SLEEP_S = 1e-3
+    with pytest.raises(RuntimeError, match="worker 1 died"):
+        waiter._wait_for_workers([1])

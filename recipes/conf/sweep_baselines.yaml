@@ -1,21 +1,19 @@
 # The paper's Table 4 (MetaWorld): every method x 15 tasks x 2 cameras x 3 seeds.
 #   python recipes/bc_metaworld.py --config-name sweep_baselines -m
-#   python recipes/summarize.py runs/sweep_baselines/<date> --tasks metaworld --out results/baselines
+#   python recipes/summarize.py runs/sweep_baselines --tasks metaworld --out results/baselines
 # Narrow it on the command line (a command-line value replaces the sweep's list), e.g.
 #   ... -m +method=pointnet,dp3 env.task=button-press,drawer-open seed=0
 # r3m/vc1 need policy.encoder.checkpoint=<file>; the lifted/2D CLIP and DINOv2 methods need
 # their weights in the local HF cache. Methods: recipes/conf/method/*.yaml.
 defaults:
   - paper
+  - sweep: restartable
   - _self_
 
 logger:
   exp_name: sweep_baselines
 
 hydra:
-  sweep:
-    dir: runs/${logger.exp_name}/${now:%Y-%m-%d_%H-%M-%S-%f}
-    subdir: ${hydra.job.override_dirname}
   sweeper:
     params:
       +method: lift3d_clip,lift3d_dinov2,clip,r3m,vc1,pointnet,pointnet2,dp3

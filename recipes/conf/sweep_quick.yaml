@@ -1,18 +1,16 @@
 # A CPU-sized comparison on the quickstart settings (128x128 depth, 512 points, 6 epochs):
 # the tiny lifted ViT against the point-cloud baselines, one easy task, two cameras.
 #   python recipes/bc_metaworld.py --config-name sweep_quick -m
-#   python recipes/summarize.py runs/sweep_quick/<date> --out results/quick
+#   python recipes/summarize.py runs/sweep_quick --out results/quick
 defaults:
   - quickstart
+  - sweep: restartable
   - _self_
 
 logger:
   exp_name: sweep_quick
 
 hydra:
-  sweep:
-    dir: runs/${logger.exp_name}/${now:%Y-%m-%d_%H-%M-%S-%f}
-    subdir: ${hydra.job.override_dirname}
   sweeper:
     params:
       +method: lift3d_tiny,pointnet,pointnet2,dp3

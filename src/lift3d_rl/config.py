@@ -141,6 +141,8 @@ class RunConfig:
     overwrite: bool = False  # replace the results already in run_dir
     checkpoint_every_steps: int | None = None  # also write last.pt every N steps (mid-epoch)
     torch_threads: int | None = None  # intra-op threads for training (None: torch's default)
+    precision: str = "fp32"  # "fp32" | "bf16" (autocast of forward + loss; fp32 weights/Adam)
+    compile: bool = False  # torch.compile the training loss (forward + backward)
 
 
 @dataclass

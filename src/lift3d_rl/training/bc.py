@@ -21,6 +21,7 @@ from lift3d_rl import keys
 from lift3d_rl.config import BCConfig
 from lift3d_rl.training import distributed
 from lift3d_rl.training import metrics as M
+from lift3d_rl.training.device import autocast
 from lift3d_rl.training.evaluate import EnvFactory, evaluate
 from lift3d_rl.training.loop import EpochSampler, Objective
 from lift3d_rl.training.optim import GradientStep, make_optimizer, make_scheduler
@@ -45,12 +46,14 @@ class BCUpdater(GradientStep):
         optimizer: over the policy's trainable parameters.
         scheduler: stepped after every optimiser step (or ``None``).
         grad_clip: max total gradient norm, or ``None`` for no clipping.
+        precision: ``"fp32"`` or ``"bf16"`` (autocast of the forward pass and loss).
     """
 
     def __init__(self, loss: BCLoss, optimizer: torch.optim.Optimizer,
                  scheduler: torch.optim.lr_scheduler.LRScheduler | None = None,
-                 grad_clip: float | None = None) -> None:
-        super().__init__(loss, optimizer, scheduler, grad_clip, loss_key=LOSS_KEY, name="BC")
+                 grad_clip: float | None = None, precision: str = "fp32") -> None:
+        super().__init__(loss, optimizer, scheduler, grad_clip, loss_key=LOSS_KEY, name="BC",
+                         precision=precision)
         self.loss = loss
 
 
@@ -103,12 +106,14 @@ class BCObjective(Objective):
         steps = EpochSampler(train_data.batch_size[0], self.batch_size, cfg.seed,
                              distributed.current()).steps_per_epoch
         self.scheduler = make_scheduler(cfg.optim, self.optimizer, cfg.optim.epochs * steps)
-        self.step_fn = BCUpdater(self.loss, self.optimizer, self.scheduler, cfg.optim.grad_clip)
+        self.step_fn = BCUpdater(self.loss, self.optimizer, self.scheduler, cfg.optim.grad_clip,
+                                 precision=cfg.precision)
 
     def update(self, batch: TensorDictBase, step: int) -> TensorDict:
         return self.step_fn(batch, step)
 
     def evaluate(self, epoch: int) -> dict[str, Any]:
         results = evaluate(self.model, self.cfg.env, self.cfg.eval, env_factory=self.env_factory)
-        results[M.VAL_LOSS] = validation_loss(self.loss, self.val_data, self.batch_size)
+        with autocast(self.step_fn.device, self.cfg.precision):
+            results[M.VAL_LOSS] = validation_loss(self.loss, self.val_data, self.batch_size)
         return results

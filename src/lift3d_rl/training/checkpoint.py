@@ -41,6 +41,7 @@ RESUMABLE_KEYS: tuple[str, ...] = (
     "env.device",
     "torch_threads",
     "eval.torch_threads",
+    "compile",
 )
 
 

@@ -41,7 +41,9 @@ class DistInfo:
 def init_distributed(device: str = "cpu") -> DistInfo:
     """Join the process group torchrun set up (``RANK``/``WORLD_SIZE`` env vars).
 
-    Uses gloo on CPU and nccl on CUDA. Without torchrun variables (or with
+    Uses gloo on CPU and nccl on CUDA; with CUDA each rank first makes
+    ``cuda:LOCAL_RANK`` its current device, so ``device=cuda`` means that GPU and NCCL's
+    collectives (including the object ones) use it. Without torchrun variables (or with
     ``WORLD_SIZE=1``) nothing is initialised and a single-process :class:`DistInfo`
     is returned.
     """
@@ -51,7 +53,10 @@ def init_distributed(device: str = "cpu") -> DistInfo:
     rank = int(os.environ["RANK"])
     local = int(os.environ.get("LOCAL_RANK", rank))
     if not dist.is_initialized():
-        backend = "nccl" if device.startswith("cuda") else "gloo"
+        cuda = device.startswith("cuda")
+        if cuda:
+            torch.cuda.set_device(local)
+        backend = "nccl" if cuda else "gloo"
         dist.init_process_group(backend=backend, rank=rank, world_size=world)
     return DistInfo(rank=rank, world_size=world, local_rank=local)
 
@@ -68,6 +73,13 @@ def shutdown() -> None:
     """Leave the process group if one was joined."""
     if dist.is_available() and dist.is_initialized():
         dist.destroy_process_group()
+
+
+def collective_device() -> torch.device:
+    """Where scalar collectives put their tensors: the current GPU under NCCL, else CPU."""
+    if dist.get_backend() == "nccl":
+        return torch.device("cuda", torch.cuda.current_device())
+    return torch.device("cpu")
 
 
 def barrier() -> None:
@@ -108,7 +120,7 @@ def all_reduce_mean(value: float) -> float:
     info = current()
     if not info.enabled:
         return value
-    t = torch.tensor([value], dtype=torch.float64)
+    t = torch.tensor([value], dtype=torch.float64, device=collective_device())
     dist.all_reduce(t, op=dist.ReduceOp.SUM)
     return float(t.item()) / info.world_size
 
@@ -117,7 +129,7 @@ def all_true(flag: bool) -> bool:
     """Whether ``flag`` holds on every rank (so all ranks stop together on an error)."""
     if not current().enabled:
         return flag
-    t = torch.tensor([1 if flag else 0], dtype=torch.int32)
+    t = torch.tensor([1 if flag else 0], dtype=torch.int32, device=collective_device())
     dist.all_reduce(t, op=dist.ReduceOp.MIN)
     return bool(t.item())
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import os
 import time
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -30,6 +31,7 @@ from lift3d_rl.config import EnvConfig, EvalConfig
 from lift3d_rl.threads import torch_threads
 from lift3d_rl.training import distributed
 from lift3d_rl.training import metrics as M
+from lift3d_rl.training.device import policy_device
 
 EVAL_SEED = "eval_seed"  # (1,) int64: layout seed assigned to the episode, -1 = surplus
 EVAL_MODES = ("collector", "loop")
@@ -83,10 +85,70 @@ class EpisodeSeedTag(Transform):
         return observation_spec
 
 
+class SharedMemoryParallelEnv(ParallelEnv):
+    """``ParallelEnv`` whose main process sleeps, instead of spinning, while workers step.
+
+    TorchRL's shared-memory path has the main process spin on the workers' "done" flags
+    without pausing; that busy loop holds one core for the whole rollout. With as many
+    workers as cores (16 on 16, or 2 on this 2-core machine) it takes a core from a
+    worker, and the lock-step batch waits for the worker that shares it: measured here,
+    ``ParallelEnv(2)`` ran at 0.39x of ``SerialEnv(2)``. This wait spins for a few
+    microseconds (fast env steps), then sleeps with a backoff capped at
+    :attr:`MAX_SLEEP_S` (0.2 ms: under 2 % of a 10-25 ms rendered step). Transport is
+    unchanged: observations and actions stay in shared memory.
+    """
+
+    SPIN = 200  # flag checks before the first sleep
+    MAX_SLEEP_S = 2e-4
+
+    def _wait_for_workers(self, workers_range) -> None:
+        if not getattr(self, "_use_buffers", False):
+            return super()._wait_for_workers(workers_range)  # pipe path already blocks
+        flags, index = self._shm_done_flags, self._worker_indices
+        workers = list(workers_range)
+        start = last_check = time.monotonic()
+        sleep, spins = 1e-5, 0
+        while not all(flags[index[i]] for i in workers):
+            spins += 1
+            if spins <= self.SPIN:
+                continue
+            time.sleep(sleep)
+            sleep = min(sleep * 2, self.MAX_SLEEP_S)
+            now = time.monotonic()
+            if now - last_check > 1.0:  # health checks, as the parent class does
+                last_check = now
+                dead = [i for i in workers if not flags[index[i]]
+                        and not self._workers[i].is_alive()]
+                if dead:
+                    try:
+                        self._shutdown_workers()
+                    finally:
+                        raise RuntimeError(f"evaluation env worker {dead[0]} died")
+                if now - start > self.BATCHED_PIPE_TIMEOUT:
+                    raise RuntimeError(f"env workers did not finish a step within "
+                                       f"{self.BATCHED_PIPE_TIMEOUT} s (BATCHED_PIPE_TIMEOUT)")
+        for i in workers:
+            flags[index[i]] = 0
+
+
 def _tagged_env(env_factory: EnvFactory, env_cfg: EnvConfig, seeds: Sequence[int]) -> EnvBase:
     env = env_factory(env_cfg, episode_seeds=list(seeds))
     env.append_transform(EpisodeSeedTag(seeds))
     return env
+
+
+def _worker_env(env_factory: EnvFactory, env_cfg: EnvConfig, seeds: Sequence[int]) -> EnvBase:
+    """A ``ParallelEnv`` worker's env, built in the worker: one core's worth of threads.
+
+    Each worker owns one core: torch runs one intra-op thread and Mesa's software
+    rasterizer (llvmpipe, behind both EGL and OSMesa) renders in one thread
+    (``LP_NUM_THREADS=1`` unless set). Left alone, every worker's llvmpipe starts one
+    render thread per core and N workers fight over the cores with N x cores threads;
+    the serial path keeps llvmpipe's threads, which speed up its one render at a time.
+    """
+    os.environ.setdefault("LP_NUM_THREADS", "1")  # read when the worker's GL context is made
+    torch.set_num_threads(1)
+    return _tagged_env(env_factory, env_cfg, seeds)
 
 
 def make_eval_env(env_cfg: EnvConfig, cfg: EvalConfig, seeds: Sequence[int],
@@ -94,15 +156,23 @@ def make_eval_env(env_cfg: EnvConfig, cfg: EvalConfig, seeds: Sequence[int],
     """``SerialEnv``/``ParallelEnv`` of ``min(num_envs, len(seeds))`` tagged workers.
 
     Worker ``i`` plays ``seeds[i::n]``; one worker gives the plain env (no batching).
+    ``ParallelEnv`` workers are separate processes exchanging TensorDicts through shared
+    memory (the policy runs once per step on the stacked observations of all workers, in
+    this process, on the policy's device); each worker uses one core
+    (:func:`_worker_env`).
     """
     factory = env_factory or default_env_factory()
     env_cfg = dataclasses.replace(env_cfg, terminate_on_success=cfg.stop_on_success)
     n = max(1, min(cfg.num_envs, len(seeds)))
-    makers = [functools.partial(_tagged_env, factory, env_cfg, list(seeds[i::n])) for i in range(n)]
+    build = _worker_env if cfg.parallel and n > 1 else _tagged_env
+    makers = [functools.partial(build, factory, env_cfg, list(seeds[i::n])) for i in range(n)]
     if n == 1:
         return makers[0]()
-    cls = ParallelEnv if cfg.parallel else SerialEnv
-    return cls(n, makers)
+    if cfg.parallel:
+        # eval workers hold no state: 3 s to exit cleanly, then they are terminated
+        return SharedMemoryParallelEnv(n, makers, shared_memory=True, num_sub_threads=1,
+                                       shutdown_timeout=3.0)
+    return SerialEnv(n, makers)
 
 
 def _episodes_from_padded(batch: TensorDictBase) -> list[dict[str, Any]]:
@@ -129,16 +199,20 @@ def _episodes_from_padded(batch: TensorDictBase) -> list[dict[str, Any]]:
 
 
 def _collect(env: EnvBase, policy: TensorDictModuleBase, seeds: Sequence[int],
-             max_steps: int) -> list[dict[str, Any]]:
+             max_steps: int) -> tuple[list[dict[str, Any]], float]:
     from torchrl.collectors import Collector
 
+    start = time.perf_counter()
     n_envs = env.batch_size.numel() if env.batch_size else 1
     wanted = {int(s) for s in seeds}
     found: dict[int, dict[str, Any]] = {}
+    # The env (and its workers) stay on the CPU; the policy may sit on a GPU: the
+    # collector moves each step's stacked observations there and the actions back.
     collector = Collector(
         env, policy, frames_per_batch=n_envs * max_steps, total_frames=-1,
         trajs_per_batch=n_envs, traj_format="padded",
         exploration_type=ExplorationType.DETERMINISTIC, auto_register_policy_transforms=False,
+        policy_device=policy_device(policy), env_device=env.device, storing_device=env.device,
     )
     bar = tqdm(total=len(wanted), desc="eval episodes", leave=False,
                disable=not distributed.current().is_main)
@@ -155,23 +229,26 @@ def _collect(env: EnvBase, policy: TensorDictModuleBase, seeds: Sequence[int],
                 break
         else:
             raise RuntimeError(f"evaluation never played seeds {sorted(wanted - set(found))}")
+        elapsed = time.perf_counter() - start  # rollouts, not the workers' shut-down
     finally:
         bar.close()
         collector.shutdown()
-    return [found[int(s)] for s in seeds]
+    return [found[int(s)] for s in seeds], elapsed
 
 
 def _loop(env: EnvBase, policy: TensorDictModuleBase, seeds: Sequence[int],
-          max_steps: int) -> list[dict[str, Any]]:
+          max_steps: int) -> tuple[list[dict[str, Any]], float]:
+    start = time.perf_counter()
     out = []
     for _ in tqdm(seeds, desc="eval episodes", leave=False,
                   disable=not distributed.current().is_main):
         # the env's episode_seeds order fixes the layout; the tag reports it
-        td = env.rollout(max_steps, policy, auto_reset=True, break_when_any_done=True)
+        td = env.rollout(max_steps, policy, auto_reset=True, break_when_any_done=True,
+                         auto_cast_to_device=True)  # observations to the policy's device
         td = td.unsqueeze(0)
         td.set(("collector", "mask"), torch.ones(td.shape, dtype=torch.bool))
         out.extend(_episodes_from_padded(td))
-    return out
+    return out, time.perf_counter() - start
 
 
 def evaluate(policy: TensorDictModuleBase, env_cfg: EnvConfig, cfg: EvalConfig, *,
@@ -209,12 +286,12 @@ def evaluate(policy: TensorDictModuleBase, env_cfg: EnvConfig, cfg: EvalConfig, 
         env = make_eval_env(env_cfg, cfg if mode == "collector" else
                             dataclasses.replace(cfg, num_envs=1), mine, env_factory)
         try:
+            if isinstance(env, ParallelEnv) and env.is_closed:
+                env.start()  # spawn the workers now: their start-up is not rollout time
             with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
                 run = _collect if mode == "collector" else _loop
-                start = time.perf_counter()  # rollouts only, not the env start-up
-                with torch_threads(cfg.torch_threads):
-                    episodes = run(env, policy, mine, env_cfg.max_episode_steps)
-                elapsed = time.perf_counter() - start
+                with torch_threads(cfg.torch_threads):  # timed inside: rollouts only
+                    episodes, elapsed = run(env, policy, mine, env_cfg.max_episode_steps)
         finally:
             env.close(raise_if_closed=False)  # the collector may have closed it
             policy.train(was_training)

@@ -16,6 +16,7 @@ from tensordict import TensorDict, TensorDictBase
 
 from lift3d_rl.config import OptimConfig
 from lift3d_rl.training import distributed
+from lift3d_rl.training.device import autocast
 
 SCHEDULES = ("constant", "cosine")
 
@@ -81,12 +82,14 @@ class GradientStep:
         grad_clip: max total gradient norm, or ``None`` for no clipping.
         loss_key: entry of ``loss_fn``'s output that is minimised.
         name: what the loss is called in error messages ("BC", "MAE").
+        precision: ``"fp32"``, or ``"bf16"``: the loss (forward pass) runs under
+            ``torch.autocast`` on the parameters' device; backward and the step stay fp32.
     """
 
     def __init__(self, loss_fn: LossFn, optimizer: torch.optim.Optimizer,
                  scheduler: torch.optim.lr_scheduler.LRScheduler | None = None,
                  grad_clip: float | None = None, *, loss_key: str = "loss",
-                 name: str = "training") -> None:
+                 name: str = "training", precision: str = "fp32") -> None:
         self.loss_fn = loss_fn
         self.optimizer = optimizer
         self.scheduler = scheduler
@@ -94,6 +97,9 @@ class GradientStep:
         self.loss_key = loss_key
         self.name = name
         self.params = [p for g in optimizer.param_groups for p in g["params"]]
+        self.precision = precision
+        self.device = self.params[0].device if self.params else torch.device("cpu")
+        autocast(self.device, precision)  # rejects an unknown precision now
 
     def update(self, batch: TensorDictBase, step: int) -> TensorDict:
         """Train on ``batch`` (batch size ``[B]``).
@@ -106,8 +112,9 @@ class GradientStep:
             NonFiniteLossError: if the loss is NaN/inf (names ``step`` and batch stats).
         """
         self.optimizer.zero_grad(set_to_none=True)
-        out = self.loss_fn(batch)
-        loss = out[self.loss_key]
+        with autocast(self.device, self.precision):
+            out = self.loss_fn(batch)
+        loss = out[self.loss_key].float()
         if not distributed.all_true(bool(torch.isfinite(loss))):
             where = "" if torch.isfinite(loss) else f" {loss.item()}"
             raise NonFiniteLossError(

@@ -21,6 +21,7 @@ from lift3d_rl.config import BCConfig, DataConfig, EnvConfig
 from lift3d_rl.training import checkpoint as ckpt
 from lift3d_rl.training import distributed
 from lift3d_rl.training.bc import BCObjective
+from lift3d_rl.training.device import PRECISIONS, compile_policy, resolve_device
 from lift3d_rl.training.evaluate import EnvFactory, eval_seeds
 from lift3d_rl.training.loop import TrainState, config_dict, fit, seed_everything
 from lift3d_rl.training.plots import plot_success_curve
@@ -55,6 +56,8 @@ def validate_config(cfg: BCConfig) -> None:
         (cfg.eval.videos >= 0, f"eval.videos must be >= 0; got {cfg.eval.videos}"),
         (cfg.checkpoint_every_steps is None or cfg.checkpoint_every_steps >= 1,
          f"checkpoint_every_steps must be >= 1 or null; got {cfg.checkpoint_every_steps}"),
+        (cfg.precision in PRECISIONS,
+         f"precision must be one of {PRECISIONS}; got {cfg.precision!r}"),
     ]
     for ok, msg in checks:
         if not ok:
@@ -114,10 +117,14 @@ def train(cfg: Any, *, env_factory: EnvFactory | None = None,
         if cfg.torch_threads is not None:
             torch.set_num_threads(cfg.torch_threads)
         seed_everything(cfg.seed)
-        policy = (policy_factory or make_policy_default)(cfg).to(cfg.device)  # fail fast
+        device = resolve_device(cfg.device)
+        policy = (policy_factory or make_policy_default)(cfg).to(device)  # fail fast
+        if cfg.compile:
+            compile_policy(policy)
         with ckpt.preserve_rng():  # collecting or loading demos leaves the training RNG alone
             train_td, val_td = (data_factory or load_demo_splits)(cfg.env, cfg.data)
-        objective = BCObjective(cfg, policy, train_td.to(cfg.device), val_td.to(cfg.device),
+        # the demonstrations move to the training device once, not per batch
+        objective = BCObjective(cfg, policy, train_td.to(device), val_td.to(device),
                                 env_factory=env_factory)
         state = fit(cfg, objective, run, resume=mode == "resume", start_time=start)
         return finish(cfg, run, state, policy, env_factory)

@@ -6,7 +6,8 @@ run uses and makes sure nothing is lost:
 - the default name is unique per run (microseconds, plus a suffix if it exists anyway);
 - a directory that already holds results (a checkpoint, ``metrics.csv``,
   ``summary.json``) is only reused with ``resume=<dir>`` / ``resume=auto`` (continue it)
-  or ``overwrite=true`` (replace it);
+  or ``overwrite=true`` (replace it); ``resume=auto`` on a run killed before its first
+  ``last.pt`` starts it again (there is nothing to continue from);
 - while a run trains, its directory is locked (``fcntl.flock`` on ``.lock``, released when
   the process ends, even by a crash), so two processes never write into one directory.
 
@@ -121,7 +122,7 @@ def _unique(root: Path) -> Path:
 
 def _decide(resume: str | None, run_dir: str | None, overwrite: bool,
             exp_name: str) -> tuple[str, str]:
-    """(directory, mode) with mode in {"fresh", "resume", "finished"}."""
+    """(directory, mode) with mode in {"fresh", "resume", "finished", "restart"}."""
     if resume and resume != AUTO:
         run = RunDir(resume)
         if not run.last.is_file():
@@ -139,6 +140,12 @@ def _decide(resume: str | None, run_dir: str | None, overwrite: bool,
             return str(run.root), "finished"
         if run.last.is_file() and not overwrite:
             return str(run.root), "resume"
+        if run.results() and not overwrite:
+            # killed before its first last.pt (a best.pt or metrics row may precede it):
+            # nothing to continue from, so the job starts again (a sweep loses no run)
+            print(f"[lift3d_rl] {run.root}: interrupted before its first checkpoint; "
+                  "starting it again")
+            return str(run.root), "restart"
     if explicit:
         run = RunDir(explicit)
         found = run.results()
@@ -177,9 +184,10 @@ def claim_run_dir(resume: str | None, run_dir: str | None, overwrite: bool,
             root, mode = _decide(resume, run_dir, overwrite, exp_name)
             run = RunDir(root)
             if mode != "finished":
-                run.acquire()
-                if mode == "fresh" and overwrite:
+                run.acquire()  # before clearing: a live run's files are never touched
+                if (mode == "fresh" and overwrite) or mode == "restart":
                     run.clear_results()
+                    mode = "fresh"
             decision = (root, mode)
         except (RunDirError, FileNotFoundError, ValueError) as err:
             decision = err

@@ -60,7 +60,8 @@ def record_videos(policy: TensorDictModuleBase, env_cfg: EnvConfig, seeds: Seque
         with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC), \
                 torch_threads(1):
             for seed in seeds:
-                td = env.rollout(cfg.max_episode_steps, policy, break_when_any_done=True)
+                td = env.rollout(cfg.max_episode_steps, policy, break_when_any_done=True,
+                                 auto_cast_to_device=True)  # policy may sit on a GPU
                 frames = torch.cat([td.get(keys.PIXELS), td.get(("next", keys.PIXELS))[-1:]])
                 paths.append(write_mp4(frames.numpy(), Path(out_dir) / f"seed_{seed}.mp4", fps))
     finally:

@@ -1,0 +1,41 @@
+# @package _global_
+# Restartable sweeps: every job has a fixed directory, and re-launching the same command
+# (after a crash, a kill, a SLURM time limit) skips finished jobs, resumes interrupted
+# ones from checkpoints/last.pt and starts the rest; no job is run twice, none is lost.
+#   runs/<exp_name>/<override_dirname>, e.g. runs/sweep_quick/+method=pointnet,env.camera=corner,...
+# Keys that do not change what a run computes (where it runs, how fast, how visibly) are
+# left out of the directory name, so a re-launch may change them: they are exactly the
+# keys a resumed run may change (lift3d_rl.training.checkpoint.RESUMABLE_KEYS; a test
+# keeps the two lists equal). Choose another sweep with hydra.sweep.dir=<dir> or
+# logger.exp_name=<name>; summarise with python recipes/summarize.py runs/<exp_name>.
+resume: auto
+
+hydra:
+  sweep:
+    dir: runs/${logger.exp_name}
+    subdir: ${hydra.job.override_dirname}
+  job:
+    config:
+      override_dirname:
+        kv_sep: "="
+        item_sep: ","
+        exclude_keys:
+          - resume
+          - overwrite
+          - run_dir
+          - optim.max_steps
+          - checkpoint_every_steps
+          - logger.backend
+          - logger.project
+          - logger.exp_name
+          - eval.num_envs
+          - eval.parallel
+          - eval.mode
+          - eval.videos
+          - data.root
+          - data.collect_if_missing
+          - device
+          - env.device
+          - torch_threads
+          - eval.torch_threads
+          - compile
