@@ -7,6 +7,7 @@ as a real ``-m`` command in a subprocess.
 from __future__ import annotations
 
 import csv
+import dataclasses
 import os
 import signal
 import subprocess
@@ -16,6 +17,7 @@ from pathlib import Path
 import pytest
 import yaml
 from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
 
 from lift3d_rl.config import BCConfig, register_configs
 from lift3d_rl.launchers import (
@@ -63,9 +65,10 @@ def test_shipped_launcher_configs_compose(name):
 def test_sweep_presets_are_restartable():
     for preset in sorted(p.stem for p in CONF.glob("sweep_*.yaml")):
         cfg = _compose(preset, [])
+        sweep = OmegaConf.to_container(cfg.hydra.sweep)  # unresolved
         assert cfg.resume == "auto", preset
-        assert cfg.hydra.sweep.subdir == "${hydra.job.override_dirname}", preset
-        assert "${now:" not in str(cfg.hydra.sweep.dir), preset  # same dir on re-launch
+        assert sweep["subdir"] == "${hydra.job.override_dirname}", preset
+        assert "${now:" not in sweep["dir"], preset  # the same directory on re-launch
 
 
 def test_job_dirs_ignore_exactly_the_resumable_keys():
@@ -73,7 +76,7 @@ def test_job_dirs_ignore_exactly_the_resumable_keys():
     the job to a new directory; any other key names a different run."""
     layout = yaml.safe_load((CONF / "sweep" / "restartable.yaml").read_text())
     excluded = set(layout["hydra"]["job"]["config"]["override_dirname"]["exclude_keys"])
-    leaves = flatten_config(__import__("dataclasses").asdict(BCConfig()))
+    leaves = flatten_config(dataclasses.asdict(BCConfig()))
     resumable = {k for k in leaves if any(k == p or k.startswith(p + ".") for p in RESUMABLE_KEYS)}
     assert excluded == resumable
 
@@ -122,6 +125,7 @@ def _task_rows(rows: list[dict[str, str]]) -> list[dict[str, str]]:
     return [r for r in rows if r["kind"] == "task"]
 
 
+@pytest.mark.slow
 def test_missing_plugin_stops_the_sweep_before_any_job(tmp_path):
     shadow = tmp_path / "shadow" / "hydra_plugins"  # a regular package hides the plugins
     shadow.mkdir(parents=True)
@@ -177,3 +181,17 @@ def test_submitit_local_sweep_finishes_and_summarises(tmp_path):
     assert (sweep / ".submitit").is_dir()  # went through submitit's executor
     rows = _task_rows(_summarize(sweep, tmp_path / "results"))
     assert rows and all(r["runs"] == "2" and not r["missing"] for r in rows)
+
+
+def test_resume_auto_restarts_a_job_killed_before_its_first_checkpoint(tmp_path):
+    from lift3d_rl.training import claim_run_dir
+
+    run = RunDir(tmp_path / "job")
+    run.checkpoints.mkdir(parents=True)
+    run.best.write_bytes(b"partial")  # best.pt and a metrics row precede the first last.pt
+    run.metrics.write_text("epoch\n1\n")
+    claimed, mode = claim_run_dir("auto", str(run.root), False, "x")
+    try:
+        assert mode == "fresh" and not run.results()  # starts again, nothing half-kept
+    finally:
+        claimed.release()

@@ -45,9 +45,11 @@ def test_bf16_autocast_runs_the_forward_in_bf16_and_keeps_fp32_weights():
         GradientStep(loss_fn, make_optimizer(OptimConfig(), net.parameters()), precision="fp8")
 
 
-@pytest.mark.parametrize("flags", [{"precision": "bf16"}, {"compile": True},
-                                   {"precision": "bf16", "compile": True}],
-                         ids=["bf16", "compile", "bf16+compile"])
+@pytest.mark.parametrize("flags", [
+    {"precision": "bf16"},
+    pytest.param({"compile": True}, marks=pytest.mark.slow),  # inductor's CPU build: ~30 s
+    {"precision": "bf16", "compile": True},
+], ids=["bf16", "compile", "bf16+compile"])
 def test_bf16_and_compile_train_like_fp32(tmp_path, flags):
     ref = tiny_bc_config(tmp_path / "ref", **QUICK)
     train(ref, **TOYS)

@@ -28,15 +28,15 @@ from lift3d_rl.launchers import quiet_schema_matching_warning  # noqa: E402
 
 register_configs()
 quiet_schema_matching_warning()
-_calls = {"env": 0}
+_calls: dict[str, int] = {}  # env builds per camera (one per evaluation)
 
 
 def env_factory(cfg, **kwargs):
     kill = os.environ.get("TOY_KILL")
     if kill:
         camera, marker = kill.split(":", 1)
-        _calls["env"] += 1
-        if cfg.camera == camera and _calls["env"] == 2 and not Path(marker).exists():
+        _calls[cfg.camera] = _calls.get(cfg.camera, 0) + 1
+        if cfg.camera == camera and _calls[camera] == 2 and not Path(marker).exists():
             Path(marker).write_text(str(os.getpid()))
             os.kill(os.getpid(), signal.SIGKILL)
     return make_toy_env(cfg, **kwargs)

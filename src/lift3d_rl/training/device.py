@@ -20,7 +20,7 @@ from __future__ import annotations
 import contextlib
 
 import torch
-from tensordict.nn import TensorDictModule, TensorDictModuleBase
+from tensordict.nn import TensorDictModule, TensorDictModuleBase, TensorDictSequential
 
 PRECISIONS = ("fp32", "bf16")
 
@@ -70,7 +70,8 @@ def compile_policy(policy: TensorDictModuleBase, **kwargs) -> int:
     """
     n = 0
     for m in policy.modules():
-        if isinstance(m, TensorDictModule) and isinstance(m.module, torch.nn.Module):
+        if (isinstance(m, TensorDictModule) and not isinstance(m, TensorDictSequential)
+                and isinstance(m.module, torch.nn.Module)):
             m.module.compile(**kwargs)
             n += 1
     return n
