@@ -76,7 +76,7 @@ def test_compiled_policy_evaluates(tmp_path):
 
 
 def test_bad_precision_and_missing_cuda_name_the_fix(tmp_path):
-    with pytest.raises(ValueError, match="precision must be one of"):
+    with pytest.raises(ValueError, match="precision='fp16'.*fp32"):
         train(tiny_bc_config(tmp_path / "a", precision="fp16"), **TOYS)
     with pytest.raises(ValueError, match="unknown precision"):
         autocast(torch.device("cpu"), "half")
