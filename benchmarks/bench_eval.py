@@ -160,6 +160,8 @@ def main() -> None:
             r, w = run_variant(policy, cfg.env, e, lp, *stock)
             rates[name].append(r)
             walls[name].append(w)
+            print(f"  repeat {len(rates[name])}: {name:32s} {r:7.1f} env steps/s ({w:.0f} s)",
+                  flush=True)
     print(f"env steps/s in rollouts, median over {args.repeats} interleaved repeats:")
     for name in variants:
         print(f"  {name:32s} {_stats(rates[name])}   incl. start-up "
