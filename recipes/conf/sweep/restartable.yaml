@@ -20,22 +20,26 @@ hydra:
         kv_sep: "="
         item_sep: ","
         exclude_keys:
-          - resume
-          - overwrite
-          - run_dir
           - optim.max_steps
-          - checkpoint_every_steps
           - logger.backend
           - logger.project
           - logger.exp_name
-          - eval.num_envs
-          - eval.parallel
-          - eval.mode
-          - eval.videos
+          - device
+          - run_dir
+          - resume
+          - overwrite
+          - checkpoint_every_steps
+          - torch_threads
+          - compile
+          - env.device
           - data.root
           - data.collect_if_missing
-          - device
-          - env.device
-          - torch_threads
+          - eval.every_epochs
+          - eval.episodes
+          - eval.seed_start
+          - eval.num_envs
+          - eval.parallel
+          - eval.stop_on_success
+          - eval.videos
+          - eval.mode
           - eval.torch_threads
-          - compile
