@@ -6,7 +6,13 @@
 
 from __future__ import annotations
 
-from lift3d_rl.envs.gl import configure_mujoco_gl
+import os
+
+# No test reaches the real model hub: offline, unless a test points HF_ENDPOINT at the
+# loopback stand-in (fixture ``stand_in_hub``). huggingface_hub reads this at import.
+os.environ["HF_HUB_OFFLINE"] = "1"
+
+from lift3d_rl.envs.gl import configure_mujoco_gl  # noqa: E402
 
 configure_mujoco_gl()
 
@@ -102,3 +108,37 @@ def toy_env() -> ToyDepthEnv:
 def tiny_env_cfg() -> EnvConfig:
     """A small, fast MetaWorld env config (64x64 depth, 128 points, 20-step episodes)."""
     return EnvConfig(task="button-press", image_size=64, num_points=128, max_episode_steps=20)
+
+
+@pytest.fixture
+def stand_in_hub(tmp_path, monkeypatch):
+    """A loopback Hugging Face hub (``HF_ENDPOINT``), empty caches, online mode.
+
+    ``HF_HOME`` is ``tmp_path / "hf_home"`` and ``TORCH_HOME`` ``tmp_path / "torch_home"``;
+    ``huggingface_hub`` re-reads its variables (it reads them at import). Afterwards the
+    server is stopped and the previous settings (offline) are restored.
+    """
+    from lift3d_rl.testing.hub import StandInHub, reload_hub_settings
+
+    hub = StandInHub().start()
+    monkeypatch.setenv("HF_ENDPOINT", hub.url)
+    monkeypatch.setenv("HF_HOME", str(tmp_path / "hf_home"))
+    monkeypatch.setenv("TORCH_HOME", str(tmp_path / "torch_home"))
+    monkeypatch.setenv("HF_HUB_DISABLE_TELEMETRY", "1")
+    for name in ("HF_HUB_OFFLINE", "HF_HUB_CACHE", "HUGGINGFACE_HUB_CACHE", "HF_TOKEN"):
+        monkeypatch.delenv(name, raising=False)
+    reload_hub_settings()
+    yield hub
+    hub.stop()
+    monkeypatch.undo()
+    reload_hub_settings()
+
+
+@pytest.fixture
+def no_hub_backoff(monkeypatch):
+    """Skip huggingface_hub's retry sleeps (1+2+4+8+8 s) when the hub is unreachable."""
+    from types import SimpleNamespace
+
+    import huggingface_hub.utils._http as http
+
+    monkeypatch.setattr(http, "time", SimpleNamespace(sleep=lambda seconds: None))

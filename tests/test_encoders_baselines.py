@@ -264,10 +264,12 @@ def test_update_strategies_for_image_encoders():
         build("vc1", update="partial")
 
 
-def test_pretrained_without_local_weights_is_a_clear_error(monkeypatch, tmp_path):
-    import huggingface_hub.constants
+def test_pretrained_without_local_weights_is_a_clear_error(stand_in_hub, monkeypatch):
+    from lift3d_rl.models.hub import WeightsUnavailableError
+    from lift3d_rl.testing.hub import reload_hub_settings
 
-    monkeypatch.setattr(huggingface_hub.constants, "HF_HUB_CACHE", str(tmp_path))
+    monkeypatch.setenv("HF_HUB_OFFLINE", "1")  # empty cache, offline: fails before any build
+    reload_hub_settings()
     cases = [
         ("image_vit", "clip_vit_b32"),
         ("image_vit", "dinov2_vit_b14"),
@@ -276,11 +278,12 @@ def test_pretrained_without_local_weights_is_a_clear_error(monkeypatch, tmp_path
     ]
     for name, backbone in cases:
         cfg = EncoderConfig(name=name, backbone=backbone, pretrained=True, update="frozen")
-        with pytest.raises(RuntimeError) as err:
+        with pytest.raises(WeightsUnavailableError) as err:
             build_encoder(cfg, EnvConfig())
         msg = str(err.value)
         assert "policy.encoder.pretrained=false" in msg, name
         assert "policy.encoder.checkpoint=" in msg, name
+    assert stand_in_hub.requests == []
     with pytest.raises(ValueError, match="no pretrained weights"):
         build("image_vit", pretrained=True)  # the tiny ViT has none
 
@@ -498,6 +501,7 @@ METHODS = {  # method preset -> (encoder name, observation key)
     "lift3d_tiny": ("lift3d", keys.POINT_CLOUD),
     "lift3d_clip": ("lift3d", keys.POINT_CLOUD),
     "lift3d_dinov2": ("lift3d", keys.POINT_CLOUD),
+    "lift3d_official": ("lift3d", keys.POINT_CLOUD),
     "pointnet": ("pointnet", keys.POINT_CLOUD),
     "pointnet2": ("pointnet2", keys.POINT_CLOUD),
     "dp3": ("dp3", keys.POINT_CLOUD),
@@ -525,6 +529,10 @@ def test_method_presets_compose_and_build(method, monkeypatch):
         assert not full.env.fast_rgb and full.env.image_size == 224
     if method in ("r3m", "vc1"):
         assert enc.checkpoint.startswith("/weights/")
+        monkeypatch.delenv(f"{method.upper()}_CHECKPOINT")  # unset: download instead
+        with initialize_config_dir(CONF, version_base="1.3"):
+            unset = compose("paper", overrides=[f"+method={method}"])
+        assert unset.policy.encoder.checkpoint is None
     # Build it CPU-sized: tiny backbone, no weights.
     small = [
         f"+method={method}",

@@ -1,4 +1,4 @@
-"""Backbone table, offline-weights errors, local checkpoints, shapes of every variant."""
+"""Backbone table, local checkpoints, shapes of every variant (hub downloads: test_model_hub)."""
 
 from __future__ import annotations
 
@@ -6,7 +6,6 @@ import pytest
 import torch
 
 from lift3d_rl.config import EncoderConfig, EnvConfig
-from lift3d_rl.models import backbones
 from lift3d_rl.models.backbones import BACKBONES, build_backbone, load_checkpoint, positional_grid
 from lift3d_rl.models.encoders import build_encoder
 
@@ -14,14 +13,6 @@ from lift3d_rl.models.encoders import build_encoder
 def test_unknown_backbone_lists_the_valid_names():
     with pytest.raises(ValueError, match="clip_vit_b32.*policy.encoder.backbone"):
         build_backbone("vit_huge")
-
-
-def test_missing_pretrained_weights_name_the_two_fixes(monkeypatch):
-    monkeypatch.setattr(backbones, "_cached_hub_file", lambda spec: None)  # never the network
-    with pytest.raises(RuntimeError) as err:
-        build_backbone("clip_vit_b32", pretrained=True)
-    assert "policy.encoder.pretrained=false" in str(err.value)
-    assert "policy.encoder.checkpoint=" in str(err.value)
 
 
 def test_random_init_backbone_has_no_pretrained_weights():
@@ -99,25 +90,3 @@ def test_dinov2_base_shapes():
 def test_large_dinov2_shapes(name, dim):
     out, enc = _encode(name, batch=1)
     assert out.shape == (1, dim) and enc.backbone.grid_size == (37, 37)
-
-
-def test_pretrained_weights_come_from_the_local_hub_cache(tmp_path, monkeypatch):
-    """The cache route, with a tiny stand-in written by the test (no network)."""
-    from safetensors.torch import save_file
-
-    torch.manual_seed(3)
-    tiny = BACKBONES["tiny"]
-    monkeypatch.setitem(
-        BACKBONES,
-        "tiny_cached",
-        backbones.BackboneSpec("vit_base_patch32_clip_224", "openai", tiny.kwargs),
-    )
-    import timm
-
-    source = timm.create_model("vit_base_patch32_clip_224", num_classes=0, **tiny.kwargs)
-    file = tmp_path / "model.safetensors"
-    save_file(source.state_dict(), str(file))
-    monkeypatch.setattr(backbones, "_cached_hub_file", lambda spec: str(file))
-    loaded = build_backbone("tiny_cached", pretrained=True)
-    torch.testing.assert_close(loaded.pos_embed, source.pos_embed)
-    torch.testing.assert_close(loaded.blocks[1].mlp.fc2.weight, source.blocks[1].mlp.fc2.weight)

@@ -3,8 +3,10 @@
 # CLIP ViT-B/32 lifted to 3D, LoRA; Adam (0.9, 0.999), lr 1e-3 constant, 100 epochs,
 # batch 16; 25 evaluation rollouts every 10 epochs. Report the best success rate over the
 # evaluations (the paper's figure) and the last one (both are in summary.json).
-# pretrained=true needs the CLIP weights in the local timm/HF cache or
-# policy.encoder.checkpoint=<state dict file>; nothing is downloaded.
+# pretrained=true downloads OpenAI CLIP ViT-B/32 once from the Hugging Face hub
+# (timm/vit_base_patch32_clip_224.openai, cached under $HF_HOME; HF_HUB_OFFLINE=1 = cache
+# only). The official Lift3D stage-1 encoder instead: policy.encoder.backbone=lift3d_official_clip
+# (jiayueru/Lift3d). A local file: policy.encoder.checkpoint=<file>.
 defaults:
   - bc_schema
   - env: metaworld            # recipes/conf/env/metaworld.yaml = envs/metaworld.yaml's env

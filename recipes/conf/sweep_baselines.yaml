@@ -3,8 +3,8 @@
 #   python recipes/summarize.py runs/sweep_baselines/<date> --tasks metaworld --out results/baselines
 # Narrow it on the command line (a command-line value replaces the sweep's list), e.g.
 #   ... -m +method=pointnet,dp3 env.task=button-press,drawer-open seed=0
-# r3m/vc1 need policy.encoder.checkpoint=<file>; the lifted/2D CLIP and DINOv2 methods need
-# their weights in the local HF cache. Methods: recipes/conf/method/*.yaml.
+# Pretrained weights download on first use (README "Use pretrained weights"); run one job
+# first, or set HF_HUB_OFFLINE=1 after filling the cache. Methods: recipes/conf/method/*.yaml.
 defaults:
   - paper
   - _self_

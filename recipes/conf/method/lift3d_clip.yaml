@@ -1,6 +1,7 @@
 # @package _global_
 # Lift3D with the lifted OpenAI CLIP ViT-B/32 (the paper's "Lift3D (CLIP)"), LoRA.
-# Needs the CLIP weights in the local HF cache or policy.encoder.checkpoint=<file>.
+# pretrained=true downloads timm/vit_base_patch32_clip_224.openai once (HF cache), or
+# policy.encoder.checkpoint=<file>.
 policy:
   encoder:
     name: lift3d

@@ -1,7 +1,8 @@
 # @package _global_
-# 2D baseline R3M: ResNet-50 on the 224x224 RGB image, frozen. The weights come only from
-# the official checkpoint file: R3M_CHECKPOINT=/path/to/r3m/model.pt (environment variable, so one
-# sweep can run R3M and VC-1), or policy.encoder.checkpoint=/path/to/r3m/model.pt
+# 2D baseline R3M: ResNet-50 on the 224x224 RGB image, frozen. pretrained=true downloads the
+# public copy TorchRL hosts (pytorch.s3.amazonaws.com/models/rl/r3m/r3m_50.pt) into torch.hub's
+# cache ($TORCH_HOME); or a local file: R3M_CHECKPOINT=/path/to/r3m/model.pt (environment
+# variable, so one sweep can run R3M and VC-1) or policy.encoder.checkpoint=/path/to/model.pt
 env:
   render_rgb: true
   image_size: 224
@@ -16,5 +17,5 @@ policy:
     name: r3m
     backbone: resnet50
     pretrained: true
-    checkpoint: ${oc.env:R3M_CHECKPOINT}
+    checkpoint: ${oc.env:R3M_CHECKPOINT,null}
     update: frozen

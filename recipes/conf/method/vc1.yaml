@@ -1,7 +1,8 @@
 # @package _global_
-# 2D baseline VC-1: MAE ViT-B/16 on the 224x224 RGB image, frozen. The weights come only
-# from the official checkpoint file: VC1_CHECKPOINT=/path/to/vc1_vitb.pth (environment variable, so one
-# sweep can run R3M and VC-1), or policy.encoder.checkpoint=/path/to/vc1_vitb.pth
+# 2D baseline VC-1: MAE ViT-B/16 on the 224x224 RGB image, frozen. pretrained=true downloads
+# pytorch_model.bin from the hub repo facebook/vc1-base (HF cache); or a local file:
+# VC1_CHECKPOINT=/path/to/vc1_vitb.pth (environment variable, so one sweep can run R3M and
+# VC-1) or policy.encoder.checkpoint=/path/to/vc1_vitb.pth
 env:
   render_rgb: true
   image_size: 224
@@ -16,5 +17,5 @@ policy:
     name: vc1
     backbone: vit_b16
     pretrained: true
-    checkpoint: ${oc.env:VC1_CHECKPOINT}
+    checkpoint: ${oc.env:VC1_CHECKPOINT,null}
     update: frozen

@@ -14,6 +14,7 @@ from lift3d_rl.models.lora import (
     restart_lora,
 )
 from lift3d_rl.models.losses import LOSSES, ActionMSELoss, PoseActionLoss, build_loss
+from lift3d_rl.models.official import convert_official_checkpoint
 from lift3d_rl.models.policy import count_parameters, make_policy, make_policy_for_env
 from lift3d_rl.models.tokenizer import PointTokenizer
 
@@ -36,6 +37,7 @@ __all__ = [
     "build_backbone",
     "build_head",
     "build_loss",
+    "convert_official_checkpoint",
     "count_parameters",
     "inject_lora",
     "load_checkpoint",

@@ -5,14 +5,18 @@ A backbone is a timm ``VisionTransformer``; the Lift3D encoder uses its ``cls_to
 (which :func:`build_backbone` removes after loading weights, so that parameter counts and
 "full" fine-tuning only cover parts that run).
 
-Weights never come from the network at build time: ``pretrained=True`` looks in the local
-Hugging Face hub cache (fill it once, online, with ``timm.create_model(name,
-pretrained=True)``), and ``checkpoint=path`` loads a local state dict.
+Weights: ``pretrained=True`` takes timm's pretrained tag from the Hugging Face hub (cache
+first, downloaded once otherwise; :mod:`lift3d_rl.models.hub`), or, for
+``lift3d_official_clip``, the official Lift3D stage-1 encoder from ``jiayueru/Lift3d``
+converted by :mod:`lift3d_rl.models.official`. ``checkpoint=path`` loads a local file
+instead (timm layout, or the official layout for ``lift3d_official_clip``).
 """
 
 from __future__ import annotations
 
+import argparse
 import logging
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -22,15 +26,38 @@ from torch import nn
 
 logger = logging.getLogger(__name__)
 
+TIMM = "timm"
+LIFT3D_OFFICIAL = "lift3d_official"
+
 
 @dataclass(frozen=True)
 class BackboneSpec:
-    """How to build one backbone: a timm architecture, its pretrained tag, overrides."""
+    """How to build one backbone: a timm architecture, its weights, overrides.
+
+    Attributes:
+        timm_name: timm architecture.
+        pretrained_tag: timm pretrained tag (``arch.tag``) for ``source="timm"``; None =
+            no weights.
+        kwargs: ``timm.create_model`` overrides.
+        description: one line for docs.
+        source: ``"timm"`` (the tag's hub repo) or ``"lift3d_official"`` (jiayueru/Lift3d).
+    """
 
     timm_name: str
-    pretrained_tag: str | None = None  # timm pretrained tag (``arch.tag``); None = no weights
+    pretrained_tag: str | None = None
     kwargs: dict[str, Any] = field(default_factory=dict)
     description: str = ""
+    source: str = TIMM
+
+    @property
+    def has_weights(self) -> bool:
+        """Whether ``pretrained=True`` has anything to load."""
+        return self.source != TIMM or self.pretrained_tag is not None
+
+    @property
+    def timm_id(self) -> str:
+        """``arch.tag`` (timm's name of the pretrained weights)."""
+        return f"{self.timm_name}.{self.pretrained_tag}" if self.pretrained_tag else self.timm_name
 
 
 BACKBONES: dict[str, BackboneSpec] = {
@@ -52,6 +79,13 @@ BACKBONES: dict[str, BackboneSpec] = {
         {},
         "OpenAI CLIP ViT-B/32 (the paper's main backbone), 7x7 grid",
     ),
+    "lift3d_official_clip": BackboneSpec(
+        "vit_base_patch32_clip_quickgelu_224",
+        None,
+        dict(pre_norm=False),  # the official encoder runs no ln_pre
+        "the official Lift3D stage-1 CLIP ViT-B/32 (jiayueru/Lift3d), 7x7 grid, no ln_pre",
+        LIFT3D_OFFICIAL,
+    ),
     "dinov2_vit_b14": BackboneSpec(
         "vit_base_patch14_dinov2", "lvd142m", {}, "DINOv2 ViT-B/14, 37x37 grid"
     ),
@@ -63,7 +97,12 @@ BACKBONES: dict[str, BackboneSpec] = {
     ),
 }
 
-_HUB_FILENAMES = ("model.safetensors", "open_clip_pytorch_model.bin", "pytorch_model.bin")
+# the safetensors copies timm prefers over its .bin files (timm.models._hub)
+_SAFE_ALTERNATIVES = {
+    "pytorch_model.bin": "model.safetensors",
+    "open_clip_pytorch_model.bin": "open_clip_model.safetensors",
+}
+_WRAPPERS = ("state_dict", "model", "r3m")  # timm/lightning saves, MAE/VC-1, R3M
 
 
 def _spec(name: str) -> BackboneSpec:
@@ -75,33 +114,45 @@ def _spec(name: str) -> BackboneSpec:
     return BACKBONES[name]
 
 
-def _cached_hub_file(spec: BackboneSpec) -> str | None:
-    """Path of the backbone's weights in the local HF hub cache, or None (no network)."""
-    import timm
-    from huggingface_hub import try_to_load_from_cache
+def read_state_dict(path: str | Path, wrappers: Sequence[str] = _WRAPPERS) -> dict[str, Any]:
+    """Read a local weights file with ``torch.load(weights_only=True)`` on the CPU.
 
-    cfg = timm.models.get_pretrained_cfg(f"{spec.timm_name}.{spec.pretrained_tag}")
-    repo = cfg.hf_hub_id if cfg is not None else None
-    if not repo:
-        return None
-    for filename in _HUB_FILENAMES:
-        found = try_to_load_from_cache(repo, filename)
-        if isinstance(found, str):
-            return found
-    return None
+    A dict wrapped under the first of ``wrappers`` it has (``"state_dict"``, ``"model"``,
+    ``"r3m"``) is unwrapped. ``argparse.Namespace`` (the ``args`` entry of MAE-style
+    checkpoints) is allowed; any other non-tensor object is refused.
+
+    Raises:
+        FileNotFoundError: the file does not exist (names ``policy.encoder.checkpoint``).
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(
+            f"checkpoint {str(path)!r} not found (policy.encoder.checkpoint=...)"
+        )
+    with torch.serialization.safe_globals([argparse.Namespace]):
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    for wrapper in wrappers:
+        if isinstance(state, dict) and isinstance(state.get(wrapper), dict):
+            return state[wrapper]
+    if not isinstance(state, dict):
+        kind = type(state).__name__
+        raise ValueError(f"checkpoint {str(path)!r} holds a {kind}, not a state dict")
+    return state
 
 
-def load_checkpoint(
-    model: nn.Module, path: str | Path, *, ignore_missing: tuple[str, ...] = ("patch_embed.",)
+def load_state(
+    model: nn.Module,
+    state: dict[str, Any],
+    origin: str,
+    *,
+    ignore_missing: tuple[str, ...] = ("patch_embed.",),
 ) -> tuple[list[str], list[str]]:
-    """Load a local state dict into ``model`` (``torch.load(weights_only=True)``).
-
-    Accepts a bare state dict or one wrapped under ``"state_dict"``/``"model"``. Keys that
-    do not exist in the model are reported, not fatal; shape mismatches raise.
+    """Load ``state`` into ``model`` (``strict=False``), reporting key differences.
 
     Args:
-        model: the timm ViT to load into.
-        path: a ``.pth``/``.pt``/``.bin`` file with tensors only.
+        model: the timm ViT.
+        state: a state dict in the model's layout.
+        origin: where it came from (for messages).
         ignore_missing: prefixes of model keys that may be absent without a report (the
             patch embedding, which the lifted encoder never runs and does not save).
 
@@ -109,22 +160,12 @@ def load_checkpoint(
         ``(missing_keys, unexpected_keys)``.
 
     Raises:
-        FileNotFoundError: the file does not exist.
-        ValueError: no key of the checkpoint matches the model.
+        ValueError: no key of ``state`` matches the model.
     """
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(
-            f"backbone checkpoint {str(path)!r} not found (policy.encoder.checkpoint=...)"
-        )
-    state = torch.load(path, map_location="cpu", weights_only=True)
-    for wrapper in ("state_dict", "model"):
-        if isinstance(state, dict) and isinstance(state.get(wrapper), dict):
-            state = state[wrapper]
     own = model.state_dict()
     if not any(k in own for k in state):
         raise ValueError(
-            f"checkpoint {str(path)!r} shares no key with the backbone "
+            f"checkpoint {origin!r} shares no key with the backbone "
             f"(e.g. expected {next(iter(own))!r}, got {next(iter(state), None)!r})"
         )
     result = model.load_state_dict(state, strict=False)
@@ -133,38 +174,76 @@ def load_checkpoint(
     if missing or unexpected:
         logger.warning(
             "checkpoint %s: %d missing keys %s, %d unexpected keys %s",
-            path, len(missing), missing[:8], len(unexpected), unexpected[:8],
+            origin, len(missing), missing[:8], len(unexpected), unexpected[:8],
         )
     return missing, unexpected
 
 
-def _create_pretrained(name: str, spec: BackboneSpec) -> nn.Module:
-    """The timm model with weights from the local hub cache (checked before building)."""
+def load_checkpoint(
+    model: nn.Module, path: str | Path, *, ignore_missing: tuple[str, ...] = ("patch_embed.",)
+) -> tuple[list[str], list[str]]:
+    """Load a local weights file into ``model`` (:func:`read_state_dict` + :func:`load_state`).
+
+    Returns:
+        ``(missing_keys, unexpected_keys)``.
+
+    Raises:
+        FileNotFoundError: the file does not exist.
+        ValueError: no key of the checkpoint matches the model.
+    """
+    return load_state(model, read_state_dict(path), str(path), ignore_missing=ignore_missing)
+
+
+def timm_hub_files(timm_id: str) -> tuple[str, list[str]]:
+    """The hub repo and candidate files timm itself would load for ``arch.tag``.
+
+    timm tries the safetensors alternative first, then its configured file
+    (``pytorch_model.bin`` unless the pretrained config names another).
+    """
     import timm
 
-    if spec.pretrained_tag is None:
-        raise ValueError(
-            f"backbone {name!r} has no pretrained weights; set policy.encoder.pretrained=false "
-            f"or pick one of {[n for n, s in BACKBONES.items() if s.pretrained_tag]}"
-        )
-    path = _cached_hub_file(spec)
-    if path is None:
-        raise RuntimeError(
-            f"pretrained weights for backbone {name!r} "
-            f"({spec.timm_name}.{spec.pretrained_tag}) are not in the local Hugging Face "
-            "cache and are never downloaded at build time. Either set "
-            "policy.encoder.pretrained=false (random init), or point "
-            "policy.encoder.checkpoint=/path/to/weights.pth at a local state dict, or fill "
-            f"the cache once online: timm.create_model('{spec.timm_name}."
-            f"{spec.pretrained_tag}', pretrained=True)"
-        )
+    cfg = timm.models.get_pretrained_cfg(timm_id)
+    if cfg is None or not cfg.hf_hub_id:
+        raise ValueError(f"timm has no hub copy of {timm_id!r}")
+    repo = cfg.hf_hub_id.split("@")[0]
+    filename = cfg.hf_hub_filename or "pytorch_model.bin"
+    if not filename.endswith(".bin"):
+        return repo, [filename]
+    return repo, [_SAFE_ALTERNATIVES.get(filename, filename[:-4] + ".safetensors"), filename]
+
+
+def create_pretrained(timm_id: str, what: str, **kwargs: Any) -> nn.Module:
+    """``timm.create_model(timm_id, pretrained=True, **kwargs)`` with the hub file resolved here.
+
+    The file comes from :func:`lift3d_rl.models.hub.hub_file` (cache first, one clear
+    error); timm then loads it with its own key conversion (``checkpoint_filter_fn``:
+    OpenAI / open_clip layouts, position-embedding resampling, head removal).
+    """
+    import timm
+
+    from lift3d_rl.models.hub import hub_file
+
+    repo, filenames = timm_hub_files(timm_id)
+    path = hub_file(repo, filenames, what=f"{what} (timm {timm_id})")
     return timm.create_model(
-        f"{spec.timm_name}.{spec.pretrained_tag}",
-        pretrained=True,
-        num_classes=0,
-        pretrained_cfg_overlay=dict(file=path),
-        **spec.kwargs,
+        timm_id, pretrained=True, pretrained_cfg_overlay=dict(file=path), **kwargs
     )
+
+
+def _local_state(name: str, spec: BackboneSpec, checkpoint: str | Path) -> dict[str, Any]:
+    """``checkpoint=`` for the lifted backbone: timm layout, or the official one (converted)."""
+    from lift3d_rl.models import official
+
+    state = read_state_dict(checkpoint)
+    if official.is_official_layout(state):
+        if spec.source != LIFT3D_OFFICIAL:
+            raise ValueError(
+                f"{str(checkpoint)!r} is an official Lift3D encoder checkpoint (resblocks.*, "
+                f"cls_pos); load it with policy.encoder.backbone=lift3d_official_clip, not {name!r}"
+            )
+        pos = official.load_clip_positional_embedding(official.official_clip_file(checkpoint))
+        state = official.convert_official_checkpoint(state, pos)
+    return state
 
 
 def build_backbone(
@@ -174,8 +253,8 @@ def build_backbone(
 
     Args:
         name: backbone name.
-        pretrained: load the pretrained weights from the local hub cache.
-        checkpoint: local state-dict file; takes precedence over ``pretrained``.
+        pretrained: load its pretrained weights (hub cache first, else downloaded).
+        checkpoint: local weights file; takes precedence over ``pretrained``.
 
     Returns:
         The ``VisionTransformer`` with ``patch_embed`` replaced by ``nn.Identity`` (it is
@@ -183,18 +262,31 @@ def build_backbone(
         ``backbone_name`` are added.
 
     Raises:
-        ValueError: unknown name, or ``pretrained=True`` for a backbone without weights.
-        RuntimeError: the pretrained weights are not in the local cache.
+        ValueError: unknown name, ``pretrained=True`` for a backbone without weights, or
+            an official checkpoint given to a non-official backbone.
+        WeightsUnavailableError: the weights are neither cached nor downloadable.
     """
     import timm
 
+    from lift3d_rl.models import official
+
     spec = _spec(name)
-    if checkpoint is None and pretrained:
-        model = _create_pretrained(name, spec)
-    else:
-        model = timm.create_model(spec.timm_name, pretrained=False, num_classes=0, **spec.kwargs)
+    if checkpoint is None and pretrained and not spec.has_weights:
+        raise ValueError(
+            f"backbone {name!r} has no pretrained weights; set policy.encoder.pretrained=false "
+            f"or pick one of {[n for n, s in BACKBONES.items() if s.has_weights]}"
+        )
+    if checkpoint is None and pretrained and spec.source == TIMM:
+        model = create_pretrained(spec.timm_id, f"backbone {name!r}", num_classes=0, **spec.kwargs)
+    else:  # weights first (fail before building), then the random-init model to load into
+        state, origin = None, str(checkpoint)
         if checkpoint is not None:
-            load_checkpoint(model, checkpoint)
+            state = _local_state(name, spec, checkpoint)
+        elif pretrained:  # the official stage-1 encoder
+            state, origin = official.load_official_stage1(), official.OFFICIAL_REPO
+        model = timm.create_model(spec.timm_name, pretrained=False, num_classes=0, **spec.kwargs)
+        if state is not None:
+            load_state(model, state, origin)
     grid = tuple(model.patch_embed.grid_size)
     model.patch_embed = nn.Identity()
     model.grid_size = grid

@@ -6,17 +6,22 @@ Three registry entries, all reading :data:`lift3d_rl.keys.PIXELS` ``(*B, H, W, 3
 * ``image_vit`` -- a timm ViT on the image: ``policy.encoder.backbone`` is a name of the
   lifted-ViT table :data:`lift3d_rl.models.backbones.BACKBONES` (``clip_vit_b32``,
   ``dinov2_vit_b14``, ``tiny``, ...) or ``clip_vit_b16``.
-* ``r3m`` -- R3M's ResNet (timm ``resnet18/34/50`` architecture, ``tiny`` for tests),
-  weights only from a local checkpoint (the official ``model.pt``: keys under ``"r3m"``,
-  prefixed ``module.convnet.``).
+* ``r3m`` -- R3M's ResNet (timm ``resnet18/34/50`` architecture, ``tiny`` for tests).
+  ``pretrained=true`` downloads the public copy TorchRL hosts
+  (``https://pytorch.s3.amazonaws.com/models/rl/r3m/r3m_{18,34,50}.pt``, the file of
+  ``torchrl.envs.transforms.R3MTransform``) into torch.hub's cache; ``checkpoint=`` takes
+  the official ``model.pt`` (keys under ``"r3m"``, prefixed ``module.convnet.``; the
+  language and reward heads are skipped).
 * ``vc1`` -- VC-1's MAE ViT (timm ``vit_base_patch16_224`` / ``vit_large_patch16_224``,
-  ``tiny`` for tests), weights only from a local checkpoint (``vc1_vitb.pth``: keys under
-  ``"model"``; MAE decoder keys are ignored).
+  ``tiny`` for tests). ``pretrained=true`` downloads ``pytorch_model.bin`` from the hub
+  repos ``facebook/vc1-base`` / ``facebook/vc1-large``; ``checkpoint=`` takes Meta's
+  ``vc1_vitb.pth`` (keys under ``"model"``; MAE decoder keys are ignored).
 
-Weights follow the Lift3D backbone rule: nothing is downloaded at build time.
-``pretrained=true`` reads the local Hugging Face cache (ViTs only), ``checkpoint=PATH``
-loads a local file, and a clear error names both switches when neither works. The image
-is scaled to [0, 1] and normalised with the weights' mean/std inside :meth:`forward`.
+Weights: ``pretrained=true`` downloads through :mod:`lift3d_rl.models.hub` (cache first,
+``HF_HOME``/``HF_ENDPOINT``/``HF_HUB_OFFLINE`` respected, one clear error naming
+``policy.encoder.checkpoint=`` and ``policy.encoder.pretrained=false``); ``checkpoint=PATH``
+loads a local file instead. The image is scaled to [0, 1] and normalised with the weights'
+mean/std inside :meth:`forward`.
 
 ``policy.encoder.update``: ``frozen`` (backbone fixed and kept in eval mode), ``full``, or
 ``lora`` (ViTs only; LoRA on the attention ``qkv`` projections, :mod:`lift3d_rl.models.lora`).
@@ -49,29 +54,53 @@ POOLING = {"cls": "token", "mean": "avg", "max": "max"}  # EncoderConfig.pooling
 
 @dataclass(frozen=True)
 class ArchSpec:
-    """A timm architecture (``timm_name`` + kwargs) with its weight prefixes and norm."""
+    """A timm architecture (``timm_name`` + kwargs), its weight prefixes and public copy.
+
+    Attributes:
+        hub: ``(repo_id, filename)`` on the Hugging Face hub, or None.
+        url: a plain download URL (torch.hub cache), or None.
+    """
 
     timm_name: str
     kwargs: dict[str, Any] = field(default_factory=dict)
     strip_prefixes: tuple[str, ...] = ()
     ignore_prefixes: tuple[str, ...] = ()
+    hub: tuple[str, str] | None = None
+    url: str | None = None
 
 
 _TINY_RESNET = "tiny_resnet"  # ResNet with BasicBlocks [1, 1, 1, 1] (4.9M params, tests)
 
+_R3M_URL = "https://pytorch.s3.amazonaws.com/models/rl/r3m/r3m_{}.pt"  # TorchRL's copy
 R3M_ARCHS: dict[str, ArchSpec] = {
-    name: ArchSpec(timm, strip_prefixes=("module.convnet.", "convnet.", "module."))
-    for name, timm in [
-        ("resnet50", "resnet50"),
-        ("resnet34", "resnet34"),
-        ("resnet18", "resnet18"),
-        ("tiny", _TINY_RESNET),
+    name: ArchSpec(
+        timm,
+        strip_prefixes=("module.convnet.", "convnet.", "module."),
+        url=_R3M_URL.format(depth) if depth else None,
+    )
+    for name, timm, depth in [
+        ("resnet50", "resnet50", 50),
+        ("resnet34", "resnet34", 34),
+        ("resnet18", "resnet18", 18),
+        ("tiny", _TINY_RESNET, None),
     ]
 }
 _VC1_IGNORE = ("decoder", "mask_token", "head.", "fc_norm.")
 VC1_ARCHS: dict[str, ArchSpec] = {
-    "vit_b16": ArchSpec("vit_base_patch16_224", {}, ("module.", "backbone."), _VC1_IGNORE),
-    "vit_l16": ArchSpec("vit_large_patch16_224", {}, ("module.", "backbone."), _VC1_IGNORE),
+    "vit_b16": ArchSpec(
+        "vit_base_patch16_224",
+        {},
+        ("module.", "backbone."),
+        _VC1_IGNORE,
+        hub=("facebook/vc1-base", "pytorch_model.bin"),
+    ),
+    "vit_l16": ArchSpec(
+        "vit_large_patch16_224",
+        {},
+        ("module.", "backbone."),
+        _VC1_IGNORE,
+        hub=("facebook/vc1-large", "pytorch_model.bin"),
+    ),
     "tiny": ArchSpec(
         "vit_base_patch16_224",
         dict(embed_dim=64, depth=2, num_heads=2, mlp_ratio=2.0),
@@ -83,14 +112,14 @@ VC1_ARCHS: dict[str, ArchSpec] = {
 
 def _vit_backbones() -> dict[str, Any]:
     """The lifted-ViT backbone table plus CLIP ViT-B/16 (image baselines only)."""
-    from lift3d_rl.models.backbones import BACKBONES, BackboneSpec
+    from lift3d_rl.models.backbones import BACKBONES, TIMM, BackboneSpec
 
     extra = {
         "clip_vit_b16": BackboneSpec(
             "vit_base_patch16_clip_quickgelu_224", "openai", {}, "OpenAI CLIP ViT-B/16"
         )
     }
-    return {**BACKBONES, **extra}
+    return {**{k: v for k, v in BACKBONES.items() if v.source == TIMM}, **extra}
 
 
 class ImageEncoder(nn.Module):
@@ -157,15 +186,6 @@ class ImageEncoder(nn.Module):
         return self.backbone(x).reshape(*batch_shape, self.embed_dim)
 
 
-def _offline_error(what: str, cfg: EncoderConfig, hint: str = "") -> RuntimeError:
-    return RuntimeError(
-        f"pretrained weights for {cfg.name} backbone {cfg.backbone!r} ({what}) are not "
-        "available locally and are never downloaded at build time. Set "
-        "policy.encoder.pretrained=false for random init, or "
-        "policy.encoder.checkpoint=/path/to/weights.pth for a local file." + hint
-    )
-
-
 def load_prefixed_checkpoint(
     model: nn.Module,
     path: str | Path,
@@ -175,10 +195,10 @@ def load_prefixed_checkpoint(
 ) -> list[str]:
     """Load a local checkpoint whose keys carry a wrapper prefix (R3M, VC-1, DDP saves).
 
-    The file is read with ``torch.load(weights_only=True)``; a dict wrapped under
-    ``"r3m"``, ``"model"`` or ``"state_dict"`` is unwrapped; the first matching prefix of
-    ``strip_prefixes`` is removed from each key; keys starting with ``ignore_prefixes``
-    (after stripping) and keys the model lacks are skipped.
+    The file is read by :func:`lift3d_rl.models.backbones.read_state_dict` (``weights_only``;
+    a dict wrapped under ``"state_dict"``, ``"model"`` or ``"r3m"`` is unwrapped); the first
+    matching prefix of ``strip_prefixes`` is removed from each key; keys starting with
+    ``ignore_prefixes`` (after stripping) and keys the model lacks are skipped.
 
     Args:
         model: the module to load into.
@@ -195,16 +215,10 @@ def load_prefixed_checkpoint(
         FileNotFoundError: no such file.
         RuntimeError: a model parameter is missing from the checkpoint, or shapes differ.
     """
+    from lift3d_rl.models.backbones import read_state_dict
+
     path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(
-            f"encoder checkpoint {str(path)!r} not found (policy.encoder.checkpoint=...)"
-        )
-    state = torch.load(path, map_location="cpu", weights_only=True)
-    for wrapper in ("r3m", "model", "state_dict"):
-        if isinstance(state, dict) and isinstance(state.get(wrapper), dict):
-            state = state[wrapper]
-            break
+    state = read_state_dict(path)
     stripped: dict[str, torch.Tensor] = {}
     for key, value in state.items():
         for prefix in strip_prefixes:
@@ -308,52 +322,50 @@ def build_vit(cfg: EncoderConfig, env_cfg: EnvConfig) -> ImageEncoder:
 
 
 def _pretrained_vit(spec: Any, cfg: EncoderConfig, kwargs: dict[str, Any]) -> nn.Module:
-    """The ViT with weights from the local HF cache (never the network)."""
-    import timm
+    """The ViT with timm's pretrained weights (hub cache first, else downloaded)."""
+    from lift3d_rl.models.backbones import create_pretrained
 
-    from lift3d_rl.models.backbones import _cached_hub_file
-
-    if spec.pretrained_tag is None:
+    if not spec.has_weights:
         raise ValueError(
             f"image_vit backbone {cfg.backbone!r} has no pretrained weights; set "
             "policy.encoder.pretrained=false or pick clip_vit_b32, clip_vit_b16, dinov2_vit_b14"
         )
-    path = _cached_hub_file(spec)
-    if path is None:
-        raise _offline_error(
-            f"{spec.timm_name}.{spec.pretrained_tag}",
-            cfg,
-            f" To fill the cache once online: timm.create_model('{spec.timm_name}."
-            f"{spec.pretrained_tag}', pretrained=True).",
-        )
-    return timm.create_model(
-        f"{spec.timm_name}.{spec.pretrained_tag}",
-        pretrained=True,
-        pretrained_cfg_overlay=dict(file=path),
-        **kwargs,
+    return create_pretrained(spec.timm_id, f"image_vit backbone {cfg.backbone!r}", **kwargs)
+
+
+def _weights_file(cfg: EncoderConfig, archs: dict[str, ArchSpec]) -> str:
+    """The public copy of an R3M / VC-1 backbone's weights (hub or URL, cache first)."""
+    from lift3d_rl.models.hub import hub_file, url_file
+
+    spec = archs[cfg.backbone]
+    what = f"{cfg.name} backbone {cfg.backbone!r}"
+    if spec.hub is not None:
+        return hub_file(spec.hub[0], [spec.hub[1]], what=what)
+    if spec.url is not None:
+        return url_file(spec.url, what=what)
+    raise ValueError(
+        f"{cfg.name} backbone {cfg.backbone!r} has no pretrained weights; set "
+        f"policy.encoder.pretrained=false or pick one of "
+        f"{sorted(n for n, a in archs.items() if a.hub or a.url)}"
     )
 
 
 def _checkpoint_backbone(
     cfg: EncoderConfig, archs: dict[str, ArchSpec], make: Callable[[ArchSpec], nn.Module]
 ) -> nn.Module:
-    """Build ``archs[cfg.backbone]`` and load ``cfg.checkpoint`` (the only weight source)."""
+    """Build ``archs[cfg.backbone]``; load ``cfg.checkpoint``, or the public copy if pretrained."""
     if cfg.backbone not in archs:
         raise ValueError(
             f"unknown {cfg.name} backbone {cfg.backbone!r}; expected one of {sorted(archs)} "
             "(set policy.encoder.backbone=...)"
         )
     spec = archs[cfg.backbone]
-    if cfg.checkpoint is None and cfg.pretrained:
-        raise _offline_error(
-            "official release, not on the timm hub",
-            cfg,
-            " R3M: the 'model.pt' of facebookresearch/r3m; VC-1: 'vc1_vitb.pth' of "
-            "facebookresearch/eai-vc.",
-        )
+    path = cfg.checkpoint
+    if path is None and cfg.pretrained:
+        path = _weights_file(cfg, archs)
     model = make(spec)
-    if cfg.checkpoint is not None:
-        load_prefixed_checkpoint(model, cfg.checkpoint, spec.strip_prefixes, spec.ignore_prefixes)
+    if path is not None:
+        load_prefixed_checkpoint(model, path, spec.strip_prefixes, spec.ignore_prefixes)
     return model
 
 
