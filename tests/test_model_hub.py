@@ -23,6 +23,7 @@ from lift3d_rl.models.encoders import build_encoder
 from lift3d_rl.models.encoders import image as image_mod
 from lift3d_rl.models.hub import WeightsUnavailableError
 from lift3d_rl.testing.hub import reload_hub_settings
+from lift3d_rl.testing.weights import random_timm_state
 
 ROOT = Path(__file__).resolve().parents[1]
 CLIP_REPO = "timm/vit_base_patch32_clip_224.openai"
@@ -220,15 +221,9 @@ def clip_b32_file(tmp_path_factory):
 
     Stored as float16 (half the bytes to serve; timm casts on load), values exact in fp32.
     """
-    import timm
-
-    with torch.device("meta"):  # shapes only; random values below
-        shapes = {k: v.shape for k, v in
-                  timm.create_model("vit_base_patch32_clip_quickgelu_224").state_dict().items()}
-    gen = torch.Generator().manual_seed(11)
     path = tmp_path_factory.mktemp("clip") / "model.safetensors"
-    state = {k: (0.02 * torch.randn(s, generator=gen)).half() for k, s in shapes.items()}
-    save_file(state, str(path))
+    save_file(random_timm_state("vit_base_patch32_clip_quickgelu_224", seed=11,
+                                dtype=torch.float16), str(path))
     return path
 
 

@@ -1,10 +1,10 @@
 """The official Lift3D stage-1 checkpoint: conversion, numerics, hub and local loading.
 
-The served files are built here at the official key layout and shapes (notes:
-official-checkpoint-layout.md, Appendix A; random values, LoRA B != 0): a flat
-``lift3d_clip_base.pth`` (stored as float16: the file's dtype is unknown, so the cast path is
-exercised) and ``ViT-B-32.pt`` as a TorchScript archive holding CLIP's visual
-positional embedding and q/k/v weights.
+The served files are built at the official key layout and shapes
+(:mod:`lift3d_rl.testing.weights`; notes: official-checkpoint-layout.md, Appendix A; random
+values, LoRA B != 0): a flat ``lift3d_clip_base.pth`` (stored as float16: the file's dtype
+is unknown, so the cast path is exercised) and ``ViT-B-32.pt`` as a TorchScript archive
+holding CLIP's visual positional embedding and q/k/v weights.
 """
 
 from __future__ import annotations
@@ -26,104 +26,15 @@ from lift3d_rl.models.encoders import build_encoder
 from lift3d_rl.models.encoders.lift3d import LiftedViT
 from lift3d_rl.models.hub import WeightsUnavailableError
 from lift3d_rl.testing.hub import reload_hub_settings
+from lift3d_rl.testing.weights import official_stage1_state, write_clip_archive
 
 REPO = official.OFFICIAL_REPO
 WIDTH, DEPTH, HEADS, GRID = 768, 12, 12, 7
 SCALE = 1 / math.sqrt(2)  # lora_alpha / sqrt(r) with alpha 1, r 2
 
 
-def _point_pn(width: int, randn) -> dict[str, torch.Tensor]:
-    """The official Point-PN tokenizer's 62 tensors (unused by the converter)."""
-    out: dict[str, torch.Tensor] = {}
-
-    def bn(p: str, c: int) -> None:
-        out.update({p + "weight": 1 + randn(c), p + "bias": randn(c), p + "running_mean": randn(c),
-                    p + "running_var": 1 + randn(c).abs(),
-                    p + "num_batches_tracked": torch.tensor(3)})
-
-    out["patch_embed.EncP.raw_point_embed.net.0.weight"] = randn(96, 3, 1)
-    bn("patch_embed.EncP.raw_point_embed.net.1.", 96)
-    units = [("0.linear2.0", 96, 192), ("0.linear2.1", 96, 192), ("1.linear2.0", 192, 384),
-             ("2.linear2.0", 32, width)]
-    for unit, hidden, io in units:
-        p = f"patch_embed.EncP.LGA_list.{unit}."
-        for net, (o, i) in (("net1", (hidden, io)), ("net2", (io, hidden))):
-            out[f"{p}{net}.0.weight"], out[f"{p}{net}.0.bias"] = randn(o, i, 1, 1), randn(o)
-            bn(f"{p}{net}.1.", o)
-    return out
-
-
-def official_state(width: int = WIDTH, depth: int = DEPTH, rank: int = 2, seed: int = 0):
-    """A ``lift3d_clip_base.pth`` state dict (Appendix A layout) with random values."""
-    gen = torch.Generator().manual_seed(seed)
-
-    def randn(*shape, std=0.02):
-        return std * torch.randn(*shape, generator=gen)
-
-    s = {"cls_token": randn(1, 1, width, std=0.5), "cls_pos": randn(1, 1, width, std=0.5),
-         "class_embedding": randn(width), "positional_embedding": randn(GRID * GRID + 1, width)}
-    s.update(_point_pn(width, randn))
-    for i in range(depth):
-        p = f"resblocks.{i}."
-        for n in "qkv":
-            s[p + f"attn.{n}_proj.weight"] = randn(width, width, std=0.05)
-            s[p + f"attn.{n}_proj.bias"] = randn(width)
-            s[p + f"attn.{n}_proj.w_lora_A"] = randn(rank, width, std=1 / math.sqrt(width))
-            s[p + f"attn.{n}_proj.w_lora_B"] = randn(width, rank, std=0.1)
-        s[p + "attn.proj.weight"], s[p + "attn.proj.bias"] = randn(width, width), randn(width)
-        for ln in ("ln_1", "ln_2"):
-            s[p + ln + ".weight"], s[p + ln + ".bias"] = 1 + randn(width, std=0.1), randn(width)
-        s[p + "mlp.c_fc.weight"], s[p + "mlp.c_fc.bias"] = randn(4 * width, width), randn(4 * width)
-        s[p + "mlp.c_proj.weight"], s[p + "mlp.c_proj.bias"] = randn(width, 4 * width), randn(width)
-    s["norm.weight"], s["norm.bias"] = 1 + randn(width, std=0.1), randn(width)
-    s["conv1.weight"] = randn(width, 3, 32, 32)
-    for ln in ("ln_pre", "ln_post"):
-        s[ln + ".weight"], s[ln + ".bias"] = 1 + randn(width), randn(width)
-    return s
-
-
-class _Attn(nn.Module):
-    def __init__(self, weight: torch.Tensor) -> None:
-        super().__init__()
-        self.in_proj_weight = nn.Parameter(weight)
-
-
-class _Transformer(nn.Module):
-    def __init__(self, weights: list[torch.Tensor]) -> None:
-        super().__init__()
-        self.resblocks = nn.ModuleList(nn.Module() for _ in weights)
-        for block, weight in zip(self.resblocks, weights, strict=True):
-            block.attn = _Attn(weight)
-
-
-class _Visual(nn.Module):
-    def __init__(self, pos: torch.Tensor, weights: list[torch.Tensor]) -> None:
-        super().__init__()
-        self.positional_embedding = nn.Parameter(pos)
-        self.transformer = _Transformer(weights)
-
-
-class _Clip(nn.Module):
-    """The parts of OpenAI's CLIP archive that matter here, under OpenAI's key names."""
-
-    def __init__(self, pos: torch.Tensor, weights: list[torch.Tensor]) -> None:
-        super().__init__()
-        self.visual = _Visual(pos, weights)
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return x + self.visual.positional_embedding.float().sum()
-
-
-def write_clip_archive(path: Path, state: dict, seed: int = 1) -> torch.Tensor:
-    """``ViT-B-32.pt`` (TorchScript, fp16 like OpenAI's): q/k/v = the stage-1 base weights."""
-    gen = torch.Generator().manual_seed(seed)
-    pos = 0.02 * torch.randn(GRID * GRID + 1, WIDTH, generator=gen)
-    blocks = sorted({int(k.split(".")[1]) for k in state if k.startswith("resblocks.")})
-    weights = [torch.cat([state[f"resblocks.{i}.attn.{n}_proj.weight"] for n in "qkv"]).half()
-               for i in blocks]
-    with pytest.warns(FutureWarning):  # torch.jit.script is deprecated; archives are not
-        torch.jit.script(_Clip(pos.half(), weights)).save(str(path))
-    return pos.half().float()
+def official_state(width: int = WIDTH, depth: int = DEPTH, seed: int = 0):
+    return official_stage1_state(width=width, depth=depth, seed=seed)
 
 
 @pytest.fixture(scope="module")
@@ -136,7 +47,9 @@ def official_files(tmp_path_factory):
     return folder, state, pos
 
 
-def reference_official_encoder(state: dict, seq: torch.Tensor, scale: float = SCALE):
+def reference_official_encoder(
+    state: dict, seq: torch.Tensor, scale: float = SCALE, depth: int = DEPTH
+):
     """The official encoder's blocks + norm on ``seq (B, L, D)``, written from the paper code.
 
     Separate q/k/v projections with their LoRA merged as ``W + scale * B @ A``, 12 heads,
@@ -154,7 +67,7 @@ def reference_official_encoder(state: dict, seq: torch.Tensor, scale: float = SC
     x = seq.double()
     b, length, dim = x.shape
     hd = dim // HEADS
-    for i in range(DEPTH):
+    for i in range(depth):
         p = f"resblocks.{i}."
         h = norm(x, p + "ln_1")
         heads = []
@@ -191,8 +104,16 @@ def test_converted_blocks_match_the_official_attention_with_merged_lora(
     err = (ours - expected).abs().max().item()
     print(f"converted vs reference official encoder: max |err| = {err:.2e}")
     assert err < 1e-5
-    # the test can fail: alpha / r (0.5) instead of alpha / sqrt(r) is far off
-    assert (ours - reference_official_encoder(state, seq, scale=0.5)).abs().max() > 1e-3
+    # the check can fail: the reference with alpha / r (0.5) instead of alpha / sqrt(r)
+    # disagrees with the converted weights far beyond the tolerance
+    one_block = {k: v for k, v in state.items() if not k.startswith("resblocks.")
+                 or k.startswith("resblocks.0.")}
+    with torch.no_grad():
+        ours_1 = vit.norm(vit.blocks[0](seq)).double()
+    half = reference_official_encoder(one_block, seq, scale=0.5, depth=1)
+    torch.testing.assert_close(reference_official_encoder(one_block, seq, depth=1), ours_1,
+                               atol=1e-5, rtol=0)
+    assert (ours_1 - half).abs().max() > 1e-4
 
 
 def test_conversion_layout_and_what_it_means(official_files, official_vit):
