@@ -199,7 +199,7 @@ from hydra import compose, initialize_config_dir
 from safetensors.torch import load_file
 from lift3d_rl.config import register_configs
 from lift3d_rl.models import make_policy
-from lift3d_rl.training.trainer import as_bc_config
+from lift3d_rl.training.run import as_bc_config
 
 register_configs()
 with initialize_config_dir(sys.argv[1], version_base="1.3"):
