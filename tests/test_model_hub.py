@@ -86,19 +86,28 @@ def test_safetensors_missing_falls_back_to_the_bin_file(stand_in_hub, tiny_clip,
     assert heads == ["model.safetensors", "pytorch_model.bin"]  # timm's order
 
 
+@pytest.mark.parametrize(
+    ("name", "first_file"),
+    [("tiny_clip", f"{CLIP_REPO}/model.safetensors"),
+     ("lift3d_official_clip", "jiayueru/Lift3d/lift3d_clip_base.pth")],
+)
 def test_unreachable_hub_and_empty_cache_is_one_clear_error(
-    stand_in_hub, tiny_clip, no_hub_backoff
+    stand_in_hub, tiny_clip, no_hub_backoff, monkeypatch, name, first_file
 ):
     stand_in_hub.stop()
     with pytest.raises(WeightsUnavailableError) as err:
-        build_backbone("tiny_clip", pretrained=True)
+        build_backbone(name, pretrained=True)
     msg = str(err.value)
-    assert f"{CLIP_REPO}/model.safetensors" in msg and "could not be reached" in msg
+    assert f"{first_file}: not in the cache, and the hub could not be reached" in msg
     assert "ConnectError" in msg or "Connection refused" in msg
     assert "policy.encoder.checkpoint=" in msg and "policy.encoder.pretrained=false" in msg
-    assert "vit_base_patch32_clip_224.openai" in msg and "HF_ENDPOINT" in msg
+    assert name in msg and "HF_ENDPOINT" in msg
     assert err.value.__cause__ is None and err.value.__suppress_context__  # no hub traceback
     assert len(err.value.tried) == 1  # no second try over a dead network
+    _offline(monkeypatch)
+    with pytest.raises(WeightsUnavailableError, match="HF_HUB_OFFLINE=1"):
+        build_backbone(name, pretrained=True)
+    assert stand_in_hub.requests == []
 
 
 def test_missing_repo_and_missing_files_are_named(stand_in_hub, tiny_clip):

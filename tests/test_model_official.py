@@ -190,21 +190,6 @@ def test_official_backbone_downloads_converts_and_takes_fresh_lora(
     assert len(stand_in_hub.requests) == n
 
 
-def test_official_download_failure_is_one_clear_error(stand_in_hub, no_hub_backoff, monkeypatch):
-    stand_in_hub.stop()
-    with pytest.raises(WeightsUnavailableError) as err:
-        build_backbone("lift3d_official_clip", pretrained=True)
-    msg = str(err.value)
-    assert f"{REPO}/{official.OFFICIAL_CHECKPOINT}" in msg and "could not be reached" in msg
-    assert "policy.encoder.checkpoint=" in msg and "policy.encoder.pretrained=false" in msg
-    assert err.value.__cause__ is None
-    monkeypatch.setenv("HF_HUB_OFFLINE", "1")
-    reload_hub_settings()
-    with pytest.raises(WeightsUnavailableError, match="HF_HUB_OFFLINE=1"):
-        build_backbone("lift3d_official_clip", pretrained=True)
-    assert stand_in_hub.requests == []
-
-
 def test_local_checkpoint_takes_clip_from_its_folder_or_the_hub(
     official_files, stand_in_hub, tmp_path, no_hub_backoff
 ):
@@ -286,5 +271,9 @@ def test_lora_check_tells_unmerged_from_merged(official_files, capsys):
     zero_b = {k: torch.zeros_like(v) if k.endswith("w_lora_B") else v for k, v in state.items()}
     assert official.check_lora_delta(zero_b, clip).verdict == "no-delta"
     folder = official_files[0]  # the one command, on the full-size files (fp16 CLIP copy)
-    assert official.main(["check", "--checkpoint", str(folder / official.OFFICIAL_CHECKPOINT)]) == 0
+    from lift3d_rl.models.check_official import main
+
+    assert main(["--checkpoint", str(folder / official.OFFICIAL_CHECKPOINT)]) == 0
     assert "verdict: unmerged" in capsys.readouterr().out
+    assert main(["--checkpoint", str(folder / "missing.pth")]) == 2  # one line, no traceback
+    assert "not found" in capsys.readouterr().err

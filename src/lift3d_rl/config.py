@@ -43,8 +43,8 @@ class EncoderConfig:
 
     name: str = "lift3d"
     backbone: str = "tiny"  # lifted-ViT backbone name (tiny, clip_vit_b32, dinov2_vit_b14, ...)
-    pretrained: bool = False  # load pretrained weights (timm hub cache or ``checkpoint``)
-    checkpoint: str | None = None  # local weights file (state dict), overrides the hub
+    pretrained: bool = False  # pretrained weights: HF hub cache first, else downloaded once
+    checkpoint: str | None = None  # local weights file, overrides the hub (no download)
     num_tokens: int = 128
     tokenizer_stages: int = 3
     knn: int = 64

@@ -35,13 +35,12 @@ Open question (cannot be settled without the real file): whether the released
 place whenever the module is in ``eval()``; a file saved in eval mode would hold merged
 weights, and the official loader would add the delta a second time). The converter
 reproduces the official loader (delta added once to what the file holds).
-``python -m lift3d_rl.models.official check`` compares the stored q/k/v with OpenAI's CLIP
-weights in ViT-B-32.pt and says which case the file is.
+``python -m lift3d_rl.models.check_official`` (:func:`check_lora_delta`) compares the stored
+q/k/v with OpenAI's CLIP weights in ViT-B-32.pt and says which case the file is.
 """
 
 from __future__ import annotations
 
-import argparse
 import logging
 import math
 import re
@@ -236,10 +235,10 @@ def load_clip_positional_embedding(path: str | Path) -> torch.Tensor:
     TorchScript code, as OpenAI's ``clip.load`` does); a plain state-dict file with the
     same key is accepted too.
     """
-    return _clip_state(path, ("visual.positional_embedding",))["visual.positional_embedding"]
+    return clip_state(path, ("visual.positional_embedding",))["visual.positional_embedding"]
 
 
-def _clip_state(path: str | Path, need: Sequence[str]) -> dict[str, torch.Tensor]:
+def clip_state(path: str | Path, need: Sequence[str] = ()) -> dict[str, torch.Tensor]:
     """The tensors ``need`` (or every ``visual.*`` tensor if ``need`` is empty) of a CLIP file."""
     path = Path(path)
     if not path.is_file():
@@ -266,7 +265,7 @@ def read_official_checkpoint(path: str | Path) -> dict[str, torch.Tensor]:
     return read_state_dict(path)
 
 
-_WHAT = f"the official Lift3D stage-1 encoder ({OFFICIAL_REPO})"
+_WHAT = f"backbone 'lift3d_official_clip' (the official Lift3D stage-1 encoder, {OFFICIAL_REPO})"
 
 
 def official_checkpoint_file() -> str:
@@ -374,38 +373,3 @@ def check_lora_delta(
     else:
         verdict = "differs"
     return LoraCheck(to_clip, to_merged, delta, verdict)
-
-
-_VERDICTS = {
-    "unmerged": "the file holds OpenAI CLIP's q/k/v; the LoRA delta is added once "
-    "(official loader and this converter agree with the intended model)",
-    "merged": "the file's q/k/v already contain the LoRA delta; the official loader (and, "
-    "to reproduce it, this converter) adds it a second time",
-    "no-delta": "LoRA B is zero: nothing to double-count",
-    "differs": "the q/k/v base weights are not OpenAI CLIP's (trained, or another CLIP); "
-    "the question cannot be settled from CLIP",
-}
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m lift3d_rl.models.official check [--checkpoint F] [--clip F]``."""
-    parser = argparse.ArgumentParser(prog="python -m lift3d_rl.models.official")
-    sub = parser.add_subparsers(dest="command", required=True)
-    check = sub.add_parser("check", help="does lift3d_clip_base.pth already hold the LoRA delta?")
-    check.add_argument("--checkpoint", help=f"{OFFICIAL_CHECKPOINT} (default: hub / cache)")
-    check.add_argument("--clip", help=f"{OFFICIAL_CLIP} (default: next to it, or hub / cache)")
-    args = parser.parse_args(argv)
-    ckpt = args.checkpoint or official_checkpoint_file()
-    clip = args.clip or official_clip_file(args.checkpoint)
-    result = check_lora_delta(read_official_checkpoint(ckpt), _clip_state(clip, ()))
-    print(
-        f"{ckpt}\n  max |W - W_clip|           = {result.to_clip:.3e}\n"
-        f"  max |W - (W_clip + sBA)|   = {result.to_clip_plus_delta:.3e}\n"
-        f"  max |sBA| (LoRA delta)     = {result.delta:.3e}\n"
-        f"verdict: {result.verdict}: {_VERDICTS[result.verdict]}"
-    )
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())
