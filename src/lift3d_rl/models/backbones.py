@@ -115,22 +115,28 @@ def _spec(name: str) -> BackboneSpec:
 
 
 def read_state_dict(path: str | Path, wrappers: Sequence[str] = _WRAPPERS) -> dict[str, Any]:
-    """Read a local weights file with ``torch.load(weights_only=True)`` on the CPU.
+    """Read a local weights file (``torch.load(weights_only=True)``, CPU).
 
     A dict wrapped under the first of ``wrappers`` it has (``"state_dict"``, ``"model"``,
     ``"r3m"``) is unwrapped. ``argparse.Namespace`` (the ``args`` entry of MAE-style
     checkpoints) is allowed; any other non-tensor object is refused.
 
+    A lift3d_rl checkpoint (e.g. a stage-1 run's ``best.pt``) is verified against its digest
+    (:func:`lift3d_rl.training.checkpoint.load_weights_file`); any file with NaN/inf is refused.
+
     Raises:
         FileNotFoundError: the file does not exist (names ``policy.encoder.checkpoint``).
+        CheckpointCorruptedError: unreadable, failing its digest, or non-finite tensors.
     """
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(
             f"checkpoint {str(path)!r} not found (policy.encoder.checkpoint=...)"
         )
+    from lift3d_rl.training.checkpoint import load_weights_file  # verifies our checkpoints
+
     with torch.serialization.safe_globals([argparse.Namespace]):
-        state = torch.load(path, map_location="cpu", weights_only=True)
+        state = load_weights_file(path)
     for wrapper in wrappers:
         if isinstance(state, dict) and isinstance(state.get(wrapper), dict):
             return state[wrapper]
@@ -189,6 +195,8 @@ def load_checkpoint(
 
     Raises:
         FileNotFoundError: the file does not exist.
+        CheckpointCorruptedError: unreadable, failing a lift3d_rl checkpoint's digest, or
+            non-finite tensors.
         ValueError: no key of the checkpoint matches the model.
     """
     return load_state(model, read_state_dict(path), str(path), ignore_missing=ignore_missing)
