@@ -131,7 +131,7 @@ def test_merged_export_computes_what_the_adapted_encoder_computes(tmp_path):
     path = export_encoder(model, tmp_path / "encoder.pt", meta={"epochs": 1})
     payload = torch.load(path, weights_only=True)
     assert payload["meta"]["format"] == "lift3d_rl.mae_encoder"
-    assert not any("lora" in k for k in payload["state_dict"])
+    assert not any("lora" in k for k in payload["model"])
     torch.manual_seed(1)
     from lift3d_rl.models.backbones import build_backbone
 

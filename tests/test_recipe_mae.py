@@ -81,8 +81,8 @@ def test_resume_is_bit_exact(frames_dir, tmp_path):
     assert a["counters"]["step"] == b["counters"]["step"] == 5
     for k in a["model"]:
         assert torch.equal(a["model"][k], b["model"][k]), k
-    ea = torch.load(tmp_path / "a/checkpoints/encoder.pt", weights_only=True)["state_dict"]
-    eb = torch.load(tmp_path / "b/checkpoints/encoder.pt", weights_only=True)["state_dict"]
+    ea = torch.load(tmp_path / "a/checkpoints/encoder.pt", weights_only=True)["model"]
+    eb = torch.load(tmp_path / "b/checkpoints/encoder.pt", weights_only=True)["model"]
     assert all(torch.equal(ea[k], eb[k]) for k in ea)
 
 
@@ -107,7 +107,7 @@ def test_stage1_encoder_hands_over_to_stage2_with_a_fresh_adapter(frames_dir, tm
     _recipe("pretrain_mae").main(_compose("pretrain_mae", _tiny(
         frames_dir, tmp_path / "r", "optim.max_steps=3", "optim.lr=0.05")))
     encoder = tmp_path / "r" / "checkpoints" / "encoder.pt"
-    stage1 = torch.load(encoder, weights_only=True)["state_dict"]
+    stage1 = torch.load(encoder, weights_only=True)["model"]
     plain = build_backbone("tiny")
     assert not torch.equal(plain.blocks[0].attn.qkv.weight, stage1["blocks.0.attn.qkv.weight"])
     cfg = as_bc_config(_compose("quickstart", [f"policy.encoder.checkpoint={encoder}",

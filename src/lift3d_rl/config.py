@@ -43,8 +43,8 @@ class EncoderConfig:
 
     name: str = "lift3d"
     backbone: str = "tiny"  # lifted-ViT backbone name (tiny, clip_vit_b32, dinov2_vit_b14, ...)
-    pretrained: bool = False  # load pretrained weights (timm hub cache or ``checkpoint``)
-    checkpoint: str | None = None  # local weights file (state dict), overrides the hub
+    pretrained: bool = False  # pretrained weights: HF hub cache first, else downloaded once
+    checkpoint: str | None = None  # local weights file, overrides the hub (no download)
     num_tokens: int = 128
     tokenizer_stages: int = 3
     knn: int = 64
@@ -141,6 +141,8 @@ class RunConfig:
     overwrite: bool = False  # replace the results already in run_dir
     checkpoint_every_steps: int | None = None  # also write last.pt every N steps (mid-epoch)
     torch_threads: int | None = None  # intra-op threads for training (None: torch's default)
+    precision: str = "fp32"  # "fp32" | "bf16" (autocast of forward + loss; fp32 weights/Adam)
+    compile: bool = False  # torch.compile the training loss (forward + backward)
 
 
 @dataclass

@@ -49,6 +49,7 @@ RESUMABLE_KEYS: tuple[str, ...] = (
     "env.device",
     "torch_threads",
     "eval.torch_threads",
+    "compile",
 )
 
 

@@ -27,6 +27,7 @@ from lift3d_rl.config import PretrainConfig
 from lift3d_rl.training import checkpoint as ckpt
 from lift3d_rl.training import distributed
 from lift3d_rl.training import metrics as M
+from lift3d_rl.training.device import autocast, resolve_device
 from lift3d_rl.training.loop import EpochSampler, Objective, TrainState, fit, start_run
 from lift3d_rl.training.optim import GradientStep, make_optimizer, make_scheduler
 from lift3d_rl.training.rundir import RunDir, write_json_atomic
@@ -73,13 +74,13 @@ class MAEObjective(Objective):
         self.val_texts, self.grid_path = val_texts or [], grid_path
         self.batch_size = cfg.optim.batch_size
         self.eval_every_epochs = cfg.eval.every_epochs
-        self.device = torch.device(cfg.device)
+        self.device = resolve_device(cfg.device)
         self.optimizer = make_optimizer(cfg.optim, model.parameters())
         steps = EpochSampler(train_data.batch_size[0], self.batch_size, cfg.seed,
                              distributed.current()).steps_per_epoch
         self.scheduler = make_scheduler(cfg.optim, self.optimizer, cfg.optim.epochs * steps)
         self.step_fn = GradientStep(self.losses, self.optimizer, self.scheduler,
-                                    cfg.optim.grad_clip, name="MAE")
+                                    cfg.optim.grad_clip, name="MAE", precision=cfg.precision)
 
     def masks(self, scores: torch.Tensor, generator: torch.Generator | None = None
               ) -> tuple[torch.Tensor, torch.Tensor]:
@@ -120,13 +121,14 @@ class MAEObjective(Objective):
         gen = self._val_generator()
         sums = {"loss": 0.0, "loss_recon": 0.0, "loss_distill": 0.0}
         try:
-            for start in range(0, n, self.batch_size):
-                chunk = data[start : min(start + self.batch_size, n)]
-                out = self.losses(chunk, gen)
-                for k in sums:
-                    sums[k] += float(out[k]) * chunk.batch_size[0]
-            if self.grid_path is not None and distributed.current().is_main:
-                self._grid(epoch, sums["loss"] / n)
+            with autocast(self.step_fn.device, self.cfg.precision):
+                for start in range(0, n, self.batch_size):
+                    chunk = data[start : min(start + self.batch_size, n)]
+                    out = self.losses(chunk, gen)
+                    for k in sums:
+                        sums[k] += float(out[k]) * chunk.batch_size[0]
+                if self.grid_path is not None and distributed.current().is_main:
+                    self._grid(epoch, sums["loss"] / n)
         finally:
             self.model.train(was_training)
         affordance = data[:n].get(keys.AFFORDANCE_SCORES) > self.threshold
@@ -222,6 +224,8 @@ def _validate(cfg: PretrainConfig) -> None:
          f"eval.max_frames must be >= 1 or null; got {cfg.eval.max_frames}"),
         (cfg.mae.distill or cfg.mae.recon_weight > 0,
          "nothing to train: mae.distill=false and mae.recon_weight=0"),
+        (not cfg.compile, "compile=true is not supported by stage-1 pretraining yet (the "
+                          "teacher pass toggles the adapters); set compile=false"),
     ]
     for ok, msg in checks:
         if not ok:
@@ -248,7 +252,7 @@ def pretrain(cfg: Any) -> dict[str, Any]:
     if mode == "finished":
         return run.read_summary()
     try:
-        model = build_mae(cfg.mae, cfg.frames.image_size).to(cfg.device)
+        model = build_mae(cfg.mae, cfg.frames.image_size).to(resolve_device(cfg.device))
         with ckpt.preserve_rng():  # rendering/loading frames leaves the training RNG alone
             path, ((train, train_scores), (val, val_scores)) = _frames_and_scores(
                 cfg, run, model.encoder.patch_size)

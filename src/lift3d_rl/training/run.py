@@ -21,6 +21,7 @@ from lift3d_rl.config import BCConfig, DataConfig, EnvConfig
 from lift3d_rl.training import checkpoint as ckpt
 from lift3d_rl.training import distributed
 from lift3d_rl.training.bc import BCObjective
+from lift3d_rl.training.device import compile_policy, resolve_device
 from lift3d_rl.training.evaluate import EnvFactory, eval_seeds
 from lift3d_rl.training.loop import TrainState, fit, start_run
 from lift3d_rl.training.plots import plot_success_curve
@@ -99,10 +100,14 @@ def train(cfg: Any, *, env_factory: EnvFactory | None = None,
     if mode == "finished":
         return run.read_summary()
     try:
-        policy = (policy_factory or make_policy_default)(cfg).to(cfg.device)  # fail fast
+        device = resolve_device(cfg.device)
+        policy = (policy_factory or make_policy_default)(cfg).to(device)  # fail fast
+        if cfg.compile:
+            compile_policy(policy)
         with ckpt.preserve_rng():  # collecting or loading demos leaves the training RNG alone
             train_td, val_td = (data_factory or load_demo_splits)(cfg.env, cfg.data)
-        objective = BCObjective(cfg, policy, train_td.to(cfg.device), val_td.to(cfg.device),
+        # the demonstrations move to the training device once, not per batch
+        objective = BCObjective(cfg, policy, train_td.to(device), val_td.to(device),
                                 env_factory=env_factory)
         state = fit(cfg, objective, run, resume=mode == "resume", start_time=start)
         return finish(cfg, run, state, policy, env_factory)

@@ -50,20 +50,23 @@ def export_encoder(model: TaskAwareMAE, path: str | os.PathLike,
                    meta: dict[str, Any] | None = None) -> Path:
     """Write the encoder with its adapters merged, as a timm state dict (atomic).
 
-    The file is ``{"state_dict": <timm ViT keys>, "meta": {...}}`` (tensors and plain
-    data only), which ``policy.encoder.checkpoint=<file>`` loads into the same backbone
-    for stage 2; stage 2 then applies its own update strategy (a fresh LoRA by default).
+    The file is a lift3d_rl weights file, ``{"format_version", "model": <timm ViT keys>,
+    "meta": {...}}`` with its sha256 digest (tensors and plain data only), which
+    ``policy.encoder.checkpoint=<file>`` verifies and loads into the same backbone for
+    stage 2; stage 2 then applies its own update strategy (a fresh LoRA by default).
     """
-    from lift3d_rl.training.checkpoint import atomic_torch_save
+    from lift3d_rl.training.checkpoint import FORMAT_VERSION, write_checkpoint
 
     vit = model.merged_backbone()
     state = {k: v.detach().cpu().contiguous() for k, v in vit.state_dict().items()}
     info = {"format": ENCODER_FORMAT, "backbone": getattr(vit, "backbone_name", None),
             **(meta or {})}
-    return atomic_torch_save({"state_dict": state, "meta": info}, path)
+    return write_checkpoint({"format_version": FORMAT_VERSION, "model": state, "meta": info},
+                            path)
 
 
 def load_encoder_state(path: str | os.PathLike) -> dict[str, torch.Tensor]:
-    """The timm state dict of an exported encoder file."""
-    payload = torch.load(path, map_location="cpu", weights_only=True)
-    return payload["state_dict"]
+    """The timm state dict of an exported encoder file (digest verified)."""
+    from lift3d_rl.models.backbones import read_state_dict
+
+    return read_state_dict(path)
