@@ -39,12 +39,16 @@ def main(cfg: BCConfig | DictConfig) -> dict[str, Any]:
     return train(cfg)
 
 
-@hydra.main(config_path="conf", config_name="quickstart", version_base="1.3")
-def hydra_main(cfg: DictConfig) -> None:
-    summary = main(cfg)
-    if int(os.environ.get("RANK", "0")) == 0:  # torchrun: rank 0 reports
+def report(summary: dict[str, Any]) -> None:
+    """Print the run's headline numbers (rank 0 under torchrun)."""
+    if int(os.environ.get("RANK", "0")) == 0:
         keys = ("best_success_rate", "best_epoch", "last_success_rate", "wall_time_s", "run_dir")
         print(json.dumps({k: summary.get(k) for k in keys}, indent=2))
+
+
+@hydra.main(config_path="conf", config_name="quickstart", version_base="1.3")
+def hydra_main(cfg: DictConfig) -> None:
+    report(main(cfg))
 
 
 if __name__ == "__main__":

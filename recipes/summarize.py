@@ -4,14 +4,17 @@ Usage::
 
     python recipes/summarize.py runs/sweep_baselines [more dirs or 'globs/*'] \\
         [--out results] [--method-key auto|exp_name|policy.encoder.name,...] \\
-        [--tasks metaworld|button-press,drawer-open] [--cameras corner,corner2] \\
+        [--tasks metaworld,adroit|button-press,adroit/door] [--cameras corner,corner2] \\
         [--seeds 0,1,2] [--no-plot]
 
 Prints the Markdown tables (MetaWorld Easy (7) / Medium (5) / Hard (2) / Very hard (1)
-group means and Mean S.R., then per-task success; best and last success) and writes
-``results.md``, ``results.csv`` and ``success_curves.png`` under ``--out``. A cell that
-lacks any expected run (task x camera x seed) says which instead of averaging over the
-rest. ``--tasks metaworld`` asks for the paper's 15 tasks, so absent tasks show as n/a.
+group means and Mean S.R., next to Adroit's hammer / door / pen and their mean when
+Adroit runs are there: the paper's Table 4; then per-task success, Adroit first: Table 6;
+best and last success) and writes ``results.md``, ``results.csv`` and
+``success_curves.png`` under ``--out``. A cell that lacks any expected run (task x camera x
+seed) says which instead of averaging over the rest. A suite name in ``--tasks`` asks for
+its paper tasks (``metaworld``: the 15, ``adroit``: hammer, door, pen), so absent tasks
+show as n/a; Adroit tasks are named ``adroit/<task>``.
 """
 
 from __future__ import annotations
@@ -19,7 +22,8 @@ from __future__ import annotations
 import argparse
 import sys
 
-from lift3d_rl.results import build_tables, load_runs, metaworld_groups, write_outputs
+from lift3d_rl.envs.benchmark import BENCHMARKS
+from lift3d_rl.results import build_tables, load_runs, suite_tasks, write_outputs
 
 
 def _csv(text: str | None) -> list[str] | None:
@@ -36,15 +40,19 @@ def main(argv: list[str] | None = None) -> int:
         help="how to name methods: auto (encoder + ablation fields), exp_name "
         "(logger.exp_name) or comma-separated config paths",
     )
-    parser.add_argument("--tasks", help="'metaworld' (the paper's 15) or comma-separated tasks")
+    parser.add_argument(
+        "--tasks",
+        help="comma-separated tasks and suites ('metaworld': the paper's 15, 'adroit': "
+        "adroit/hammer, adroit/door, adroit/pen)",
+    )
     parser.add_argument("--cameras", help="expected cameras (default: every camera seen)")
     parser.add_argument("--seeds", help="expected seeds (default: every seed seen)")
     parser.add_argument("--no-plot", action="store_true", help="skip success_curves.png")
     args = parser.parse_args(argv)
 
     tasks = _csv(args.tasks)
-    if tasks == ["metaworld"]:
-        tasks = [t for group in metaworld_groups().values() for t in group]
+    if tasks:
+        tasks = [t for item in tasks for t in (suite_tasks(item) if item in BENCHMARKS else [item])]
     seeds = [int(s) for s in _csv(args.seeds)] if args.seeds else None
     runs = load_runs(args.runs, method_key=args.method_key)
     tables = build_tables(runs, tasks=tasks, cameras=_csv(args.cameras), seeds=seeds)

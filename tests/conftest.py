@@ -102,3 +102,102 @@ def toy_env() -> ToyDepthEnv:
 def tiny_env_cfg() -> EnvConfig:
     """A small, fast MetaWorld env config (64x64 depth, 128 points, 20-step episodes)."""
     return EnvConfig(task="button-press", image_size=64, num_points=128, max_episode_steps=20)
+
+
+# --- small Minari datasets recorded on our Adroit envs (offline) ----------------------
+
+MINARI_T, MINARI_EPISODES = 12, 4  # recorded steps per episode, episodes per dataset
+
+
+def _minari_callbacks():
+    import minari
+
+    class StateAndSuccess(minari.StepDataCallback):
+        """Record ``get_env_state()`` and ``success`` at every step (and at reset)."""
+
+        def __call__(self, env, **kwargs):
+            data = super().__call__(env, **kwargs)
+            success = bool(data["info"].get("success", False))
+            data["info"] = {"success": success, "state": env.unwrapped.get_env_state()}
+            return data
+
+    class SuccessOnly(minari.StepDataCallback):
+        def __call__(self, env, **kwargs):
+            data = super().__call__(env, **kwargs)
+            data["info"] = {"success": bool(data["info"].get("success", False))}
+            return data
+
+    class ShiftedObservations(StateAndSuccess):
+        """Recorded observations that do not match the recorded states (off by 0.05)."""
+
+        def __call__(self, env, **kwargs):
+            data = super().__call__(env, **kwargs)
+            data["observation"] = data["observation"] + 0.05
+            return data
+
+    return StateAndSuccess, SuccessOnly, ShiftedObservations
+
+
+def record_minari_dataset(dataset_id: str, task: str = "door", *, callback=None,
+                          options: bool = False, open_door_episode: int | None = None) -> None:
+    """Record ``MINARI_EPISODES`` episodes of ``MINARI_T`` seeded random actions (seeds 100,
+    101, ...) with minari's ``DataCollector`` on the gymnasium Adroit env of ``task``.
+
+    Args:
+        dataset_id: Minari id, written under ``$MINARI_DATASETS_PATH``.
+        task: Adroit task.
+        callback: ``StepDataCallback`` class (None: no infos recorded).
+        options: reset every episode with an ``initial_state_dict`` option.
+        open_door_episode: this episode starts with the door open and no actions (door:
+            success on every step).
+    """
+    import gymnasium as gym
+    import minari
+
+    from lift3d_rl.envs.adroit import get_adroit_state, make_raw_adroit
+
+    env = minari.DataCollector(
+        gym.make(make_raw_adroit(task).spec.id, max_episode_steps=MINARI_T),
+        step_data_callback=callback or minari.StepDataCallback,
+        record_infos=callback is not None,
+    )
+    rng = np.random.default_rng(0)
+    for ep in range(MINARI_EPISODES):
+        kw: dict = {"seed": 100 + ep}
+        if options or ep == open_door_episode:
+            probe = make_raw_adroit(task)
+            probe.reset(seed=100 + ep)
+            state = get_adroit_state(probe.unwrapped)
+            if ep == open_door_episode:
+                state["qpos"][probe.unwrapped.door_hinge_addrs] = 1.5
+            kw["options"] = {"initial_state_dict": state}
+        env.reset(**kw)
+        for _ in range(MINARI_T):
+            act = rng.uniform(-1, 1, env.action_space.shape).astype(np.float32)
+            env.step(np.zeros_like(act) if ep == open_door_episode else act)
+    env.create_dataset(dataset_id, algorithm_name="random actions (test)")
+    env.close()
+
+
+@pytest.fixture(scope="session")
+def minari_root(tmp_path_factory):
+    """A ``MINARI_DATASETS_PATH`` (set for the session) holding small test datasets.
+
+    ``D4RL/door/expert-v2``: per-step states + success, episode 1 with the door open;
+    ``test/door/init-v0``: reset options only; ``test/door/seed-v0``: seeds only;
+    ``test/door/shifted-v0``: observations off by 0.05; ``test/hammer/random-v0``: hammer.
+    """
+    import warnings
+
+    state, success_only, shifted = _minari_callbacks()
+    root = tmp_path_factory.mktemp("minari")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("MINARI_DATASETS_PATH", str(root))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            record_minari_dataset("D4RL/door/expert-v2", callback=state, open_door_episode=1)
+            record_minari_dataset("test/door/init-v0", callback=success_only, options=True)
+            record_minari_dataset("test/door/seed-v0")
+            record_minari_dataset("test/door/shifted-v0", callback=shifted)
+            record_minari_dataset("test/hammer/random-v0", task="hammer", callback=state)
+        yield root

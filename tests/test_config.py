@@ -60,23 +60,30 @@ def test_hydra_rejects_typos_and_bad_types():
             compose("quickstart", overrides=["env.num_points=lots"])
 
 
-def test_recipe_env_group_matches_the_benchmark_definition():
+@pytest.mark.parametrize("suite", ["metaworld", "adroit"])
+def test_recipe_env_group_matches_the_benchmark_definition(suite):
     import yaml
 
     from lift3d_rl.envs.benchmark import load_benchmark
 
-    group = yaml.safe_load((ROOT / "recipes" / "conf" / "env" / "metaworld.yaml").read_text())
-    bench = load_benchmark("metaworld")
-    assert {k: v for k, v in group.items() if k != "task"} == bench["env"]
+    group = yaml.safe_load((ROOT / "recipes" / "conf" / "env" / f"{suite}.yaml").read_text())
+    bench = load_benchmark(suite)
+    assert group["suite"] == suite
+    assert {k: v for k, v in group.items() if k not in ("task", "suite")} == bench["env"]
     assert group["task"] in bench["tasks"] and group["camera"] in bench["cameras"]
     config.register_configs()
     from hydra import compose, initialize_config_dir
     from omegaconf import OmegaConf
 
+    name = {"metaworld": "paper", "adroit": "adroit"}[suite]
     with initialize_config_dir(config_dir=str(ROOT / "recipes" / "conf"), version_base="1.3"):
-        paper = OmegaConf.to_object(compose("paper"))
+        paper = OmegaConf.to_object(compose(name))
         quick = OmegaConf.to_object(compose("quickstart"))
+    assert paper.env.suite == suite
     for key, value in bench["env"].items():
         assert getattr(paper.env, key) == value, key
-    assert (quick.env.image_size, quick.env.num_points) == (128, 512)
-    assert quick.env.crop_low == bench["env"]["crop_low"]
+    if suite == "metaworld":
+        assert (quick.env.image_size, quick.env.num_points) == (128, 512)
+        assert quick.env.crop_low == bench["env"]["crop_low"]
+    else:  # per-task values are left to the suite
+        assert paper.env.crop_low is None and paper.env.max_episode_steps is None

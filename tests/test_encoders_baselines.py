@@ -19,10 +19,11 @@ from tensordict import TensorDict
 
 from lift3d_rl import keys
 from lift3d_rl.config import EncoderConfig, EnvConfig, PolicyConfig, register_configs
+from lift3d_rl.envs import resolve_env_config
 from lift3d_rl.geometry import normalize_points
 from lift3d_rl.models.encoders import ENCODERS, build_encoder
 from lift3d_rl.models.encoders.pointnet2 import ball_query
-from lift3d_rl.models.policy import make_policy
+from lift3d_rl.models.policy import make_policy, make_policy_for_env
 
 ROOT = Path(__file__).resolve().parents[1]
 CONF = str(ROOT / "recipes" / "conf")
@@ -56,7 +57,8 @@ def sample_input(enc: torch.nn.Module, batch: tuple[int, ...] = (4,), seed: int 
     g = torch.Generator().manual_seed(seed)
     if enc.in_keys == [keys.PIXELS]:
         return torch.randint(0, 256, (*batch, IMG, IMG, 3), generator=g, dtype=torch.uint8)
-    low, high = torch.tensor(EnvConfig().crop_low), torch.tensor(EnvConfig().crop_high)
+    box = resolve_env_config(EnvConfig())
+    low, high = torch.tensor(box.crop_low), torch.tensor(box.crop_high)
     return low + (high - low) * torch.rand(*batch, N, 3, generator=g)
 
 
@@ -147,7 +149,7 @@ def test_training_step_through_make_policy(case):
     torch.manual_seed(0)
     cfg = PolicyConfig(encoder=EncoderConfig(name=name, **fields))
     cfg.head.hidden = [64]
-    policy = make_policy(cfg, env_cfg())
+    policy = make_policy(cfg, env_cfg(), action_dim=4, state_dim=4)
     batch = hand_made_batch(policy.encoder.in_keys[0], batch=6)
     out = policy(batch.exclude(keys.ACTION))
     assert out[keys.ACTION].shape == (6, 4)
@@ -166,7 +168,8 @@ def test_training_step_through_make_policy(case):
 
 
 def test_normalisations():
-    low, high = torch.tensor(EnvConfig().crop_low), torch.tensor(EnvConfig().crop_high)
+    box = resolve_env_config(EnvConfig())
+    low, high = torch.tensor(box.crop_low), torch.tensor(box.crop_high)
     corners = torch.stack([low, high, (low + high) / 2])[None]
     torch.testing.assert_close(
         normalize_points(corners, "workspace", low, high)[0],
@@ -419,7 +422,7 @@ def test_image_policy_rolls_out_on_rendered_metaworld_frames():
     )
     try:
         cfg = PolicyConfig(encoder=EncoderConfig(name="image_vit", backbone="tiny"))
-        policy = make_policy(cfg, env_cfg()).eval()
+        policy = make_policy_for_env(cfg, env_cfg(), env).eval()
         with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
             ro = env.rollout(3, policy, tensordict=env.reset(seed=3), auto_reset=False)
             frames = ro[keys.PIXELS]
@@ -449,7 +452,7 @@ def _policy(overrides: list[str], name: str = "quickstart"):
     with initialize_config_dir(CONF, version_base="1.3"):
         cfg = as_bc_config(compose(name, overrides=[*TINY, *overrides]))
     torch.manual_seed(0)
-    return cfg, make_policy(cfg.policy, cfg.env)
+    return cfg, make_policy(cfg.policy, cfg.env, action_dim=4, state_dim=4)
 
 
 @pytest.mark.parametrize("planes", [1, 2, 4, 6])

@@ -13,6 +13,7 @@ from torchrl.envs import SerialEnv
 from torchrl.envs.utils import check_env_specs
 
 from lift3d_rl import keys
+from lift3d_rl.config import EnvConfig
 from lift3d_rl.envs import (
     ADROIT_TASKS,
     backproject,
@@ -21,12 +22,12 @@ from lift3d_rl.envs import (
     make_adroit_env,
 )
 from lift3d_rl.envs.adroit import (
-    ADROIT_ROBOT_STATE,
     adroit_cameras,
     adroit_crop_box,
     load_adroit_benchmark,
     unwrap_adroit,
 )
+from lift3d_rl.envs.suite import resolve_env_config
 
 pytestmark = pytest.mark.mujoco
 
@@ -84,12 +85,13 @@ def _check_cloud(env, td, task: str, num_points: int, *, at_reset: bool) -> None
     ]  # fmt: skip
     qpos = [data.qpos[model.jnt_qposadr[names.index(n)]] for n in joints]
     np.testing.assert_allclose(td[keys.ROBOT_STATE].numpy(), qpos, atol=1e-5)
-    assert td[keys.ROBOT_STATE].shape == (len(ADROIT_ROBOT_STATE[task]),)
+    indices = resolve_env_config(EnvConfig(suite="adroit", task=task)).robot_state_indices
+    assert td[keys.ROBOT_STATE].shape == (len(indices),) == (len(joints),)
 
 
 @pytest.mark.parametrize("task", ADROIT_TASKS)
 def test_cloud_geometry_matches_the_simulator_on_reset_and_after_steps(task):
-    env = make_adroit_env(task, seed=0)
+    env = make_adroit_env(task, seed=0, num_points=512, image_size=128)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # pen/hammer/relocate pad at 128^2
         td = env.reset(seed=1)
@@ -103,7 +105,7 @@ def test_cloud_geometry_matches_the_simulator_on_reset_and_after_steps(task):
 
 
 def test_door_specs_point_count_and_world_frame_table_plane():
-    env = make_adroit_env("door", seed=0, keep_depth=True)
+    env = make_adroit_env("door", seed=0, keep_depth=True, num_points=512, image_size=128)
     check_env_specs(env)
     td = env.reset(seed=2)
     assert td[keys.NUM_VALID_POINTS].item() >= 2500  # 512 distinct points, no padding
@@ -200,16 +202,20 @@ def test_unknown_task_and_camera_list_the_valid_names_and_pen_has_extra_views():
     serial.close(raise_if_closed=False)  # never started
 
 
-def test_benchmark_yaml_has_a_valid_crop_box_per_task():
+def test_benchmark_yaml_has_a_valid_crop_box_horizon_and_state_per_task():
     bench = load_adroit_benchmark()
     assert bench == load_benchmark("adroit")
     assert bench["name"] == "adroit" and bench["tasks"] == list(ADROIT_TASKS)
-    assert set(bench["crop_boxes"]) == set(ADROIT_TASKS)
+    assert set(bench["task_env"]) == set(ADROIT_TASKS)
+    assert bench["groups"] == {"adroit": ["hammer", "door", "pen"]}  # the paper's Table 6
     for task in ADROIT_TASKS:
         low, high = adroit_crop_box(task)
         assert all(lo < hi for lo, hi in zip(low, high, strict=True))
         assert 0.0 < low[2] <= 0.01  # just above the table top
-    assert bench["env"] == {
-        "camera": "vil_camera", "image_size": 128, "num_points": 512, "max_episode_steps": 200
-    }  # fmt: skip
-    assert bench["demos_per_task"] is None
+        cfg = resolve_env_config(EnvConfig(suite="adroit", task=task))
+        assert (cfg.crop_low, cfg.crop_high) == (low, high)
+        assert cfg.max_episode_steps == (100 if task == "pen" else 200)  # DAPG horizons
+        # the arm + hand joints lead the observation: 0..n-1
+        assert cfg.robot_state_indices == list(range(len(cfg.robot_state_indices)))
+    assert bench["env"] == {"camera": "vil_camera", "image_size": 224, "num_points": 1024}
+    assert bench["demos"] == {"source": "D4RL/{task}/expert-v2", "episodes": 100, "steps": 100}

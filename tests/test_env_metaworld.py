@@ -22,6 +22,7 @@ from lift3d_rl.envs import (
     make_env,
     make_metaworld_env,
     metaworld_gym,
+    resolve_env_config,
     unwrap_metaworld,
 )
 
@@ -39,7 +40,8 @@ def _check_geometry(env, td, cfg: EnvConfig) -> None:
     cloud = td[keys.POINT_CLOUD]
     assert cloud.shape == (cfg.num_points, 3) and cloud.dtype == torch.float32
     assert torch.isfinite(cloud).all()
-    low, high = torch.tensor(cfg.crop_low), torch.tensor(cfg.crop_high)
+    box = resolve_env_config(cfg)  # the suite's workspace box (EnvConfig leaves it None)
+    low, high = torch.tensor(box.crop_low), torch.tensor(box.crop_high)
     assert ((cloud >= low) & (cloud <= high)).all(), "points outside the crop box"
     assert (cloud[:, 2] > 0.004).all(), "table-plane points survived"
     assert td[keys.NUM_VALID_POINTS].item() >= cfg.num_points  # no padding at 224x224

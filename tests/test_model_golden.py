@@ -19,6 +19,7 @@ from tensordict import TensorDict
 
 from lift3d_rl import keys
 from lift3d_rl.config import EncoderConfig, EnvConfig, HeadConfig, PolicyConfig
+from lift3d_rl.envs import resolve_env_config
 from lift3d_rl.models import make_policy
 
 GOLDEN = Path(__file__).parent / "golden" / "lift3d_tiny.json"
@@ -31,10 +32,11 @@ def _outputs() -> dict[str, list]:
         head=HeadConfig(name="mlp", hidden=[64, 64]),
     )
     torch.manual_seed(0)
-    policy = make_policy(cfg, env_cfg).eval()
+    policy = make_policy(cfg, env_cfg, action_dim=4, state_dim=4).eval()  # MetaWorld's specs
     policy.reset_out_keys()  # keep the intermediates for comparison
     gen = torch.Generator().manual_seed(1)
-    low, high = torch.tensor(env_cfg.crop_low), torch.tensor(env_cfg.crop_high)
+    box = resolve_env_config(env_cfg)
+    low, high = torch.tensor(box.crop_low), torch.tensor(box.crop_high)
     points = low + (high - low) * torch.rand(2, env_cfg.num_points, 3, generator=gen)
     state = torch.rand(2, 4, generator=gen)
     td = TensorDict({keys.POINT_CLOUD: points, keys.ROBOT_STATE: state}, batch_size=[2])

@@ -8,10 +8,12 @@ from tensordict import TensorDict
 
 from lift3d_rl import keys
 from lift3d_rl.config import EncoderConfig, EnvConfig, HeadConfig, PolicyConfig
+from lift3d_rl.envs import resolve_env_config
 from lift3d_rl.models import count_parameters, make_policy, merge_lora
 from lift3d_rl.models.lora import has_lora, inject_lora, restart_lora
 
 NUM_POINTS = 256
+SIZES = {"action_dim": 4, "state_dim": 4}  # MetaWorld's action and robot-state specs
 
 
 def tiny_cfg(**encoder) -> PolicyConfig:
@@ -25,7 +27,8 @@ def env_cfg() -> EnvConfig:
 
 def batch(shape: tuple[int, ...] = (4,), seed: int = 0) -> TensorDict:
     g = torch.Generator().manual_seed(seed)
-    low, high = torch.tensor(env_cfg().crop_low), torch.tensor(env_cfg().crop_high)
+    box = resolve_env_config(env_cfg())  # the suite's workspace box
+    low, high = torch.tensor(box.crop_low), torch.tensor(box.crop_high)
     pts = low + (high - low) * torch.rand(*shape, NUM_POINTS, 3, generator=g)
     state = torch.rand(*shape, 4, generator=g)
     return TensorDict({keys.POINT_CLOUD: pts, keys.ROBOT_STATE: state}, batch_size=list(shape))
@@ -33,7 +36,7 @@ def batch(shape: tuple[int, ...] = (4,), seed: int = 0) -> TensorDict:
 
 def build(cfg: PolicyConfig | None = None, seed: int = 0):
     torch.manual_seed(seed)
-    return make_policy(cfg or tiny_cfg(), env_cfg())
+    return make_policy(cfg or tiny_cfg(), env_cfg(), **SIZES)
 
 
 @pytest.mark.parametrize("shape", [(), (3,), (2, 3)])
@@ -167,6 +170,7 @@ def test_parameter_counts_for_a_vit_b32_shaped_backbone():
         policy = make_policy(
             PolicyConfig(encoder=EncoderConfig(backbone="clip_vit_b32", update=update)),
             EnvConfig(),
+            **SIZES,
         )
         counts[update] = count_parameters(policy)
         assert count_parameters(policy.encoder.tokenize) == (405_024, 405_024)

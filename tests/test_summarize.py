@@ -222,3 +222,51 @@ def test_cli_writes_markdown_csv_png(sweep: Path, tmp_path: Path, capsys) -> Non
 def test_write_outputs_without_plot(sweep: Path, tmp_path: Path) -> None:
     paths = write_outputs(build_tables(load_runs([sweep])), tmp_path / "o", plot=False)
     assert [p.name for p in paths] == ["results.md", "results.csv"]
+
+
+def _adroit_run(root: Path, encoder: str, task: str, seed: int, best: float) -> Path:
+    path = make_run(root / "adroit", encoder, task, "vil_camera", seed, best, best)
+    cfg = yaml.safe_load((path / RUN_FORMAT.config).read_text())
+    cfg["env"]["suite"] = "adroit"
+    (path / RUN_FORMAT.config).write_text(yaml.safe_dump(cfg))
+    return path
+
+
+ADROIT = {"pointnet": {"hammer": 0.6, "door": 1.0, "pen": 0.48}, "dp3": {"hammer": 0.88,
+                                                                          "door": 1.0}}
+
+
+def test_adroit_next_to_metaworld_as_in_tables_4_and_6(sweep: Path, tmp_path: Path, capsys):
+    for enc, tasks in ADROIT.items():
+        for task, best in tasks.items():
+            for seed in (0, 1):
+                _adroit_run(sweep, enc, task, seed, best)
+    make_run(sweep, "pointnet", "hammer", "corner", 0, 0.3, 0.3)  # MetaWorld's hammer
+    t = build_tables(load_runs([sweep]))
+    assert t.tasks == ["button-press", "hammer", "shelf-place",
+                       "adroit/hammer", "adroit/door", "adroit/pen"]
+    assert t.suite_cameras == {"metaworld": ["corner", "corner2"], "adroit": ["vil_camera"]}
+    # Adroit cells expect vil_camera x seeds {0, 1} only; the two hammers are apart
+    assert t.task_cells[("best", "pointnet", "adroit/hammer")].value == pytest.approx(60.0)
+    assert t.task_cells[("best", "pointnet", "adroit/hammer")].expected == 2
+    assert t.task_cells[("best", "pointnet", "hammer")].missing.startswith("missing:")
+    adroit_mean = t.group_cells[("best", "pointnet", "Mean adroit")]
+    assert adroit_mean.value == pytest.approx((60 + 100 + 48) / 3)
+    assert "adroit/pen" in t.group_cells[("best", "dp3", "Mean adroit")].missing  # no pen runs
+    overview = [h for h, _, _ in t.columns("groups")]
+    assert overview == ["Easy (7)", "Medium (5)", "Hard (2)", "Very hard (1)",
+                        "MetaWorld Mean S.R.", "adroit/hammer", "adroit/door", "adroit/pen",
+                        "Adroit Mean S.R."]  # Table 4
+    per_task = [h for h, _, _ in t.columns("tasks")]
+    assert per_task[:4] == ["adroit/hammer", "adroit/door", "adroit/pen", "Adroit Mean S.R."]
+    assert per_task[4:] == ["button-press", "hammer", "shelf-place", "MetaWorld Mean S.R."]
+    spec = importlib.util.spec_from_file_location("summarize", REPO / "recipes" / "summarize.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    assert mod.main([str(sweep), "--out", str(tmp_path / "o"), "--tasks", "metaworld,adroit",
+                     "--no-plot"]) == 0
+    printed = capsys.readouterr().out
+    assert ("| Easy (7) | Medium (5) | Hard (2) | Very hard (1) | MetaWorld Mean S.R. | "
+            "adroit/hammer | adroit/door | adroit/pen | Adroit Mean S.R. |") in printed
+    assert "| pointnet | 2 | n/a (6/7 tasks incomplete" in printed
+    assert "| 60.0 | 100.0 | 48.0 | 69.3 |" in printed  # pointnet's Adroit block

@@ -10,29 +10,32 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-# World-frame workspace box (metres) that keeps the Sawyer's reachable table-top space:
-# table top (z = 0), floor and walls fall outside, goal markers stay inside.
-DEFAULT_CROP_LOW = (-0.6, 0.25, 0.005)
-DEFAULT_CROP_HIGH = (0.6, 1.0, 0.9)
-
 
 @dataclass
 class EnvConfig:
-    """One MetaWorld point-cloud environment (see ``envs/metaworld.yaml``)."""
+    """One point-cloud environment of a benchmark suite (``envs/<suite>.yaml``).
 
+    Fields left ``None`` take the suite's default for the task, from its benchmark
+    definition (:func:`lift3d_rl.envs.resolve_env_config` fills them in): MetaWorld has one
+    workspace box, robot state and horizon for every task; Adroit has them per task.
+    """
+
+    suite: str = "metaworld"  # benchmark suite: a key of lift3d_rl.envs.SUITES
     task: str = "button-press"
-    camera: str = "corner"
+    camera: str | None = None  # None: the suite's (MetaWorld "corner", Adroit "vil_camera")
     image_size: int = 224
     num_points: int = 1024
-    max_episode_steps: int = 200
-    crop_low: list[float] = field(default_factory=lambda: list(DEFAULT_CROP_LOW))
-    crop_high: list[float] = field(default_factory=lambda: list(DEFAULT_CROP_HIGH))
+    max_episode_steps: int | None = None  # horizon; None: the suite's for the task
+    # World-frame crop box (metres); None: the suite's box for the task.
+    crop_low: list[float] | None = None
+    crop_high: list[float] | None = None
     point_rgb: bool = False  # also emit per-point colour (needs a lit RGB render)
     render_rgb: bool = False  # also emit ``pixels`` (video, 2D baselines)
     fast_rgb: bool = True  # shadows/reflections/skybox/MSAA off for RGB renders
     keep_depth: bool = False  # keep the ``depth`` map in the TensorDict (demos with store_depth)
-    # entries of MetaWorld's 39-D observation that form ``robot_state`` (EE xyz + gripper)
-    robot_state_indices: list[int] = field(default_factory=lambda: [0, 1, 2, 3])
+    # Entries of the raw observation that form ``robot_state``; None: the suite's for the
+    # task (MetaWorld: EE xyz + gripper; Adroit: the arm + hand joint angles).
+    robot_state_indices: list[int] | None = None
     terminate_on_success: bool = False
     device: str = "cpu"
 
@@ -87,6 +90,11 @@ class DataConfig:
     collect_if_missing: bool = True
     store_depth: bool = False
     store_pixels: bool = False
+    # Where the demos come from; None: the suite's default (MetaWorld: "scripted", its
+    # experts; Adroit: the Minari dataset "D4RL/{task}/expert-v2", replayed and rendered).
+    source: str | None = None
+    episode_steps: int | None = None  # steps kept per imported episode; None: the suite's
+    download: bool = False  # fetch a missing Minari dataset with minari's own client
 
 
 @dataclass

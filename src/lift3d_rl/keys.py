@@ -8,20 +8,22 @@ sample and an env step feed the same policy unchanged.
 from __future__ import annotations
 
 # --- written by the environment stack ------------------------------------------------
-RAW_OBS = "observation"  # (39,) float32  MetaWorld state vector (read by the scripted expert)
-ROBOT_STATE = "robot_state"  # (4,) float32  end-effector xyz (m, world) + gripper opening in [0, 1]
+RAW_OBS = "observation"  # (D,) float32  the suite's state vector (MetaWorld 39, door 39, ...)
+# (S,) float32  MetaWorld: end-effector xyz (m, world) + gripper opening in [0, 1] (S = 4);
+# Adroit: the arm + hand joint angles (door 27, hammer 26, pen 24, relocate 30)
+ROBOT_STATE = "robot_state"
 DEPTH = "depth"  # (H, W) float32  metric z-depth in metres along the optical axis
 PIXELS = "pixels"  # (H, W, 3) uint8  RGB image (optional; video and 2D baselines)
 POINT_CLOUD = "point_cloud"  # (N, 3) float32  metres, world frame, after crop + sampling
 POINT_RGB = "point_rgb"  # (N, 3) float32  colour of each point in [0, 1] (optional)
 NUM_VALID_POINTS = "num_valid_points"  # (1,) int64  points that survived the crop (before padding)
-SUCCESS = "success"  # (1,) bool  MetaWorld's info["success"], also read as ("next", "success")
-ACTION = "action"  # (4,) float32  in [-1, 1] for MetaWorld
+SUCCESS = "success"  # (1,) bool  the env's info["success"], also read as ("next", "success")
+ACTION = "action"  # (A,) float32  in [-1, 1]: MetaWorld A = 4, Adroit 24-30 (the action_spec)
 
 # --- written by demonstration collection ---------------------------------------------
 EPISODE = "episode"  # (1,) int64  episode index inside a dataset
 STEP = "step_count"  # (1,) int64  TorchRL StepCounter's key
-SEED = "seed"  # (1,) int64  layout seed of the episode
+SEED = "seed"  # (1,) int64  layout seed of the episode (imported demos: source episode id)
 
 # --- model intermediates: namespaced, dropped from rollouts ---------------------------
 TOKENS = ("policy", "tokens")  # (T, D)

@@ -7,6 +7,13 @@ cell with any expected run missing shows ``n/a (missing: corner2 seed 1)`` inste
 mean over whatever happens to be there, and a group mean over an incomplete cell is
 ``n/a`` too. Success rates are printed in percent.
 
+Runs of several suites (``env.suite``) share one table, laid out as the paper does: the
+overview table shows MetaWorld's difficulty groups and mean next to Adroit's hammer,
+door, pen and mean (Table 4), the per-task table each suite's tasks and mean (Table 6).
+What a suite contributes comes from its benchmark definition (``envs/<suite>.yaml``:
+``title``, ``groups``, ``table``). Tasks of suites other than MetaWorld are named
+``<suite>/<task>`` (MetaWorld and Adroit both have a ``hammer``).
+
 Examples:
     >>> from lift3d_rl.results import load_runs, build_tables  # doctest: +SKIP
     >>> tables = build_tables(load_runs(["runs/sweep"]))  # doctest: +SKIP
@@ -28,7 +35,10 @@ from typing import Any
 
 from lift3d_rl.atomic import atomic_path, write_text_atomic
 from lift3d_rl.config import EncoderConfig
-from lift3d_rl.envs.benchmark import load_benchmark  # (envs first: it fixes MuJoCo's GL)
+from lift3d_rl.envs.benchmark import (  # (envs first: it fixes MuJoCo's GL)
+    BENCHMARKS,
+    load_benchmark,
+)
 from lift3d_rl.training import metrics as M
 from lift3d_rl.training.trainer import RunDir
 
@@ -79,8 +89,46 @@ def metaworld_groups() -> dict[str, tuple[str, ...]]:
     Group names are shown as in the paper's Table 4: ``Easy``, ``Medium``, ``Hard``,
     ``Very hard`` (7, 5, 2 and 1 tasks).
     """
-    groups = load_benchmark("metaworld")["groups"]
-    return {str(k).replace("_", " ").capitalize(): tuple(v) for k, v in groups.items()}
+    return suite_groups("metaworld")
+
+
+DEFAULT_SUITE = "metaworld"  # its tasks keep their bare names in the tables
+OVERVIEW_ORDER = ("metaworld", "adroit")  # the paper's Table 4: MetaWorld, then Adroit
+PER_TASK_ORDER = ("adroit", "metaworld")  # the paper's Table 6: Adroit, then MetaWorld
+
+
+def task_id(suite: str, task: str) -> str:
+    """The table name of a task: ``task`` for MetaWorld, ``<suite>/<task>`` otherwise."""
+    return task if suite == DEFAULT_SUITE else f"{suite}/{task}"
+
+
+def suite_of(tid: str) -> str:
+    """The suite of a table task name (see :func:`task_id`)."""
+    return tid.split("/", 1)[0] if "/" in tid else DEFAULT_SUITE
+
+
+def suite_groups(suite: str) -> dict[str, tuple[str, ...]]:
+    """A suite's groups from its benchmark definition, as table task names.
+
+    MetaWorld's difficulty groups are shown as in the paper's Table 4 (``Easy``,
+    ``Medium``, ``Hard``, ``Very hard``: 7, 5, 2 and 1 tasks); Adroit's one group is the
+    paper's three tasks (hammer, door, pen).
+    """
+    groups = load_benchmark(suite)["groups"]
+    return {
+        str(k).replace("_", " ").capitalize(): tuple(task_id(suite, t) for t in v)
+        for k, v in groups.items()
+    }
+
+
+def suite_tasks(suite: str) -> list[str]:
+    """The tasks of a suite's groups (the paper's tasks), as table task names."""
+    return [t for group in suite_groups(suite).values() for t in group]
+
+
+def _suite_order(suites: Iterable[str], order: Sequence[str]) -> list[str]:
+    suites = set(suites)
+    return [s for s in order if s in suites] + sorted(suites - set(order))
 
 
 @dataclass
@@ -89,9 +137,10 @@ class Run:
 
     path: Path
     method: str
-    task: str
+    task: str  # table name (:func:`task_id`): ``reach``, ``adroit/door``
     camera: str
     seed: int
+    suite: str = DEFAULT_SUITE
     best: float | None = None  # fraction in [0, 1]
     last: float | None = None
     curve: list[tuple[float, float]] = field(default_factory=list)  # (epoch, fraction)
@@ -180,12 +229,14 @@ def load_run(path: str | os.PathLike, method_key: str = "auto") -> Run:
 
     path = Path(path)
     config = yaml.safe_load((path / RUN_FORMAT.config).read_text())
+    suite = str(config.get("env", {}).get("suite") or DEFAULT_SUITE)  # older runs: MetaWorld
     run = Run(
         path=path,
         method=method_label(config, method_key),
-        task=str(_get(config, "env.task")),
+        task=task_id(suite, str(_get(config, "env.task"))),
         camera=str(_get(config, "env.camera")),
         seed=int(_get(config, "seed")),
+        suite=suite,
     )
     summary_path = path / RUN_FORMAT.summary
     if summary_path.is_file():
@@ -264,45 +315,81 @@ class Tables:
     seeds: list[int]
     groups: dict[str, tuple[str, ...]]
     task_cells: dict[tuple[str, str, str], Cell]  # (metric, method, task)
-    group_cells: dict[tuple[str, str, str], Cell]  # (metric, method, group | "Mean")
+    group_cells: dict[tuple[str, str, str], Cell]  # (metric, method, group | "Mean" | mean_key)
     runs: list[Run]
+    suite_cameras: dict[str, list[str]] = field(default_factory=dict)  # expected per suite
+
+    @property
+    def suites(self) -> list[str]:
+        """The suites of the table's tasks, in the paper's Table 4 order."""
+        return _suite_order({suite_of(t) for t in self.tasks}, OVERVIEW_ORDER)
 
     def _header(self) -> str:
+        cams = "; ".join(
+            f"{s}: {{{', '.join(self.suite_cameras.get(s, self.cameras))}}}" for s in self.suites
+        ) if len(self.suites) > 1 else f"{{{', '.join(self.cameras)}}}"
         n = len(self.cameras) * len(self.seeds)
+        per_cell = f" (n = {n} runs per task cell)" if len(self.suites) == 1 else ""
         return (
-            f"{len(self.runs)} runs. Success rate (%) per cell: mean over cameras "
-            f"{{{', '.join(self.cameras)}}} x seeds {{{', '.join(map(str, self.seeds))}}} "
-            f"(n = {n} runs per task cell); a cell with a missing run is n/a. Group means "
-            "and Mean average the per-task cells (Mean over all tasks of the table)."
+            f"{len(self.runs)} runs. Success rate (%) per cell: mean over cameras {cams} x "
+            f"seeds {{{', '.join(map(str, self.seeds))}}}{per_cell}; a cell with a missing "
+            "run is n/a. Group means and Mean average the per-task cells (Mean over all "
+            "tasks of the table, or of the suite when the table has several)."
         )
 
-    def _group_columns(self) -> list[str]:
-        return [f"{g} ({len(t)})" for g, t in self.groups.items()] + ["Mean S.R."]
+    def _mean_column(self, suite: str) -> tuple[str, str, str]:
+        if len(self.suites) == 1:
+            return ("Mean S.R.", "group", "Mean")
+        title = load_benchmark(suite)["title"]
+        return (f"{title} Mean S.R.", "group", mean_key(suite))
+
+    def columns(self, kind: str) -> list[tuple[str, str, str]]:
+        """``(header, "task" | "group", cell key)`` of each column of one table.
+
+        ``kind="groups"``: per suite (Table 4 order), its group means (``table: groups``
+        suites) or its tasks (``table: tasks``), then its mean. ``kind="tasks"``: per suite
+        (Table 6 order), its tasks, then its mean.
+        """
+        order = OVERVIEW_ORDER if kind == "groups" else PER_TASK_ORDER
+        cols: list[tuple[str, str, str]] = []
+        for suite in _suite_order(self.suites, order):
+            tasks = [t for t in self.tasks if suite_of(t) == suite]
+            groups = [g for g, members in self.groups.items()
+                      if members and all(suite_of(t) == suite for t in members)]
+            if kind == "groups" and load_benchmark(suite)["table"] == "groups" and groups:
+                cols += [(f"{g} ({len(self.groups[g])})", "group", g) for g in groups]
+            else:
+                cols += [(t, "task", t) for t in tasks]
+            cols.append(self._mean_column(suite))
+        return cols
 
     def rows(self, metric: str, kind: str) -> tuple[list[str], list[list[str]]]:
         """``(header, rows)`` of one table; ``kind`` is ``"groups"`` or ``"tasks"``."""
-        if kind == "groups":
-            header = ["Method", "Seeds", *self._group_columns()]
-            keys = [*self.groups, "Mean"]
-            cells = self.group_cells
-        else:
-            header = ["Method", "Seeds", *self.tasks]
-            keys, cells = self.tasks, self.task_cells
+        cols = self.columns(kind)
         body = []
         for m in self.methods:
             seeds = sorted({r.seed for r in self.runs if r.method == m and r.finished})
-            body.append([m, str(len(seeds)), *(cells[(metric, m, k)].text() for k in keys)])
-        return header, body
+            cells = [(self.task_cells if src == "task" else self.group_cells)[(metric, m, k)]
+                     for _, src, k in cols]
+            body.append([m, str(len(seeds)), *(c.text() for c in cells)])
+        return ["Method", "Seeds", *(h for h, _, _ in cols)], body
+
+    def _has_overview(self) -> bool:
+        return bool(self.groups) or len(self.suites) > 1
 
     def markdown(self) -> str:
         """The tables as Markdown (groups then per-task, for best then last success)."""
         out = ["# Results", "", self._header(), ""]
+        several = len(self.suites) > 1
+        names = {
+            "groups": "suites (the paper's Table 4 layout)" if several else "MetaWorld groups",
+            "tasks": "per task (the paper's Table 6 layout)" if several else "per task",
+        }
         for metric in METRICS:
             title = "max over evaluations" if metric == "best" else "last evaluation"
-            for kind in ("groups", "tasks") if self.groups else ("tasks",):
+            for kind in ("groups", "tasks") if self._has_overview() else ("tasks",):
                 header, body = self.rows(metric, kind)
-                what = "MetaWorld groups" if kind == "groups" else "per task"
-                out += [f"## {metric.capitalize()} success rate ({title}), {what}", ""]
+                out += [f"## {metric.capitalize()} success rate ({title}), {names[kind]}", ""]
                 out.append("| " + " | ".join(header) + " |")
                 out.append("|" + "|".join(["---"] * len(header)) + "|")
                 out += ["| " + " | ".join(r) + " |" for r in body]
@@ -337,8 +424,17 @@ class Tables:
         for (metric, method, task), c in self.task_cells.items():
             w.writerow(_csv_row(metric, method, "task", task, c))
         for (metric, method, group), c in self.group_cells.items():
-            w.writerow(_csv_row(metric, method, "group" if group != "Mean" else "mean", group, c))
+            kind = "mean" if group == "Mean" or group.startswith(_MEAN_PREFIX) else "group"
+            w.writerow(_csv_row(metric, method, kind, group, c))
         return buf.getvalue()
+
+
+_MEAN_PREFIX = "Mean "
+
+
+def mean_key(suite: str) -> str:
+    """The group-cell key of a suite's mean (e.g. ``"Mean adroit"``)."""
+    return f"{_MEAN_PREFIX}{suite}"
 
 
 def _csv_row(metric: str, method: str, kind: str, column: str, c: Cell) -> list[Any]:
@@ -348,9 +444,23 @@ def _csv_row(metric: str, method: str, kind: str, column: str, c: Cell) -> list[
 
 
 def _task_order(tasks: Iterable[str], groups: dict[str, tuple[str, ...]]) -> list[str]:
+    """Suites in Table 4 order; in a suite, its benchmark (group) order, then the rest."""
     bench = [t for g in groups.values() for t in g]
     tasks = set(tasks)
-    return [t for t in bench if t in tasks] + sorted(tasks - set(bench))
+    out = []
+    for suite in _suite_order({suite_of(t) for t in tasks}, OVERVIEW_ORDER):
+        mine = {t for t in tasks if suite_of(t) == suite}
+        out += [t for t in bench if t in mine] + sorted(mine - set(bench))
+    return out
+
+
+def _default_groups(tasks: Iterable[str]) -> dict[str, tuple[str, ...]]:
+    """The groups of every suite the tasks belong to."""
+    out: dict[str, tuple[str, ...]] = {}
+    for suite in _suite_order({suite_of(t) for t in tasks}, OVERVIEW_ORDER):
+        if suite in BENCHMARKS:
+            out |= suite_groups(suite)
+    return out
 
 
 def build_tables(
@@ -365,50 +475,59 @@ def build_tables(
 
     Args:
         runs: loaded runs.
-        tasks: the tasks of the table (default: every task seen, benchmark order first).
-        cameras: expected cameras per cell (default: every camera seen).
+        tasks: the tasks of the table, as table names (:func:`task_id`; default: every
+            task seen, benchmark order first).
+        cameras: expected cameras per cell (default: every camera seen in the cell's suite).
         seeds: expected seeds per cell (default: every seed seen).
-        groups: difficulty groups (default: :func:`metaworld_groups`, dropped when no table
-            task belongs to them; ``{}`` disables the group table).
+        groups: groups of tasks (default: each suite's, from its benchmark definition,
+            dropped when no table task belongs to them; ``{}`` disables the group table).
 
     Returns:
         The :class:`Tables`.
     """
     if not runs:
         raise ValueError("no runs to summarise")
-    groups = metaworld_groups() if groups is None else groups
-    tasks = _task_order(tasks or {r.task for r in runs}, groups)
-    if groups and not any(t in tasks for g in groups.values() for t in g):
-        groups = {}
-    cameras = sorted(cameras or {r.camera for r in runs})
+    seen = tasks or {r.task for r in runs}
+    groups = _default_groups(seen) if groups is None else groups
+    tasks = _task_order(seen, groups)
+    # A suite's groups are all shown (incomplete ones as n/a) once any table task is in one.
+    active = {suite_of(t) for m in groups.values() for t in m if t in tasks}
+    groups = {g: m for g, m in groups.items() if m and suite_of(m[0]) in active}
+    suites = {suite_of(t) for t in tasks}
+    suite_cameras = {
+        s: sorted(cameras or {r.camera for r in runs if suite_of(r.task) == s}) for s in suites
+    }
+    all_cameras = sorted({c for cams in suite_cameras.values() for c in cams})
     seeds = sorted(seeds or {r.seed for r in runs})
     methods = sorted({r.method for r in runs})
     index = {(r.method, r.task, r.camera, r.seed): r for r in runs if r.finished}
-    expected = [(c, s) for c in cameras for s in seeds]
     task_cells: dict[tuple[str, str, str], Cell] = {}
     group_cells: dict[tuple[str, str, str], Cell] = {}
+    means = [("Mean", tuple(tasks))]
+    if len(suites) > 1:
+        means += [(mean_key(s), tuple(t for t in tasks if suite_of(t) == s)) for s in suites]
     for metric in METRICS:
         for m in methods:
             for t in tasks:
-                got = [index.get((m, t, c, s)) for c, s in expected]
-                missing = [cs for cs, r in zip(expected, got, strict=True) if r is None]
-                vals = [100.0 * getattr(r, metric) for r in got if r is not None]
-                if missing:
-                    cell = Cell(
-                        None,
-                        None,
-                        len(vals),
-                        len(expected),
-                        _describe_missing(missing, len(expected)),
-                    )
-                else:
-                    cell = Cell(*_mean_std(vals), len(vals), len(expected))
-                task_cells[(metric, m, t)] = cell
-            for g, members in [*groups.items(), ("Mean", tuple(tasks))]:
+                expected = [(c, s) for c in suite_cameras[suite_of(t)] for s in seeds]
+                task_cells[(metric, m, t)] = _task_cell(
+                    [index.get((m, t, c, s)) for c, s in expected], expected, metric
+                )
+            for g, members in [*groups.items(), *means]:
                 group_cells[(metric, m, g)] = _group_cell(
                     [task_cells.get((metric, m, t)) for t in members], members
                 )
-    return Tables(methods, tasks, cameras, seeds, groups, task_cells, group_cells, list(runs))
+    return Tables(methods, tasks, all_cameras, seeds, groups, task_cells, group_cells,
+                  list(runs), suite_cameras)
+
+
+def _task_cell(got: list[Run | None], expected: list[tuple[str, int]], metric: str) -> Cell:
+    missing = [cs for cs, r in zip(expected, got, strict=True) if r is None]
+    vals = [100.0 * getattr(r, metric) for r in got if r is not None]
+    if missing:
+        return Cell(None, None, len(vals), len(expected),
+                    _describe_missing(missing, len(expected)))
+    return Cell(*_mean_std(vals), len(vals), len(expected))
 
 
 def _group_cell(cells: list[Cell | None], members: Sequence[str]) -> Cell:
@@ -441,11 +560,12 @@ def plot_curves(tables: Tables, path: str | os.PathLike) -> Path:
     import matplotlib.pyplot as plt
 
     n = len(tables.tasks)
-    expected = len(tables.cameras) * len(tables.seeds)
     cols = min(n, 4)
     rows_ = math.ceil(n / cols)
     fig, axes = plt.subplots(rows_, cols, figsize=(4 * cols, 3 * rows_), squeeze=False, dpi=100)
     for ax, task in zip(axes.flat, tables.tasks, strict=False):
+        cams = tables.suite_cameras.get(suite_of(task), tables.cameras)
+        expected = len(cams) * len(tables.seeds)
         for m in tables.methods:
             curves = [
                 dict(r.curve) for r in tables.runs if r.method == m and r.task == task and r.curve

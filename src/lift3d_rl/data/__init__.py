@@ -1,7 +1,10 @@
-"""Scripted-expert demonstration datasets: collection, storage and loading.
+"""Demonstration datasets: collection (MetaWorld's scripted experts), import (recorded
+Adroit episodes from Minari, replayed and rendered), storage and loading.
 
 Data flows the TorchRL way: env (same transforms as at evaluation) -> TensorDict
 trajectories -> memory-mapped TensorDict on disk -> ``TensorDictReplayBuffer``.
+``ensure_demos`` picks the source from the suite (``envs/<suite>.yaml``: ``demos.source``)
+or ``data.source``.
 
 Examples:
     >>> from lift3d_rl.config import DataConfig, EnvConfig
@@ -25,9 +28,11 @@ from lift3d_rl.data.collect import (  # noqa: E402
     collect_episode,
     collect_split,
     dataset_summary,
+    demo_source,
     ensure_demos,
 )
 from lift3d_rl.data.expert import ScriptedExpert, expert_task_names, make_expert  # noqa: E402
+from lift3d_rl.data.minari import import_minari_demos, load_minari_dataset  # noqa: E402
 from lift3d_rl.data.replay import load_demos, load_split  # noqa: E402
 from lift3d_rl.data.storage import (  # noqa: E402
     DatasetCorruptedError,
@@ -35,6 +40,7 @@ from lift3d_rl.data.storage import (  # noqa: E402
     DatasetMismatchError,
     DatasetNotFoundError,
     check_dataset,
+    check_specs,
     collect_command,
     dataset_dir,
     read_metadata,
@@ -48,15 +54,19 @@ __all__ = [
     "ScriptedExpert",
     "SplitResult",
     "check_dataset",
+    "check_specs",
     "collect_command",
     "collect_demos",
     "collect_episode",
     "collect_split",
     "dataset_dir",
     "dataset_summary",
+    "demo_source",
     "ensure_demos",
     "expert_task_names",
+    "import_minari_demos",
     "load_demos",
+    "load_minari_dataset",
     "load_split",
     "make_expert",
     "read_metadata",

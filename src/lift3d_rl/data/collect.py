@@ -42,10 +42,19 @@ from lift3d_rl.data.storage import (
     env_signature,
     write_dataset,
 )
+from lift3d_rl.envs.suite import resolve_env_config
 from lift3d_rl.threads import torch_threads
 
+SCRIPTED = "scripted"
+"""``data.source`` of demos rolled out by MetaWorld's scripted experts."""
+
 __all__ = [
+    "SCRIPTED",
     "SplitResult",
+    "collection_env_cfg",
+    "dataset_metadata",
+    "demo_source",
+    "format_episode",
     "torch_threads",
     "collect_demos",
     "collect_episode",
@@ -110,6 +119,31 @@ def collect_episode(
     traj = env.rollout(
         max_steps, expert, tensordict=reset, auto_reset=False, break_when_any_done=True
     )
+    return format_episode(
+        traj, episode=episode, seed=seed, store_depth=store_depth, store_pixels=store_pixels
+    )
+
+
+def format_episode(
+    traj: TensorDict,
+    *,
+    episode: int,
+    seed: int,
+    store_depth: bool = False,
+    store_pixels: bool = False,
+) -> TensorDict:
+    """Lay out a ``[T]`` rollout as stored demo steps (see the module docstring).
+
+    Args:
+        traj: ``env.rollout`` output, batch_size ``[T]``.
+        episode: value written under ``episode``.
+        seed: value written under ``seed`` (the layout seed; -1 if there is none).
+        store_depth: keep ``depth`` (the env must emit it).
+        store_pixels: keep ``pixels`` (the env must emit it).
+
+    Raises:
+        DatasetError: a stored extra is missing, or the rollout lacks next-step keys.
+    """
     optional = {
         keys.DEPTH: ("store_depth", store_depth),
         keys.PIXELS: ("store_pixels", store_pixels),
@@ -237,7 +271,7 @@ def _validate(env_cfg: EnvConfig, data_cfg: DataConfig) -> None:
         )
 
 
-def _collection_env_cfg(env_cfg: EnvConfig, data_cfg: DataConfig) -> EnvConfig:
+def collection_env_cfg(env_cfg: EnvConfig, data_cfg: DataConfig) -> EnvConfig:
     """Env settings for collection: full-length CPU episodes, depth/RGB only if stored."""
     return dataclasses.replace(
         env_cfg,
@@ -261,14 +295,27 @@ def _transform_reprs(env: EnvBase) -> list[str]:
     return out
 
 
-def _metadata(
+def dataset_metadata(
     env_cfg: EnvConfig,
     data_cfg: DataConfig,
     results: dict[str, SplitResult],
-    transforms: list[str],
-) -> dict:
+    env: EnvBase,
+    **source: Any,
+) -> dict[str, Any]:
+    """The ``metadata.json`` content of a dataset (checksums are added when written).
+
+    Args:
+        env_cfg: resolved env settings the demos were rendered with.
+        data_cfg: dataset settings.
+        results: accepted episodes per split.
+        env: the env the demos went through (its specs and transform stack are recorded).
+        **source: where the actions came from, overriding ``expert`` and ``action``
+            (importers add their source dataset, replay fidelity, ...).
+    """
     import tensordict
     import torchrl
+
+    from lift3d_rl.envs.suite import EnvSpecs
 
     first = next(iter(results.values())).data
     stored = {
@@ -279,6 +326,7 @@ def _metadata(
         for k in sorted(first.keys(True, True), key=str)
     }
     return {
+        "suite": env_cfg.suite,
         "task": env_cfg.task,
         "camera": env_cfg.camera,
         "num_points": env_cfg.num_points,
@@ -299,7 +347,8 @@ def _metadata(
             for name, r in results.items()
         },
         "keys": stored,
-        "transforms": transforms,
+        "specs": EnvSpecs.from_env(env).to_dict(),
+        "transforms": _transform_reprs(env),
         "action": _ACTION_NOTE,
         "next_observation_stored": False,
         "expert": f"metaworld.policies.ENV_POLICY_MAP['{env_cfg.task}-v3']",
@@ -309,8 +358,10 @@ def _metadata(
             "torchrl": torchrl.__version__,
             "tensordict": tensordict.__version__,
             "metaworld": _dist_version("metaworld"),
+            "gymnasium_robotics": _dist_version("gymnasium_robotics"),
             "mujoco": _dist_version("mujoco"),
         },
+        **source,
     }
 
 
@@ -351,6 +402,11 @@ def collect_demos(
             ``overwrite`` is false.
         DatasetError: the expert failed the success filter more than ``max_retries`` times.
     """
+    env_cfg = resolve_env_config(env_cfg)
+    if env is None and expert is None and demo_source(env_cfg, data_cfg) != SCRIPTED:
+        from lift3d_rl.data.minari import import_minari_demos
+
+        return import_minari_demos(env_cfg, data_cfg, overwrite=overwrite, progress=progress)
     _validate(env_cfg, data_cfg)
     path = dataset_dir(env_cfg, data_cfg)
     if not overwrite and path.exists():
@@ -366,13 +422,12 @@ def collect_demos(
     if own_env:
         from lift3d_rl.envs import make_env
 
-        env = make_env(_collection_env_cfg(env_cfg, data_cfg))
+        env = make_env(collection_env_cfg(env_cfg, data_cfg))
     if expert is None:
         from lift3d_rl.data.expert import make_expert
 
         expert = make_expert(env_cfg.task)
     try:
-        transforms = _transform_reprs(env)
         results = {}
         for split in ("train", "val"):
             num = getattr(data_cfg, f"{split}_episodes")
@@ -391,11 +446,21 @@ def collect_demos(
                 store_depth=data_cfg.store_depth,
                 store_pixels=data_cfg.store_pixels,
             )
+        metadata = dataset_metadata(env_cfg, data_cfg, results, env)
     finally:
         if own_env:
             env.close()
     splits = {name: r.data for name, r in results.items()}
-    return write_dataset(path, splits, _metadata(env_cfg, data_cfg, results, transforms))
+    return write_dataset(path, splits, metadata)
+
+
+def demo_source(env_cfg: EnvConfig, data_cfg: DataConfig) -> str:
+    """``data.source``, else the suite's (``demos.source`` of ``envs/<suite>.yaml``), with
+    ``{task}`` filled in: ``"scripted"`` or a Minari dataset id."""
+    from lift3d_rl.envs.suite import get_suite
+
+    source = data_cfg.source or get_suite(env_cfg.suite).definition["demos"]["source"]
+    return str(source).format(task=env_cfg.task)
 
 
 def ensure_demos(env_cfg: EnvConfig, data_cfg: DataConfig, *, progress: bool = True) -> Path:

@@ -16,9 +16,11 @@ from lift3d_rl.data.storage import (
     DatasetCorruptedError,
     DatasetNotFoundError,
     check_dataset,
+    check_specs,
     dataset_dir,
     load_split_dir,
 )
+from lift3d_rl.envs.suite import EnvSpecs
 
 __all__ = ["load_demos", "load_split"]
 
@@ -30,6 +32,7 @@ def load_split(
     *,
     in_memory: bool = True,
     verify: bool = True,
+    specs: EnvSpecs | None = None,
 ) -> TensorDict:
     """Load one split as a flat TensorDict of all its steps.
 
@@ -39,6 +42,9 @@ def load_split(
         split: ``"train"`` or ``"val"``.
         in_memory: copy into RAM (default) instead of keeping read-only memory maps.
         verify: check every file's sha256 against the metadata first.
+        specs: the specs of the env the policy is built for
+            (:func:`lift3d_rl.envs.env_specs`); the dataset's recorded action and
+            robot-state shapes must match them.
 
     Returns:
         TensorDict with batch_size ``[T_total]``: the env keys at the root
@@ -51,12 +57,15 @@ def load_split(
         DatasetNotFoundError: no dataset (the message gives the collect command), or the
             split was collected with 0 episodes.
         DatasetCorruptedError: incomplete, unreadable or failing its checksums.
-        DatasetMismatchError: collected with other settings (the message lists them).
+        DatasetMismatchError: collected with other settings (the message lists them), or
+            its specs differ from ``specs``.
     """
     if split not in SPLITS:
         raise ValueError(f"unknown split {split!r}; expected one of {SPLITS}")
     path = dataset_dir(env_cfg, data_cfg)
     meta = check_dataset(path, env_cfg, data_cfg, verify=verify)
+    if specs is not None:
+        check_specs(meta, specs, path)
     info = meta.get("splits", {}).get(split)
     if not info or info.get("episodes", 0) == 0:
         raise DatasetNotFoundError(
@@ -81,6 +90,7 @@ def load_demos(
     drop_last: bool = False,
     in_memory: bool = True,
     verify: bool = True,
+    specs: EnvSpecs | None = None,
 ) -> TensorDictReplayBuffer:
     """A replay buffer over one split, sampling epochs without replacement.
 
@@ -95,6 +105,7 @@ def load_demos(
         drop_last: drop the last incomplete batch of each epoch.
         in_memory: see :func:`load_split`.
         verify: see :func:`load_split`.
+        specs: see :func:`load_split`.
 
     Returns:
         ``TensorDictReplayBuffer(storage=TensorStorage(td), sampler=SamplerWithoutReplacement)``;
@@ -102,7 +113,7 @@ def load_demos(
     """
     if batch_size < 1:
         raise ValueError(f"batch_size must be >= 1; got {batch_size}")
-    td = load_split(env_cfg, data_cfg, split, in_memory=in_memory, verify=verify)
+    td = load_split(env_cfg, data_cfg, split, in_memory=in_memory, verify=verify, specs=specs)
     generator = torch.Generator().manual_seed(seed) if seed is not None else None
     return TensorDictReplayBuffer(
         storage=TensorStorage(td),

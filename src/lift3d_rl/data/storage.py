@@ -1,11 +1,17 @@
 """On-disk layout of demonstration datasets: memory-mapped TensorDicts + metadata.
 
-A dataset is one directory per (task, camera, point count, image size)::
+A dataset is one directory per (suite, task, camera, point count, image size)::
 
-    <root>/<task>_<camera>_<num_points>pts_<image_size>px/
-        metadata.json          # task, camera, seeds per split, counts, settings, checksums
+    <root>/[<suite>/]<task>_<camera>_<num_points>pts_<image_size>px/
+        metadata.json          # task, camera, seeds per split, counts, settings, specs,
+                               # checksums
         train/                 # TensorDict.memmap() directory, batch_size [T_total]
         val/                   # same layout (absent when val_episodes == 0)
+
+(MetaWorld datasets sit directly under ``<root>``, other suites in ``<root>/<suite>/``:
+MetaWorld and Adroit both have a ``hammer``.) The metadata records the env's action and
+robot-state specs (``specs``), and loading with the specs of the env/policy to train
+checks them (:func:`check_specs`).
 
 Everything is written into a hidden temporary sibling directory and renamed into place
 only once every file and the metadata (``"complete": true``) are on disk, so an
@@ -38,6 +44,7 @@ __all__ = [
     "DatasetMismatchError",
     "DatasetNotFoundError",
     "check_dataset",
+    "check_specs",
     "collect_command",
     "data_signature",
     "dataset_dir",
@@ -64,6 +71,8 @@ _DATA_FIELDS_STORED = (
     "min_success_steps",
     "store_depth",
     "store_pixels",
+    "source",
+    "episode_steps",
 )
 
 
@@ -90,11 +99,20 @@ def dataset_name(env_cfg: EnvConfig) -> str:
 
 def dataset_dir(env_cfg: EnvConfig, data_cfg: DataConfig) -> Path:
     """Where the dataset for ``env_cfg`` lives under ``data_cfg.root``."""
-    return Path(data_cfg.root) / dataset_name(env_cfg)
+    env_cfg = _resolved(env_cfg)  # the suite's camera if None
+    root = Path(data_cfg.root)
+    if env_cfg.suite != _default(EnvConfig, "suite"):
+        root = root / env_cfg.suite
+    return root / dataset_name(env_cfg)
 
 
 def collect_command(env_cfg: EnvConfig, data_cfg: DataConfig) -> str:
-    """The shell command that collects the dataset described by the two configs."""
+    """The shell command that collects (or imports) the dataset the two configs describe."""
+    env_cfg = _resolved(env_cfg)
+    if env_cfg.suite == "adroit":
+        from lift3d_rl.data.minari import import_command
+
+        return import_command(env_cfg, data_cfg)
     return (
         "python recipes/collect_metaworld.py "
         f"env.task={env_cfg.task} env.camera={env_cfg.camera} "
@@ -105,8 +123,9 @@ def collect_command(env_cfg: EnvConfig, data_cfg: DataConfig) -> str:
 
 
 def env_signature(env_cfg: EnvConfig) -> dict[str, Any]:
-    """EnvConfig fields that determine the stored observations (JSON-friendly)."""
-    sig = dataclasses.asdict(env_cfg)
+    """EnvConfig fields that determine the stored observations (JSON-friendly), with the
+    suite's per-task defaults filled in (a ``None`` crop box is the suite's box)."""
+    sig = dataclasses.asdict(_resolved(env_cfg))
     skip = set(_ENV_FIELDS_NOT_STORED)
     if not sig.get("point_rgb", False):
         skip.add("fast_rgb")  # RGB style only matters for stored colours
@@ -116,6 +135,18 @@ def env_signature(env_cfg: EnvConfig) -> dict[str, Any]:
 def data_signature(data_cfg: DataConfig) -> dict[str, Any]:
     """DataConfig fields that determine the dataset's content."""
     return {k: _jsonable(getattr(data_cfg, k)) for k in _DATA_FIELDS_STORED}
+
+
+def _resolved(env_cfg: EnvConfig) -> EnvConfig:
+    from lift3d_rl.envs.suite import resolve_env_config
+
+    return resolve_env_config(env_cfg)
+
+
+def _default(schema: type, name: str) -> Any:
+    """The default of dataclass field ``name`` (what an older dataset's missing key meant)."""
+    f = schema.__dataclass_fields__[name]
+    return f.default_factory() if f.default_factory is not dataclasses.MISSING else f.default
 
 
 def _jsonable(value: Any) -> Any:
@@ -291,8 +322,10 @@ def check_dataset(
     path = Path(path)
     command = collect_command(env_cfg, data_cfg)
     meta = read_metadata(path, command=command)
-    diffs = _signature_diffs(meta.get("env", {}), env_signature(env_cfg), "env")
-    diffs += _signature_diffs(meta.get("data", {}), data_signature(data_cfg), "data")
+    diffs = _signature_diffs(meta.get("env", {}), env_signature(env_cfg), "env", EnvConfig)
+    diffs += _signature_diffs(
+        meta.get("data", {}), data_signature(data_cfg), "data", DataConfig
+    )
     if diffs:
         raise DatasetMismatchError(
             f"dataset {path} was collected with other settings: {'; '.join(diffs)}. "
@@ -314,13 +347,46 @@ def check_dataset(
 
 
 def _signature_diffs(
-    stored: Mapping[str, Any], wanted: Mapping[str, Any], section: str
+    stored: Mapping[str, Any], wanted: Mapping[str, Any], section: str, schema: type
 ) -> list[str]:
+    """Differences; a field a dataset predates counts as its default (e.g. ``env.suite``)."""
     return [
         f"{section}.{k}: dataset has {stored.get(k)!r}, requested {v!r}"
         for k, v in wanted.items()
-        if stored.get(k) != v
+        if stored.get(k, _jsonable(_default(schema, k))) != v
     ]
+
+
+def check_specs(meta: Mapping[str, Any], specs: Any, path: str | os.PathLike) -> None:
+    """Check that a dataset's recorded env specs match those of the env to train on.
+
+    Args:
+        meta: the dataset metadata (``specs`` written at collection/import time).
+        specs: the :class:`~lift3d_rl.envs.EnvSpecs` of the env the policy is built for.
+        path: the dataset directory (for the message).
+
+    Raises:
+        DatasetMismatchError: the action or robot-state shapes differ, or the dataset
+            predates recorded specs (the message names the sizes and the fix).
+    """
+    stored = meta.get("specs")
+    if stored is None:
+        raise DatasetMismatchError(
+            f"dataset {path} records no env specs (collected by an older lift3d_rl); "
+            "delete it and collect it again"
+        )
+    want, have = specs.to_dict(), stored
+    diffs = [
+        f"{name} shape: dataset {have[name]['shape']}, env {want[name]['shape']}"
+        for name in ("action", "robot_state")
+        if have.get(name, {}).get("shape") != want[name]["shape"]
+    ]
+    if diffs:
+        raise DatasetMismatchError(
+            f"dataset {path} does not fit the env the policy is built for ({'; '.join(diffs)}); "
+            "the policy's action and state sizes come from the env's specs: train with the "
+            "dataset's env settings (task, robot_state_indices) or recollect the dataset"
+        )
 
 
 def load_split_dir(path: str | os.PathLike, split: str) -> TensorDict:

@@ -1,5 +1,8 @@
 """TorchRL environments that turn MuJoCo depth renders into world-frame point clouds.
 
+One ``make_env(cfg)`` builds any registered suite (:data:`SUITES`: ``metaworld``,
+``adroit``) through the shared point-cloud stack (:mod:`lift3d_rl.envs.stack`).
+
 Importing this package first picks MuJoCo's GL back-end (:func:`configure_mujoco_gl`: the
 user's ``MUJOCO_GL``, else a probed egl/osmesa, exported to child processes), because
 ``import torchrl.envs`` already imports ``mujoco``, which reads ``MUJOCO_GL`` once.
@@ -26,11 +29,20 @@ from lift3d_rl.envs.info import SuccessReader
 from lift3d_rl.envs.metaworld import (
     METAWORLD_TASKS,
     MetaWorldGym,
-    make_env,
     make_metaworld_env,
     make_raw_metaworld,
     metaworld_gym,
     unwrap_metaworld,
+)
+from lift3d_rl.envs.stack import TaskGym, make_point_cloud_env, task_gym
+from lift3d_rl.envs.suite import (
+    SUITES,
+    EnvSpecs,
+    Suite,
+    env_specs,
+    get_suite,
+    make_env,
+    resolve_env_config,
 )
 from lift3d_rl.envs.transforms import (
     CropBox,
@@ -48,6 +60,7 @@ __all__ = [
     "CAMERAS",
     "CropBox",
     "DepthToPointCloud",
+    "EnvSpecs",
     "FarthestPointSample",
     "METAWORLD_TASKS",
     "MetaWorldGym",
@@ -56,17 +69,25 @@ __all__ = [
     "NormalizePointCloud",
     "PinholeCamera",
     "RobotState",
+    "SUITES",
+    "Suite",
     "SuccessReader",
+    "TaskGym",
     "backproject",
     "camera_from_mujoco",
     "configure_mujoco_gl",
+    "env_specs",
     "fps_indices",
+    "get_suite",
     "load_benchmark",
     "make_adroit_env",
     "make_env",
     "make_metaworld_env",
+    "make_point_cloud_env",
     "make_raw_metaworld",
     "metaworld_gym",
     "pixel_rays",
+    "resolve_env_config",
+    "task_gym",
     "unwrap_metaworld",
 ]

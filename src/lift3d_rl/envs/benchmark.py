@@ -1,4 +1,17 @@
-"""Benchmark definitions (task lists, cameras, env settings) shipped as package YAML."""
+"""Benchmark definitions (task lists, cameras, env settings) shipped as package YAML.
+
+One file per suite of :data:`lift3d_rl.envs.suite.SUITES`, ``lift3d_rl/conf/envs/<name>.yaml``
+(symlinked as ``envs/<name>.yaml`` at the repository root). Keys:
+
+* ``name``, ``title`` (as printed in tables), ``package`` (what it runs on);
+* ``tasks`` (optional: default, the tasks of ``groups`` in order) and ``groups`` (label ->
+  tasks: the difficulty groups or the paper's task set, averaged in the results tables);
+* ``table``: ``groups`` (the overview table shows group means) or ``tasks`` (one by one);
+* ``cameras``: the paper's cameras (scores are averaged over them);
+* ``env``: EnvConfig defaults of every task; ``task_env``: per-task EnvConfig defaults;
+* ``demos``: ``source`` (``scripted`` or a Minari dataset id with ``{task}``),
+  ``episodes`` and ``steps`` per task as in the paper.
+"""
 
 from __future__ import annotations
 
@@ -6,10 +19,13 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from lift3d_rl.envs.suite import SUITES
+
 __all__ = ["BENCHMARKS", "benchmark_path", "load_benchmark", "benchmark_tasks"]
 
-BENCHMARKS: tuple[str, ...] = ("metaworld", "adroit")
+BENCHMARKS: tuple[str, ...] = tuple(SUITES)
 """Names accepted by :func:`load_benchmark` (files ``lift3d_rl/conf/envs/<name>.yaml``)."""
+_REQUIRED = ("name", "title", "groups", "table", "cameras", "env", "demos")
 
 
 def benchmark_path(name: str = "metaworld") -> Path:
@@ -27,17 +43,22 @@ def benchmark_path(name: str = "metaworld") -> Path:
 
 
 def load_benchmark(name: str = "metaworld") -> dict[str, Any]:
-    """The benchmark definition as a plain dict.
+    """The benchmark definition as a plain dict (keys: see the module docstring).
 
-    Keys: ``name``, ``suite``, ``groups`` (difficulty -> task list), ``tasks`` (all, in
-    group order; added here), ``cameras``, ``env`` (EnvConfig fields), ``demos_per_task``,
-    ``demo_steps``.
+    ``tasks`` is filled in from ``groups`` when the file does not list it.
+
+    Raises:
+        ValueError: unknown name, or a file lacking a required key (named).
     """
     import yaml
 
     with benchmark_path(name).open() as f:
         data: dict[str, Any] = yaml.safe_load(f)
-    data["tasks"] = [t for group in data["groups"].values() for t in group]
+    missing = [k for k in _REQUIRED if k not in data]
+    if missing:
+        raise ValueError(f"benchmark definition {benchmark_path(name)} lacks {missing}")
+    if "tasks" not in data:
+        data["tasks"] = [t for group in data["groups"].values() for t in group]
     return data
 
 

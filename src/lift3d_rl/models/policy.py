@@ -44,21 +44,31 @@ def _encoder_modules(encoder: nn.Module) -> list[TensorDictModule]:
 
 
 def make_policy(
-    cfg: PolicyConfig, env_cfg: EnvConfig, *, action_dim: int = 4, state_dim: int = 4
+    cfg: PolicyConfig, env_cfg: EnvConfig, *, action_dim: int, state_dim: int
 ) -> TensorDictSequential:
     """Build encoder + head as a TensorDict chain ending in ``action``.
 
+    The sizes come from the env's specs (:func:`make_policy_for_env`,
+    :func:`lift3d_rl.envs.env_specs`), never from suite defaults.
+
     Args:
         cfg: policy config (``cfg.encoder.name`` picks the encoder registry entry).
-        env_cfg: the environment config (crop box, number of points, ...).
-        action_dim: action size (``env.action_spec.shape[-1]``).
-        state_dim: robot-state size, used when ``cfg.use_robot_state``.
+        env_cfg: the environment config (crop box, number of points, ...); ``None``
+            fields take the suite's defaults for the task.
+        action_dim: action size (``env.action_spec.shape[-1]``: 4 MetaWorld, 24-30 Adroit).
+        state_dim: robot-state size (``robot_state`` spec), used when
+            ``cfg.use_robot_state``.
 
     Returns:
         ``TensorDictSequential`` reading ``encoder.in_keys`` (+ ``robot_state``) and
         returning only ``action`` (``(*B, action_dim)`` float32). The encoder and head are
         reachable as ``policy.encoder`` and ``policy.head`` (plain ``nn.Module``).
     """
+    if action_dim < 1 or (cfg.use_robot_state and state_dim < 1):
+        raise ValueError(
+            f"action_dim ({action_dim}) must be >= 1 and, with policy.use_robot_state, "
+            f"state_dim ({state_dim}) too; read them from the env's specs (env_specs)"
+        )
     encoder = build_encoder(cfg.encoder, env_cfg)
     head_state_dim = state_dim if cfg.use_robot_state else 0
     head = build_head(cfg.head, encoder.embed_dim, action_dim, state_dim=head_state_dim)
@@ -94,14 +104,14 @@ def make_policy_for_env(cfg: PolicyConfig, env_cfg: EnvConfig, env: Any) -> Tens
         cfg: policy config.
         env_cfg: the env config ``env`` was built from.
         env: a TorchRL env (``action_spec`` and, with ``cfg.use_robot_state``, a
-            ``robot_state`` entry in ``observation_spec``).
+            ``robot_state`` entry in ``observation_spec``), or its
+            :class:`~lift3d_rl.envs.EnvSpecs`.
     """
-    action_dim = int(env.action_spec.shape[-1])
-    state_dim = 0
-    if cfg.use_robot_state:
-        if ROBOT_STATE not in env.observation_spec.keys(True):
-            raise ValueError(
-                f"the env has no {ROBOT_STATE!r} observation; set policy.use_robot_state=false"
-            )
-        state_dim = int(env.observation_spec[ROBOT_STATE].shape[-1])
-    return make_policy(cfg, env_cfg, action_dim=action_dim, state_dim=state_dim)
+    from lift3d_rl.envs.suite import EnvSpecs
+
+    specs = env if isinstance(env, EnvSpecs) else EnvSpecs.from_env(env)
+    if cfg.use_robot_state and specs.robot_state_shape is None:
+        raise ValueError(
+            f"the env has no {ROBOT_STATE!r} observation; set policy.use_robot_state=false"
+        )
+    return make_policy(cfg, env_cfg, action_dim=specs.action_dim, state_dim=specs.state_dim)

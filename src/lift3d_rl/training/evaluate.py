@@ -195,6 +195,9 @@ def evaluate(policy: TensorDictModuleBase, env_cfg: EnvConfig, cfg: EvalConfig, 
         ``{eval/success_rate, eval/episode_return, eval/episode_length, eval/num_episodes,
         eval/env_steps_per_s, "episodes": [{"seed", "success", "return", "length"}, ...]}``.
     """
+    from lift3d_rl.envs.suite import resolve_env_config
+
+    env_cfg = resolve_env_config(env_cfg)  # the task's horizon
     mode = getattr(cfg, "mode", "collector")
     if mode not in EVAL_MODES:
         raise ValueError(f"unknown eval.mode {mode!r}; expected one of {EVAL_MODES}")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 from datetime import datetime
 from pathlib import Path
 from typing import Any
@@ -49,7 +50,9 @@ def evaluate_checkpoint(cfg: EvalRunConfig, *, env_factory: EnvFactory | None = 
     path = Path(cfg.checkpoint)
     payload = load_checkpoint(path)
     bc_cfg = bc_config_from_dict(payload["config"])
-    policy = (policy_factory or make_policy_default)(bc_cfg).to(cfg.device)
+    if policy_factory is None:  # sizes from the env's specs
+        policy_factory = functools.partial(make_policy_default, env_factory=env_factory)
+    policy = policy_factory(bc_cfg).to(cfg.device)
     load_model_state(policy, payload["model"])
     result = evaluate(policy, bc_cfg.env, cfg.eval, env_factory=env_factory)
     counters = payload["counters"]

@@ -7,6 +7,7 @@ evaluate every ``eval.every_epochs`` epochs (and at the end), log, checkpoint.
 
 from __future__ import annotations
 
+import functools
 import time
 from typing import Any
 
@@ -70,7 +71,8 @@ def train(cfg: Any, *, env_factory: EnvFactory | None = None,
     if cfg.torch_threads is not None:
         torch.set_num_threads(cfg.torch_threads)
     seed_everything(cfg.seed)
-    policy = (policy_factory or make_policy_default)(cfg).to(cfg.device)  # fail fast
+    policy = (policy_factory or functools.partial(make_policy_default, env_factory=env_factory))(
+        cfg).to(cfg.device)  # fail fast; sizes from the env's specs
     with preserve_rng():  # collecting or loading demos leaves the training RNG alone
         train_td, val_td = (data_factory or load_demo_splits)(cfg.env, cfg.data)
     loss = make_loss(policy)

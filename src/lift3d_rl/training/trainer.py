@@ -41,15 +41,18 @@ def seed_everything(seed: int) -> None:
 
 
 def as_bc_config(cfg: Any) -> BCConfig:
-    """A :class:`BCConfig` from itself or a hydra ``DictConfig`` of the ``bc_schema``."""
-    if isinstance(cfg, BCConfig):
-        return cfg
-    from omegaconf import OmegaConf
+    """A :class:`BCConfig` from itself or a hydra ``DictConfig`` of the ``bc_schema``, with
+    the env's suite defaults filled in (horizon, crop box, robot state of the task)."""
+    if not isinstance(cfg, BCConfig):
+        from omegaconf import OmegaConf
 
-    obj = OmegaConf.to_object(cfg)
-    if not isinstance(obj, BCConfig):
-        raise TypeError(f"expected a BCConfig (compose with bc_schema); got {type(obj).__name__}")
-    return obj
+        cfg = OmegaConf.to_object(cfg)
+        if not isinstance(cfg, BCConfig):
+            raise TypeError(
+                f"expected a BCConfig (compose with bc_schema); got {type(cfg).__name__}")
+    from lift3d_rl.envs.suite import resolve_env_config
+
+    return dataclasses.replace(cfg, env=resolve_env_config(cfg.env))
 
 
 def validate_config(cfg: BCConfig) -> None:
@@ -75,11 +78,18 @@ def config_dict(cfg: BCConfig) -> dict[str, Any]:
     return dataclasses.asdict(cfg)
 
 
-def make_policy_default(cfg: BCConfig) -> TensorDictModuleBase:
-    """``lift3d_rl.models.make_policy(cfg.policy, cfg.env)``."""
-    from lift3d_rl.models import make_policy
+def make_policy_default(cfg: BCConfig, env_factory: Any = None) -> TensorDictModuleBase:
+    """``make_policy_for_env``: action and robot-state sizes from the env's specs.
 
-    return make_policy(cfg.policy, cfg.env)
+    Args:
+        cfg: the run config.
+        env_factory: ``make_env``-like callable whose env gives the specs (default
+            ``lift3d_rl.envs.make_env``, cached per config).
+    """
+    from lift3d_rl.envs.suite import env_specs
+    from lift3d_rl.models import make_policy_for_env
+
+    return make_policy_for_env(cfg.policy, cfg.env, env_specs(cfg.env, env_factory))
 
 
 def load_demo_splits(env_cfg: EnvConfig, data_cfg: DataConfig) -> tuple[TensorDict, TensorDict]:
@@ -89,12 +99,15 @@ def load_demo_splits(env_cfg: EnvConfig, data_cfg: DataConfig) -> tuple[TensorDi
     a missing dataset raises the data package's error, which names the collect command.
     """
     from lift3d_rl.data import ensure_demos, load_split
+    from lift3d_rl.envs.suite import env_specs
 
     if data_cfg.collect_if_missing:
         if distributed.current().is_main:
             ensure_demos(env_cfg, data_cfg)
         distributed.barrier()
-    return load_split(env_cfg, data_cfg, "train"), load_split(env_cfg, data_cfg, "val")
+    specs = env_specs(env_cfg)  # the policy's sizes: the dataset must match them
+    return (load_split(env_cfg, data_cfg, "train", specs=specs),
+            load_split(env_cfg, data_cfg, "val", specs=specs))
 
 
 class EpochSampler:

@@ -50,8 +50,11 @@ def record_videos(policy: TensorDictModuleBase, env_cfg: EnvConfig, seeds: Seque
     """
     if not seeds:
         return []
+    from lift3d_rl.envs.suite import resolve_env_config
+
     factory = env_factory or default_env_factory()
-    cfg = dataclasses.replace(env_cfg, render_rgb=True, terminate_on_success=stop_on_success)
+    cfg = dataclasses.replace(resolve_env_config(env_cfg), render_rgb=True,
+                              terminate_on_success=stop_on_success)
     env = factory(cfg, episode_seeds=list(seeds))
     was_training = policy.training
     policy.eval()

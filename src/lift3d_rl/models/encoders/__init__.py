@@ -32,7 +32,7 @@ ENCODERS: dict[str, str] = {
 
 
 def build_encoder(cfg: EncoderConfig, env_cfg: EnvConfig) -> Any:
-    """Build the encoder named ``cfg.name``.
+    """Build the encoder named ``cfg.name`` (``None`` env fields: the suite's defaults).
 
     Raises:
         ValueError: if the name is not registered (the message lists the valid names).
@@ -42,6 +42,8 @@ def build_encoder(cfg: EncoderConfig, env_cfg: EnvConfig) -> Any:
             f"unknown encoder {cfg.name!r}; expected one of {sorted(ENCODERS)} "
             "(set policy.encoder.name=...)"
         )
+    from lift3d_rl.envs.suite import resolve_env_config  # the task's workspace box
+
     module_name, fn_name = ENCODERS[cfg.name].split(":")
     fn = getattr(importlib.import_module(module_name), fn_name)
-    return fn(cfg, env_cfg)
+    return fn(cfg, resolve_env_config(env_cfg))

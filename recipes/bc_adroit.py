@@ -1,0 +1,32 @@
+"""Behaviour cloning on Adroit (hammer, door, pen, relocate) with the paper's protocol.
+
+    minari download D4RL/door/expert-v2                  # once (or data.download=true)
+    python recipes/bc_adroit.py env.task=door
+    python recipes/bc_adroit.py env.task=pen +method=lift3d_tiny env.image_size=128 \\
+        env.num_points=512 optim.epochs=10                # CPU-sized
+
+The BC recipe ``recipes/bc_metaworld.py`` (same loop, outputs and options) with the
+preset ``recipes/conf/adroit.yaml`` (env group ``env=adroit``); it is the same as
+``python recipes/bc_metaworld.py --config-name adroit``. Missing demos are imported from
+Minari on first use (``lift3d_rl.data.minari``).
+"""
+
+from __future__ import annotations
+
+import runpy
+from pathlib import Path
+
+import hydra
+from omegaconf import DictConfig
+
+_BC = runpy.run_path(str(Path(__file__).with_name("bc_metaworld.py")))  # main, report
+main = _BC["main"]
+
+
+@hydra.main(config_path="conf", config_name="adroit", version_base="1.3")
+def hydra_main(cfg: DictConfig) -> None:
+    _BC["report"](main(cfg))
+
+
+if __name__ == "__main__":
+    hydra_main()

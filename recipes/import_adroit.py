@@ -1,0 +1,59 @@
+"""Import recorded Adroit expert demonstrations (Minari) for every (task, camera) asked for.
+
+Usage::
+
+    minari download D4RL/door/expert-v2                # once (or data.download=true)
+    python recipes/import_adroit.py task=door
+    python recipes/import_adroit.py 'tasks=[hammer,door,pen]' data.download=true
+
+Each episode is replayed in the Adroit env and rendered to point clouds; the replay is
+checked against the recorded observations (printed: largest deviation, success-flag
+agreement, steps/s). Complete datasets that already exist are skipped (``overwrite=true``
+imports again).
+"""
+
+from __future__ import annotations
+
+from lift3d_rl.envs.gl import configure_mujoco_gl
+
+configure_mujoco_gl()  # before anything imports mujoco (torchrl.data/envs do)
+
+import dataclasses  # noqa: E402
+import json  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import hydra  # noqa: E402
+from omegaconf import DictConfig, OmegaConf  # noqa: E402
+
+from lift3d_rl.config import CollectConfig, register_configs  # noqa: E402
+from lift3d_rl.data import dataset_summary, import_minari_demos, read_metadata  # noqa: E402
+
+register_configs()
+
+
+def run(cfg: CollectConfig) -> list[Path]:
+    """Import (or skip) one dataset per task x camera; returns their directories."""
+    data_cfg = dataclasses.replace(cfg.data, root=hydra.utils.to_absolute_path(cfg.data.root))
+    out = []
+    for env_cfg in (
+        dataclasses.replace(cfg.env, task=t, camera=c)
+        for t in cfg.tasks or [cfg.env.task]
+        for c in cfg.cameras or [cfg.env.camera]
+    ):
+        path = import_minari_demos(
+            env_cfg, data_cfg, overwrite=cfg.overwrite, progress=cfg.progress
+        )
+        meta = read_metadata(path)
+        replay = {k: v for k, v in meta["replay"].items() if k != "episodes"}
+        print(f"{path}: {dataset_summary(meta)}\n  replay: {json.dumps(replay)}")
+        out.append(path)
+    return out
+
+
+@hydra.main(config_path="conf", config_name="import_adroit", version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    run(OmegaConf.to_object(cfg))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,307 @@
+"""Benchmark suites behind one ``make_env(cfg)``: the registry, per-task defaults, specs.
+
+A suite is a simulator benchmark (MetaWorld, Adroit, ...). Each one is
+
+* a benchmark definition, ``lift3d_rl/conf/envs/<name>.yaml`` (``envs/<name>.yaml`` at the
+  repository root): tasks, table groups, cameras, the env defaults (``env``) and per-task
+  overrides (``task_env``: horizon, crop box, robot-state indices), demonstrations;
+* a :class:`Suite` subclass in its own module, whose only simulator-specific job is
+  :meth:`Suite.make_gym_env`: the suite's gymnasium env with float32 observations,
+  ``info["success"]``, seeded layouts (:class:`~lift3d_rl.envs.stack.TaskGym`);
+* one line in :data:`SUITES`.
+
+Everything else (GymWrapper, horizon, robot state, depth render, back-projection, crop,
+FPS) is the shared stack of :func:`lift3d_rl.envs.stack.make_point_cloud_env`, so every
+suite emits the same keys (:mod:`lift3d_rl.keys`) and feeds the same policies.
+
+Examples:
+    >>> from lift3d_rl.config import EnvConfig
+    >>> from lift3d_rl.envs import make_env, resolve_env_config
+    >>> cfg = resolve_env_config(EnvConfig(suite="adroit", task="pen"))
+    >>> cfg.max_episode_steps, len(cfg.robot_state_indices)
+    (100, 24)
+    >>> env = make_env(cfg, seed=0)  # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import importlib
+from abc import ABC, abstractmethod
+from collections.abc import Sequence
+from typing import Any, ClassVar
+
+from lift3d_rl.config import EnvConfig
+
+__all__ = [
+    "SUITES",
+    "EnvSpecs",
+    "Suite",
+    "env_config",
+    "env_specs",
+    "get_suite",
+    "make_env",
+    "resolve_env_config",
+]
+
+SUITES: dict[str, str] = {
+    "metaworld": "lift3d_rl.envs.metaworld:MetaWorldSuite",
+    "adroit": "lift3d_rl.envs.adroit:AdroitSuite",
+}
+"""Suite name -> ``"module:class"``; the name is also the benchmark YAML's file name.
+Imported only when used (no registration by import side effects)."""
+
+# EnvConfig fields a benchmark definition may set (``env`` and ``task_env`` sections).
+_RESOLVED = ("camera", "max_episode_steps", "crop_low", "crop_high", "robot_state_indices")
+
+
+class Suite(ABC):
+    """One benchmark suite. Subclasses set :attr:`name` and implement :meth:`make_gym_env`.
+
+    Attributes:
+        name: registry key and benchmark-definition name (``conf/envs/<name>.yaml``).
+    """
+
+    name: ClassVar[str]
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        if not isinstance(cls.__dict__.get("name"), str):
+            raise TypeError(f"{cls.__name__} must set the class attribute `name: str`")
+
+    @functools.cached_property
+    def definition(self) -> dict[str, Any]:
+        """The benchmark definition (see :func:`lift3d_rl.envs.load_benchmark`)."""
+        from lift3d_rl.envs.benchmark import load_benchmark
+
+        return load_benchmark(self.name)
+
+    @property
+    def tasks(self) -> tuple[str, ...]:
+        """Every task of the suite, in the definition's order."""
+        return tuple(self.definition["tasks"])
+
+    def task_name(self, task: str) -> str:
+        """The canonical name of ``task``.
+
+        Raises:
+            ValueError: unknown task; the message lists the suite's tasks.
+        """
+        if task not in self.tasks:
+            raise ValueError(
+                f"unknown {self.name} task {task!r}; expected one of {list(self.tasks)}"
+            )
+        return task
+
+    def task_defaults(self, task: str) -> dict[str, Any]:
+        """EnvConfig values of ``task``: the definition's ``env``, then its ``task_env[task]``.
+
+        A suite without per-task entries (MetaWorld: one box, robot state and horizon for
+        every task) accepts any task name here, so custom tasks keep the suite defaults.
+        """
+        per_task = self.definition.get("task_env") or {}
+        if per_task and task not in per_task:
+            self.task_name(task)  # raises with the valid names
+            raise ValueError(f"{self.name}.yaml has no task_env entry for {task!r}")
+        return {**self.definition["env"], **per_task.get(task, {})}
+
+    def resolve(self, cfg: EnvConfig) -> EnvConfig:
+        """``cfg`` with every ``None`` field of :data:`_RESOLVED` set to the task's default."""
+        missing = [f for f in _RESOLVED if getattr(cfg, f) is None]
+        if not missing:
+            return cfg
+        defaults = self.task_defaults(cfg.task)
+        absent = [f for f in missing if f not in defaults]
+        if absent:
+            raise ValueError(
+                f"{self.name}.yaml defines no default for {absent} (task {cfg.task!r}); "
+                f"set env.{absent[0]}"
+            )
+        return dataclasses.replace(cfg, **{f: _copy(defaults[f]) for f in missing})
+
+    @abstractmethod
+    def make_gym_env(
+        self, cfg: EnvConfig, *, seed: int | None, episode_seeds: Sequence[int] | None
+    ) -> Any:
+        """The suite's gymnasium env for a resolved ``cfg``, ready for the shared stack.
+
+        Contract: float32 ``Box`` observations whose entries ``cfg.robot_state_indices``
+        are the robot state, ``info["success"]`` at every step, the simulator reachable as
+        ``env.unwrapped.model``/``.data`` (MuJoCo), ``reset(seed=s)`` giving layout ``s``,
+        and ``episode_seeds`` / ``cfg.terminate_on_success`` honoured (subclass
+        :class:`~lift3d_rl.envs.stack.TaskGym`).
+
+        Args:
+            cfg: resolved config (no ``None`` fields).
+            seed: seeds the layout RNG of the following unseeded resets.
+            episode_seeds: layout seeds of the next resets, in order.
+
+        Raises:
+            ValueError: unknown task or camera (the message lists the valid names).
+        """
+
+
+def _copy(value: Any) -> Any:
+    return list(value) if isinstance(value, list | tuple) else value
+
+
+@functools.cache
+def _suite(name: str) -> Suite:
+    module_name, cls_name = SUITES[name].split(":")
+    return getattr(importlib.import_module(module_name), cls_name)()
+
+
+def get_suite(name: str) -> Suite:
+    """The suite registered as ``name``.
+
+    Raises:
+        ValueError: unknown suite; the message lists the registered ones.
+    """
+    if name not in SUITES:
+        raise ValueError(
+            f"unknown suite {name!r}; expected one of {sorted(SUITES)} (set env.suite=...)"
+        )
+    return _suite(name)
+
+
+def resolve_env_config(cfg: EnvConfig) -> EnvConfig:
+    """``cfg`` with the suite's per-task defaults filled in (a copy if anything changed).
+
+    Raises:
+        ValueError: unknown suite, or a task without defaults (the message lists tasks).
+    """
+    return get_suite(cfg.suite).resolve(cfg)
+
+
+def make_env(
+    cfg: EnvConfig, *, seed: int | None = None, episode_seeds: Sequence[int] | None = None
+) -> Any:
+    """The point-cloud ``TransformedEnv`` of ``cfg.suite`` / ``cfg.task``.
+
+    Args:
+        cfg: env config; ``None`` fields take the suite's defaults for the task.
+        seed: seeds the layout RNG (the following unseeded resets).
+        episode_seeds: layout seeds of the next resets, in order (evaluation, demos).
+
+    Returns:
+        ``TransformedEnv`` emitting ``observation``, ``robot_state``, ``point_cloud``
+        ``(num_points, 3)``, ``num_valid_points`` and ``("next", "success")``.
+
+    Raises:
+        ValueError: unknown suite, task or camera (listing the valid names), bad sizes.
+    """
+    from lift3d_rl.envs.stack import make_point_cloud_env
+
+    suite = get_suite(cfg.suite)
+    cfg = suite.resolve(cfg)
+    return make_point_cloud_env(
+        suite.make_gym_env(cfg, seed=seed, episode_seeds=episode_seeds), cfg
+    )
+
+
+def env_config(suite: str, task: str, **fields: Any) -> EnvConfig:
+    """``EnvConfig(suite=suite, task=task, **fields)``, naming the valid fields on a typo."""
+    try:
+        return EnvConfig(suite=suite, task=task, **fields)
+    except TypeError as err:
+        valid = [f.name for f in dataclasses.fields(EnvConfig)]
+        raise TypeError(f"{err}; valid EnvConfig fields are {valid}") from None
+
+
+@dataclasses.dataclass(frozen=True)
+class EnvSpecs:
+    """Sizes a policy and a dataset must agree on, read from a TorchRL env's specs.
+
+    Attributes:
+        action_shape: ``env.action_spec.shape`` (e.g. ``(4,)`` MetaWorld, ``(28,)`` door).
+        action_low: smallest action bound (over all entries).
+        action_high: largest action bound.
+        robot_state_shape: shape of the ``robot_state`` observation, None if absent.
+    """
+
+    action_shape: tuple[int, ...]
+    action_low: float
+    action_high: float
+    robot_state_shape: tuple[int, ...] | None
+
+    @property
+    def action_dim(self) -> int:
+        return int(self.action_shape[-1])
+
+    @property
+    def state_dim(self) -> int:
+        """Robot-state size (0 if the env emits none)."""
+        return int(self.robot_state_shape[-1]) if self.robot_state_shape else 0
+
+    @classmethod
+    def from_env(cls, env: Any) -> EnvSpecs:
+        """Read the specs of a TorchRL env (``action_spec``, ``observation_spec``)."""
+        from lift3d_rl.keys import ROBOT_STATE
+
+        spec = env.action_spec
+        low = getattr(getattr(spec, "space", None), "low", None)
+        high = getattr(getattr(spec, "space", None), "high", None)
+        state = env.observation_spec.get(ROBOT_STATE, None)
+        return cls(
+            action_shape=tuple(int(s) for s in spec.shape),
+            action_low=float(low.min()) if low is not None else float("-inf"),
+            action_high=float(high.max()) if high is not None else float("inf"),
+            robot_state_shape=None if state is None else tuple(int(s) for s in state.shape),
+        )
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-friendly form (what dataset metadata stores under ``specs``)."""
+        return {
+            "action": {
+                "shape": list(self.action_shape),
+                "low": self.action_low,
+                "high": self.action_high,
+            },
+            "robot_state": {
+                "shape": None if self.robot_state_shape is None else list(self.robot_state_shape)
+            },
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> EnvSpecs:
+        state = d["robot_state"]["shape"]
+        return cls(
+            action_shape=tuple(d["action"]["shape"]),
+            action_low=float(d["action"]["low"]),
+            action_high=float(d["action"]["high"]),
+            robot_state_shape=None if state is None else tuple(state),
+        )
+
+
+def env_specs(cfg: EnvConfig, env_factory: Any = None) -> EnvSpecs:
+    """The specs of the env ``cfg`` describes (built once, not reset, then closed).
+
+    Args:
+        cfg: env config.
+        env_factory: ``make_env``-like callable (tests' toy envs); default :func:`make_env`,
+            whose specs are cached per resolved config.
+    """
+    if env_factory is None or env_factory is make_env:
+        return _cached_specs(_frozen(resolve_env_config(cfg)))
+    env = env_factory(cfg)
+    try:
+        return EnvSpecs.from_env(env)
+    finally:
+        env.close()
+
+
+def _frozen(cfg: EnvConfig) -> tuple[tuple[str, Any], ...]:
+    return tuple(
+        (k, tuple(v) if isinstance(v, list) else v) for k, v in dataclasses.asdict(cfg).items()
+    )
+
+
+@functools.lru_cache(maxsize=32)
+def _cached_specs(frozen: tuple[tuple[str, Any], ...]) -> EnvSpecs:
+    values = {k: list(v) if isinstance(v, tuple) else v for k, v in frozen}
+    env = make_env(EnvConfig(**values))
+    try:
+        return EnvSpecs.from_env(env)
+    finally:
+        env.close()
