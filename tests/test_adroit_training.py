@@ -20,7 +20,7 @@ from lift3d_rl.envs.adroit import unwrap_adroit
 from lift3d_rl.models.encoders import ENCODERS
 from lift3d_rl.training import RunDir, evaluate, load_checkpoint
 from lift3d_rl.training import metrics as M
-from lift3d_rl.training.trainer import as_bc_config, make_policy_default
+from lift3d_rl.training.run import as_bc_config, make_policy_default
 
 pytestmark = pytest.mark.mujoco
 

@@ -38,6 +38,6 @@ hydra:
   job:
     chdir: false
   run:
-    dir: outputs/import/${now:%Y-%m-%d}/${now:%H-%M-%S}
+    dir: outputs/import/${now:%Y-%m-%d}/${now:%H-%M-%S-%f}
   sweep:
-    dir: outputs/import/multirun/${now:%Y-%m-%d}/${now:%H-%M-%S}
+    dir: outputs/import/multirun/${now:%Y-%m-%d}/${now:%H-%M-%S-%f}

@@ -40,7 +40,7 @@ from lift3d_rl.envs.benchmark import (  # (envs first: it fixes MuJoCo's GL)
     load_benchmark,
 )
 from lift3d_rl.training import metrics as M
-from lift3d_rl.training.trainer import RunDir
+from lift3d_rl.training.rundir import RunDir
 
 _RUN = RunDir(".")  # the training package's file names
 
