@@ -33,6 +33,7 @@ from tensordict import TensorDict
 
 from lift3d_rl import keys
 from lift3d_rl.config import EncoderConfig, EnvConfig, PolicyConfig
+from lift3d_rl.envs import resolve_env_config
 from lift3d_rl.models.policy import count_parameters, make_policy
 
 # label -> EncoderConfig fields; the CPU-sized set, then the paper-sized one.
@@ -65,7 +66,8 @@ def _batch(in_key, batch: int, env_cfg: EnvConfig) -> TensorDict:
         s = env_cfg.image_size
         obs = torch.randint(0, 256, (batch, s, s, 3), generator=g, dtype=torch.uint8)
     else:
-        low, high = torch.tensor(env_cfg.crop_low), torch.tensor(env_cfg.crop_high)
+        box = resolve_env_config(env_cfg)  # the suite's workspace box
+        low, high = torch.tensor(box.crop_low), torch.tensor(box.crop_high)
         obs = low + (high - low) * torch.rand(batch, env_cfg.num_points, 3, generator=g)
     return TensorDict(
         {
@@ -82,7 +84,8 @@ class Trainee:
 
     def __init__(self, fields: dict, env_cfg: EnvConfig, batch: int) -> None:
         torch.manual_seed(0)
-        self.policy = make_policy(PolicyConfig(encoder=EncoderConfig(**fields)), env_cfg).train()
+        self.policy = make_policy(PolicyConfig(encoder=EncoderConfig(**fields)), env_cfg,
+                                  action_dim=4, state_dim=4).train()  # MetaWorld's specs
         self.trainable, self.total = count_parameters(self.policy)
         self.encoder_total = count_parameters(self.policy.encoder)[1]
         params = [p for p in self.policy.parameters() if p.requires_grad]

@@ -42,6 +42,7 @@ from lift3d_rl.envs import (  # noqa: E402
     camera_from_mujoco,
     make_env,
     make_raw_metaworld,
+    resolve_env_config,
     unwrap_metaworld,
 )
 
@@ -90,9 +91,9 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(1)
 
-    cfg = EnvConfig(
+    cfg = resolve_env_config(EnvConfig(
         task=args.task, camera=args.camera, image_size=args.image_size, num_points=args.num_points
-    )
+    ))
     env = make_env(cfg, seed=0)
     td = env.reset(seed=0)
     raw = unwrap_metaworld(env)

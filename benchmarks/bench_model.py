@@ -25,6 +25,7 @@ import time
 import torch
 
 from lift3d_rl.config import EncoderConfig, EnvConfig, PolicyConfig
+from lift3d_rl.envs import resolve_env_config
 from lift3d_rl.geometry import farthest_point_sample, gather, knn
 from lift3d_rl.models import count_parameters, make_policy
 from lift3d_rl.models.tokenizer import FPS_BACKEND, KNN_BACKEND, neighbour_max
@@ -45,9 +46,9 @@ def bench_config(
 ) -> dict[str, float]:
     """Median seconds of each part of a training step for one configuration."""
     torch.manual_seed(0)
-    env_cfg = EnvConfig(num_points=points)
+    env_cfg = resolve_env_config(EnvConfig(num_points=points))  # the suite's box
     enc_cfg = EncoderConfig(backbone=CONFIGS[name], **encoder)
-    policy = make_policy(PolicyConfig(encoder=enc_cfg), env_cfg)
+    policy = make_policy(PolicyConfig(encoder=enc_cfg), env_cfg, action_dim=4, state_dim=4)
     enc, head = policy.encoder, policy.head
     low, high = torch.tensor(env_cfg.crop_low), torch.tensor(env_cfg.crop_high)
     pts = low + (high - low) * torch.rand(batch, points, 3)

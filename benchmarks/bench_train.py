@@ -36,7 +36,7 @@ def preset(name: str) -> BCConfig:
 
 
 def synthetic_batch(cfg: BCConfig, batch: int) -> TensorDict:
-    low, high = torch.tensor(cfg.env.crop_low), torch.tensor(cfg.env.crop_high)
+    low, high = torch.tensor(cfg.env.crop_low), torch.tensor(cfg.env.crop_high)  # resolved
     pts = low + (high - low) * torch.rand(batch, cfg.env.num_points, 3)
     return TensorDict({keys.POINT_CLOUD: pts, keys.ROBOT_STATE: torch.rand(batch, 4),
                        keys.ACTION: torch.rand(batch, 4) * 2 - 1}, batch_size=[batch])

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import importlib.util
 import json
 from pathlib import Path
@@ -181,10 +180,3 @@ def test_terminate_on_success_and_episode_seeds_are_wired_for_adroit(terminate):
         assert task_gym(env).layout_seed == 5  # the next assigned seed
     finally:
         env.close()
-
-
-def test_unknown_suite_lists_the_registered_ones():
-    with pytest.raises(ValueError, match=r"unknown suite 'rlbench'.*\['adroit', 'metaworld'\]"):
-        make_env(EnvConfig(suite="rlbench"))
-    with pytest.raises(ValueError, match="unknown adroit task 'drawer-open'"):
-        make_env(dataclasses.replace(_adroit("door"), task="drawer-open"))

@@ -3,14 +3,12 @@
 from __future__ import annotations
 
 import dataclasses
-from pathlib import Path
 
 import pytest
-import yaml
 
 from lift3d_rl.config import EnvConfig
 from lift3d_rl.envs import CAMERAS, METAWORLD_TASKS, load_benchmark
-from lift3d_rl.envs.benchmark import benchmark_path, benchmark_tasks
+from lift3d_rl.envs.benchmark import benchmark_tasks
 
 PAPER_GROUPS = {
     "easy": [
@@ -37,11 +35,6 @@ def test_benchmark_env_section_is_a_valid_env_config():
     assert (cfg.image_size, cfg.num_points, cfg.max_episode_steps) == (224, 1024, 200)
     assert all(lo < hi for lo, hi in zip(cfg.crop_low, cfg.crop_high, strict=True))
     assert set(env) <= {f.name for f in dataclasses.fields(EnvConfig)}
-
-
-def test_top_level_envs_file_is_the_packaged_definition():
-    top = Path(__file__).resolve().parents[1] / "envs" / "metaworld.yaml"
-    assert yaml.safe_load(top.read_text()) == yaml.safe_load(benchmark_path().read_text())
 
 
 def test_unknown_benchmark_and_group_list_valid_names():

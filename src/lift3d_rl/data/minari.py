@@ -198,7 +198,8 @@ class RecordedEpisode:
 
     def state(self, t: int) -> dict[str, np.ndarray]:
         """The recorded simulator state before step ``t`` (``t = 0``: after the reset)."""
-        assert self.states is not None
+        if self.states is None:
+            raise DatasetError(f"episode {self.id} records no per-step simulator states")
         return {k: v[t] for k, v in self.states.items()}
 
     @classmethod

@@ -194,7 +194,7 @@ def make_env(
     from lift3d_rl.envs.stack import make_point_cloud_env
 
     suite = get_suite(cfg.suite)
-    cfg = suite.resolve(cfg)
+    cfg = dataclasses.replace(suite.resolve(cfg), task=suite.task_name(cfg.task))
     return make_point_cloud_env(
         suite.make_gym_env(cfg, seed=seed, episode_seeds=episode_seeds), cfg
     )
