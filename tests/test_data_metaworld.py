@@ -24,6 +24,7 @@ from lift3d_rl.data import (
     make_expert,
     read_metadata,
 )
+from lift3d_rl.envs import resolve_env_config
 
 pytestmark = pytest.mark.mujoco
 
@@ -111,7 +112,10 @@ def test_splits_disjoint_and_metadata(cfgs):
     assert len(train) == 2 and len(val) == 1 and not set(train) & set(val)
     assert meta["task"] == "reach" and meta["camera"] == "corner"
     assert meta["num_points"] == 256 and meta["image_size"] == 128
-    assert meta["env"]["crop_low"] == list(env_cfg.crop_low)
+    assert meta["env"]["crop_low"] == resolve_env_config(env_cfg).crop_low  # the suite's box
+    assert meta["suite"] == "metaworld" and meta["env"]["suite"] == "metaworld"
+    assert meta["specs"] == {"action": {"shape": [4], "low": -1.0, "high": 1.0},
+                             "robot_state": {"shape": [4]}}
     assert "clipped" in meta["action"] and meta["versions"]["lift3d_rl"]
     assert any("FarthestPointSample(num_points=256" in t for t in meta["transforms"])
 

@@ -9,6 +9,7 @@ and the tests import them.
 from __future__ import annotations
 
 import dataclasses
+import json
 import os
 import sys
 
@@ -146,3 +147,25 @@ def test_ensure_demos_imports_adroit_through_the_suite_default(minari_root, tmp_
     path = ensure_demos(ENV, data, progress=False)  # data.source null: D4RL/door/expert-v2
     assert read_metadata(path)["expert"]["minari_dataset"] == "D4RL/door/expert-v2"
     assert ensure_demos(ENV, data, progress=False) == path  # complete: not imported again
+
+
+def test_import_recipe_imports_each_task_and_prints_the_replay_fidelity(minari_root, tmp_path,
+                                                                       capsys):
+    import importlib.util
+    from pathlib import Path
+
+    from lift3d_rl.config import CollectConfig
+
+    root = Path(__file__).resolve().parents[1]
+    spec = importlib.util.spec_from_file_location(
+        "import_adroit", root / "recipes" / "import_adroit.py")
+    recipe = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(recipe)
+    cfg = CollectConfig(env=ENV, data=_data(tmp_path, train_episodes=1, val_episodes=0),
+                        tasks=["door"], progress=False)
+    (path,) = recipe.run(cfg)
+    assert path == dataset_dir(ENV, cfg.data)
+    out = capsys.readouterr().out
+    assert "door/vil_camera, train: 1 eps, 10 steps" in out
+    replay = json.loads(out.split("replay: ", 1)[1].splitlines()[0])
+    assert replay["modes"] == ["state"] and replay["max_deviation"] < 1e-5

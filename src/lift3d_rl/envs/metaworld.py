@@ -18,7 +18,6 @@ import sys
 from collections.abc import Sequence
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
 
 from lift3d_rl.config import EnvConfig
@@ -85,21 +84,13 @@ class MetaWorldGym(TaskGym):
     """:class:`~lift3d_rl.envs.stack.TaskGym` for MetaWorld, which ignores ``reset(seed=...)``:
     a seeded reset re-seeds the task's own layout RNG (``env.unwrapped.seed(s)``) instead.
 
+    Actions are clipped to MetaWorld's ``[-1, 1]^4`` (its scripted experts exceed it).
+
     Args:
         env: a raw MetaWorld env from :func:`make_raw_metaworld`.
         episode_seeds: layout seeds used, in order, by the next unseeded resets.
         terminate_on_success: end the episode (``terminated=True``) at the first success.
     """
-
-    def __init__(
-        self,
-        env: Any,
-        episode_seeds: Sequence[int] | None = None,
-        terminate_on_success: bool = False,
-    ) -> None:
-        super().__init__(env, episode_seeds, terminate_on_success)
-        # MetaWorld's own space is float64 in [-1, 1]^4 (the experts exceed it; we clip).
-        self.action_space = gym.spaces.Box(-1.0, 1.0, (4,), np.float32)
 
     def seeded_reset(
         self, seed: int | None, options: dict[str, Any] | None
