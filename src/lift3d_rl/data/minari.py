@@ -110,14 +110,12 @@ def download_command(dataset_id: str) -> str:
 
 
 def import_command(env_cfg: EnvConfig, data_cfg: DataConfig) -> str:
-    """The shell command that imports the dataset described by the two configs."""
-    source = demo_source(env_cfg, data_cfg)
+    """The shell commands that download and import exactly the dataset the configs describe."""
+    from lift3d_rl.data.storage import signature_overrides
+
     return (
-        f"{download_command(source)} && python recipes/import_adroit.py "
-        f"env.task={env_cfg.task} env.camera={env_cfg.camera} "
-        f"env.num_points={env_cfg.num_points} env.image_size={env_cfg.image_size} "
-        f"data.root={data_cfg.root} data.train_episodes={data_cfg.train_episodes} "
-        f"data.val_episodes={data_cfg.val_episodes}"
+        f"{download_command(demo_source(env_cfg, data_cfg))} && "
+        f"python recipes/import_adroit.py {signature_overrides(env_cfg, data_cfg)}"
     )
 
 
