@@ -53,7 +53,7 @@ def main() -> None:
     torch.set_num_threads(1)
 
     policy = make_policy(PolicyConfig(encoder=EncoderConfig(backbone=args.backbone)),
-                         EnvConfig(num_points=1024))
+                         EnvConfig(num_points=1024), action_dim=4, state_dim=4)  # MetaWorld
     trainable = [p for p in policy.parameters() if p.requires_grad]
     opt = torch.optim.Adam(trainable)
     for p in trainable:
