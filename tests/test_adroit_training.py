@@ -180,3 +180,15 @@ def test_terminate_on_success_and_episode_seeds_are_wired_for_adroit(terminate):
         assert task_gym(env).layout_seed == 5  # the next assigned seed
     finally:
         env.close()
+
+
+def test_saved_adroit_checkpoint_evaluates_with_the_eval_recipe(adroit_run, tmp_path):
+    from lift3d_rl.training.evaluate_checkpoint import EvalRunConfig, evaluate_checkpoint
+
+    run_dir, summary = adroit_run
+    cfg = EvalRunConfig(checkpoint=str(RunDir(run_dir).best), output=str(tmp_path / "e.json"))
+    cfg.eval.episodes = 2
+    result = evaluate_checkpoint(cfg)  # the env and the 28-D policy rebuilt from the config
+    assert result[M.EVAL_NUM_EPISODES] == 2
+    assert result[M.EVAL_SUCCESS_RATE] == summary["best_success_rate"]  # same seeds, weights
+    assert all(e["length"] == 15 for e in result["episodes"])  # the run's horizon

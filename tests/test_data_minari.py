@@ -169,3 +169,19 @@ def test_import_recipe_imports_each_task_and_prints_the_replay_fidelity(minari_r
     assert "door/vil_camera, train: 1 eps, 10 steps" in out
     replay = json.loads(out.split("replay: ", 1)[1].splitlines()[0])
     assert replay["modes"] == ["state"] and replay["max_deviation"] < 1e-5
+
+
+def test_download_goes_through_minaris_client_and_its_failures_name_the_command(
+        minari_root, tmp_path, monkeypatch):
+    calls = []
+
+    def offline(dataset_id, *args, **kwargs):
+        calls.append(dataset_id)
+        raise ConnectionError("no route to the hub")
+
+    monkeypatch.setattr(minari, "download_dataset", offline)
+    pen = dataclasses.replace(ENV, task="pen")
+    with pytest.raises(DatasetNotFoundError, match=r"could not download Minari dataset "
+                       r"D4RL/pen/expert-v2 \(ConnectionError.*minari download D4RL/pen/expert-v2"):
+        import_minari_demos(pen, _data(tmp_path, download=True))
+    assert calls == ["D4RL/pen/expert-v2"]

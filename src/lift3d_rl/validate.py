@@ -296,12 +296,17 @@ def check_bc_config(cfg: BCConfig) -> None:
     problems = env_problems(cfg.env) + data_problems(cfg.data, cfg.env, min_val_episodes=1)
     problems += optim_problems(cfg.optim) + eval_problems(cfg.eval)
     problems += logger_problems(cfg.logger) + policy_problems(cfg.policy) + run_problems(cfg)
-    steps = cfg.data.train_episodes * cfg.env.max_episode_steps
-    if not problems and cfg.optim.batch_size > steps:
+    if problems:
+        _raise(problems)
+    from lift3d_rl.envs.suite import resolve_env_config
+
+    horizon = resolve_env_config(cfg.env).max_episode_steps  # the task's horizon
+    steps = cfg.data.train_episodes * horizon
+    if cfg.optim.batch_size > steps:
         problems.append(
             f"optim.batch_size={cfg.optim.batch_size}: larger than the training split (at most "
             f"data.train_episodes={cfg.data.train_episodes} x env.max_episode_steps="
-            f"{cfg.env.max_episode_steps} = {steps} steps); lower optim.batch_size or collect "
+            f"{horizon} = {steps} steps); lower optim.batch_size or collect "
             "more episodes"
         )
     if not problems and _dataset_needs_writing(cfg.env, cfg.data):

@@ -144,10 +144,11 @@ def collect_command(env_cfg: EnvConfig, data_cfg: DataConfig) -> str:
 
 def signature_overrides(env_cfg: EnvConfig, data_cfg: DataConfig) -> str:
     """``env.<k>=<v> ... data.root=<root> data.<k>=<v> ...`` for every signature field,
-    shell-quoted (the arguments of a collect or import command)."""
+    shell-quoted (the arguments of a collect or import command; ``env.suite`` is left to
+    the recipe, which is per suite)."""
     sig = env_signature(env_cfg)
-    first = [k for k in ("suite", "task", "camera", "num_points", "image_size") if k in sig]
-    order = first + [k for k in sig if k not in first]
+    first = [k for k in ("task", "camera", "num_points", "image_size") if k in sig]
+    order = first + [k for k in sig if k not in first and k != "suite"]
     args = [f"env.{k}={_override(sig[k])}" for k in order]
     args.append(f"data.root={data_cfg.root}")
     args += [f"data.{k}={_override(v)}" for k, v in data_signature(data_cfg).items()]
