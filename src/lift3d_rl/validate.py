@@ -279,6 +279,9 @@ def run_problems(cfg: RunConfig) -> list[str]:
     out = _optional_at_least(cfg.checkpoint_every_steps, 1, "checkpoint_every_steps")
     out += _optional_at_least(cfg.torch_threads, 1, "torch_threads")
     out += _device(cfg.device, "device")
+    from lift3d_rl.training.device import PRECISIONS
+
+    out += _choice(cfg.precision, PRECISIONS, "precision")
     if cfg.resume and cfg.resume != "auto":
         out += [p for p in [writable_problem(cfg.resume, "resume")] if p]
     else:

@@ -23,6 +23,7 @@ from lift3d_rl.config import BCConfig, DataConfig, EnvConfig
 from lift3d_rl.training import checkpoint as ckpt
 from lift3d_rl.training import distributed
 from lift3d_rl.training.bc import BCObjective
+from lift3d_rl.training.device import compile_policy, resolve_device
 from lift3d_rl.training.evaluate import EnvFactory, eval_seeds
 from lift3d_rl.training.loop import TrainState, config_dict, fit, seed_everything
 from lift3d_rl.training.plots import plot_success_curve
@@ -127,12 +128,16 @@ def train(cfg: Any, *, env_factory: EnvFactory | None = None,
         if cfg.torch_threads is not None:
             torch.set_num_threads(cfg.torch_threads)
         seed_everything(cfg.seed)
+        device = resolve_device(cfg.device)
         if policy_factory is None:  # sizes from the env's specs
             policy_factory = functools.partial(make_policy_default, env_factory=env_factory)
-        policy = policy_factory(cfg).to(cfg.device)  # fail fast
+        policy = policy_factory(cfg).to(device)  # fail fast
+        if cfg.compile:
+            compile_policy(policy)
         with ckpt.preserve_rng():  # collecting or loading demos leaves the training RNG alone
             train_td, val_td = (data_factory or load_demo_splits)(cfg.env, cfg.data)
-        objective = BCObjective(cfg, policy, train_td.to(cfg.device), val_td.to(cfg.device),
+        # the demonstrations move to the training device once, not per batch
+        objective = BCObjective(cfg, policy, train_td.to(device), val_td.to(device),
                                 env_factory=env_factory)
         state = fit(cfg, objective, run, resume=mode == "resume", start_time=start)
         return finish(cfg, run, state, policy, env_factory)
