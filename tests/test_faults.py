@@ -139,9 +139,29 @@ def test_flipped_bytes_in_last_pt_refuse_resume_before_any_work(finished_run, tm
         train(cfg, env_factory=_never, policy_factory=toy_policy_factory, data_factory=_never)
 
 
+def _flip_pickled_string_byte(path: Path) -> None:
+    """Flip a bit of the first string stored past the middle of the pickled structure.
+
+    (A byte at a fixed offset can land on a pickle memo index that nothing reads back, and
+    then the loaded object is unchanged; a string's character always changes the content.)
+    """
+    import pickletools
+
+    with zipfile.ZipFile(path) as z:
+        info = next(i for i in z.infolist() if i.filename.endswith("/data.pkl"))
+        data = z.read(info)
+    pos = next(p for op, arg, p in pickletools.genops(data)
+               if p > len(data) // 2 and op.name == "BINUNICODE" and arg)
+    raw = bytearray(path.read_bytes())
+    name_len, extra_len = struct.unpack("<HH", raw[info.header_offset + 26:
+                                                   info.header_offset + 30])
+    raw[info.header_offset + 30 + name_len + extra_len + pos + 5] ^= 0x40  # opcode + length
+    path.write_bytes(bytes(raw))
+
+
 def test_flipped_byte_in_the_checkpoint_structure_is_refused(finished_run, tmp_path):
     run = _copy_run(finished_run, tmp_path / "run")
-    _flip_tensor_byte(run.last, record="/data.pkl")
+    _flip_pickled_string_byte(run.last)
     with pytest.raises(CheckpointCorruptedError, match=r"last\.pt is corrupted"):
         ckpt.load_checkpoint(run.last)
 
