@@ -80,7 +80,8 @@ class StepBench:
     def __init__(self, fields: dict, env_cfg: EnvConfig, device: torch.device,
                  precision: str = "fp32", compile: bool = False) -> None:
         torch.manual_seed(0)
-        self.policy = make_policy(PolicyConfig(encoder=EncoderConfig(**fields)), env_cfg)
+        self.policy = make_policy(PolicyConfig(encoder=EncoderConfig(**fields)), env_cfg,
+                                  action_dim=4, state_dim=4)  # MetaWorld's specs
         self.policy = self.policy.to(device).train()
         if compile:
             compile_policy(self.policy)
