@@ -114,7 +114,7 @@ def test_stage1_encoder_hands_over_to_stage2_with_a_fresh_adapter(frames_dir, tm
                                               "policy.encoder.update=lora",
                                               "env.num_points=256", "policy.encoder.num_tokens=16",
                                               "policy.encoder.knn=8"]))
-    policy = make_policy(cfg.policy, cfg.env)
+    policy = make_policy(cfg.policy, cfg.env, action_dim=4, state_dim=4)
     backbone = next(m for m in policy.modules() if isinstance(m, LiftedViT)).backbone
     qkv = backbone.blocks[0].attn.qkv
     assert torch.equal(qkv.base_layer.weight, stage1["blocks.0.attn.qkv.weight"])  # merged
