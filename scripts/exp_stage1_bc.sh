@@ -29,6 +29,35 @@ for task in $TASKS; do
     done
   done
 done
+# Control arm: the seed-0 random init perturbed in a random direction by exactly as much as
+# stage 1 changed it (per tensor), on the first task.
+CTRL="$OUT/control_perturbed_encoder.pt"
+if [ ! -f "$CTRL" ]; then
+  $PY - "$ENC" "$CTRL" <<'PY'
+import sys, torch
+from lift3d_rl.models.backbones import build_backbone, read_state_dict
+from lift3d_rl.training.checkpoint import FORMAT_VERSION, write_checkpoint
+from lift3d_rl.training.loop import seed_everything
+seed_everything(0)  # the stage-1 run's seed: the same random init
+own = build_backbone("tiny", keep_patch_embed=True).state_dict()
+stage1, g, out = read_state_dict(sys.argv[1]), torch.Generator().manual_seed(12345), {}
+for k, v in own.items():
+    delta = stage1[k] - v
+    if delta.norm() > 0:
+        noise = torch.randn(v.shape, generator=g)
+        out[k] = v + noise * (delta.norm() / noise.norm())
+    else:
+        out[k] = v.clone()
+write_checkpoint({"format_version": FORMAT_VERSION, "model": out, "meta": {}}, sys.argv[2])
+PY
+fi
+first="${TASKS%% *}"
+for seed in $SEEDS; do
+  dir="$OUT/bc_${first}_control_s${seed}"
+  # shellcheck disable=SC2086
+  $PY recipes/bc_metaworld.py env.task="$first" seed="$seed" run_dir="$dir" resume=auto \
+      eval.videos=0 ${BC_ARGS:-} policy.encoder.checkpoint="$CTRL" > "$dir.log" 2>&1
+done
 $PY - "$OUT" <<'PY'
 import json, sys, pathlib
 out = pathlib.Path(sys.argv[1])
