@@ -1,5 +1,8 @@
 """Baseline encoders (PointNet, PointNet++, DP3, 2D image ViT / R3M / VC-1) and ablations.
 
+Point encoders are checked against the source layouts the paper ran (parameter counts per
+block, counted from ``yanx27/Pointnet_Pointnet2_pytorch`` and DP3's ``pointnet_extractor``).
+
 Every encoder: output shapes (any leading batch dims), gradients, batch independence in
 eval mode, a BC training step through ``make_policy``; point encoders also through the
 training loop on the toy env. Image encoders: weight loading from checkpoint files the
@@ -32,14 +35,15 @@ N = 128  # points per cloud in the point-encoder tests
 # (registry name, EncoderConfig overrides, embed_dim)
 CASES = {
     "pointnet": ("pointnet", {}, 256),
-    "pointnet2": ("pointnet2", {}, 1024),
-    "dp3": ("dp3", {}, 64),
+    "pointnet_lite": ("pointnet_lite", {}, 256),
+    "pointnet2": ("pointnet2", {}, 256),
+    "dp3_encoder": ("dp3_encoder", {}, 64),
     "image_vit": ("image_vit", dict(backbone="tiny", update="full"), 128),
     "image_vit_lora": ("image_vit", dict(backbone="tiny", update="lora"), 128),
     "r3m": ("r3m", dict(backbone="tiny", update="full"), 512),
     "vc1": ("vc1", dict(backbone="tiny", update="full"), 64),
 }
-POINT_ENCODERS = ("pointnet", "pointnet2", "dp3")
+POINT_ENCODERS = ("pointnet", "pointnet_lite", "pointnet2", "dp3_encoder")
 
 
 def env_cfg(**kw) -> EnvConfig:
@@ -61,7 +65,8 @@ def sample_input(enc: torch.nn.Module, batch: tuple[int, ...] = (4,), seed: int 
 
 
 def test_registry_lists_every_baseline():
-    assert {"pointnet", "pointnet2", "dp3", "image_vit", "r3m", "vc1"} <= set(ENCODERS)
+    assert {"pointnet", "pointnet_lite", "pointnet2", "dp3_encoder", "image_vit", "r3m",
+            "vc1"} <= set(ENCODERS)
     with pytest.raises(ValueError, match="expected one of .*'pointnet2'"):
         build_encoder(EncoderConfig(name="pointnet3"), env_cfg())
 
@@ -192,7 +197,7 @@ def test_unit_sphere_mode_ignores_position_and_scale(case):
         assert not torch.allclose(ws(x + 0.1), ws(x), atol=1e-3)
 
 
-@pytest.mark.parametrize("case", ["pointnet", "dp3"])
+@pytest.mark.parametrize("case", ["pointnet", "pointnet_lite", "dp3_encoder"])
 def test_max_pool_encoders_ignore_order_and_repeated_points(case):
     enc = build(case).eval()
     x = sample_input(enc, (2,))
@@ -203,7 +208,7 @@ def test_max_pool_encoders_ignore_order_and_repeated_points(case):
         torch.testing.assert_close(enc(padded), enc(x), atol=1e-5, rtol=1e-5)
 
 
-def test_ball_query_keeps_neighbours_inside_the_radius():
+def test_ball_query_takes_the_first_points_inside_the_radius():
     g = torch.Generator().manual_seed(0)
     xyz = torch.rand(2, 200, 3, generator=g) * 2 - 1
     centres = xyz[:, :10]
@@ -212,11 +217,65 @@ def test_ball_query_keeps_neighbours_inside_the_radius():
     d = torch.cdist(centres, xyz)
     for b in range(2):
         for m in range(10):
-            inside = set((d[b, m] <= 0.3).nonzero().flatten().tolist())
-            got = set(idx[b, m].tolist())
-            assert got <= inside
-            assert len(got) == min(16, len(inside))  # all neighbours when fewer than k
-            assert m in got  # the centre itself pads short neighbourhoods
+            inside = (d[b, m] <= 0.3).nonzero().flatten().tolist()  # ascending indices
+            first = inside[:16]
+            got = idx[b, m].tolist()
+            assert got[: len(first)] == first  # the source's rule: index order, not distance
+            assert got[len(first) :] == [first[0]] * (16 - len(first))  # padded with the first
+            assert m in got  # a centre is always in its own ball
+
+
+# Parameter counts of the source modules (the classifiers' fc3 excluded, as the official
+# baselines never call it), counted by instantiating the source code.
+SOURCE_PARAMETERS = {
+    "pointnet": {"total": 3_461_193, "input_transform": 803_081,
+                 "feature_transform": 1_857_344},
+    "pointnet2": {"total": 1_465_408, "levels.0": 13_248, "levels.1": 67_456,
+                  "global_mlp": 727_040, "fc": 657_664},
+    "dp3_encoder": {"total": 59_072},
+    "pointnet_lite": {"total": 42_496},
+}
+
+
+def _count(module: torch.nn.Module) -> int:
+    return sum(p.numel() for p in module.parameters())
+
+
+@pytest.mark.parametrize("case", list(SOURCE_PARAMETERS))
+def test_parameter_counts_match_the_source_layouts(case):
+    enc = build(case)
+    for block, expected in SOURCE_PARAMETERS[case].items():
+        module = enc if block == "total" else enc.get_submodule(block)
+        assert _count(module) == expected, (case, block)
+
+
+def test_pointnet_transform_nets_and_unactivated_global_feature():
+    from lift3d_rl.models.encoders.pointnet import TransformNet
+
+    tnet = TransformNet(64).eval()
+    torch.nn.init.zeros_(tnet.out.weight)
+    torch.nn.init.zeros_(tnet.out.bias)
+    with torch.no_grad():
+        torch.testing.assert_close(tnet(torch.randn(3, 20, 64)), torch.eye(64).expand(3, 64, 64))
+    enc = build("pointnet").eval()
+    pooled = {}
+    enc.mlp2.register_forward_hook(lambda m, i, o: pooled.setdefault("x", o.amax(dim=1)))
+    with torch.no_grad():
+        enc(sample_input(enc, (4,)))
+    assert pooled["x"].shape == (4, 1024)
+    assert (pooled["x"] < 0).any()  # BN without ReLU before the max-pool, as in the source
+
+
+def test_pointnet2_levels_follow_the_source_layout():
+    enc = build("pointnet2").eval()
+    assert [(lv.level.centres, lv.level.radius, lv.level.k, lv.level.widths)
+            for lv in enc.levels] == [(512, 0.2, 32, (64, 64, 128)), (128, 0.4, 64, (128, 128, 256))]
+    shapes = []
+    enc.levels[1].register_forward_hook(lambda m, i, o: shapes.append(tuple(o[1].shape)))
+    x = torch.rand(2, 600, 3)
+    with torch.no_grad():
+        assert enc(x).shape == (2, 256)
+    assert shapes == [(2, 128, 256)]  # 512 centres of 600 points, then 128
 
 
 @pytest.mark.parametrize("case", POINT_ENCODERS)
@@ -499,8 +558,10 @@ METHODS = {  # method preset -> (encoder name, observation key)
     "lift3d_clip": ("lift3d", keys.POINT_CLOUD),
     "lift3d_dinov2": ("lift3d", keys.POINT_CLOUD),
     "pointnet": ("pointnet", keys.POINT_CLOUD),
+    "pointnet_lite": ("pointnet_lite", keys.POINT_CLOUD),
     "pointnet2": ("pointnet2", keys.POINT_CLOUD),
-    "dp3": ("dp3", keys.POINT_CLOUD),
+    "dp3": ("dp3_encoder", keys.POINT_CLOUD),
+    "dp3_encoder": ("dp3_encoder", keys.POINT_CLOUD),
     "clip": ("image_vit", keys.PIXELS),
     "dinov2": ("image_vit", keys.PIXELS),
     "r3m": ("r3m", keys.PIXELS),

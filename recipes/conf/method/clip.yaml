@@ -11,8 +11,15 @@ env:
 data:
   store_pixels: true
 policy:
+  method: clip
   encoder:
     name: image_vit
     backbone: clip_vit_b32
     pretrained: true
     update: frozen
+  head:
+    name: bn_mlp               # the official VisionGuidedBatchNormMLP head
+    hidden: [256, 256, 256]
+    dropout: 0.0
+optim:
+  batch_size: 256              # train_metaworld.yaml: "256 for 2d encoders"

@@ -10,8 +10,15 @@ env:
 data:
   store_pixels: true
 policy:
+  method: dinov2
   encoder:
     name: image_vit
     backbone: dinov2_vit_b14
     pretrained: true
     update: frozen
+  head:
+    name: bn_mlp               # the official VisionGuidedBatchNormMLP head
+    hidden: [256, 256, 256]
+    dropout: 0.0
+optim:
+  batch_size: 256              # train_metaworld.yaml: "256 for 2d encoders"

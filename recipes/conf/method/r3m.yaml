@@ -12,9 +12,16 @@ env:
 data:
   store_pixels: true
 policy:
+  method: r3m
   encoder:
     name: r3m
     backbone: resnet50
     pretrained: true
     checkpoint: ${oc.env:R3M_CHECKPOINT}
     update: frozen
+  head:
+    name: bn_mlp               # the official VisionGuidedBatchNormMLP head
+    hidden: [256, 256, 256]
+    dropout: 0.0
+optim:
+  batch_size: 256              # train_metaworld.yaml: "256 for 2d encoders"

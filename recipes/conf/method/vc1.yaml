@@ -12,9 +12,16 @@ env:
 data:
   store_pixels: true
 policy:
+  method: vc1
   encoder:
     name: vc1
     backbone: vit_b16
     pretrained: true
     checkpoint: ${oc.env:VC1_CHECKPOINT}
     update: frozen
+  head:
+    name: bn_mlp               # the official VisionGuidedBatchNormMLP head
+    hidden: [256, 256, 256]
+    dropout: 0.0
+optim:
+  batch_size: 256              # train_metaworld.yaml: "256 for 2d encoders"

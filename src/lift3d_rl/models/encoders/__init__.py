@@ -23,8 +23,9 @@ if TYPE_CHECKING:
 ENCODERS: dict[str, str] = {
     "lift3d": "lift3d_rl.models.encoders.lift3d:build",
     "pointnet": "lift3d_rl.models.encoders.pointnet:build",
+    "pointnet_lite": "lift3d_rl.models.encoders.pointnet_lite:build",
     "pointnet2": "lift3d_rl.models.encoders.pointnet2:build",
-    "dp3": "lift3d_rl.models.encoders.dp3:build",
+    "dp3_encoder": "lift3d_rl.models.encoders.dp3:build",
     "image_vit": "lift3d_rl.models.encoders.image:build_vit",
     "r3m": "lift3d_rl.models.encoders.image:build_r3m",
     "vc1": "lift3d_rl.models.encoders.image:build_vc1",

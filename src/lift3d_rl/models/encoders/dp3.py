@@ -1,10 +1,15 @@
-"""The point encoder of 3D Diffusion Policy (DP3, Ze et al., RSS 2024).
+"""The point encoder of 3D Diffusion Policy (DP3, Ze et al., RSS 2024): ``dp3_encoder``.
 
-DP3's ``PointNetEncoderXYZ``: a per-point MLP ``3 -> 64 -> 128 -> 256``, each layer
+Source layout: DP3's ``PointNetEncoderXYZ``: a per-point MLP ``3 -> 64 -> 128 -> 256``, each layer
 followed by LayerNorm and ReLU, a max-pool over points, then a projection
 ``Linear(256, 64) -> LayerNorm(64)``. DP3 feeds raw (cropped) xyz; here the points are
 first mapped to ``[-1, 1]^3`` with the fixed workspace box like every other encoder
-(``cfg.normalize``), which changes only an affine input scale.
+(``cfg.normalize``), which changes only an affine input scale (DP3 itself fits per-axis min/max limits of the
+training clouds, nearly the same box). 59,072 parameters.
+
+This is the point half of DP3's observation encoder; the robot-state MLP and the
+diffusion U-Net are :class:`lift3d_rl.models.diffusion.DiffusionPolicy` (method ``dp3``).
+Under a plain MLP head (method ``dp3_encoder``) it is the encoder-only variant.
 """
 
 from __future__ import annotations
@@ -49,5 +54,5 @@ class DP3Encoder(PointCloudEncoder):
 
 
 def build(cfg: EncoderConfig, env_cfg: EnvConfig) -> DP3Encoder:
-    """Registry entry ``dp3``."""
+    """Registry entry ``dp3_encoder``."""
     return DP3Encoder(cfg, env_cfg)

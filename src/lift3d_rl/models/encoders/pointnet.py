@@ -1,8 +1,22 @@
-"""PointNet baseline encoder, plus the base class shared by the point-cloud baselines.
+"""PointNet as the paper's baseline ran it, plus the base class of the point baselines.
 
-PointNet (Qi et al., CVPR 2017) without the input/feature transform nets: a shared
-per-point MLP ``3 -> 64 -> 128 -> 256`` (BatchNorm + ReLU) followed by a global max-pool,
-as in the reference BC run (``notes/bc-reference-run.md``).
+Source layout (the official Lift3D baseline ``lift3d/models/pointnet/model_loader.py:
+PointnetEnc``, which runs ``models/pointnet_cls.py:get_model(normal_channel=False)`` of
+``yanx27/Pointnet_Pointnet2_pytorch`` without its classifier ``fc3``), Qi et al., CVPR 2017:
+
+=================== ==========================================================================
+input transform     T-Net(3): shared MLP 3-64-128-1024 (BN, ReLU), max-pool, FC 1024-512-256
+                    (BN, ReLU), FC 256-9 + identity -> ``points @ T`` (3x3)
+shared MLP 1        3-64 (BN, ReLU)
+feature transform   T-Net(64) on the 64-d point features (64x64)
+shared MLP 2        64-128 (BN, ReLU), 128-1024 (BN, *no* ReLU), max-pool over points -> 1024
+FC head             1024-512 (BN, ReLU); 512-256, Dropout(0.4), BN, ReLU -> 256-d embedding
+=================== ==========================================================================
+
+3,461,193 parameters (3 x 3 T-Net 803,081; 64 x 64 T-Net 1,857,344). Per-point
+``Conv1d(k=1)`` layers are ``Linear`` layers over the last axis here (the same weights).
+The official BC objective has no feature-transform regulariser (only the action MSE), so
+none is added. The small CPU variant (shared MLP 3-64-128-256) is ``pointnet_lite``.
 
 :class:`PointCloudEncoder` holds what every point baseline shares: the observation key,
 the sample-independent normalisation of world-frame points and the handling of leading
@@ -118,25 +132,72 @@ class PointCloudEncoder(nn.Module, ABC):
         """Embed normalised clouds ``(B, N, 3) -> (B, embed_dim)`` (each subclass's network)."""
 
 
+def point_linear_bn(in_dim: int, out_dim: int, relu: bool = True) -> nn.Sequential:
+    """``Linear -> BatchNorm (-> ReLU)`` over the last axis of ``(..., in_dim)`` tensors."""
+    layers: list[nn.Module] = [nn.Linear(in_dim, out_dim), _PointBatchNorm(out_dim)]
+    if relu:
+        layers.append(nn.ReLU())
+    return nn.Sequential(*layers)
+
+
+class TransformNet(nn.Module):
+    """PointNet's T-Net: predicts a ``k x k`` transform of the points (or point features).
+
+    Shared MLP ``k-64-128-1024`` (BN, ReLU), max-pool, FC ``1024-512-256`` (BN, ReLU), FC
+    ``256 -> k*k`` plus the identity (default init, as in the source: the transform starts
+    near, not at, the identity).
+
+    Args:
+        k: size of the transformed features (3 for xyz, 64 for point features).
+
+    Input ``(B, N, k)``, output ``(B, k, k)``.
+    """
+
+    def __init__(self, k: int) -> None:
+        super().__init__()
+        self.k = k
+        self.mlp = SharedMLP(k, (64, 128, 1024), norm="batch")
+        self.fc = nn.Sequential(point_linear_bn(1024, 512), point_linear_bn(512, 256))
+        self.out = nn.Linear(256, k * k)
+        self.register_buffer("identity", torch.eye(k).flatten(), persistent=False)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """``(B, N, k) -> (B, k, k)``."""
+        pooled = self.mlp(x).amax(dim=1)
+        return (self.out(self.fc(pooled)) + self.identity).view(-1, self.k, self.k)
+
+
 class PointNetEncoder(PointCloudEncoder):
-    """PointNet: shared MLP ``3 -> 64 -> 128 -> 256`` (BN + ReLU) and a max-pool over points.
+    """The paper's PointNet: input and feature T-Nets, 1024-d max-pool, FC 1024-512-256.
+
+    Layout in the module docstring. Train-mode outputs depend on the batch (BatchNorm) and
+    on dropout; eval mode is deterministic and per-sample.
 
     Args:
         cfg: encoder config.
         env_cfg: env config.
-        widths: per-point MLP widths; ``embed_dim = widths[-1]``.
+        dropout: dropout before the last BatchNorm (the source's 0.4).
     """
 
-    def __init__(
-        self, cfg: EncoderConfig, env_cfg: EnvConfig, widths: Sequence[int] = (64, 128, 256)
-    ) -> None:
+    def __init__(self, cfg: EncoderConfig, env_cfg: EnvConfig, dropout: float = 0.4) -> None:
         super().__init__(cfg, env_cfg)
-        self.mlp = SharedMLP(3, widths, norm="batch")
-        self.embed_dim = self.mlp.out_dim
+        self.input_transform = TransformNet(3)
+        self.mlp1 = SharedMLP(3, (64,), norm="batch")
+        self.feature_transform = TransformNet(64)
+        self.mlp2 = nn.Sequential(point_linear_bn(64, 128), point_linear_bn(128, 1024, relu=False))
+        self.fc1 = point_linear_bn(1024, 512)
+        self.fc2 = nn.Linear(512, 256)
+        self.dropout = nn.Dropout(dropout)
+        self.bn2 = nn.BatchNorm1d(256)
+        self.embed_dim = 256
 
     def encode(self, xyz: torch.Tensor) -> torch.Tensor:
-        """``(B, N, 3) -> (B, 256)``: per-point features, max over the N points."""
-        return self.mlp(xyz).amax(dim=1)
+        """``(B, N, 3) -> (B, 256)``."""
+        x = torch.bmm(xyz, self.input_transform(xyz))
+        x = self.mlp1(x)
+        x = torch.bmm(x, self.feature_transform(x))
+        x = self.mlp2(x).amax(dim=1)
+        return torch.relu(self.bn2(self.dropout(self.fc2(self.fc1(x)))))
 
 
 def build(cfg: EncoderConfig, env_cfg: EnvConfig) -> PointNetEncoder:

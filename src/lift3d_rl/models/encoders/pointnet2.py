@@ -1,22 +1,30 @@
-"""PointNet++ encoder with single-scale grouping (Qi et al., NeurIPS 2017), pure torch.
+"""PointNet++ with single-scale grouping (Qi et al., NeurIPS 2017) as the paper ran it.
 
-The classification SSG layout: two set-abstraction levels and a global one,
+Source layout (the official Lift3D baseline ``lift3d/models/pointnet/model_loader.py:
+Pointnet2Enc``, which runs ``models/pointnet2_cls_ssg.py:get_model(normal_channel=False)``
+of ``yanx27/Pointnet_Pointnet2_pytorch`` without its classifier ``fc3``):
 
-====== ========================= ======== ==== =================
-level  centres                   radius   k    MLP
-====== ========================= ======== ==== =================
-SA1    N/2 (512 of 1024), FPS    0.2      32   64, 64, 128
-SA2    N/8 (128 of 1024), FPS    0.4      64   128, 128, 256
-SA3    all (global max-pool)     --       --   256, 512, 1024
-====== ========================= ======== ==== =================
+====== ============================ ======== ==== =================== ===========
+level  centres                      radius   k    MLP (BN, ReLU each)  parameters
+====== ============================ ======== ==== =================== ===========
+SA1    512 (FPS)                    0.2      32   3 -> 64, 64, 128         13,248
+SA2    128 (FPS)                    0.4      64   131 -> 128, 128, 256     67,456
+SA3    all (one global group)       --       --   259 -> 256, 512, 1024   727,040
+FC     1024-512 (BN, ReLU, Dropout 0.4), 512-256 (BN, ReLU, Dropout 0.4)  657,664
+====== ============================ ======== ==== =================== ===========
 
-Radii are in the normalised frame (the workspace box mapped to ``[-1, 1]^3``, or the
-unit sphere). Centres come from :func:`lift3d_rl.geometry.farthest_point_sample`
-(deterministic start; ``backend="auto"``: compiled fpsample on CPU); neighbourhoods are a
-ball query done with :func:`lift3d_rl.geometry.knn`: the ``k`` nearest points, with those
-outside the radius
-replaced by the nearest one (the centre itself), which is PointNet++'s padding rule.
-Each neighbour's feature is its offset from the centre concatenated with its features.
+1,465,408 parameters, a 256-d embedding. Each grouped neighbour's input is its offset from
+the centre concatenated with its features (SA3: absolute xyz and features). Radii are in
+the normalised frame (``policy.encoder.normalize``: the official code normalises each
+cloud to the unit sphere). The ball query is the source's: the first ``k`` points in index
+order within the radius, short groups padded with the first one found (the clouds come
+out of farthest point sampling, so index order is a spread-out subset of the ball).
+Fewer than 512 / 128 input points use them all as centres.
+
+One deliberate difference: farthest point sampling starts at index 0 (the source draws a
+random start at every forward pass, in evaluation too), so an evaluation is repeatable.
+Centres come from :func:`lift3d_rl.geometry.farthest_point_sample` (``backend="auto"``:
+compiled fpsample on CPU).
 """
 
 from __future__ import annotations
@@ -28,8 +36,8 @@ from typing import TYPE_CHECKING
 import torch
 from torch import nn
 
-from lift3d_rl.geometry import farthest_point_sample, gather, knn
-from lift3d_rl.models.encoders.pointnet import PointCloudEncoder, SharedMLP
+from lift3d_rl.geometry import farthest_point_sample, gather
+from lift3d_rl.models.encoders.pointnet import PointCloudEncoder, SharedMLP, point_linear_bn
 
 if TYPE_CHECKING:
     from lift3d_rl.config import EncoderConfig, EnvConfig
@@ -37,36 +45,44 @@ if TYPE_CHECKING:
 
 @dataclass(frozen=True)
 class SALevel:
-    """One set-abstraction level: ``N * fraction`` centres, ball radius, k, MLP widths."""
+    """One set-abstraction level: ``centres`` FPS centres, ball radius, k, MLP widths."""
 
-    fraction: float
+    centres: int
     radius: float
     k: int
     widths: tuple[int, ...]
 
 
 SSG_LEVELS = (
-    SALevel(fraction=1 / 2, radius=0.2, k=32, widths=(64, 64, 128)),
-    SALevel(fraction=1 / 8, radius=0.4, k=64, widths=(128, 128, 256)),
+    SALevel(centres=512, radius=0.2, k=32, widths=(64, 64, 128)),
+    SALevel(centres=128, radius=0.4, k=64, widths=(128, 128, 256)),
 )
 GLOBAL_WIDTHS = (256, 512, 1024)
+FC_WIDTHS = (512, 256)
 
 
 def ball_query(centres: torch.Tensor, xyz: torch.Tensor, radius: float, k: int) -> torch.Tensor:
-    """Up to ``k`` neighbours within ``radius`` of each centre (padded with the nearest).
+    """The first ``k`` points (in index order) within ``radius`` of each centre.
+
+    Short groups are padded with the group's first index (PointNet++'s rule); every centre
+    must be one of the points, so a group is never empty.
 
     Args:
         centres: ``(B, M, 3)`` query points (a subset of ``xyz``).
         xyz: ``(B, N, 3)`` reference points.
-        radius: ball radius.
+        radius: ball radius (inclusive).
         k: neighbours per centre (``<= N``).
 
     Returns:
-        ``(B, M, k)`` int64 indices into ``N``.
+        ``(B, M, k)`` int64 indices into ``N``, ascending within each group before padding.
     """
-    idx = knn(centres, xyz, k, backend="auto")
-    dist = (gather(xyz, idx) - centres.unsqueeze(2)).norm(dim=-1)
-    return torch.where(dist > radius, idx[..., :1], idx)
+    n = xyz.shape[1]
+    if k > n:
+        raise ValueError(f"k={k} exceeds the {n} points")
+    inside = torch.cdist(centres, xyz) <= radius
+    order = torch.arange(n, device=xyz.device).expand_as(inside)
+    idx = torch.where(inside, order, n).topk(k, dim=-1, largest=False, sorted=True).values
+    return torch.where(idx == n, idx[..., :1], idx)
 
 
 class SetAbstraction(nn.Module):
@@ -88,10 +104,9 @@ class SetAbstraction(nn.Module):
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """``(B, N, 3), (B, N, C) | None -> centres (B, M, 3), features (B, M, C_out)``."""
         n = xyz.shape[1]
-        m = max(1, int(n * self.level.fraction))
-        centres = gather(xyz, farthest_point_sample(xyz, m, backend="auto"))
-        k = min(self.level.k, n)
-        idx = ball_query(centres, xyz, self.level.radius, k)
+        centres = gather(xyz, farthest_point_sample(xyz, min(self.level.centres, n),
+                                                    backend="auto"))
+        idx = ball_query(centres, xyz, self.level.radius, min(self.level.k, n))
         grouped = gather(xyz, idx) - centres.unsqueeze(2)  # (B, M, k, 3)
         if feats is not None:
             grouped = torch.cat([grouped, gather(feats, idx)], dim=-1)
@@ -99,13 +114,16 @@ class SetAbstraction(nn.Module):
 
 
 class PointNet2Encoder(PointCloudEncoder):
-    """PointNet++ SSG: two set-abstraction levels, then a global MLP and max-pool.
+    """PointNet++ SSG: two set-abstraction levels, a global level, FC 1024-512-256.
 
     Args:
         cfg: encoder config.
         env_cfg: env config.
         levels: set-abstraction levels (default :data:`SSG_LEVELS`).
-        global_widths: widths of the global MLP; ``embed_dim = global_widths[-1]``.
+        global_widths: widths of the global MLP (default :data:`GLOBAL_WIDTHS`).
+        fc_widths: widths of the FC head; ``embed_dim = fc_widths[-1]`` (``()``: no head,
+            ``embed_dim = global_widths[-1]``).
+        dropout: dropout after each FC layer (the source's 0.4).
     """
 
     def __init__(
@@ -114,6 +132,8 @@ class PointNet2Encoder(PointCloudEncoder):
         env_cfg: EnvConfig,
         levels: Sequence[SALevel] = SSG_LEVELS,
         global_widths: Sequence[int] = GLOBAL_WIDTHS,
+        fc_widths: Sequence[int] = FC_WIDTHS,
+        dropout: float = 0.4,
     ) -> None:
         super().__init__(cfg, env_cfg)
         blocks, in_dim = [], 0
@@ -122,14 +142,20 @@ class PointNet2Encoder(PointCloudEncoder):
             in_dim = blocks[-1].out_dim
         self.levels = nn.ModuleList(blocks)
         self.global_mlp = SharedMLP(3 + in_dim, global_widths, norm="batch")
-        self.embed_dim = self.global_mlp.out_dim
+        fc: list[nn.Module] = []
+        width = self.global_mlp.out_dim
+        for out in fc_widths:
+            fc += [point_linear_bn(width, out), nn.Dropout(dropout)]
+            width = out
+        self.fc = nn.Sequential(*fc)
+        self.embed_dim = width
 
     def encode(self, xyz: torch.Tensor) -> torch.Tensor:
-        """``(B, N, 3) -> (B, 1024)``."""
+        """``(B, N, 3) -> (B, 256)``."""
         feats = None
         for level in self.levels:
             xyz, feats = level(xyz, feats)
-        return self.global_mlp(torch.cat([xyz, feats], dim=-1)).amax(dim=1)
+        return self.fc(self.global_mlp(torch.cat([xyz, feats], dim=-1)).amax(dim=1))
 
 
 def build(cfg: EncoderConfig, env_cfg: EnvConfig) -> PointNet2Encoder:
