@@ -5,13 +5,16 @@ Usage::
     python recipes/summarize.py runs/sweep_baselines [more dirs or 'globs/*'] \\
         [--out results] [--method-key auto|exp_name|policy.encoder.name,...] \\
         [--tasks metaworld|button-press,drawer-open] [--cameras corner,corner2] \\
-        [--seeds 0,1,2] [--no-plot]
+        [--seeds 0,1,2] [--no-plot] [--no-paper]
 
 Prints the Markdown tables (MetaWorld Easy (7) / Medium (5) / Hard (2) / Very hard (1)
 group means and Mean S.R., then per-task success; best and last success) and writes
 ``results.md``, ``results.csv`` and ``success_curves.png`` under ``--out``. A cell that
 lacks any expected run (task x camera x seed) says which instead of averaging over the
 rest. ``--tasks metaworld`` asks for the paper's 15 tasks, so absent tasks show as n/a.
+Methods with a row in the paper (``envs/metaworld.yaml``: ``paper``; the method presets
+``pointnet``, ``pointnet2``, ``dp3``, ``clip``, ``r3m``, ``vc1``, ...) also get a table of our best
+success next to the paper's Table 6 number per task and group (``--no-paper``: skip it).
 """
 
 from __future__ import annotations
@@ -40,6 +43,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--cameras", help="expected cameras (default: every camera seen)")
     parser.add_argument("--seeds", help="expected seeds (default: every seed seen)")
     parser.add_argument("--no-plot", action="store_true", help="skip success_curves.png")
+    parser.add_argument("--no-paper", action="store_true",
+                        help="leave out the paper's numbers (Table 6)")
     args = parser.parse_args(argv)
 
     tasks = _csv(args.tasks)
@@ -47,7 +52,8 @@ def main(argv: list[str] | None = None) -> int:
         tasks = [t for group in metaworld_groups().values() for t in group]
     seeds = [int(s) for s in _csv(args.seeds)] if args.seeds else None
     runs = load_runs(args.runs, method_key=args.method_key)
-    tables = build_tables(runs, tasks=tasks, cameras=_csv(args.cameras), seeds=seeds)
+    tables = build_tables(runs, tasks=tasks, cameras=_csv(args.cameras), seeds=seeds,
+                          paper={} if args.no_paper else None)
     print(tables.markdown())
     for path in write_outputs(tables, args.out, plot=not args.no_plot):
         print(f"wrote {path}")

@@ -26,6 +26,7 @@ from lift3d_rl.geometry import normalize_points
 from lift3d_rl.models.encoders import ENCODERS, build_encoder
 from lift3d_rl.models.encoders.pointnet2 import ball_query
 from lift3d_rl.models.policy import make_policy
+from lift3d_rl.threads import torch_threads
 
 ROOT = Path(__file__).resolve().parents[1]
 CONF = str(ROOT / "recipes" / "conf")
@@ -44,6 +45,13 @@ CASES = {
     "vc1": ("vc1", dict(backbone="tiny", update="full"), 64),
 }
 POINT_ENCODERS = ("pointnet", "pointnet_lite", "pointnet2", "dp3_encoder")
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    """One intra-op thread: on shared cores more threads stall (see lift3d_rl.threads)."""
+    with torch_threads(1):
+        yield
 
 
 def env_cfg(**kw) -> EnvConfig:
@@ -259,7 +267,7 @@ def test_pointnet_transform_nets_and_unactivated_global_feature():
         torch.testing.assert_close(tnet(torch.randn(3, 20, 64)), torch.eye(64).expand(3, 64, 64))
     enc = build("pointnet").eval()
     pooled = {}
-    enc.mlp2.register_forward_hook(lambda m, i, o: pooled.setdefault("x", o.amax(dim=1)))
+    enc.mlp2.register_forward_hook(lambda m, i, o: pooled.update(x=o.amax(dim=1)))
     with torch.no_grad():
         enc(sample_input(enc, (4,)))
     assert pooled["x"].shape == (4, 1024)
@@ -268,10 +276,11 @@ def test_pointnet_transform_nets_and_unactivated_global_feature():
 
 def test_pointnet2_levels_follow_the_source_layout():
     enc = build("pointnet2").eval()
-    assert [(lv.level.centres, lv.level.radius, lv.level.k, lv.level.widths)
-            for lv in enc.levels] == [(512, 0.2, 32, (64, 64, 128)), (128, 0.4, 64, (128, 128, 256))]
+    layout = [(lv.level.centres, lv.level.radius, lv.level.k, lv.level.widths)
+              for lv in enc.levels]
+    assert layout == [(512, 0.2, 32, (64, 64, 128)), (128, 0.4, 64, (128, 128, 256))]
     shapes = []
-    enc.levels[1].register_forward_hook(lambda m, i, o: shapes.append(tuple(o[1].shape)))
+    enc.levels[1].register_forward_hook(lambda m, i, o: shapes.append(tuple(o[1].shape)) and None)
     x = torch.rand(2, 600, 3)
     with torch.no_grad():
         assert enc(x).shape == (2, 256)
@@ -586,13 +595,22 @@ def test_method_presets_compose_and_build(method, monkeypatch):
         assert not full.env.fast_rgb and full.env.image_size == 224
     if method in ("r3m", "vc1"):
         assert enc.checkpoint.startswith("/weights/")
-    # Build it CPU-sized: tiny backbone, no weights.
+    if method not in ("lift3d_tiny", "lift3d_clip", "lift3d_dinov2"):  # the baselines
+        assert full.policy.method == method
+        # train_metaworld.yaml: 16 for 3D encoders, 256 for 2D; DP3 keeps its own 128
+        expected = 128 if method == "dp3" else 16 if key == keys.POINT_CLOUD else 256
+        assert full.optim.batch_size == expected
+        if method != "dp3":  # the official BatchNorm-MLP head over [feature, robot state]
+            assert (full.policy.head.name, full.policy.head.hidden) == ("bn_mlp", [256] * 3)
+    # Build it CPU-sized: tiny backbone, no weights, a small U-Net for DP3.
     small = [
         f"+method={method}",
         "policy.encoder.pretrained=false",
         "policy.encoder.checkpoint=null",
         "policy.encoder.backbone=tiny",
         f"env.image_size={IMG}",
+        "policy.diffusion.down_dims=[16,32]",
+        "policy.diffusion.groups=4",
     ]
     _, policy = _policy(small)
     assert policy.encoder.in_keys == [key]
@@ -610,7 +628,8 @@ def test_method_presets_compose_and_build(method, monkeypatch):
             "+method",
             "lift3d_clip,lift3d_dinov2,clip,r3m,vc1,pointnet,pointnet2,dp3",
         ),
-        ("sweep_quick", "+method", "lift3d_tiny,pointnet,pointnet2,dp3"),
+        ("sweep_quick", "+method", "lift3d_tiny,pointnet_lite,pointnet2,dp3_encoder"),
+        ("reproduce_table6", "+method", "pointnet,pointnet2,dp3"),
     ],
 )
 def test_sweep_presets(sweep, key, values):
@@ -623,3 +642,27 @@ def test_sweep_presets(sweep, key, values):
     for value in values.split(","):  # every swept value is valid for the schema
         with initialize_config_dir(CONF, version_base="1.3"):
             compose(sweep, overrides=[f"{key}={value}"])
+
+
+def _compose(name: str, overrides: list[str]):
+    from lift3d_rl.training.run import as_bc_config
+
+    register_configs()
+    with initialize_config_dir(CONF, version_base="1.3"):
+        return as_bc_config(compose(name, overrides=overrides))
+
+
+def test_evaluation_protocol_presets():
+    paper = _compose("paper", [])
+    assert (paper.optim.epochs, paper.eval.every_epochs, paper.eval.episodes) == (100, 10, 25)
+    official = _compose("paper", ["protocol=official"])
+    assert (official.optim.epochs, official.eval.every_epochs) == (100, 5)
+    repro = _compose("reproduce_table6", ["+method=pointnet", "protocol=official"])
+    assert repro.eval.every_epochs == 5 and repro.policy.encoder.normalize == "unit_sphere"
+    dp3 = _compose("reproduce_table6", ["+method=dp3"])  # DP3 keeps its own schedule
+    assert (dp3.optim.epochs, dp3.eval.every_epochs, dp3.optim.batch_size) == (3000, 200, 128)
+    assert (dp3.policy.name, dp3.policy.encoder.name) == ("diffusion", "dp3_encoder")
+    d = dp3.policy.diffusion
+    assert (d.horizon, d.obs_steps, d.action_steps, d.train_timesteps, d.inference_steps,
+            d.scheduler) == (16, 2, 8, 100, 10, "ddim")
+    assert (dp3.optim.optimizer, dp3.optim.lr, dp3.optim.warmup_steps) == ("adamw", 1e-4, 500)

@@ -49,3 +49,21 @@ def test_unknown_benchmark_and_group_list_valid_names():
         load_benchmark("rlbench")
     with pytest.raises(ValueError, match="very_hard"):
         benchmark_tasks("metaworld", "impossible")
+
+
+def test_the_papers_table6_numbers_reproduce_its_table4_group_means():
+    bench = load_benchmark("metaworld")
+    rows = bench["paper"]["rows"]
+    assert {"PointNet", "PointNet++", "DP3", "Lift3D (CLIP)"} <= set(rows)
+    presets = Path(__file__).resolve().parents[1] / "recipes" / "conf" / "method"
+    for name, row in rows.items():
+        assert set(row["success"]) == set(bench["tasks"]), name
+        groups = {g: sum(row["success"][t] for t in ts) / len(ts)
+                  for g, ts in bench["groups"].items()}
+        groups["mean"] = sum(row["success"].values()) / len(row["success"])
+        for g, value in groups.items():  # Table 4 prints one decimal
+            assert abs(value - row["groups"][g]) < 0.051, (name, g, value)
+        if row["method"] is not None:
+            assert (presets / f"{row['method']}.yaml").is_file(), name
+    assert rows["PointNet"]["success"]["handle-pull"] == 4
+    assert rows["DP3"]["success"]["handle-pull"] == 90

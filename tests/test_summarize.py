@@ -35,21 +35,26 @@ def make_run(
     last: float | None,
     curve=(),
     exp_name: str = "bc",
+    method: str | None = None,
+    num_evals: int | None = None,
     **encoder_fields,
 ) -> Path:
     """A run directory as the recipe writes it (``summary.json`` only if ``best`` given)."""
     cfg = BCConfig()
     cfg.env.task, cfg.env.camera, cfg.seed = task, camera, seed
     cfg.policy.encoder.name = encoder
+    cfg.policy.method = method
     cfg.logger.exp_name = exp_name
     for k, v in encoder_fields.items():
         setattr(cfg.policy.encoder, k, v)
     suffix = "_".join(f"{k}{v}" for k, v in encoder_fields.items())
-    path = root / f"{encoder}{suffix}_{exp_name}" / task / camera / f"seed{seed}"
+    path = root / f"{method or encoder}{suffix}_{exp_name}" / task / camera / f"seed{seed}"
     path.mkdir(parents=True)
     (path / RUN_FORMAT.config).write_text(yaml.safe_dump(dataclasses.asdict(cfg)))
     if best is not None:
         summary = {RUN_FORMAT.best: best, RUN_FORMAT.last: last, "task": task}
+        if num_evals is not None:
+            summary[RUN_FORMAT.num_evals] = num_evals
         (path / RUN_FORMAT.summary).write_text(json.dumps(summary))
     with open(path / RUN_FORMAT.metrics, "w", newline="") as f:
         w = csv.writer(f)
@@ -74,14 +79,14 @@ KNOWN = {
         ("corner2", 0, 0.0, 0.0),
         ("corner2", 1, 0.2, 0.0),
     ],
-    ("dp3", "button-press"): [
+    ("dp3_encoder", "button-press"): [
         ("corner", 0, 1.0, 1.0),
         ("corner", 1, 1.0, 1.0),
         ("corner2", 0, 1.0, 0.96),
         ("corner2", 1, 0.92, 0.92),
     ],
     # corner2 seed 1 is missing
-    ("dp3", "shelf-place"): [
+    ("dp3_encoder", "shelf-place"): [
         ("corner", 0, 0.5, 0.5),
         ("corner", 1, 0.5, 0.5),
         ("corner2", 0, 0.5, 0.5),
@@ -99,15 +104,15 @@ def sweep(tmp_path: Path) -> Path:
 
 def test_known_numbers(sweep: Path) -> None:
     t = build_tables(load_runs([sweep]))
-    assert t.methods == ["dp3", "pointnet"]
+    assert t.methods == ["dp3_encoder", "pointnet"]
     assert t.tasks == ["button-press", "shelf-place"]  # benchmark order
     assert t.cameras == ["corner", "corner2"] and t.seeds == [0, 1]
     cell = t.task_cells[("best", "pointnet", "button-press")]
     assert cell.value == pytest.approx(70.0) and cell.n == 4 and cell.expected == 4
     assert cell.std == pytest.approx(22.3607, abs=1e-3)
     assert t.task_cells[("last", "pointnet", "button-press")].value == pytest.approx(60.0)
-    assert t.task_cells[("best", "dp3", "button-press")].value == pytest.approx(98.0)
-    assert t.task_cells[("last", "dp3", "button-press")].value == pytest.approx(97.0)
+    assert t.task_cells[("best", "dp3_encoder", "button-press")].value == pytest.approx(98.0)
+    assert t.task_cells[("last", "dp3_encoder", "button-press")].value == pytest.approx(97.0)
     # Very hard (1) is shelf-place alone; Mean is over the table's two tasks.
     assert t.group_cells[("best", "pointnet", "Very hard")].value == pytest.approx(20.0)
     assert t.group_cells[("best", "pointnet", "Mean")].value == pytest.approx(45.0)
@@ -119,11 +124,11 @@ def test_known_numbers(sweep: Path) -> None:
 
 def test_missing_run_is_reported_not_averaged(sweep: Path) -> None:
     t = build_tables(load_runs([sweep]))
-    cell = t.task_cells[("best", "dp3", "shelf-place")]
+    cell = t.task_cells[("best", "dp3_encoder", "shelf-place")]
     assert cell.value is None and cell.n == 3 and cell.expected == 4
     assert cell.text() == "n/a (missing: corner2 seed 1)"
-    assert t.group_cells[("best", "dp3", "Very hard")].value is None
-    mean = t.group_cells[("best", "dp3", "Mean")]
+    assert t.group_cells[("best", "dp3_encoder", "Very hard")].value is None
+    mean = t.group_cells[("best", "dp3_encoder", "Mean")]
     assert mean.value is None and "shelf-place" in mean.missing
     md = t.markdown()
     assert "n/a (missing: corner2 seed 1)" in md
@@ -131,7 +136,7 @@ def test_missing_run_is_reported_not_averaged(sweep: Path) -> None:
     row = next(
         r
         for r in rows
-        if r["metric"] == "best" and r["method"] == "dp3" and r["column"] == "shelf-place"
+        if r["metric"] == "best" and r["method"] == "dp3_encoder" and r["column"] == "shelf-place"
     )
     assert row["success_rate"] == "" and row["runs"] == "3" and "corner2 seed 1" in row["missing"]
     ok = next(
@@ -143,20 +148,21 @@ def test_missing_run_is_reported_not_averaged(sweep: Path) -> None:
 
 
 def test_unfinished_run_counts_as_missing(sweep: Path) -> None:
-    make_run(sweep, "dp3", "shelf-place", "corner2", 1, None, None)  # no summary.json
+    make_run(sweep, "dp3_encoder", "shelf-place", "corner2", 1, None, None)  # no summary.json
     t = build_tables(load_runs([sweep]))
-    assert t.task_cells[("best", "dp3", "shelf-place")].text() == "n/a (missing: corner2 seed 1)"
+    cell = t.task_cells[("best", "dp3_encoder", "shelf-place")]
+    assert cell.text() == "n/a (missing: corner2 seed 1)"
     assert "Unfinished runs" in t.markdown()
     make_run(sweep / "more", "pointnet", "shelf-place", "corner2", 2, 1.0, 1.0)
     t = build_tables(load_runs([sweep]))
     assert t.seeds == [0, 1, 2]  # a new seed is expected in every cell
-    assert "seeds 1, 2" in t.task_cells[("best", "dp3", "shelf-place")].missing
+    assert "seeds 1, 2" in t.task_cells[("best", "dp3_encoder", "shelf-place")].missing
 
 
 def test_expected_sets_and_benchmark_tasks(sweep: Path) -> None:
     runs = load_runs([sweep])
     t = build_tables(runs, seeds=[0], cameras=["corner"])
-    assert t.task_cells[("best", "dp3", "shelf-place")].value == pytest.approx(50.0)
+    assert t.task_cells[("best", "dp3_encoder", "shelf-place")].value == pytest.approx(50.0)
     assert t.group_cells[("best", "pointnet", "Mean")].value == pytest.approx(60.0)
     t = build_tables(runs, tasks=["button-press", "reach"])
     assert t.task_cells[("best", "pointnet", "reach")].text() == "n/a (no runs)"
@@ -213,7 +219,7 @@ def test_cli_writes_markdown_csv_png(sweep: Path, tmp_path: Path, capsys) -> Non
         in printed
     )
     md = (out / "results.md").read_text()
-    assert "| dp3 | 2 |" in md and "n/a (no runs)" in md  # 13 of the 15 tasks never ran
+    assert "| dp3_encoder | 2 |" in md and "n/a (no runs)" in md  # 13 of the 15 tasks never ran
     assert (out / "results.csv").read_text().startswith("metric,method,")
     assert (out / "success_curves.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert not [p for p in out.iterdir() if p.name.startswith(".")]  # no temp files left
@@ -222,3 +228,33 @@ def test_cli_writes_markdown_csv_png(sweep: Path, tmp_path: Path, capsys) -> Non
 def test_write_outputs_without_plot(sweep: Path, tmp_path: Path) -> None:
     paths = write_outputs(build_tables(load_runs([sweep])), tmp_path / "o", plot=False)
     assert [p.name for p in paths] == ["results.md", "results.csv"]
+
+
+def test_ours_next_to_the_papers_table6(tmp_path: Path, capsys) -> None:
+    """Runs of a method preset (policy.method) are printed beside the paper's numbers."""
+    for task, best in (("reach", 0.6), ("handle-pull", 0.3)):
+        for camera in ("corner", "corner2"):
+            make_run(tmp_path / "sweep", "pointnet", task, camera, 0, best, best / 2,
+                     method="pointnet", num_evals=10)
+    # the encoder alone (no method preset) is not the paper's row
+    make_run(tmp_path / "sweep", "pointnet_lite", "reach", "corner", 0, 0.9, 0.9)
+    t = build_tables(load_runs([tmp_path / "sweep"]))
+    assert set(t.paper) == {"pointnet"} and t.paper["pointnet"].name == "PointNet"
+    assert t.paper_value("pointnet", "reach") == 52.0
+    assert t.paper_value("pointnet", "handle-pull") == 4.0
+    assert t.paper_value("pointnet", "Easy") == pytest.approx(72.0)  # Table 4: all 7 tasks
+    assert t.paper_value("pointnet", "Mean") == pytest.approx(28.0)  # this table's 2 tasks
+    assert t.evals_text("pointnet") == "10"
+    header, rows = t.paper_rows("tasks")
+    assert header == ["Method", "Evals", "reach", "handle-pull"]
+    assert rows == [["pointnet (ours, best)", "10", "60.0", "30.0"],
+                    ["PointNet (paper)", "", "52.0", "4.0"],
+                    ["ours - paper", "", "+8.0", "+26.0"]]
+    md = t.markdown()
+    assert "## Against the paper (Table 6)" in md
+    assert "| PointNet (paper) |  | 72.0 | 37.6 | 66.0 | 14.0 | 28.0 |" in md  # Table 4, Mean
+    paper_csv = [r for r in csv.DictReader(io.StringIO(t.csv_text())) if r["metric"] == "paper"]
+    assert {(r["column"], r["success_rate"]) for r in paper_csv if r["kind"] == "task"} == {
+        ("reach", "52.0000"), ("handle-pull", "4.0000")}
+    assert "Against the paper" not in build_tables(load_runs([tmp_path / "sweep"]),
+                                                   paper={}).markdown()

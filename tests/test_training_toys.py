@@ -63,7 +63,9 @@ class ToyReachEnv(EnvBase):
         return td
 
     def _reset(self, tensordict=None, **kwargs):
-        seed = self._queue.pop(0) if self._queue else int(self._rng.integers(0, 2**31))
+        seed = kwargs.get("seed")  # env.reset(seed=s) passes it here (torchrl 0.15)
+        if seed is None:
+            seed = self._queue.pop(0) if self._queue else int(self._rng.integers(0, 2**31))
         self.seed_, self.goal, self.x = seed, goal_of(seed), 0.0
         return self._obs(False)
 

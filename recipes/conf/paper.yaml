@@ -9,6 +9,7 @@ defaults:
   - bc_schema
   - env: metaworld            # recipes/conf/env/metaworld.yaml = envs/metaworld.yaml's env
   - _self_
+  - protocol: paper           # protocol=official: rollouts every 5 epochs (the official code)
 
 env:
   task: button-press

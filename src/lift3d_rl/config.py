@@ -67,10 +67,46 @@ class HeadConfig:
 
 
 @dataclass
+class DiffusionConfig:
+    """A diffusion policy over action chunks (``policy.name=diffusion``; DP3's settings).
+
+    The observation features of the last ``obs_steps`` steps condition a 1-D U-Net that
+    denoises a ``horizon``-step action sequence (normalised to [-1, 1]); ``action_steps``
+    of it are executed before the next prediction.
+    """
+
+    horizon: int = 16
+    obs_steps: int = 2
+    action_steps: int = 8
+    train_timesteps: int = 100
+    inference_steps: int = 10
+    scheduler: str = "ddim"  # diffusers scheduler: "ddim" | "ddpm"
+    beta_schedule: str = "squaredcos_cap_v2"
+    beta_start: float = 1e-4
+    beta_end: float = 0.02
+    clip_sample: bool = True
+    prediction_type: str = "sample"  # "sample" (DP3) | "epsilon"
+    down_dims: list[int] = field(default_factory=lambda: [512, 1024, 2048])
+    step_embed_dim: int = 128
+    kernel_size: int = 5
+    groups: int = 8  # GroupNorm groups of the U-Net
+    state_mlp: list[int] = field(default_factory=lambda: [64, 64])  # robot-state MLP widths
+    ema: bool = True  # evaluate an exponential moving average of the weights
+    ema_power: float = 0.75  # EMA decay = 1 - (1 + step) ** -power, capped at ema_max_decay
+    ema_max_decay: float = 0.9999
+
+
+@dataclass
 class PolicyConfig:
+    """``name``: ``"feedforward"`` (encoder -> head, one action per step) or ``"diffusion"``
+    (encoder -> conditional U-Net over action chunks, :class:`DiffusionConfig`)."""
+
     encoder: EncoderConfig = field(default_factory=EncoderConfig)
     head: HeadConfig = field(default_factory=HeadConfig)
     use_robot_state: bool = True
+    name: str = "feedforward"
+    method: str | None = None  # method name for tables (method presets set it)
+    diffusion: DiffusionConfig = field(default_factory=DiffusionConfig)
 
 
 @dataclass
@@ -91,11 +127,13 @@ class DataConfig:
 
 @dataclass
 class OptimConfig:
+    optimizer: str = "adam"  # "adam" | "adamw" (decoupled weight decay, DP3)
     lr: float = 1e-3
     betas: list[float] = field(default_factory=lambda: [0.9, 0.999])
     weight_decay: float = 0.0
     schedule: str = "constant"  # "constant" | "cosine"
     warmup_fraction: float = 0.0
+    warmup_steps: int | None = None  # overrides warmup_fraction (DP3: 500)
     grad_clip: float | None = None
     batch_size: int = 16
     epochs: int = 100

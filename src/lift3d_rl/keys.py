@@ -23,6 +23,13 @@ EPISODE = "episode"  # (1,) int64  episode index inside a dataset
 STEP = "step_count"  # (1,) int64  TorchRL StepCounter's key
 SEED = "seed"  # (1,) int64  layout seed of the episode
 
+# --- observation history and action chunks (diffusion policies, e.g. DP3) -------------
+HISTORY_POINT_CLOUD = ("history", POINT_CLOUD)  # (T_o, N, 3)  the last T_o clouds, oldest first
+HISTORY_ROBOT_STATE = ("history", ROBOT_STATE)  # (T_o, 4)  the last T_o robot states
+ACTION_HORIZON = ("horizon", ACTION)  # (H, 4)  demonstrated actions of a training window
+ACTION_CHUNK = "action_chunk"  # (T_a, 4)  predicted actions, executed one per env step
+IS_INIT = "is_init"  # (1,) bool  TorchRL InitTracker: true on the first step of an episode
+
 # --- model intermediates: namespaced, dropped from rollouts ---------------------------
 TOKENS = ("policy", "tokens")  # (T, D)
 CENTERS = ("policy", "centers")  # (T, 3)

@@ -7,6 +7,12 @@ cell with any expected run missing shows ``n/a (missing: corner2 seed 1)`` inste
 mean over whatever happens to be there, and a group mean over an incomplete cell is
 ``n/a`` too. Success rates are printed in percent.
 
+Where the benchmark definition ships the paper's numbers (``envs/metaworld.yaml``:
+``paper``, Table 6 per task), a method whose name matches a paper row's ``method`` (the
+method presets set ``policy.method``) also gets an "against the paper" table: our best
+success next to the paper's per task and group, the difference, and how many evaluations
+our "best" is the maximum of.
+
 Examples:
     >>> from lift3d_rl.results import load_runs, build_tables  # doctest: +SKIP
     >>> tables = build_tables(load_runs(["runs/sweep"]))  # doctest: +SKIP
@@ -44,6 +50,7 @@ class RunFormat:
     metrics: str = _RUN.metrics.name  # metrics.csv: one row per logged epoch
     best: str = "best_success_rate"  # summary.json: max over evaluations, fraction in [0, 1]
     last: str = "last_success_rate"  # summary.json: the last evaluation, fraction in [0, 1]
+    num_evals: str = "num_evals"  # summary.json: evaluations that "best" is the maximum of
     curve_x: str = M.EPOCH  # metrics.csv column for the x axis
     curve_y: str = M.EVAL_SUCCESS_RATE  # metrics.csv column, fraction in [0, 1]
 
@@ -67,8 +74,9 @@ _METHOD_FIELDS: dict[str, tuple[str, ...]] = {
     "r3m": ("backbone", "pretrained", "update"),
     "vc1": ("backbone", "pretrained", "update"),
     "pointnet": ("normalize",),
+    "pointnet_lite": ("normalize",),
     "pointnet2": ("normalize",),
-    "dp3": ("normalize",),
+    "dp3_encoder": ("normalize",),
 }
 _ALWAYS_SHOWN = ("backbone",)
 
@@ -83,6 +91,30 @@ def metaworld_groups() -> dict[str, tuple[str, ...]]:
     return {str(k).replace("_", " ").capitalize(): tuple(v) for k, v in groups.items()}
 
 
+@dataclass(frozen=True)
+class PaperRow:
+    """One method's row of the paper's results table (success in percent)."""
+
+    name: str  # the paper's name, e.g. "PointNet"
+    method: str  # our method preset
+    success: dict[str, float]  # task -> success (%)
+
+
+def paper_rows(benchmark: str = "metaworld") -> dict[str, PaperRow]:
+    """The paper's rows shipped with a benchmark definition, keyed by our method name.
+
+    Rows without a method preset (``method: null``) are left out; a benchmark without
+    ``paper`` numbers gives ``{}``.
+    """
+    data = load_benchmark(benchmark).get("paper") or {}
+    return {
+        str(row["method"]): PaperRow(str(name), str(row["method"]),
+                                     {str(t): float(v) for t, v in row["success"].items()})
+        for name, row in (data.get("rows") or {}).items()
+        if row.get("method")
+    }
+
+
 @dataclass
 class Run:
     """One run directory: identity, outcome (``None`` if unfinished) and its curve."""
@@ -95,6 +127,8 @@ class Run:
     best: float | None = None  # fraction in [0, 1]
     last: float | None = None
     curve: list[tuple[float, float]] = field(default_factory=list)  # (epoch, fraction)
+    num_evals: int | None = None  # evaluations behind ``best`` (summary.json)
+    method_name: str | None = None  # ``policy.method`` of the config (method presets set it)
 
     @property
     def finished(self) -> bool:
@@ -118,10 +152,13 @@ def method_label(config: dict[str, Any], method_key: str = "auto") -> str:
             that define a method (ablations: ``num_planes``, ``positional_embedding``,
             ``tokenizer_stages``, ``update``, ...) where they differ from the defaults;
             ``"exp_name"``: ``logger.exp_name``; otherwise comma-separated dotted config
-            paths, e.g. ``"policy.encoder.name,policy.encoder.num_planes"``.
+            paths, e.g. ``"policy.encoder.name,policy.encoder.num_planes"``. In ``"auto"``
+            mode a run whose config names its method (``policy.method``, set by the
+            method presets) is labelled with that name alone, and a non-default policy
+            (``policy.name``, e.g. ``diffusion``) prefixes the encoder name.
 
     Returns:
-        A label such as ``"lift3d/clip_vit_b32 num_planes=1"``.
+        A label such as ``"lift3d/clip_vit_b32 num_planes=1"`` or ``"pointnet"``.
     """
     if method_key == "exp_name":
         return str(_get(config, "logger.exp_name"))
@@ -132,10 +169,15 @@ def method_label(config: dict[str, Any], method_key: str = "auto") -> str:
             )
         except KeyError as err:
             raise ValueError(f"--method-key: no config field {err.args[0]!r} in the run") from err
+    policy = _get(config, "policy")
+    if policy.get("method"):
+        return str(policy["method"])
     enc = _get(config, "policy.encoder")
     name = str(enc["name"])
+    if policy.get("name", "feedforward") != "feedforward":
+        name = f"{policy['name']}/{name}"
     defaults = {f.name: f.default for f in fields(EncoderConfig)}
-    shown = _METHOD_FIELDS.get(name, tuple(k for k in defaults if k != "name"))
+    shown = _METHOD_FIELDS.get(str(enc["name"]), tuple(k for k in defaults if k != "name"))
     label = name
     if "backbone" in shown:
         label += f"/{enc.get('backbone')}"
@@ -186,6 +228,7 @@ def load_run(path: str | os.PathLike, method_key: str = "auto") -> Run:
         task=str(_get(config, "env.task")),
         camera=str(_get(config, "env.camera")),
         seed=int(_get(config, "seed")),
+        method_name=(config.get("policy") or {}).get("method"),
     )
     summary_path = path / RUN_FORMAT.summary
     if summary_path.is_file():
@@ -193,6 +236,8 @@ def load_run(path: str | os.PathLike, method_key: str = "auto") -> Run:
         best, last = summary.get(RUN_FORMAT.best), summary.get(RUN_FORMAT.last)
         if best is not None and last is not None:
             run.best, run.last = float(best), float(last)
+        if summary.get(RUN_FORMAT.num_evals) is not None:
+            run.num_evals = int(summary[RUN_FORMAT.num_evals])
     metrics_path = path / RUN_FORMAT.metrics
     if metrics_path.is_file():
         with open(metrics_path, newline="") as f:
@@ -266,6 +311,53 @@ class Tables:
     task_cells: dict[tuple[str, str, str], Cell]  # (metric, method, task)
     group_cells: dict[tuple[str, str, str], Cell]  # (metric, method, group | "Mean")
     runs: list[Run]
+    paper: dict[str, PaperRow] = field(default_factory=dict)  # our method -> paper row
+
+    def paper_value(self, method: str, column: str) -> float | None:
+        """The paper's number (%) for a task or group column of ``method`` (None: none).
+
+        Computed like our cells: a group is the mean of the paper's per-task numbers over
+        the whole group (Table 4's number), ``"Mean"`` the mean over this table's tasks.
+        """
+        row = self.paper.get(method)
+        if row is None:
+            return None
+        if column in self.tasks:
+            return row.success.get(column)
+        members = self.tasks if column == "Mean" else list(self.groups.get(column, ()))
+        vals = [row.success[t] for t in members if t in row.success]
+        return sum(vals) / len(vals) if vals and len(vals) == len(members) else None
+
+    def evals_text(self, method: str) -> str:
+        """How many evaluations the method's "best" numbers are maxima of (e.g. ``10``)."""
+        counts = sorted({r.num_evals for r in self.runs
+                         if r.method == method and r.finished and r.num_evals is not None})
+        if not counts:
+            return "?"
+        return str(counts[0]) if len(counts) == 1 else f"{counts[0]}-{counts[-1]}"
+
+    def paper_rows(self, kind: str) -> tuple[list[str], list[list[str]]]:
+        """``(header, rows)`` of the against-the-paper table (``kind``: tasks | groups)."""
+        keys = self.tasks if kind == "tasks" else [*self.groups, "Mean"]
+        shown = self.tasks if kind == "tasks" else self._group_columns()
+        header = ["Method", "Evals", *shown]
+        body = []
+        for m in self.methods:
+            if m not in self.paper:
+                continue
+            ours = [self._cell(kind, m, k) for k in keys]
+            theirs = [self.paper_value(m, k) for k in keys]
+            body.append([f"{m} (ours, best)", self.evals_text(m), *(c.text() for c in ours)])
+            body.append([f"{self.paper[m].name} (paper)", "",
+                         *("" if v is None else f"{v:.1f}" for v in theirs)])
+            body.append(["ours - paper", "", *(
+                "" if c.value is None or v is None else f"{c.value - v:+.1f}"
+                for c, v in zip(ours, theirs, strict=True))])
+        return header, body
+
+    def _cell(self, kind: str, method: str, key: str) -> Cell:
+        cells = self.task_cells if kind == "tasks" else self.group_cells
+        return cells[("best", method, key)]
 
     def _header(self) -> str:
         n = len(self.cameras) * len(self.seeds)
@@ -307,6 +399,17 @@ class Tables:
                 out.append("|" + "|".join(["---"] * len(header)) + "|")
                 out += ["| " + " | ".join(r) + " |" for r in body]
                 out.append("")
+        if any(m in self.paper for m in self.methods):
+            out += ["## Against the paper (Table 6): best success rate", "",
+                    "Ours: best of `Evals` evaluations (25 rollouts each) per run, averaged as "
+                    "above; paper: Table 6 (mean over corner and corner2), group means over "
+                    "this table's tasks.", ""]
+            for kind in ("groups", "tasks") if self.groups else ("tasks",):
+                header, body = self.paper_rows(kind)
+                out.append("| " + " | ".join(header) + " |")
+                out.append("|" + "|".join(["---"] * len(header)) + "|")
+                out += ["| " + " | ".join(r) + " |" for r in body]
+                out.append("")
         unfinished = [r for r in self.runs if not r.finished]
         if unfinished:
             out += ["## Unfinished runs (no summary.json; counted as missing)", ""]
@@ -338,6 +441,12 @@ class Tables:
             w.writerow(_csv_row(metric, method, "task", task, c))
         for (metric, method, group), c in self.group_cells.items():
             w.writerow(_csv_row(metric, method, "group" if group != "Mean" else "mean", group, c))
+        for method in (m for m in self.methods if m in self.paper):
+            for column in [*self.tasks, *self.groups, "Mean"]:
+                kind = "task" if column in self.tasks else "group" if column != "Mean" else "mean"
+                v = self.paper_value(method, column)
+                w.writerow(["paper", method, kind, column, "" if v is None else f"{v:.4f}", "",
+                            "", "", self.paper[method].name])
         return buf.getvalue()
 
 
@@ -360,6 +469,7 @@ def build_tables(
     cameras: Sequence[str] | None = None,
     seeds: Sequence[int] | None = None,
     groups: dict[str, tuple[str, ...]] | None = None,
+    paper: dict[str, PaperRow] | None = None,
 ) -> Tables:
     """Aggregate runs into cells (in percent) without averaging over missing runs.
 
@@ -370,6 +480,8 @@ def build_tables(
         seeds: expected seeds per cell (default: every seed seen).
         groups: difficulty groups (default: :func:`metaworld_groups`, dropped when no table
             task belongs to them; ``{}`` disables the group table).
+        paper: the paper's rows by our method name (default: :func:`paper_rows` of
+            MetaWorld when the table has MetaWorld tasks; ``{}`` leaves the paper out).
 
     Returns:
         The :class:`Tables`.
@@ -380,6 +492,9 @@ def build_tables(
     tasks = _task_order(tasks or {r.task for r in runs}, groups)
     if groups and not any(t in tasks for g in groups.values() for t in g):
         groups = {}
+    if paper is None:
+        metaworld = set(load_benchmark("metaworld")["tasks"])
+        paper = paper_rows("metaworld") if metaworld & set(tasks) else {}
     cameras = sorted(cameras or {r.camera for r in runs})
     seeds = sorted(seeds or {r.seed for r in runs})
     methods = sorted({r.method for r in runs})
@@ -408,7 +523,9 @@ def build_tables(
                 group_cells[(metric, m, g)] = _group_cell(
                     [task_cells.get((metric, m, t)) for t in members], members
                 )
-    return Tables(methods, tasks, cameras, seeds, groups, task_cells, group_cells, list(runs))
+    named = {m for m in methods if all(r.method_name == m for r in runs if r.method == m)}
+    return Tables(methods, tasks, cameras, seeds, groups, task_cells, group_cells, list(runs),
+                  {m: row for m, row in paper.items() if m in named})
 
 
 def _group_cell(cells: list[Cell | None], members: Sequence[str]) -> Cell:

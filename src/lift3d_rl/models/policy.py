@@ -11,7 +11,7 @@ from __future__ import annotations
 import logging
 from typing import Any
 
-from tensordict.nn import TensorDictModule, TensorDictSequential
+from tensordict.nn import TensorDictModule, TensorDictModuleBase, TensorDictSequential
 from torch import nn
 
 from lift3d_rl.config import EnvConfig, PolicyConfig
@@ -43,10 +43,24 @@ def _encoder_modules(encoder: nn.Module) -> list[TensorDictModule]:
     return [TensorDictModule(encoder, in_keys=list(encoder.in_keys), out_keys=[EMBEDDING])]
 
 
+POLICIES = ("feedforward", "diffusion")
+
+
+def _report(cfg: PolicyConfig, policy: nn.Module, head_name: str) -> None:
+    trainable, total = count_parameters(policy)
+    logger.info("policy %s+%s: %s trainable / %s total parameters", cfg.encoder.name, head_name,
+                f"{trainable:,}", f"{total:,}")
+    print(f"[lift3d_rl] policy {cfg.encoder.name}+{head_name}: "
+          f"{trainable:,} trainable / {total:,} total parameters")
+
+
 def make_policy(
     cfg: PolicyConfig, env_cfg: EnvConfig, *, action_dim: int = 4, state_dim: int = 4
-) -> TensorDictSequential:
+) -> TensorDictModuleBase:
     """Build encoder + head as a TensorDict chain ending in ``action``.
+
+    ``cfg.name == "diffusion"`` builds a diffusion policy over action chunks instead
+    (:func:`lift3d_rl.models.diffusion.make_diffusion_policy`; DP3 with the ``dp3_encoder``).
 
     Args:
         cfg: policy config (``cfg.encoder.name`` picks the encoder registry entry).
@@ -59,7 +73,17 @@ def make_policy(
         returning only ``action`` (``(*B, action_dim)`` float32). The encoder and head are
         reachable as ``policy.encoder`` and ``policy.head`` (plain ``nn.Module``).
     """
+    if cfg.name not in POLICIES:
+        raise ValueError(f"unknown policy {cfg.name!r}; expected one of {list(POLICIES)} "
+                         "(set policy.name=...)")
     encoder = build_encoder(cfg.encoder, env_cfg)
+    if cfg.name == "diffusion":
+        from lift3d_rl.models.diffusion import make_diffusion_policy
+
+        chunked = make_diffusion_policy(encoder, cfg.diffusion, action_dim=action_dim,
+                                        state_dim=state_dim if cfg.use_robot_state else 0)
+        _report(cfg, chunked, "diffusion_unet")
+        return chunked
     head_state_dim = state_dim if cfg.use_robot_state else 0
     head = build_head(cfg.head, encoder.embed_dim, action_dim, state_dim=head_state_dim)
     head_in_keys = [EMBEDDING, ROBOT_STATE] if cfg.use_robot_state else [EMBEDDING]
@@ -72,22 +96,11 @@ def make_policy(
     # Bypassing nn.Module.__setattr__ keeps state_dict keys unique (no duplicate entries).
     object.__setattr__(policy, "encoder", encoder)
     object.__setattr__(policy, "head", head)
-    trainable, total = count_parameters(policy)
-    logger.info(
-        "policy %s+%s: %s trainable / %s total parameters",
-        cfg.encoder.name,
-        cfg.head.name,
-        f"{trainable:,}",
-        f"{total:,}",
-    )
-    print(
-        f"[lift3d_rl] policy {cfg.encoder.name}+{cfg.head.name}: "
-        f"{trainable:,} trainable / {total:,} total parameters"
-    )
+    _report(cfg, policy, cfg.head.name)
     return policy
 
 
-def make_policy_for_env(cfg: PolicyConfig, env_cfg: EnvConfig, env: Any) -> TensorDictSequential:
+def make_policy_for_env(cfg: PolicyConfig, env_cfg: EnvConfig, env: Any) -> TensorDictModuleBase:
     """:func:`make_policy` with the action and robot-state sizes read from ``env``'s specs.
 
     Args:

@@ -28,8 +28,15 @@ from lift3d_rl.training.optim import GradientStep, make_optimizer, make_schedule
 LOSS_KEY = "loss_bc"
 
 
-def make_loss(policy: TensorDictModuleBase) -> BCLoss:
-    """TorchRL ``BCLoss`` with an MSE on :data:`keys.ACTION` (raw policy output)."""
+def make_loss(policy: TensorDictModuleBase) -> TensorDictModuleBase:
+    """The policy's own loss module (``policy.make_loss()``, e.g. DP3's denoising loss), else
+    TorchRL ``BCLoss`` with an MSE on :data:`keys.ACTION` (raw policy output).
+
+    Either reads a batch TensorDict and writes the scalar ``loss_bc``.
+    """
+    own = getattr(policy, "make_loss", None)
+    if own is not None:
+        return own()
     with warnings.catch_warnings():  # torchrl's internal "target_actor_network_params" note
         warnings.filterwarnings("ignore", message=".*target_actor_network_params.*")
         loss = BCLoss(policy, loss_function="mse")
@@ -79,6 +86,11 @@ def validation_loss(loss: BCLoss, data: TensorDictBase, batch_size: int) -> floa
 class BCObjective(Objective):
     """Behaviour cloning of ``policy`` on demonstrations, scored by evaluation success.
 
+    A policy may bring its own training pieces (DP3 does): ``make_loss()`` (see
+    :func:`make_loss`), ``training_samples(steps, fit=...)`` (turns the flat demonstration
+    steps into its training samples, fitting its statistics on the training split) and
+    ``after_optimizer_step()`` (run after every optimiser step).
+
     Args:
         cfg: the run config (``optim``, ``eval``, ``env``).
         policy: reads observation keys, writes ``action``.
@@ -95,11 +107,17 @@ class BCObjective(Objective):
                  val_data: TensorDictBase, *, env_factory: EnvFactory | None = None) -> None:
         self.cfg, self.env_factory = cfg, env_factory
         self.model = policy
+        samples = getattr(policy, "training_samples", None)  # e.g. DP3's history/chunk windows
+        if samples is not None:
+            train_data, val_data = samples(train_data, fit=True), samples(val_data)
         self.train_data, self.val_data = train_data, val_data
         self.batch_size = cfg.optim.batch_size
         self.eval_every_epochs = cfg.eval.every_epochs
         self.loss = make_loss(policy)
         self.optimizer = make_optimizer(cfg.optim, policy.parameters())
+        after_step = getattr(policy, "after_optimizer_step", None)  # e.g. an EMA of weights
+        if after_step is not None:
+            self.optimizer.register_step_post_hook(lambda *_: after_step())
         steps = EpochSampler(train_data.batch_size[0], self.batch_size, cfg.seed,
                              distributed.current()).steps_per_epoch
         self.scheduler = make_scheduler(cfg.optim, self.optimizer, cfg.optim.epochs * steps)

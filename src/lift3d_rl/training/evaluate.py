@@ -105,6 +105,20 @@ def make_eval_env(env_cfg: EnvConfig, cfg: EvalConfig, seeds: Sequence[int],
     return cls(n, makers)
 
 
+def with_policy_transforms(env: EnvBase, policy: Any) -> EnvBase:
+    """``env`` plus the transforms ``policy`` declares in ``policy.env_transforms()``.
+
+    A policy that conditions on more than the current observation (DP3: an observation
+    history and ``is_init``) says what it needs; other policies leave ``env`` unchanged.
+    """
+    make = getattr(policy, "env_transforms", None)
+    if make is None:
+        return env
+    for transform in make():
+        env = env.append_transform(transform)
+    return env
+
+
 def _episodes_from_padded(batch: TensorDictBase) -> list[dict[str, Any]]:
     """Per-trajectory records from a ``(N, T)`` padded collector batch."""
     mask = batch.get(("collector", "mask"))
@@ -206,8 +220,9 @@ def evaluate(policy: TensorDictModuleBase, env_cfg: EnvConfig, cfg: EvalConfig, 
     if mine:
         was_training = policy.training
         policy.eval()
-        env = make_eval_env(env_cfg, cfg if mode == "collector" else
-                            dataclasses.replace(cfg, num_envs=1), mine, env_factory)
+        env = with_policy_transforms(make_eval_env(
+            env_cfg, cfg if mode == "collector" else dataclasses.replace(cfg, num_envs=1),
+            mine, env_factory), policy)
         try:
             with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
                 run = _collect if mode == "collector" else _loop

@@ -18,6 +18,7 @@ from lift3d_rl.config import OptimConfig
 from lift3d_rl.training import distributed
 
 SCHEDULES = ("constant", "cosine")
+OPTIMIZERS = {"adam": torch.optim.Adam, "adamw": torch.optim.AdamW}
 
 LossFn = Callable[[TensorDictBase], TensorDictBase]
 
@@ -27,21 +28,25 @@ class NonFiniteLossError(FloatingPointError):
 
 
 def make_optimizer(cfg: OptimConfig, params: Iterable[torch.nn.Parameter]) -> torch.optim.Adam:
-    """Adam with ``cfg.lr``, ``cfg.betas`` and ``cfg.weight_decay`` over trainable params."""
+    """``cfg.optimizer`` (Adam or AdamW) with ``cfg.lr``, ``cfg.betas``, ``cfg.weight_decay``."""
     if len(cfg.betas) != 2:
         raise ValueError(f"optim.betas must have two entries; got {cfg.betas!r}")
+    if cfg.optimizer not in OPTIMIZERS:
+        raise ValueError(f"unknown optim.optimizer {cfg.optimizer!r}; expected one of "
+                         f"{sorted(OPTIMIZERS)}")
     trainable = [p for p in params if p.requires_grad]
     if not trainable:
         raise ValueError("the model has no trainable parameters")
-    return torch.optim.Adam(trainable, lr=cfg.lr, betas=tuple(cfg.betas),
-                            weight_decay=cfg.weight_decay)
+    return OPTIMIZERS[cfg.optimizer](trainable, lr=cfg.lr, betas=tuple(cfg.betas),
+                                     weight_decay=cfg.weight_decay)
 
 
 def lr_factor(cfg: OptimConfig, total_steps: int) -> Callable[[int], float]:
     """Multiplier of ``cfg.lr`` at a given step: linear warm-up, then constant or cosine.
 
     Args:
-        cfg: ``schedule`` ("constant" | "cosine") and ``warmup_fraction`` in [0, 1).
+        cfg: ``schedule`` ("constant" | "cosine") and ``warmup_fraction`` in [0, 1) (or
+            ``warmup_steps``, which takes precedence).
         total_steps: planned gradient steps of the whole run (epochs x steps per epoch).
     """
     if cfg.schedule not in SCHEDULES:
@@ -50,6 +55,10 @@ def lr_factor(cfg: OptimConfig, total_steps: int) -> Callable[[int], float]:
         raise ValueError(f"optim.warmup_fraction must be in [0, 1); got {cfg.warmup_fraction}")
     total = max(int(total_steps), 1)
     warmup = int(round(cfg.warmup_fraction * total))
+    if cfg.warmup_steps is not None:
+        if cfg.warmup_steps < 0:
+            raise ValueError(f"optim.warmup_steps must be >= 0 or null; got {cfg.warmup_steps}")
+        warmup = min(cfg.warmup_steps, total - 1)
     cosine = cfg.schedule == "cosine"
 
     def factor(step: int) -> float:

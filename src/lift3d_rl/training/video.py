@@ -22,7 +22,7 @@ from lift3d_rl import keys
 from lift3d_rl.atomic import atomic_path
 from lift3d_rl.config import EnvConfig
 from lift3d_rl.threads import torch_threads
-from lift3d_rl.training.evaluate import EnvFactory, default_env_factory
+from lift3d_rl.training.evaluate import EnvFactory, default_env_factory, with_policy_transforms
 
 
 def write_mp4(frames: np.ndarray, path: str | os.PathLike, fps: int = 20) -> Path:
@@ -52,7 +52,7 @@ def record_videos(policy: TensorDictModuleBase, env_cfg: EnvConfig, seeds: Seque
         return []
     factory = env_factory or default_env_factory()
     cfg = dataclasses.replace(env_cfg, render_rgb=True, terminate_on_success=stop_on_success)
-    env = factory(cfg, episode_seeds=list(seeds))
+    env = with_policy_transforms(factory(cfg, episode_seeds=list(seeds)), policy)
     was_training = policy.training
     policy.eval()
     paths = []

@@ -23,3 +23,83 @@ env:
   crop_high: [0.6, 1.0, 0.9]
 demos_per_task: 25
 demo_steps: 200
+
+# The paper's MetaWorld results: Table 6 (appendix) per task and Table 4 per group, success
+# rate in percent, each the best of the training-time evaluations, averaged over the corner
+# and corner2 cameras. `method` is our method preset for the row
+# (recipes/conf/method/<method>.yaml; null: no preset); recipes/summarize.py prints these
+# next to our numbers. tests/test_env_benchmark.py checks that the group means of the
+# per-task numbers give Table 4.
+paper:
+  source: "Lift3D (CVPR 2025), Table 6 (per task) and Table 4 (group means)"
+  rows:
+    "CLIP":
+      method: clip
+      groups: {easy: 72.9, medium: 68.8, hard: 50.0, very_hard: 26.0, mean: 65.3}
+      success:
+        {button-press: 100, drawer-open: 100, reach: 56, handle-pull: 22, peg-unplug-side: 78,
+         lever-pull: 72, dial-turn: 82, hammer: 88, sweep-into: 40, bin-picking: 92,
+         push-wall: 64, box-close: 60, assembly: 64, hand-insert: 36, shelf-place: 26}
+    "R3M":
+      method: r3m
+      groups: {easy: 84.6, medium: 66.4, hard: 83.0, very_hard: 36.0, mean: 75.1}
+      success:
+        {button-press: 92, drawer-open: 100, reach: 60, handle-pull: 68, peg-unplug-side: 96,
+         lever-pull: 76, dial-turn: 100, hammer: 60, sweep-into: 60, bin-picking: 60,
+         push-wall: 60, box-close: 92, assembly: 100, hand-insert: 66, shelf-place: 36}
+    "VC-1":
+      method: vc1
+      groups: {easy: 62.6, medium: 71.6, hard: 52.0, very_hard: 12.0, mean: 60.8}
+      success:
+        {button-press: 96, drawer-open: 100, reach: 30, handle-pull: 10, peg-unplug-side: 50,
+         lever-pull: 76, dial-turn: 76, hammer: 88, sweep-into: 60, bin-picking: 80,
+         push-wall: 64, box-close: 66, assembly: 60, hand-insert: 44, shelf-place: 12}
+    "PointNet":
+      method: pointnet
+      groups: {easy: 72.0, medium: 37.6, hard: 66.0, very_hard: 14.0, mean: 55.9}
+      success:
+        {button-press: 100, drawer-open: 100, reach: 52, handle-pull: 4, peg-unplug-side: 68,
+         lever-pull: 86, dial-turn: 94, hammer: 38, sweep-into: 24, bin-picking: 44,
+         push-wall: 36, box-close: 46, assembly: 100, hand-insert: 32, shelf-place: 14}
+    "PointNet++":
+      method: pointnet2
+      groups: {easy: 70.3, medium: 59.6, hard: 61.0, very_hard: 12.0, mean: 61.6}
+      success:
+        {button-press: 98, drawer-open: 84, reach: 48, handle-pull: 12, peg-unplug-side: 78,
+         lever-pull: 94, dial-turn: 78, hammer: 70, sweep-into: 42, bin-picking: 72,
+         push-wall: 28, box-close: 86, assembly: 96, hand-insert: 26, shelf-place: 12}
+    "PointNeXt":
+      method: null
+      groups: {easy: 82.6, medium: 62.8, hard: 59.0, very_hard: 20.0, mean: 68.7}
+      success:
+        {button-press: 100, drawer-open: 100, reach: 36, handle-pull: 78, peg-unplug-side: 92,
+         lever-pull: 80, dial-turn: 92, hammer: 50, sweep-into: 78, bin-picking: 82,
+         push-wall: 26, box-close: 78, assembly: 98, hand-insert: 20, shelf-place: 20}
+    "SPA":
+      method: null
+      groups: {easy: 72.6, medium: 77.4, hard: 66.0, very_hard: 16.0, mean: 69.5}
+      success:
+        {button-press: 100, drawer-open: 96, reach: 56, handle-pull: 36, peg-unplug-side: 68,
+         lever-pull: 68, dial-turn: 84, hammer: 100, sweep-into: 64, bin-picking: 92,
+         push-wall: 55, box-close: 76, assembly: 96, hand-insert: 36, shelf-place: 16}
+    "DP3":
+      method: dp3
+      groups: {easy: 85.7, medium: 49.6, hard: 57.0, very_hard: 18.0, mean: 65.3}
+      success:
+        {button-press: 100, drawer-open: 100, reach: 40, handle-pull: 90, peg-unplug-side: 98,
+         lever-pull: 80, dial-turn: 92, hammer: 100, sweep-into: 22, bin-picking: 24,
+         push-wall: 54, box-close: 48, assembly: 100, hand-insert: 14, shelf-place: 18}
+    "Lift3D (DINOv2)":
+      method: lift3d_dinov2
+      groups: {easy: 93.1, medium: 82.4, hard: 88.0, very_hard: 28.0, mean: 84.5}
+      success:
+        {button-press: 100, drawer-open: 100, reach: 80, handle-pull: 100, peg-unplug-side: 96,
+         lever-pull: 76, dial-turn: 100, hammer: 100, sweep-into: 80, bin-picking: 100,
+         push-wall: 40, box-close: 92, assembly: 100, hand-insert: 76, shelf-place: 28}
+    "Lift3D (CLIP)":
+      method: lift3d_clip
+      groups: {easy: 94.0, medium: 78.8, hard: 82.0, very_hard: 42.0, mean: 83.9}
+      success:
+        {button-press: 100, drawer-open: 100, reach: 74, handle-pull: 100, peg-unplug-side: 98,
+         lever-pull: 86, dial-turn: 100, hammer: 94, sweep-into: 72, bin-picking: 92,
+         push-wall: 44, box-close: 92, assembly: 100, hand-insert: 64, shelf-place: 42}

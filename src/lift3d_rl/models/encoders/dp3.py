@@ -2,10 +2,9 @@
 
 Source layout: DP3's ``PointNetEncoderXYZ``: a per-point MLP ``3 -> 64 -> 128 -> 256``, each layer
 followed by LayerNorm and ReLU, a max-pool over points, then a projection
-``Linear(256, 64) -> LayerNorm(64)``. DP3 feeds raw (cropped) xyz; here the points are
-first mapped to ``[-1, 1]^3`` with the fixed workspace box like every other encoder
-(``cfg.normalize``), which changes only an affine input scale (DP3 itself fits per-axis min/max limits of the
-training clouds, nearly the same box). 59,072 parameters.
+``Linear(256, 64) -> LayerNorm(64)``. DP3 maps the (cropped) clouds to ``[-1, 1]`` per
+axis with min/max limits fitted on its training clouds; here the fixed workspace box does
+the same (``cfg.normalize="workspace"``, the crop box, nearly the same limits). 59,072 parameters.
 
 This is the point half of DP3's observation encoder; the robot-state MLP and the
 diffusion U-Net are :class:`lift3d_rl.models.diffusion.DiffusionPolicy` (method ``dp3``).
