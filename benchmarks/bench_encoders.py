@@ -18,7 +18,7 @@ Usage::
 
     python benchmarks/bench_encoders.py                  # the CPU-sized encoders
     python benchmarks/bench_encoders.py --full --render  # + ViT-B/ResNet-50 sizes, RGB timing
-    python benchmarks/bench_encoders.py --only pointnet,dp3 --steps 20
+    python benchmarks/bench_encoders.py --only pointnet,dp3_encoder --steps 20
 """
 
 from __future__ import annotations
@@ -38,8 +38,9 @@ from lift3d_rl.models.policy import count_parameters, make_policy
 # label -> EncoderConfig fields; the CPU-sized set, then the paper-sized one.
 SMALL: dict[str, dict] = {
     "pointnet": dict(name="pointnet"),
+    "pointnet_lite": dict(name="pointnet_lite"),
     "pointnet2": dict(name="pointnet2"),
-    "dp3": dict(name="dp3"),
+    "dp3_encoder": dict(name="dp3_encoder"),
     "lift3d/tiny": dict(name="lift3d", backbone="tiny", update="full"),
     "image_vit/tiny": dict(name="image_vit", backbone="tiny", update="full"),
     "r3m/tiny": dict(name="r3m", backbone="tiny", update="full"),

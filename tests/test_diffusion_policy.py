@@ -231,6 +231,31 @@ def test_action_chunks_execute_in_order_and_restart_at_episode_boundaries(batche
     assert first[keys.IS_INIT][:, 0].tolist() == [True] + [False] * 8 + [True] + [False] * 8
 
 
+def test_chunks_restart_per_env_when_batched_episodes_end_at_different_steps():
+    from torchrl.envs import ExplorationType, set_exploration_type
+
+    policy = build(horizon=8, action_steps=4).eval()
+    seq = (torch.arange(8.0) - 1).view(1, 8, 1).expand(-1, 8, 4) / 100  # position in chunk
+
+    def sample(points, state):
+        return seq.expand(points.shape[0], 8, 4)
+
+    policy.diffusion.sample = sample
+
+    def env_of(steps):
+        env = toys.make_toy_env(EnvConfig(num_points=N, max_episode_steps=steps))
+        from lift3d_rl.training.evaluate import with_policy_transforms
+
+        return with_policy_transforms(env, policy)
+
+    env = SerialEnv(2, [lambda: env_of(5), lambda: env_of(7)])
+    with set_exploration_type(ExplorationType.DETERMINISTIC), torch.no_grad():
+        td = env.rollout(14, policy, break_when_any_done=False)
+    executed = (td[keys.ACTION][..., 0] * 100).round().int().tolist()
+    assert executed[0] == [0, 1, 2, 3, 0, 0, 1, 2, 3, 0, 0, 1, 2, 3]  # 5-step episodes
+    assert executed[1] == [0, 1, 2, 3, 0, 1, 2, 0, 1, 2, 3, 0, 1, 2]  # 7-step episodes
+
+
 def test_observation_history_at_episode_boundaries_matches_the_training_windows():
     env = toys.make_toy_env(EnvConfig(num_points=N, max_episode_steps=6), episode_seeds=[3, 4])
     env.append_transform(ObservationHistory(3))

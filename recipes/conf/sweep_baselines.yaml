@@ -2,7 +2,9 @@
 #   python recipes/bc_metaworld.py --config-name sweep_baselines -m
 #   python recipes/summarize.py runs/sweep_baselines/<date> --tasks metaworld --out results/baselines
 # Narrow it on the command line (a command-line value replaces the sweep's list), e.g.
-#   ... -m +method=pointnet,dp3 env.task=button-press,drawer-open seed=0
+#   ... -m +method=pointnet,pointnet2 env.task=button-press,drawer-open seed=0
+# Paper-table reproduction of the weight-free baselines with the paper's numbers beside
+# ours: --config-name reproduce_table6 (README).
 # r3m/vc1 need policy.encoder.checkpoint=<file>; the lifted/2D CLIP and DINOv2 methods need
 # their weights in the local HF cache. Methods: recipes/conf/method/*.yaml.
 defaults:
