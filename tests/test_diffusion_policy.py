@@ -136,10 +136,11 @@ def test_ema_schedule_and_what_evaluation_runs():
     ema = diffusion.ema
     assert isinstance(ema, EMA) and not list(ema.parameters())
     assert ema.decay() == 0.0
-    diffusion.after_optimizer_step()  # first update: a copy
+    diffusion.after_optimizer_step()  # the first two updates copy (DP3's EMAModel)
+    assert ema.decay() == 0.0
     for _ in range(9):
         diffusion.after_optimizer_step()
-    assert ema.decay() == pytest.approx(1 - 11 ** -0.75)
+    assert ema.decay() == pytest.approx(1 - 10 ** -0.75)
     unet = diffusion.nets["unet"]
     torch.testing.assert_close(dict(ema.averaged.named_buffers())["unet.out.1.weight"],
                                unet.out[1].weight.detach())

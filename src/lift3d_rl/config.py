@@ -92,7 +92,7 @@ class DiffusionConfig:
     groups: int = 8  # GroupNorm groups of the U-Net
     state_mlp: list[int] = field(default_factory=lambda: [64, 64])  # robot-state MLP widths
     ema: bool = True  # evaluate an exponential moving average of the weights
-    ema_power: float = 0.75  # EMA decay = 1 - (1 + step) ** -power, capped at ema_max_decay
+    ema_power: float = 0.75  # EMA decay = 1 - step ** -power, capped at ema_max_decay
     ema_max_decay: float = 0.9999
 
 

@@ -13,7 +13,7 @@ Source layout and settings (DP3's ``policy/dp3.py`` with ``config/dp3.yaml``):
 * actions ``obs_steps - 1 .. obs_steps - 2 + action_steps`` of a prediction (8: the
   current step's and the next 7) are executed before the next prediction;
 * an exponential moving average of the weights (DP3's ``EMAModel``: decay
-  ``1 - (1 + step) ** -0.75``, at most 0.9999) is what evaluation runs.
+  ``1 - step ** -0.75``, at most 0.9999) is what evaluation runs.
 
 The TorchRL side: :class:`ActionChunkPolicy` is TorchRL's ``MultiStepActorWrapper`` around
 the sampler (one prediction per ``action_steps`` env steps, a new one at every episode
@@ -134,8 +134,9 @@ class EMA(nn.Module):
 
     ``averaged`` is a copy of the module whose weights are buffers (it trains nothing and
     adds nothing to parameter counts); :meth:`update` folds the module's current weights
-    in with decay ``min(1 - (1 + k) ** -power, max_decay)`` at the ``k``-th update (0 at
-    the first one, so it starts as a copy). BatchNorm parameters and all buffers are
+    in with decay ``min(1 - k ** -power, max_decay)`` at the ``k``-th update, counting from
+    0, and 0 for the first two (DP3's schedule with ``update_after_step=0``,
+    ``inv_gamma=1``), so it starts as a copy. BatchNorm parameters and all buffers are
     copied, as in DP3.
 
     Args:
@@ -153,7 +154,7 @@ class EMA(nn.Module):
     def decay(self) -> float:
         """The decay of the next :meth:`update`."""
         k = int(self.updates)
-        return 0.0 if k == 0 else min(1.0 - (1.0 + k) ** -self.power, self.max_decay)
+        return 0.0 if k <= 1 else min(1.0 - k ** -self.power, self.max_decay)
 
     @torch.no_grad()
     def update(self, module: nn.Module) -> None:
