@@ -309,6 +309,31 @@ def test_bad_settings_are_clear_errors():
         build().diffusion.loss(torch.zeros(2, N, 3), None, torch.zeros(2, 8, 4))
 
 
+def test_the_config_validation_names_bad_diffusion_and_optimiser_options():
+    from lift3d_rl.config import BCConfig
+    from lift3d_rl.validate import ConfigError, check_bc_config
+
+    cfg = BCConfig()
+    cfg.policy.name, cfg.policy.encoder.name = "diffusion", "dp3_encoder"
+    d = cfg.policy.diffusion
+    d.scheduler, d.horizon, d.kernel_size = "euler", 14, 4
+    cfg.optim.optimizer, cfg.optim.warmup_steps = "sgd", -1
+    with pytest.raises(ConfigError) as err:
+        check_bc_config(cfg)
+    msg = str(err.value)
+    for option in ("policy.diffusion.scheduler='euler'", "optim.optimizer='sgd'",
+                   "optim.warmup_steps=-1"):
+        assert option in msg, msg
+    d.scheduler = "ddim"
+    with pytest.raises(ConfigError) as err:
+        check_bc_config(cfg)
+    assert "policy.diffusion.horizon=14: must be divisible by 4" in str(err.value)
+    assert "policy.diffusion.kernel_size=4: must be odd" in str(err.value)
+    cfg.policy.name = "transformer"
+    with pytest.raises(ConfigError, match="policy.name='transformer'"):
+        check_bc_config(cfg)
+
+
 # --- training ---------------------------------------------------------------------------
 
 

@@ -31,6 +31,7 @@ from lift3d_rl.config import (
     BCConfig,
     CollectConfig,
     DataConfig,
+    DiffusionConfig,
     EnvConfig,
     EvalConfig,
     LoggerConfig,
@@ -189,8 +190,12 @@ def optim_problems(cfg: OptimConfig) -> list[str]:
     if len(cfg.betas) != 2 or not all(0 <= b < 1 for b in cfg.betas):
         out.append(f"optim.betas={list(cfg.betas)!r}: must be two numbers in [0, 1)")
     out += _at_least(cfg.weight_decay, 0, "optim.weight_decay")
+    from lift3d_rl.training.optim import OPTIMIZERS
+
+    out += _choice(cfg.optimizer, OPTIMIZERS, "optim.optimizer")
     out += _choice(cfg.schedule, SCHEDULES, "optim.schedule")
     out += _fraction(cfg.warmup_fraction, "optim.warmup_fraction")
+    out += _optional_at_least(cfg.warmup_steps, 0, "optim.warmup_steps")
     if cfg.grad_clip is not None and not cfg.grad_clip > 0:
         out.append(f"optim.grad_clip={cfg.grad_clip!r}: must be > 0 or null")
     out += _at_least(cfg.batch_size, 1, "optim.batch_size")
@@ -232,7 +237,7 @@ def policy_problems(cfg: PolicyConfig) -> list[str]:
 
     enc, pre = cfg.encoder, "policy.encoder"
     out = _choice(enc.name, ENCODERS, f"{pre}.name")
-    if enc.name in ("lift3d", "pointnet", "pointnet2", "dp3"):
+    if enc.name in ("lift3d", "pointnet", "pointnet_lite", "pointnet2", "dp3_encoder"):
         out += _choice(enc.normalize, NORMALIZATIONS, f"{pre}.normalize")
     if enc.name == "lift3d":
         from lift3d_rl.models.encoders.lift3d import POOLINGS, POSITIONAL_EMBEDDINGS
@@ -256,7 +261,43 @@ def policy_problems(cfg: PolicyConfig) -> list[str]:
     out += _choice(cfg.head.name, HEADS, "policy.head.name")
     if not all(isinstance(h, int) and h >= 1 for h in cfg.head.hidden):
         out.append(f"policy.head.hidden={list(cfg.head.hidden)!r}: widths must be >= 1")
-    return out + _fraction(cfg.head.dropout, "policy.head.dropout")
+    out += _fraction(cfg.head.dropout, "policy.head.dropout")
+    from lift3d_rl.models.policy import POLICIES
+
+    out += _choice(cfg.name, POLICIES, "policy.name")
+    return out + (diffusion_problems(cfg.diffusion) if cfg.name == "diffusion" else [])
+
+
+def diffusion_problems(cfg: DiffusionConfig, pre: str = "policy.diffusion") -> list[str]:
+    """Problems of a :class:`~lift3d_rl.config.DiffusionConfig` (steps, schedule, U-Net)."""
+    from lift3d_rl.models.diffusion import PREDICTION_TYPES, SCHEDULERS
+
+    out = _choice(cfg.scheduler, SCHEDULERS, f"{pre}.scheduler")
+    out += _choice(cfg.prediction_type, PREDICTION_TYPES, f"{pre}.prediction_type")
+    for name in ("obs_steps", "action_steps", "train_timesteps", "inference_steps",
+                 "step_embed_dim", "kernel_size", "groups"):
+        out += _at_least(getattr(cfg, name), 1, f"{pre}.{name}")
+    if out:
+        return out
+    if cfg.horizon < cfg.obs_steps - 1 + cfg.action_steps:
+        out.append(f"{pre}.horizon={cfg.horizon}: must cover obs_steps - 1 + action_steps = "
+                   f"{cfg.obs_steps - 1 + cfg.action_steps} actions")
+    if cfg.inference_steps > cfg.train_timesteps:
+        out.append(f"{pre}.inference_steps={cfg.inference_steps}: more than train_timesteps="
+                   f"{cfg.train_timesteps}")
+    if not cfg.down_dims or not all(isinstance(d, int) and d >= 1 and d % cfg.groups == 0
+                                    for d in cfg.down_dims):
+        out.append(f"{pre}.down_dims={list(cfg.down_dims)!r}: a non-empty list of widths "
+                   f"divisible by groups={cfg.groups}")
+    elif cfg.horizon % 2 ** (len(cfg.down_dims) - 1):
+        out.append(f"{pre}.horizon={cfg.horizon}: must be divisible by "
+                   f"{2 ** (len(cfg.down_dims) - 1)} (the U-Net halves it "
+                   f"{len(cfg.down_dims) - 1} times)")
+    if cfg.kernel_size % 2 == 0:
+        out.append(f"{pre}.kernel_size={cfg.kernel_size}: must be odd")
+    if not cfg.state_mlp or not all(isinstance(w, int) and w >= 1 for w in cfg.state_mlp):
+        out.append(f"{pre}.state_mlp={list(cfg.state_mlp)!r}: a non-empty list of widths >= 1")
+    return out + _fraction(cfg.ema_max_decay, f"{pre}.ema_max_decay", closed=True)
 
 
 def run_problems(cfg: RunConfig) -> list[str]:
