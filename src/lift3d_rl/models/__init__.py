@@ -1,8 +1,9 @@
-"""Policy models: the Lift3D encoder, heads, losses and the policy builder."""
+"""Policy models: the Lift3D encoder, heads, losses, the diffusion policy (DP3), the builder."""
 
 from __future__ import annotations
 
 from lift3d_rl.models.backbones import BACKBONES, build_backbone, load_checkpoint
+from lift3d_rl.models.diffusion import ActionChunkPolicy, DiffusionPolicy, make_diffusion_policy
 from lift3d_rl.models.encoders.lift3d import Lift3DEncoder, LiftedViT, PointTokenize
 from lift3d_rl.models.heads import HEADS, BatchNormMLPHead, MLPHead, build_head
 from lift3d_rl.models.lifting import LearnedPositionalEmbedding, MultiPlaneLifting
@@ -14,16 +15,21 @@ from lift3d_rl.models.lora import (
     restart_lora,
 )
 from lift3d_rl.models.losses import LOSSES, ActionMSELoss, PoseActionLoss, build_loss
-from lift3d_rl.models.policy import count_parameters, make_policy, make_policy_for_env
+from lift3d_rl.models.policy import POLICIES, count_parameters, make_policy, make_policy_for_env
 from lift3d_rl.models.tokenizer import PointTokenizer
+from lift3d_rl.models.unet1d import ConditionalUnet1D
 
 __all__ = [
     "BACKBONES",
     "HEADS",
     "LOSSES",
+    "POLICIES",
     "UPDATE_STRATEGIES",
+    "ActionChunkPolicy",
     "ActionMSELoss",
     "BatchNormMLPHead",
+    "ConditionalUnet1D",
+    "DiffusionPolicy",
     "LearnedPositionalEmbedding",
     "Lift3DEncoder",
     "LiftedViT",
@@ -39,6 +45,7 @@ __all__ = [
     "count_parameters",
     "inject_lora",
     "load_checkpoint",
+    "make_diffusion_policy",
     "make_policy",
     "make_policy_for_env",
     "merge_lora",
