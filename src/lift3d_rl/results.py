@@ -402,8 +402,8 @@ class Tables:
         if any(m in self.paper for m in self.methods):
             out += ["## Against the paper (Table 6): best success rate", "",
                     "Ours: best of `Evals` evaluations (25 rollouts each) per run, averaged as "
-                    "above; paper: Table 6 (mean over corner and corner2), group means over "
-                    "this table's tasks.", ""]
+                    "above; paper: Table 6 (mean over corner and corner2), its groups are "
+                    "Table 4's and its Mean S.R. is over this table's tasks.", ""]
             for kind in ("groups", "tasks") if self.groups else ("tasks",):
                 header, body = self.paper_rows(kind)
                 out.append("| " + " | ".join(header) + " |")
