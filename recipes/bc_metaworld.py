@@ -25,8 +25,10 @@ import hydra
 from omegaconf import DictConfig
 
 from lift3d_rl.config import BCConfig, register_configs
+from lift3d_rl.launchers import quiet_schema_matching_warning
 
 register_configs()
+quiet_schema_matching_warning()  # hydra/launcher=joblib etc. share the plugins' names
 
 
 def main(cfg: BCConfig | DictConfig) -> dict[str, Any]:
@@ -39,13 +41,20 @@ def main(cfg: BCConfig | DictConfig) -> dict[str, Any]:
     return train(cfg)
 
 
-@hydra.main(config_path="conf", config_name="quickstart", version_base="1.3")
-def hydra_main(cfg: DictConfig) -> None:
-    summary = main(cfg)
-    if int(os.environ.get("RANK", "0")) == 0:  # torchrun: rank 0 reports
+def report(summary: dict[str, Any]) -> None:
+    """Print the run's headline numbers (rank 0 under torchrun)."""
+    if int(os.environ.get("RANK", "0")) == 0:
         keys = ("best_success_rate", "best_epoch", "last_success_rate", "wall_time_s", "run_dir")
         print(json.dumps({k: summary.get(k) for k in keys}, indent=2))
 
 
+@hydra.main(config_path="conf", config_name="quickstart", version_base="1.3")
+def hydra_main(cfg: DictConfig) -> None:
+    report(main(cfg))
+
+
 if __name__ == "__main__":
+    from lift3d_rl.envs.gl import configure_mujoco_gl
+
+    configure_mujoco_gl()  # here too, so sweep jobs (joblib, submitit) inherit MUJOCO_GL
     hydra_main()

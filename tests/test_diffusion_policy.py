@@ -59,7 +59,7 @@ def tiny(**over) -> PolicyConfig:
 
 def build(**over):
     torch.manual_seed(0)
-    return make_policy(tiny(**over), EnvConfig(num_points=N))
+    return make_policy(tiny(**over), EnvConfig(num_points=N), action_dim=4, state_dim=4)
 
 
 def windows_batch(b: int = 6, horizon: int = 8, seed: int = 0) -> TensorDict:
@@ -92,7 +92,7 @@ def test_unet_matches_the_dp3_source_layout():
 def test_dp3_policy_matches_the_source_parameter_count():
     with torch.device("meta"):
         policy = make_policy(PolicyConfig(name="diffusion", encoder=_dp3_encoder_cfg()),
-                             EnvConfig())
+                             EnvConfig(), action_dim=4, state_dim=4)
     nets = policy.diffusion.nets
     assert _count(nets["encoder"]) + _count(nets["state_mlp"]) == 63_552  # DP3Encoder, 4-d state
     assert _count(policy) == 63_552 + 255_074_436  # the EMA copy holds buffers, not parameters
@@ -300,7 +300,7 @@ def test_windows_per_episode_and_errors():
 
 def test_bad_settings_are_clear_errors():
     with pytest.raises(ValueError, match="policy.name"):
-        make_policy(PolicyConfig(name="transformer"), EnvConfig())
+        make_policy(PolicyConfig(name="transformer"), EnvConfig(), action_dim=4, state_dim=4)
     with pytest.raises(ValueError, match="policy.diffusion.scheduler"):
         build(scheduler="euler")
     with pytest.raises(ValueError, match="horizon=8 cannot cover"):
@@ -380,7 +380,7 @@ def test_dp3_fits_demonstrated_chunks():
                                                             val_seed_start=0,
                                                             val_episodes=1))())
     torch.manual_seed(0)
-    policy = make_policy(tiny(down_dims=[32, 64]), env_cfg)
+    policy = make_policy(tiny(down_dims=[32, 64]), env_cfg, action_dim=4, state_dim=4)
     samples = policy.training_samples(steps, fit=True)
     loss = policy.make_loss()
     opt = torch.optim.AdamW(policy.parameters(), lr=1e-3)

@@ -22,10 +22,11 @@ from tensordict import TensorDict
 
 from lift3d_rl import keys
 from lift3d_rl.config import EncoderConfig, EnvConfig, PolicyConfig, register_configs
+from lift3d_rl.envs import resolve_env_config
 from lift3d_rl.geometry import normalize_points
 from lift3d_rl.models.encoders import ENCODERS, build_encoder
 from lift3d_rl.models.encoders.pointnet2 import ball_query
-from lift3d_rl.models.policy import make_policy
+from lift3d_rl.models.policy import make_policy, make_policy_for_env
 from lift3d_rl.threads import torch_threads
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -68,7 +69,8 @@ def sample_input(enc: torch.nn.Module, batch: tuple[int, ...] = (4,), seed: int 
     g = torch.Generator().manual_seed(seed)
     if enc.in_keys == [keys.PIXELS]:
         return torch.randint(0, 256, (*batch, IMG, IMG, 3), generator=g, dtype=torch.uint8)
-    low, high = torch.tensor(EnvConfig().crop_low), torch.tensor(EnvConfig().crop_high)
+    box = resolve_env_config(EnvConfig())
+    low, high = torch.tensor(box.crop_low), torch.tensor(box.crop_high)
     return low + (high - low) * torch.rand(*batch, N, 3, generator=g)
 
 
@@ -160,7 +162,7 @@ def test_training_step_through_make_policy(case):
     torch.manual_seed(0)
     cfg = PolicyConfig(encoder=EncoderConfig(name=name, **fields))
     cfg.head.hidden = [64]
-    policy = make_policy(cfg, env_cfg())
+    policy = make_policy(cfg, env_cfg(), action_dim=4, state_dim=4)
     batch = hand_made_batch(policy.encoder.in_keys[0], batch=6)
     out = policy(batch.exclude(keys.ACTION))
     assert out[keys.ACTION].shape == (6, 4)
@@ -179,7 +181,8 @@ def test_training_step_through_make_policy(case):
 
 
 def test_normalisations():
-    low, high = torch.tensor(EnvConfig().crop_low), torch.tensor(EnvConfig().crop_high)
+    box = resolve_env_config(EnvConfig())
+    low, high = torch.tensor(box.crop_low), torch.tensor(box.crop_high)
     corners = torch.stack([low, high, (low + high) / 2])[None]
     torch.testing.assert_close(
         normalize_points(corners, "workspace", low, high)[0],
@@ -332,10 +335,12 @@ def test_update_strategies_for_image_encoders():
         build("vc1", update="partial")
 
 
-def test_pretrained_without_local_weights_is_a_clear_error(monkeypatch, tmp_path):
-    import huggingface_hub.constants
+def test_pretrained_without_local_weights_is_a_clear_error(stand_in_hub, monkeypatch):
+    from lift3d_rl.models.hub import WeightsUnavailableError
+    from lift3d_rl.testing.hub import reload_hub_settings
 
-    monkeypatch.setattr(huggingface_hub.constants, "HF_HUB_CACHE", str(tmp_path))
+    monkeypatch.setenv("HF_HUB_OFFLINE", "1")  # empty cache, offline: fails before any build
+    reload_hub_settings()
     cases = [
         ("image_vit", "clip_vit_b32"),
         ("image_vit", "dinov2_vit_b14"),
@@ -344,11 +349,12 @@ def test_pretrained_without_local_weights_is_a_clear_error(monkeypatch, tmp_path
     ]
     for name, backbone in cases:
         cfg = EncoderConfig(name=name, backbone=backbone, pretrained=True, update="frozen")
-        with pytest.raises(RuntimeError) as err:
+        with pytest.raises(WeightsUnavailableError) as err:
             build_encoder(cfg, EnvConfig())
         msg = str(err.value)
         assert "policy.encoder.pretrained=false" in msg, name
         assert "policy.encoder.checkpoint=" in msg, name
+    assert stand_in_hub.requests == []
     with pytest.raises(ValueError, match="no pretrained weights"):
         build("image_vit", pretrained=True)  # the tiny ViT has none
 
@@ -487,7 +493,7 @@ def test_image_policy_rolls_out_on_rendered_metaworld_frames():
     )
     try:
         cfg = PolicyConfig(encoder=EncoderConfig(name="image_vit", backbone="tiny"))
-        policy = make_policy(cfg, env_cfg()).eval()
+        policy = make_policy_for_env(cfg, env_cfg(), env).eval()
         with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
             ro = env.rollout(3, policy, tensordict=env.reset(seed=3), auto_reset=False)
             frames = ro[keys.PIXELS]
@@ -517,7 +523,7 @@ def _policy(overrides: list[str], name: str = "quickstart"):
     with initialize_config_dir(CONF, version_base="1.3"):
         cfg = as_bc_config(compose(name, overrides=[*TINY, *overrides]))
     torch.manual_seed(0)
-    return cfg, make_policy(cfg.policy, cfg.env)
+    return cfg, make_policy(cfg.policy, cfg.env, action_dim=4, state_dim=4)
 
 
 @pytest.mark.parametrize("planes", [1, 2, 4, 6])
@@ -566,6 +572,7 @@ METHODS = {  # method preset -> (encoder name, observation key)
     "lift3d_tiny": ("lift3d", keys.POINT_CLOUD),
     "lift3d_clip": ("lift3d", keys.POINT_CLOUD),
     "lift3d_dinov2": ("lift3d", keys.POINT_CLOUD),
+    "lift3d_official": ("lift3d", keys.POINT_CLOUD),
     "pointnet": ("pointnet", keys.POINT_CLOUD),
     "pointnet_lite": ("pointnet_lite", keys.POINT_CLOUD),
     "pointnet2": ("pointnet2", keys.POINT_CLOUD),
@@ -595,7 +602,12 @@ def test_method_presets_compose_and_build(method, monkeypatch):
         assert not full.env.fast_rgb and full.env.image_size == 224
     if method in ("r3m", "vc1"):
         assert enc.checkpoint.startswith("/weights/")
-    if method not in ("lift3d_tiny", "lift3d_clip", "lift3d_dinov2"):  # the baselines
+        monkeypatch.delenv(f"{method.upper()}_CHECKPOINT")  # unset: download instead
+        with initialize_config_dir(CONF, version_base="1.3"):
+            unset = compose("paper", overrides=[f"+method={method}"])
+        assert unset.policy.encoder.checkpoint is None
+    if method not in ("lift3d_tiny", "lift3d_clip", "lift3d_dinov2",
+                      "lift3d_official"):  # the baselines
         assert full.policy.method == method
         # train_metaworld.yaml: 16 for 3D encoders, 256 for 2D; DP3 keeps its own 128
         expected = 128 if method == "dp3" else 16 if key == keys.POINT_CLOUD else 256

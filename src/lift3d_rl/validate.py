@@ -124,7 +124,14 @@ def writable_problem(path: str | os.PathLike, option: str) -> str | None:
 
 
 def env_problems(cfg: EnvConfig, prefix: str = "env") -> list[str]:
-    """Problems of an :class:`~lift3d_rl.config.EnvConfig` (sizes, crop box, device)."""
+    """Problems of an :class:`~lift3d_rl.config.EnvConfig` (suite and task, sizes, crop box,
+    device), with the suite's per-task defaults filled in first."""
+    from lift3d_rl.envs.suite import resolve_env_config
+
+    try:
+        cfg = resolve_env_config(cfg)
+    except ValueError as err:
+        return [f"{prefix}.suite={cfg.suite!r}, {prefix}.task={cfg.task!r}: {err}"]
     out = _at_least(cfg.image_size, 1, f"{prefix}.image_size")
     out += _at_least(cfg.num_points, 1, f"{prefix}.num_points")
     out += _at_least(cfg.max_episode_steps, 1, f"{prefix}.max_episode_steps")
@@ -158,6 +165,14 @@ def data_problems(cfg: DataConfig, env: EnvConfig | None = None, *,
         out[-1] += " (training reports the loss on held-out demos)"
     out += _at_least(cfg.max_retries, 0, f"{prefix}.max_retries")
     out += _at_least(cfg.min_success_steps, 0, f"{prefix}.min_success_steps")
+    out += _optional_at_least(cfg.episode_steps, 1, f"{prefix}.episode_steps")
+    if env is not None:
+        from lift3d_rl.envs.suite import resolve_env_config
+
+        try:
+            env = resolve_env_config(env)  # the task's horizon
+        except ValueError:
+            env = None  # reported by env_problems
     if env is not None and cfg.min_success_steps > env.max_episode_steps >= 1:
         out.append(f"{prefix}.min_success_steps={cfg.min_success_steps}: more than the "
                    f"{env.max_episode_steps} steps of an episode (env.max_episode_steps); "
@@ -305,6 +320,9 @@ def run_problems(cfg: RunConfig) -> list[str]:
     out = _optional_at_least(cfg.checkpoint_every_steps, 1, "checkpoint_every_steps")
     out += _optional_at_least(cfg.torch_threads, 1, "torch_threads")
     out += _device(cfg.device, "device")
+    from lift3d_rl.training.device import PRECISIONS
+
+    out += _choice(cfg.precision, PRECISIONS, "precision")
     if cfg.resume and cfg.resume != "auto":
         out += [p for p in [writable_problem(cfg.resume, "resume")] if p]
     else:
@@ -322,12 +340,17 @@ def check_bc_config(cfg: BCConfig) -> None:
     problems = env_problems(cfg.env) + data_problems(cfg.data, cfg.env, min_val_episodes=1)
     problems += optim_problems(cfg.optim) + eval_problems(cfg.eval)
     problems += logger_problems(cfg.logger) + policy_problems(cfg.policy) + run_problems(cfg)
-    steps = cfg.data.train_episodes * cfg.env.max_episode_steps
-    if not problems and cfg.optim.batch_size > steps:
+    if problems:
+        _raise(problems)
+    from lift3d_rl.envs.suite import resolve_env_config
+
+    horizon = resolve_env_config(cfg.env).max_episode_steps  # the task's horizon
+    steps = cfg.data.train_episodes * horizon
+    if cfg.optim.batch_size > steps:
         problems.append(
             f"optim.batch_size={cfg.optim.batch_size}: larger than the training split (at most "
             f"data.train_episodes={cfg.data.train_episodes} x env.max_episode_steps="
-            f"{cfg.env.max_episode_steps} = {steps} steps); lower optim.batch_size or collect "
+            f"{horizon} = {steps} steps); lower optim.batch_size or collect "
             "more episodes"
         )
     if not problems and _dataset_needs_writing(cfg.env, cfg.data):

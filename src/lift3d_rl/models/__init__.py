@@ -15,6 +15,7 @@ from lift3d_rl.models.lora import (
     restart_lora,
 )
 from lift3d_rl.models.losses import LOSSES, ActionMSELoss, PoseActionLoss, build_loss
+from lift3d_rl.models.official import convert_official_checkpoint
 from lift3d_rl.models.policy import POLICIES, count_parameters, make_policy, make_policy_for_env
 from lift3d_rl.models.tokenizer import PointTokenizer
 from lift3d_rl.models.unet1d import ConditionalUnet1D
@@ -42,6 +43,7 @@ __all__ = [
     "build_backbone",
     "build_head",
     "build_loss",
+    "convert_official_checkpoint",
     "count_parameters",
     "inject_lora",
     "load_checkpoint",

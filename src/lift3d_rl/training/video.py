@@ -50,8 +50,11 @@ def record_videos(policy: TensorDictModuleBase, env_cfg: EnvConfig, seeds: Seque
     """
     if not seeds:
         return []
+    from lift3d_rl.envs.suite import resolve_env_config
+
     factory = env_factory or default_env_factory()
-    cfg = dataclasses.replace(env_cfg, render_rgb=True, terminate_on_success=stop_on_success)
+    cfg = dataclasses.replace(resolve_env_config(env_cfg), render_rgb=True,
+                              terminate_on_success=stop_on_success)
     env = with_policy_transforms(factory(cfg, episode_seeds=list(seeds)), policy)
     was_training = policy.training
     policy.eval()
@@ -60,7 +63,8 @@ def record_videos(policy: TensorDictModuleBase, env_cfg: EnvConfig, seeds: Seque
         with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC), \
                 torch_threads(1):
             for seed in seeds:
-                td = env.rollout(cfg.max_episode_steps, policy, break_when_any_done=True)
+                td = env.rollout(cfg.max_episode_steps, policy, break_when_any_done=True,
+                                 auto_cast_to_device=True)  # policy may sit on a GPU
                 frames = torch.cat([td.get(keys.PIXELS), td.get(("next", keys.PIXELS))[-1:]])
                 paths.append(write_mp4(frames.numpy(), Path(out_dir) / f"seed_{seed}.mp4", fps))
     finally:
