@@ -5,21 +5,21 @@
 #   python recipes/bc_metaworld.py --config-name reproduce_table6 -m                # all 15 tasks
 #   python recipes/bc_metaworld.py --config-name reproduce_table6 -m env.task=reach,handle-pull
 #   python recipes/bc_metaworld.py --config-name reproduce_table6 -m protocol=official
-#   python recipes/summarize.py runs/reproduce_table6/<date> --out results/table6
+#   python recipes/summarize.py runs/reproduce_table6 --out results/table6
 # The summarizer prints our best success per task and group next to the paper's Table 6
 # number (shipped in envs/metaworld.yaml: paper) and the number of evaluations behind
 # "best". DP3 (a 255 M-parameter U-Net, batch 128) needs a GPU: add device=cuda.
+# Restartable (sweep/restartable.yaml): re-running the command skips finished jobs and
+# resumes interrupted ones.
 defaults:
   - paper
+  - sweep: restartable
   - _self_
 
 logger:
   exp_name: reproduce_table6
 
 hydra:
-  sweep:
-    dir: runs/${logger.exp_name}/${now:%Y-%m-%d_%H-%M-%S-%f}
-    subdir: ${hydra.job.override_dirname}
   sweeper:
     params:
       +method: pointnet,pointnet2,dp3
