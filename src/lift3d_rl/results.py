@@ -14,6 +14,12 @@ What a suite contributes comes from its benchmark definition (``envs/<suite>.yam
 ``title``, ``groups``, ``table``). Tasks of suites other than MetaWorld are named
 ``<suite>/<task>`` (MetaWorld and Adroit both have a ``hammer``).
 
+Where the benchmark definition ships the paper's numbers (``envs/metaworld.yaml``:
+``paper``, Table 6 per task), a method whose runs name it (``policy.method``, set by the
+method presets) and match a paper row's ``method`` also gets an "against the paper"
+table: our best success next to the paper's per task and group, the difference, and how
+many evaluations our "best" is the maximum of.
+
 Examples:
     >>> from lift3d_rl.results import load_runs, build_tables  # doctest: +SKIP
     >>> tables = build_tables(load_runs(["runs/sweep"]))  # doctest: +SKIP
@@ -54,6 +60,7 @@ class RunFormat:
     metrics: str = _RUN.metrics.name  # metrics.csv: one row per logged epoch
     best: str = "best_success_rate"  # summary.json: max over evaluations, fraction in [0, 1]
     last: str = "last_success_rate"  # summary.json: the last evaluation, fraction in [0, 1]
+    num_evals: str = "num_evals"  # summary.json: evaluations that "best" is the maximum of
     curve_x: str = M.EPOCH  # metrics.csv column for the x axis
     curve_y: str = M.EVAL_SUCCESS_RATE  # metrics.csv column, fraction in [0, 1]
 
@@ -77,8 +84,9 @@ _METHOD_FIELDS: dict[str, tuple[str, ...]] = {
     "r3m": ("backbone", "pretrained", "update"),
     "vc1": ("backbone", "pretrained", "update"),
     "pointnet": ("normalize",),
+    "pointnet_lite": ("normalize",),
     "pointnet2": ("normalize",),
-    "dp3": ("normalize",),
+    "dp3_encoder": ("normalize",),
 }
 _ALWAYS_SHOWN = ("backbone",)
 
@@ -131,6 +139,31 @@ def _suite_order(suites: Iterable[str], order: Sequence[str]) -> list[str]:
     return [s for s in order if s in suites] + sorted(suites - set(order))
 
 
+@dataclass(frozen=True)
+class PaperRow:
+    """One method's row of the paper's results table (success in percent)."""
+
+    name: str  # the paper's name, e.g. "PointNet"
+    method: str  # our method preset
+    success: dict[str, float]  # table task name -> success (%)
+
+
+def paper_rows(suite: str = DEFAULT_SUITE) -> dict[str, PaperRow]:
+    """The paper's rows shipped with a suite's benchmark definition, by our method name.
+
+    Rows without a method preset (``method: null``) are left out; a benchmark without
+    ``paper`` numbers gives ``{}``.
+    """
+    data = load_benchmark(suite).get("paper") or {}
+    return {
+        str(row["method"]): PaperRow(
+            str(name), str(row["method"]),
+            {task_id(suite, str(t)): float(v) for t, v in row["success"].items()})
+        for name, row in (data.get("rows") or {}).items()
+        if row.get("method")
+    }
+
+
 @dataclass
 class Run:
     """One run directory: identity, outcome (``None`` if unfinished) and its curve."""
@@ -144,6 +177,8 @@ class Run:
     best: float | None = None  # fraction in [0, 1]
     last: float | None = None
     curve: list[tuple[float, float]] = field(default_factory=list)  # (epoch, fraction)
+    num_evals: int | None = None  # evaluations behind ``best`` (summary.json)
+    method_name: str | None = None  # ``policy.method`` of the config (method presets set it)
 
     @property
     def finished(self) -> bool:
@@ -167,10 +202,13 @@ def method_label(config: dict[str, Any], method_key: str = "auto") -> str:
             that define a method (ablations: ``num_planes``, ``positional_embedding``,
             ``tokenizer_stages``, ``update``, ...) where they differ from the defaults;
             ``"exp_name"``: ``logger.exp_name``; otherwise comma-separated dotted config
-            paths, e.g. ``"policy.encoder.name,policy.encoder.num_planes"``.
+            paths, e.g. ``"policy.encoder.name,policy.encoder.num_planes"``. In ``"auto"``
+            mode a run whose config names its method (``policy.method``, set by the
+            method presets) is labelled with that name alone, and a non-default policy
+            (``policy.name``, e.g. ``diffusion``) prefixes the encoder name.
 
     Returns:
-        A label such as ``"lift3d/clip_vit_b32 num_planes=1"``.
+        A label such as ``"lift3d/clip_vit_b32 num_planes=1"`` or ``"pointnet"``.
     """
     if method_key == "exp_name":
         return str(_get(config, "logger.exp_name"))
@@ -181,10 +219,15 @@ def method_label(config: dict[str, Any], method_key: str = "auto") -> str:
             )
         except KeyError as err:
             raise ValueError(f"--method-key: no config field {err.args[0]!r} in the run") from err
+    policy = _get(config, "policy")
+    if policy.get("method"):
+        return str(policy["method"])
     enc = _get(config, "policy.encoder")
     name = str(enc["name"])
     defaults = {f.name: f.default for f in fields(EncoderConfig)}
     shown = _METHOD_FIELDS.get(name, tuple(k for k in defaults if k != "name"))
+    if policy.get("name", "feedforward") != "feedforward":
+        name = f"{policy['name']}/{name}"
     label = name
     if "backbone" in shown:
         label += f"/{enc.get('backbone')}"
@@ -237,6 +280,7 @@ def load_run(path: str | os.PathLike, method_key: str = "auto") -> Run:
         camera=str(_get(config, "env.camera")),
         seed=int(_get(config, "seed")),
         suite=suite,
+        method_name=(config.get("policy") or {}).get("method"),
     )
     summary_path = path / RUN_FORMAT.summary
     if summary_path.is_file():
@@ -244,6 +288,8 @@ def load_run(path: str | os.PathLike, method_key: str = "auto") -> Run:
         best, last = summary.get(RUN_FORMAT.best), summary.get(RUN_FORMAT.last)
         if best is not None and last is not None:
             run.best, run.last = float(best), float(last)
+        if summary.get(RUN_FORMAT.num_evals) is not None:
+            run.num_evals = int(summary[RUN_FORMAT.num_evals])
     metrics_path = path / RUN_FORMAT.metrics
     if metrics_path.is_file():
         with open(metrics_path, newline="") as f:
@@ -318,6 +364,55 @@ class Tables:
     group_cells: dict[tuple[str, str, str], Cell]  # (metric, method, group | "Mean" | mean_key)
     runs: list[Run]
     suite_cameras: dict[str, list[str]] = field(default_factory=dict)  # expected per suite
+    paper: dict[str, PaperRow] = field(default_factory=dict)  # our method -> paper row
+
+    def paper_value(self, method: str, key: str) -> float | None:
+        """The paper's number (%) for a task or group cell key of ``method`` (None: none).
+
+        Computed like our cells: a group is the mean of the paper's per-task numbers over
+        the whole group (Table 4's number), a mean over the table's tasks (of its suite).
+        """
+        row = self.paper.get(method)
+        if row is None:
+            return None
+        if key in self.tasks:
+            return row.success.get(key)
+        if key in self.groups:
+            members = list(self.groups[key])
+        elif key == "Mean":
+            members = list(self.tasks)
+        elif key.startswith(_MEAN_PREFIX):
+            members = [t for t in self.tasks if suite_of(t) == key[len(_MEAN_PREFIX):]]
+        else:
+            return None
+        vals = [row.success[t] for t in members if t in row.success]
+        return sum(vals) / len(vals) if vals and len(vals) == len(members) else None
+
+    def evals_text(self, method: str) -> str:
+        """How many evaluations the method's "best" numbers are maxima of (e.g. ``10``)."""
+        counts = sorted({r.num_evals for r in self.runs
+                         if r.method == method and r.finished and r.num_evals is not None})
+        if not counts:
+            return "?"
+        return str(counts[0]) if len(counts) == 1 else f"{counts[0]}-{counts[-1]}"
+
+    def paper_rows(self, kind: str) -> tuple[list[str], list[list[str]]]:
+        """``(header, rows)`` of the against-the-paper table (``kind``: groups | tasks)."""
+        cols = self.columns(kind)
+        body = []
+        for m in self.methods:
+            if m not in self.paper:
+                continue
+            ours = [(self.task_cells if src == "task" else self.group_cells)[("best", m, k)]
+                    for _, src, k in cols]
+            theirs = [self.paper_value(m, k) for _, _, k in cols]
+            body.append([f"{m} (ours, best)", self.evals_text(m), *(c.text() for c in ours)])
+            body.append([f"{self.paper[m].name} (paper)", "",
+                         *("" if v is None else f"{v:.1f}" for v in theirs)])
+            body.append(["ours - paper", "", *(
+                "" if c.value is None or v is None else f"{c.value - v:+.1f}"
+                for c, v in zip(ours, theirs, strict=True))])
+        return ["Method", "Evals", *(h for h, _, _ in cols)], body
 
     @property
     def suites(self) -> list[str]:
@@ -394,6 +489,17 @@ class Tables:
                 out.append("|" + "|".join(["---"] * len(header)) + "|")
                 out += ["| " + " | ".join(r) + " |" for r in body]
                 out.append("")
+        if any(m in self.paper for m in self.methods):
+            out += ["## Against the paper (Table 6): best success rate", "",
+                    "Ours: best of `Evals` evaluations (25 rollouts each) per run, averaged as "
+                    "above; paper: Table 6 (mean over corner and corner2), its groups are "
+                    "Table 4's and its means are over this table's tasks.", ""]
+            for kind in ("groups", "tasks") if self._has_overview() else ("tasks",):
+                header, body = self.paper_rows(kind)
+                out.append("| " + " | ".join(header) + " |")
+                out.append("|" + "|".join(["---"] * len(header)) + "|")
+                out += ["| " + " | ".join(r) + " |" for r in body]
+                out.append("")
         unfinished = [r for r in self.runs if not r.finished]
         if unfinished:
             out += ["## Unfinished runs (no summary.json; counted as missing)", ""]
@@ -426,6 +532,13 @@ class Tables:
         for (metric, method, group), c in self.group_cells.items():
             kind = "mean" if group == "Mean" or group.startswith(_MEAN_PREFIX) else "group"
             w.writerow(_csv_row(metric, method, kind, group, c))
+        for method in (m for m in self.methods if m in self.paper):
+            keys = [*self.tasks, *self.groups, "Mean"]
+            for key in keys:
+                kind = "task" if key in self.tasks else "group" if key != "Mean" else "mean"
+                v = self.paper_value(method, key)
+                w.writerow(["paper", method, kind, key, "" if v is None else f"{v:.4f}", "",
+                            "", "", self.paper[method].name])
         return buf.getvalue()
 
 
@@ -470,6 +583,7 @@ def build_tables(
     cameras: Sequence[str] | None = None,
     seeds: Sequence[int] | None = None,
     groups: dict[str, tuple[str, ...]] | None = None,
+    paper: dict[str, PaperRow] | None = None,
 ) -> Tables:
     """Aggregate runs into cells (in percent) without averaging over missing runs.
 
@@ -481,6 +595,9 @@ def build_tables(
         seeds: expected seeds per cell (default: every seed seen).
         groups: groups of tasks (default: each suite's, from its benchmark definition,
             dropped when no table task belongs to them; ``{}`` disables the group table).
+        paper: the paper's rows by our method name (default: :func:`paper_rows` of
+            MetaWorld when the table has MetaWorld tasks; ``{}`` leaves the paper out). A
+            method gets its row only if all its runs carry that name (``policy.method``).
 
     Returns:
         The :class:`Tables`.
@@ -517,8 +634,11 @@ def build_tables(
                 group_cells[(metric, m, g)] = _group_cell(
                     [task_cells.get((metric, m, t)) for t in members], members
                 )
+    if paper is None:
+        paper = paper_rows(DEFAULT_SUITE) if DEFAULT_SUITE in suites else {}
+    named = {m for m in methods if all(r.method_name == m for r in runs if r.method == m)}
     return Tables(methods, tasks, all_cameras, seeds, groups, task_cells, group_cells,
-                  list(runs), suite_cameras)
+                  list(runs), suite_cameras, {m: row for m, row in paper.items() if m in named})
 
 
 def _task_cell(got: list[Run | None], expected: list[tuple[str, int]], metric: str) -> Cell:
