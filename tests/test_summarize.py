@@ -13,12 +13,14 @@ import pytest
 import yaml
 
 from lift3d_rl.config import BCConfig
+from lift3d_rl.envs import load_benchmark
 from lift3d_rl.results import (
     RUN_FORMAT,
     build_tables,
     find_run_dirs,
     load_runs,
     method_label,
+    paper_rows,
     write_outputs,
 )
 
@@ -307,3 +309,41 @@ def test_adroit_next_to_metaworld_as_in_tables_4_and_6(sweep: Path, tmp_path: Pa
             "adroit/hammer | adroit/door | adroit/pen | Adroit Mean S.R. |") in printed
     assert "| pointnet | 2 | n/a (6/7 tasks incomplete" in printed
     assert "| 60.0 | 100.0 | 48.0 | 69.3 |" in printed  # pointnet's Adroit block
+
+
+def test_adroit_runs_next_to_the_papers_adroit_numbers(tmp_path: Path) -> None:
+    """The Adroit rows of Tables 4/6 ship with envs/adroit.yaml and merge with MetaWorld's."""
+    rows = paper_rows(["metaworld", "adroit"])
+    assert rows["lift3d_clip"].name == "Lift3D (CLIP)"
+    assert rows["lift3d_clip"].success["adroit/pen"] == 64.0
+    assert rows["lift3d_clip"].success["reach"] == 74.0  # MetaWorld's numbers kept
+    assert rows["dp3"].success["adroit/pen"] == 12.0
+    bench = load_benchmark("adroit")
+    for name, row in bench["paper"]["rows"].items():  # the Mean S.R. column of Table 4
+        assert set(row["success"]) == set(bench["groups"]["adroit"]), name
+        mean = sum(row["success"].values()) / 3
+        assert abs(mean - row["groups"]["adroit"]) < 0.051, (name, mean)
+    for task, best in {"hammer": 1.0, "door": 0.96, "pen": 0.6}.items():
+        path = _adroit_run(tmp_path, "lift3d", task, 0, best)
+        cfg = yaml.safe_load((path / RUN_FORMAT.config).read_text())
+        cfg["policy"]["method"] = "lift3d_clip"
+        (path / RUN_FORMAT.config).write_text(yaml.safe_dump(cfg))
+    t = build_tables(load_runs([tmp_path]))
+    assert t.methods == ["lift3d_clip"] and t.paper["lift3d_clip"].name == "Lift3D (CLIP)"
+    assert t.paper_value("lift3d_clip", "adroit/pen") == 64.0
+    assert t.paper_value("lift3d_clip", "Mean") == pytest.approx(88.0)
+    header, body = t.paper_rows("tasks")
+    assert body[1][:2] == ["Lift3D (CLIP) (paper)", ""] and body[2][0] == "ours - paper"
+
+
+def test_an_ablation_of_a_method_preset_is_not_the_preset(tmp_path: Path) -> None:
+    base = yaml.safe_load(yaml.safe_dump(dataclasses.asdict(BCConfig())))
+    base["policy"]["method"] = "lift3d_clip"
+    base["policy"]["encoder"]["update"] = "lora"
+    assert method_label(base) == "lift3d_clip"
+    base["policy"]["encoder"]["num_planes"] = 2
+    base["policy"]["encoder"]["update"] = "full"
+    assert method_label(base) == "lift3d_clip num_planes=2 update=full"
+    base["policy"]["encoder"]["name"] = "pointnet"  # baselines: the preset name alone
+    base["policy"]["method"] = "pointnet"
+    assert method_label(base) == "pointnet"

@@ -89,6 +89,13 @@ _METHOD_FIELDS: dict[str, tuple[str, ...]] = {
     "dp3_encoder": ("normalize",),
 }
 _ALWAYS_SHOWN = ("backbone",)
+# Ablation fields appended to a method preset's name (``lift3d_clip num_planes=2``) when
+# they differ from the defaults, so that an ablation run of a preset is not taken for
+# the preset itself (nor compared with the paper's row of it).
+# Lift3D presets only: values are the reference (``None``: the EncoderConfig default).
+_ABLATION_FIELDS: dict[str, Any] = {
+    "num_planes": None, "lifting": None, "positional_embedding": None,
+    "tokenizer_stages": None, "num_tokens": None, "update": "lora"}
 
 
 def metaworld_groups() -> dict[str, tuple[str, ...]]:
@@ -148,20 +155,28 @@ class PaperRow:
     success: dict[str, float]  # table task name -> success (%)
 
 
-def paper_rows(suite: str = DEFAULT_SUITE) -> dict[str, PaperRow]:
-    """The paper's rows shipped with a suite's benchmark definition, by our method name.
+def paper_rows(suite: str | Sequence[str] = DEFAULT_SUITE) -> dict[str, PaperRow]:
+    """The paper's rows shipped with the benchmark definitions, by our method name.
+
+    Args:
+        suite: one suite or several; the rows of several suites are merged per method
+            (MetaWorld's and Adroit's numbers of the same method form one row).
 
     Rows without a method preset (``method: null``) are left out; a benchmark without
     ``paper`` numbers gives ``{}``.
     """
-    data = load_benchmark(suite).get("paper") or {}
-    return {
-        str(row["method"]): PaperRow(
-            str(name), str(row["method"]),
-            {task_id(suite, str(t)): float(v) for t, v in row["success"].items()})
-        for name, row in (data.get("rows") or {}).items()
-        if row.get("method")
-    }
+    out: dict[str, PaperRow] = {}
+    for s in [suite] if isinstance(suite, str) else list(suite):
+        data = load_benchmark(s).get("paper") or {}
+        for name, row in (data.get("rows") or {}).items():
+            if not row.get("method"):
+                continue
+            method = str(row["method"])
+            success = {task_id(s, str(t)): float(v) for t, v in row["success"].items()}
+            if method in out:
+                success = {**out[method].success, **success}
+            out[method] = PaperRow(str(name), method, success)
+    return out
 
 
 @dataclass
@@ -220,11 +235,14 @@ def method_label(config: dict[str, Any], method_key: str = "auto") -> str:
         except KeyError as err:
             raise ValueError(f"--method-key: no config field {err.args[0]!r} in the run") from err
     policy = _get(config, "policy")
-    if policy.get("method"):
-        return str(policy["method"])
     enc = _get(config, "policy.encoder")
-    name = str(enc["name"])
     defaults = {f.name: f.default for f in fields(EncoderConfig)}
+    if policy.get("method"):
+        extras = [] if enc.get("name") != "lift3d" else [
+            f"{k}={enc[k]}" for k, ref in _ABLATION_FIELDS.items()
+            if k in enc and enc[k] != (defaults.get(k) if ref is None else ref)]
+        return " ".join([str(policy["method"]), *extras])
+    name = str(enc["name"])
     shown = _METHOD_FIELDS.get(name, tuple(k for k in defaults if k != "name"))
     if policy.get("name", "feedforward") != "feedforward":
         name = f"{policy['name']}/{name}"
@@ -595,8 +613,8 @@ def build_tables(
         seeds: expected seeds per cell (default: every seed seen).
         groups: groups of tasks (default: each suite's, from its benchmark definition,
             dropped when no table task belongs to them; ``{}`` disables the group table).
-        paper: the paper's rows by our method name (default: :func:`paper_rows` of
-            MetaWorld when the table has MetaWorld tasks; ``{}`` leaves the paper out). A
+        paper: the paper's rows by our method name (default: :func:`paper_rows` of the
+            table's suites; ``{}`` leaves the paper out). A
             method gets its row only if all its runs carry that name (``policy.method``).
 
     Returns:
@@ -635,7 +653,7 @@ def build_tables(
                     [task_cells.get((metric, m, t)) for t in members], members
                 )
     if paper is None:
-        paper = paper_rows(DEFAULT_SUITE) if DEFAULT_SUITE in suites else {}
+        paper = paper_rows(sorted(suites))
     named = {m for m in methods if all(r.method_name == m for r in runs if r.method == m)}
     return Tables(methods, tasks, all_cameras, seeds, groups, task_cells, group_cells,
                   list(runs), suite_cameras, {m: row for m, row in paper.items() if m in named})

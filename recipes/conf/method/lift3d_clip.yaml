@@ -3,6 +3,7 @@
 # pretrained=true downloads timm/vit_base_patch32_clip_224.openai once (HF cache), or
 # policy.encoder.checkpoint=<file>.
 policy:
+  method: lift3d_clip  # the paper's row in the results tables
   encoder:
     name: lift3d
     backbone: clip_vit_b32

@@ -75,3 +75,20 @@ demos:
   source: D4RL/{task}/expert-v2  # a Minari dataset id; {task} is the task name
   episodes: 100
   steps: 100
+# The paper's Adroit results (Table 4 = Table 6: hammer, door, pen and their mean), success
+# rate in percent, the best of the training-time evaluations. Same format as metaworld.yaml's
+# `paper` section: `method` is our method preset (null: none); recipes/summarize.py prints
+# these next to our numbers; relocate is not in the paper.
+paper:
+  source: "Lift3D (CVPR 2025), Tables 4 and 6 (Adroit)"
+  rows:
+    "CLIP": {method: clip, groups: {adroit: 84.0, mean: 84.0}, success: {hammer: 100, door: 100, pen: 52}}
+    "R3M": {method: r3m, groups: {adroit: 85.3, mean: 85.3}, success: {hammer: 100, door: 100, pen: 56}}
+    "VC-1": {method: vc1, groups: {adroit: 78.7, mean: 78.7}, success: {hammer: 88, door: 100, pen: 48}}
+    "PointNet": {method: pointnet, groups: {adroit: 69.3, mean: 69.3}, success: {hammer: 60, door: 100, pen: 48}}
+    "PointNet++": {method: pointnet2, groups: {adroit: 76.0, mean: 76.0}, success: {hammer: 68, door: 100, pen: 60}}
+    "PointNeXt": {method: null, groups: {adroit: 65.3, mean: 65.3}, success: {hammer: 52, door: 96, pen: 48}}
+    "SPA": {method: null, groups: {adroit: 81.3, mean: 81.3}, success: {hammer: 100, door: 100, pen: 44}}
+    "DP3": {method: dp3, groups: {adroit: 66.7, mean: 66.7}, success: {hammer: 88, door: 100, pen: 12}}
+    "Lift3D (DINOv2)": {method: lift3d_dinov2, groups: {adroit: 85.3, mean: 85.3}, success: {hammer: 100, door: 100, pen: 56}}
+    "Lift3D (CLIP)": {method: lift3d_clip, groups: {adroit: 88.0, mean: 88.0}, success: {hammer: 100, door: 100, pen: 64}}
