@@ -172,6 +172,18 @@ def test_killed_sweep_relaunched_skips_finished_and_resumes_unfinished(tmp_path)
 
 
 @pytest.mark.slow
+def test_fresh_joblib_sweep_of_two_jobs_finishes_and_summarises(tmp_path):
+    sweep = tmp_path / "sweep"
+    out = _sweep(sweep, "hydra/launcher=joblib", "hydra.launcher.n_jobs=2")
+    assert "Joblib" in out.stdout + out.stderr  # hydra names the launcher it used
+    jobs = _job_dirs(sweep)
+    assert all(j.is_finished() for j in jobs.values())
+    assert {j.read_summary()["camera"] for j in jobs.values()} == set(CAMERAS)
+    rows = _task_rows(_summarize(sweep, tmp_path / "results"))
+    assert rows and all(r["runs"] == "2" and not r["missing"] for r in rows)
+
+
+@pytest.mark.slow
 def test_submitit_local_sweep_finishes_and_summarises(tmp_path):
     sweep = tmp_path / "sweep"
     _sweep(sweep, "hydra/launcher=submitit_local")
