@@ -1,11 +1,18 @@
 """Evaluate a saved checkpoint on fixed evaluation layouts.
 
     python recipes/eval_metaworld.py checkpoint=runs/quickstart/<time>/checkpoints/best.pt
+    python recipes/eval_metaworld.py checkpoint=runs/quickstart/<time>   # its best.pt
     python recipes/eval_metaworld.py checkpoint=... eval.episodes=50 eval.num_envs=2
+    python recipes/eval_metaworld.py checkpoint=... env.camera=corner2 env.task=reach
 
-The env and policy are rebuilt from the config stored in the checkpoint; ``eval.*`` here
-sets the protocol (default: 25 episodes on seeds 100000..., stop at first success).
-Results go to ``<run dir>/eval/<checkpoint>_<time>.json`` (or ``output=...``).
+The env and policy are rebuilt from the config stored in the checkpoint (weights from the
+checkpoint only: no download, ``policy.encoder.pretrained`` is ignored). ``env.*`` moves
+the evaluation to another task, camera, crop box or horizon; a change of the observation
+shapes the policy reads (``env.num_points``, ``env.image_size`` for image encoders, the
+robot-state or action size) is refused. ``eval.*`` sets the protocol (default: 25
+episodes on seeds 100000..., stop at first success). Results, with ``trained_on`` and
+``evaluated_on`` (suite, task, camera), go to
+``<run dir>/eval/<checkpoint>_<task>_<camera>_<time>.json`` (or ``output=...``).
 """
 
 from __future__ import annotations

@@ -166,9 +166,13 @@ def test_flipped_byte_in_the_checkpoint_structure_is_refused(finished_run, tmp_p
         ckpt.load_checkpoint(run.last)
 
 
-def test_evaluating_a_run_directory_points_at_its_checkpoint(finished_run, tmp_path):
-    cfg = EvalRunConfig(checkpoint=str(finished_run.root), output=str(tmp_path / "e.json"))
-    with pytest.raises(ConfigError, match=r"a directory; point it at a \.pt file.*best\.pt"):
+def test_evaluating_a_run_directory_without_best_names_its_checkpoints(finished_run, tmp_path):
+    root = tmp_path / "r"
+    import shutil
+
+    shutil.copytree(finished_run.root, root, ignore=shutil.ignore_patterns(".lock", "best.pt"))
+    cfg = EvalRunConfig(checkpoint=str(root), output=str(tmp_path / "e.json"))
+    with pytest.raises(ConfigError, match=r"a directory without checkpoints/best\.pt.*last\.pt"):
         evaluate_checkpoint(cfg, env_factory=_never, policy_factory=_never)
 
 

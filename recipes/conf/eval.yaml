@@ -1,4 +1,6 @@
-# Evaluate a checkpoint: python recipes/eval_metaworld.py checkpoint=<path/to/best.pt>
+# Evaluate a checkpoint: python recipes/eval_metaworld.py checkpoint=<path/to/best.pt or run dir>
+# env.<field>=... (any EnvConfig field, e.g. env.camera=corner2 env.task=reach) evaluates on
+# another env; unset fields keep the checkpoint's values.
 defaults:
   - eval_schema
   - _self_

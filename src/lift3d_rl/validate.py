@@ -377,7 +377,8 @@ def check_eval_config(eval_cfg: EvalConfig, device: str, checkpoint: str | None 
     Args:
         eval_cfg: the evaluation protocol.
         device: where the policy runs.
-        checkpoint: the checkpoint file (must exist).
+        checkpoint: the checkpoint file (must exist; a run directory is resolved to its
+            ``best.pt`` first, see :func:`~lift3d_rl.training.evaluate_checkpoint.checkpoint_file`).
         output_dir: where the results JSON (and videos) go (must be writable, so that
             the episodes are not played for nothing).
 
@@ -386,10 +387,10 @@ def check_eval_config(eval_cfg: EvalConfig, device: str, checkpoint: str | None 
     """
     problems = eval_problems(eval_cfg) + _device(device, "device")
     if checkpoint is not None and Path(checkpoint).is_dir():
-        inside = [str(p) for p in (Path(checkpoint) / "checkpoints" / "best.pt",
-                                   Path(checkpoint) / "best.pt") if p.is_file()]
-        hint = f" (e.g. checkpoint={inside[0]})" if inside else ""
-        problems.append(f"checkpoint={checkpoint!r}: a directory; point it at a .pt file{hint}")
+        inside = sorted(str(p) for p in Path(checkpoint).glob("**/*.pt"))
+        hint = f"; it holds {inside[:4]}" if inside else "; it holds no .pt file"
+        problems.append(f"checkpoint={checkpoint!r}: a directory without checkpoints/best.pt "
+                        f"(no evaluation finished in that run?){hint}")
     elif checkpoint is not None and not Path(checkpoint).is_file():
         problems.append(f"checkpoint={checkpoint!r}: no such file")
     if output_dir is not None:

@@ -1,29 +1,68 @@
-"""Evaluate a saved checkpoint (``recipes/eval_metaworld.py``)."""
+"""Evaluate a saved checkpoint (``recipes/eval_metaworld.py``), on its own env or another.
+
+The policy is rebuilt from the checkpoint's config and its weights restored; nothing is
+downloaded (``policy.encoder.pretrained`` and ``policy.encoder.checkpoint`` are switched
+off: the checkpoint holds every weight). ``env.*`` overrides (:class:`EnvOverrides`) move
+the evaluation to another task or camera (or crop box, horizon, ...) as long as the
+policy still gets the observation shapes it was trained on; a change that alters them
+(``num_points``, ``image_size`` for image encoders, the robot-state or action size) is
+refused, naming the field, the checkpoint's value and the requested one.
+"""
 
 from __future__ import annotations
 
 import dataclasses
 import functools
+import typing
 from datetime import datetime
 from pathlib import Path
 from typing import Any
 
-from lift3d_rl.config import BCConfig, EvalConfig
+from lift3d_rl import keys
+from lift3d_rl.config import BCConfig, EnvConfig, EvalConfig
 from lift3d_rl.training.checkpoint import load_checkpoint, load_model_state
 from lift3d_rl.training.evaluate import EnvFactory, eval_seeds, evaluate
 from lift3d_rl.training.run import PolicyFactory, make_policy_default
 from lift3d_rl.training.rundir import write_json_atomic
 from lift3d_rl.training.video import record_videos
 
+__all__ = [
+    "EnvOverrides",
+    "EvalRunConfig",
+    "IncompatibleEnvError",
+    "bc_config_from_dict",
+    "checkpoint_file",
+    "evaluate_checkpoint",
+    "evaluation_env",
+    "register_eval_config",
+]
+
+
+def _optional_fields() -> list[tuple[str, Any, Any]]:
+    hints = typing.get_type_hints(EnvConfig)
+    return [(f.name, typing.Optional[hints[f.name]], dataclasses.field(default=None))  # noqa: UP045
+            for f in dataclasses.fields(EnvConfig)]
+
+
+EnvOverrides = dataclasses.make_dataclass("EnvOverrides", _optional_fields())
+EnvOverrides.__doc__ = """Every :class:`~lift3d_rl.config.EnvConfig` field, ``None`` = the
+checkpoint's value (``env.camera=corner2`` on the command line sets one)."""
+
 
 @dataclasses.dataclass
 class EvalRunConfig:
     """Schema of ``recipes/conf/eval.yaml``."""
 
-    checkpoint: str = "???"  # path to a ``last.pt`` / ``best.pt``
+    checkpoint: str = "???"  # a ``last.pt`` / ``best.pt``, or a run directory (its best.pt)
+    env: EnvOverrides = dataclasses.field(default_factory=EnvOverrides)
     eval: EvalConfig = dataclasses.field(default_factory=EvalConfig)
     device: str = "cpu"
-    output: str | None = None  # JSON path; default <run dir>/eval/<ckpt>_<time>.json
+    # JSON path; default <run dir>/eval/<ckpt>_<task>_<camera>_<time>.json
+    output: str | None = None
+
+
+class IncompatibleEnvError(ValueError):
+    """An ``env.*`` override changes an observation or action shape the policy was built for."""
 
 
 def register_eval_config() -> None:
@@ -40,37 +79,186 @@ def bc_config_from_dict(d: dict[str, Any]) -> BCConfig:
     return OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(BCConfig), d))
 
 
-def evaluate_checkpoint(cfg: EvalRunConfig, *, env_factory: EnvFactory | None = None,
-                        policy_factory: PolicyFactory | None = None) -> dict[str, Any]:
-    """Rebuild the checkpoint's policy, evaluate it with ``cfg.eval``, write the JSON.
+def checkpoint_file(path: str | Path) -> Path:
+    """``path`` itself, or for a run directory its ``checkpoints/best.pt`` (or ``best.pt``).
+
+    A directory without a best checkpoint is returned unchanged, and
+    :func:`~lift3d_rl.validate.check_eval_config` names the checkpoints it does hold.
+    """
+    path = Path(path)
+    if path.is_dir():
+        for candidate in (path / "checkpoints" / "best.pt", path / "best.pt"):
+            if candidate.is_file():
+                return candidate
+    return path
+
+
+def _where(cfg: EnvConfig) -> dict[str, Any]:
+    return {"suite": cfg.suite, "task": cfg.task, "camera": cfg.camera}
+
+
+def _describe(cfg: EnvConfig) -> str:
+    return f"{cfg.suite}/{cfg.task} (camera {cfg.camera})"
+
+
+def evaluation_env(trained: EnvConfig, overrides: Any) -> tuple[EnvConfig, dict[str, Any]]:
+    """The env to evaluate on: the checkpoint's env with the non-``None`` overrides applied.
+
+    On a change of task (or suite), the task-dependent fields the checkpoint left at its
+    task's defaults (horizon, crop box, robot-state indices; the camera on a change of
+    suite) take the new task's defaults; values the run had set itself are kept.
+
+    Args:
+        trained: the checkpoint's (resolved) env config.
+        overrides: an :class:`EnvOverrides` (or any dataclass with its fields).
 
     Returns:
-        The evaluation metrics, ``episodes`` (per-seed records), ``checkpoint`` and
-        ``counters`` (epoch/step at which it was saved).
+        The env config (validate, then resolve it: the re-defaulted fields are ``None``)
+        and the overrides that changed a value, ``{field: value}``.
     """
-    from lift3d_rl.validate import check_eval_config
+    from lift3d_rl.envs.suite import _RESOLVED, get_suite
 
-    path = Path(cfg.checkpoint)
+    given = {k: v for k, v in dataclasses.asdict(overrides).items() if v is not None}
+    changed = {k: v for k, v in given.items() if getattr(trained, k) != v}
+    cfg = dataclasses.replace(trained, **given)
+    if "task" in changed or "suite" in changed:
+        try:
+            old = get_suite(trained.suite).task_defaults(trained.task)
+        except ValueError:
+            old = {}
+        reset = {f: None for f in _RESOLVED if f not in given and f in old
+                 and getattr(trained, f) == old[f]
+                 and (f != "camera" or "suite" in changed)}
+        cfg = dataclasses.replace(cfg, **reset)
+    return cfg, changed
+
+
+# observation key -> the EnvConfig fields that set its shape (named in the error)
+_SHAPE_FIELDS: dict[Any, tuple[str, ...]] = {
+    keys.POINT_CLOUD: ("num_points",),
+    keys.POINT_RGB: ("num_points", "point_rgb"),
+    keys.PIXELS: ("image_size", "render_rgb"),
+    keys.DEPTH: ("image_size", "keep_depth"),
+    keys.ROBOT_STATE: ("suite", "task", "robot_state_indices"),
+    keys.ACTION: ("suite", "task"),
+}
+
+
+def _leaf(key: Any) -> Any:
+    """Observation-history keys (``("history", k)``, DP3) stand for the env's ``k``."""
+    return key[-1] if isinstance(key, tuple) and len(key) == 2 and key[0] == "history" else key
+
+
+def _shapes(cfg: EnvConfig, env_factory: EnvFactory | None) -> dict[Any, tuple[int, ...]]:
+    from lift3d_rl.envs.suite import make_env
+
+    env = (env_factory or make_env)(cfg)
+    try:
+        spec = env.observation_spec
+        out = {k: tuple(int(s) for s in spec[k].shape)
+               for k in spec.keys(include_nested=True, leaves_only=True)}
+        out[keys.ACTION] = tuple(int(s) for s in env.action_spec.shape)
+        return out
+    finally:
+        env.close()
+
+
+def check_compatible(policy: Any, trained: EnvConfig, target: EnvConfig,
+                     env_factory: EnvFactory | None = None) -> None:
+    """Refuse an evaluation env whose observations the policy cannot read as trained.
+
+    Compares, for every key the policy reads (and the action), the shape the checkpoint's
+    env gives with the one the evaluation env gives.
+
+    Raises:
+        IncompatibleEnvError: names the key, both shapes, and the ``env.*`` field(s) whose
+            checkpoint and requested values differ.
+    """
+    if target == trained:
+        return
+    read = {_leaf(k) for k in getattr(policy, "in_keys", [])} | {keys.ACTION}
+    old, new = _shapes(trained, env_factory), _shapes(target, env_factory)
+    problems = []
+    for key in sorted((k for k in read if k in old), key=str):
+        if new.get(key) == old[key]:
+            continue
+        fields = [f for f in _SHAPE_FIELDS.get(key, ())
+                  if getattr(trained, f) != getattr(target, f)]
+        what = "; ".join(f"env.{f}={getattr(target, f)!r} (the checkpoint's: "
+                         f"{getattr(trained, f)!r})" for f in fields) or "the env overrides"
+        got = "no such key" if key not in new else f"shape {new[key]}"
+        name = "action" if key == keys.ACTION else f"{key!r} observation"
+        problems.append(f"{what}: the policy was trained on a {name} of shape {old[key]}, "
+                        f"this env gives {got}")
+    if problems:
+        raise IncompatibleEnvError(
+            "cannot evaluate this checkpoint on the requested env:\n  " + "\n  ".join(problems)
+            + "\nkeep those fields at the checkpoint's values (drop the override)")
+
+
+def _rebuild_config(payload: dict[str, Any]) -> BCConfig:
+    """The run config, with the weight sources switched off: the checkpoint has them all
+    (evaluating a CLIP run needs no hub access, a stage-1 ``encoder.pt`` need not exist)."""
+    bc_cfg = bc_config_from_dict(payload["config"])
+    enc = dataclasses.replace(bc_cfg.policy.encoder, pretrained=False, checkpoint=None)
+    return dataclasses.replace(bc_cfg, policy=dataclasses.replace(bc_cfg.policy, encoder=enc))
+
+
+def evaluate_checkpoint(cfg: EvalRunConfig, *, env_factory: EnvFactory | None = None,
+                        policy_factory: PolicyFactory | None = None) -> dict[str, Any]:
+    """Rebuild the checkpoint's policy, evaluate it with ``cfg.eval`` on ``cfg.env``, write
+    the JSON.
+
+    Returns:
+        The evaluation metrics, ``episodes`` (per-seed records), ``checkpoint``, ``epoch`` /
+        ``step`` at which it was saved, ``trained_on`` / ``evaluated_on`` (suite, task,
+        camera) and ``env_overrides`` (the fields that differ from the checkpoint's env).
+
+    Raises:
+        ConfigError: invalid options (missing checkpoint, bad ``eval.*``, ...).
+        IncompatibleEnvError: an ``env.*`` override the policy cannot take.
+    """
+    from lift3d_rl.envs.suite import get_suite, resolve_env_config
+    from lift3d_rl.validate import ConfigError, check_eval_config, env_problems
+
+    path = checkpoint_file(cfg.checkpoint)
     run_root = path.parent.parent
     out_dir = Path(cfg.output).parent if cfg.output else run_root / "eval"
-    check_eval_config(cfg.eval, cfg.device, cfg.checkpoint, out_dir)
+    check_eval_config(cfg.eval, cfg.device, str(path), out_dir)
     payload = load_checkpoint(path)  # verifies the digest: a damaged file is refused
-    bc_cfg = bc_config_from_dict(payload["config"])
+    bc_cfg = _rebuild_config(payload)
+    trained = resolve_env_config(bc_cfg.env)
+    target, changed = evaluation_env(trained, cfg.env)
+    problems = env_problems(target)
+    if not problems and "task" in changed:
+        try:
+            get_suite(target.suite).task_name(target.task)
+        except ValueError as err:
+            problems.append(f"env.task={target.task!r}: {err}")
+    if problems:
+        raise ConfigError(problems)
+    target = resolve_env_config(target)
+    print(f"trained on {_describe(trained)}, evaluating on {_describe(target)}"
+          + (f" (env overrides: {changed})" if changed else ""), flush=True)
     if policy_factory is None:  # sizes from the env's specs
         policy_factory = functools.partial(make_policy_default, env_factory=env_factory)
     policy = policy_factory(bc_cfg).to(cfg.device)
     load_model_state(policy, payload["model"])
-    result = evaluate(policy, bc_cfg.env, cfg.eval, env_factory=env_factory)
+    check_compatible(policy, trained, target, env_factory)
+    result = evaluate(policy, target, cfg.eval, env_factory=env_factory)
     counters = payload["counters"]
-    result |= {"checkpoint": str(path), "epoch": counters["epoch"], "step": counters["step"]}
+    result |= {"checkpoint": str(path), "epoch": counters["epoch"], "step": counters["step"],
+               "trained_on": _where(trained), "evaluated_on": _where(target),
+               "env_overrides": changed}
+    tag = f"{path.stem}_{target.task}_{target.camera}"
     if cfg.eval.videos:
-        videos = record_videos(policy, bc_cfg.env, eval_seeds(cfg.eval)[: cfg.eval.videos],
-                               run_root / "eval" / "videos",
+        videos = record_videos(policy, target, eval_seeds(cfg.eval)[: cfg.eval.videos],
+                               run_root / "eval" / "videos" / tag,
                                stop_on_success=cfg.eval.stop_on_success,
                                env_factory=env_factory)
         result["videos"] = [str(v) for v in videos]
     out = Path(cfg.output) if cfg.output else (
-        run_root / "eval" / f"{path.stem}_{datetime.now():%Y-%m-%d_%H-%M-%S}.json")
+        run_root / "eval" / f"{tag}_{datetime.now():%Y-%m-%d_%H-%M-%S}.json")
     write_json_atomic(result, out)
     result["output"] = str(out)
     return result
