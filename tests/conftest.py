@@ -61,7 +61,7 @@ class ToyDepthEnv(EnvBase):
         self.max_steps = max_steps
         self.observation_spec = Composite(
             {
-                keys.RAW_OBS: Unbounded((39,), dtype=torch.float32),
+                keys.PRIVILEGED_STATE: Unbounded((39,), dtype=torch.float32),
                 keys.DEPTH: Unbounded((size, size), dtype=torch.float32),
             }
         )
@@ -74,7 +74,8 @@ class ToyDepthEnv(EnvBase):
         obs = torch.zeros(39)
         obs[:4] = float(self._t)
         return TensorDict(
-            {keys.RAW_OBS: obs, keys.DEPTH: torch.from_numpy(toy_depth(self.size, 10, col))},
+            {keys.PRIVILEGED_STATE: obs,
+             keys.DEPTH: torch.from_numpy(toy_depth(self.size, 10, col))},
             batch_size=[],
         )
 

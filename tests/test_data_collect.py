@@ -55,7 +55,7 @@ class ReachToyEnv(EnvBase):
         super().__init__(batch_size=torch.Size([]))
         self.observation_spec = Composite(
             {
-                keys.RAW_OBS: Unbounded((39,), dtype=torch.float32),
+                keys.PRIVILEGED_STATE: Unbounded((39,), dtype=torch.float32),
                 keys.ROBOT_STATE: Unbounded((4,), dtype=torch.float32),
                 keys.POINT_CLOUD: Unbounded((N_POINTS, 3), dtype=torch.float32),
                 keys.NUM_VALID_POINTS: Unbounded((1,), dtype=torch.int64),
@@ -76,7 +76,7 @@ class ReachToyEnv(EnvBase):
         cloud = self._cloud + self._pos  # moves with the "robot"
         return TensorDict(
             {
-                keys.RAW_OBS: torch.from_numpy(obs),
+                keys.PRIVILEGED_STATE: torch.from_numpy(obs),
                 keys.ROBOT_STATE: torch.from_numpy(obs[:4].copy()),
                 keys.POINT_CLOUD: torch.from_numpy(cloud.astype(np.float32)),
                 keys.NUM_VALID_POINTS: torch.tensor([N_POINTS]),
@@ -122,7 +122,8 @@ def make_toy_env() -> TransformedEnv:
 
 
 def goal_expert(gain: float = 10.0) -> TensorDictModule:
-    return TensorDictModule(GoalExpert(gain), in_keys=[keys.RAW_OBS], out_keys=[keys.ACTION])
+    return TensorDictModule(GoalExpert(gain), in_keys=[keys.PRIVILEGED_STATE],
+                            out_keys=[keys.ACTION])
 
 
 def configs(tmp_path: Path, **data_kw) -> tuple[EnvConfig, DataConfig]:

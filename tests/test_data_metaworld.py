@@ -61,7 +61,7 @@ def test_expert_clips_to_executed_action():
     obs_t = torch.from_numpy(obs.astype(np.float32))
     raw = ScriptedExpert("button-press", clip=None)(obs_t)
     assert raw.abs().max() > 1  # the scripted gains exceed the bounds here
-    obs_td = TensorDict({keys.RAW_OBS: torch.stack([obs_t, obs_t])}, batch_size=[2])
+    obs_td = TensorDict({keys.PRIVILEGED_STATE: torch.stack([obs_t, obs_t])}, batch_size=[2])
     td = make_expert("button-press")(obs_td)
     assert td[keys.ACTION].shape == (2, 4) and td[keys.ACTION].dtype == torch.float32
     torch.testing.assert_close(td[keys.ACTION][0], raw.clamp(-1, 1))
@@ -95,11 +95,11 @@ def test_episodes_replay_from_recorded_seed(cfgs, env):
     ep1 = td[td[keys.EPISODE].squeeze(-1) == 1]
     seed = int(ep1[keys.SEED][0])
     reset = env.reset(seed=seed)
-    torch.testing.assert_close(reset[keys.RAW_OBS], ep1[keys.RAW_OBS][0])
+    torch.testing.assert_close(reset[keys.PRIVILEGED_STATE], ep1[keys.PRIVILEGED_STATE][0])
     torch.testing.assert_close(reset[keys.POINT_CLOUD], ep1[keys.POINT_CLOUD][0])
     # the stored action is the clipped expert action on the stored observation
     expert = ScriptedExpert(env_cfg.task, clip=None)
-    torch.testing.assert_close(ep1[keys.ACTION], expert(ep1[keys.RAW_OBS]).clamp(-1, 1))
+    torch.testing.assert_close(ep1[keys.ACTION], expert(ep1[keys.PRIVILEGED_STATE]).clamp(-1, 1))
     assert ep1[keys.STEP].squeeze(-1).tolist() == list(range(STEPS))
     assert bool(ep1["next", "truncated"][-1]) and not ep1["next", "done"][:-1].any()
     assert int(ep1["next", keys.SUCCESS].sum()) >= data_cfg.min_success_steps

@@ -76,7 +76,8 @@ def test_state_replay_reproduces_the_recording_and_keeps_its_flags(door):
     assert train[keys.ROBOT_STATE].shape == (20, 27) and train[keys.ACTION].shape == (20, 28)
     for i in (0, 1):
         ep, steps = _recorded("D4RL/door/expert-v2", i), train[i * 10 : (i + 1) * 10]
-        np.testing.assert_allclose(steps[keys.RAW_OBS].numpy(), ep.observations[:10], atol=1e-6)
+        np.testing.assert_allclose(steps[keys.PRIVILEGED_STATE].numpy(), ep.observations[:10],
+                                   atol=1e-6)
         np.testing.assert_allclose(steps[keys.ACTION].numpy(), ep.actions[:10].clip(-1, 1))
         np.testing.assert_allclose(steps["next", "reward"].numpy()[:, 0], ep.rewards[:10],
                                    rtol=1e-6)
@@ -110,7 +111,8 @@ def test_open_loop_replays_from_the_initial_state_or_the_seed(minari_root, tmp_p
     assert meta["replay"]["max_deviation"] < 1e-5  # same simulator: the replay is exact
     train = load_split(ENV, data, "train")
     ep = _recorded(source, 1)
-    np.testing.assert_allclose(train[10:][keys.RAW_OBS].numpy(), ep.observations[:10], atol=1e-6)
+    np.testing.assert_allclose(train[10:][keys.PRIVILEGED_STATE].numpy(), ep.observations[:10],
+                               atol=1e-6)
 
 
 def test_a_replay_that_does_not_match_the_recording_is_an_error(minari_root, tmp_path):

@@ -19,7 +19,7 @@ def make_demo_td(n_episodes: int = 2, T: int = 5, n_points: int = 64, image: int
     n = n_episodes * T
     td = TensorDict(
         {
-            keys.RAW_OBS: torch.randn(n, 39, generator=g),
+            keys.PRIVILEGED_STATE: torch.randn(n, 39, generator=g),
             keys.ROBOT_STATE: torch.rand(n, 4, generator=g),
             keys.POINT_CLOUD: torch.randn(n, n_points, 3, generator=g),
             keys.NUM_VALID_POINTS: torch.full((n, 1), n_points),

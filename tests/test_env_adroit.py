@@ -110,7 +110,7 @@ def test_door_specs_point_count_and_world_frame_table_plane():
     td = env.reset(seed=2)
     assert td[keys.NUM_VALID_POINTS].item() >= 2500  # 512 distinct points, no padding
     assert len(torch.unique(td[keys.POINT_CLOUD], dim=0)) == 512
-    assert td[keys.ROBOT_STATE].dtype == torch.float32 and td[keys.RAW_OBS].shape == (39,)
+    assert td[keys.ROBOT_STATE].dtype == torch.float32 and td[keys.PRIVILEGED_STATE].shape == (39,)
     # Without the crop, the table top back-projects to the plane z = 0 and the floor to -1.
     raw = unwrap_adroit(env)
     cam = camera_from_mujoco(raw.model, raw.data, "vil_camera", 128, 128)
@@ -133,9 +133,9 @@ def test_seeded_resets_repeat_the_initial_state_and_differ_across_seeds():
             c = env_a.reset(seed=8)
             a2 = env_a.reset(seed=7)
         for other in (b, a2):
-            assert torch.equal(a[keys.RAW_OBS], other[keys.RAW_OBS])
+            assert torch.equal(a[keys.PRIVILEGED_STATE], other[keys.PRIVILEGED_STATE])
             assert torch.equal(a[keys.POINT_CLOUD], other[keys.POINT_CLOUD])
-        assert not torch.allclose(a[keys.RAW_OBS], c[keys.RAW_OBS])
+        assert not torch.allclose(a[keys.PRIVILEGED_STATE], c[keys.PRIVILEGED_STATE])
         assert not torch.allclose(a[keys.POINT_CLOUD], c[keys.POINT_CLOUD])
         env_a.close()
         env_b.close()
@@ -145,7 +145,7 @@ def test_seeded_resets_repeat_the_initial_state_and_differ_across_seeds():
         env = make_adroit_env("relocate", seed=3, num_points=64, image_size=48)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)
-            raws.append([env.reset()[keys.RAW_OBS] for _ in range(2)])
+            raws.append([env.reset()[keys.PRIVILEGED_STATE] for _ in range(2)])
         env.close()
     assert torch.equal(raws[0][0], raws[1][0]) and torch.equal(raws[0][1], raws[1][1])
     assert not torch.allclose(raws[0][0], raws[0][1])
@@ -159,7 +159,7 @@ def test_serial_env_of_two_renders_each_workers_own_scene():
     for i, seed in enumerate((5, 6)):
         ref = single.reset(seed=seed)
         torch.testing.assert_close(out[i][keys.POINT_CLOUD], ref[keys.POINT_CLOUD])
-        torch.testing.assert_close(out[i][keys.RAW_OBS], ref[keys.RAW_OBS])
+        torch.testing.assert_close(out[i][keys.PRIVILEGED_STATE], ref[keys.PRIVILEGED_STATE])
     single.close()
     serial.close()
 

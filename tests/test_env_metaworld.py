@@ -51,11 +51,11 @@ def _check_geometry(env, td, cfg: EnvConfig) -> None:
     assert max(_nearest(cloud, p) for p in pads) < 0.03
     # MetaWorld's reported hand position (observation[:3]) is the hand body's origin,
     # inside the hand ~4.5 cm from its surface.
-    assert _nearest(cloud, td[keys.RAW_OBS][:3]) < 0.06
+    assert _nearest(cloud, td[keys.PRIVILEGED_STATE][:3]) < 0.06
     for obj in raw._get_pos_objects().reshape(-1, 3):
         assert _nearest(cloud, obj) < 0.025
     # robot_state = observation[:4] = hand xyz + gripper opening, as the simulator says.
-    torch.testing.assert_close(td[keys.ROBOT_STATE], td[keys.RAW_OBS][:4])
+    torch.testing.assert_close(td[keys.ROBOT_STATE], td[keys.PRIVILEGED_STATE][:4])
     np.testing.assert_allclose(td[keys.ROBOT_STATE][:3].numpy(), raw.get_endeff_pos(), atol=1e-5)
 
 
@@ -97,7 +97,7 @@ def test_serial_env_of_two_matches_single_envs_content(tiny_env_cfg):
         ref = single.reset(seed=seed)
         # Each worker renders its own scene, not a leftover context of another env.
         torch.testing.assert_close(out[i][keys.POINT_CLOUD], ref[keys.POINT_CLOUD])
-        torch.testing.assert_close(out[i][keys.RAW_OBS], ref[keys.RAW_OBS])
+        torch.testing.assert_close(out[i][keys.PRIVILEGED_STATE], ref[keys.PRIVILEGED_STATE])
         single.close()
     serial.close()
 
@@ -105,10 +105,10 @@ def test_serial_env_of_two_matches_single_envs_content(tiny_env_cfg):
 def test_same_seed_same_layout_and_cloud_different_seed_different(tiny_env_cfg):
     env_a, env_b = make_env(tiny_env_cfg, seed=0), make_env(tiny_env_cfg, seed=123)
     a, b = env_a.reset(seed=7), env_b.reset(seed=7)
-    assert torch.equal(a[keys.RAW_OBS], b[keys.RAW_OBS])
+    assert torch.equal(a[keys.PRIVILEGED_STATE], b[keys.PRIVILEGED_STATE])
     assert torch.equal(a[keys.POINT_CLOUD], b[keys.POINT_CLOUD])
     c = env_a.reset(seed=8)
-    assert not torch.allclose(a[keys.RAW_OBS], c[keys.RAW_OBS])
+    assert not torch.allclose(a[keys.PRIVILEGED_STATE], c[keys.PRIVILEGED_STATE])
     assert not torch.allclose(a[keys.POINT_CLOUD], c[keys.POINT_CLOUD])
     env_a.close()
     env_b.close()
@@ -116,12 +116,12 @@ def test_same_seed_same_layout_and_cloud_different_seed_different(tiny_env_cfg):
 
 def test_episode_seeds_fix_consecutive_layouts(tiny_env_cfg):
     ref_env = make_env(tiny_env_cfg)
-    ref = {s: ref_env.reset(seed=s)[keys.RAW_OBS] for s in (11, 12, 13, 14)}
+    ref = {s: ref_env.reset(seed=s)[keys.PRIVILEGED_STATE] for s in (11, 12, 13, 14)}
     env = make_env(tiny_env_cfg, seed=0, episode_seeds=[11, 12])
-    assert torch.equal(env.reset()[keys.RAW_OBS], ref[11])
+    assert torch.equal(env.reset()[keys.PRIVILEGED_STATE], ref[11])
     assert metaworld_gym(env).layout_seed == 11
-    assert torch.equal(env.reset()[keys.RAW_OBS], ref[12])
-    third = env.reset()[keys.RAW_OBS]  # the queue is empty: the env's RNG continues
+    assert torch.equal(env.reset()[keys.PRIVILEGED_STATE], ref[12])
+    third = env.reset()[keys.PRIVILEGED_STATE]  # the queue is empty: the env's RNG continues
     assert metaworld_gym(env).layout_seed is None
     assert not torch.equal(third, ref[12])
     ref_env.close()
@@ -131,7 +131,7 @@ def test_episode_seeds_fix_consecutive_layouts(tiny_env_cfg):
 def test_episode_seeds_in_a_serial_env_across_an_episode_boundary(tiny_env_cfg):
     cfg = dataclasses.replace(tiny_env_cfg, max_episode_steps=3)
     ref_env = make_env(cfg)
-    ref = {s: ref_env.reset(seed=s)[keys.RAW_OBS] for s in (21, 22, 31, 32)}
+    ref = {s: ref_env.reset(seed=s)[keys.PRIVILEGED_STATE] for s in (21, 22, 31, 32)}
     serial = SerialEnv(
         2,
         [
@@ -143,8 +143,8 @@ def test_episode_seeds_in_a_serial_env_across_an_episode_boundary(tiny_env_cfg):
     assert rollout.shape == (2, 5)
     assert rollout["next", "truncated"][:, 2].all()  # the horizon ends episode 1 at step 3
     for i, (first, second) in enumerate(((21, 22), (31, 32))):
-        torch.testing.assert_close(rollout[i, 0][keys.RAW_OBS], ref[first])
-        torch.testing.assert_close(rollout[i, 3][keys.RAW_OBS], ref[second])
+        torch.testing.assert_close(rollout[i, 0][keys.PRIVILEGED_STATE], ref[first])
+        torch.testing.assert_close(rollout[i, 3][keys.PRIVILEGED_STATE], ref[second])
     assert rollout[keys.STEP][:, 3].eq(0).all()
     ref_env.close()
     serial.close()
@@ -166,7 +166,7 @@ def _expert(task: str):
     policy = ENV_POLICY_MAP[f"{task}-v3"]()
 
     def act(td):
-        action = policy.get_action(td[keys.RAW_OBS].numpy().astype(np.float64))
+        action = policy.get_action(td[keys.PRIVILEGED_STATE].numpy().astype(np.float64))
         td.set(keys.ACTION, torch.as_tensor(np.clip(action, -1, 1), dtype=torch.float32))
         return td
 
@@ -228,7 +228,7 @@ def test_too_tight_crop_warns_once_and_pads_with_real_points(tiny_env_cfg):
 def test_robot_state_indices_are_configurable(tiny_env_cfg):
     env = make_env(dataclasses.replace(tiny_env_cfg, robot_state_indices=[0, 1, 2]), seed=0)
     td = env.reset(seed=0)
-    torch.testing.assert_close(td[keys.ROBOT_STATE], td[keys.RAW_OBS][:3])
+    torch.testing.assert_close(td[keys.ROBOT_STATE], td[keys.PRIVILEGED_STATE][:3])
     assert env.observation_spec[keys.ROBOT_STATE].shape == (3,)
     env.close()
 

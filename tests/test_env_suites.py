@@ -62,7 +62,8 @@ def test_both_suites_go_through_the_one_stack_builder():
     try:
         stacks = [[type(t).__name__ for t in env.transform] for env in envs]
         assert stacks[0] == stacks[1] == [
-            "StepCounter", "RobotState", "MujocoDepthRender", "DepthToPointCloud",
+            "RenameTransform", "StepCounter", "RobotState", "MujocoDepthRender",
+            "DepthToPointCloud",
             "FarthestPointSample", "ExcludeTransform"]
         for env in envs:
             td = env.reset(seed=1)

@@ -308,6 +308,16 @@ def test_normalize_modes():
         NormalizePointCloud("box")
 
 
+def test_normalize_defaults_need_no_bounds():
+    """``NormalizePointCloud()`` works on any cloud; bounds alone pick the box mode."""
+    pts = torch.tensor([[0.0, 0.0, 0.0], [2.0, 0.0, 0.0]])
+    out = NormalizePointCloud()(TensorDict({keys.POINT_CLOUD: pts}))
+    assert out[keys.POINT_CLOUD].tolist() == [[-1.0, 0.0, 0.0], [1.0, 0.0, 0.0]]
+    assert NormalizePointCloud(low=[0, 0, 0], high=[2, 2, 2]).mode == "box"
+    with pytest.raises(ValueError, match="mode='box' only"):
+        NormalizePointCloud("unit_sphere", low=[0, 0, 0], high=[1, 1, 1])
+
+
 def test_camera_by_name_needs_a_simulator():
     t = DepthToPointCloud("corner")
     with pytest.raises(RuntimeError, match="PinholeCamera"):

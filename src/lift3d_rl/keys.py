@@ -8,7 +8,13 @@ sample and an env step feed the same policy unchanged.
 from __future__ import annotations
 
 # --- written by the environment stack ------------------------------------------------
-RAW_OBS = "observation"  # (D,) float32  the suite's state vector (MetaWorld 39, door 39, ...)
+# (D,) float32  the simulator's full state vector (MetaWorld 39: end effector, gripper, object
+# and goal positions; Adroit door 39, ...). PRIVILEGED: it holds what a point-cloud policy
+# must infer from the cloud (object and goal positions), so it is kept for the scripted
+# experts, replay checks and robot_state, under a name that no policy reads by accident
+# (gymnasium/TorchRL call it "observation", the default in_key of many TorchRL modules;
+# the stack renames it, so a module reading "observation" fails instead of cheating).
+PRIVILEGED_STATE = "privileged_state"
 # (S,) float32  MetaWorld: end-effector xyz (m, world) + gripper opening in [0, 1] (S = 4);
 # Adroit: the arm + hand joint angles (door 27, hammer 26, pen 24, relocate 30)
 ROBOT_STATE = "robot_state"

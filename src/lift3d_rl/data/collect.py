@@ -6,7 +6,7 @@ recorded layout seed and the same configuration yields a byte-identical dataset.
 
 What a stored step holds (batch_size ``[T_total]``, episodes concatenated):
 
-* every root key the env emits at step t (``observation``, ``robot_state``,
+* every root key the env emits at step t (``privileged_state``, ``robot_state``,
   ``point_cloud``, ``num_valid_points``, optional ``point_rgb``, ...), except ``depth``
   and ``pixels`` unless ``data.store_depth`` / ``data.store_pixels`` ask for them;
 * ``action``: the action the env executed, i.e. the scripted expert's action clipped to

@@ -64,7 +64,7 @@ class ScriptedExpert(nn.Module):
         """
         if observation.shape[-1] != 39:
             raise ValueError(
-                f"expected MetaWorld's 39-D state under {keys.RAW_OBS!r}; "
+                f"expected MetaWorld's 39-D state under {keys.PRIVILEGED_STATE!r}; "
                 f"got shape {tuple(observation.shape)}"
             )
         batch_shape = observation.shape[:-1]
@@ -80,7 +80,7 @@ class ScriptedExpert(nn.Module):
 
 
 def make_expert(task: str, *, clip: float | None = 1.0) -> TensorDictModule:
-    """The scripted expert for ``task`` reading ``observation`` and writing ``action``.
+    """The scripted expert for ``task`` reading ``privileged_state`` and writing ``action``.
 
     Args:
         task: MetaWorld task name without ``-v3``.
@@ -92,8 +92,8 @@ def make_expert(task: str, *, clip: float | None = 1.0) -> TensorDictModule:
     Examples:
         >>> expert = make_expert("button-press")
         >>> expert.in_keys, expert.out_keys
-        (['observation'], ['action'])
+        (['privileged_state'], ['action'])
     """
     return TensorDictModule(
-        ScriptedExpert(task, clip=clip), in_keys=[keys.RAW_OBS], out_keys=[keys.ACTION]
+        ScriptedExpert(task, clip=clip), in_keys=[keys.PRIVILEGED_STATE], out_keys=[keys.ACTION]
     )

@@ -46,6 +46,7 @@ from tensordict import TensorDict
 
 from lift3d_rl import keys
 from lift3d_rl.data.storage import (
+    FORMAT_VERSION,
     DatasetCorruptedError,
     DatasetError,
     DatasetMismatchError,
@@ -197,7 +198,9 @@ def check_frames(
         DatasetNotFoundError, DatasetCorruptedError, DatasetMismatchError.
     """
     path = Path(path)
-    meta = read_metadata(path, command=command, what="frame dataset")
+    # frame datasets hold no state vector: version 1 reads the same
+    meta = read_metadata(path, command=command, what="frame dataset",
+                         versions=(1, FORMAT_VERSION))
     redo = f"delete {path} and rebuild it" + (f": {command}" if command else "")
     if meta.get("format") != FRAMES_FORMAT:
         raise DatasetCorruptedError(

@@ -48,7 +48,7 @@ def load_split(
 
     Returns:
         TensorDict with batch_size ``[T_total]``: the env keys at the root
-        (``observation`` (T,39), ``robot_state`` (T,4), ``point_cloud`` (T,N,3), ...,
+        (``privileged_state`` (T,39), ``robot_state`` (T,4), ``point_cloud`` (T,N,3), ...,
         ``action`` (T,4), ``episode``/``step_count``/``seed`` (T,1) int64) and
         ``("next", k)`` for ``reward``, ``done``, ``terminated``, ``truncated``, ``success``.
 

@@ -34,7 +34,7 @@ import os
 import shlex
 import shutil
 import uuid
-from collections.abc import Mapping
+from collections.abc import Collection, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -65,7 +65,11 @@ __all__ = [
     "write_dataset",
 ]
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+# What each format version changed (named in the error for an older dataset).
+FORMAT_CHANGES = {
+    2: "the simulator's state vector is stored as 'privileged_state' (was 'observation')",
+}
 METADATA_FILE = "metadata.json"
 SPLITS = ("train", "val")
 _TMP_MARK = ".tmp-"
@@ -323,7 +327,8 @@ def _replace_dir(src: Path, dst: Path) -> None:
 
 
 def read_metadata(
-    path: str | os.PathLike, *, command: str | None = None, what: str = "demonstration dataset"
+    path: str | os.PathLike, *, command: str | None = None, what: str = "demonstration dataset",
+    versions: Collection[int] = (FORMAT_VERSION,),
 ) -> dict[str, Any]:
     """Read ``metadata.json`` of a complete dataset.
 
@@ -331,6 +336,8 @@ def read_metadata(
         path: dataset directory.
         command: collect command quoted in error messages.
         what: what the dataset is, for error messages.
+        versions: the format versions accepted (frame datasets, which hold no state
+            vector, read versions 1 and 2).
 
     Raises:
         DatasetNotFoundError: ``path`` does not exist.
@@ -352,10 +359,14 @@ def read_metadata(
         ) from err
     if not isinstance(meta, dict) or meta.get("complete") is not True:
         raise DatasetCorruptedError(f"{path} is not marked complete; {redo}")
-    if meta.get("format_version") != FORMAT_VERSION:
+    found = meta.get("format_version")
+    if found not in versions:
+        since = [f"version {v}: {c}" for v, c in sorted(FORMAT_CHANGES.items())
+                 if isinstance(found, int) and v > found and v <= FORMAT_VERSION]
+        changes = f" ({'; '.join(since)})" if since else ""
         raise DatasetCorruptedError(
-            f"{path} has format version {meta.get('format_version')!r}, this library reads "
-            f"{FORMAT_VERSION}; {redo}"
+            f"{path} has format version {found!r}, this library reads {FORMAT_VERSION}"
+            f"{changes}; {redo}"
         )
     return meta
 

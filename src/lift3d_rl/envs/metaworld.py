@@ -2,7 +2,7 @@
 
 The suite-specific part is the gymnasium env (:class:`MetaWorldGym` over the
 goal-observable v3 env); :func:`lift3d_rl.envs.make_env` puts it under the shared stack
-(:mod:`lift3d_rl.envs.stack`): ``robot_state`` = ``observation[:4]`` (end-effector xyz +
+(:mod:`lift3d_rl.envs.stack`): ``robot_state`` = ``privileged_state[:4]`` (end-effector xyz +
 gripper), one world-frame workspace box for every task, 200-step episodes.
 
 Layouts: MetaWorld ignores ``reset(seed=...)``; :class:`MetaWorldGym` re-seeds the task's

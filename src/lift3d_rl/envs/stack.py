@@ -5,12 +5,19 @@ policies see (outermost last)::
 
     TaskGym (suite's gymnasium env: seeded layouts, float32 obs, success termination)
     -> GymWrapper + SuccessReader            ("observation", "reward", "success", done keys)
+    -> RenameTransform                       ("observation" -> "privileged_state")
     -> StepCounter(max_episode_steps)        ("step_count", truncation at the horizon)
     -> RobotState(robot_state_indices)       ("robot_state")
     -> MujocoDepthRender(camera)             ("depth", optional "pixels")
     -> DepthToPointCloud(camera, crop box)   ("point_cloud" per pixel, NaN outside the box)
     -> FarthestPointSample(num_points)       ("point_cloud" (N, 3), "num_valid_points")
     -> ExcludeTransform(depth, pixels)       (unless kept)
+
+The suite's state vector (MetaWorld's 39-D: end effector, gripper, object and goal
+positions) is *privileged*: a point-cloud policy must find the object in the cloud. It is
+kept, for the scripted experts and the replay checks, as ``privileged_state``; no key is
+called ``observation``, so a TorchRL module left at its default ``in_keys=["observation"]``
+fails loudly instead of training on the privileged state.
 """
 
 from __future__ import annotations
@@ -132,7 +139,13 @@ def make_point_cloud_env(gym_env: Any, cfg: EnvConfig) -> Any:
         ValueError: an unresolved field, a non-positive horizon, or a camera the scene
             does not have (the message lists the scene's cameras).
     """
-    from torchrl.envs import ExcludeTransform, GymWrapper, StepCounter, TransformedEnv
+    from torchrl.envs import (
+        ExcludeTransform,
+        GymWrapper,
+        RenameTransform,
+        StepCounter,
+        TransformedEnv,
+    )
 
     from lift3d_rl.envs.cameras import camera_id
     from lift3d_rl.envs.info import SuccessReader
@@ -160,7 +173,8 @@ def make_point_cloud_env(gym_env: Any, cfg: EnvConfig) -> Any:
         raise
     base = GymWrapper(gym_env, device=cfg.device)
     base.set_info_dict_reader(SuccessReader())
-    env = TransformedEnv(base, StepCounter(max_steps=cfg.max_episode_steps))
+    env = TransformedEnv(base, RenameTransform(["observation"], [keys.PRIVILEGED_STATE]))
+    env.append_transform(StepCounter(max_steps=cfg.max_episode_steps))
     env.append_transform(RobotState(cfg.robot_state_indices))
     rgb = cfg.render_rgb or cfg.point_rgb
     env.append_transform(

@@ -185,8 +185,10 @@ def make_env(
         episode_seeds: layout seeds of the next resets, in order (evaluation, demos).
 
     Returns:
-        ``TransformedEnv`` emitting ``observation``, ``robot_state``, ``point_cloud``
-        ``(num_points, 3)``, ``num_valid_points`` and ``("next", "success")``.
+        ``TransformedEnv`` emitting ``robot_state``, ``point_cloud`` ``(num_points, 3)``,
+        ``num_valid_points``, ``("next", "success")`` and ``privileged_state`` (the
+        simulator's full state, object and goal positions included: for experts and
+        checks, never a policy input; there is no ``observation`` key).
 
     Raises:
         ValueError: unknown suite, task or camera (listing the valid names), bad sizes.

@@ -24,33 +24,41 @@ class NormalizePointCloud(ObservationStepTransform):
     """Normalise a ``(..., N, 3)`` cloud; simulator-free (env, batches, replay buffers).
 
     Args:
-        mode: one of :data:`NORMALIZE_MODES`.
-        low: ``(3,)`` box lower corner (``box`` mode).
-        high: ``(3,)`` box upper corner (``box`` mode).
+        mode: one of :data:`NORMALIZE_MODES`; default ``box`` when ``low`` and ``high``
+            are given, else ``unit_sphere`` (needs no bounds, so ``NormalizePointCloud()``
+            works on any cloud).
+        low: ``(3,)`` box lower corner (``box`` mode only).
+        high: ``(3,)`` box upper corner (``box`` mode only).
         in_key: cloud key.
         out_key: output key (default: overwrite ``in_key``).
 
     Examples:
-        >>> t = NormalizePointCloud("box", low=[0, 0, 0], high=[2, 2, 2])
+        >>> t = NormalizePointCloud(low=[0, 0, 0], high=[2, 2, 2])  # mode "box"
         >>> t(TensorDict({"point_cloud": torch.ones(1, 3)}))["point_cloud"]
         tensor([[0., 0., 0.]])
+        >>> NormalizePointCloud().mode
+        'unit_sphere'
     """
 
     def __init__(
         self,
-        mode: str = "box",
+        mode: str | None = None,
         *,
         low: Sequence[float] | None = None,
         high: Sequence[float] | None = None,
         in_key: str = keys.POINT_CLOUD,
         out_key: str | None = None,
     ) -> None:
+        if mode is None:
+            mode = "box" if low is not None and high is not None else "unit_sphere"
         if mode not in NORMALIZE_MODES:
             raise ValueError(f"unknown mode {mode!r}; expected one of {list(NORMALIZE_MODES)}")
         if mode == "box":
             if low is None or high is None:
                 raise ValueError("mode='box' needs low and high (e.g. EnvConfig.crop_low/high)")
             low, high = check_box(low, high)
+        elif low is not None or high is not None:
+            raise ValueError(f"low/high are used by mode='box' only; got mode={mode!r}")
         super().__init__(in_keys=[in_key], out_keys=[out_key or in_key])
         self.mode, self.low, self.high = mode, low, high
 

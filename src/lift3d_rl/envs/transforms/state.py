@@ -1,4 +1,4 @@
-"""Robot proprioception sliced out of MetaWorld's raw observation vector."""
+"""Robot proprioception sliced out of the simulator's privileged state vector."""
 
 from __future__ import annotations
 
@@ -14,19 +14,20 @@ from lift3d_rl.envs.transforms._base import ObservationStepTransform
 __all__ = ["RobotState", "METAWORLD_ROBOT_STATE"]
 
 METAWORLD_ROBOT_STATE: tuple[int, ...] = (0, 1, 2, 3)
-"""MetaWorld's ``observation[:4]``: end-effector (TCP) xyz in metres + gripper opening [0, 1]."""
+"""MetaWorld's ``privileged_state[:4]``: end-effector (TCP) xyz in metres + gripper opening
+[0, 1]."""
 
 
 class RobotState(ObservationStepTransform):
-    """Write ``robot_state = observation[..., indices]`` (float32); simulator-free.
+    """Write ``robot_state = privileged_state[..., indices]`` (float32); simulator-free.
 
     Args:
-        indices: entries of the raw observation to keep (default: EE xyz + gripper).
-        in_key: raw observation key.
+        indices: entries of the state vector to keep (default: EE xyz + gripper).
+        in_key: the full state vector (:data:`lift3d_rl.keys.PRIVILEGED_STATE`).
         out_key: robot-state key.
 
     Examples:
-        >>> RobotState()(TensorDict({"observation": torch.arange(39.0)}))["robot_state"]
+        >>> RobotState()(TensorDict({"privileged_state": torch.arange(39.0)}))["robot_state"]
         tensor([0., 1., 2., 3.])
     """
 
@@ -34,7 +35,7 @@ class RobotState(ObservationStepTransform):
         self,
         indices: Sequence[int] = METAWORLD_ROBOT_STATE,
         *,
-        in_key: str = keys.RAW_OBS,
+        in_key: str = keys.PRIVILEGED_STATE,
         out_key: str = keys.ROBOT_STATE,
     ) -> None:
         if len(indices) == 0:
