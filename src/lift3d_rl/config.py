@@ -53,7 +53,9 @@ class EncoderConfig:
     knn: int = 64
     num_planes: int = 6  # 1, 2, 4 or 6 virtual planes
     positional_embedding: str = "lifted"  # "lifted" | "learned"
-    update: str = "lora"  # "lora" | "frozen" | "full"
+    # "lora" | "frozen" | "full". The default fits the default backbone (tiny, random init:
+    # nothing pretrained to protect, train every weight); pretrained presets set "lora".
+    update: str = "full"
     lora_rank: int = 4
     lora_alpha: float = 8.0
     lora_dropout: float = 0.0

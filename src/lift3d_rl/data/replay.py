@@ -110,6 +110,18 @@ def load_demos(
     Returns:
         ``TensorDictReplayBuffer(storage=TensorStorage(td), sampler=SamplerWithoutReplacement)``;
         iterating over it yields one epoch.
+
+    Warning:
+        A sample holds the demonstrated ``action``, and a policy called on it writes its
+        own ``action`` over it: ``mse(policy(batch)["action"], batch["action"])`` is
+        exactly 0. Use :func:`lift3d_rl.training.make_loss` (TorchRL's ``BCLoss``) or
+        ``policy(batch.exclude("action"))``; see the README's "Your own training loop".
+        ``privileged_state`` (the simulator's state, object and goal positions included)
+        is for experts and checks, not a policy input.
+
+    Examples:
+        >>> from lift3d_rl.training import make_loss  # doctest: +SKIP
+        >>> loss = make_loss(policy)(rb.sample())["loss_bc"]  # doctest: +SKIP
     """
     if batch_size < 1:
         raise ValueError(f"batch_size must be >= 1; got {batch_size}")

@@ -76,6 +76,14 @@ def make_policy(
         ``TensorDictSequential`` reading ``encoder.in_keys`` (+ ``robot_state``) and
         returning only ``action`` (``(*B, action_dim)`` float32). The encoder and head are
         reachable as ``policy.encoder`` and ``policy.head`` (plain ``nn.Module``).
+
+    Warning:
+        Like every TorchRL module, the policy writes ``action`` *into* the TensorDict it is
+        called on. On a demonstration batch (:func:`lift3d_rl.data.load_demos`) that
+        overwrites the demonstrated ``action``: ``mse(policy(batch)["action"],
+        batch["action"])`` is exactly 0. Train with :func:`lift3d_rl.training.make_loss`
+        (TorchRL's ``BCLoss``, which runs the policy on a copy), or call the policy on
+        ``batch.exclude("action")``. It never reads ``privileged_state``.
     """
     if cfg.name not in POLICIES:
         raise ValueError(f"unknown policy {cfg.name!r}; expected one of {list(POLICIES)} "

@@ -1,0 +1,97 @@
+"""Every ```python block of README.md runs as written, each in a fresh process.
+
+A block runs in an empty temporary directory with this checkout's ``src`` on the path,
+no ``MUJOCO_GL`` set (as in a user's new shell: the block itself must import things in
+the order that picks the GL back-end) and the hub offline. It must exit 0 and print no
+traceback (not even an "Exception ignored" at exit). A block that is genuinely long is
+marked in the README with ``<!-- readme-test: slow -->`` on the line before it and then
+runs under ``-m slow``; every block runs under some test.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+README = ROOT / "README.md"
+MARK = re.compile(r"^<!--\s*readme-test:\s*([\w\s,-]+?)\s*-->$")
+TAGS = {"slow"}
+
+
+@dataclasses.dataclass(frozen=True)
+class Block:
+    line: int  # 1-based line of the opening fence
+    code: str
+    tags: frozenset[str]
+
+
+def python_blocks(text: str) -> list[Block]:
+    """The ```python blocks of a Markdown text, with the tags of a marker line right above."""
+    lines = text.splitlines()
+    blocks, i = [], 0
+    while i < len(lines):
+        if lines[i].strip() == "```python":
+            start = i
+            prev = next((lines[j].strip() for j in range(i - 1, -1, -1) if lines[j].strip()),
+                        "")
+            match = MARK.match(prev)
+            tags = frozenset(t.strip() for t in match.group(1).split(",")) if match else frozenset()
+            i += 1
+            body = []
+            while i < len(lines) and lines[i].strip() != "```":
+                body.append(lines[i])
+                i += 1
+            if i == len(lines):
+                raise ValueError(f"README.md:{start + 1}: python block never closed")
+            blocks.append(Block(start + 1, "\n".join(body) + "\n", tags))
+        i += 1
+    return blocks
+
+
+BLOCKS = python_blocks(README.read_text())
+
+
+def _params():
+    return [pytest.param(b, id=f"line{b.line}",
+                         marks=[pytest.mark.mujoco] + ([pytest.mark.slow] if "slow" in b.tags
+                                                       else []))
+            for b in BLOCKS]
+
+
+def test_parser_finds_blocks_and_markers():
+    text = ("a\n```python\nx = 1\n```\n<!-- readme-test: slow -->\n\n```python\ny = 2\n```\n"
+            "```bash\nls\n```\n")
+    blocks = python_blocks(text)
+    assert [(b.line, b.code, b.tags) for b in blocks] == [
+        (2, "x = 1\n", frozenset()), (7, "y = 2\n", frozenset({"slow"}))]
+    with pytest.raises(ValueError, match="never closed"):
+        python_blocks("```python\nx = 1\n")
+
+
+def test_every_block_is_valid_python_with_known_tags():
+    assert len(BLOCKS) >= 4, "README.md lost its python examples"
+    for block in BLOCKS:
+        compile(block.code, f"README.md:{block.line}", "exec")
+        assert block.tags <= TAGS, f"README.md:{block.line}: unknown tags {block.tags - TAGS}"
+
+
+@pytest.mark.parametrize("block", _params())
+def test_readme_block_runs_as_written(block: Block, tmp_path):
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("MUJOCO_GL", "PYOPENGL_PLATFORM") and not k.startswith("LIFT3D_RL_")}
+    env["PYTHONPATH"] = os.pathsep.join([str(ROOT / "src"), env.get("PYTHONPATH", "")])
+    env["HF_HUB_OFFLINE"] = "1"
+    script = tmp_path / "block.py"
+    script.write_text(block.code)
+    out = subprocess.run([sys.executable, str(script)], cwd=tmp_path, env=env,
+                         capture_output=True, text=True, timeout=1200)
+    where = f"README.md:{block.line}"
+    assert out.returncode == 0, f"{where} failed:\n{out.stderr[-4000:]}"
+    assert "Traceback" not in out.stderr, f"{where} printed a traceback:\n{out.stderr[-4000:]}"
