@@ -121,6 +121,35 @@ def test_eval_recipe_on_saved_checkpoint(smoke_run, tmp_path):
         result[M.EVAL_SUCCESS_RATE])
 
 
+@pytest.mark.mujoco
+def test_eval_recipe_on_another_camera_and_task(smoke_run, tmp_path, capsys):
+    from omegaconf import OmegaConf
+
+    from lift3d_rl.training.evaluate_checkpoint import (
+        IncompatibleEnvError,
+        evaluate_checkpoint,
+        register_eval_config,
+    )
+
+    run_dir, _ = smoke_run
+    register_eval_config()
+    common = [f"checkpoint={run_dir}", "eval.episodes=1", "eval.videos=0",
+              f"output={tmp_path / 'e.json'}"]
+    with initialize_config_dir(CONF, version_base="1.3"):
+        moved = compose("eval", overrides=[*common, "env.camera=corner2", "env.task=reach"])
+        bigger = compose("eval", overrides=[*common, "env.num_points=128"])
+    result = evaluate_checkpoint(OmegaConf.to_object(moved))
+    assert result["evaluated_on"] == {"suite": "metaworld", "task": "reach", "camera": "corner2"}
+    assert result["trained_on"] == {"suite": "metaworld", "task": "button-press",
+                                    "camera": "corner"}
+    assert result[M.EVAL_NUM_EPISODES] == 1
+    assert ("trained on metaworld/button-press (camera corner), evaluating on metaworld/reach "
+            "(camera corner2)") in capsys.readouterr().out
+    refused = r"env\.num_points=128 \(the checkpoint's: 256\)"
+    with pytest.raises(IncompatibleEnvError, match=refused):
+        evaluate_checkpoint(OmegaConf.to_object(bigger))
+
+
 @pytest.mark.slow
 @pytest.mark.mujoco
 def test_recipe_command_line(demo_root, tmp_path):
