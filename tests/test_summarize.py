@@ -327,6 +327,7 @@ def test_adroit_runs_next_to_the_papers_adroit_numbers(tmp_path: Path) -> None:
         path = _adroit_run(tmp_path, "lift3d", task, 0, best)
         cfg = yaml.safe_load((path / RUN_FORMAT.config).read_text())
         cfg["policy"]["method"] = "lift3d_clip"
+        cfg["policy"]["encoder"]["update"] = "lora"  # as the preset sets it
         (path / RUN_FORMAT.config).write_text(yaml.safe_dump(cfg))
     t = build_tables(load_runs([tmp_path]))
     assert t.methods == ["lift3d_clip"] and t.paper["lift3d_clip"].name == "Lift3D (CLIP)"
