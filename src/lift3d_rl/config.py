@@ -9,6 +9,7 @@ a field nobody reads is a bug (see tests).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 
 @dataclass
@@ -21,7 +22,10 @@ class EnvConfig:
     """
 
     suite: str = "metaworld"  # benchmark suite: a key of lift3d_rl.envs.SUITES
-    task: str = "button-press"
+    # One task name, or a list of names of the suite: one policy on all of them
+    # (lift3d_rl.multitask; ``'env.task=[reach,assembly]'`` on the command line). ``Any``
+    # because structured configs cannot type ``str | list[str]``; validate.py checks it.
+    task: Any = "button-press"
     camera: str | None = None  # None: the suite's (MetaWorld "corner", Adroit "vil_camera")
     image_size: int = 224
     num_points: int = 1024

@@ -337,25 +337,48 @@ def check_bc_config(cfg: BCConfig) -> None:
     Raises:
         ConfigError: listing every invalid option, its value and what is allowed.
     """
-    problems = env_problems(cfg.env) + data_problems(cfg.data, cfg.env, min_val_episodes=1)
+    envs, problems = _task_envs(cfg.env)  # one env config per task (lift3d_rl.multitask)
+    problems += _unique([p for env in envs for p in env_problems(env)])
+    problems += _unique([p for env in envs
+                         for p in data_problems(cfg.data, env, min_val_episodes=1)])
     problems += optim_problems(cfg.optim) + eval_problems(cfg.eval)
     problems += logger_problems(cfg.logger) + policy_problems(cfg.policy) + run_problems(cfg)
     if problems:
         _raise(problems)
     from lift3d_rl.envs.suite import resolve_env_config
 
-    horizon = resolve_env_config(cfg.env).max_episode_steps  # the task's horizon
-    steps = cfg.data.train_episodes * horizon
+    horizons = [resolve_env_config(env).max_episode_steps for env in envs]  # each task's
+    steps = cfg.data.train_episodes * sum(horizons)
     if cfg.optim.batch_size > steps:
+        horizon = horizons[0] if len(horizons) == 1 else f"({' + '.join(map(str, horizons))})"
         problems.append(
             f"optim.batch_size={cfg.optim.batch_size}: larger than the training split (at most "
             f"data.train_episodes={cfg.data.train_episodes} x env.max_episode_steps="
             f"{horizon} = {steps} steps); lower optim.batch_size or collect "
             "more episodes"
         )
-    if not problems and _dataset_needs_writing(cfg.env, cfg.data):
+    if not problems and any(_dataset_needs_writing(env, cfg.data) for env in envs):
         problems += [p for p in [writable_problem(cfg.data.root, "data.root")] if p]
     _raise(problems)
+
+
+def _unique(problems: list[str]) -> list[str]:
+    return list(dict.fromkeys(problems))
+
+
+def _task_envs(env: EnvConfig) -> tuple[list[EnvConfig], list[str]]:
+    """``([env], [])`` for one task; one config per task of a task list (with the problems
+    of the list itself: empty, duplicates, unknown or other-suite tasks, conflicting
+    defaults). The caller raises when the second item is not empty."""
+    from lift3d_rl.multitask import is_multitask, resolve_tasks, task_configs, task_problems
+
+    problems = task_problems(env)
+    if problems or not is_multitask(env):
+        return ([] if problems else [env]), problems
+    try:
+        return task_configs(resolve_tasks(env)), []
+    except ValueError as err:
+        return [], [str(err)]
 
 
 def check_collect_config(cfg: CollectConfig) -> None:
@@ -364,6 +387,9 @@ def check_collect_config(cfg: CollectConfig) -> None:
     Raises:
         ConfigError: listing every invalid option.
     """
+    if not isinstance(cfg.env.task, str):  # training takes task lists; collection: tasks=
+        _raise([f"env.task={cfg.env.task!r}: collection takes one task; for several use "
+                "tasks=[a,b] or -m env.task=a,b"])
     problems = env_problems(cfg.env) + data_problems(cfg.data, cfg.env)
     if not problems:
         problems += [p for p in [writable_problem(cfg.data.root, "data.root")] if p]

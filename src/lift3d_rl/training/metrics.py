@@ -74,3 +74,23 @@ ALL_METRICS: tuple[str, ...] = (
     TIME_TOTAL,
     TIME_TRAIN_SAMPLES_PER_S,
 )
+
+# A multi-task run (``env.task=[reach,assembly]``) also logs these per task, as
+# ``eval/<task>/success_rate`` etc.; ``eval/success_rate`` is then the mean over the tasks.
+PER_TASK_METRICS: tuple[str, ...] = (
+    EVAL_SUCCESS_RATE,
+    EVAL_EPISODE_RETURN,
+    EVAL_EPISODE_LENGTH,
+    EVAL_NUM_EPISODES,
+)
+
+
+def task_metric(task: str, name: str) -> str:
+    """``eval/success_rate`` of ``task``: ``eval/<task>/success_rate``."""
+    group, _, leaf = name.partition("/")
+    return f"{group}/{task}/{leaf}"
+
+
+def task_metric_names(tasks: list[str] | tuple[str, ...]) -> tuple[str, ...]:
+    """Every per-task metric name of a multi-task run, task by task."""
+    return tuple(task_metric(t, n) for t in tasks for n in PER_TASK_METRICS)

@@ -20,12 +20,19 @@ from tensordict import TensorDict
 from tensordict.nn import TensorDictModuleBase
 
 from lift3d_rl.config import BCConfig, DataConfig, EnvConfig
+from lift3d_rl.multitask import is_multitask, task_label
 from lift3d_rl.training import checkpoint as ckpt
 from lift3d_rl.training import distributed
 from lift3d_rl.training.bc import BCObjective
 from lift3d_rl.training.device import compile_policy, resolve_device
 from lift3d_rl.training.evaluate import EnvFactory, eval_seeds
 from lift3d_rl.training.loop import TrainState, fit, start_run
+from lift3d_rl.training.multitask import (
+    load_task_splits,
+    policy_env,
+    record_task_videos,
+    task_results,
+)
 from lift3d_rl.training.plots import plot_success_curve
 from lift3d_rl.training.rundir import RunDir, write_json_atomic
 from lift3d_rl.training.video import record_videos
@@ -45,8 +52,16 @@ def as_bc_config(cfg: Any) -> BCConfig:
             raise TypeError(
                 f"expected a BCConfig (compose with bc_schema); got {type(cfg).__name__}")
     from lift3d_rl.envs.suite import resolve_env_config
+    from lift3d_rl.multitask import is_multitask, normalize_tasks, resolve_tasks
 
-    return dataclasses.replace(cfg, env=resolve_env_config(cfg.env))
+    env = normalize_tasks(cfg.env)  # a task list: one policy on several tasks
+    if is_multitask(env):
+        try:
+            env = resolve_tasks(env)
+        except (TypeError, ValueError):
+            pass  # validate_config reports it with the other problems
+        return dataclasses.replace(cfg, env=env)
+    return dataclasses.replace(cfg, env=resolve_env_config(env))
 
 
 def validate_config(cfg: BCConfig) -> None:
@@ -69,10 +84,10 @@ def make_policy_default(cfg: BCConfig, env_factory: EnvFactory | None = None
         env_factory: ``make_env``-like callable whose env gives the specs (default
             ``lift3d_rl.envs.make_env``, cached per config).
     """
-    from lift3d_rl.envs.suite import env_specs
     from lift3d_rl.models import make_policy_for_env
+    from lift3d_rl.training.multitask import policy_env
 
-    return make_policy_for_env(cfg.policy, cfg.env, env_specs(cfg.env, env_factory))
+    return make_policy_for_env(cfg.policy, *policy_env(cfg.env, env_factory))
 
 
 def load_demo_splits(env_cfg: EnvConfig, data_cfg: DataConfig) -> tuple[TensorDict, TensorDict]:
@@ -112,6 +127,8 @@ def train(cfg: Any, *, env_factory: EnvFactory | None = None,
     """
     cfg = as_bc_config(cfg)
     validate_config(cfg)
+    if is_multitask(cfg.env):  # one observation layout for all tasks, before any work
+        policy_env(cfg.env, env_factory)
     start = time.perf_counter()
     run, mode = start_run(cfg)
     if mode == "finished":
@@ -124,7 +141,8 @@ def train(cfg: Any, *, env_factory: EnvFactory | None = None,
         if cfg.compile:
             compile_policy(policy)
         with ckpt.preserve_rng():  # collecting or loading demos leaves the training RNG alone
-            train_td, val_td = (data_factory or load_demo_splits)(cfg.env, cfg.data)
+            train_td, val_td = load_task_splits(data_factory or load_demo_splits, cfg.env,
+                                                cfg.data)
         # the demonstrations move to the training device once, not per batch
         objective = BCObjective(cfg, policy, train_td.to(device), val_td.to(device),
                                 env_factory=env_factory)
@@ -141,6 +159,8 @@ def summary(cfg: BCConfig, state: TrainState, policy: torch.nn.Module, wall_s: f
 
     trainable, total = count_parameters(policy)
     d = cfg.data
+    tasks = ({"tasks": task_results(state.rows, cfg.env, state.best_epoch)}
+             if is_multitask(cfg.env) else {})
     return {
         "task": cfg.env.task, "camera": cfg.env.camera,
         "encoder": cfg.policy.encoder.name, "backbone": cfg.policy.encoder.backbone,
@@ -155,6 +175,7 @@ def summary(cfg: BCConfig, state: TrainState, policy: torch.nn.Module, wall_s: f
         "train_seed_start": d.train_seed_start, "val_seed_start": d.val_seed_start,
         "seed": cfg.seed, "world_size": distributed.current().world_size,
         "run_dir": str(run.root), "videos": [str(p.relative_to(run.root)) for p in videos],
+        **tasks,
     }
 
 
@@ -165,10 +186,11 @@ def finish(cfg: BCConfig, run: RunDir, state: TrainState, policy: torch.nn.Modul
     result: dict[str, Any] = {}
     t0 = time.perf_counter()
     if info.is_main:
-        videos = record_videos(policy, cfg.env, eval_seeds(cfg.eval)[: cfg.eval.videos],
-                               run.videos, stop_on_success=cfg.eval.stop_on_success,
-                               env_factory=env_factory)
-        plot_success_curve(state.rows, run.plot, title=f"{cfg.env.task} ({cfg.env.camera})")
+        record = record_task_videos if is_multitask(cfg.env) else record_videos
+        videos = record(policy, cfg.env, eval_seeds(cfg.eval)[: cfg.eval.videos],
+                        run.videos, stop_on_success=cfg.eval.stop_on_success,
+                        env_factory=env_factory)
+        plot_success_curve(state.rows, run.plot, title=f"{task_label(cfg.env)} ({cfg.env.camera})")
         wall_s = state.elapsed_s + time.perf_counter() - t0
         result = summary(cfg, state, policy, wall_s, run, videos)
         write_json_atomic(result, run.summary)

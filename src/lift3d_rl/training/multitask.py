@@ -1,0 +1,200 @@
+"""The training side of one policy on several tasks (``env.task=[reach,assembly]``).
+
+:func:`~lift3d_rl.training.run.train` stays a single-task loop; for a task list it uses:
+
+* :func:`policy_env`: the env config and specs the policy is built for, after checking
+  that every task has the same action and robot-state sizes;
+* :func:`load_task_splits`: each task's demos, loaded (collected first if missing) by the
+  single-task data path, then concatenated. Batches mix tasks: the loop's
+  :class:`~lift3d_rl.training.loop.EpochSampler` shuffles the concatenated steps, so
+  every demonstration step is equally likely and a task weighs in proportion to its
+  steps (equal with the same episode counts and horizons);
+* :func:`evaluate_tasks`: the usual seeded evaluation on every task (same seeds, each
+  task's own horizon), logged as ``eval/<task>/success_rate`` etc., with
+  ``eval/success_rate`` the mean over the tasks (it picks ``best.pt``);
+* :func:`task_results` and :func:`record_task_videos` for ``summary.json`` and
+  ``videos/<task>/``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+
+from lift3d_rl import keys
+from lift3d_rl.config import DataConfig, EnvConfig, EvalConfig
+from lift3d_rl.multitask import is_multitask, task_configs, task_list
+from lift3d_rl.training import metrics as M
+from lift3d_rl.training.evaluate import EnvFactory, evaluate
+
+__all__ = [
+    "concat_task_demos",
+    "evaluate_tasks",
+    "load_task_splits",
+    "policy_env",
+    "record_task_videos",
+    "task_results",
+]
+
+DataFactory = Callable[[EnvConfig, DataConfig], tuple[TensorDict, TensorDict]]
+
+
+def _retry_hint(names: Sequence[str]) -> str:
+    return f"train one policy per task with -m env.task={','.join(names)}"
+
+
+def policy_env(env_cfg: EnvConfig, env_factory: EnvFactory | None = None) -> tuple[EnvConfig, Any]:
+    """The env config and :class:`~lift3d_rl.envs.EnvSpecs` the policy is built for.
+
+    One task: ``env_cfg`` and its specs. Several: the first task's config (the settings
+    the policy reads, points, image size, crop box, are shared by all) and specs whose
+    action bounds cover every task.
+
+    Raises:
+        ValueError: the tasks' action or robot-state sizes differ.
+    """
+    from lift3d_rl.envs.suite import env_specs
+
+    if not is_multitask(env_cfg):
+        return env_cfg, env_specs(env_cfg, env_factory)
+    cfgs = task_configs(env_cfg)
+    specs = [env_specs(c, env_factory) for c in cfgs]
+    names = [c.task for c in cfgs]
+    for what, attr in (("action", "action_shape"), ("robot-state", "robot_state_shape")):
+        shapes = {t: getattr(s, attr) for t, s in zip(names, specs, strict=True)}
+        if len(set(shapes.values())) > 1:
+            raise ValueError(f"env.task={names}: the tasks' {what} sizes differ {shapes}; one "
+                             f"policy needs one size: {_retry_hint(names)}")
+    merged = dataclasses.replace(specs[0], action_low=min(s.action_low for s in specs),
+                                 action_high=max(s.action_high for s in specs))
+    return cfgs[0], merged
+
+
+def _layout(td: TensorDictBase) -> dict[str, tuple[tuple[int, ...], torch.dtype]]:
+    return {str(k): (tuple(v.shape[1:]), v.dtype)
+            for k, v in td.items(include_nested=True, leaves_only=True)}
+
+
+def concat_task_demos(parts: Sequence[TensorDictBase], tasks: Sequence[str],
+                      split: str = "train") -> TensorDict:
+    """One flat TensorDict of the tasks' demonstration steps, task after task.
+
+    Episode ids (:data:`keys.EPISODE`) are offset so that they stay unique and contiguous
+    across tasks (history windows never cross a task's episodes).
+
+    Raises:
+        ValueError: the tasks' datasets hold different keys, shapes or dtypes (the message
+            names each difference).
+    """
+    ref = _layout(parts[0])
+    out, offset = [], 0
+    for task, td in zip(tasks, parts, strict=True):
+        layout = _layout(td)
+        if layout != ref:
+            diff = sorted(k for k in set(ref) | set(layout) if ref.get(k) != layout.get(k))
+            shown = "; ".join(f"{k}: {tasks[0]} {ref.get(k)}, {task} {layout.get(k)}"
+                              for k in diff)
+            raise ValueError(f"the {split} demos of {tasks[0]!r} and {task!r} differ in {shown} "
+                             f"(shape, dtype per step); one policy needs one observation "
+                             f"layout: {_retry_hint(tasks)}")
+        if keys.EPISODE in td.keys() and td.batch_size[0]:
+            episode = td.get(keys.EPISODE)
+            td = td.clone(recurse=False)  # shares every other tensor
+            td.set(keys.EPISODE, episode - episode.min() + offset)
+            offset = int(td.get(keys.EPISODE).max()) + 1
+        out.append(td)
+    return torch.cat(out)
+
+
+def load_task_splits(data_factory: DataFactory, env_cfg: EnvConfig, data_cfg: DataConfig
+                     ) -> tuple[TensorDict, TensorDict]:
+    """``data_factory(env_cfg, data_cfg)`` for one task; for several, each task's splits
+    (collected first if missing, as for one task) concatenated by :func:`concat_task_demos`."""
+    if not is_multitask(env_cfg):
+        return data_factory(env_cfg, data_cfg)
+    cfgs = task_configs(env_cfg)
+    names = [c.task for c in cfgs]
+    parts = [data_factory(c, data_cfg) for c in cfgs]
+    return (concat_task_demos([p[0] for p in parts], names, "train"),
+            concat_task_demos([p[1] for p in parts], names, "val"))
+
+
+def evaluate_tasks(policy: TensorDictModuleBase, env_cfg: EnvConfig, cfg: EvalConfig, *,
+                   env_factory: EnvFactory | None = None) -> dict[str, Any]:
+    """:func:`~lift3d_rl.training.evaluate.evaluate` on every task of ``env_cfg``.
+
+    Every task plays the same seeds (``eval.episodes`` of them from ``eval.seed_start``) on
+    its own horizon.
+
+    Returns:
+        ``eval/<task>/{success_rate, episode_return, episode_length, num_episodes}`` per
+        task; ``eval/success_rate``: the mean of the tasks' success rates;
+        ``eval/episode_return`` / ``episode_length``: means over all episodes;
+        ``eval/num_episodes``: all episodes; ``eval/env_steps_per_s``: over all rollouts;
+        ``episodes``: every episode record, with its ``task``.
+    """
+    out: dict[str, Any] = {}
+    episodes: list[dict[str, Any]] = []
+    rates, steps, seconds = [], 0, 0.0
+    for task_cfg in task_configs(env_cfg):
+        r = evaluate(policy, task_cfg, cfg, env_factory=env_factory)
+        for name in M.PER_TASK_METRICS:
+            out[M.task_metric(task_cfg.task, name)] = r[name]
+        rates.append(r[M.EVAL_SUCCESS_RATE])
+        episodes += [{**e, "task": task_cfg.task} for e in r["episodes"]]
+        n = sum(e["length"] for e in r["episodes"])
+        steps += n
+        sps = r[M.EVAL_ENV_STEPS_PER_S]
+        seconds += n / sps if sps and math.isfinite(sps) else 0.0
+    total = max(len(episodes), 1)
+    out |= {
+        M.EVAL_SUCCESS_RATE: sum(rates) / len(rates),
+        M.EVAL_EPISODE_RETURN: sum(e["return"] for e in episodes) / total,
+        M.EVAL_EPISODE_LENGTH: steps / total,
+        M.EVAL_NUM_EPISODES: len(episodes),
+        M.EVAL_ENV_STEPS_PER_S: steps / seconds if seconds > 0 else float("nan"),
+        "episodes": episodes,
+    }
+    return out
+
+
+def task_results(rows: Sequence[Mapping[str, Any]], env_cfg: EnvConfig,
+                 checkpoint_epoch: int) -> dict[str, dict[str, Any]]:
+    """Per-task outcome of a multi-task run from its metric rows (``summary.json``: ``tasks``).
+
+    ``best_success_rate``: the task's best evaluation (the max, as ``best`` is for a
+    single-task run), at ``best_epoch``; ``last_success_rate``: its last evaluation;
+    ``checkpoint_success_rate``: at ``checkpoint_epoch``, the epoch of ``best.pt`` (chosen
+    by the mean over the tasks).
+    """
+    out: dict[str, dict[str, Any]] = {}
+    for task in task_list(env_cfg):
+        key = M.task_metric(task, M.EVAL_SUCCESS_RATE)
+        evals = [(int(float(r[M.EPOCH])), float(r[key])) for r in rows
+                 if r.get(key, "") != ""]
+        best = max(evals, key=lambda e: e[1], default=(-1, float("nan")))
+        at_ckpt = [v for e, v in evals if e == checkpoint_epoch]
+        out[task] = {
+            "best_success_rate": best[1], "best_epoch": best[0],
+            "last_success_rate": evals[-1][1] if evals else float("nan"),
+            "checkpoint_success_rate": at_ckpt[-1] if at_ckpt else float("nan"),
+            "num_evals": len(evals),
+        }
+    return out
+
+
+def record_task_videos(policy: TensorDictModuleBase, env_cfg: EnvConfig, seeds: Sequence[int],
+                       out_dir: str | os.PathLike, **kwargs: Any) -> list[Path]:
+    """:func:`~lift3d_rl.training.video.record_videos` per task, into ``out_dir/<task>/``."""
+    from lift3d_rl.training.video import record_videos
+
+    return [p for c in task_configs(env_cfg)
+            for p in record_videos(policy, c, seeds, Path(out_dir) / c.task, **kwargs)]

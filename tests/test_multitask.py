@@ -1,0 +1,149 @@
+"""One policy on several tasks (``env.task=[a,b]``): config checks, data, metrics, resume."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import torch
+from tensordict import TensorDict
+from test_training_toys import (
+    make_toy_env,
+    tiny_bc_config,
+    toy_data_factory,
+    toy_policy_factory,
+)
+
+from lift3d_rl import keys
+from lift3d_rl.config import EnvConfig
+from lift3d_rl.multitask import (
+    normalize_tasks,
+    resolve_tasks,
+    task_configs,
+    task_label,
+    task_problems,
+)
+from lift3d_rl.training import RunDir, load_checkpoint, train
+from lift3d_rl.training import metrics as M
+from lift3d_rl.training.logger import read_metrics_csv
+from lift3d_rl.training.multitask import concat_task_demos, policy_env
+from lift3d_rl.validate import ConfigError
+
+TASKS = ["reach", "button-press"]
+TOYS = dict(env_factory=make_toy_env, policy_factory=toy_policy_factory)
+SEEN: list[str] = []
+
+
+def task_data_factory(env_cfg, data_cfg):
+    """The toy demos, recording which task each call was for (one task per call)."""
+    assert isinstance(env_cfg.task, str)
+    SEEN.append(env_cfg.task)
+    train_td, val_td = toy_data_factory(env_cfg, data_cfg)
+    for td, n in ((train_td, data_cfg.train_episodes), (val_td, data_cfg.val_episodes)):
+        td[keys.EPISODE] = torch.arange(n).repeat_interleave(env_cfg.max_episode_steps)[:, None]
+    return train_td, val_td
+
+
+def multi_cfg(tmp_path, **over):
+    return tiny_bc_config(tmp_path, **{"env.task": list(TASKS), "eval.videos": 1, **over})
+
+
+@pytest.mark.parametrize(("task", "match"), [
+    ([], r"env.task=\[\]: name at least one task"),
+    (["reach", "reach"], r"\['reach'\] listed more than once"),
+    (["reach", "no-such-task"], r"unknown metaworld task 'no-such-task'; expected one of \["),
+    (["reach", "door"], r"'door' is a task of suite 'adroit'.*one suite"),
+    ("reach,assembly", r"'env.task=\[reach,assembly\]'.*-m env.task=reach,assembly"),
+    (["reach", 3], r"every entry must be a task name"),
+])
+def test_bad_task_lists_are_refused_before_any_work(tmp_path, task, match):
+    assert task_problems(EnvConfig(task=task))
+    cfg = tiny_bc_config(tmp_path, **{"env.task": task})
+    with pytest.raises(ConfigError, match=match):
+        train(cfg, **TOYS, data_factory=task_data_factory)
+    assert not (tmp_path / "run").exists()  # refused before the run dir was claimed
+
+
+def test_task_list_helpers():
+    assert normalize_tasks(EnvConfig(task=["reach"])).task == "reach"  # one task: as before
+    cfg = EnvConfig(task=("reach", "assembly"))
+    assert normalize_tasks(cfg).task == ["reach", "assembly"]
+    assert task_label(cfg) == "reach+assembly"
+    resolved = resolve_tasks(normalize_tasks(cfg))
+    assert resolved.crop_low is not None and resolved.max_episode_steps is not None
+    assert [c.task for c in task_configs(resolved)] == ["reach", "assembly"]
+    assert task_problems(EnvConfig(task="reach")) == []
+
+
+def test_adroit_tasks_with_different_state_sizes_are_refused():
+    with pytest.raises(ValueError, match=r"robot states differ in size.*-m env.task=door,pen"):
+        resolve_tasks(EnvConfig(suite="adroit", task=["door", "pen"]))
+
+
+def test_different_action_sizes_are_refused(tmp_path):
+    def factory(cfg, **kw):  # the second task's env has a 3-D action
+        env = make_toy_env(cfg, **kw)
+        if cfg.task == TASKS[1]:
+            from torchrl.data import Bounded
+
+            env.base_env.action_spec = Bounded(-1.0, 1.0, (3,))
+        return env
+
+    with pytest.raises(ValueError, match=r"action sizes differ .*\(4,\).*\(3,\)"):
+        policy_env(EnvConfig(task=list(TASKS), num_points=8, max_episode_steps=20), factory)
+
+
+def test_concatenation_offsets_episodes_and_names_layout_differences():
+    a = TensorDict({keys.EPISODE: torch.tensor([[0], [0], [1]]), "x": torch.zeros(3, 2)}, [3])
+    b = TensorDict({keys.EPISODE: torch.tensor([[0], [1], [1]]), "x": torch.ones(3, 2)}, [3])
+    td = concat_task_demos([a, b], ["p", "q"])
+    assert td[keys.EPISODE].view(-1).tolist() == [0, 0, 1, 2, 3, 3]
+    assert a[keys.EPISODE].view(-1).tolist() == [0, 0, 1]  # inputs untouched
+    c = TensorDict({keys.EPISODE: torch.tensor([[0]]), "x": torch.ones(1, 5)}, [1])
+    with pytest.raises(ValueError, match=r"'p' and 'q' differ in x: p \(\(2,\), torch.float32\)"):
+        concat_task_demos([a, c], ["p", "q"])
+
+
+def test_multitask_run_logs_per_task_and_resumes(tmp_path):
+    SEEN.clear()
+    part = multi_cfg(tmp_path, **{"optim.max_steps": 8, "optim.epochs": 4})
+    first = train(part, **TOYS, data_factory=task_data_factory)
+    assert SEEN == TASKS  # each task's demos, through the single-task data path
+    run = RunDir(part.run_dir)
+    rows = read_metrics_csv(run.metrics)
+    per_task = {t: M.task_metric(t, M.EVAL_SUCCESS_RATE) for t in TASKS}
+    assert per_task["reach"] == "eval/reach/success_rate"
+    for row in rows:
+        assert row[M.EVAL_SUCCESS_RATE] == pytest.approx(
+            sum(row[k] for k in per_task.values()) / len(TASKS))
+        assert all(row[M.task_metric(t, M.EVAL_NUM_EPISODES)] == 4 for t in TASKS)
+        assert row[M.EVAL_NUM_EPISODES] == 4 * len(TASKS)
+    assert first["task"] == TASKS and set(first["tasks"]) == set(TASKS)
+    for t in TASKS:
+        res = first["tasks"][t]
+        assert res["num_evals"] == len(rows)
+        assert res["last_success_rate"] == rows[-1][per_task[t]]
+        assert res["best_success_rate"] == max(r[per_task[t]] for r in rows)
+        best_row = next(r for r in rows if r[M.EPOCH] == first["best_epoch"])
+        assert res["checkpoint_success_rate"] == best_row[per_task[t]]
+    assert sorted(p.split("/")[1] for p in first["videos"]) == sorted(TASKS)
+    assert all((run.root / p).is_file() for p in first["videos"])
+    # 2 tasks x 3 episodes x 20 steps = 120 steps; batch 8: 15 steps per epoch
+    assert first["steps"] == 8
+    assert load_checkpoint(run.last)["config"]["env"]["task"] == TASKS
+
+    part.optim.max_steps, part.resume = 30, part.run_dir
+    second = train(part, **TOYS, data_factory=task_data_factory)
+    assert second["steps"] == 30 and second["epochs_completed"] == 2
+    assert [r[M.STEP] for r in read_metrics_csv(run.metrics)] == [8, 15, 30]
+    assert json.loads(run.summary.read_text())["tasks"].keys() == set(TASKS)
+
+
+def test_resume_with_other_tasks_is_refused(tmp_path):
+    from lift3d_rl.training import CheckpointMismatchError
+
+    cfg = multi_cfg(tmp_path, **{"optim.max_steps": 2, "eval.episodes": 1, "eval.videos": 0})
+    train(cfg, **TOYS, data_factory=task_data_factory)
+    cfg.env.task, cfg.resume, cfg.optim.max_steps = ["reach", "assembly"], cfg.run_dir, 4
+    with pytest.raises(CheckpointMismatchError, match="task"):
+        train(cfg, **TOYS, data_factory=task_data_factory)
