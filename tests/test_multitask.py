@@ -51,7 +51,7 @@ def multi_cfg(tmp_path, **over):
 @pytest.mark.parametrize(("task", "match"), [
     ([], r"env.task=\[\]: name at least one task"),
     (["reach", "reach"], r"\['reach'\] listed more than once"),
-    (["reach", "no-such-task"], r"unknown metaworld task 'no-such-task'; expected one of \["),
+    (["reach", "no-such-task"], r"unknown MetaWorld task 'no-such-task'; expected one of \["),
     (["reach", "door"], r"'door' is a task of suite 'adroit'.*one suite"),
     ("reach,assembly", r"'env.task=\[reach,assembly\]'.*-m env.task=reach,assembly"),
     (["reach", 3], r"every entry must be a task name"),

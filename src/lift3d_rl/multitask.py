@@ -175,7 +175,7 @@ def resolve_tasks(cfg: EnvConfig) -> EnvConfig:
     per_task = task_configs(cfg)
     names = task_list(cfg)
     fields: dict[str, Any] = {}
-    for f in _RESOLVED:
+    for f in sorted(_RESOLVED, key=lambda f: f != "robot_state_indices"):  # sizes first
         if getattr(cfg, f) is not None:
             continue
         values = [getattr(c, f) for c in per_task]

@@ -52,14 +52,14 @@ def as_bc_config(cfg: Any) -> BCConfig:
             raise TypeError(
                 f"expected a BCConfig (compose with bc_schema); got {type(cfg).__name__}")
     from lift3d_rl.envs.suite import resolve_env_config
-    from lift3d_rl.multitask import is_multitask, normalize_tasks, resolve_tasks
+    from lift3d_rl.multitask import is_multitask, normalize_tasks, resolve_tasks, task_problems
 
     env = normalize_tasks(cfg.env)  # a task list: one policy on several tasks
-    if is_multitask(env):
-        try:
-            env = resolve_tasks(env)
-        except (TypeError, ValueError):
-            pass  # validate_config reports it with the other problems
+    if is_multitask(env) or task_problems(env):
+        try:  # a bad list, or defaults that differ: validate_config reports it
+            env = env if task_problems(env) else resolve_tasks(env)
+        except ValueError:
+            pass
         return dataclasses.replace(cfg, env=env)
     return dataclasses.replace(cfg, env=resolve_env_config(env))
 
