@@ -23,6 +23,7 @@ from lift3d_rl.multitask import (
     task_label,
     task_problems,
 )
+from lift3d_rl.results import build_tables, load_run, load_runs
 from lift3d_rl.training import RunDir, load_checkpoint, train
 from lift3d_rl.training import metrics as M
 from lift3d_rl.training.logger import read_metrics_csv
@@ -136,7 +137,27 @@ def test_multitask_run_logs_per_task_and_resumes(tmp_path):
     second = train(part, **TOYS, data_factory=task_data_factory)
     assert second["steps"] == 30 and second["epochs_completed"] == 2
     assert [r[M.STEP] for r in read_metrics_csv(run.metrics)] == [8, 15, 30]
-    assert json.loads(run.summary.read_text())["tasks"].keys() == set(TASKS)
+    summary = json.loads(run.summary.read_text())
+    assert summary["tasks"].keys() == set(TASKS)
+
+    # the summarizer: one row per task, with that task's numbers and curve
+    single = tiny_bc_config(tmp_path / "single", **{"env.task": "reach", "optim.max_steps": 2,
+                                                     "eval.episodes": 1, "eval.videos": 0})
+    train(single, **TOYS, data_factory=task_data_factory)
+    runs = {(r.method, r.task): r for r in load_runs([tmp_path])}
+    assert len(runs) == 3  # the single-task run keeps its own row
+    method = next(m for m, _ in runs if "multi-task" in m)
+    assert method.endswith("[multi-task reach+button-press]")
+    for t in TASKS:
+        r = runs[(method, t)]
+        assert (r.best, r.last) == (summary["tasks"][t]["best_success_rate"],
+                                    summary["tasks"][t]["last_success_rate"])
+        assert [y for _, y in r.curve] == [row[per_task[t]] for row in
+                                           read_metrics_csv(run.metrics)]
+        assert r.finished
+    with pytest.raises(ValueError, match="multi-task run"):
+        load_run(run.root)
+    assert "reach" in build_tables(list(runs.values())).markdown()
 
 
 def test_resume_with_other_tasks_is_refused(tmp_path):

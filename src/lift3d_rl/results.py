@@ -267,43 +267,72 @@ def find_run_dirs(paths: Iterable[str | os.PathLike]) -> list[Path]:
 
 
 def load_run(path: str | os.PathLike, method_key: str = "auto") -> Run:
-    """Read one run directory (an unfinished run has ``best = last = None``)."""
+    """Read one single-task run directory (an unfinished run has ``best = last = None``).
+
+    Raises:
+        ValueError: a multi-task run (one row per task: :func:`load_run_tasks`).
+    """
+    runs = load_run_tasks(path, method_key)
+    if len(runs) != 1:
+        raise ValueError(f"{path} is a multi-task run ({len(runs)} tasks); read it with "
+                         "load_run_tasks (one Run per task)")
+    return runs[0]
+
+
+def load_run_tasks(path: str | os.PathLike, method_key: str = "auto") -> list[Run]:
+    """Read one run directory as table rows: one :class:`Run`, or one per task.
+
+    A multi-task run (``env.task`` a list: one policy on several tasks) gives a row per
+    task: its ``best``/``last`` from ``summary.json``'s ``tasks`` entry, its curve from the
+    ``eval/<task>/success_rate`` column; the method is labelled ``<method> [multi-task
+    a+b]`` so it never mixes with single-task runs (nor with the paper's single-task rows).
+    """
     import yaml
 
     path = Path(path)
     config = yaml.safe_load((path / RUN_FORMAT.config).read_text())
     suite = str(config.get("env", {}).get("suite") or DEFAULT_SUITE)  # older runs: MetaWorld
-    run = Run(
-        path=path,
-        method=method_label(config, method_key),
-        task=task_id(suite, str(_get(config, "env.task"))),
-        camera=str(_get(config, "env.camera")),
-        seed=int(_get(config, "seed")),
-        suite=suite,
-        method_name=(config.get("policy") or {}).get("method"),
-    )
-    summary_path = path / RUN_FORMAT.summary
-    if summary_path.is_file():
-        summary = json.loads(summary_path.read_text())
-        best, last = summary.get(RUN_FORMAT.best), summary.get(RUN_FORMAT.last)
-        if best is not None and last is not None:
-            run.best, run.last = float(best), float(last)
-        if summary.get(RUN_FORMAT.num_evals) is not None:
-            run.num_evals = int(summary[RUN_FORMAT.num_evals])
-    metrics_path = path / RUN_FORMAT.metrics
+    tasks = _get(config, "env.task")
+    multi = isinstance(tasks, list)
+    names = [str(t) for t in tasks] if multi else [str(tasks)]
+    method = method_label(config, method_key)
+    if multi:
+        method += f" [multi-task {'+'.join(names)}]"
+    summary_path, metrics_path = path / RUN_FORMAT.summary, path / RUN_FORMAT.metrics
+    summary = json.loads(summary_path.read_text()) if summary_path.is_file() else None
+    rows = []
     if metrics_path.is_file():
         with open(metrics_path, newline="") as f:
-            run.curve = [
-                (float(r[RUN_FORMAT.curve_x]), float(r[RUN_FORMAT.curve_y]))
-                for r in csv.DictReader(f)
-                if r.get(RUN_FORMAT.curve_y, "") not in ("", None)
-            ]
-    return run
+            rows = list(csv.DictReader(f))
+    runs = []
+    for name in names:
+        run = Run(
+            path=path,
+            method=method,
+            task=task_id(suite, name),
+            camera=str(_get(config, "env.camera")),
+            seed=int(_get(config, "seed")),
+            suite=suite,
+            method_name=None if multi else (config.get("policy") or {}).get("method"),
+        )
+        result = ((summary or {}).get("tasks") or {}).get(name) if multi else summary
+        if result:
+            best, last = result.get(RUN_FORMAT.best), result.get(RUN_FORMAT.last)
+            if best is not None and last is not None:
+                run.best, run.last = float(best), float(last)
+            if result.get(RUN_FORMAT.num_evals) is not None:
+                run.num_evals = int(result[RUN_FORMAT.num_evals])
+        y = M.task_metric(name, RUN_FORMAT.curve_y) if multi else RUN_FORMAT.curve_y
+        run.curve = [(float(r[RUN_FORMAT.curve_x]), float(r[y]))
+                     for r in rows if r.get(y, "") not in ("", None)]
+        runs.append(run)
+    return runs
 
 
 def load_runs(paths: Iterable[str | os.PathLike], method_key: str = "auto") -> list[Run]:
-    """:func:`find_run_dirs` + :func:`load_run`; duplicate (method, task, camera, seed) raise."""
-    runs = [load_run(p, method_key) for p in find_run_dirs(paths)]
+    """:func:`find_run_dirs` + :func:`load_run_tasks` (a multi-task run: one row per task);
+    duplicate (method, task, camera, seed) raise."""
+    runs = [r for p in find_run_dirs(paths) for r in load_run_tasks(p, method_key)]
     seen: dict[tuple[str, str, str, int], Path] = {}
     for r in runs:
         key = (r.method, r.task, r.camera, r.seed)
