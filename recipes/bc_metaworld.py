@@ -3,6 +3,7 @@
     python recipes/bc_metaworld.py                                  # quickstart (CPU, ~20 min)
     python recipes/bc_metaworld.py --config-name paper env.task=assembly
     python recipes/bc_metaworld.py env.task=drawer-open policy.encoder.name=pointnet
+    python recipes/bc_metaworld.py 'env.task=[reach,assembly]'      # one policy, two tasks
     python recipes/bc_metaworld.py resume=runs/quickstart/2026-01-01_12-00-00
     torchrun --nproc_per_node=2 recipes/bc_metaworld.py optim.batch_size=8
 

@@ -168,3 +168,67 @@ def test_resume_with_other_tasks_is_refused(tmp_path):
     cfg.env.task, cfg.resume, cfg.optim.max_steps = ["reach", "assembly"], cfg.run_dir, 4
     with pytest.raises(CheckpointMismatchError, match="task"):
         train(cfg, **TOYS, data_factory=task_data_factory)
+
+
+def _compose(overrides):
+    from pathlib import Path
+
+    from hydra import compose, initialize_config_dir
+
+    from lift3d_rl.config import register_configs
+
+    register_configs()
+    conf = str(Path(__file__).resolve().parents[1] / "recipes" / "conf")
+    with initialize_config_dir(conf, version_base="1.3"):
+        return compose("quickstart", overrides=overrides)
+
+
+def test_command_line_forms_of_a_task_list():
+    from hydra.errors import ConfigCompositionException
+
+    from lift3d_rl.training.run import as_bc_config
+
+    cfg = as_bc_config(_compose(["env.task=[reach,assembly]"]))
+    assert cfg.env.task == ["reach", "assembly"] and type(cfg.env.task) is list
+    assert cfg.env.crop_low is not None and cfg.env.max_episode_steps == 200  # shared defaults
+    single = as_bc_config(_compose(["env.task=reach"]))
+    assert single.env.task == "reach"  # one task: a string, as before
+    assert as_bc_config(_compose(["env.task=[reach]"])).env == single.env
+    with pytest.raises(ConfigCompositionException, match="--multirun"):  # hydra's own hint
+        _compose(["env.task=reach,assembly"])
+
+
+MW_TINY = [
+    "env.image_size=128", "env.num_points=256", "env.max_episode_steps=40",
+    "data.train_episodes=2", "data.val_episodes=1", "data.min_success_steps=0",
+    "policy.encoder.num_tokens=16", "policy.encoder.knn=8", "policy.head.hidden=[32]",
+    "optim.max_steps=6", "optim.epochs=1", "optim.batch_size=8",
+    "eval.episodes=2", "eval.videos=1", "logger.backend=none",
+]
+
+
+@pytest.mark.slow
+@pytest.mark.mujoco
+def test_metaworld_recipe_with_two_tasks(tmp_path):
+    """``bc_metaworld.py 'env.task=[reach,button-press]'``: demos of both collected, one
+    policy, per-task evaluation and videos (about 60 s on 2 busy cores)."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "recipes" / "bc_metaworld.py"
+    spec = importlib.util.spec_from_file_location("bc_metaworld", path)
+    recipe = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(recipe)
+    cfg = _compose([*MW_TINY, "env.task=[reach,button-press]", f"data.root={tmp_path}/demos",
+                    f"run_dir={tmp_path}/run"])
+    summary = recipe.main(cfg)
+    assert sorted(p.name for p in (tmp_path / "demos").iterdir()) == [
+        "button-press_corner_256pts_128px", "reach_corner_256pts_128px"]
+    (row,) = read_metrics_csv(RunDir(tmp_path / "run").metrics)
+    for t in TASKS:
+        assert row[M.task_metric(t, M.EVAL_NUM_EPISODES)] == 2
+        assert row[M.task_metric(t, M.EVAL_EPISODE_LENGTH)] <= 40
+    assert row[M.EVAL_NUM_EPISODES] == 4 and summary["steps"] == 6
+    assert sorted(summary["tasks"]) == sorted(TASKS)
+    assert sorted(summary["videos"]) == ["videos/button-press/seed_100000.mp4",
+                                         "videos/reach/seed_100000.mp4"]

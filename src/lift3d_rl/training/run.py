@@ -119,7 +119,9 @@ def train(cfg: Any, *, env_factory: EnvFactory | None = None,
         policy_factory: ``cfg -> policy``; default :func:`make_policy_default` (sizes from
             the specs of ``env_factory``'s env).
         data_factory: ``(env_cfg, data_cfg) -> (train_td, val_td)``; default collects
-            demos if missing, then loads both splits.
+            demos if missing, then loads both splits. With ``env.task`` a list (one
+            policy on several tasks, :mod:`lift3d_rl.training.multitask`) it is called
+            once per task and the splits are concatenated.
 
     Returns:
         The dict written to ``summary.json`` (best/last success rate, epoch of best, ...).
