@@ -25,7 +25,6 @@ from lift3d_rl.training import metrics as M
 from lift3d_rl.training.device import autocast
 from lift3d_rl.training.evaluate import EnvFactory, evaluate
 from lift3d_rl.training.loop import EpochSampler, Objective
-from lift3d_rl.training.multitask import evaluate_tasks
 from lift3d_rl.training.optim import GradientStep, make_optimizer, make_scheduler
 
 LOSS_KEY = "loss_bc"
@@ -111,8 +110,7 @@ class BCObjective(Objective):
     def __init__(self, cfg: BCConfig, policy: TensorDictModuleBase, train_data: TensorDictBase,
                  val_data: TensorDictBase, *, env_factory: EnvFactory | None = None) -> None:
         self.cfg, self.env_factory = cfg, env_factory
-        self.multitask = is_multitask(cfg.env)  # evaluated per task (training/multitask.py)
-        if self.multitask:
+        if is_multitask(cfg.env):  # evaluated per task (training/multitask.py)
             self.metric_names = (*M.BC_METRICS, *M.task_metric_names(task_list(cfg.env)))
         self.model = policy
         samples = getattr(policy, "training_samples", None)  # e.g. DP3's history/chunk windows
@@ -136,8 +134,8 @@ class BCObjective(Objective):
         return self.step_fn(batch, step)
 
     def evaluate(self, epoch: int) -> dict[str, Any]:
-        run = evaluate_tasks if self.multitask else evaluate
-        results = run(self.model, self.cfg.env, self.cfg.eval, env_factory=self.env_factory)
+        # a task list: per-task metrics and their mean (training/multitask.py)
+        results = evaluate(self.model, self.cfg.env, self.cfg.eval, env_factory=self.env_factory)
         with autocast(self.step_fn.device, self.cfg.precision):
             results[M.VAL_LOSS] = validation_loss(self.loss, self.val_data, self.batch_size)
         return results

@@ -285,9 +285,17 @@ def evaluate(policy: TensorDictModuleBase, env_cfg: EnvConfig, cfg: EvalConfig, 
     Returns:
         ``{eval/success_rate, eval/episode_return, eval/episode_length, eval/num_episodes,
         eval/env_steps_per_s, "episodes": [{"seed", "success", "return", "length"}, ...]}``.
+        For a task list (``env_cfg.task``): the per-task results and their mean
+        (:func:`~lift3d_rl.training.multitask.evaluate_tasks`).
     """
     from lift3d_rl.envs.suite import resolve_env_config
+    from lift3d_rl.multitask import is_multitask
 
+    if is_multitask(env_cfg):  # one policy, several tasks: per-task results and their mean
+        from lift3d_rl.training.multitask import evaluate_tasks
+
+        return evaluate_tasks(policy, env_cfg, cfg, seeds=seeds, env_factory=env_factory,
+                              split_across_ranks=split_across_ranks)
     env_cfg = resolve_env_config(env_cfg)  # the task's horizon
     mode = getattr(cfg, "mode", "collector")
     if mode not in EVAL_MODES:

@@ -128,11 +128,12 @@ def load_task_splits(data_factory: DataFactory, env_cfg: EnvConfig, data_cfg: Da
 
 
 def evaluate_tasks(policy: TensorDictModuleBase, env_cfg: EnvConfig, cfg: EvalConfig, *,
-                   env_factory: EnvFactory | None = None) -> dict[str, Any]:
+                   seeds: Sequence[int] | None = None, env_factory: EnvFactory | None = None,
+                   split_across_ranks: bool = True) -> dict[str, Any]:
     """:func:`~lift3d_rl.training.evaluate.evaluate` on every task of ``env_cfg``.
 
-    Every task plays the same seeds (``eval.episodes`` of them from ``eval.seed_start``) on
-    its own horizon.
+    Every task plays the same seeds (``seeds``, default ``eval.episodes`` of them from
+    ``eval.seed_start``) on its own horizon; ``split_across_ranks`` as for ``evaluate``.
 
     Returns:
         ``eval/<task>/{success_rate, episode_return, episode_length, num_episodes}`` per
@@ -145,7 +146,8 @@ def evaluate_tasks(policy: TensorDictModuleBase, env_cfg: EnvConfig, cfg: EvalCo
     episodes: list[dict[str, Any]] = []
     rates, steps, seconds = [], 0, 0.0
     for task_cfg in task_configs(env_cfg):
-        r = evaluate(policy, task_cfg, cfg, env_factory=env_factory)
+        r = evaluate(policy, task_cfg, cfg, seeds=seeds, env_factory=env_factory,
+                     split_across_ranks=split_across_ranks)
         for name in M.PER_TASK_METRICS:
             out[M.task_metric(task_cfg.task, name)] = r[name]
         rates.append(r[M.EVAL_SUCCESS_RATE])
