@@ -232,3 +232,16 @@ def test_metaworld_recipe_with_two_tasks(tmp_path):
     assert sorted(summary["tasks"]) == sorted(TASKS)
     assert sorted(summary["videos"]) == ["videos/button-press/seed_100000.mp4",
                                          "videos/reach/seed_100000.mp4"]
+
+
+def test_validation_counts_every_tasks_steps_and_collection_takes_one_task(tmp_path):
+    from lift3d_rl.config import CollectConfig
+    from lift3d_rl.validate import check_bc_config, check_collect_config
+
+    cfg = multi_cfg(tmp_path, **{"optim.batch_size": 121})  # 3 episodes x (20 + 20) steps
+    with pytest.raises(ConfigError, match=r"env.max_episode_steps=\(20 \+ 20\) = 120 steps"):
+        check_bc_config(cfg)
+    cfg.optim.batch_size = 120
+    check_bc_config(cfg)
+    with pytest.raises(ConfigError, match=r"collection takes one task; for several use tasks="):
+        check_collect_config(CollectConfig(env=EnvConfig(task=list(TASKS))))
