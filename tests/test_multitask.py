@@ -245,3 +245,34 @@ def test_validation_counts_every_tasks_steps_and_collection_takes_one_task(tmp_p
     check_bc_config(cfg)
     with pytest.raises(ConfigError, match=r"collection takes one task; for several use tasks="):
         check_collect_config(CollectConfig(env=EnvConfig(task=list(TASKS))))
+
+
+def _ddp_worker(rank: int, world: int, port: int, tmp: str) -> None:
+    import os
+    from pathlib import Path
+
+    os.environ.update(RANK=str(rank), WORLD_SIZE=str(world), LOCAL_RANK=str(rank),
+                      MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port))
+    torch.set_num_threads(1)
+    from lift3d_rl.training import distributed
+
+    cfg = multi_cfg(Path(tmp), **{"eval.episodes": 5, "eval.videos": 0})
+    summary = train(cfg, **TOYS, data_factory=task_data_factory)
+    torch.save({"summary": summary}, os.path.join(tmp, f"rank{rank}.pt"))
+    distributed.shutdown()
+
+
+@pytest.mark.slow
+def test_multitask_under_ddp_gathers_every_tasks_episodes(tmp_path):
+    import socket
+
+    import torch.multiprocessing as mp
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    mp.spawn(_ddp_worker, args=(2, port, str(tmp_path)), nprocs=2, join=True)
+    r0, r1 = (torch.load(tmp_path / f"rank{r}.pt", weights_only=False) for r in (0, 1))
+    assert r0["summary"] == r1["summary"] and r0["summary"]["world_size"] == 2
+    for row in read_metrics_csv(RunDir(tmp_path / "run").metrics):
+        assert all(row[M.task_metric(t, M.EVAL_NUM_EPISODES)] == 5 for t in TASKS)
