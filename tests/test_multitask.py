@@ -276,3 +276,21 @@ def test_multitask_under_ddp_gathers_every_tasks_episodes(tmp_path):
     assert r0["summary"] == r1["summary"] and r0["summary"]["world_size"] == 2
     for row in read_metrics_csv(RunDir(tmp_path / "run").metrics):
         assert all(row[M.task_metric(t, M.EVAL_NUM_EPISODES)] == 5 for t in TASKS)
+
+
+def test_multitask_checkpoint_evaluates_per_task_with_videos(tmp_path, capsys):
+    from pathlib import Path
+
+    from lift3d_rl.training.evaluate_checkpoint import EvalRunConfig, evaluate_checkpoint
+
+    cfg = multi_cfg(tmp_path, **{"optim.max_steps": 4, "optim.epochs": 1})
+    train(cfg, **TOYS, data_factory=task_data_factory)
+    ev = EvalRunConfig(checkpoint=str(cfg.run_dir), output=str(tmp_path / "e.json"))
+    ev.eval.episodes, ev.eval.videos = 2, 1
+    result = evaluate_checkpoint(ev, **TOYS)
+    assert "trained on metaworld/reach+button-press" in capsys.readouterr().out
+    assert result["trained_on"]["task"] == TASKS == result["evaluated_on"]["task"]
+    assert sorted(Path(v).parent.name for v in result["videos"]) == sorted(TASKS)
+    assert all(Path(v).is_file() for v in result["videos"])
+    per_task = {t: M.task_metric(t, M.EVAL_NUM_EPISODES) for t in TASKS}
+    assert all(result[k] == 2 for k in per_task.values()), result.keys()

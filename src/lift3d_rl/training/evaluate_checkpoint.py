@@ -24,6 +24,8 @@ from lift3d_rl.training.checkpoint import load_checkpoint, load_model_state
 from lift3d_rl.training.evaluate import EnvFactory, eval_seeds, evaluate
 from lift3d_rl.training.run import PolicyFactory, make_policy_default
 from lift3d_rl.training.rundir import write_json_atomic
+from lift3d_rl.multitask import is_multitask, task_label, task_list
+from lift3d_rl.training.multitask import record_task_videos
 from lift3d_rl.training.video import record_videos
 
 __all__ = [
@@ -98,7 +100,7 @@ def _where(cfg: EnvConfig) -> dict[str, Any]:
 
 
 def _describe(cfg: EnvConfig) -> str:
-    return f"{cfg.suite}/{cfg.task} (camera {cfg.camera})"
+    return f"{cfg.suite}/{task_label(cfg)} (camera {cfg.camera})"
 
 
 def evaluation_env(trained: EnvConfig, overrides: Any) -> tuple[EnvConfig, dict[str, Any]]:
@@ -231,10 +233,11 @@ def evaluate_checkpoint(cfg: EvalRunConfig, *, env_factory: EnvFactory | None = 
     target, changed = evaluation_env(trained, cfg.env)
     problems = env_problems(target)
     if not problems and "task" in changed:
-        try:
-            get_suite(target.suite).task_name(target.task)
-        except ValueError as err:
-            problems.append(f"env.task={target.task!r}: {err}")
+        for task in task_list(target):
+            try:
+                get_suite(target.suite).task_name(task)
+            except ValueError as err:
+                problems.append(f"env.task={task!r}: {err}")
     if problems:
         raise ConfigError(problems)
     target = resolve_env_config(target)
@@ -250,9 +253,10 @@ def evaluate_checkpoint(cfg: EvalRunConfig, *, env_factory: EnvFactory | None = 
     result |= {"checkpoint": str(path), "epoch": counters["epoch"], "step": counters["step"],
                "trained_on": _where(trained), "evaluated_on": _where(target),
                "env_overrides": changed}
-    tag = f"{path.stem}_{target.task}_{target.camera}"
+    tag = f"{path.stem}_{task_label(target)}_{target.camera}"
     if cfg.eval.videos:
-        videos = record_videos(policy, target, eval_seeds(cfg.eval)[: cfg.eval.videos],
+        record = record_task_videos if is_multitask(target) else record_videos
+        videos = record(policy, target, eval_seeds(cfg.eval)[: cfg.eval.videos],
                                run_root / "eval" / "videos" / tag,
                                stop_on_success=cfg.eval.stop_on_success,
                                env_factory=env_factory)
