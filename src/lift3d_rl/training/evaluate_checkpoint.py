@@ -20,12 +20,12 @@ from typing import Any
 
 from lift3d_rl import keys
 from lift3d_rl.config import BCConfig, EnvConfig, EvalConfig
+from lift3d_rl.multitask import is_multitask, task_label, task_list
 from lift3d_rl.training.checkpoint import load_checkpoint, load_model_state
 from lift3d_rl.training.evaluate import EnvFactory, eval_seeds, evaluate
+from lift3d_rl.training.multitask import record_task_videos
 from lift3d_rl.training.run import PolicyFactory, make_policy_default
 from lift3d_rl.training.rundir import write_json_atomic
-from lift3d_rl.multitask import is_multitask, task_label, task_list
-from lift3d_rl.training.multitask import record_task_videos
 from lift3d_rl.training.video import record_videos
 
 __all__ = [
