@@ -7,7 +7,7 @@ import json
 import pytest
 import torch
 
-from lift3d_rl.config import MAEModelConfig
+from lift3d_rl.config import LoRAConfig, MAEModelConfig
 from lift3d_rl.models.mae import (
     adapters_disabled,
     affordance_mask,
@@ -80,7 +80,7 @@ def test_gradients_reach_exactly_the_adapters_and_the_decoder():
 
 
 def test_the_frozen_teacher_never_changes():
-    model = _model(lora_rank=2)
+    model = _model(lora=LoRAConfig(rank=2))
     pixels, depth, mask, visible = _batch()
     frozen = {n: p.detach().clone() for n, p in model.encoder.named_parameters()
               if "lora_" not in n}

@@ -7,7 +7,7 @@ import torch
 from tensordict import TensorDict
 
 from lift3d_rl import keys
-from lift3d_rl.config import EncoderConfig, EnvConfig, HeadConfig, PolicyConfig
+from lift3d_rl.config import EncoderConfig, EnvConfig, HeadConfig, LoRAConfig, PolicyConfig
 from lift3d_rl.envs import resolve_env_config
 from lift3d_rl.models import count_parameters, make_policy, merge_lora
 from lift3d_rl.models.lora import has_lora, inject_lora, restart_lora
@@ -147,13 +147,14 @@ def test_lora_merge_leaves_outputs_unchanged_and_allows_a_fresh_adapter():
     torch.testing.assert_close(after, before, rtol=1e-4, atol=1e-5)
     assert not backbone.blocks[0].attn.qkv.weight.requires_grad
     with pytest.raises(ValueError, match="merge_lora"):
-        inject_lora(inject_lora(backbone, rank=2, alpha=2.0), rank=2, alpha=2.0)
+        two = LoRAConfig(rank=2, alpha=2.0)
+        inject_lora(inject_lora(backbone, two), two)
     for n, p in backbone.named_parameters():
         if "lora_B" in n:
             torch.nn.init.normal_(p, std=0.2)
     with torch.no_grad():
         second = policy(td.clone())[keys.ACTION]
-        restart_lora(backbone, rank=3)  # merge the second adapter, start a fresh one
+        restart_lora(backbone, LoRAConfig(rank=3))  # merge the second adapter, start a fresh one
         torch.testing.assert_close(policy(td.clone())[keys.ACTION], second, rtol=1e-4, atol=1e-5)
     trainable = {n for n, p in backbone.named_parameters() if p.requires_grad}
     assert trainable and all("lora_" in n for n in trainable)

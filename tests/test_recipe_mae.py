@@ -70,7 +70,7 @@ def test_smoke_run_writes_every_output(frames_dir, tmp_path):
 
 
 def test_resume_is_bit_exact(frames_dir, tmp_path):
-    over = ["mae.lora_dropout=0.3", "eval.grid_frames=0"]
+    over = ["mae.lora.dropout=0.3", "eval.grid_frames=0"]
     main = _recipe("pretrain_mae").main
     main(_compose("pretrain_mae", _tiny(frames_dir, tmp_path / "a", "optim.max_steps=5", *over)))
     part = _tiny(frames_dir, tmp_path / "b", *over)

@@ -16,6 +16,7 @@ defaults:
 env:
   task: button-press
 
+# Model: what produced the paper's tables (the official code; README "The paper preset").
 policy:
   encoder:
     name: lift3d
@@ -23,8 +24,16 @@ policy:
     pretrained: true
     num_tokens: 128
     update: lora
+    lora:                     # the official stage-2 LoRA (clip_loralib.apply_lora)
+      rank: 2
+      alpha: 1.0
+      rslora: true            # scale alpha / sqrt(r) = 0.707
+      dropout: 0.25
+      targets: qkv_separate   # separate rank-2 adapters on q, k and v
+      train_extra: [qkv_bias, cls_token, cls_pos, norm]   # set_trainable_params
+    class_token: new          # Lift3dCLIP's own cls_token / cls_pos, trunc-normal std 0.02
   head:
-    name: mlp
+    name: bn_mlp              # BatchNorm1d over [CLS, robot state] then the MLP (LIFT3D#7)
     hidden: [256, 256, 256]
 
 data:

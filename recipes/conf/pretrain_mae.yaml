@@ -26,8 +26,9 @@ affordance:
 mae:
   backbone: tiny
   pretrained: false
-  lora_rank: 4
-  lora_alpha: 8.0
+  lora:
+    rank: 4
+    alpha: 8.0
   mask_ratio: 0.75
   target: depth               # depth | rgb | rgb+depth
   distill: true

@@ -23,9 +23,12 @@ affordance:
 mae:
   backbone: clip_vit_b32
   pretrained: true
-  lora_rank: 2                # the official stage-1 LoRA: r = 2, alpha = 1, dropout 0.25
-  lora_alpha: 1.0
-  lora_dropout: 0.25
+  lora:                       # the official stage-1 LoRA layout (lift3d_clip_base.pth):
+    rank: 2                   # r = 2, alpha = 1, scale alpha / sqrt(r), dropout 0.25,
+    alpha: 1.0                # separate adapters on q, k and v
+    rslora: true
+    dropout: 0.25
+    targets: qkv_separate
   decoder_dim: 512            # MAE's decoder (He et al. 2022): 8 blocks of width 512
   decoder_depth: 8
   decoder_heads: 16

@@ -41,6 +41,28 @@ class EnvConfig:
 
 
 @dataclass
+class LoRAConfig:
+    """LoRA adapters on a ViT's attention input projections (:mod:`lift3d_rl.models.lora`).
+
+    The defaults are peft's usual LoRA on timm's fused ``qkv`` (scale ``alpha / r``, only
+    the adapters train); the paper preset sets the official stage-2 choices (rank 2,
+    alpha 1, ``alpha / sqrt(r)``, dropout 0.25, separate q/k/v adapters, and the q/k/v
+    biases, class token, class position and final norm trained too).
+    """
+
+    rank: int = 4
+    alpha: float = 8.0
+    rslora: bool = False  # scale alpha / sqrt(rank) (rsLoRA, the official code) not alpha / rank
+    dropout: float = 0.0  # on the adapter input, train mode only
+    # "qkv_fused": one adapter on timm's fused qkv projection (rank r, shared by q, k, v);
+    # "qkv_separate": one rank-r adapter each on q, k and v (the official layout)
+    targets: str = "qkv_fused"
+    # Backbone tensors that train next to the adapters: any of "qkv_bias", "cls_token",
+    # "cls_pos", "norm" (the final norm)
+    train_extra: list[str] = field(default_factory=list)
+
+
+@dataclass
 class EncoderConfig:
     """Observation encoder. ``name`` picks an entry of the encoder registry."""
 
@@ -54,10 +76,12 @@ class EncoderConfig:
     num_planes: int = 6  # 1, 2, 4 or 6 virtual planes
     positional_embedding: str = "lifted"  # "lifted" | "learned"
     update: str = "lora"  # "lora" | "frozen" | "full"
-    lora_rank: int = 4
-    lora_alpha: float = 8.0
-    lora_dropout: float = 0.0
+    lora: LoRAConfig = field(default_factory=LoRAConfig)  # update=lora only
     pooling: str = "cls"  # "cls" | "mean" | "max"
+    # lift3d: "backbone" (the backbone's class token and position row 0), "copy" (its own
+    # copies of them, trainable apart from the PE grid), "new" (its own, trunc-normal
+    # std 0.02, as the official Lift3dCLIP initialises them)
+    class_token: str = "backbone"
     normalize: str = "workspace"  # "workspace" (fixed box -> [-1, 1]^3) | "unit_sphere"
 
 
@@ -269,9 +293,7 @@ class MAEModelConfig:
     backbone: str = "tiny"  # the stage-2 backbone names (tiny, clip_vit_b32, dinov2_vit_b14)
     pretrained: bool = False
     checkpoint: str | None = None  # local weights for the backbone (timm layout)
-    lora_rank: int = 4
-    lora_alpha: float = 8.0
-    lora_dropout: float = 0.0
+    lora: LoRAConfig = field(default_factory=LoRAConfig)  # train_extra must stay empty
     mask_ratio: float = 0.75  # r: fraction of patches masked (affordance first)
     target: str = "depth"  # "depth" | "rgb" | "rgb+depth" (Table 2 ablation)
     distill: bool = True  # L1 distillation to the frozen encoder on visible tokens

@@ -268,9 +268,17 @@ def policy_problems(cfg: PolicyConfig) -> list[str]:
         out += _choice(enc.tokenizer_stages, (1, 2, 3, 4), f"{pre}.tokenizer_stages")
         out += _at_least(enc.num_tokens, 1, f"{pre}.num_tokens")
         out += _at_least(enc.knn, 1, f"{pre}.knn")
-        if enc.update == "lora":
-            out += _at_least(enc.lora_rank, 1, f"{pre}.lora_rank")
-            out += _fraction(enc.lora_dropout, f"{pre}.lora_dropout")
+        from lift3d_rl.models.encoders.lift3d import CLASS_TOKENS
+
+        out += _choice(enc.class_token, CLASS_TOKENS, f"{pre}.class_token")
+        if (enc.update == "lora" and "cls_pos" in enc.lora.train_extra
+                and enc.class_token == "backbone"):
+            out.append(f"{pre}.lora.train_extra has 'cls_pos' but {pre}.class_token='backbone' "
+                       "(its position is a row of the PE grid): set class_token=copy or new")
+    if enc.update == "lora":
+        from lift3d_rl.models.lora import lora_config_problems
+
+        out += lora_config_problems(enc.lora, f"{pre}.lora")
     if enc.checkpoint is not None and not Path(enc.checkpoint).is_file():
         out.append(f"{pre}.checkpoint={enc.checkpoint!r}: no such file")
     out += _choice(cfg.head.name, HEADS, "policy.head.name")

@@ -10,3 +10,4 @@ policy:
     backbone: lift3d_official_clip
     pretrained: true
     update: lora
+    class_token: copy         # the checkpoint's own cls_token / cls_pos, trained in stage 2

@@ -227,9 +227,16 @@ def _validate(cfg: PretrainConfig) -> None:
         (not cfg.compile, "compile=true is not supported by stage-1 pretraining yet (the "
                           "teacher pass toggles the adapters); set compile=false"),
     ]
-    for ok, msg in checks:
-        if not ok:
-            raise ValueError(msg)
+    from lift3d_rl.models.lora import lora_config_problems
+
+    problems = [msg for ok, msg in checks if not ok]
+    problems += lora_config_problems(cfg.mae.lora, "mae.lora")
+    if cfg.mae.lora.train_extra:
+        problems.append(f"mae.lora.train_extra={list(cfg.mae.lora.train_extra)!r}: must be "
+                        "empty in stage 1 (the distillation teacher is the backbone with its "
+                        "adapters off); set mae.lora.train_extra=[]")
+    if problems:
+        raise ValueError("; ".join(problems))
 
 
 def pretrain(cfg: Any) -> dict[str, Any]:

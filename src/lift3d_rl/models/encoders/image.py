@@ -260,13 +260,13 @@ def _apply_update(encoder: ImageEncoder, cfg: EncoderConfig, allow_lora: bool) -
             f"policy.encoder.update=lora is supported for ViT backbones only; "
             f"{cfg.name} is a ResNet: set policy.encoder.update=frozen or full"
         )
-    apply_update_strategy(
-        encoder.backbone,
-        cfg.update,
-        rank=cfg.lora_rank,
-        alpha=cfg.lora_alpha,
-        dropout=cfg.lora_dropout,
-    )
+    if cfg.update == "lora" and "cls_pos" in cfg.lora.train_extra:
+        raise ValueError(
+            "policy.encoder.lora.train_extra has 'cls_pos': an image ViT's class position is "
+            "row 0 of its pos_embed and cannot train apart from it; drop 'cls_pos' (or set "
+            "policy.encoder.update=full)"
+        )
+    apply_update_strategy(encoder.backbone, cfg.update, cfg.lora)
     if cfg.update == "frozen":
         encoder.backbone.eval()
     return encoder

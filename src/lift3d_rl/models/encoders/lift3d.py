@@ -8,7 +8,8 @@ its own ``TensorDictModule`` by :meth:`Lift3DEncoder.td_modules`:
    centroid and max radius, like the official code), then :class:`PointTokenizer`.
    ``point_cloud`` -> ``("policy", "tokens")``, ``("policy", "centers")`` (normalised).
 2. :class:`LiftedViT`: token + positional embedding (lifted from the backbone's own 2D
-   grid, or newly learned), the backbone's class token with its own position row,
+   grid, or newly learned), a class token with its own position (the backbone's, a
+   trainable copy of them, or new ones as in the official code: ``class_token``),
    ``norm_pre``, blocks and ``norm``; pooled (class token, mean or max over tokens).
    ``tokens``, ``centers`` -> ``("policy", "embedding")``.
 
@@ -27,11 +28,12 @@ from lift3d_rl.geometry import NORMALIZATIONS, normalize_points
 from lift3d_rl.keys import CENTERS, EMBEDDING, POINT_CLOUD, TOKENS
 from lift3d_rl.models.backbones import build_backbone, class_position, positional_grid
 from lift3d_rl.models.lifting import LearnedPositionalEmbedding, MultiPlaneLifting
-from lift3d_rl.models.lora import apply_update_strategy
+from lift3d_rl.models.lora import apply_update_strategy, lora_config_problems
 from lift3d_rl.models.tokenizer import PointTokenizer
 
 POOLINGS = ("cls", "mean", "max")
 POSITIONAL_EMBEDDINGS = ("lifted", "learned")
+CLASS_TOKENS = ("backbone", "copy", "new")
 
 
 def _check(value: str, choices: tuple[str, ...], option: str) -> None:
@@ -87,15 +89,44 @@ class LiftedViT(nn.Module):
         backbone: a ViT from :func:`build_backbone`.
         positional: :class:`MultiPlaneLifting` or :class:`LearnedPositionalEmbedding`.
         pooling: ``"cls"``, ``"mean"`` or ``"max"`` (the latter two over the 3D tokens).
+        class_token: ``"backbone"``: the backbone's ``cls_token`` and position row 0 of its
+            ``pos_embed`` (that row cannot train apart from the grid the lifting reads);
+            ``"copy"``: own ``cls_token``/``cls_pos`` parameters starting from those values;
+            ``"new"``: own parameters drawn as the official ``Lift3dCLIP`` draws them
+            (trunc-normal, std 0.02, each). The own parameters start trainable; the
+            encoder's :func:`build` sets the flags for its update strategy.
     """
 
-    def __init__(self, backbone: nn.Module, positional: nn.Module, *, pooling: str = "cls") -> None:
+    def __init__(
+        self,
+        backbone: nn.Module,
+        positional: nn.Module,
+        *,
+        pooling: str = "cls",
+        class_token: str = "backbone",
+    ) -> None:
         super().__init__()
         _check(pooling, POOLINGS, "pooling")
+        _check(class_token, CLASS_TOKENS, "class_token")
         self.backbone = backbone
         self.positional = positional
         self.pooling = pooling
+        self.class_token = class_token
         self.embed_dim = int(backbone.embed_dim)
+        if class_token == "copy":
+            self.cls_token = nn.Parameter(backbone.cls_token.detach().clone())
+            self.cls_pos = nn.Parameter(class_position(backbone).detach().clone())
+        elif class_token == "new":
+            self.cls_token = nn.Parameter(torch.zeros(1, 1, self.embed_dim))
+            self.cls_pos = nn.Parameter(torch.zeros(1, 1, self.embed_dim))
+            nn.init.trunc_normal_(self.cls_token, std=0.02)
+            nn.init.trunc_normal_(self.cls_pos, std=0.02)
+
+    def class_embedding(self) -> torch.Tensor:
+        """The class token plus its position, ``(1, 1, D)``."""
+        if self.class_token == "backbone":
+            return self.backbone.cls_token + class_position(self.backbone)
+        return self.cls_token + self.cls_pos
 
     def positional_embedding(self, centres: torch.Tensor) -> torch.Tensor:
         """``(B, T, 3)`` normalised centres -> ``(B, T, D)`` positional embeddings."""
@@ -110,7 +141,7 @@ class LiftedViT(nn.Module):
         centres = centres.reshape(-1, *centres.shape[-2:])
         vit = self.backbone
         x = tokens + self.positional_embedding(centres)
-        cls = (vit.cls_token + class_position(vit)).expand(x.shape[0], -1, -1)
+        cls = self.class_embedding().expand(x.shape[0], -1, -1)
         x = vit.norm_pre(torch.cat([cls, x], dim=1))
         x = vit.norm(vit.blocks(x))
         if self.pooling == "cls":
@@ -162,15 +193,26 @@ def build(cfg: EncoderConfig, env_cfg: EnvConfig) -> Lift3DEncoder:
         env_cfg: env config (the crop box for ``normalize="workspace"``).
 
     Returns:
-        The encoder, with the update strategy's ``requires_grad`` flags applied.
+        The encoder, with the update strategy's ``requires_grad`` flags applied (under
+        ``"lora"``: the adapters and ``cfg.lora.train_extra``; an own class token and
+        position train under ``"full"`` or when named there).
     """
     _check(cfg.positional_embedding, POSITIONAL_EMBEDDINGS, "positional_embedding")
     _check(cfg.pooling, POOLINGS, "pooling")
     _check(cfg.normalize, NORMALIZATIONS, "normalize")
+    _check(cfg.class_token, CLASS_TOKENS, "class_token")
+    extra = list(cfg.lora.train_extra) if cfg.update == "lora" else []
+    problems = lora_config_problems(cfg.lora, "policy.encoder.lora") if extra else []
+    if "cls_pos" in extra and cfg.class_token == "backbone":
+        problems.append(
+            "policy.encoder.lora.train_extra has 'cls_pos', but with class_token=backbone the "
+            "class position is row 0 of the backbone's pos_embed, the grid the lifting reads; "
+            "set policy.encoder.class_token=copy (or new)"
+        )
+    if problems:
+        raise ValueError("; ".join(problems))
     backbone = build_backbone(cfg.backbone, pretrained=cfg.pretrained, checkpoint=cfg.checkpoint)
-    apply_update_strategy(
-        backbone, cfg.update, rank=cfg.lora_rank, alpha=cfg.lora_alpha, dropout=cfg.lora_dropout
-    )
+    apply_update_strategy(backbone, cfg.update, cfg.lora)
     dim = int(backbone.embed_dim)
     tokenizer = PointTokenizer(
         dim, num_tokens=cfg.num_tokens, num_stages=cfg.tokenizer_stages, knn=cfg.knn
@@ -183,4 +225,10 @@ def build(cfg: EncoderConfig, env_cfg: EnvConfig) -> Lift3DEncoder:
     tokenize = PointTokenize(
         tokenizer, normalize=cfg.normalize, crop_low=env_cfg.crop_low, crop_high=env_cfg.crop_high
     )
-    return Lift3DEncoder(tokenize, LiftedViT(backbone, positional, pooling=cfg.pooling))
+    lifted = LiftedViT(backbone, positional, pooling=cfg.pooling, class_token=cfg.class_token)
+    if cfg.class_token != "backbone":  # the backbone's own class token no longer runs
+        backbone.cls_token.requires_grad_(False)
+        full = cfg.update == "full"
+        lifted.cls_token.requires_grad_(full or "cls_token" in extra)
+        lifted.cls_pos.requires_grad_(full or "cls_pos" in extra)
+    return Lift3DEncoder(tokenize, lifted)

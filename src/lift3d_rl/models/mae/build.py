@@ -33,7 +33,13 @@ def build_mae(cfg: MAEModelConfig, image_size: int) -> TaskAwareMAE:
                          keep_patch_embed=True)
     for param in vit.parameters():
         param.requires_grad_(False)
-    inject_lora(vit, rank=cfg.lora_rank, alpha=cfg.lora_alpha, dropout=cfg.lora_dropout)
+    if cfg.lora.train_extra:
+        raise ValueError(
+            f"mae.lora.train_extra={list(cfg.lora.train_extra)!r}: must be empty in stage 1 (the "
+            "distillation teacher is the backbone with its adapters off, so any other trained "
+            "tensor would move the teacher too); set mae.lora.train_extra=[]"
+        )
+    inject_lora(vit, cfg.lora)
     for name, param in vit.named_parameters():
         param.requires_grad_("lora_" in name)
     model = TaskAwareMAE(
