@@ -47,6 +47,9 @@ def test_presets_compose_to_the_schema():
     assert (paper.affordance.threshold, paper.mae.decoder_dim, paper.mae.decoder_depth) == (
         0.5, 512, 8)
     assert paper.frames.tasks == [] and paper.frames.every == 9
+    lora = paper.mae.lora  # the official stage-1 layout (lift3d_clip_base.pth)
+    assert (lora.rank, lora.alpha, lora.rslora, lora.dropout, lora.targets, lora.train_extra) == (
+        2, 1.0, True, 0.25, "qkv_separate", [])
 
 
 def test_smoke_run_writes_every_output(frames_dir, tmp_path):
