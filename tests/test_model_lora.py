@@ -228,8 +228,9 @@ def test_paper_preset_trains_the_official_stage2_set_on_vit_b32():
     assert sum(trainable.values()) == OFFICIAL_NON_TOKENIZER == 141_312
     assert vit.backbone.blocks[0].attn.qkv.q.scaling["default"] == pytest.approx(1 / math.sqrt(2))
     assert vit.backbone.blocks[0].attn.qkv.q.lora_dropout["default"].p == 0.25
+    frozen = ("base_layer.weight", "pos_embed", "norm1", "norm2", "mlp.", "proj.")
     for n, p in vit.named_parameters():  # the official weights stay frozen
-        if any(k in n for k in ("base_layer.weight", "pos_embed", "norm1", "norm2", "mlp.", "proj.")):
+        if any(k in n for k in frozen):
             assert not p.requires_grad, n
     assert all(p.requires_grad for p in encoder.tokenize.parameters())
 

@@ -202,14 +202,14 @@ def build(cfg: EncoderConfig, env_cfg: EnvConfig) -> Lift3DEncoder:
     _check(cfg.normalize, NORMALIZATIONS, "normalize")
     _check(cfg.class_token, CLASS_TOKENS, "class_token")
     extra = list(cfg.lora.train_extra) if cfg.update == "lora" else []
-    problems = lora_config_problems(cfg.lora, "policy.encoder.lora") if extra else []
+    problems = lora_config_problems(cfg.lora, "policy.encoder.lora") if cfg.update == "lora" else []
     if "cls_pos" in extra and cfg.class_token == "backbone":
         problems.append(
             "policy.encoder.lora.train_extra has 'cls_pos', but with class_token=backbone the "
             "class position is row 0 of the backbone's pos_embed, the grid the lifting reads; "
             "set policy.encoder.class_token=copy (or new)"
         )
-    if problems:
+    if problems:  # before the (possibly downloading) backbone build
         raise ValueError("; ".join(problems))
     backbone = build_backbone(cfg.backbone, pretrained=cfg.pretrained, checkpoint=cfg.checkpoint)
     apply_update_strategy(backbone, cfg.update, cfg.lora)
