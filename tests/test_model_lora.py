@@ -291,3 +291,14 @@ def test_stage1_mae_shares_the_lora_config():
     assert type(merged.blocks[0].attn.qkv) is nn.Linear and not has_lora(merged)
     with pytest.raises(ValueError, match="mae.lora.train_extra"):
         build_mae(MAEModelConfig(lora=LoRAConfig(train_extra=["norm"])), 96)
+
+
+def test_configs_saved_before_lora_had_its_section_still_load():
+    from lift3d_rl.config import BCConfig
+    from lift3d_rl.training.evaluate_checkpoint import bc_config_from_dict
+
+    old = {"policy": {"encoder": {"update": "lora", "lora_rank": 8, "lora_alpha": 16.0,
+                                  "lora_dropout": 0.1}}}
+    cfg = bc_config_from_dict(old)
+    assert isinstance(cfg, BCConfig) and "lora_rank" in old["policy"]["encoder"]  # not mutated
+    assert cfg.policy.encoder.lora == LoRAConfig(rank=8, alpha=16.0, dropout=0.1)

@@ -325,6 +325,31 @@ class PretrainConfig(RunConfig):
     logger: LoggerConfig = field(default_factory=lambda: LoggerConfig(exp_name="mae"))
 
 
+_LEGACY_LORA = {"lora_rank": "rank", "lora_alpha": "alpha", "lora_dropout": "dropout"}
+
+
+def upgrade_config_dict(d: dict) -> dict:
+    """A saved plain-dict config with pre-:class:`LoRAConfig` keys moved to their new place.
+
+    Configs written before LoRA had its own section held ``lora_rank``, ``lora_alpha`` and
+    ``lora_dropout`` flat in ``policy.encoder`` (and in ``mae``); they meant the same
+    settings as ``lora.rank``, ``lora.alpha`` and ``lora.dropout`` with the other
+    ``LoRAConfig`` defaults, so old checkpoints still rebuild the model they trained.
+    Returns a new dict; ``d`` is not changed.
+    """
+    import copy
+
+    out = copy.deepcopy(d)
+    sections = [out.get("policy", {}).get("encoder"), out.get("mae")]
+    for section in sections:
+        if isinstance(section, dict) and any(k in section for k in _LEGACY_LORA):
+            lora = section.setdefault("lora", {})
+            for old, new in _LEGACY_LORA.items():
+                if old in section:
+                    lora[new] = section.pop(old)
+    return out
+
+
 def register_configs() -> None:
     """Store the schemas in hydra's ConfigStore (imports hydra lazily)."""
     from hydra.core.config_store import ConfigStore

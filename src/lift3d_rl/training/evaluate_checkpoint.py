@@ -37,7 +37,10 @@ def bc_config_from_dict(d: dict[str, Any]) -> BCConfig:
     """A :class:`BCConfig` from a checkpoint's plain-dict config (type-checked by omegaconf)."""
     from omegaconf import OmegaConf
 
-    return OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(BCConfig), d))
+    from lift3d_rl.config import upgrade_config_dict
+
+    return OmegaConf.to_object(
+        OmegaConf.merge(OmegaConf.structured(BCConfig), upgrade_config_dict(d)))
 
 
 def evaluate_checkpoint(cfg: EvalRunConfig, *, env_factory: EnvFactory | None = None,
