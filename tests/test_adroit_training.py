@@ -128,6 +128,8 @@ def test_paper_adroit_preset_is_the_papers_protocol():
     assert (cfg.optim.schedule, cfg.optim.warmup_fraction, cfg.optim.lr) == ("cosine", 0.1, 1e-3)
     assert (cfg.optim.epochs, cfg.eval.every_epochs, cfg.eval.episodes) == (100, 10, 25)
     assert (cfg.data.train_episodes, cfg.policy.encoder.backbone) == (100, "clip_vit_b32")
+    assert (cfg.policy.head.name, cfg.policy.encoder.class_token) == ("bn_mlp", "new")
+    assert cfg.policy.encoder.lora.targets == "qkv_separate" and cfg.policy.encoder.lora.rslora
 
 
 class Zero(nn.Module):

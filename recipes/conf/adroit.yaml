@@ -23,8 +23,16 @@ policy:
     pretrained: true
     num_tokens: 128
     update: lora
+    lora:                     # the paper preset's model (paper.yaml, README "The paper preset")
+      rank: 2
+      alpha: 1.0
+      rslora: true
+      dropout: 0.25
+      targets: qkv_separate
+      train_extra: [qkv_bias, cls_token, cls_pos, norm]
+    class_token: new
   head:
-    name: mlp
+    name: bn_mlp              # BatchNorm over [CLS, joint angles] (radians), then the MLP
     hidden: [256, 256, 256]
 
 data:
