@@ -32,7 +32,7 @@ import torch
 from tensordict import TensorDict
 
 from lift3d_rl import keys
-from lift3d_rl.config import EncoderConfig, EnvConfig, PolicyConfig
+from lift3d_rl.config import EncoderConfig, EnvConfig, LoRAConfig, PolicyConfig
 from lift3d_rl.envs import resolve_env_config
 from lift3d_rl.models.policy import count_parameters, make_policy
 
@@ -47,8 +47,13 @@ SMALL: dict[str, dict] = {
     "r3m/tiny": dict(name="r3m", backbone="tiny", update="full"),
     "vc1/tiny": dict(name="vc1", backbone="tiny", update="full"),
 }
+# the paper preset's LoRA (official stage 2): separate rank-2 q/k/v adapters + extra tensors
+PAPER_LORA = LoRAConfig(rank=2, alpha=1.0, rslora=True, dropout=0.25, targets="qkv_separate",
+                        train_extra=["qkv_bias", "cls_token", "cls_pos", "norm"])
 FULL: dict[str, dict] = {
     "lift3d/clip_vit_b32 lora": dict(name="lift3d", backbone="clip_vit_b32", update="lora"),
+    "lift3d/clip_vit_b32 paper-lora": dict(name="lift3d", backbone="clip_vit_b32", update="lora",
+                                           lora=PAPER_LORA, class_token="new"),
     "image_vit/clip_vit_b32 frozen": dict(
         name="image_vit", backbone="clip_vit_b32", update="frozen"
     ),
