@@ -87,7 +87,7 @@ class EncoderConfig:
 
 @dataclass
 class HeadConfig:
-    name: str = "mlp"  # "mlp" (paper, 3 layers) | "bn_mlp" (official code)
+    name: str = "mlp"  # "mlp" (paper text) | "bn_mlp" (official code, paper preset)
     hidden: list[int] = field(default_factory=lambda: [256, 256, 256])
     dropout: float = 0.0
     output_init_scale: float | None = None  # scale the final Linear's init (e.g. 0.01)
