@@ -2,15 +2,15 @@
 
 Two heads, picked by :attr:`lift3d_rl.config.HeadConfig.name`:
 
-* ``"mlp"`` -- the MLP head the paper's text describes: ``[Linear -> ReLU (-> Dropout)] x len(hidden)`` then a
-  final ``Linear`` to the action size.
+* ``"mlp"`` -- the MLP head the paper's text describes:
+  ``[Linear -> ReLU (-> Dropout)] x len(hidden)`` then a final ``Linear`` to the action size.
 * ``"bn_mlp"`` -- the head the official code trains (``PointCloudGuidedBatchNormMLP``), which
   produced the paper's tables (PKU-HMI-Lab/LIFT3D#7) and is the paper preset's: a
   ``BatchNorm1d`` on the input (so the robot state, in metres or radians, and the
-  LayerNorm'd embedding reach the MLP on one scale), then the same MLP. Unlike the official code, the input
-  BatchNorm starts at gamma = 1, beta = 0; the optional small init
-  (``HeadConfig.output_init_scale``) scales the *final Linear*, which is what the official
-  code meant to do.
+  LayerNorm'd embedding reach the MLP on one scale), then the same MLP. Unlike the
+  official code, the input BatchNorm starts at gamma = 1, beta = 0; the optional small
+  init (``HeadConfig.output_init_scale``) scales the *final Linear*, which is what the
+  official code meant to do.
 
 Both output the raw linear action (no squashing). Leading batch dimensions are arbitrary:
 ``(*B, D)`` in, ``(*B, action_dim)`` out, so a single env step (``batch_size=[]``) works.
