@@ -45,6 +45,28 @@ class EnvConfig:
 
 
 @dataclass
+class LoRAConfig:
+    """LoRA adapters on a ViT's attention input projections (:mod:`lift3d_rl.models.lora`).
+
+    The defaults are peft's usual LoRA on timm's fused ``qkv`` (scale ``alpha / r``, only
+    the adapters train); the paper preset sets the official stage-2 choices (rank 2,
+    alpha 1, ``alpha / sqrt(r)``, dropout 0.25, separate q/k/v adapters, and the q/k/v
+    biases, class token, class position and final norm trained too).
+    """
+
+    rank: int = 4
+    alpha: float = 8.0
+    rslora: bool = False  # scale alpha / sqrt(rank) (rsLoRA, the official code) not alpha / rank
+    dropout: float = 0.0  # on the adapter input, train mode only
+    # "qkv_fused": one adapter on timm's fused qkv projection (rank r, shared by q, k, v);
+    # "qkv_separate": one rank-r adapter each on q, k and v (the official layout)
+    targets: str = "qkv_fused"
+    # Backbone tensors that train next to the adapters: any of "qkv_bias", "cls_token",
+    # "cls_pos", "norm" (the final norm)
+    train_extra: list[str] = field(default_factory=list)
+
+
+@dataclass
 class EncoderConfig:
     """Observation encoder. ``name`` picks an entry of the encoder registry."""
 
@@ -60,16 +82,18 @@ class EncoderConfig:
     # "lora" | "frozen" | "full". The default fits the default backbone (tiny, random init:
     # nothing pretrained to protect, train every weight); pretrained presets set "lora".
     update: str = "full"
-    lora_rank: int = 4
-    lora_alpha: float = 8.0
-    lora_dropout: float = 0.0
+    lora: LoRAConfig = field(default_factory=LoRAConfig)  # update=lora only
     pooling: str = "cls"  # "cls" | "mean" | "max"
+    # lift3d: "backbone" (the backbone's class token and position row 0), "copy" (its own
+    # copies of them, trainable apart from the PE grid), "new" (its own, trunc-normal
+    # std 0.02, as the official Lift3dCLIP initialises them)
+    class_token: str = "backbone"
     normalize: str = "workspace"  # "workspace" (fixed box -> [-1, 1]^3) | "unit_sphere"
 
 
 @dataclass
 class HeadConfig:
-    name: str = "mlp"  # "mlp" (paper, 3 layers) | "bn_mlp" (official code)
+    name: str = "mlp"  # "mlp" (paper text) | "bn_mlp" (official code, paper preset)
     hidden: list[int] = field(default_factory=lambda: [256, 256, 256])
     dropout: float = 0.0
     output_init_scale: float | None = None  # scale the final Linear's init (e.g. 0.01)
@@ -275,9 +299,7 @@ class MAEModelConfig:
     backbone: str = "tiny"  # the stage-2 backbone names (tiny, clip_vit_b32, dinov2_vit_b14)
     pretrained: bool = False
     checkpoint: str | None = None  # local weights for the backbone (timm layout)
-    lora_rank: int = 4
-    lora_alpha: float = 8.0
-    lora_dropout: float = 0.0
+    lora: LoRAConfig = field(default_factory=LoRAConfig)  # train_extra must stay empty
     mask_ratio: float = 0.75  # r: fraction of patches masked (affordance first)
     target: str = "depth"  # "depth" | "rgb" | "rgb+depth" (Table 2 ablation)
     distill: bool = True  # L1 distillation to the frozen encoder on visible tokens
@@ -307,6 +329,31 @@ class PretrainConfig(RunConfig):
     mae: MAEModelConfig = field(default_factory=MAEModelConfig)
     eval: MAEEvalConfig = field(default_factory=MAEEvalConfig)
     logger: LoggerConfig = field(default_factory=lambda: LoggerConfig(exp_name="mae"))
+
+
+_LEGACY_LORA = {"lora_rank": "rank", "lora_alpha": "alpha", "lora_dropout": "dropout"}
+
+
+def upgrade_config_dict(d: dict) -> dict:
+    """A saved plain-dict config with pre-:class:`LoRAConfig` keys moved to their new place.
+
+    Configs written before LoRA had its own section held ``lora_rank``, ``lora_alpha`` and
+    ``lora_dropout`` flat in ``policy.encoder`` (and in ``mae``); they meant the same
+    settings as ``lora.rank``, ``lora.alpha`` and ``lora.dropout`` with the other
+    ``LoRAConfig`` defaults, so old checkpoints still rebuild the model they trained.
+    Returns a new dict; ``d`` is not changed.
+    """
+    import copy
+
+    out = copy.deepcopy(d)
+    sections = [out.get("policy", {}).get("encoder"), out.get("mae")]
+    for section in sections:
+        if isinstance(section, dict) and any(k in section for k in _LEGACY_LORA):
+            lora = section.setdefault("lora", {})
+            for old, new in _LEGACY_LORA.items():
+                if old in section:
+                    lora[new] = section.pop(old)
+    return out
 
 
 def register_configs() -> None:
