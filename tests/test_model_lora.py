@@ -265,13 +265,14 @@ def test_class_token_options():
 def test_bad_lora_settings_are_reported_with_their_option():
     from lift3d_rl.validate import policy_problems
 
-    cfg = PolicyConfig(encoder=EncoderConfig(
+    cfg = PolicyConfig(encoder=EncoderConfig(update="lora",
         lora=LoRAConfig(rank=0, dropout=1.0, targets="qkvo", train_extra=["bias"])))
     text = "\n".join(policy_problems(cfg))
     for option in ("lora.rank=0", "lora.dropout=1.0", "lora.targets='qkvo'",
                    "lora.train_extra=['bias']"):
         assert f"policy.encoder.{option}" in text
-    cfg = PolicyConfig(encoder=EncoderConfig(lora=LoRAConfig(train_extra=["cls_pos"])))
+    cfg = PolicyConfig(encoder=EncoderConfig(update="lora",
+                                             lora=LoRAConfig(train_extra=["cls_pos"])))
     assert any("class_token=copy" in p for p in policy_problems(cfg))
     cfg.encoder.class_token = "copy"
     assert policy_problems(cfg) == []
