@@ -31,10 +31,9 @@ def test_wandb_mode_follows_credentials(no_wandb_credentials, monkeypatch, tmp_p
 def test_none_and_csv_backends(tmp_path):
     assert make_logger(LoggerConfig(backend="none"), tmp_path) is None
     log_metrics(None, {M.TRAIN_LOSS: 1.0}, step=0)  # no-op
-    logger = make_logger(LoggerConfig(backend="csv", exp_name="x"), tmp_path)
-    log_metrics(logger, {M.TRAIN_LOSS: 0.5, M.VAL_LOSS: float("nan")}, step=3)
-    files = {p.name for p in (tmp_path / "logs").rglob("*.csv")}
-    assert any("loss" in f for f in files) and not any("val" in f for f in files)
+    # csv: the run's metrics.csv is the CSV log; no second, header-less copy per metric
+    assert make_logger(LoggerConfig(backend="csv", exp_name="x"), tmp_path) is None
+    assert not list(tmp_path.rglob("*.csv"))
     with pytest.raises(ValueError, match=r"expected one of \('csv', 'wandb', 'none'\)"):
         make_logger(LoggerConfig(backend="tensorboardd"), tmp_path)
 

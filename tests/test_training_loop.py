@@ -28,7 +28,10 @@ def test_train_writes_every_output(tmp_path):
     for p in (run.config, run.last, run.best, run.metrics, run.plot, run.summary):
         assert p.is_file() and p.stat().st_size > 0, p
     assert len(list(run.videos.glob("*.mp4"))) == cfg.eval.videos
-    assert list((run.root / "logs").rglob("*.csv"))  # torchrl CSVLogger scalars
+    # one metrics file per run, with its header (no header-less copies under logs/)
+    assert [p.relative_to(run.root) for p in run.root.rglob("*.csv")] == [
+        run.metrics.relative_to(run.root)]
+    assert run.metrics.read_text().splitlines()[0].startswith(f"{M.EPOCH},{M.STEP},")
     assert not list(run.root.rglob("*.tmp*"))
     summary = json.loads(run.summary.read_text())
     assert summary == json.loads(json.dumps(out))

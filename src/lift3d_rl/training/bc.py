@@ -131,7 +131,8 @@ class BCObjective(Objective):
         return self.step_fn(batch, step)
 
     def evaluate(self, epoch: int) -> dict[str, Any]:
-        results = evaluate(self.model, self.cfg.env, self.cfg.eval, env_factory=self.env_factory)
+        results = evaluate(self.model, self.cfg.env, self.cfg.eval, env_factory=self.env_factory,
+                           point_cloud_sample=self.logger is not None)  # for wandb's 3D view
         with autocast(self.step_fn.device, self.cfg.precision):
             results[M.VAL_LOSS] = validation_loss(self.loss, self.val_data, self.batch_size)
         return results

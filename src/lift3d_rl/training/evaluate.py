@@ -24,9 +24,7 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.data import Unbounded
 from torchrl.envs import EnvBase, ExplorationType, ParallelEnv, SerialEnv, set_exploration_type
 from torchrl.envs.transforms import Transform
-from tqdm.auto import tqdm
-
-from lift3d_rl import keys
+from lift3d_rl import console, keys
 from lift3d_rl.config import EnvConfig, EvalConfig
 from lift3d_rl.threads import torch_threads
 from lift3d_rl.training import distributed
@@ -212,14 +210,23 @@ def _episodes_from_padded(batch: TensorDictBase) -> list[dict[str, Any]]:
     ]
 
 
+def _middle_cloud(batch: TensorDictBase, i: int) -> torch.Tensor | None:
+    """The point cloud the policy saw half-way through trajectory ``i`` of a padded batch."""
+    if keys.POINT_CLOUD not in batch.keys():
+        return None
+    length = int(batch.get(("collector", "mask"))[i].sum())
+    return batch.get(keys.POINT_CLOUD)[i, max(length - 1, 0) // 2].detach().cpu().clone()
+
+
 def _collect(env: EnvBase, policy: TensorDictModuleBase, seeds: Sequence[int],
-             max_steps: int) -> tuple[list[dict[str, Any]], float]:
+             max_steps: int) -> tuple[list[dict[str, Any]], float, torch.Tensor | None]:
     from torchrl.collectors import Collector
 
     start = time.perf_counter()
     n_envs = env.batch_size.numel() if env.batch_size else 1
     wanted = {int(s) for s in seeds}
     found: dict[int, dict[str, Any]] = {}
+    sample = None
     # The env (and its workers) stay on the CPU; the policy may sit on a GPU: the
     # collector moves each step's stacked observations there and the actions back.
     collector = Collector(
@@ -228,16 +235,19 @@ def _collect(env: EnvBase, policy: TensorDictModuleBase, seeds: Sequence[int],
         exploration_type=ExplorationType.DETERMINISTIC, auto_register_policy_transforms=False,
         policy_device=policy_device(policy), env_device=env.device, storing_device=env.device,
     )
-    bar = tqdm(total=len(wanted), desc="eval episodes", leave=False,
-               disable=not distributed.current().is_main)
+    bar = console.progress(total=len(wanted), desc="eval episodes", leave=False, unit="ep",
+                           disable=not distributed.current().is_main)
     try:
         # Each batch holds n_envs complete episodes; a fast worker's surplus is tagged -1.
         # Workers step in lockstep, so all assigned episodes end within
         # len(wanted) * max_steps steps, i.e. at most that many batches (a safety net).
         for _ in range(len(wanted) * max_steps + 1):
-            for ep in _episodes_from_padded(collector.next()):
+            batch = collector.next()
+            for i, ep in enumerate(_episodes_from_padded(batch)):
                 if ep["seed"] in wanted and ep["seed"] not in found:
                     found[ep["seed"]] = ep
+                    if sample is None:
+                        sample = _middle_cloud(batch, i)
                     bar.update()
             if len(found) == len(wanted):
                 break
@@ -247,27 +257,31 @@ def _collect(env: EnvBase, policy: TensorDictModuleBase, seeds: Sequence[int],
     finally:
         bar.close()
         collector.shutdown()
-    return [found[int(s)] for s in seeds], elapsed
+    return [found[int(s)] for s in seeds], elapsed, sample
 
 
 def _loop(env: EnvBase, policy: TensorDictModuleBase, seeds: Sequence[int],
-          max_steps: int) -> tuple[list[dict[str, Any]], float]:
+          max_steps: int) -> tuple[list[dict[str, Any]], float, torch.Tensor | None]:
     start = time.perf_counter()
     out = []
-    for _ in tqdm(seeds, desc="eval episodes", leave=False,
-                  disable=not distributed.current().is_main):
+    sample = None
+    for _ in console.progress(seeds, desc="eval episodes", leave=False, unit="ep",
+                              disable=not distributed.current().is_main):
         # the env's episode_seeds order fixes the layout; the tag reports it
         td = env.rollout(max_steps, policy, auto_reset=True, break_when_any_done=True,
                          auto_cast_to_device=True)  # observations to the policy's device
         td = td.unsqueeze(0)
         td.set(("collector", "mask"), torch.ones(td.shape, dtype=torch.bool))
         out.extend(_episodes_from_padded(td))
-    return out, time.perf_counter() - start
+        if sample is None:
+            sample = _middle_cloud(td, 0)
+    return out, time.perf_counter() - start, sample
 
 
 def evaluate(policy: TensorDictModuleBase, env_cfg: EnvConfig, cfg: EvalConfig, *,
              seeds: Sequence[int] | None = None, env_factory: EnvFactory | None = None,
-             split_across_ranks: bool = True) -> dict[str, Any]:
+             split_across_ranks: bool = True,
+             point_cloud_sample: bool = False) -> dict[str, Any]:
     """Play one episode per seed and report success rate, return and length.
 
     Runs under ``torch.no_grad()``, deterministic exploration and ``policy.eval()``. Under
@@ -281,6 +295,9 @@ def evaluate(policy: TensorDictModuleBase, env_cfg: EnvConfig, cfg: EvalConfig, 
         seeds: overrides :func:`eval_seeds` (e.g. a known subset in tests).
         env_factory: ``make_env``-like callable ``(env_cfg, *, episode_seeds) -> env``.
         split_across_ranks: share the seeds between DDP ranks.
+        point_cloud_sample: also return, under ``"media"``, the cloud the policy saw
+            half-way through the first episode (``{"eval/point_cloud": (N, 3)}``, this
+            rank's; for the logger's 3D view).
 
     Returns:
         ``{eval/success_rate, eval/episode_return, eval/episode_length, eval/num_episodes,
@@ -296,7 +313,7 @@ def evaluate(policy: TensorDictModuleBase, env_cfg: EnvConfig, cfg: EvalConfig, 
     info = distributed.current()
     mine = seeds[info.rank :: info.world_size] if split_across_ranks else seeds
     episodes: list[dict[str, Any]] = []
-    elapsed = 0.0
+    elapsed, sample = 0.0, None
     if mine:
         was_training = policy.training
         policy.eval()
@@ -309,7 +326,8 @@ def evaluate(policy: TensorDictModuleBase, env_cfg: EnvConfig, cfg: EvalConfig, 
             with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
                 run = _collect if mode == "collector" else _loop
                 with torch_threads(cfg.torch_threads):  # timed inside: rollouts only
-                    episodes, elapsed = run(env, policy, mine, env_cfg.max_episode_steps)
+                    episodes, elapsed, sample = run(env, policy, mine,
+                                                    env_cfg.max_episode_steps)
         finally:
             env.close(raise_if_closed=False)  # the collector may have closed it
             policy.train(was_training)
@@ -317,7 +335,10 @@ def evaluate(policy: TensorDictModuleBase, env_cfg: EnvConfig, cfg: EvalConfig, 
         gathered = distributed.gather_objects((episodes, elapsed))
         episodes = sorted((e for part, _ in gathered for e in part), key=lambda e: e["seed"])
         elapsed = max(t for _, t in gathered)
-    return summarize(episodes, elapsed)
+    out = summarize(episodes, elapsed)
+    if point_cloud_sample and sample is not None:
+        out[M.MEDIA] = {M.EVAL_POINT_CLOUD: sample}
+    return out
 
 
 def summarize(episodes: list[dict[str, Any]], elapsed: float) -> dict[str, Any]:

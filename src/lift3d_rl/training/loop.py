@@ -20,7 +20,6 @@ import abc
 import dataclasses
 import math
 import random
-import sys
 import time
 from collections.abc import Iterator
 from typing import Any, ClassVar
@@ -28,14 +27,13 @@ from typing import Any, ClassVar
 import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
-from tqdm.auto import tqdm
-
+from lift3d_rl import console
 from lift3d_rl.config import RunConfig
 from lift3d_rl.training import checkpoint as ckpt
 from lift3d_rl.training import distributed
 from lift3d_rl.training import metrics as M
 from lift3d_rl.training.distributed import DistInfo
-from lift3d_rl.training.logger import MetricsCSV, log_metrics, make_logger
+from lift3d_rl.training.logger import MetricsCSV, log_media, log_metrics, make_logger, run_name
 from lift3d_rl.training.rundir import RunDir, claim_run_dir, write_config_yaml
 
 
@@ -174,6 +172,11 @@ class Timer:
     def __exit__(self, *exc: object) -> None:
         self.seconds += time.perf_counter() - self._t
 
+    @property
+    def running_s(self) -> float:
+        """Seconds so far, including the ``with`` block still open."""
+        return self.seconds + time.perf_counter() - self._t
+
 
 class Objective(abc.ABC):
     """What one training objective contributes to :func:`fit`.
@@ -192,6 +195,11 @@ class Objective(abc.ABC):
         score_mode: ``"max"`` or ``"min"``.
         metric_names: every metric name the objective reports (``metrics.csv`` columns).
         name: short name for messages and progress bars ("bc", "mae").
+        logger: the run's logger (``None``: none, or not rank 0), set by :func:`fit`, so
+            that whoever finishes the run can log its media (plot, videos) there too.
+
+    :meth:`evaluate` may return pictures under :data:`metrics.MEDIA` (``{name: value}``,
+    see :func:`~lift3d_rl.training.logger.log_media`); the loop logs them with the scalars.
     """
 
     name: ClassVar[str] = "objective"
@@ -204,6 +212,7 @@ class Objective(abc.ABC):
     score_key: str
     score_mode: str = "max"
     metric_names: tuple[str, ...] = ()
+    logger: Any | None = None
 
     @abc.abstractmethod
     def update(self, batch: TensorDictBase, step: int) -> TensorDict:
@@ -246,13 +255,6 @@ def _save(path, cfg: RunConfig, state: TrainState, objective: Objective,
                          counters=state.to_dict(), rng_state=rng_state)
 
 
-def _progress(iterable, *, desc: str, total: int | None = None, leave: bool = True,
-              disable: bool = False):
-    """A tqdm bar on a terminal; when the output is redirected, no bar at all."""
-    return tqdm(iterable, desc=desc, total=total, leave=leave,
-                disable=disable or not sys.stderr.isatty())
-
-
 def fit(cfg: RunConfig, objective: Objective, run: RunDir, *, resume: bool = False,
         start_time: float | None = None) -> TrainState:
     """Train ``objective`` for ``cfg.optim.epochs`` epochs (or ``cfg.optim.max_steps``).
@@ -274,8 +276,10 @@ def fit(cfg: RunConfig, objective: Objective, run: RunDir, *, resume: bool = Fal
     state = _restore(run, cfg, objective) if resume else TrainState()
     elapsed_before = state.elapsed_s
     distributed.broadcast_module(objective.model)
-    logger = make_logger(cfg.logger, run.root, state.logger_run_id) if info.is_main else None
+    logger = (make_logger(cfg.logger, run.root, state.logger_run_id, config=config_dict(cfg),
+                          name=run_name(cfg)) if info.is_main else None)
     state.logger_run_id = getattr(getattr(logger, "experiment", None), "id", None)
+    objective.logger = logger
     columns = (M.EPOCH, M.STEP, *dict.fromkeys((*M.LOOP_METRICS, *objective.metric_names)))
     csv = MetricsCSV(run.metrics, state.rows, columns=columns)
     if info.is_main:
@@ -286,15 +290,19 @@ def fit(cfg: RunConfig, objective: Objective, run: RunDir, *, resume: bool = Fal
     def save(path, rng_state):
         _save(path, cfg, state, objective, rng_state)
 
-    bar = _progress(range(state.epoch, cfg.optim.epochs), desc="epochs",
-                    disable=not info.is_main)
-    for epoch in bar:
+    show = info.is_main
+    # the bar counts completed epochs (a resumed run starts at its own count)
+    bar = console.progress(desc="epochs", total=cfg.optim.epochs, unit="epoch",
+                           disable=not show)
+    bar.update(state.epoch)
+    for epoch in range(state.epoch, cfg.optim.epochs):
         sums: dict[str, float] = {}
         n_steps, n_samples, timer = 0, 0, Timer()
+        steps_bar = console.progress(desc=f"epoch {epoch + 1}", unit="step", leave=False,
+                                     total=sampler.steps_per_epoch - state.step_in_epoch,
+                                     disable=not show)
         with timer:
-            for idx in _progress(sampler.batches(epoch, skip=state.step_in_epoch), desc="steps",
-                                 total=sampler.steps_per_epoch - state.step_in_epoch,
-                                 leave=False, disable=not info.is_main):
+            for idx in sampler.batches(epoch, skip=state.step_in_epoch):
                 out = objective.update(objective.train_data[idx], step=state.step)
                 for k, v in out.items():
                     sums[k] = sums.get(k, 0.0) + float(v)
@@ -302,14 +310,23 @@ def fit(cfg: RunConfig, objective: Objective, run: RunDir, *, resume: bool = Fal
                 n_samples += int(idx.shape[0])
                 state.step += 1
                 state.step_in_epoch += 1
+                steps_bar.update()
+                if not steps_bar.disable and (n_steps % 10 == 0 or n_steps < 10):
+                    # float(v) above already synchronised; this reads the running means
+                    steps_bar.set_postfix(console.step_postfix(
+                        sums.get("loss", float("nan")) / n_steps,
+                        objective.optimizer.param_groups[0]["lr"],
+                        n_samples / max(timer.running_s, 1e-9)), refresh=False)
                 if state.step >= max_steps:
                     break
                 if every and state.step % every == 0 and info.is_main:  # mid-epoch resume point
                     state.elapsed_s = elapsed_before + time.perf_counter() - start
                     save(run.last, ckpt.get_rng_state())
+        steps_bar.close()
         distributed.broadcast_module(objective.model, buffers_only=True)
         if state.step_in_epoch >= sampler.steps_per_epoch:
             state.epoch, state.step_in_epoch = epoch + 1, 0
+            bar.update()
         done = state.epoch >= cfg.optim.epochs or state.step >= max_steps
         row: dict[str, Any] = {M.EPOCH: state.epoch, M.STEP: state.step,
                                M.TIME_EPOCH: timer.seconds,
@@ -320,12 +337,16 @@ def fit(cfg: RunConfig, objective: Objective, run: RunDir, *, resume: bool = Fal
                 means["loss"] = distributed.all_reduce_mean(means["loss"])
             row |= objective.train_metrics(means)
             row[M.TIME_TRAIN_SAMPLES_PER_S] = n_samples * info.world_size / timer.seconds
+        if show:
+            console.say(console.epoch_line(row, cfg.optim.epochs))
         rng_after_training = ckpt.get_rng_state()
+        media: dict[str, Any] = {}
         if done or (state.epoch > 0 and state.epoch % objective.eval_every_epochs == 0
                     and state.step_in_epoch == 0):
             with ckpt.preserve_rng(), Timer() as eval_timer:
                 results = objective.evaluate(state.epoch)
             row |= {k: v for k, v in results.items() if isinstance(v, int | float)}
+            media = dict(results.get(M.MEDIA) or {})
             row[M.TIME_EVAL] = eval_timer.seconds
             state.last_score = float(results[objective.score_key])
             state.last_eval_epoch = state.epoch
@@ -334,16 +355,23 @@ def fit(cfg: RunConfig, objective: Objective, run: RunDir, *, resume: bool = Fal
                 state.best_score, state.best_epoch = state.last_score, state.epoch
                 if info.is_main:
                     save(run.best, rng_after_training)
-            if hasattr(bar, "set_postfix"):
-                bar.set_postfix({objective.score_key.split("/")[-1]: f"{state.last_score:.3g}"})
+            short = objective.score_key.split("/")[-1]
+            bar.set_postfix({short: f"{state.last_score:.3g}",
+                             "best": f"{state.best_score:.3g}"})
+            if show:
+                console.say(console.eval_line(row, best=state.best_score,
+                                              best_epoch=state.best_epoch,
+                                              score_key=objective.score_key))
         state.elapsed_s = elapsed_before + time.perf_counter() - start
         row[M.TIME_TOTAL] = state.elapsed_s
         if info.is_main:
             csv.append(row)
             log_metrics(logger, row, step=state.step)
+            log_media(logger, media, step=state.step)
             state.rows = csv.rows
             save(run.last, rng_after_training)
         if done:
             break
+    bar.close()
     state.elapsed_s = elapsed_before + time.perf_counter() - start
     return state

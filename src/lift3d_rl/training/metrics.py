@@ -20,6 +20,13 @@ TIME_EVAL = "time/eval_s"  # wall time of one evaluation (rollouts + validation 
 TIME_TOTAL = "time/total_s"  # wall time since the run (or its first part) started
 TIME_TRAIN_SAMPLES_PER_S = "time/train_samples_per_s"  # training throughput of the epoch
 
+# Pictures (not metrics: never in metrics.csv); an objective's evaluate() may return them
+# under MEDIA as {name: picture} and the loop hands them to the logger (wandb).
+MEDIA = "media"
+EVAL_POINT_CLOUD = "eval/point_cloud"  # (N, 3) the policy's input half-way through an episode
+PLOT_SUCCESS_RATE = "plots/success_rate"  # success_rate.png
+VIDEO_PREFIX = "videos/"  # videos/seed_<s>: the final evaluation's videos
+
 EPOCH = "epoch"  # counters written next to the metrics
 STEP = "step"
 

@@ -11,6 +11,16 @@ from lift3d_rl.atomic import atomic_path
 from lift3d_rl.training import metrics as M
 
 
+def x_range(epochs: Sequence[float]) -> tuple[float, float]:
+    """Epoch axis limits: the evaluated epochs with a margin, at least one epoch wide (a
+    single evaluation sits in the middle of ``[e - 1, e + 1]``, not on an arbitrary axis)."""
+    if not epochs:
+        return 0.0, 1.0
+    lo, hi = min(epochs), max(epochs)
+    pad = 1.0 if hi == lo else max(0.05 * (hi - lo), 0.5)
+    return lo - pad, hi + pad
+
+
 def plot_success_curve(rows: Sequence[Mapping[str, Any]], path: str | os.PathLike,
                        title: str = "") -> Path:
     """Plot ``eval/success_rate`` (and ``val/loss`` on a second axis) against the epoch.
@@ -29,16 +39,26 @@ def plot_success_curve(rows: Sequence[Mapping[str, Any]], path: str | os.PathLik
     epochs = [float(r[M.EPOCH]) for r in ev]
     rates = [100.0 * float(r[M.EVAL_SUCCESS_RATE]) for r in ev]
     fig, ax = plt.subplots(figsize=(5, 3.2), dpi=100)
-    ax.plot(epochs, rates, "o-", color="tab:blue", label="success rate")
+    handles = ax.plot(epochs, rates, "o-", color="tab:blue", label="success rate (%)")
     ax.set_xlabel("epoch")
     ax.set_ylabel("success rate (%)")
     ax.set_ylim(-2, 102)
+    ax.set_xlim(*x_range(epochs))
     ax.grid(alpha=0.3)
+    for x, y in zip(epochs[-1:], rates[-1:], strict=True):  # the last number, readable
+        ax.annotate(f"{y:.0f}%", (x, y), textcoords="offset points", xytext=(0, 6),
+                    ha="center", fontsize=8, color="tab:blue")
     val = [(float(r[M.EPOCH]), float(r[M.VAL_LOSS])) for r in ev if r.get(M.VAL_LOSS, "") != ""]
     if val:
         ax2 = ax.twinx()
-        ax2.plot(*zip(*val, strict=True), "s--", color="tab:orange", label="val loss")
+        handles += ax2.plot(*zip(*val, strict=True), "s--", color="tab:orange",
+                            label="validation loss")
         ax2.set_ylabel("validation loss")
+    if handles and epochs:
+        ax.legend(handles=handles, loc="lower right", fontsize=8)
+    else:
+        ax.text(0.5, 0.5, "no evaluation yet", ha="center", va="center",
+                transform=ax.transAxes, color="grey")
     if title:
         ax.set_title(title)
     fig.tight_layout()

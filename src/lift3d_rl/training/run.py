@@ -25,6 +25,8 @@ from lift3d_rl.training import distributed
 from lift3d_rl.training.bc import BCObjective
 from lift3d_rl.training.device import compile_policy, resolve_device
 from lift3d_rl.training.evaluate import EnvFactory, eval_seeds
+from lift3d_rl.training import metrics as M
+from lift3d_rl.training.logger import close_logger, log_media
 from lift3d_rl.training.loop import TrainState, fit, start_run
 from lift3d_rl.training.plots import plot_success_curve
 from lift3d_rl.training.rundir import RunDir, write_json_atomic
@@ -129,7 +131,7 @@ def train(cfg: Any, *, env_factory: EnvFactory | None = None,
         objective = BCObjective(cfg, policy, train_td.to(device), val_td.to(device),
                                 env_factory=env_factory)
         state = fit(cfg, objective, run, resume=mode == "resume", start_time=start)
-        return finish(cfg, run, state, policy, env_factory)
+        return finish(cfg, run, state, policy, env_factory, logger=objective.logger)
     finally:
         run.release()
 
@@ -159,8 +161,11 @@ def summary(cfg: BCConfig, state: TrainState, policy: torch.nn.Module, wall_s: f
 
 
 def finish(cfg: BCConfig, run: RunDir, state: TrainState, policy: torch.nn.Module,
-           env_factory: EnvFactory | None) -> dict[str, Any]:
-    """Videos, the success-rate plot and ``summary.json`` (rank 0); returns the summary."""
+           env_factory: EnvFactory | None, logger: Any | None = None) -> dict[str, Any]:
+    """Videos, the success-rate plot and ``summary.json`` (rank 0); returns the summary.
+
+    The plot and the videos also go to ``logger`` (wandb) when there is one.
+    """
     info = distributed.current()
     result: dict[str, Any] = {}
     t0 = time.perf_counter()
@@ -169,6 +174,9 @@ def finish(cfg: BCConfig, run: RunDir, state: TrainState, policy: torch.nn.Modul
                                run.videos, stop_on_success=cfg.eval.stop_on_success,
                                env_factory=env_factory)
         plot_success_curve(state.rows, run.plot, title=f"{cfg.env.task} ({cfg.env.camera})")
+        log_media(logger, {M.PLOT_SUCCESS_RATE: run.plot,
+                           **{f"{M.VIDEO_PREFIX}{p.stem}": p for p in videos}}, step=state.step)
+        close_logger(logger)  # wandb: the run's files are complete when train() returns
         wall_s = state.elapsed_s + time.perf_counter() - t0
         result = summary(cfg, state, policy, wall_s, run, videos)
         write_json_atomic(result, run.summary)

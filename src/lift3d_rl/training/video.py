@@ -3,7 +3,10 @@
 RGB renders are expensive on CPU (software GL), so videos are recorded in a separate
 pass over the first ``eval.videos`` evaluation seeds, only at the final evaluation.
 The policy sees the same point clouds as during evaluation (the ``pixels`` key is
-produced alongside and never read by the policy).
+produced alongside and never read by the policy). Each frame shows the camera image
+(or, without one, the depth map) next to the policy's point cloud, projected by
+:func:`lift3d_rl.viz.render_point_cloud` from a fixed three-quarter view, coloured by
+height (:func:`episode_frames`).
 """
 
 from __future__ import annotations
@@ -15,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torchrl.envs import ExplorationType, set_exploration_type
 
@@ -23,6 +27,7 @@ from lift3d_rl.atomic import atomic_path
 from lift3d_rl.config import EnvConfig
 from lift3d_rl.threads import torch_threads
 from lift3d_rl.training.evaluate import EnvFactory, default_env_factory, with_policy_transforms
+from lift3d_rl.viz import cloud_bounds, depth_image, render_point_cloud, side_by_side
 
 
 def write_mp4(frames: np.ndarray, path: str | os.PathLike, fps: int = 20) -> Path:
@@ -38,6 +43,42 @@ def write_mp4(frames: np.ndarray, path: str | os.PathLike, fps: int = 20) -> Pat
         for frame in frames:
             writer.append_data(frame)
     return Path(path)
+
+
+def episode_frames(td: TensorDictBase, *, bounds=None, view: str = "oblique") -> np.ndarray:
+    """``(T + 1, H, W', 3)`` uint8 frames of a rollout: camera image | point cloud.
+
+    The camera image is ``pixels`` (else the ``depth`` map in grey, else nothing); the
+    cloud picture is as tall as the image (224 px without one), its view box ``bounds``
+    (default: the box around the episode's clouds) fixed for the whole episode.
+
+    Args:
+        td: an ``env.rollout`` TensorDict of shape ``(T,)`` holding ``point_cloud`` (and
+            ``pixels`` or ``depth``) at the root and under ``"next"``.
+        bounds: ``(low, high)`` of the view box (e.g. the env's crop box).
+        view: see :data:`lift3d_rl.viz.VIEWS`.
+    """
+    def both(key):
+        if key not in td.keys() or ("next", key) not in td.keys(True):
+            return None
+        return torch.cat([td.get(key), td.get(("next", key))[-1:]]).cpu().numpy()
+
+    clouds = both(keys.POINT_CLOUD)
+    camera = both(keys.PIXELS)
+    if camera is None:
+        depth = both(keys.DEPTH)
+        camera = None if depth is None else np.stack([depth_image(d) for d in depth])
+    if clouds is None:
+        if camera is None:
+            raise ValueError("the rollout has neither point_cloud nor pixels/depth to show")
+        return camera
+    bounds = cloud_bounds(clouds) if bounds is None else bounds
+    size = camera.shape[1] if camera is not None else 224
+    frames = []
+    for t, cloud in enumerate(clouds):
+        pic = render_point_cloud(cloud, size, bounds=bounds, view=view)
+        frames.append(pic if camera is None else side_by_side(camera[t], pic))
+    return np.stack(frames)
 
 
 def record_videos(policy: TensorDictModuleBase, env_cfg: EnvConfig, seeds: Sequence[int],
@@ -65,8 +106,8 @@ def record_videos(policy: TensorDictModuleBase, env_cfg: EnvConfig, seeds: Seque
             for seed in seeds:
                 td = env.rollout(cfg.max_episode_steps, policy, break_when_any_done=True,
                                  auto_cast_to_device=True)  # policy may sit on a GPU
-                frames = torch.cat([td.get(keys.PIXELS), td.get(("next", keys.PIXELS))[-1:]])
-                paths.append(write_mp4(frames.numpy(), Path(out_dir) / f"seed_{seed}.mp4", fps))
+                paths.append(write_mp4(episode_frames(td),
+                                       Path(out_dir) / f"seed_{seed}.mp4", fps))
     finally:
         env.close()
         policy.train(was_training)

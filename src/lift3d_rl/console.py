@@ -1,0 +1,114 @@
+"""What a person sees on the console: one message channel, progress that suits the output.
+
+* :func:`say` prints a ``[lift3d_rl]`` line once: through :mod:`logging` when logging is
+  configured (hydra's console + ``.log`` file), else on stdout; never both.
+* :func:`progress` is a tqdm bar on a terminal; when stderr is redirected (a file, a
+  cluster log) it is silent, and the loops print one summary line per epoch and per
+  evaluation instead (:func:`epoch_line`, :func:`eval_line`), so a log stays readable.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import sys
+from collections.abc import Iterable, Mapping
+from typing import Any
+
+from tqdm.auto import tqdm
+
+PREFIX = "[lift3d_rl]"
+logger = logging.getLogger("lift3d_rl")
+
+
+def is_terminal() -> bool:
+    """True when stderr (where tqdm draws) is an interactive terminal."""
+    try:
+        return sys.stderr.isatty()
+    except (AttributeError, ValueError):  # replaced or closed stream
+        return False
+
+
+def _logging_configured() -> bool:
+    """True when a handler would show ``logger.info`` (hydra installs root handlers)."""
+    log: logging.Logger | None = logger
+    while log is not None:
+        if log.handlers and log.isEnabledFor(logging.INFO):
+            return True
+        if not log.propagate:
+            return False
+        log = log.parent
+    return False
+
+
+def say(message: str) -> None:
+    """Show ``message`` once: logged at INFO when logging is configured, else printed.
+
+    Printing while a tqdm bar is drawn goes through ``tqdm.write`` so the bar stays intact.
+    """
+    if _logging_configured():
+        logger.info(message)
+    else:
+        tqdm.write(f"{PREFIX} {message}", file=sys.stdout)
+
+
+def progress(iterable: Iterable | None = None, *, desc: str, total: int | None = None,
+             leave: bool = True, disable: bool = False, unit: str = "it") -> tqdm:
+    """A tqdm bar on a terminal; disabled (no output at all) when stderr is redirected."""
+    return tqdm(iterable, desc=desc, total=total, leave=leave, unit=unit,
+                disable=disable or not is_terminal(), dynamic_ncols=True)
+
+
+def _num(value: Any, fmt: str = ".4g") -> str:
+    if isinstance(value, int | float) and math.isfinite(value):
+        return format(value, fmt)
+    return "n/a"
+
+
+def step_postfix(loss: float, lr: float, samples_per_s: float) -> dict[str, str]:
+    """The steps bar's postfix: running loss, learning rate, training throughput."""
+    return {"loss": _num(loss), "lr": _num(lr, ".2e"), "samples/s": _num(samples_per_s, ".0f")}
+
+
+def epoch_line(row: Mapping[str, Any], epochs: int) -> str:
+    """``epoch 3/10 | step 120 | loss 0.0123 | lr 1.00e-04 | 850 samples/s | 12.1 s``."""
+    from lift3d_rl.training import metrics as M  # lazily: models import this module
+
+    parts = [f"epoch {int(row[M.EPOCH])}/{epochs}", f"step {int(row[M.STEP])}"]
+    if M.TRAIN_LOSS in row:
+        parts.append(f"loss {_num(row[M.TRAIN_LOSS])}")
+    if M.TRAIN_LR in row:
+        parts.append(f"lr {_num(row[M.TRAIN_LR], '.2e')}")
+    if M.TIME_TRAIN_SAMPLES_PER_S in row:
+        parts.append(f"{_num(row[M.TIME_TRAIN_SAMPLES_PER_S], '.0f')} samples/s")
+    if M.TIME_EPOCH in row:
+        parts.append(f"{_num(row[M.TIME_EPOCH], '.1f')} s")
+    return " | ".join(parts)
+
+
+def eval_line(row: Mapping[str, Any], *, best: float, best_epoch: int, score_key: str) -> str:
+    """``eval @ epoch 3 | success 84.0% (21/25) | best 88.0% @ 2 | val loss 0.0101 | ...``.
+
+    Success rates are shown in percent with the episode count; any other score (the MAE's
+    ``val/loss``) by name.
+    """
+    from lift3d_rl.training import metrics as M
+
+    parts = [f"eval @ epoch {int(row[M.EPOCH])}"]
+    if M.EVAL_SUCCESS_RATE in row:
+        rate = row[M.EVAL_SUCCESS_RATE]
+        n = row.get(M.EVAL_NUM_EPISODES)
+        count = f" ({round(rate * n)}/{int(n)})" if isinstance(n, int | float) and n else ""
+        parts.append(f"success {100 * rate:.1f}%{count}")
+    percent = score_key == M.EVAL_SUCCESS_RATE
+    best_text = f"{100 * best:.1f}%" if percent and math.isfinite(best) else _num(best)
+    parts.append(f"best {best_text} @ {best_epoch}")
+    if M.VAL_LOSS in row:
+        parts.append(f"val loss {_num(row[M.VAL_LOSS])}")
+    if M.EVAL_EPISODE_LENGTH in row:
+        parts.append(f"ep len {_num(row[M.EVAL_EPISODE_LENGTH], '.1f')}")
+    if M.EVAL_ENV_STEPS_PER_S in row:
+        parts.append(f"{_num(row[M.EVAL_ENV_STEPS_PER_S], '.0f')} env steps/s")
+    if M.TIME_EVAL in row:
+        parts.append(f"{_num(row[M.TIME_EVAL], '.1f')} s")
+    return " | ".join(parts)
