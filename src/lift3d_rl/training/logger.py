@@ -105,6 +105,7 @@ def make_logger(cfg: LoggerConfig, run_dir: str | os.PathLike,
     return WandbLogger(exp_name=name or cfg.exp_name, offline=False, save_dir=str(run_dir),
                        project=cfg.project, id=run_id, mode=wandb_mode(),
                        log_env_packages=False, group=cfg.exp_name,
+                       settings=wandb_settings(),
                        config=dict(config) if config is not None else None)
 
 
@@ -157,13 +158,26 @@ def log_media(logger: Any | None, media: Mapping[str, Any], step: int) -> None:
         logger.log_metrics(payload, step=step)
 
 
+def wandb_settings() -> Any:
+    """``wandb.Settings(quiet=True)``: no per-run banner and summary table on the console
+    (the loop prints its own summary lines)."""
+    import wandb
+
+    return wandb.Settings(quiet=True)
+
+
 def log_metrics(logger: Any | None, values: Mapping[str, float], step: int) -> None:
-    """Log the finite scalars of ``values`` at ``step`` (no-op without a logger)."""
+    """Log the finite scalars of ``values`` at ``step`` (no-op without a logger), in one
+    call where the logger takes several at once (one wandb history row per epoch)."""
     if logger is None:
         return
-    for name, value in values.items():
-        if isinstance(value, int | float) and math.isfinite(value):
-            logger.log_scalar(name, float(value), step=step)
+    scalars = {name: float(value) for name, value in values.items()
+               if isinstance(value, int | float) and math.isfinite(value)}
+    if hasattr(logger, "log_metrics"):
+        logger.log_metrics(scalars, step=step)
+        return
+    for name, value in scalars.items():
+        logger.log_scalar(name, value, step=step)
 
 
 class MetricsCSV:
