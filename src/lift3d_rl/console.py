@@ -31,9 +31,11 @@ def is_terminal() -> bool:
 
 def _logging_configured() -> bool:
     """True when a handler would show ``logger.info`` (hydra installs root handlers)."""
+    if not logger.isEnabledFor(logging.INFO):
+        return False
     log: logging.Logger | None = logger
     while log is not None:
-        if log.handlers and log.isEnabledFor(logging.INFO):
+        if log.handlers:
             return True
         if not log.propagate:
             return False

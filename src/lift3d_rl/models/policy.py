@@ -8,18 +8,16 @@ the output with ``selected_out_keys=[ACTION]``.
 
 from __future__ import annotations
 
-import logging
 from typing import Any
 
 from tensordict.nn import TensorDictModule, TensorDictModuleBase, TensorDictSequential
 from torch import nn
 
 from lift3d_rl.config import EnvConfig, PolicyConfig
+from lift3d_rl.console import say
 from lift3d_rl.keys import ACTION, EMBEDDING, ROBOT_STATE
 from lift3d_rl.models.encoders import build_encoder
 from lift3d_rl.models.heads import build_head
-
-logger = logging.getLogger(__name__)
 
 
 def count_parameters(module: nn.Module) -> tuple[int, int]:
@@ -48,10 +46,9 @@ POLICIES = ("feedforward", "diffusion")
 
 def _report(cfg: PolicyConfig, policy: nn.Module, head_name: str) -> None:
     trainable, total = count_parameters(policy)
-    logger.info("policy %s+%s: %s trainable / %s total parameters", cfg.encoder.name, head_name,
-                f"{trainable:,}", f"{total:,}")
-    print(f"[lift3d_rl] policy {cfg.encoder.name}+{head_name}: "
-          f"{trainable:,} trainable / {total:,} total parameters")
+    # once: logged when logging is configured (hydra), else printed
+    say(f"policy {cfg.encoder.name}+{head_name}: "
+        f"{trainable:,} trainable / {total:,} total parameters")
 
 
 def make_policy(

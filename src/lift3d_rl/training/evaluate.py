@@ -24,6 +24,7 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.data import Unbounded
 from torchrl.envs import EnvBase, ExplorationType, ParallelEnv, SerialEnv, set_exploration_type
 from torchrl.envs.transforms import Transform
+
 from lift3d_rl import console, keys
 from lift3d_rl.config import EnvConfig, EvalConfig
 from lift3d_rl.threads import torch_threads

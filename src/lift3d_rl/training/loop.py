@@ -27,6 +27,7 @@ from typing import Any, ClassVar
 import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
+
 from lift3d_rl import console
 from lift3d_rl.config import RunConfig
 from lift3d_rl.training import checkpoint as ckpt
@@ -68,8 +69,10 @@ def start_run(cfg: RunConfig) -> tuple[RunDir, str]:
     distributed.init_distributed(cfg.device)
     run, mode = claim_run_dir(cfg.resume, cfg.run_dir, cfg.overwrite, cfg.logger.exp_name)
     if mode == "finished":
-        print(f"[lift3d_rl] {run.root} is finished (summary.json); nothing to do")
+        console.say(f"{run.root} is finished (summary.json); nothing to do")
         return run, mode
+    if distributed.current().is_main:
+        console.say(f"run directory {run.root}" + (" (resumed)" if mode == "resume" else ""))
     if mode == "resume":  # compare configs before any expensive work
         try:
             saved = ckpt.load_checkpoint(run.last)["config"]

@@ -22,10 +22,10 @@ from tensordict.nn import TensorDictModuleBase
 from lift3d_rl.config import BCConfig, DataConfig, EnvConfig
 from lift3d_rl.training import checkpoint as ckpt
 from lift3d_rl.training import distributed
+from lift3d_rl.training import metrics as M
 from lift3d_rl.training.bc import BCObjective
 from lift3d_rl.training.device import compile_policy, resolve_device
 from lift3d_rl.training.evaluate import EnvFactory, eval_seeds
-from lift3d_rl.training import metrics as M
 from lift3d_rl.training.logger import close_logger, log_media
 from lift3d_rl.training.loop import TrainState, fit, start_run
 from lift3d_rl.training.plots import plot_success_curve
