@@ -5,7 +5,7 @@ Usage::
     python recipes/summarize.py runs/sweep_baselines [more dirs or 'globs/*'] \\
         [--out results] [--method-key auto|exp_name|policy.encoder.name,...] \\
         [--tasks metaworld,adroit|button-press,adroit/door] [--cameras corner,corner2] \\
-        [--seeds 0,1,2] [--no-plot] [--no-paper]
+        [--seeds 0,1,2] [--no-plot] [--no-paper] [--all-groups]
 
 Prints the Markdown tables (MetaWorld Easy (7) / Medium (5) / Hard (2) / Very hard (1)
 group means and Mean S.R., next to Adroit's hammer / door / pen and their mean when
@@ -14,7 +14,9 @@ best and last success) and writes ``results.md``, ``results.csv`` and
 ``success_curves.png`` under ``--out``. A cell that lacks any expected run (task x camera x
 seed) says which instead of averaging over the rest. A suite name in ``--tasks`` asks for
 its paper tasks (``metaworld``: the 15, ``adroit``: hammer, door, pen), so absent tasks
-show as n/a; Adroit tasks are named ``adroit/<task>``.
+show as n/a; Adroit tasks are named ``adroit/<task>``. Groups that no method has a
+complete cell for (a one-task run's) are left out unless ``--all-groups`` or a suite name
+in ``--tasks`` asks for them.
 MetaWorld methods with a row in the paper (``envs/metaworld.yaml``: ``paper``; the method
 presets ``pointnet``, ``pointnet2``, ``dp3``, ``clip``, ``r3m``, ``vc1``, ...) also get a table
 of our best success next to the paper's Table 6 number per task and group
@@ -54,15 +56,18 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--no-plot", action="store_true", help="skip success_curves.png")
     parser.add_argument("--no-paper", action="store_true",
                         help="leave out the paper's numbers (Table 6)")
+    parser.add_argument("--all-groups", action="store_true",
+                        help="show every group of the suites, also those without data (n/a)")
     args = parser.parse_args(argv)
 
     tasks = _csv(args.tasks)
+    all_groups = args.all_groups or any(t in BENCHMARKS for t in tasks or [])
     if tasks:
         tasks = [t for item in tasks for t in (suite_tasks(item) if item in BENCHMARKS else [item])]
     seeds = [int(s) for s in _csv(args.seeds)] if args.seeds else None
     runs = load_runs(args.runs, method_key=args.method_key)
     tables = build_tables(runs, tasks=tasks, cameras=_csv(args.cameras), seeds=seeds,
-                          paper={} if args.no_paper else None)
+                          paper={} if args.no_paper else None, all_groups=all_groups)
     print(tables.markdown())
     for path in write_outputs(tables, args.out, plot=not args.no_plot):
         print(f"wrote {path}")

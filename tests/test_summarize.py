@@ -307,3 +307,27 @@ def test_adroit_next_to_metaworld_as_in_tables_4_and_6(sweep: Path, tmp_path: Pa
             "adroit/hammer | adroit/door | adroit/pen | Adroit Mean S.R. |") in printed
     assert "| pointnet | 2 | n/a (6/7 tasks incomplete" in printed
     assert "| 60.0 | 100.0 | 48.0 | 69.3 |" in printed  # pointnet's Adroit block
+
+
+def test_one_task_run_prints_no_table_of_empty_groups(tmp_path: Path, capsys) -> None:
+    for seed in (0, 1):
+        make_run(tmp_path / "runs", "pointnet", "button-press", "corner", seed, 0.8, 0.6)
+    spec = importlib.util.spec_from_file_location("summarize", REPO / "recipes" / "summarize.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    assert mod.main([str(tmp_path / "runs"), "--out", str(tmp_path / "o"), "--no-plot"]) == 0
+    printed = capsys.readouterr().out
+    assert "n/a (" not in printed and "Easy (7)" not in printed and "MetaWorld groups" not in printed
+    assert "| pointnet | 2 | 80.0 | 80.0 |" in printed  # per task: button-press, Mean
+    assert "`--all-groups` shows them" in printed
+    # asked for: every group, incomplete ones as n/a
+    assert mod.main([str(tmp_path / "runs"), "--out", str(tmp_path / "o"), "--no-plot",
+                     "--all-groups"]) == 0
+    printed = capsys.readouterr().out
+    assert "| Easy (7) | Medium (5) |" in printed and "n/a (6/7 tasks incomplete" in printed
+    # a group with data stays: shelf-place alone is Very hard (1)
+    make_run(tmp_path / "runs", "pointnet", "shelf-place", "corner", 0, 0.2, 0.2)
+    make_run(tmp_path / "runs", "pointnet", "shelf-place", "corner", 1, 0.4, 0.2)
+    tables = build_tables(load_runs([tmp_path / "runs"]), all_groups=False)
+    assert [h for h, _, _ in tables.columns("groups")] == ["Very hard (1)", "Mean S.R."]
+    assert tables.hidden_groups == ["Easy", "Medium", "Hard"]

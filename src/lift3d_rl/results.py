@@ -365,6 +365,18 @@ class Tables:
     runs: list[Run]
     suite_cameras: dict[str, list[str]] = field(default_factory=dict)  # expected per suite
     paper: dict[str, PaperRow] = field(default_factory=dict)  # our method -> paper row
+    all_groups: bool = True  # False: tables leave out groups without a value for any method
+
+    def has_data(self, group: str) -> bool:
+        """True when some method has a value (a complete cell) for ``group``."""
+        return any(self.group_cells[(metric, m, group)].value is not None
+                   for metric in METRICS for m in self.methods
+                   if (metric, m, group) in self.group_cells)
+
+    @property
+    def hidden_groups(self) -> list[str]:
+        """The groups the tables leave out (none with ``all_groups``)."""
+        return [] if self.all_groups else [g for g in self.groups if not self.has_data(g)]
 
     def paper_value(self, method: str, key: str) -> float | None:
         """The paper's number (%) for a task or group cell key of ``method`` (None: none).
@@ -449,8 +461,10 @@ class Tables:
         cols: list[tuple[str, str, str]] = []
         for suite in _suite_order(self.suites, order):
             tasks = [t for t in self.tasks if suite_of(t) == suite]
+            hidden = set(self.hidden_groups)
             groups = [g for g, members in self.groups.items()
-                      if members and all(suite_of(t) == suite for t in members)]
+                      if members and all(suite_of(t) == suite for t in members)
+                      and g not in hidden]
             if kind == "groups" and load_benchmark(suite)["table"] == "groups" and groups:
                 cols += [(f"{g} ({len(self.groups[g])})", "group", g) for g in groups]
             else:
@@ -470,11 +484,14 @@ class Tables:
         return ["Method", "Seeds", *(h for h, _, _ in cols)], body
 
     def _has_overview(self) -> bool:
-        return bool(self.groups) or len(self.suites) > 1
+        return len(self.groups) > len(self.hidden_groups) or len(self.suites) > 1
 
     def markdown(self) -> str:
         """The tables as Markdown (groups then per-task, for best then last success)."""
         out = ["# Results", "", self._header(), ""]
+        if self.hidden_groups:
+            out += [f"Groups without a complete cell are left out ({', '.join(self.hidden_groups)}"
+                    "); `--all-groups` shows them.", ""]
         several = len(self.suites) > 1
         names = {
             "groups": "suites (the paper's Table 4 layout)" if several else "MetaWorld groups",
@@ -584,6 +601,7 @@ def build_tables(
     seeds: Sequence[int] | None = None,
     groups: dict[str, tuple[str, ...]] | None = None,
     paper: dict[str, PaperRow] | None = None,
+    all_groups: bool = True,
 ) -> Tables:
     """Aggregate runs into cells (in percent) without averaging over missing runs.
 
@@ -598,6 +616,9 @@ def build_tables(
         paper: the paper's rows by our method name (default: :func:`paper_rows` of
             MetaWorld when the table has MetaWorld tasks; ``{}`` leaves the paper out). A
             method gets its row only if all its runs carry that name (``policy.method``).
+        all_groups: show every group of a suite that has a table task; ``False`` leaves out
+            the groups no method has a value for (a one-task run: no table of ``n/a``).
+            The cells and the CSV hold every group either way.
 
     Returns:
         The :class:`Tables`.
@@ -638,7 +659,8 @@ def build_tables(
         paper = paper_rows(DEFAULT_SUITE) if DEFAULT_SUITE in suites else {}
     named = {m for m in methods if all(r.method_name == m for r in runs if r.method == m)}
     return Tables(methods, tasks, all_cameras, seeds, groups, task_cells, group_cells,
-                  list(runs), suite_cameras, {m: row for m, row in paper.items() if m in named})
+                  list(runs), suite_cameras, {m: row for m, row in paper.items() if m in named},
+                  all_groups)
 
 
 def _task_cell(got: list[Run | None], expected: list[tuple[str, int]], metric: str) -> Cell:
