@@ -317,7 +317,8 @@ def test_one_task_run_prints_no_table_of_empty_groups(tmp_path: Path, capsys) ->
     spec.loader.exec_module(mod)
     assert mod.main([str(tmp_path / "runs"), "--out", str(tmp_path / "o"), "--no-plot"]) == 0
     printed = capsys.readouterr().out
-    assert "n/a (" not in printed and "Easy (7)" not in printed and "MetaWorld groups" not in printed
+    assert "n/a (" not in printed and "Easy (7)" not in printed
+    assert "MetaWorld groups" not in printed
     assert "| pointnet | 2 | 80.0 | 80.0 |" in printed  # per task: button-press, Mean
     assert "`--all-groups` shows them" in printed
     # asked for: every group, incomplete ones as n/a
