@@ -205,14 +205,18 @@ def collect_split(
     Raises:
         DatasetError: more than ``max_retries`` episodes were rejected.
     """
-    from tqdm.auto import tqdm
+    import time
+
+    from lift3d_rl import console
 
     if num_episodes < 1:
         raise ValueError(f"num_episodes must be >= 1; got {num_episodes}")
     result = SplitResult(data=TensorDict())
     episodes: list[TensorDict] = []
     seed = seed_start
-    bar = tqdm(total=num_episodes, desc=name, unit="ep", disable=not progress)
+    start = time.perf_counter()
+    # a bar on a terminal; off one (a log file), the one summary line below
+    bar = console.progress(total=num_episodes, desc=name, unit="ep", disable=not progress)
     with bar, torch_threads(num_threads):
         while len(episodes) < num_episodes:
             td = collect_episode(
@@ -243,6 +247,9 @@ def collect_split(
                     )
             seed += 1
     result.data = torch.cat(episodes, 0)
+    if progress:
+        console.say(f"{name}: {len(episodes)} episodes ({len(result.rejected_seeds)} rejected) "
+                    f"in {time.perf_counter() - start:.1f} s")
     return result
 
 
