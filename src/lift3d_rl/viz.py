@@ -1,7 +1,8 @@
 """Pictures of point clouds without a 3D plot: numpy projections, PNG and PLY files.
 
-Everything here is plain numpy, fast enough to run per video frame (a 1024-point cloud
-renders in well under a millisecond): :func:`render_point_cloud` projects a cloud
+Everything here is plain numpy, fast enough to run per video frame (a 1024-point cloud at
+224x224 in 3.6 ms here, 36x faster than a matplotlib 3D scatter: ``benchmarks/bench_viz.py``):
+:func:`render_point_cloud` projects a cloud
 orthographically from a fixed view and paints each point as a small square coloured by
 height (z), nearest point on top (a z-buffer by sorting, not matplotlib). A fixed
 ``bounds`` box keeps the view still across the frames of a video.
