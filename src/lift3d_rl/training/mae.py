@@ -132,9 +132,12 @@ class MAEObjective(Objective):
         finally:
             self.model.train(was_training)
         affordance = data[:n].get(keys.AFFORDANCE_SCORES) > self.threshold
-        return {M.VAL_LOSS: sums["loss"] / n, M.VAL_LOSS_RECON: sums["loss_recon"] / n,
-                M.VAL_LOSS_DISTILL: sums["loss_distill"] / n,
-                M.VAL_AFFORDANCE_FRACTION: float(affordance.float().mean())}
+        out = {M.VAL_LOSS: sums["loss"] / n, M.VAL_LOSS_RECON: sums["loss_recon"] / n,
+               M.VAL_LOSS_DISTILL: sums["loss_distill"] / n,
+               M.VAL_AFFORDANCE_FRACTION: float(affordance.float().mean())}
+        if self.grid_path is not None:  # the logger (wandb) shows this evaluation's grid
+            out[M.MEDIA] = {M.EVAL_RECONSTRUCTIONS: self.grid_path}
+        return out
 
     def _grid(self, epoch: int, val_loss: float) -> None:
         from lift3d_rl.models.mae import affordance_mask

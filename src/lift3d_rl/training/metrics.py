@@ -24,6 +24,7 @@ TIME_TRAIN_SAMPLES_PER_S = "time/train_samples_per_s"  # training throughput of 
 # under MEDIA as {name: picture} and the loop hands them to the logger (wandb).
 MEDIA = "media"
 EVAL_POINT_CLOUD = "eval/point_cloud"  # (N, 3) the policy's input half-way through an episode
+EVAL_RECONSTRUCTIONS = "eval/reconstructions"  # stage 1: reconstructions.png of this evaluation
 PLOT_SUCCESS_RATE = "plots/success_rate"  # success_rate.png
 VIDEO_PREFIX = "videos/"  # videos/seed_<s>: the final evaluation's videos
 
