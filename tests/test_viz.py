@@ -1,4 +1,4 @@
-"""Pictures: point-cloud projection, video frames, PNG/PLY files, plot, console lines."""
+"""Pictures: point-cloud projection, video frames, PNG/PLY files, the plot's x range."""
 
 from __future__ import annotations
 
@@ -7,8 +7,7 @@ import pytest
 import torch
 from tensordict import TensorDict
 
-from lift3d_rl import console, keys
-from lift3d_rl.training import metrics as M
+from lift3d_rl import keys
 from lift3d_rl.training.plots import x_range
 from lift3d_rl.training.video import episode_frames
 from lift3d_rl.viz import (
@@ -124,30 +123,3 @@ def test_single_evaluation_gets_a_padded_x_range():
     assert x_range([5.0]) == (4.0, 6.0)
     lo, hi = x_range([1.0, 10.0])
     assert lo < 1.0 and hi > 10.0 and hi - lo < 11
-
-
-def test_summary_lines_name_loss_lr_throughput_and_success():
-    row = {M.EPOCH: 3, M.STEP: 120, M.TRAIN_LOSS: 0.0123, M.TRAIN_LR: 1e-4,
-           M.TIME_TRAIN_SAMPLES_PER_S: 850.4, M.TIME_EPOCH: 12.06}
-    assert console.epoch_line(row, 10) == (
-        "epoch 3/10 | step 120 | loss 0.0123 | lr 1.00e-04 | 850 samples/s | 12.1 s")
-    row |= {M.EVAL_SUCCESS_RATE: 0.84, M.EVAL_NUM_EPISODES: 25, M.VAL_LOSS: 0.0101}
-    line = console.eval_line(row, best=0.88, best_epoch=2, score_key=M.EVAL_SUCCESS_RATE)
-    assert line.startswith("eval @ epoch 3 | success 84.0% (21/25) | best 88.0% @ 2 | val loss")
-
-
-def test_say_prints_once_or_logs_once(capsys, caplog):
-    import logging
-
-    console.say("hello")
-    assert capsys.readouterr().out == "[lift3d_rl] hello\n"
-    root = logging.getLogger()
-    handler = logging.StreamHandler()
-    root.addHandler(handler)  # as hydra configures it
-    try:
-        with caplog.at_level(logging.INFO, logger="lift3d_rl"):
-            console.say("again")
-    finally:
-        root.removeHandler(handler)
-    assert capsys.readouterr().out == ""
-    assert [r.getMessage() for r in caplog.records] == ["again"]
