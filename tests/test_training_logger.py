@@ -78,6 +78,8 @@ def _wandb_records(path):
             pos += block - pos % block
             continue
         _crc, n, kind = struct.unpack("<IHB", data[pos:pos + 7])
+        if pos + 7 + n > len(data):  # still being written
+            return
         buf, pos = buf + data[pos + 7:pos + 7 + n], pos + 7 + n
         if kind in (1, 4) and buf:  # FULL or LAST fragment
             record = pb.Record()
@@ -115,7 +117,13 @@ def test_wandb_run_has_config_name_plot_videos_and_point_clouds(no_wandb_credent
     points = json.loads(pts_file.read_text())
     points = points["points"] if isinstance(points, dict) else points
     assert len(points) == cfg.env.num_points and len(points[0]) == 6  # xyz + rgb by height
-    records = list(_wandb_records(next(run_dir.glob("run-*.wandb"))))
+    import time
+
+    for _ in range(60):  # wandb-core may still be flushing its log after finish() returns
+        records = list(_wandb_records(next(run_dir.glob("run-*.wandb"))))
+        if any(r.WhichOneof("record_type") == "exit" for r in records):
+            break
+        time.sleep(0.5)
     (run,) = [r.run for r in records if r.WhichOneof("record_type") == "run"]
     assert run.display_name == "button-press-corner2-toy-s3"
     assert run.run_group == cfg.logger.exp_name

@@ -8,7 +8,8 @@ import torch
 from tensordict import TensorDict
 
 from lift3d_rl import keys
-from lift3d_rl.training.plots import x_range
+from lift3d_rl.training import metrics as M
+from lift3d_rl.training.plots import success_figure, x_range
 from lift3d_rl.training.video import episode_frames
 from lift3d_rl.viz import (
     depth_image,
@@ -123,3 +124,15 @@ def test_single_evaluation_gets_a_padded_x_range():
     assert x_range([5.0]) == (4.0, 6.0)
     lo, hi = x_range([1.0, 10.0])
     assert lo < 1.0 and hi > 10.0 and hi - lo < 11
+
+
+def test_success_plot_has_a_legend_and_a_sensible_single_evaluation_range():
+    import matplotlib.pyplot as plt
+
+    fig = success_figure([{M.EPOCH: 5, M.EVAL_SUCCESS_RATE: 0.84, M.VAL_LOSS: 0.01}], "t")
+    ax = fig.axes[0]
+    assert [t.get_text() for t in ax.get_legend().get_texts()] == [
+        "success rate (%)", "validation loss"]
+    assert ax.get_xlim() == (4.0, 6.0)
+    assert all(float(t).is_integer() for t in ax.get_xticks())
+    plt.close(fig)

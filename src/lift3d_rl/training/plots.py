@@ -30,24 +30,38 @@ def plot_success_curve(rows: Sequence[Mapping[str, Any]], path: str | os.PathLik
         path: the PNG to write (temp file + rename).
         title: figure title (e.g. the task name).
     """
+    import matplotlib.pyplot as plt
+
+    fig = success_figure(rows, title)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png")
+    plt.close(fig)
+    return Path(path)
+
+
+def success_figure(rows: Sequence[Mapping[str, Any]], title: str = "") -> Any:
+    """The matplotlib figure of :func:`plot_success_curve` (legend below the axes)."""
     import matplotlib
 
     matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import MaxNLocator
 
     ev = [r for r in rows if r.get(M.EVAL_SUCCESS_RATE, "") != ""]
     epochs = [float(r[M.EPOCH]) for r in ev]
     rates = [100.0 * float(r[M.EVAL_SUCCESS_RATE]) for r in ev]
-    fig, ax = plt.subplots(figsize=(5, 3.2), dpi=100)
+    fig, ax = plt.subplots(figsize=(5, 3.5), dpi=100)
     handles = ax.plot(epochs, rates, "o-", color="tab:blue", label="success rate (%)")
     ax.set_xlabel("epoch")
     ax.set_ylabel("success rate (%)")
     ax.set_ylim(-2, 102)
     ax.set_xlim(*x_range(epochs))
     ax.grid(alpha=0.3)
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))  # epochs are whole numbers
     for x, y in zip(epochs[-1:], rates[-1:], strict=True):  # the last number, readable
-        ax.annotate(f"{y:.0f}%", (x, y), textcoords="offset points", xytext=(0, 6),
-                    ha="center", fontsize=8, color="tab:blue")
+        ax.annotate(f"{y:.0f}%", (x, y), textcoords="offset points",
+                    xytext=(0, -14 if y > 85 else 6), ha="center", fontsize=8,
+                    color="tab:blue")
     val = [(float(r[M.EPOCH]), float(r[M.VAL_LOSS])) for r in ev if r.get(M.VAL_LOSS, "") != ""]
     if val:
         ax2 = ax.twinx()
@@ -55,14 +69,12 @@ def plot_success_curve(rows: Sequence[Mapping[str, Any]], path: str | os.PathLik
                             label="validation loss")
         ax2.set_ylabel("validation loss")
     if handles and epochs:
-        ax.legend(handles=handles, loc="lower right", fontsize=8)
+        ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.22),
+                  ncol=len(handles), fontsize=8, frameon=False)  # below: never on the data
     else:
         ax.text(0.5, 0.5, "no evaluation yet", ha="center", va="center",
                 transform=ax.transAxes, color="grey")
     if title:
         ax.set_title(title)
     fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png")
-    plt.close(fig)
-    return Path(path)
+    return fig
