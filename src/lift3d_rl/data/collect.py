@@ -248,7 +248,8 @@ def collect_split(
             seed += 1
     result.data = torch.cat(episodes, 0)
     if progress:
-        console.say(f"{name}: {len(episodes)} episodes ({len(result.rejected_seeds)} rejected) "
+        n, plural = len(episodes), "s" if len(episodes) != 1 else ""
+        console.say(f"{name}: {n} episode{plural} ({len(result.rejected_seeds)} rejected) "
                     f"in {time.perf_counter() - start:.1f} s")
     return result
 
