@@ -319,7 +319,8 @@ def fit(cfg: RunConfig, objective: Objective, run: RunDir, *, resume: bool = Fal
                     steps_bar.set_postfix(console.step_postfix(
                         sums.get("loss", float("nan")) / n_steps,
                         objective.optimizer.param_groups[0]["lr"],
-                        n_samples / max(timer.running_s, 1e-9)), refresh=False)
+                        n_samples / max(timer.running_s, 1e-9)),
+                        refresh=n_steps == 1)  # drawn at once, then at tqdm's pace
                 if state.step >= max_steps:
                     break
                 if every and state.step % every == 0 and info.is_main:  # mid-epoch resume point
