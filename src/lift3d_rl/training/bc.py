@@ -135,7 +135,8 @@ class BCObjective(Objective):
 
     def evaluate(self, epoch: int) -> dict[str, Any]:
         # a task list: per-task metrics and their mean (training/multitask.py)
-        results = evaluate(self.model, self.cfg.env, self.cfg.eval, env_factory=self.env_factory)
+        results = evaluate(self.model, self.cfg.env, self.cfg.eval, env_factory=self.env_factory,
+                           point_cloud_sample=self.logger is not None)  # for wandb's 3D view
         with autocast(self.step_fn.device, self.cfg.precision):
             results[M.VAL_LOSS] = validation_loss(self.loss, self.val_data, self.batch_size)
         return results

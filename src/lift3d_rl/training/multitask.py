@@ -129,11 +129,14 @@ def load_task_splits(data_factory: DataFactory, env_cfg: EnvConfig, data_cfg: Da
 
 def evaluate_tasks(policy: TensorDictModuleBase, env_cfg: EnvConfig, cfg: EvalConfig, *,
                    seeds: Sequence[int] | None = None, env_factory: EnvFactory | None = None,
-                   split_across_ranks: bool = True) -> dict[str, Any]:
+                   split_across_ranks: bool = True,
+                   point_cloud_sample: bool = False) -> dict[str, Any]:
     """:func:`~lift3d_rl.training.evaluate.evaluate` on every task of ``env_cfg``.
 
     Every task plays the same seeds (``seeds``, default ``eval.episodes`` of them from
-    ``eval.seed_start``) on its own horizon; ``split_across_ranks`` as for ``evaluate``.
+    ``eval.seed_start``) on its own horizon; ``split_across_ranks`` as for ``evaluate``;
+    ``point_cloud_sample``: one cloud per task under ``"media"``
+    (``eval/point_cloud/<task>``).
 
     Returns:
         ``eval/<task>/{success_rate, episode_return, episode_length, num_episodes}`` per
@@ -147,7 +150,10 @@ def evaluate_tasks(policy: TensorDictModuleBase, env_cfg: EnvConfig, cfg: EvalCo
     rates, steps, seconds = [], 0, 0.0
     for task_cfg in task_configs(env_cfg):
         r = evaluate(policy, task_cfg, cfg, seeds=seeds, env_factory=env_factory,
-                     split_across_ranks=split_across_ranks)
+                     split_across_ranks=split_across_ranks,
+                     point_cloud_sample=point_cloud_sample)
+        for name, item in (r.get(M.MEDIA) or {}).items():
+            out.setdefault(M.MEDIA, {})[f"{name}/{task_cfg.task}"] = item
         for name in M.PER_TASK_METRICS:
             out[M.task_metric(task_cfg.task, name)] = r[name]
         rates.append(r[M.EVAL_SUCCESS_RATE])
