@@ -633,6 +633,7 @@ def test_method_presets_compose_and_build(method, monkeypatch):
     [
         ("sweep_planes", "policy.encoder.num_planes", "1,2,4,6"),
         ("sweep_positional", "policy.encoder.positional_embedding", "lifted,learned"),
+        ("sweep_lifting", "pe", "position,mirror,learned"),
         ("sweep_tokenizer", "policy.encoder.tokenizer_stages", "1,2,3,4"),
         ("sweep_update", "policy.encoder.update", "lora,frozen,full"),
         (

@@ -52,6 +52,11 @@ class EncoderConfig:
     tokenizer_stages: int = 3
     knn: int = 64
     num_planes: int = 6  # 1, 2, 4 or 6 virtual planes
+    # Plane construction (models/lifting.py): "position" (cube faces oriented to keep 3D
+    # position) | "mirror" (the textbook faces, mirror-blind; ablation) | "official" (the
+    # official 6 perspective views) | "auto": "official" for the lift3d_official_clip
+    # backbone (the PEs its stage 1 saw), "position" otherwise.
+    lifting: str = "auto"
     positional_embedding: str = "lifted"  # "lifted" | "learned"
     update: str = "lora"  # "lora" | "frozen" | "full"
     lora_rank: int = 4

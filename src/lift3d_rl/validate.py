@@ -256,11 +256,18 @@ def policy_problems(cfg: PolicyConfig) -> list[str]:
         out += _choice(enc.normalize, NORMALIZATIONS, f"{pre}.normalize")
     if enc.name == "lift3d":
         from lift3d_rl.models.encoders.lift3d import POOLINGS, POSITIONAL_EMBEDDINGS
+        from lift3d_rl.models.encoders.lift3d import LIFTING_CHOICES, resolve_lifting
         from lift3d_rl.models.lifting import PLANE_SETS
         from lift3d_rl.models.lora import UPDATE_STRATEGIES
 
         out += _choice(enc.backbone, BACKBONES, f"{pre}.backbone")
         out += _choice(enc.num_planes, PLANE_SETS, f"{pre}.num_planes")
+        out += _choice(enc.lifting, LIFTING_CHOICES, f"{pre}.lifting")
+        if (enc.positional_embedding == "lifted" and enc.lifting in LIFTING_CHOICES
+                and resolve_lifting(enc) == "official" and enc.num_planes != 6):
+            out.append(f"{pre}.lifting=official has exactly 6 perspective views; got "
+                       f"{pre}.num_planes={enc.num_planes} (set num_planes=6, or "
+                       "lifting=position|mirror for 1/2/4 planes)")
         out += _choice(enc.positional_embedding, POSITIONAL_EMBEDDINGS,
                        f"{pre}.positional_embedding")
         out += _choice(enc.pooling, POOLINGS, f"{pre}.pooling")

@@ -26,12 +26,28 @@ from lift3d_rl.config import EncoderConfig, EnvConfig
 from lift3d_rl.geometry import NORMALIZATIONS, normalize_points
 from lift3d_rl.keys import CENTERS, EMBEDDING, POINT_CLOUD, TOKENS
 from lift3d_rl.models.backbones import build_backbone, class_position, positional_grid
-from lift3d_rl.models.lifting import LearnedPositionalEmbedding, MultiPlaneLifting
+from lift3d_rl.models.lifting import (
+    LIFTINGS,
+    LearnedPositionalEmbedding,
+    MultiPlaneLifting,
+    plane_names,
+)
 from lift3d_rl.models.lora import apply_update_strategy
 from lift3d_rl.models.tokenizer import PointTokenizer
 
 POOLINGS = ("cls", "mean", "max")
 POSITIONAL_EMBEDDINGS = ("lifted", "learned")
+LIFTING_CHOICES = ("auto", *LIFTINGS)
+# Backbones pretrained with the official projection: "auto" lifts their PEs the same way.
+OFFICIAL_LIFTING_BACKBONES = ("lift3d_official_clip",)
+
+
+def resolve_lifting(cfg: EncoderConfig) -> str:
+    """``cfg.lifting`` with ``"auto"`` resolved (``"official"`` for the official encoder)."""
+    _check(cfg.lifting, LIFTING_CHOICES, "lifting")
+    if cfg.lifting != "auto":
+        return cfg.lifting
+    return "official" if cfg.backbone in OFFICIAL_LIFTING_BACKBONES else "position"
 
 
 def _check(value: str, choices: tuple[str, ...], option: str) -> None:
@@ -167,6 +183,9 @@ def build(cfg: EncoderConfig, env_cfg: EnvConfig) -> Lift3DEncoder:
     _check(cfg.positional_embedding, POSITIONAL_EMBEDDINGS, "positional_embedding")
     _check(cfg.pooling, POOLINGS, "pooling")
     _check(cfg.normalize, NORMALIZATIONS, "normalize")
+    lifting = resolve_lifting(cfg)
+    if cfg.positional_embedding == "lifted":
+        plane_names(lifting, cfg.num_planes)  # a bad pair fails before any download
     backbone = build_backbone(cfg.backbone, pretrained=cfg.pretrained, checkpoint=cfg.checkpoint)
     apply_update_strategy(
         backbone, cfg.update, rank=cfg.lora_rank, alpha=cfg.lora_alpha, dropout=cfg.lora_dropout
@@ -177,7 +196,7 @@ def build(cfg: EncoderConfig, env_cfg: EnvConfig) -> Lift3DEncoder:
     )
     tokenizer.centre_schedule(env_cfg.num_points)  # fail at build time, not at the first step
     if cfg.positional_embedding == "lifted":
-        positional: nn.Module = MultiPlaneLifting(cfg.num_planes)
+        positional: nn.Module = MultiPlaneLifting(cfg.num_planes, lifting)
     else:
         positional = LearnedPositionalEmbedding(dim)
     tokenize = PointTokenize(
