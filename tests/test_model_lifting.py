@@ -6,6 +6,7 @@ import pytest
 import torch
 
 from lift3d_rl.models.lifting import (
+    MIRROR_PLANES,
     PLANE_SETS,
     PLANES,
     LearnedPositionalEmbedding,
@@ -35,11 +36,14 @@ def test_front_plane_hits_the_matching_cell_everywhere():
             torch.testing.assert_close(lifting(centre, grid)[0, 0], grid[:, row, col])
 
 
-@pytest.mark.parametrize("plane", list(PLANES))
-def test_each_face_maps_its_axes_onto_the_full_grid(plane):
+@pytest.mark.parametrize(
+    "table, plane",
+    [(PLANES, p) for p in PLANES] + [(MIRROR_PLANES, p) for p in MIRROR_PLANES],
+)
+def test_each_face_maps_its_axes_onto_the_full_grid(table, plane):
     grid = random_grid(seed=1)
-    u_axis, v_axis = PLANES[plane]
-    planes = torch.tensor([PLANES[plane]])
+    u_axis, v_axis = table[plane]
+    planes = torch.tensor([table[plane]])
     row, col = 1, 5
     centre = torch.zeros(3)
     # choose the point whose (u, v) is the centre of cell (row, col)
@@ -52,7 +56,7 @@ def test_each_face_maps_its_axes_onto_the_full_grid(plane):
     torch.testing.assert_close(sample_grid(grid, uv)[0], grid[:, row, col])
 
 
-def test_six_planes_average_their_own_cells():
+def test_six_mirror_planes_average_their_own_cells():
     grid = random_grid(seed=2)
     # x = col 6 (+1), y = col/row 0 (-1), z = row 3 (0): each face reads one exact cell
     centre = torch.tensor([[[1.0, -1.0, 0.0]]])
@@ -64,6 +68,23 @@ def test_six_planes_average_their_own_cells():
             grid[:, 3, 0],  # right (y, z)
             grid[:, 6, 6],  # top (x, y): v = y = -1 -> bottom row
             grid[:, 6, 0],  # bottom (-x, y)
+        ]
+    ).mean(0)
+    torch.testing.assert_close(MultiPlaneLifting(6, "mirror")(centre, grid)[0, 0], expected)
+
+
+def test_six_position_planes_average_their_own_cells():
+    grid = random_grid(seed=2)
+    # x = +1 (col/row 6 or 0), y = -1, z = 0 (index 3): each face reads one exact cell
+    centre = torch.tensor([[[1.0, -1.0, 0.0]]])
+    expected = torch.stack(
+        [
+            grid[:, 3, 6],  # front (x, z)
+            grid[:, 6, 0],  # top (y, -x): u = -1 -> col 0, v = -1 -> bottom row
+            grid[:, 0, 3],  # right (z, -y): v = +1 -> top row
+            grid[:, 6, 3],  # left (z, y)
+            grid[:, 0, 3],  # back (z, x)
+            grid[:, 0, 0],  # bottom (y, x)
         ]
     ).mean(0)
     torch.testing.assert_close(MultiPlaneLifting(6)(centre, grid)[0, 0], expected)
