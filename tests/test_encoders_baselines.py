@@ -541,6 +541,27 @@ def test_ablation_positional_embedding():
     assert isinstance(learned.encoder.lifted_vit.positional, LearnedPositionalEmbedding)
 
 
+@pytest.mark.parametrize(
+    "override, lifting",
+    [
+        ([], "position"),
+        (["+pe=position"], "position"),
+        (["+pe=mirror"], "mirror"),
+        (["+pe=official"], "official"),
+        (["policy.encoder.lifting=mirror"], "mirror"),
+    ],
+)
+def test_ablation_lifting_option(override, lifting):
+    _, policy = _policy(override)
+    positional = policy.encoder.lifted_vit.positional
+    assert positional.lifting == lifting and len(positional.plane_names) == 6
+
+
+def test_ablation_lifting_official_needs_six_planes():
+    with pytest.raises(ValueError, match="num_planes=6"):
+        _policy(["+pe=official", "policy.encoder.num_planes=4"])
+
+
 @pytest.mark.parametrize("stages", [1, 2, 3, 4])
 def test_ablation_tokenizer_stages(stages):
     from lift3d_rl.models.tokenizer import PointTokenizer

@@ -75,6 +75,7 @@ _METHOD_FIELDS: dict[str, tuple[str, ...]] = {
         "backbone",
         "pretrained",
         "num_planes",
+        "lifting",
         "positional_embedding",
         "tokenizer_stages",
         "update",

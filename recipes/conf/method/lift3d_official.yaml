@@ -4,6 +4,8 @@
 # jiayueru/Lift3d, converted to timm's layout (no ln_pre; stage-1 LoRA merged), then a fresh
 # LoRA for imitation learning. A local copy: policy.encoder.checkpoint=/path/to/lift3d_clip_base.pth
 # (ViT-B-32.pt next to it, else from the hub). Their Point-PN tokenizer is not used.
+# Its PEs are lifted with the official 6 perspective views (policy.encoder.lifting=auto
+# resolves to official for this backbone; lifting=position|mirror to compare).
 policy:
   encoder:
     name: lift3d
