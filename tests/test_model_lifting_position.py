@@ -108,9 +108,11 @@ def _official_reference(centres: torch.Tensor, grid: torch.Tensor) -> torch.Tens
     views += [(0.0, -math.pi / 2, math.pi / 2), (0.0, math.pi / 2, math.pi / 2)]
     out = []
     for a, b, c in views:
-        rx = torch.tensor([[1, 0, 0], [0, math.cos(a), -math.sin(a)], [0, math.sin(a), math.cos(a)]])
-        ry = torch.tensor([[math.cos(b), 0, math.sin(b)], [0, 1, 0], [-math.sin(b), 0, math.cos(b)]])
-        rz = torch.tensor([[math.cos(c), -math.sin(c), 0], [math.sin(c), math.cos(c), 0], [0, 0, 1]])
+        ca, sa, cb, sb = math.cos(a), math.sin(a), math.cos(b), math.sin(b)
+        cc, sc = math.cos(c), math.sin(c)
+        rx = torch.tensor([[1, 0, 0], [0, ca, -sa], [0, sa, ca]])
+        ry = torch.tensor([[cb, 0, sb], [0, 1, 0], [-sb, 0, cb]])
+        rz = torch.tensor([[cc, -sc, 0], [sc, cc, 0], [0, 0, 1]])
         rot_mat = (rx @ ry @ rz).T.float()  # euler2mat(angle).transpose(1, 2)
         pts = centres @ rot_mat - torch.tensor([0.0, 0.0, -1.6])  # point_transform
         px = (pts[:, 0] / pts[:, 2] + 1) * 224 / 2 - 0.5  # points2pos_2d, size_x = 1
@@ -144,7 +146,8 @@ def test_auto_lifting_follows_the_backbone():
     assert resolve_lifting(EncoderConfig(backbone="tiny")) == "position"
     assert resolve_lifting(EncoderConfig(backbone="clip_vit_b32")) == "position"
     assert resolve_lifting(EncoderConfig(backbone="lift3d_official_clip")) == "official"
-    assert resolve_lifting(EncoderConfig(backbone="lift3d_official_clip", lifting="mirror")) == "mirror"
+    pinned = EncoderConfig(backbone="lift3d_official_clip", lifting="mirror")
+    assert resolve_lifting(pinned) == "mirror"
 
 
 def test_validation_names_bad_lifting_settings():
@@ -155,3 +158,13 @@ def test_validation_names_bad_lifting_settings():
     assert policy_problems(PolicyConfig(encoder=EncoderConfig(lifting="official"))) == []
     learned = EncoderConfig(lifting="official", num_planes=4, positional_embedding="learned")
     assert policy_problems(PolicyConfig(encoder=learned)) == []
+
+
+def test_two_position_planes_collide_only_on_the_documented_plane():
+    """Front (x, z) + top (y, -x): (x, y, -y) and (y, x, -x) swap their two lookups."""
+    grid, lifting = GRIDS["random"], MultiPlaneLifting(2, "position")
+    on = torch.tensor([[[0.3, 0.5, -0.5], [0.5, 0.3, -0.3]]])
+    off = torch.tensor([[[0.3, 0.5, -0.2], [0.5, 0.3, -0.3]]])
+    pe_on, pe_off = lifting(on, grid)[0], lifting(off, grid)[0]
+    torch.testing.assert_close(pe_on[0], pe_on[1])
+    assert (pe_off[0] - pe_off[1]).norm() > 0.1 * pe_off[0].norm()

@@ -255,8 +255,12 @@ def policy_problems(cfg: PolicyConfig) -> list[str]:
     if enc.name in ("lift3d", "pointnet", "pointnet_lite", "pointnet2", "dp3_encoder"):
         out += _choice(enc.normalize, NORMALIZATIONS, f"{pre}.normalize")
     if enc.name == "lift3d":
-        from lift3d_rl.models.encoders.lift3d import POOLINGS, POSITIONAL_EMBEDDINGS
-        from lift3d_rl.models.encoders.lift3d import LIFTING_CHOICES, resolve_lifting
+        from lift3d_rl.models.encoders.lift3d import (
+            LIFTING_CHOICES,
+            POOLINGS,
+            POSITIONAL_EMBEDDINGS,
+            resolve_lifting,
+        )
         from lift3d_rl.models.lifting import PLANE_SETS
         from lift3d_rl.models.lora import UPDATE_STRATEGIES
 

@@ -32,12 +32,13 @@ bottom  -z          (y, x)    rolled 90 degrees
 
 The subsets of the 1/2/4/6 ablation: 1 = front; 2 = front, top (two *adjacent* faces:
 together they see every axis, while front + back see none of ``y``); 4 = front, top,
-right, left; 6 = all. 1 plane loses the view axis ``y`` (unavoidable); 2 planes keep a
-two-dimensional set of near-collisions (two linear views can always be swapped on a
-plane of centres, here ``x = -z``-like), so they recover the centre slightly less
-often than 4 and 6. ``benchmarks/bench_lifting.py`` prints, for every option and plane
-count, how well the centre is recovered from the PE alone and how far mirrored centres
-move it (sin-cos and random grids); ``tests/test_model_lifting.py`` asserts both.
+right, left; 6 = all. 1 plane loses the view axis ``y`` (unavoidable). 2 planes keep
+one exact collision surface: two linear views can always swap their lookups on some
+plane of centres (here ``y = -z``: ``(x, y, -y)`` and ``(y, x, -x)`` get the same PE),
+so centres near it are recovered less reliably. ``benchmarks/bench_lifting.py`` prints,
+for every option and plane count, how well the centre is recovered from the PE alone
+and how far mirrored centres move it (sin-cos and random grids);
+``tests/test_model_lifting_position.py`` asserts both.
 
 ``"mirror"``: the textbook orientation used before (front ``(x, z)``, back ``(-x, z)``,
 left ``(-y, z)``, right ``(y, z)``, top ``(x, y)``, bottom ``(-x, y)``; subsets 1 =
@@ -121,7 +122,8 @@ OFFICIAL_NAMES = ("below", "left", "above", "right", "behind", "before")  # came
 
 def euler_xyz(x: float, y: float, z: float) -> torch.Tensor:
     """``Rx(x) @ Ry(y) @ Rz(z)`` as a ``(3, 3)`` float64 tensor (the official convention)."""
-    cx, sx, cy, sy, cz, sz = math.cos(x), math.sin(x), math.cos(y), math.sin(y), math.cos(z), math.sin(z)
+    cx, sx, cy, sy = math.cos(x), math.sin(x), math.cos(y), math.sin(y)
+    cz, sz = math.cos(z), math.sin(z)
     rx = torch.tensor([[1.0, 0.0, 0.0], [0.0, cx, -sx], [0.0, sx, cx]], dtype=torch.float64)
     ry = torch.tensor([[cy, 0.0, sy], [0.0, 1.0, 0.0], [-sy, 0.0, cy]], dtype=torch.float64)
     rz = torch.tensor([[cz, -sz, 0.0], [sz, cz, 0.0], [0.0, 0.0, 1.0]], dtype=torch.float64)
