@@ -16,19 +16,22 @@ handedness), so ``G(A c) + G(A' c)`` is unchanged by the 3D reflection that swap
 two projections. With the textbook orientation (``"mirror"`` below) every pair's
 reflection is ``x -> -x`` (left/right: ``y -> -y``), and the whole average is blind to
 them. Here every face is a real view of the cube from outside (``u x v`` is the outward
-normal: a camera rolled about its axis, never a reflected image), and the rolls are set
-so that the pairs' reflections differ from each other and from the axis mirrors:
+normal: a camera rolled about its axis, never a reflected image), and every face but the
+front is rolled by 90 degrees the same way, ``(u, v) -> (v, -u)``. Each opposite pair
+still has its own symmetry, but the three differ (front/back: ``x <-> z``, right/left:
+``y -> -y``, top/bottom: ``x -> -x``), so no reflection leaves the 6-plane average
+unchanged, and the 2- and 4-plane sets hold at most one full pair:
 
-======  ==========  ========  ===========================================
+======  ==========  ========  ===========================
 face    seen from   (u, v)    note
-======  ==========  ========  ===========================================
+======  ==========  ========  ===========================
 front   -y          (x, z)    the textbook front view
-top     +z          (y, -x)   rolled 90 degrees
-right   +x          (z, -y)   rolled 90 degrees
-left    -x          (z, y)    rolled 90 degrees
-back    +y          (z, x)    rolled 90 degrees
-bottom  -z          (y, x)    rolled 90 degrees
-======  ==========  ========  ===========================================
+top     +z          (y, -x)   textbook (x, y), rolled
+right   +x          (z, -y)   textbook (y, z), rolled
+left    -x          (z, y)    textbook (-y, z), rolled
+back    +y          (z, x)    textbook (-x, z), rolled
+bottom  -z          (y, x)    textbook (-x, y), rolled
+======  ==========  ========  ===========================
 
 The subsets of the 1/2/4/6 ablation: 1 = front; 2 = front, top (two *adjacent* faces:
 together they see every axis, while front + back see none of ``y``); 4 = front, top,
