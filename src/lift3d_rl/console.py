@@ -72,19 +72,19 @@ def step_postfix(loss: float, lr: float, samples_per_s: float) -> dict[str, str]
     return {"loss": _num(loss), "lr": _num(lr, ".2e"), "samples/s": _num(samples_per_s, ".0f")}
 
 
+def _present(row: Mapping[str, Any], spec: tuple[tuple[str, str, str], ...]) -> list[str]:
+    """``template.format(value)`` for each ``(key, template, number format)`` in ``row``."""
+    return [template.format(_num(row[key], fmt)) for key, template, fmt in spec if key in row]
+
+
 def epoch_line(row: Mapping[str, Any], epochs: int) -> str:
     """``epoch 3/10 | step 120 | loss 0.0123 | lr 1.00e-04 | 850 samples/s | 12.1 s``."""
     from lift3d_rl.training import metrics as M  # lazily: models import this module
 
     parts = [f"epoch {int(row[M.EPOCH])}/{epochs}", f"step {int(row[M.STEP])}"]
-    if M.TRAIN_LOSS in row:
-        parts.append(f"loss {_num(row[M.TRAIN_LOSS])}")
-    if M.TRAIN_LR in row:
-        parts.append(f"lr {_num(row[M.TRAIN_LR], '.2e')}")
-    if M.TIME_TRAIN_SAMPLES_PER_S in row:
-        parts.append(f"{_num(row[M.TIME_TRAIN_SAMPLES_PER_S], '.0f')} samples/s")
-    if M.TIME_EPOCH in row:
-        parts.append(f"{_num(row[M.TIME_EPOCH], '.1f')} s")
+    parts += _present(row, ((M.TRAIN_LOSS, "loss {}", ".4g"), (M.TRAIN_LR, "lr {}", ".2e"),
+                            (M.TIME_TRAIN_SAMPLES_PER_S, "{} samples/s", ".0f"),
+                            (M.TIME_EPOCH, "{} s", ".1f")))
     return " | ".join(parts)
 
 
@@ -105,12 +105,8 @@ def eval_line(row: Mapping[str, Any], *, best: float, best_epoch: int, score_key
     percent = score_key == M.EVAL_SUCCESS_RATE
     best_text = f"{100 * best:.1f}%" if percent and math.isfinite(best) else _num(best)
     parts.append(f"best {best_text} @ {best_epoch}")
-    if M.VAL_LOSS in row:
-        parts.append(f"val loss {_num(row[M.VAL_LOSS])}")
-    if M.EVAL_EPISODE_LENGTH in row:
-        parts.append(f"ep len {_num(row[M.EVAL_EPISODE_LENGTH], '.1f')}")
-    if M.EVAL_ENV_STEPS_PER_S in row:
-        parts.append(f"{_num(row[M.EVAL_ENV_STEPS_PER_S], '.0f')} env steps/s")
-    if M.TIME_EVAL in row:
-        parts.append(f"{_num(row[M.TIME_EVAL], '.1f')} s")
+    parts += _present(row, ((M.VAL_LOSS, "val loss {}", ".4g"),
+                            (M.EVAL_EPISODE_LENGTH, "ep len {}", ".1f"),
+                            (M.EVAL_ENV_STEPS_PER_S, "{} env steps/s", ".0f"),
+                            (M.TIME_EVAL, "{} s", ".1f")))
     return " | ".join(parts)
