@@ -303,3 +303,35 @@ def test_configs_saved_before_lora_had_its_section_still_load():
     cfg = bc_config_from_dict(old)
     assert isinstance(cfg, BCConfig) and "lora_rank" in old["policy"]["encoder"]  # not mutated
     assert cfg.policy.encoder.lora == LoRAConfig(rank=8, alpha=16.0, dropout=0.1)
+
+
+# policy.encoder as a checkpoint saved it before LoRAConfig, lifting and class_token existed
+ENCODER_BEFORE = {"name": "lift3d", "backbone": "tiny", "pretrained": False, "checkpoint": None,
+                  "num_tokens": 128, "tokenizer_stages": 3, "knn": 64, "num_planes": 6,
+                  "positional_embedding": "lifted", "update": "lora", "lora_rank": 4,
+                  "lora_alpha": 8.0, "lora_dropout": 0.0, "pooling": "cls",
+                  "normalize": "workspace"}
+
+
+def test_an_old_checkpoint_config_upgrades_to_the_model_it_trained():
+    """Old Lift3D runs lifted with the mirror faces: they must rebuild (and resume) with
+    them, not silently with today's position faces; the filled-in fields compare equal to
+    a config that sets the same values, so a resume with them is accepted."""
+    import dataclasses
+
+    from lift3d_rl.config import BCConfig, upgrade_config_dict
+    from lift3d_rl.training.checkpoint import config_differences
+
+    saved = dataclasses.asdict(BCConfig())
+    saved["policy"]["encoder"] = dict(ENCODER_BEFORE)
+    up = upgrade_config_dict(saved)
+    enc = up["policy"]["encoder"]
+    assert enc["lifting"] == "mirror" and enc["class_token"] == "backbone"
+    assert enc["lora"] == dataclasses.asdict(LoRAConfig(rank=4, alpha=8.0, dropout=0.0))
+    current = BCConfig()
+    current.policy.encoder.update, current.policy.encoder.lifting = "lora", "mirror"
+    assert config_differences(up, dataclasses.asdict(current)) == {}
+    current.policy.encoder.lifting = "auto"  # today's default is a different model
+    assert set(config_differences(up, dataclasses.asdict(current))) == {"policy.encoder.lifting"}
+    saved["policy"]["encoder"]["name"] = "pointnet"  # no lifting: the default is kept
+    assert upgrade_config_dict(saved)["policy"]["encoder"]["lifting"] == "auto"

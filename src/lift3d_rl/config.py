@@ -8,7 +8,8 @@ a field nobody reads is a bug (see tests).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import dataclasses
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 
@@ -351,13 +352,22 @@ def upgrade_config_dict(d: dict) -> dict:
     import copy
 
     out = copy.deepcopy(d)
-    sections = [out.get("policy", {}).get("encoder"), out.get("mae")]
-    for section in sections:
+    encoder = out.get("policy", {}).get("encoder")
+    for section in (encoder, out.get("mae")):
         if isinstance(section, dict) and any(k in section for k in _LEGACY_LORA):
             lora = section.setdefault("lora", {})
             for old, new in _LEGACY_LORA.items():
                 if old in section:
                     lora[new] = section.pop(old)
+            for f in fields(LoRAConfig):  # the other fields' defaults are the old behaviour
+                if f.name not in lora:
+                    lora[f.name] = dataclasses.asdict(LoRAConfig())[f.name]
+    if isinstance(encoder, dict) and "num_planes" in encoder:
+        # Written before the lifting option: Lift3D runs used the mirror faces (the
+        # position-keeping faces are the default since); other encoders do not lift.
+        if "lifting" not in encoder:
+            encoder["lifting"] = "mirror" if encoder.get("name") == "lift3d" else "auto"
+        encoder.setdefault("class_token", "backbone")  # the only behaviour before the option
     return out
 
 
