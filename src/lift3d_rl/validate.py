@@ -256,10 +256,11 @@ def policy_problems(cfg: PolicyConfig) -> list[str]:
         out += _choice(enc.normalize, NORMALIZATIONS, f"{pre}.normalize")
     if enc.name == "lift3d":
         from lift3d_rl.models.encoders.lift3d import (
+            CLASS_TOKENS,
             LIFTING_CHOICES,
             POOLINGS,
             POSITIONAL_EMBEDDINGS,
-            resolve_lifting,
+            lift3d_problems,
         )
         from lift3d_rl.models.lifting import PLANE_SETS
         from lift3d_rl.models.lora import UPDATE_STRATEGIES
@@ -267,11 +268,6 @@ def policy_problems(cfg: PolicyConfig) -> list[str]:
         out += _choice(enc.backbone, BACKBONES, f"{pre}.backbone")
         out += _choice(enc.num_planes, PLANE_SETS, f"{pre}.num_planes")
         out += _choice(enc.lifting, LIFTING_CHOICES, f"{pre}.lifting")
-        if (enc.positional_embedding == "lifted" and enc.lifting in LIFTING_CHOICES
-                and resolve_lifting(enc) == "official" and enc.num_planes != 6):
-            out.append(f"{pre}.lifting=official has exactly 6 perspective views; got "
-                       f"{pre}.num_planes={enc.num_planes} (set num_planes=6, or "
-                       "lifting=position|mirror for 1/2/4 planes)")
         out += _choice(enc.positional_embedding, POSITIONAL_EMBEDDINGS,
                        f"{pre}.positional_embedding")
         out += _choice(enc.pooling, POOLINGS, f"{pre}.pooling")
@@ -279,13 +275,8 @@ def policy_problems(cfg: PolicyConfig) -> list[str]:
         out += _choice(enc.tokenizer_stages, (1, 2, 3, 4), f"{pre}.tokenizer_stages")
         out += _at_least(enc.num_tokens, 1, f"{pre}.num_tokens")
         out += _at_least(enc.knn, 1, f"{pre}.knn")
-        from lift3d_rl.models.encoders.lift3d import CLASS_TOKENS
-
         out += _choice(enc.class_token, CLASS_TOKENS, f"{pre}.class_token")
-        if (enc.update == "lora" and "cls_pos" in enc.lora.train_extra
-                and enc.class_token == "backbone"):
-            out.append(f"{pre}.lora.train_extra has 'cls_pos' but {pre}.class_token='backbone' "
-                       "(its position is a row of the PE grid): set class_token=copy or new")
+        out += lift3d_problems(enc, pre)
     if enc.update == "lora":
         from lift3d_rl.models.lora import lora_config_problems
 

@@ -29,6 +29,7 @@ from lift3d_rl.keys import CENTERS, EMBEDDING, POINT_CLOUD, TOKENS
 from lift3d_rl.models.backbones import build_backbone, class_position, positional_grid
 from lift3d_rl.models.lifting import (
     LIFTINGS,
+    PLANE_SETS,
     LearnedPositionalEmbedding,
     MultiPlaneLifting,
     plane_names,
@@ -50,6 +51,28 @@ def resolve_lifting(cfg: EncoderConfig) -> str:
     if cfg.lifting != "auto":
         return cfg.lifting
     return "official" if cfg.backbone in OFFICIAL_LIFTING_BACKBONES else "position"
+
+
+def lift3d_problems(cfg: EncoderConfig, prefix: str = "policy.encoder") -> list[str]:
+    """The settings of a Lift3D encoder that do not fit together, each naming its option.
+
+    Checked by :mod:`lift3d_rl.validate` before any work and by :func:`build` before the
+    (possibly downloading) backbone build. Single values (unknown names) are checked
+    elsewhere; a pair with an unknown value is left to those checks.
+    """
+    out = []
+    if (cfg.update == "lora" and "cls_pos" in cfg.lora.train_extra
+            and cfg.class_token == "backbone"):
+        out.append(f"{prefix}.lora.train_extra has 'cls_pos' but {prefix}.class_token="
+                   "'backbone' (its position is row 0 of the backbone's PE grid, the grid the "
+                   "lifting reads): set class_token=copy or new")
+    if (cfg.positional_embedding == "lifted" and cfg.lifting in LIFTING_CHOICES
+            and cfg.num_planes in PLANE_SETS):
+        try:  # official: 6 views only
+            plane_names(resolve_lifting(cfg), cfg.num_planes)
+        except ValueError as err:
+            out.append(str(err))
+    return out
 
 
 def _check(value: str, choices: tuple[str, ...], option: str) -> None:
@@ -217,22 +240,14 @@ def build(cfg: EncoderConfig, env_cfg: EnvConfig) -> Lift3DEncoder:
     _check(cfg.pooling, POOLINGS, "pooling")
     _check(cfg.normalize, NORMALIZATIONS, "normalize")
     _check(cfg.class_token, CLASS_TOKENS, "class_token")
+    if cfg.positional_embedding == "lifted":  # before any download
+        _check(cfg.num_planes, tuple(PLANE_SETS), "num_planes")
     extra = list(cfg.lora.train_extra) if cfg.update == "lora" else []
     problems = lora_config_problems(cfg.lora, "policy.encoder.lora") if cfg.update == "lora" else []
-    if "cls_pos" in extra and cfg.class_token == "backbone":
-        problems.append(
-            "policy.encoder.lora.train_extra has 'cls_pos', but with class_token=backbone the "
-            "class position is row 0 of the backbone's pos_embed, the grid the lifting reads; "
-            "set policy.encoder.class_token=copy (or new)"
-        )
-    lifting = resolve_lifting(cfg)
-    if cfg.positional_embedding == "lifted":
-        try:
-            plane_names(lifting, cfg.num_planes)  # a bad pair fails before any download
-        except ValueError as err:
-            problems.append(str(err))
+    problems += lift3d_problems(cfg)
     if problems:  # before the (possibly downloading) backbone build
         raise ValueError("; ".join(problems))
+    lifting = resolve_lifting(cfg)
     backbone = build_backbone(cfg.backbone, pretrained=cfg.pretrained, checkpoint=cfg.checkpoint)
     apply_update_strategy(backbone, cfg.update, cfg.lora)
     dim = int(backbone.embed_dim)
