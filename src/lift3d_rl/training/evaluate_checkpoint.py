@@ -20,10 +20,9 @@ from typing import Any
 
 from lift3d_rl import keys
 from lift3d_rl.config import BCConfig, EnvConfig, EvalConfig
-from lift3d_rl.multitask import is_multitask, task_label, task_list
+from lift3d_rl.multitask import task_label, task_list
 from lift3d_rl.training.checkpoint import load_checkpoint, load_model_state
 from lift3d_rl.training.evaluate import EnvFactory, eval_seeds, evaluate
-from lift3d_rl.training.multitask import record_task_videos
 from lift3d_rl.training.run import PolicyFactory, make_policy_default
 from lift3d_rl.training.rundir import write_json_atomic
 from lift3d_rl.training.video import record_videos
@@ -258,8 +257,7 @@ def evaluate_checkpoint(cfg: EvalRunConfig, *, env_factory: EnvFactory | None = 
                "env_overrides": changed}
     tag = f"{path.stem}_{task_label(target)}_{target.camera}"
     if cfg.eval.videos:
-        record = record_task_videos if is_multitask(target) else record_videos
-        videos = record(policy, target, eval_seeds(cfg.eval)[: cfg.eval.videos],
+        videos = record_videos(policy, target, eval_seeds(cfg.eval)[: cfg.eval.videos],
                                run_root / "eval" / "videos" / tag,
                                stop_on_success=cfg.eval.stop_on_success,
                                env_factory=env_factory)

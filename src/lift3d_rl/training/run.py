@@ -32,7 +32,6 @@ from lift3d_rl.training.loop import TrainState, fit, start_run
 from lift3d_rl.training.multitask import (
     load_task_splits,
     policy_env,
-    record_task_videos,
     task_results,
 )
 from lift3d_rl.training.plots import plot_success_curve
@@ -193,14 +192,12 @@ def finish(cfg: BCConfig, run: RunDir, state: TrainState, policy: torch.nn.Modul
     result: dict[str, Any] = {}
     t0 = time.perf_counter()
     if info.is_main:
-        record = record_task_videos if is_multitask(cfg.env) else record_videos
-        videos = record(policy, cfg.env, eval_seeds(cfg.eval)[: cfg.eval.videos],
-                        run.videos, stop_on_success=cfg.eval.stop_on_success,
-                        env_factory=env_factory)
+        videos = record_videos(policy, cfg.env, eval_seeds(cfg.eval)[: cfg.eval.videos],
+                               run.videos, stop_on_success=cfg.eval.stop_on_success,
+                               env_factory=env_factory)
         plot_success_curve(state.rows, run.plot, title=f"{task_label(cfg.env)} ({cfg.env.camera})")
         log_media(logger, {M.PLOT_SUCCESS_RATE: run.plot,
-                           **{f"{M.VIDEO_PREFIX}{p.parent.name}/{p.stem}"
-                              if is_multitask(cfg.env) else f"{M.VIDEO_PREFIX}{p.stem}": p
+                           **{f"{M.VIDEO_PREFIX}{p.relative_to(run.videos).with_suffix('')}": p
                               for p in videos}}, step=state.step)
         close_logger(logger)  # wandb: the run's files are complete when train() returns
         wall_s = state.elapsed_s + time.perf_counter() - t0

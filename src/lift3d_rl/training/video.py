@@ -86,11 +86,20 @@ def record_videos(policy: TensorDictModuleBase, env_cfg: EnvConfig, seeds: Seque
                   env_factory: EnvFactory | None = None, fps: int = 20) -> list[Path]:
     """Roll out ``policy`` once per seed with ``pixels`` rendered and save ``seed_<s>.mp4``.
 
+    For a task list (``env_cfg.task``), the same per task into ``out_dir/<task>/``.
+
     Returns:
-        The written video paths, one per seed.
+        The written video paths, one per seed (and task).
     """
     if not seeds:
         return []
+    from lift3d_rl.multitask import is_multitask
+
+    if is_multitask(env_cfg):
+        from lift3d_rl.training.multitask import record_task_videos
+
+        return record_task_videos(policy, env_cfg, seeds, out_dir, stop_on_success=stop_on_success,
+                                  env_factory=env_factory, fps=fps)
     from lift3d_rl.envs.suite import resolve_env_config
 
     factory = env_factory or default_env_factory()
