@@ -33,7 +33,7 @@ from lift3d_rl import keys
 from lift3d_rl.config import DataConfig, EnvConfig, EvalConfig
 from lift3d_rl.multitask import is_multitask, task_configs, task_list
 from lift3d_rl.training import metrics as M
-from lift3d_rl.training.evaluate import EnvFactory, evaluate
+from lift3d_rl.training.evaluate import EnvFactory, evaluate, summarize
 
 __all__ = [
     "concat_task_demos",
@@ -147,7 +147,7 @@ def evaluate_tasks(policy: TensorDictModuleBase, env_cfg: EnvConfig, cfg: EvalCo
     """
     out: dict[str, Any] = {}
     episodes: list[dict[str, Any]] = []
-    rates, steps, seconds = [], 0, 0.0
+    rates, seconds = [], 0.0
     for task_cfg in task_configs(env_cfg):
         r = evaluate(policy, task_cfg, cfg, seeds=seeds, env_factory=env_factory,
                      split_across_ranks=split_across_ranks,
@@ -159,18 +159,10 @@ def evaluate_tasks(policy: TensorDictModuleBase, env_cfg: EnvConfig, cfg: EvalCo
         rates.append(r[M.EVAL_SUCCESS_RATE])
         episodes += [{**e, "task": task_cfg.task} for e in r["episodes"]]
         n = sum(e["length"] for e in r["episodes"])
-        steps += n
         sps = r[M.EVAL_ENV_STEPS_PER_S]
         seconds += n / sps if sps and math.isfinite(sps) else 0.0
-    total = max(len(episodes), 1)
-    out |= {
-        M.EVAL_SUCCESS_RATE: sum(rates) / len(rates),
-        M.EVAL_EPISODE_RETURN: sum(e["return"] for e in episodes) / total,
-        M.EVAL_EPISODE_LENGTH: steps / total,
-        M.EVAL_NUM_EPISODES: len(episodes),
-        M.EVAL_ENV_STEPS_PER_S: steps / seconds if seconds > 0 else float("nan"),
-        "episodes": episodes,
-    }
+    out |= summarize(episodes, seconds)  # pooled over all tasks' episodes
+    out[M.EVAL_SUCCESS_RATE] = sum(rates) / len(rates)  # the mean of the tasks' rates
     return out
 
 
