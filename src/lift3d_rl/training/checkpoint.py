@@ -275,7 +275,8 @@ def _corrupted(path: Path, reason: str) -> CheckpointCorruptedError:
 def load_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
     """Read and verify a checkpoint written by :func:`save_checkpoint` (``weights_only``).
 
-    The stored sha256 digest is recomputed and every model weight must be finite.
+    The stored sha256 digest is recomputed and every model weight must be finite; the
+    stored config is returned in today's layout (:func:`~lift3d_rl.config.upgrade_config_dict`).
     Checkpoints of format 1 (before digests) load with a warning that they are unverified.
 
     Raises:
@@ -291,6 +292,10 @@ def load_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
     if not isinstance(payload, dict) or "format_version" not in payload:
         raise CheckpointMismatchError(f"{path} is not a lift3d_rl checkpoint")
     verify_payload(payload, path)
+    if isinstance(payload.get("config"), dict):  # saved by an older version: today's keys
+        from lift3d_rl.config import upgrade_config_dict
+
+        payload["config"] = upgrade_config_dict(payload["config"])
     return payload
 
 

@@ -29,7 +29,7 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 
 from lift3d_rl import console
-from lift3d_rl.config import RunConfig, upgrade_config_dict
+from lift3d_rl.config import RunConfig
 from lift3d_rl.training import checkpoint as ckpt
 from lift3d_rl.training import distributed
 from lift3d_rl.training import metrics as M
@@ -75,7 +75,7 @@ def start_run(cfg: RunConfig) -> tuple[RunDir, str]:
         console.say(f"run directory {run.root}" + (" (resumed)" if mode == "resume" else ""))
     if mode == "resume":  # compare configs before any expensive work
         try:
-            saved = upgrade_config_dict(ckpt.load_checkpoint(run.last)["config"])
+            saved = ckpt.load_checkpoint(run.last)["config"]
             ckpt.check_config_matches(saved, config_dict(cfg))
         except BaseException:
             run.release()
@@ -242,7 +242,7 @@ class Objective(abc.ABC):
 
 def _restore(run: RunDir, cfg: RunConfig, objective: Objective) -> TrainState:
     payload = ckpt.load_checkpoint(run.last)
-    ckpt.check_config_matches(upgrade_config_dict(payload["config"]), config_dict(cfg))
+    ckpt.check_config_matches(payload["config"], config_dict(cfg))
     ckpt.load_model_state(objective.model, payload["model"])
     objective.optimizer.load_state_dict(payload["optimizer"])
     if payload["scheduler"] is not None and objective.scheduler is not None:
