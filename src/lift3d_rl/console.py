@@ -31,16 +31,7 @@ def is_terminal() -> bool:
 
 def _logging_configured() -> bool:
     """True when a handler would show ``logger.info`` (hydra installs root handlers)."""
-    if not logger.isEnabledFor(logging.INFO):
-        return False
-    log: logging.Logger | None = logger
-    while log is not None:
-        if log.handlers:
-            return True
-        if not log.propagate:
-            return False
-        log = log.parent
-    return False
+    return logger.isEnabledFor(logging.INFO) and logger.hasHandlers()
 
 
 def say(message: str) -> None:

@@ -25,9 +25,8 @@ import torch
 from tensordict import TensorDictBase
 
 from lift3d_rl import keys
-from lift3d_rl.viz import cloud_bounds, render_point_cloud, side_by_side, write_ply
-
-METADATA = "metadata.json"
+from lift3d_rl.data.storage import METADATA_FILE as METADATA
+from lift3d_rl.viz import cloud_bounds, height_colours, render_point_cloud, side_by_side, write_ply
 
 
 def resolve_dataset(path: str | os.PathLike, split: str = "train",
@@ -223,9 +222,8 @@ def log_rerun(dataset: str | os.PathLike, *, episode: int = 0, split: str = "tra
     clouds, pixels, rgb = _np(td, keys.POINT_CLOUD), _np(td, keys.PIXELS), _colours(td)
     action = _np(td, keys.ACTION)
     low, high = cloud_bounds(clouds)
-    from lift3d_rl.viz import height_colours
-
     set_time = getattr(rr, "set_time_sequence", None)
+    scalar = getattr(rr, "Scalars", None) or getattr(rr, "Scalar", None)
     for t in range(td.batch_size[0]):
         if set_time is not None:
             set_time("step", t)
@@ -236,6 +234,5 @@ def log_rerun(dataset: str | os.PathLike, *, episode: int = 0, split: str = "tra
         if pixels is not None:
             rr.log("camera/image", rr.Image(pixels[t]))
         if action is not None:
-            scalar = getattr(rr, "Scalars", None) or rr.Scalar
             for i, a in enumerate(action[t]):
                 rr.log(f"action/{i}", scalar(float(a)))

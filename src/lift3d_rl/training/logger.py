@@ -173,11 +173,7 @@ def log_metrics(logger: Any | None, values: Mapping[str, float], step: int) -> N
         return
     scalars = {name: float(value) for name, value in values.items()
                if isinstance(value, int | float) and math.isfinite(value)}
-    if hasattr(logger, "log_metrics"):
-        logger.log_metrics(scalars, step=step)
-        return
-    for name, value in scalars.items():
-        logger.log_scalar(name, value, step=step)
+    logger.log_metrics(scalars, step=step)  # torchrl's Logger (one log_scalar each by default)
 
 
 class MetricsCSV:
