@@ -148,3 +148,14 @@ def test_eval_recipe_takes_env_overrides_and_refuses_typos():
     assert (cfg.env.camera, cfg.env.task, cfg.env.num_points) == ("corner2", "reach", None)
     with pytest.raises(ConfigCompositionException, match="camra"):
         _compose(["checkpoint=x.pt", "env.camra=corner2"])
+
+
+def test_a_task_list_override_evaluates_each_task(run, tmp_path, capsys):
+    """A single-task checkpoint evaluated on several tasks: per-task results, not a crash
+    in the env checks (the list's shared defaults are resolved first)."""
+    result, _ = _eval(run, tmp_path, task=["button-press", "reach"])
+    assert result["evaluated_on"]["task"] == ["button-press", "reach"]
+    assert "evaluating on metaworld/button-press+reach" in capsys.readouterr().out
+    assert result["eval/reach/num_episodes"] == result["eval/button-press/num_episodes"] == 1
+    with pytest.raises(ConfigError, match="listed more than once"):
+        _eval(run, tmp_path, task=["reach", "reach"])

@@ -20,7 +20,14 @@ from typing import Any
 
 from lift3d_rl import keys
 from lift3d_rl.config import BCConfig, EnvConfig, EvalConfig
-from lift3d_rl.multitask import task_label, task_list
+from lift3d_rl.multitask import (
+    is_multitask,
+    normalize_tasks,
+    resolve_tasks,
+    task_label,
+    task_list,
+    task_problems,
+)
 from lift3d_rl.training.checkpoint import load_checkpoint, load_model_state
 from lift3d_rl.training.evaluate import EnvFactory, eval_seeds, evaluate
 from lift3d_rl.training.run import PolicyFactory, make_policy_default
@@ -233,7 +240,13 @@ def evaluate_checkpoint(cfg: EvalRunConfig, *, env_factory: EnvFactory | None = 
     bc_cfg = _rebuild_config(payload)
     trained = resolve_env_config(bc_cfg.env)
     target, changed = evaluation_env(trained, cfg.env)
-    problems = env_problems(target)
+    problems = task_problems(target) if is_multitask(target) else []
+    if not problems and is_multitask(target):  # the defaults its tasks share, or why not
+        try:
+            target = resolve_tasks(normalize_tasks(target))
+        except ValueError as err:
+            problems.append(str(err))
+    problems = problems or env_problems(target)
     if not problems and "task" in changed:
         for task in task_list(target):
             try:
