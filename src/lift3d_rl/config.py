@@ -167,6 +167,10 @@ class DataConfig:
     source: str | None = None
     episode_steps: int | None = None  # steps kept per imported episode; None: the suite's
     download: bool = False  # fetch a missing Minari dataset with minari's own client
+    # Lift3D tokenizer's FPS + kNN groups per training cloud: "memory" (computed once at
+    # load) | "disk" (also kept under <root>/token_cache) | "off" (live every step);
+    # bypassed under augmentation (lift3d_rl.models.token_cache)
+    token_cache: str = "memory"
 
 
 @dataclass

@@ -46,6 +46,9 @@ IS_INIT = "is_init"  # (1,) bool  TorchRL InitTracker: true on the first step of
 # --- model intermediates: namespaced, dropped from rollouts ---------------------------
 TOKENS = ("policy", "tokens")  # (T, D)
 CENTERS = ("policy", "centers")  # (T, 3)
+# (L,) int16/int32  the tokenizer's FPS centres + kNN groups of this cloud, cached for training
+# (lift3d_rl.models.token_cache; L = PointTokenizer.index_size(N)); never an env output
+TOKEN_INDEX = ("policy", "token_index")
 EMBEDDING = ("policy", "embedding")  # (D,)
 AFFORDANCE_SCORES = ("mae", "affordance_scores")  # (N_patches,) float  patch affordance, [0, 1]
 

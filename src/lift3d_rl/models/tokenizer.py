@@ -18,6 +18,12 @@ official tokenizer took ~75% of a ViT-B/32 training step).
 Normalisation is per token (LayerNorm): no statistics are shared across the batch, so a
 sample's tokens do not depend on the other samples, in train and eval mode alike. Centres
 come from real, deterministic FPS (start index 0), never random.
+
+The FPS centres and kNN groups of every stage depend only on the cloud, not on any weight:
+:meth:`PointTokenizer.neighbourhoods` computes them once as one flat integer tensor (the
+"token index", :data:`lift3d_rl.keys.TOKEN_INDEX`), and ``forward(xyz, index)`` reuses it
+instead of searching again; the result is bit-identical to the live path. Training caches
+it per demonstration cloud (:mod:`lift3d_rl.models.token_cache`).
 """
 
 from __future__ import annotations
@@ -83,17 +89,26 @@ class TokenizerStage(nn.Module):
         self.position = nn.Linear(3, width, bias=False)
         self.norm = nn.LayerNorm(width)
 
+    def groups(self, xyz: torch.Tensor, num_centres: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """FPS centre indices ``(B, M)`` and kNN neighbour indices ``(B, M, k)`` into ``N``."""
+        centre_idx = farthest_point_sample(xyz, num_centres, backend=FPS_BACKEND)
+        centres = gather(xyz, centre_idx)
+        return centre_idx, knn(centres, xyz, min(self.knn, xyz.shape[1]), backend=KNN_BACKEND)
+
     def forward(
-        self, xyz: torch.Tensor, features: torch.Tensor, num_centres: int
+        self, xyz: torch.Tensor, features: torch.Tensor, num_centres: int,
+        groups: tuple[torch.Tensor, torch.Tensor] | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """Aggregate ``(B, N, 3)``/``(B, N, in_dim)`` into ``num_centres`` tokens.
+
+        Args:
+            groups: precomputed :meth:`groups` of ``xyz`` (the cached path), else searched.
 
         Returns:
             ``centres (B, M, 3)`` and ``tokens (B, M, width)``.
         """
-        centre_idx = farthest_point_sample(xyz, num_centres, backend=FPS_BACKEND)
+        centre_idx, neighbours = groups if groups is not None else self.groups(xyz, num_centres)
         centres = gather(xyz, centre_idx)
-        neighbours = knn(centres, xyz, min(self.knn, xyz.shape[1]), backend=KNN_BACKEND)
         per_point = self.feature(features) + self.position(xyz * POSITION_GAIN)
         pooled = neighbour_max(per_point, neighbours) - self.position(centres * POSITION_GAIN)
         return centres, self.norm(torch.relu(pooled))
@@ -158,11 +173,62 @@ class PointTokenizer(nn.Module):
             sched.append(prev)
         return sched
 
-    def forward(self, xyz: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def index_layout(self, num_points: int) -> list[tuple[int, int]]:
+        """``(centres, neighbours per centre)`` of each stage for ``num_points`` points."""
+        out, prev = [], num_points
+        for stage, m in zip(self.stages, self.centre_schedule(num_points), strict=True):
+            out.append((m, min(stage.knn, prev)))
+            prev = m
+        return out
+
+    def index_size(self, num_points: int) -> int:
+        """Length of one cloud's token index: ``sum(M_s * (1 + k_s))`` over the stages."""
+        return sum(m * (1 + k) for m, k in self.index_layout(num_points))
+
+    @torch.no_grad()
+    def neighbourhoods(self, xyz: torch.Tensor) -> torch.Tensor:
+        """Every stage's FPS centres and kNN groups of ``(B, N, 3)`` normalised points.
+
+        Returns:
+            ``(B, L)`` int64, :meth:`index_size` long: per stage, the ``M`` centre indices
+            then the ``M * k`` neighbour indices (row-major), each into that stage's input
+            points. Depends on the cloud only (no weight), so it can be computed once.
+        """
+        if xyz.dim() != 3 or xyz.shape[-1] != 3:
+            raise ValueError(f"points must have shape (B, N, 3); got {tuple(xyz.shape)}")
+        parts = []
+        for stage, (m, _) in zip(self.stages, self.index_layout(xyz.shape[1]), strict=True):
+            centre_idx, neighbours = stage.groups(xyz, m)
+            parts += [centre_idx, neighbours.flatten(1)]
+            xyz = gather(xyz, centre_idx)
+        return torch.cat(parts, dim=1)
+
+    def split_index(self, index: torch.Tensor, num_points: int
+                    ) -> list[tuple[torch.Tensor, torch.Tensor]]:
+        """A ``(B, L)`` token index -> each stage's ``(centres (B, M), neighbours (B, M, k))``."""
+        expected = self.index_size(num_points)
+        if index.dim() != 2 or index.shape[1] != expected:
+            raise ValueError(
+                f"token index has shape {tuple(index.shape)}; expected (B, {expected}) for "
+                f"{num_points} points with this tokenizer (recompute the token cache)")
+        index = index.long()
+        out, at = [], 0
+        for m, k in self.index_layout(num_points):
+            centre_idx = index[:, at : at + m]
+            neighbours = index[:, at + m : at + m * (1 + k)].reshape(-1, m, k)
+            out.append((centre_idx, neighbours))
+            at += m * (1 + k)
+        return out
+
+    def forward(
+        self, xyz: torch.Tensor, index: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
         """Tokenize normalised points.
 
         Args:
             xyz: ``(B, N, 3)`` points (normalised to about ``[-1, 1]^3``).
+            index: ``(B, L)`` :meth:`neighbourhoods` of ``xyz`` (any integer dtype), or
+                ``None`` to search them now. The tokens are the same either way.
 
         Returns:
             ``tokens (B, num_tokens, out_dim)`` and ``centres (B, num_tokens, 3)`` (a
@@ -170,7 +236,10 @@ class PointTokenizer(nn.Module):
         """
         if xyz.dim() != 3 or xyz.shape[-1] != 3:
             raise ValueError(f"points must have shape (B, N, 3); got {tuple(xyz.shape)}")
+        sched = self.centre_schedule(xyz.shape[1])
+        groups = (self.split_index(index, xyz.shape[1]) if index is not None
+                  else [None] * len(sched))
         feats = self.embed(xyz)
-        for stage, m in zip(self.stages, self.centre_schedule(xyz.shape[1]), strict=True):
-            xyz, feats = stage(xyz, feats, m)
+        for stage, m, g in zip(self.stages, sched, groups, strict=True):
+            xyz, feats = stage(xyz, feats, m, g)
         return self.proj(feats), xyz

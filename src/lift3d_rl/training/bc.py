@@ -19,6 +19,7 @@ from torchrl.objectives import BCLoss
 
 from lift3d_rl import keys
 from lift3d_rl.config import BCConfig
+from lift3d_rl.models.token_cache import prepare_training_data
 from lift3d_rl.multitask import is_multitask, task_list
 from lift3d_rl.training import distributed
 from lift3d_rl.training import metrics as M
@@ -117,6 +118,8 @@ class BCObjective(Objective):
         if samples is not None:
             train_data, val_data = samples(train_data, fit=True), samples(val_data)
         self.train_data, self.val_data = train_data, val_data
+        # FPS centres + kNN groups once per demonstration cloud (not under augmentation)
+        self.token_cache = prepare_training_data(cfg, policy, train_data, val_data)
         self.batch_size = cfg.optim.batch_size
         self.eval_every_epochs = cfg.eval.every_epochs
         self.loss = make_loss(policy)

@@ -25,7 +25,7 @@ from torch import nn
 
 from lift3d_rl.config import EncoderConfig, EnvConfig
 from lift3d_rl.geometry import NORMALIZATIONS, normalize_points
-from lift3d_rl.keys import CENTERS, EMBEDDING, POINT_CLOUD, TOKENS
+from lift3d_rl.keys import CENTERS, EMBEDDING, POINT_CLOUD, TOKEN_INDEX, TOKENS
 from lift3d_rl.models.backbones import build_backbone, class_position, positional_grid
 from lift3d_rl.models.lifting import (
     LIFTINGS,
@@ -111,14 +111,52 @@ class PointTokenize(nn.Module):
         """``(B, N, 3)`` world-frame metres -> the encoder's ``[-1, 1]^3`` frame."""
         return normalize_points(points, self.normalize, self.crop_low, self.crop_high)
 
-    def forward(self, points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """``(*B, N, 3)`` -> tokens ``(*B, T, D)``, centres ``(*B, T, 3)`` (normalised)."""
+    def forward(self, points: torch.Tensor, index: torch.Tensor | None = None
+                ) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(*B, N, 3)`` -> tokens ``(*B, T, D)``, centres ``(*B, T, 3)`` (normalised).
+
+        ``index``: the clouds' cached token index ``(*B, L)`` (:meth:`token_index`), or
+        ``None`` to search FPS centres and kNN groups now (same tokens).
+        """
         if points.dim() < 2 or points.shape[-1] != 3:
             raise ValueError(f"point_cloud must have shape (*B, N, 3); got {tuple(points.shape)}")
         lead = points.shape[:-2]
         flat = points.reshape(-1, *points.shape[-2:]).float()
-        tokens, centres = self.tokenizer(self.normalise(flat))
+        if index is not None:
+            index = index.reshape(flat.shape[0], -1)
+        tokens, centres = self.tokenizer(self.normalise(flat), index)
         return tokens.reshape(*lead, *tokens.shape[1:]), centres.reshape(*lead, *centres.shape[1:])
+
+    @torch.no_grad()
+    def token_index(self, points: torch.Tensor) -> torch.Tensor:
+        """``(*B, N, 3)`` world-frame clouds -> their token index ``(*B, L)`` int64."""
+        lead = points.shape[:-2]
+        flat = points.reshape(-1, *points.shape[-2:]).float()
+        index = self.tokenizer.neighbourhoods(self.normalise(flat))
+        return index.reshape(*lead, index.shape[-1])
+
+
+class TokenizeModule(TensorDictModule):
+    """:class:`PointTokenize` as a TensorDictModule that also reads an optional cached index.
+
+    ``in_keys`` stay ``[POINT_CLOUD]`` (what an env provides; evaluation tokenizes live);
+    when the input also holds :data:`~lift3d_rl.keys.TOKEN_INDEX` (a training batch with the
+    token cache, :mod:`lift3d_rl.models.token_cache`), the tokenizer reuses it.
+    """
+
+    def __init__(self, tokenize: PointTokenize) -> None:
+        super().__init__(tokenize, in_keys=[POINT_CLOUD], out_keys=[TOKENS, CENTERS])
+
+    def forward(self, tensordict, *args, **kwargs):
+        index = tensordict.get(TOKEN_INDEX, None) if not args else None
+        if index is None:
+            return super().forward(tensordict, *args, **kwargs)
+        tokens, centres = self.module(tensordict.get(POINT_CLOUD), index)
+        out = kwargs.get("tensordict_out")
+        out = tensordict if out is None else out
+        out.set(TOKENS, tokens)
+        out.set(CENTERS, centres)
+        return out
 
 
 class LiftedViT(nn.Module):
@@ -219,7 +257,7 @@ class Lift3DEncoder(nn.Module):
     def td_modules(self) -> list[TensorDictModule]:
         """The encoder as two TensorDictModules sharing this module's parameters."""
         return [
-            TensorDictModule(self.tokenize, in_keys=[POINT_CLOUD], out_keys=[TOKENS, CENTERS]),
+            TokenizeModule(self.tokenize),
             TensorDictModule(self.lifted_vit, in_keys=[TOKENS, CENTERS], out_keys=[EMBEDDING]),
         ]
 
