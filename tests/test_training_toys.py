@@ -50,6 +50,12 @@ class ToyReachEnv(EnvBase):
         self.reward_spec = Unbounded((1,))
         self.x, self.goal, self.seed_ = 0.0, 0.0, -1
 
+    def set_episode_seeds(self, seeds) -> None:
+        # TaskGym's protocol: play as a freshly built env would (its seeded resets reseed
+        # everything; this toy's surplus episodes draw from _rng, so it restarts too)
+        self._queue = [int(s) for s in seeds]
+        self._rng = np.random.default_rng(0)
+
     def _obs(self, success: bool) -> TensorDict:
         pc = self._blob + torch.tensor([self.goal, 0.5, 0.1])
         td = TensorDict({

@@ -199,6 +199,8 @@ class EvalConfig:
     videos: int = 2
     mode: str = "collector"  # "collector" (TorchRL Collector over Serial/ParallelEnv) | "loop"
     torch_threads: int = 1  # intra-op threads during rollouts (batch-1 inference + renderer)
+    # keep the eval workers of a training run between evaluations (training/eval_workers.py)
+    persistent_workers: bool = True
 
 
 @dataclass

@@ -71,6 +71,14 @@ class TaskGym(gym.Wrapper):
         )
         self.layout_seed: int | None = None
 
+    def set_episode_seeds(self, seeds: Sequence[int]) -> None:
+        """Replace the pending layout seeds (a reused evaluation worker replays its list).
+
+        The next reset is then seeded, which reseeds the simulator's RNG: from there the
+        env plays exactly as one freshly built with ``episode_seeds=seeds``.
+        """
+        self._pending = collections.deque(int(s) for s in seeds)
+
     def seeded_reset(
         self, seed: int | None, options: dict[str, Any] | None
     ) -> tuple[np.ndarray, dict[str, Any]]:

@@ -28,9 +28,10 @@ from torchrl.envs.transforms import Transform
 from lift3d_rl import console, keys
 from lift3d_rl.config import EnvConfig, EvalConfig
 from lift3d_rl.threads import torch_threads
-from lift3d_rl.training import distributed
+from lift3d_rl.training import distributed, eval_workers
 from lift3d_rl.training import metrics as M
 from lift3d_rl.training.device import policy_device
+from lift3d_rl.training.eval_workers import EvalWorkerEnv
 
 EVAL_SEED = "eval_seed"  # (1,) int64: layout seed assigned to the episode, -1 = surplus
 EVAL_MODES = ("collector", "loop")
@@ -62,6 +63,10 @@ class EpisodeSeedTag(Transform):
     def __init__(self, seeds: Sequence[int]) -> None:
         super().__init__(in_keys=[], out_keys=[EVAL_SEED])
         self.seeds = [int(s) for s in seeds]
+        self._episode = -1
+
+    def rewind(self) -> None:
+        """Back to the state before the first reset (a reused worker, :mod:`eval_workers`)."""
         self._episode = -1
 
     def _current(self) -> torch.Tensor:
@@ -132,8 +137,7 @@ class SharedMemoryParallelEnv(ParallelEnv):
 
 def _tagged_env(env_factory: EnvFactory, env_cfg: EnvConfig, seeds: Sequence[int]) -> EnvBase:
     env = env_factory(env_cfg, episode_seeds=list(seeds))
-    env.append_transform(EpisodeSeedTag(seeds))
-    return env
+    return EvalWorkerEnv(env, EpisodeSeedTag(seeds), seeds)  # rewindable (eval_workers)
 
 
 def _worker_env(env_factory: EnvFactory, env_cfg: EnvConfig, seeds: Sequence[int]) -> EnvBase:
@@ -220,7 +224,8 @@ def _middle_cloud(batch: TensorDictBase, i: int) -> torch.Tensor | None:
 
 
 def _collect(env: EnvBase, policy: TensorDictModuleBase, seeds: Sequence[int],
-             max_steps: int) -> tuple[list[dict[str, Any]], float, torch.Tensor | None]:
+             max_steps: int, keep_env: bool = False
+             ) -> tuple[list[dict[str, Any]], float, torch.Tensor | None]:
     from torchrl.collectors import Collector
 
     start = time.perf_counter()
@@ -257,7 +262,7 @@ def _collect(env: EnvBase, policy: TensorDictModuleBase, seeds: Sequence[int],
         elapsed = time.perf_counter() - start  # rollouts, not the workers' shut-down
     finally:
         bar.close()
-        collector.shutdown()
+        collector.shutdown(close_env=not keep_env)  # a pooled env stays open
     return [found[int(s)] for s in seeds], elapsed, sample
 
 
@@ -327,19 +332,27 @@ def evaluate(policy: TensorDictModuleBase, env_cfg: EnvConfig, cfg: EvalConfig, 
     if mine:
         was_training = policy.training
         policy.eval()
-        env = with_policy_transforms(make_eval_env(
-            env_cfg, cfg if mode == "collector" else dataclasses.replace(cfg, num_envs=1),
-            mine, env_factory), policy)
+        ecfg = cfg if mode == "collector" else dataclasses.replace(cfg, num_envs=1)
+        pool = eval_workers.active()  # a run's persistent workers, if any
+        if pool is not None:
+            env = pool.acquire(env_cfg, ecfg, mine, env_factory, policy)
+        else:
+            env = with_policy_transforms(make_eval_env(env_cfg, ecfg, mine, env_factory), policy)
+        keep = pool is not None and pool.holds(env)
         try:
             if isinstance(env, ParallelEnv) and env.is_closed:
                 env.start()  # spawn the workers now: their start-up is not rollout time
             with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
-                run = _collect if mode == "collector" else _loop
                 with torch_threads(cfg.torch_threads):  # timed inside: rollouts only
-                    episodes, elapsed, sample = run(env, policy, mine,
-                                                    env_cfg.max_episode_steps)
+                    if mode == "collector":
+                        episodes, elapsed, sample = _collect(
+                            env, policy, mine, env_cfg.max_episode_steps, keep_env=keep)
+                    else:
+                        episodes, elapsed, sample = _loop(env, policy, mine,
+                                                          env_cfg.max_episode_steps)
         finally:
-            env.close(raise_if_closed=False)  # the collector may have closed it
+            if not keep:
+                env.close(raise_if_closed=False)  # the collector may have closed it
             policy.train(was_training)
     if split_across_ranks:
         gathered = distributed.gather_objects((episodes, elapsed))

@@ -26,6 +26,7 @@ from lift3d_rl.training import distributed
 from lift3d_rl.training import metrics as M
 from lift3d_rl.training.bc import BCObjective
 from lift3d_rl.training.device import compile_policy, resolve_device
+from lift3d_rl.training.eval_workers import EvalWorkers
 from lift3d_rl.training.evaluate import EnvFactory, eval_seeds
 from lift3d_rl.training.logger import close_logger, log_media
 from lift3d_rl.training.loop import TrainState, fit, start_run
@@ -149,8 +150,10 @@ def train(cfg: Any, *, env_factory: EnvFactory | None = None,
         # the demonstrations move to the training device once, not per batch
         objective = BCObjective(cfg, policy, train_td.to(device), val_td.to(device),
                                 env_factory=env_factory)
-        state = fit(cfg, objective, run, resume=mode == "resume", start_time=start)
-        return finish(cfg, run, state, policy, env_factory, logger=objective.logger)
+        # evaluation workers start once and serve every evaluation, then close (or on error)
+        with EvalWorkers(enabled=cfg.eval.persistent_workers):
+            state = fit(cfg, objective, run, resume=mode == "resume", start_time=start)
+            return finish(cfg, run, state, policy, env_factory, logger=objective.logger)
     finally:
         run.release()
 

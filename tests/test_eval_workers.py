@@ -1,0 +1,121 @@
+"""Persistent evaluation workers: started once, same results as fresh ones, nothing left behind."""
+
+from __future__ import annotations
+
+import multiprocessing
+
+import pytest
+import torch
+from tensordict.nn import TensorDictModule
+from test_training_toys import ToyNet, make_toy_env
+
+from lift3d_rl import keys
+from lift3d_rl.config import EnvConfig, EvalConfig
+from lift3d_rl.training import evaluate
+from lift3d_rl.training import metrics as M
+from lift3d_rl.training.eval_workers import EvalWorkers, active
+
+ENV = EnvConfig(num_points=8, max_episode_steps=10)
+
+
+class Recorder(torch.nn.Module):
+    """ToyNet that keeps every action it returns (the policy runs in this process)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        torch.manual_seed(0)
+        self.net = ToyNet(16)
+        self.actions: list[torch.Tensor] = []
+
+    def forward(self, point_cloud, robot_state):
+        a = torch.tanh(self.net(point_cloud, robot_state) * 3)
+        self.actions.append(a.detach().clone())
+        return a
+
+
+def policy() -> TensorDictModule:
+    return TensorDictModule(Recorder(), [keys.POINT_CLOUD, keys.ROBOT_STATE], [keys.ACTION])
+
+
+def _results(out):
+    return [(e["seed"], e["success"], e["return"], e["length"]) for e in out["episodes"]]
+
+
+def three_evaluations(cfg: EvalConfig, persistent: bool, factory=make_toy_env):
+    p = policy()
+    outs, starts, workers = [], None, []
+    with EvalWorkers(enabled=persistent) as pool:
+        for _ in range(3):
+            outs.append(_results(evaluate(p, ENV, cfg, env_factory=factory)))
+            envs = list(pool._envs.values())
+            workers.append([w.pid for e in envs for w in getattr(_base(e), "_workers", [])])
+        starts = pool.started
+    return outs, torch.cat(p.module.actions), starts, workers
+
+
+def _base(env):
+    return getattr(env, "base_env", env) if type(env).__name__ == "TransformedEnv" else env
+
+
+@pytest.mark.parametrize("num_envs,mode", [(2, "collector"), (1, "collector"), (1, "loop")])
+def test_persistent_serial_workers_replay_exactly_what_fresh_ones_play(num_envs, mode):
+    cfg = EvalConfig(episodes=5, seed_start=40, num_envs=num_envs, mode=mode,
+                     stop_on_success=True)
+    fresh, fresh_actions, _, _ = three_evaluations(cfg, persistent=False)
+    kept, kept_actions, starts, _ = three_evaluations(cfg, persistent=True)
+    assert starts == 1  # built once, rewound twice
+    assert kept == fresh and fresh[0] == fresh[1] == fresh[2]
+    assert [s for s, *_ in kept[0]] == list(range(40, 45))
+    assert any(ok for _, ok, *_ in kept[0]) or any(r for *_, r, _ in kept[0])
+    assert torch.equal(kept_actions, fresh_actions)  # the same actions, step by step
+
+
+def test_an_env_that_cannot_rewind_gets_fresh_workers_each_time():
+    def no_rewind_factory(cfg, *, seed=None, episode_seeds=None):
+        env = make_toy_env(cfg, seed=seed, episode_seeds=episode_seeds)
+        env.base_env.__class__ = type("NoRewind", (type(env.base_env),),
+                                      {"set_episode_seeds": None})
+        return env
+
+    cfg = EvalConfig(episodes=4, seed_start=40, num_envs=2)
+    kept, kept_actions, starts, _ = three_evaluations(cfg, True, no_rewind_factory)
+    fresh, fresh_actions, _, _ = three_evaluations(cfg, False)
+    assert starts == 3 and kept == fresh and torch.equal(kept_actions, fresh_actions)
+
+
+def test_the_pool_is_only_active_inside_its_block_and_closes_on_error():
+    assert active() is None
+    cfg = EvalConfig(episodes=2, seed_start=40, num_envs=2)
+    with pytest.raises(KeyboardInterrupt):
+        with EvalWorkers() as pool:
+            assert active() is pool
+            evaluate(policy(), ENV, cfg, env_factory=make_toy_env)
+            (env,) = pool._envs.values()
+            raise KeyboardInterrupt  # Ctrl-C during training
+    assert active() is None and not pool._envs and env.is_closed
+    with EvalWorkers(enabled=False) as off:
+        assert active() is None
+        evaluate(policy(), ENV, cfg, env_factory=make_toy_env)
+        assert off.started == 0
+
+
+@pytest.mark.slow
+def test_parallel_workers_start_once_match_fresh_ones_and_leave_no_process():
+    cfg = EvalConfig(episodes=4, seed_start=40, num_envs=2, parallel=True, stop_on_success=True)
+    kept, kept_actions, starts, pids = three_evaluations(cfg, persistent=True)
+    assert starts == 1 and len(pids[0]) == 2 and pids[0] == pids[1] == pids[2]
+    serial, serial_actions, _, _ = three_evaluations(
+        EvalConfig(episodes=4, seed_start=40, num_envs=2, stop_on_success=True), False)
+    assert kept == serial and torch.equal(kept_actions, serial_actions)
+    alive = {p.pid for p in multiprocessing.active_children()}
+    assert not alive & set(pids[0])  # the workers exited when the block ended
+    # an error inside the block: the workers are closed too
+    p = policy()
+    with pytest.raises(RuntimeError, match="boom"):
+        with EvalWorkers() as pool:
+            evaluate(p, ENV, cfg, env_factory=make_toy_env)
+            workers = [w for e in pool._envs.values() for w in _base(e)._workers]
+            assert all(w.is_alive() for w in workers)
+            raise RuntimeError("boom")
+    assert workers and not any(w.is_alive() for w in workers)
+    assert M.EVAL_SUCCESS_RATE  # (metrics module imported for the names above)
