@@ -15,6 +15,13 @@
    used before. Ratios are of medians.
 3. The scaling curve: ``ParallelEnv(n)`` env steps/s for every ``n`` in ``--workers``
    against one worker (ideal: ``n``x while ``n`` <= cores).
+4. Persistent workers (``--evaluations``, default 3): a run's total evaluation wall time
+   (start-up included) for that many evaluations, with fresh workers per evaluation (each
+   builds and closes its ``ParallelEnv``/``SerialEnv``) against persistent ones
+   (:class:`~lift3d_rl.training.eval_workers.EvalWorkers`: built once, rewound), side by
+   side, and whether both played identical episodes.
+
+``--parts`` picks the sections (``profile,variants,curve,persistent``; all by default).
 
 Episodes run their full length (no stop at success), so every variant does the same work;
 env start-up is excluded from steps/s (it is printed separately).
@@ -114,6 +121,42 @@ def run_variant(policy, env_cfg, ecfg: EvalConfig, lp_threads: str | None,
                 os.environ["LP_NUM_THREADS"] = before
 
 
+def run_evaluations(policy, env_cfg, ecfg: EvalConfig, count: int, persistent: bool
+                    ) -> tuple[float, list]:
+    """(total wall seconds incl. start-up, per-evaluation episode records) of ``count``
+    evaluations, as a training run does them (fresh or persistent workers)."""
+    from lift3d_rl.training.eval_workers import EvalWorkers
+
+    t0 = time.perf_counter()
+    episodes = []
+    with EvalWorkers(enabled=persistent):
+        for _ in range(count):
+            episodes.append(evaluate(policy, env_cfg, ecfg)["episodes"])
+    return time.perf_counter() - t0, episodes
+
+
+def bench_persistent(policy, env_cfg, ecfg_of, n: int, count: int, repeats: int) -> None:
+    print(f"\n{count} evaluations of a run, total wall time incl. worker start-up "
+          f"(median over {repeats} interleaved repeat(s)):")
+    for label, e in ((f"ParallelEnv({n})", ecfg_of(num_envs=n, parallel=True)),
+                     (f"SerialEnv({n})", ecfg_of(num_envs=n))):
+        walls: dict[bool, list[float]] = {False: [], True: []}
+        same = True
+        for _ in range(repeats):
+            ref = None
+            for persistent in (False, True):
+                w, eps = run_evaluations(policy, env_cfg, e, count, persistent)
+                walls[persistent].append(w)
+                ref = eps if ref is None else ref
+                same &= eps == ref
+                print(f"  {label:16s} {'persistent' if persistent else 'fresh':10s} "
+                      f"{w:7.1f} s", flush=True)
+        fresh, kept = statistics.median(walls[False]), statistics.median(walls[True])
+        print(f"  {label:16s} fresh {fresh:7.1f} s   persistent {kept:7.1f} s   ratio "
+              f"{fresh / kept:5.2f}x   saved {(fresh - kept) / max(count - 1, 1):5.1f} s per "
+              f"later evaluation   identical episodes: {same}")
+
+
 def _stats(xs: list[float]) -> str:
     return f"{statistics.median(xs):7.1f} (min {min(xs):6.1f}, max {max(xs):6.1f})"
 
@@ -127,7 +170,12 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--no-unpinned", action="store_true",
                     help="skip the default-render-threads and stock ParallelEnv variants")
+    ap.add_argument("--evaluations", type=int, default=3,
+                    help="evaluations per run in the persistent-workers comparison")
+    ap.add_argument("--parts", default="profile,variants,curve,persistent",
+                    help="comma-separated sections to run")
     args = ap.parse_args()
+    parts = set(args.parts.split(","))
     counts = [int(w) for w in args.workers.split(",")]
     n = counts[0]
     cfg = preset("quickstart")
@@ -138,10 +186,16 @@ def main() -> None:
     print(f"{args.episodes} rollouts x {args.steps} steps, task {cfg.env.task}, "
           f"{cfg.env.image_size}px, {cfg.env.num_points} points, {os.cpu_count()} cores, "
           f"load average {os.getloadavg()[0]:.1f}")
-    profile_step(cfg, policy, n)
+    if "profile" in parts:
+        profile_step(cfg, policy, n)
 
     def ecfg(**kw) -> EvalConfig:
         return EvalConfig(episodes=args.episodes, stop_on_success=False, torch_threads=1, **kw)
+
+    if "persistent" in parts:
+        bench_persistent(policy, cfg.env, ecfg, n, args.evaluations, args.repeats)
+    if "variants" not in parts and "curve" not in parts:
+        return
 
     variants = {
         "plain loop (1 env)": (ecfg(mode="loop", num_envs=1), None),  # (cfg, LP threads[, stock])
@@ -155,23 +209,25 @@ def main() -> None:
                                                              cores, True)
     rates: dict[str, list[float]] = {k: [] for k in variants}
     walls: dict[str, list[float]] = {k: [] for k in variants}
-    for _ in range(args.repeats):  # interleaved: slow phases of a shared machine hit all
+    # interleaved: slow phases of a shared machine hit all
+    for _ in range(args.repeats if "variants" in parts else 0):
         for name, (e, lp, *stock) in variants.items():
             r, w = run_variant(policy, cfg.env, e, lp, *stock)
             rates[name].append(r)
             walls[name].append(w)
             print(f"  repeat {len(rates[name])}: {name:32s} {r:7.1f} env steps/s ({w:.0f} s)",
                   flush=True)
-    print(f"env steps/s in rollouts, median over {args.repeats} interleaved repeats:")
-    for name in variants:
-        print(f"  {name:32s} {_stats(rates[name])}   incl. start-up "
-              f"{statistics.median(walls[name]):6.1f} s")
-    med = {k: statistics.median(v) for k, v in rates.items()}
-    serial = med[f"Collector + SerialEnv({n})"]
-    for name in variants:
-        print(f"ratio {name:32s} / SerialEnv({n}) = {med[name] / serial:5.2f}")
+    if "variants" in parts:
+        print(f"env steps/s in rollouts, median over {args.repeats} interleaved repeats:")
+        for name in variants:
+            print(f"  {name:32s} {_stats(rates[name])}   incl. start-up "
+                  f"{statistics.median(walls[name]):6.1f} s")
+        med = {k: statistics.median(v) for k, v in rates.items()}
+        serial = med[f"Collector + SerialEnv({n})"]
+        for name in variants:
+            print(f"ratio {name:32s} / SerialEnv({n}) = {med[name] / serial:5.2f}")
 
-    if len(counts) > 1:
+    if len(counts) > 1 and "curve" in parts:
         curve = {}
         for w in sorted(set(counts) | {1}):
             curve[w] = statistics.median(

@@ -30,7 +30,7 @@ from lift3d_rl.models.token_cache import attach_token_index, token_index
 from lift3d_rl.training import BCUpdater, make_loss, make_optimizer
 
 
-def synthetic_batch(cfg, batch: int) -> "torch.Tensor":
+def synthetic_batch(cfg, batch: int):
     from tensordict import TensorDict
 
     g = torch.Generator().manual_seed(0)

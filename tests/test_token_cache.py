@@ -79,7 +79,8 @@ def _objective(tmp_path, mode: str) -> BCObjective:
 
 def test_training_with_the_cache_is_bit_identical_to_live(tmp_path):
     cached, live = _objective(tmp_path, "memory"), _objective(tmp_path, "off")
-    assert cached.token_cache == "memory" and cached.train_data.get(keys.TOKEN_INDEX, None) is not None
+    assert cached.token_cache == "memory"
+    assert cached.train_data.get(keys.TOKEN_INDEX, None) is not None
     assert live.token_cache == "off" and live.train_data.get(keys.TOKEN_INDEX, None) is None
     g = torch.Generator().manual_seed(1)
     for step in range(3):
