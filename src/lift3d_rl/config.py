@@ -231,6 +231,8 @@ class RunConfig:
     torch_threads: int | None = None  # intra-op threads for training (None: torch's default)
     precision: str = "fp32"  # "fp32" | "bf16" (autocast of forward + loss; fp32 weights/Adam)
     compile: bool = False  # torch.compile the training loss (forward + backward)
+    # inductor mode: "default" | "reduce-overhead" (CUDA graphs) | "max-autotune" | ...
+    compile_mode: str = "default"
 
 
 @dataclass

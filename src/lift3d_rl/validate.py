@@ -330,9 +330,10 @@ def run_problems(cfg: RunConfig) -> list[str]:
     out = _optional_at_least(cfg.checkpoint_every_steps, 1, "checkpoint_every_steps")
     out += _optional_at_least(cfg.torch_threads, 1, "torch_threads")
     out += _device(cfg.device, "device")
-    from lift3d_rl.training.device import PRECISIONS
+    from lift3d_rl.training.device import COMPILE_MODES, PRECISIONS
 
     out += _choice(cfg.precision, PRECISIONS, "precision")
+    out += _choice(cfg.compile_mode, COMPILE_MODES, "compile_mode")
     if cfg.resume and cfg.resume != "auto":
         out += [p for p in [writable_problem(cfg.resume, "resume")] if p]
     else:

@@ -23,7 +23,7 @@ from lift3d_rl.models.token_cache import prepare_training_data
 from lift3d_rl.multitask import is_multitask, task_list
 from lift3d_rl.training import distributed
 from lift3d_rl.training import metrics as M
-from lift3d_rl.training.device import autocast
+from lift3d_rl.training.device import autocast, static_batches
 from lift3d_rl.training.evaluate import EnvFactory, evaluate
 from lift3d_rl.training.loop import EpochSampler, Objective
 from lift3d_rl.training.optim import GradientStep, make_optimizer, make_scheduler
@@ -128,7 +128,7 @@ class BCObjective(Objective):
         if after_step is not None:
             self.optimizer.register_step_post_hook(lambda *_: after_step())
         steps = EpochSampler(train_data.batch_size[0], self.batch_size, cfg.seed,
-                             distributed.current()).steps_per_epoch
+                             distributed.current(), drop_last=static_batches(cfg)).steps_per_epoch
         self.scheduler = make_scheduler(cfg.optim, self.optimizer, cfg.optim.epochs * steps)
         self.step_fn = BCUpdater(self.loss, self.optimizer, self.scheduler, cfg.optim.grad_clip,
                                  precision=cfg.precision)

@@ -33,6 +33,7 @@ from lift3d_rl.config import RunConfig
 from lift3d_rl.training import checkpoint as ckpt
 from lift3d_rl.training import distributed
 from lift3d_rl.training import metrics as M
+from lift3d_rl.training.device import static_batches
 from lift3d_rl.training.distributed import DistInfo
 from lift3d_rl.training.logger import MetricsCSV, log_media, log_metrics, make_logger, run_name
 from lift3d_rl.training.rundir import RunDir, claim_run_dir, write_config_yaml
@@ -96,17 +97,19 @@ class EpochSampler:
     resumed run replays exactly the same batches without storing generator state. Rank
     ``r`` of ``w`` takes ``perm[r::w]`` (truncated to equal length, like
     ``DistributedSampler(drop_last=True)``). A trailing batch of one sample is dropped
-    (BatchNorm heads cannot train on it).
+    (BatchNorm heads cannot train on it); with ``drop_last`` any trailing partial batch
+    is (one batch shape for compiled / CUDA-graph steps).
 
     Args:
         num_samples: training-split size.
         batch_size: per-rank batch size.
         seed: run seed.
         dist_info: rank and world size.
+        drop_last: drop every trailing partial batch.
     """
 
     def __init__(self, num_samples: int, batch_size: int, seed: int,
-                 dist_info: DistInfo | None = None) -> None:
+                 dist_info: DistInfo | None = None, drop_last: bool = False) -> None:
         info = dist_info or DistInfo()
         if batch_size < 1:
             raise ValueError(f"optim.batch_size must be >= 1; got {batch_size}")
@@ -123,7 +126,7 @@ class EpochSampler:
         self.num_samples, self.batch_size, self.seed, self.info = (
             num_samples, batch_size, seed, info)
         full, rest = divmod(self.per_rank, batch_size)
-        self.steps_per_epoch = full + (1 if rest >= 2 else 0)
+        self.steps_per_epoch = full + (1 if rest >= 2 and not drop_last else 0)
 
     def permutation(self, epoch: int) -> torch.Tensor:
         """This rank's sample order for ``epoch`` (``(per_rank,)`` int64)."""
@@ -275,7 +278,7 @@ def fit(cfg: RunConfig, objective: Objective, run: RunDir, *, resume: bool = Fal
     start = time.perf_counter() if start_time is None else start_time
     info = distributed.current()
     sampler = EpochSampler(objective.train_data.batch_size[0], objective.batch_size, cfg.seed,
-                           info)
+                           info, drop_last=static_batches(cfg))
     state = _restore(run, cfg, objective) if resume else TrainState()
     elapsed_before = state.elapsed_s
     distributed.broadcast_module(objective.model)

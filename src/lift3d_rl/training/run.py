@@ -143,7 +143,7 @@ def train(cfg: Any, *, env_factory: EnvFactory | None = None,
             policy_factory = functools.partial(make_policy_default, env_factory=env_factory)
         policy = policy_factory(cfg).to(device)  # fail fast
         if cfg.compile:
-            compile_policy(policy)
+            compile_policy(policy, cfg.compile_mode)
         with ckpt.preserve_rng():  # collecting or loading demos leaves the training RNG alone
             train_td, val_td = load_task_splits(data_factory or load_demo_splits, cfg.env,
                                                 cfg.data)
