@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import torch
 
-FPS_BACKENDS = ("torch", "fpsample", "auto")
+FPS_BACKENDS = ("torch", "fpsample", "triton", "auto")
 FPS_FLOAT32_LIMIT = 1e18
 """Coordinates (m) beyond which float32 squared distances may overflow (12 * L**2 > 3.4e38);
 the env-side FPS then scales the cloud by a power of two first."""
@@ -27,7 +27,9 @@ def farthest_point_sample(
         backend: ``"torch"`` (batched loop, any device; the reference), ``"fpsample"``
             (fpsample's compiled exact FPS per sample, CPU tensors only: the same sequence
             except where equidistant points tie; 20-50x faster than the loop on a busy
-            2-core CPU), or ``"auto"`` (fpsample on CPU, torch elsewhere).
+            2-core CPU), ``"triton"`` (one kernel launch for the whole loop, CUDA:
+            :mod:`lift3d_rl.fps_triton`; the same indices as the loop), or ``"auto"``
+            (fpsample on CPU, triton on CUDA where available and ``N`` fits, else torch).
 
     Returns:
         ``(B, num_samples)`` int64 indices into ``N``, without repetition.
@@ -41,6 +43,12 @@ def farthest_point_sample(
         raise ValueError(f"unknown FPS backend {backend!r}; expected one of {FPS_BACKENDS}")
     if backend == "fpsample" or (backend == "auto" and xyz.device.type == "cpu"):
         return _fpsample_fps(xyz, num_samples, start)
+    if backend in ("triton", "auto"):
+        from lift3d_rl import fps_triton
+
+        if backend == "triton" or (fps_triton.available(xyz.device)
+                                   and n <= fps_triton.MAX_POINTS):
+            return fps_triton.farthest_point_sample_triton(xyz, num_samples, start)
     pts = xyz[..., :3]
     idx = torch.empty(b, num_samples, dtype=torch.long, device=xyz.device)
     dist = torch.full((b, n), float("inf"), dtype=pts.dtype, device=xyz.device)
