@@ -23,6 +23,14 @@
    It runs on any device (counted on CPU here).
 4. ``eval``: evaluation env steps/s (policy on the device, envs on CPU workers through
    ``ParallelEnv``) against the number of workers, and the speed-up over one worker.
+5. ``modes``: the paper policy's BC step (batch 16) side by side in every execution mode:
+   eager fp32, eager bf16, ``compile=true`` (inductor default), the CUDA-graph mode
+   (``compile_mode=reduce-overhead``) and CUDA graphs + bf16, each with the token cache
+   (the batch carries the cached FPS/kNN index, as training batches do) and live (FPS +
+   kNN searched every step: the Triton FPS on CUDA). ``--reduced``: the quickstart
+   policy, eager only unless ``--compile-reduced`` (inductor's CPU build takes minutes).
+
+``benchmarks/device_check.sh`` runs the parts the GPU check needs in one command.
 """
 
 from __future__ import annotations
@@ -78,13 +86,15 @@ class StepBench:
     """One policy + BCUpdater on a fixed synthetic batch; times ``steps`` updates."""
 
     def __init__(self, fields: dict, env_cfg: EnvConfig, device: torch.device,
-                 precision: str = "fp32", compile: bool = False) -> None:
+                 precision: str = "fp32", compile: bool = False,
+                 compile_mode: str = "default") -> None:
         torch.manual_seed(0)
         self.policy = make_policy(PolicyConfig(encoder=EncoderConfig(**fields)), env_cfg,
                                   action_dim=4, state_dim=4)  # MetaWorld's specs
         self.policy = self.policy.to(device).train()
+        self.cached, self.attach = False, None  # token cache on the batch (bench_modes)
         if compile:
-            compile_policy(self.policy)
+            compile_policy(self.policy, compile_mode)
         self.trainable, self.total = count_parameters(self.policy)
         self.in_key = self.policy.encoder.in_keys[0]
         self.env_cfg, self.device = env_cfg, device
@@ -95,6 +105,8 @@ class StepBench:
     def run(self, batch: int, steps: int, warmup: int = 2) -> tuple[float, float | None]:
         """(samples/s, peak memory GiB or None on CPU) at ``batch``."""
         td = _batch(self.in_key, batch, self.env_cfg).to(self.device)
+        if self.cached:
+            self.attach(td, self.policy)
         if self.device.type == "cuda":
             torch.cuda.empty_cache()
             torch.cuda.reset_peak_memory_stats(self.device)
@@ -123,6 +135,51 @@ class StepBench:
             b *= 2
         torch.cuda.empty_cache() if self.device.type == "cuda" else None
         return best
+
+
+def bench_modes(args, device: torch.device) -> None:
+    from lift3d_rl.models.token_cache import attach_token_index
+
+    cfg = preset("quickstart" if args.reduced else "paper")
+    cfg.policy.encoder.pretrained = False  # no hub; same compute
+    enc = cfg.policy.encoder
+    fields = dict(name=enc.name, backbone=enc.backbone, update=enc.update,
+                  num_tokens=enc.num_tokens, knn=enc.knn, lora=enc.lora,
+                  class_token=enc.class_token)
+    env_cfg = EnvConfig(num_points=cfg.env.num_points)
+    modes = [("eager fp32", "fp32", None), ("eager bf16", "bf16", None)]
+    if not args.reduced or args.compile_reduced:
+        modes += [("compile fp32", "fp32", "default"),
+                  ("CUDA graphs fp32", "fp32", "reduce-overhead"),
+                  ("CUDA graphs bf16", "bf16", "reduce-overhead")]
+    print(f"\n== BC step by execution mode: {enc.backbone} {enc.update}, batch 16, "
+          f"{env_cfg.num_points} points, {device} (CUDA graphs need CUDA; on CPU that mode "
+          "compiles plainly) ==")
+    print(f"{'mode':18s} {'tokens':>7s} {'samples/s':>10s} {'peak mem':>12s}  build")
+    rates: dict[tuple[str, str], float] = {}
+    # each compile of ViT-B takes about a minute: live only where it answers a question
+    skip = {("compile fp32", "live"), ("CUDA graphs bf16", "live")}
+    for label, precision, mode in modes:
+        for cache in ("cached", "live"):
+            if (label, cache) in skip:
+                continue
+            t0 = time.perf_counter()
+            bench = StepBench(fields, env_cfg, device, precision, mode is not None,
+                              compile_mode=mode or "default")
+            bench.cached = cache == "cached"
+            bench.attach = attach_token_index
+            rate, peak = bench.run(16, args.steps, warmup=3 if mode else 2)
+            rates[(label, cache)] = rate
+            print(f"{label:18s} {cache:>7s} {rate:10.1f} {_mem(peak)}  "
+                  f"({time.perf_counter() - t0:.0f} s incl. build"
+                  f"{'/compile' if mode else ''})", flush=True)
+            del bench
+            if device.type == "cuda":
+                torch.cuda.empty_cache()
+    base = rates[("eager fp32", "live")]
+    print("speed-up over eager fp32 live (today's default step):")
+    for (label, cache), r in rates.items():
+        print(f"  {label:18s} {cache:>7s} x{r / base:5.2f}")
 
 
 def _mem(g: float | None) -> str:
@@ -266,7 +323,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--reduced", action="store_true", help="CPU-sized models and runs")
     ap.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
-    ap.add_argument("--only", help="comma-separated parts: step,protocol,ops,eval")
+    ap.add_argument("--only", help="comma-separated parts: step,protocol,ops,eval,modes")
+    ap.add_argument("--compile-reduced", action="store_true",
+                    help="with --reduced: also the compile modes (minutes on a CPU)")
     ap.add_argument("--steps", type=int, default=10, help="timed BC steps per measurement")
     ap.add_argument("--max-batch", type=int, default=4096)
     ap.add_argument("--no-compile", action="store_true")
@@ -280,7 +339,7 @@ def main() -> None:
     args = ap.parse_args()
     args.eval_workers = args.eval_workers or (2 if args.reduced else 16)
     args.workers = args.workers or ("1,2" if args.reduced else "1,2,4,8,16")
-    parts = set((args.only or "step,protocol,ops,eval").split(","))
+    parts = set((args.only or "step,protocol,ops,eval,modes").split(","))
     device = torch.device(args.device)
     if device.type == "cpu":
         torch.set_num_threads(1)
@@ -288,6 +347,8 @@ def main() -> None:
     print(f"device {name}, torch {torch.__version__}, {os.cpu_count()} cores, load average "
           f"{os.getloadavg()[0]:.1f}{', reduced sizes' if args.reduced else ''}")
     t0 = time.perf_counter()
+    if "modes" in parts:
+        bench_modes(args, device)
     if "step" in parts:
         bench_steps(args, device)
     if "protocol" in parts:

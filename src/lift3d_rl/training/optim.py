@@ -121,6 +121,8 @@ class GradientStep:
             NonFiniteLossError: if the loss is NaN/inf (names ``step`` and batch stats).
         """
         self.optimizer.zero_grad(set_to_none=True)
+        if self.device.type == "cuda":  # a new step for CUDA graphs (compile_mode=reduce-overhead)
+            torch.compiler.cudagraph_mark_step_begin()
         with autocast(self.device, self.precision):
             out = self.loss_fn(batch)
         loss = out[self.loss_key].float()
