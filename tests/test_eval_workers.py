@@ -12,7 +12,6 @@ from test_training_toys import ToyNet, make_toy_env
 from lift3d_rl import keys
 from lift3d_rl.config import EnvConfig, EvalConfig
 from lift3d_rl.training import evaluate
-from lift3d_rl.training import metrics as M
 from lift3d_rl.training.eval_workers import EvalWorkers, active
 
 ENV = EnvConfig(num_points=8, max_episode_steps=10)
@@ -118,4 +117,3 @@ def test_parallel_workers_start_once_match_fresh_ones_and_leave_no_process():
             assert all(w.is_alive() for w in workers)
             raise RuntimeError("boom")
     assert workers and not any(w.is_alive() for w in workers)
-    assert M.EVAL_SUCCESS_RATE  # (metrics module imported for the names above)

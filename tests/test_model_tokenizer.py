@@ -111,7 +111,7 @@ def test_fast_fps_backend_matches_the_torch_reference():
     ref = farthest_point_sample(pts, 50, start=3, backend="torch")
     assert torch.equal(farthest_point_sample(pts, 50, start=3, backend="fpsample"), ref)
     assert torch.equal(farthest_point_sample(pts, 50, start=3, backend="auto"), ref)
-    with pytest.raises(ValueError, match="'torch', 'fpsample', 'auto'"):
+    with pytest.raises(ValueError, match="'torch', 'fpsample', 'triton', 'auto'"):
         farthest_point_sample(pts, 50, backend="cuda")
 
 

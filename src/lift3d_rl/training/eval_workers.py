@@ -27,7 +27,7 @@ from __future__ import annotations
 import contextvars
 import dataclasses
 import weakref
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 from torchrl.envs import EnvBase, TransformedEnv
@@ -105,6 +105,16 @@ def rewind(env: EnvBase) -> bool:
     return False
 
 
+def env_key(env_cfg: Any, cfg: Any, seeds: Sequence[int], env_factory: Any,
+            policy: Any) -> tuple:
+    """What makes two evaluations' envs interchangeable: the env config (with the eval's
+    ``terminate_on_success``), the seeds, the number of workers, serial/parallel, the env
+    factory and the policy (whose ``env_transforms`` the env carries)."""
+    return (repr(dataclasses.replace(env_cfg, terminate_on_success=cfg.stop_on_success)),
+            tuple(int(s) for s in seeds), max(1, min(cfg.num_envs, len(seeds))),
+            bool(cfg.parallel), env_factory, id(policy))
+
+
 def _close_all(envs: dict) -> None:
     for env in list(envs.values()):
         try:
@@ -142,25 +152,17 @@ class EvalWorkers:
                 _ACTIVE.reset(self._token)
                 self._token = None
 
-    def acquire(self, env_cfg: Any, cfg: Any, seeds: Sequence[int], env_factory: Any,
-                policy: Any) -> EnvBase:
-        """The started eval env for these arguments, rewound, with the policy's transforms.
-
-        Same arguments as :func:`~lift3d_rl.training.evaluate.make_eval_env` (plus the
-        policy whose ``env_transforms`` it carries).
-        """
-        from lift3d_rl.training.evaluate import make_eval_env, with_policy_transforms
-
-        key = (repr(dataclasses.replace(env_cfg, terminate_on_success=cfg.stop_on_success)),
-               tuple(int(s) for s in seeds), max(1, min(cfg.num_envs, len(seeds))),
-               bool(cfg.parallel), env_factory, id(policy))
+    def acquire(self, key: tuple, build: Callable[[], EnvBase]) -> EnvBase:
+        """The started env for ``key`` (:func:`env_key`), rewound; ``build()`` makes it the
+        first time (the eval env with the policy's transforms) and whenever a kept one
+        cannot be rewound."""
         env = self._envs.get(key)
         if env is not None:
             if rewind(env):
                 return env
             del self._envs[key]
             env.close(raise_if_closed=False)
-        env = with_policy_transforms(make_eval_env(env_cfg, cfg, seeds, env_factory), policy)
+        env = build()
         self.started += 1
         base = env.base_env if type(env) is TransformedEnv else env
         if isinstance(base, BatchedEnvBase) and base.is_closed:

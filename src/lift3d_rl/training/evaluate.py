@@ -334,10 +334,11 @@ def evaluate(policy: TensorDictModuleBase, env_cfg: EnvConfig, cfg: EvalConfig, 
         policy.eval()
         ecfg = cfg if mode == "collector" else dataclasses.replace(cfg, num_envs=1)
         pool = eval_workers.active()  # a run's persistent workers, if any
-        if pool is not None:
-            env = pool.acquire(env_cfg, ecfg, mine, env_factory, policy)
-        else:
-            env = with_policy_transforms(make_eval_env(env_cfg, ecfg, mine, env_factory), policy)
+        def build() -> EnvBase:
+            return with_policy_transforms(make_eval_env(env_cfg, ecfg, mine, env_factory), policy)
+
+        env = (pool.acquire(eval_workers.env_key(env_cfg, ecfg, mine, env_factory, policy), build)
+               if pool is not None else build())
         keep = pool is not None and pool.holds(env)
         try:
             if isinstance(env, ParallelEnv) and env.is_closed:
