@@ -243,7 +243,10 @@ def bench_protocol(args, device: torch.device) -> dict[str, float]:
         total_s = time.perf_counter() - t0
         rows = read_metrics_csv(os.path.join(cfg.run_dir, "metrics.csv"))
     epoch_s = statistics.median(r[M.TIME_EPOCH] for r in rows)
-    eval_s = statistics.median(r[M.TIME_EVAL] for r in rows if M.TIME_EVAL in r)
+    evals = [r[M.TIME_EVAL] for r in rows if M.TIME_EVAL in r]
+    # persistent workers: the first evaluation starts them, the later ones reuse them
+    first_s, later_s = evals[0], statistics.median(evals[1:] or evals)
+    eval_s = statistics.median(evals)
     sps = statistics.median(r[M.TIME_TRAIN_SAMPLES_PER_S] for r in rows)
     steps_s = statistics.median(r[M.EVAL_ENV_STEPS_PER_S] for r in rows
                                 if M.EVAL_ENV_STEPS_PER_S in r)
@@ -251,9 +254,10 @@ def bench_protocol(args, device: torch.device) -> dict[str, float]:
     print(f"  demo collection {collect_s:8.1f} s (0 if the dataset existed)")
     print(f"  training epoch  {epoch_s:8.1f} s  ({sps:.0f} samples/s, "
           f"{summary['steps'] / max(summary['epochs_completed'], 1):.0f} steps/epoch)")
-    print(f"  evaluation      {eval_s:8.1f} s  ({steps_s:.0f} env steps/s)")
+    print(f"  evaluation      {eval_s:8.1f} s  ({steps_s:.0f} env steps/s; first {first_s:.1f} s "
+          f"incl. worker start-up, later {later_s:.1f} s)")
     print(f"  set-up, videos, summary {rest_s:6.1f} s")
-    full_s = 100 * epoch_s + 10 * eval_s + rest_s
+    full_s = 100 * epoch_s + first_s + 9 * later_s + rest_s
     print(f"  extrapolated full protocol (100 epochs, 10 evaluations): {full_s / 60:.1f} min "
           f"(+ {collect_s / 60:.1f} min demo collection once per task/camera)")
     return {"epoch_s": epoch_s, "eval_s": eval_s, "full_s": full_s}
