@@ -175,9 +175,10 @@ class PointTokenizer(nn.Module):
 
     def index_layout(self, num_points: int) -> list[tuple[int, int]]:
         """``(centres, neighbours per centre)`` of each stage for ``num_points`` points."""
-        out, prev = [], num_points
+        out: list[tuple[int, int]] = []
+        prev = num_points
         for stage, m in zip(self.stages, self.centre_schedule(num_points), strict=True):
-            out.append((m, min(stage.knn, prev)))
+            out.append((m, min(int(stage.knn), prev)))
             prev = m
         return out
 
