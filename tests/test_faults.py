@@ -33,7 +33,7 @@ from test_data_collect import collect, configs
 from test_training_rundir import QUICK, TOYS
 from test_training_toys import tiny_bc_config, toy_policy_factory
 
-from lift3d_rl import disk, geometry, keys
+from lift3d_rl import disk, geometry, keys, weights
 from lift3d_rl.config import EnvConfig
 from lift3d_rl.data import DatasetMismatchError, load_split, storage
 from lift3d_rl.disk import DiskFullError
@@ -302,7 +302,7 @@ def test_checkpoint_save_on_a_full_disk_is_one_error_and_no_half_file(tmp_path, 
                            "failed writing file data/3: file write failed")
 
     monkeypatch.setattr(disk, "free_bytes", lambda p: 10)
-    monkeypatch.setattr(ckpt, "check_free_space", lambda *a, **k: None)
+    monkeypatch.setattr(weights, "check_free_space", lambda *a, **k: None)
     monkeypatch.setattr(ckpt.torch, "save", failing_save)
     with pytest.raises(DiskFullError, match=r"filled up.*previous last\.pt is intact"):
         ckpt.save_checkpoint(path, counters={"step": 2}, **kw)
@@ -323,7 +323,7 @@ def test_checkpoint_save_on_a_full_tmpfs(tmp_path, monkeypatch):
         (root / "filler").write_bytes(b"\0" * (disk.free_bytes(root) - 100_000))
         with pytest.raises(DiskFullError, match=r"checkpoint last\.pt.*free on"):
             ckpt.save_checkpoint(path, counters={"step": 2}, **kw)
-        monkeypatch.setattr(ckpt, "check_free_space", lambda *a, **k: None)
+        monkeypatch.setattr(weights, "check_free_space", lambda *a, **k: None)
         with pytest.raises(DiskFullError, match="filled up"):  # torch: "iostream error"
             ckpt.save_checkpoint(path, counters={"step": 2}, **kw)
         assert sorted(p.name for p in root.iterdir()) == ["filler", "last.pt"]

@@ -170,12 +170,12 @@ def resolve_tasks(cfg: EnvConfig) -> EnvConfig:
         from lift3d_rl.envs.suite import resolve_env_config
 
         return resolve_env_config(cfg)
-    from lift3d_rl.envs.suite import _RESOLVED
+    from lift3d_rl.envs.registry import RESOLVED_FIELDS
 
     per_task = task_configs(cfg)
     names = task_list(cfg)
     fields: dict[str, Any] = {}
-    for f in sorted(_RESOLVED, key=lambda f: f != "robot_state_indices"):  # sizes first
+    for f in sorted(RESOLVED_FIELDS, key=lambda f: f != "robot_state_indices"):  # sizes first
         if getattr(cfg, f) is not None:
             continue
         values = [getattr(c, f) for c in per_task]

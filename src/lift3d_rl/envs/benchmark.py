@@ -19,7 +19,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from lift3d_rl.envs.suite import SUITES
+from lift3d_rl.envs.registry import SUITES
 
 __all__ = ["BENCHMARKS", "benchmark_path", "load_benchmark", "benchmark_tasks"]
 

@@ -31,6 +31,7 @@ import numpy as np
 
 from lift3d_rl import keys
 from lift3d_rl.config import EnvConfig
+from lift3d_rl.envs.registry import RESOLVED_FIELDS
 
 __all__ = ["TaskGym", "make_point_cloud_env", "task_gym"]
 
@@ -157,9 +158,7 @@ def make_point_cloud_env(gym_env: Any, cfg: EnvConfig) -> Any:
     )
 
     try:
-        from lift3d_rl.envs.suite import _RESOLVED
-
-        unresolved = [f for f in _RESOLVED if getattr(cfg, f) is None]
+        unresolved = [f for f in RESOLVED_FIELDS if getattr(cfg, f) is None]
         if unresolved:
             raise ValueError(f"resolve the env config first (resolve_env_config): {unresolved}")
         if cfg.max_episode_steps <= 0:

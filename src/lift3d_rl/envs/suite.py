@@ -33,6 +33,10 @@ from collections.abc import Sequence
 from typing import Any, ClassVar
 
 from lift3d_rl.config import EnvConfig
+from lift3d_rl.envs.benchmark import load_benchmark
+from lift3d_rl.envs.registry import RESOLVED_FIELDS, SUITES
+from lift3d_rl.envs.stack import make_point_cloud_env
+from lift3d_rl.keys import ROBOT_STATE
 
 __all__ = [
     "SUITES",
@@ -45,15 +49,6 @@ __all__ = [
     "resolve_env_config",
 ]
 
-SUITES: dict[str, str] = {
-    "metaworld": "lift3d_rl.envs.metaworld:MetaWorldSuite",
-    "adroit": "lift3d_rl.envs.adroit:AdroitSuite",
-}
-"""Suite name -> ``"module:class"``; the name is also the benchmark YAML's file name.
-Imported only when used (no registration by import side effects)."""
-
-# EnvConfig fields a benchmark definition may set (``env`` and ``task_env`` sections).
-_RESOLVED = ("camera", "max_episode_steps", "crop_low", "crop_high", "robot_state_indices")
 
 
 class Suite(ABC):
@@ -73,8 +68,6 @@ class Suite(ABC):
     @functools.cached_property
     def definition(self) -> dict[str, Any]:
         """The benchmark definition (see :func:`lift3d_rl.envs.load_benchmark`)."""
-        from lift3d_rl.envs.benchmark import load_benchmark
-
         return load_benchmark(self.name)
 
     @property
@@ -107,8 +100,9 @@ class Suite(ABC):
         return {**self.definition["env"], **per_task.get(task, {})}
 
     def resolve(self, cfg: EnvConfig) -> EnvConfig:
-        """``cfg`` with every ``None`` field of :data:`_RESOLVED` set to the task's default."""
-        missing = [f for f in _RESOLVED if getattr(cfg, f) is None]
+        """``cfg`` with every ``None`` field of :data:`~.registry.RESOLVED_FIELDS` set to the
+        task's default."""
+        missing = [f for f in RESOLVED_FIELDS if getattr(cfg, f) is None]
         if not missing:
             return cfg
         defaults = self.task_defaults(cfg.task)
@@ -193,8 +187,6 @@ def make_env(
     Raises:
         ValueError: unknown suite, task or camera (listing the valid names), bad sizes.
     """
-    from lift3d_rl.envs.stack import make_point_cloud_env
-
     suite = get_suite(cfg.suite)
     cfg = dataclasses.replace(suite.resolve(cfg), task=suite.task_name(cfg.task))
     return make_point_cloud_env(
@@ -239,8 +231,6 @@ class EnvSpecs:
     @classmethod
     def from_env(cls, env: Any) -> EnvSpecs:
         """Read the specs of a TorchRL env (``action_spec``, ``observation_spec``)."""
-        from lift3d_rl.keys import ROBOT_STATE
-
         spec = env.action_spec
         low = getattr(getattr(spec, "space", None), "low", None)
         high = getattr(getattr(spec, "space", None), "high", None)

@@ -14,15 +14,17 @@ instead (timm layout, or the official layout for ``lift3d_official_clip``).
 
 from __future__ import annotations
 
-import argparse
 import logging
-from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import torch
 from torch import nn
+
+from lift3d_rl.models import official
+from lift3d_rl.models.hub import hub_file
+from lift3d_rl.weights import read_state_dict  # re-exported: its home is weights now
 
 logger = logging.getLogger(__name__)
 
@@ -102,7 +104,6 @@ _SAFE_ALTERNATIVES = {
     "pytorch_model.bin": "model.safetensors",
     "open_clip_pytorch_model.bin": "open_clip_model.safetensors",
 }
-_WRAPPERS = ("state_dict", "model", "r3m")  # timm/lightning saves, MAE/VC-1, R3M
 
 
 def _spec(name: str) -> BackboneSpec:
@@ -114,36 +115,6 @@ def _spec(name: str) -> BackboneSpec:
     return BACKBONES[name]
 
 
-def read_state_dict(path: str | Path, wrappers: Sequence[str] = _WRAPPERS) -> dict[str, Any]:
-    """Read a local weights file (``torch.load(weights_only=True)``, CPU).
-
-    A dict wrapped under the first of ``wrappers`` it has (``"state_dict"``, ``"model"``,
-    ``"r3m"``) is unwrapped. ``argparse.Namespace`` (the ``args`` entry of MAE-style
-    checkpoints) is allowed; any other non-tensor object is refused.
-
-    A lift3d_rl checkpoint (e.g. a stage-1 run's ``best.pt``) is verified against its digest
-    (:func:`lift3d_rl.training.checkpoint.load_weights_file`); any file with NaN/inf is refused.
-
-    Raises:
-        FileNotFoundError: the file does not exist (names ``policy.encoder.checkpoint``).
-        CheckpointCorruptedError: unreadable, failing its digest, or non-finite tensors.
-    """
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(
-            f"checkpoint {str(path)!r} not found (policy.encoder.checkpoint=...)"
-        )
-    from lift3d_rl.training.checkpoint import load_weights_file  # verifies our checkpoints
-
-    with torch.serialization.safe_globals([argparse.Namespace]):
-        state = load_weights_file(path)
-    for wrapper in wrappers:
-        if isinstance(state, dict) and isinstance(state.get(wrapper), dict):
-            return state[wrapper]
-    if not isinstance(state, dict):
-        kind = type(state).__name__
-        raise ValueError(f"checkpoint {str(path)!r} holds a {kind}, not a state dict")
-    return state
 
 
 def load_state(
@@ -229,8 +200,6 @@ def create_pretrained(timm_id: str, what: str, **kwargs: Any) -> nn.Module:
     """
     import timm
 
-    from lift3d_rl.models.hub import hub_file
-
     repo, filenames = timm_hub_files(timm_id)
     path = hub_file(repo, filenames, what=f"{what} (timm {timm_id})")
     return timm.create_model(
@@ -240,8 +209,6 @@ def create_pretrained(timm_id: str, what: str, **kwargs: Any) -> nn.Module:
 
 def _local_state(name: str, spec: BackboneSpec, checkpoint: str | Path) -> dict[str, Any]:
     """``checkpoint=`` for the lifted backbone: timm layout, or the official one (converted)."""
-    from lift3d_rl.models import official
-
     state = read_state_dict(checkpoint)
     if official.is_official_layout(state):
         if spec.source != LIFT3D_OFFICIAL:
@@ -280,8 +247,6 @@ def build_backbone(
         WeightsUnavailableError: the weights are neither cached nor downloadable.
     """
     import timm
-
-    from lift3d_rl.models import official
 
     spec = _spec(name)
     if checkpoint is None and pretrained and not spec.has_weights:

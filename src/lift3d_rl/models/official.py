@@ -51,6 +51,9 @@ from pathlib import Path
 
 import torch
 
+from lift3d_rl.models.hub import hub_file
+from lift3d_rl.weights import read_state_dict
+
 logger = logging.getLogger(__name__)
 
 OFFICIAL_REPO = "jiayueru/Lift3d"
@@ -170,6 +173,9 @@ def convert_official_checkpoint(
 
     Examples:
         >>> import torch
+
+from lift3d_rl.models.hub import hub_file
+from lift3d_rl.weights import read_state_dict
         >>> d, s = 8, {"cls_token": torch.zeros(1, 1, 8), "cls_pos": torch.ones(1, 1, 8),
         ...            "norm.weight": torch.ones(8), "norm.bias": torch.zeros(8)}
         >>> for n in "qkv":
@@ -260,8 +266,6 @@ def clip_state(path: str | Path, need: Sequence[str] = ()) -> dict[str, torch.Te
 
 def read_official_checkpoint(path: str | Path) -> dict[str, torch.Tensor]:
     """The raw state dict of ``lift3d_clip_base.pth`` (``weights_only``, CPU)."""
-    from lift3d_rl.models.backbones import read_state_dict
-
     return read_state_dict(path)
 
 
@@ -274,8 +278,6 @@ def official_checkpoint_file() -> str:
     Raises:
         WeightsUnavailableError: not cached and not obtainable from the hub.
     """
-    from lift3d_rl.models.hub import hub_file
-
     return hub_file(OFFICIAL_REPO, [OFFICIAL_CHECKPOINT], what=_WHAT)
 
 
@@ -288,8 +290,6 @@ def official_clip_file(checkpoint: str | Path | None = None) -> str:
     Raises:
         WeightsUnavailableError: not local and not obtainable from the hub.
     """
-    from lift3d_rl.models.hub import hub_file
-
     hints: Sequence[str] = ()
     if checkpoint is not None:
         sibling = Path(checkpoint).with_name(OFFICIAL_CLIP)

@@ -127,7 +127,8 @@ def evaluation_env(trained: EnvConfig, overrides: Any) -> tuple[EnvConfig, dict[
         The env config (validate, then resolve it: the re-defaulted fields are ``None``)
         and the overrides that changed a value, ``{field: value}``.
     """
-    from lift3d_rl.envs.suite import _RESOLVED, get_suite
+    from lift3d_rl.envs.registry import RESOLVED_FIELDS
+    from lift3d_rl.envs.suite import get_suite
 
     given = {k: v for k, v in dataclasses.asdict(overrides).items() if v is not None}
     changed = {k: v for k, v in given.items() if getattr(trained, k) != v}
@@ -137,7 +138,7 @@ def evaluation_env(trained: EnvConfig, overrides: Any) -> tuple[EnvConfig, dict[
             old = get_suite(trained.suite).task_defaults(trained.task)
         except ValueError:
             old = {}
-        reset = {f: None for f in _RESOLVED if f not in given and f in old
+        reset = {f: None for f in RESOLVED_FIELDS if f not in given and f in old
                  and getattr(trained, f) == old[f]
                  and (f != "camera" or "suite" in changed)}
         cfg = dataclasses.replace(cfg, **reset)

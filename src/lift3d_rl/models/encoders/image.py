@@ -39,6 +39,7 @@ import torch
 from torch import nn
 
 from lift3d_rl.keys import PIXELS
+from lift3d_rl.weights import read_state_dict
 
 if TYPE_CHECKING:
     from tensordict.utils import NestedKey
@@ -215,8 +216,6 @@ def load_prefixed_checkpoint(
         FileNotFoundError: no such file.
         RuntimeError: a model parameter is missing from the checkpoint, or shapes differ.
     """
-    from lift3d_rl.models.backbones import read_state_dict
-
     path = Path(path)
     state = read_state_dict(path)
     stripped: dict[str, torch.Tensor] = {}

@@ -10,6 +10,7 @@ import torch
 
 from lift3d_rl.config import MAEModelConfig
 from lift3d_rl.models.mae.model import MAEEncoder, TaskAwareMAE
+from lift3d_rl.weights import FORMAT_VERSION, read_state_dict, write_checkpoint
 
 __all__ = ["ENCODER_FORMAT", "build_mae", "export_encoder"]
 
@@ -61,8 +62,6 @@ def export_encoder(model: TaskAwareMAE, path: str | os.PathLike,
     ``policy.encoder.checkpoint=<file>`` verifies and loads into the same backbone for
     stage 2; stage 2 then applies its own update strategy (a fresh LoRA by default).
     """
-    from lift3d_rl.training.checkpoint import FORMAT_VERSION, write_checkpoint
-
     vit = model.merged_backbone()
     state = {k: v.detach().cpu().contiguous() for k, v in vit.state_dict().items()}
     info = {"format": ENCODER_FORMAT, "backbone": getattr(vit, "backbone_name", None),
@@ -73,6 +72,4 @@ def export_encoder(model: TaskAwareMAE, path: str | os.PathLike,
 
 def load_encoder_state(path: str | os.PathLike) -> dict[str, torch.Tensor]:
     """The timm state dict of an exported encoder file (digest verified)."""
-    from lift3d_rl.models.backbones import read_state_dict
-
     return read_state_dict(path)
