@@ -131,7 +131,7 @@ def test_rendered_frames_mask_the_task_objects_and_the_gripper():
 @pytest.mark.mujoco
 def test_sim_frames_are_built_once_with_texts_and_seeds(tmp_path):
     from lift3d_rl.config import FramesConfig
-    from lift3d_rl.data.frames import ensure_frames
+    from lift3d_rl.data.frame_sources import ensure_frames
     from lift3d_rl.data.frames_sim import task_descriptions
 
     cfg = FramesConfig(root=str(tmp_path), tasks=["reach"], cameras=["corner2"], image_size=64,
@@ -156,7 +156,7 @@ def test_sim_frames_are_built_once_with_texts_and_seeds(tmp_path):
 ])
 def test_bad_sim_frame_settings_name_the_option(tmp_path, over, match):
     from lift3d_rl.config import FramesConfig
-    from lift3d_rl.data.frames import ensure_frames
+    from lift3d_rl.data.frame_sources import ensure_frames
 
     cfg = FramesConfig(**{"root": str(tmp_path), "tasks": ["reach"], "train_episodes": 2, **over})
     with pytest.raises(ValueError, match=match):

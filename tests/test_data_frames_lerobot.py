@@ -11,7 +11,8 @@ import torch
 
 from lift3d_rl import keys
 from lift3d_rl.config import FramesConfig
-from lift3d_rl.data.frames import ensure_frames, load_frames
+from lift3d_rl.data.frame_sources import ensure_frames
+from lift3d_rl.data.frames import load_frames
 from lift3d_rl.data.storage import DatasetError
 
 pa = pytest.importorskip("pyarrow")

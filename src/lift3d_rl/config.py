@@ -24,7 +24,7 @@ class EnvConfig:
 
     suite: str = "metaworld"  # benchmark suite: a key of lift3d_rl.envs.SUITES
     # One task name, or a list of names of the suite: one policy on all of them
-    # (lift3d_rl.multitask; ``'env.task=[reach,assembly]'`` on the command line). ``Any``
+    # (lift3d_rl.envs.task_list; ``'env.task=[reach,assembly]'`` on the command line). ``Any``
     # because structured configs cannot type ``str | list[str]``; validate.py checks it.
     task: Any = "button-press"
     camera: str | None = None  # None: the suite's (MetaWorld "corner", Adroit "vil_camera")

@@ -17,6 +17,8 @@ from typing import Any
 
 from tqdm.auto import tqdm
 
+from lift3d_rl import metrics as M
+
 PREFIX = "[lift3d_rl]"
 logger = logging.getLogger("lift3d_rl")
 
@@ -70,8 +72,6 @@ def _present(row: Mapping[str, Any], spec: tuple[tuple[str, str, str], ...]) -> 
 
 def epoch_line(row: Mapping[str, Any], epochs: int) -> str:
     """``epoch 3/10 | step 120 | loss 0.0123 | lr 1.00e-04 | 850 samples/s | 12.1 s``."""
-    from lift3d_rl.training import metrics as M  # lazily: models import this module
-
     parts = [f"epoch {int(row[M.EPOCH])}/{epochs}", f"step {int(row[M.STEP])}"]
     parts += _present(row, ((M.TRAIN_LOSS, "loss {}", ".4g"), (M.TRAIN_LR, "lr {}", ".2e"),
                             (M.TIME_TRAIN_SAMPLES_PER_S, "{} samples/s", ".0f"),
@@ -85,8 +85,6 @@ def eval_line(row: Mapping[str, Any], *, best: float, best_epoch: int, score_key
     Success rates are shown in percent with the episode count; any other score (the MAE's
     ``val/loss``) by name.
     """
-    from lift3d_rl.training import metrics as M
-
     parts = [f"eval @ epoch {int(row[M.EPOCH])}"]
     if M.EVAL_SUCCESS_RATE in row:
         rate = row[M.EVAL_SUCCESS_RATE]

@@ -39,13 +39,13 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
+from lift3d_rl import metrics as M
 from lift3d_rl.atomic import atomic_path, write_text_atomic
 from lift3d_rl.config import EncoderConfig
 from lift3d_rl.envs.benchmark import (  # (envs first: it fixes MuJoCo's GL)
     BENCHMARKS,
     load_benchmark,
 )
-from lift3d_rl.training import metrics as M
 from lift3d_rl.training.rundir import RunDir
 
 _RUN = RunDir(".")  # the training package's file names

@@ -220,3 +220,18 @@ def read_ply(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
                         count=n)
     return (np.stack([rec["x"], rec["y"], rec["z"]], axis=1),
             np.stack([rec["red"], rec["green"], rec["blue"]], axis=1))
+
+
+def write_mp4(frames: np.ndarray, path: str | os.PathLike, fps: int = 20) -> Path:
+    """Write ``frames`` ``(T, H, W, 3)`` uint8 to an H.264 mp4 (temp file + rename)."""
+    import imageio.v2 as imageio
+
+    frames = np.asarray(frames)
+    if frames.ndim != 4 or frames.shape[-1] != 3 or frames.dtype != np.uint8:
+        raise ValueError(f"frames must be (T, H, W, 3) uint8; got {frames.shape} {frames.dtype}")
+    with atomic_path(path) as tmp, imageio.get_writer(
+        tmp, fps=fps, format="FFMPEG", macro_block_size=1
+    ) as writer:
+        for frame in frames:
+            writer.append_data(frame)
+    return Path(path)

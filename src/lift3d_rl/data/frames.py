@@ -62,7 +62,6 @@ __all__ = [
     "FrameSet",
     "block_sample",
     "check_frames",
-    "ensure_frames",
     "frames_signature_hash",
     "load_frames",
     "resize_depth",
@@ -316,29 +315,16 @@ def resize_depth(depth: torch.Tensor, size: int, *, crop: bool = True) -> torch.
 FRAME_SOURCES = ("metaworld", "lerobot", "path")
 
 
-def ensure_frames(cfg: Any, *, progress: bool = True) -> Path:
-    """The frame dataset ``cfg`` (a :class:`~lift3d_rl.config.FramesConfig`) describes.
+def __getattr__(name: str) -> Any:
+    """``frames.ensure_frames``: moved to :mod:`lift3d_rl.data.frame_sources` (the
+    dispatcher above the sources); this alias stays for one release, resolved lazily so
+    that the sources can import this module without an import loop."""
+    if name == "ensure_frames":
+        import importlib
+        import warnings
 
-    ``metaworld`` renders it if missing (:func:`~lift3d_rl.data.frames_sim.ensure_sim_frames`),
-    ``lerobot`` converts ``cfg.path`` once
-    (:func:`~lift3d_rl.data.frames_lerobot.ensure_lerobot_frames`), ``path`` checks the
-    frame dataset at ``cfg.path``.
-
-    Raises:
-        ValueError: unknown source, or ``path``/``lerobot`` without ``frames.path``.
-    """
-    if cfg.source not in FRAME_SOURCES:
-        raise ValueError(f"unknown frames.source {cfg.source!r}; expected one of "
-                         f"{list(FRAME_SOURCES)}")
-    if cfg.source == "metaworld":
-        from lift3d_rl.data.frames_sim import ensure_sim_frames
-
-        return ensure_sim_frames(cfg, progress=progress)
-    if not cfg.path:
-        raise ValueError(f"frames.source={cfg.source} needs frames.path=<directory>")
-    if cfg.source == "lerobot":
-        from lift3d_rl.data.frames_lerobot import ensure_lerobot_frames
-
-        return ensure_lerobot_frames(cfg, progress=progress)
-    check_frames(cfg.path, verify=False)
-    return Path(cfg.path)
+        warnings.warn("lift3d_rl.data.frames.ensure_frames moved to "
+                      "lift3d_rl.data.frame_sources.ensure_frames", DeprecationWarning,
+                      stacklevel=2)
+        return importlib.import_module("lift3d_rl.data.frame_sources").ensure_frames
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -52,21 +52,35 @@ from torch import nn
 
 from lift3d_rl import keys
 from lift3d_rl.config import DataConfig, EnvConfig
-from lift3d_rl.data.collect import (
+from lift3d_rl.data.episodes import (
     SplitResult,
     collection_env_cfg,
     dataset_metadata,
-    demo_source,
+    dist_version,
     format_episode,
+)
+from lift3d_rl.data.signature import (  # noqa: F401  (import_command: re-exported)
+    dataset_dir,
+    demo_source,
+    download_command,
+    import_command,
 )
 from lift3d_rl.data.storage import (
     DatasetError,
     DatasetMismatchError,
     DatasetNotFoundError,
-    check_dataset,
-    dataset_dir,
+    reuse_complete,
     write_dataset,
 )
+from lift3d_rl.envs.adroit import (
+    ADROIT_GYM_IDS,
+    AdroitGym,
+    adroit_state_dict,
+    make_raw_adroit,
+    set_adroit_state,
+)
+from lift3d_rl.envs.stack import make_point_cloud_env
+from lift3d_rl.envs.suite import get_suite, resolve_env_config
 from lift3d_rl.threads import torch_threads
 
 __all__ = [
@@ -104,19 +118,8 @@ def require_minari() -> Any:
     return minari
 
 
-def download_command(dataset_id: str) -> str:
-    """The shell command that downloads a Minari dataset with minari's own client."""
-    return f"minari download {dataset_id}"
 
 
-def import_command(env_cfg: EnvConfig, data_cfg: DataConfig) -> str:
-    """The shell commands that download and import exactly the dataset the configs describe."""
-    from lift3d_rl.data.storage import signature_overrides
-
-    return (
-        f"{download_command(demo_source(env_cfg, data_cfg))} && "
-        f"python recipes/import_adroit.py {signature_overrides(env_cfg, data_cfg)}"
-    )
 
 
 def load_minari_dataset(dataset_id: str, *, download: bool = False) -> Any:
@@ -266,8 +269,6 @@ class ReplayGym(gym.Wrapper):
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
-        from lift3d_rl.envs.adroit import adroit_state_dict
-
         ep = self._current()
         initial = ep.state(0) if ep.mode == "state" else ep.initial_state
         options = None
@@ -279,8 +280,6 @@ class ReplayGym(gym.Wrapper):
         return obs, info
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        from lift3d_rl.envs.adroit import set_adroit_state
-
         ep, t = self._current(), self._t
         if ep.mode == "state" and t > 0:
             set_adroit_state(self.env.unwrapped, ep.state(t))
@@ -325,16 +324,11 @@ class RecordedActions(nn.Module):
 
 def _make_replay_env(cfg: EnvConfig) -> tuple[Any, ReplayGym]:
     """The shared point-cloud stack over ``AdroitGym(ReplayGym(raw env))``."""
-    from lift3d_rl.envs.adroit import AdroitGym, make_raw_adroit
-    from lift3d_rl.envs.stack import make_point_cloud_env
-
     replay = ReplayGym(make_raw_adroit(cfg.task, max_episode_steps=cfg.max_episode_steps))
     return make_point_cloud_env(AdroitGym(replay), cfg), replay
 
 
 def _check_source(dataset: Any, dataset_id: str, env_cfg: EnvConfig) -> None:
-    from lift3d_rl.envs.adroit import ADROIT_GYM_IDS
-
     recorded = getattr(dataset.env_spec, "id", None)
     wanted = ADROIT_GYM_IDS[env_cfg.task]
     if recorded is not None and recorded.replace("Sparse", "") != wanted:
@@ -440,20 +434,12 @@ def import_minari_demos(
         DatasetError: a replay deviates by more than ``tolerance``, or too few episodes
             pass the success filter.
     """
-    from lift3d_rl.envs.suite import get_suite, resolve_env_config
-
     env_cfg = resolve_env_config(env_cfg)
     if env_cfg.suite != "adroit":
         raise ValueError(f"Minari demos are imported for suite 'adroit'; got {env_cfg.suite!r}")
     path = dataset_dir(env_cfg, data_cfg)
-    if not overwrite and path.exists():
-        try:
-            check_dataset(path, env_cfg, data_cfg, verify=False)
-            return path
-        except DatasetMismatchError:
-            raise
-        except DatasetError:
-            log.warning("dataset %s is incomplete or corrupted; importing again", path)
+    if not overwrite and reuse_complete(path, env_cfg, data_cfg, redo="importing again"):
+        return path
     source = demo_source(env_cfg, data_cfg)
     dataset = load_minari_dataset(source, download=data_cfg.download)
     _check_source(dataset, source, env_cfg)
@@ -484,8 +470,6 @@ def import_minari_demos(
 
 def _source_metadata(dataset: Any, source: str, steps: int, reports: list[dict[str, Any]],
                      seconds: float) -> dict[str, Any]:
-    from lift3d_rl.data.collect import _dist_version
-
     meta = dataset.storage.metadata
     replayed = sum(r["steps"] for r in reports)
     return {
@@ -511,5 +495,5 @@ def _source_metadata(dataset: Any, source: str, steps: int, reports: list[dict[s
             "steps_per_second": replayed / seconds if seconds > 0 else None,
         },
         "splits_seeds_are": "source episode ids",
-        "minari": _dist_version("minari"),
+        "minari": dist_version("minari"),
     }

@@ -27,11 +27,10 @@ process with SIGBUS) and the temporary directory is removed.
 
 from __future__ import annotations
 
-import dataclasses
 import hashlib
 import json
+import logging
 import os
-import shlex
 import shutil
 import uuid
 from collections.abc import Collection, Mapping
@@ -42,6 +41,16 @@ import torch
 from tensordict import MemoryMappedTensor, TensorDict, TensorDictBase
 
 from lift3d_rl.config import DataConfig, EnvConfig
+from lift3d_rl.data.signature import (  # re-exported: the dataset's names live there now
+    collect_command,
+    data_signature,
+    dataset_dir,
+    dataset_name,
+    env_signature,
+    field_default,
+    jsonable,
+    signature_overrides,
+)
 from lift3d_rl.disk import check_free_space, disk_full_guard
 
 __all__ = [
@@ -61,9 +70,13 @@ __all__ = [
     "env_signature",
     "is_complete",
     "read_metadata",
+    "reuse_complete",
+    "signature_overrides",
     "verify_files",
     "write_dataset",
 ]
+
+log = logging.getLogger(__name__)
 
 FORMAT_VERSION = 2
 # What each format version changed (named in the error for an older dataset).
@@ -73,21 +86,6 @@ FORMAT_CHANGES = {
 METADATA_FILE = "metadata.json"
 SPLITS = ("train", "val")
 _TMP_MARK = ".tmp-"
-# EnvConfig fields that do not change what a demo step stores.
-_ENV_FIELDS_NOT_STORED = frozenset(
-    {"device", "terminate_on_success", "render_rgb", "keep_depth"}  # store_* decide instead
-)
-_DATA_FIELDS_STORED = (
-    "train_episodes",
-    "val_episodes",
-    "train_seed_start",
-    "val_seed_start",
-    "min_success_steps",
-    "store_depth",
-    "store_pixels",
-    "source",
-    "episode_steps",
-)
 
 
 class DatasetError(RuntimeError):
@@ -106,93 +104,24 @@ class DatasetMismatchError(DatasetError):
     """The dataset was collected with settings other than the requested ones."""
 
 
-def dataset_name(env_cfg: EnvConfig) -> str:
-    """Directory name ``<task>_<camera>_<num_points>pts_<image_size>px``."""
-    return f"{env_cfg.task}_{env_cfg.camera}_{env_cfg.num_points}pts_{env_cfg.image_size}px"
 
 
-def dataset_dir(env_cfg: EnvConfig, data_cfg: DataConfig) -> Path:
-    """Where the dataset for ``env_cfg`` lives under ``data_cfg.root``."""
-    env_cfg = _resolved(env_cfg)  # the suite's camera if None
-    root = Path(data_cfg.root)
-    if env_cfg.suite != _default(EnvConfig, "suite"):
-        root = root / env_cfg.suite
-    return root / dataset_name(env_cfg)
 
 
-def _override(value: Any) -> str:
-    """A value as hydra's command-line grammar reads it (``true``, ``[1,2]``, ``null``)."""
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if value is None:
-        return "null"
-    if isinstance(value, list | tuple):
-        return "[" + ",".join(_override(v) for v in value) + "]"
-    return str(value)
 
 
-def collect_command(env_cfg: EnvConfig, data_cfg: DataConfig) -> str:
-    """The shell command that collects (or imports) exactly the dataset the two configs
-    describe.
-
-    Every field of the stored signature (:func:`env_signature`, :func:`data_signature`:
-    crop box, state indices, seed starts, stored extras, ...) is spelled out, so running
-    it yields a dataset that passes :func:`check_dataset` for these configs. Adroit
-    datasets are imported from Minari (:func:`lift3d_rl.data.minari.import_command`).
-    """
-    if env_cfg.suite == "adroit":
-        from lift3d_rl.data.minari import import_command
-
-        return import_command(env_cfg, data_cfg)
-    return "python recipes/collect_metaworld.py " + signature_overrides(env_cfg, data_cfg)
 
 
-def signature_overrides(env_cfg: EnvConfig, data_cfg: DataConfig) -> str:
-    """``env.<k>=<v> ... data.root=<root> data.<k>=<v> ...`` for every signature field,
-    shell-quoted (the arguments of a collect or import command; ``env.suite`` is left to
-    the recipe, which is per suite)."""
-    sig = env_signature(env_cfg)
-    first = [k for k in ("task", "camera", "num_points", "image_size") if k in sig]
-    order = first + [k for k in sig if k not in first and k != "suite"]
-    args = [f"env.{k}={_override(sig[k])}" for k in order]
-    args.append(f"data.root={data_cfg.root}")
-    args += [f"data.{k}={_override(v)}" for k, v in data_signature(data_cfg).items()]
-    return " ".join(shlex.quote(a) for a in args)
 
 
-def env_signature(env_cfg: EnvConfig) -> dict[str, Any]:
-    """EnvConfig fields that determine the stored observations (JSON-friendly), with the
-    suite's per-task defaults filled in (a ``None`` crop box is the suite's box)."""
-    sig = dataclasses.asdict(_resolved(env_cfg))
-    skip = set(_ENV_FIELDS_NOT_STORED)
-    if not sig.get("point_rgb", False):
-        skip.add("fast_rgb")  # RGB style only matters for stored colours
-    return {k: _jsonable(v) for k, v in sorted(sig.items()) if k not in skip}
 
 
-def data_signature(data_cfg: DataConfig) -> dict[str, Any]:
-    """DataConfig fields that determine the dataset's content."""
-    return {k: _jsonable(getattr(data_cfg, k)) for k in _DATA_FIELDS_STORED}
 
 
-def _resolved(env_cfg: EnvConfig) -> EnvConfig:
-    from lift3d_rl.envs.suite import resolve_env_config
-
-    return resolve_env_config(env_cfg)
 
 
-def _default(schema: type, name: str) -> Any:
-    """The default of dataclass field ``name`` (what an older dataset's missing key meant)."""
-    f = schema.__dataclass_fields__[name]
-    return f.default_factory() if f.default_factory is not dataclasses.MISSING else f.default
 
 
-def _jsonable(value: Any) -> Any:
-    if isinstance(value, tuple | list):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, float):
-        return float(value)
-    return value
 
 
 def _data_files(root: Path) -> list[Path]:
@@ -419,6 +348,27 @@ def check_dataset(
     return meta
 
 
+def reuse_complete(path: Path, env_cfg: EnvConfig, data_cfg: DataConfig, *, redo: str) -> bool:
+    """Whether the dataset at ``path`` is complete and made with these configs (reuse it),
+    or must be (re)built: missing, or incomplete/corrupted (logged, with ``redo``).
+
+    Raises:
+        DatasetMismatchError: a complete dataset with other settings is there (never
+            overwritten without being asked).
+    """
+    if not path.exists():
+        return False
+    try:
+        check_dataset(path, env_cfg, data_cfg, verify=False)
+    except DatasetMismatchError:
+        raise
+    except DatasetError:
+        log.warning("dataset %s is incomplete or corrupted; %s", path, redo)
+        return False
+    log.info("dataset %s is complete; reusing it", path)
+    return True
+
+
 def verify_files(
     path: str | os.PathLike, meta: Mapping[str, Any], *, verify: bool = True, redo: str = ""
 ) -> None:
@@ -454,7 +404,7 @@ def _signature_diffs(
     return [
         f"{section}.{k}: dataset has {stored.get(k)!r}, requested {v!r}"
         for k, v in wanted.items()
-        if stored.get(k, _jsonable(_default(schema, k))) != v
+        if stored.get(k, jsonable(field_default(schema, k))) != v
     ]
 
 

@@ -26,7 +26,14 @@ from tensordict import TensorDictBase
 
 from lift3d_rl import keys
 from lift3d_rl.data.storage import METADATA_FILE as METADATA
-from lift3d_rl.viz import cloud_bounds, height_colours, render_point_cloud, side_by_side, write_ply
+from lift3d_rl.viz import (
+    cloud_bounds,
+    height_colours,
+    render_point_cloud,
+    side_by_side,
+    write_mp4,
+    write_ply,
+)
 
 
 def resolve_dataset(path: str | os.PathLike, split: str = "train",
@@ -169,8 +176,6 @@ def episode_sheet(td: TensorDictBase, steps: list[int], path: Path, title: str) 
 
 def episode_video(td: TensorDictBase, path: Path, fps: int = 20) -> Path:
     """Every step as camera image (if stored) | point cloud, as an MP4."""
-    from lift3d_rl.training.video import write_mp4
-
     clouds, pixels = _np(td, keys.POINT_CLOUD), _np(td, keys.PIXELS)
     bounds = cloud_bounds(clouds)
     size = pixels.shape[1] if pixels is not None else 224

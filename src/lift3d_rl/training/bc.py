@@ -18,10 +18,10 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.objectives import BCLoss
 
 from lift3d_rl import keys
+from lift3d_rl import metrics as M
 from lift3d_rl.config import BCConfig
-from lift3d_rl.multitask import is_multitask, task_list
+from lift3d_rl.envs.task_list import is_multitask, task_list
 from lift3d_rl.training import distributed
-from lift3d_rl.training import metrics as M
 from lift3d_rl.training.device import autocast
 from lift3d_rl.training.evaluate import EnvFactory, evaluate
 from lift3d_rl.training.loop import EpochSampler, Objective

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import math
 import os
 import time
 from collections.abc import Callable, Sequence
@@ -26,10 +27,12 @@ from torchrl.envs import EnvBase, ExplorationType, ParallelEnv, SerialEnv, set_e
 from torchrl.envs.transforms import Transform
 
 from lift3d_rl import console, keys
+from lift3d_rl import metrics as M
 from lift3d_rl.config import EnvConfig, EvalConfig
+from lift3d_rl.envs.suite import resolve_env_config
+from lift3d_rl.envs.task_list import is_multitask, task_configs
 from lift3d_rl.threads import torch_threads
 from lift3d_rl.training import distributed
-from lift3d_rl.training import metrics as M
 from lift3d_rl.training.device import policy_device
 
 EVAL_SEED = "eval_seed"  # (1,) int64: layout seed assigned to the episode, -1 = surplus
@@ -304,14 +307,9 @@ def evaluate(policy: TensorDictModuleBase, env_cfg: EnvConfig, cfg: EvalConfig, 
         ``{eval/success_rate, eval/episode_return, eval/episode_length, eval/num_episodes,
         eval/env_steps_per_s, "episodes": [{"seed", "success", "return", "length"}, ...]}``.
         For a task list (``env_cfg.task``): the per-task results and their mean
-        (:func:`~lift3d_rl.training.multitask.evaluate_tasks`).
+        (:func:`evaluate_tasks`).
     """
-    from lift3d_rl.envs.suite import resolve_env_config
-    from lift3d_rl.multitask import is_multitask
-
     if is_multitask(env_cfg):  # one policy, several tasks: per-task results and their mean
-        from lift3d_rl.training.multitask import evaluate_tasks
-
         return evaluate_tasks(policy, env_cfg, cfg, seeds=seeds, env_factory=env_factory,
                               split_across_ranks=split_across_ranks,
                               point_cloud_sample=point_cloud_sample)
@@ -363,3 +361,42 @@ def summarize(episodes: list[dict[str, Any]], elapsed: float) -> dict[str, Any]:
         M.EVAL_ENV_STEPS_PER_S: steps / elapsed if elapsed > 0 else float("nan"),
         "episodes": episodes,
     }
+
+
+def evaluate_tasks(policy: TensorDictModuleBase, env_cfg: EnvConfig, cfg: EvalConfig, *,
+                   seeds: Sequence[int] | None = None, env_factory: EnvFactory | None = None,
+                   split_across_ranks: bool = True,
+                   point_cloud_sample: bool = False) -> dict[str, Any]:
+    """:func:`evaluate` on every task of ``env_cfg``.
+
+    Every task plays the same seeds (``seeds``, default ``eval.episodes`` of them from
+    ``eval.seed_start``) on its own horizon; ``split_across_ranks`` as for ``evaluate``;
+    ``point_cloud_sample``: one cloud per task under ``"media"``
+    (``eval/point_cloud/<task>``).
+
+    Returns:
+        ``eval/<task>/{success_rate, episode_return, episode_length, num_episodes}`` per
+        task; ``eval/success_rate``: the mean of the tasks' success rates;
+        ``eval/episode_return`` / ``episode_length``: means over all episodes;
+        ``eval/num_episodes``: all episodes; ``eval/env_steps_per_s``: over all rollouts;
+        ``episodes``: every episode record, with its ``task``.
+    """
+    out: dict[str, Any] = {}
+    episodes: list[dict[str, Any]] = []
+    rates, seconds = [], 0.0
+    for task_cfg in task_configs(env_cfg):
+        r = evaluate(policy, task_cfg, cfg, seeds=seeds, env_factory=env_factory,
+                     split_across_ranks=split_across_ranks,
+                     point_cloud_sample=point_cloud_sample)
+        for name, item in (r.get(M.MEDIA) or {}).items():
+            out.setdefault(M.MEDIA, {})[f"{name}/{task_cfg.task}"] = item
+        for name in M.PER_TASK_METRICS:
+            out[M.task_metric(task_cfg.task, name)] = r[name]
+        rates.append(r[M.EVAL_SUCCESS_RATE])
+        episodes += [{**e, "task": task_cfg.task} for e in r["episodes"]]
+        n = sum(e["length"] for e in r["episodes"])
+        sps = r[M.EVAL_ENV_STEPS_PER_S]
+        seconds += n / sps if sps and math.isfinite(sps) else 0.0
+    out |= summarize(episodes, seconds)  # pooled over all tasks' episodes
+    out[M.EVAL_SUCCESS_RATE] = sum(rates) / len(rates)  # the mean of the tasks' rates
+    return out

@@ -19,8 +19,11 @@ from pathlib import Path
 from typing import Any
 
 from lift3d_rl import keys
+from lift3d_rl.checks import ConfigError
 from lift3d_rl.config import BCConfig, EnvConfig, EvalConfig
-from lift3d_rl.multitask import (
+from lift3d_rl.envs.checks import env_problems
+from lift3d_rl.envs.suite import get_suite, resolve_env_config
+from lift3d_rl.envs.task_list import (
     is_multitask,
     normalize_tasks,
     resolve_tasks,
@@ -29,6 +32,7 @@ from lift3d_rl.multitask import (
     task_problems,
 )
 from lift3d_rl.training.checkpoint import load_checkpoint, load_model_state
+from lift3d_rl.training.checks import check_eval_config
 from lift3d_rl.training.evaluate import EnvFactory, eval_seeds, evaluate
 from lift3d_rl.training.run import PolicyFactory, make_policy_default
 from lift3d_rl.training.rundir import write_json_atomic
@@ -230,9 +234,6 @@ def evaluate_checkpoint(cfg: EvalRunConfig, *, env_factory: EnvFactory | None = 
         ConfigError: invalid options (missing checkpoint, bad ``eval.*``, ...).
         IncompatibleEnvError: an ``env.*`` override the policy cannot take.
     """
-    from lift3d_rl.envs.suite import get_suite, resolve_env_config
-    from lift3d_rl.validate import ConfigError, check_eval_config, env_problems
-
     path = checkpoint_file(cfg.checkpoint)
     run_root = path.parent.parent
     out_dir = Path(cfg.output).parent if cfg.output else run_root / "eval"

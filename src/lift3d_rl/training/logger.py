@@ -23,9 +23,9 @@ from typing import Any
 import numpy as np
 import torch
 
+from lift3d_rl import metrics as M
 from lift3d_rl.atomic import atomic_path
 from lift3d_rl.config import LoggerConfig
-from lift3d_rl.training import metrics as M
 
 BACKENDS = ("csv", "wandb", "none")
 

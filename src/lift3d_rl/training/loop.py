@@ -29,10 +29,10 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 
 from lift3d_rl import console
+from lift3d_rl import metrics as M
 from lift3d_rl.config import RunConfig
 from lift3d_rl.training import checkpoint as ckpt
 from lift3d_rl.training import distributed
-from lift3d_rl.training import metrics as M
 from lift3d_rl.training.distributed import DistInfo
 from lift3d_rl.training.logger import MetricsCSV, log_media, log_metrics, make_logger, run_name
 from lift3d_rl.training.rundir import RunDir, claim_run_dir, write_config_yaml

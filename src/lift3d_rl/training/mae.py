@@ -23,10 +23,10 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 
 from lift3d_rl import keys
+from lift3d_rl import metrics as M
 from lift3d_rl.config import PretrainConfig
 from lift3d_rl.training import checkpoint as ckpt
 from lift3d_rl.training import distributed
-from lift3d_rl.training import metrics as M
 from lift3d_rl.training.device import autocast, resolve_device
 from lift3d_rl.training.loop import EpochSampler, Objective, TrainState, fit, start_run
 from lift3d_rl.training.optim import GradientStep, make_optimizer, make_scheduler
@@ -188,7 +188,8 @@ def _frames_and_scores(cfg: PretrainConfig, run: RunDir, patch: int):
     import hashlib
     import json
 
-    from lift3d_rl.data.frames import ensure_frames, load_frames
+    from lift3d_rl.data.frame_sources import ensure_frames
+    from lift3d_rl.data.frames import load_frames
     from lift3d_rl.models.mae.affordance import affordance_scores
 
     if distributed.current().is_main:

@@ -19,21 +19,18 @@
 from __future__ import annotations
 
 import dataclasses
-import math
-import os
 from collections.abc import Callable, Mapping, Sequence
-from pathlib import Path
 from typing import Any
 
 import torch
 from tensordict import TensorDict, TensorDictBase
-from tensordict.nn import TensorDictModuleBase
 
 from lift3d_rl import keys
-from lift3d_rl.config import DataConfig, EnvConfig, EvalConfig
-from lift3d_rl.multitask import is_multitask, task_configs, task_list
-from lift3d_rl.training import metrics as M
-from lift3d_rl.training.evaluate import EnvFactory, evaluate, summarize
+from lift3d_rl import metrics as M
+from lift3d_rl.config import DataConfig, EnvConfig
+from lift3d_rl.envs.task_list import is_multitask, task_configs, task_list
+from lift3d_rl.training.evaluate import EnvFactory, evaluate_tasks  # noqa: F401  (re-export)
+from lift3d_rl.training.video import record_task_videos  # noqa: F401  (re-export)
 
 __all__ = [
     "concat_task_demos",
@@ -127,43 +124,6 @@ def load_task_splits(data_factory: DataFactory, env_cfg: EnvConfig, data_cfg: Da
             concat_task_demos([p[1] for p in parts], names, "val"))
 
 
-def evaluate_tasks(policy: TensorDictModuleBase, env_cfg: EnvConfig, cfg: EvalConfig, *,
-                   seeds: Sequence[int] | None = None, env_factory: EnvFactory | None = None,
-                   split_across_ranks: bool = True,
-                   point_cloud_sample: bool = False) -> dict[str, Any]:
-    """:func:`~lift3d_rl.training.evaluate.evaluate` on every task of ``env_cfg``.
-
-    Every task plays the same seeds (``seeds``, default ``eval.episodes`` of them from
-    ``eval.seed_start``) on its own horizon; ``split_across_ranks`` as for ``evaluate``;
-    ``point_cloud_sample``: one cloud per task under ``"media"``
-    (``eval/point_cloud/<task>``).
-
-    Returns:
-        ``eval/<task>/{success_rate, episode_return, episode_length, num_episodes}`` per
-        task; ``eval/success_rate``: the mean of the tasks' success rates;
-        ``eval/episode_return`` / ``episode_length``: means over all episodes;
-        ``eval/num_episodes``: all episodes; ``eval/env_steps_per_s``: over all rollouts;
-        ``episodes``: every episode record, with its ``task``.
-    """
-    out: dict[str, Any] = {}
-    episodes: list[dict[str, Any]] = []
-    rates, seconds = [], 0.0
-    for task_cfg in task_configs(env_cfg):
-        r = evaluate(policy, task_cfg, cfg, seeds=seeds, env_factory=env_factory,
-                     split_across_ranks=split_across_ranks,
-                     point_cloud_sample=point_cloud_sample)
-        for name, item in (r.get(M.MEDIA) or {}).items():
-            out.setdefault(M.MEDIA, {})[f"{name}/{task_cfg.task}"] = item
-        for name in M.PER_TASK_METRICS:
-            out[M.task_metric(task_cfg.task, name)] = r[name]
-        rates.append(r[M.EVAL_SUCCESS_RATE])
-        episodes += [{**e, "task": task_cfg.task} for e in r["episodes"]]
-        n = sum(e["length"] for e in r["episodes"])
-        sps = r[M.EVAL_ENV_STEPS_PER_S]
-        seconds += n / sps if sps and math.isfinite(sps) else 0.0
-    out |= summarize(episodes, seconds)  # pooled over all tasks' episodes
-    out[M.EVAL_SUCCESS_RATE] = sum(rates) / len(rates)  # the mean of the tasks' rates
-    return out
 
 
 def task_results(rows: Sequence[Mapping[str, Any]], env_cfg: EnvConfig,
@@ -191,10 +151,3 @@ def task_results(rows: Sequence[Mapping[str, Any]], env_cfg: EnvConfig,
     return out
 
 
-def record_task_videos(policy: TensorDictModuleBase, env_cfg: EnvConfig, seeds: Sequence[int],
-                       out_dir: str | os.PathLike, **kwargs: Any) -> list[Path]:
-    """:func:`~lift3d_rl.training.video.record_videos` per task, into ``out_dir/<task>/``."""
-    from lift3d_rl.training.video import record_videos
-
-    return [p for c in task_configs(env_cfg)
-            for p in record_videos(policy, c, seeds, Path(out_dir) / c.task, **kwargs)]

@@ -7,8 +7,8 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from lift3d_rl import metrics as M
 from lift3d_rl.atomic import atomic_path
-from lift3d_rl.training import metrics as M
 
 
 def x_range(epochs: Sequence[float]) -> tuple[float, float]:

@@ -19,12 +19,13 @@ import torch
 from tensordict import TensorDict
 from tensordict.nn import TensorDictModuleBase
 
+from lift3d_rl import metrics as M
 from lift3d_rl.config import BCConfig, DataConfig, EnvConfig
-from lift3d_rl.multitask import is_multitask, task_label
+from lift3d_rl.envs.task_list import is_multitask, task_label
 from lift3d_rl.training import checkpoint as ckpt
 from lift3d_rl.training import distributed
-from lift3d_rl.training import metrics as M
 from lift3d_rl.training.bc import BCObjective
+from lift3d_rl.training.checks import check_bc_config
 from lift3d_rl.training.device import compile_policy, resolve_device
 from lift3d_rl.training.evaluate import EnvFactory, eval_seeds
 from lift3d_rl.training.logger import close_logger, log_media
@@ -53,7 +54,7 @@ def as_bc_config(cfg: Any) -> BCConfig:
             raise TypeError(
                 f"expected a BCConfig (compose with bc_schema); got {type(cfg).__name__}")
     from lift3d_rl.envs.suite import resolve_env_config
-    from lift3d_rl.multitask import is_multitask, normalize_tasks, resolve_tasks, task_problems
+    from lift3d_rl.envs.task_list import is_multitask, normalize_tasks, resolve_tasks, task_problems
 
     env = normalize_tasks(cfg.env)  # a task list: one policy on several tasks
     if is_multitask(env) or task_problems(env):
@@ -69,10 +70,8 @@ def validate_config(cfg: BCConfig) -> None:
     """Reject every setting the run cannot use, naming each option, before any work.
 
     Raises:
-        ConfigError: see :func:`lift3d_rl.validate.check_bc_config`.
+        ConfigError: see :func:`lift3d_rl.training.checks.check_bc_config`.
     """
-    from lift3d_rl.validate import check_bc_config
-
     check_bc_config(cfg)
 
 

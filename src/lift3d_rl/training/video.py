@@ -15,6 +15,7 @@ import dataclasses
 import os
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -23,26 +24,18 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.envs import ExplorationType, set_exploration_type
 
 from lift3d_rl import keys
-from lift3d_rl.atomic import atomic_path
 from lift3d_rl.config import EnvConfig
+from lift3d_rl.envs.suite import resolve_env_config
+from lift3d_rl.envs.task_list import is_multitask, task_configs
 from lift3d_rl.threads import torch_threads
 from lift3d_rl.training.evaluate import EnvFactory, default_env_factory, with_policy_transforms
-from lift3d_rl.viz import cloud_bounds, depth_image, render_point_cloud, side_by_side
-
-
-def write_mp4(frames: np.ndarray, path: str | os.PathLike, fps: int = 20) -> Path:
-    """Write ``frames`` ``(T, H, W, 3)`` uint8 to an H.264 mp4 (temp file + rename)."""
-    import imageio.v2 as imageio
-
-    frames = np.asarray(frames)
-    if frames.ndim != 4 or frames.shape[-1] != 3 or frames.dtype != np.uint8:
-        raise ValueError(f"frames must be (T, H, W, 3) uint8; got {frames.shape} {frames.dtype}")
-    with atomic_path(path) as tmp, imageio.get_writer(
-        tmp, fps=fps, format="FFMPEG", macro_block_size=1
-    ) as writer:
-        for frame in frames:
-            writer.append_data(frame)
-    return Path(path)
+from lift3d_rl.viz import (  # write_mp4: re-exported, its home is viz now
+    cloud_bounds,
+    depth_image,
+    render_point_cloud,
+    side_by_side,
+    write_mp4,
+)
 
 
 def episode_frames(td: TensorDictBase, *, bounds=None, view: str = "oblique") -> np.ndarray:
@@ -93,15 +86,9 @@ def record_videos(policy: TensorDictModuleBase, env_cfg: EnvConfig, seeds: Seque
     """
     if not seeds:
         return []
-    from lift3d_rl.multitask import is_multitask
-
     if is_multitask(env_cfg):
-        from lift3d_rl.training.multitask import record_task_videos
-
         return record_task_videos(policy, env_cfg, seeds, out_dir, stop_on_success=stop_on_success,
                                   env_factory=env_factory, fps=fps)
-    from lift3d_rl.envs.suite import resolve_env_config
-
     factory = env_factory or default_env_factory()
     cfg = dataclasses.replace(resolve_env_config(env_cfg), render_rgb=True,
                               terminate_on_success=stop_on_success)
@@ -121,3 +108,10 @@ def record_videos(policy: TensorDictModuleBase, env_cfg: EnvConfig, seeds: Seque
         env.close()
         policy.train(was_training)
     return paths
+
+
+def record_task_videos(policy: TensorDictModuleBase, env_cfg: EnvConfig, seeds: Sequence[int],
+                       out_dir: str | os.PathLike, **kwargs: Any) -> list[Path]:
+    """:func:`record_videos` per task, into ``out_dir/<task>/``."""
+    return [p for c in task_configs(env_cfg)
+            for p in record_videos(policy, c, seeds, Path(out_dir) / c.task, **kwargs)]
