@@ -76,7 +76,8 @@ def cloud_bounds(*clouds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def project_points(points: np.ndarray, size: int | tuple[int, int],
-                   bounds: tuple[Sequence[float], Sequence[float]] | None = None,
+                   bounds: tuple[Sequence[float] | np.ndarray, Sequence[float] | np.ndarray]
+                   | None = None,
                    view: str = "oblique", margin: int = 4
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Pixel ``(rows, cols)`` and depth of each point in a ``size`` image of ``view``.
@@ -233,5 +234,5 @@ def write_mp4(frames: np.ndarray, path: str | os.PathLike, fps: int = 20) -> Pat
         tmp, fps=fps, format="FFMPEG", macro_block_size=1
     ) as writer:
         for frame in frames:
-            writer.append_data(frame)
+            writer.append_data(frame)  # type: ignore[attr-defined]  # typed as the base class
     return Path(path)

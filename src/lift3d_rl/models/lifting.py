@@ -205,6 +205,8 @@ class MultiPlaneLifting(nn.Module):
         lifting: ``"position"``, ``"mirror"`` or ``"official"`` (module docstring).
     """
 
+    planes: torch.Tensor  # buffer
+
     def __init__(self, num_planes: int = 6, lifting: str = "position") -> None:
         super().__init__()
         self.plane_names = plane_names(lifting, num_planes)

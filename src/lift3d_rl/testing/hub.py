@@ -136,7 +136,7 @@ class StandInHub:
         if self._server is None:
             raise RuntimeError("StandInHub is not running; call start()")
         host, port = self._server.server_address[:2]
-        return f"http://{host}:{port}"
+        return f"http://{host}:{port}"  # type: ignore[str-bytes-safe]  # AF_INET: a str host
 
     def start(self) -> StandInHub:
         """Start serving on a free port (idempotent)."""

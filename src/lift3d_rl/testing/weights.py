@@ -16,6 +16,7 @@ import math
 import warnings
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import torch
 from torch import nn
@@ -135,7 +136,7 @@ def write_clip_archive(
 
 
 def random_timm_state(
-    timm_name: str, *, seed: int = 0, dtype: torch.dtype = torch.float32, **kwargs: object
+    timm_name: str, *, seed: int = 0, dtype: torch.dtype = torch.float32, **kwargs: Any
 ) -> dict[str, torch.Tensor]:
     """Random tensors at the shapes of ``timm.create_model(timm_name, **kwargs).state_dict()``."""
     import timm

@@ -67,7 +67,8 @@ def backproject(
         sel = np.flatnonzero((d >= d_lo) & (d <= d_hi))
         ds = d[sel]
         coords = [pos[i] + ds * rays[i][sel] for i in range(3)]
-        keep = (ds > 0) & (ds < far) & np.isfinite(ds) & box_mask(*coords, low, high)
+        x, y, z = coords
+        keep = (ds > 0) & (ds < far) & np.isfinite(ds) & box_mask(x, y, z, low, high)
         points = np.full((d.shape[0], 3), np.nan, dtype=np.float32)
         points[sel[keep]] = np.stack(coords, axis=-1)[keep]
         return points
@@ -75,7 +76,7 @@ def backproject(
     valid = (d > 0) & (d < far) & np.isfinite(d)
     coords = [pos[i] + d * rays[i] for i in range(3)]
     if low is not None and high is not None:
-        valid &= box_mask(*coords, low, high)
+        valid &= box_mask(coords[0], coords[1], coords[2], low, high)
     points = np.stack(coords, axis=-1)
     np.copyto(points, np.float32(np.nan), where=~valid[..., None])
     return points

@@ -131,6 +131,7 @@ class FarthestPointSample(ObservationStepTransform):
         # A row is valid when all its coordinates are finite; the row sum (one BLAS
         # mat-vec, much cheaper than a reduction over a length-3 axis) is finite iff so.
         # Weights of 1/4 keep the sum of three finite float32 values from overflowing.
+        valid: Any
         if is_numpy:
             valid = np.flatnonzero(np.isfinite(points @ np.full(3, 0.25, dtype=points.dtype)))
         else:

@@ -94,6 +94,8 @@ class PointCloudEncoder(nn.Module, ABC):
     """
 
     embed_dim: int
+    crop_low: torch.Tensor  # buffers: the workspace box
+    crop_high: torch.Tensor
 
     def __init__(self, cfg: EncoderConfig, env_cfg: EnvConfig) -> None:
         super().__init__()

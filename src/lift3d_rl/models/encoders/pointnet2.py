@@ -155,6 +155,7 @@ class PointNet2Encoder(PointCloudEncoder):
         feats = None
         for level in self.levels:
             xyz, feats = level(xyz, feats)
+        assert feats is not None  # there is at least one level
         return self.fc(self.global_mlp(torch.cat([xyz, feats], dim=-1)).amax(dim=1))
 
 
