@@ -23,7 +23,7 @@ from omegaconf import DictConfig, OmegaConf  # noqa: E402
 
 from lift3d_rl.config import CollectConfig, register_configs  # noqa: E402
 from lift3d_rl.data import collect_demos, dataset_summary, read_metadata  # noqa: E402
-from lift3d_rl.validate import check_collect_config  # noqa: E402
+from lift3d_rl.data.demos import collect_each  # noqa: E402
 
 register_configs()
 
@@ -31,14 +31,10 @@ register_configs()
 def run(cfg: CollectConfig) -> list[Path]:
     """Collect (or skip) one dataset per task x camera; returns their directories."""
     data_cfg = dataclasses.replace(cfg.data, root=hydra.utils.to_absolute_path(cfg.data.root))
-    check_collect_config(dataclasses.replace(cfg, data=data_cfg))  # every option, up front
     paths = []
-    for task in cfg.tasks or [cfg.env.task]:
-        for camera in cfg.cameras or [cfg.env.camera]:
-            env_cfg = dataclasses.replace(cfg.env, task=task, camera=camera)
-            path = collect_demos(env_cfg, data_cfg, overwrite=cfg.overwrite, progress=cfg.progress)
-            print(f"{path}: {dataset_summary(read_metadata(path))}")
-            paths.append(path)
+    for path in collect_each(dataclasses.replace(cfg, data=data_cfg), collect=collect_demos):
+        print(f"{path}: {dataset_summary(read_metadata(path))}")
+        paths.append(path)
     return paths
 
 

@@ -26,23 +26,18 @@ import hydra  # noqa: E402
 from omegaconf import DictConfig, OmegaConf  # noqa: E402
 
 from lift3d_rl.config import CollectConfig, register_configs  # noqa: E402
-from lift3d_rl.data import dataset_summary, import_minari_demos, read_metadata  # noqa: E402
+from lift3d_rl.data import dataset_summary, read_metadata  # noqa: E402
+from lift3d_rl.data.demos import collect_each  # noqa: E402
 
 register_configs()
 
 
 def run(cfg: CollectConfig) -> list[Path]:
-    """Import (or skip) one dataset per task x camera; returns their directories."""
+    """Import (or skip) one dataset per task x camera (every option checked first); returns
+    their directories."""
     data_cfg = dataclasses.replace(cfg.data, root=hydra.utils.to_absolute_path(cfg.data.root))
     out = []
-    for env_cfg in (
-        dataclasses.replace(cfg.env, task=t, camera=c)
-        for t in cfg.tasks or [cfg.env.task]
-        for c in cfg.cameras or [cfg.env.camera]
-    ):
-        path = import_minari_demos(
-            env_cfg, data_cfg, overwrite=cfg.overwrite, progress=cfg.progress
-        )
+    for path in collect_each(dataclasses.replace(cfg, data=data_cfg)):  # the suite's source
         meta = read_metadata(path)
         replay = {k: v for k, v in meta["replay"].items() if k != "episodes"}
         print(f"{path}: {dataset_summary(meta)}\n  replay: {json.dumps(replay)}")

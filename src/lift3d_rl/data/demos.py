@@ -11,21 +11,23 @@ format (:mod:`~lift3d_rl.data.episodes`) and never import each other or this mod
 
 from __future__ import annotations
 
+import dataclasses
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 from tensordict.nn import TensorDictModuleBase
 from torchrl.envs import EnvBase
 
 from lift3d_rl.checks import ConfigError
-from lift3d_rl.config import DataConfig, EnvConfig
+from lift3d_rl.config import CollectConfig, DataConfig, EnvConfig
 from lift3d_rl.data import collect, minari
-from lift3d_rl.data.checks import data_problems
+from lift3d_rl.data.checks import check_collect_config, data_problems
 from lift3d_rl.data.signature import SCRIPTED, dataset_dir, demo_source
 from lift3d_rl.data.storage import DatasetError, DatasetMismatchError, check_dataset
 from lift3d_rl.envs.checks import env_problems
 from lift3d_rl.envs.suite import resolve_env_config
 
-__all__ = ["collect_demos", "ensure_demos"]
+__all__ = ["collect_demos", "collect_each", "ensure_demos"]
 
 
 def _validate(env_cfg: EnvConfig, data_cfg: DataConfig) -> None:
@@ -93,3 +95,22 @@ def ensure_demos(env_cfg: EnvConfig, data_cfg: DataConfig, *, progress: bool = T
         if not data_cfg.collect_if_missing:
             raise
     return collect_demos(env_cfg, data_cfg, progress=progress)
+
+
+def collect_each(cfg: CollectConfig, *, collect: Callable[..., Path] | None = None
+                 ) -> Iterator[Path]:
+    """Check a collection config once, then collect (or import, or reuse) the dataset of
+    every ``tasks`` x ``cameras`` pair (default: ``env.task`` / ``env.camera``), in order.
+
+    The loop of ``recipes/collect_metaworld.py`` and ``recipes/import_adroit.py``: the
+    source is picked per dataset by :func:`collect_demos` (``collect``).
+
+    Raises:
+        ConfigError: listing every invalid option, before any dataset is touched.
+    """
+    check_collect_config(cfg)
+    collect = collect or collect_demos
+    for task in cfg.tasks or [cfg.env.task]:
+        for camera in cfg.cameras or [cfg.env.camera]:
+            env_cfg = dataclasses.replace(cfg.env, task=task, camera=camera)
+            yield collect(env_cfg, cfg.data, overwrite=cfg.overwrite, progress=cfg.progress)
