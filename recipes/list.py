@@ -12,7 +12,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from lift3d_rl.catalog import main
+from lift3d_rl.reporting.catalog import main
 
 METHOD_DIR = Path(__file__).resolve().parent / "conf" / "method"
 

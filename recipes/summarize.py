@@ -29,7 +29,7 @@ import argparse
 import sys
 
 from lift3d_rl.envs.benchmark import BENCHMARKS
-from lift3d_rl.results import build_tables, load_runs, suite_tasks, write_outputs
+from lift3d_rl.reporting import build_tables, load_runs, suite_tasks, write_outputs
 
 
 def _csv(text: str | None) -> list[str] | None:

@@ -29,9 +29,10 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("data", ("lift3d_rl.data",)),
     ("models", ("lift3d_rl.models",)),
     ("training", ("lift3d_rl.training",)),
-    ("reporting", ("lift3d_rl.results", "lift3d_rl.catalog")),
+    ("reporting", ("lift3d_rl.reporting",)),
     # aliases of moved modules, kept for one release: they import their new homes
-    ("compat", ("lift3d_rl.validate", "lift3d_rl.multitask")),
+    ("compat", ("lift3d_rl.validate", "lift3d_rl.multitask", "lift3d_rl.results",
+                "lift3d_rl.catalog")),
 )
 
 # Inside a package: the same rule between its own floors (package facades excluded).

@@ -2,7 +2,12 @@
 
 from __future__ import annotations
 
-from lift3d_rl.models.backbones import BACKBONES, build_backbone, load_checkpoint
+from lift3d_rl.models.backbones import (
+    BACKBONES,
+    build_backbone,
+    load_backbone_weights,
+    load_checkpoint,  # the old name of load_backbone_weights, for one release
+)
 from lift3d_rl.models.diffusion import ActionChunkPolicy, DiffusionPolicy, make_diffusion_policy
 from lift3d_rl.models.encoders.lift3d import Lift3DEncoder, LiftedViT, PointTokenize
 from lift3d_rl.models.heads import HEADS, BatchNormMLPHead, MLPHead, build_head
@@ -46,6 +51,7 @@ __all__ = [
     "convert_official_checkpoint",
     "count_parameters",
     "inject_lora",
+    "load_backbone_weights",
     "load_checkpoint",
     "make_diffusion_policy",
     "make_policy",

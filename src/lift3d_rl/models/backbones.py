@@ -156,10 +156,13 @@ def load_state(
     return missing, unexpected
 
 
-def load_checkpoint(
+def load_backbone_weights(
     model: nn.Module, path: str | Path, *, ignore_missing: tuple[str, ...] = ("patch_embed.",)
 ) -> tuple[list[str], list[str]]:
     """Load a local weights file into ``model`` (:func:`read_state_dict` + :func:`load_state`).
+
+    (Called ``load_checkpoint`` before; that name stays an alias for one release. A run's
+    checkpoint is read by :func:`lift3d_rl.training.checkpoint.load_checkpoint`.)
 
     Returns:
         ``(missing_keys, unexpected_keys)``.
@@ -171,6 +174,9 @@ def load_checkpoint(
         ValueError: no key of the checkpoint matches the model.
     """
     return load_state(model, read_state_dict(path), str(path), ignore_missing=ignore_missing)
+
+
+load_checkpoint = load_backbone_weights  # the name of earlier releases (one more)
 
 
 def timm_hub_files(timm_id: str) -> tuple[str, list[str]]:
