@@ -244,7 +244,6 @@ def short_list(items: list[str], n: int = 8) -> str:
     return shown + (f", ... (+{len(items) - n} more)" if len(items) > n else "")
 
 
-
 _WRAPPERS = ("state_dict", "model", "r3m")  # timm/lightning saves, MAE/VC-1, R3M
 
 

@@ -66,9 +66,6 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 
-
-
-
 def collect_episode(
     env: EnvBase,
     expert: TensorDictModuleBase,
@@ -102,8 +99,6 @@ def collect_episode(
     return format_episode(
         traj, episode=episode, seed=seed, store_depth=store_depth, store_pixels=store_pixels
     )
-
-
 
 
 def collect_split(

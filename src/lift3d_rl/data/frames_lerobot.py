@@ -45,6 +45,7 @@ import torch
 from tensordict import TensorDict
 
 from lift3d_rl import keys
+from lift3d_rl.config import FramesConfig
 from lift3d_rl.data.frames import (
     block_sample,
     check_frames,
@@ -328,8 +329,6 @@ def ensure_lerobot_frames(cfg: Any, *, overwrite: bool = False, progress: bool =
 
 def main(argv: Sequence[str] | None = None) -> Path:
     """``python -m lift3d_rl.data.frames_lerobot SRC [options]``: convert and print the path."""
-    from lift3d_rl.config import FramesConfig
-
     p = argparse.ArgumentParser(description="Convert a LeRobot dataset into stage-1 frames.")
     p.add_argument("path", help="LeRobot dataset directory (holds meta/info.json)")
     p.add_argument("--root", default="data/frames", help="where frame datasets are written")

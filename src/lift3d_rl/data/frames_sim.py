@@ -33,6 +33,7 @@ from tensordict import TensorDict
 
 from lift3d_rl import keys
 from lift3d_rl.config import FramesConfig
+from lift3d_rl.data.expert import ScriptedExpert
 from lift3d_rl.data.frames import (
     block_sample,
     check_frames,
@@ -40,6 +41,14 @@ from lift3d_rl.data.frames import (
     write_frames,
 )
 from lift3d_rl.data.storage import DatasetError, DatasetMismatchError
+from lift3d_rl.envs import (
+    CAMERAS,
+    METAWORLD_TASKS,
+    MetaWorldGym,
+    load_benchmark,
+    make_raw_metaworld,
+)
+from lift3d_rl.envs.cameras import camera_id, is_upside_down
 
 __all__ = [
     "SceneRenderer",
@@ -66,8 +75,6 @@ def task_descriptions(benchmark: str = "metaworld") -> dict[str, str]:
     Raises:
         KeyError: the benchmark file has no ``descriptions`` section.
     """
-    from lift3d_rl.envs import load_benchmark
-
     data = load_benchmark(benchmark)
     if "descriptions" not in data:
         raise KeyError(f"benchmark {benchmark!r} has no task descriptions")
@@ -123,8 +130,6 @@ class SceneRenderer:
                  fast_rgb: bool = False) -> None:
         import mujoco
 
-        from lift3d_rl.envs.cameras import camera_id
-
         self.model, self.data, self.size = model, data, int(size)
         self.cam = camera_id(model, camera)
         vis = model.vis.global_
@@ -142,8 +147,6 @@ class SceneRenderer:
 
     def render(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The current state: ``rgb (S, S, 3) uint8, depth (S, S) float32 m, mask (S, S) bool``."""
-        from lift3d_rl.envs.cameras import is_upside_down
-
         r = self.renderer
         r.update_scene(self.data, camera=self.cam)
         rgb = r.render().copy()
@@ -183,9 +186,6 @@ def render_task_frames(task: str, seeds: list[int], cfg: FramesConfig,
         TensorDict ``[N]`` with ``pixels``, ``depth``, ``affordance``, ``task_index``,
         ``episode``, ``frame_index`` and ``seed`` (N = episodes x blocks x cameras).
     """
-    from lift3d_rl.data.expert import ScriptedExpert
-    from lift3d_rl.envs import MetaWorldGym, make_raw_metaworld
-
     raw = make_raw_metaworld(task, seed=seeds[0] if seeds else 0)
     env = MetaWorldGym(raw)
     expert = ScriptedExpert(task)
@@ -226,8 +226,6 @@ def render_task_frames(task: str, seeds: list[int], cfg: FramesConfig,
 def _tasks(cfg: FramesConfig) -> list[str]:
     if cfg.tasks:
         return list(cfg.tasks)
-    from lift3d_rl.envs import load_benchmark
-
     return list(load_benchmark("metaworld")["tasks"])
 
 
@@ -251,8 +249,6 @@ def _validate(cfg: FramesConfig) -> None:
                          f"{cfg.train_episodes} and {cfg.val_episodes}")
     if not cfg.cameras:
         raise ValueError("frames.cameras is empty; e.g. frames.cameras=[corner,corner2]")
-    from lift3d_rl.envs import CAMERAS, METAWORLD_TASKS
-
     bad = [c for c in cfg.cameras if c not in CAMERAS]
     if bad:
         raise ValueError(f"unknown frames.cameras {bad}; expected some of {list(CAMERAS)}")

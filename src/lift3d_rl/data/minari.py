@@ -118,10 +118,6 @@ def require_minari() -> Any:
     return minari
 
 
-
-
-
-
 def load_minari_dataset(dataset_id: str, *, download: bool = False) -> Any:
     """Open a local Minari dataset, downloading it first if asked.
 

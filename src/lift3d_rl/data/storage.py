@@ -104,26 +104,6 @@ class DatasetMismatchError(DatasetError):
     """The dataset was collected with settings other than the requested ones."""
 
 
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
 def _data_files(root: Path) -> list[Path]:
     return sorted(
         p

@@ -25,7 +25,9 @@ import torch
 from tensordict import TensorDictBase
 
 from lift3d_rl import keys
+from lift3d_rl.atomic import atomic_path
 from lift3d_rl.data.storage import METADATA_FILE as METADATA
+from lift3d_rl.data.storage import load_split_dir
 from lift3d_rl.viz import (
     cloud_bounds,
     height_colours,
@@ -86,8 +88,6 @@ def load_episode(dataset: Path, split: str, episode: int) -> TensorDictBase:
     Raises:
         ValueError: an unknown split or episode (names the ones there are).
     """
-    from lift3d_rl.data.storage import load_split_dir
-
     if not (dataset / split).is_dir():
         there = sorted(d.name for d in dataset.iterdir() if d.is_dir() and not
                        d.name.startswith("."))
@@ -166,8 +166,6 @@ def episode_sheet(td: TensorDictBase, steps: list[int], path: Path, title: str) 
     ax.legend(fontsize=6, ncol=4, loc="upper right")
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
-    from lift3d_rl.atomic import atomic_path
-
     with atomic_path(path) as tmp:
         fig.savefig(tmp, format="png")
     plt.close(fig)

@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 
 from lift3d_rl.config import EnvConfig
+from lift3d_rl.envs.benchmark import load_benchmark
 from lift3d_rl.envs.gl import configure_mujoco_gl
 from lift3d_rl.envs.stack import TaskGym, gym_env_of
 from lift3d_rl.envs.suite import Suite, env_config, get_suite, make_env
@@ -95,8 +96,6 @@ def _task_name(task: str) -> str:
 
 def load_adroit_benchmark() -> dict[str, Any]:
     """``load_benchmark("adroit")``: tasks, groups, cameras, ``env``, ``task_env``, ``demos``."""
-    from lift3d_rl.envs.benchmark import load_benchmark
-
     return load_benchmark("adroit")
 
 

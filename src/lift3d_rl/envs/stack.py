@@ -31,7 +31,15 @@ import numpy as np
 
 from lift3d_rl import keys
 from lift3d_rl.config import EnvConfig
+from lift3d_rl.envs.cameras import camera_id
+from lift3d_rl.envs.info import SuccessReader
 from lift3d_rl.envs.registry import RESOLVED_FIELDS
+from lift3d_rl.envs.transforms import (
+    DepthToPointCloud,
+    FarthestPointSample,
+    MujocoDepthRender,
+    RobotState,
+)
 
 __all__ = ["TaskGym", "make_point_cloud_env", "task_gym"]
 
@@ -146,15 +154,6 @@ def make_point_cloud_env(gym_env: Any, cfg: EnvConfig) -> Any:
         RenameTransform,
         StepCounter,
         TransformedEnv,
-    )
-
-    from lift3d_rl.envs.cameras import camera_id
-    from lift3d_rl.envs.info import SuccessReader
-    from lift3d_rl.envs.transforms import (
-        DepthToPointCloud,
-        FarthestPointSample,
-        MujocoDepthRender,
-        RobotState,
     )
 
     try:

@@ -50,7 +50,6 @@ __all__ = [
 ]
 
 
-
 class Suite(ABC):
     """One benchmark suite. Subclasses set :attr:`name` and implement :meth:`make_gym_env`.
 

@@ -115,8 +115,6 @@ def _spec(name: str) -> BackboneSpec:
     return BACKBONES[name]
 
 
-
-
 def load_state(
     model: nn.Module,
     state: dict[str, Any],

@@ -24,12 +24,11 @@ from dataclasses import dataclass
 import torch
 
 from lift3d_rl.models.lifting import MultiPlaneLifting
+from lift3d_rl.models.mae.model import sincos_2d
 
 
 def sincos_grid(size: int = 7, channels: int = 768) -> torch.Tensor:
     """A fixed 2D sin-cos positional grid ``(C, G, G)`` (rows first, then columns)."""
-    from lift3d_rl.models.mae.model import sincos_2d
-
     return sincos_2d(size, channels).T.reshape(channels, size, size).contiguous()
 
 

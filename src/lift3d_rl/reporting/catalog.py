@@ -14,14 +14,17 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from lift3d_rl.envs.benchmark import BENCHMARKS, load_benchmark
+from lift3d_rl.models.backbones import BACKBONES
+from lift3d_rl.models.encoders import ENCODERS
+from lift3d_rl.models.heads import HEADS
+
 SECTIONS = ("suites", "methods", "encoders", "backbones", "heads")
 METHOD_DIR = Path(__file__).resolve().parents[3] / "recipes" / "conf" / "method"
 
 
 def suites() -> list[dict[str, Any]]:
     """Per suite: name, title, cameras, and its tasks by group (``{group: [tasks]}``)."""
-    from lift3d_rl.envs.benchmark import BENCHMARKS, load_benchmark
-
     out = []
     for name in BENCHMARKS:
         b = load_benchmark(name)
@@ -60,14 +63,11 @@ def methods(method_dir: str | os.PathLike = METHOD_DIR) -> list[dict[str, str]]:
 
 def encoders() -> list[str]:
     """``policy.encoder.name`` values."""
-    from lift3d_rl.models.encoders import ENCODERS
-
     return list(ENCODERS)
 
 
 def backbones() -> dict[str, dict[str, str]]:
     """``policy.encoder.backbone`` values per encoder family, with a description."""
-    from lift3d_rl.models.backbones import BACKBONES
     from lift3d_rl.models.encoders.image import R3M_ARCHS, VC1_ARCHS, _vit_backbones
 
     return {
@@ -80,8 +80,6 @@ def backbones() -> dict[str, dict[str, str]]:
 
 def heads() -> list[str]:
     """``policy.head.name`` values."""
-    from lift3d_rl.models.heads import HEADS
-
     return list(HEADS)
 
 

@@ -55,15 +55,9 @@ RESUMABLE_KEYS: tuple[str, ...] = (
 )
 
 
-
-
-
-
-
-
 def get_rng_state() -> dict[str, Any]:
     """Python, numpy and torch (CPU, and CUDA if initialised) RNG states as plain data."""
-    np_state = np.random.get_state()
+    np_state: Any = np.random.get_state()  # the legacy tuple (the stubs say dict)
     state: dict[str, Any] = {
         "python": _to_plain(random.getstate()),
         "numpy": {
@@ -110,22 +104,6 @@ def _to_plain(x: Any) -> Any:
     return x
 
 
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
 def save_checkpoint(
     path: str | os.PathLike,
     *,
@@ -168,10 +146,6 @@ def save_checkpoint(
     return write_checkpoint(payload, path)
 
 
-
-
-
-
 def load_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
     """Read and verify a checkpoint written by :func:`save_checkpoint` (``weights_only``).
 
@@ -195,12 +169,6 @@ def load_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
     if isinstance(payload.get("config"), dict):  # saved by an older version: today's keys
         payload["config"] = upgrade_config_dict(payload["config"])
     return payload
-
-
-
-
-
-
 
 
 def flatten_config(cfg: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:

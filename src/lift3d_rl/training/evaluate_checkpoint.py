@@ -20,9 +20,10 @@ from typing import Any
 
 from lift3d_rl import keys
 from lift3d_rl.checks import ConfigError
-from lift3d_rl.config import BCConfig, EnvConfig, EvalConfig
+from lift3d_rl.config import BCConfig, EnvConfig, EvalConfig, upgrade_config_dict
 from lift3d_rl.envs.checks import env_problems
-from lift3d_rl.envs.suite import get_suite, resolve_env_config
+from lift3d_rl.envs.registry import RESOLVED_FIELDS
+from lift3d_rl.envs.suite import get_suite, make_env, resolve_env_config
 from lift3d_rl.envs.task_list import (
     is_multitask,
     normalize_tasks,
@@ -88,8 +89,6 @@ def bc_config_from_dict(d: dict[str, Any]) -> BCConfig:
     """A :class:`BCConfig` from a checkpoint's plain-dict config (type-checked by omegaconf)."""
     from omegaconf import OmegaConf
 
-    from lift3d_rl.config import upgrade_config_dict
-
     return OmegaConf.to_object(
         OmegaConf.merge(OmegaConf.structured(BCConfig), upgrade_config_dict(d)))
 
@@ -131,9 +130,6 @@ def evaluation_env(trained: EnvConfig, overrides: Any) -> tuple[EnvConfig, dict[
         The env config (validate, then resolve it: the re-defaulted fields are ``None``)
         and the overrides that changed a value, ``{field: value}``.
     """
-    from lift3d_rl.envs.registry import RESOLVED_FIELDS
-    from lift3d_rl.envs.suite import get_suite
-
     given = {k: v for k, v in dataclasses.asdict(overrides).items() if v is not None}
     changed = {k: v for k, v in given.items() if getattr(trained, k) != v}
     cfg = dataclasses.replace(trained, **given)
@@ -166,8 +162,6 @@ def _leaf(key: Any) -> Any:
 
 
 def _shapes(cfg: EnvConfig, env_factory: EnvFactory | None) -> dict[Any, tuple[int, ...]]:
-    from lift3d_rl.envs.suite import make_env
-
     env = (env_factory or make_env)(cfg)
     try:
         spec = env.observation_spec

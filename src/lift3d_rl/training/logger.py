@@ -26,6 +26,7 @@ import torch
 from lift3d_rl import metrics as M
 from lift3d_rl.atomic import atomic_path
 from lift3d_rl.config import LoggerConfig
+from lift3d_rl.viz import height_colours
 
 BACKENDS = ("csv", "wandb", "none")
 
@@ -111,8 +112,6 @@ def make_logger(cfg: LoggerConfig, run_dir: str | os.PathLike,
 
 def point_cloud_colours(points: np.ndarray) -> np.ndarray:
     """``(N, 3)`` uint8 colours of a cloud by height (z), blue (low) to yellow (high)."""
-    from lift3d_rl.viz import height_colours
-
     return height_colours(np.asarray(points, dtype=np.float32)[:, 2])
 
 

@@ -25,10 +25,23 @@ from tensordict import TensorDict, TensorDictBase
 from lift3d_rl import keys
 from lift3d_rl import metrics as M
 from lift3d_rl.config import PretrainConfig
+from lift3d_rl.data.frame_sources import ensure_frames
+from lift3d_rl.data.frames import load_frames
+from lift3d_rl.models.lora import lora_config_problems
+from lift3d_rl.models.mae import (
+    affordance_mask,
+    build_mae,
+    export_encoder,
+    mask_count,
+    split_indices,
+)
+from lift3d_rl.models.mae.affordance import affordance_scores, threshold
+from lift3d_rl.models.policy import count_parameters
 from lift3d_rl.training import checkpoint as ckpt
 from lift3d_rl.training import distributed
 from lift3d_rl.training.device import autocast, resolve_device
 from lift3d_rl.training.loop import EpochSampler, Objective, TrainState, fit, start_run
+from lift3d_rl.training.mae_grid import plot_reconstructions
 from lift3d_rl.training.optim import GradientStep, make_optimizer, make_scheduler
 from lift3d_rl.training.rundir import RunDir, write_json_atomic
 
@@ -85,8 +98,6 @@ class MAEObjective(Objective):
     def masks(self, scores: torch.Tensor, generator: torch.Generator | None = None
               ) -> tuple[torch.Tensor, torch.Tensor]:
         """``(B, N)`` masks (affordance first) and ``(B, V)`` visible indices."""
-        from lift3d_rl.models.mae import affordance_mask, split_indices
-
         mask = affordance_mask(scores, self.ratio, self.threshold, generator)
         return mask, split_indices(mask)[0]
 
@@ -140,9 +151,6 @@ class MAEObjective(Objective):
         return out
 
     def _grid(self, epoch: int, val_loss: float) -> None:
-        from lift3d_rl.models.mae import affordance_mask
-        from lift3d_rl.training.mae_grid import plot_reconstructions
-
         n = self.val_data.batch_size[0]
         k = min(self.cfg.eval.grid_frames, n)
         if k < 1:
@@ -188,10 +196,6 @@ def _frames_and_scores(cfg: PretrainConfig, run: RunDir, patch: int):
     import hashlib
     import json
 
-    from lift3d_rl.data.frame_sources import ensure_frames
-    from lift3d_rl.data.frames import load_frames
-    from lift3d_rl.models.mae.affordance import affordance_scores
-
     if distributed.current().is_main:
         path = ensure_frames(cfg.frames)
     distributed.barrier()
@@ -231,8 +235,6 @@ def _validate(cfg: PretrainConfig) -> None:
         (not cfg.compile, "compile=true is not supported by stage-1 pretraining yet (the "
                           "teacher pass toggles the adapters); set compile=false"),
     ]
-    from lift3d_rl.models.lora import lora_config_problems
-
     problems = [msg for ok, msg in checks if not ok]
     problems += lora_config_problems(cfg.mae.lora, "mae.lora")
     if cfg.mae.lora.train_extra:
@@ -253,9 +255,6 @@ def pretrain(cfg: Any) -> dict[str, Any]:
         ``summary.json``'s content: best/last validation loss, the encoder file, frame
         counts, affordance statistics, parameter counts, wall time.
     """
-    from lift3d_rl.models.mae import build_mae
-    from lift3d_rl.models.mae.affordance import threshold
-
     cfg = as_pretrain_config(cfg)
     _validate(cfg)
     start = time.perf_counter()
@@ -280,9 +279,6 @@ def pretrain(cfg: Any) -> dict[str, Any]:
 def _finish(cfg: PretrainConfig, run: RunDir, state: TrainState, model: torch.nn.Module,
             frames_path: Path, train_scores: torch.Tensor, theta: float,
             num_val: int) -> dict[str, Any]:
-    from lift3d_rl.models.mae import export_encoder, mask_count
-    from lift3d_rl.models.policy import count_parameters
-
     result: dict[str, Any] = {}
     if distributed.current().is_main:
         encoder = export_encoder(model, encoder_path(run), meta={

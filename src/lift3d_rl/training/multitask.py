@@ -28,6 +28,7 @@ from tensordict import TensorDict, TensorDictBase
 from lift3d_rl import keys
 from lift3d_rl import metrics as M
 from lift3d_rl.config import DataConfig, EnvConfig
+from lift3d_rl.envs.suite import env_specs
 from lift3d_rl.envs.task_list import is_multitask, task_configs, task_list
 from lift3d_rl.training.evaluate import EnvFactory, evaluate_tasks  # noqa: F401  (re-export)
 from lift3d_rl.training.video import record_task_videos  # noqa: F401  (re-export)
@@ -58,8 +59,6 @@ def policy_env(env_cfg: EnvConfig, env_factory: EnvFactory | None = None) -> tup
     Raises:
         ValueError: the tasks' action or robot-state sizes differ.
     """
-    from lift3d_rl.envs.suite import env_specs
-
     if not is_multitask(env_cfg):
         return env_cfg, env_specs(env_cfg, env_factory)
     cfgs = task_configs(env_cfg)
@@ -122,8 +121,6 @@ def load_task_splits(data_factory: DataFactory, env_cfg: EnvConfig, data_cfg: Da
     parts = [data_factory(c, data_cfg) for c in cfgs]
     return (concat_task_demos([p[0] for p in parts], names, "train"),
             concat_task_demos([p[1] for p in parts], names, "val"))
-
-
 
 
 def task_results(rows: Sequence[Mapping[str, Any]], env_cfg: EnvConfig,

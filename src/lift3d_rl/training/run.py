@@ -21,7 +21,17 @@ from tensordict.nn import TensorDictModuleBase
 
 from lift3d_rl import metrics as M
 from lift3d_rl.config import BCConfig, DataConfig, EnvConfig
-from lift3d_rl.envs.task_list import is_multitask, task_label
+from lift3d_rl.data import ensure_demos, load_split
+from lift3d_rl.envs.suite import env_specs, resolve_env_config
+from lift3d_rl.envs.task_list import (
+    is_multitask,
+    normalize_tasks,
+    resolve_tasks,
+    task_label,
+    task_problems,
+)
+from lift3d_rl.models import make_policy_for_env
+from lift3d_rl.models.policy import count_parameters
 from lift3d_rl.training import checkpoint as ckpt
 from lift3d_rl.training import distributed
 from lift3d_rl.training.bc import BCObjective
@@ -53,9 +63,6 @@ def as_bc_config(cfg: Any) -> BCConfig:
         if not isinstance(cfg, BCConfig):
             raise TypeError(
                 f"expected a BCConfig (compose with bc_schema); got {type(cfg).__name__}")
-    from lift3d_rl.envs.suite import resolve_env_config
-    from lift3d_rl.envs.task_list import is_multitask, normalize_tasks, resolve_tasks, task_problems
-
     env = normalize_tasks(cfg.env)  # a task list: one policy on several tasks
     if is_multitask(env) or task_problems(env):
         try:  # a bad list, or defaults that differ: validate_config reports it
@@ -84,9 +91,6 @@ def make_policy_default(cfg: BCConfig, env_factory: EnvFactory | None = None
         env_factory: ``make_env``-like callable whose env gives the specs (default
             ``lift3d_rl.envs.make_env``, cached per config).
     """
-    from lift3d_rl.models import make_policy_for_env
-    from lift3d_rl.training.multitask import policy_env
-
     return make_policy_for_env(cfg.policy, *policy_env(cfg.env, env_factory))
 
 
@@ -96,9 +100,6 @@ def load_demo_splits(env_cfg: EnvConfig, data_cfg: DataConfig) -> tuple[TensorDi
     Under DDP rank 0 collects while the others wait. Without ``data.collect_if_missing``
     a missing dataset raises the data package's error, which names the collect command.
     """
-    from lift3d_rl.data import ensure_demos, load_split
-    from lift3d_rl.envs.suite import env_specs
-
     if data_cfg.collect_if_missing:
         if distributed.current().is_main:
             ensure_demos(env_cfg, data_cfg)
@@ -157,8 +158,6 @@ def train(cfg: Any, *, env_factory: EnvFactory | None = None,
 def summary(cfg: BCConfig, state: TrainState, policy: torch.nn.Module, wall_s: float,
             run: RunDir, videos: list) -> dict[str, Any]:
     """What ``summary.json`` holds: best and last success rate, epoch of best, times, sizes."""
-    from lift3d_rl.models.policy import count_parameters
-
     trainable, total = count_parameters(policy)
     d = cfg.data
     tasks = ({"tasks": task_results(state.rows, cfg.env, state.best_epoch)}

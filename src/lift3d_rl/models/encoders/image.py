@@ -39,6 +39,9 @@ import torch
 from torch import nn
 
 from lift3d_rl.keys import PIXELS
+from lift3d_rl.models.backbones import BACKBONES, TIMM, BackboneSpec, create_pretrained
+from lift3d_rl.models.hub import hub_file, url_file
+from lift3d_rl.models.lora import apply_update_strategy
 from lift3d_rl.weights import read_state_dict
 
 if TYPE_CHECKING:
@@ -113,8 +116,6 @@ VC1_ARCHS: dict[str, ArchSpec] = {
 
 def _vit_backbones() -> dict[str, Any]:
     """The lifted-ViT backbone table plus CLIP ViT-B/16 (image baselines only)."""
-    from lift3d_rl.models.backbones import BACKBONES, TIMM, BackboneSpec
-
     extra = {
         "clip_vit_b16": BackboneSpec(
             "vit_base_patch16_clip_quickgelu_224", "openai", {}, "OpenAI CLIP ViT-B/16"
@@ -252,8 +253,6 @@ def load_prefixed_checkpoint(
 
 def _apply_update(encoder: ImageEncoder, cfg: EncoderConfig, allow_lora: bool) -> ImageEncoder:
     """Set trainable flags for ``cfg.update`` with :mod:`lift3d_rl.models.lora`."""
-    from lift3d_rl.models.lora import apply_update_strategy
-
     if cfg.update == "lora" and not allow_lora:
         raise ValueError(
             f"policy.encoder.update=lora is supported for ViT backbones only; "
@@ -322,8 +321,6 @@ def build_vit(cfg: EncoderConfig, env_cfg: EnvConfig) -> ImageEncoder:
 
 def _pretrained_vit(spec: Any, cfg: EncoderConfig, kwargs: dict[str, Any]) -> nn.Module:
     """The ViT with timm's pretrained weights (hub cache first, else downloaded)."""
-    from lift3d_rl.models.backbones import create_pretrained
-
     if not spec.has_weights:
         raise ValueError(
             f"image_vit backbone {cfg.backbone!r} has no pretrained weights; set "
@@ -334,8 +331,6 @@ def _pretrained_vit(spec: Any, cfg: EncoderConfig, kwargs: dict[str, Any]) -> nn
 
 def _weights_file(cfg: EncoderConfig, archs: dict[str, ArchSpec]) -> str:
     """The public copy of an R3M / VC-1 backbone's weights (hub or URL, cache first)."""
-    from lift3d_rl.models.hub import hub_file, url_file
-
     spec = archs[cfg.backbone]
     what = f"{cfg.name} backbone {cfg.backbone!r}"
     if spec.hub is not None:

@@ -20,6 +20,7 @@ import torch
 from lift3d_rl import keys
 from lift3d_rl.config import AffordanceConfig
 from lift3d_rl.data.frames import FrameSet
+from lift3d_rl.models.mae.clip import ClipAttention
 from lift3d_rl.models.mae.masking import patch_scores
 
 __all__ = ["AFFORDANCE_SOURCES", "DEFAULT_THRESHOLDS", "affordance_scores", "threshold"]
@@ -68,8 +69,6 @@ def affordance_scores(frames: FrameSet, cfg: AffordanceConfig, *, image_size: in
         masks = frames.data.get(keys.AFFORDANCE)
         return torch.cat([patch_scores(masks[i : i + chunk], image_size, patch_size)
                           for i in range(0, n, chunk)])
-    from lift3d_rl.models.mae.clip import ClipAttention
-
     clip = ClipAttention.from_pretrained(cfg.clip_model)
     texts = [cfg.prompt.format(task=t) for t in frames.texts()]
     pixels = frames.data.get(keys.PIXELS)

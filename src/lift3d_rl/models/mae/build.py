@@ -9,6 +9,8 @@ from typing import Any
 import torch
 
 from lift3d_rl.config import MAEModelConfig
+from lift3d_rl.models.backbones import build_backbone
+from lift3d_rl.models.lora import inject_lora
 from lift3d_rl.models.mae.model import MAEEncoder, TaskAwareMAE
 from lift3d_rl.weights import FORMAT_VERSION, read_state_dict, write_checkpoint
 
@@ -27,9 +29,6 @@ def build_mae(cfg: MAEModelConfig, image_size: int) -> TaskAwareMAE:
         cfg: the ``mae`` config section.
         image_size: the frames' square side.
     """
-    from lift3d_rl.models.backbones import build_backbone
-    from lift3d_rl.models.lora import inject_lora
-
     vit = build_backbone(cfg.backbone, pretrained=cfg.pretrained, checkpoint=cfg.checkpoint,
                          keep_patch_embed=True)
     for param in vit.parameters():

@@ -29,6 +29,7 @@ from collections.abc import Iterator
 import torch
 from torch import nn
 
+from lift3d_rl.models.lora import merge_lora
 from lift3d_rl.models.mae.targets import (
     depth_target,
     l1_distillation,
@@ -256,8 +257,6 @@ class TaskAwareMAE(nn.Module):
 
     def merged_backbone(self) -> nn.Module:
         """A copy of the backbone with the adapters merged in (timm layout, no peft)."""
-        from lift3d_rl.models.lora import merge_lora
-
         vit = copy.deepcopy(self.encoder.vit)
         merge_lora(vit)
         return vit
