@@ -4,7 +4,7 @@ encoders, backbones and heads.
     python recipes/list.py                 # everything
     python recipes/list.py suites methods  # some sections
 
-The same as ``python -m lift3d_rl.catalog``; read from the registries the code uses.
+The same as ``python -m lift3d_rl.reporting.catalog``; read from the registries the code uses.
 """
 
 from __future__ import annotations

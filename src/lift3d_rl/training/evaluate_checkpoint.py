@@ -97,7 +97,7 @@ def checkpoint_file(path: str | Path) -> Path:
     """``path`` itself, or for a run directory its ``checkpoints/best.pt`` (or ``best.pt``).
 
     A directory without a best checkpoint is returned unchanged, and
-    :func:`~lift3d_rl.validate.check_eval_config` names the checkpoints it does hold.
+    :func:`~lift3d_rl.training.checks.check_eval_config` names the checkpoints it does hold.
     """
     path = Path(path)
     if path.is_dir():

@@ -56,7 +56,7 @@ def resolve_lifting(cfg: EncoderConfig) -> str:
 def lift3d_problems(cfg: EncoderConfig, prefix: str = "policy.encoder") -> list[str]:
     """The settings of a Lift3D encoder that do not fit together, each naming its option.
 
-    Checked by :mod:`lift3d_rl.validate` before any work and by :func:`build` before the
+    Checked by :mod:`lift3d_rl.models.checks` before any work and by :func:`build` before the
     (possibly downloading) backbone build. Single values (unknown names) are checked
     elsewhere; a pair with an unknown value is left to those checks.
     """
