@@ -51,7 +51,7 @@ class ScriptedExpert(nn.Module):
             )
         self.task = task
         self.clip = clip
-        self._policy = ENV_POLICY_MAP[name]()  # type: ignore[abstract]  # values: concrete policies
+        self._policy = ENV_POLICY_MAP[name]()
 
     def forward(self, observation: torch.Tensor) -> torch.Tensor:
         """Compute the expert action.

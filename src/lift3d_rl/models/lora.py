@@ -154,7 +154,7 @@ def inject_lora(backbone: nn.Module, lora: LoRAConfig) -> nn.Module:
             attn.qkv = SplitQKV(qkv)
     config = peft.LoraConfig(
         r=lora.rank,
-        lora_alpha=lora.alpha,  # type: ignore[arg-type]  # peft says int; a float scale works
+        lora_alpha=lora.alpha,
         lora_dropout=lora.dropout,
         target_modules=["qkv"] if lora.targets == "qkv_fused" else _SPLIT_TARGETS,
         use_rslora=lora.rslora,
