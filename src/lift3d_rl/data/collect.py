@@ -183,35 +183,15 @@ def collect_split(
     return result
 
 
-def collect_scripted_demos(
-    env_cfg: EnvConfig,
-    data_cfg: DataConfig,
-    *,
-    env: EnvBase | None = None,
-    expert: TensorDictModuleBase | None = None,
-    overwrite: bool = False,
-    progress: bool = True,
-) -> Path:
+def collect_scripted_demos(env_cfg: EnvConfig, data_cfg: DataConfig, *,
+                           env: EnvBase | None = None,
+                           expert: TensorDictModuleBase | None = None,
+                           overwrite: bool = False, progress: bool = True) -> Path:
     """Roll out the scripted expert for the train and val splits and write them to disk.
 
-    The scripted source behind :func:`lift3d_rl.data.demos.collect_demos` (which resolves
-    and validates the configs first: call that one).
-
-    Args:
-        env_cfg: env settings; the env is built with ``make_env`` unless ``env`` is given.
-        data_cfg: episodes, seed starts, success filter, retries, root, stored extras.
-        env: an already built unbatched env (it is left open); ``None`` builds and closes one.
-        expert: action source; ``None`` uses :func:`~lift3d_rl.data.expert.make_expert`.
-        overwrite: recollect even if a complete dataset exists.
-        progress: tqdm bars per split.
-
-    Returns:
-        The dataset directory (:func:`~lift3d_rl.data.storage.dataset_dir`).
-
-    Raises:
-        DatasetMismatchError: a complete dataset with other settings exists and
-            ``overwrite`` is false.
-        DatasetError: the expert failed the success filter more than ``max_retries`` times.
+    The scripted source behind :func:`lift3d_rl.data.demos.collect_demos`, which resolves
+    and validates the configs first (call that one; the arguments, return value and errors
+    are the same). ``env`` given is left open; ``None`` builds and closes one.
     """
     env_cfg = resolve_env_config(env_cfg)
     path = dataset_dir(env_cfg, data_cfg)

@@ -66,8 +66,7 @@ def backproject(
         d_lo, d_hi = _box_depth_range(camera, tuple(low), tuple(high))
         sel = np.flatnonzero((d >= d_lo) & (d <= d_hi))
         ds = d[sel]
-        coords = [pos[i] + ds * rays[i][sel] for i in range(3)]
-        x, y, z = coords
+        x, y, z = coords = [pos[i] + ds * rays[i][sel] for i in range(3)]
         keep = (ds > 0) & (ds < far) & np.isfinite(ds) & box_mask(x, y, z, low, high)
         points = np.full((d.shape[0], 3), np.nan, dtype=np.float32)
         points[sel[keep]] = np.stack(coords, axis=-1)[keep]
