@@ -13,19 +13,25 @@ Minari on first use (``lift3d_rl.data.minari``).
 
 from __future__ import annotations
 
-import runpy
-from pathlib import Path
+from lift3d_rl.envs.gl import configure_mujoco_gl
 
-import hydra
-from omegaconf import DictConfig
+configure_mujoco_gl()  # before anything imports mujoco; sweep jobs inherit MUJOCO_GL
 
-_BC = runpy.run_path(str(Path(__file__).with_name("bc_metaworld.py")))  # main, report
-main = _BC["main"]
+import hydra  # noqa: E402
+from omegaconf import DictConfig  # noqa: E402
+
+from lift3d_rl.config import register_configs  # noqa: E402
+from lift3d_rl.launchers import quiet_schema_matching_warning  # noqa: E402
+from lift3d_rl.training.recipe import report  # noqa: E402
+from lift3d_rl.training.recipe import run_bc as main  # noqa: E402  (the BC recipe's main)
+
+register_configs()
+quiet_schema_matching_warning()
 
 
 @hydra.main(config_path="conf", config_name="adroit", version_base="1.3")
 def hydra_main(cfg: DictConfig) -> None:
-    _BC["report"](main(cfg))
+    report(main(cfg))
 
 
 if __name__ == "__main__":

@@ -18,15 +18,18 @@ run dir; override with ``run_dir=...``). The loop itself is
 
 from __future__ import annotations
 
-import json
-import os
-from typing import Any
+from lift3d_rl.envs.gl import configure_mujoco_gl
 
-import hydra
-from omegaconf import DictConfig
+configure_mujoco_gl()  # before anything imports mujoco; sweep jobs inherit MUJOCO_GL
 
-from lift3d_rl.config import BCConfig, register_configs
-from lift3d_rl.launchers import quiet_schema_matching_warning
+from typing import Any  # noqa: E402
+
+import hydra  # noqa: E402
+from omegaconf import DictConfig  # noqa: E402
+
+from lift3d_rl.config import BCConfig, register_configs  # noqa: E402
+from lift3d_rl.launchers import quiet_schema_matching_warning  # noqa: E402
+from lift3d_rl.training.recipe import report, run_bc  # noqa: E402
 
 register_configs()
 quiet_schema_matching_warning()  # hydra/launcher=joblib etc. share the plugins' names
@@ -34,19 +37,7 @@ quiet_schema_matching_warning()  # hydra/launcher=joblib etc. share the plugins'
 
 def main(cfg: BCConfig | DictConfig) -> dict[str, Any]:
     """Run behaviour cloning for ``cfg``; returns the run summary (also ``summary.json``)."""
-    from lift3d_rl.envs.gl import configure_mujoco_gl
-
-    configure_mujoco_gl()  # before anything imports mujoco
-    from lift3d_rl.training import train
-
-    return train(cfg)
-
-
-def report(summary: dict[str, Any]) -> None:
-    """Print the run's headline numbers (rank 0 under torchrun)."""
-    if int(os.environ.get("RANK", "0")) == 0:
-        keys = ("best_success_rate", "best_epoch", "last_success_rate", "wall_time_s", "run_dir")
-        print(json.dumps({k: summary.get(k) for k in keys}, indent=2))
+    return run_bc(cfg)
 
 
 @hydra.main(config_path="conf", config_name="quickstart", version_base="1.3")
@@ -55,7 +46,4 @@ def hydra_main(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
-    from lift3d_rl.envs.gl import configure_mujoco_gl
-
-    configure_mujoco_gl()  # here too, so sweep jobs (joblib, submitit) inherit MUJOCO_GL
     hydra_main()
