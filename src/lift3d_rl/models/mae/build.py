@@ -9,7 +9,10 @@ from typing import Any
 import torch
 
 from lift3d_rl.config import MAEModelConfig
+from lift3d_rl.models.backbones import build_backbone
+from lift3d_rl.models.lora import inject_lora
 from lift3d_rl.models.mae.model import MAEEncoder, TaskAwareMAE
+from lift3d_rl.weights import FORMAT_VERSION, read_state_dict, write_checkpoint
 
 __all__ = ["ENCODER_FORMAT", "build_mae", "export_encoder"]
 
@@ -26,9 +29,6 @@ def build_mae(cfg: MAEModelConfig, image_size: int) -> TaskAwareMAE:
         cfg: the ``mae`` config section.
         image_size: the frames' square side.
     """
-    from lift3d_rl.models.backbones import build_backbone
-    from lift3d_rl.models.lora import inject_lora
-
     vit = build_backbone(cfg.backbone, pretrained=cfg.pretrained, checkpoint=cfg.checkpoint,
                          keep_patch_embed=True)
     for param in vit.parameters():
@@ -61,8 +61,6 @@ def export_encoder(model: TaskAwareMAE, path: str | os.PathLike,
     ``policy.encoder.checkpoint=<file>`` verifies and loads into the same backbone for
     stage 2; stage 2 then applies its own update strategy (a fresh LoRA by default).
     """
-    from lift3d_rl.training.checkpoint import FORMAT_VERSION, write_checkpoint
-
     vit = model.merged_backbone()
     state = {k: v.detach().cpu().contiguous() for k, v in vit.state_dict().items()}
     info = {"format": ENCODER_FORMAT, "backbone": getattr(vit, "backbone_name", None),
@@ -73,6 +71,4 @@ def export_encoder(model: TaskAwareMAE, path: str | os.PathLike,
 
 def load_encoder_state(path: str | os.PathLike) -> dict[str, torch.Tensor]:
     """The timm state dict of an exported encoder file (digest verified)."""
-    from lift3d_rl.models.backbones import read_state_dict
-
     return read_state_dict(path)
