@@ -148,6 +148,7 @@ class PointTokenizer(nn.Module):
         widths = [base * 2**s for s in range(num_stages)]
         embed = max(base // 2, 8)
         self.num_tokens = num_tokens
+        self.knn = knn
         self.out_dim = out_dim
         self.widths = widths
         self.embed = nn.Sequential(
@@ -177,8 +178,8 @@ class PointTokenizer(nn.Module):
         """``(centres, neighbours per centre)`` of each stage for ``num_points`` points."""
         out: list[tuple[int, int]] = []
         prev = num_points
-        for stage, m in zip(self.stages, self.centre_schedule(num_points), strict=True):
-            out.append((m, min(int(stage.knn), prev)))
+        for m in self.centre_schedule(num_points):
+            out.append((m, min(self.knn, prev)))  # every stage has the same k
             prev = m
         return out
 
