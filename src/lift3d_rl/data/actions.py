@@ -1,0 +1,337 @@
+"""End-effector actions of real robots: one training representation and per-dimension stats.
+
+A recorded 7-DoF action is a position, a rotation and a gripper command, absolute (target
+pose) or delta (relative motion), with the rotation stored however the recording stack
+liked: quaternion (``xyzw`` or ``wxyz``), Euler angles (any axis sequence, radians or
+degrees), axis-angle, a 3x3 matrix or the continuous 6-D form. :class:`ActionLayout`
+describes the recorded columns and converts them to the one representation policies train
+on::
+
+    [x, y, z (metres), r6 (6-D rotation: the first two columns of R), gripper]   # 10 dims
+
+The 6-D form (Zhou et al., CVPR 2019) is continuous, unlike quaternions (double cover)
+and Euler angles (gimbal lock), so a regressed value is always a valid rotation after
+Gram-Schmidt (:func:`rot6d_to_matrix`). ``rotation="none"`` keeps the recorded columns as
+they are (MetaWorld's 4-D actions, joint-space actions).
+
+:class:`ActionStats` holds per-dimension statistics of the training split; policies train
+on normalised actions and :meth:`ActionStats.denormalize` gives physical units back. The
+stats travel with the dataset (``metadata.json``: ``actions``) and with checkpoints (an
+:class:`ActionNormalizer` submodule of the policy, see :func:`attach_action_stats`), so
+code that loads a run (deployment) outputs metres, a rotation and the gripper command.
+The 6-D rotation columns are unit vectors already: their stats are the identity, so the
+rotation-aware loss (:func:`rotation_loss`) sees true rotations.
+
+Examples:
+    >>> layout = ActionLayout(rotation="quat_xyzw")
+    >>> a = np.array([[0.4, 0.0, 0.3, 0.0, 0.0, 0.0, 1.0, 0.08]])
+    >>> layout.to_training(a).astype(np.float64).round(3).tolist()
+    [[0.4, 0.0, 0.3, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.08]]
+    >>> layout.from_training(layout.to_training(a)).astype(np.float64).round(3).tolist()
+    [[0.4, 0.0, 0.3, 0.0, 0.0, 0.0, 1.0, 0.08]]
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+__all__ = [
+    "ACTION_MODES",
+    "NORMALIZATIONS",
+    "ROTATIONS",
+    "ActionLayout",
+    "ActionNormalizer",
+    "ActionStats",
+    "action_errors",
+    "action_stats_from_state_dict",
+    "attach_action_stats",
+    "matrix_to_rot6d",
+    "rot6d_to_matrix",
+    "rotation_loss",
+]
+
+ROTATIONS = ("none", "quat_xyzw", "quat_wxyz", "euler", "rotvec", "matrix", "rot6d")
+"""Recorded rotation formats; ``euler`` uses :attr:`ActionLayout.euler_order`."""
+_ROT_WIDTH = {"quat_xyzw": 4, "quat_wxyz": 4, "euler": 3, "rotvec": 3, "matrix": 9, "rot6d": 6}
+ACTION_MODES = ("absolute", "delta")
+NORMALIZATIONS = ("zscore", "minmax", "none")
+"""``zscore``: (a - mean) / std; ``minmax``: [min, max] -> [-1, 1]; ``none``: as recorded."""
+STATS_BUFFER = "action_normalizer"
+
+
+def rot6d_to_matrix(r6: torch.Tensor) -> torch.Tensor:
+    """``(..., 6)`` -> ``(..., 3, 3)`` rotation by Gram-Schmidt (columns a, b, a x b)."""
+    a, b = r6[..., 0:3], r6[..., 3:6]
+    x = nn.functional.normalize(a, dim=-1, eps=1e-8)
+    b = b - (x * b).sum(-1, keepdim=True) * x
+    y = nn.functional.normalize(b, dim=-1, eps=1e-8)
+    z = torch.linalg.cross(x, y, dim=-1)
+    return torch.stack([x, y, z], dim=-1)
+
+
+def matrix_to_rot6d(m: np.ndarray | torch.Tensor) -> Any:
+    """``(..., 3, 3)`` -> ``(..., 6)``: the first column, then the second."""
+    return (torch.cat if isinstance(m, torch.Tensor) else np.concatenate)(
+        [m[..., :, 0], m[..., :, 1]], -1)
+
+
+@dataclass(frozen=True)
+class ActionLayout:
+    """How a dataset's recorded action columns are laid out.
+
+    Columns are ``position (3) | rotation (width of the format) | gripper (1)``, in that
+    order; ``rotation="none"`` means no pose at all: the columns are used as recorded.
+
+    Attributes:
+        rotation: one of :data:`ROTATIONS`.
+        euler_order: scipy axis sequence for ``euler`` (``"xyz"`` extrinsic, ``"XYZ"``
+            intrinsic).
+        degrees: Euler angles / rotation vectors in degrees instead of radians.
+        gripper: a gripper column follows the rotation.
+        mode: ``"absolute"`` (target poses) or ``"delta"`` (relative motions); recorded
+            and kept (a delta stays a delta: its rotation part is the relative rotation).
+        position_scale: metres per recorded position unit (0.001 for millimetres).
+    """
+
+    rotation: str = "none"
+    euler_order: str = "xyz"
+    degrees: bool = False
+    gripper: bool = True
+    mode: str = "absolute"
+    position_scale: float = 1.0
+
+    def __post_init__(self) -> None:
+        if self.rotation not in ROTATIONS:
+            raise ValueError(f"unknown action rotation {self.rotation!r}; expected one of "
+                             f"{list(ROTATIONS)} (--action-rotation)")
+        if self.mode not in ACTION_MODES:
+            raise ValueError(f"unknown action mode {self.mode!r}; expected one of "
+                             f"{list(ACTION_MODES)}")
+
+    @property
+    def is_pose(self) -> bool:
+        return self.rotation != "none"
+
+    def source_dim(self) -> int | None:
+        """Recorded columns (None: any, for ``rotation="none"``)."""
+        return 3 + _ROT_WIDTH[self.rotation] + int(self.gripper) if self.is_pose else None
+
+    def training_dim(self, source_dim: int) -> int:
+        return 9 + int(self.gripper) if self.is_pose else source_dim
+
+    def dim_names(self, source_dim: int) -> list[str]:
+        """Names of the training dimensions (``x, y, z, r6_0..r6_5, gripper``)."""
+        if not self.is_pose:
+            return [f"a{i}" for i in range(source_dim)]
+        return ["x", "y", "z", *[f"r6_{i}" for i in range(6)]] + (["gripper"] * self.gripper)
+
+    def check(self, actions: np.ndarray, *, source: str) -> None:
+        """Raise a ValueError naming ``source`` when the columns do not fit this layout."""
+        want = self.source_dim()
+        if want is not None and actions.shape[-1] != want:
+            raise ValueError(
+                f"{source}: actions have {actions.shape[-1]} columns, but the layout "
+                f"(rotation={self.rotation}, gripper={self.gripper}) needs {want} (position 3 "
+                f"+ rotation {_ROT_WIDTH[self.rotation]} + gripper {int(self.gripper)}); set "
+                "--action-rotation / --no-gripper to what the recording holds")
+
+    def to_training(self, actions: np.ndarray) -> np.ndarray:
+        """``(T, source)`` recorded -> ``(T, training)`` float32 training representation."""
+        a = np.asarray(actions, dtype=np.float64)
+        if not self.is_pose:
+            return a.astype(np.float32)
+        self.check(a, source="actions")
+        pos = a[:, :3] * self.position_scale
+        w = _ROT_WIDTH[self.rotation]
+        rot = a[:, 3:3 + w]
+        out = [pos, matrix_to_rot6d(self._to_matrix(rot))]
+        if self.gripper:
+            out.append(a[:, 3 + w:4 + w])
+        return np.concatenate(out, axis=1).astype(np.float32)
+
+    def from_training(self, actions: np.ndarray | torch.Tensor) -> np.ndarray:
+        """``(T, training)`` -> recorded layout (the rotation re-orthonormalised)."""
+        a = torch.as_tensor(actions, dtype=torch.float64)
+        if not self.is_pose:
+            return a.numpy().astype(np.float32)
+        mat = rot6d_to_matrix(a[:, 3:9]).numpy()
+        out = [a[:, :3].numpy() / self.position_scale, self._from_matrix(mat)]
+        if self.gripper:
+            out.append(a[:, 9:10].numpy())
+        return np.concatenate(out, axis=1).astype(np.float32)
+
+    def _to_matrix(self, rot: np.ndarray) -> np.ndarray:
+        from scipy.spatial.transform import Rotation
+
+        r = self.rotation
+        if r == "quat_xyzw":
+            return Rotation.from_quat(rot).as_matrix()
+        if r == "quat_wxyz":
+            return Rotation.from_quat(rot[:, [1, 2, 3, 0]]).as_matrix()
+        if r == "euler":
+            return Rotation.from_euler(self.euler_order, rot, degrees=self.degrees).as_matrix()
+        if r == "rotvec":
+            return Rotation.from_rotvec(rot, degrees=self.degrees).as_matrix()
+        if r == "matrix":
+            return Rotation.from_matrix(rot.reshape(-1, 3, 3)).as_matrix()
+        return rot6d_to_matrix(torch.as_tensor(rot)).numpy()
+
+    def _from_matrix(self, mat: np.ndarray) -> np.ndarray:
+        from scipy.spatial.transform import Rotation
+
+        rot = Rotation.from_matrix(mat)
+        r = self.rotation
+        if r == "quat_xyzw":
+            return rot.as_quat()
+        if r == "quat_wxyz":
+            return rot.as_quat()[:, [3, 0, 1, 2]]
+        if r == "euler":
+            return rot.as_euler(self.euler_order, degrees=self.degrees)
+        if r == "rotvec":
+            return rot.as_rotvec(degrees=self.degrees)
+        if r == "matrix":
+            return mat.reshape(-1, 9)
+        return matrix_to_rot6d(mat)
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> ActionLayout:
+        return cls(**dict(d))
+
+
+@dataclass(frozen=True)
+class ActionStats:
+    """Per-dimension statistics of training actions and the normalisation they define.
+
+    Attributes:
+        mean, std, low, high: ``(D,)`` lists over the training split.
+        normalization: one of :data:`NORMALIZATIONS`.
+        identity_dims: dimensions left as they are (the 6-D rotation columns).
+    """
+
+    mean: tuple[float, ...]
+    std: tuple[float, ...]
+    low: tuple[float, ...]
+    high: tuple[float, ...]
+    normalization: str = "zscore"
+    identity_dims: tuple[int, ...] = ()
+
+    @classmethod
+    def fit(cls, actions: np.ndarray | torch.Tensor, *, normalization: str = "zscore",
+            identity_dims: Sequence[int] = ()) -> ActionStats:
+        """Statistics of ``(T, D)`` actions (raises on NaN/inf, naming the dimensions)."""
+        if normalization not in NORMALIZATIONS:
+            raise ValueError(f"unknown action normalisation {normalization!r}; expected one "
+                             f"of {list(NORMALIZATIONS)}")
+        a = torch.as_tensor(actions, dtype=torch.float64)
+        bad = (~torch.isfinite(a)).any(0).nonzero().flatten().tolist()
+        if bad:
+            raise ValueError(f"actions hold NaN/inf in dimensions {bad}; clean the recording")
+        as_t = lambda t: tuple(float(v) for v in t)  # noqa: E731
+        return cls(as_t(a.mean(0)), as_t(a.std(0, unbiased=False)), as_t(a.amin(0)),
+                   as_t(a.amax(0)), normalization, tuple(int(i) for i in identity_dims))
+
+    @property
+    def dim(self) -> int:
+        return len(self.mean)
+
+    def offset_scale(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(offset, scale)`` with ``normalised = (a - offset) / scale``; ``(D,)`` float32."""
+        d = self.dim
+        if self.normalization == "zscore":
+            off, sc = torch.tensor(self.mean), torch.tensor(self.std)
+        elif self.normalization == "minmax":
+            lo, hi = torch.tensor(self.low), torch.tensor(self.high)
+            off, sc = (hi + lo) / 2, (hi - lo) / 2
+        else:
+            off, sc = torch.zeros(d, dtype=torch.float64), torch.ones(d, dtype=torch.float64)
+        sc = torch.where(sc < 1e-6, torch.ones_like(sc), sc)  # constant dims: shift only
+        for i in self.identity_dims:
+            off[i], sc[i] = 0.0, 1.0
+        return off.float(), sc.float()
+
+    def normalize(self, actions: torch.Tensor) -> torch.Tensor:
+        off, sc = self.offset_scale()
+        return (actions - off.to(actions)) / sc.to(actions)
+
+    def denormalize(self, actions: torch.Tensor) -> torch.Tensor:
+        off, sc = self.offset_scale()
+        return actions * sc.to(actions) + off.to(actions)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> ActionStats:
+        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()})
+
+
+class ActionNormalizer(nn.Module):
+    """The stats as buffers (``offset``, ``scale``), so they live in the state dict."""
+
+    def __init__(self, stats: ActionStats) -> None:
+        super().__init__()
+        off, sc = stats.offset_scale()
+        self.register_buffer("offset", off)
+        self.register_buffer("scale", sc)
+
+    def forward(self, normalised: torch.Tensor) -> torch.Tensor:
+        """Normalised policy output -> physical units."""
+        return normalised * self.scale + self.offset
+
+
+def attach_action_stats(policy: nn.Module, stats: ActionStats) -> nn.Module:
+    """Register ``stats`` on ``policy`` (as ``policy.action_normalizer``) so every checkpoint
+    of it carries them; returns ``policy``. The policy still outputs normalised actions."""
+    policy.add_module(STATS_BUFFER, ActionNormalizer(stats))
+    return policy
+
+
+def action_stats_from_state_dict(state: Mapping[str, torch.Tensor]
+                                 ) -> tuple[torch.Tensor, torch.Tensor] | None:
+    """``(offset, scale)`` stored by :func:`attach_action_stats` in a model state dict, or
+    None (a policy trained on actions as recorded, e.g. MetaWorld)."""
+    off, sc = state.get(f"{STATS_BUFFER}.offset"), state.get(f"{STATS_BUFFER}.scale")
+    return None if off is None or sc is None else (off, sc)
+
+
+def rotation_loss(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """Mean squared chordal distance ``||R_pred - R_target||_F^2`` of 6-D rotations ``(B, 6)``.
+
+    The prediction is projected to a rotation first (Gram-Schmidt), so the loss measures
+    the rotation the policy will command, not the raw numbers; it equals
+    ``8 sin^2(theta / 2)`` for a rotation error ``theta`` (smooth at 0, unlike the angle).
+    """
+    diff = rot6d_to_matrix(pred) - rot6d_to_matrix(target)
+    return diff.square().sum((-2, -1)).mean()
+
+
+def action_errors(pred: torch.Tensor, target: torch.Tensor, layout: ActionLayout
+                  ) -> dict[str, float]:
+    """Per-dimension errors in physical units, for ``(T, D)`` training-representation actions.
+
+    Pose layouts: ``pos_mm`` (mean Euclidean), ``x_mm``/``y_mm``/``z_mm`` (mean absolute),
+    ``rot_deg`` (mean geodesic angle), ``gripper`` (mean absolute, recorded units). Other
+    layouts: mean absolute error ``a<i>`` per dimension.
+    """
+    pred, target = pred.double(), target.double()
+    if not layout.is_pose:
+        err = (pred - target).abs().mean(0)
+        return {f"a{i}": float(e) for i, e in enumerate(err)}
+    out = {"pos_mm": float((pred[:, :3] - target[:, :3]).norm(dim=-1).mean() * 1000)}
+    for i, n in enumerate("xyz"):
+        out[f"{n}_mm"] = float((pred[:, i] - target[:, i]).abs().mean() * 1000)
+    rel = rot6d_to_matrix(pred[:, 3:9]).transpose(-1, -2) @ rot6d_to_matrix(target[:, 3:9])
+    cos = ((rel.diagonal(dim1=-2, dim2=-1).sum(-1) - 1) / 2).clamp(-1, 1)
+    out["rot_deg"] = float(torch.rad2deg(torch.arccos(cos)).mean())
+    if layout.gripper:
+        out["gripper"] = float((pred[:, 9] - target[:, 9]).abs().mean())
+    return out
