@@ -176,12 +176,15 @@ class LeRobotLayout:
             path = self.info["video_path"].format(episode_chunk=ep // chunks, video_key=key,
                                                   episode_index=ep)
         info = self.features[key].get("info", {})
-        sixteen = depth and "16" in str(info.get("video.pix_fmt", ""))
+        bits = _depth_bits(str(info.get("video.pix_fmt", ""))) if depth else 8
+        sixteen = bits > 8
         pix_fmt = ("gray16le" if sixteen else "gray") if depth else "rgb24"
         wanted = {int(round(t * self.fps)): i for i, t in enumerate(timestamps)}
         last = max(wanted)
+        # bits_per_pixel sizes each raw frame read from ffmpeg's pipe (24 by default)
         reader = imageio_ffmpeg.read_frames(str(self.root / path), pix_fmt=pix_fmt,
-                                            input_params=["-ss", f"{start:.6f}"])
+                                            input_params=["-ss", f"{start:.6f}"],
+                                            bits_per_pixel=16 if sixteen else 8 if depth else 24)
         meta = next(reader)
         w, h = meta["size"]
         dtype = np.uint16 if sixteen else np.uint8
@@ -190,7 +193,10 @@ class LeRobotLayout:
         try:
             for n, buf in enumerate(reader):
                 if n in wanted:
-                    out[wanted[n]] = np.frombuffer(buf, dtype=dtype).reshape(shape).copy()
+                    frame = np.frombuffer(buf, dtype=dtype).reshape(shape).copy()
+                    if 8 < bits < 16:  # ffmpeg scales 10/12-bit samples up to 16 bits
+                        frame >>= 16 - bits
+                    out[wanted[n]] = frame
                 if n >= last:
                     break
         finally:
@@ -223,6 +229,14 @@ class LeRobotLayout:
         if not depth and arr.ndim == 4 and arr.shape[1] == 3:  # (K, 3, H, W)
             arr = arr.transpose(0, 2, 3, 1)
         return arr
+
+
+def _depth_bits(pix_fmt: str) -> int:
+    """Bits per depth sample of a video pixel format (``gray16le`` 16, ``gray12le`` 12)."""
+    for bits in (16, 12, 10):
+        if str(bits) in pix_fmt:
+            return bits
+    return 8
 
 
 def lerobot_signature(cfg: Any) -> dict[str, Any]:

@@ -1,0 +1,193 @@
+"""Import a LeRobot dataset on disk (v2.1 / v3.0) with depth as demonstrations.
+
+The frames are read by :class:`~lift3d_rl.data.frames_lerobot.LeRobotLayout`, the reader
+the stage-1 frame importer uses (parquet through pyarrow, videos through the ffmpeg of
+``imageio-ffmpeg``): depth as 16-bit PNG or TIFF images in the parquet (or next to it),
+as a plain array column, or as a depth video (16-bit ``gray16le`` such as FFV1, or
+10/12-bit formats, scaled back to their native range); optional RGB; ``observation.state``
+and ``action``; the task text of every episode.
+
+TorchRL's own reader (``torchrl.data.datasets.LeRobotExperienceReplay``, torchrl 0.15)
+is not used for this: it locates a dataset with ``huggingface_hub.snapshot_download``
+(a hub repo id, not a local directory a robot just wrote), it decodes video columns with
+``torchcodec`` into ``uint8`` frames (16-bit depth would lose its precision; torchcodec is
+not installed here either), and it needs the ``datasets`` package. Its column mapping
+(``observation.state`` -> state, ``action``, ``episode_index`` -> episode) is what this
+importer follows.
+
+Each camera of the calibration file (:mod:`lift3d_rl.data.calibration`) names its depth
+feature (``key``) and optionally its RGB feature (``rgb_key``); without ``--calibration``
+the dataset's own ``meta/calibration.yaml`` (or ``.json``) is used when it has one.
+
+Command line::
+
+    python -m lift3d_rl.data.import_lerobot /data/franka_pick --calibration cal.yaml \\
+        --out data/real/franka_pick --action-rotation quat_xyzw \\
+        --crop-low -0.3 -0.5 0.0 --crop-high 0.7 0.5 0.6 --num-points 1024
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from lift3d_rl.data.calibration import Calibration, CalibrationError, load_calibration
+from lift3d_rl.data.frames_lerobot import LeRobotLayout
+from lift3d_rl.data.real import (
+    ImportSettings,
+    RecordedEpisode,
+    RecordingError,
+    add_common_args,
+    describe,
+    import_episodes,
+    settings_from_args,
+)
+from lift3d_rl.data.storage import DatasetError, read_metadata
+
+__all__ = ["dataset_calibration", "import_lerobot", "read_lerobot_episodes"]
+
+CALIBRATION_NAMES = ("calibration.yaml", "calibration.yml", "calibration.json")
+
+
+def dataset_calibration(root: str | os.PathLike) -> Path | None:
+    """The calibration file a LeRobot dataset ships in ``meta/``, if any."""
+    for name in CALIBRATION_NAMES:
+        path = Path(root) / "meta" / name
+        if path.is_file():
+            return path
+    return None
+
+
+def _feature(layout: LeRobotLayout, key: str | None, what: str, cal_file: str) -> str:
+    if key is None:
+        raise CalibrationError(f"{cal_file}: camera {what} has no `key`; set it to the "
+                               f"dataset's depth feature (features: {sorted(layout.features)})")
+    if key not in layout.features:
+        raise RecordingError(
+            f"{layout.root / 'meta/info.json'} has no feature {key!r} (camera {what} of "
+            f"{cal_file}); features: {sorted(layout.features)}. Fix the camera's key/rgb_key")
+    return key
+
+
+def read_lerobot_episodes(root: str | os.PathLike, calibration: Calibration, *,
+                          state_key: str | None = "observation.state",
+                          action_key: str = "action", rgb: bool = False,
+                          episodes: Sequence[int] | None = None) -> Iterator[RecordedEpisode]:
+    """Yield the episodes of a LeRobot dataset as :class:`RecordedEpisode` (all frames).
+
+    Args:
+        root: the dataset directory (``meta/info.json``).
+        calibration: its cameras (each ``key`` names a depth feature).
+        state_key: the robot-state feature (None: no state).
+        action_key: the action feature.
+        rgb: also decode the cameras' ``rgb_key`` features.
+        episodes: only these episode indices (default: all).
+
+    Raises:
+        DatasetError: not a LeRobot dataset; RecordingError: a missing feature.
+    """
+    layout = LeRobotLayout(root)
+    cal_file = calibration.source
+    depth_keys = {c.name: _feature(layout, c.key, repr(c.name), cal_file)
+                  for c in calibration.cameras}
+    rgb_keys = ({c.name: _feature(layout, c.rgb_key, repr(c.name), cal_file)
+                 for c in calibration.cameras if c.rgb_key} if rgb else {})
+    for name, k in ((state_key, "state"), (action_key, "action")):
+        if name is not None and name not in layout.features:
+            flag = "--state-key (or --no-state)" if k == "state" else "--action-key"
+            raise RecordingError(f"{layout.root / 'meta/info.json'} has no {k} feature "
+                                 f"{name!r}; features: {sorted(layout.features)}; set {flag}")
+    tasks = layout.tasks()
+    visual = {*depth_keys.values(), *rgb_keys.values()}
+    columns = ["timestamp", "frame_index", "task_index", action_key]
+    columns += [state_key] if state_key else []
+    columns += [k for k in visual if layout.features[k].get("dtype") != "video"]
+    wanted = None if episodes is None else {int(e) for e in episodes}
+    for ep in layout.episodes():
+        index = int(ep["episode_index"])
+        if wanted is not None and index not in wanted:
+            continue
+        rows = layout.episode_rows(ep, columns)
+        n = len(rows["frame_index"])
+        idx = np.arange(n)
+        source = f"{layout.root} episode {index}"
+        try:
+            depth = {cam: layout.decode(ep, k, rows, idx, depth=True)
+                     for cam, k in depth_keys.items()}
+            colour = {cam: layout.decode(ep, k, rows, idx, depth=False)
+                      for cam, k in rgb_keys.items()}
+        except DatasetError as err:  # a video shorter than the table, ...
+            raise RecordingError(f"{source}: {err}") from None
+        task_ids = rows["task_index"]
+        yield RecordedEpisode(
+            index=index, source=source,
+            action=np.asarray(rows[action_key], dtype=np.float64).reshape(n, -1),
+            state=(np.asarray(rows[state_key], dtype=np.float32).reshape(n, -1)
+                   if state_key else None),
+            depth=depth, rgb=colour, task=tasks.get(int(task_ids[0]), "") if n else "")
+
+
+def import_lerobot(src: str | os.PathLike, dst: str | os.PathLike, settings: ImportSettings,
+                   *, calibration: str | os.PathLike | Calibration | None = None,
+                   state_key: str | None = "observation.state", action_key: str = "action",
+                   overwrite: bool = False, progress: bool = False) -> Path:
+    """Import the LeRobot dataset at ``src`` into a demonstration dataset at ``dst``.
+
+    Args:
+        src: the LeRobot dataset directory.
+        dst: the dataset directory to write (atomically; see
+            :func:`~lift3d_rl.data.real.import_episodes`).
+        settings: points, crop box, actions, validation split.
+        calibration: a calibration file (or object); default: ``src/meta/calibration.*``.
+        state_key, action_key: the state and action features.
+        overwrite: replace an existing ``dst``.
+
+    Returns:
+        ``dst``.
+    """
+    layout = LeRobotLayout(src)
+    if calibration is None:
+        calibration = dataset_calibration(src)
+        if calibration is None:
+            raise CalibrationError(
+                f"{src} has no meta/calibration.yaml and no --calibration was given. Real "
+                "depth needs each camera's intrinsics, camera_to_world and depth_scale: write "
+                "them to a YAML file (format: lift3d_rl.data.calibration) and pass "
+                "--calibration FILE")
+    cal = calibration if isinstance(calibration, Calibration) else load_calibration(
+        calibration, dataset=src)
+    episodes = read_lerobot_episodes(src, cal, state_key=state_key, action_key=action_key,
+                                     rgb=settings.store_pixels)
+    source = {"format": "lerobot", "path": str(Path(src).resolve()),
+              "lerobot_version": layout.version, "fps": layout.fps,
+              "depth_keys": {c.name: c.key for c in cal.cameras},
+              "state_key": state_key, "action_key": action_key}
+    return import_episodes(episodes, dst, settings, calibration=cal, source=source,
+                           overwrite=overwrite, progress=progress)
+
+
+def main(argv: Sequence[str] | None = None) -> Path:
+    """``python -m lift3d_rl.data.import_lerobot SRC --out DST [options]``."""
+    p = argparse.ArgumentParser(description="Import a LeRobot dataset with depth as demos.")
+    p.add_argument("src", help="LeRobot dataset directory (holds meta/info.json)")
+    p.add_argument("--calibration", help="calibration YAML/JSON (default: SRC/meta/calibration.*)")
+    p.add_argument("--state-key", default="observation.state")
+    p.add_argument("--no-state", action="store_true", help="the dataset has no robot state")
+    p.add_argument("--action-key", default="action")
+    add_common_args(p)
+    a = p.parse_args(argv)
+    out = import_lerobot(a.src, a.out, settings_from_args(a), calibration=a.calibration,
+                         state_key=None if a.no_state else a.state_key, action_key=a.action_key,
+                         overwrite=a.overwrite, progress=True)
+    print(f"{out}: {describe(read_metadata(out))}")
+    return out
+
+
+if __name__ == "__main__":
+    main()
+
+
