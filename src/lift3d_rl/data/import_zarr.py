@@ -1,0 +1,179 @@
+"""Import a DP3 / iDP3 zarr replay buffer (zarr format 2 or 3) as demonstrations.
+
+The layout is the one 3D Diffusion Policy writes (``gen_demonstration_*.py``,
+``convert_real_robot_data.py``) and its ``ReplayBuffer.copy_from_path`` reads::
+
+    <buffer>.zarr/
+        data/point_cloud   float32 (T, P, 3 or 6)   xyz (+ rgb)
+        data/state         float32 (T, S)           robot state (MetaWorld: 9-D agent_pos)
+        data/action        float32 (T, A)
+        data/depth         float32 (T, H, W)        optional
+        data/img           uint8   (T, H, W, 3)     optional
+        meta/episode_ends  int64   (E,)             exclusive end index of each episode
+
+Read with the ``zarr`` package (format 2 and 3 stores alike). By default the recorded
+clouds are used (cropped and farthest-point sampled by the same transforms as simulator
+clouds); with ``--calibration`` and a ``data/depth`` array the clouds are made from the
+depth instead (:class:`~lift3d_rl.data.real.CloudBuilder`). DP3's clouds are in the frame
+its scripts chose (their MetaWorld clouds in a rotated camera frame, real-robot clouds in
+the robot base frame after their crop): ``--frame`` records which one the buffer holds,
+and training never mixes datasets of different frames silently (it is in the metadata).
+
+Command line::
+
+    python -m lift3d_rl.data.import_zarr data/metaworld_reach_expert.zarr \\
+        --out data/real/dp3_reach --frame dp3_camera --num-points 512
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from lift3d_rl.data.calibration import Calibration, load_calibration
+from lift3d_rl.data.real import (
+    ImportSettings,
+    RecordedEpisode,
+    RecordingError,
+    add_common_args,
+    describe,
+    import_episodes,
+    settings_from_args,
+)
+from lift3d_rl.data.storage import read_metadata
+
+__all__ = ["import_zarr", "read_zarr_episodes"]
+
+
+def _zarr():
+    try:
+        import zarr
+    except ImportError as err:
+        raise ImportError("reading DP3 zarr buffers needs zarr: pip install "
+                          "'lift3d_rl[real]' (or pip install zarr)") from err
+    return zarr
+
+
+def _open(path: Path):
+    zarr = _zarr()
+    if not path.exists():
+        raise RecordingError(f"no zarr buffer at {path}; give the .zarr directory DP3 wrote")
+    try:
+        return zarr.open_group(str(path), mode="r")
+    except Exception as err:  # noqa: BLE001  (zarr raises several types for bad stores)
+        raise RecordingError(f"{path} is not a zarr group ({type(err).__name__}: {err}); "
+                             "expected DP3's replay buffer (data/, meta/episode_ends)") from err
+
+
+def _array(group, name: str, path: Path, *, required: bool):
+    try:
+        return group[name]
+    except KeyError:
+        if required:
+            have = sorted(group["data"].keys()) if "data" in group else sorted(group.keys())
+            raise RecordingError(f"{path} has no {name!r} (has data/{have}); a DP3 buffer "
+                                 "holds data/action, data/state, data/point_cloud and "
+                                 "meta/episode_ends") from None
+        return None
+
+
+def read_zarr_episodes(path: str | os.PathLike, *, calibration: Calibration | None = None,
+                       state_key: str | None = "state") -> Iterator[RecordedEpisode]:
+    """Yield the episodes of a DP3 zarr buffer.
+
+    Args:
+        path: the ``.zarr`` directory.
+        calibration: make clouds from ``data/depth`` with this (single) camera instead of
+            using ``data/point_cloud``.
+        state_key: the robot-state array under ``data/`` (None: no state).
+    """
+    path = Path(path)
+    g = _open(path)
+    ends = np.asarray(_array(g, "meta/episode_ends", path, required=True)[:], dtype=np.int64)
+    action = _array(g, "data/action", path, required=True)
+    state = _array(g, f"data/{state_key}", path, required=True) if state_key else None
+    if calibration is not None:
+        if len(calibration.cameras) != 1:
+            raise RecordingError(f"{path}: data/depth is one camera; the calibration lists "
+                                 f"{calibration.names}")
+        depth = _array(g, "data/depth", path, required=True)
+        cloud = None
+    else:
+        depth = None
+        cloud = _array(g, "data/point_cloud", path, required=True)
+    total = int(action.shape[0])
+    if ends.size == 0 or (np.diff(ends) <= 0).any() or ends[0] <= 0:
+        raise RecordingError(f"{path}/meta/episode_ends must be increasing positive ends; "
+                             f"got {ends[:5].tolist()}...")
+    for name, arr in (("state", state), ("point_cloud", cloud), ("depth", depth)):
+        if arr is not None and int(arr.shape[0]) != total:
+            raise RecordingError(f"{path}: data/{name} has {arr.shape[0]} steps but data/action "
+                                 f"has {total}; the buffer is inconsistent (re-export it)")
+    if int(ends[-1]) != total:
+        raise RecordingError(f"{path}: meta/episode_ends ends at {int(ends[-1])} but data/action "
+                             f"has {total} steps; the buffer is inconsistent (re-export it)")
+    starts = np.concatenate([[0], ends[:-1]])
+    for i, (s, e) in enumerate(zip(starts.tolist(), ends.tolist(), strict=True)):
+        src = f"{path} episode {i} (steps {s}:{e})"
+        yield RecordedEpisode(
+            index=i, source=src, action=np.asarray(action[s:e], dtype=np.float64),
+            state=None if state is None else np.asarray(state[s:e], dtype=np.float32),
+            depth={} if depth is None else {calibration.cameras[0].name: np.asarray(depth[s:e])},
+            point_cloud=None if cloud is None else np.asarray(cloud[s:e], dtype=np.float32))
+
+
+def zarr_format(path: str | os.PathLike) -> int:
+    """2 or 3: the zarr format of the store at ``path``."""
+    return int(_open(Path(path)).metadata.zarr_format)
+
+
+def import_zarr(src: str | os.PathLike, dst: str | os.PathLike, settings: ImportSettings, *,
+                calibration: str | os.PathLike | Calibration | None = None,
+                frame: str = "unknown", state_key: str | None = "state",
+                overwrite: bool = False, progress: bool = False) -> Path:
+    """Import the DP3 zarr buffer at ``src`` as a demonstration dataset at ``dst``.
+
+    Args:
+        src: the ``.zarr`` directory.
+        dst: the dataset to write (atomically).
+        settings: points, crop box, actions, validation split.
+        calibration: make clouds from ``data/depth`` with it (else the recorded clouds).
+        frame: the frame the recorded clouds are in (recorded in the metadata).
+        state_key: the state array under ``data/``.
+        overwrite: replace an existing ``dst``.
+    """
+    cal = (calibration if isinstance(calibration, Calibration) or calibration is None
+           else load_calibration(calibration, dataset=src))
+    src = Path(src)
+    source = {"format": "dp3_zarr", "path": str(src.resolve()), "zarr_format": zarr_format(src),
+              "frame": cal.frame if cal is not None else frame,
+              "clouds": "depth" if cal is not None else "recorded"}
+    return import_episodes(read_zarr_episodes(src, calibration=cal, state_key=state_key), dst,
+                           settings, calibration=cal, source=source, overwrite=overwrite,
+                           progress=progress)
+
+
+def main(argv: Sequence[str] | None = None) -> Path:
+    """``python -m lift3d_rl.data.import_zarr SRC --out DST [options]``."""
+    p = argparse.ArgumentParser(description="Import a DP3/iDP3 zarr replay buffer as demos.")
+    p.add_argument("src", help="the .zarr directory")
+    p.add_argument("--calibration", help="make clouds from data/depth with this calibration")
+    p.add_argument("--frame", default="unknown",
+                   help="frame of the recorded clouds (e.g. robot_base, dp3_camera)")
+    p.add_argument("--state-key", default="state")
+    p.add_argument("--no-state", action="store_true")
+    add_common_args(p)
+    a = p.parse_args(argv)
+    out = import_zarr(a.src, a.out, settings_from_args(a), calibration=a.calibration,
+                      frame=a.frame, state_key=None if a.no_state else a.state_key,
+                      overwrite=a.overwrite, progress=True)
+    print(f"{out}: {describe(read_metadata(out))}")
+    return out
+
+
+if __name__ == "__main__":
+    main()
