@@ -114,16 +114,17 @@ def write_lerobot(
     root = Path(root)
     if root.exists():
         raise FileExistsError(f"{root} exists; remove it or pick another path")
-    cams = tuple(c if c.key else dataclasses.replace(c, key=f"observation.images.{c.name}_depth")
-                 for c in calibration.cameras)
+    cams = tuple(dataclasses.replace(
+        c, key=c.key or f"observation.images.{c.name}_depth",
+        rgb_key=(c.rgb_key or f"observation.images.{c.name}")
+        if all(c.name in ep.rgb for ep in episodes) else None) for c in calibration.cameras)
     calibration = dataclasses.replace(calibration, cameras=cams)
     tmp = root.parent / f".{root.name}.tmp-{os.getpid()}-{uuid.uuid4().hex[:8]}"
     try:
         tmp.mkdir(parents=True)
         tasks = sorted({ep.task for ep in episodes})
         task_index = {t: i for i, t in enumerate(tasks)}
-        rgb_keys = {c.name: f"observation.images.{c.name}" for c in cams
-                    if all(c.name in ep.rgb for ep in episodes)}
+        rgb_keys = {c.name: c.rgb_key for c in cams if c.rgb_key}
         features: dict[str, Any] = {
             "timestamp": {"dtype": "float32", "shape": [1]},
             "frame_index": {"dtype": "int64", "shape": [1]},

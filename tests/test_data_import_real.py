@@ -1,0 +1,329 @@
+"""Real recordings in: LeRobot v2.1/v3.0 with depth images and depth video, DP3 zarr v2/v3,
+calibrated and fused clouds, bad inputs (datasets written here, a ray-cast scene)."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from real_scene import BOX_HIGH, on_box_face, one_camera, render, two_cameras
+from scipy.spatial.transform import Rotation
+
+from lift3d_rl import keys
+from lift3d_rl.data.actions import ActionLayout
+from lift3d_rl.data.calibration import Calibration, CalibrationError, save_calibration
+from lift3d_rl.data.export_lerobot import quantize_depth, write_lerobot
+from lift3d_rl.data.import_lerobot import import_lerobot
+from lift3d_rl.data.import_zarr import import_zarr
+from lift3d_rl.data.real import (
+    CloudBuilder,
+    ImportSettings,
+    RecordedEpisode,
+    RecordingError,
+    load_real_dataset,
+)
+from lift3d_rl.data.storage import DatasetCorruptedError
+
+pytest.importorskip("pyarrow")
+zarr = pytest.importorskip("zarr")
+
+LENGTHS = (5, 7, 6)
+QUAT = ActionLayout(rotation="quat_xyzw")
+
+
+def _episodes(cal: Calibration, lengths=LENGTHS, *, rgb: bool = False) -> list[RecordedEpisode]:
+    """Episodes whose box slides along x; 7-DoF quaternion actions + gripper, 7-D state."""
+    rng = np.random.default_rng(0)
+    out = []
+    for e, n in enumerate(lengths):
+        depth = {c.name: np.stack([render(c, (0.01 * t, 0.0)) for t in range(n)])
+                 for c in cal.cameras}
+        colour = ({c.name: rng.integers(0, 255, (n, c.height, c.width, 3), dtype=np.uint8)
+                   for c in cal.cameras} if rgb else {})
+        act = np.concatenate([rng.uniform(-0.5, 0.5, (n, 3)),
+                              Rotation.random(n, random_state=e).as_quat(),
+                              rng.uniform(0, 0.08, (n, 1))], 1)
+        out.append(RecordedEpisode(index=e, source="mem", action=act, depth=depth, rgb=colour,
+                                   state=rng.normal(size=(n, 7)).astype(np.float32),
+                                   task="push the box"))
+    return out
+
+
+def _settings(**kw) -> ImportSettings:
+    base = dict(num_points=64, actions=QUAT, val_episodes=1, crop_low=[-0.5, -0.5, 0.01],
+                crop_high=[0.5, 0.5, 0.5])
+    return ImportSettings(**{**base, **kw})
+
+
+@pytest.mark.parametrize("version", ["v2.1", "v3.0"])
+@pytest.mark.parametrize("depth_format", ["png", "tiff", "video"])
+def test_lerobot_layouts_import_world_frame_clouds(tmp_path, version, depth_format):
+    cal = one_camera()
+    eps = _episodes(cal, rgb=depth_format != "tiff")
+    src = write_lerobot(tmp_path / "src", eps, cal, version=version, depth_format=depth_format)
+    out = import_lerobot(src, tmp_path / "out", _settings(store_depth=True, store_pixels=True))
+    ds = load_real_dataset(out)
+    assert ds.meta["source"]["lerobot_version"] == version and ds.meta["frame"] == "world"
+    assert ds.meta["splits"]["train"]["episodes"] == 2 and ds.val.batch_size[0] > 0
+    steps = torch.cat([ds.train, ds.val])
+    assert steps.batch_size[0] == sum(LENGTHS)
+    assert steps.get(keys.POINT_CLOUD).shape[1:] == (64, 3)
+    assert steps.get(keys.ROBOT_STATE).shape[1:] == (7,)
+    # every point lies on the box top (z = 0.2) or its sides: the crop removed the table,
+    # and the millimetre quantisation moves points by at most ~0.6 mm
+    pts = steps.get(keys.POINT_CLOUD).reshape(-1, 3).numpy()
+    assert np.isfinite(pts).all()
+    top = np.abs(pts[:, 2] - BOX_HIGH[2]) < 1e-3
+    assert top.mean() > 0.5
+    for e, n in enumerate(LENGTHS):  # the box moves with the recording (frames in order)
+        ep = steps[steps.get(keys.EPISODE).flatten() == e]
+        order = ep.get(keys.STEP).flatten().argsort()
+        x_mean = [float(c[np.abs(c[:, 2] - 0.2) < 1e-3, 0].mean())
+                  for c in ep.get(keys.POINT_CLOUD)[order].numpy()]
+        np.testing.assert_allclose(x_mean, 0.01 * np.arange(n), atol=0.008)
+        # actions: the recorded 7-DoF columns come back from the 10-D training form
+        rec = QUAT.from_training(ep.get(keys.ACTION)[order])
+        q_ok = np.minimum(np.abs(rec[:, 3:7] - eps[e].action[:, 3:7]).max(1),
+                          np.abs(rec[:, 3:7] + eps[e].action[:, 3:7]).max(1))
+        assert q_ok.max() < 1e-4 and np.abs(rec[:, [0, 1, 2, 7]]
+                                            - eps[e].action[:, [0, 1, 2, 7]]).max() < 1e-5
+    assert steps.get(keys.DEPTH).shape[1:] == (48, 64)
+    if depth_format != "tiff":
+        assert keys.PIXELS in steps.keys()
+    stats = ds.stats
+    assert stats.normalization == "zscore" and stats.dim == 10
+    n = stats.normalize(ds.train.get(keys.ACTION))
+    assert torch.allclose(n[:, [0, 1, 2, 9]].mean(0), torch.zeros(4), atol=1e-4)
+
+
+def test_stored_depth_round_trips_through_uint16(tmp_path):
+    cal = one_camera()
+    eps = _episodes(cal, (4,))
+    src = write_lerobot(tmp_path / "src", eps, cal, depth_format="png")
+    out = import_lerobot(src, tmp_path / "out", _settings(val_episodes=0, store_depth=True))
+    d = load_real_dataset(out).train.get(keys.DEPTH).numpy()
+    np.testing.assert_allclose(d, eps[0].depth["front"], atol=0.5e-3 + 1e-6)
+
+
+def test_camera_frame_option(tmp_path):
+    cal = dataclasses.replace(one_camera(), frame="camera")
+    src = write_lerobot(tmp_path / "src", _episodes(cal, (3, 3)), cal, depth_format="png")
+    out = import_lerobot(src, tmp_path / "out", _settings(crop_low=None, crop_high=None))
+    ds = load_real_dataset(out)
+    pts = ds.train.get(keys.POINT_CLOUD).reshape(-1, 3).numpy()
+    assert ds.meta["frame"] == "camera"
+    # the camera looks straight down from 1 m: optical-frame z is the z-depth 0.8 m / 1 m
+    assert np.all((np.abs(pts[:, 2] - 0.8) < 1e-3) | (np.abs(pts[:, 2] - 1.0) < 1e-3))
+    lo, hi = ds.meta["crop_low"], ds.meta["crop_high"]  # no crop: the clouds' padded bounds
+    assert np.all(pts >= np.array(lo)) and np.all(pts <= np.array(hi))
+
+
+def test_two_cameras_fuse_into_one_cloud_of_the_same_box():
+    cal = two_cameras()
+    builder = CloudBuilder(cal, 256, crop_low=[-0.5, -0.5, 0.01], crop_high=[0.5, 0.5, 0.5])
+    metres = [c.to_metres(quantize_depth(render(c), c.depth_scale)) for c in cal.cameras]
+    per_cam = [builder.per_pixel([m if i == j else np.zeros_like(m) for j, m in enumerate(metres)])
+               .numpy() for i in range(2)]
+    per_cam = [p[np.isfinite(p).all(1)] for p in per_cam]
+    tol = 1.5e-3  # millimetre depth quantisation along oblique rays
+    # each camera sees its own side face and the shared top face, at the same place
+    left, right = per_cam
+    assert on_box_face(left, 0, 0.1, tol).sum() > 10
+    assert on_box_face(left, 0, -0.1, tol).sum() == 0
+    assert on_box_face(right, 0, -0.1, tol).sum() > 10
+    assert on_box_face(right, 0, 0.1, tol).sum() == 0
+    for p in per_cam:
+        top = on_box_face(p, 2, 0.2, tol)
+        assert top.sum() > 10
+        on_box = top | on_box_face(p, 0, 0.1, tol) | on_box_face(p, 0, -0.1, tol) \
+            | on_box_face(p, 1, 0.1, tol) | on_box_face(p, 1, -0.1, tol)
+        assert on_box.all()  # nothing floats off the box: the calibrations agree
+    fused, count = builder(metres)
+    fused = fused.numpy()
+    assert count == len(left) + len(right)
+    assert on_box_face(fused, 0, 0.1, tol).any() and on_box_face(fused, 0, -0.1, tol).any()
+
+
+def test_fused_lerobot_import_with_two_camera_calibration(tmp_path):
+    cal = two_cameras()
+    src = write_lerobot(tmp_path / "src", _episodes(cal, (3, 3)), cal, version="v3.0",
+                        depth_format="video")
+    out = import_lerobot(src, tmp_path / "out", _settings(num_points=128))
+    ds = load_real_dataset(out)
+    assert ds.meta["camera"] == "left+right"
+    pts = ds.train.get(keys.POINT_CLOUD).reshape(-1, 3).numpy()
+    assert on_box_face(pts, 0, 0.1, 2e-3).any() and on_box_face(pts, 0, -0.1, 2e-3).any()
+
+
+def _write_dp3(path: Path, fmt: int, lengths=LENGTHS, *, channels: int = 6, depth=None,
+               state_len_delta: int = 0):
+    import numcodecs
+
+    g = zarr.open_group(str(path), mode="w", zarr_format=fmt)
+    kw = {"compressors": numcodecs.Blosc(cname="zstd", clevel=3, shuffle=1)} if fmt == 2 else {}
+    total = sum(lengths)
+    rng = np.random.default_rng(1)
+    cloud = rng.uniform(-0.3, 0.3, (total, 300, channels)).astype(np.float32)
+    g.create_array("data/point_cloud", data=cloud, chunks=(10, 300, channels), **kw)
+    g.create_array("data/state", data=rng.normal(size=(total + state_len_delta, 9))
+                   .astype(np.float32), **kw)
+    g.create_array("data/action", data=rng.uniform(-1, 1, (total, 4)).astype(np.float32), **kw)
+    if depth is not None:
+        g.create_array("data/depth", data=depth, **kw)
+    g.create_array("meta/episode_ends", data=np.cumsum(lengths).astype(np.int64), **kw)
+    return path, cloud
+
+
+@pytest.mark.parametrize("fmt", [2, 3])
+def test_dp3_zarr_buffers_import(tmp_path, fmt):
+    src, cloud = _write_dp3(tmp_path / "buf.zarr", fmt)
+    out = import_zarr(src, tmp_path / "out", ImportSettings(num_points=64, val_episodes=1),
+                      frame="dp3_camera")
+    ds = load_real_dataset(out)
+    assert ds.meta["source"]["zarr_format"] == fmt and ds.meta["frame"] == "dp3_camera"
+    steps = torch.cat([ds.train, ds.val])
+    assert sorted(steps.get(keys.EPISODE).unique().tolist()) == [0, 1, 2]
+    starts = np.concatenate([[0], np.cumsum(LENGTHS)[:-1]])
+    for td in steps:  # every sampled point is a recorded point of the same step
+        g = starts[int(td[keys.EPISODE])] + int(td[keys.STEP])
+        rec = torch.from_numpy(cloud[g, :, :3])
+        assert (td[keys.POINT_CLOUD][:, None] - rec[None]).norm(dim=-1).amin(1).max() < 1e-7
+    assert steps.get(keys.ACTION).shape[1:] == (4,)  # rotation "none": kept as recorded
+    assert ds.layout.rotation == "none"
+
+
+def test_dp3_zarr_from_depth_with_calibration(tmp_path):
+    cal = one_camera()
+    c = cal.cameras[0]
+    depth = np.stack([render(c) for _ in range(sum(LENGTHS))]).astype(np.float32)
+    metric = dataclasses.replace(c, depth_scale=1.0)  # DP3 stores depth in metres
+    src, _ = _write_dp3(tmp_path / "buf.zarr", 2, depth=depth)
+    out = import_zarr(src, tmp_path / "out", _settings(actions=ActionLayout()),
+                      calibration=Calibration((metric,)))
+    pts = load_real_dataset(out).train.get(keys.POINT_CLOUD).reshape(-1, 3).numpy()
+    assert np.all(np.abs(pts[:, 2] - 0.2) < 1e-5)  # exact depth: exactly on the box top
+
+
+# --- bad input: each error names the file and the fix; nothing is half-written ------------
+
+def _nothing_written(tmp_path: Path) -> None:
+    assert not (tmp_path / "out").exists()
+    assert not list(tmp_path.glob(".out*"))  # no temporary directory left behind
+
+
+def test_missing_calibration(tmp_path):
+    cal = one_camera()
+    src = write_lerobot(tmp_path / "src", _episodes(cal, (3, 3)), cal)
+    (src / "meta" / "calibration.yaml").unlink()
+    with pytest.raises(CalibrationError, match="no meta/calibration.yaml.*--calibration"):
+        import_lerobot(src, tmp_path / "out", _settings())
+    with pytest.raises(CalibrationError, match="no calibration file at .*nope.yaml"):
+        import_lerobot(src, tmp_path / "out", _settings(), calibration=tmp_path / "nope.yaml")
+    _nothing_written(tmp_path)
+
+
+def test_millimetres_read_as_metres(tmp_path):
+    cal = one_camera()
+    src = write_lerobot(tmp_path / "src", _episodes(cal, (3, 3)), cal)
+    wrong = Calibration((dataclasses.replace(cal.cameras[0], depth_scale=1.0),),
+                        source=str(tmp_path / "cal.yaml"))
+    save_calibration(wrong, tmp_path / "cal.yaml")
+    with pytest.raises(CalibrationError,
+                       match=r"episode 0.*not a plausible.*depth_scale: 0.001.*cal.yaml"):
+        import_lerobot(src, tmp_path / "out", _settings(), calibration=tmp_path / "cal.yaml")
+    _nothing_written(tmp_path)
+
+
+def test_image_size_mismatch(tmp_path):
+    cal = one_camera()
+    src = write_lerobot(tmp_path / "src", _episodes(cal, (3, 3)), cal)
+    c = cal.cameras[0]
+    bad = Calibration((dataclasses.replace(c, height=20),), source="cal.yaml")
+    with pytest.raises(CalibrationError, match=r"are 48x64 .* image_size \[20, 64\]"):
+        import_lerobot(src, tmp_path / "out", _settings(), calibration=bad)
+    _nothing_written(tmp_path)
+
+
+def test_missing_camera_key(tmp_path):
+    cal = one_camera()
+    src = write_lerobot(tmp_path / "src", _episodes(cal, (3, 3)), cal)
+    bad = Calibration((dataclasses.replace(cal.cameras[0], key="observation.images.wrist"),),
+                      source="cal.yaml")
+    with pytest.raises(RecordingError,
+                       match=r"info.json has no feature 'observation.images.wrist'.*key"):
+        import_lerobot(src, tmp_path / "out", _settings(), calibration=bad)
+    _nothing_written(tmp_path)
+
+
+def test_nan_actions(tmp_path):
+    cal = one_camera()
+    eps = _episodes(cal, (3, 4))
+    eps[1].action[2, 5] = np.nan
+    src = write_lerobot(tmp_path / "src", eps, cal)
+    with pytest.raises(RecordingError, match=r"episode 1 \(.*src episode 1\): NaN/inf actions "
+                                             r"at frames \[2\]; repair or drop"):
+        import_lerobot(src, tmp_path / "out", _settings())
+    _nothing_written(tmp_path)
+
+
+def test_streams_disagreeing_in_length(tmp_path):
+    src, _ = _write_dp3(tmp_path / "buf.zarr", 3, state_len_delta=-2)
+    with pytest.raises(RecordingError, match=r"buf.zarr: data/state has 16 steps but data/action "
+                                             r"has 18.*re-export"):
+        import_zarr(src, tmp_path / "out", ImportSettings(num_points=32))
+    cal = Calibration((dataclasses.replace(one_camera().cameras[0], depth_scale=1.0),))
+    eps = _episodes(cal, (3, 4))  # in-memory depth in metres
+    eps[1].depth["front"] = eps[1].depth["front"][:3]
+    from lift3d_rl.data.real import import_episodes
+
+    with pytest.raises(RecordingError, match=r"episode 1 .*disagree in length \(action 4, .*"
+                                             r"front frames 3\)"):
+        import_episodes(eps, tmp_path / "out", _settings(), calibration=cal, source={})
+    _nothing_written(tmp_path)
+
+
+def test_wrong_action_layout_and_existing_output(tmp_path):
+    cal = one_camera()
+    src = write_lerobot(tmp_path / "src", _episodes(cal, (3, 3)), cal)
+    with pytest.raises(RecordingError, match="8 columns.*needs 7.*--action-rotation"):
+        import_lerobot(src, tmp_path / "out", _settings(actions=ActionLayout(rotation="euler")))
+    _nothing_written(tmp_path)
+    out = import_lerobot(src, tmp_path / "out", _settings())
+    before = (out / "metadata.json").read_text()
+    with pytest.raises(FileExistsError, match="--overwrite"):
+        import_lerobot(src, out, _settings(num_points=32))
+    assert (out / "metadata.json").read_text() == before  # the user's dataset is untouched
+
+
+def test_corrupted_import_is_detected(tmp_path):
+    cal = one_camera()
+    src = write_lerobot(tmp_path / "src", _episodes(cal, (3, 3)), cal)
+    out = import_lerobot(src, tmp_path / "out", _settings())
+    meta = json.loads((out / "metadata.json").read_text())
+    victim = out / sorted(meta["files"])[0]
+    data = bytearray(victim.read_bytes())
+    data[0] ^= 0xFF
+    victim.write_bytes(bytes(data))
+    with pytest.raises(DatasetCorruptedError, match="checksums.*import again"):
+        load_real_dataset(out)
+
+
+def test_command_line_importers(tmp_path, capsys):
+    from lift3d_rl.data import import_lerobot as lr
+    from lift3d_rl.data import import_zarr as iz
+
+    cal = one_camera()
+    src = write_lerobot(tmp_path / "src", _episodes(cal, (3, 3)), cal, version="v3.0")
+    out = lr.main([str(src), "--out", str(tmp_path / "a"), "--num-points", "32",
+                   "--action-rotation", "quat_xyzw", "--val-episodes", "1",
+                   "--crop-low", "-1", "-1", "0.01", "--crop-high", "1", "1", "1"])
+    assert "train: 1 episodes" in capsys.readouterr().out
+    assert load_real_dataset(out).layout == QUAT
+    buf, _ = _write_dp3(tmp_path / "b.zarr", 2)
+    out = iz.main([str(buf), "--out", str(tmp_path / "b"), "--num-points", "32",
+                   "--frame", "robot_base"])
+    assert load_real_dataset(out).meta["frame"] == "robot_base"
