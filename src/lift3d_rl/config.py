@@ -27,7 +27,9 @@ class EnvConfig:
     # (lift3d_rl.multitask; ``'env.task=[reach,assembly]'`` on the command line). ``Any``
     # because structured configs cannot type ``str | list[str]``; validate.py checks it.
     task: Any = "button-press"
-    camera: str | None = None  # None: the suite's (MetaWorld "corner", Adroit "vil_camera")
+    # None: the suite's (MetaWorld "corner", Adroit "vil_camera"); a list of names
+    # ('env.camera=[corner,corner2]') fuses their clouds into one (``Any``: see ``task``)
+    camera: Any = None
     image_size: int = 224
     num_points: int = 1024
     max_episode_steps: int | None = None  # horizon; None: the suite's for the task

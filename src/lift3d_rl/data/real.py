@@ -112,6 +112,7 @@ class ImportSettings:
             ``val_fraction``.
         val_fraction: fraction held out when ``val_episodes`` is None (at least one of two
             or more episodes).
+        val_episode_ids: hold out exactly these source episodes (overrides both).
         seed: seeds the held-out choice.
         store_depth: also keep the metric depth ``(T, H, W)`` of the first camera.
         store_pixels: also keep its RGB frames (when recorded).
@@ -126,6 +127,7 @@ class ImportSettings:
     normalization: str = "zscore"
     val_episodes: int | None = None
     val_fraction: float = 0.1
+    val_episode_ids: list[int] | None = None
     seed: int = 0
     store_depth: bool = False
     store_pixels: bool = False
@@ -274,6 +276,14 @@ def _sample_given_clouds(ep: RecordedEpisode, settings: ImportSettings
 
 def _held_out(indices: Sequence[int], settings: ImportSettings) -> set[int]:
     n = len(indices)
+    if settings.val_episode_ids is not None:
+        unknown = sorted(set(settings.val_episode_ids) - set(indices))
+        if unknown:
+            raise RecordingError(f"held-out episodes {unknown} are not in the recording "
+                                 f"(episodes {sorted(indices)[:10]}...)")
+        if len(set(settings.val_episode_ids)) >= n:
+            raise RecordingError("every episode is held out; keep some for training")
+        return {int(i) for i in settings.val_episode_ids}
     k = (settings.val_episodes if settings.val_episodes is not None
          else (max(1, int(round(settings.val_fraction * n))) if n > 1 and settings.val_fraction > 0
                else 0))
@@ -371,6 +381,7 @@ def import_episodes(
                    for k, v in parts.items() if v},
         "max_episode_steps": max(ep.length for ep in episodes),
         "settings": {"val_episodes": settings.val_episodes, "val_fraction": settings.val_fraction,
+                     "val_episode_ids": settings.val_episode_ids,
                      "seed": settings.seed, "normalization": settings.normalization,
                      "fps_method": settings.fps_method},
         "keys": {".".join(k) if isinstance(k, tuple) else k:

@@ -108,7 +108,10 @@ class DatasetMismatchError(DatasetError):
 
 def dataset_name(env_cfg: EnvConfig) -> str:
     """Directory name ``<task>_<camera>_<num_points>pts_<image_size>px``."""
-    return f"{env_cfg.task}_{env_cfg.camera}_{env_cfg.num_points}pts_{env_cfg.image_size}px"
+    from lift3d_rl.envs.transforms.fuse import camera_label  # several cameras: a+b
+
+    return (f"{env_cfg.task}_{camera_label(env_cfg.camera)}_{env_cfg.num_points}pts_"
+            f"{env_cfg.image_size}px")
 
 
 def dataset_dir(env_cfg: EnvConfig, data_cfg: DataConfig) -> Path:

@@ -155,6 +155,7 @@ def make_point_cloud_env(gym_env: Any, cfg: EnvConfig) -> Any:
         MujocoDepthRender,
         RobotState,
     )
+    from lift3d_rl.envs.transforms.fuse import ConcatPointClouds, camera_names
 
     try:
         from lift3d_rl.envs.suite import _RESOLVED
@@ -164,10 +165,15 @@ def make_point_cloud_env(gym_env: Any, cfg: EnvConfig) -> Any:
             raise ValueError(f"resolve the env config first (resolve_env_config): {unresolved}")
         if cfg.max_episode_steps <= 0:
             raise ValueError(f"max_episode_steps must be positive; got {cfg.max_episode_steps}")
+        cameras = camera_names(cfg.camera)  # several: one fused cloud (world frame)
         try:
-            camera_id(gym_env.unwrapped.model, cfg.camera)  # fail now, listing the cameras
+            for name in cameras:
+                camera_id(gym_env.unwrapped.model, name)  # fail now, listing the cameras
         except ValueError as err:
             raise ValueError(f"{cfg.suite} task {cfg.task!r}: {err}") from None
+        if len(cameras) > 1 and cfg.point_rgb:
+            raise ValueError("env.point_rgb with several cameras (env.camera a list) is not "
+                             "supported; use one camera or env.point_rgb=false")
     except BaseException:
         gym_env.close()
         raise
@@ -177,17 +183,30 @@ def make_point_cloud_env(gym_env: Any, cfg: EnvConfig) -> Any:
     env.append_transform(StepCounter(max_steps=cfg.max_episode_steps))
     env.append_transform(RobotState(cfg.robot_state_indices))
     rgb = cfg.render_rgb or cfg.point_rgb
-    env.append_transform(
-        MujocoDepthRender(cfg.camera, cfg.image_size, rgb=rgb, fast_rgb=cfg.fast_rgb)
-    )
-    env.append_transform(
-        DepthToPointCloud(
-            cfg.camera,
-            crop_low=cfg.crop_low,
-            crop_high=cfg.crop_high,
-            rgb_key=keys.PIXELS if cfg.point_rgb else None,
+    if len(cameras) > 1:
+        # every camera renders and back-projects on its own (the first one's depth and RGB
+        # under the usual keys), then the per-pixel clouds are concatenated and sampled once
+        depth_keys = [keys.DEPTH] + [f"{keys.DEPTH}_{c}" for c in cameras[1:]]
+        for i, (name, dkey) in enumerate(zip(cameras, depth_keys, strict=True)):
+            env.append_transform(MujocoDepthRender(name, cfg.image_size, rgb=rgb and i == 0,
+                                                   fast_rgb=cfg.fast_rgb, depth_key=dkey))
+            env.append_transform(DepthToPointCloud(name, crop_low=cfg.crop_low,
+                                                   crop_high=cfg.crop_high, depth_key=dkey,
+                                                   out_key=f"{keys.POINT_CLOUD}_{name}"))
+        env.append_transform(ConcatPointClouds([f"{keys.POINT_CLOUD}_{c}" for c in cameras]))
+        env.append_transform(ExcludeTransform(*depth_keys[1:]))
+    else:
+        env.append_transform(
+            MujocoDepthRender(cameras[0], cfg.image_size, rgb=rgb, fast_rgb=cfg.fast_rgb)
         )
-    )
+        env.append_transform(
+            DepthToPointCloud(
+                cameras[0],
+                crop_low=cfg.crop_low,
+                crop_high=cfg.crop_high,
+                rgb_key=keys.PIXELS if cfg.point_rgb else None,
+            )
+        )
     env.append_transform(FarthestPointSample(cfg.num_points))
     drop = [] if cfg.keep_depth else [keys.DEPTH]
     if rgb and not cfg.render_rgb:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from lift3d_rl.envs.transforms.crop import CropBox, box_mask
 from lift3d_rl.envs.transforms.depth import MujocoDepthRender
+from lift3d_rl.envs.transforms.fuse import ConcatPointClouds
 from lift3d_rl.envs.transforms.history import ObservationHistory
 from lift3d_rl.envs.transforms.normalize import NORMALIZE_MODES, NormalizePointCloud
 from lift3d_rl.envs.transforms.points import DepthToPointCloud, backproject
@@ -16,6 +17,7 @@ from lift3d_rl.envs.transforms.sampling import FPS_METHODS, FarthestPointSample,
 from lift3d_rl.envs.transforms.state import METAWORLD_ROBOT_STATE, RobotState
 
 __all__ = [
+    "ConcatPointClouds",
     "CropBox",
     "DepthToPointCloud",
     "FPS_METHODS",

@@ -1,0 +1,134 @@
+"""Behaviour cloning on an imported recording without a simulator (recipes/bc_offline.py)."""
+
+from __future__ import annotations
+
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from real_scene import one_camera, render
+from scipy.spatial.transform import Rotation
+
+from lift3d_rl import keys
+from lift3d_rl.config import (
+    EncoderConfig,
+    EvalConfig,
+    HeadConfig,
+    LoggerConfig,
+    OptimConfig,
+    PolicyConfig,
+)
+from lift3d_rl.data.actions import ActionLayout, action_stats_from_state_dict
+from lift3d_rl.data.export_lerobot import write_lerobot
+from lift3d_rl.data.import_lerobot import import_lerobot
+from lift3d_rl.data.real import ImportSettings, RecordedEpisode, load_real_dataset
+from lift3d_rl.training.checkpoint import load_checkpoint
+from lift3d_rl.training.offline import REPLAY_PLOT, OfflineBCConfig, train_offline
+
+pytest.importorskip("pyarrow")
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    """4 episodes of 8 steps: the box slides along x and the (quaternion) action follows it."""
+    tmp = tmp_path_factory.mktemp("offline")
+    cal = one_camera()
+    eps = []
+    for e in range(4):
+        x = 0.02 * np.arange(8) + 0.01 * e
+        quat = Rotation.from_euler("z", 30 * x, degrees=True).as_quat()
+        act = np.concatenate([np.stack([x, 0 * x, 0.2 + 0 * x], 1), quat,
+                              (x > 0.08)[:, None].astype(float)], 1)
+        eps.append(RecordedEpisode(index=e, source="mem", action=act, task="push",
+                                   state=np.stack([x, x ** 2], 1).astype(np.float32),
+                                   depth={"front": np.stack([render(cal.cameras[0], (v, 0.0))
+                                                             for v in x])}))
+    src = write_lerobot(tmp / "src", eps, cal, version="v3.0", depth_format="png")
+    return import_lerobot(src, tmp / "ds", ImportSettings(
+        num_points=64, crop_low=[-0.5, -0.5, 0.01], crop_high=[0.5, 0.5, 0.5],
+        actions=ActionLayout(rotation="quat_xyzw"), val_episode_ids=[3]))
+
+
+def _cfg(dataset, run_dir, **kw) -> OfflineBCConfig:
+    return OfflineBCConfig(
+        dataset=str(dataset), run_dir=str(run_dir),
+        policy=PolicyConfig(encoder=EncoderConfig(name="pointnet_lite"),
+                            head=HeadConfig(name="mlp", hidden=[32])),
+        optim=OptimConfig(batch_size=8, epochs=3, lr=1e-3), eval=EvalConfig(every_epochs=1),
+        logger=LoggerConfig(backend="csv", exp_name="offline"), **kw)
+
+
+def test_offline_run_reports_physical_errors_and_carries_stats(dataset, tmp_path):
+    summary = train_offline(_cfg(dataset, tmp_path / "run"))
+    run = tmp_path / "run"
+    for name in ("config.yaml", "metrics.csv", REPLAY_PLOT, "summary.json",
+                 "checkpoints/best.pt", "checkpoints/last.pt"):
+        assert (run / name).is_file(), name
+    rows = list(csv.DictReader((run / "metrics.csv").open()))
+    assert len(rows) == 3
+    for col in ("val/loss", "val/pos_mm", "val/x_mm", "val/rot_deg", "val/gripper"):
+        assert np.isfinite(float(rows[-1][col])), col
+    assert summary["val_errors"]["val/pos_mm"] == pytest.approx(float(rows[-1]["val/pos_mm"]))
+    assert summary["best_val_loss"] == min(float(r["val/loss"]) for r in rows)
+    # the checkpoint carries the dataset's stats: normalised outputs map to metres
+    ds = load_real_dataset(dataset)
+    off, sc = action_stats_from_state_dict(load_checkpoint(run / "checkpoints/best.pt")["model"])
+    ref_off, ref_sc = ds.stats.offset_scale()
+    assert torch.allclose(off, ref_off) and torch.allclose(sc, ref_sc)
+    assert json.loads((run / "summary.json").read_text())["action_names"][-1] == "gripper"
+    again = train_offline(_cfg(dataset, run, resume="auto"))  # finished: nothing trained
+    assert again == json.loads((run / "summary.json").read_text())
+
+
+def test_physical_errors_are_the_denormalised_errors(dataset, tmp_path):
+    from lift3d_rl.data.actions import action_errors
+
+    cfg = _cfg(dataset, tmp_path / "run", rotation_loss=True)
+    summary = train_offline(cfg)
+    ds = load_real_dataset(dataset)
+    payload = load_checkpoint(tmp_path / "run" / "checkpoints" / "last.pt")
+    from lift3d_rl.models import make_policy_for_env
+
+    policy = make_policy_for_env(cfg.policy, ds.env_config(), ds.specs())
+    from lift3d_rl.data.actions import attach_action_stats
+
+    attach_action_stats(policy, ds.stats)
+    policy.load_state_dict(payload["model"])
+    policy.eval()
+    with torch.no_grad():
+        pred = policy.action_normalizer(policy(ds.val.exclude(keys.ACTION)).get(keys.ACTION))
+    errs = action_errors(pred, ds.val.get(keys.ACTION), ds.layout)
+    assert errs["pos_mm"] == pytest.approx(summary["val_errors"]["val/pos_mm"], rel=1e-4)
+    assert errs["rot_deg"] == pytest.approx(summary["val_errors"]["val/rot_deg"], rel=1e-4)
+
+
+def test_offline_errors_name_the_fix(dataset, tmp_path):
+    with pytest.raises(ValueError, match="set dataset="):
+        train_offline(OfflineBCConfig())
+    from lift3d_rl.data.storage import DatasetNotFoundError
+
+    with pytest.raises(DatasetNotFoundError, match="import it first"):
+        train_offline(_cfg(tmp_path / "nope", tmp_path / "run"))
+
+
+def test_recipe_command_line_and_resume(dataset, tmp_path):
+    run = tmp_path / "run"
+    args = [sys.executable, str(ROOT / "recipes" / "bc_offline.py"), f"dataset={dataset}",
+            "+method=pointnet_lite", "optim.epochs=1", "optim.batch_size=8",
+            "eval.every_epochs=1", f"run_dir={run}", "hydra.run.dir=" + str(tmp_path / "h")]
+    env = {"PYTHONPATH": str(ROOT / "src"), "PATH": "/usr/bin:/bin", "HOME": str(tmp_path)}
+    import os
+
+    env = {**os.environ, **env}
+    done = subprocess.run(args, capture_output=True, text=True, env=env, timeout=600)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert '"val/rot_deg"' in done.stdout and (run / REPLAY_PLOT).is_file()
+    again = subprocess.run(args + [f"resume={run}"], capture_output=True, text=True, env=env,
+                           timeout=600)
+    assert again.returncode == 0 and "finished" in again.stdout + again.stderr
