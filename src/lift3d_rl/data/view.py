@@ -51,6 +51,11 @@ def resolve_dataset(path: str | os.PathLike, split: str = "train",
         from lift3d_rl.data.storage import dataset_dir
 
         config = yaml.safe_load((p / "config.yaml").read_text())
+        if config.get("dataset"):  # an offline run (recipes/bc_offline.py): its import
+            found = Path(config["dataset"])
+            if not (found / METADATA).is_file():
+                raise FileNotFoundError(f"{p} trained on {found}, which holds no dataset")
+            return found, split
         env = dict(config.get("env") or {})
         if isinstance(env.get("task"), list):
             env["task"] = task or env["task"][0]
@@ -110,19 +115,27 @@ def _colours(td: TensorDictBase) -> np.ndarray | None:
     return None if rgb is None else (np.clip(rgb, 0, 1) * 255).round().astype(np.uint8)
 
 
-def episode_sheet(td: TensorDictBase, steps: list[int], path: Path, title: str) -> Path:
-    """The PNG sheet: one row per step (image | oblique | top), then actions and state."""
+def episode_sheet(td: TensorDictBase, steps: list[int], path: Path, title: str,
+                  action_names: list[str] | None = None) -> Path:
+    """The PNG sheet: one row per step (image | oblique | top), then actions and state.
+
+    Without stored RGB the stored depth map (imported recordings) is shown instead."""
     import matplotlib
 
     matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
 
     clouds, pixels = _np(td, keys.POINT_CLOUD), _np(td, keys.PIXELS)
+    depth = _np(td, keys.DEPTH) if pixels is None else None
     rgb = _colours(td)
     bounds = cloud_bounds(clouds)
 
     def pictures(t: int) -> list[tuple[str, np.ndarray]]:
         pics = [] if pixels is None else [("camera", pixels[t])]
+        if depth is not None:
+            from lift3d_rl.viz import depth_image
+
+            pics.append(("depth", depth_image(depth[t])))
         pics += [(f"{view} view", render_point_cloud(clouds[t], 256, bounds=bounds, view=view))
                  for view in ("oblique", "top")]
         if rgb is not None:  # the points' own colours
@@ -143,8 +156,9 @@ def episode_sheet(td: TensorDictBase, steps: list[int], path: Path, title: str) 
     ax = fig.add_subplot(grid[-1, :])
     action = _np(td, keys.ACTION)
     if action is not None:
-        for i in range(min(action.shape[1], 8)):
-            ax.plot(action[:, i], lw=1, label=f"action[{i}]")
+        for i in range(min(action.shape[1], 10)):
+            name = action_names[i] if action_names and i < len(action_names) else f"[{i}]"
+            ax.plot(action[:, i], lw=1, label=f"action {name}")
     state = _np(td, keys.ROBOT_STATE)
     if state is not None:
         for i in range(min(state.shape[1], 4)):
@@ -191,8 +205,11 @@ def export_episode(dataset: str | os.PathLike, out: str | os.PathLike, *, episod
     out = Path(out)
     meta = json.loads((root / METADATA).read_text())
     what = " / ".join(str(meta[k]) for k in ("task", "camera") if k in meta) or root.name
+    if meta.get("frame"):  # an imported recording: which frame its clouds are in
+        what += f" ({meta['frame']} frame)"
     title = f"{what}: {split} episode {episode} ({td.batch_size[0]} steps)"
-    written = [episode_sheet(td, steps, out / f"episode{episode}.png", title)]
+    names = (meta.get("actions") or {}).get("names")
+    written = [episode_sheet(td, steps, out / f"episode{episode}.png", title, names)]
     if video:
         written.append(episode_video(td, out / f"episode{episode}.mp4"))
     clouds, rgb = _np(td, keys.POINT_CLOUD), _colours(td)
