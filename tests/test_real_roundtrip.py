@@ -180,9 +180,9 @@ def _rollout(env_cfg: EnvConfig, actions: torch.Tensor) -> list:
 def test_two_metaworld_cameras_fuse_and_import_as_two_calibrated_cameras(tmp_path):
     from lift3d_rl.envs import resolve_env_config
 
-    base = resolve_env_config(EnvConfig(task="reach", camera="corner", image_size=48,
+    base = resolve_env_config(EnvConfig(task="reach", camera="corner", image_size=96,
                                         num_points=256, max_episode_steps=10, keep_depth=True))
-    actions = torch.rand(torch.Generator().manual_seed(0), 4, 4) * 2 - 1
+    actions = torch.rand(4, 4, generator=torch.Generator().manual_seed(0)) * 2 - 1
     names = ["corner", "corner2"]
     single = {c: _rollout(dataclasses.replace(base, camera=c), actions) for c in names}
     fused = _rollout(dataclasses.replace(base, camera=names), actions)
@@ -198,11 +198,12 @@ def test_two_metaworld_cameras_fuse_and_import_as_two_calibrated_cameras(tmp_pat
         near = {c: (pts[:, None] - p[None]).norm(dim=-1).amin(1) for c, p in per.items()}
         assert float(torch.minimum(*near.values()).max()) < 1e-6
         assert all(int((d < 1e-6).sum()) > 0.1 * len(pts) for d in near.values())
-        # both cameras see the gripper at the same place (their extrinsics agree)
+        # both cameras see the gripper at the same place (their extrinsics agree; the two
+        # views of its sides put the centres of its points ~2 cm apart)
         ee = step.get(keys.PRIVILEGED_STATE)[:3]
-        centres = [p[(p - ee).norm(dim=-1) < 0.05].mean(0) for p in per.values()]
-        assert all(torch.isfinite(c).all() for c in centres)
-        assert float((centres[0] - centres[1]).norm()) < 0.03
+        near_ee = [p[(p - ee).norm(dim=-1) < 0.08] for p in per.values()]
+        assert all(len(p) >= 5 for p in near_ee)
+        assert float((near_ee[0].mean(0) - near_ee[1].mean(0)).norm()) < 0.04
     # the same frames recorded by two calibrated "real" cameras, imported: the fused
     # clouds lie on the simulator's surfaces within the depth quantisation
     cal = Calibration(tuple(
@@ -215,7 +216,7 @@ def test_two_metaworld_cameras_fuse_and_import_as_two_calibrated_cameras(tmp_pat
                         version="v3.0", depth_format="video", max_depth=0.5 * cams["corner"].far)
     out = import_lerobot(src, tmp_path / "imp", ImportSettings(
         num_points=256, crop_low=low, crop_high=high, actions=ActionLayout(),
-        val_episode_ids=[1]))
+        val_episode_ids=[1]), state_key=None)
     imported = load_real_dataset(out).train
     for t in range(len(fused)):
         union = torch.cat([torch.from_numpy(

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -42,7 +43,7 @@ def dataset(tmp_path_factory):
     eps = []
     for e in range(4):
         x = 0.02 * np.arange(8) + 0.01 * e
-        quat = Rotation.from_euler("z", 30 * x, degrees=True).as_quat()
+        quat = Rotation.from_euler("z", 300 * x[:, None], degrees=True).as_quat()
         act = np.concatenate([np.stack([x, 0 * x, 0.2 + 0 * x], 1), quat,
                               (x > 0.08)[:, None].astype(float)], 1)
         eps.append(RecordedEpisode(index=e, source="mem", action=act, task="push",
@@ -122,13 +123,21 @@ def test_recipe_command_line_and_resume(dataset, tmp_path):
     args = [sys.executable, str(ROOT / "recipes" / "bc_offline.py"), f"dataset={dataset}",
             "+method=pointnet_lite", "optim.epochs=1", "optim.batch_size=8",
             "eval.every_epochs=1", f"run_dir={run}", "hydra.run.dir=" + str(tmp_path / "h")]
-    env = {"PYTHONPATH": str(ROOT / "src"), "PATH": "/usr/bin:/bin", "HOME": str(tmp_path)}
-    import os
-
-    env = {**os.environ, **env}
+    env = {**os.environ, "PYTHONPATH": str(ROOT / "src")}
     done = subprocess.run(args, capture_output=True, text=True, env=env, timeout=600)
     assert done.returncode == 0, done.stderr[-2000:]
     assert '"val/rot_deg"' in done.stdout and (run / REPLAY_PLOT).is_file()
-    again = subprocess.run(args + [f"resume={run}"], capture_output=True, text=True, env=env,
+    again = subprocess.run(args + ["resume=auto"], capture_output=True, text=True, env=env,
                            timeout=600)
-    assert again.returncode == 0 and "finished" in again.stdout + again.stderr
+    assert again.returncode == 0 and "nothing to do" in again.stdout + again.stderr
+
+
+def test_visualize_shows_imported_episodes_and_offline_runs(dataset, tmp_path):
+    from lift3d_rl.data.view import export_episode, resolve_dataset
+
+    written = export_episode(dataset, tmp_path / "viz", episode=3, split="val", video=False)
+    assert written[0].name == "episode3.png" and written[0].stat().st_size > 0
+    assert len([p for p in written if p.suffix == ".ply"]) == 4
+    run = tmp_path / "run"
+    train_offline(_cfg(dataset, run, replay_episodes=1))
+    assert resolve_dataset(run, "val") == (Path(dataset), "val")

@@ -232,14 +232,11 @@ def _episode_steps(ep: RecordedEpisode, builder: CloudBuilder | None, settings: 
         out = [builder([m[t] for m in metres]) for t in range(n)]
         clouds = torch.stack([c for c, _ in out])
         counts = torch.tensor([[k] for _, k in out], dtype=torch.int64)
-    state = (torch.from_numpy(np.asarray(ep.state, dtype=np.float32)) if ep.state is not None
-             else torch.zeros(n, 0))
     last = torch.zeros(n, 1, dtype=torch.bool)
     last[-1] = True
     td = TensorDict({
         keys.POINT_CLOUD: clouds.float(),
         keys.NUM_VALID_POINTS: counts,
-        keys.ROBOT_STATE: state,
         keys.ACTION: torch.from_numpy(settings.actions.to_training(ep.action)),
         keys.EPISODE: torch.full((n, 1), ep.index, dtype=torch.int64),
         keys.STEP: torch.arange(n, dtype=torch.int64).unsqueeze(1),
@@ -248,6 +245,8 @@ def _episode_steps(ep: RecordedEpisode, builder: CloudBuilder | None, settings: 
                  "truncated": last.clone(), "reward": torch.zeros(n, 1),
                  keys.SUCCESS: torch.zeros(n, 1, dtype=torch.bool)},
     }, batch_size=[n])
+    if ep.state is not None:  # no robot state recorded: no key (a zero-size file cannot map)
+        td.set(keys.ROBOT_STATE, torch.from_numpy(np.asarray(ep.state, dtype=np.float32)))
     if settings.store_depth and calibration is not None and ep.depth:
         cal = calibration.cameras[0]
         td.set(keys.DEPTH, torch.from_numpy(cal.to_metres(ep.depth[cal.name])))
@@ -359,7 +358,8 @@ def import_episodes(
                             normalization=settings.normalization,
                             identity_dims=range(3, 9) if layout.is_pose else ())
     crop_low, crop_high = _workspace(settings, splits["train"])
-    state_dim = int(splits["train"].get(keys.ROBOT_STATE).shape[-1])
+    state = splits["train"].get(keys.ROBOT_STATE, None)
+    state_dim = 0 if state is None else int(state.shape[-1])
     name = settings.task or next((ep.task for ep in episodes if ep.task), "") or Path(
         str(source.get("path", dst.name))).name
     camera = "+".join(calibration.names) if calibration is not None else "recorded"
