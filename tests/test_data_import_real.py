@@ -327,3 +327,31 @@ def test_command_line_importers(tmp_path, capsys):
     out = iz.main([str(buf), "--out", str(tmp_path / "b"), "--num-points", "32",
                    "--frame", "robot_base"])
     assert load_real_dataset(out).meta["frame"] == "robot_base"
+
+
+def test_12_bit_depth_video_is_scaled_back(tmp_path):
+    """A 12-bit depth video (values 0..4095 mm) decodes to the stored millimetres."""
+    import imageio_ffmpeg
+
+    cal = one_camera()
+    eps = _episodes(cal, (4, 4))
+    src = write_lerobot(tmp_path / "src", eps, cal, version="v2.1", depth_format="video")
+    info = json.loads((src / "meta/info.json").read_text())
+    key = cal.cameras[0].key or "observation.images.front_depth"
+    info["features"][key]["info"]["video.pix_fmt"] = "gray12le"
+    (src / "meta/info.json").write_text(json.dumps(info))
+    for e, ep in enumerate(eps):  # re-encode as 12 bits (ffmpeg takes the top 12 of 16)
+        path = src / f"videos/chunk-000/{key}/episode_{e:06d}.mp4"
+        mm = quantize_depth(ep.depth["front"])
+        writer = imageio_ffmpeg.write_frames(str(path), (mm.shape[2], mm.shape[1]), fps=10,
+                                             codec="ffv1", pix_fmt_in="gray16le",
+                                             pix_fmt_out="gray12le", macro_block_size=1,
+                                             output_params=["-strict", "experimental"])
+        writer.send(None)
+        for f in mm:
+            writer.send(np.ascontiguousarray(f << 4))
+        writer.close()
+    out = import_lerobot(src, tmp_path / "out", _settings(val_episodes=0, store_depth=True))
+    depth = load_real_dataset(out).train.get(keys.DEPTH).numpy()
+    ref = np.concatenate([ep.depth["front"] for ep in eps])
+    np.testing.assert_allclose(depth, ref, atol=1.5e-3)  # 1 mm + the 12-bit conversion's 1
