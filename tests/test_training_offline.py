@@ -141,3 +141,17 @@ def test_visualize_shows_imported_episodes_and_offline_runs(dataset, tmp_path):
     run = tmp_path / "run"
     train_offline(_cfg(dataset, run, replay_episodes=1))
     assert resolve_dataset(run, "val") == (Path(dataset), "val")
+
+
+def test_diffusion_preset_trains_offline(dataset, tmp_path):
+    from lift3d_rl.config import DiffusionConfig
+
+    cfg = _cfg(dataset, tmp_path / "run")
+    cfg.policy = PolicyConfig(name="diffusion", encoder=EncoderConfig(name="dp3_encoder"),
+                              diffusion=DiffusionConfig(horizon=4, obs_steps=2, action_steps=2,
+                                                        down_dims=[16, 32], inference_steps=2,
+                                                        state_mlp=[16], ema=False))
+    cfg.optim = OptimConfig(batch_size=8, epochs=1)
+    summary = train_offline(cfg)
+    assert np.isfinite(summary["val_errors"]["val/pos_mm"])
+    assert (tmp_path / "run" / REPLAY_PLOT).is_file()
