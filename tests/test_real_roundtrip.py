@@ -227,3 +227,21 @@ def test_two_metaworld_cameras_fuse_and_import_as_two_calibrated_cameras(tmp_pat
         tol = 0.5e-3 * max(float(np.linalg.norm(cams[c].rays_world(), axis=0).max())
                            for c in names) + 1e-6
         assert float((pts[:, None] - union[None]).norm(dim=-1).amin(1).max()) <= tol
+
+
+def test_camera_list_override_names_one_fused_dataset():
+    from omegaconf import OmegaConf
+
+    from lift3d_rl.config import BCConfig
+    from lift3d_rl.data.storage import collect_command, dataset_dir
+    from lift3d_rl.envs.transforms.fuse import camera_names
+    from lift3d_rl.training.run import as_bc_config, validate_config
+
+    cfg = as_bc_config(OmegaConf.merge(OmegaConf.structured(BCConfig), OmegaConf.from_dotlist(
+        ["env.camera=[corner,corner2]", "env.task=reach"])))
+    validate_config(cfg)
+    assert cfg.env.camera == ["corner", "corner2"]
+    assert dataset_dir(cfg.env, cfg.data).name == "reach_corner+corner2_1024pts_224px"
+    assert "'env.camera=[corner,corner2]'" in collect_command(cfg.env, cfg.data)
+    with pytest.raises(ValueError, match="distinct names"):
+        camera_names(["corner", "corner"])
