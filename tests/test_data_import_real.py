@@ -251,6 +251,8 @@ def test_image_size_mismatch(tmp_path):
 def test_missing_camera_key(tmp_path):
     cal = one_camera()
     src = write_lerobot(tmp_path / "src", _episodes(cal, (3, 3)), cal)
+    keyless = Calibration((dataclasses.replace(cal.cameras[0], key=None),), source="cal.yaml")
+    import_lerobot(src, tmp_path / "found", _settings(), calibration=keyless)  # the only depth
     bad = Calibration((dataclasses.replace(cal.cameras[0], key="observation.images.wrist"),),
                       source="cal.yaml")
     with pytest.raises(RecordingError,

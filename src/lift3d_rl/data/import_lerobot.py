@@ -29,6 +29,7 @@ Command line::
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 from collections.abc import Iterator, Sequence
 from pathlib import Path
@@ -92,6 +93,13 @@ def read_lerobot_episodes(root: str | os.PathLike, calibration: Calibration, *,
     """
     layout = LeRobotLayout(root)
     cal_file = calibration.source
+    if len(calibration.cameras) == 1 and calibration.cameras[0].key is None:
+        try:  # one camera without a key: the dataset's only depth feature
+            only = layout.feature_key(None, "depth")
+        except DatasetError:
+            only = None
+        calibration = dataclasses.replace(calibration, cameras=(
+            dataclasses.replace(calibration.cameras[0], key=only),))
     depth_keys = {c.name: _feature(layout, c.key, repr(c.name), cal_file)
                   for c in calibration.cameras}
     rgb_keys = ({c.name: _feature(layout, c.rgb_key, repr(c.name), cal_file)
