@@ -26,7 +26,6 @@ and lives here:
 
 from __future__ import annotations
 
-import json
 import os
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
@@ -331,26 +330,33 @@ def import_episodes(
         raise RecordingError("give both crop_low and crop_high (--crop-low/--crop-high), or "
                              "neither")
     cal_file = calibration.source if calibration is not None else None
-    episodes = list(episodes)
-    if not episodes:
-        raise RecordingError(f"{source.get('path', 'the recording')} holds no episodes")
-    for ep in episodes:
-        _check_episode(ep, calibration, settings.actions, cal_file)
-    dims = {ep.action.shape[1] for ep in episodes}
-    sdims = {0 if ep.state is None else ep.state.shape[1] for ep in episodes}
-    if len(dims) > 1 or len(sdims) > 1:
-        raise RecordingError(f"episodes disagree in action/state sizes ({sorted(dims)} / "
-                             f"{sorted(sdims)}); import them as separate datasets")
-    builder = None
-    if any(ep.point_cloud is None for ep in episodes):
-        assert calibration is not None
-        builder = CloudBuilder(calibration, settings.num_points, crop_low=settings.crop_low,
-                               crop_high=settings.crop_high, fps_method=settings.fps_method)
-    val_ids = _held_out([ep.index for ep in episodes], settings)
-    parts: dict[str, list[TensorDict]] = {"train": [], "val": []}
+    # One pass, episode by episode: check it, then convert it (only its clouds are kept,
+    # not its depth frames); nothing is written until every episode has passed.
+    builder: CloudBuilder | None = None
+    converted: list[tuple[int, TensorDict]] = []
+    tasks: list[str] = []
+    dims: set[tuple[int, int]] = set()
     for ep in tqdm(episodes, desc=f"import {dst.name}", disable=not progress):
-        parts["val" if ep.index in val_ids else "train"].append(
-            _episode_steps(ep, builder, settings, calibration))
+        _check_episode(ep, calibration, settings.actions, cal_file)
+        dims.add((int(ep.action.shape[1]), 0 if ep.state is None else int(ep.state.shape[1])))
+        if len(dims) > 1:
+            raise RecordingError(f"episode {ep.index} ({ep.source}): episodes disagree in "
+                                 f"(action, state) sizes {sorted(dims)}; import them as "
+                                 "separate datasets")
+        if ep.point_cloud is None and builder is None:
+            assert calibration is not None
+            builder = CloudBuilder(calibration, settings.num_points,
+                                   crop_low=settings.crop_low, crop_high=settings.crop_high,
+                                   fps_method=settings.fps_method)
+        converted.append((ep.index, _episode_steps(ep, builder if ep.point_cloud is None
+                                                   else None, settings, calibration)))
+        tasks.append(ep.task)
+    if not converted:
+        raise RecordingError(f"{source.get('path', 'the recording')} holds no episodes")
+    val_ids = _held_out([i for i, _ in converted], settings)
+    parts: dict[str, list[TensorDict]] = {"train": [], "val": []}
+    for index, td in converted:
+        parts["val" if index in val_ids else "train"].append(td)
     splits = {k: torch.cat(v, 0) for k, v in parts.items() if v}
     layout = settings.actions
     a_dim = int(splits["train"].get(keys.ACTION).shape[-1])
@@ -360,11 +366,11 @@ def import_episodes(
     crop_low, crop_high = _workspace(settings, splits["train"])
     state = splits["train"].get(keys.ROBOT_STATE, None)
     state_dim = 0 if state is None else int(state.shape[-1])
-    name = settings.task or next((ep.task for ep in episodes if ep.task), "") or Path(
+    name = settings.task or next((t for t in tasks if t), "") or Path(
         str(source.get("path", dst.name))).name
     camera = "+".join(calibration.names) if calibration is not None else "recorded"
     meta = {
-        "suite": SUITE, "task": name, "tasks": sorted({ep.task for ep in episodes if ep.task}),
+        "suite": SUITE, "task": name, "tasks": sorted({t for t in tasks if t}),
         "camera": camera, "num_points": settings.num_points,
         "crop_low": crop_low, "crop_high": crop_high,
         "crop_given": settings.crop_low is not None,
@@ -379,7 +385,7 @@ def import_episodes(
         "splits": {k: {"episodes": len(v), "steps": int(sum(t.shape[0] for t in v)),
                        "source_episodes": [int(t.get(keys.EPISODE)[0]) for t in v]}
                    for k, v in parts.items() if v},
-        "max_episode_steps": max(ep.length for ep in episodes),
+        "max_episode_steps": max(int(td.batch_size[0]) for _, td in converted),
         "settings": {"val_episodes": settings.val_episodes, "val_fraction": settings.val_fraction,
                      "val_episode_ids": settings.val_episode_ids,
                      "seed": settings.seed, "normalization": settings.normalization,
@@ -510,11 +516,3 @@ def add_common_args(p: Any) -> None:
     p.add_argument("--store-depth", action="store_true")
     p.add_argument("--store-pixels", action="store_true")
     p.add_argument("--task", help="dataset name (default: the recorded task text)")
-
-
-def write_json(path: Path, data: Any) -> None:
-    """Small helper for importers' side files (atomic)."""
-    from lift3d_rl.atomic import write_text_atomic
-
-    write_text_atomic(json.dumps(data, indent=2) + "\n", path)
-
