@@ -429,7 +429,11 @@ class RealDataset:
     stats: ActionStats
 
     def env_config(self) -> EnvConfig:
-        """The :class:`EnvConfig` the encoders read (points, workspace box; no simulator)."""
+        """The :class:`EnvConfig` the encoders read (points, workspace box; no simulator).
+
+        Every field a suite would fill in is set from the dataset, so no suite default is
+        read; ``suite`` only has to name a registered suite and is not used otherwise.
+        """
         m = self.meta
         state_dim = (m["specs"]["robot_state"]["shape"] or [0])[0]
         return EnvConfig(suite="metaworld", task=m["task"], camera=m["camera"],
