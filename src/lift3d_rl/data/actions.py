@@ -77,8 +77,9 @@ def rot6d_to_matrix(r6: torch.Tensor) -> torch.Tensor:
 
 def matrix_to_rot6d(m: np.ndarray | torch.Tensor) -> Any:
     """``(..., 3, 3)`` -> ``(..., 6)``: the first column, then the second."""
-    return (torch.cat if isinstance(m, torch.Tensor) else np.concatenate)(
-        [m[..., :, 0], m[..., :, 1]], -1)
+    if isinstance(m, torch.Tensor):
+        return torch.cat([m[..., :, 0], m[..., :, 1]], -1)
+    return np.concatenate([m[..., :, 0], m[..., :, 1]], -1)
 
 
 @dataclass(frozen=True)
@@ -271,11 +272,16 @@ class ActionStats:
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> ActionStats:
-        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()})
+        return cls(mean=tuple(d["mean"]), std=tuple(d["std"]), low=tuple(d["low"]),
+                   high=tuple(d["high"]), normalization=str(d.get("normalization", "zscore")),
+                   identity_dims=tuple(int(i) for i in d.get("identity_dims", ())))
 
 
 class ActionNormalizer(nn.Module):
     """The stats as buffers (``offset``, ``scale``), so they live in the state dict."""
+
+    offset: torch.Tensor
+    scale: torch.Tensor
 
     def __init__(self, stats: ActionStats) -> None:
         super().__init__()

@@ -213,7 +213,8 @@ class CameraCalibration:
         else:
             pos, rot = self.camera_to_world[:3, 3], self.rotation_opengl
         fovy = math.degrees(2 * math.atan(self.height / (2 * self.fy)))
-        base = PinholeCamera.from_arrays(fovy, self.height, self.width, pos, rot)
+        base = PinholeCamera.from_arrays(fovy, self.height, self.width,
+                                         [float(v) for v in pos], rot)
         return CalibratedCamera(base.fovy, base.height, base.width, base.position, base.rotation,
                                 float(self.depth_range[1]) * 2.0, float(self.fx),
                                 float(self.fy), float(self.cx), float(self.cy))

@@ -124,7 +124,7 @@ def write_lerobot(
         tmp.mkdir(parents=True)
         tasks = sorted({ep.task for ep in episodes})
         task_index = {t: i for i, t in enumerate(tasks)}
-        rgb_keys = {c.name: c.rgb_key for c in cams if c.rgb_key}
+        rgb_keys = {c.name: str(c.rgb_key) for c in cams if c.rgb_key}
         features: dict[str, Any] = {
             "timestamp": {"dtype": "float32", "shape": [1]},
             "frame_index": {"dtype": "int64", "shape": [1]},
@@ -139,7 +139,8 @@ def write_lerobot(
             kind = {"video": "video", "array": "uint16"}.get(depth_format, "image")
             info = ({"video.pix_fmt": "gray16le", "video.codec": "ffv1",
                      "video.is_depth_map": True} if kind == "video" else {})
-            features[c.key] = {"dtype": kind, "shape": [c.height, c.width, 1], "info": info}
+            features[str(c.key)] = {"dtype": kind, "shape": [c.height, c.width, 1],
+                                    "info": info}
             if c.name in rgb_keys:
                 features[rgb_keys[c.name]] = {
                     "dtype": "video" if depth_format == "video" else "image",
@@ -161,7 +162,7 @@ def write_lerobot(
             for c in cams:
                 raw = (quantize_depth(ep.depth[c.name], c.depth_scale, max_depth)
                        if depth_in_metres else np.asarray(ep.depth[c.name], np.uint16))
-                streams = [(c.key, raw, True)]
+                streams: list[tuple[str, np.ndarray, bool]] = [(str(c.key), raw, True)]
                 if c.name in rgb_keys:
                     streams.append((rgb_keys[c.name], np.asarray(ep.rgb[c.name], np.uint8), False))
                 for key, frames, is_depth in streams:

@@ -91,7 +91,7 @@ def read_lerobot_episodes(root: str | os.PathLike, calibration: Calibration, *,
     Raises:
         DatasetError: not a LeRobot dataset; RecordingError: a missing feature.
     """
-    layout = LeRobotLayout(root)
+    layout = LeRobotLayout(Path(root))
     cal_file = calibration.source
     if len(calibration.cameras) == 1 and calibration.cameras[0].key is None:
         try:  # one camera without a key: the dataset's only depth feature
@@ -157,7 +157,7 @@ def import_lerobot(src: str | os.PathLike, dst: str | os.PathLike, settings: Imp
     Returns:
         ``dst``.
     """
-    layout = LeRobotLayout(src)
+    layout = LeRobotLayout(Path(src))
     if calibration is None:
         calibration = dataset_calibration(src)
         if calibration is None:

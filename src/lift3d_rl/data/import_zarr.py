@@ -117,12 +117,13 @@ def read_zarr_episodes(path: str | os.PathLike, *, calibration: Calibration | No
         raise RecordingError(f"{path}: meta/episode_ends ends at {int(ends[-1])} but data/action "
                              f"has {total} steps; the buffer is inconsistent (re-export it)")
     starts = np.concatenate([[0], ends[:-1]])
+    depth_camera = calibration.cameras[0].name if calibration is not None else ""
     for i, (s, e) in enumerate(zip(starts.tolist(), ends.tolist(), strict=True)):
         src = f"{path} episode {i} (steps {s}:{e})"
         yield RecordedEpisode(
             index=i, source=src, action=np.asarray(action[s:e], dtype=np.float64),
             state=None if state is None else np.asarray(state[s:e], dtype=np.float32),
-            depth={} if depth is None else {calibration.cameras[0].name: np.asarray(depth[s:e])},
+            depth={} if depth is None else {depth_camera: np.asarray(depth[s:e])},
             point_cloud=None if cloud is None else np.asarray(cloud[s:e], dtype=np.float32))
 
 

@@ -30,7 +30,7 @@ import os
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import torch
@@ -261,8 +261,9 @@ def _sample_given_clouds(ep: RecordedEpisode, settings: ImportSettings
     """Clouds recorded as points (DP3): crop, then FPS to ``num_points`` (same transforms)."""
     from lift3d_rl.envs.transforms import CropBox, FarthestPointSample
 
+    assert ep.point_cloud is not None
     pts = torch.from_numpy(np.asarray(ep.point_cloud[..., :3], dtype=np.float32))
-    if settings.crop_low is not None:
+    if settings.crop_low is not None and settings.crop_high is not None:
         pts = CropBox(settings.crop_low, settings.crop_high)(
             TensorDict({keys.POINT_CLOUD: pts}, batch_size=[pts.shape[0]])).get(keys.POINT_CLOUD)
     sampler = FarthestPointSample(settings.num_points, companion_keys=(),
@@ -357,7 +358,7 @@ def import_episodes(
     parts: dict[str, list[TensorDict]] = {"train": [], "val": []}
     for index, td in converted:
         parts["val" if index in val_ids else "train"].append(td)
-    splits = {k: torch.cat(v, 0) for k, v in parts.items() if v}
+    splits = {k: cast(TensorDict, torch.cat(v, 0)) for k, v in parts.items() if v}
     layout = settings.actions
     a_dim = int(splits["train"].get(keys.ACTION).shape[-1])
     stats = ActionStats.fit(splits["train"].get(keys.ACTION),
@@ -401,7 +402,7 @@ def import_episodes(
 def _workspace(settings: ImportSettings, train: TensorDict) -> tuple[list[float], list[float]]:
     """The crop box, or (no crop given) the training clouds' bounds padded by 5 %: the
     box the ``workspace`` point normalisation maps to ``[-1, 1]^3``."""
-    if settings.crop_low is not None:
+    if settings.crop_low is not None and settings.crop_high is not None:
         return [float(v) for v in settings.crop_low], [float(v) for v in settings.crop_high]
     pts = train.get(keys.POINT_CLOUD).reshape(-1, 3)
     lo, hi = pts.amin(0), pts.amax(0)
