@@ -46,10 +46,11 @@ SUBLAYERS: dict[str, tuple[tuple[str, ...], ...]] = {
         ("checks",),
     ),
     "lift3d_rl.data": (
-        ("signature", "expert", "sequences"),
+        ("signature", "expert", "sequences", "calibration", "actions"),
         ("storage",),
-        ("frames", "episodes", "checks", "replay", "view"),
-        ("collect", "minari", "frames_sim", "frames_lerobot"),  # the sources
+        ("frames", "episodes", "checks", "replay", "view", "real"),
+        ("collect", "minari", "frames_sim", "frames_lerobot",  # the sources
+         "import_lerobot", "import_zarr", "export_lerobot"),
         ("demos", "frame_sources"),  # the dispatchers above them
     ),
 }

@@ -16,6 +16,7 @@ from typing import Any
 
 from lift3d_rl.config import DataConfig, EnvConfig
 from lift3d_rl.envs.suite import get_suite, resolve_env_config
+from lift3d_rl.envs.transforms.fuse import camera_label
 
 __all__ = [
     "SCRIPTED",
@@ -56,7 +57,8 @@ _DATA_FIELDS_STORED = (
 
 def dataset_name(env_cfg: EnvConfig) -> str:
     """Directory name ``<task>_<camera>_<num_points>pts_<image_size>px``."""
-    return f"{env_cfg.task}_{env_cfg.camera}_{env_cfg.num_points}pts_{env_cfg.image_size}px"
+    return (f"{env_cfg.task}_{camera_label(env_cfg.camera)}_{env_cfg.num_points}pts_"
+            f"{env_cfg.image_size}px")  # several cameras (fused): corner+corner2
 
 
 def dataset_dir(env_cfg: EnvConfig, data_cfg: DataConfig) -> Path:
