@@ -20,6 +20,7 @@ from pathlib import Path
 
 
 def main(argv: list[str] | None = None) -> int:
+    from lift3d_rl.data.storage import DatasetError
     from lift3d_rl.data.view import export_episode, log_rerun, resolve_dataset
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -43,7 +44,7 @@ def main(argv: list[str] | None = None) -> int:
         for path in export_episode(root, out, episode=args.episode, split=split,
                                    frames=args.frames, video=not args.no_video):
             print(f"wrote {path}")
-    except (FileNotFoundError, ValueError, ImportError) as err:
+    except (FileNotFoundError, ValueError, ImportError, DatasetError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
     return 0

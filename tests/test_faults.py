@@ -618,3 +618,216 @@ def test_the_shipped_presets_pass_validation(preset, tmp_path):
 
     cfg = as_bc_config(_compose(preset, [f"data.root={tmp_path}/demos", "device=cpu"]))
     check_bc_config(cfg)  # the validation is not stricter than what the recipes ship
+
+
+# ---------------------------------------------------------------------- hostile trial (2)
+# Lost
+@pytest.mark.parametrize("target", ["summary.json", "checkpoints/last.pt", "checkpoints/best.pt",
+                                    "metrics.csv"])
+def test_evaluation_output_never_replaces_an_existing_file(finished_run, tmp_path, target):
+    run = _copy_run(finished_run, tmp_path / "run")
+    victim = run.root / target
+    before = victim.read_bytes()
+    cfg = EvalRunConfig(checkpoint=str(run.best), output=str(victim))
+    with pytest.raises(ConfigError, match="evaluation never replaces a file"):
+        evaluate_checkpoint(cfg, env_factory=_never, policy_factory=_never)
+    assert victim.read_bytes() == before
+
+
+def test_evaluation_output_into_a_directory_writes_a_new_file_inside(finished_run, tmp_path):
+    from test_training_toys import make_toy_env
+
+    run = _copy_run(finished_run, tmp_path / "run")
+    before = {p: p.read_bytes() for p in run.root.rglob("*") if p.is_file()}
+    cfg = EvalRunConfig(checkpoint=str(run.best), output=str(run.root))
+    cfg.eval.episodes, cfg.eval.videos = 1, 1
+    first = evaluate_checkpoint(cfg, env_factory=make_toy_env, policy_factory=toy_policy_factory)
+    second = evaluate_checkpoint(cfg, env_factory=make_toy_env, policy_factory=toy_policy_factory)
+    assert first["output"] != second["output"]  # same second: a second name, not a replace
+    for result in (first, second):
+        out = Path(result["output"])
+        assert out.parent == run.root and out.is_file() and out not in before
+        assert all(Path(v).parent.parent == run.root / "videos" for v in result["videos"])
+    assert {p: p.read_bytes() for p in before} == before
+
+
+# Crash
+def test_more_points_than_the_image_has_pixels_is_refused_before_any_work(tmp_path):
+    cfg = tiny_bc_config(tmp_path, **QUICK, **{"env.num_points": 10_000_000,
+                                               "env.image_size": 224})
+    with pytest.raises(ConfigError, match=r"env.num_points=10000000: more than the 50176 pixels"):
+        train(cfg, env_factory=_never, policy_factory=_never, data_factory=_never)
+    assert not (tmp_path / "run").exists()
+    from lift3d_rl.config import CollectConfig
+    from lift3d_rl.validate import check_collect_config
+
+    collect_cfg = CollectConfig(env=EnvConfig(num_points=5000, image_size=64))
+    with pytest.raises(ConfigError, match="env.num_points=5000: more than the 4096 pixels"):
+        check_collect_config(collect_cfg)
+
+
+# Silent
+@pytest.mark.parametrize("encoder", ["pointnet_lite", "pointnet", "pointnet2", "dp3_encoder"])
+def test_encoder_checkpoint_for_an_encoder_that_never_reads_it_is_refused(tmp_path, encoder):
+    from lift3d_rl.models.encoders import ENCODERS
+    from lift3d_rl.preflight import CHECKPOINT_ENCODERS
+
+    assert set(ENCODERS) - set(CHECKPOINT_ENCODERS) == {"pointnet_lite", "pointnet",
+                                                         "pointnet2", "dp3_encoder"}
+    weights = tmp_path / "w.pt"
+    torch.save({"w": torch.zeros(1)}, weights)
+    cfg = tiny_bc_config(tmp_path, **QUICK, **{"policy.encoder.name": encoder,
+                                               "policy.encoder.checkpoint": str(weights)})
+    with pytest.raises(ConfigError, match=rf"policy.encoder.checkpoint=.*{encoder!r} encoder "
+                                          "has no pretrained weights and never reads it"):
+        train(cfg, env_factory=_never, policy_factory=_never, data_factory=_never)
+
+
+def test_eval_seeds_overlapping_the_training_layouts_are_refused(tmp_path):
+    cfg = tiny_bc_config(tmp_path, **QUICK, **{"eval.seed_start": 0})
+    with pytest.raises(ConfigError, match=r"eval.seed_start=0: evaluation seeds 0..0 overlap "
+                                          r"the training demonstrations' seeds 0..53"):
+        train(cfg, env_factory=_never, policy_factory=_never, data_factory=_never)
+    cfg.eval.seed_start = 54  # just past data.train_seed_start + episodes + max_retries
+    check_bc_config(cfg)
+
+
+def test_evaluating_a_checkpoint_on_its_training_layouts_warns(finished_run, tmp_path):
+    from test_training_toys import make_toy_env
+
+    cfg = EvalRunConfig(checkpoint=str(finished_run.best), output=str(tmp_path / "e.json"))
+    cfg.eval.episodes, cfg.eval.videos, cfg.eval.seed_start = 1, 0, 1
+    with pytest.warns(UserWarning, match=r"eval.seed_start=1: evaluation seeds 1..1 overlap"):
+        evaluate_checkpoint(cfg, env_factory=make_toy_env, policy_factory=toy_policy_factory)
+
+
+def test_visualizing_a_dataset_with_a_flipped_byte_is_refused(tmp_path, capsys):
+    import importlib.util
+
+    from test_visualize import REPO, _split
+
+    from lift3d_rl.config import BCConfig
+    from lift3d_rl.data.storage import DatasetCorruptedError, dataset_dir, write_dataset
+    from lift3d_rl.data.view import export_episode
+
+    cfg = BCConfig()
+    cfg.data.root = str(tmp_path / "demos")
+    path = write_dataset(dataset_dir(cfg.env, cfg.data), {"train": _split(2), "val": _split(1)},
+                         {"task": cfg.env.task})
+    cloud = next(p for p in (path / "train").rglob("*.memmap") if "point_cloud" in p.name)
+    raw = bytearray(cloud.read_bytes())
+    raw[3] ^= 0x7F  # the exponent byte of the first coordinate: -8.7e37-like values
+    cloud.write_bytes(bytes(raw))
+    with pytest.raises(DatasetCorruptedError, match="fails its file checksums"):
+        export_episode(path, tmp_path / "viz")
+    spec = importlib.util.spec_from_file_location("visualize", REPO / "recipes" / "visualize.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    assert mod.main([str(path), "--out", str(tmp_path / "viz2"), "--no-video"]) == 2
+    assert "fails its file checksums" in capsys.readouterr().err
+    assert not (tmp_path / "viz").exists() and not (tmp_path / "viz2").exists()
+
+
+def _loss_columns(run_dir) -> list[dict]:
+    rows = read_metrics_csv(RunDir(run_dir).metrics)
+    return [{k: v for k, v in r.items() if not k.startswith("time/") and "per_s" not in k}
+            for r in rows]  # everything but wall-clock rates
+
+
+@pytest.mark.parametrize("kill", ["mid_epoch", "before_evaluation"])
+def test_metrics_after_kill_and_resume_equal_an_uninterrupted_run(tmp_path, monkeypatch, kill):
+    from test_training_toys import make_toy_env, toy_data_factory
+
+    from lift3d_rl.training.optim import GradientStep
+
+    over = {"optim.epochs": 2, "eval.episodes": 1, "eval.num_envs": 1, "eval.videos": 0,
+            "checkpoint_every_steps": 4}  # 8 steps per epoch: saves at 4 and at its end (8)
+    straight = tiny_bc_config(tmp_path / "a", **over)
+    train(straight, **TOYS)
+    cut = tiny_bc_config(tmp_path / "b", **over)
+    real_update, calls = GradientStep.__call__, {"evals": 0}
+
+    def crash_at_step_6(self, batch, step):
+        if step == 6:
+            raise KeyboardInterrupt("simulated kill")
+        return real_update(self, batch, step)
+
+    def crash_at_first_evaluation(cfg, **kw):
+        calls["evals"] += 1
+        raise KeyboardInterrupt("simulated kill")
+
+    if kill == "mid_epoch":
+        monkeypatch.setattr(GradientStep, "__call__", crash_at_step_6)
+        factories = TOYS
+    else:
+        factories = {**TOYS, "env_factory": crash_at_first_evaluation}
+    with pytest.raises(KeyboardInterrupt):
+        train(cut, **factories)
+    monkeypatch.setattr(GradientStep, "__call__", real_update)
+    counters = ckpt.load_checkpoint(RunDir(cut.run_dir).last)["counters"]
+    assert counters["step_in_epoch"] == (4 if kill == "mid_epoch" else 8)
+    cut.resume = cut.run_dir
+    train(cut, env_factory=make_toy_env, policy_factory=toy_policy_factory,
+          data_factory=toy_data_factory)
+    assert _loss_columns(cut.run_dir) == _loss_columns(straight.run_dir)
+
+
+def test_a_hand_edited_config_yaml_does_not_win_on_resume_and_is_kept(finished_run, tmp_path,
+                                                                       capsys):
+    import yaml
+
+    run = _copy_run(finished_run, tmp_path / "run")
+    edited = yaml.safe_load(run.config.read_text())
+    edited["optim"]["lr"] = 0.5
+    run.config.write_text(yaml.safe_dump(edited))
+    cfg = tiny_bc_config(tmp_path, **QUICK)
+    cfg.resume, cfg.optim.max_steps = str(run.root), 4
+    assert train(cfg, **TOYS)["steps"] == 4
+    note = capsys.readouterr().out
+    assert "config.yaml was edited" in note and "optim.lr=0.5" in note
+    assert "uses the command line's config" in note
+    kept = run.root / "config.yaml.edited"
+    assert yaml.safe_load(kept.read_text())["optim"]["lr"] == 0.5
+    assert yaml.safe_load(run.config.read_text())["optim"]["lr"] == cfg.optim.lr
+
+
+def test_an_unedited_config_yaml_gives_no_note_on_resume(finished_run, tmp_path, capsys):
+    run = _copy_run(finished_run, tmp_path / "run")
+    cfg = tiny_bc_config(tmp_path, **QUICK)
+    cfg.resume, cfg.optim.max_steps = str(run.root), 3
+    train(cfg, **TOYS)
+    assert "was edited" not in capsys.readouterr().out
+    assert not (run.root / "config.yaml.edited").exists()
+
+
+def test_knn_larger_than_the_points_of_a_tokenizer_stage_is_refused(tmp_path):
+    cfg = tiny_bc_config(tmp_path, **QUICK, **{
+        "env.num_points": 64, "policy.encoder.num_tokens": 8, "policy.encoder.tokenizer_stages": 3,
+        "policy.encoder.knn": 40})  # stage inputs: 64, 32, 16 points
+    with pytest.raises(ConfigError, match=r"policy.encoder.knn=40: more than the 16 points "
+                                          r"tokenizer stage 3 of 3"):
+        train(cfg, env_factory=_never, policy_factory=_never, data_factory=_never)
+    cfg.policy.encoder.knn = 16
+    check_bc_config(cfg)
+
+
+def test_resume_auto_in_a_copied_finished_run_checks_the_copy(finished_run, tmp_path, capsys):
+    run = _copy_run(finished_run, tmp_path / "copy")
+    cfg = tiny_bc_config(tmp_path, **QUICK)
+    cfg.run_dir, cfg.resume = str(run.root), "auto"
+    summary = train(cfg, env_factory=_never, policy_factory=_never, data_factory=_never)
+    assert summary["run_dir"] == str(run.root)
+    assert summary["copied_from"] == str(finished_run.root)
+    assert "is a copy of" in capsys.readouterr().out
+    _flip_tensor_byte(run.last)
+    with pytest.raises(CheckpointCorruptedError, match=r"copy/checkpoints/last\.pt is corrupted"):
+        train(cfg, env_factory=_never, policy_factory=_never, data_factory=_never)
+
+
+# Unclear
+@pytest.mark.parametrize("option", ["data.train_seed_start", "data.val_seed_start",
+                                    "eval.seed_start"])
+def test_negative_seed_start_names_the_option(tmp_path, option):
+    cfg = tiny_bc_config(tmp_path, **QUICK, **{option: -5})
+    with pytest.raises(ConfigError, match=rf"{option}=-5: must be >= 0"):
+        train(cfg, env_factory=_never, policy_factory=_never, data_factory=_never)

@@ -27,6 +27,7 @@ from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
+from lift3d_rl import preflight
 from lift3d_rl.config import (
     BCConfig,
     CollectConfig,
@@ -146,6 +147,7 @@ def env_problems(cfg: EnvConfig, prefix: str = "env") -> list[str]:
     if not cfg.robot_state_indices or any(i < 0 for i in cfg.robot_state_indices):
         out.append(f"{prefix}.robot_state_indices={list(cfg.robot_state_indices)!r}: must be "
                    "a non-empty list of indices >= 0")
+    out += preflight.size_problems(cfg, prefix)
     return out + _device(cfg.device, f"{prefix}.device")
 
 
@@ -177,6 +179,7 @@ def data_problems(cfg: DataConfig, env: EnvConfig | None = None, *,
         out.append(f"{prefix}.min_success_steps={cfg.min_success_steps}: more than the "
                    f"{env.max_episode_steps} steps of an episode (env.max_episode_steps); "
                    "no episode could pass")
+    out += preflight.seed_problems(cfg)
     if out:
         return out
     # Seeds each split may use at most; the ranges must not overlap.
@@ -227,6 +230,7 @@ def eval_problems(cfg: EvalConfig, prefix: str = "eval") -> list[str]:
     out += _at_least(cfg.num_envs, 1, f"{prefix}.num_envs")
     out += _at_least(cfg.videos, 0, f"{prefix}.videos")
     out += _at_least(cfg.torch_threads, 1, f"{prefix}.torch_threads")
+    out += preflight.seed_problems(ev=cfg) if prefix == "eval" else []
     return out + _choice(cfg.mode, EVAL_MODES, f"{prefix}.mode")
 
 
@@ -283,6 +287,7 @@ def policy_problems(cfg: PolicyConfig) -> list[str]:
         out += lora_config_problems(enc.lora, f"{pre}.lora")
     if enc.checkpoint is not None and not Path(enc.checkpoint).is_file():
         out.append(f"{pre}.checkpoint={enc.checkpoint!r}: no such file")
+    out += preflight.checkpoint_problems(enc, pre)
     out += _choice(cfg.head.name, HEADS, "policy.head.name")
     if not all(isinstance(h, int) and h >= 1 for h in cfg.head.hidden):
         out.append(f"policy.head.hidden={list(cfg.head.hidden)!r}: widths must be >= 1")
@@ -353,6 +358,9 @@ def check_bc_config(cfg: BCConfig) -> None:
                          for p in data_problems(cfg.data, env, min_val_episodes=1)])
     problems += optim_problems(cfg.optim) + eval_problems(cfg.eval)
     problems += logger_problems(cfg.logger) + policy_problems(cfg.policy) + run_problems(cfg)
+    problems += _unique([p for env in envs for p in preflight.knn_problems(cfg.policy.encoder,
+                                                                            env)])
+    problems += [p for p in [preflight.eval_seed_overlap(cfg.data, cfg.eval)] if p]
     if problems:
         _raise(problems)
     from lift3d_rl.envs.suite import resolve_env_config

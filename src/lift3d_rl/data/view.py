@@ -79,8 +79,10 @@ def load_episode(dataset: Path, split: str, episode: int) -> TensorDictBase:
     Raises:
         ValueError: an unknown split or episode (names the ones there are).
     """
-    from lift3d_rl.data.storage import load_split_dir
+    from lift3d_rl.data.storage import load_split_dir, verify_files
 
+    verify_files(dataset, _metadata(dataset),  # a flipped byte is refused, as training does
+                 redo="delete it and collect (or import) it again")
     if not (dataset / split).is_dir():
         there = sorted(d.name for d in dataset.iterdir() if d.is_dir() and not
                        d.name.startswith("."))
@@ -92,6 +94,21 @@ def load_episode(dataset: Path, split: str, episode: int) -> TensorDictBase:
         raise ValueError(f"no episode {episode} in {dataset.name}/{split}; episodes: "
                          f"{episodes[0]}..{episodes[-1]} ({len(episodes)})")
     return td[ids == episode].clone()
+
+
+def _metadata(dataset: Path) -> dict[str, Any]:
+    """``metadata.json`` of any dataset format this viewer reads (its file checksums)."""
+    from lift3d_rl.data.storage import DatasetCorruptedError
+
+    try:
+        meta = json.loads((dataset / METADATA).read_text())
+    except (OSError, ValueError) as err:
+        raise DatasetCorruptedError(f"{dataset}/{METADATA} is unreadable ({err}); delete the "
+                                    "dataset and collect it again") from err
+    if not isinstance(meta, dict) or meta.get("complete") is not True:
+        raise DatasetCorruptedError(f"{dataset} is not marked complete; delete it and collect "
+                                    "it again")
+    return meta
 
 
 def frame_steps(length: int, count: int) -> list[int]:

@@ -14,6 +14,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import typing
+import warnings
 from datetime import datetime
 from pathlib import Path
 from typing import Any
@@ -230,12 +231,17 @@ def evaluate_checkpoint(cfg: EvalRunConfig, *, env_factory: EnvFactory | None = 
         IncompatibleEnvError: an ``env.*`` override the policy cannot take.
     """
     from lift3d_rl.envs.suite import get_suite, resolve_env_config
+    from lift3d_rl.preflight import eval_seed_overlap
+    from lift3d_rl.training.eval_output import output_problems, unused_path
     from lift3d_rl.validate import ConfigError, check_eval_config, env_problems
 
     path = checkpoint_file(cfg.checkpoint)
     run_root = path.parent.parent
-    out_dir = Path(cfg.output).parent if cfg.output else run_root / "eval"
+    given = Path(cfg.output) if cfg.output else None
+    out_dir = (given if given.is_dir() else given.parent) if given else run_root / "eval"
     check_eval_config(cfg.eval, cfg.device, str(path), out_dir)
+    if given is not None and (problems := output_problems(given, path)):
+        raise ConfigError(problems)  # nothing a user has is ever replaced
     payload = load_checkpoint(path)  # verifies the digest: a damaged file is refused
     bc_cfg = _rebuild_config(payload)
     trained = resolve_env_config(bc_cfg.env)
@@ -256,6 +262,10 @@ def evaluate_checkpoint(cfg: EvalRunConfig, *, env_factory: EnvFactory | None = 
     if problems:
         raise ConfigError(problems)
     target = resolve_env_config(target)
+    overlap = eval_seed_overlap(bc_cfg.data, cfg.eval)
+    if overlap and "task" not in changed and "suite" not in changed:
+        warnings.warn(f"{overlap}. This evaluation goes on, but its success rate is not a "
+                      "held-out score", UserWarning, stacklevel=2)
     print(f"trained on {_describe(trained)}, evaluating on {_describe(target)}"
           + (f" (env overrides: {changed})" if changed else ""), flush=True)
     if policy_factory is None:  # sizes from the env's specs
@@ -269,14 +279,17 @@ def evaluate_checkpoint(cfg: EvalRunConfig, *, env_factory: EnvFactory | None = 
                "trained_on": _where(trained), "evaluated_on": _where(target),
                "env_overrides": changed}
     tag = f"{path.stem}_{task_label(target)}_{target.camera}"
-    if cfg.eval.videos:
+    stamped = f"{tag}_{datetime.now():%Y-%m-%d_%H-%M-%S}"
+    if given is None or given.is_dir():
+        out = unused_path((given or run_root / "eval") / f"{stamped}.json")
+    else:
+        out = unused_path(given)  # only if another process created it meanwhile
+    if cfg.eval.videos:  # beside the JSON, in a folder of this evaluation's own
         videos = record_videos(policy, target, eval_seeds(cfg.eval)[: cfg.eval.videos],
-                               run_root / "eval" / "videos" / tag,
+                               unused_path(out.parent / "videos" / out.stem),
                                stop_on_success=cfg.eval.stop_on_success,
                                env_factory=env_factory)
         result["videos"] = [str(v) for v in videos]
-    out = Path(cfg.output) if cfg.output else (
-        run_root / "eval" / f"{tag}_{datetime.now():%Y-%m-%d_%H-%M-%S}.json")
     write_json_atomic(result, out)
     result["output"] = str(out)
     return result

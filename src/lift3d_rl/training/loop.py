@@ -83,6 +83,11 @@ def start_run(cfg: RunConfig) -> tuple[RunDir, str]:
         note = ckpt.resume_note(saved, config_dict(cfg))
         if note and distributed.current().is_main:
             print(note)
+        if distributed.current().is_main:  # a hand-edited config.yaml does not win: say so
+            from lift3d_rl.training.resume_checks import edited_config_note
+
+            if edited := edited_config_note(run, saved):
+                print(edited, flush=True)
     if cfg.torch_threads is not None:
         torch.set_num_threads(cfg.torch_threads)
     seed_everything(cfg.seed)
@@ -153,6 +158,9 @@ class TrainState:
     elapsed_s: float = 0.0  # wall time of earlier parts of a resumed run
     logger_run_id: str | None = None  # wandb run id, reused on resume
     rows: list[dict[str, Any]] = dataclasses.field(default_factory=list)
+    # sums of update()'s scalars over the steps done in the unfinished epoch, so that a
+    # resumed epoch logs the mean of all its steps, as an uninterrupted run does
+    epoch_sums: dict[str, float] = dataclasses.field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -299,7 +307,9 @@ def fit(cfg: RunConfig, objective: Objective, run: RunDir, *, resume: bool = Fal
                            disable=not show)
     bar.update(state.epoch)
     for epoch in range(state.epoch, cfg.optim.epochs):
-        sums: dict[str, float] = {}
+        # a resumed epoch continues the sums of its steps before the interruption
+        sums: dict[str, float] = dict(state.epoch_sums) if state.step_in_epoch else {}
+        earlier = state.step_in_epoch if sums else 0  # steps in sums from before
         n_steps, n_samples, timer = 0, 0, Timer()
         steps_bar = console.progress(desc=f"epoch {epoch + 1}", unit="step", leave=False,
                                      total=sampler.steps_per_epoch - state.step_in_epoch,
@@ -325,6 +335,7 @@ def fit(cfg: RunConfig, objective: Objective, run: RunDir, *, resume: bool = Fal
                     break
                 if every and state.step % every == 0 and info.is_main:  # mid-epoch resume point
                     state.elapsed_s = elapsed_before + time.perf_counter() - start
+                    state.epoch_sums = dict(sums)
                     save(run.last, ckpt.get_rng_state())
         steps_bar.close()
         distributed.broadcast_module(objective.model, buffers_only=True)
@@ -335,12 +346,15 @@ def fit(cfg: RunConfig, objective: Objective, run: RunDir, *, resume: bool = Fal
         row: dict[str, Any] = {M.EPOCH: state.epoch, M.STEP: state.step,
                                M.TIME_EPOCH: timer.seconds,
                                M.TRAIN_LR: objective.optimizer.param_groups[0]["lr"]}
-        if n_steps:
-            means = {k: v / n_steps for k, v in sums.items()}
+        if n_steps + earlier:
+            means = {k: v / (n_steps + earlier) for k, v in sums.items()}
             if "loss" in means:
                 means["loss"] = distributed.all_reduce_mean(means["loss"])
             row |= objective.train_metrics(means)
-            row[M.TIME_TRAIN_SAMPLES_PER_S] = n_samples * info.world_size / timer.seconds
+            if n_steps:
+                row[M.TIME_TRAIN_SAMPLES_PER_S] = n_samples * info.world_size / timer.seconds
+        # kept while the epoch is unfinished (max_steps reached mid-way), else reset
+        state.epoch_sums = dict(sums) if state.step_in_epoch else {}
         if show:
             console.say(console.epoch_line(row, cfg.optim.epochs))
         rng_after_training = ckpt.get_rng_state()

@@ -259,8 +259,10 @@ def pretrain(cfg: Any) -> dict[str, Any]:
     _validate(cfg)
     start = time.perf_counter()
     run, mode = start_run(cfg)
-    if mode == "finished":
-        return run.read_summary()
+    if mode == "finished":  # its own checkpoints verified, run_dir = this directory
+        from lift3d_rl.training.resume_checks import verify_finished_run
+
+        return verify_finished_run(run)
     try:
         model = build_mae(cfg.mae, cfg.frames.image_size).to(resolve_device(cfg.device))
         with ckpt.preserve_rng():  # rendering/loading frames leaves the training RNG alone

@@ -134,8 +134,10 @@ def train(cfg: Any, *, env_factory: EnvFactory | None = None,
         policy_env(cfg.env, env_factory)
     start = time.perf_counter()
     run, mode = start_run(cfg)
-    if mode == "finished":
-        return run.read_summary()
+    if mode == "finished":  # its own checkpoints verified, run_dir = this directory
+        from lift3d_rl.training.resume_checks import verify_finished_run
+
+        return verify_finished_run(run)
     try:
         device = resolve_device(cfg.device)
         if policy_factory is None:  # sizes from the env's specs
