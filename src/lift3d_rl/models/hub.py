@@ -74,7 +74,8 @@ def _reason(err: BaseException) -> str:
     if isinstance(err, errors.LocalEntryNotFoundError):
         return f"not in the cache, and the hub could not be reached ({_short(_root(err))})"
     if isinstance(err, errors.GatedRepoError):
-        return "gated repo: accept its terms on the hub, then `hf auth login`"
+        return ("gated repo: accept its terms on the hub, then `hf auth login` (or set "
+                "HF_TOKEN)")
     if isinstance(err, errors.RepositoryNotFoundError):
         return "repo not found (or private: `hf auth login`)"
     if isinstance(err, errors.EntryNotFoundError):

@@ -64,6 +64,7 @@ class Request:
     method: str
     path: str
     user_agent: str
+    authorization: str = ""  # the ``Authorization`` header (``Bearer <HF_TOKEN>``), or ""
 
 
 def _git_blob_sha1(data: bytes) -> str:
@@ -105,6 +106,7 @@ class StandInHub:
         self._thread: threading.Thread | None = None
         self._lock = threading.Lock()
         self.requests: list[Request] = []
+        self.token: str | None = None  # set: every repo is gated behind this token
 
     # --- content ---------------------------------------------------------------------
     @staticmethod
@@ -118,6 +120,10 @@ class StandInHub:
         entry = _File(path, path.stat().st_size, _sha256(path), lfs)
         self._repos.setdefault(repo_id, {})[filename] = entry
         self._blobs[entry.sha256] = entry
+
+    def require_token(self, token: str | None) -> None:
+        """Gate every repo: ``resolve`` requests without ``Bearer <token>`` get 401 GatedRepo."""
+        self.token = token
 
     def add_repo(self, repo_id: str) -> None:
         """Declare an (empty) repo: its missing files answer 404 EntryNotFound, not 401."""
@@ -212,9 +218,14 @@ def _handler(hub: StandInHub) -> type[BaseHTTPRequestHandler]:
 
         def _answer(self, body: bool) -> None:
             path = unquote(urlsplit(self.path).path)
-            hub._record(Request(self.command, path, self.headers.get("User-Agent", "")))
+            auth = self.headers.get("Authorization", "")
+            hub._record(Request(self.command, path, self.headers.get("User-Agent", ""), auth))
             status, headers, entry = 404, {"X-Error-Code": "EntryNotFound"}, None
-            if (m := _RESOLVE.match(path)) is not None:
+            m = _RESOLVE.match(path)
+            if m is not None and hub.token is not None and auth != f"Bearer {hub.token}":
+                status, headers = 401, {"X-Error-Code": "GatedRepo",
+                                        "X-Error-Message": "Access to this repo is restricted"}
+            elif m is not None:
                 status, headers, entry = hub._resolve(m["repo"], m["rev"], m["file"])
             elif path.startswith("/_lfs/") and path[6:] in hub._blobs:
                 status, headers, entry = 200, {}, hub._blobs[path[6:]]

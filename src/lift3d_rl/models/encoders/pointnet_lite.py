@@ -2,7 +2,7 @@
 
 PointNet (Qi et al., CVPR 2017) without the input/feature transform nets and without the
 FC head: a shared per-point MLP ``3 -> 64 -> 128 -> 256`` (BatchNorm + ReLU) followed by a
-global max-pool, as in the reference BC run (``notes/bc-reference-run.md``); 42,496
+global max-pool, as in the reference BC run (``docs/reference-run.md``); 42,496
 parameters instead of the paper network's 3.46 M.
 """
 
