@@ -11,7 +11,8 @@ Prints the Markdown tables (MetaWorld Easy (7) / Medium (5) / Hard (2) / Very ha
 group means and Mean S.R., next to Adroit's hammer / door / pen and their mean when
 Adroit runs are there: the paper's Table 4; then per-task success, Adroit first: Table 6;
 best and last success) and writes ``results.md``, ``results.csv`` and
-``success_curves.png`` under ``--out``. A cell that lacks any expected run (task x camera x
+``success_curves.png`` under ``--out`` (default: ``results/`` inside the first runs
+argument, so nothing lands in the current directory unasked). A cell that lacks any expected run (task x camera x
 seed) says which instead of averaging over the rest. A suite name in ``--tasks`` asks for
 its paper tasks (``metaworld``: the 15, ``adroit``: hammer, door, pen), so absent tasks
 show as n/a; Adroit tasks are named ``adroit/<task>``. Groups that no method has a
@@ -27,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
 from lift3d_rl.envs.benchmark import BENCHMARKS
 from lift3d_rl.results import build_tables, load_runs, suite_tasks, write_outputs
@@ -36,10 +38,19 @@ def _csv(text: str | None) -> list[str] | None:
     return [t for t in text.split(",") if t] if text else None
 
 
+def _default_out(first: str) -> Path:
+    """``<first runs argument>/results`` (its folder before any glob character)."""
+    import re
+
+    base = Path(re.split(r"[*?\[]", first, maxsplit=1)[0] or ".")
+    return (base if base.is_dir() else base.parent) / "results"
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("runs", nargs="+", help="run directories, parents of runs, or globs")
-    parser.add_argument("--out", default="results", help="output directory (default: results)")
+    parser.add_argument("--out", help="output directory (default: results/ under the first "
+                                      "runs argument, not the current directory)")
     parser.add_argument(
         "--method-key",
         default="auto",
@@ -69,7 +80,8 @@ def main(argv: list[str] | None = None) -> int:
     tables = build_tables(runs, tasks=tasks, cameras=_csv(args.cameras), seeds=seeds,
                           paper={} if args.no_paper else None, all_groups=all_groups)
     print(tables.markdown())
-    for path in write_outputs(tables, args.out, plot=not args.no_plot):
+    out = args.out or _default_out(args.runs[0])
+    for path in write_outputs(tables, out, plot=not args.no_plot):
         print(f"wrote {path}")
     return 0
 

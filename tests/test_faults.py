@@ -831,3 +831,239 @@ def test_negative_seed_start_names_the_option(tmp_path, option):
     cfg = tiny_bc_config(tmp_path, **QUICK, **{option: -5})
     with pytest.raises(ConfigError, match=rf"{option}=-5: must be >= 0"):
         train(cfg, env_factory=_never, policy_factory=_never, data_factory=_never)
+
+
+def test_a_multitask_checkpoint_evaluates_on_one_of_its_tasks(tmp_path, capsys):
+    from test_multitask import multi_cfg, task_data_factory
+    from test_training_toys import make_toy_env
+
+    cfg = multi_cfg(tmp_path, **{"optim.max_steps": 2, "optim.epochs": 1, "eval.videos": 0,
+                                 "eval.episodes": 1})
+    train(cfg, env_factory=make_toy_env, policy_factory=toy_policy_factory,
+          data_factory=task_data_factory)
+    ev = EvalRunConfig(checkpoint=str(cfg.run_dir), output=str(tmp_path / "e.json"))
+    ev.env.task, ev.eval.episodes, ev.eval.videos = "reach", 1, 0
+    result = evaluate_checkpoint(ev, env_factory=make_toy_env, policy_factory=toy_policy_factory)
+    assert result["evaluated_on"]["task"] == "reach"
+    assert "evaluating on metaworld/reach" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("unwinding", [False, True])
+def test_ctrl_c_during_training_says_how_to_resume(tmp_path, monkeypatch, capsys, unwinding):
+    from lift3d_rl.training.optim import GradientStep
+
+    real_update = GradientStep.__call__
+
+    def interrupt_at_step_3(self, batch, step):
+        if step == 3:
+            if not unwinding:
+                raise KeyboardInterrupt
+            try:  # an error raised while unwinding from the interruption (a tensordict's)
+                raise KeyboardInterrupt
+            except KeyboardInterrupt:
+                raise RuntimeError("Converting a tensordict to boolean value is not "
+                                   "permitted") from None
+        return real_update(self, batch, step)
+
+    monkeypatch.setattr(GradientStep, "__call__", interrupt_at_step_3)
+    cfg = tiny_bc_config(tmp_path, **{"eval.episodes": 1, "eval.videos": 0,
+                                      "checkpoint_every_steps": 2})
+    with pytest.raises(KeyboardInterrupt):
+        train(cfg, **TOYS)
+    err = capsys.readouterr().err
+    assert f"interrupted; the last checkpoint is {RunDir(cfg.run_dir).last}" in err
+    assert f"resume with: resume={RunDir(cfg.run_dir).root}" in err
+
+
+def test_data_root_on_a_symlink_loop_is_refused_before_collection(tmp_path):
+    loop = tmp_path / "loop"
+    loop.symlink_to(loop)
+    cfg = tiny_bc_config(tmp_path, **QUICK, **{"data.root": str(loop)})
+    cfg.data.collect_if_missing = True
+    with pytest.raises(ConfigError, match=r"data.root=.*loop is a symlink that does not resolve"):
+        check_bc_config(cfg)
+
+
+def test_recollect_command_under_a_non_ascii_root_parses_in_shell_and_hydra(tmp_path):
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    from lift3d_rl.data.storage import collect_command
+
+    env_cfg, data_cfg = configs(tmp_path)
+    data_cfg.root = str(tmp_path / "démos, it's=1")
+    argv = shlex.split(collect_command(env_cfg, data_cfg))[2:]
+    parsed = {o.key_or_group: o.value() for o in OverridesParser.create().parse_overrides(argv)}
+    assert parsed["data.root"] == data_cfg.root
+    assert parsed["env.task"] == env_cfg.task
+
+
+def _fake_stage1_run(root: Path) -> RunDir:
+    """A stage-1 run's files: checkpoints with a PretrainConfig and an exported encoder."""
+    from lift3d_rl.config import PretrainConfig
+
+    run = RunDir(root)
+    run.checkpoints.mkdir(parents=True)
+    state = {"w": torch.zeros(2)}
+    config = dataclasses.asdict(PretrainConfig())
+    for name in ("last.pt", "best.pt"):
+        ckpt.write_checkpoint({"format_version": ckpt.FORMAT_VERSION, "model": state,
+                               "config": config, "counters": {"epoch": 1, "step": 1},
+                               "optimizer": {}, "scheduler": None, "rng": {}},
+                              run.checkpoints / name)
+    ckpt.write_checkpoint({"format_version": ckpt.FORMAT_VERSION, "model": state,
+                           "meta": {"format": "lift3d_rl.mae_encoder"}},
+                          run.checkpoints / "encoder.pt")
+    return run
+
+
+@pytest.mark.parametrize("given", ["encoder.pt", "best.pt", "run_dir"])
+def test_stage1_outputs_evaluated_name_the_option_that_takes_them(tmp_path, given):
+    run = _fake_stage1_run(tmp_path / "mae")
+    path = run.root if given == "run_dir" else run.checkpoints / given
+    cfg = EvalRunConfig(checkpoint=str(path), output=str(tmp_path / "e.json"))
+    with pytest.raises(CheckpointMismatchError, match=r"stage-1 \(MAE pretraining\) checkpoint"
+                       rf".*policy.encoder.checkpoint={run.checkpoints / 'encoder.pt'}"):
+        evaluate_checkpoint(cfg, env_factory=_never, policy_factory=_never)
+
+
+def test_bc_resume_of_a_stage1_run_names_the_stages(tmp_path):
+    run = _fake_stage1_run(tmp_path / "mae")
+    cfg = tiny_bc_config(tmp_path, **QUICK)
+    cfg.resume = str(run.root)
+    with pytest.raises(CheckpointMismatchError, match=r"stage-1.*resumed by a BC run"):
+        train(cfg, env_factory=_never, policy_factory=toy_policy_factory, data_factory=_never)
+
+
+def test_a_json_file_given_as_checkpoint_is_named_as_such(finished_run, tmp_path):
+    cfg = EvalRunConfig(checkpoint=str(finished_run.summary), output=str(tmp_path / "e.json"))
+    with pytest.raises(CheckpointMismatchError, match=r"summary.json is not a checkpoint but a "
+                                                      r"JSON file"):
+        evaluate_checkpoint(cfg, env_factory=_never, policy_factory=_never)
+
+
+@pytest.mark.parametrize("info", ["{not json", '{"codebase_version": "v3.0", "fps": 10}'])
+def test_malformed_lerobot_info_json_names_the_file(tmp_path, info):
+    from lift3d_rl.data.frames_lerobot import LeRobotLayout
+    from lift3d_rl.data.storage import DatasetError
+
+    (tmp_path / "meta").mkdir()
+    (tmp_path / "meta" / "info.json").write_text(info)
+    with pytest.raises(DatasetError, match=r"meta/info.json (is unreadable|lacks \['features'\])"):
+        LeRobotLayout(tmp_path)
+
+
+def test_summarize_skips_and_names_a_truncated_summary(tmp_path):
+    from test_summarize import make_run
+
+    from lift3d_rl.results import load_runs
+
+    good = make_run(tmp_path / "runs", "pointnet", "button-press", "corner", 0, 1.0, 0.8)
+    bad = make_run(tmp_path / "runs", "pointnet", "button-press", "corner", 1, 1.0, 0.8)
+    (bad / "summary.json").write_text('{"best_success_rate": 1.0, "la')
+    with pytest.warns(RuntimeWarning, match=rf"skipped run {bad}: unreadable"):
+        runs = load_runs([tmp_path / "runs"])
+    assert [r.path for r in runs] == [good]
+
+
+def test_wandb_without_network_names_the_ways_out(tmp_path, monkeypatch):
+    import torchrl.record.loggers as loggers
+
+    from lift3d_rl.config import LoggerConfig
+    from lift3d_rl.training.logger import make_logger
+
+    def no_network(*a, **k):
+        raise TimeoutError("Run initialization has timed out after 90.0 sec.")
+
+    monkeypatch.setattr(loggers, "WandbLogger", no_network)
+    monkeypatch.setenv("WANDB_API_KEY", "x" * 40)
+    monkeypatch.delenv("WANDB_MODE", raising=False)
+    with pytest.raises(RuntimeError, match=r"wandb could not start an online run.*timed out.*"
+                                           r"logger.backend=csv.*WANDB_MODE=offline"):
+        make_logger(LoggerConfig(backend="wandb"), tmp_path)
+
+
+def test_a_horizon_too_short_for_the_expert_is_named_as_the_cause(tmp_path):
+    from test_data_collect import goal_expert
+
+    from lift3d_rl.data import DatasetError
+
+    env_cfg, data_cfg = configs(tmp_path, max_retries=1)
+    env_cfg.max_episode_steps = 6  # the suite's horizon is 200 steps
+    with pytest.raises(DatasetError, match=r"horizon is the cause: env.max_episode_steps=6 is "
+                                           r"shorter than the task's 200 steps"):
+        collect(env_cfg, data_cfg, expert=goal_expert(gain=0.0))
+
+
+def test_evaluation_into_a_full_disk_is_refused_before_playing(finished_run, tmp_path,
+                                                                monkeypatch):
+    monkeypatch.setattr(disk, "free_bytes", lambda path: 100_000)
+    cfg = EvalRunConfig(checkpoint=str(finished_run.best), output=str(tmp_path / "e.json"))
+    with pytest.raises(DiskFullError, match="not enough disk space for evaluation results"):
+        evaluate_checkpoint(cfg, env_factory=_never, policy_factory=_never)
+
+
+def test_evaluation_videos_failing_keep_the_results(finished_run, tmp_path, monkeypatch):
+    from test_training_toys import make_toy_env
+
+    import lift3d_rl.training.evaluate_checkpoint as ec
+
+    def broken_pipe(*a, **k):
+        raise BrokenPipeError(errno.EPIPE, "Broken pipe")
+
+    monkeypatch.setattr(ec, "record_videos", broken_pipe)
+    out = tmp_path / "e.json"
+    cfg = EvalRunConfig(checkpoint=str(finished_run.best), output=str(out))
+    cfg.eval.episodes, cfg.eval.videos = 1, 1
+    with pytest.raises(OSError, match=rf"videos failed.*results are saved in {out}"):
+        evaluate_checkpoint(cfg, env_factory=make_toy_env, policy_factory=toy_policy_factory)
+    assert "eval/success_rate" in out.read_text()
+
+
+def test_stage1_frame_sizes_are_refused_before_any_rendering(tmp_path):
+    from lift3d_rl.config import PretrainConfig
+    from lift3d_rl.training.mae import pretrain
+
+    cfg = PretrainConfig(run_dir=str(tmp_path / "run"))
+    cfg.frames.image_size, cfg.frames.tasks = 0, ["reach", "no-such-task"]
+    with pytest.raises(ValueError, match=r"frames.image_size=0: must be >= 1.*frames.tasks: "
+                                         r"unknown MetaWorld task 'no-such-task'"):
+        pretrain(cfg)
+    assert not (tmp_path / "run").exists()
+
+
+def test_unknown_task_is_refused_before_the_run_dir_is_claimed(tmp_path):
+    cfg = tiny_bc_config(tmp_path, **QUICK, **{"env.task": "button-pres"})
+    with pytest.raises(ConfigError, match=r"env.task='button-pres': unknown MetaWorld task"):
+        train(cfg, env_factory=_never, policy_factory=_never, data_factory=_never)
+    assert not (tmp_path / "run").exists()
+
+
+def test_evaluation_and_summaries_write_nothing_into_the_current_directory(finished_run,
+                                                                           tmp_path):
+    import sys
+
+    from test_summarize import make_run
+
+    cwd = tmp_path / "cwd"
+    cwd.mkdir()
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
+    repo = Path(__file__).resolve().parents[1]
+    done = subprocess.run([sys.executable, str(repo / "recipes" / "eval_metaworld.py"),
+                           f"checkpoint={tmp_path / 'missing.pt'}"], cwd=cwd, env=env,
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode != 0 and "no such file" in done.stderr
+    runs = tmp_path / "runs"
+    make_run(runs, "pointnet", "button-press", "corner", 0, 1.0, 0.8)
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("summarize", repo / "recipes" / "summarize.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    here = Path.cwd()
+    os.chdir(cwd)
+    try:
+        assert mod.main([str(runs), "--no-plot"]) == 0
+    finally:
+        os.chdir(here)
+    assert list(cwd.iterdir()) == []  # no outputs/ (hydra) and no results/
+    assert (runs / "results" / "results.md").is_file()

@@ -6,6 +6,7 @@
 # Paper defaults: 25 train + 5 val episodes of 200 steps, kept if successful on >= 5 steps.
 defaults:
   - collect_schema
+  - override hydra/job_logging: stdout  # no log file in the launch directory
   - _self_
 
 task: button-press
@@ -36,10 +37,11 @@ cameras: []                 # empty: env.camera
 overwrite: false
 progress: true
 
-hydra:
+hydra:  # writes nothing of its own: outputs go where the command's options say
+  output_subdir: null
   job:
     chdir: false
   run:
-    dir: outputs/collect/${now:%Y-%m-%d}/${now:%H-%M-%S-%f}
+    dir: .
   sweep:
     dir: outputs/collect/multirun/${now:%Y-%m-%d}/${now:%H-%M-%S-%f}

@@ -3,6 +3,7 @@
 # another env; unset fields keep the checkpoint's values.
 defaults:
   - eval_schema
+  - override hydra/job_logging: stdout  # no log file in the launch directory
   - _self_
 
 checkpoint: ???
@@ -15,8 +16,9 @@ eval:
   videos: 0
   mode: collector
 
-hydra:
+hydra:  # writes nothing of its own: outputs go where the command's options say
+  output_subdir: null
   job:
     chdir: false
   run:
-    dir: outputs/eval/${now:%Y-%m-%d}/${now:%H-%M-%S-%f}
+    dir: .

@@ -7,6 +7,7 @@
 defaults:
   - collect_schema
   - env: adroit
+  - override hydra/job_logging: stdout  # no log file in the launch directory
   - _self_
 
 task: door
@@ -34,10 +35,11 @@ cameras: []                 # empty: env.camera
 overwrite: false
 progress: true
 
-hydra:
+hydra:  # writes nothing of its own: outputs go where the command's options say
+  output_subdir: null
   job:
     chdir: false
   run:
-    dir: outputs/import/${now:%Y-%m-%d}/${now:%H-%M-%S-%f}
+    dir: .
   sweep:
     dir: outputs/import/multirun/${now:%Y-%m-%d}/${now:%H-%M-%S-%f}

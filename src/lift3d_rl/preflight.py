@@ -28,9 +28,11 @@ __all__ = [
     "CHECKPOINT_ENCODERS",
     "checkpoint_problems",
     "eval_seed_overlap",
+    "frames_problems",
     "knn_problems",
     "seed_problems",
     "size_problems",
+    "task_problems",
     "tokenizer_stage_points",
 ]
 
@@ -130,4 +132,38 @@ def seed_problems(data: DataConfig | None = None, ev: EvalConfig | None = None) 
         if isinstance(value, int) and value < 0:
             out.append(f"{section}.{name}={value}: must be >= 0 (layout seeds are "
                        "non-negative)")
+    return out
+
+
+def task_problems(env: EnvConfig, prefix: str = "env") -> list[str]:
+    """An unknown task name (one task; lists are checked by :mod:`lift3d_rl.multitask`)."""
+    if not isinstance(env.task, str):
+        return []
+    from lift3d_rl.envs.suite import get_suite
+
+    try:
+        get_suite(env.suite).task_name(env.task)
+    except ValueError as err:
+        return [f"{prefix}.task={env.task!r}: {err}"]
+    return []
+
+
+def frames_problems(frames: Any, prefix: str = "frames") -> list[str]:
+    """Sizes and counts of a stage-1 :class:`~lift3d_rl.config.FramesConfig`, and its task
+    names (rendered sources), before any frame is rendered."""
+    out = []
+    for name, low in (("image_size", 1), ("every", 1), ("max_steps", 1), ("train_episodes", 1),
+                      ("val_episodes", 0), ("seed_start", 0), ("val_seed_start", 0)):
+        value = getattr(frames, name, None)
+        if isinstance(value, int) and value < low:
+            out.append(f"{prefix}.{name}={value}: must be >= {low}")
+    if getattr(frames, "source", None) == "metaworld":
+        from lift3d_rl.envs.suite import get_suite
+
+        suite = get_suite("metaworld")
+        for task in frames.tasks or []:
+            try:
+                suite.task_name(task)
+            except ValueError as err:
+                out.append(f"{prefix}.tasks: {err}")
     return out

@@ -351,7 +351,16 @@ def load_run_tasks(path: str | os.PathLike, method_key: str = "auto") -> list[Ru
 def load_runs(paths: Iterable[str | os.PathLike], method_key: str = "auto") -> list[Run]:
     """:func:`find_run_dirs` + :func:`load_run_tasks` (a multi-task run: one row per task);
     duplicate (method, task, camera, seed) raise."""
-    runs = [r for p in find_run_dirs(paths) for r in load_run_tasks(p, method_key)]
+    runs = []
+    for p in find_run_dirs(paths):
+        try:
+            runs += load_run_tasks(p, method_key)
+        except (ValueError, OSError, TypeError, KeyError) as err:  # a truncated summary.json
+            import warnings  # (JSONDecodeError is a ValueError), an unreadable config.yaml
+
+            warnings.warn(f"skipped run {p}: unreadable ({type(err).__name__}: "
+                          f"{str(err)[:120]}); fix or delete its summary.json/config.yaml",
+                          RuntimeWarning, stacklevel=2)
     seen: dict[tuple[str, str, str, int], Path] = {}
     for r in runs:
         key = (r.method, r.task, r.camera, r.seed)

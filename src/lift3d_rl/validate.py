@@ -112,6 +112,9 @@ def writable_problem(path: str | os.PathLike, option: str) -> str | None:
     target = Path(path).absolute()
     existing = target
     while not existing.exists() and existing != existing.parent:
+        if existing.is_symlink():  # exists() is False for a dangling link or a link loop
+            return (f"{option}={str(path)!r}: {existing} is a symlink that does not resolve "
+                    f"(dangling, or a loop); point {option} at a real directory")
         existing = existing.parent
     if not existing.is_dir():
         return f"{option}={str(path)!r}: {existing} is a file, not a directory"
@@ -360,6 +363,7 @@ def check_bc_config(cfg: BCConfig) -> None:
     problems += logger_problems(cfg.logger) + policy_problems(cfg.policy) + run_problems(cfg)
     problems += _unique([p for env in envs for p in preflight.knn_problems(cfg.policy.encoder,
                                                                             env)])
+    problems += preflight.task_problems(cfg.env)
     problems += [p for p in [preflight.eval_seed_overlap(cfg.data, cfg.eval)] if p]
     if problems:
         _raise(problems)
@@ -409,6 +413,7 @@ def check_collect_config(cfg: CollectConfig) -> None:
         _raise([f"env.task={cfg.env.task!r}: collection takes one task; for several use "
                 "tasks=[a,b] or -m env.task=a,b"])
     problems = env_problems(cfg.env) + data_problems(cfg.data, cfg.env)
+    problems += preflight.task_problems(cfg.env)
     if not problems:
         problems += [p for p in [writable_problem(cfg.data.root, "data.root")] if p]
     _raise(problems)

@@ -73,6 +73,21 @@ _ACTION_NOTE = (
 )
 
 
+def _short_horizon_hint(env_cfg: EnvConfig) -> str:
+    """A hint when ``env.max_episode_steps`` is below the task's own horizon, else ``""``."""
+    from lift3d_rl.envs.suite import get_suite
+
+    try:
+        default = get_suite(env_cfg.suite).task_defaults(env_cfg.task).get("max_episode_steps")
+    except (ValueError, TypeError):
+        return ""
+    if not isinstance(default, int) or env_cfg.max_episode_steps >= default:
+        return ""
+    return (f" More likely, the horizon is the cause: env.max_episode_steps="
+            f"{env_cfg.max_episode_steps} is shorter than the task's {default} steps, too few "
+            "for the expert to finish; raise it (or leave it unset for the task's default).")
+
+
 @dataclass
 class SplitResult:
     """Accepted episodes of one split.
@@ -443,19 +458,22 @@ def collect_demos(
             num = getattr(data_cfg, f"{split}_episodes")
             if num == 0:
                 continue
-            results[split] = collect_split(
-                env,
-                expert,
-                num_episodes=num,
-                seed_start=getattr(data_cfg, f"{split}_seed_start"),
-                max_steps=env_cfg.max_episode_steps,
-                min_success_steps=data_cfg.min_success_steps,
-                max_retries=data_cfg.max_retries,
-                name=f"{env_cfg.task}/{env_cfg.camera} {split}",
-                progress=progress,
-                store_depth=data_cfg.store_depth,
-                store_pixels=data_cfg.store_pixels,
-            )
+            try:
+                results[split] = collect_split(
+                    env,
+                    expert,
+                    num_episodes=num,
+                    seed_start=getattr(data_cfg, f"{split}_seed_start"),
+                    max_steps=env_cfg.max_episode_steps,
+                    min_success_steps=data_cfg.min_success_steps,
+                    max_retries=data_cfg.max_retries,
+                    name=f"{env_cfg.task}/{env_cfg.camera} {split}",
+                    progress=progress,
+                    store_depth=data_cfg.store_depth,
+                    store_pixels=data_cfg.store_pixels,
+                )
+            except DatasetError as err:
+                raise DatasetError(f"{err}{_short_horizon_hint(env_cfg)}") from None
         metadata = dataset_metadata(env_cfg, data_cfg, results, env)
     finally:
         if own_env:

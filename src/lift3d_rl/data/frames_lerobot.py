@@ -84,7 +84,16 @@ class LeRobotLayout:
         info_path = self.root / "meta" / "info.json"
         if not info_path.is_file():
             raise DatasetError(f"{self.root} is not a LeRobot dataset (no meta/info.json)")
-        self.info: dict[str, Any] = json.loads(info_path.read_text())
+        try:
+            self.info: dict[str, Any] = json.loads(info_path.read_text())
+        except (OSError, ValueError) as err:
+            raise DatasetError(f"{info_path} is unreadable ({type(err).__name__}: {err}); "
+                               "re-download or re-convert the dataset") from err
+        missing = [k for k in ("codebase_version", "fps", "features")
+                   if not isinstance(self.info, dict) or k not in self.info]
+        if missing:
+            raise DatasetError(f"{info_path} lacks {missing} (not LeRobot's info.json layout); "
+                               "re-download or re-convert the dataset")
         self.version = str(self.info.get("codebase_version", ""))
         if not self.version.startswith(("v2", "v3")):
             raise DatasetError(f"{self.root}: LeRobot codebase_version {self.version!r} is not "

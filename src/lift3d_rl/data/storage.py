@@ -128,7 +128,26 @@ def _override(value: Any) -> str:
         return "null"
     if isinstance(value, list | tuple):
         return "[" + ",".join(_override(v) for v in value) + "]"
+    if isinstance(value, str):
+        return _hydra_string(value)
     return str(value)
+
+
+def _hydra_string(text: str) -> str:
+    """``text`` as one hydra value: as it is when plain, else single-quoted and escaped
+    (non-ASCII letters, spaces, ``,`` ``=`` ``:`` ... are not allowed unquoted).
+
+    Examples:
+        >>> _hydra_string("data/demos"), _hydra_string("/tmp/démos")
+        ('data/demos', "'/tmp/démos'")
+    """
+    import re
+
+    if text and re.fullmatch(r"[A-Za-z0-9_./+-]+", text):
+        return text
+    escaped = re.sub(r"(\\*)'", lambda m: m.group(1) * 2 + "\\'", text)
+    escaped = re.sub(r"(\\+)$", lambda m: m.group(1) * 2, escaped)
+    return f"'{escaped}'"
 
 
 def collect_command(env_cfg: EnvConfig, data_cfg: DataConfig) -> str:
@@ -155,7 +174,7 @@ def signature_overrides(env_cfg: EnvConfig, data_cfg: DataConfig) -> str:
     first = [k for k in ("task", "camera", "num_points", "image_size") if k in sig]
     order = first + [k for k in sig if k not in first and k != "suite"]
     args = [f"env.{k}={_override(sig[k])}" for k in order]
-    args.append(f"data.root={data_cfg.root}")
+    args.append(f"data.root={_override(str(data_cfg.root))}")
     args += [f"data.{k}={_override(v)}" for k, v in data_signature(data_cfg).items()]
     return " ".join(shlex.quote(a) for a in args)
 

@@ -305,9 +305,30 @@ def _torch_load(path: Path) -> Any:
     except (PermissionError, IsADirectoryError):
         raise
     except Exception as err:  # truncated zip, garbage bytes, a damaged pickle: many types
+        if (kind := _text_kind(path)) is not None:  # e.g. checkpoint=<run>/summary.json
+            raise CheckpointMismatchError(
+                f"{path} is not a checkpoint but a {kind} file; pass a .pt checkpoint (e.g. "
+                "<run>/checkpoints/best.pt) or a run directory") from None
         first = str(err).strip().split(". ")[0][:160]  # torch's advice on miniz errors is moot
         raise _corrupted(path, f"unreadable, truncated or not a torch file: "
                                f"{type(err).__name__}: {first}") from err
+
+
+def _text_kind(path: Path) -> str | None:
+    """``"JSON"``/``"text"`` when the file is plain UTF-8 text (a checkpoint never is)."""
+    try:
+        with open(path, "rb") as f:
+            head = f.read(1 << 16)
+        text = head.decode("utf-8")
+    except UnicodeDecodeError as err:  # binary, unless only the cut at 64 KiB split a char
+        if err.start < len(head) - 3:
+            return None
+        text = head[: err.start].decode("utf-8")
+    except OSError:
+        return None
+    if not text.strip():
+        return None  # empty: a damaged (truncated) file
+    return "JSON" if text.lstrip()[:1] in "{[" else "text"
 
 
 def verify_payload(payload: Mapping[str, Any], path: str | os.PathLike) -> None:

@@ -128,21 +128,31 @@ def evaluation_env(trained: EnvConfig, overrides: Any) -> tuple[EnvConfig, dict[
         The env config (validate, then resolve it: the re-defaulted fields are ``None``)
         and the overrides that changed a value, ``{field: value}``.
     """
-    from lift3d_rl.envs.suite import _RESOLVED, get_suite
+    from lift3d_rl.envs.suite import _RESOLVED
 
     given = {k: v for k, v in dataclasses.asdict(overrides).items() if v is not None}
     changed = {k: v for k, v in given.items() if getattr(trained, k) != v}
     cfg = dataclasses.replace(trained, **given)
     if "task" in changed or "suite" in changed:
-        try:
-            old = get_suite(trained.suite).task_defaults(trained.task)
-        except ValueError:
-            old = {}
+        old = _shared_defaults(trained)
         reset = {f: None for f in _RESOLVED if f not in given and f in old
                  and getattr(trained, f) == old[f]
                  and (f != "camera" or "suite" in changed)}
         cfg = dataclasses.replace(cfg, **reset)
     return cfg, changed
+
+
+def _shared_defaults(trained: EnvConfig) -> dict[str, Any]:
+    """The suite defaults of the checkpoint's task, or those all its tasks share (a list)."""
+    from lift3d_rl.envs.suite import get_suite
+
+    tasks = task_list(trained) if is_multitask(trained) else [trained.task]
+    try:
+        suite = get_suite(trained.suite)
+        per_task = [suite.task_defaults(t) for t in tasks]
+    except (ValueError, TypeError):
+        return {}
+    return {k: v for k, v in per_task[0].items() if all(d.get(k) == v for d in per_task)}
 
 
 # observation key -> the EnvConfig fields that set its shape (named in the error)
@@ -242,7 +252,18 @@ def evaluate_checkpoint(cfg: EvalRunConfig, *, env_factory: EnvFactory | None = 
     check_eval_config(cfg.eval, cfg.device, str(path), out_dir)
     if given is not None and (problems := output_problems(given, path)):
         raise ConfigError(problems)  # nothing a user has is ever replaced
+    from lift3d_rl.disk import MB, check_free_space
+
+    # the JSON and a few MB per video, checked before the rollouts (not after them)
+    check_free_space(out_dir, (1 + 4 * cfg.eval.videos) * MB, what="evaluation results",
+                     option="output")
     payload = load_checkpoint(path)  # verifies the digest: a damaged file is refused
+    from lift3d_rl.training.resume_checks import stage1_problem
+
+    if problem := stage1_problem(payload, cfg.checkpoint, "evaluated"):
+        from lift3d_rl.training.checkpoint import CheckpointMismatchError
+
+        raise CheckpointMismatchError(problem)
     bc_cfg = _rebuild_config(payload)
     trained = resolve_env_config(bc_cfg.env)
     target, changed = evaluation_env(trained, cfg.env)
@@ -284,12 +305,18 @@ def evaluate_checkpoint(cfg: EvalRunConfig, *, env_factory: EnvFactory | None = 
         out = unused_path((given or run_root / "eval") / f"{stamped}.json")
     else:
         out = unused_path(given)  # only if another process created it meanwhile
+    write_json_atomic(result, out)  # first: the results survive a video that fails
     if cfg.eval.videos:  # beside the JSON, in a folder of this evaluation's own
-        videos = record_videos(policy, target, eval_seeds(cfg.eval)[: cfg.eval.videos],
-                               unused_path(out.parent / "videos" / out.stem),
-                               stop_on_success=cfg.eval.stop_on_success,
-                               env_factory=env_factory)
+        try:
+            videos = record_videos(policy, target, eval_seeds(cfg.eval)[: cfg.eval.videos],
+                                   unused_path(out.parent / "videos" / out.stem),
+                                   stop_on_success=cfg.eval.stop_on_success,
+                                   env_factory=env_factory)
+        except OSError as err:  # a full disk shows up as ENOSPC or a broken ffmpeg pipe
+            raise OSError(err.errno, f"writing the evaluation videos failed ({err}); the "
+                          f"results are saved in {out} (without videos). Free space, or "
+                          "set eval.videos=0") from err
         result["videos"] = [str(v) for v in videos]
-    write_json_atomic(result, out)
+        write_json_atomic(result, out)
     result["output"] = str(out)
     return result

@@ -102,11 +102,21 @@ def make_logger(cfg: LoggerConfig, run_dir: str | os.PathLike,
         return None
     from torchrl.record.loggers import WandbLogger
 
-    return WandbLogger(exp_name=name or cfg.exp_name, offline=False, save_dir=str(run_dir),
-                       project=cfg.project, id=run_id, mode=wandb_mode(),
-                       log_env_packages=False, group=cfg.exp_name,
-                       settings=wandb_settings(),
-                       config=dict(config) if config is not None else None)
+    mode = wandb_mode()
+    try:
+        return WandbLogger(exp_name=name or cfg.exp_name, offline=False, save_dir=str(run_dir),
+                           project=cfg.project, id=run_id, mode=mode,
+                           log_env_packages=False, group=cfg.exp_name,
+                           settings=wandb_settings(),
+                           config=dict(config) if config is not None else None)
+    except Exception as err:  # wandb raises its own CommError, UsageError, TimeoutError...
+        if mode != "online":
+            raise
+        first = (str(err).strip().splitlines() or [""])[0][:200]
+        raise RuntimeError(
+            f"wandb could not start an online run ({type(err).__name__}: {first}); no network "
+            "or a bad key? Train without it (logger.backend=csv), or log offline and upload "
+            "later (WANDB_MODE=offline, then `wandb sync <run_dir>/wandb`)") from err
 
 
 def point_cloud_colours(points: np.ndarray) -> np.ndarray:

@@ -75,7 +75,9 @@ def start_run(cfg: RunConfig) -> tuple[RunDir, str]:
         console.say(f"run directory {run.root}" + (" (resumed)" if mode == "resume" else ""))
     if mode == "resume":  # compare configs before any expensive work
         try:
-            saved = ckpt.load_checkpoint(run.last)["config"]
+            payload = ckpt.load_checkpoint(run.last)
+            _check_same_stage(payload, run, cfg)
+            saved = payload["config"]
             ckpt.check_config_matches(saved, config_dict(cfg))
         except BaseException:
             run.release()
@@ -92,6 +94,21 @@ def start_run(cfg: RunConfig) -> tuple[RunDir, str]:
         torch.set_num_threads(cfg.torch_threads)
     seed_everything(cfg.seed)
     return run, mode
+
+
+def _check_same_stage(payload: dict[str, Any], run: RunDir, cfg: RunConfig) -> None:
+    """A BC resume of a stage-1 run (or the reverse) names the stages, not 100 config keys."""
+    from lift3d_rl.training.resume_checks import stage1_problem
+
+    stage1_run, stage1_cfg = stage1_problem(payload, run.root, "") is not None, hasattr(
+        cfg, "frames")
+    if stage1_run and not stage1_cfg:
+        raise ckpt.CheckpointMismatchError(
+            stage1_problem(payload, run.root, f"resumed by a BC run (resume={run.root})"))
+    if stage1_cfg and not stage1_run:
+        raise ckpt.CheckpointMismatchError(
+            f"resume={run.root} is a stage-2 (BC) run; recipes/pretrain_mae.py resumes "
+            "stage-1 runs only (resume it with recipes/bc_metaworld.py)")
 
 
 class EpochSampler:

@@ -231,8 +231,10 @@ def _validate(cfg: PretrainConfig) -> None:
                           "teacher pass toggles the adapters); set compile=false"),
     ]
     from lift3d_rl.models.lora import lora_config_problems
+    from lift3d_rl.preflight import frames_problems
 
     problems = [msg for ok, msg in checks if not ok]
+    problems += frames_problems(cfg.frames)  # before 30 s of rendering
     problems += lora_config_problems(cfg.mae.lora, "mae.lora")
     if cfg.mae.lora.train_extra:
         problems.append(f"mae.lora.train_extra={list(cfg.mae.lora.train_extra)!r}: must be "
@@ -272,7 +274,10 @@ def pretrain(cfg: Any) -> dict[str, Any]:
         objective = MAEObjective(cfg, model, frame_tensors(train, train_scores),
                                  frame_tensors(val, val_scores), threshold=theta,
                                  val_texts=val.texts(), grid_path=run.root / "reconstructions.png")
-        state = fit(cfg, objective, run, resume=mode == "resume", start_time=start)
+        from lift3d_rl.training.resume_checks import say_how_to_resume
+
+        with say_how_to_resume(run):  # Ctrl-C: one line naming the resume= to pass
+            state = fit(cfg, objective, run, resume=mode == "resume", start_time=start)
         return _finish(cfg, run, state, model, path, train_scores, theta, len(val))
     finally:
         run.release()

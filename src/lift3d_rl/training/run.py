@@ -151,7 +151,10 @@ def train(cfg: Any, *, env_factory: EnvFactory | None = None,
         # the demonstrations move to the training device once, not per batch
         objective = BCObjective(cfg, policy, train_td.to(device), val_td.to(device),
                                 env_factory=env_factory)
-        state = fit(cfg, objective, run, resume=mode == "resume", start_time=start)
+        from lift3d_rl.training.resume_checks import say_how_to_resume
+
+        with say_how_to_resume(run):  # Ctrl-C: one line naming the resume= to pass
+            state = fit(cfg, objective, run, resume=mode == "resume", start_time=start)
         return finish(cfg, run, state, policy, env_factory, logger=objective.logger)
     finally:
         run.release()
