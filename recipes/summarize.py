@@ -14,8 +14,8 @@ best and last success) and writes ``results.md``, ``results.csv`` and
 ``success_curves.png`` under ``--out`` (default: ``results/`` inside the first runs
 argument, so nothing lands in the current directory unasked). A cell that lacks any
 expected run (task x camera x seed) says which instead of averaging over the rest. A
-suite name in ``--tasks`` asks for its paper tasks (``metaworld``: the 15, ``adroit``: hammer, door, pen), so absent tasks
-show as n/a; Adroit tasks are named ``adroit/<task>``. Groups that no method has a
+suite name in ``--tasks`` asks for its paper tasks (``metaworld``: the 15, ``adroit``:
+hammer, door, pen), so absent tasks show as n/a; Adroit tasks are named ``adroit/<task>``. Groups that no method has a
 complete cell for (a one-task run's) are left out unless ``--all-groups`` or a suite name
 in ``--tasks`` asks for them.
 MetaWorld methods with a row in the paper (``envs/metaworld.yaml``: ``paper``; the method
