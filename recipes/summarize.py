@@ -8,16 +8,16 @@ Usage::
         [--seeds 0,1,2] [--no-plot] [--no-paper] [--all-groups]
 
 Prints the Markdown tables (MetaWorld Easy (7) / Medium (5) / Hard (2) / Very hard (1)
-group means and Mean S.R., next to Adroit's hammer / door / pen and their mean when
-Adroit runs are there: the paper's Table 4; then per-task success, Adroit first: Table 6;
-best and last success) and writes ``results.md``, ``results.csv`` and
-``success_curves.png`` under ``--out`` (default: ``results/`` inside the first runs
-argument, so nothing lands in the current directory unasked). A cell that lacks any
-expected run (task x camera x seed) says which instead of averaging over the rest. A
-suite name in ``--tasks`` asks for its paper tasks (``metaworld``: the 15, ``adroit``:
-hammer, door, pen), so absent tasks show as n/a; Adroit tasks are named ``adroit/<task>``. Groups that no method has a
-complete cell for (a one-task run's) are left out unless ``--all-groups`` or a suite name
-in ``--tasks`` asks for them.
+group means and Mean S.R., next to Adroit's hammer / door / pen and their mean when Adroit
+runs are there: the paper's Table 4; then per-task success, Adroit first: Table 6; best
+and last success) and writes ``results.md``, ``results.csv`` and ``success_curves.png``
+under ``--out`` (default: ``results/`` inside the first runs argument, so nothing lands in
+the current directory unasked). A cell that lacks any expected run (task x camera x seed)
+says which instead of averaging over the rest. A suite name in ``--tasks`` asks for its
+paper tasks (``metaworld``: the 15, ``adroit``: hammer, door, pen), so absent tasks show
+as n/a; Adroit tasks are named ``adroit/<task>``. Groups that no method has a complete
+cell for (a one-task run's) are left out unless ``--all-groups`` or a suite name in
+``--tasks`` asks for them.
 MetaWorld methods with a row in the paper (``envs/metaworld.yaml``: ``paper``; the method
 presets ``pointnet``, ``pointnet2``, ``dp3``, ``clip``, ``r3m``, ``vc1``, ...) also get a table
 of our best success next to the paper's Table 6 number per task and group
