@@ -1034,7 +1034,7 @@ def test_stage1_frame_sizes_are_refused_before_any_rendering(tmp_path):
 def test_unknown_task_is_refused_before_the_run_dir_is_claimed(tmp_path):
     cfg = tiny_bc_config(tmp_path, **QUICK, **{"env.task": "button-pres"})
     with pytest.raises(ConfigError, match=r"env.task='button-pres': unknown MetaWorld task"):
-        train(cfg, env_factory=_never, policy_factory=_never, data_factory=_never)
+        train(cfg, policy_factory=_never, data_factory=_never)  # the suite's own env
     assert not (tmp_path / "run").exists()
 
 

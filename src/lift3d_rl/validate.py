@@ -363,7 +363,6 @@ def check_bc_config(cfg: BCConfig) -> None:
     problems += logger_problems(cfg.logger) + policy_problems(cfg.policy) + run_problems(cfg)
     problems += _unique([p for env in envs for p in preflight.knn_problems(cfg.policy.encoder,
                                                                             env)])
-    problems += preflight.task_problems(cfg.env)
     problems += [p for p in [preflight.eval_seed_overlap(cfg.data, cfg.eval)] if p]
     if problems:
         _raise(problems)

@@ -130,6 +130,12 @@ def train(cfg: Any, *, env_factory: EnvFactory | None = None,
     """
     cfg = as_bc_config(cfg)
     validate_config(cfg)
+    if env_factory is None:  # the suite's own envs: an unknown task fails before any work
+        from lift3d_rl.preflight import task_problems
+        from lift3d_rl.validate import ConfigError
+
+        if problems := task_problems(cfg.env):
+            raise ConfigError(problems)
     if is_multitask(cfg.env):  # one observation layout for all tasks, before any work
         policy_env(cfg.env, env_factory)
     start = time.perf_counter()
