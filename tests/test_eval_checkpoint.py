@@ -158,4 +158,4 @@ def test_a_task_list_override_evaluates_each_task(run, tmp_path, capsys):
     assert "evaluating on metaworld/button-press+reach" in capsys.readouterr().out
     assert result["eval/reach/num_episodes"] == result["eval/button-press/num_episodes"] == 1
     with pytest.raises(ConfigError, match="listed more than once"):
-        _eval(run, tmp_path, task=["reach", "reach"])
+        _eval(run, tmp_path / "again", task=["reach", "reach"])  # e.json is never replaced

@@ -137,7 +137,8 @@ def test_eval_recipe_on_another_camera_and_task(smoke_run, tmp_path, capsys):
               f"output={tmp_path / 'e.json'}"]
     with initialize_config_dir(CONF, version_base="1.3"):
         moved = compose("eval", overrides=[*common, "env.camera=corner2", "env.task=reach"])
-        bigger = compose("eval", overrides=[*common, "env.num_points=128"])
+        bigger = compose("eval", overrides=[*common[:-1], "env.num_points=128",
+                                            f"output={tmp_path / 'e2.json'}"])
     result = evaluate_checkpoint(OmegaConf.to_object(moved))
     assert result["evaluated_on"] == {"suite": "metaworld", "task": "reach", "camera": "corner2"}
     assert result["trained_on"] == {"suite": "metaworld", "task": "button-press",

@@ -92,9 +92,10 @@ def test_bad_episode_names_the_ones_there_are(dataset: Path, tmp_path: Path):
         export_episode(dataset, tmp_path / "x", split="test")
 
 
-def test_rerun_is_optional(dataset: Path):
-    if importlib.util.find_spec("rerun") is not None:
-        pytest.skip("rerun is installed")
+def test_rerun_is_optional(dataset: Path, monkeypatch):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "rerun", None)  # as if not installed (the dev extra has it)
     from lift3d_rl.data.view import log_rerun
 
     with pytest.raises(ImportError, match=r"lift3d_rl\[viz\]"):
