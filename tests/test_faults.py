@@ -1067,3 +1067,13 @@ def test_evaluation_and_summaries_write_nothing_into_the_current_directory(finis
         os.chdir(here)
     assert list(cwd.iterdir()) == []  # no outputs/ (hydra) and no results/
     assert (runs / "results" / "results.md").is_file()
+
+
+@pytest.mark.mujoco
+def test_unknown_camera_is_refused_before_the_run_dir_is_claimed(tmp_path):
+    cfg = tiny_bc_config(tmp_path, **QUICK, **{"env.camera": "cornerX", "env.image_size": 32,
+                                               "env.task": "reach"})
+    with pytest.raises(ConfigError, match=r"env.camera='cornerX'.*unknown camera 'cornerX'; "
+                                          r"expected one of \[.*'corner2'"):
+        train(cfg, policy_factory=_never, data_factory=_never)  # the suite's own env
+    assert not (tmp_path / "run").exists()

@@ -136,6 +136,14 @@ def train(cfg: Any, *, env_factory: EnvFactory | None = None,
 
         if problems := task_problems(cfg.env):
             raise ConfigError(problems)
+        if not is_multitask(cfg.env):  # a camera name is known once the model is: build one
+            from lift3d_rl.envs.suite import make_env
+
+            try:
+                make_env(cfg.env).close()
+            except ValueError as err:  # unknown camera, ... (named by the env), nothing claimed
+                raise ConfigError([f"env.camera={cfg.env.camera!r}, env.task={cfg.env.task!r}:"
+                                   f" {err}"]) from None
     if is_multitask(cfg.env):  # one observation layout for all tasks, before any work
         policy_env(cfg.env, env_factory)
     start = time.perf_counter()
