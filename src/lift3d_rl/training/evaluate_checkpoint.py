@@ -20,8 +20,13 @@ from pathlib import Path
 from typing import Any
 
 from lift3d_rl import keys
-from lift3d_rl.config import BCConfig, EnvConfig, EvalConfig
-from lift3d_rl.multitask import (
+from lift3d_rl.checks import ConfigError
+from lift3d_rl.config import BCConfig, EnvConfig, EvalConfig, upgrade_config_dict
+from lift3d_rl.disk import MB, check_free_space
+from lift3d_rl.envs.checks import env_problems
+from lift3d_rl.envs.registry import RESOLVED_FIELDS
+from lift3d_rl.envs.suite import get_suite, make_env, resolve_env_config
+from lift3d_rl.envs.task_list import (
     is_multitask,
     normalize_tasks,
     resolve_tasks,
@@ -29,8 +34,15 @@ from lift3d_rl.multitask import (
     task_list,
     task_problems,
 )
-from lift3d_rl.training.checkpoint import load_checkpoint, load_model_state
+from lift3d_rl.training.checkpoint import (
+    CheckpointMismatchError,
+    load_checkpoint,
+    load_model_state,
+)
+from lift3d_rl.training.checks import check_eval_config, eval_seed_overlap
+from lift3d_rl.training.eval_output import output_problems, unused_path
 from lift3d_rl.training.evaluate import EnvFactory, eval_seeds, evaluate
+from lift3d_rl.training.resume_checks import stage1_problem
 from lift3d_rl.training.run import PolicyFactory, make_policy_default
 from lift3d_rl.training.rundir import write_json_atomic
 from lift3d_rl.training.video import record_videos
@@ -85,8 +97,6 @@ def bc_config_from_dict(d: dict[str, Any]) -> BCConfig:
     """A :class:`BCConfig` from a checkpoint's plain-dict config (type-checked by omegaconf)."""
     from omegaconf import OmegaConf
 
-    from lift3d_rl.config import upgrade_config_dict
-
     return OmegaConf.to_object(
         OmegaConf.merge(OmegaConf.structured(BCConfig), upgrade_config_dict(d)))
 
@@ -95,7 +105,7 @@ def checkpoint_file(path: str | Path) -> Path:
     """``path`` itself, or for a run directory its ``checkpoints/best.pt`` (or ``best.pt``).
 
     A directory without a best checkpoint is returned unchanged, and
-    :func:`~lift3d_rl.validate.check_eval_config` names the checkpoints it does hold.
+    :func:`~lift3d_rl.training.checks.check_eval_config` names the checkpoints it does hold.
     """
     path = Path(path)
     if path.is_dir():
@@ -128,14 +138,12 @@ def evaluation_env(trained: EnvConfig, overrides: Any) -> tuple[EnvConfig, dict[
         The env config (validate, then resolve it: the re-defaulted fields are ``None``)
         and the overrides that changed a value, ``{field: value}``.
     """
-    from lift3d_rl.envs.suite import _RESOLVED
-
     given = {k: v for k, v in dataclasses.asdict(overrides).items() if v is not None}
     changed = {k: v for k, v in given.items() if getattr(trained, k) != v}
     cfg = dataclasses.replace(trained, **given)
     if "task" in changed or "suite" in changed:
         old = _shared_defaults(trained)
-        reset = {f: None for f in _RESOLVED if f not in given and f in old
+        reset = {f: None for f in RESOLVED_FIELDS if f not in given and f in old
                  and getattr(trained, f) == old[f]
                  and (f != "camera" or "suite" in changed)}
         cfg = dataclasses.replace(cfg, **reset)
@@ -144,8 +152,6 @@ def evaluation_env(trained: EnvConfig, overrides: Any) -> tuple[EnvConfig, dict[
 
 def _shared_defaults(trained: EnvConfig) -> dict[str, Any]:
     """The suite defaults of the checkpoint's task, or those all its tasks share (a list)."""
-    from lift3d_rl.envs.suite import get_suite
-
     tasks = task_list(trained) if is_multitask(trained) else [trained.task]
     try:
         suite = get_suite(trained.suite)
@@ -172,8 +178,6 @@ def _leaf(key: Any) -> Any:
 
 
 def _shapes(cfg: EnvConfig, env_factory: EnvFactory | None) -> dict[Any, tuple[int, ...]]:
-    from lift3d_rl.envs.suite import make_env
-
     env = (env_factory or make_env)(cfg)
     try:
         spec = env.observation_spec
@@ -240,11 +244,6 @@ def evaluate_checkpoint(cfg: EvalRunConfig, *, env_factory: EnvFactory | None = 
         ConfigError: invalid options (missing checkpoint, bad ``eval.*``, ...).
         IncompatibleEnvError: an ``env.*`` override the policy cannot take.
     """
-    from lift3d_rl.envs.suite import get_suite, resolve_env_config
-    from lift3d_rl.preflight import eval_seed_overlap
-    from lift3d_rl.training.eval_output import output_problems, unused_path
-    from lift3d_rl.validate import ConfigError, check_eval_config, env_problems
-
     path = checkpoint_file(cfg.checkpoint)
     run_root = path.parent.parent
     given = Path(cfg.output) if cfg.output else None
@@ -252,17 +251,11 @@ def evaluate_checkpoint(cfg: EvalRunConfig, *, env_factory: EnvFactory | None = 
     check_eval_config(cfg.eval, cfg.device, str(path), out_dir)
     if given is not None and (problems := output_problems(given, path)):
         raise ConfigError(problems)  # nothing a user has is ever replaced
-    from lift3d_rl.disk import MB, check_free_space
-
     # the JSON and a few MB per video, checked before the rollouts (not after them)
     check_free_space(out_dir, (1 + 4 * cfg.eval.videos) * MB, what="evaluation results",
                      option="output")
     payload = load_checkpoint(path)  # verifies the digest: a damaged file is refused
-    from lift3d_rl.training.resume_checks import stage1_problem
-
     if problem := stage1_problem(payload, cfg.checkpoint, "evaluated"):
-        from lift3d_rl.training.checkpoint import CheckpointMismatchError
-
         raise CheckpointMismatchError(problem)
     bc_cfg = _rebuild_config(payload)
     trained = resolve_env_config(bc_cfg.env)

@@ -29,12 +29,13 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 
 from lift3d_rl import console
+from lift3d_rl import metrics as M
 from lift3d_rl.config import RunConfig
 from lift3d_rl.training import checkpoint as ckpt
 from lift3d_rl.training import distributed
-from lift3d_rl.training import metrics as M
 from lift3d_rl.training.distributed import DistInfo
 from lift3d_rl.training.logger import MetricsCSV, log_media, log_metrics, make_logger, run_name
+from lift3d_rl.training.resume_checks import edited_config_note, stage1_problem
 from lift3d_rl.training.rundir import RunDir, claim_run_dir, write_config_yaml
 
 
@@ -86,8 +87,6 @@ def start_run(cfg: RunConfig) -> tuple[RunDir, str]:
         if note and distributed.current().is_main:
             print(note)
         if distributed.current().is_main:  # a hand-edited config.yaml does not win: say so
-            from lift3d_rl.training.resume_checks import edited_config_note
-
             if edited := edited_config_note(run, saved):
                 print(edited, flush=True)
     if cfg.torch_threads is not None:
@@ -98,8 +97,6 @@ def start_run(cfg: RunConfig) -> tuple[RunDir, str]:
 
 def _check_same_stage(payload: dict[str, Any], run: RunDir, cfg: RunConfig) -> None:
     """A BC resume of a stage-1 run (or the reverse) names the stages, not 100 config keys."""
-    from lift3d_rl.training.resume_checks import stage1_problem
-
     stage1_run, stage1_cfg = stage1_problem(payload, run.root, "") is not None, hasattr(
         cfg, "frames")
     if stage1_run and not stage1_cfg:

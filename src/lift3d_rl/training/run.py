@@ -19,12 +19,25 @@ import torch
 from tensordict import TensorDict
 from tensordict.nn import TensorDictModuleBase
 
+from lift3d_rl import metrics as M
+from lift3d_rl.checks import raise_problems
 from lift3d_rl.config import BCConfig, DataConfig, EnvConfig
-from lift3d_rl.multitask import is_multitask, task_label
+from lift3d_rl.data import ensure_demos, load_split
+from lift3d_rl.envs.checks import suite_env_problems
+from lift3d_rl.envs.suite import env_specs, resolve_env_config
+from lift3d_rl.envs.task_list import (
+    is_multitask,
+    normalize_tasks,
+    resolve_tasks,
+    task_label,
+    task_problems,
+)
+from lift3d_rl.models import make_policy_for_env
+from lift3d_rl.models.policy import count_parameters
 from lift3d_rl.training import checkpoint as ckpt
 from lift3d_rl.training import distributed
-from lift3d_rl.training import metrics as M
 from lift3d_rl.training.bc import BCObjective
+from lift3d_rl.training.checks import check_bc_config
 from lift3d_rl.training.device import compile_policy, resolve_device
 from lift3d_rl.training.evaluate import EnvFactory, eval_seeds
 from lift3d_rl.training.logger import close_logger, log_media
@@ -35,6 +48,7 @@ from lift3d_rl.training.multitask import (
     task_results,
 )
 from lift3d_rl.training.plots import plot_success_curve
+from lift3d_rl.training.resume_checks import say_how_to_resume, verify_finished_run
 from lift3d_rl.training.rundir import RunDir, write_json_atomic
 from lift3d_rl.training.video import record_videos
 
@@ -52,9 +66,6 @@ def as_bc_config(cfg: Any) -> BCConfig:
         if not isinstance(cfg, BCConfig):
             raise TypeError(
                 f"expected a BCConfig (compose with bc_schema); got {type(cfg).__name__}")
-    from lift3d_rl.envs.suite import resolve_env_config
-    from lift3d_rl.multitask import is_multitask, normalize_tasks, resolve_tasks, task_problems
-
     env = normalize_tasks(cfg.env)  # a task list: one policy on several tasks
     if is_multitask(env) or task_problems(env):
         try:  # a bad list, or defaults that differ: validate_config reports it
@@ -69,10 +80,8 @@ def validate_config(cfg: BCConfig) -> None:
     """Reject every setting the run cannot use, naming each option, before any work.
 
     Raises:
-        ConfigError: see :func:`lift3d_rl.validate.check_bc_config`.
+        ConfigError: see :func:`lift3d_rl.training.checks.check_bc_config`.
     """
-    from lift3d_rl.validate import check_bc_config
-
     check_bc_config(cfg)
 
 
@@ -85,9 +94,6 @@ def make_policy_default(cfg: BCConfig, env_factory: EnvFactory | None = None
         env_factory: ``make_env``-like callable whose env gives the specs (default
             ``lift3d_rl.envs.make_env``, cached per config).
     """
-    from lift3d_rl.models import make_policy_for_env
-    from lift3d_rl.training.multitask import policy_env
-
     return make_policy_for_env(cfg.policy, *policy_env(cfg.env, env_factory))
 
 
@@ -97,9 +103,6 @@ def load_demo_splits(env_cfg: EnvConfig, data_cfg: DataConfig) -> tuple[TensorDi
     Under DDP rank 0 collects while the others wait. Without ``data.collect_if_missing``
     a missing dataset raises the data package's error, which names the collect command.
     """
-    from lift3d_rl.data import ensure_demos, load_split
-    from lift3d_rl.envs.suite import env_specs
-
     if data_cfg.collect_if_missing:
         if distributed.current().is_main:
             ensure_demos(env_cfg, data_cfg)
@@ -130,27 +133,13 @@ def train(cfg: Any, *, env_factory: EnvFactory | None = None,
     """
     cfg = as_bc_config(cfg)
     validate_config(cfg)
-    if env_factory is None:  # the suite's own envs: an unknown task fails before any work
-        from lift3d_rl.preflight import task_problems
-        from lift3d_rl.validate import ConfigError
-
-        if problems := task_problems(cfg.env):
-            raise ConfigError(problems)
-        if not is_multitask(cfg.env):  # a camera name is known once the model is: build one
-            from lift3d_rl.envs.suite import make_env
-
-            try:
-                make_env(cfg.env).close()
-            except ValueError as err:  # unknown camera, ... (named by the env), nothing claimed
-                raise ConfigError([f"env.camera={cfg.env.camera!r}, env.task={cfg.env.task!r}:"
-                                   f" {err}"]) from None
+    if env_factory is None:  # the suite's own envs: unknown task/camera before any work
+        raise_problems(suite_env_problems(cfg.env))
     if is_multitask(cfg.env):  # one observation layout for all tasks, before any work
         policy_env(cfg.env, env_factory)
     start = time.perf_counter()
     run, mode = start_run(cfg)
     if mode == "finished":  # its own checkpoints verified, run_dir = this directory
-        from lift3d_rl.training.resume_checks import verify_finished_run
-
         return verify_finished_run(run)
     try:
         device = resolve_device(cfg.device)
@@ -165,8 +154,6 @@ def train(cfg: Any, *, env_factory: EnvFactory | None = None,
         # the demonstrations move to the training device once, not per batch
         objective = BCObjective(cfg, policy, train_td.to(device), val_td.to(device),
                                 env_factory=env_factory)
-        from lift3d_rl.training.resume_checks import say_how_to_resume
-
         with say_how_to_resume(run):  # Ctrl-C: one line naming the resume= to pass
             state = fit(cfg, objective, run, resume=mode == "resume", start_time=start)
         return finish(cfg, run, state, policy, env_factory, logger=objective.logger)
@@ -177,8 +164,6 @@ def train(cfg: Any, *, env_factory: EnvFactory | None = None,
 def summary(cfg: BCConfig, state: TrainState, policy: torch.nn.Module, wall_s: float,
             run: RunDir, videos: list) -> dict[str, Any]:
     """What ``summary.json`` holds: best and last success rate, epoch of best, times, sizes."""
-    from lift3d_rl.models.policy import count_parameters
-
     trainable, total = count_parameters(policy)
     d = cfg.data
     tasks = ({"tasks": task_results(state.rows, cfg.env, state.best_epoch)}
