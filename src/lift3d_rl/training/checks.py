@@ -31,7 +31,8 @@ from lift3d_rl.data.checks import data_problems, dataset_needs_writing
 from lift3d_rl.envs.checks import env_problems, task_envs
 from lift3d_rl.envs.suite import resolve_env_config
 from lift3d_rl.models.checks import knn_problems, policy_problems
-from lift3d_rl.training.device import PRECISIONS
+from lift3d_rl.models.token_cache import TOKEN_CACHE_MODES
+from lift3d_rl.training.device import COMPILE_MODES, PRECISIONS
 from lift3d_rl.training.evaluate import EVAL_MODES
 from lift3d_rl.training.logger import BACKENDS
 from lift3d_rl.training.optim import OPTIMIZERS, SCHEDULES
@@ -95,6 +96,7 @@ def run_problems(cfg: RunConfig) -> list[str]:
     out += optional_at_least(cfg.torch_threads, 1, "torch_threads")
     out += device_problems(cfg.device, "device")
     out += choice(cfg.precision, PRECISIONS, "precision")
+    out += choice(cfg.compile_mode, COMPILE_MODES, "compile_mode")
     if cfg.resume and cfg.resume != "auto":
         out += [p for p in [writable_problem(cfg.resume, "resume")] if p]
     else:
@@ -115,6 +117,7 @@ def check_bc_config(cfg: BCConfig) -> None:
                          for p in data_problems(cfg.data, env, min_val_episodes=1)])
     problems += optim_problems(cfg.optim) + eval_problems(cfg.eval)
     problems += logger_problems(cfg.logger) + policy_problems(cfg.policy) + run_problems(cfg)
+    problems += choice(cfg.data.token_cache, TOKEN_CACHE_MODES, "data.token_cache")
     problems += unique([p for env in envs for p in knn_problems(cfg.policy.encoder, env)])
     problems += [p for p in [eval_seed_overlap(cfg.data, cfg.eval)] if p]
     if problems:

@@ -39,6 +39,7 @@ from lift3d_rl.training import distributed
 from lift3d_rl.training.bc import BCObjective
 from lift3d_rl.training.checks import check_bc_config
 from lift3d_rl.training.device import compile_policy, resolve_device
+from lift3d_rl.training.eval_workers import EvalWorkers
 from lift3d_rl.training.evaluate import EnvFactory, eval_seeds
 from lift3d_rl.training.logger import close_logger, log_media
 from lift3d_rl.training.loop import TrainState, fit, start_run
@@ -147,16 +148,18 @@ def train(cfg: Any, *, env_factory: EnvFactory | None = None,
             policy_factory = functools.partial(make_policy_default, env_factory=env_factory)
         policy = policy_factory(cfg).to(device)  # fail fast
         if cfg.compile:
-            compile_policy(policy)
+            compile_policy(policy, cfg.compile_mode)
         with ckpt.preserve_rng():  # collecting or loading demos leaves the training RNG alone
             train_td, val_td = load_task_splits(data_factory or load_demo_splits, cfg.env,
                                                 cfg.data)
         # the demonstrations move to the training device once, not per batch
         objective = BCObjective(cfg, policy, train_td.to(device), val_td.to(device),
                                 env_factory=env_factory)
-        with say_how_to_resume(run):  # Ctrl-C: one line naming the resume= to pass
-            state = fit(cfg, objective, run, resume=mode == "resume", start_time=start)
-        return finish(cfg, run, state, policy, env_factory, logger=objective.logger)
+        # evaluation workers start once and serve every evaluation, then close (or on error)
+        with EvalWorkers(enabled=cfg.eval.persistent_workers):
+            with say_how_to_resume(run):  # Ctrl-C: one line naming the resume= to pass
+                state = fit(cfg, objective, run, resume=mode == "resume", start_time=start)
+            return finish(cfg, run, state, policy, env_factory, logger=objective.logger)
     finally:
         run.release()
 
