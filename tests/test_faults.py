@@ -618,3 +618,462 @@ def test_the_shipped_presets_pass_validation(preset, tmp_path):
 
     cfg = as_bc_config(_compose(preset, [f"data.root={tmp_path}/demos", "device=cpu"]))
     check_bc_config(cfg)  # the validation is not stricter than what the recipes ship
+
+
+# ---------------------------------------------------------------------- hostile trial (2)
+# Lost
+@pytest.mark.parametrize("target", ["summary.json", "checkpoints/last.pt", "checkpoints/best.pt",
+                                    "metrics.csv"])
+def test_evaluation_output_never_replaces_an_existing_file(finished_run, tmp_path, target):
+    run = _copy_run(finished_run, tmp_path / "run")
+    victim = run.root / target
+    before = victim.read_bytes()
+    cfg = EvalRunConfig(checkpoint=str(run.best), output=str(victim))
+    with pytest.raises(ConfigError, match="evaluation never replaces a file"):
+        evaluate_checkpoint(cfg, env_factory=_never, policy_factory=_never)
+    assert victim.read_bytes() == before
+
+
+def test_evaluation_output_into_a_directory_writes_a_new_file_inside(finished_run, tmp_path):
+    from test_training_toys import make_toy_env
+
+    run = _copy_run(finished_run, tmp_path / "run")
+    before = {p: p.read_bytes() for p in run.root.rglob("*") if p.is_file()}
+    cfg = EvalRunConfig(checkpoint=str(run.best), output=str(run.root))
+    cfg.eval.episodes, cfg.eval.videos = 1, 1
+    first = evaluate_checkpoint(cfg, env_factory=make_toy_env, policy_factory=toy_policy_factory)
+    second = evaluate_checkpoint(cfg, env_factory=make_toy_env, policy_factory=toy_policy_factory)
+    assert first["output"] != second["output"]  # same second: a second name, not a replace
+    for result in (first, second):
+        out = Path(result["output"])
+        assert out.parent == run.root and out.is_file() and out not in before
+        assert all(Path(v).parent.parent == run.root / "videos" for v in result["videos"])
+    assert {p: p.read_bytes() for p in before} == before
+
+
+# Crash
+def test_more_points_than_the_image_has_pixels_is_refused_before_any_work(tmp_path):
+    cfg = tiny_bc_config(tmp_path, **QUICK, **{"env.num_points": 10_000_000,
+                                               "env.image_size": 224})
+    with pytest.raises(ConfigError, match=r"env.num_points=10000000: more than the 50176 pixels"):
+        train(cfg, env_factory=_never, policy_factory=_never, data_factory=_never)
+    assert not (tmp_path / "run").exists()
+    from lift3d_rl.config import CollectConfig
+    from lift3d_rl.validate import check_collect_config
+
+    collect_cfg = CollectConfig(env=EnvConfig(num_points=5000, image_size=64))
+    with pytest.raises(ConfigError, match="env.num_points=5000: more than the 4096 pixels"):
+        check_collect_config(collect_cfg)
+
+
+# Silent
+@pytest.mark.parametrize("encoder", ["pointnet_lite", "pointnet", "pointnet2", "dp3_encoder"])
+def test_encoder_checkpoint_for_an_encoder_that_never_reads_it_is_refused(tmp_path, encoder):
+    from lift3d_rl.models.checks import CHECKPOINT_ENCODERS
+    from lift3d_rl.models.encoders import ENCODERS
+
+    assert set(ENCODERS) - set(CHECKPOINT_ENCODERS) == {"pointnet_lite", "pointnet",
+                                                         "pointnet2", "dp3_encoder"}
+    weights = tmp_path / "w.pt"
+    torch.save({"w": torch.zeros(1)}, weights)
+    cfg = tiny_bc_config(tmp_path, **QUICK, **{"policy.encoder.name": encoder,
+                                               "policy.encoder.checkpoint": str(weights)})
+    with pytest.raises(ConfigError, match=rf"policy.encoder.checkpoint=.*{encoder!r} encoder "
+                                          "has no pretrained weights and never reads it"):
+        train(cfg, env_factory=_never, policy_factory=_never, data_factory=_never)
+
+
+def test_eval_seeds_overlapping_the_training_layouts_are_refused(tmp_path):
+    cfg = tiny_bc_config(tmp_path, **QUICK, **{"eval.seed_start": 0})
+    with pytest.raises(ConfigError, match=r"eval.seed_start=0: evaluation seeds 0..0 overlap "
+                                          r"the training demonstrations' seeds 0..53"):
+        train(cfg, env_factory=_never, policy_factory=_never, data_factory=_never)
+    cfg.eval.seed_start = 54  # just past data.train_seed_start + episodes + max_retries
+    check_bc_config(cfg)
+
+
+def test_evaluating_a_checkpoint_on_its_training_layouts_warns(finished_run, tmp_path):
+    from test_training_toys import make_toy_env
+
+    cfg = EvalRunConfig(checkpoint=str(finished_run.best), output=str(tmp_path / "e.json"))
+    cfg.eval.episodes, cfg.eval.videos, cfg.eval.seed_start = 1, 0, 1
+    with pytest.warns(UserWarning, match=r"eval.seed_start=1: evaluation seeds 1..1 overlap"):
+        evaluate_checkpoint(cfg, env_factory=make_toy_env, policy_factory=toy_policy_factory)
+
+
+def test_visualizing_a_dataset_with_a_flipped_byte_is_refused(tmp_path, capsys):
+    import importlib.util
+
+    from test_visualize import REPO, _split
+
+    from lift3d_rl.config import BCConfig
+    from lift3d_rl.data.storage import DatasetCorruptedError, dataset_dir, write_dataset
+    from lift3d_rl.data.view import export_episode
+
+    cfg = BCConfig()
+    cfg.data.root = str(tmp_path / "demos")
+    path = write_dataset(dataset_dir(cfg.env, cfg.data), {"train": _split(2), "val": _split(1)},
+                         {"task": cfg.env.task})
+    cloud = next(p for p in (path / "train").rglob("*.memmap") if "point_cloud" in p.name)
+    raw = bytearray(cloud.read_bytes())
+    raw[3] ^= 0x7F  # the exponent byte of the first coordinate: -8.7e37-like values
+    cloud.write_bytes(bytes(raw))
+    with pytest.raises(DatasetCorruptedError, match="fails its file checksums"):
+        export_episode(path, tmp_path / "viz")
+    spec = importlib.util.spec_from_file_location("visualize", REPO / "recipes" / "visualize.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    assert mod.main([str(path), "--out", str(tmp_path / "viz2"), "--no-video"]) == 2
+    assert "fails its file checksums" in capsys.readouterr().err
+    assert not (tmp_path / "viz").exists() and not (tmp_path / "viz2").exists()
+
+
+def _loss_columns(run_dir) -> list[dict]:
+    rows = read_metrics_csv(RunDir(run_dir).metrics)
+    return [{k: v for k, v in r.items() if not k.startswith("time/") and "per_s" not in k}
+            for r in rows]  # everything but wall-clock rates
+
+
+@pytest.mark.parametrize("kill", ["mid_epoch", "before_evaluation"])
+def test_metrics_after_kill_and_resume_equal_an_uninterrupted_run(tmp_path, monkeypatch, kill):
+    from test_training_toys import make_toy_env, toy_data_factory
+
+    from lift3d_rl.training.optim import GradientStep
+
+    over = {"optim.epochs": 2, "eval.episodes": 1, "eval.num_envs": 1, "eval.videos": 0,
+            "checkpoint_every_steps": 4}  # 8 steps per epoch: saves at 4 and at its end (8)
+    straight = tiny_bc_config(tmp_path / "a", **over)
+    train(straight, **TOYS)
+    cut = tiny_bc_config(tmp_path / "b", **over)
+    real_update, calls = GradientStep.__call__, {"evals": 0}
+
+    def crash_at_step_6(self, batch, step):
+        if step == 6:
+            raise KeyboardInterrupt("simulated kill")
+        return real_update(self, batch, step)
+
+    def crash_at_first_evaluation(cfg, **kw):
+        calls["evals"] += 1
+        raise KeyboardInterrupt("simulated kill")
+
+    if kill == "mid_epoch":
+        monkeypatch.setattr(GradientStep, "__call__", crash_at_step_6)
+        factories = TOYS
+    else:
+        factories = {**TOYS, "env_factory": crash_at_first_evaluation}
+    with pytest.raises(KeyboardInterrupt):
+        train(cut, **factories)
+    monkeypatch.setattr(GradientStep, "__call__", real_update)
+    counters = ckpt.load_checkpoint(RunDir(cut.run_dir).last)["counters"]
+    assert counters["step_in_epoch"] == (4 if kill == "mid_epoch" else 8)
+    cut.resume = cut.run_dir
+    train(cut, env_factory=make_toy_env, policy_factory=toy_policy_factory,
+          data_factory=toy_data_factory)
+    assert _loss_columns(cut.run_dir) == _loss_columns(straight.run_dir)
+
+
+def test_a_hand_edited_config_yaml_does_not_win_on_resume_and_is_kept(finished_run, tmp_path,
+                                                                       capsys):
+    import yaml
+
+    run = _copy_run(finished_run, tmp_path / "run")
+    edited = yaml.safe_load(run.config.read_text())
+    edited["optim"]["lr"] = 0.5
+    run.config.write_text(yaml.safe_dump(edited))
+    cfg = tiny_bc_config(tmp_path, **QUICK)
+    cfg.resume, cfg.optim.max_steps = str(run.root), 4
+    assert train(cfg, **TOYS)["steps"] == 4
+    note = capsys.readouterr().out
+    assert "config.yaml was edited" in note and "optim.lr=0.5" in note
+    assert "uses the command line's config" in note
+    kept = run.root / "config.yaml.edited"
+    assert yaml.safe_load(kept.read_text())["optim"]["lr"] == 0.5
+    assert yaml.safe_load(run.config.read_text())["optim"]["lr"] == cfg.optim.lr
+
+
+def test_an_unedited_config_yaml_gives_no_note_on_resume(finished_run, tmp_path, capsys):
+    run = _copy_run(finished_run, tmp_path / "run")
+    cfg = tiny_bc_config(tmp_path, **QUICK)
+    cfg.resume, cfg.optim.max_steps = str(run.root), 3
+    train(cfg, **TOYS)
+    assert "was edited" not in capsys.readouterr().out
+    assert not (run.root / "config.yaml.edited").exists()
+
+
+def test_knn_larger_than_the_points_of_a_tokenizer_stage_is_refused(tmp_path):
+    cfg = tiny_bc_config(tmp_path, **QUICK, **{
+        "env.num_points": 64, "policy.encoder.num_tokens": 8, "policy.encoder.tokenizer_stages": 3,
+        "policy.encoder.knn": 40})  # stage inputs: 64, 32, 16 points
+    with pytest.raises(ConfigError, match=r"policy.encoder.knn=40: more than the 16 points "
+                                          r"tokenizer stage 3 of 3"):
+        train(cfg, env_factory=_never, policy_factory=_never, data_factory=_never)
+    cfg.policy.encoder.knn = 16
+    check_bc_config(cfg)
+
+
+def test_resume_auto_in_a_copied_finished_run_checks_the_copy(finished_run, tmp_path, capsys):
+    run = _copy_run(finished_run, tmp_path / "copy")
+    cfg = tiny_bc_config(tmp_path, **QUICK)
+    cfg.run_dir, cfg.resume = str(run.root), "auto"
+    summary = train(cfg, env_factory=_never, policy_factory=_never, data_factory=_never)
+    assert summary["run_dir"] == str(run.root)
+    assert summary["copied_from"] == str(finished_run.root)
+    assert "is a copy of" in capsys.readouterr().out
+    _flip_tensor_byte(run.last)
+    with pytest.raises(CheckpointCorruptedError, match=r"copy/checkpoints/last\.pt is corrupted"):
+        train(cfg, env_factory=_never, policy_factory=_never, data_factory=_never)
+
+
+# Unclear
+@pytest.mark.parametrize("option", ["data.train_seed_start", "data.val_seed_start",
+                                    "eval.seed_start"])
+def test_negative_seed_start_names_the_option(tmp_path, option):
+    cfg = tiny_bc_config(tmp_path, **QUICK, **{option: -5})
+    with pytest.raises(ConfigError, match=rf"{option}=-5: must be >= 0"):
+        train(cfg, env_factory=_never, policy_factory=_never, data_factory=_never)
+
+
+def test_a_multitask_checkpoint_evaluates_on_one_of_its_tasks(tmp_path, capsys):
+    from test_multitask import multi_cfg, task_data_factory
+    from test_training_toys import make_toy_env
+
+    cfg = multi_cfg(tmp_path, **{"optim.max_steps": 2, "optim.epochs": 1, "eval.videos": 0,
+                                 "eval.episodes": 1})
+    train(cfg, env_factory=make_toy_env, policy_factory=toy_policy_factory,
+          data_factory=task_data_factory)
+    ev = EvalRunConfig(checkpoint=str(cfg.run_dir), output=str(tmp_path / "e.json"))
+    ev.env.task, ev.eval.episodes, ev.eval.videos = "reach", 1, 0
+    result = evaluate_checkpoint(ev, env_factory=make_toy_env, policy_factory=toy_policy_factory)
+    assert result["evaluated_on"]["task"] == "reach"
+    assert "evaluating on metaworld/reach" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("unwinding", [False, True])
+def test_ctrl_c_during_training_says_how_to_resume(tmp_path, monkeypatch, capsys, unwinding):
+    from lift3d_rl.training.optim import GradientStep
+
+    real_update = GradientStep.__call__
+
+    def interrupt_at_step_3(self, batch, step):
+        if step == 3:
+            if not unwinding:
+                raise KeyboardInterrupt
+            try:  # an error raised while unwinding from the interruption (a tensordict's)
+                raise KeyboardInterrupt
+            except KeyboardInterrupt:
+                raise RuntimeError("Converting a tensordict to boolean value is not "
+                                   "permitted") from None
+        return real_update(self, batch, step)
+
+    monkeypatch.setattr(GradientStep, "__call__", interrupt_at_step_3)
+    cfg = tiny_bc_config(tmp_path, **{"eval.episodes": 1, "eval.videos": 0,
+                                      "checkpoint_every_steps": 2})
+    with pytest.raises(KeyboardInterrupt):
+        train(cfg, **TOYS)
+    err = capsys.readouterr().err
+    assert f"interrupted; the last checkpoint is {RunDir(cfg.run_dir).last}" in err
+    assert f"resume with: resume={RunDir(cfg.run_dir).root}" in err
+
+
+def test_data_root_on_a_symlink_loop_is_refused_before_collection(tmp_path):
+    loop = tmp_path / "loop"
+    loop.symlink_to(loop)
+    cfg = tiny_bc_config(tmp_path, **QUICK, **{"data.root": str(loop)})
+    cfg.data.collect_if_missing = True
+    with pytest.raises(ConfigError, match=r"data.root=.*loop is a symlink that does not resolve"):
+        check_bc_config(cfg)
+
+
+def test_recollect_command_under_a_non_ascii_root_parses_in_shell_and_hydra(tmp_path):
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    from lift3d_rl.data.storage import collect_command
+
+    env_cfg, data_cfg = configs(tmp_path)
+    data_cfg.root = str(tmp_path / "démos, it's=1")
+    argv = shlex.split(collect_command(env_cfg, data_cfg))[2:]
+    parsed = {o.key_or_group: o.value() for o in OverridesParser.create().parse_overrides(argv)}
+    assert parsed["data.root"] == data_cfg.root
+    assert parsed["env.task"] == env_cfg.task
+
+
+def _fake_stage1_run(root: Path) -> RunDir:
+    """A stage-1 run's files: checkpoints with a PretrainConfig and an exported encoder."""
+    from lift3d_rl.config import PretrainConfig
+
+    run = RunDir(root)
+    run.checkpoints.mkdir(parents=True)
+    state = {"w": torch.zeros(2)}
+    config = dataclasses.asdict(PretrainConfig())
+    for name in ("last.pt", "best.pt"):
+        ckpt.write_checkpoint({"format_version": ckpt.FORMAT_VERSION, "model": state,
+                               "config": config, "counters": {"epoch": 1, "step": 1},
+                               "optimizer": {}, "scheduler": None, "rng": {}},
+                              run.checkpoints / name)
+    ckpt.write_checkpoint({"format_version": ckpt.FORMAT_VERSION, "model": state,
+                           "meta": {"format": "lift3d_rl.mae_encoder"}},
+                          run.checkpoints / "encoder.pt")
+    return run
+
+
+@pytest.mark.parametrize("given", ["encoder.pt", "best.pt", "run_dir"])
+def test_stage1_outputs_evaluated_name_the_option_that_takes_them(tmp_path, given):
+    run = _fake_stage1_run(tmp_path / "mae")
+    path = run.root if given == "run_dir" else run.checkpoints / given
+    cfg = EvalRunConfig(checkpoint=str(path), output=str(tmp_path / "e.json"))
+    with pytest.raises(CheckpointMismatchError, match=r"stage-1 \(MAE pretraining\) checkpoint"
+                       rf".*policy.encoder.checkpoint={run.checkpoints / 'encoder.pt'}"):
+        evaluate_checkpoint(cfg, env_factory=_never, policy_factory=_never)
+
+
+def test_bc_resume_of_a_stage1_run_names_the_stages(tmp_path):
+    run = _fake_stage1_run(tmp_path / "mae")
+    cfg = tiny_bc_config(tmp_path, **QUICK)
+    cfg.resume = str(run.root)
+    with pytest.raises(CheckpointMismatchError, match=r"stage-1.*resumed by a BC run"):
+        train(cfg, env_factory=_never, policy_factory=toy_policy_factory, data_factory=_never)
+
+
+def test_a_json_file_given_as_checkpoint_is_named_as_such(finished_run, tmp_path):
+    cfg = EvalRunConfig(checkpoint=str(finished_run.summary), output=str(tmp_path / "e.json"))
+    with pytest.raises(CheckpointMismatchError, match=r"summary.json is not a checkpoint but a "
+                                                      r"JSON file"):
+        evaluate_checkpoint(cfg, env_factory=_never, policy_factory=_never)
+
+
+@pytest.mark.parametrize("info", ["{not json", '{"codebase_version": "v3.0", "fps": 10}'])
+def test_malformed_lerobot_info_json_names_the_file(tmp_path, info):
+    from lift3d_rl.data.frames_lerobot import LeRobotLayout
+    from lift3d_rl.data.storage import DatasetError
+
+    (tmp_path / "meta").mkdir()
+    (tmp_path / "meta" / "info.json").write_text(info)
+    with pytest.raises(DatasetError, match=r"meta/info.json (is unreadable|lacks \['features'\])"):
+        LeRobotLayout(tmp_path)
+
+
+def test_summarize_skips_and_names_a_truncated_summary(tmp_path):
+    from test_summarize import make_run
+
+    from lift3d_rl.results import load_runs
+
+    good = make_run(tmp_path / "runs", "pointnet", "button-press", "corner", 0, 1.0, 0.8)
+    bad = make_run(tmp_path / "runs", "pointnet", "button-press", "corner", 1, 1.0, 0.8)
+    (bad / "summary.json").write_text('{"best_success_rate": 1.0, "la')
+    with pytest.warns(RuntimeWarning, match=rf"skipped run {bad}: unreadable"):
+        runs = load_runs([tmp_path / "runs"])
+    assert [r.path for r in runs] == [good]
+
+
+def test_wandb_without_network_names_the_ways_out(tmp_path, monkeypatch):
+    import torchrl.record.loggers as loggers
+
+    from lift3d_rl.config import LoggerConfig
+    from lift3d_rl.training.logger import make_logger
+
+    def no_network(*a, **k):
+        raise TimeoutError("Run initialization has timed out after 90.0 sec.")
+
+    monkeypatch.setattr(loggers, "WandbLogger", no_network)
+    monkeypatch.setenv("WANDB_API_KEY", "x" * 40)
+    monkeypatch.delenv("WANDB_MODE", raising=False)
+    with pytest.raises(RuntimeError, match=r"wandb could not start an online run.*timed out.*"
+                                           r"logger.backend=csv.*WANDB_MODE=offline"):
+        make_logger(LoggerConfig(backend="wandb"), tmp_path)
+
+
+def test_a_horizon_too_short_for_the_expert_is_named_as_the_cause(tmp_path):
+    from test_data_collect import goal_expert
+
+    from lift3d_rl.data import DatasetError
+
+    env_cfg, data_cfg = configs(tmp_path, max_retries=1)
+    env_cfg.max_episode_steps = 6  # the suite's horizon is 200 steps
+    with pytest.raises(DatasetError, match=r"horizon is the cause: env.max_episode_steps=6 is "
+                                           r"shorter than the task's 200 steps"):
+        collect(env_cfg, data_cfg, expert=goal_expert(gain=0.0))
+
+
+def test_evaluation_into_a_full_disk_is_refused_before_playing(finished_run, tmp_path,
+                                                                monkeypatch):
+    monkeypatch.setattr(disk, "free_bytes", lambda path: 100_000)
+    cfg = EvalRunConfig(checkpoint=str(finished_run.best), output=str(tmp_path / "e.json"))
+    with pytest.raises(DiskFullError, match="not enough disk space for evaluation results"):
+        evaluate_checkpoint(cfg, env_factory=_never, policy_factory=_never)
+
+
+def test_evaluation_videos_failing_keep_the_results(finished_run, tmp_path, monkeypatch):
+    from test_training_toys import make_toy_env
+
+    import lift3d_rl.training.evaluate_checkpoint as ec
+
+    def broken_pipe(*a, **k):
+        raise BrokenPipeError(errno.EPIPE, "Broken pipe")
+
+    monkeypatch.setattr(ec, "record_videos", broken_pipe)
+    out = tmp_path / "e.json"
+    cfg = EvalRunConfig(checkpoint=str(finished_run.best), output=str(out))
+    cfg.eval.episodes, cfg.eval.videos = 1, 1
+    with pytest.raises(OSError, match=rf"videos failed.*results are saved in {out}"):
+        evaluate_checkpoint(cfg, env_factory=make_toy_env, policy_factory=toy_policy_factory)
+    assert "eval/success_rate" in out.read_text()
+
+
+def test_stage1_frame_sizes_are_refused_before_any_rendering(tmp_path):
+    from lift3d_rl.config import PretrainConfig
+    from lift3d_rl.training.mae import pretrain
+
+    cfg = PretrainConfig(run_dir=str(tmp_path / "run"))
+    cfg.frames.image_size, cfg.frames.tasks = 0, ["reach", "no-such-task"]
+    with pytest.raises(ValueError, match=r"frames.image_size=0: must be >= 1.*frames.tasks: "
+                                         r"unknown MetaWorld task 'no-such-task'"):
+        pretrain(cfg)
+    assert not (tmp_path / "run").exists()
+
+
+def test_unknown_task_is_refused_before_the_run_dir_is_claimed(tmp_path):
+    cfg = tiny_bc_config(tmp_path, **QUICK, **{"env.task": "button-pres"})
+    with pytest.raises(ConfigError, match=r"env.task='button-pres': unknown MetaWorld task"):
+        train(cfg, policy_factory=_never, data_factory=_never)  # the suite's own env
+    assert not (tmp_path / "run").exists()
+
+
+def test_evaluation_and_summaries_write_nothing_into_the_current_directory(finished_run,
+                                                                           tmp_path):
+    import sys
+
+    from test_summarize import make_run
+
+    cwd = tmp_path / "cwd"
+    cwd.mkdir()
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
+    repo = Path(__file__).resolve().parents[1]
+    done = subprocess.run([sys.executable, str(repo / "recipes" / "eval_metaworld.py"),
+                           f"checkpoint={tmp_path / 'missing.pt'}"], cwd=cwd, env=env,
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode != 0 and "no such file" in done.stderr
+    runs = tmp_path / "runs"
+    make_run(runs, "pointnet", "button-press", "corner", 0, 1.0, 0.8)
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("summarize", repo / "recipes" / "summarize.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    here = Path.cwd()
+    os.chdir(cwd)
+    try:
+        assert mod.main([str(runs), "--no-plot"]) == 0
+    finally:
+        os.chdir(here)
+    assert list(cwd.iterdir()) == []  # no outputs/ (hydra) and no results/
+    assert (runs / "results" / "results.md").is_file()
+
+
+@pytest.mark.mujoco
+def test_unknown_camera_is_refused_before_the_run_dir_is_claimed(tmp_path):
+    cfg = tiny_bc_config(tmp_path, **QUICK, **{"env.camera": "cornerX", "env.image_size": 32,
+                                               "env.task": "reach"})
+    with pytest.raises(ConfigError, match=r"env.camera='cornerX'.*unknown camera 'cornerX'; "
+                                          r"expected one of \[.*'corner2'"):
+        train(cfg, policy_factory=_never, data_factory=_never)  # the suite's own env
+    assert not (tmp_path / "run").exists()

@@ -95,6 +95,9 @@ def writable_problem(path: str | os.PathLike, option: str) -> str | None:
     target = Path(path).absolute()
     existing = target
     while not existing.exists() and existing != existing.parent:
+        if existing.is_symlink():  # exists() is False for a dangling link or a link loop
+            return (f"{option}={str(path)!r}: {existing} is a symlink that does not resolve "
+                    f"(dangling, or a loop); point {option} at a real directory")
         existing = existing.parent
     if not existing.is_dir():
         return f"{option}={str(path)!r}: {existing} is a file, not a directory"

@@ -3,13 +3,16 @@ collection config (:func:`check_collect_config`: env and data)."""
 
 from __future__ import annotations
 
+from typing import Any
+
 from lift3d_rl.checks import at_least, optional_at_least, raise_problems, writable_problem
 from lift3d_rl.config import CollectConfig, DataConfig, EnvConfig
 from lift3d_rl.data.storage import dataset_dir, is_complete
-from lift3d_rl.envs.checks import env_problems
-from lift3d_rl.envs.suite import resolve_env_config
+from lift3d_rl.envs.checks import env_problems, task_name_problems
+from lift3d_rl.envs.suite import get_suite, resolve_env_config
 
-__all__ = ["check_collect_config", "data_problems", "dataset_needs_writing"]
+__all__ = ["check_collect_config", "data_problems", "dataset_needs_writing", "frames_problems",
+           "seed_problems"]
 
 
 def data_problems(cfg: DataConfig, env: EnvConfig | None = None, *,
@@ -38,6 +41,7 @@ def data_problems(cfg: DataConfig, env: EnvConfig | None = None, *,
         out.append(f"{prefix}.min_success_steps={cfg.min_success_steps}: more than the "
                    f"{env.max_episode_steps} steps of an episode (env.max_episode_steps); "
                    "no episode could pass")
+    out += seed_problems(cfg, prefix)
     if out:
         return out
     # Seeds each split may use at most; the ranges must not overlap.
@@ -66,6 +70,37 @@ def check_collect_config(cfg: CollectConfig) -> None:
         raise_problems([f"env.task={cfg.env.task!r}: collection takes one task; for several use "
                 "tasks=[a,b] or -m env.task=a,b"])
     problems = env_problems(cfg.env) + data_problems(cfg.data, cfg.env)
+    problems += task_name_problems(cfg.env)
     if not problems:
         problems += [p for p in [writable_problem(cfg.data.root, "data.root")] if p]
     raise_problems(problems)
+
+
+def seed_problems(data: DataConfig, prefix: str = "data") -> list[str]:
+    """Seed starts must be >= 0 (gymnasium's ``reset(seed=)`` refuses negative seeds)."""
+    out = []
+    for name in ("train_seed_start", "val_seed_start"):
+        value = getattr(data, name)
+        if isinstance(value, int) and value < 0:
+            out.append(f"{prefix}.{name}={value}: must be >= 0 (layout seeds are "
+                       "non-negative)")
+    return out
+
+
+def frames_problems(frames: Any, prefix: str = "frames") -> list[str]:
+    """Sizes and counts of a stage-1 :class:`~lift3d_rl.config.FramesConfig`, and its task
+    names (rendered sources), before any frame is rendered."""
+    out = []
+    for name, low in (("image_size", 1), ("every", 1), ("max_steps", 1), ("train_episodes", 1),
+                      ("val_episodes", 0), ("seed_start", 0), ("val_seed_start", 0)):
+        value = getattr(frames, name, None)
+        if isinstance(value, int) and value < low:
+            out.append(f"{prefix}.{name}={value}: must be >= {low}")
+    if getattr(frames, "source", None) == "metaworld":
+        suite = get_suite("metaworld")
+        for task in frames.tasks or []:
+            try:
+                suite.task_name(task)
+            except ValueError as err:
+                out.append(f"{prefix}.tasks: {err}")
+    return out

@@ -47,7 +47,7 @@ from lift3d_rl.data.storage import (
     write_dataset,
 )
 from lift3d_rl.disk import check_free_space
-from lift3d_rl.envs.suite import make_env, resolve_env_config
+from lift3d_rl.envs.suite import get_suite, make_env, resolve_env_config
 from lift3d_rl.threads import torch_threads
 
 __all__ = [
@@ -64,6 +64,19 @@ __all__ = [
 ]
 
 log = logging.getLogger(__name__)
+
+
+def _short_horizon_hint(env_cfg: EnvConfig) -> str:
+    """A hint when ``env.max_episode_steps`` is below the task's own horizon, else ``""``."""
+    try:
+        default = get_suite(env_cfg.suite).task_defaults(env_cfg.task).get("max_episode_steps")
+    except (ValueError, TypeError):
+        return ""
+    if not isinstance(default, int) or env_cfg.max_episode_steps >= default:
+        return ""
+    return (f" More likely, the horizon is the cause: env.max_episode_steps="
+            f"{env_cfg.max_episode_steps} is shorter than the task's {default} steps, too few "
+            "for the expert to finish; raise it (or leave it unset for the task's default).")
 
 
 def collect_episode(
@@ -212,19 +225,22 @@ def collect_scripted_demos(env_cfg: EnvConfig, data_cfg: DataConfig, *,
             num = getattr(data_cfg, f"{split}_episodes")
             if num == 0:
                 continue
-            results[split] = collect_split(
-                env,
-                expert,
-                num_episodes=num,
-                seed_start=getattr(data_cfg, f"{split}_seed_start"),
-                max_steps=env_cfg.max_episode_steps,
-                min_success_steps=data_cfg.min_success_steps,
-                max_retries=data_cfg.max_retries,
-                name=f"{env_cfg.task}/{env_cfg.camera} {split}",
-                progress=progress,
-                store_depth=data_cfg.store_depth,
-                store_pixels=data_cfg.store_pixels,
-            )
+            try:
+                results[split] = collect_split(
+                    env,
+                    expert,
+                    num_episodes=num,
+                    seed_start=getattr(data_cfg, f"{split}_seed_start"),
+                    max_steps=env_cfg.max_episode_steps,
+                    min_success_steps=data_cfg.min_success_steps,
+                    max_retries=data_cfg.max_retries,
+                    name=f"{env_cfg.task}/{env_cfg.camera} {split}",
+                    progress=progress,
+                    store_depth=data_cfg.store_depth,
+                    store_pixels=data_cfg.store_pixels,
+                )
+            except DatasetError as err:
+                raise DatasetError(f"{err}{_short_horizon_hint(env_cfg)}") from None
         metadata = dataset_metadata(env_cfg, data_cfg, results, env)
     finally:
         if own_env:

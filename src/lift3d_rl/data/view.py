@@ -27,7 +27,7 @@ from tensordict import TensorDictBase
 from lift3d_rl import keys
 from lift3d_rl.atomic import atomic_path
 from lift3d_rl.data.storage import METADATA_FILE as METADATA
-from lift3d_rl.data.storage import load_split_dir
+from lift3d_rl.data.storage import DatasetCorruptedError, load_split_dir, verify_files
 from lift3d_rl.viz import (
     cloud_bounds,
     height_colours,
@@ -93,6 +93,8 @@ def load_episode(dataset: Path, split: str, episode: int) -> TensorDictBase:
     Raises:
         ValueError: an unknown split or episode (names the ones there are).
     """
+    verify_files(dataset, _metadata(dataset),  # a flipped byte is refused, as training does
+                 redo="delete it and collect (or import) it again")
     if not (dataset / split).is_dir():
         there = sorted(d.name for d in dataset.iterdir() if d.is_dir() and not
                        d.name.startswith("."))
@@ -104,6 +106,19 @@ def load_episode(dataset: Path, split: str, episode: int) -> TensorDictBase:
         raise ValueError(f"no episode {episode} in {dataset.name}/{split}; episodes: "
                          f"{episodes[0]}..{episodes[-1]} ({len(episodes)})")
     return td[ids == episode].clone()
+
+
+def _metadata(dataset: Path) -> dict[str, Any]:
+    """``metadata.json`` of any dataset format this viewer reads (its file checksums)."""
+    try:
+        meta = json.loads((dataset / METADATA).read_text())
+    except (OSError, ValueError) as err:
+        raise DatasetCorruptedError(f"{dataset}/{METADATA} is unreadable ({err}); delete the "
+                                    "dataset and collect it again") from err
+    if not isinstance(meta, dict) or meta.get("complete") is not True:
+        raise DatasetCorruptedError(f"{dataset} is not marked complete; delete it and collect "
+                                    "it again")
+    return meta
 
 
 def frame_steps(length: int, count: int) -> list[int]:

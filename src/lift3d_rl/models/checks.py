@@ -7,7 +7,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from lift3d_rl.checks import at_least, choice, fraction
-from lift3d_rl.config import DiffusionConfig, PolicyConfig
+from lift3d_rl.config import DiffusionConfig, EncoderConfig, EnvConfig, PolicyConfig
 from lift3d_rl.geometry import NORMALIZATIONS
 from lift3d_rl.models.backbones import BACKBONES
 from lift3d_rl.models.diffusion import PREDICTION_TYPES, SCHEDULERS
@@ -24,7 +24,8 @@ from lift3d_rl.models.lifting import PLANE_SETS
 from lift3d_rl.models.lora import UPDATE_STRATEGIES, lora_config_problems
 from lift3d_rl.models.policy import POLICIES
 
-__all__ = ["diffusion_problems", "policy_problems"]
+__all__ = ["CHECKPOINT_ENCODERS", "checkpoint_problems", "diffusion_problems", "knn_problems",
+           "policy_problems", "tokenizer_stage_points"]
 
 
 def policy_problems(cfg: PolicyConfig) -> list[str]:
@@ -50,6 +51,7 @@ def policy_problems(cfg: PolicyConfig) -> list[str]:
         out += lora_config_problems(enc.lora, f"{pre}.lora")
     if enc.checkpoint is not None and not Path(enc.checkpoint).is_file():
         out.append(f"{pre}.checkpoint={enc.checkpoint!r}: no such file")
+    out += checkpoint_problems(enc, pre)
     out += choice(cfg.head.name, HEADS, "policy.head.name")
     if not all(isinstance(h, int) and h >= 1 for h in cfg.head.hidden):
         out.append(f"policy.head.hidden={list(cfg.head.hidden)!r}: widths must be >= 1")
@@ -86,3 +88,53 @@ def diffusion_problems(cfg: DiffusionConfig, pre: str = "policy.diffusion") -> l
     if not cfg.state_mlp or not all(isinstance(w, int) and w >= 1 for w in cfg.state_mlp):
         out.append(f"{pre}.state_mlp={list(cfg.state_mlp)!r}: a non-empty list of widths >= 1")
     return out + fraction(cfg.ema_max_decay, f"{pre}.ema_max_decay", closed=True)
+
+
+CHECKPOINT_ENCODERS: tuple[str, ...] = ("lift3d", "image_vit", "r3m", "vc1")
+"""The encoders that load ``policy.encoder.checkpoint`` (a pretrained 2D backbone); the
+point-cloud baselines train from scratch and have no file to read."""
+
+
+def checkpoint_problems(enc: EncoderConfig, prefix: str = "policy.encoder") -> list[str]:
+    """``checkpoint`` set for an encoder that does not load one."""
+    if enc.checkpoint is not None and enc.name not in CHECKPOINT_ENCODERS:
+        return [f"{prefix}.checkpoint={enc.checkpoint!r}: the {enc.name!r} encoder has no "
+                f"pretrained weights and never reads it (only {list(CHECKPOINT_ENCODERS)} "
+                f"do); drop {prefix}.checkpoint or pick one of those encoders"]
+    return []
+
+
+def tokenizer_stage_points(num_points: int, num_tokens: int, stages: int) -> list[int]:
+    """Points each Lift3D tokenizer stage groups its neighbours from (its input cloud).
+
+    Mirrors :meth:`lift3d_rl.models.tokenizer.PointTokenizer.centre_schedule`: stage ``s``
+    keeps ``num_tokens * 2 ** (stages - 1 - s)`` centres (capped by its input).
+
+    Examples:
+        >>> tokenizer_stage_points(1024, 128, 3)
+        [1024, 512, 256]
+    """
+    inputs, prev = [], num_points
+    for s in range(stages):
+        inputs.append(prev)
+        prev = min(num_tokens * 2 ** (stages - 1 - s), prev)
+    return inputs
+
+
+def knn_problems(enc: EncoderConfig, env: EnvConfig, prefix: str = "policy.encoder") -> list[str]:
+    """``knn`` larger than the points of a tokenizer stage (the tokenizer would clamp it)."""
+    if enc.name != "lift3d":
+        return []
+    values = (env.num_points, enc.num_tokens, enc.tokenizer_stages, enc.knn)
+    if not all(isinstance(v, int) and v >= 1 for v in values) or enc.tokenizer_stages > 4:
+        return []
+    if enc.num_tokens > env.num_points:
+        return []  # the tokenizer refuses this when it is built (a cloud too small)
+    inputs = tokenizer_stage_points(env.num_points, enc.num_tokens, enc.tokenizer_stages)
+    if enc.knn > min(inputs):
+        stage = inputs.index(min(inputs)) + 1
+        return [f"{prefix}.knn={enc.knn}: more than the {min(inputs)} points tokenizer stage "
+                f"{stage} of {enc.tokenizer_stages} groups from (env.num_points="
+                f"{env.num_points}, {prefix}.num_tokens={enc.num_tokens}); use "
+                f"{prefix}.knn<={min(inputs)}"]
+    return []

@@ -19,11 +19,18 @@ from lift3d_rl.checks import (
     unique,
     writable_problem,
 )
-from lift3d_rl.config import BCConfig, EvalConfig, LoggerConfig, OptimConfig, RunConfig
+from lift3d_rl.config import (
+    BCConfig,
+    DataConfig,
+    EvalConfig,
+    LoggerConfig,
+    OptimConfig,
+    RunConfig,
+)
 from lift3d_rl.data.checks import data_problems, dataset_needs_writing
 from lift3d_rl.envs.checks import env_problems, task_envs
 from lift3d_rl.envs.suite import resolve_env_config
-from lift3d_rl.models.checks import policy_problems
+from lift3d_rl.models.checks import knn_problems, policy_problems
 from lift3d_rl.models.token_cache import TOKEN_CACHE_MODES
 from lift3d_rl.training.device import COMPILE_MODES, PRECISIONS
 from lift3d_rl.training.evaluate import EVAL_MODES
@@ -34,6 +41,7 @@ __all__ = [
     "check_bc_config",
     "check_eval_config",
     "eval_problems",
+    "eval_seed_overlap",
     "logger_problems",
     "optim_problems",
     "run_problems",
@@ -65,6 +73,9 @@ def eval_problems(cfg: EvalConfig, prefix: str = "eval") -> list[str]:
     out += at_least(cfg.num_envs, 1, f"{prefix}.num_envs")
     out += at_least(cfg.videos, 0, f"{prefix}.videos")
     out += at_least(cfg.torch_threads, 1, f"{prefix}.torch_threads")
+    if isinstance(cfg.seed_start, int) and cfg.seed_start < 0:
+        out.append(f"{prefix}.seed_start={cfg.seed_start}: must be >= 0 (layout seeds are "
+                   "non-negative)")
     return out + choice(cfg.mode, EVAL_MODES, f"{prefix}.mode")
 
 
@@ -107,6 +118,8 @@ def check_bc_config(cfg: BCConfig) -> None:
     problems += optim_problems(cfg.optim) + eval_problems(cfg.eval)
     problems += logger_problems(cfg.logger) + policy_problems(cfg.policy) + run_problems(cfg)
     problems += choice(cfg.data.token_cache, TOKEN_CACHE_MODES, "data.token_cache")
+    problems += unique([p for env in envs for p in knn_problems(cfg.policy.encoder, env)])
+    problems += [p for p in [eval_seed_overlap(cfg.data, cfg.eval)] if p]
     if problems:
         raise_problems(problems)
     horizons = [resolve_env_config(env).max_episode_steps for env in envs]  # each task's
@@ -150,3 +163,26 @@ def check_eval_config(eval_cfg: EvalConfig, device: str, checkpoint: str | None 
     if output_dir is not None:
         problems += [p for p in [writable_problem(output_dir, "output")] if p]
     raise_problems(problems)
+
+
+def _train_seeds(data: DataConfig) -> range:
+    """Seeds the training demonstrations may use (episodes + retries)."""
+    return range(data.train_seed_start,
+                 data.train_seed_start + data.train_episodes + data.max_retries + 1)
+
+
+def eval_seed_overlap(data: DataConfig, ev: EvalConfig) -> str | None:
+    """Why ``eval``'s layouts are among the training demonstrations' layouts, or ``None``."""
+    values = (data.train_seed_start, data.train_episodes, data.max_retries, ev.seed_start,
+              ev.episodes)
+    if not all(isinstance(v, int) for v in values) or ev.episodes < 1:
+        return None
+    train = _train_seeds(data)
+    evals = range(ev.seed_start, ev.seed_start + ev.episodes)
+    if evals.start < train.stop and train.start < evals.stop:
+        return (f"eval.seed_start={ev.seed_start}: evaluation seeds {evals.start}.."
+                f"{evals.stop - 1} overlap the training demonstrations' seeds {train.start}.."
+                f"{train.stop - 1} (data.train_seed_start + train_episodes + max_retries): "
+                "the policy would be scored on layouts it was trained on; move eval.seed_start "
+                f"(default 100000) to {train.stop} or above")
+    return None

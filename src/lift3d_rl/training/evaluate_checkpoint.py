@@ -14,6 +14,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import typing
+import warnings
 from datetime import datetime
 from pathlib import Path
 from typing import Any
@@ -21,6 +22,7 @@ from typing import Any
 from lift3d_rl import keys
 from lift3d_rl.checks import ConfigError
 from lift3d_rl.config import BCConfig, EnvConfig, EvalConfig, upgrade_config_dict
+from lift3d_rl.disk import MB, check_free_space
 from lift3d_rl.envs.checks import env_problems
 from lift3d_rl.envs.registry import RESOLVED_FIELDS
 from lift3d_rl.envs.suite import get_suite, make_env, resolve_env_config
@@ -32,9 +34,15 @@ from lift3d_rl.envs.task_list import (
     task_list,
     task_problems,
 )
-from lift3d_rl.training.checkpoint import load_checkpoint, load_model_state
-from lift3d_rl.training.checks import check_eval_config
+from lift3d_rl.training.checkpoint import (
+    CheckpointMismatchError,
+    load_checkpoint,
+    load_model_state,
+)
+from lift3d_rl.training.checks import check_eval_config, eval_seed_overlap
+from lift3d_rl.training.eval_output import output_problems, unused_path
 from lift3d_rl.training.evaluate import EnvFactory, eval_seeds, evaluate
+from lift3d_rl.training.resume_checks import stage1_problem
 from lift3d_rl.training.run import PolicyFactory, make_policy_default
 from lift3d_rl.training.rundir import write_json_atomic
 from lift3d_rl.training.video import record_videos
@@ -134,15 +142,23 @@ def evaluation_env(trained: EnvConfig, overrides: Any) -> tuple[EnvConfig, dict[
     changed = {k: v for k, v in given.items() if getattr(trained, k) != v}
     cfg = dataclasses.replace(trained, **given)
     if "task" in changed or "suite" in changed:
-        try:
-            old = get_suite(trained.suite).task_defaults(trained.task)
-        except ValueError:
-            old = {}
+        old = _shared_defaults(trained)
         reset = {f: None for f in RESOLVED_FIELDS if f not in given and f in old
                  and getattr(trained, f) == old[f]
                  and (f != "camera" or "suite" in changed)}
         cfg = dataclasses.replace(cfg, **reset)
     return cfg, changed
+
+
+def _shared_defaults(trained: EnvConfig) -> dict[str, Any]:
+    """The suite defaults of the checkpoint's task, or those all its tasks share (a list)."""
+    tasks = task_list(trained) if is_multitask(trained) else [trained.task]
+    try:
+        suite = get_suite(trained.suite)
+        per_task = [suite.task_defaults(t) for t in tasks]
+    except (ValueError, TypeError):
+        return {}
+    return {k: v for k, v in per_task[0].items() if all(d.get(k) == v for d in per_task)}
 
 
 # observation key -> the EnvConfig fields that set its shape (named in the error)
@@ -230,9 +246,17 @@ def evaluate_checkpoint(cfg: EvalRunConfig, *, env_factory: EnvFactory | None = 
     """
     path = checkpoint_file(cfg.checkpoint)
     run_root = path.parent.parent
-    out_dir = Path(cfg.output).parent if cfg.output else run_root / "eval"
+    given = Path(cfg.output) if cfg.output else None
+    out_dir = (given if given.is_dir() else given.parent) if given else run_root / "eval"
     check_eval_config(cfg.eval, cfg.device, str(path), out_dir)
+    if given is not None and (problems := output_problems(given, path)):
+        raise ConfigError(problems)  # nothing a user has is ever replaced
+    # the JSON and a few MB per video, checked before the rollouts (not after them)
+    check_free_space(out_dir, (1 + 4 * cfg.eval.videos) * MB, what="evaluation results",
+                     option="output")
     payload = load_checkpoint(path)  # verifies the digest: a damaged file is refused
+    if problem := stage1_problem(payload, cfg.checkpoint, "evaluated"):
+        raise CheckpointMismatchError(problem)
     bc_cfg = _rebuild_config(payload)
     trained = resolve_env_config(bc_cfg.env)
     target, changed = evaluation_env(trained, cfg.env)
@@ -252,6 +276,10 @@ def evaluate_checkpoint(cfg: EvalRunConfig, *, env_factory: EnvFactory | None = 
     if problems:
         raise ConfigError(problems)
     target = resolve_env_config(target)
+    overlap = eval_seed_overlap(bc_cfg.data, cfg.eval)
+    if overlap and "task" not in changed and "suite" not in changed:
+        warnings.warn(f"{overlap}. This evaluation goes on, but its success rate is not a "
+                      "held-out score", UserWarning, stacklevel=2)
     print(f"trained on {_describe(trained)}, evaluating on {_describe(target)}"
           + (f" (env overrides: {changed})" if changed else ""), flush=True)
     if policy_factory is None:  # sizes from the env's specs
@@ -265,14 +293,23 @@ def evaluate_checkpoint(cfg: EvalRunConfig, *, env_factory: EnvFactory | None = 
                "trained_on": _where(trained), "evaluated_on": _where(target),
                "env_overrides": changed}
     tag = f"{path.stem}_{task_label(target)}_{target.camera}"
-    if cfg.eval.videos:
-        videos = record_videos(policy, target, eval_seeds(cfg.eval)[: cfg.eval.videos],
-                               run_root / "eval" / "videos" / tag,
-                               stop_on_success=cfg.eval.stop_on_success,
-                               env_factory=env_factory)
+    stamped = f"{tag}_{datetime.now():%Y-%m-%d_%H-%M-%S}"
+    if given is None or given.is_dir():
+        out = unused_path((given or run_root / "eval") / f"{stamped}.json")
+    else:
+        out = unused_path(given)  # only if another process created it meanwhile
+    write_json_atomic(result, out)  # first: the results survive a video that fails
+    if cfg.eval.videos:  # beside the JSON, in a folder of this evaluation's own
+        try:
+            videos = record_videos(policy, target, eval_seeds(cfg.eval)[: cfg.eval.videos],
+                                   unused_path(out.parent / "videos" / out.stem),
+                                   stop_on_success=cfg.eval.stop_on_success,
+                                   env_factory=env_factory)
+        except OSError as err:  # a full disk shows up as ENOSPC or a broken ffmpeg pipe
+            raise OSError(err.errno, f"writing the evaluation videos failed ({err}); the "
+                          f"results are saved in {out} (without videos). Free space, or "
+                          "set eval.videos=0") from err
         result["videos"] = [str(v) for v in videos]
-    out = Path(cfg.output) if cfg.output else (
-        run_root / "eval" / f"{tag}_{datetime.now():%Y-%m-%d_%H-%M-%S}.json")
-    write_json_atomic(result, out)
+        write_json_atomic(result, out)
     result["output"] = str(out)
     return result

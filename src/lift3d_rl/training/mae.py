@@ -25,6 +25,7 @@ from tensordict import TensorDict, TensorDictBase
 from lift3d_rl import keys
 from lift3d_rl import metrics as M
 from lift3d_rl.config import PretrainConfig
+from lift3d_rl.data.checks import frames_problems
 from lift3d_rl.data.frame_sources import ensure_frames
 from lift3d_rl.data.frames import load_frames
 from lift3d_rl.models.lora import lora_config_problems
@@ -43,6 +44,7 @@ from lift3d_rl.training.device import autocast, resolve_device
 from lift3d_rl.training.loop import EpochSampler, Objective, TrainState, fit, start_run
 from lift3d_rl.training.mae_grid import plot_reconstructions
 from lift3d_rl.training.optim import GradientStep, make_optimizer, make_scheduler
+from lift3d_rl.training.resume_checks import say_how_to_resume, verify_finished_run
 from lift3d_rl.training.rundir import RunDir, write_json_atomic
 
 __all__ = ["MAEObjective", "encoder_path", "frame_tensors", "pretrain"]
@@ -236,6 +238,7 @@ def _validate(cfg: PretrainConfig) -> None:
                           "teacher pass toggles the adapters); set compile=false"),
     ]
     problems = [msg for ok, msg in checks if not ok]
+    problems += frames_problems(cfg.frames)  # before 30 s of rendering
     problems += lora_config_problems(cfg.mae.lora, "mae.lora")
     if cfg.mae.lora.train_extra:
         problems.append(f"mae.lora.train_extra={list(cfg.mae.lora.train_extra)!r}: must be "
@@ -259,8 +262,8 @@ def pretrain(cfg: Any) -> dict[str, Any]:
     _validate(cfg)
     start = time.perf_counter()
     run, mode = start_run(cfg)
-    if mode == "finished":
-        return run.read_summary()
+    if mode == "finished":  # its own checkpoints verified, run_dir = this directory
+        return verify_finished_run(run)
     try:
         model = build_mae(cfg.mae, cfg.frames.image_size).to(resolve_device(cfg.device))
         with ckpt.preserve_rng():  # rendering/loading frames leaves the training RNG alone
@@ -270,7 +273,8 @@ def pretrain(cfg: Any) -> dict[str, Any]:
         objective = MAEObjective(cfg, model, frame_tensors(train, train_scores),
                                  frame_tensors(val, val_scores), threshold=theta,
                                  val_texts=val.texts(), grid_path=run.root / "reconstructions.png")
-        state = fit(cfg, objective, run, resume=mode == "resume", start_time=start)
+        with say_how_to_resume(run):  # Ctrl-C: one line naming the resume= to pass
+            state = fit(cfg, objective, run, resume=mode == "resume", start_time=start)
         return _finish(cfg, run, state, model, path, train_scores, theta, len(val))
     finally:
         run.release()

@@ -20,8 +20,10 @@ from tensordict import TensorDict
 from tensordict.nn import TensorDictModuleBase
 
 from lift3d_rl import metrics as M
+from lift3d_rl.checks import raise_problems
 from lift3d_rl.config import BCConfig, DataConfig, EnvConfig
 from lift3d_rl.data import ensure_demos, load_split
+from lift3d_rl.envs.checks import suite_env_problems
 from lift3d_rl.envs.suite import env_specs, resolve_env_config
 from lift3d_rl.envs.task_list import (
     is_multitask,
@@ -47,6 +49,7 @@ from lift3d_rl.training.multitask import (
     task_results,
 )
 from lift3d_rl.training.plots import plot_success_curve
+from lift3d_rl.training.resume_checks import say_how_to_resume, verify_finished_run
 from lift3d_rl.training.rundir import RunDir, write_json_atomic
 from lift3d_rl.training.video import record_videos
 
@@ -131,12 +134,14 @@ def train(cfg: Any, *, env_factory: EnvFactory | None = None,
     """
     cfg = as_bc_config(cfg)
     validate_config(cfg)
+    if env_factory is None:  # the suite's own envs: unknown task/camera before any work
+        raise_problems(suite_env_problems(cfg.env))
     if is_multitask(cfg.env):  # one observation layout for all tasks, before any work
         policy_env(cfg.env, env_factory)
     start = time.perf_counter()
     run, mode = start_run(cfg)
-    if mode == "finished":
-        return run.read_summary()
+    if mode == "finished":  # its own checkpoints verified, run_dir = this directory
+        return verify_finished_run(run)
     try:
         device = resolve_device(cfg.device)
         if policy_factory is None:  # sizes from the env's specs
@@ -152,7 +157,8 @@ def train(cfg: Any, *, env_factory: EnvFactory | None = None,
                                 env_factory=env_factory)
         # evaluation workers start once and serve every evaluation, then close (or on error)
         with EvalWorkers(enabled=cfg.eval.persistent_workers):
-            state = fit(cfg, objective, run, resume=mode == "resume", start_time=start)
+            with say_how_to_resume(run):  # Ctrl-C: one line naming the resume= to pass
+                state = fit(cfg, objective, run, resume=mode == "resume", start_time=start)
             return finish(cfg, run, state, policy, env_factory, logger=objective.logger)
     finally:
         run.release()
