@@ -146,6 +146,14 @@ class PolicyConfig:
     name: str = "feedforward"
     method: str | None = None  # method name for tables (method presets set it)
     diffusion: DiffusionConfig = field(default_factory=DiffusionConfig)
+    # Task conditioning (lift3d_rl.models.conditioning): "none" | "task_id" (a learned
+    # embedding per training task) | "text" (the frozen CLIP text embedding of the task's
+    # instruction); where it enters: "film" (on the head's input) | "concat" (appended to
+    # the head's input) | "token" (one more token in the lifted ViT's sequence).
+    conditioning: str = "none"
+    condition_at: str = "film"
+    condition_dim: int = 64  # task_id embedding size; concat: the projected condition's
+    text_model: str = "openai/clip-vit-base-patch32"  # the stage-1 CLIP (affordance.clip_model)
 
 
 @dataclass
@@ -167,6 +175,9 @@ class DataConfig:
     source: str | None = None
     episode_steps: int | None = None  # steps kept per imported episode; None: the suite's
     download: bool = False  # fetch a missing Minari dataset with minari's own client
+    # several tasks (env.task=[a,b]): each batch draws every task equally often (smaller
+    # tasks' steps repeat within an epoch) instead of in proportion to its steps
+    balance_tasks: bool = False
 
 
 @dataclass

@@ -25,6 +25,10 @@ POINT_RGB = "point_rgb"  # (N, 3) float32  colour of each point in [0, 1] (optio
 NUM_VALID_POINTS = "num_valid_points"  # (1,) int64  points that survived the crop (before padding)
 SUCCESS = "success"  # (1,) bool  the env's info["success"], also read as ("next", "success")
 ACTION = "action"  # (A,) float32  in [-1, 1]: MetaWorld A = 4, Adroit 24-30 (the action_spec)
+# ()  NonTensor str  the task's instruction (its description in the benchmark definition),
+# at the root as in TorchRL's VLA schema (torchrl.data.vla.INSTRUCTION_KEY, LiberoWrapper);
+# demo datasets store it once in metadata.json and load_split puts it back on every step
+LANGUAGE_INSTRUCTION = "language_instruction"
 
 # --- written by demonstration collection ---------------------------------------------
 EPISODE = "episode"  # (1,) int64  episode index inside a dataset
@@ -47,6 +51,8 @@ IS_INIT = "is_init"  # (1,) bool  TorchRL InitTracker: true on the first step of
 TOKENS = ("policy", "tokens")  # (T, D)
 CENTERS = ("policy", "centers")  # (T, 3)
 EMBEDDING = ("policy", "embedding")  # (D,)
+CONDITION = ("policy", "condition")  # (C,)  the instruction's task-id or text embedding
+CONDITION_TOKEN = ("policy", "condition_token")  # (1, D)  the condition as one ViT token
 AFFORDANCE_SCORES = ("mae", "affordance_scores")  # (N_patches,) float  patch affordance, [0, 1]
 
 # root keys left to TorchRL: "reward", "done", "terminated", "truncated", "next",

@@ -353,6 +353,9 @@ def check_bc_config(cfg: BCConfig) -> None:
                          for p in data_problems(cfg.data, env, min_val_episodes=1)])
     problems += optim_problems(cfg.optim) + eval_problems(cfg.eval)
     problems += logger_problems(cfg.logger) + policy_problems(cfg.policy) + run_problems(cfg)
+    from lift3d_rl.models.conditioning import conditioning_problems
+
+    problems += conditioning_problems(cfg.policy)
     if problems:
         _raise(problems)
     from lift3d_rl.envs.suite import resolve_env_config

@@ -156,6 +156,7 @@ def format_episode(
                 f"(collect_demos does so itself) or set data.{flag}=false"
             )
     drop = [key for key, (_, wanted) in optional.items() if not wanted]
+    drop.append(keys.LANGUAGE_INSTRUCTION)  # one per dataset: metadata["language_instruction"]
     nxt = traj.get("next")
     missing = [k for k in ("reward", "done", keys.SUCCESS) if k not in nxt.keys()]
     if missing:
@@ -335,6 +336,7 @@ def dataset_metadata(
         "suite": env_cfg.suite,
         "task": env_cfg.task,
         "camera": env_cfg.camera,
+        "language_instruction": _instruction(env_cfg),
         "num_points": env_cfg.num_points,
         "image_size": env_cfg.image_size,
         "crop_low": list(env_cfg.crop_low),
@@ -369,6 +371,12 @@ def dataset_metadata(
         },
         **source,
     }
+
+
+def _instruction(env_cfg: EnvConfig) -> str:
+    from lift3d_rl.envs.instructions import task_instruction
+
+    return task_instruction(env_cfg.suite, env_cfg.task)
 
 
 def _dist_version(name: str) -> str:

@@ -10,6 +10,7 @@ from torchrl.data import (
     TensorStorage,
 )
 
+from lift3d_rl import keys
 from lift3d_rl.config import DataConfig, EnvConfig
 from lift3d_rl.data.storage import (
     SPLITS,
@@ -22,7 +23,7 @@ from lift3d_rl.data.storage import (
 )
 from lift3d_rl.envs.suite import EnvSpecs
 
-__all__ = ["load_demos", "load_split"]
+__all__ = ["dataset_instruction", "load_demos", "load_split"]
 
 
 def load_split(
@@ -50,7 +51,10 @@ def load_split(
         TensorDict with batch_size ``[T_total]``: the env keys at the root
         (``privileged_state`` (T,39), ``robot_state`` (T,4), ``point_cloud`` (T,N,3), ...,
         ``action`` (T,4), ``episode``/``step_count``/``seed`` (T,1) int64) and
-        ``("next", k)`` for ``reward``, ``done``, ``terminated``, ``truncated``, ``success``.
+        ``("next", k)`` for ``reward``, ``done``, ``terminated``, ``truncated``, ``success``;
+        ``language_instruction``: the task's instruction (a ``NonTensorData`` string, the
+        same on every step), from ``metadata["language_instruction"]`` or, in a dataset
+        written before the field existed, the task's description.
 
     Raises:
         ValueError: unknown split name.
@@ -77,7 +81,20 @@ def load_split(
             f"split {split!r} of {path} has {tuple(td.batch_size)} steps, metadata says "
             f"{info['steps']}; delete the dataset and recollect"
         )
-    return td.clone() if in_memory else td
+    td = td.clone() if in_memory else td.copy()
+    td.set_non_tensor(keys.LANGUAGE_INSTRUCTION, dataset_instruction(meta, env_cfg))
+    return td
+
+
+def dataset_instruction(meta: dict, env_cfg: EnvConfig) -> str:
+    """A dataset's instruction: its metadata's, or (older datasets) its task's description."""
+    from lift3d_rl.envs.instructions import task_instruction
+
+    stored = meta.get("language_instruction")
+    if isinstance(stored, str) and stored:
+        return stored
+    return task_instruction(str(meta.get("suite", env_cfg.suite)),
+                            str(meta.get("task", env_cfg.task)))
 
 
 def load_demos(

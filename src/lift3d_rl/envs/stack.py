@@ -12,6 +12,7 @@ policies see (outermost last)::
     -> DepthToPointCloud(camera, crop box)   ("point_cloud" per pixel, NaN outside the box)
     -> FarthestPointSample(num_points)       ("point_cloud" (N, 3), "num_valid_points")
     -> ExcludeTransform(depth, pixels)       (unless kept)
+    -> LanguageInstruction(task's text)      ("language_instruction", a NonTensor str)
 
 The suite's state vector (MetaWorld's 39-D: end effector, gripper, object and goal
 positions) is *privileged*: a point-cloud policy must find the object in the cloud. It is
@@ -152,6 +153,7 @@ def make_point_cloud_env(gym_env: Any, cfg: EnvConfig) -> Any:
     from lift3d_rl.envs.transforms import (
         DepthToPointCloud,
         FarthestPointSample,
+        LanguageInstruction,
         MujocoDepthRender,
         RobotState,
     )
@@ -194,4 +196,7 @@ def make_point_cloud_env(gym_env: Any, cfg: EnvConfig) -> Any:
         drop.append(keys.PIXELS)  # rendered only for point_rgb
     if drop:
         env.append_transform(ExcludeTransform(*drop))
+    from lift3d_rl.envs.instructions import task_instruction
+
+    env.append_transform(LanguageInstruction(task_instruction(cfg.suite, cfg.task)))
     return env

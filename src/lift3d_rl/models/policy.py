@@ -8,6 +8,7 @@ the output with ``selected_out_keys=[ACTION]``.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 from tensordict.nn import TensorDictModule, TensorDictModuleBase, TensorDictSequential
@@ -52,7 +53,8 @@ def _report(cfg: PolicyConfig, policy: nn.Module, head_name: str) -> None:
 
 
 def make_policy(
-    cfg: PolicyConfig, env_cfg: EnvConfig, *, action_dim: int, state_dim: int
+    cfg: PolicyConfig, env_cfg: EnvConfig, *, action_dim: int, state_dim: int,
+    tasks: Sequence[str] | None = None,
 ) -> TensorDictModuleBase:
     """Build encoder + head as a TensorDict chain ending in ``action``.
 
@@ -68,6 +70,9 @@ def make_policy(
         action_dim: action size (``env.action_spec.shape[-1]``: 4 MetaWorld, 24-30 Adroit).
         state_dim: robot-state size (``robot_state`` spec), used when
             ``cfg.use_robot_state``.
+        tasks: the training tasks (``env.task``, in order); a conditioned policy
+            (``cfg.conditioning``, :mod:`lift3d_rl.models.conditioning`) embeds their
+            instructions. ``None``: ``env_cfg.task``.
 
     Returns:
         ``TensorDictSequential`` reading ``encoder.in_keys`` (+ ``robot_state``) and
@@ -90,6 +95,11 @@ def make_policy(
             f"action_dim ({action_dim}) must be >= 1 and, with policy.use_robot_state, "
             f"state_dim ({state_dim}) too; read them from the env's specs (env_specs)"
         )
+    if getattr(cfg, "conditioning", "none") != "none":
+        from lift3d_rl.models.conditioning import conditioning_problems
+
+        if conditioning_problems(cfg):
+            raise ValueError("; ".join(conditioning_problems(cfg)))
     encoder = build_encoder(cfg.encoder, env_cfg)
     if cfg.name == "diffusion":
         from lift3d_rl.models.diffusion import make_diffusion_policy
@@ -98,11 +108,20 @@ def make_policy(
                                         state_dim=state_dim if cfg.use_robot_state else 0)
         _report(cfg, chunked, "diffusion_unet")
         return chunked
+    modules, embed_dim = _encoder_modules(encoder), encoder.embed_dim
+    if getattr(cfg, "conditioning", "none") != "none":
+        from lift3d_rl.envs.instructions import task_instructions
+        from lift3d_rl.models.conditioning import conditioned_modules
+
+        names = [env_cfg.task] if tasks is None else [str(t) for t in tasks]
+        modules, embed_dim, _ = conditioned_modules(
+            cfg, encoder, modules, tasks=names,
+            instructions=task_instructions(env_cfg.suite, names))
     head_state_dim = state_dim if cfg.use_robot_state else 0
-    head = build_head(cfg.head, encoder.embed_dim, action_dim, state_dim=head_state_dim)
+    head = build_head(cfg.head, embed_dim, action_dim, state_dim=head_state_dim)
     head_in_keys = [EMBEDDING, ROBOT_STATE] if cfg.use_robot_state else [EMBEDDING]
     policy = TensorDictSequential(
-        *_encoder_modules(encoder),
+        *modules,
         TensorDictModule(head, in_keys=head_in_keys, out_keys=[ACTION]),
         selected_out_keys=[ACTION],
     )
@@ -114,7 +133,8 @@ def make_policy(
     return policy
 
 
-def make_policy_for_env(cfg: PolicyConfig, env_cfg: EnvConfig, env: Any) -> TensorDictModuleBase:
+def make_policy_for_env(cfg: PolicyConfig, env_cfg: EnvConfig, env: Any,
+                        tasks: Sequence[str] | None = None) -> TensorDictModuleBase:
     """:func:`make_policy` with the action and robot-state sizes read from ``env``'s specs.
 
     Args:
@@ -123,6 +143,7 @@ def make_policy_for_env(cfg: PolicyConfig, env_cfg: EnvConfig, env: Any) -> Tens
         env: a TorchRL env (``action_spec`` and, with ``cfg.use_robot_state``, a
             ``robot_state`` entry in ``observation_spec``), or its
             :class:`~lift3d_rl.envs.EnvSpecs`.
+        tasks: the training tasks (see :func:`make_policy`).
     """
     from lift3d_rl.envs.suite import EnvSpecs
 
@@ -131,4 +152,5 @@ def make_policy_for_env(cfg: PolicyConfig, env_cfg: EnvConfig, env: Any) -> Tens
         raise ValueError(
             f"the env has no {ROBOT_STATE!r} observation; set policy.use_robot_state=false"
         )
-    return make_policy(cfg, env_cfg, action_dim=specs.action_dim, state_dim=specs.state_dim)
+    return make_policy(cfg, env_cfg, action_dim=specs.action_dim, state_dim=specs.state_dim,
+                       tasks=tasks)

@@ -124,11 +124,17 @@ class BCObjective(Objective):
         after_step = getattr(policy, "after_optimizer_step", None)  # e.g. an EMA of weights
         if after_step is not None:
             self.optimizer.register_step_post_hook(lambda *_: after_step())
-        steps = EpochSampler(train_data.batch_size[0], self.batch_size, cfg.seed,
-                             distributed.current()).steps_per_epoch
+        steps = self.make_sampler(distributed.current()).steps_per_epoch
         self.scheduler = make_scheduler(cfg.optim, self.optimizer, cfg.optim.epochs * steps)
         self.step_fn = BCUpdater(self.loss, self.optimizer, self.scheduler, cfg.optim.grad_clip,
                                  precision=cfg.precision)
+
+    def make_sampler(self, info: Any) -> EpochSampler:
+        """The loop's batches: balanced over the tasks with ``data.balance_tasks``."""
+        from lift3d_rl.training.task_balance import make_sampler
+
+        return make_sampler(self.train_data, self.batch_size, self.cfg.seed, info,
+                            self.cfg.data.balance_tasks)
 
     def update(self, batch: TensorDictBase, step: int) -> TensorDict:
         return self.step_fn(batch, step)
@@ -139,4 +145,9 @@ class BCObjective(Objective):
                            point_cloud_sample=self.logger is not None)  # for wandb's 3D view
         with autocast(self.step_fn.device, self.cfg.precision):
             results[M.VAL_LOSS] = validation_loss(self.loss, self.val_data, self.batch_size)
+            if is_multitask(self.cfg.env):  # val/<task>/loss
+                from lift3d_rl.training.task_balance import per_task_validation_losses
+
+                results |= per_task_validation_losses(self.loss, self.val_data,
+                                                      task_list(self.cfg.env), self.batch_size)
         return results

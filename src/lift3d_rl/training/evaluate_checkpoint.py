@@ -133,8 +133,10 @@ def evaluation_env(trained: EnvConfig, overrides: Any) -> tuple[EnvConfig, dict[
     changed = {k: v for k, v in given.items() if getattr(trained, k) != v}
     cfg = dataclasses.replace(trained, **given)
     if "task" in changed or "suite" in changed:
-        try:
-            old = get_suite(trained.suite).task_defaults(trained.task)
+        suite = get_suite(trained.suite)
+        try:  # a task list: the defaults all its tasks share
+            each = [suite.task_defaults(t) for t in task_list(trained)]
+            old = {k: v for k, v in each[0].items() if all(d.get(k) == v for d in each)}
         except ValueError:
             old = {}
         reset = {f: None for f in _RESOLVED if f not in given and f in old
@@ -162,7 +164,10 @@ def _leaf(key: Any) -> Any:
 
 def _shapes(cfg: EnvConfig, env_factory: EnvFactory | None) -> dict[Any, tuple[int, ...]]:
     from lift3d_rl.envs.suite import make_env
+    from lift3d_rl.multitask import task_configs
 
+    if is_multitask(cfg):  # the tasks share one observation layout (policy_env checks it)
+        cfg = task_configs(cfg)[0]
     env = (env_factory or make_env)(cfg)
     try:
         spec = env.observation_spec
@@ -263,6 +268,13 @@ def evaluate_checkpoint(cfg: EvalRunConfig, *, env_factory: EnvFactory | None = 
     policy = policy_factory(bc_cfg).to(cfg.device)
     load_model_state(policy, payload["model"])
     check_compatible(policy, trained, target, env_factory)
+    from lift3d_rl.envs.instructions import task_instructions
+    from lift3d_rl.models.conditioning import UnknownInstructionError, check_instructions
+
+    try:  # a task_id policy knows its training tasks only
+        check_instructions(policy, task_instructions(target.suite, task_list(target)))
+    except UnknownInstructionError as err:
+        raise ConfigError([f"env.task={task_label(target)}: {err}"]) from None
     result = evaluate(policy, target, cfg.eval, env_factory=env_factory)
     counters = payload["counters"]
     result |= {"checkpoint": str(path), "epoch": counters["epoch"], "step": counters["step"],

@@ -274,8 +274,10 @@ def fit(cfg: RunConfig, objective: Objective, run: RunDir, *, resume: bool = Fal
     """
     start = time.perf_counter() if start_time is None else start_time
     info = distributed.current()
-    sampler = EpochSampler(objective.train_data.batch_size[0], objective.batch_size, cfg.seed,
-                           info)
+    make = getattr(objective, "make_sampler", None)  # e.g. balanced per-task batches
+    sampler = (make(info) if make is not None else
+               EpochSampler(objective.train_data.batch_size[0], objective.batch_size, cfg.seed,
+                            info))
     state = _restore(run, cfg, objective) if resume else TrainState()
     elapsed_before = state.elapsed_s
     distributed.broadcast_module(objective.model)

@@ -99,6 +99,11 @@ def task_metric(task: str, name: str) -> str:
     return f"{group}/{task}/{leaf}"
 
 
+# ... and the validation loss on each task's held-out demonstrations, val/<task>/loss
+PER_TASK_VAL_METRICS: tuple[str, ...] = (VAL_LOSS,)
+
+
 def task_metric_names(tasks: list[str] | tuple[str, ...]) -> tuple[str, ...]:
     """Every per-task metric name of a multi-task run, task by task."""
-    return tuple(task_metric(t, n) for t in tasks for n in PER_TASK_METRICS)
+    return tuple(task_metric(t, n) for t in tasks
+                 for n in (*PER_TASK_METRICS, *PER_TASK_VAL_METRICS))

@@ -88,7 +88,9 @@ def concat_task_demos(parts: Sequence[TensorDictBase], tasks: Sequence[str],
     """One flat TensorDict of the tasks' demonstration steps, task after task.
 
     Episode ids (:data:`keys.EPISODE`) are offset so that they stay unique and contiguous
-    across tasks (history windows never cross a task's episodes).
+    across tasks (history windows never cross a task's episodes); every step gets its
+    task's position in ``tasks`` as :data:`keys.TASK_INDEX` (balanced sampling and the
+    per-task validation loss read it).
 
     Raises:
         ValueError: the tasks' datasets hold different keys, shapes or dtypes (the message
@@ -96,7 +98,7 @@ def concat_task_demos(parts: Sequence[TensorDictBase], tasks: Sequence[str],
     """
     ref = _layout(parts[0])
     out, offset = [], 0
-    for task, td in zip(tasks, parts, strict=True):
+    for i, (task, td) in enumerate(zip(tasks, parts, strict=True)):
         layout = _layout(td)
         if layout != ref:
             diff = sorted(k for k in set(ref) | set(layout) if ref.get(k) != layout.get(k))
@@ -110,6 +112,8 @@ def concat_task_demos(parts: Sequence[TensorDictBase], tasks: Sequence[str],
             td = td.clone(recurse=False)  # shares every other tensor
             td.set(keys.EPISODE, episode - episode.min() + offset)
             offset = int(td.get(keys.EPISODE).max()) + 1
+        td = td.clone(recurse=False)
+        td.set(keys.TASK_INDEX, torch.full((td.batch_size[0], 1), i, dtype=torch.int64))
         out.append(td)
     return torch.cat(out)
 

@@ -86,9 +86,11 @@ def make_policy_default(cfg: BCConfig, env_factory: EnvFactory | None = None
             ``lift3d_rl.envs.make_env``, cached per config).
     """
     from lift3d_rl.models import make_policy_for_env
+    from lift3d_rl.multitask import task_list
     from lift3d_rl.training.multitask import policy_env
 
-    return make_policy_for_env(cfg.policy, *policy_env(cfg.env, env_factory))
+    return make_policy_for_env(cfg.policy, *policy_env(cfg.env, env_factory),
+                               tasks=task_list(cfg.env))
 
 
 def load_demo_splits(env_cfg: EnvConfig, data_cfg: DataConfig) -> tuple[TensorDict, TensorDict]:

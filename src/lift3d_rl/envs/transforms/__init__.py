@@ -10,6 +10,7 @@ from __future__ import annotations
 from lift3d_rl.envs.transforms.crop import CropBox, box_mask
 from lift3d_rl.envs.transforms.depth import MujocoDepthRender
 from lift3d_rl.envs.transforms.history import ObservationHistory
+from lift3d_rl.envs.transforms.instruction import LanguageInstruction
 from lift3d_rl.envs.transforms.normalize import NORMALIZE_MODES, NormalizePointCloud
 from lift3d_rl.envs.transforms.points import DepthToPointCloud, backproject
 from lift3d_rl.envs.transforms.sampling import FPS_METHODS, FarthestPointSample, fps_indices
@@ -20,6 +21,7 @@ __all__ = [
     "DepthToPointCloud",
     "FPS_METHODS",
     "FarthestPointSample",
+    "LanguageInstruction",
     "METAWORLD_ROBOT_STATE",
     "MujocoDepthRender",
     "NORMALIZE_MODES",

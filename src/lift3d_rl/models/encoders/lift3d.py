@@ -171,8 +171,14 @@ class LiftedViT(nn.Module):
         """``(B, T, 3)`` normalised centres -> ``(B, T, D)`` positional embeddings."""
         return self.positional(centres, positional_grid(self.backbone))
 
-    def forward(self, tokens: torch.Tensor, centres: torch.Tensor) -> torch.Tensor:
-        """``(*B, T, D)`` tokens and ``(*B, T, 3)`` centres -> ``(*B, D)`` embedding."""
+    def forward(self, tokens: torch.Tensor, centres: torch.Tensor,
+                extra: torch.Tensor | None = None) -> torch.Tensor:
+        """``(*B, T, D)`` tokens and ``(*B, T, 3)`` centres -> ``(*B, D)`` embedding.
+
+        ``extra``: ``(*B, K, D)`` tokens appended to the sequence without a position (a
+        task-condition token, :mod:`lift3d_rl.models.conditioning`); mean and max pooling
+        leave them out.
+        """
         if tokens.shape[-1] != self.embed_dim:
             raise ValueError(f"tokens have width {tokens.shape[-1]}; expected {self.embed_dim}")
         lead = tokens.shape[:-2]
@@ -181,14 +187,15 @@ class LiftedViT(nn.Module):
         vit = self.backbone
         x = tokens + self.positional_embedding(centres)
         cls = self.class_embedding().expand(x.shape[0], -1, -1)
-        x = vit.norm_pre(torch.cat([cls, x], dim=1))
-        x = vit.norm(vit.blocks(x))
+        parts = [cls, x] if extra is None else [cls, x, extra.reshape(-1, *extra.shape[-2:])]
+        x = vit.norm(vit.blocks(vit.norm_pre(torch.cat(parts, dim=1))))
+        points = x[:, 1 : 1 + tokens.shape[1]]
         if self.pooling == "cls":
             out = x[:, 0]
         elif self.pooling == "mean":
-            out = x[:, 1:].mean(dim=1)
+            out = points.mean(dim=1)
         else:
-            out = x[:, 1:].amax(dim=1)
+            out = points.amax(dim=1)
         return out.reshape(*lead, self.embed_dim)
 
 
