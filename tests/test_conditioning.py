@@ -279,7 +279,7 @@ def test_conditioned_checkpoint_evaluates_per_task_and_on_a_new_task(tmp_path, c
     ev.output = str(tmp_path / "new.json")
     if conditioning == "task_id":
         with pytest.raises(ConfigError, match=r"env.task=button-press: .*training tasks only: "
-                                              r"plate-slide.*'press the red button'"):
+                                              r"plate-slide.*got \['press the red button"):
             evaluate_checkpoint(ev, env_factory=instructed_toy_env)
     else:
         result = evaluate_checkpoint(ev, env_factory=instructed_toy_env)

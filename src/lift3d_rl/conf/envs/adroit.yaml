@@ -13,6 +13,12 @@ groups:
   adroit: [hammer, door, pen]  # the paper's three tasks and their mean (Tables 4 and 6)
 # The results tables show these tasks one by one plus their mean, as the paper does.
 table: tasks
+# Instruction of each task (task-conditioned policies, policy.conditioning=text/task_id).
+descriptions:
+  door: undo the latch and swing the door open
+  hammer: pick up the hammer and drive the nail into the board
+  pen: rotate the pen in the hand to match the target orientation
+  relocate: pick up the ball and move it to the target position
 cameras: [vil_camera, fixed]  # pen also has view_1 ... view_5; there is no `top` camera
 # The paper's inputs: 224x224 single-view depth, 1024 points; vil_camera is the view of
 # VC-1 (CortexBench), which the paper says it uses for Adroit.
