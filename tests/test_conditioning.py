@@ -252,7 +252,7 @@ def _run(tmp_path, conditioning, clip_dir, **over):
     cfg = tiny_bc_config(tmp_path, **{
         "env.task": list(TASKS), "eval.videos": 0, "eval.episodes": 2, "optim.max_steps": 4,
         "optim.epochs": 1, "policy.encoder.name": "pointnet", "policy.conditioning":
-        conditioning, "policy.condition_at": "concat", "policy.text_model": clip_dir,
+        conditioning, "policy.condition_at": "concat", "policy.text_model": clip_dir or PolicyConfig.text_model,
         "data.balance_tasks": True, **over})
     summary = train(cfg, env_factory=instructed_toy_env, data_factory=instructed_data)
     return cfg, summary
