@@ -252,7 +252,8 @@ def _run(tmp_path, conditioning, clip_dir, **over):
     cfg = tiny_bc_config(tmp_path, **{
         "env.task": list(TASKS), "eval.videos": 0, "eval.episodes": 2, "optim.max_steps": 4,
         "optim.epochs": 1, "policy.encoder.name": "pointnet", "policy.conditioning":
-        conditioning, "policy.condition_at": "concat", "policy.text_model": clip_dir or PolicyConfig.text_model,
+        conditioning, "policy.condition_at": "concat",
+        "policy.text_model": clip_dir or PolicyConfig.text_model,
         "data.balance_tasks": True, **over})
     summary = train(cfg, env_factory=instructed_toy_env, data_factory=instructed_data)
     return cfg, summary
@@ -261,11 +262,11 @@ def _run(tmp_path, conditioning, clip_dir, **over):
 @pytest.mark.parametrize("conditioning", ["task_id", "text"])
 def test_conditioned_checkpoint_evaluates_per_task_and_on_a_new_task(tmp_path, conditioning,
                                                                      clip_dir):
+    from lift3d_rl.checks import ConfigError
     from lift3d_rl.training import RunDir
     from lift3d_rl.training import metrics as M
     from lift3d_rl.training.evaluate_checkpoint import EvalRunConfig, evaluate_checkpoint
     from lift3d_rl.training.logger import read_metrics_csv
-    from lift3d_rl.validate import ConfigError
 
     cfg, _ = _run(tmp_path, conditioning, clip_dir)
     (row,) = read_metrics_csv(RunDir(cfg.run_dir).metrics)

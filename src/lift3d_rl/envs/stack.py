@@ -12,7 +12,6 @@ policies see (outermost last)::
     -> DepthToPointCloud(camera, crop box)   ("point_cloud" per pixel, NaN outside the box)
     -> FarthestPointSample(num_points)       ("point_cloud" (N, 3), "num_valid_points")
     -> ExcludeTransform(depth, pixels)       (unless kept)
-    -> LanguageInstruction(task's text)      ("language_instruction", a NonTensor str)
 
 The suite's state vector (MetaWorld's 39-D: end effector, gripper, object and goal
 positions) is *privileged*: a point-cloud policy must find the object in the cloud. It is
@@ -32,6 +31,16 @@ import numpy as np
 
 from lift3d_rl import keys
 from lift3d_rl.config import EnvConfig
+from lift3d_rl.envs.cameras import camera_id
+from lift3d_rl.envs.info import SuccessReader
+from lift3d_rl.envs.registry import RESOLVED_FIELDS
+from lift3d_rl.envs.transforms import (
+    DepthToPointCloud,
+    FarthestPointSample,
+    LanguageInstruction,
+    MujocoDepthRender,
+    RobotState,
+)
 
 __all__ = ["TaskGym", "make_point_cloud_env", "task_gym"]
 
@@ -148,20 +157,8 @@ def make_point_cloud_env(gym_env: Any, cfg: EnvConfig) -> Any:
         TransformedEnv,
     )
 
-    from lift3d_rl.envs.cameras import camera_id
-    from lift3d_rl.envs.info import SuccessReader
-    from lift3d_rl.envs.transforms import (
-        DepthToPointCloud,
-        FarthestPointSample,
-        LanguageInstruction,
-        MujocoDepthRender,
-        RobotState,
-    )
-
     try:
-        from lift3d_rl.envs.suite import _RESOLVED
-
-        unresolved = [f for f in _RESOLVED if getattr(cfg, f) is None]
+        unresolved = [f for f in RESOLVED_FIELDS if getattr(cfg, f) is None]
         if unresolved:
             raise ValueError(f"resolve the env config first (resolve_env_config): {unresolved}")
         if cfg.max_episode_steps <= 0:

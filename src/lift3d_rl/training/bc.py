@@ -18,10 +18,10 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.objectives import BCLoss
 
 from lift3d_rl import keys
+from lift3d_rl import metrics as M
 from lift3d_rl.config import BCConfig
-from lift3d_rl.multitask import is_multitask, task_list
+from lift3d_rl.envs.task_list import is_multitask, task_list
 from lift3d_rl.training import distributed
-from lift3d_rl.training import metrics as M
 from lift3d_rl.training.device import autocast
 from lift3d_rl.training.evaluate import EnvFactory, evaluate
 from lift3d_rl.training.loop import EpochSampler, Objective
@@ -87,6 +87,21 @@ def validation_loss(loss: BCLoss, data: TensorDictBase, batch_size: int) -> floa
     return total / count
 
 
+def per_task_validation_losses(loss: BCLoss, data: TensorDictBase, tasks: list[str],
+                               batch_size: int) -> dict[str, float]:
+    """``val/<task>/loss`` for every task of ``data`` (steps tagged with ``task_index``,
+    :func:`lift3d_rl.training.multitask.concat_task_demos`)."""
+    if keys.TASK_INDEX not in data.keys():
+        return {}
+    task_index = data.get(keys.TASK_INDEX).reshape(-1)
+    out = {}
+    for i, task in enumerate(tasks):
+        rows = torch.nonzero(task_index == i).reshape(-1)
+        if len(rows):
+            out[M.task_metric(task, M.VAL_LOSS)] = validation_loss(loss, data[rows], batch_size)
+    return out
+
+
 class BCObjective(Objective):
     """Behaviour cloning of ``policy`` on demonstrations, scored by evaluation success.
 
@@ -146,8 +161,6 @@ class BCObjective(Objective):
         with autocast(self.step_fn.device, self.cfg.precision):
             results[M.VAL_LOSS] = validation_loss(self.loss, self.val_data, self.batch_size)
             if is_multitask(self.cfg.env):  # val/<task>/loss
-                from lift3d_rl.training.task_balance import per_task_validation_losses
-
                 results |= per_task_validation_losses(self.loss, self.val_data,
                                                       task_list(self.cfg.env), self.batch_size)
         return results

@@ -7,24 +7,22 @@ With ``env.task=[a,b,...]`` the demonstrations of all tasks are concatenated
 proportion to its steps. ``data.balance_tasks=true`` uses :class:`TaskBalancedSampler`
 instead: every task contributes as many samples per epoch as the largest one (a
 smaller task's steps repeat, each once before any twice), as LeRobot's and the VLA
-recipes' weighted multi-dataset samplers do with equal weights.
+recipes' weighted multi-dataset samplers do with equal weights. The per-task validation
+loss is :func:`lift3d_rl.training.bc.per_task_validation_losses`.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
-from typing import Any
 
 import torch
 from tensordict import TensorDictBase
 
 from lift3d_rl import keys
-from lift3d_rl.training import metrics as M
 from lift3d_rl.training.distributed import DistInfo
 from lift3d_rl.training.loop import EpochSampler
 
-__all__ = ["TaskBalancedSampler", "make_sampler", "per_task_validation_losses"]
+__all__ = ["TaskBalancedSampler", "make_sampler"]
 
 
 class TaskBalancedSampler(EpochSampler):
@@ -69,19 +67,3 @@ def make_sampler(train_data: TensorDictBase, batch_size: int, seed: int,
         if torch.unique(task_index).numel() > 1:
             return TaskBalancedSampler(task_index, batch_size, seed, dist_info)
     return EpochSampler(train_data.batch_size[0], batch_size, seed, dist_info)
-
-
-def per_task_validation_losses(loss: Any, data: TensorDictBase, tasks: Sequence[str],
-                               batch_size: int) -> dict[str, float]:
-    """``val/<task>/loss`` for every task of ``data`` (tagged with ``task_index``)."""
-    from lift3d_rl.training.bc import validation_loss
-
-    if keys.TASK_INDEX not in data.keys():
-        return {}
-    task_index = data.get(keys.TASK_INDEX).reshape(-1)
-    out = {}
-    for i, task in enumerate(tasks):
-        rows = torch.nonzero(task_index == i).reshape(-1)
-        if len(rows):
-            out[M.task_metric(task, M.VAL_LOSS)] = validation_loss(loss, data[rows], batch_size)
-    return out
