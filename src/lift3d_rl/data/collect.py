@@ -8,7 +8,8 @@ What a stored step holds (batch_size ``[T_total]``, episodes concatenated):
 
 * every root key the env emits at step t (``privileged_state``, ``robot_state``,
   ``point_cloud``, ``num_valid_points``, optional ``point_rgb``, ...), except ``depth``
-  and ``pixels`` unless ``data.store_depth`` / ``data.store_pixels`` ask for them;
+  and ``pixels`` unless ``data.store_depth`` / ``data.store_pixels`` ask for them, and
+  ``language_instruction`` (stored once, as ``metadata["language_instruction"]``);
 * ``action``: the action the env executed, i.e. the scripted expert's action clipped to
   the action bounds [-1, 1] (the raw expert reaches about +-2);
 * ``episode``, ``seed`` (layout seed) and ``step_count`` (step index), all (1,) int64;
