@@ -178,6 +178,10 @@ class DataConfig:
     # several tasks (env.task=[a,b]): each batch draws every task equally often (smaller
     # tasks' steps repeat within an epoch) instead of in proportion to its steps
     balance_tasks: bool = False
+    # Lift3D tokenizer's FPS + kNN groups per training cloud: "memory" (computed once at
+    # load) | "disk" (also kept under <root>/token_cache) | "off" (live every step);
+    # bypassed under augmentation (lift3d_rl.models.token_cache)
+    token_cache: str = "memory"
 
 
 @dataclass
@@ -206,6 +210,8 @@ class EvalConfig:
     videos: int = 2
     mode: str = "collector"  # "collector" (TorchRL Collector over Serial/ParallelEnv) | "loop"
     torch_threads: int = 1  # intra-op threads during rollouts (batch-1 inference + renderer)
+    # keep the eval workers of a training run between evaluations (training/eval_workers.py)
+    persistent_workers: bool = True
 
 
 @dataclass
@@ -236,6 +242,8 @@ class RunConfig:
     torch_threads: int | None = None  # intra-op threads for training (None: torch's default)
     precision: str = "fp32"  # "fp32" | "bf16" (autocast of forward + loss; fp32 weights/Adam)
     compile: bool = False  # torch.compile the training loss (forward + backward)
+    # inductor mode: "default" | "reduce-overhead" (CUDA graphs) | "max-autotune" | ...
+    compile_mode: str = "default"
 
 
 @dataclass

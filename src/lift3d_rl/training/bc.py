@@ -21,8 +21,9 @@ from lift3d_rl import keys
 from lift3d_rl import metrics as M
 from lift3d_rl.config import BCConfig
 from lift3d_rl.envs.task_list import is_multitask, task_list
+from lift3d_rl.models.token_cache import prepare_training_data
 from lift3d_rl.training import distributed
-from lift3d_rl.training.device import autocast
+from lift3d_rl.training.device import autocast, static_batches
 from lift3d_rl.training.evaluate import EnvFactory, evaluate
 from lift3d_rl.training.loop import EpochSampler, Objective
 from lift3d_rl.training.optim import GradientStep, make_optimizer, make_scheduler
@@ -132,6 +133,8 @@ class BCObjective(Objective):
         if samples is not None:
             train_data, val_data = samples(train_data, fit=True), samples(val_data)
         self.train_data, self.val_data = train_data, val_data
+        # FPS centres + kNN groups once per demonstration cloud (not under augmentation)
+        self.token_cache = prepare_training_data(cfg, policy, train_data, val_data)
         self.batch_size = cfg.optim.batch_size
         self.eval_every_epochs = cfg.eval.every_epochs
         self.loss = make_loss(policy)
@@ -149,7 +152,7 @@ class BCObjective(Objective):
         from lift3d_rl.training.task_balance import make_sampler
 
         return make_sampler(self.train_data, self.batch_size, self.cfg.seed, info,
-                            self.cfg.data.balance_tasks)
+                            self.cfg.data.balance_tasks, drop_last=static_batches(self.cfg))
 
     def update(self, batch: TensorDictBase, step: int) -> TensorDict:
         return self.step_fn(batch, step)

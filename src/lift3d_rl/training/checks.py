@@ -24,7 +24,8 @@ from lift3d_rl.data.checks import data_problems, dataset_needs_writing
 from lift3d_rl.envs.checks import env_problems, task_envs
 from lift3d_rl.envs.suite import resolve_env_config
 from lift3d_rl.models.checks import policy_problems
-from lift3d_rl.training.device import PRECISIONS
+from lift3d_rl.models.token_cache import TOKEN_CACHE_MODES
+from lift3d_rl.training.device import COMPILE_MODES, PRECISIONS
 from lift3d_rl.training.evaluate import EVAL_MODES
 from lift3d_rl.training.logger import BACKENDS
 from lift3d_rl.training.optim import OPTIMIZERS, SCHEDULES
@@ -84,6 +85,7 @@ def run_problems(cfg: RunConfig) -> list[str]:
     out += optional_at_least(cfg.torch_threads, 1, "torch_threads")
     out += device_problems(cfg.device, "device")
     out += choice(cfg.precision, PRECISIONS, "precision")
+    out += choice(cfg.compile_mode, COMPILE_MODES, "compile_mode")
     if cfg.resume and cfg.resume != "auto":
         out += [p for p in [writable_problem(cfg.resume, "resume")] if p]
     else:
@@ -107,6 +109,7 @@ def check_bc_config(cfg: BCConfig) -> None:
     from lift3d_rl.models.conditioning import conditioning_problems
 
     problems += conditioning_problems(cfg.policy)
+    problems += choice(cfg.data.token_cache, TOKEN_CACHE_MODES, "data.token_cache")
     if problems:
         raise_problems(problems)
     horizons = [resolve_env_config(env).max_episode_steps for env in envs]  # each task's

@@ -39,12 +39,13 @@ class TaskBalancedSampler(EpochSampler):
     """
 
     def __init__(self, task_index: torch.Tensor, batch_size: int, seed: int,
-                 dist_info: DistInfo | None = None) -> None:
+                 dist_info: DistInfo | None = None, *, drop_last: bool = False) -> None:
         task_index = task_index.reshape(-1).cpu()
         self.groups = [torch.nonzero(task_index == t).reshape(-1)
                        for t in torch.unique(task_index).tolist()]
         self.per_task = max(len(g) for g in self.groups)
-        super().__init__(len(self.groups) * self.per_task, batch_size, seed, dist_info)
+        super().__init__(len(self.groups) * self.per_task, batch_size, seed, dist_info,
+                         drop_last=drop_last)
 
     def permutation(self, epoch: int) -> torch.Tensor:
         g = torch.Generator().manual_seed(self.seed * 1_000_003 + epoch)
@@ -59,11 +60,14 @@ class TaskBalancedSampler(EpochSampler):
 
 
 def make_sampler(train_data: TensorDictBase, batch_size: int, seed: int,
-                 dist_info: DistInfo | None, balance_tasks: bool) -> EpochSampler:
+                 dist_info: DistInfo | None, balance_tasks: bool, *,
+                 drop_last: bool = False) -> EpochSampler:
     """:class:`TaskBalancedSampler` when asked and the data has several tasks, else
     :class:`EpochSampler`."""
     if balance_tasks and keys.TASK_INDEX in train_data.keys():
         task_index = train_data.get(keys.TASK_INDEX)
         if torch.unique(task_index).numel() > 1:
-            return TaskBalancedSampler(task_index, batch_size, seed, dist_info)
-    return EpochSampler(train_data.batch_size[0], batch_size, seed, dist_info)
+            return TaskBalancedSampler(task_index, batch_size, seed, dist_info,
+                                       drop_last=drop_last)
+    return EpochSampler(train_data.batch_size[0], batch_size, seed, dist_info,
+                        drop_last=drop_last)
