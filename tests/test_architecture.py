@@ -40,6 +40,7 @@ SUBLAYERS: dict[str, tuple[tuple[str, ...], ...]] = {
     "lift3d_rl.envs": (
         ("registry", "gl", "cameras", "info", "transforms"),
         ("benchmark",),
+        ("instructions",),
         ("stack",),
         ("suite",),
         ("task_list", "metaworld", "adroit"),

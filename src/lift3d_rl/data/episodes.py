@@ -10,7 +10,8 @@ What a stored step holds (batch_size ``[T_total]``, episodes concatenated):
 
 * every root key the env emits at step t (``privileged_state``, ``robot_state``,
   ``point_cloud``, ``num_valid_points``, optional ``point_rgb``, ...), except ``depth``
-  and ``pixels`` unless ``data.store_depth`` / ``data.store_pixels`` ask for them;
+  and ``pixels`` unless ``data.store_depth`` / ``data.store_pixels`` ask for them, and
+  ``language_instruction`` (stored once, as ``metadata["language_instruction"]``);
 * ``action``: the action the env executed (the scripted expert's or the recorded one,
   clipped to the action bounds [-1, 1]);
 * ``episode``, ``seed`` (layout seed) and ``step_count`` (step index), all (1,) int64;
@@ -107,6 +108,7 @@ def format_episode(
                 f"(collect_demos does so itself) or set data.{flag}=false"
             )
     drop = [key for key, (_, wanted) in optional.items() if not wanted]
+    drop.append(keys.LANGUAGE_INSTRUCTION)  # one per dataset: metadata["language_instruction"]
     nxt = traj.get("next")
     missing = [k for k in ("reward", "done", keys.SUCCESS) if k not in nxt.keys()]
     if missing:
@@ -158,6 +160,12 @@ def _transform_reprs(env: EnvBase) -> list[str]:
     return out
 
 
+def _instruction(env_cfg: EnvConfig) -> str:
+    from lift3d_rl.envs.instructions import task_instruction
+
+    return task_instruction(env_cfg.suite, env_cfg.task)
+
+
 def dataset_metadata(
     env_cfg: EnvConfig,
     data_cfg: DataConfig,
@@ -187,6 +195,7 @@ def dataset_metadata(
         "suite": env_cfg.suite,
         "task": env_cfg.task,
         "camera": env_cfg.camera,
+        "language_instruction": _instruction(env_cfg),
         "num_points": env_cfg.num_points,
         "image_size": env_cfg.image_size,
         "crop_low": list(env_cfg.crop_low),

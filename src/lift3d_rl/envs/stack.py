@@ -37,6 +37,7 @@ from lift3d_rl.envs.registry import RESOLVED_FIELDS
 from lift3d_rl.envs.transforms import (
     DepthToPointCloud,
     FarthestPointSample,
+    LanguageInstruction,
     MujocoDepthRender,
     RobotState,
 )
@@ -219,4 +220,7 @@ def make_point_cloud_env(gym_env: Any, cfg: EnvConfig) -> Any:
         drop.append(keys.PIXELS)  # rendered only for point_rgb
     if drop:
         env.append_transform(ExcludeTransform(*drop))
+    from lift3d_rl.envs.instructions import task_instruction
+
+    env.append_transform(LanguageInstruction(task_instruction(cfg.suite, cfg.task)))
     return env

@@ -88,6 +88,21 @@ def validation_loss(loss: BCLoss, data: TensorDictBase, batch_size: int) -> floa
     return total / count
 
 
+def per_task_validation_losses(loss: BCLoss, data: TensorDictBase, tasks: list[str],
+                               batch_size: int) -> dict[str, float]:
+    """``val/<task>/loss`` for every task of ``data`` (steps tagged with ``task_index``,
+    :func:`lift3d_rl.training.multitask.concat_task_demos`)."""
+    if keys.TASK_INDEX not in data.keys():
+        return {}
+    task_index = data.get(keys.TASK_INDEX).reshape(-1)
+    out = {}
+    for i, task in enumerate(tasks):
+        rows = torch.nonzero(task_index == i).reshape(-1)
+        if len(rows):
+            out[M.task_metric(task, M.VAL_LOSS)] = validation_loss(loss, data[rows], batch_size)
+    return out
+
+
 class BCObjective(Objective):
     """Behaviour cloning of ``policy`` on demonstrations, scored by evaluation success.
 
@@ -127,11 +142,17 @@ class BCObjective(Objective):
         after_step = getattr(policy, "after_optimizer_step", None)  # e.g. an EMA of weights
         if after_step is not None:
             self.optimizer.register_step_post_hook(lambda *_: after_step())
-        steps = EpochSampler(train_data.batch_size[0], self.batch_size, cfg.seed,
-                             distributed.current(), drop_last=static_batches(cfg)).steps_per_epoch
+        steps = self.make_sampler(distributed.current()).steps_per_epoch
         self.scheduler = make_scheduler(cfg.optim, self.optimizer, cfg.optim.epochs * steps)
         self.step_fn = BCUpdater(self.loss, self.optimizer, self.scheduler, cfg.optim.grad_clip,
                                  precision=cfg.precision)
+
+    def make_sampler(self, info: Any) -> EpochSampler:
+        """The loop's batches: balanced over the tasks with ``data.balance_tasks``."""
+        from lift3d_rl.training.task_balance import make_sampler
+
+        return make_sampler(self.train_data, self.batch_size, self.cfg.seed, info,
+                            self.cfg.data.balance_tasks, drop_last=static_batches(self.cfg))
 
     def update(self, batch: TensorDictBase, step: int) -> TensorDict:
         return self.step_fn(batch, step)
@@ -142,4 +163,7 @@ class BCObjective(Objective):
                            point_cloud_sample=self.logger is not None)  # for wandb's 3D view
         with autocast(self.step_fn.device, self.cfg.precision):
             results[M.VAL_LOSS] = validation_loss(self.loss, self.val_data, self.batch_size)
+            if is_multitask(self.cfg.env):  # val/<task>/loss
+                results |= per_task_validation_losses(self.loss, self.val_data,
+                                                      task_list(self.cfg.env), self.batch_size)
         return results

@@ -117,6 +117,9 @@ def check_bc_config(cfg: BCConfig) -> None:
                          for p in data_problems(cfg.data, env, min_val_episodes=1)])
     problems += optim_problems(cfg.optim) + eval_problems(cfg.eval)
     problems += logger_problems(cfg.logger) + policy_problems(cfg.policy) + run_problems(cfg)
+    from lift3d_rl.models.conditioning import conditioning_problems
+
+    problems += conditioning_problems(cfg.policy)
     problems += choice(cfg.data.token_cache, TOKEN_CACHE_MODES, "data.token_cache")
     problems += unique([p for env in envs for p in knn_problems(cfg.policy.encoder, env)])
     problems += [p for p in [eval_seed_overlap(cfg.data, cfg.eval)] if p]

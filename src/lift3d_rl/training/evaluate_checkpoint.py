@@ -30,6 +30,7 @@ from lift3d_rl.envs.task_list import (
     is_multitask,
     normalize_tasks,
     resolve_tasks,
+    task_configs,
     task_label,
     task_list,
     task_problems,
@@ -178,6 +179,8 @@ def _leaf(key: Any) -> Any:
 
 
 def _shapes(cfg: EnvConfig, env_factory: EnvFactory | None) -> dict[Any, tuple[int, ...]]:
+    if is_multitask(cfg):  # the tasks share one observation layout (policy_env checks it)
+        cfg = task_configs(cfg)[0]
     env = (env_factory or make_env)(cfg)
     try:
         spec = env.observation_spec
@@ -287,6 +290,13 @@ def evaluate_checkpoint(cfg: EvalRunConfig, *, env_factory: EnvFactory | None = 
     policy = policy_factory(bc_cfg).to(cfg.device)
     load_model_state(policy, payload["model"])
     check_compatible(policy, trained, target, env_factory)
+    from lift3d_rl.envs.instructions import task_instructions
+    from lift3d_rl.models.conditioning import UnknownInstructionError, check_instructions
+
+    try:  # a task_id policy knows its training tasks only
+        check_instructions(policy, task_instructions(target.suite, task_list(target)))
+    except UnknownInstructionError as err:
+        raise ConfigError([f"env.task={task_label(target)}: {err}"]) from None
     result = evaluate(policy, target, cfg.eval, env_factory=env_factory)
     counters = payload["counters"]
     result |= {"checkpoint": str(path), "epoch": counters["epoch"], "step": counters["step"],

@@ -30,6 +30,7 @@ from lift3d_rl.envs.task_list import (
     normalize_tasks,
     resolve_tasks,
     task_label,
+    task_list,
     task_problems,
 )
 from lift3d_rl.models import make_policy_for_env
@@ -95,7 +96,8 @@ def make_policy_default(cfg: BCConfig, env_factory: EnvFactory | None = None
         env_factory: ``make_env``-like callable whose env gives the specs (default
             ``lift3d_rl.envs.make_env``, cached per config).
     """
-    return make_policy_for_env(cfg.policy, *policy_env(cfg.env, env_factory))
+    return make_policy_for_env(cfg.policy, *policy_env(cfg.env, env_factory),
+                               tasks=task_list(cfg.env))
 
 
 def load_demo_splits(env_cfg: EnvConfig, data_cfg: DataConfig) -> tuple[TensorDict, TensorDict]:
