@@ -161,6 +161,11 @@ def make_eval_env(env_cfg: EnvConfig, cfg: EvalConfig, seeds: Sequence[int],
     (:func:`_worker_env`).
     """
     factory = env_factory or default_env_factory()
+    perturb = getattr(cfg, "perturb", None)
+    if perturb is not None:  # eval.perturb: the factory's envs get the scene perturbations
+        from lift3d_rl.envs.perturb import perturbed_factory
+
+        factory = perturbed_factory(factory, perturb)
     env_cfg = dataclasses.replace(env_cfg, terminate_on_success=cfg.stop_on_success)
     n = max(1, min(cfg.num_envs, len(seeds)))
     build = _worker_env if cfg.parallel and n > 1 else _tagged_env
@@ -346,6 +351,11 @@ def evaluate(policy: TensorDictModuleBase, env_cfg: EnvConfig, cfg: EvalConfig, 
         episodes = sorted((e for part, _ in gathered for e in part), key=lambda e: e["seed"])
         elapsed = max(t for _, t in gathered)
     out = summarize(episodes, elapsed)
+    if getattr(cfg, "perturb", None) is not None:
+        from lift3d_rl.envs.perturb import active_factors, describe
+
+        if active_factors(cfg.perturb):
+            out["perturbation"] = describe(cfg.perturb)
     if point_cloud_sample and sample is not None:
         out[M.MEDIA] = {M.EVAL_POINT_CLOUD: sample}
     return out

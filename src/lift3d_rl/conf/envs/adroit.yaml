@@ -92,3 +92,9 @@ paper:
     "DP3": {method: dp3, groups: {adroit: 66.7, mean: 66.7}, success: {hammer: 88, door: 100, pen: 12}}
     "Lift3D (DINOv2)": {method: lift3d_dinov2, groups: {adroit: 85.3, mean: 85.3}, success: {hammer: 100, door: 100, pen: 56}}
     "Lift3D (CLIP)": {method: lift3d_clip, groups: {adroit: 88.0, mean: 88.0}, success: {hammer: 100, door: 100, pen: 64}}
+# Scene facts for perturbed evaluation (lift3d_rl.envs.perturb): table and background bodies
+# (appearance factor) and the table-top region for distractors (the table is |x|, |y| <= 0.45).
+perturb:
+  table_bodies: [table]
+  background_bodies: [world]
+  table_top: {low: [-0.4, -0.4], high: [0.4, 0.4], z: 0.0}

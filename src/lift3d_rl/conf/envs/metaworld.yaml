@@ -164,3 +164,11 @@ paper:
         {button-press: 100, drawer-open: 100, reach: 74, handle-pull: 100, peg-unplug-side: 98,
          lever-pull: 86, dial-turn: 100, hammer: 94, sweep-into: 72, bin-picking: 92,
          push-wall: 44, box-close: 92, assembly: 100, hand-insert: 64, shelf-place: 42}
+# Scene facts for perturbed evaluation (lift3d_rl.envs.perturb): the bodies whose geoms are
+# the table and the background (the appearance factor recolours them), and the table-top
+# region (x, y bounds in metres, top at z) that distractors and widened layouts stay in
+# (the table is x +-0.7, y 0.2-1.0, inside retaining walls at x +-0.69, y 0.21 and 0.99).
+perturb:
+  table_bodies: [tablelink]
+  background_bodies: [world, RetainingWall]
+  table_top: {low: [-0.6, 0.3], high: [0.6, 0.95], z: 0.0}

@@ -1,0 +1,120 @@
+"""Turn a :class:`~lift3d_rl.config.PerturbConfig` into a perturbed env."""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from typing import Any
+
+import numpy as np
+
+from lift3d_rl.config import EnvConfig, PerturbConfig
+
+__all__ = ["active_factors", "describe", "perturb_env", "perturbed_factory"]
+
+
+def active_factors(cfg: PerturbConfig) -> list[str]:
+    """Names of the factors ``cfg`` switches on (``[]``: the original scene)."""
+    from lift3d_rl.envs.perturb.noise import noise_active
+    from lift3d_rl.envs.perturb.scene import camera_active, lighting_active
+
+    out = []
+    if camera_active(cfg):
+        out.append("camera_nominal" if cfg.camera.pose == "nominal" else "camera")
+    if noise_active(cfg.noise):
+        out.append("noise")
+    if lighting_active(cfg):
+        out.append("lighting")
+    if cfg.distractors.count:
+        out.append("distractors")
+    if cfg.layout.factor != 1:
+        out.append("layout")
+    return out
+
+
+def describe(cfg: PerturbConfig) -> dict[str, Any]:
+    """What evaluation results record: the factor label and the whole config."""
+    factors = active_factors(cfg)
+    return {"factor": "+".join(factors) or "original", "factors": factors,
+            "config": dataclasses.asdict(cfg)}
+
+
+def perturb_env(env: Any, cfg: PerturbConfig, env_cfg: EnvConfig) -> Any:
+    """Add ``cfg``'s perturbations to an unbatched env built by
+    :func:`~lift3d_rl.envs.make_env` (before its first reset); returns it.
+
+    Inserts :class:`~lift3d_rl.envs.perturb.scene.ScenePerturbation` before the depth
+    render and :class:`~lift3d_rl.envs.perturb.noise.DepthNoise` after it, rebuilds the
+    model with distractor slots, widens the reset box; with ``camera.pose="nominal"`` the
+    back-projection keeps the unmoved camera.
+
+    Raises:
+        ValueError: bad options (each names the field), or a factor the suite lacks.
+    """
+    from lift3d_rl.envs.cameras import PinholeCamera, camera_id
+    from lift3d_rl.envs.perturb.camera import world_pose
+    from lift3d_rl.envs.perturb.distractors import add_distractor_slots
+    from lift3d_rl.envs.perturb.layout import widen_reset_space
+    from lift3d_rl.envs.perturb.noise import DepthNoise, noise_active
+    from lift3d_rl.envs.perturb.scene import (
+        SceneFacts,
+        ScenePerturbation,
+        camera_active,
+        lighting_active,
+    )
+    from lift3d_rl.envs.stack import gym_env_of
+    from lift3d_rl.envs.suite import resolve_env_config
+    from lift3d_rl.envs.transforms import DepthToPointCloud, MujocoDepthRender
+
+    if cfg.camera.pose not in ("true", "nominal"):
+        raise ValueError(f"eval.perturb.camera.pose must be 'true' or 'nominal'; got "
+                         f"{cfg.camera.pose!r}")
+    if cfg.distractors.count < 0:
+        raise ValueError(f"eval.perturb.distractors.count must be >= 0; got "
+                         f"{cfg.distractors.count}")
+    if not active_factors(cfg):
+        return env
+    env_cfg = resolve_env_config(env_cfg)
+    raw = getattr(gym_env_of(env), "unwrapped", None)
+    if raw is None or not hasattr(raw, "model"):
+        raise TypeError("perturbed evaluation needs an unbatched MuJoCo env from make_env")
+    facts = SceneFacts.of_suite(env_cfg.suite)
+    if cfg.layout.factor != 1:
+        widen_reset_space(raw, cfg.layout.factor, facts.table_low, facts.table_high)
+    bodies = add_distractor_slots(raw, cfg.distractors.count) if cfg.distractors.count else []
+    transforms = list(env.transform)
+    render = next(i for i, t in enumerate(transforms) if isinstance(t, MujocoDepthRender))
+    centre = (np.asarray(env_cfg.crop_low) + np.asarray(env_cfg.crop_high)) / 2
+    if camera_active(cfg) or lighting_active(cfg) or bodies:
+        env.insert_transform(render, ScenePerturbation(cfg, env_cfg.camera, centre, facts,
+                                                       bodies))
+        render += 1
+    if noise_active(cfg.noise):
+        env.insert_transform(render + 1, DepthNoise(cfg.noise, cfg.seed))
+    if camera_active(cfg) and cfg.camera.pose == "nominal":
+        model = raw.model
+        pos, rot = world_pose(model, camera_id(model, env_cfg.camera))
+        size = env_cfg.image_size
+        nominal = PinholeCamera.from_arrays(
+            model.cam_fovy[camera_id(model, env_cfg.camera)], size, size, pos, rot,
+            float(model.vis.map.zfar * model.stat.extent))
+        for t in env.transform:
+            if isinstance(t, DepthToPointCloud):
+                t.camera = nominal
+    return env
+
+
+def _make(factory: Any, cfg: PerturbConfig, env_cfg: EnvConfig, **kwargs: Any) -> Any:
+    env = factory(env_cfg, **kwargs)
+    try:
+        return perturb_env(env, cfg, env_cfg)
+    except BaseException:
+        env.close()
+        raise
+
+
+def perturbed_factory(factory: Any, cfg: PerturbConfig) -> Any:
+    """A ``make_env``-like factory whose envs carry ``cfg``'s perturbations (picklable)."""
+    if not active_factors(cfg):
+        return factory
+    return functools.partial(_make, factory, cfg)
