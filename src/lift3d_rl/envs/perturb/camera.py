@@ -109,7 +109,8 @@ def world_pose(model: Any, cam: int) -> tuple[np.ndarray, np.ndarray]:
     """
     import mujoco
 
-    if int(model.cam_bodyid[cam]) != 0 or int(model.cam_mode[cam]) != mujoco.mjtCamLight.mjCAMLIGHT_FIXED:
+    fixed = int(model.cam_mode[cam]) == mujoco.mjtCamLight.mjCAMLIGHT_FIXED
+    if int(model.cam_bodyid[cam]) != 0 or not fixed:
         name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_CAMERA, cam)
         raise ValueError(f"camera {name!r} moves with a body (or tracks one); viewpoint "
                          "shifts need a world-fixed camera (e.g. corner, corner2, vil_camera)")

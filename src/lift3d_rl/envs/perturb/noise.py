@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import dataclasses
 
-
 import numpy as np
 import torch
 from tensordict import TensorDictBase
