@@ -1,6 +1,6 @@
 """Policy heads: embedding (+ robot state) -> raw action.
 
-Two heads, picked by :attr:`lift3d_rl.config.HeadConfig.name`:
+Three heads, picked by :attr:`lift3d_rl.config.HeadConfig.name`:
 
 * ``"mlp"`` -- the MLP head the paper's text describes:
   ``[Linear -> ReLU (-> Dropout)] x len(hidden)`` then a final ``Linear`` to the action size.
@@ -11,8 +11,10 @@ Two heads, picked by :attr:`lift3d_rl.config.HeadConfig.name`:
   official code, the input BatchNorm starts at gamma = 1, beta = 0; the optional small
   init (``HeadConfig.output_init_scale``) scales the *final Linear*, which is what the
   official code meant to do.
+* ``"ln_mlp"`` -- the same with a ``LayerNorm`` on the input instead of the BatchNorm
+  (no batch statistics; an option against the BatchNorm head's overfitting).
 
-Both output the raw linear action (no squashing). Leading batch dimensions are arbitrary:
+All output the raw linear action (no squashing). Leading batch dimensions are arbitrary:
 ``(*B, D)`` in, ``(*B, action_dim)`` out, so a single env step (``batch_size=[]``) works.
 """
 
@@ -120,7 +122,29 @@ class BatchNormMLPHead(MLPHead):
         return self.mlp(x).reshape(*lead, self.out_dim)
 
 
-HEADS: dict[str, type[MLPHead]] = {"mlp": MLPHead, "bn_mlp": BatchNormMLPHead}
+class LayerNormMLPHead(MLPHead):
+    """:class:`BatchNormMLPHead` with a ``LayerNorm(in_dim)`` in place of the BatchNorm.
+
+    It puts the robot state and the embedding on one scale per sample, without batch
+    statistics: train and eval mode compute the same function, and a batch of one works.
+    (BatchNorm heads were reported to make point-cloud policies overfit.) Arguments as
+    :class:`MLPHead`.
+    """
+
+    def __init__(self, embed_dim: int, out_dim: int, **kwargs: Any) -> None:
+        super().__init__(embed_dim, out_dim, **kwargs)
+        self.input_norm = nn.LayerNorm(self.in_dim)
+
+    def forward(
+        self, embedding: torch.Tensor, robot_state: torch.Tensor | None = None
+    ) -> torch.Tensor:
+        """Map ``(*B, embed_dim)`` (+ ``(*B, state_dim)``) to ``(*B, out_dim)``."""
+        return self.mlp(self.input_norm(self._input(embedding, robot_state)))
+
+
+HEADS: dict[str, type[MLPHead]] = {
+    "mlp": MLPHead, "bn_mlp": BatchNormMLPHead, "ln_mlp": LayerNormMLPHead,
+}
 
 
 def build_head(cfg: HeadConfig, embed_dim: int, out_dim: int, *, state_dim: int = 0) -> MLPHead:

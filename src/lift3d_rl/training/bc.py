@@ -117,6 +117,9 @@ class BCObjective(Objective):
         if samples is not None:
             train_data, val_data = samples(train_data, fit=True), samples(val_data)
         self.train_data, self.val_data = train_data, val_data
+        from lift3d_rl.training.augment import bc_augmentation
+
+        self.augment = bc_augmentation(cfg, train_data, policy)  # None: augment.* all off
         self.batch_size = cfg.optim.batch_size
         self.eval_every_epochs = cfg.eval.every_epochs
         self.loss = make_loss(policy)
@@ -131,6 +134,8 @@ class BCObjective(Objective):
                                  precision=cfg.precision)
 
     def update(self, batch: TensorDictBase, step: int) -> TensorDict:
+        if self.augment is not None:
+            batch = self.augment.at_step(batch, step)
         return self.step_fn(batch, step)
 
     def evaluate(self, epoch: int) -> dict[str, Any]:

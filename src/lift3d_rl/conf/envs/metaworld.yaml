@@ -172,3 +172,7 @@ perturb:
   table_bodies: [tablelink]
   background_bodies: [world, RetainingWall]
   table_top: {low: [-0.6, 0.3], high: [0.6, 0.95], z: 0.0}
+# Entries in the world frame (training-time rigid augmentation moves them with the cloud):
+# start indices of xyz triples in the raw observation (the end effector) and in the action
+# (the end effector's xyz motion).
+world_frame: {observation_positions: [0], action_deltas: [0]}
