@@ -21,6 +21,11 @@ MetaWorld methods with a row in the paper (``envs/metaworld.yaml``: ``paper``; t
 presets ``pointnet``, ``pointnet2``, ``dp3``, ``clip``, ``r3m``, ``vc1``, ...) also get a table
 of our best success next to the paper's Table 6 number per task and group
 (``--no-paper``: skip it).
+
+``--robustness``: instead, the perturbed-evaluation table (success on the original scene
+and under each ``eval.perturb`` factor, with absolute and relative drops, per method and
+task) from the ``recipes/eval_metaworld.py`` JSONs under the paths, written to
+``robustness.md``, ``robustness.csv`` and ``robustness.png``.
 """
 
 from __future__ import annotations
@@ -58,7 +63,12 @@ def main(argv: list[str] | None = None) -> int:
                         help="leave out the paper's numbers (Table 6)")
     parser.add_argument("--all-groups", action="store_true",
                         help="show every group of the suites, also those without data (n/a)")
+    parser.add_argument("--robustness", action="store_true",
+                        help="the perturbed-evaluation table instead: success per method, task "
+                        "and eval.perturb factor from eval_metaworld.py JSONs under the paths")
     args = parser.parse_args(argv)
+    if args.robustness:
+        return _robustness(args)
 
     tasks = _csv(args.tasks)
     all_groups = args.all_groups or any(t in BENCHMARKS for t in tasks or [])
@@ -70,6 +80,26 @@ def main(argv: list[str] | None = None) -> int:
                           paper={} if args.no_paper else None, all_groups=all_groups)
     print(tables.markdown())
     for path in write_outputs(tables, args.out, plot=not args.no_plot):
+        print(f"wrote {path}")
+    return 0
+
+
+def _robustness(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from lift3d_rl.robustness import load_evaluations, robustness_table
+
+    table = robustness_table(load_evaluations(args.runs))
+    print(table.markdown())
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    md = out / "robustness.md"
+    md.with_suffix(".md.tmp").write_text(table.markdown() + "\n")
+    md.with_suffix(".md.tmp").replace(md)
+    paths = [md, table.write_csv(out / "robustness.csv")]
+    if not args.no_plot:
+        paths.append(table.plot(out / "robustness.png"))
+    for path in paths:
         print(f"wrote {path}")
     return 0
 

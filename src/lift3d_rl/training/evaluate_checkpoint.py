@@ -269,6 +269,8 @@ def evaluate_checkpoint(cfg: EvalRunConfig, *, env_factory: EnvFactory | None = 
                "trained_on": _where(trained), "evaluated_on": _where(target),
                "env_overrides": changed}
     tag = f"{path.stem}_{task_label(target)}_{target.camera}"
+    if "perturbation" in result:  # eval.perturb: the factor names the file too
+        tag += f"_{result['perturbation']['factor']}"
     if cfg.eval.videos:
         videos = record_videos(policy, target, eval_seeds(cfg.eval)[: cfg.eval.videos],
                                run_root / "eval" / "videos" / tag,

@@ -30,8 +30,15 @@ from torchrl.envs.transforms import Compose, Transform
 
 from lift3d_rl import geometry, keys
 
-__all__ = ["AugmentTransform", "Augmentation", "PointDropout", "PointJitter", "RandomFPS", "RandomRigid",
-           "make_augmentation"]
+__all__ = [
+    "AugmentTransform",
+    "Augmentation",
+    "PointDropout",
+    "PointJitter",
+    "RandomFPS",
+    "RandomRigid",
+    "make_augmentation",
+]
 
 
 class AugmentTransform(Transform):
