@@ -356,3 +356,25 @@ def test_evaluation_records_the_perturbation_and_is_reproducible(tiny_env_cfg):
     assert active_factors(PerturbConfig()) == [] and describe(PerturbConfig())["factor"] == (
         "original")
     assert active_factors(PerturbConfig(layout=LayoutConfig(factor=2))) == ["layout"]
+
+
+# --- Adroit --------------------------------------------------------------------------
+def test_adroit_distractors_keep_its_physics_and_layouts_are_refused():
+    cfg = EnvConfig(suite="adroit", task="door", image_size=32, num_points=64,
+                    max_episode_steps=30)
+    perturb = PerturbConfig(distractors=DistractorConfig(count=2),
+                            camera=CameraShiftConfig(azimuth=[8, 8]),
+                            noise=DepthNoiseConfig(preset="realsense"))
+    env, plain = _perturbed(cfg, perturb), make_env(cfg)
+    a, b = env.reset(seed=2), plain.reset(seed=2)
+    assert all(r["placed"] for r in _scene(env).last["distractors"])
+    torch.manual_seed(0)
+    actions = torch.rand(20, *plain.action_spec.shape) * 2 - 1
+    for action in actions:  # the same physics, step by step
+        a = env.step(a.set(keys.ACTION, action))["next"]
+        b = plain.step(b.set(keys.ACTION, action))["next"]
+        assert torch.equal(a[keys.PRIVILEGED_STATE], b[keys.PRIVILEGED_STATE])
+    env.close()
+    plain.close()
+    with pytest.raises(ValueError, match="MetaWorld's reset box"):
+        _perturbed(cfg, PerturbConfig(layout=LayoutConfig(factor=2)))
