@@ -147,3 +147,18 @@ def test_layernorm_head_is_batch_independent():
     assert head(x[0], s[0]).shape == (4,)
     with pytest.raises(ValueError, match="ln_mlp"):
         build_head(HeadConfig(name="ln"), 16, 4)
+
+
+def test_runs_saved_before_the_options_resume_with_them_off():
+    import dataclasses
+
+    from lift3d_rl.config import upgrade_config_dict
+    from lift3d_rl.training.checkpoint import check_config_matches
+
+    current = dataclasses.asdict(BCConfig())
+    old = dataclasses.asdict(BCConfig())
+    del old["augment"], old["eval"]["perturb"]
+    check_config_matches(upgrade_config_dict(old), current)
+    changed = dataclasses.asdict(BCConfig(augment=AugmentConfig(jitter=0.01)))
+    with pytest.raises(Exception, match="augment.jitter"):
+        check_config_matches(upgrade_config_dict(old), changed)
