@@ -378,3 +378,18 @@ def test_adroit_distractors_keep_its_physics_and_layouts_are_refused():
     plain.close()
     with pytest.raises(ValueError, match="MetaWorld's reset box"):
         _perturbed(cfg, PerturbConfig(layout=LayoutConfig(factor=2)))
+
+
+def test_bad_options_are_reported_before_any_rollout():
+    from lift3d_rl.validate import eval_problems
+
+    bad = PerturbConfig(camera=CameraShiftConfig(azimuth=[5, -5], pose="calibrated"),
+                        noise=DepthNoiseConfig(holes=2.0),
+                        lighting=LightingConfig(intensity=[-1, 1], table="wood"),
+                        distractors=DistractorConfig(count=-1, size=[0.05, 0.01]),
+                        layout=LayoutConfig(factor=0.5))
+    text = "\n".join(eval_problems(EvalConfig(perturb=bad)))
+    for field in ("camera.azimuth", "camera.pose", "noise.holes", "lighting.intensity",
+                  "lighting.table", "distractors.count", "distractors.size", "layout.factor"):
+        assert f"eval.perturb.{field}" in text, field
+    assert eval_problems(EvalConfig()) == []

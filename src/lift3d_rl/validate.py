@@ -227,6 +227,10 @@ def eval_problems(cfg: EvalConfig, prefix: str = "eval") -> list[str]:
     out += _at_least(cfg.num_envs, 1, f"{prefix}.num_envs")
     out += _at_least(cfg.videos, 0, f"{prefix}.videos")
     out += _at_least(cfg.torch_threads, 1, f"{prefix}.torch_threads")
+    if getattr(cfg, "perturb", None) is not None:
+        from lift3d_rl.envs.perturb import perturb_problems
+
+        out += perturb_problems(cfg.perturb, f"{prefix}.perturb")
     return out + _choice(cfg.mode, EVAL_MODES, f"{prefix}.mode")
 
 

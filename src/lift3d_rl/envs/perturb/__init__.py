@@ -21,7 +21,13 @@ and records :func:`describe` in its results.
 
 from __future__ import annotations
 
-from lift3d_rl.envs.perturb.apply import active_factors, describe, perturb_env, perturbed_factory
+from lift3d_rl.envs.perturb.apply import (
+    active_factors,
+    describe,
+    perturb_env,
+    perturb_problems,
+    perturbed_factory,
+)
 from lift3d_rl.envs.perturb.camera import CameraOrbit, orbit
 from lift3d_rl.envs.perturb.noise import DEPTH_NOISE_PRESETS, DepthNoise, add_depth_noise
 from lift3d_rl.envs.perturb.scene import ScenePerturbation
@@ -36,5 +42,6 @@ __all__ = [
     "describe",
     "orbit",
     "perturb_env",
+    "perturb_problems",
     "perturbed_factory",
 ]

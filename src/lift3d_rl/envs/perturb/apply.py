@@ -10,7 +10,7 @@ import numpy as np
 
 from lift3d_rl.config import EnvConfig, PerturbConfig
 
-__all__ = ["active_factors", "describe", "perturb_env", "perturbed_factory"]
+__all__ = ["active_factors", "describe", "perturb_env", "perturb_problems", "perturbed_factory"]
 
 
 def active_factors(cfg: PerturbConfig) -> list[str]:
@@ -29,6 +29,45 @@ def active_factors(cfg: PerturbConfig) -> list[str]:
         out.append("distractors")
     if cfg.layout.factor != 1:
         out.append("layout")
+    return out
+
+
+def perturb_problems(cfg: PerturbConfig, prefix: str = "eval.perturb") -> list[str]:
+    """Every bad option of ``cfg``, each naming its field (checked before any rollout)."""
+    from lift3d_rl.envs.perturb.noise import resolve_noise
+    from lift3d_rl.envs.perturb.scene import APPEARANCE_MODES
+
+    out = []
+
+    def rng(values: Any, name: str, low: float = float("-inf")) -> None:
+        v = list(values)
+        if len(v) != 2 or v[0] > v[1] or v[0] < low:
+            bound = f", low >= {low}" if low > float("-inf") else ""
+            out.append(f"{prefix}.{name}={v}: must be a [low, high] range{bound}")
+
+    for name in ("azimuth", "elevation", "distance"):
+        rng(getattr(cfg.camera, name), f"camera.{name}")
+    if cfg.camera.pose not in ("true", "nominal"):
+        out.append(f"{prefix}.camera.pose={cfg.camera.pose!r}: must be 'true' or 'nominal'")
+    try:
+        resolve_noise(cfg.noise)
+    except ValueError as err:
+        out.append(str(err))
+    rng(cfg.lighting.intensity, "lighting.intensity", 0.0)
+    for name in ("color", "direction"):
+        if getattr(cfg.lighting, name) < 0:
+            out.append(f"{prefix}.lighting.{name}={getattr(cfg.lighting, name)}: must be >= 0")
+    for name in ("table", "background"):
+        if getattr(cfg.lighting, name) not in APPEARANCE_MODES:
+            out.append(f"{prefix}.lighting.{name}={getattr(cfg.lighting, name)!r}: expected one "
+                       f"of {list(APPEARANCE_MODES)}")
+    if cfg.distractors.count < 0:
+        out.append(f"{prefix}.distractors.count={cfg.distractors.count}: must be >= 0")
+    rng(cfg.distractors.size, "distractors.size", 1e-3)
+    if cfg.distractors.clearance < 0:
+        out.append(f"{prefix}.distractors.clearance={cfg.distractors.clearance}: must be >= 0")
+    if cfg.layout.factor < 1:
+        out.append(f"{prefix}.layout.factor={cfg.layout.factor}: must be >= 1")
     return out
 
 
