@@ -215,6 +215,16 @@ def _rebuild_config(payload: dict[str, Any]) -> BCConfig:
     return dataclasses.replace(bc_cfg, policy=dataclasses.replace(bc_cfg.policy, encoder=enc))
 
 
+def _video_factory(env_factory: EnvFactory | None, eval_cfg: EvalConfig) -> EnvFactory | None:
+    """The videos show the perturbed scenes the evaluation played (``eval.perturb``)."""
+    from lift3d_rl.envs.perturb import active_factors, perturbed_factory
+    from lift3d_rl.training.evaluate import default_env_factory
+
+    if not active_factors(eval_cfg.perturb):
+        return env_factory
+    return perturbed_factory(env_factory or default_env_factory(), eval_cfg.perturb)
+
+
 def evaluate_checkpoint(cfg: EvalRunConfig, *, env_factory: EnvFactory | None = None,
                         policy_factory: PolicyFactory | None = None) -> dict[str, Any]:
     """Rebuild the checkpoint's policy, evaluate it with ``cfg.eval`` on ``cfg.env``, write
@@ -275,7 +285,7 @@ def evaluate_checkpoint(cfg: EvalRunConfig, *, env_factory: EnvFactory | None = 
         videos = record_videos(policy, target, eval_seeds(cfg.eval)[: cfg.eval.videos],
                                run_root / "eval" / "videos" / tag,
                                stop_on_success=cfg.eval.stop_on_success,
-                               env_factory=env_factory)
+                               env_factory=_video_factory(env_factory, cfg.eval))
         result["videos"] = [str(v) for v in videos]
     out = Path(cfg.output) if cfg.output else (
         run_root / "eval" / f"{tag}_{datetime.now():%Y-%m-%d_%H-%M-%S}.json")
