@@ -34,7 +34,7 @@ import argparse
 import sys
 
 from lift3d_rl.envs.benchmark import BENCHMARKS
-from lift3d_rl.results import build_tables, load_runs, suite_tasks, write_outputs
+from lift3d_rl.reporting import build_tables, load_runs, suite_tasks, write_outputs
 
 
 def _csv(text: str | None) -> list[str] | None:
@@ -87,7 +87,7 @@ def main(argv: list[str] | None = None) -> int:
 def _robustness(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from lift3d_rl.robustness import load_evaluations, robustness_table
+    from lift3d_rl.reporting.robustness import load_evaluations, robustness_table
 
     table = robustness_table(load_evaluations(args.runs))
     print(table.markdown())

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from lift3d_rl.robustness import load_evaluations, robustness_table
+from lift3d_rl.reporting.robustness import load_evaluations, robustness_table
 
 ROOT = Path(__file__).resolve().parents[1]
 

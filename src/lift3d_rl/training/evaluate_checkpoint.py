@@ -19,8 +19,12 @@ from pathlib import Path
 from typing import Any
 
 from lift3d_rl import keys
-from lift3d_rl.config import BCConfig, EnvConfig, EvalConfig
-from lift3d_rl.multitask import (
+from lift3d_rl.checks import ConfigError
+from lift3d_rl.config import BCConfig, EnvConfig, EvalConfig, upgrade_config_dict
+from lift3d_rl.envs.checks import env_problems
+from lift3d_rl.envs.registry import RESOLVED_FIELDS
+from lift3d_rl.envs.suite import get_suite, make_env, resolve_env_config
+from lift3d_rl.envs.task_list import (
     is_multitask,
     normalize_tasks,
     resolve_tasks,
@@ -29,6 +33,7 @@ from lift3d_rl.multitask import (
     task_problems,
 )
 from lift3d_rl.training.checkpoint import load_checkpoint, load_model_state
+from lift3d_rl.training.checks import check_eval_config
 from lift3d_rl.training.evaluate import EnvFactory, eval_seeds, evaluate
 from lift3d_rl.training.run import PolicyFactory, make_policy_default
 from lift3d_rl.training.rundir import write_json_atomic
@@ -84,8 +89,6 @@ def bc_config_from_dict(d: dict[str, Any]) -> BCConfig:
     """A :class:`BCConfig` from a checkpoint's plain-dict config (type-checked by omegaconf)."""
     from omegaconf import OmegaConf
 
-    from lift3d_rl.config import upgrade_config_dict
-
     return OmegaConf.to_object(
         OmegaConf.merge(OmegaConf.structured(BCConfig), upgrade_config_dict(d)))
 
@@ -94,7 +97,7 @@ def checkpoint_file(path: str | Path) -> Path:
     """``path`` itself, or for a run directory its ``checkpoints/best.pt`` (or ``best.pt``).
 
     A directory without a best checkpoint is returned unchanged, and
-    :func:`~lift3d_rl.validate.check_eval_config` names the checkpoints it does hold.
+    :func:`~lift3d_rl.training.checks.check_eval_config` names the checkpoints it does hold.
     """
     path = Path(path)
     if path.is_dir():
@@ -127,8 +130,6 @@ def evaluation_env(trained: EnvConfig, overrides: Any) -> tuple[EnvConfig, dict[
         The env config (validate, then resolve it: the re-defaulted fields are ``None``)
         and the overrides that changed a value, ``{field: value}``.
     """
-    from lift3d_rl.envs.suite import _RESOLVED, get_suite
-
     given = {k: v for k, v in dataclasses.asdict(overrides).items() if v is not None}
     changed = {k: v for k, v in given.items() if getattr(trained, k) != v}
     cfg = dataclasses.replace(trained, **given)
@@ -137,7 +138,7 @@ def evaluation_env(trained: EnvConfig, overrides: Any) -> tuple[EnvConfig, dict[
             old = get_suite(trained.suite).task_defaults(trained.task)
         except ValueError:
             old = {}
-        reset = {f: None for f in _RESOLVED if f not in given and f in old
+        reset = {f: None for f in RESOLVED_FIELDS if f not in given and f in old
                  and getattr(trained, f) == old[f]
                  and (f != "camera" or "suite" in changed)}
         cfg = dataclasses.replace(cfg, **reset)
@@ -161,8 +162,6 @@ def _leaf(key: Any) -> Any:
 
 
 def _shapes(cfg: EnvConfig, env_factory: EnvFactory | None) -> dict[Any, tuple[int, ...]]:
-    from lift3d_rl.envs.suite import make_env
-
     env = (env_factory or make_env)(cfg)
     try:
         spec = env.observation_spec
@@ -239,9 +238,6 @@ def evaluate_checkpoint(cfg: EvalRunConfig, *, env_factory: EnvFactory | None = 
         ConfigError: invalid options (missing checkpoint, bad ``eval.*``, ...).
         IncompatibleEnvError: an ``env.*`` override the policy cannot take.
     """
-    from lift3d_rl.envs.suite import get_suite, resolve_env_config
-    from lift3d_rl.validate import ConfigError, check_eval_config, env_problems
-
     path = checkpoint_file(cfg.checkpoint)
     run_root = path.parent.parent
     out_dir = Path(cfg.output).parent if cfg.output else run_root / "eval"

@@ -18,7 +18,7 @@ import os
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 
-from lift3d_rl.training import metrics as M
+from lift3d_rl import metrics as M
 
 __all__ = ["Evaluation", "RobustnessTable", "load_evaluations", "robustness_table"]
 
@@ -42,7 +42,7 @@ class Evaluation:
 def _method(checkpoint: str) -> str:
     import yaml
 
-    from lift3d_rl.results import method_label
+    from lift3d_rl.reporting.runs import method_label
 
     config = Path(checkpoint).parent.parent / "config.yaml"
     if not config.is_file():
