@@ -43,7 +43,7 @@ SUBLAYERS: dict[str, tuple[tuple[str, ...], ...]] = {
         ("instructions",),
         ("stack",),
         ("suite",),
-        ("task_list", "metaworld", "adroit"),
+        ("task_list", "metaworld", "adroit", "perturb"),
         ("checks",),
     ),
     "lift3d_rl.data": (

@@ -4,6 +4,8 @@
   format, method labels, the paper's rows, loading runs);
 * :mod:`~lift3d_rl.reporting.tables`: the results tables (Markdown, CSV) and success
   curves (``recipes/summarize.py``);
+* :mod:`~lift3d_rl.reporting.robustness`: the perturbed-evaluation table (success per
+  ``eval.perturb`` factor, drops; ``recipes/summarize.py --robustness``);
 * :mod:`~lift3d_rl.reporting.catalog`: the catalogue of suites, tasks, encoders,
   backbones, heads and method presets (``recipes/list.py``).
 """

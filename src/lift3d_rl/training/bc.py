@@ -133,8 +133,12 @@ class BCObjective(Objective):
         if samples is not None:
             train_data, val_data = samples(train_data, fit=True), samples(val_data)
         self.train_data, self.val_data = train_data, val_data
+        from lift3d_rl.training.augment import bc_augmentation
+
+        self.augment = bc_augmentation(cfg, train_data, policy)  # None: augment.* all off
         # FPS centres + kNN groups once per demonstration cloud (not under augmentation)
-        self.token_cache = prepare_training_data(cfg, policy, train_data, val_data)
+        self.token_cache = ("off" if self.augment is not None
+                            else prepare_training_data(cfg, policy, train_data, val_data))
         self.batch_size = cfg.optim.batch_size
         self.eval_every_epochs = cfg.eval.every_epochs
         self.loss = make_loss(policy)
@@ -155,6 +159,8 @@ class BCObjective(Objective):
                             self.cfg.data.balance_tasks, drop_last=static_batches(self.cfg))
 
     def update(self, batch: TensorDictBase, step: int) -> TensorDict:
+        if self.augment is not None:
+            batch = self.augment.at_step(batch, step)
         return self.step_fn(batch, step)
 
     def evaluate(self, epoch: int) -> dict[str, Any]:

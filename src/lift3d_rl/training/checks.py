@@ -29,6 +29,7 @@ from lift3d_rl.config import (
 )
 from lift3d_rl.data.checks import data_problems, dataset_needs_writing
 from lift3d_rl.envs.checks import env_problems, task_envs
+from lift3d_rl.envs.perturb import perturb_problems
 from lift3d_rl.envs.suite import resolve_env_config
 from lift3d_rl.models.checks import knn_problems, policy_problems
 from lift3d_rl.models.token_cache import TOKEN_CACHE_MODES
@@ -76,6 +77,7 @@ def eval_problems(cfg: EvalConfig, prefix: str = "eval") -> list[str]:
     if isinstance(cfg.seed_start, int) and cfg.seed_start < 0:
         out.append(f"{prefix}.seed_start={cfg.seed_start}: must be >= 0 (layout seeds are "
                    "non-negative)")
+    out += perturb_problems(cfg.perturb, f"{prefix}.perturb")
     return out + choice(cfg.mode, EVAL_MODES, f"{prefix}.mode")
 
 

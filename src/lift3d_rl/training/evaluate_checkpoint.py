@@ -233,6 +233,16 @@ def _rebuild_config(payload: dict[str, Any]) -> BCConfig:
     return dataclasses.replace(bc_cfg, policy=dataclasses.replace(bc_cfg.policy, encoder=enc))
 
 
+def _video_factory(env_factory: EnvFactory | None, eval_cfg: EvalConfig) -> EnvFactory | None:
+    """The videos show the perturbed scenes the evaluation played (``eval.perturb``)."""
+    from lift3d_rl.envs.perturb import active_factors, perturbed_factory
+    from lift3d_rl.training.evaluate import default_env_factory
+
+    if not active_factors(eval_cfg.perturb):
+        return env_factory
+    return perturbed_factory(env_factory or default_env_factory(), eval_cfg.perturb)
+
+
 def evaluate_checkpoint(cfg: EvalRunConfig, *, env_factory: EnvFactory | None = None,
                         policy_factory: PolicyFactory | None = None) -> dict[str, Any]:
     """Rebuild the checkpoint's policy, evaluate it with ``cfg.eval`` on ``cfg.env``, write
@@ -303,6 +313,8 @@ def evaluate_checkpoint(cfg: EvalRunConfig, *, env_factory: EnvFactory | None = 
                "trained_on": _where(trained), "evaluated_on": _where(target),
                "env_overrides": changed}
     tag = f"{path.stem}_{task_label(target)}_{target.camera}"
+    if "perturbation" in result:  # eval.perturb: the factor names the file too
+        tag += f"_{result['perturbation']['factor']}"
     stamped = f"{tag}_{datetime.now():%Y-%m-%d_%H-%M-%S}"
     if given is None or given.is_dir():
         out = unused_path((given or run_root / "eval") / f"{stamped}.json")
@@ -314,7 +326,7 @@ def evaluate_checkpoint(cfg: EvalRunConfig, *, env_factory: EnvFactory | None = 
             videos = record_videos(policy, target, eval_seeds(cfg.eval)[: cfg.eval.videos],
                                    unused_path(out.parent / "videos" / out.stem),
                                    stop_on_success=cfg.eval.stop_on_success,
-                                   env_factory=env_factory)
+                                   env_factory=_video_factory(env_factory, cfg.eval))
         except OSError as err:  # a full disk shows up as ENOSPC or a broken ffmpeg pipe
             raise OSError(err.errno, f"writing the evaluation videos failed ({err}); the "
                           f"results are saved in {out} (without videos). Free space, or "
