@@ -1,0 +1,39 @@
+"""Run a trained policy outside training: load a run, act on a robot's depth frames.
+
+Examples:
+    >>> from lift3d_rl.deploy import load_policy  # doctest: +SKIP
+    >>> policy = load_policy("runs/quickstart/2026-12-13_13-30-00")  # doctest: +SKIP
+    >>> policy.reset()  # doctest: +SKIP
+    >>> out = policy.act({"depth": depth, "robot_state": state})  # doctest: +SKIP
+    >>> out.action, out.physical["ee_displacement"]  # doctest: +SKIP
+
+See :mod:`lift3d_rl.deploy.policy` (the policy), :mod:`lift3d_rl.deploy.calibration`
+(cameras) and :mod:`lift3d_rl.serve` (a policy server for a robot process).
+"""
+
+from __future__ import annotations
+
+from lift3d_rl.deploy.actions import ActionGroup, ActionMeaning
+from lift3d_rl.deploy.calibration import CONVENTIONS, CalibratedCamera, Calibration
+from lift3d_rl.deploy.policy import (
+    OBSERVATION_KEYS,
+    ActResult,
+    CalibrationMismatchError,
+    DeployedPolicy,
+    ObservationError,
+    load_policy,
+)
+
+__all__ = [
+    "CONVENTIONS",
+    "OBSERVATION_KEYS",
+    "ActResult",
+    "ActionGroup",
+    "ActionMeaning",
+    "CalibratedCamera",
+    "Calibration",
+    "CalibrationMismatchError",
+    "DeployedPolicy",
+    "ObservationError",
+    "load_policy",
+]

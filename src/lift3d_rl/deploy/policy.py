@@ -1,0 +1,567 @@
+"""A trained policy out of its run: ``load_policy(run) -> policy``, ``policy.act(observation)``.
+
+:func:`load_policy` rebuilds the checkpoint's policy the way checkpoint evaluation does
+(the config upgraded to today's layout, the digest verified, no weight downloaded) and
+wraps it with everything the run trained with: crop box, point count, camera, action
+bounds and meaning, DP3's observation history and action chunking.
+:meth:`DeployedPolicy.act` then takes what a robot has, a depth image (or a point cloud),
+optional RGB, the robot state and optionally the camera calibration, and returns the
+action.
+
+Exactness: the observation goes through the env stack's own transforms
+(:class:`~lift3d_rl.envs.transforms.DepthToPointCloud` with the crop box, then
+:class:`~lift3d_rl.envs.transforms.FarthestPointSample`, per robot as in each env worker),
+then through an :class:`~lift3d_rl.deploy.feed.ObservationFeed` env carrying the
+transforms the policy asks for (``policy.env_transforms()``), driven the way a collector
+drives an env (``reset``, then ``step_and_maybe_reset``). Fed the simulator's depth frames
+and cameras, ``act`` returns the actions collector evaluation takes, bit for bit.
+"""
+
+from __future__ import annotations
+
+# ruff: noqa: E402  (MuJoCo's GL back-end is picked before torchrl.envs imports mujoco)
+from lift3d_rl.envs.gl import configure_mujoco_gl
+
+configure_mujoco_gl()
+
+import dataclasses
+import threading
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Bounded, Composite, Unbounded
+from torchrl.envs import ExplorationType, TransformedEnv, set_exploration_type
+
+from lift3d_rl import keys
+from lift3d_rl.deploy.actions import ActionMeaning, action_meaning
+from lift3d_rl.deploy.calibration import Calibration, as_calibration
+from lift3d_rl.deploy.feed import ObservationFeed
+from lift3d_rl.envs.cameras import PinholeCamera
+
+__all__ = [
+    "OBSERVATION_KEYS",
+    "ActResult",
+    "CalibrationMismatchError",
+    "DeployedPolicy",
+    "ObservationError",
+    "load_policy",
+]
+
+# what act() takes (robot-side names; the TensorDict keys are in lift3d_rl.keys)
+DEPTH, POINT_CLOUD, RGB, ROBOT_STATE = "depth", "point_cloud", "rgb", "robot_state"
+OBSERVATION_KEYS = (DEPTH, POINT_CLOUD, RGB, ROBOT_STATE)
+CALIBRATION_FILE = "calibration.json"  # a run directory's camera (imported datasets)
+
+
+class ObservationError(ValueError):
+    """An observation the policy cannot take (missing key, wrong shape, no point left)."""
+
+
+class CalibrationMismatchError(ValueError):
+    """A camera calibration that differs from the run's (pass ``accept_calibration=True``)."""
+
+
+@dataclasses.dataclass
+class ActResult:
+    """What :meth:`DeployedPolicy.act` returns (numpy, CPU; a leading ``B`` when batched).
+
+    Attributes:
+        action: ``(A,)`` float32: the action in the units the run was trained on, exactly
+            what evaluation sends to the env (which clips it to the action bounds).
+        physical: per group of dimensions, the clipped action in physical units (see
+            :class:`~lift3d_rl.deploy.actions.ActionMeaning`; MetaWorld:
+            ``ee_displacement`` in m, ``gripper``).
+        chunk: ``(T_a, A)``: the chunk the action was taken from (chunked policies, DP3),
+            else None.
+        chunk_step: index of ``action`` inside ``chunk`` (``(1,)`` int), else None.
+        num_valid_points: ``(1,)`` points that survived the crop, before padding.
+    """
+
+    action: np.ndarray
+    physical: dict[str, np.ndarray]
+    chunk: np.ndarray | None = None
+    chunk_step: np.ndarray | None = None
+    num_valid_points: np.ndarray | None = None
+
+
+def _array(value: Any, name: str) -> np.ndarray:
+    if torch.is_tensor(value):
+        value = value.detach().cpu().numpy()
+    arr = np.asarray(value)
+    if arr.dtype == object:
+        raise ObservationError(f"observation {name!r} is not a numeric array")
+    return arr
+
+
+class DeployedPolicy:
+    """A trained policy with its run's observation pipeline, episode state and action meaning.
+
+    Build it with :func:`load_policy`. One object drives one robot (or one batch of ``B``
+    robots) at a time: :meth:`reset` at an episode start, :meth:`act` at every control
+    step. :meth:`session` gives an independent episode state over the same weights (a
+    server's connections).
+    """
+
+    def __init__(self, module: Any, *, config: Any, env_cfg: Any, specs: Any,
+                 checkpoint: Path, camera: Calibration | PinholeCamera | None,
+                 camera_moves: bool, actions: ActionMeaning, robot_state_doc: str,
+                 device: torch.device, torch_threads: int | None,
+                 accept_calibration: bool = False) -> None:
+        from lift3d_rl.envs.transforms import CropBox, DepthToPointCloud, FarthestPointSample
+
+        self.module = module
+        self.config, self.env_cfg, self.specs = config, env_cfg, specs
+        self.checkpoint = checkpoint
+        self.run_camera = camera  # the camera the run was trained with
+        self.camera = camera  # what act() uses when it is given none
+        self.camera_moves = camera_moves
+        self.actions = actions
+        self.robot_state_doc = robot_state_doc
+        self.device = device
+        self.torch_threads = torch_threads
+        self.accept_calibration = accept_calibration
+        self.lock = threading.Lock()  # shared by sessions: one forward at a time
+        in_keys = {k[-1] if isinstance(k, tuple) else k for k in getattr(module, "in_keys", [])}
+        self.needs_rgb = bool(env_cfg.point_rgb) or keys.PIXELS in in_keys
+        self.num_points = int(env_cfg.num_points)
+        self.crop = (list(env_cfg.crop_low), list(env_cfg.crop_high))
+        self._to_cloud = DepthToPointCloud(
+            "unset", crop_low=self.crop[0], crop_high=self.crop[1],
+            rgb_key=keys.PIXELS if env_cfg.point_rgb else None)
+        self._crop = CropBox(*self.crop)
+        self._fps = FarthestPointSample(self.num_points)
+        self._accepted: list[Any] = []
+        self.reset()
+
+    # -- what the policy expects ----------------------------------------------------------
+    @property
+    def chunked(self) -> bool:
+        return hasattr(self.module, "env_transforms")
+
+    @property
+    def image_size(self) -> tuple[int, int] | None:
+        cam = self.camera
+        if cam is None:
+            return None
+        return (cam.height, cam.width)
+
+    def metadata(self) -> dict[str, Any]:
+        """What the policy expects and returns: keys, shapes, dtypes, units, frames."""
+        size = list(self.image_size) if self.image_size else ["H", "W"]
+        state = self.specs.robot_state_shape
+        obs: dict[str, Any] = {
+            DEPTH: {"shape": size, "dtype": "float32 (or integer units)",
+                    "units": "z-depth along the optical axis: value * calibration.depth_scale "
+                             "= metres; 0, NaN, inf or beyond max_depth: no reading",
+                    "required": "this or point_cloud"},
+            POINT_CLOUD: {"shape": ["M", 3], "dtype": "float32",
+                          "units": "m, world (robot base) frame; cropped to crop_box and "
+                                   f"farthest-point sampled to {self.num_points} unless it "
+                                   f"is exactly {self.num_points} points inside the box",
+                          "required": "this or depth"},
+            RGB: {"shape": [*size, 3], "dtype": "uint8", "required": self.needs_rgb},
+        }
+        if state is not None:
+            obs[ROBOT_STATE] = {"shape": list(state), "dtype": "float32",
+                                "units": self.robot_state_doc, "required": True}
+        cam = self.camera
+        cal = (cam if isinstance(cam, Calibration) or cam is None
+               else Calibration.from_camera(cam))
+        cfg = self.config
+        chunk = None
+        if self.chunked:
+            d = cfg.policy.diffusion
+            chunk = {"obs_steps": d.obs_steps, "action_steps": d.action_steps,
+                     "horizon": d.horizon,
+                     "note": "call act at every control step: a new chunk is predicted every "
+                             f"{d.action_steps} calls from the last {d.obs_steps} observations"}
+        return {
+            "checkpoint": str(self.checkpoint), "suite": self.env_cfg.suite,
+            "task": self.env_cfg.task, "camera": self.env_cfg.camera,
+            "policy": {"name": cfg.policy.name, "encoder": cfg.policy.encoder.name,
+                       "method": cfg.policy.method},
+            "observation": obs,
+            "batch": "a leading batch dimension B on every entry acts for B robots at once",
+            "calibration": None if cal is None else cal.to_dict(),
+            "camera_moves": self.camera_moves,
+            "frames": "clouds, crop box and end-effector positions in the world frame of the "
+                      "run (MetaWorld: the simulator's world; imported data: the robot base "
+                      "frame); calibration.camera_to_world maps camera to that frame",
+            "crop_box": {"low": self.crop[0], "high": self.crop[1], "units": "m, world frame"},
+            "num_points": self.num_points,
+            "point_normalization": getattr(cfg.policy.encoder, "normalize", None),
+            "action": self.actions.to_dict(),
+            "chunk": chunk,
+        }
+
+    # -- episodes -----------------------------------------------------------------------
+    def session(self) -> DeployedPolicy:
+        """A policy over the same weights with its own episode state (reset)."""
+        other = object.__new__(DeployedPolicy)
+        other.__dict__.update(self.__dict__)
+        from lift3d_rl.envs.transforms import DepthToPointCloud, FarthestPointSample
+
+        other._to_cloud = DepthToPointCloud(
+            "unset", crop_low=self.crop[0], crop_high=self.crop[1],
+            rgb_key=keys.PIXELS if self.env_cfg.point_rgb else None)
+        other._fps = FarthestPointSample(self.num_points)
+        other._accepted = list(self._accepted)
+        other.reset()
+        return other
+
+    def reset(self, which: Sequence[int] | np.ndarray | None = None) -> None:
+        """Start a new episode: for every robot (``which=None``), or for the robots
+        ``which`` of a batch (indices or a ``(B,)`` bool mask) at their next :meth:`act`."""
+        if which is None:
+            self._env: TransformedEnv | None = None
+            self._td: TensorDictBase | None = None
+            self._batch: tuple[int, ...] | None = None
+            return
+        if self._env is None or not self._batch:
+            self.reset()
+            return
+        mask = np.zeros(self._batch[0], dtype=bool)
+        mask[np.asarray(which)] = True
+        feed = self._env.base_env
+        feed.restart = feed.restart | torch.from_numpy(mask)[:, None]
+
+    # -- one step -----------------------------------------------------------------------
+    def act(self, observation: Mapping[str, Any], *, calibration: Any = None,
+            accept_calibration: bool | None = None) -> ActResult:
+        """The action for this observation (one robot, or a batch with a leading ``B``).
+
+        Args:
+            observation: ``depth`` ``(H, W)`` (metres, or integer units times the
+                calibration's ``depth_scale``) or ``point_cloud`` ``(M, 3)`` (metres,
+                world frame); ``rgb`` ``(H, W, 3)`` uint8 when the run used colour;
+                ``robot_state`` ``(S,)``. Numpy arrays or tensors.
+            calibration: the camera for this frame: a :class:`Calibration`, its dict, a
+                simulator :class:`~lift3d_rl.envs.PinholeCamera`; default: the policy's
+                (the run's simulator camera, or the one given to :func:`load_policy`).
+            accept_calibration: use a calibration that differs from the run's camera
+                (default: the policy's setting).
+
+        Raises:
+            ObservationError: unknown or missing keys, wrong shapes or dtypes, no point
+                left after the crop.
+            CalibrationMismatchError: the calibration differs from the run's camera.
+        """
+        obs = self._parse(observation)
+        batch = obs["batch"]
+        camera, scale = self._camera(calibration, accept_calibration, obs)
+        items = [self._one(obs, i, camera, scale) for i in range(batch or 1)]
+        fed = torch.stack(items) if batch else items[0]
+        with self.lock:
+            td = self._advance(fed, (batch,) if batch else ())
+            with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+                from lift3d_rl.threads import torch_threads
+
+                with torch_threads(self.torch_threads):
+                    out = self.module(td.to(self.device))
+            out = out.to("cpu")
+        self._td = out
+        action = out.get(keys.ACTION).numpy().copy()
+        chunk = out.get(keys.ACTION_CHUNK, None)
+        counter = out.get("counter", None) if self.chunked else None
+        return ActResult(
+            action=action, physical=self.actions.physical(action),
+            chunk=None if chunk is None else chunk.numpy().copy(),
+            chunk_step=None if counter is None else (counter - 1).numpy().copy(),
+            num_valid_points=fed.get(keys.NUM_VALID_POINTS).numpy().copy())
+
+    def _advance(self, fed: TensorDictBase, batch: tuple[int, ...]) -> TensorDictBase:
+        """Feed ``fed`` to the episode's env: ``reset`` first, then ``step_and_maybe_reset``."""
+        if self._env is not None and self._batch != batch:
+            raise ObservationError(
+                f"this episode runs a batch of {self._batch or 'one (unbatched)'} robots; got "
+                f"{batch or 'one (unbatched)'}: call reset() before changing the batch")
+        if self._env is None:
+            self._env = self._make_env(fed, batch)
+            self._batch = batch
+            self._env.base_env.pending = fed
+            return self._env.reset()
+        feed = self._env.base_env
+        feed.pending = fed
+        _, td = self._env.step_and_maybe_reset(self._td)
+        feed.restart = torch.zeros_like(feed.restart)
+        return td
+
+    def _make_env(self, fed: TensorDictBase, batch: tuple[int, ...]) -> TransformedEnv:
+        one = fed[(0,) * len(batch)] if batch else fed
+        spec = Composite({k: Unbounded(v.shape, dtype=v.dtype) for k, v in one.items()
+                          if k != keys.PIXELS})
+        if keys.PIXELS in one.keys():
+            spec[keys.PIXELS] = Bounded(0, 255, one.get(keys.PIXELS).shape, dtype=torch.uint8)
+        base = ObservationFeed(spec, tuple(self.specs.action_shape), self.specs.action_low,
+                               self.specs.action_high, torch.Size(batch))
+        env = TransformedEnv(base)
+        for transform in getattr(self.module, "env_transforms", list)():
+            env.append_transform(transform)
+        return env
+
+    # -- observation checks and preprocessing ---------------------------------------------
+    def _parse(self, observation: Mapping[str, Any]) -> dict[str, Any]:
+        if not isinstance(observation, Mapping):
+            raise ObservationError(f"an observation is a dict of arrays; got "
+                                   f"{type(observation).__name__}")
+        unknown = sorted(set(observation) - set(OBSERVATION_KEYS))
+        if unknown:
+            raise ObservationError(f"unknown observation keys {unknown}; expected some of "
+                                   f"{list(OBSERVATION_KEYS)} (see policy.metadata())")
+        got = {k: _array(v, k) for k, v in observation.items() if v is not None}
+        missing = []
+        if DEPTH not in got and POINT_CLOUD not in got:
+            missing.append(f"{DEPTH!r} (H, W) or {POINT_CLOUD!r} (M, 3)")
+        state_shape = self.specs.robot_state_shape
+        if state_shape is not None and ROBOT_STATE not in got:
+            missing.append(f"{ROBOT_STATE!r} {tuple(state_shape)} ({self.robot_state_doc})")
+        if self.needs_rgb and RGB not in got and DEPTH in got:
+            missing.append(f"{RGB!r} (H, W, 3) uint8 (the run used colour)")
+        if missing:
+            raise ObservationError(f"observation lacks {', '.join(missing)}; got keys "
+                                   f"{sorted(got)}")
+        if DEPTH in got and POINT_CLOUD in got:
+            raise ObservationError(f"give {DEPTH!r} or {POINT_CLOUD!r}, not both")
+        lead = {}
+        if DEPTH in got:
+            lead[DEPTH] = self._lead(got[DEPTH], 2, DEPTH, "(H, W)")
+        else:
+            lead[POINT_CLOUD] = self._lead(got[POINT_CLOUD], 2, POINT_CLOUD, "(M, 3)")
+            if got[POINT_CLOUD].shape[-1] != 3:
+                raise ObservationError(f"{POINT_CLOUD!r} must be (M, 3) xyz in metres; got "
+                                       f"shape {got[POINT_CLOUD].shape}")
+        if RGB in got:
+            lead[RGB] = self._lead(got[RGB], 3, RGB, "(H, W, 3)")
+            if got[RGB].shape[-1] != 3 or got[RGB].dtype != np.uint8:
+                raise ObservationError(f"{RGB!r} must be (H, W, 3) uint8; got shape "
+                                       f"{got[RGB].shape}, dtype {got[RGB].dtype}")
+        if state_shape is not None:
+            s = got[ROBOT_STATE]
+            lead[ROBOT_STATE] = self._lead(s, len(state_shape), ROBOT_STATE, str(state_shape))
+            if tuple(s.shape[s.ndim - len(state_shape):]) != tuple(state_shape):
+                raise ObservationError(
+                    f"{ROBOT_STATE!r} must have shape {tuple(state_shape)} "
+                    f"({self.robot_state_doc}); got {s.shape}")
+            if not np.isfinite(s).all():
+                raise ObservationError(f"{ROBOT_STATE!r} holds NaN or inf: {s}")
+        leads = set(lead.values())
+        if len(leads) > 1:
+            raise ObservationError(f"observation entries disagree on the batch size: {lead}")
+        (batch_shape,) = leads
+        if len(batch_shape) > 1:
+            raise ObservationError(f"one leading batch dimension at most; got {batch_shape}")
+        got["batch"] = batch_shape[0] if batch_shape else 0
+        if batch_shape == (0,):
+            raise ObservationError("an empty batch (B = 0)")
+        return got
+
+    @staticmethod
+    def _lead(arr: np.ndarray, event_dims: int, name: str, shape: str) -> tuple[int, ...]:
+        if arr.ndim not in (event_dims, event_dims + 1):
+            raise ObservationError(f"{name!r} must be {shape} (or B x {shape} for a batch); got "
+                                   f"shape {arr.shape}")
+        return tuple(arr.shape[: arr.ndim - event_dims])
+
+    def _camera(self, calibration: Any, accept: bool | None,
+                obs: Mapping[str, Any]) -> tuple[PinholeCamera | None, float]:
+        if DEPTH not in obs:
+            return None, 1.0
+        accept = self.accept_calibration if accept is None else accept
+        if calibration is None:
+            cam = self.camera
+            if cam is None or (self.camera_moves and cam is self.run_camera):
+                why = ("its camera moves with the robot" if self.camera_moves else
+                       "the run has no camera calibration")
+                raise ObservationError(f"a depth image needs a camera calibration here ({why}): "
+                                       "pass calibration=... (intrinsics, camera_to_world)")
+        else:
+            try:
+                cam = as_calibration(calibration)
+            except (TypeError, ValueError) as err:
+                raise ObservationError(f"bad calibration: {err}") from None
+            self._check(cam, accept)
+        if isinstance(cam, Calibration):
+            return cam.camera(), cam.depth_scale
+        return cam, 1.0
+
+    def _check(self, cam: Calibration | PinholeCamera, accept: bool) -> None:
+        """Refuse a calibration unlike the run's (cached: a fixed camera is checked once)."""
+        if accept or self.run_camera is None or any(cam == c for c in self._accepted):
+            return
+        mine = cam if isinstance(cam, Calibration) else Calibration.from_camera(cam)
+        run = self.run_camera
+        theirs = run if isinstance(run, Calibration) else Calibration.from_camera(run)
+        diffs = mine.differences(theirs)
+        if self.camera_moves:  # only the intrinsics and size are the run's
+            diffs = [d for d in diffs if not d.startswith("camera ")]
+        if diffs:
+            raise CalibrationMismatchError(
+                "the calibration differs from the camera the policy was trained with ("
+                + "; ".join(diffs) + "). A policy sees a moved or different camera as a "
+                "different scene; to run it anyway pass accept_calibration=True (the server: "
+                "--accept-calibration, or accept_calibration in the act request)")
+        self._accepted = [*self._accepted[-7:], cam]
+
+    def _one(self, obs: Mapping[str, Any], i: int, camera: PinholeCamera | None,
+             scale: float) -> TensorDict:
+        """Element ``i``'s observation through the env stack's transforms (as one worker)."""
+        batched = bool(obs["batch"])
+
+        def take(name: str) -> np.ndarray:
+            return obs[name][i] if batched else obs[name]
+
+        td = TensorDict({}, [])
+        if DEPTH in obs:
+            depth = take(DEPTH)
+            if tuple(depth.shape) != (camera.height, camera.width):
+                raise ObservationError(
+                    f"the depth image is {depth.shape[0]}x{depth.shape[1]} (H x W) but the "
+                    f"camera calibration is for {camera.height}x{camera.width} (the run: "
+                    f"env.image_size={self.env_cfg.image_size}); pass the calibration of this "
+                    "camera at this resolution (calibration=...), or resize the image")
+            depth = depth.astype(np.float32, copy=False)
+            if scale != 1.0:
+                depth = depth * np.float32(scale)
+            td.set(keys.DEPTH, torch.from_numpy(np.ascontiguousarray(depth)))
+            if RGB in obs and self.needs_rgb:
+                rgb = take(RGB)
+                if rgb.shape[:2] != depth.shape:
+                    raise ObservationError(f"rgb {rgb.shape[:2]} and depth {depth.shape} "
+                                           "images differ in size (register them first)")
+                td.set(keys.PIXELS, torch.from_numpy(np.ascontiguousarray(rgb)))
+            self._to_cloud.camera = camera
+            self._to_cloud(td)
+            td.exclude(keys.DEPTH, inplace=True)
+        else:
+            cloud = torch.from_numpy(np.ascontiguousarray(take(POINT_CLOUD), dtype=np.float32))
+            td.set(keys.POINT_CLOUD, cloud)
+            self._crop(td)
+        cloud = td.get(keys.POINT_CLOUD)
+        ready = cloud.shape[0] == self.num_points and bool(torch.isfinite(cloud).all())
+        if ready:  # already the run's sampled cloud: FPS would only reorder it
+            td.set(keys.NUM_VALID_POINTS, torch.tensor([self.num_points]))
+        else:
+            try:
+                self._fps(td)
+            except ValueError as err:
+                raise ObservationError(
+                    f"{err}. Check the depth units (calibration.depth_scale: metres per unit), "
+                    f"the camera_to_world pose, and the run's crop box {self.crop}") from None
+        if self.specs.robot_state_shape is not None:
+            state = np.asarray(take(ROBOT_STATE), dtype=np.float32)
+            td.set(keys.ROBOT_STATE, torch.from_numpy(np.ascontiguousarray(state)))
+        return td
+
+
+# -- loading --------------------------------------------------------------------------------
+
+
+def _checkpoint_path(path: str | Path) -> Path:
+    from lift3d_rl.training.evaluate_checkpoint import checkpoint_file
+
+    path = Path(path)
+    ckpt = checkpoint_file(path)
+    if ckpt.is_dir():
+        held = sorted(str(p.relative_to(path)) for p in path.rglob("*.pt"))
+        raise FileNotFoundError(
+            f"{path} is a directory without checkpoints/best.pt"
+            + (f"; it holds {held}: pass one of them" if held else
+               " (and no .pt file): pass a run directory or a checkpoint file"))
+    if not ckpt.exists():
+        raise FileNotFoundError(f"no checkpoint at {path} (pass a run directory or a .pt file)")
+    return ckpt
+
+
+def _sim_camera(env_cfg: Any, env_factory: Any) -> tuple[Any, bool, Any]:
+    """The run's camera at an episode start, whether it moves, and the raw sim env."""
+    from lift3d_rl.envs import camera_from_mujoco, make_env
+    from lift3d_rl.envs.cameras import camera_id
+    from lift3d_rl.envs.stack import task_gym
+
+    env = (env_factory or make_env)(env_cfg)
+    try:
+        env.reset()
+        raw = task_gym(env).unwrapped
+        cid = camera_id(raw.model, env_cfg.camera)
+        moves = int(raw.model.cam_bodyid[cid]) != 0  # not on the world body
+        cam = camera_from_mujoco(raw.model, raw.data, env_cfg.camera, env_cfg.image_size,
+                                 env_cfg.image_size)
+        meaning_src = raw
+    finally:
+        env.close()
+    return cam, moves, meaning_src
+
+
+_ROBOT_STATE_DOCS = {
+    "metaworld": "end-effector (TCP) xyz in metres, world frame, + gripper opening in [0, 1]",
+    "adroit": "arm + hand joint positions (rad; the arm's slides in m), the env's order",
+}
+
+
+def load_policy(path: str | Path, *, device: str | torch.device = "cpu",
+                calibration: Any = None, accept_calibration: bool = False,
+                seed: int | None = None, torch_threads: int | None = None,
+                env_factory: Any = None) -> DeployedPolicy:
+    """Load a run directory (its ``checkpoints/best.pt``) or a checkpoint for acting.
+
+    The checkpoint's digest is verified and its config upgraded to today's layout, as every
+    loader does; no weight is downloaded (the checkpoint holds them all).
+
+    Args:
+        path: a run directory or a ``.pt`` checkpoint.
+        device: where the model runs (``"cpu"``, ``"cuda"``, ...).
+        calibration: the camera, replacing the run's (a :class:`Calibration`, its dict or
+            a JSON/YAML file). Default: ``<run>/calibration.json`` if there is one, else the
+            simulator camera the run was trained with.
+        accept_calibration: accept calibrations that differ from the run's camera.
+        seed: seeds the sampling noise of diffusion policies (DP3); None: torch's global RNG.
+        torch_threads: intra-op threads for ``act`` (None: torch's setting).
+        env_factory: ``make_env``-like callable (tests); default ``lift3d_rl.envs.make_env``.
+
+    Raises:
+        FileNotFoundError: nothing loadable at ``path`` (the message lists what is there).
+        CheckpointCorruptedError: the file is damaged (digest, truncation, NaN weights).
+        CheckpointMismatchError: not a lift3d_rl checkpoint, or a newer format.
+        CalibrationMismatchError: ``calibration`` differs from the run's camera.
+    """
+    from lift3d_rl.envs.suite import resolve_env_config
+    from lift3d_rl.training.checkpoint import load_checkpoint, load_model_state
+    from lift3d_rl.training.device import resolve_device
+    from lift3d_rl.training.evaluate_checkpoint import bc_config_from_dict
+    from lift3d_rl.training.multitask import policy_env
+    from lift3d_rl.training.run import make_policy_default
+
+    ckpt = _checkpoint_path(path)
+    payload = load_checkpoint(ckpt)
+    bc_cfg = bc_config_from_dict(payload["config"])
+    enc = dataclasses.replace(bc_cfg.policy.encoder, pretrained=False, checkpoint=None)
+    bc_cfg = dataclasses.replace(bc_cfg, policy=dataclasses.replace(bc_cfg.policy, encoder=enc))
+    dev = resolve_device(str(device))
+    module = make_policy_default(bc_cfg, env_factory).to(dev)
+    load_model_state(module, payload["model"])
+    module.eval()
+    if seed is not None and hasattr(module, "diffusion"):
+        module.diffusion.generator = torch.Generator(dev).manual_seed(int(seed))
+    env_cfg, specs = policy_env(bc_cfg.env, env_factory)
+    env_cfg = resolve_env_config(env_cfg)
+    cam, moves, raw = _sim_camera(env_cfg, env_factory)
+    run_file = ckpt.parent.parent / CALIBRATION_FILE
+    run_camera: Calibration | PinholeCamera = (Calibration.load(run_file) if run_file.is_file()
+                                               else cam)
+    meaning = action_meaning(env_cfg.suite, raw, specs.action_dim, specs.action_low,
+                             specs.action_high)
+    policy = DeployedPolicy(
+        module, config=bc_cfg, env_cfg=env_cfg, specs=specs, checkpoint=ckpt, camera=run_camera,
+        camera_moves=moves, actions=meaning,
+        robot_state_doc=_ROBOT_STATE_DOCS.get(env_cfg.suite, "the run's robot state"),
+        device=dev, torch_threads=torch_threads, accept_calibration=accept_calibration)
+    if calibration is not None:
+        given = as_calibration(calibration)
+        policy._check(given, accept_calibration)
+        policy.camera = given
+        policy._accepted.append(given)
+    return policy
