@@ -97,6 +97,12 @@ def _array(value: Any, name: str) -> np.ndarray:
     return arr
 
 
+def _writable(arr: np.ndarray, dtype: Any) -> np.ndarray:
+    """``arr`` as a C-contiguous, writable array of ``dtype`` (received buffers are
+    read-only), copied only when needed."""
+    return np.require(arr, dtype=dtype, requirements=["C", "W"])
+
+
 class DeployedPolicy:
     """A trained policy with its run's observation pipeline, episode state and action meaning.
 
@@ -423,21 +429,21 @@ class DeployedPolicy:
                     f"camera calibration is for {camera.height}x{camera.width} (the run: "
                     f"env.image_size={self.env_cfg.image_size}); pass the calibration of this "
                     "camera at this resolution (calibration=...), or resize the image")
-            depth = depth.astype(np.float32, copy=False)
+            depth = _writable(depth, np.float32)
             if scale != 1.0:
                 depth = depth * np.float32(scale)
-            td.set(keys.DEPTH, torch.from_numpy(np.ascontiguousarray(depth)))
+            td.set(keys.DEPTH, torch.from_numpy(depth))
             if RGB in obs and self.needs_rgb:
                 rgb = take(RGB)
                 if rgb.shape[:2] != depth.shape:
                     raise ObservationError(f"rgb {rgb.shape[:2]} and depth {depth.shape} "
                                            "images differ in size (register them first)")
-                td.set(keys.PIXELS, torch.from_numpy(np.ascontiguousarray(rgb)))
+                td.set(keys.PIXELS, torch.from_numpy(_writable(rgb, np.uint8)))
             self._to_cloud.camera = camera
             self._to_cloud(td)
             td.exclude(keys.DEPTH, inplace=True)
         else:
-            cloud = torch.from_numpy(np.ascontiguousarray(take(POINT_CLOUD), dtype=np.float32))
+            cloud = torch.from_numpy(_writable(take(POINT_CLOUD), np.float32))
             td.set(keys.POINT_CLOUD, cloud)
             self._crop(td)
         cloud = td.get(keys.POINT_CLOUD)
@@ -452,8 +458,7 @@ class DeployedPolicy:
                     f"{err}. Check the depth units (calibration.depth_scale: metres per unit), "
                     f"the camera_to_world pose, and the run's crop box {self.crop}") from None
         if self.specs.robot_state_shape is not None:
-            state = np.asarray(take(ROBOT_STATE), dtype=np.float32)
-            td.set(keys.ROBOT_STATE, torch.from_numpy(np.ascontiguousarray(state)))
+            td.set(keys.ROBOT_STATE, torch.from_numpy(_writable(take(ROBOT_STATE), np.float32)))
         return td
 
 
