@@ -90,6 +90,10 @@ class PolicyServer:
     def _handle(self, ws: Any) -> None:
         from websockets.exceptions import ConnectionClosed
 
+        try:
+            peer = ws.remote_address
+        except OSError:  # already gone
+            return
         session = self.policy.session()
         try:
             ws.send(packb({"type": "metadata", "metadata": session.metadata()}))
@@ -97,7 +101,7 @@ class PolicyServer:
                 message = ws.recv()
                 ws.send(packb(self._reply(session, message)))
         except ConnectionClosed:
-            log.info("client %s left", ws.remote_address)
+            log.info("client %s left", peer)
 
     def _reply(self, session: DeployedPolicy, message: Any) -> dict[str, Any]:
         with self._count_lock:
