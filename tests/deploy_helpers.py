@@ -9,10 +9,10 @@ import dataclasses
 from pathlib import Path
 from typing import Any
 
-import lift3d_rl.envs  # noqa: F401  (picks MuJoCo's GL back-end before torchrl.envs)
 import torch
 from torchrl.envs.transforms import Transform
 
+import lift3d_rl.envs  # noqa: F401  (picks MuJoCo's GL back-end before torchrl.envs)
 from lift3d_rl import keys
 from lift3d_rl.config import BCConfig, EnvConfig, EvalConfig
 
