@@ -54,7 +54,7 @@ def test_act_returns_the_actions_of_collector_evaluation(runs, kind):
     run, result, log = runs[kind]
     steps = _steps(log)
     assert len(steps) >= result["episodes"][0]["length"] > 0
-    policy = load_policy(run, seed=0)
+    policy = load_policy(run, seed=0, torch_threads=1)
     if kind == "dp3":
         # The collector runs the policy once on the first observation to learn its output
         # keys, which draws one noise sample; a throw-away session does the same.
@@ -110,9 +110,9 @@ def test_physical_units_follow_the_simulator(runs):
 def test_batched_act_matches_single_and_resets_per_robot(runs):
     run, _, log = runs["dp3"]
     steps = _steps(log)
-    single = load_policy(run, seed=0)
+    single = load_policy(run, seed=0, torch_threads=1)
     ones = [single.act(_observation(r)).action for r in steps[:2]]
-    batched = load_policy(run, seed=0)
+    batched = load_policy(run, seed=0, torch_threads=1)
     pair = {"depth": np.stack([steps[0]["depth"], steps[0]["depth"]]),
             "robot_state": np.stack([steps[0]["robot_state"]] * 2)}
     out = batched.act(pair)
@@ -204,6 +204,24 @@ def test_damaged_missing_and_old_checkpoints(runs, tmp_path):
     assert np.array_equal(policy.act(_observation(rec)).action, rec["action"])
 
 
+def test_action_statistics_in_the_checkpoint_give_physical_units(runs, tmp_path):
+    """A run trained on normalised actions stores per-dimension stats with the model
+    (``action_normalizer.offset`` / ``.scale``): ``physical`` undoes the normalisation."""
+    run, _, log = runs["pointnet"]
+    payload = torch.load(run / "checkpoints" / "best.pt", weights_only=True)
+    offset, scale = torch.tensor([0.4, 0.0, 0.3, 0.5]), torch.tensor([0.1, 0.2, 0.05, 0.5])
+    payload["model"]["action_normalizer.offset"] = offset
+    payload["model"]["action_normalizer.scale"] = scale
+    payload.pop(ckpt.INTEGRITY_KEY)
+    ckpt.write_checkpoint(payload, tmp_path / "stats.pt")
+    policy = load_policy(tmp_path / "stats.pt")
+    rec = _steps(log)[0]
+    out = policy.act(_observation(rec))
+    assert np.array_equal(out.action, rec["action"])  # the network is unchanged
+    np.testing.assert_allclose(out.physical["action"], offset + scale * out.action, rtol=1e-6)
+    assert policy.metadata()["action"]["offset"] == pytest.approx(offset.tolist())
+
+
 def test_calibration_file_in_the_run_directory_is_the_runs_camera(runs, tmp_path):
     run, _, log = runs["pointnet"]
     rec = _steps(log)[0]
@@ -253,10 +271,15 @@ def test_calibration_round_trips_and_errors(tmp_path):
         "camera_to_world: [[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]\ndepth_scale: 0.001\n"
         "max_depth: 3.0\n")
     assert Calibration.load(tmp_path / "cam.yaml") == cal
+    entry = {"name": "front", "key": "observation.images.depth", "image_size": [480, 640],
+             "intrinsics": {"fx": 500, "fy": 510, "cx": 320, "cy": 240}, "convention": "ros",
+             "camera_to_world": np.eye(4).tolist(), "depth_scale": 0.001,
+             "depth_range": [0.0, 3.0]}  # a dataset calibration file's camera entry
+    assert Calibration.from_dict(entry) == cal
     with pytest.raises(ValueError, match="lacks.*camera_to_world"):
         Calibration.from_dict({"width": 1, "height": 1, "fx": 1, "fy": 1, "cx": 0, "cy": 0})
     with pytest.raises(ValueError, match="unknown calibration entries"):
-        Calibration.from_dict({**cal.to_dict(), "K": 1})
+        Calibration.from_dict({**cal.to_dict(), "focal": 1})
     with pytest.raises(ValueError, match="rotation"):
         Calibration.from_matrices(np.eye(3), np.diag([2.0, 1, 1, 1]), 4, 4)
     with pytest.raises(ValueError, match="convention"):

@@ -57,7 +57,7 @@ def served(tmp_path_factory):
     """A Lift3D run, its recorded collector evaluation, and a server on loopback."""
     run = write_checkpoint("lift3d", tmp_path_factory.mktemp("serve") / "run", seed=1)
     result, log = evaluate_recorded(run)
-    with PolicyServer(load_policy(run), host="127.0.0.1", port=0) as server:
+    with PolicyServer(load_policy(run, torch_threads=1), host="127.0.0.1", port=0) as server:
         yield run, result, log, server
 
 

@@ -240,30 +240,49 @@ class Calibration:
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> Calibration:
-        """Inverse of :meth:`to_dict` (``intrinsics`` may also be ``fx, fy, cx, cy`` keys).
+        """Inverse of :meth:`to_dict`; also reads the one-camera entries of a dataset's
+        calibration file (``image_size: [H, W]``, ``intrinsics: {fx, fy, cx, cy}`` or
+        ``K``, ``depth_range: [min, max]``; ``name``, ``key`` and ``rgb_key`` are ignored).
 
         Raises:
             ValueError: a missing or unknown entry (named).
         """
-        known = {"width", "height", "intrinsics", "fx", "fy", "cx", "cy", "camera_to_world",
-                 "convention", "depth_scale", "max_depth"}
+        known = {"width", "height", "image_size", "intrinsics", "K", "fx", "fy", "cx", "cy",
+                 "camera_to_world", "convention", "depth_scale", "max_depth", "depth_range",
+                 "name", "key", "rgb_key"}
         unknown = sorted(set(d) - known)
         if unknown:
             raise ValueError(f"unknown calibration entries {unknown}; expected {sorted(known)}")
-        need = ["width", "height", "camera_to_world"]
-        missing = [k for k in need if k not in d]
-        if "intrinsics" in d:
-            k = d["intrinsics"]
-        elif all(n in d for n in ("fx", "fy", "cx", "cy")):
-            k = [[d["fx"], 0, d["cx"]], [0, d["fy"], d["cy"]], [0, 0, 1]]
+        missing = [] if "camera_to_world" in d else ["camera_to_world"]
+        if "image_size" in d:
+            height, width = (int(v) for v in d["image_size"])
+        elif "width" in d and "height" in d:
+            width, height = int(d["width"]), int(d["height"])
         else:
-            missing.append("intrinsics (or fx, fy, cx, cy)")
+            missing.append("width and height (or image_size [H, W])")
+        k = d.get("intrinsics", d.get("K"))
+        if isinstance(k, Mapping):
+            k = {n: k.get(n) for n in ("fx", "fy", "cx", "cy")}
+        elif k is None and all(n in d for n in ("fx", "fy", "cx", "cy")):
+            k = {n: d[n] for n in ("fx", "fy", "cx", "cy")}
+        if isinstance(k, Mapping):
+            if any(v is None for v in k.values()):
+                missing.append("intrinsics fx, fy, cx, cy")
+            else:
+                k = [[k["fx"], 0, k["cx"]], [0, k["fy"], k["cy"]], [0, 0, 1]]
+        elif k is None:
+            missing.append("intrinsics (3x3 K, or fx, fy, cx, cy)")
         if missing:
             raise ValueError(f"calibration lacks {missing}")
-        return cls.from_matrices(k, d["camera_to_world"], int(d["width"]), int(d["height"]),
-                                 convention=str(d.get("convention", "opencv")),
+        max_depth = d.get("max_depth")
+        if max_depth is None and d.get("depth_range") is not None:
+            max_depth = d["depth_range"][1]
+        convention = {"ros": "opencv", "realsense": "opencv", "mujoco": "opengl"}.get(
+            str(d.get("convention", "opencv")).lower(), str(d.get("convention", "opencv")))
+        return cls.from_matrices(k, d["camera_to_world"], width, height,
+                                 convention=convention,
                                  depth_scale=float(d.get("depth_scale", 1.0)),
-                                 max_depth=d.get("max_depth"))
+                                 max_depth=None if max_depth is None else float(max_depth))
 
     @classmethod
     def load(cls, path: str | Path) -> Calibration:
@@ -303,5 +322,7 @@ def as_calibration(value: Any) -> Calibration | PinholeCamera:
         return Calibration.from_dict(value)
     if isinstance(value, str | Path):
         return Calibration.load(value)
+    if callable(getattr(value, "to_dict", None)) and hasattr(value, "camera_to_world"):
+        return Calibration.from_dict(value.to_dict())  # a dataset's per-camera calibration
     raise TypeError(f"expected a Calibration, a PinholeCamera, a dict or a calibration file; got "
                     f"{type(value).__name__}")

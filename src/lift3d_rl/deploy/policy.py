@@ -25,6 +25,7 @@ from lift3d_rl.envs.gl import configure_mujoco_gl
 configure_mujoco_gl()
 
 import dataclasses
+import math
 import threading
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -37,7 +38,7 @@ from torchrl.data import Bounded, Composite, Unbounded
 from torchrl.envs import ExplorationType, TransformedEnv, set_exploration_type
 
 from lift3d_rl import keys
-from lift3d_rl.deploy.actions import ActionMeaning, action_meaning
+from lift3d_rl.deploy.actions import ActionGroup, ActionMeaning, action_meaning
 from lift3d_rl.deploy.calibration import Calibration, as_calibration
 from lift3d_rl.deploy.feed import ObservationFeed
 from lift3d_rl.envs.cameras import PinholeCamera
@@ -501,6 +502,24 @@ def _sim_camera(env_cfg: Any, env_factory: Any) -> tuple[Any, bool, Any]:
     return cam, moves, meaning_src
 
 
+ACTION_STATS = "action_normalizer"  # per-dimension action statistics in a model state dict
+
+
+class _ActionStats(torch.nn.Module):
+    """Holds a checkpoint's action statistics (``offset``, ``scale`` buffers) on the model,
+    so its state dict loads strictly; the policy still outputs normalised actions."""
+
+    def __init__(self, offset: torch.Tensor, scale: torch.Tensor) -> None:
+        super().__init__()
+        self.register_buffer("offset", offset.detach().clone())
+        self.register_buffer("scale", scale.detach().clone())
+
+
+def _action_stats(state: Mapping[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor] | None:
+    off, scale = state.get(f"{ACTION_STATS}.offset"), state.get(f"{ACTION_STATS}.scale")
+    return None if off is None or scale is None else (off, scale)
+
+
 _ROBOT_STATE_DOCS = {
     "metaworld": "end-effector (TCP) xyz in metres, world frame, + gripper opening in [0, 1]",
     "adroit": "arm + hand joint positions (rad; the arm's slides in m), the env's order",
@@ -546,7 +565,11 @@ def load_policy(path: str | Path, *, device: str | torch.device = "cpu",
     enc = dataclasses.replace(bc_cfg.policy.encoder, pretrained=False, checkpoint=None)
     bc_cfg = dataclasses.replace(bc_cfg, policy=dataclasses.replace(bc_cfg.policy, encoder=enc))
     dev = resolve_device(str(device))
-    module = make_policy_default(bc_cfg, env_factory).to(dev)
+    module = make_policy_default(bc_cfg, env_factory)
+    stats = _action_stats(payload["model"])
+    if stats is not None:  # trained on normalised actions: keep the stats with the model
+        module.add_module(ACTION_STATS, _ActionStats(*stats))
+    module = module.to(dev)
     load_model_state(module, payload["model"])
     module.eval()
     if seed is not None and hasattr(module, "diffusion"):
@@ -559,6 +582,15 @@ def load_policy(path: str | Path, *, device: str | torch.device = "cpu",
                                                else cam)
     meaning = action_meaning(env_cfg.suite, raw, specs.action_dim, specs.action_low,
                              specs.action_high)
+    if stats is not None:
+        meaning = ActionMeaning(
+            specs.action_dim, -math.inf, math.inf,
+            "the policy outputs actions normalised with the training data's per-dimension "
+            "statistics; physical = offset + scale * action, in the dataset's units",
+            (ActionGroup("action", 0, specs.action_dim, "dataset units",
+                         "the recorded action's dimensions"),),
+            tuple(float(x) for x in stats[1].reshape(-1)),
+            tuple(float(x) for x in stats[0].reshape(-1)))
     policy = DeployedPolicy(
         module, config=bc_cfg, env_cfg=env_cfg, specs=specs, checkpoint=ckpt, camera=run_camera,
         camera_moves=moves, actions=meaning,
