@@ -135,7 +135,9 @@ def bench(model: str, root: Path, calls: int, rounds: int) -> dict:
         proc.terminate()
         proc.wait(timeout=30)
     cfg = policy.config
-    return {"model": model, "encoder": f"{cfg.policy.encoder.name}/{cfg.policy.encoder.backbone}",
+    enc = cfg.policy.encoder
+    return {"model": model, "encoder": enc.name + (f"/{enc.backbone}" if enc.name == "lift3d"
+                                                   else ""),
             "image": policy.env_cfg.image_size, "points": policy.env_cfg.num_points,
             "n": len(local), "local": local, "remote": remote, "server": server_ms}
 
@@ -156,8 +158,8 @@ def main() -> None:
     print(f"\nact latency, CPU, 1 torch thread (ms; {rows[0]['n']} calls per path, "
           "alternating rounds)")
     head = (f"{'model':<16}{'encoder':<28}{'img':>5}{'pts':>6}  {'in-proc p50':>11}"
-            f"{'p99':>8}  {'server p50':>10}{'p99':>8}  {'(compute p50)':>13}  "
-            f"{'ratio p50':>9}{'p99':>6}")
+            f"{'p99':>8}  {'server p50':>10}{'p99':>8}  {'compute p50':>11}  "
+            f"{'transport p50':>13}  {'ratio p50':>9}{'p99':>6}")
     print(head)
     print("-" * len(head))
     for r in rows:
@@ -165,7 +167,11 @@ def main() -> None:
         rp50, rp99 = pct(r["remote"], 50), pct(r["remote"], 99)
         print(f"{r['model']:<16}{r['encoder']:<28}{r['image']:>5}{r['points']:>6}  "
               f"{lp50:>11.1f}{lp99:>8.1f}  {rp50:>10.1f}{rp99:>8.1f}  "
-              f"{pct(r['server'], 50):>13.1f}  {rp50 / lp50:>9.2f}{rp99 / lp99:>6.2f}")
+              f"{pct(r['server'], 50):>11.1f}  "
+              f"{np.median(np.subtract(r['remote'], r['server'])):>13.1f}  "
+              f"{rp50 / lp50:>9.2f}{rp99 / lp99:>6.2f}")
+    print("compute: act inside the server; transport: round trip minus compute (msgpack + "
+          "websocket on loopback); ratio: server / in-process")
 
 
 if __name__ == "__main__":

@@ -93,6 +93,9 @@ def action_meaning(suite: str, raw_env: Any, dim: int, low: float, high: float) 
     """
     make = _SUITES.get(suite)
     if make is not None and raw_env is not None:
-        return make(raw_env, dim, low, high)
+        try:
+            return make(raw_env, dim, low, high)
+        except AttributeError:  # a suite version without the attribute: bounds only
+            pass
     return ActionMeaning(dim, low, high, f"{suite}: {dim}-D action in the env's own units",
                          (ActionGroup("action", 0, dim, "env units", "as the env takes it"),))
