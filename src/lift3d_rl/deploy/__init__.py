@@ -15,13 +15,13 @@ from __future__ import annotations
 
 from lift3d_rl.deploy.actions import ActionGroup, ActionMeaning
 from lift3d_rl.deploy.calibration import CONVENTIONS, CalibratedCamera, Calibration
+from lift3d_rl.deploy.load import load_policy
 from lift3d_rl.deploy.policy import (
     OBSERVATION_KEYS,
     ActResult,
     CalibrationMismatchError,
     DeployedPolicy,
     ObservationError,
-    load_policy,
 )
 
 __all__ = [

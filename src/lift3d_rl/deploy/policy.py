@@ -1,9 +1,9 @@
-"""A trained policy out of its run: ``load_policy(run) -> policy``, ``policy.act(observation)``.
+"""A trained policy with its run's observation pipeline: ``policy.act(observation)``.
 
-:func:`load_policy` rebuilds the checkpoint's policy the way checkpoint evaluation does
-(the config upgraded to today's layout, the digest verified, no weight downloaded) and
-wraps it with everything the run trained with: crop box, point count, camera, action
-bounds and meaning, DP3's observation history and action chunking.
+:func:`~lift3d_rl.deploy.load.load_policy` rebuilds the checkpoint's policy the way
+checkpoint evaluation does (the config upgraded to today's layout, the digest verified, no
+weight downloaded) and wraps it with everything the run trained with: crop box, point
+count, camera, action bounds and meaning, DP3's observation history and action chunking.
 :meth:`DeployedPolicy.act` then takes what a robot has, a depth image (or a point cloud),
 optional RGB, the robot state and optionally the camera calibration, and returns the
 action.
@@ -25,7 +25,6 @@ from lift3d_rl.envs.gl import configure_mujoco_gl
 configure_mujoco_gl()
 
 import dataclasses
-import math
 import threading
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -38,7 +37,7 @@ from torchrl.data import Bounded, Composite, Unbounded
 from torchrl.envs import ExplorationType, TransformedEnv, set_exploration_type
 
 from lift3d_rl import keys
-from lift3d_rl.deploy.actions import ActionGroup, ActionMeaning, action_meaning
+from lift3d_rl.deploy.actions import ActionMeaning
 from lift3d_rl.deploy.calibration import Calibration, as_calibration
 from lift3d_rl.deploy.feed import ObservationFeed
 from lift3d_rl.envs.cameras import PinholeCamera
@@ -49,13 +48,11 @@ __all__ = [
     "CalibrationMismatchError",
     "DeployedPolicy",
     "ObservationError",
-    "load_policy",
 ]
 
 # what act() takes (robot-side names; the TensorDict keys are in lift3d_rl.keys)
 DEPTH, POINT_CLOUD, RGB, ROBOT_STATE = "depth", "point_cloud", "rgb", "robot_state"
 OBSERVATION_KEYS = (DEPTH, POINT_CLOUD, RGB, ROBOT_STATE)
-CALIBRATION_FILE = "calibration.json"  # a run directory's camera (imported datasets)
 
 
 class ObservationError(ValueError):
@@ -461,144 +458,3 @@ class DeployedPolicy:
         if self.specs.robot_state_shape is not None:
             td.set(keys.ROBOT_STATE, torch.from_numpy(_writable(take(ROBOT_STATE), np.float32)))
         return td
-
-
-# -- loading --------------------------------------------------------------------------------
-
-
-def _checkpoint_path(path: str | Path) -> Path:
-    from lift3d_rl.training.evaluate_checkpoint import checkpoint_file
-
-    path = Path(path)
-    ckpt = checkpoint_file(path)
-    if ckpt.is_dir():
-        held = sorted(str(p.relative_to(path)) for p in path.rglob("*.pt"))
-        raise FileNotFoundError(
-            f"{path} is a directory without checkpoints/best.pt"
-            + (f"; it holds {held}: pass one of them" if held else
-               " (and no .pt file): pass a run directory or a checkpoint file"))
-    if not ckpt.exists():
-        raise FileNotFoundError(f"no checkpoint at {path} (pass a run directory or a .pt file)")
-    return ckpt
-
-
-def _sim_camera(env_cfg: Any, env_factory: Any) -> tuple[Any, bool, Any]:
-    """The run's camera at an episode start, whether it moves, and the raw sim env."""
-    from lift3d_rl.envs import camera_from_mujoco, make_env
-    from lift3d_rl.envs.cameras import camera_id
-    from lift3d_rl.envs.stack import task_gym
-
-    env = (env_factory or make_env)(env_cfg)
-    try:
-        env.reset()
-        raw = task_gym(env).unwrapped
-        cid = camera_id(raw.model, env_cfg.camera)
-        moves = int(raw.model.cam_bodyid[cid]) != 0  # not on the world body
-        cam = camera_from_mujoco(raw.model, raw.data, env_cfg.camera, env_cfg.image_size,
-                                 env_cfg.image_size)
-        meaning_src = raw
-    finally:
-        env.close()
-    return cam, moves, meaning_src
-
-
-ACTION_STATS = "action_normalizer"  # per-dimension action statistics in a model state dict
-
-
-class _ActionStats(torch.nn.Module):
-    """Holds a checkpoint's action statistics (``offset``, ``scale`` buffers) on the model,
-    so its state dict loads strictly; the policy still outputs normalised actions."""
-
-    def __init__(self, offset: torch.Tensor, scale: torch.Tensor) -> None:
-        super().__init__()
-        self.register_buffer("offset", offset.detach().clone())
-        self.register_buffer("scale", scale.detach().clone())
-
-
-def _action_stats(state: Mapping[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor] | None:
-    off, scale = state.get(f"{ACTION_STATS}.offset"), state.get(f"{ACTION_STATS}.scale")
-    return None if off is None or scale is None else (off, scale)
-
-
-_ROBOT_STATE_DOCS = {
-    "metaworld": "end-effector (TCP) xyz in metres, world frame, + gripper opening in [0, 1]",
-    "adroit": "arm + hand joint positions (rad; the arm's slides in m), the env's order",
-}
-
-
-def load_policy(path: str | Path, *, device: str | torch.device = "cpu",
-                calibration: Any = None, accept_calibration: bool = False,
-                seed: int | None = None, torch_threads: int | None = None,
-                env_factory: Any = None) -> DeployedPolicy:
-    """Load a run directory (its ``checkpoints/best.pt``) or a checkpoint for acting.
-
-    The checkpoint's digest is verified and its config upgraded to today's layout, as every
-    loader does; no weight is downloaded (the checkpoint holds them all).
-
-    Args:
-        path: a run directory or a ``.pt`` checkpoint.
-        device: where the model runs (``"cpu"``, ``"cuda"``, ...).
-        calibration: the camera, replacing the run's (a :class:`Calibration`, its dict or
-            a JSON/YAML file). Default: ``<run>/calibration.json`` if there is one, else the
-            simulator camera the run was trained with.
-        accept_calibration: accept calibrations that differ from the run's camera.
-        seed: seeds the sampling noise of diffusion policies (DP3); None: torch's global RNG.
-        torch_threads: intra-op threads for ``act`` (None: torch's setting).
-        env_factory: ``make_env``-like callable (tests); default ``lift3d_rl.envs.make_env``.
-
-    Raises:
-        FileNotFoundError: nothing loadable at ``path`` (the message lists what is there).
-        CheckpointCorruptedError: the file is damaged (digest, truncation, NaN weights).
-        CheckpointMismatchError: not a lift3d_rl checkpoint, or a newer format.
-        CalibrationMismatchError: ``calibration`` differs from the run's camera.
-    """
-    from lift3d_rl.envs.suite import resolve_env_config
-    from lift3d_rl.training.checkpoint import load_checkpoint, load_model_state
-    from lift3d_rl.training.device import resolve_device
-    from lift3d_rl.training.evaluate_checkpoint import bc_config_from_dict
-    from lift3d_rl.training.multitask import policy_env
-    from lift3d_rl.training.run import make_policy_default
-
-    ckpt = _checkpoint_path(path)
-    payload = load_checkpoint(ckpt)
-    bc_cfg = bc_config_from_dict(payload["config"])
-    enc = dataclasses.replace(bc_cfg.policy.encoder, pretrained=False, checkpoint=None)
-    bc_cfg = dataclasses.replace(bc_cfg, policy=dataclasses.replace(bc_cfg.policy, encoder=enc))
-    dev = resolve_device(str(device))
-    module = make_policy_default(bc_cfg, env_factory)
-    stats = _action_stats(payload["model"])
-    if stats is not None:  # trained on normalised actions: keep the stats with the model
-        module.add_module(ACTION_STATS, _ActionStats(*stats))
-    module = module.to(dev)
-    load_model_state(module, payload["model"])
-    module.eval()
-    if seed is not None and hasattr(module, "diffusion"):
-        module.diffusion.generator = torch.Generator(dev).manual_seed(int(seed))
-    env_cfg, specs = policy_env(bc_cfg.env, env_factory)
-    env_cfg = resolve_env_config(env_cfg)
-    cam, moves, raw = _sim_camera(env_cfg, env_factory)
-    run_file = ckpt.parent.parent / CALIBRATION_FILE
-    run_camera: Calibration | PinholeCamera = (Calibration.load(run_file) if run_file.is_file()
-                                               else cam)
-    meaning = action_meaning(env_cfg.suite, raw, specs.action_dim, specs.action_low,
-                             specs.action_high)
-    if stats is not None:
-        meaning = ActionMeaning(
-            specs.action_dim, -math.inf, math.inf,
-            "the policy outputs actions normalised with the training data's per-dimension "
-            "statistics; physical = offset + scale * action, in the dataset's units",
-            (ActionGroup("action", 0, specs.action_dim, "dataset units",
-                         "the recorded action's dimensions"),),
-            tuple(float(x) for x in stats[1].reshape(-1)),
-            tuple(float(x) for x in stats[0].reshape(-1)))
-    policy = DeployedPolicy(
-        module, config=bc_cfg, env_cfg=env_cfg, specs=specs, checkpoint=ckpt, camera=run_camera,
-        camera_moves=moves, actions=meaning,
-        robot_state_doc=_ROBOT_STATE_DOCS.get(env_cfg.suite, "the run's robot state"),
-        device=dev, torch_threads=torch_threads, accept_calibration=accept_calibration)
-    if calibration is not None:
-        given = as_calibration(calibration)
-        policy._check(given, accept_calibration)
-        policy.camera = given
-        policy._accepted.append(given)
-    return policy
