@@ -197,10 +197,11 @@ class Calibration:
         rot = self.opengl_rotation()
         far = 2.0 * self.max_depth if self.max_depth is not None else float("inf")
         fovy = math.degrees(2.0 * math.atan(self.height / 2.0 / self.fy))
-        return CalibratedCamera(
-            fovy, self.height, self.width, tuple(float(x) for x in self.pose[:3, 3]),
-            tuple(tuple(float(x) for x in row) for row in rot), far,
-            fx=self.fx, fy=self.fy, cx=self.cx, cy=self.cy)
+        base = PinholeCamera.from_arrays(fovy, self.height, self.width,
+                                         self.pose[:3, 3].tolist(), rot, far)
+        return CalibratedCamera(base.fovy, base.height, base.width, base.position,
+                                base.rotation, base.far, fx=self.fx, fy=self.fy, cx=self.cx,
+                                cy=self.cy)
 
     def replace(self, **changes: Any) -> Calibration:
         return dataclasses.replace(self, **changes)

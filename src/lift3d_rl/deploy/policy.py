@@ -28,7 +28,7 @@ import dataclasses
 import threading
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import torch
@@ -258,7 +258,7 @@ class DeployedPolicy:
         batch = obs["batch"]
         camera, scale = self._camera(calibration, accept_calibration, obs)
         items = [self._one(obs, i, camera, scale) for i in range(batch or 1)]
-        fed = torch.stack(items) if batch else items[0]
+        fed = cast(TensorDictBase, torch.stack(items)) if batch else items[0]  # TensorDicts
         with self.lock:
             td = self._advance(fed, (batch,) if batch else ())
             with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
@@ -358,10 +358,11 @@ class DeployedPolicy:
         (batch_shape,) = leads
         if len(batch_shape) > 1:
             raise ObservationError(f"one leading batch dimension at most; got {batch_shape}")
-        got["batch"] = batch_shape[0] if batch_shape else 0
         if batch_shape == (0,):
             raise ObservationError("an empty batch (B = 0)")
-        return got
+        out: dict[str, Any] = dict(got)
+        out["batch"] = batch_shape[0] if batch_shape else 0
+        return out
 
     @staticmethod
     def _lead(arr: np.ndarray, event_dims: int, name: str, shape: str) -> tuple[int, ...]:
@@ -420,6 +421,8 @@ class DeployedPolicy:
 
         td = TensorDict({}, [])
         if DEPTH in obs:
+            if camera is None:
+                raise ObservationError("a depth image needs a camera calibration")
             depth = take(DEPTH)
             if tuple(depth.shape) != (camera.height, camera.width):
                 raise ObservationError(

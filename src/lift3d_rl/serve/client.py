@@ -85,7 +85,10 @@ class PolicyClient:
         self.metadata: dict[str, Any] = self._receive()["metadata"]
 
     def _receive(self) -> Any:
-        reply = unpackb(self._ws.recv(timeout=self.timeout))
+        data = self._ws.recv(timeout=self.timeout)
+        if isinstance(data, str):
+            raise PolicyServerError("ProtocolError", f"the server sent text: {data[:200]!r}")
+        reply = unpackb(data)
         if isinstance(reply, dict) and reply.get("type") == "error":
             raise PolicyServerError(reply.get("error", "Error"), reply.get("message", ""))
         return reply

@@ -134,7 +134,8 @@ class PolicyServer:
             if extra:
                 raise ValueError(f"unknown act fields {extra}")
             start = time.perf_counter()
-            out = session.act(request.get("observation"), calibration=request.get("calibration"),
+            out = session.act(request.get("observation") or {},
+                              calibration=request.get("calibration"),
                               accept_calibration=request.get("accept_calibration"))
             return {"action": out.action, "physical": out.physical, "chunk": out.chunk,
                     "chunk_step": out.chunk_step, "num_valid_points": out.num_valid_points,
