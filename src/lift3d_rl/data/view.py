@@ -25,8 +25,17 @@ import torch
 from tensordict import TensorDictBase
 
 from lift3d_rl import keys
+from lift3d_rl.atomic import atomic_path
 from lift3d_rl.data.storage import METADATA_FILE as METADATA
-from lift3d_rl.viz import cloud_bounds, height_colours, render_point_cloud, side_by_side, write_ply
+from lift3d_rl.data.storage import load_split_dir
+from lift3d_rl.viz import (
+    cloud_bounds,
+    height_colours,
+    render_point_cloud,
+    side_by_side,
+    write_mp4,
+    write_ply,
+)
 
 
 def resolve_dataset(path: str | os.PathLike, split: str = "train",
@@ -79,8 +88,6 @@ def load_episode(dataset: Path, split: str, episode: int) -> TensorDictBase:
     Raises:
         ValueError: an unknown split or episode (names the ones there are).
     """
-    from lift3d_rl.data.storage import load_split_dir
-
     if not (dataset / split).is_dir():
         there = sorted(d.name for d in dataset.iterdir() if d.is_dir() and not
                        d.name.startswith("."))
@@ -159,8 +166,6 @@ def episode_sheet(td: TensorDictBase, steps: list[int], path: Path, title: str) 
     ax.legend(fontsize=6, ncol=4, loc="upper right")
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
-    from lift3d_rl.atomic import atomic_path
-
     with atomic_path(path) as tmp:
         fig.savefig(tmp, format="png")
     plt.close(fig)
@@ -169,8 +174,6 @@ def episode_sheet(td: TensorDictBase, steps: list[int], path: Path, title: str) 
 
 def episode_video(td: TensorDictBase, path: Path, fps: int = 20) -> Path:
     """Every step as camera image (if stored) | point cloud, as an MP4."""
-    from lift3d_rl.training.video import write_mp4
-
     clouds, pixels = _np(td, keys.POINT_CLOUD), _np(td, keys.PIXELS)
     bounds = cloud_bounds(clouds)
     size = pixels.shape[1] if pixels is not None else 224

@@ -31,6 +31,15 @@ import numpy as np
 
 from lift3d_rl import keys
 from lift3d_rl.config import EnvConfig
+from lift3d_rl.envs.cameras import camera_id
+from lift3d_rl.envs.info import SuccessReader
+from lift3d_rl.envs.registry import RESOLVED_FIELDS
+from lift3d_rl.envs.transforms import (
+    DepthToPointCloud,
+    FarthestPointSample,
+    MujocoDepthRender,
+    RobotState,
+)
 
 __all__ = ["TaskGym", "make_point_cloud_env", "task_gym"]
 
@@ -147,19 +156,8 @@ def make_point_cloud_env(gym_env: Any, cfg: EnvConfig) -> Any:
         TransformedEnv,
     )
 
-    from lift3d_rl.envs.cameras import camera_id
-    from lift3d_rl.envs.info import SuccessReader
-    from lift3d_rl.envs.transforms import (
-        DepthToPointCloud,
-        FarthestPointSample,
-        MujocoDepthRender,
-        RobotState,
-    )
-
     try:
-        from lift3d_rl.envs.suite import _RESOLVED
-
-        unresolved = [f for f in _RESOLVED if getattr(cfg, f) is None]
+        unresolved = [f for f in RESOLVED_FIELDS if getattr(cfg, f) is None]
         if unresolved:
             raise ValueError(f"resolve the env config first (resolve_env_config): {unresolved}")
         if cfg.max_episode_steps <= 0:
