@@ -30,6 +30,8 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("models", ("lift3d_rl.models",)),
     ("training", ("lift3d_rl.training",)),
     ("reporting", ("lift3d_rl.reporting",)),
+    # a trained policy out: load a run and act (deploy), serve it to a robot process (serve)
+    ("deploy", ("lift3d_rl.deploy", "lift3d_rl.serve")),
     # aliases of moved modules, kept for one release: they import their new homes
     ("compat", ("lift3d_rl.validate", "lift3d_rl.multitask", "lift3d_rl.results",
                 "lift3d_rl.catalog")),
