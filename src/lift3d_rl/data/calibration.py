@@ -121,13 +121,18 @@ class CalibratedCamera(PinholeCamera):
 @functools.lru_cache(maxsize=16)
 def _calibrated_rays(height: int, width: int, fx: float, fy: float, cx: float, cy: float,
                      rot_bytes: bytes) -> np.ndarray:
-    """``(3, H * W)`` world rays with camera-frame z component -1 (OpenGL axes)."""
+    """``(3, H * W)`` world rays with camera-frame z component -1 (OpenGL axes).
+
+    For MuJoCo intrinsics (``fx = fy = f``, ``cx = W / 2 - 0.5``) every step is the same
+    float arithmetic as :func:`lift3d_rl.envs.cameras.pixel_rays`, so the rays are equal bit
+    for bit (what lets a deployed policy reproduce collector evaluation exactly).
+    """
     u = (np.arange(width, dtype=np.float64) - cx) / fx
     v = (np.arange(height, dtype=np.float64) - cy) / fy
     uu, vv = np.meshgrid(u, v)
-    rays = np.stack([uu, -vv, -np.ones_like(uu)], axis=-1).reshape(-1, 3)
-    rot = np.frombuffer(rot_bytes, dtype=np.float32).reshape(3, 3).astype(np.float64)
-    out = np.ascontiguousarray((rays @ rot.T).T.astype(np.float32))
+    rays = np.stack([uu, -vv, -np.ones_like(uu)], axis=-1).reshape(-1, 3).astype(np.float32)
+    rot = np.frombuffer(rot_bytes, dtype=np.float32).reshape(3, 3)
+    out = np.ascontiguousarray((rays @ rot.T).T)
     out.setflags(write=False)
     return out
 

@@ -20,7 +20,6 @@ simulator's did; :meth:`Calibration.from_camera` writes a simulator camera in th
 from __future__ import annotations
 
 import dataclasses
-import functools
 import json
 import math
 from collections.abc import Mapping
@@ -30,60 +29,13 @@ from typing import Any
 
 import numpy as np
 
+from lift3d_rl.data.calibration import CalibratedCamera  # one camera model for both paths
 from lift3d_rl.envs.cameras import PinholeCamera
 
 __all__ = ["CONVENTIONS", "CalibratedCamera", "Calibration", "as_calibration"]
 
 CONVENTIONS: tuple[str, ...] = ("opencv", "opengl")
 _FLIP_YZ = np.diag([1.0, -1.0, -1.0])
-
-
-@dataclass(frozen=True)
-class CalibratedCamera(PinholeCamera):
-    """A :class:`PinholeCamera` with general intrinsics (``fx != fy``, any principal point).
-
-    ``rotation`` is the camera-to-world rotation in OpenGL axes of the image *as given*
-    (no upright flip: a real camera's frames are used as they come). ``fovy`` is derived
-    from ``fy`` (for display only).
-    """
-
-    fx: float = 0.0
-    fy: float = 0.0
-    cx: float = 0.0
-    cy: float = 0.0
-
-    @property
-    def upside_down(self) -> bool:
-        return False
-
-    @property
-    def focal(self) -> float:
-        return self.fy
-
-    def effective_rotation(self) -> np.ndarray:
-        return np.asarray(self.rotation, dtype=np.float32)
-
-    def rays_world(self) -> np.ndarray:
-        return _calibrated_rays(self.fx, self.fy, self.cx, self.cy, self.height, self.width,
-                                self.effective_rotation().tobytes())
-
-
-@functools.lru_cache(maxsize=8)
-def _calibrated_rays(fx: float, fy: float, cx: float, cy: float, height: int, width: int,
-                     rot_bytes: bytes) -> np.ndarray:
-    """``(3, H * W)`` world-frame rays with OpenGL z = -1, as ``cameras._rays_world``.
-
-    For MuJoCo intrinsics (``fx = fy = f``, ``cx = W / 2 - 0.5``) every step is the same
-    float arithmetic as :func:`lift3d_rl.envs.cameras.pixel_rays`, so the rays are equal.
-    """
-    u = (np.arange(width, dtype=np.float64) - cx) / fx
-    v = (np.arange(height, dtype=np.float64) - cy) / fy
-    uu, vv = np.meshgrid(u, v)
-    rays = np.stack([uu, -vv, -np.ones_like(uu)], axis=-1).reshape(-1, 3).astype(np.float32)
-    rot = np.frombuffer(rot_bytes, dtype=np.float32).reshape(3, 3)
-    out = np.ascontiguousarray((rays @ rot.T).T)
-    out.setflags(write=False)
-    return out
 
 
 def _matrix(value: Any, shape: tuple[int, ...], name: str) -> np.ndarray:
