@@ -64,7 +64,7 @@ def test_both_suites_go_through_the_one_stack_builder():
         assert stacks[0] == stacks[1] == [
             "RenameTransform", "StepCounter", "RobotState", "MujocoDepthRender",
             "DepthToPointCloud",
-            "FarthestPointSample", "ExcludeTransform"]
+            "FarthestPointSample", "ExcludeTransform", "LanguageInstruction"]
         for env in envs:
             td = env.reset(seed=1)
             assert td[keys.POINT_CLOUD].shape == (32, 3) and td[keys.SUCCESS].dtype == torch.bool

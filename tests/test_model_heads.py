@@ -48,7 +48,7 @@ def test_head_input_errors():
         head(torch.randn(2, 9), torch.randn(2, 4))
     with pytest.raises(ValueError, match="state_dim=0"):
         MLPHead(8, 4)(torch.randn(2, 8), torch.randn(2, 4))
-    with pytest.raises(ValueError, match=r"\['bn_mlp', 'mlp'\]"):
+    with pytest.raises(ValueError, match=r"\['bn_mlp', 'ln_mlp', 'mlp'\]"):
         build_head(HeadConfig(name="gru"), 8, 4)
 
 

@@ -22,6 +22,9 @@ eval:
   episodes: 2
   num_envs: 1
   videos: 0
+  # a fresh env per evaluation: the kill hook of tests/toy_sweep_app.py counts env builds
+  # to die at the second evaluation (kept workers build the env once per run)
+  persistent_workers: false
 logger:
   backend: none
   exp_name: toy_sweep

@@ -43,3 +43,25 @@ hydra:
           - eval.videos
           - eval.mode
           - eval.torch_threads
+          - eval.persistent_workers
+          - eval.perturb.camera.azimuth
+          - eval.perturb.camera.distance
+          - eval.perturb.camera.elevation
+          - eval.perturb.camera.pose
+          - eval.perturb.distractors.clearance
+          - eval.perturb.distractors.count
+          - eval.perturb.distractors.size
+          - eval.perturb.layout.factor
+          - eval.perturb.lighting.background
+          - eval.perturb.lighting.color
+          - eval.perturb.lighting.direction
+          - eval.perturb.lighting.intensity
+          - eval.perturb.lighting.table
+          - eval.perturb.noise.edge_dropout
+          - eval.perturb.noise.edge_threshold
+          - eval.perturb.noise.holes
+          - eval.perturb.noise.preset
+          - eval.perturb.noise.quantization
+          - eval.perturb.noise.sigma
+          - eval.perturb.noise.sigma_per_m2
+          - eval.perturb.seed

@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import functools
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, cast
 
 import torch
 from tensordict import TensorDictBase
@@ -168,6 +168,8 @@ class TextEmbedding(nn.Module):
         text_model: CLIP hub id or local directory (``policy.text_model``).
     """
 
+    table: torch.Tensor  # a buffer (torch types module attributes as Tensor | Module)
+
     def __init__(self, instructions: Sequence[str], text_model: str) -> None:
         super().__init__()
         self.text_model = text_model
@@ -265,7 +267,7 @@ class Conditioner(nn.Module):
             raise ValueError(f"unknown policy.condition_at {at!r}; expected one of "
                              f"{list(CONDITION_PLACES)}")
         self.encoder, self.at, self.width = encoder, at, width
-        c = int(encoder.dim)
+        c = int(cast(Any, encoder).dim)
         if at == "film":
             self.proj = nn.Linear(c, 2 * width)
             nn.init.zeros_(self.proj.weight)  # starts as the identity: e * 1 + 0
@@ -359,8 +361,8 @@ def conditioned_modules(cfg: Any, encoder: nn.Module, encoder_modules: list[Tens
             TensorDictModule(lifted, in_keys=[*tokenize.out_keys, CONDITION_TOKEN],
                              out_keys=[EMBEDDING]),
         ]
-        return modules, int(encoder.embed_dim), cond
-    cond = Conditioner(table, cfg.condition_at, int(encoder.embed_dim), dim)
+        return modules, int(cast(Any, encoder).embed_dim), cond
+    cond = Conditioner(table, cfg.condition_at, int(cast(Any, encoder).embed_dim), dim)
     modules = [*encoder_modules,
                InstructionConditioning(cond, EMBEDDING, EMBEDDING, cfg.conditioning)]
     return modules, cond.out_dim, cond

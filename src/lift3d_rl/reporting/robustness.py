@@ -120,8 +120,9 @@ class RobustnessTable:
                     text += f" ({100 * (base[0] - rate):+.0f}{rel})"
                 cells.append(text)
             lines.append(f"| {method} | {task} | " + " | ".join(cells) + " |")
-        n = sorted({n for per in self.rows.values() for _, n in per.values()})
-        lines += ["", f"Episodes per cell: {', '.join(map(str, n))}. A positive drop is a loss."]
+        counts = sorted({n for per in self.rows.values() for _, n in per.values()})
+        lines += ["", f"Episodes per cell: {', '.join(map(str, counts))}. A positive drop is a "
+                  "loss."]
         return "\n".join(lines)
 
     def _with_means(self) -> dict[tuple[str, str], dict[str, tuple[float, int]]]:

@@ -135,7 +135,8 @@ def perturb_env(env: Any, cfg: PerturbConfig, env_cfg: EnvConfig) -> Any:
         pos, rot = world_pose(model, camera_id(model, env_cfg.camera))
         size = env_cfg.image_size
         nominal = PinholeCamera.from_arrays(
-            model.cam_fovy[camera_id(model, env_cfg.camera)], size, size, pos, rot,
+            model.cam_fovy[camera_id(model, env_cfg.camera)], size, size, [float(v) for v in pos],
+            rot,
             float(model.vis.map.zfar * model.stat.extent))
         for t in env.transform:
             if isinstance(t, DepthToPointCloud):

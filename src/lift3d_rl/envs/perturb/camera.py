@@ -32,7 +32,7 @@ def _rot(axis: np.ndarray, angle: float) -> np.ndarray:
 
 
 def camera_target(position: np.ndarray, rotation: np.ndarray,
-                  centre: Sequence[float]) -> np.ndarray:
+                  centre: Sequence[float] | np.ndarray) -> np.ndarray:
     """The point of the optical axis (``-z`` of ``rotation``) nearest ``centre``, at least
     10 cm in front of the camera."""
     forward = -np.asarray(rotation, dtype=np.float64)[:, 2]
@@ -70,7 +70,7 @@ class CameraOrbit:
         return self.target + p @ self.q - (self.k - 1.0) * v
 
 
-def orbit(position: np.ndarray, rotation: np.ndarray, centre: Sequence[float],
+def orbit(position: np.ndarray, rotation: np.ndarray, centre: Sequence[float] | np.ndarray,
           azimuth: float, elevation: float, distance: float) -> CameraOrbit:
     """The :class:`CameraOrbit` of the offsets (degrees, degrees, metres).
 

@@ -210,12 +210,11 @@ class RandomRigid(AugmentTransform):
         lead = x.dim() - 1
         r = _per_sample(rot, lead, x)  # (B, 1.., 3, 3)
         s = _per_sample(scale, lead, x)[..., None]  # (B, 1.., 1)
-        out = s * (r @ x.unsqueeze(-1)).squeeze(-1) if not point else None
-        if point:
-            centre = self.centre.to(x.device, x.dtype)
-            out = s * (r @ (x - centre).unsqueeze(-1)).squeeze(-1) + centre
-            out = out + _per_sample(shift, lead, x)
-        return out
+        if not point:
+            return s * (r @ x.unsqueeze(-1)).squeeze(-1)
+        centre = self.centre.to(x.device, x.dtype)
+        out = s * (r @ (x - centre).unsqueeze(-1)).squeeze(-1) + centre
+        return out + _per_sample(shift, lead, x)
 
     def augment(self, td: TensorDictBase) -> TensorDictBase:
         cloud = self._cloud(td)
