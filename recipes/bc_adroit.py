@@ -13,17 +13,14 @@ Minari on first use (``lift3d_rl.data.minari``).
 
 from __future__ import annotations
 
+import hydra
+from omegaconf import DictConfig
+
+from lift3d_rl.config import register_configs
 from lift3d_rl.envs.gl import configure_mujoco_gl
-
-configure_mujoco_gl()  # before anything imports mujoco; sweep jobs inherit MUJOCO_GL
-
-import hydra  # noqa: E402
-from omegaconf import DictConfig  # noqa: E402
-
-from lift3d_rl.config import register_configs  # noqa: E402
-from lift3d_rl.launchers import quiet_schema_matching_warning  # noqa: E402
-from lift3d_rl.training.recipe import report  # noqa: E402
-from lift3d_rl.training.recipe import run_bc as main  # noqa: E402  (the BC recipe's main)
+from lift3d_rl.launchers import quiet_schema_matching_warning
+from lift3d_rl.training.recipe import report
+from lift3d_rl.training.recipe import run_bc as main  # the BC recipe's main
 
 register_configs()
 quiet_schema_matching_warning()
@@ -35,4 +32,5 @@ def hydra_main(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
+    configure_mujoco_gl()  # probed once here, so that sweep jobs inherit MUJOCO_GL
     hydra_main()

@@ -18,18 +18,15 @@ run dir; override with ``run_dir=...``). The loop itself is
 
 from __future__ import annotations
 
+from typing import Any
+
+import hydra
+from omegaconf import DictConfig
+
+from lift3d_rl.config import BCConfig, register_configs
 from lift3d_rl.envs.gl import configure_mujoco_gl
-
-configure_mujoco_gl()  # before anything imports mujoco; sweep jobs inherit MUJOCO_GL
-
-from typing import Any  # noqa: E402
-
-import hydra  # noqa: E402
-from omegaconf import DictConfig  # noqa: E402
-
-from lift3d_rl.config import BCConfig, register_configs  # noqa: E402
-from lift3d_rl.launchers import quiet_schema_matching_warning  # noqa: E402
-from lift3d_rl.training.recipe import report, run_bc  # noqa: E402
+from lift3d_rl.launchers import quiet_schema_matching_warning
+from lift3d_rl.training.recipe import report, run_bc
 
 register_configs()
 quiet_schema_matching_warning()  # hydra/launcher=joblib etc. share the plugins' names
@@ -46,4 +43,5 @@ def hydra_main(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
+    configure_mujoco_gl()  # probed once here, so that sweep jobs inherit MUJOCO_GL
     hydra_main()

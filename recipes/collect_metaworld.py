@@ -11,19 +11,15 @@ Complete datasets that already exist are skipped (``overwrite=true`` recollects)
 
 from __future__ import annotations
 
-from lift3d_rl.envs.gl import configure_mujoco_gl
+import dataclasses
+from pathlib import Path
 
-configure_mujoco_gl()  # before anything imports mujoco (torchrl.data/envs do)
+import hydra
+from omegaconf import DictConfig, OmegaConf
 
-import dataclasses  # noqa: E402
-from pathlib import Path  # noqa: E402
-
-import hydra  # noqa: E402
-from omegaconf import DictConfig, OmegaConf  # noqa: E402
-
-from lift3d_rl.config import CollectConfig, register_configs  # noqa: E402
-from lift3d_rl.data import collect_demos, dataset_summary, read_metadata  # noqa: E402
-from lift3d_rl.data.demos import collect_each  # noqa: E402
+from lift3d_rl.config import CollectConfig, register_configs
+from lift3d_rl.data import collect_demos, dataset_summary, read_metadata
+from lift3d_rl.data.demos import collect_each
 
 register_configs()
 

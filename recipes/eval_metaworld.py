@@ -22,18 +22,17 @@ import json
 import hydra
 from omegaconf import DictConfig, OmegaConf
 
-from lift3d_rl.training.evaluate_checkpoint import EvalRunConfig, register_eval_config
+from lift3d_rl.training.evaluate_checkpoint import (
+    EvalRunConfig,
+    evaluate_checkpoint,
+    register_eval_config,
+)
 
 register_eval_config()
 
 
 @hydra.main(config_path="conf", config_name="eval", version_base="1.3")
 def hydra_main(cfg: DictConfig) -> None:
-    from lift3d_rl.envs.gl import configure_mujoco_gl
-
-    configure_mujoco_gl()
-    from lift3d_rl.training.evaluate_checkpoint import evaluate_checkpoint
-
     run_cfg: EvalRunConfig = OmegaConf.to_object(cfg)
     result = evaluate_checkpoint(run_cfg)
     print(json.dumps({k: v for k, v in result.items() if k != "episodes"}, indent=2))

@@ -30,17 +30,13 @@ import hydra
 from omegaconf import DictConfig
 
 from lift3d_rl.config import PretrainConfig, register_configs
+from lift3d_rl.training.mae import pretrain
 
 register_configs()
 
 
 def main(cfg: PretrainConfig | DictConfig) -> dict[str, Any]:
     """Run stage-1 pretraining for ``cfg``; returns the run summary (also ``summary.json``)."""
-    from lift3d_rl.envs.gl import configure_mujoco_gl
-
-    configure_mujoco_gl()  # before anything imports mujoco
-    from lift3d_rl.training.mae import pretrain
-
     return pretrain(cfg)
 
 

@@ -1,7 +1,8 @@
 """Shared test set-up: MuJoCo GL choice, a simulator-free depth env, tiny configs.
 
-``configure_mujoco_gl()`` runs at import time, before any test module imports
-``torchrl.envs`` (which imports ``mujoco``, and MuJoCo reads ``MUJOCO_GL`` only once).
+The library chooses MuJoCo's GL back-end where an env or a renderer is built, after
+``torchrl.envs`` has imported ``mujoco``; the session fixture ``_mujoco_gl`` only chooses
+it once up front, so that the subprocesses tests start inherit it instead of probing.
 """
 
 from __future__ import annotations
@@ -11,10 +12,6 @@ import os
 # No test reaches the real model hub: offline, unless a test points HF_ENDPOINT at the
 # loopback stand-in (fixture ``stand_in_hub``). huggingface_hub reads this at import.
 os.environ["HF_HUB_OFFLINE"] = "1"
-
-from lift3d_rl.envs.gl import configure_mujoco_gl  # noqa: E402
-
-configure_mujoco_gl()
 
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
@@ -26,6 +23,14 @@ from torchrl.envs import EnvBase  # noqa: E402
 from lift3d_rl import keys  # noqa: E402
 from lift3d_rl.config import EnvConfig  # noqa: E402
 from lift3d_rl.envs.cameras import PinholeCamera  # noqa: E402
+from lift3d_rl.envs.gl import configure_mujoco_gl  # noqa: E402
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _mujoco_gl() -> str:
+    """The session's GL back-end, chosen (and exported to subprocesses) once."""
+    return configure_mujoco_gl()
+
 
 TOY_HEIGHT = 1.0  # camera height above the floor (m)
 TOY_BOX_TOP = 0.1  # height of the box top (m)

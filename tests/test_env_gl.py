@@ -13,7 +13,8 @@ def fresh_gl(monkeypatch):
     monkeypatch.setattr(gl, "_chosen", None)
     for var in ("MUJOCO_GL", "PYOPENGL_PLATFORM", gl._PROBED_FLAG):
         monkeypatch.delenv(var, raising=False)
-    monkeypatch.delitem(gl.sys.modules, "mujoco", raising=False)  # restored afterwards
+    for name in ("mujoco", "mujoco.gl_context"):  # restored afterwards
+        monkeypatch.delitem(gl.sys.modules, name, raising=False)
     return monkeypatch
 
 
@@ -48,11 +49,37 @@ def test_no_working_backend_names_what_to_install(fresh_gl):
         gl.configure_mujoco_gl()
 
 
-def test_warns_when_mujoco_was_imported_first(fresh_gl):
-    fresh_gl.setitem(gl.sys.modules, "mujoco", object())
-    fresh_gl.setattr(gl, "probe_backend", lambda backend, timeout=60.0: (True, "ok"))
-    with pytest.warns(RuntimeWarning, match="already fixed"):
-        assert gl.configure_mujoco_gl() == "egl"
+def test_rebinds_the_renderer_context_when_mujoco_was_imported_first(fresh_gl):
+    """``import mujoco`` with MUJOCO_GL unset binds glfw's context; the late choice re-binds."""
+    import types
+
+    gl_context = types.ModuleType("mujoco.gl_context")
+    glfw_context = type("GLContext", (), {"__module__": "mujoco.glfw"})
+    gl_context.GLContext = glfw_context
+    fake_mujoco = types.ModuleType("mujoco")
+    fake_mujoco.GLContext = glfw_context
+    osmesa = types.ModuleType("mujoco.osmesa")
+    osmesa.GLContext = type("GLContext", (), {"__module__": "mujoco.osmesa"})
+    for name, module in (("mujoco", fake_mujoco), ("mujoco.gl_context", gl_context),
+                         ("mujoco.osmesa", osmesa)):
+        fresh_gl.setitem(gl.sys.modules, name, module)
+    fresh_gl.delitem(gl.sys.modules, "OpenGL.platform", raising=False)
+    fresh_gl.setattr(gl, "probe_backend", lambda backend, timeout=60.0: (backend == "osmesa", ""))
+    assert gl.configure_mujoco_gl() == "osmesa"
+    assert gl_context.GLContext is osmesa.GLContext and fake_mujoco.GLContext is osmesa.GLContext
+
+
+def test_pyopengl_on_another_platform_names_the_fix(fresh_gl):
+    import types
+
+    gl_context = types.ModuleType("mujoco.gl_context")
+    gl_context.GLContext = type("GLContext", (), {"__module__": "mujoco.glfw"})
+    fresh_gl.setitem(gl.sys.modules, "mujoco.gl_context", gl_context)
+    linux = type("LinuxPlatform", (), {})
+    fresh_gl.setitem(gl.sys.modules, "OpenGL.platform", types.SimpleNamespace(PLATFORM=linux()))
+    fresh_gl.setenv("MUJOCO_GL", "osmesa")
+    with pytest.raises(gl.MujocoGLError, match="PYOPENGL_PLATFORM=osmesa"):
+        gl.configure_mujoco_gl()
 
 
 @pytest.mark.mujoco

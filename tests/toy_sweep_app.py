@@ -15,16 +15,12 @@ import os
 import signal
 from pathlib import Path
 
-from lift3d_rl.envs.gl import configure_mujoco_gl
+import hydra
+from omegaconf import DictConfig
+from test_training_toys import make_toy_env, toy_data_factory, toy_policy_factory
 
-configure_mujoco_gl()  # as the recipe does, before torchrl (mujoco) is imported
-
-import hydra  # noqa: E402
-from omegaconf import DictConfig  # noqa: E402
-from test_training_toys import make_toy_env, toy_data_factory, toy_policy_factory  # noqa: E402
-
-from lift3d_rl.config import register_configs  # noqa: E402
-from lift3d_rl.launchers import quiet_schema_matching_warning  # noqa: E402
+from lift3d_rl.config import register_configs
+from lift3d_rl.launchers import quiet_schema_matching_warning
 
 register_configs()
 quiet_schema_matching_warning()

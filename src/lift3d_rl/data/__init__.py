@@ -17,19 +17,14 @@ Examples:
 
 from __future__ import annotations
 
-# torchrl.data / torchrl.envs import mujoco, which reads MUJOCO_GL once: pick it first.
-from lift3d_rl.envs.gl import configure_mujoco_gl
-
-configure_mujoco_gl()
-
-from lift3d_rl.data.collect import SplitResult, collect_episode, collect_split  # noqa: E402
-from lift3d_rl.data.demos import collect_demos, ensure_demos  # noqa: E402
-from lift3d_rl.data.episodes import dataset_summary  # noqa: E402
-from lift3d_rl.data.expert import ScriptedExpert, expert_task_names, make_expert  # noqa: E402
-from lift3d_rl.data.minari import import_minari_demos, load_minari_dataset  # noqa: E402
-from lift3d_rl.data.replay import load_demos, load_split  # noqa: E402
-from lift3d_rl.data.signature import demo_source  # noqa: E402
-from lift3d_rl.data.storage import (  # noqa: E402
+from lift3d_rl.data.collect import SplitResult, collect_episode, collect_split
+from lift3d_rl.data.demos import collect_demos, ensure_demos
+from lift3d_rl.data.episodes import dataset_summary
+from lift3d_rl.data.expert import ScriptedExpert, expert_task_names, make_expert
+from lift3d_rl.data.minari import import_minari_demos, load_minari_dataset
+from lift3d_rl.data.replay import load_demos, load_split
+from lift3d_rl.data.signature import demo_source
+from lift3d_rl.data.storage import (
     DatasetCorruptedError,
     DatasetError,
     DatasetMismatchError,

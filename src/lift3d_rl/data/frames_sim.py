@@ -49,6 +49,7 @@ from lift3d_rl.envs import (
     make_raw_metaworld,
 )
 from lift3d_rl.envs.cameras import camera_id, is_upside_down
+from lift3d_rl.envs.gl import configure_mujoco_gl
 
 __all__ = [
     "SceneRenderer",
@@ -134,6 +135,7 @@ class SceneRenderer:
         self.cam = camera_id(model, camera)
         vis = model.vis.global_
         vis.offwidth, vis.offheight = max(int(vis.offwidth), size), max(int(vis.offheight), size)
+        configure_mujoco_gl()  # the GL back-end is chosen here, where it is needed
         self.renderer = mujoco.Renderer(model, self.size, self.size)
         if fast_rgb:
             for flag in (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION,

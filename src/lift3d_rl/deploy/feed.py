@@ -11,11 +11,6 @@ it was last fed on ``reset`` and ``step``; the policy's own transforms go on top
 
 from __future__ import annotations
 
-# ruff: noqa: E402  (MuJoCo's GL back-end is picked before torchrl.envs imports mujoco)
-from lift3d_rl.envs.gl import configure_mujoco_gl
-
-configure_mujoco_gl()
-
 import torch
 from tensordict import TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded

@@ -19,11 +19,6 @@ and cameras, ``act`` returns the actions collector evaluation takes, bit for bit
 
 from __future__ import annotations
 
-# ruff: noqa: E402  (MuJoCo's GL back-end is picked before torchrl.envs imports mujoco)
-from lift3d_rl.envs.gl import configure_mujoco_gl
-
-configure_mujoco_gl()
-
 import dataclasses
 import threading
 from collections.abc import Mapping, Sequence

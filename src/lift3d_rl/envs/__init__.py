@@ -3,9 +3,9 @@
 One ``make_env(cfg)`` builds any registered suite (:data:`SUITES`: ``metaworld``,
 ``adroit``) through the shared point-cloud stack (:mod:`lift3d_rl.envs.stack`).
 
-Importing this package first picks MuJoCo's GL back-end (:func:`configure_mujoco_gl`: the
-user's ``MUJOCO_GL``, else a probed egl/osmesa, exported to child processes), because
-``import torchrl.envs`` already imports ``mujoco``, which reads ``MUJOCO_GL`` once.
+Importing this package has no side effects: MuJoCo's GL back-end is chosen when an env or
+a renderer is built (:func:`configure_mujoco_gl`: the user's ``MUJOCO_GL``, else a probed
+egl/osmesa, exported to child processes; see :mod:`lift3d_rl.envs.gl`).
 
 Examples:
     >>> from lift3d_rl.envs import make_metaworld_env
@@ -17,14 +17,10 @@ Examples:
 
 from __future__ import annotations
 
-# ruff: noqa: E402  (configure_mujoco_gl must run before torchrl.envs imports mujoco)
-from lift3d_rl.envs.gl import MujocoGLError, configure_mujoco_gl
-
-configure_mujoco_gl()  # before torchrl.envs (and so mujoco) is imported below
-
 from lift3d_rl.envs.adroit import ADROIT_TASKS, make_adroit_env
 from lift3d_rl.envs.benchmark import load_benchmark
 from lift3d_rl.envs.cameras import CAMERAS, PinholeCamera, camera_from_mujoco, pixel_rays
+from lift3d_rl.envs.gl import MujocoGLError, configure_mujoco_gl
 from lift3d_rl.envs.info import SuccessReader
 from lift3d_rl.envs.metaworld import (
     METAWORLD_TASKS,

@@ -1,7 +1,10 @@
-"""Choose MuJoCo's off-screen GL back-end before ``mujoco`` is first imported.
+"""Choose MuJoCo's off-screen GL back-end where an env or a renderer is built.
 
-MuJoCo reads ``MUJOCO_GL`` once, when ``mujoco`` is imported, so the choice must be made
-before anything (metaworld, gymnasium's MuJoCo envs, ...) imports it. The rules:
+Nothing here runs at import: the env builders (``make_raw_metaworld``, ``make_raw_adroit``)
+and the renderers (:class:`~lift3d_rl.envs.transforms.MujocoDepthRender`,
+:class:`~lift3d_rl.data.frames_sim.SceneRenderer`) call :func:`configure_mujoco_gl` just
+before they need GL, so ``import mujoco`` (which ``torchrl.envs`` does) may come first.
+The rules:
 
 1. A user-set ``MUJOCO_GL`` is respected as it is.
 2. Otherwise ``egl`` and then ``osmesa`` are probed, each in a subprocess with a timeout
@@ -11,15 +14,32 @@ before anything (metaworld, gymnasium's MuJoCo envs, ...) imports it. The rules:
 3. The choice is cached in-process and exported through ``os.environ`` (so worker
    processes inherit it without probing again); ``PYOPENGL_PLATFORM`` is set to match.
 4. If nothing works, :class:`MujocoGLError` says what to install.
+
+Why a late choice works: of the three readers of these variables, two read them late and
+one is re-pointed here.
+
+- gymnasium's ``OffScreenViewer`` (``env.render()`` of MetaWorld and Adroit) reads
+  ``MUJOCO_GL`` when the viewer is created and imports ``mujoco.egl`` / ``mujoco.osmesa``
+  then.
+- PyOpenGL picks its platform (``PYOPENGL_PLATFORM``) at its first import, which
+  ``mujoco.egl`` / ``mujoco.osmesa`` do when a context is first made; ``import mujoco``
+  with ``MUJOCO_GL`` unset imports only ``mujoco.glfw``, which does not import PyOpenGL.
+  If PyOpenGL was imported earlier on another platform, :func:`configure_mujoco_gl`
+  raises :class:`MujocoGLError` naming the fix.
+- ``mujoco.Renderer`` takes its context class from ``mujoco.gl_context.GLContext``, which
+  ``import mujoco`` binds from ``MUJOCO_GL`` (``glfw`` when unset, which fails without a
+  display). :func:`configure_mujoco_gl` re-binds it (and ``mujoco.GLContext``) to the
+  chosen back-end's class when mujoco was imported first, exactly as ``import mujoco``
+  would have with ``MUJOCO_GL`` set.
 """
 
 from __future__ import annotations
 
+import importlib
 import logging
 import os
 import subprocess
 import sys
-import warnings
 
 __all__ = ["MujocoGLError", "configure_mujoco_gl", "probe_backend", "BACKENDS"]
 
@@ -29,6 +49,10 @@ BACKENDS: tuple[str, ...] = ("egl", "osmesa")
 """Head-less back-ends probed in order when ``MUJOCO_GL`` is unset."""
 
 _PROBED_FLAG = "LIFT3D_RL_MUJOCO_GL_PROBED"
+_CONTEXT_MODULES = {"egl": "mujoco.egl", "osmesa": "mujoco.osmesa", "glfw": "mujoco.glfw"}
+"""``MUJOCO_GL`` value -> the module whose ``GLContext`` ``import mujoco`` binds for it."""
+_PYOPENGL_PLATFORMS = {"egl": "egl", "osmesa": "osmesa"}
+"""Back-end -> the ``PYOPENGL_PLATFORM`` its context module needs."""
 _chosen: str | None = None
 
 # A lit box on a plane, seen from a fixed camera: depth must vary and stay near.
@@ -92,7 +116,10 @@ def probe_backend(backend: str, timeout: float = 60.0) -> tuple[bool, str]:
 
 
 def configure_mujoco_gl(timeout: float = 60.0) -> str:
-    """Set ``MUJOCO_GL`` (and ``PYOPENGL_PLATFORM``) before MuJoCo is imported; idempotent.
+    """Choose ``MUJOCO_GL`` (and ``PYOPENGL_PLATFORM``) and point mujoco at it; idempotent.
+
+    Call it where GL is about to be needed (building an env or a renderer); it may run
+    after ``import mujoco``.
 
     Args:
         timeout: per-back-end probe timeout in seconds.
@@ -101,12 +128,18 @@ def configure_mujoco_gl(timeout: float = 60.0) -> str:
         The back-end in use (``os.environ["MUJOCO_GL"]``).
 
     Raises:
-        MujocoGLError: neither EGL nor OSMesa renders real content; the message names the
-            system packages to install.
+        MujocoGLError: neither EGL nor OSMesa renders real content (the message names the
+            system packages to install), or PyOpenGL was already imported on a platform
+            the chosen back-end cannot use.
     """
     global _chosen
-    if _chosen is not None:
-        return _chosen
+    if _chosen is None:
+        _chosen = _choose(timeout)
+    _bind_mujoco_context(_chosen)
+    return _chosen
+
+
+def _choose(timeout: float) -> str:
     user = os.environ.get("MUJOCO_GL")
     if user:
         # Respect the user's (or a parent process's probed) choice without probing.
@@ -114,17 +147,7 @@ def configure_mujoco_gl(timeout: float = 60.0) -> str:
             logger.info("MUJOCO_GL=%s set by the user; not probing", user)
         if user in BACKENDS:
             os.environ.setdefault("PYOPENGL_PLATFORM", user)
-        _chosen = user
         return user
-    if "mujoco" in sys.modules:
-        warnings.warn(
-            "mujoco was imported before lift3d_rl.envs.gl.configure_mujoco_gl(); its GL "
-            "back-end is already fixed for this process. Call configure_mujoco_gl() (or "
-            "import lift3d_rl.envs) before importing mujoco, metaworld or gymnasium's "
-            "MuJoCo envs.",
-            RuntimeWarning,
-            stacklevel=2,
-        )
     failures = []
     for backend in BACKENDS:
         ok, detail = probe_backend(backend, timeout=timeout)
@@ -133,7 +156,6 @@ def configure_mujoco_gl(timeout: float = 60.0) -> str:
             os.environ["PYOPENGL_PLATFORM"] = backend
             os.environ[_PROBED_FLAG] = backend
             logger.info("MUJOCO_GL=%s chosen by probing", backend)
-            _chosen = backend
             return backend
         failures.append(f"{backend}: {detail}")
     raise MujocoGLError(
@@ -142,3 +164,44 @@ def configure_mujoco_gl(timeout: float = 60.0) -> str:
         + "). Install EGL or OSMesa, e.g. `apt-get install libegl1 libosmesa6`, "
         "or set MUJOCO_GL explicitly (egl, osmesa or glfw)."
     )
+
+
+def _bind_mujoco_context(backend: str) -> None:
+    """Make ``mujoco.Renderer`` use ``backend``'s context when mujoco was imported first.
+
+    Nothing is imported when mujoco is not imported yet: it will read ``MUJOCO_GL`` itself.
+    Values other than egl/osmesa/glfw (``disable``, ``cgl``, ...) are left to mujoco.
+    """
+    module = _CONTEXT_MODULES.get(backend.lower())
+    gl_context = sys.modules.get("mujoco.gl_context")
+    if module is None or gl_context is None:
+        return
+    current = getattr(gl_context, "GLContext", None)
+    if current is not None and current.__module__ == module:
+        return
+    _check_pyopengl_platform(backend)
+    try:
+        context_class = importlib.import_module(module).GLContext
+    except ImportError as err:  # e.g. PYOPENGL_PLATFORM set to another platform
+        raise MujocoGLError(f"cannot use MUJOCO_GL={backend}: {err}") from err
+    gl_context.GLContext = context_class  # type: ignore[attr-defined]
+    mujoco = sys.modules.get("mujoco")
+    if mujoco is not None:
+        mujoco.GLContext = context_class  # type: ignore[attr-defined]
+    logger.info("mujoco was imported before the GL choice; its GLContext is now %s", module)
+
+
+def _check_pyopengl_platform(backend: str) -> None:
+    """Raise if PyOpenGL was imported on a platform ``backend``'s context cannot use."""
+    wanted = _PYOPENGL_PLATFORMS.get(backend)
+    platform = sys.modules.get("OpenGL.platform")
+    if wanted is None or platform is None:
+        return
+    loaded = type(getattr(platform, "PLATFORM", None)).__name__
+    if (wanted == "osmesa") != (loaded == "OSMesaPlatform"):
+        raise MujocoGLError(
+            f"PyOpenGL was imported on its {loaded} platform before MuJoCo's GL back-end "
+            f"was chosen ({backend}); PyOpenGL fixes its platform at its first import. Set "
+            f"MUJOCO_GL={backend} and PYOPENGL_PLATFORM={wanted} in the environment (or "
+            "call lift3d_rl.envs.gl.configure_mujoco_gl() before importing OpenGL)."
+        )

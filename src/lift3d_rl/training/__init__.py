@@ -9,35 +9,29 @@ Examples:
 
 from __future__ import annotations
 
-from lift3d_rl.envs.gl import configure_mujoco_gl
-
-# ``import torchrl.envs`` (below) imports mujoco, which fixes its GL back-end for the
-# process: pick it first (idempotent; honours a user-set MUJOCO_GL).
-configure_mujoco_gl()
-
-from lift3d_rl.training.bc import BCObjective, BCUpdater, make_loss, validation_loss  # noqa: E402
-from lift3d_rl.training.checkpoint import (  # noqa: E402
+from lift3d_rl.training.bc import BCObjective, BCUpdater, make_loss, validation_loss
+from lift3d_rl.training.checkpoint import (
     CheckpointMismatchError,
     load_checkpoint,
     save_checkpoint,
 )
-from lift3d_rl.training.evaluate import eval_seeds, evaluate, make_eval_env  # noqa: E402
-from lift3d_rl.training.logger import make_logger  # noqa: E402
-from lift3d_rl.training.loop import (  # noqa: E402
+from lift3d_rl.training.evaluate import eval_seeds, evaluate, make_eval_env
+from lift3d_rl.training.logger import make_logger
+from lift3d_rl.training.loop import (
     EpochSampler,
     Objective,
     TrainState,
     fit,
     seed_everything,
 )
-from lift3d_rl.training.optim import (  # noqa: E402
+from lift3d_rl.training.optim import (
     GradientStep,
     NonFiniteLossError,
     make_optimizer,
     make_scheduler,
 )
-from lift3d_rl.training.run import train  # noqa: E402
-from lift3d_rl.training.rundir import RunDir, RunDirError, claim_run_dir  # noqa: E402
+from lift3d_rl.training.run import train
+from lift3d_rl.training.rundir import RunDir, RunDirError, claim_run_dir
 
 __all__ = [
     "BCObjective",

@@ -20,7 +20,7 @@ HEADLINE = ("best_success_rate", "best_epoch", "last_success_rate", "wall_time_s
 
 def run_bc(cfg: BCConfig | DictConfig) -> dict[str, Any]:
     """Run behaviour cloning for ``cfg``; returns the run summary (also ``summary.json``)."""
-    configure_mujoco_gl()  # idempotent; for callers that import mujoco themselves first
+    configure_mujoco_gl()  # chosen once in this process, so evaluation workers inherit it
     return train(cfg)
 
 

@@ -12,7 +12,7 @@ from torchrl.data import Bounded, Composite, Unbounded
 
 from lift3d_rl import keys
 from lift3d_rl.envs.cameras import camera_id, is_upside_down
-from lift3d_rl.envs.gl import MujocoGLError
+from lift3d_rl.envs.gl import MujocoGLError, configure_mujoco_gl
 from lift3d_rl.envs.transforms._base import ObservationStepTransform, find_mujoco_sim
 
 __all__ = ["MujocoDepthRender"]
@@ -77,6 +77,7 @@ class MujocoDepthRender(ObservationStepTransform):
     # -- renderer lifecycle -------------------------------------------------------------
     def _ensure_renderer(self) -> tuple[Any, Any]:
         if self._renderer is None:
+            configure_mujoco_gl()  # the GL back-end is chosen here, where it is needed
             import mujoco
 
             model, data = find_mujoco_sim(self)
@@ -91,9 +92,8 @@ class MujocoDepthRender(ObservationStepTransform):
             except Exception as err:  # noqa: BLE001  (mujoco raises FatalError/RuntimeError)
                 raise MujocoGLError(
                     f"could not create a MuJoCo renderer with MUJOCO_GL="
-                    f"{os.environ.get('MUJOCO_GL')!r} ({err}). If mujoco was imported before "
-                    "lift3d_rl.envs (e.g. by `import torchrl.envs`), import lift3d_rl.envs "
-                    "first or set MUJOCO_GL=egl (or osmesa) in the environment."
+                    f"{os.environ.get('MUJOCO_GL')!r} ({err}). Set MUJOCO_GL to a back-end that "
+                    "works here (egl or osmesa), or leave it unset to let lift3d_rl probe them."
                 ) from err
             if self.rgb and self.fast_rgb:
                 flags = renderer.scene.flags
