@@ -51,10 +51,17 @@ SUBLAYERS: dict[str, tuple[tuple[str, ...], ...]] = {
     "lift3d_rl.data": (
         ("signature", "expert", "sequences", "calibration", "actions"),
         ("storage",),
-        ("frames", "episodes", "checks", "replay", "view", "real"),
+        ("frames", "episodes", "checks", "replay", "view", "real", "minari_replay"),
         ("collect", "minari", "frames_sim", "frames_lerobot",  # the sources
          "import_lerobot", "import_zarr", "export_lerobot"),
         ("demos", "frame_sources"),  # the dispatchers above them
+    ),
+    "lift3d_rl.reporting": (
+        ("runs", "robustness", "catalog"),
+        ("cells",),  # a cell's mean or what it misses
+        ("layout",),  # the Tables: columns, Markdown, CSV
+        ("curves",),
+        ("tables",),  # build_tables, write_outputs
     ),
 }
 

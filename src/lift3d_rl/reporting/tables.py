@@ -24,29 +24,29 @@ Examples:
     >>> from lift3d_rl.reporting import load_runs, build_tables  # doctest: +SKIP
     >>> tables = build_tables(load_runs(["runs/sweep"]))  # doctest: +SKIP
     >>> print(tables.markdown())  # doctest: +SKIP
+
+The pieces: :mod:`~lift3d_rl.reporting.cells` (a cell's mean or what it misses),
+:mod:`~lift3d_rl.reporting.layout` (:class:`Tables`: the columns and the Markdown/CSV
+text), :mod:`~lift3d_rl.reporting.curves` (the PNG); this module aggregates runs into
+them (:func:`build_tables`) and writes the outputs (:func:`write_outputs`). ``Cell``,
+``Tables``, ``mean_key`` and ``plot_curves``, which lived here, stay importable from here
+for one release.
 """
 
 from __future__ import annotations
 
-import csv
-import io
-import math
 import os
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
-from lift3d_rl.atomic import atomic_path, write_text_atomic
-from lift3d_rl.envs.benchmark import (  # (envs first: it fixes MuJoCo's GL)
-    BENCHMARKS,
-    load_benchmark,
-)
+from lift3d_rl.atomic import write_text_atomic
+from lift3d_rl.envs.benchmark import BENCHMARKS
+from lift3d_rl.reporting.cells import Cell, group_cell, mean_key, task_cell  # noqa: F401
+from lift3d_rl.reporting.curves import plot_curves
+from lift3d_rl.reporting.layout import Tables
 from lift3d_rl.reporting.runs import (
     METRICS,
     OVERVIEW_ORDER,
-    PER_TASK_ORDER,
-    RUN_FORMAT,
     PaperRow,
     Run,
     paper_rows,
@@ -54,262 +54,6 @@ from lift3d_rl.reporting.runs import (
     suite_of,
     suite_order,
 )
-
-
-@dataclass
-class Cell:
-    """Mean success (%) of one (method, column) over its expected runs, or what is missing."""
-
-    value: float | None
-    std: float | None
-    n: int
-    expected: int
-    missing: str = ""  # human-readable list of missing runs / tasks
-
-    def text(self) -> str:
-        if self.value is None:
-            return f"n/a ({self.missing})"
-        return f"{self.value:.1f}"
-
-
-def _mean_std(xs: Sequence[float]) -> tuple[float, float]:
-    m = sum(xs) / len(xs)
-    return m, math.sqrt(sum((x - m) ** 2 for x in xs) / len(xs))
-
-
-def _describe_missing(missing: list[tuple[str, int]], expected: int) -> str:
-    if len(missing) == expected:
-        return "no runs"
-    by_cam: dict[str, list[int]] = {}
-    for cam, seed in missing:
-        by_cam.setdefault(cam, []).append(seed)
-    parts = [
-        f"{cam} seed{'s' if len(s) > 1 else ''} {', '.join(map(str, sorted(s)))}"
-        for cam, s in sorted(by_cam.items())
-    ]
-    return "missing: " + "; ".join(parts)
-
-
-@dataclass
-class Tables:
-    """Per-task and group tables for ``best`` and ``last`` success, plus the runs behind."""
-
-    methods: list[str]
-    tasks: list[str]
-    cameras: list[str]
-    seeds: list[int]
-    groups: dict[str, tuple[str, ...]]
-    task_cells: dict[tuple[str, str, str], Cell]  # (metric, method, task)
-    group_cells: dict[tuple[str, str, str], Cell]  # (metric, method, group | "Mean" | mean_key)
-    runs: list[Run]
-    suite_cameras: dict[str, list[str]] = field(default_factory=dict)  # expected per suite
-    paper: dict[str, PaperRow] = field(default_factory=dict)  # our method -> paper row
-    all_groups: bool = True  # False: tables leave out groups without a value for any method
-
-    def has_data(self, group: str) -> bool:
-        """True when some method has a value (a complete cell) for ``group``."""
-        return any(self.group_cells[(metric, m, group)].value is not None
-                   for metric in METRICS for m in self.methods
-                   if (metric, m, group) in self.group_cells)
-
-    @property
-    def hidden_groups(self) -> list[str]:
-        """The groups the tables leave out (none with ``all_groups``)."""
-        return [] if self.all_groups else [g for g in self.groups if not self.has_data(g)]
-
-    def paper_value(self, method: str, key: str) -> float | None:
-        """The paper's number (%) for a task or group cell key of ``method`` (None: none).
-
-        Computed like our cells: a group is the mean of the paper's per-task numbers over
-        the whole group (Table 4's number), a mean over the table's tasks (of its suite).
-        """
-        row = self.paper.get(method)
-        if row is None:
-            return None
-        if key in self.tasks:
-            return row.success.get(key)
-        if key in self.groups:
-            members = list(self.groups[key])
-        elif key == "Mean":
-            members = list(self.tasks)
-        elif key.startswith(_MEAN_PREFIX):
-            members = [t for t in self.tasks if suite_of(t) == key[len(_MEAN_PREFIX):]]
-        else:
-            return None
-        vals = [row.success[t] for t in members if t in row.success]
-        return sum(vals) / len(vals) if vals and len(vals) == len(members) else None
-
-    def evals_text(self, method: str) -> str:
-        """How many evaluations the method's "best" numbers are maxima of (e.g. ``10``)."""
-        counts = sorted({r.num_evals for r in self.runs
-                         if r.method == method and r.finished and r.num_evals is not None})
-        if not counts:
-            return "?"
-        return str(counts[0]) if len(counts) == 1 else f"{counts[0]}-{counts[-1]}"
-
-    def paper_rows(self, kind: str) -> tuple[list[str], list[list[str]]]:
-        """``(header, rows)`` of the against-the-paper table (``kind``: groups | tasks)."""
-        cols = self.columns(kind)
-        body = []
-        for m in self.methods:
-            if m not in self.paper:
-                continue
-            ours = [(self.task_cells if src == "task" else self.group_cells)[("best", m, k)]
-                    for _, src, k in cols]
-            theirs = [self.paper_value(m, k) for _, _, k in cols]
-            body.append([f"{m} (ours, best)", self.evals_text(m), *(c.text() for c in ours)])
-            body.append([f"{self.paper[m].name} (paper)", "",
-                         *("" if v is None else f"{v:.1f}" for v in theirs)])
-            body.append(["ours - paper", "", *(
-                "" if c.value is None or v is None else f"{c.value - v:+.1f}"
-                for c, v in zip(ours, theirs, strict=True))])
-        return ["Method", "Evals", *(h for h, _, _ in cols)], body
-
-    @property
-    def suites(self) -> list[str]:
-        """The suites of the table's tasks, in the paper's Table 4 order."""
-        return suite_order({suite_of(t) for t in self.tasks}, OVERVIEW_ORDER)
-
-    def _header(self) -> str:
-        cams = "; ".join(
-            f"{s}: {{{', '.join(self.suite_cameras.get(s, self.cameras))}}}" for s in self.suites
-        ) if len(self.suites) > 1 else f"{{{', '.join(self.cameras)}}}"
-        n = len(self.cameras) * len(self.seeds)
-        per_cell = f" (n = {n} runs per task cell)" if len(self.suites) == 1 else ""
-        return (
-            f"{len(self.runs)} runs. Success rate (%) per cell: mean over cameras {cams} x "
-            f"seeds {{{', '.join(map(str, self.seeds))}}}{per_cell}; a cell with a missing "
-            "run is n/a. Group means and Mean average the per-task cells (Mean over all "
-            "tasks of the table, or of the suite when the table has several)."
-        )
-
-    def _mean_column(self, suite: str) -> tuple[str, str, str]:
-        if len(self.suites) == 1:
-            return ("Mean S.R.", "group", "Mean")
-        title = load_benchmark(suite)["title"]
-        return (f"{title} Mean S.R.", "group", mean_key(suite))
-
-    def columns(self, kind: str) -> list[tuple[str, str, str]]:
-        """``(header, "task" | "group", cell key)`` of each column of one table.
-
-        ``kind="groups"``: per suite (Table 4 order), its group means (``table: groups``
-        suites) or its tasks (``table: tasks``), then its mean. ``kind="tasks"``: per suite
-        (Table 6 order), its tasks, then its mean.
-        """
-        order = OVERVIEW_ORDER if kind == "groups" else PER_TASK_ORDER
-        cols: list[tuple[str, str, str]] = []
-        for suite in suite_order(self.suites, order):
-            tasks = [t for t in self.tasks if suite_of(t) == suite]
-            hidden = set(self.hidden_groups)
-            groups = [g for g, members in self.groups.items()
-                      if members and all(suite_of(t) == suite for t in members)
-                      and g not in hidden]
-            if kind == "groups" and load_benchmark(suite)["table"] == "groups" and groups:
-                cols += [(f"{g} ({len(self.groups[g])})", "group", g) for g in groups]
-            else:
-                cols += [(t, "task", t) for t in tasks]
-            cols.append(self._mean_column(suite))
-        return cols
-
-    def rows(self, metric: str, kind: str) -> tuple[list[str], list[list[str]]]:
-        """``(header, rows)`` of one table; ``kind`` is ``"groups"`` or ``"tasks"``."""
-        cols = self.columns(kind)
-        body = []
-        for m in self.methods:
-            seeds = sorted({r.seed for r in self.runs if r.method == m and r.finished})
-            cells = [(self.task_cells if src == "task" else self.group_cells)[(metric, m, k)]
-                     for _, src, k in cols]
-            body.append([m, str(len(seeds)), *(c.text() for c in cells)])
-        return ["Method", "Seeds", *(h for h, _, _ in cols)], body
-
-    def _has_overview(self) -> bool:
-        return len(self.groups) > len(self.hidden_groups) or len(self.suites) > 1
-
-    def markdown(self) -> str:
-        """The tables as Markdown (groups then per-task, for best then last success)."""
-        out = ["# Results", "", self._header(), ""]
-        if self.hidden_groups:
-            out += [f"Groups without a complete cell are left out ({', '.join(self.hidden_groups)}"
-                    "); `--all-groups` shows them.", ""]
-        several = len(self.suites) > 1
-        names = {
-            "groups": "suites (the paper's Table 4 layout)" if several else "MetaWorld groups",
-            "tasks": "per task (the paper's Table 6 layout)" if several else "per task",
-        }
-        for metric in METRICS:
-            title = "max over evaluations" if metric == "best" else "last evaluation"
-            for kind in ("groups", "tasks") if self._has_overview() else ("tasks",):
-                header, body = self.rows(metric, kind)
-                out += [f"## {metric.capitalize()} success rate ({title}), {names[kind]}", ""]
-                out.append("| " + " | ".join(header) + " |")
-                out.append("|" + "|".join(["---"] * len(header)) + "|")
-                out += ["| " + " | ".join(r) + " |" for r in body]
-                out.append("")
-        if any(m in self.paper for m in self.methods):
-            out += ["## Against the paper (Table 6): best success rate", "",
-                    "Ours: best of `Evals` evaluations (25 rollouts each) per run, averaged as "
-                    "above; paper: Table 6 (mean over corner and corner2), its groups are "
-                    "Table 4's and its means are over this table's tasks.", ""]
-            for kind in ("groups", "tasks") if self._has_overview() else ("tasks",):
-                header, body = self.paper_rows(kind)
-                out.append("| " + " | ".join(header) + " |")
-                out.append("|" + "|".join(["---"] * len(header)) + "|")
-                out += ["| " + " | ".join(r) + " |" for r in body]
-                out.append("")
-        unfinished = [r for r in self.runs if not r.finished]
-        if unfinished:
-            out += ["## Unfinished runs (no summary.json; counted as missing)", ""]
-            out += [
-                f"- {r.method} / {r.task} / {r.camera} / seed {r.seed}: {r.path}"
-                for r in unfinished
-            ]
-            out.append("")
-        return "\n".join(out)
-
-    def csv_text(self) -> str:
-        """Long-format CSV: one row per (metric, method, column)."""
-        buf = io.StringIO()
-        w = csv.writer(buf)
-        w.writerow(
-            [
-                "metric",
-                "method",
-                "kind",
-                "column",
-                "success_rate",
-                "std",
-                "runs",
-                "expected_runs",
-                "missing",
-            ]
-        )
-        for (metric, method, task), c in self.task_cells.items():
-            w.writerow(_csv_row(metric, method, "task", task, c))
-        for (metric, method, group), c in self.group_cells.items():
-            kind = "mean" if group == "Mean" or group.startswith(_MEAN_PREFIX) else "group"
-            w.writerow(_csv_row(metric, method, kind, group, c))
-        for method in (m for m in self.methods if m in self.paper):
-            keys = [*self.tasks, *self.groups, "Mean"]
-            for key in keys:
-                kind = "task" if key in self.tasks else "group" if key != "Mean" else "mean"
-                v = self.paper_value(method, key)
-                w.writerow(["paper", method, kind, key, "" if v is None else f"{v:.4f}", "",
-                            "", "", self.paper[method].name])
-        return buf.getvalue()
-
-
-_MEAN_PREFIX = "Mean "
-
-
-def mean_key(suite: str) -> str:
-    """The group-cell key of a suite's mean (e.g. ``"Mean adroit"``)."""
-    return f"{_MEAN_PREFIX}{suite}"
-
-
-def _csv_row(metric: str, method: str, kind: str, column: str, c: Cell) -> list[Any]:
-    value = "" if c.value is None else f"{c.value:.4f}"
-    std = "" if c.std is None else f"{c.std:.4f}"
-    return [metric, method, kind, column, value, std, c.n, c.expected, c.missing]
 
 
 def _task_order(tasks: Iterable[str], groups: dict[str, tuple[str, ...]]) -> list[str]:
@@ -387,11 +131,11 @@ def build_tables(
         for m in methods:
             for t in tasks:
                 expected = [(c, s) for c in suite_cameras[suite_of(t)] for s in seeds]
-                task_cells[(metric, m, t)] = _task_cell(
+                task_cells[(metric, m, t)] = task_cell(
                     [index.get((m, t, c, s)) for c, s in expected], expected, metric
                 )
             for g, members in [*groups.items(), *means]:
-                group_cells[(metric, m, g)] = _group_cell(
+                group_cells[(metric, m, g)] = group_cell(
                     [task_cells.get((metric, m, t)) for t in members], members
                 )
     if paper is None:
@@ -400,79 +144,6 @@ def build_tables(
     return Tables(methods, tasks, all_cameras, seeds, groups, task_cells, group_cells,
                   list(runs), suite_cameras, {m: row for m, row in paper.items() if m in named},
                   all_groups)
-
-
-def _task_cell(got: list[Run | None], expected: list[tuple[str, int]], metric: str) -> Cell:
-    missing = [cs for cs, r in zip(expected, got, strict=True) if r is None]
-    vals = [100.0 * getattr(r, metric) for r in got if r is not None]
-    if missing:
-        return Cell(None, None, len(vals), len(expected),
-                    _describe_missing(missing, len(expected)))
-    return Cell(*_mean_std(vals), len(vals), len(expected))
-
-
-def _group_cell(cells: list[Cell | None], members: Sequence[str]) -> Cell:
-    """Mean of per-task means; ``n/a`` naming the incomplete tasks if any."""
-    bad = [t for t, c in zip(members, cells, strict=True) if c is None or c.value is None]
-    n = sum(c.n for c in cells if c is not None)
-    expected = sum(c.expected for c in cells if c is not None)
-    if bad:
-        return Cell(
-            None,
-            None,
-            n,
-            expected,
-            f"{len(bad)}/{len(members)} tasks incomplete: {', '.join(bad[:3])}"
-            + (", ..." if len(bad) > 3 else ""),
-        )
-    vals = [c.value for c in cells if c is not None and c.value is not None]
-    return Cell(sum(vals) / len(vals), None, n, expected)
-
-
-def plot_curves(tables: Tables, path: str | os.PathLike) -> Path:
-    """Success-rate curves per method, one panel per task (mean over the cell's runs).
-
-    A method's curve in a panel uses only the epochs every one of its finished runs
-    evaluated; the legend gives runs found / expected. Written as PNG (temp file + rename).
-    """
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-
-    n = len(tables.tasks)
-    cols = min(n, 4)
-    rows_ = math.ceil(n / cols)
-    fig, axes = plt.subplots(rows_, cols, figsize=(4 * cols, 3 * rows_), squeeze=False, dpi=100)
-    for ax, task in zip(axes.flat, tables.tasks, strict=False):
-        cams = tables.suite_cameras.get(suite_of(task), tables.cameras)
-        expected = len(cams) * len(tables.seeds)
-        for m in tables.methods:
-            curves = [
-                dict(r.curve) for r in tables.runs if r.method == m and r.task == task and r.curve
-            ]
-            if not curves:
-                continue
-            xs = sorted(set.intersection(*(set(c) for c in curves)))
-            ys = [100.0 * sum(c[x] for c in curves) / len(curves) for x in xs]
-            ax.plot(xs, ys, "o-", ms=3, label=f"{m} ({len(curves)}/{expected} runs)")
-        ax.set_title(task)
-        ax.set_xlabel(RUN_FORMAT.curve_x)
-        ax.set_ylabel("success rate (%)")
-        ax.set_ylim(-2, 102)
-        ax.grid(alpha=0.3)
-        if ax.lines:
-            ax.legend(fontsize=7)
-    for ax in list(axes.flat)[n:]:
-        ax.axis("off")
-    fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png")
-    plt.close(fig)
-    path = Path(path)
-    with atomic_path(path) as tmp:
-        tmp.write_bytes(buf.getvalue())
-    return path
 
 
 def write_outputs(tables: Tables, out_dir: str | os.PathLike, plot: bool = True) -> list[Path]:
