@@ -182,6 +182,8 @@ class RecordedActions(nn.Module):
         low, high: the env's action bounds.
     """
 
+    actions: torch.Tensor  # a buffer (follows the module's device)
+
     def __init__(self, actions: np.ndarray, low: float, high: float) -> None:
         super().__init__()
         self.register_buffer("actions", torch.as_tensor(actions).clamp(low, high))

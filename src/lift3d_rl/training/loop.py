@@ -297,118 +297,179 @@ def fit(cfg: RunConfig, objective: Objective, run: RunDir, *, resume: bool = Fal
     Returns:
         The final counters (best/last score, epochs, steps, metric rows).
     """
-    start = time.perf_counter() if start_time is None else start_time
-    info = distributed.current()
-    make = getattr(objective, "make_sampler", None)  # e.g. balanced per-task batches
-    sampler = (make(info) if make is not None else
-               EpochSampler(objective.train_data.batch_size[0], objective.batch_size, cfg.seed,
-                            info, drop_last=static_batches(cfg)))
-    state = _restore(run, cfg, objective) if resume else TrainState()
-    elapsed_before = state.elapsed_s
-    distributed.broadcast_module(objective.model)
-    logger = (make_logger(cfg.logger, run.root, state.logger_run_id, config=config_dict(cfg),
-                          name=run_name(cfg)) if info.is_main else None)
-    state.logger_run_id = getattr(getattr(logger, "experiment", None), "id", None)
-    objective.logger = logger
-    columns = (M.EPOCH, M.STEP, *dict.fromkeys((*M.LOOP_METRICS, *objective.metric_names)))
-    csv = MetricsCSV(run.metrics, state.rows, columns=columns)
-    if info.is_main:
-        write_config_yaml(cfg, run.config)
-    max_steps = cfg.optim.max_steps if cfg.optim.max_steps is not None else float("inf")
-    every = cfg.checkpoint_every_steps
+    return _Fit(cfg, objective, run, resume=resume, start_time=start_time).run_epochs()
 
-    def save(path, rng_state):
-        _save(path, cfg, state, objective, rng_state)
 
-    show = info.is_main
-    # the bar counts completed epochs (a resumed run starts at its own count)
-    bar = console.progress(desc="epochs", total=cfg.optim.epochs, unit="epoch",
-                           disable=not show)
-    bar.update(state.epoch)
-    for epoch in range(state.epoch, cfg.optim.epochs):
+def _make_sampler(cfg: RunConfig, objective: Objective, info: DistInfo) -> Any:
+    """The objective's own sampler (``make_sampler``, e.g. balanced per-task batches), else
+    an :class:`EpochSampler` over its training samples."""
+    make = getattr(objective, "make_sampler", None)
+    if make is not None:
+        return make(info)
+    return EpochSampler(objective.train_data.batch_size[0], objective.batch_size, cfg.seed,
+                        info, drop_last=static_batches(cfg))
+
+
+@dataclasses.dataclass
+class _EpochPass:
+    """What one epoch's training pass measured."""
+
+    sums: dict[str, float]  # sums of update()'s scalars (a resumed epoch's included)
+    earlier: int  # steps in ``sums`` from before an interruption
+    n_steps: int = 0
+    n_samples: int = 0
+    timer: Timer = dataclasses.field(default_factory=Timer)
+
+
+class _Fit:
+    """One run of :func:`fit`: its set-up, then per epoch train, row, evaluate, record."""
+
+    def __init__(self, cfg: RunConfig, objective: Objective, run: RunDir, *, resume: bool,
+                 start_time: float | None) -> None:
+        self.cfg, self.objective, self.run = cfg, objective, run
+        self.start = time.perf_counter() if start_time is None else start_time
+        self.info = info = distributed.current()
+        self.show = info.is_main
+        self.sampler = _make_sampler(cfg, objective, info)
+        self.state = state = _restore(run, cfg, objective) if resume else TrainState()
+        self.elapsed_before = state.elapsed_s
+        distributed.broadcast_module(objective.model)
+        self.logger = (make_logger(cfg.logger, run.root, state.logger_run_id,
+                                   config=config_dict(cfg), name=run_name(cfg))
+                       if info.is_main else None)
+        state.logger_run_id = getattr(getattr(self.logger, "experiment", None), "id", None)
+        objective.logger = self.logger
+        columns = (M.EPOCH, M.STEP, *dict.fromkeys((*M.LOOP_METRICS, *objective.metric_names)))
+        self.csv = MetricsCSV(run.metrics, state.rows, columns=columns)
+        if info.is_main:
+            write_config_yaml(cfg, run.config)
+        self.max_steps = (cfg.optim.max_steps if cfg.optim.max_steps is not None
+                          else float("inf"))
+        self.every = cfg.checkpoint_every_steps
+
+    def save(self, path: Any, rng_state: dict[str, Any]) -> None:
+        _save(path, self.cfg, self.state, self.objective, rng_state)
+
+    def run_epochs(self) -> TrainState:
+        """The epochs from the state's count on; returns the final counters."""
+        state, cfg = self.state, self.cfg
+        # the bar counts completed epochs (a resumed run starts at its own count)
+        self.bar = console.progress(desc="epochs", total=cfg.optim.epochs, unit="epoch",
+                                    disable=not self.show)
+        self.bar.update(state.epoch)
+        for epoch in range(state.epoch, cfg.optim.epochs):
+            trained = self.train_epoch(epoch)
+            distributed.broadcast_module(self.objective.model, buffers_only=True)
+            if state.step_in_epoch >= self.sampler.steps_per_epoch:
+                state.epoch, state.step_in_epoch = epoch + 1, 0
+                self.bar.update()
+            done = state.epoch >= cfg.optim.epochs or state.step >= self.max_steps
+            row = self.epoch_row(trained)
+            rng_after_training = ckpt.get_rng_state()
+            media: dict[str, Any] = {}
+            if done or (state.epoch > 0 and state.epoch % self.objective.eval_every_epochs == 0
+                        and state.step_in_epoch == 0):
+                media = self.evaluate(row, rng_after_training)
+            self.record(row, media, rng_after_training)
+            if done:
+                break
+        self.bar.close()
+        state.elapsed_s = self.elapsed_before + time.perf_counter() - self.start
+        return state
+
+    def train_epoch(self, epoch: int) -> _EpochPass:
+        """The gradient steps of ``epoch`` still to do (all, unless resumed mid-epoch)."""
+        state = self.state
         # a resumed epoch continues the sums of its steps before the interruption
         sums: dict[str, float] = dict(state.epoch_sums) if state.step_in_epoch else {}
-        earlier = state.step_in_epoch if sums else 0  # steps in sums from before
-        n_steps, n_samples, timer = 0, 0, Timer()
+        ep = _EpochPass(sums, earlier=state.step_in_epoch if sums else 0)
         steps_bar = console.progress(desc=f"epoch {epoch + 1}", unit="step", leave=False,
-                                     total=sampler.steps_per_epoch - state.step_in_epoch,
-                                     disable=not show)
-        with timer:
-            for idx in sampler.batches(epoch, skip=state.step_in_epoch):
-                out = objective.update(objective.train_data[idx], step=state.step)
+                                     total=self.sampler.steps_per_epoch - state.step_in_epoch,
+                                     disable=not self.show)
+        with ep.timer:
+            for idx in self.sampler.batches(epoch, skip=state.step_in_epoch):
+                out = self.objective.update(self.objective.train_data[idx], step=state.step)
                 for k, v in out.items():
                     sums[k] = sums.get(k, 0.0) + float(v)
-                n_steps += 1
-                n_samples += int(idx.shape[0])
+                ep.n_steps += 1
+                ep.n_samples += int(idx.shape[0])
                 state.step += 1
                 state.step_in_epoch += 1
                 steps_bar.update()
-                if not steps_bar.disable and (n_steps % 10 == 0 or n_steps < 10):
+                if not steps_bar.disable and (ep.n_steps % 10 == 0 or ep.n_steps < 10):
                     # float(v) above already synchronised; this reads the running means
                     steps_bar.set_postfix(console.step_postfix(
-                        sums.get("loss", float("nan")) / n_steps,
-                        objective.optimizer.param_groups[0]["lr"],
-                        n_samples / max(timer.running_s, 1e-9)),
-                        refresh=n_steps == 1)  # drawn at once, then at tqdm's pace
-                if state.step >= max_steps:
+                        sums.get("loss", float("nan")) / ep.n_steps,
+                        self.objective.optimizer.param_groups[0]["lr"],
+                        ep.n_samples / max(ep.timer.running_s, 1e-9)),
+                        refresh=ep.n_steps == 1)  # drawn at once, then at tqdm's pace
+                if state.step >= self.max_steps:
                     break
-                if every and state.step % every == 0 and info.is_main:  # mid-epoch resume point
-                    state.elapsed_s = elapsed_before + time.perf_counter() - start
-                    state.epoch_sums = dict(sums)
-                    save(run.last, ckpt.get_rng_state())
+                if self.every and state.step % self.every == 0 and self.info.is_main:
+                    self.save_mid_epoch(sums)
         steps_bar.close()
-        distributed.broadcast_module(objective.model, buffers_only=True)
-        if state.step_in_epoch >= sampler.steps_per_epoch:
-            state.epoch, state.step_in_epoch = epoch + 1, 0
-            bar.update()
-        done = state.epoch >= cfg.optim.epochs or state.step >= max_steps
+        return ep
+
+    def save_mid_epoch(self, sums: dict[str, float]) -> None:
+        """``last.pt`` in the middle of an epoch (``checkpoint_every_steps``): a resume point."""
+        self.state.elapsed_s = self.elapsed_before + time.perf_counter() - self.start
+        self.state.epoch_sums = dict(sums)
+        self.save(self.run.last, ckpt.get_rng_state())
+
+    def epoch_row(self, ep: _EpochPass) -> dict[str, Any]:
+        """The epoch's training metrics (means over all its steps), printed on rank 0."""
+        state = self.state
         row: dict[str, Any] = {M.EPOCH: state.epoch, M.STEP: state.step,
-                               M.TIME_EPOCH: timer.seconds,
-                               M.TRAIN_LR: objective.optimizer.param_groups[0]["lr"]}
-        if n_steps + earlier:
-            means = {k: v / (n_steps + earlier) for k, v in sums.items()}
+                               M.TIME_EPOCH: ep.timer.seconds,
+                               M.TRAIN_LR: self.objective.optimizer.param_groups[0]["lr"]}
+        if ep.n_steps + ep.earlier:
+            means = {k: v / (ep.n_steps + ep.earlier) for k, v in ep.sums.items()}
             if "loss" in means:
                 means["loss"] = distributed.all_reduce_mean(means["loss"])
-            row |= objective.train_metrics(means)
-            if n_steps:
-                row[M.TIME_TRAIN_SAMPLES_PER_S] = n_samples * info.world_size / timer.seconds
+            row |= self.objective.train_metrics(means)
+            if ep.n_steps:
+                row[M.TIME_TRAIN_SAMPLES_PER_S] = (
+                    ep.n_samples * self.info.world_size / ep.timer.seconds)
         # kept while the epoch is unfinished (max_steps reached mid-way), else reset
-        state.epoch_sums = dict(sums) if state.step_in_epoch else {}
-        if show:
-            console.say(console.epoch_line(row, cfg.optim.epochs))
-        rng_after_training = ckpt.get_rng_state()
-        media: dict[str, Any] = {}
-        if done or (state.epoch > 0 and state.epoch % objective.eval_every_epochs == 0
-                    and state.step_in_epoch == 0):
-            with ckpt.preserve_rng(), Timer() as eval_timer:
-                results = objective.evaluate(state.epoch)
-            row |= {k: v for k, v in results.items() if isinstance(v, int | float)}
-            media = dict(results.get(M.MEDIA) or {})
-            row[M.TIME_EVAL] = eval_timer.seconds
-            state.last_score = float(results[objective.score_key])
-            state.last_eval_epoch = state.epoch
-            state.num_evals += 1
-            if objective.improved(state.last_score, state.best_score):
-                state.best_score, state.best_epoch = state.last_score, state.epoch
-                if info.is_main:
-                    save(run.best, rng_after_training)
-            short = objective.score_key.split("/")[-1]
-            bar.set_postfix({short: f"{state.last_score:.3g}",
-                             "best": f"{state.best_score:.3g}"})
-            if show:
-                console.say(console.eval_line(row, best=state.best_score,
-                                              best_epoch=state.best_epoch,
-                                              score_key=objective.score_key))
-        state.elapsed_s = elapsed_before + time.perf_counter() - start
+        state.epoch_sums = dict(ep.sums) if state.step_in_epoch else {}
+        if self.show:
+            console.say(console.epoch_line(row, self.cfg.optim.epochs))
+        return row
+
+    def evaluate(self, row: dict[str, Any], rng_after_training: dict[str, Any]
+                 ) -> dict[str, Any]:
+        """Evaluate into ``row``, keep ``best.pt`` if the score improved; returns the media."""
+        state, objective = self.state, self.objective
+        with ckpt.preserve_rng(), Timer() as eval_timer:
+            results = objective.evaluate(state.epoch)
+        row |= {k: v for k, v in results.items() if isinstance(v, int | float)}
+        media = dict(results.get(M.MEDIA) or {})
+        row[M.TIME_EVAL] = eval_timer.seconds
+        state.last_score = float(results[objective.score_key])
+        state.last_eval_epoch = state.epoch
+        state.num_evals += 1
+        if objective.improved(state.last_score, state.best_score):
+            state.best_score, state.best_epoch = state.last_score, state.epoch
+            if self.info.is_main:
+                self.save(self.run.best, rng_after_training)
+        short = objective.score_key.split("/")[-1]
+        self.bar.set_postfix({short: f"{state.last_score:.3g}",
+                              "best": f"{state.best_score:.3g}"})
+        if self.show:
+            console.say(console.eval_line(row, best=state.best_score,
+                                          best_epoch=state.best_epoch,
+                                          score_key=objective.score_key))
+        return media
+
+    def record(self, row: dict[str, Any], media: dict[str, Any],
+               rng_after_training: dict[str, Any]) -> None:
+        """The epoch's row into ``metrics.csv`` and the logger, then ``last.pt`` (rank 0)."""
+        state = self.state
+        state.elapsed_s = self.elapsed_before + time.perf_counter() - self.start
         row[M.TIME_TOTAL] = state.elapsed_s
-        if info.is_main:
-            csv.append(row)
-            log_metrics(logger, row, step=state.step)
-            log_media(logger, media, step=state.step)
-            state.rows = csv.rows
-            save(run.last, rng_after_training)
-        if done:
-            break
-    bar.close()
-    state.elapsed_s = elapsed_before + time.perf_counter() - start
-    return state
+        if self.info.is_main:
+            self.csv.append(row)
+            log_metrics(self.logger, row, step=state.step)
+            log_media(self.logger, media, step=state.step)
+            state.rows = self.csv.rows
+            self.save(self.run.last, rng_after_training)
