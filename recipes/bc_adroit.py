@@ -17,7 +17,6 @@ import hydra
 from omegaconf import DictConfig
 
 from lift3d_rl.config import register_configs
-from lift3d_rl.envs.gl import configure_mujoco_gl
 from lift3d_rl.launchers import quiet_schema_matching_warning
 from lift3d_rl.training.recipe import report
 from lift3d_rl.training.recipe import run_bc as main  # the BC recipe's main
@@ -32,5 +31,4 @@ def hydra_main(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
-    configure_mujoco_gl()  # probed once here, so that sweep jobs inherit MUJOCO_GL
     hydra_main()

@@ -38,6 +38,7 @@ from lift3d_rl.envs.suite import (
     env_specs,
     get_suite,
     make_env,
+    make_suite_env,
     resolve_env_config,
 )
 from lift3d_rl.envs.transforms import (
@@ -81,6 +82,7 @@ __all__ = [
     "make_metaworld_env",
     "make_point_cloud_env",
     "make_raw_metaworld",
+    "make_suite_env",
     "metaworld_gym",
     "pixel_rays",
     "resolve_env_config",

@@ -38,7 +38,7 @@ from lift3d_rl.config import EnvConfig
 from lift3d_rl.envs.benchmark import load_benchmark
 from lift3d_rl.envs.gl import configure_mujoco_gl
 from lift3d_rl.envs.stack import TaskGym, gym_env_of
-from lift3d_rl.envs.suite import Suite, env_config, get_suite, make_env
+from lift3d_rl.envs.suite import Suite, get_suite, make_suite_env
 
 __all__ = [
     "ADROIT_GYM_IDS",
@@ -133,26 +133,16 @@ def adroit_cameras(env_or_model: Any) -> list[str]:
     return [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_CAMERA, i) for i in range(model.ncam)]
 
 
-def make_adroit_env(
-    task: str,
-    *,
-    camera: str = "vil_camera",
-    num_points: int = 1024,
-    image_size: int = 224,
-    seed: int | None = None,
-    episode_seeds: Sequence[int] | None = None,
-    **env_cfg: Any,
-) -> Any:
+def make_adroit_env(task: str, *, camera: str = "vil_camera", **kwargs: Any) -> Any:
     """An Adroit task as a TorchRL ``TransformedEnv`` emitting world-frame point clouds.
 
     Args:
         task: one of :data:`ADROIT_TASKS`.
         camera: a camera of the task's model (``vil_camera``, ``fixed``; pen: ``view_1..5``).
-        num_points: points per cloud after FPS (fewer survivors are padded by repetition).
-        image_size: square depth render size in pixels.
-        seed: seeds the env's RNG for the following unseeded resets.
-        episode_seeds: layout seeds of the next resets, in order.
-        **env_cfg: any other :class:`~lift3d_rl.config.EnvConfig` field; the task's
+        **kwargs: ``seed``, ``episode_seeds`` and any other
+            :class:`~lift3d_rl.config.EnvConfig` field, as
+            :func:`~lift3d_rl.envs.suite.make_suite_env` takes them (fewer points than
+            ``num_points`` surviving the crop are padded by repetition); the task's
             ``max_episode_steps``, ``crop_low``/``crop_high`` and ``robot_state_indices``
             default to ``envs/adroit.yaml``.
 
@@ -160,11 +150,10 @@ def make_adroit_env(
         ValueError: unknown task or camera (the message lists the valid names), bad sizes,
             or only one crop corner.
     """
-    cfg = env_config("adroit", _task_name(task), camera=camera, num_points=num_points,
-                     image_size=image_size, **env_cfg)
-    if (cfg.crop_low is None) != (cfg.crop_high is None):
+    task = _task_name(task)
+    if (kwargs.get("crop_low") is None) != (kwargs.get("crop_high") is None):
         raise ValueError("give both crop_low and crop_high, or neither (task default)")
-    return make_env(cfg, seed=seed, episode_seeds=episode_seeds)
+    return make_suite_env("adroit", task, camera=camera, **kwargs)
 
 
 def unwrap_adroit(env: Any) -> Any:

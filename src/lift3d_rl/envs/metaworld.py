@@ -23,7 +23,7 @@ import numpy as np
 from lift3d_rl.config import EnvConfig
 from lift3d_rl.envs.gl import configure_mujoco_gl
 from lift3d_rl.envs.stack import TaskGym, gym_env_of, task_gym
-from lift3d_rl.envs.suite import Suite, env_config, make_env
+from lift3d_rl.envs.suite import Suite, make_suite_env
 
 __all__ = [
     "METAWORLD_TASKS",
@@ -119,34 +119,18 @@ class MetaWorldSuite(Suite):
         return MetaWorldGym(raw, episode_seeds, terminate_on_success=cfg.terminate_on_success)
 
 
-def make_metaworld_env(
-    task: str,
-    *,
-    camera: str = "corner",
-    num_points: int = 1024,
-    image_size: int = 224,
-    seed: int | None = None,
-    episode_seeds: Sequence[int] | None = None,
-    **env_cfg: Any,
-) -> Any:
+def make_metaworld_env(task: str, *, camera: str = "corner", **kwargs: Any) -> Any:
     """A MetaWorld v3 task as a TorchRL ``TransformedEnv`` emitting world-frame clouds.
 
     Args:
         task: task name without ``-v3`` (see :data:`METAWORLD_TASKS`).
         camera: a camera of the Sawyer scene (:data:`~lift3d_rl.envs.cameras.CAMERAS`).
-        num_points: points per cloud after FPS.
-        image_size: square depth render size in pixels.
-        seed: seeds the env's layout RNG (and ``env.set_seed`` semantics).
-        episode_seeds: layout seeds of the next resets, in order.
-        **env_cfg: any other :class:`~lift3d_rl.config.EnvConfig` field
-            (``max_episode_steps``, ``crop_low``, ``crop_high``, ``point_rgb``, ...).
-
-    Returns:
-        ``TransformedEnv``; see :mod:`lift3d_rl.envs.stack` for its keys.
+        **kwargs: ``seed``, ``episode_seeds`` and any other
+            :class:`~lift3d_rl.config.EnvConfig` field (``num_points``, ``image_size``,
+            ``max_episode_steps``, ``crop_low``, ``crop_high``, ``point_rgb``, ...), as
+            :func:`~lift3d_rl.envs.suite.make_suite_env` takes them.
     """
-    cfg = env_config("metaworld", task, camera=camera, num_points=num_points,
-                     image_size=image_size, **env_cfg)
-    return make_env(cfg, seed=seed, episode_seeds=episode_seeds)
+    return make_suite_env("metaworld", task, camera=camera, **kwargs)
 
 
 def unwrap_metaworld(env: Any) -> Any:

@@ -46,6 +46,7 @@ __all__ = [
     "env_specs",
     "get_suite",
     "make_env",
+    "make_suite_env",
     "resolve_env_config",
 ]
 
@@ -200,6 +201,39 @@ def env_config(suite: str, task: str, **fields: Any) -> EnvConfig:
     except TypeError as err:
         valid = [f.name for f in dataclasses.fields(EnvConfig)]
         raise TypeError(f"{err}; valid EnvConfig fields are {valid}") from None
+
+
+def make_suite_env(
+    suite: str,
+    task: str,
+    *,
+    seed: int | None = None,
+    episode_seeds: Sequence[int] | None = None,
+    **env_cfg: Any,
+) -> Any:
+    """A task of ``suite`` as a TorchRL ``TransformedEnv`` emitting world-frame clouds: the
+    builder behind ``make_metaworld_env``, ``make_adroit_env``, ...
+
+    Args:
+        suite: a key of :data:`SUITES`.
+        task: one of the suite's tasks.
+        seed: seeds the layout RNG (the following unseeded resets).
+        episode_seeds: layout seeds of the next resets, in order.
+        **env_cfg: any other :class:`~lift3d_rl.config.EnvConfig` field: ``camera`` (a
+            camera of the task's scene), ``num_points`` (points per cloud after FPS,
+            default 1024), ``image_size`` (square depth render side, default 224),
+            ``max_episode_steps``, ``crop_low``, ``crop_high``, ``point_rgb``, ...; fields
+            left ``None`` take the suite's defaults for the task.
+
+    Returns:
+        ``TransformedEnv``; see :mod:`lift3d_rl.envs.stack` for its keys.
+
+    Raises:
+        TypeError: a field :class:`~lift3d_rl.config.EnvConfig` does not have (the message
+            lists the valid ones).
+        ValueError: unknown suite, task or camera (listing the valid names), bad sizes.
+    """
+    return make_env(env_config(suite, task, **env_cfg), seed=seed, episode_seeds=episode_seeds)
 
 
 @dataclasses.dataclass(frozen=True)
