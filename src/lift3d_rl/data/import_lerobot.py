@@ -33,21 +33,21 @@ import dataclasses
 import os
 from collections.abc import Iterator, Sequence
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 
-from lift3d_rl.data.calibration import Calibration, CalibrationError, load_calibration
+from lift3d_rl.data.calibration import Calibration, CalibrationError
 from lift3d_rl.data.frames_lerobot import LeRobotLayout
 from lift3d_rl.data.real import (
     ImportSettings,
     RecordedEpisode,
     RecordingError,
-    add_common_args,
-    describe,
     import_episodes,
-    settings_from_args,
+    resolve_calibration,
+    run_importer,
 )
-from lift3d_rl.data.storage import DatasetError, read_metadata
+from lift3d_rl.data.storage import DatasetError
 
 __all__ = ["dataset_calibration", "import_lerobot", "read_lerobot_episodes"]
 
@@ -166,8 +166,7 @@ def import_lerobot(src: str | os.PathLike, dst: str | os.PathLike, settings: Imp
                 "depth needs each camera's intrinsics, camera_to_world and depth_scale: write "
                 "them to a YAML file (format: lift3d_rl.data.calibration) and pass "
                 "--calibration FILE")
-    cal = calibration if isinstance(calibration, Calibration) else load_calibration(
-        calibration, dataset=src)
+    cal = cast(Calibration, resolve_calibration(calibration, src))  # not None: see above
     episodes = read_lerobot_episodes(src, cal, state_key=state_key, action_key=action_key,
                                      rgb=settings.store_pixels)
     source = {"format": "lerobot", "path": str(Path(src).resolve()),
@@ -186,13 +185,10 @@ def main(argv: Sequence[str] | None = None) -> Path:
     p.add_argument("--state-key", default="observation.state")
     p.add_argument("--no-state", action="store_true", help="the dataset has no robot state")
     p.add_argument("--action-key", default="action")
-    add_common_args(p)
-    a = p.parse_args(argv)
-    out = import_lerobot(a.src, a.out, settings_from_args(a), calibration=a.calibration,
-                         state_key=None if a.no_state else a.state_key, action_key=a.action_key,
-                         overwrite=a.overwrite, progress=True)
-    print(f"{out}: {describe(read_metadata(out))}")
-    return out
+    return run_importer(p, argv, lambda a, settings: import_lerobot(
+        a.src, a.out, settings, calibration=a.calibration,
+        state_key=None if a.no_state else a.state_key, action_key=a.action_key,
+        overwrite=a.overwrite, progress=True))
 
 
 if __name__ == "__main__":

@@ -34,17 +34,15 @@ from pathlib import Path
 
 import numpy as np
 
-from lift3d_rl.data.calibration import Calibration, load_calibration
+from lift3d_rl.data.calibration import Calibration
 from lift3d_rl.data.real import (
     ImportSettings,
     RecordedEpisode,
     RecordingError,
-    add_common_args,
-    describe,
     import_episodes,
-    settings_from_args,
+    resolve_calibration,
+    run_importer,
 )
-from lift3d_rl.data.storage import read_metadata
 
 __all__ = ["import_zarr", "read_zarr_episodes"]
 
@@ -147,8 +145,7 @@ def import_zarr(src: str | os.PathLike, dst: str | os.PathLike, settings: Import
         state_key: the state array under ``data/``.
         overwrite: replace an existing ``dst``.
     """
-    cal = (calibration if isinstance(calibration, Calibration) or calibration is None
-           else load_calibration(calibration, dataset=src))
+    cal = resolve_calibration(calibration, src)
     src = Path(src)
     source = {"format": "dp3_zarr", "path": str(src.resolve()), "zarr_format": zarr_format(src),
               "frame": cal.frame if cal is not None else frame,
@@ -167,13 +164,9 @@ def main(argv: Sequence[str] | None = None) -> Path:
                    help="frame of the recorded clouds (e.g. robot_base, dp3_camera)")
     p.add_argument("--state-key", default="state")
     p.add_argument("--no-state", action="store_true")
-    add_common_args(p)
-    a = p.parse_args(argv)
-    out = import_zarr(a.src, a.out, settings_from_args(a), calibration=a.calibration,
-                      frame=a.frame, state_key=None if a.no_state else a.state_key,
-                      overwrite=a.overwrite, progress=True)
-    print(f"{out}: {describe(read_metadata(out))}")
-    return out
+    return run_importer(p, argv, lambda a, settings: import_zarr(
+        a.src, a.out, settings, calibration=a.calibration, frame=a.frame,
+        state_key=None if a.no_state else a.state_key, overwrite=a.overwrite, progress=True))
 
 
 if __name__ == "__main__":

@@ -27,7 +27,7 @@ and lives here:
 from __future__ import annotations
 
 import os
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, cast
@@ -39,7 +39,7 @@ from tensordict import TensorDict
 from lift3d_rl import keys
 from lift3d_rl.config import EnvConfig
 from lift3d_rl.data.actions import ActionLayout, ActionStats
-from lift3d_rl.data.calibration import Calibration, check_depth_units
+from lift3d_rl.data.calibration import Calibration, check_depth_units, load_calibration
 from lift3d_rl.data.storage import (
     METADATA_FILE,
     DatasetError,
@@ -58,6 +58,8 @@ __all__ = [
     "RecordingError",
     "import_episodes",
     "load_real_dataset",
+    "resolve_calibration",
+    "run_importer",
 ]
 
 SUITE = "real"  # metadata "suite" of imported recordings (no simulator behind them)
@@ -521,3 +523,27 @@ def add_common_args(p: Any) -> None:
     p.add_argument("--store-depth", action="store_true")
     p.add_argument("--store-pixels", action="store_true")
     p.add_argument("--task", help="dataset name (default: the recorded task text)")
+
+
+def resolve_calibration(calibration: str | os.PathLike | Calibration | None,
+                        dataset: str | os.PathLike) -> Calibration | None:
+    """The importers' ``calibration`` argument as a :class:`Calibration` (None stays None).
+
+    Args:
+        calibration: a calibration file (YAML/JSON), an already loaded one, or None.
+        dataset: the recording it calibrates (its relative paths and messages).
+    """
+    if calibration is None or isinstance(calibration, Calibration):
+        return calibration
+    return load_calibration(calibration, dataset=dataset)
+
+
+def run_importer(p: Any, argv: Sequence[str] | None,
+                 run: Callable[[Any, ImportSettings], Path]) -> Path:
+    """An importer's command line: its own options on ``p`` plus the shared ones
+    (:func:`add_common_args`), then ``run(args, settings)``; prints the dataset's line."""
+    add_common_args(p)
+    args = p.parse_args(argv)
+    out = run(args, settings_from_args(args))
+    print(f"{out}: {describe(read_metadata(out))}")
+    return out

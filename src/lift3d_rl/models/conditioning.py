@@ -195,26 +195,10 @@ class TextEmbedding(nn.Module):
 
 @functools.cache
 def _text_tower(text_model: str) -> Any:
-    from lift3d_rl.models.mae.clip import ClipAttention
+    from lift3d_rl.models.mae.clip import load_clip
 
-    try:
-        from transformers import AutoTokenizer, CLIPModel
-    except ImportError:
-        raise ImportError("policy.conditioning=text needs transformers: pip install "
-                          "'lift3d_rl[frames]' (or use policy.conditioning=task_id)") from None
-    try:
-        model = CLIPModel.from_pretrained(text_model)
-        tokenizer = AutoTokenizer.from_pretrained(text_model)
-    except (OSError, ValueError) as err:
-        from lift3d_rl.models.mae.clip import ClipUnavailableError
-
-        raise ClipUnavailableError(
-            f"could not load CLIP {text_model!r} for policy.conditioning=text "
-            f"({type(err).__name__}: {str(err).splitlines()[0][:200]}). Either go online "
-            "once so the hub download fills the cache (HF_HOME), or set "
-            "policy.text_model=<local directory saved with save_pretrained>, or use "
-            "policy.conditioning=task_id") from None
-    return ClipAttention(model, tokenizer)
+    return load_clip(text_model, used_for="policy.conditioning=text",
+                     local_key="policy.text_model", instead="policy.conditioning=task_id")
 
 
 _CACHE: dict[tuple[str, str], torch.Tensor] = {}

@@ -34,7 +34,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-__all__ = ["CLIP_MEAN", "CLIP_STD", "ClipAttention", "ClipUnavailableError"]
+__all__ = ["CLIP_MEAN", "CLIP_STD", "ClipAttention", "ClipUnavailableError", "load_clip"]
 
 CLIP_MEAN = (0.48145466, 0.4578275, 0.40821073)
 CLIP_STD = (0.26862954, 0.26130258, 0.27577711)
@@ -70,20 +70,10 @@ class ClipAttention(nn.Module):
             ClipUnavailableError: offline without a cached copy, unknown id, or a bad
                 directory; the message names the three ways out.
         """
-        from transformers import AutoTokenizer, CLIPModel
-
-        try:
-            model = CLIPModel.from_pretrained(name_or_path)
-            tokenizer = AutoTokenizer.from_pretrained(name_or_path)
-        except (OSError, ValueError) as err:
-            raise ClipUnavailableError(
-                f"could not load CLIP {name_or_path!r} for affordance.source=clip "
-                f"({type(err).__name__}: {str(err).splitlines()[0][:200]}). Either go online "
-                "once so the hub download fills the cache (HF_HOME), or set "
-                "affordance.clip_model=<local directory saved with save_pretrained>, or use "
-                "affordance.source=sim (simulator frames) or affordance.source=random"
-            ) from None
-        return cls(model, tokenizer)
+        return load_clip(name_or_path, used_for="affordance.source=clip",
+                         local_key="affordance.clip_model",
+                         instead="affordance.source=sim (simulator frames) or "
+                         "affordance.source=random")
 
     @torch.no_grad()
     def text_embeddings(self, texts: list[str]) -> torch.Tensor:
@@ -129,3 +119,39 @@ class ClipAttention(nn.Module):
         lo, hi = sim.amin(1, keepdim=True), sim.amax(1, keepdim=True)
         maps = (sim - lo) / (hi - lo).clamp(min=1e-8)
         return maps.reshape(-1, self.grid, self.grid).cpu()
+
+
+def load_clip(name_or_path: str, *, used_for: str, local_key: str,
+              instead: str) -> ClipAttention:
+    """A CLIP model and tokenizer by hub id or local directory, as :class:`ClipAttention`.
+
+    The one loader of the stage-1 affordance maps and the text conditioning
+    (:mod:`lift3d_rl.models.conditioning`); the arguments only word the errors.
+
+    Args:
+        name_or_path: a hub id (cache first) or a directory saved with ``save_pretrained``.
+        used_for: the setting that needs CLIP (e.g. ``"affordance.source=clip"``).
+        local_key: the config key that takes a local directory instead.
+        instead: the settings that need no CLIP.
+
+    Raises:
+        ImportError: ``transformers`` is not installed (names the extra).
+        ClipUnavailableError: offline without a cached copy, unknown id, or a bad
+            directory; the message names the three ways out.
+    """
+    try:
+        from transformers import AutoTokenizer, CLIPModel
+    except ImportError:
+        raise ImportError(f"{used_for} needs transformers: pip install 'lift3d_rl[frames]' "
+                          f"(or use {instead})") from None
+    try:
+        model = CLIPModel.from_pretrained(name_or_path)
+        tokenizer = AutoTokenizer.from_pretrained(name_or_path)
+    except (OSError, ValueError) as err:
+        raise ClipUnavailableError(
+            f"could not load CLIP {name_or_path!r} for {used_for} "
+            f"({type(err).__name__}: {str(err).splitlines()[0][:200]}). Either go online "
+            "once so the hub download fills the cache (HF_HOME), or set "
+            f"{local_key}=<local directory saved with save_pretrained>, or use {instead}"
+        ) from None
+    return ClipAttention(model, tokenizer)
