@@ -18,6 +18,7 @@ from lift3d_rl.envs import (
     load_benchmark,
     make_env,
     make_point_cloud_env,
+    make_suite_env,
     resolve_env_config,
 )
 from lift3d_rl.envs import suite as suite_module
@@ -25,6 +26,13 @@ from lift3d_rl.envs.benchmark import BENCHMARKS, benchmark_path
 from lift3d_rl.envs.metaworld import MetaWorldGym, make_raw_metaworld
 
 ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_the_shared_builder_rejects_unknown_suites_and_fields_before_building():
+    with pytest.raises(ValueError, match=r"unknown suite 'rlbench'; expected one of"):
+        make_suite_env("rlbench", "reach")
+    with pytest.raises(TypeError, match="valid EnvConfig fields are .*'num_points'"):
+        make_suite_env("metaworld", "reach", num_point=3)
 
 
 def test_registry_lists_the_suites_and_rejects_unknown_ones():

@@ -233,7 +233,7 @@ def dataset_metadata(
 
 
 def dist_version(name: str) -> str:
-    """Installed version of a distribution, without importing it (mujoco reads MUJOCO_GL)."""
+    """Installed version of a distribution, read from its metadata (no import)."""
     try:
         return version(name)
     except PackageNotFoundError:
