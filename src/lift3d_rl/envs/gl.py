@@ -51,8 +51,11 @@ BACKENDS: tuple[str, ...] = ("egl", "osmesa")
 _PROBED_FLAG = "LIFT3D_RL_MUJOCO_GL_PROBED"
 _CONTEXT_MODULES = {"egl": "mujoco.egl", "osmesa": "mujoco.osmesa", "glfw": "mujoco.glfw"}
 """``MUJOCO_GL`` value -> the module whose ``GLContext`` ``import mujoco`` binds for it."""
-_PYOPENGL_PLATFORMS = {"egl": "egl", "osmesa": "osmesa"}
-"""Back-end -> the ``PYOPENGL_PLATFORM`` its context module needs."""
+_PYOPENGL_PLATFORMS = {"egl": ("egl", {"EGLPlatform", "LinuxPlatform"}),
+                       "osmesa": ("osmesa", {"OSMesaPlatform"})}
+"""Back-end -> the ``PYOPENGL_PLATFORM`` its context needs, and the PyOpenGL platform
+classes that serve it (PyOpenGL 4's ``LinuxPlatform`` does GLX and EGL; 3.x has
+``EGLPlatform``)."""
 _chosen: str | None = None
 
 # A lit box on a plane, seen from a fixed camera: depth must vary and stay near.
@@ -193,12 +196,12 @@ def _bind_mujoco_context(backend: str) -> None:
 
 def _check_pyopengl_platform(backend: str) -> None:
     """Raise if PyOpenGL was imported on a platform ``backend``'s context cannot use."""
-    wanted = _PYOPENGL_PLATFORMS.get(backend)
     platform = sys.modules.get("OpenGL.platform")
-    if wanted is None or platform is None:
+    if backend not in _PYOPENGL_PLATFORMS or platform is None:
         return
+    wanted, serving = _PYOPENGL_PLATFORMS[backend]
     loaded = type(getattr(platform, "PLATFORM", None)).__name__
-    if (wanted == "osmesa") != (loaded == "OSMesaPlatform"):
+    if loaded not in serving:
         raise MujocoGLError(
             f"PyOpenGL was imported on its {loaded} platform before MuJoCo's GL back-end "
             f"was chosen ({backend}); PyOpenGL fixes its platform at its first import. Set "
