@@ -10,7 +10,7 @@ import torch
 import yaml
 
 from lift3d_rl import keys
-from lift3d_rl.config import EnvConfig
+from lift3d_rl.config import BCConfig, EnvConfig, ResolvedEnvConfig
 from lift3d_rl.envs import (
     SUITES,
     Suite,
@@ -23,6 +23,7 @@ from lift3d_rl.envs import (
 from lift3d_rl.envs import suite as suite_module
 from lift3d_rl.envs.benchmark import BENCHMARKS, benchmark_path
 from lift3d_rl.envs.metaworld import MetaWorldGym, make_raw_metaworld
+from lift3d_rl.envs.registry import RESOLVED_FIELDS
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -54,6 +55,32 @@ def test_per_task_defaults_fill_only_the_unset_fields():
         resolve_env_config(EnvConfig(suite="adroit", task="drawer"))
     assert resolve_env_config(door) is door  # nothing left to fill
 
+
+
+def test_a_resolved_config_is_typed_as_set_and_reads_like_the_plain_one():
+    plain = EnvConfig(suite="adroit", task="door")
+    door = resolve_env_config(plain)
+    assert type(door) is ResolvedEnvConfig and type(plain) is EnvConfig  # plain unchanged
+    # exactly the fields a benchmark resolves are required (keyword-only, no default)
+    required = [f.name for f in dataclasses.fields(ResolvedEnvConfig) if f.kw_only]
+    assert sorted(required) == sorted(RESOLVED_FIELDS)
+    with pytest.raises(TypeError, match="crop_low"):
+        ResolvedEnvConfig(**{k: v for k, v in dataclasses.asdict(door).items()
+                             if k != "crop_low"})
+    with pytest.raises(ValueError, match=r"resolve the env config first.*'camera'"):
+        ResolvedEnvConfig.of(dataclasses.replace(plain, crop_low=[0, 0, 0]))
+    # same fields in the same order, equal both ways to a plain config with those values
+    same = EnvConfig(**dataclasses.asdict(door))
+    assert list(dataclasses.asdict(door)) == list(dataclasses.asdict(same))
+    assert door == same and same == door and door != plain
+    assert resolve_env_config(same) == door and type(resolve_env_config(same)) is ResolvedEnvConfig
+    assert type(dataclasses.replace(door, task="pen")) is ResolvedEnvConfig
+    # a run config holding it still serialises and converts back (run dirs, checkpoints)
+    from omegaconf import OmegaConf
+
+    bc = BCConfig(env=door)
+    node = OmegaConf.create(OmegaConf.to_yaml(OmegaConf.structured(bc)))
+    assert OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(BCConfig), node)).env == door
 
 def test_both_suites_go_through_the_one_stack_builder():
     small = dict(image_size=32, num_points=32)

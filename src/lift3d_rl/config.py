@@ -47,6 +47,46 @@ class EnvConfig:
     device: str = "cpu"
 
 
+@dataclass(eq=False)
+class ResolvedEnvConfig(EnvConfig):
+    """An :class:`EnvConfig` whose suite defaults are filled in: what
+    :func:`lift3d_rl.envs.resolve_env_config` returns and the env stack requires.
+
+    The same fields in the same order (``dataclasses.asdict`` is that of the
+    ``EnvConfig``), with the resolved ones (:data:`lift3d_rl.envs.registry.RESOLVED_FIELDS`)
+    typed as set and keyword-only without a default, so a resolved config cannot be built
+    with one of them missing. Equal to an ``EnvConfig`` with the same values. Never a
+    hydra schema: configs are composed as ``EnvConfig`` and resolved afterwards.
+    """
+
+    camera: Any = field(kw_only=True)  # a camera name or a list of names (``Any``: see EnvConfig)
+    max_episode_steps: int = field(kw_only=True)
+    crop_low: list[float] = field(kw_only=True)
+    crop_high: list[float] = field(kw_only=True)
+    robot_state_indices: list[int] = field(kw_only=True)
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, EnvConfig):
+            return NotImplemented
+        return all(getattr(self, f.name) == getattr(other, f.name) for f in fields(EnvConfig))
+
+    @classmethod
+    def of(cls, cfg: EnvConfig, **changes: Any) -> ResolvedEnvConfig:
+        """``cfg`` with ``changes`` as a resolved config (``cfg`` itself if it is one and
+        nothing changes).
+
+        Raises:
+            ValueError: a resolved field is still ``None`` (names them and the fix).
+        """
+        values = {f.name: getattr(cfg, f.name) for f in fields(EnvConfig)} | changes
+        unset = [f.name for f in fields(cls) if f.kw_only and values[f.name] is None]
+        if unset:
+            raise ValueError(f"resolve the env config first (resolve_env_config): {unset}")
+        if isinstance(cfg, ResolvedEnvConfig) and not changes:
+            return cfg
+        return cls(**values)
+
+
 @dataclass
 class LoRAConfig:
     """LoRA adapters on a ViT's attention input projections (:mod:`lift3d_rl.models.lora`).

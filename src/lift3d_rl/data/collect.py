@@ -30,7 +30,7 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.envs import EnvBase
 
 from lift3d_rl import console, keys
-from lift3d_rl.config import DataConfig, EnvConfig
+from lift3d_rl.config import DataConfig, EnvConfig, ResolvedEnvConfig
 from lift3d_rl.data.episodes import (  # re-exported: the shared episode format
     SplitResult,
     collection_env_cfg,
@@ -67,7 +67,7 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 
-def _short_horizon_hint(env_cfg: EnvConfig) -> str:
+def _short_horizon_hint(env_cfg: ResolvedEnvConfig) -> str:
     """A hint when ``env.max_episode_steps`` is below the task's own horizon, else ``""``."""
     try:
         default = get_suite(env_cfg.suite).task_defaults(env_cfg.task).get("max_episode_steps")
@@ -212,7 +212,7 @@ def collect_scripted_demos(env_cfg: EnvConfig, data_cfg: DataConfig, *,
     if not overwrite and reuse_complete(path, env_cfg, data_cfg, redo="recollecting"):
         return path
     own_env = env is None
-    if own_env:
+    if env is None:
         env = make_env(collection_env_cfg(env_cfg, data_cfg))
     if expert is None:
         expert = make_expert(env_cfg.task)

@@ -25,7 +25,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field
 from importlib.metadata import PackageNotFoundError, version
-from typing import Any
+from typing import Any, TypeVar
 
 import tensordict
 import torch
@@ -35,7 +35,7 @@ from torchrl.envs import EnvBase
 
 import lift3d_rl
 from lift3d_rl import keys
-from lift3d_rl.config import DataConfig, EnvConfig
+from lift3d_rl.config import DataConfig, EnvConfig, ResolvedEnvConfig
 from lift3d_rl.data.signature import data_signature, env_signature
 from lift3d_rl.data.storage import DatasetError, split_nbytes
 from lift3d_rl.envs.suite import EnvSpecs
@@ -50,6 +50,8 @@ __all__ = [
     "estimated_nbytes",
     "format_episode",
 ]
+
+_Env = TypeVar("_Env", bound=EnvConfig)  # a resolved config stays one
 
 NEXT_KEYS = ("reward", "done", "terminated", "truncated", keys.SUCCESS)
 
@@ -123,7 +125,7 @@ def format_episode(
     return out
 
 
-def estimated_nbytes(env: EnvBase, env_cfg: EnvConfig, data_cfg: DataConfig) -> int:
+def estimated_nbytes(env: EnvBase, env_cfg: ResolvedEnvConfig, data_cfg: DataConfig) -> int:
     """Upper bound on the dataset's size from the env's specs (full-length episodes).
 
     One stored step holds the env's root entries (those the env emits: ``depth``/``pixels``
@@ -136,7 +138,7 @@ def estimated_nbytes(env: EnvBase, env_cfg: EnvConfig, data_cfg: DataConfig) -> 
     return step * env_cfg.max_episode_steps * episodes
 
 
-def collection_env_cfg(env_cfg: EnvConfig, data_cfg: DataConfig) -> EnvConfig:
+def collection_env_cfg(env_cfg: _Env, data_cfg: DataConfig) -> _Env:
     """Env settings for collection: full-length CPU episodes, depth/RGB only if stored."""
     return dataclasses.replace(
         env_cfg,
@@ -167,7 +169,7 @@ def _instruction(env_cfg: EnvConfig) -> str:
 
 
 def dataset_metadata(
-    env_cfg: EnvConfig,
+    env_cfg: ResolvedEnvConfig,
     data_cfg: DataConfig,
     results: dict[str, SplitResult],
     env: EnvBase,

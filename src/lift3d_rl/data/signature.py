@@ -13,11 +13,14 @@ import dataclasses
 import re
 import shlex
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from lift3d_rl.config import DataConfig, EnvConfig
 from lift3d_rl.envs.suite import get_suite, resolve_env_config
 from lift3d_rl.envs.transforms.fuse import camera_label
+
+if TYPE_CHECKING:
+    from _typeshed import DataclassInstance
 
 __all__ = [
     "SCRIPTED",
@@ -141,7 +144,7 @@ def data_signature(data_cfg: DataConfig) -> dict[str, Any]:
     return {k: jsonable(getattr(data_cfg, k)) for k in _DATA_FIELDS_STORED}
 
 
-def field_default(schema: type, name: str) -> Any:
+def field_default(schema: type[DataclassInstance], name: str) -> Any:
     """The default of dataclass field ``name`` (what an older dataset's missing key meant)."""
     f = schema.__dataclass_fields__[name]
     return f.default_factory() if f.default_factory is not dataclasses.MISSING else f.default

@@ -35,7 +35,7 @@ import shutil
 import uuid
 from collections.abc import Collection, Mapping
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import torch
 from tensordict import MemoryMappedTensor, TensorDict, TensorDictBase
@@ -52,6 +52,9 @@ from lift3d_rl.data.signature import (  # re-exported: the dataset's names live 
     signature_overrides,
 )
 from lift3d_rl.disk import check_free_space, disk_full_guard
+
+if TYPE_CHECKING:
+    from _typeshed import DataclassInstance
 
 __all__ = [
     "FORMAT_VERSION",
@@ -365,7 +368,8 @@ def verify_files(
         DatasetCorruptedError: a file is missing, extra, or differs.
     """
     path = Path(path)
-    checks = [("sizes", _file_sizes(path), meta.get("file_sizes", {}))]
+    checks: list[tuple[str, dict[str, Any], Any]] = [
+        ("sizes", _file_sizes(path), meta.get("file_sizes", {}))]
     if verify:
         checks.append(("checksums", _hash_files(path), meta.get("files", {})))
     for what, actual, expected in checks:
@@ -378,7 +382,8 @@ def verify_files(
 
 
 def _signature_diffs(
-    stored: Mapping[str, Any], wanted: Mapping[str, Any], section: str, schema: type
+    stored: Mapping[str, Any], wanted: Mapping[str, Any], section: str,
+    schema: type[DataclassInstance],
 ) -> list[str]:
     """Differences; a field a dataset predates counts as its default (e.g. ``env.suite``)."""
     return [

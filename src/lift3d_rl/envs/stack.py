@@ -30,7 +30,7 @@ import gymnasium as gym
 import numpy as np
 
 from lift3d_rl import keys
-from lift3d_rl.config import EnvConfig
+from lift3d_rl.config import ResolvedEnvConfig
 from lift3d_rl.envs.cameras import camera_id
 from lift3d_rl.envs.info import SuccessReader
 from lift3d_rl.envs.registry import RESOLVED_FIELDS
@@ -142,14 +142,14 @@ def gym_env_of(env: Any) -> Any:
     return base._env if isinstance(base, GymWrapper) else None
 
 
-def make_point_cloud_env(gym_env: Any, cfg: EnvConfig) -> Any:
+def make_point_cloud_env(gym_env: Any, cfg: ResolvedEnvConfig) -> Any:
     """Wrap a suite's gymnasium env into the shared TorchRL point-cloud stack.
 
     Args:
         gym_env: the suite's env (see :meth:`~lift3d_rl.envs.suite.Suite.make_gym_env`);
             closed here if the stack cannot be built.
-        cfg: a *resolved* env config (no ``None`` fields; see
-            :func:`~lift3d_rl.envs.suite.resolve_env_config`).
+        cfg: a resolved env config (no ``None`` fields; see
+            :func:`~lift3d_rl.envs.suite.resolve_env_config`); an unresolved one is an error.
 
     Returns:
         ``TransformedEnv``; see the module docstring for its keys.

@@ -15,7 +15,7 @@ FPS) is the shared stack of :func:`lift3d_rl.envs.stack.make_point_cloud_env`, s
 suite emits the same keys (:mod:`lift3d_rl.keys`) and feeds the same policies.
 
 Examples:
-    >>> from lift3d_rl.config import EnvConfig
+    >>> from lift3d_rl.config import EnvConfig, ResolvedEnvConfig
     >>> from lift3d_rl.envs import make_env, resolve_env_config
     >>> cfg = resolve_env_config(EnvConfig(suite="adroit", task="pen"))
     >>> cfg.max_episode_steps, len(cfg.robot_state_indices)
@@ -32,7 +32,7 @@ from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from typing import Any, ClassVar
 
-from lift3d_rl.config import EnvConfig
+from lift3d_rl.config import EnvConfig, ResolvedEnvConfig
 from lift3d_rl.envs.benchmark import load_benchmark
 from lift3d_rl.envs.registry import RESOLVED_FIELDS, SUITES
 from lift3d_rl.envs.stack import make_point_cloud_env
@@ -98,12 +98,12 @@ class Suite(ABC):
             raise ValueError(f"{self.name}.yaml has no task_env entry for {task!r}")
         return {**self.definition["env"], **per_task.get(task, {})}
 
-    def resolve(self, cfg: EnvConfig) -> EnvConfig:
+    def resolve(self, cfg: EnvConfig) -> ResolvedEnvConfig:
         """``cfg`` with every ``None`` field of :data:`~.registry.RESOLVED_FIELDS` set to the
-        task's default."""
+        task's default (``cfg`` itself if it is a :class:`ResolvedEnvConfig` already)."""
         missing = [f for f in RESOLVED_FIELDS if getattr(cfg, f) is None]
         if not missing:
-            return cfg
+            return ResolvedEnvConfig.of(cfg)
         defaults = self.task_defaults(cfg.task)
         absent = [f for f in missing if f not in defaults]
         if absent:
@@ -111,11 +111,11 @@ class Suite(ABC):
                 f"{self.name}.yaml defines no default for {absent} (task {cfg.task!r}); "
                 f"set env.{absent[0]}"
             )
-        return dataclasses.replace(cfg, **{f: _copy(defaults[f]) for f in missing})
+        return ResolvedEnvConfig.of(cfg, **{f: _copy(defaults[f]) for f in missing})
 
     @abstractmethod
     def make_gym_env(
-        self, cfg: EnvConfig, *, seed: int | None, episode_seeds: Sequence[int] | None
+        self, cfg: ResolvedEnvConfig, *, seed: int | None, episode_seeds: Sequence[int] | None
     ) -> Any:
         """The suite's gymnasium env for a resolved ``cfg``, ready for the shared stack.
 
@@ -158,8 +158,9 @@ def get_suite(name: str) -> Suite:
     return _suite(name)
 
 
-def resolve_env_config(cfg: EnvConfig) -> EnvConfig:
-    """``cfg`` with the suite's per-task defaults filled in (a copy if anything changed).
+def resolve_env_config(cfg: EnvConfig) -> ResolvedEnvConfig:
+    """``cfg`` with the suite's per-task defaults filled in, as a :class:`ResolvedEnvConfig`
+    (a copy, unless ``cfg`` is a resolved config already).
 
     Raises:
         ValueError: unknown suite, or a task without defaults (the message lists tasks).
@@ -290,7 +291,7 @@ def _frozen(cfg: EnvConfig) -> tuple[tuple[str, Any], ...]:
 
 @functools.lru_cache(maxsize=32)
 def _cached_specs(frozen: tuple[tuple[str, Any], ...]) -> EnvSpecs:
-    values = {k: list(v) if isinstance(v, tuple) else v for k, v in frozen}
+    values: dict[str, Any] = {k: list(v) if isinstance(v, tuple) else v for k, v in frozen}
     env = make_env(EnvConfig(**values))
     try:
         return EnvSpecs.from_env(env)

@@ -104,9 +104,9 @@ def task_problems(cfg: EnvConfig, prefix: str = "env") -> list[str]:
     task = cfg.task
     if isinstance(task, str):
         if "," in task:
-            names = [t.strip() for t in task.split(",") if t.strip()]
+            parts = [t.strip() for t in task.split(",") if t.strip()]
             return [f"{prefix}.task={task!r}: one task name, or a list; "
-                    + _both_commands(names, prefix)]
+                    + _both_commands(parts, prefix)]
         return []
     names = _as_list(task)
     if names is None:

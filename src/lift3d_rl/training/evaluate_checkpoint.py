@@ -76,7 +76,8 @@ class EvalRunConfig:
     """Schema of ``recipes/conf/eval.yaml``."""
 
     checkpoint: str = "???"  # a ``last.pt`` / ``best.pt``, or a run directory (its best.pt)
-    env: EnvOverrides = dataclasses.field(default_factory=EnvOverrides)
+    # (made from EnvConfig's fields at import: mypy cannot see a make_dataclass class)
+    env: EnvOverrides = dataclasses.field(default_factory=EnvOverrides)  # type: ignore[valid-type]
     eval: EvalConfig = dataclasses.field(default_factory=EvalConfig)
     device: str = "cpu"
     # JSON path; default <run dir>/eval/<ckpt>_<task>_<camera>_<time>.json
@@ -144,10 +145,12 @@ def evaluation_env(trained: EnvConfig, overrides: Any) -> tuple[EnvConfig, dict[
     cfg = dataclasses.replace(trained, **given)
     if "task" in changed or "suite" in changed:
         old = _shared_defaults(trained)
-        reset = {f: None for f in RESOLVED_FIELDS if f not in given and f in old
-                 and getattr(trained, f) == old[f]
-                 and (f != "camera" or "suite" in changed)}
-        cfg = dataclasses.replace(cfg, **reset)
+        reset: dict[str, Any] = {
+            f: None for f in RESOLVED_FIELDS if f not in given and f in old
+            and getattr(trained, f) == old[f] and (f != "camera" or "suite" in changed)}
+        # a plain EnvConfig again (not a ResolvedEnvConfig): the reset fields are unset
+        cfg = EnvConfig(**{f.name: getattr(cfg, f.name) for f in dataclasses.fields(EnvConfig)}
+                        | reset)
     return cfg, changed
 
 
