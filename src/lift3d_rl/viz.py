@@ -107,7 +107,8 @@ def project_points(points: np.ndarray, size: int | tuple[int, int],
 
 
 def render_point_cloud(points: np.ndarray, size: int | tuple[int, int] = 224, *,
-                       bounds: tuple[Sequence[float], Sequence[float]] | None = None,
+                       bounds: tuple[Sequence[float] | np.ndarray,
+                                     Sequence[float] | np.ndarray] | None = None,
                        view: str = "oblique", point_size: int = 2,
                        colours: np.ndarray | None = None,
                        background: tuple[int, int, int] = BACKGROUND) -> np.ndarray:

@@ -211,9 +211,10 @@ class LeRobotLayout:
                     break
         finally:
             reader.close()
-        if any(o is None for o in out):
+        frames = [o for o in out if o is not None]
+        if len(frames) < len(out):
             raise DatasetError(f"{path}: the video ends before timestamp {max(timestamps):.3f}s")
-        return np.stack(out)
+        return np.stack(frames)
 
     def decode(self, episode: dict[str, Any], key: str, rows: dict[str, list],
                idx: np.ndarray, *, depth: bool) -> np.ndarray:
@@ -270,8 +271,8 @@ def _episode_frames(layout: LeRobotLayout, episode: dict[str, Any], rgb_key: str
     n = len(rows["frame_index"])
     idx = block_sample(n, cfg.every, rng)
     rgb = torch.from_numpy(layout.decode(episode, rgb_key, rows, idx, depth=False))
-    depth = layout.decode(episode, depth_key, rows, idx, depth=True).astype(np.float32)
-    depth = torch.from_numpy(depth * np.float32(cfg.depth_scale))
+    raw = layout.decode(episode, depth_key, rows, idx, depth=True).astype(np.float32)
+    depth = torch.from_numpy(raw * np.float32(cfg.depth_scale))
     if rgb.shape[1:3] != depth.shape[1:3]:
         raise DatasetError(f"{rgb_key} frames are {tuple(rgb.shape[1:3])} but {depth_key} "
                            f"frames are {tuple(depth.shape[1:3])}; they must be aligned")
@@ -317,7 +318,7 @@ def convert_lerobot(cfg: Any, dst: str | Path, *, progress: bool = True) -> Path
     out = {}
     for name, tds in splits.items():
         if tds:
-            td = torch.cat(tds, 0)
+            td = TensorDict.cat(tds, 0)
             td.set(keys.TASK_INDEX, remap[td.get(keys.TASK_INDEX).long()])
             out[name] = td
     return write_frames(

@@ -132,6 +132,11 @@ def _np(td: TensorDictBase, key: Any) -> np.ndarray | None:
     return None if value is None else torch.as_tensor(value).cpu().numpy()
 
 
+def _clouds(td: TensorDictBase) -> np.ndarray:
+    """The ``point_cloud`` steps (every dataset stores them)."""
+    return torch.as_tensor(td.get(keys.POINT_CLOUD)).cpu().numpy()
+
+
 def _colours(td: TensorDictBase) -> np.ndarray | None:
     rgb = _np(td, keys.POINT_RGB)
     return None if rgb is None else (np.clip(rgb, 0, 1) * 255).round().astype(np.uint8)
@@ -147,7 +152,7 @@ def episode_sheet(td: TensorDictBase, steps: list[int], path: Path, title: str,
     matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
 
-    clouds, pixels = _np(td, keys.POINT_CLOUD), _np(td, keys.PIXELS)
+    clouds, pixels = _clouds(td), _np(td, keys.PIXELS)
     depth = _np(td, keys.DEPTH) if pixels is None else None
     rgb = _colours(td)
     bounds = cloud_bounds(clouds)
@@ -203,7 +208,7 @@ def episode_sheet(td: TensorDictBase, steps: list[int], path: Path, title: str,
 
 def episode_video(td: TensorDictBase, path: Path, fps: int = 20) -> Path:
     """Every step as camera image (if stored) | point cloud, as an MP4."""
-    clouds, pixels = _np(td, keys.POINT_CLOUD), _np(td, keys.PIXELS)
+    clouds, pixels = _clouds(td), _np(td, keys.PIXELS)
     bounds = cloud_bounds(clouds)
     size = pixels.shape[1] if pixels is not None else 224
     frames = []
@@ -230,7 +235,7 @@ def export_episode(dataset: str | os.PathLike, out: str | os.PathLike, *, episod
     written = [episode_sheet(td, steps, out / f"episode{episode}.png", title, names)]
     if video:
         written.append(episode_video(td, out / f"episode{episode}.mp4"))
-    clouds, rgb = _np(td, keys.POINT_CLOUD), _colours(td)
+    clouds, rgb = _clouds(td), _colours(td)
     for t in steps:
         written.append(write_ply(clouds[t], out / f"episode{episode}_t{t:03d}.ply",
                                  None if rgb is None else rgb[t]))
@@ -254,11 +259,11 @@ def log_rerun(dataset: str | os.PathLike, *, episode: int = 0, split: str = "tra
     rr.init(f"lift3d_rl/{root.name}/{split}/episode{episode}", spawn=save is None)
     if save is not None:
         rr.save(str(save))
-    clouds, pixels, rgb = _np(td, keys.POINT_CLOUD), _np(td, keys.PIXELS), _colours(td)
+    clouds, pixels, rgb = _clouds(td), _np(td, keys.PIXELS), _colours(td)
     action = _np(td, keys.ACTION)
     low, high = cloud_bounds(clouds)
     set_time = getattr(rr, "set_time_sequence", None)
-    scalar = getattr(rr, "Scalars", None) or getattr(rr, "Scalar", None)
+    scalar: Any = getattr(rr, "Scalars", None) or getattr(rr, "Scalar", None)  # < 0.23: Scalar
     for t in range(td.batch_size[0]):
         if set_time is not None:
             set_time("step", t)
