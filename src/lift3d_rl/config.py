@@ -18,8 +18,9 @@ class EnvConfig:
     """One point-cloud environment of a benchmark suite (``envs/<suite>.yaml``).
 
     Fields left ``None`` take the suite's default for the task, from its benchmark
-    definition (:func:`lift3d_rl.envs.resolve_env_config` fills them in): MetaWorld has one
-    workspace box, robot state and horizon for every task; Adroit has them per task.
+    definition (:func:`lift3d_rl.envs.resolve_env_config` fills them in, returning a
+    :class:`ResolvedEnvConfig`): MetaWorld has one workspace box, robot state and horizon
+    for every task; Adroit has them per task.
     """
 
     suite: str = "metaworld"  # benchmark suite: a key of lift3d_rl.envs.SUITES

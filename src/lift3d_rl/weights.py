@@ -90,6 +90,7 @@ def _to_cpu(obj: Any) -> Any:
     if isinstance(obj, OrderedDict):  # a state dict: keep its type and ``_metadata``
         out = OrderedDict((k, _to_cpu(v)) for k, v in obj.items())
         if hasattr(obj, "_metadata"):
+            # torch sets a state dict's ``_metadata`` as a plain attribute (not in the stubs)
             out._metadata = obj._metadata  # type: ignore[attr-defined]
         return out
     if isinstance(obj, Mapping):
@@ -268,7 +269,7 @@ def short_list(items: list[str], n: int = 8) -> str:
 _WRAPPERS = ("state_dict", "model", "r3m")  # timm/lightning saves, MAE/VC-1, R3M
 
 
-def read_state_dict(path: str | Path, wrappers: Sequence[str] = _WRAPPERS) -> dict[str, Any]:
+def read_state_dict(path: str | os.PathLike, wrappers: Sequence[str] = _WRAPPERS) -> dict[str, Any]:
     """Read a local weights file (``torch.load(weights_only=True)``, CPU).
 
     A dict wrapped under the first of ``wrappers`` it has (``"state_dict"``, ``"model"``,

@@ -51,7 +51,7 @@ from tensordict.nn import TensorDictModule
 from torch import nn
 
 from lift3d_rl import keys
-from lift3d_rl.config import DataConfig, EnvConfig
+from lift3d_rl.config import DataConfig, EnvConfig, ResolvedEnvConfig
 from lift3d_rl.data.episodes import (
     SplitResult,
     collection_env_cfg,
@@ -310,6 +310,8 @@ class RecordedActions(nn.Module):
         low, high: the env's action bounds.
     """
 
+    actions: torch.Tensor  # buffer, (T, A)
+
     def __init__(self, actions: np.ndarray, low: float, high: float) -> None:
         super().__init__()
         self.register_buffer("actions", torch.as_tensor(actions).clamp(low, high))
@@ -318,7 +320,7 @@ class RecordedActions(nn.Module):
         return self.actions[step_count.reshape(-1)[0]]
 
 
-def _make_replay_env(cfg: EnvConfig) -> tuple[Any, ReplayGym]:
+def _make_replay_env(cfg: ResolvedEnvConfig) -> tuple[Any, ReplayGym]:
     """The shared point-cloud stack over ``AdroitGym(ReplayGym(raw env))``."""
     replay = ReplayGym(make_raw_adroit(cfg.task, max_episode_steps=cfg.max_episode_steps))
     return make_point_cloud_env(AdroitGym(replay), cfg), replay
@@ -350,6 +352,7 @@ def _import_split(
     """Replay dataset episodes until ``num`` pass the success filter."""
     from tqdm.auto import tqdm
 
+    accepted: list[TensorDict]
     result, accepted, reports = SplitResult(data=TensorDict()), [], []
     low, high = float(env.action_spec.space.low.min()), float(env.action_spec.space.high.max())
     with tqdm(total=num, desc=name, unit="ep", disable=not progress) as bar:

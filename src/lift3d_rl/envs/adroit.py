@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from lift3d_rl.config import EnvConfig
+from lift3d_rl.config import ResolvedEnvConfig
 from lift3d_rl.envs.benchmark import load_benchmark
 from lift3d_rl.envs.gl import configure_mujoco_gl
 from lift3d_rl.envs.stack import TaskGym, gym_env_of
@@ -79,7 +79,7 @@ class AdroitSuite(Suite):
     name = "adroit"
 
     def make_gym_env(
-        self, cfg: EnvConfig, *, seed: int | None, episode_seeds: Sequence[int] | None
+        self, cfg: ResolvedEnvConfig, *, seed: int | None, episode_seeds: Sequence[int] | None
     ) -> AdroitGym:
         raw = make_raw_adroit(cfg.task, max_episode_steps=cfg.max_episode_steps)
         env = AdroitGym(raw, episode_seeds, terminate_on_success=cfg.terminate_on_success)

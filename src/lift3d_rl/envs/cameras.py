@@ -119,7 +119,7 @@ class PinholeCamera:
             int(height),
             int(width),
             (float(pos[0]), float(pos[1]), float(pos[2])),
-            tuple(tuple(float(x) for x in row) for row in rot),  # type: ignore[misc]
+            tuple((float(r[0]), float(r[1]), float(r[2])) for r in rot),
             float(far),
         )
 

@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from lift3d_rl.config import EnvConfig
+from lift3d_rl.config import ResolvedEnvConfig
 from lift3d_rl.envs.gl import configure_mujoco_gl
 from lift3d_rl.envs.stack import TaskGym, gym_env_of, task_gym
 from lift3d_rl.envs.suite import Suite, env_config, make_env
@@ -113,7 +113,7 @@ class MetaWorldSuite(Suite):
         return _task_name(task)
 
     def make_gym_env(
-        self, cfg: EnvConfig, *, seed: int | None, episode_seeds: Sequence[int] | None
+        self, cfg: ResolvedEnvConfig, *, seed: int | None, episode_seeds: Sequence[int] | None
     ) -> MetaWorldGym:
         raw = make_raw_metaworld(cfg.task, seed=seed)
         return MetaWorldGym(raw, episode_seeds, terminate_on_success=cfg.terminate_on_success)

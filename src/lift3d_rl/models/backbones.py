@@ -17,7 +17,7 @@ from __future__ import annotations
 import logging
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import torch
 from torch import nn
@@ -25,6 +25,9 @@ from torch import nn
 from lift3d_rl.models import official
 from lift3d_rl.models.hub import hub_file
 from lift3d_rl.weights import read_state_dict  # re-exported: its home is weights now
+
+if TYPE_CHECKING:  # timm is imported where a model is built (import time)
+    from timm.models.vision_transformer import VisionTransformer
 
 logger = logging.getLogger(__name__)
 
@@ -231,7 +234,7 @@ def build_backbone(
     pretrained: bool = False,
     checkpoint: str | Path | None = None,
     keep_patch_embed: bool = False,
-) -> nn.Module:
+) -> VisionTransformer:
     """Build the timm ViT named ``name`` (a key of :data:`BACKBONES`), without its head.
 
     Args:
@@ -259,7 +262,8 @@ def build_backbone(
             f"or pick one of {[n for n, s in BACKBONES.items() if s.has_weights]}"
         )
     if checkpoint is None and pretrained and spec.source == TIMM:
-        model = create_pretrained(spec.timm_id, f"backbone {name!r}", num_classes=0, **spec.kwargs)
+        model: VisionTransformer = create_pretrained(spec.timm_id, f"backbone {name!r}",
+                                                     num_classes=0, **spec.kwargs)
     else:  # weights first (fail before building), then the random-init model to load into
         state, origin = None, str(checkpoint)
         if checkpoint is not None:
@@ -281,7 +285,7 @@ def build_backbone(
     return model
 
 
-def positional_grid(backbone: nn.Module) -> torch.Tensor:
+def positional_grid(backbone: VisionTransformer) -> torch.Tensor:
     """The backbone's 2D positional-embedding grid (class-token row dropped).
 
     Returns:
@@ -292,6 +296,6 @@ def positional_grid(backbone: nn.Module) -> torch.Tensor:
     return pos.reshape(gh, gw, -1).permute(2, 0, 1)
 
 
-def class_position(backbone: nn.Module) -> torch.Tensor:
+def class_position(backbone: VisionTransformer) -> torch.Tensor:
     """The class token's own positional embedding, ``(1, 1, C)``."""
     return backbone.pos_embed[:, :1]

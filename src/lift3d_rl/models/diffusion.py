@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import copy
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, Generic, Protocol, TypeVar, runtime_checkable
 
 import torch
 import torch.nn.functional as F
@@ -78,6 +78,9 @@ class LimitsNormalizer(nn.Module):
         range_eps: smallest range that is scaled.
     """
 
+    scale: torch.Tensor  # buffers
+    offset: torch.Tensor
+
     def __init__(self, dim: int, range_eps: float = 1e-4) -> None:
         super().__init__()
         self.range_eps = range_eps
@@ -120,7 +123,10 @@ def mlp(in_dim: int, widths: Sequence[int]) -> nn.Sequential:
     return nn.Sequential(*layers)
 
 
-def _as_buffers(module: nn.Module) -> nn.Module:
+_M = TypeVar("_M", bound=nn.Module)
+
+
+def _as_buffers(module: _M) -> _M:
     """Turn every parameter of ``module`` into a (persistent) buffer of the same name."""
     for sub in module.modules():
         for name, p in list(sub.named_parameters(recurse=False)):
@@ -129,7 +135,7 @@ def _as_buffers(module: nn.Module) -> nn.Module:
     return module
 
 
-class EMA(nn.Module):
+class EMA(nn.Module, Generic[_M]):
     """Exponential moving average of a module's weights (DP3's ``EMAModel``).
 
     ``averaged`` is a copy of the module whose weights are buffers (it trains nothing and
@@ -145,7 +151,9 @@ class EMA(nn.Module):
         max_decay: upper bound of the decay (0.9999).
     """
 
-    def __init__(self, module: nn.Module, power: float = 0.75, max_decay: float = 0.9999) -> None:
+    updates: torch.Tensor  # buffer: the number of updates so far
+
+    def __init__(self, module: _M, power: float = 0.75, max_decay: float = 0.9999) -> None:
         super().__init__()
         self.power, self.max_decay = power, max_decay
         self.averaged = _as_buffers(copy.deepcopy(module))
@@ -175,6 +183,13 @@ class EMA(nn.Module):
         self.updates += 1
 
 
+@runtime_checkable
+class _HasEmbedDim(Protocol):
+    """What the diffusion policy reads off its encoder (it feeds the encoder itself)."""
+
+    embed_dim: int
+
+
 class DiffusionPolicy(nn.Module):
     """DP3: observation features of the last steps condition a denoiser of action sequences.
 
@@ -200,6 +215,9 @@ class DiffusionPolicy(nn.Module):
         if not 1 <= cfg.inference_steps <= cfg.train_timesteps:
             raise ValueError("policy.diffusion.inference_steps must be in "
                              f"[1, train_timesteps={cfg.train_timesteps}]")
+        if not isinstance(encoder, _HasEmbedDim):
+            raise TypeError(f"{type(encoder).__name__} has no embed_dim (the size of its "
+                            "embedding; see lift3d_rl.models.encoders)")
         self.cfg, self.action_dim, self.state_dim = cfg, action_dim, state_dim
         nets: dict[str, nn.Module] = {"encoder": encoder}
         feature = encoder.embed_dim
@@ -215,10 +233,10 @@ class DiffusionPolicy(nn.Module):
         self.scheduler = make_noise_scheduler(cfg)
         self.generator: torch.Generator | None = None
 
-    def _active_nets(self) -> nn.Module:
+    def _active_nets(self) -> nn.ModuleDict:
         return self.ema.averaged if self.ema is not None and not self.training else self.nets
 
-    def condition(self, nets: nn.Module, points: torch.Tensor,
+    def condition(self, nets: nn.ModuleDict, points: torch.Tensor,
                   state: torch.Tensor | None) -> torch.Tensor:
         """``(B, T_o, N, 3)``, ``(B, T_o, S)`` -> the global condition ``(B, T_o * F)``."""
         if points.dim() != 4 or points.shape[1] != self.cfg.obs_steps:

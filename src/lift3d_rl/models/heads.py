@@ -29,7 +29,8 @@ from torch import nn
 from lift3d_rl.config import HeadConfig
 
 
-def _mlp(in_dim: int, hidden: Sequence[int], out_dim: int, dropout: float) -> nn.Sequential:
+def _mlp(in_dim: int, hidden: Sequence[int], out_dim: int, dropout: float,
+         output_init_scale: float | None = None) -> nn.Sequential:
     layers: list[nn.Module] = []
     width = in_dim
     for h in hidden:
@@ -37,7 +38,12 @@ def _mlp(in_dim: int, hidden: Sequence[int], out_dim: int, dropout: float) -> nn
         if dropout > 0:
             layers.append(nn.Dropout(dropout))
         width = h
-    layers.append(nn.Linear(width, out_dim))
+    last = nn.Linear(width, out_dim)
+    if output_init_scale is not None:
+        with torch.no_grad():
+            last.weight.mul_(output_init_scale)
+            last.bias.mul_(output_init_scale)
+    layers.append(last)
     return nn.Sequential(*layers)
 
 
@@ -73,12 +79,7 @@ class MLPHead(nn.Module):
         self.state_dim = state_dim
         self.out_dim = out_dim
         self.in_dim = embed_dim + state_dim
-        self.mlp = _mlp(self.in_dim, list(hidden), out_dim, dropout)
-        if output_init_scale is not None:
-            last = self.mlp[-1]
-            with torch.no_grad():
-                last.weight.mul_(output_init_scale)
-                last.bias.mul_(output_init_scale)
+        self.mlp = _mlp(self.in_dim, list(hidden), out_dim, dropout, output_init_scale)
 
     def _input(self, embedding: torch.Tensor, robot_state: torch.Tensor | None) -> torch.Tensor:
         if embedding.shape[-1] != self.embed_dim:

@@ -82,6 +82,10 @@ class SplitQKV(nn.Module):
     ``[2d:3d]``); it exists so that each projection can carry its own adapter.
     """
 
+    q: nn.Module  # nn.Linear, or peft's LoRA layer around it once adapters are injected
+    k: nn.Module
+    v: nn.Module
+
     def __init__(self, fused: nn.Linear) -> None:
         super().__init__()
         if fused.out_features % 3:
@@ -104,8 +108,8 @@ class SplitQKV(nn.Module):
 
     def fuse(self) -> nn.Linear:
         """The equivalent fused Linear (the parts must be plain Linear layers: merge first)."""
-        parts = [self.q, self.k, self.v]
-        if not all(type(p) is nn.Linear for p in parts):
+        parts = [p for p in (self.q, self.k, self.v) if type(p) is nn.Linear]
+        if len(parts) != 3:
             raise ValueError("SplitQKV.fuse(): merge the LoRA adapters first (merge_lora)")
         q = parts[0]
         fused = nn.Linear(self.in_features, self.out_features, bias=q.bias is not None,
@@ -121,8 +125,8 @@ class SplitQKV(nn.Module):
 
 def _fused_qkv_layers(backbone: nn.Module) -> list[tuple[nn.Module, nn.Linear]]:
     """``(attention module, its qkv Linear)`` for every block (timm names it ``qkv``)."""
-    return [(m, m.qkv) for m in backbone.modules()
-            if isinstance(getattr(m, "qkv", None), nn.Linear)]
+    return [(m, qkv) for m in backbone.modules()
+            if isinstance(qkv := getattr(m, "qkv", None), nn.Linear)]
 
 
 def inject_lora(backbone: nn.Module, lora: LoRAConfig) -> nn.Module:
@@ -190,8 +194,8 @@ def merge_lora(module: nn.Module) -> int:
                 setattr(parent, name, child.get_base_layer())
                 merged += 1
     for parent in list(module.modules()):
-        if isinstance(getattr(parent, "qkv", None), SplitQKV):
-            parent.qkv = parent.qkv.fuse()
+        if isinstance(qkv := getattr(parent, "qkv", None), SplitQKV):
+            parent.qkv = qkv.fuse()
     for sub in module.modules():  # peft's bookkeeping, stale once every adapter is merged
         if "peft_config" in sub.__dict__:
             del sub.peft_config

@@ -89,7 +89,7 @@ def _lora_merged(
     a, b = state.get(f"{name}.w_lora_A"), state.get(f"{name}.w_lora_B")
     if (a is None) != (b is None):
         raise ValueError(f"official checkpoint has only one of {name}.w_lora_A / w_lora_B")
-    if a is None:
+    if a is None or b is None:
         return weight
     rank = a.shape[0]
     if b.shape != (weight.shape[0], rank) or a.shape != (rank, weight.shape[1]):

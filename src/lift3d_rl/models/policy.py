@@ -9,7 +9,7 @@ the output with ``selected_out_keys=[ACTION]``.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, Protocol, runtime_checkable
 
 from tensordict.nn import TensorDictModule, TensorDictModuleBase, TensorDictSequential
 from torch import nn
@@ -17,7 +17,7 @@ from torch import nn
 from lift3d_rl.config import EnvConfig, PolicyConfig
 from lift3d_rl.console import say
 from lift3d_rl.keys import ACTION, EMBEDDING, ROBOT_STATE
-from lift3d_rl.models.encoders import build_encoder
+from lift3d_rl.models.encoders import Encoder, build_encoder
 from lift3d_rl.models.heads import build_head
 
 
@@ -35,9 +35,16 @@ def count_parameters(module: nn.Module) -> tuple[int, int]:
     return trainable, total
 
 
-def _encoder_modules(encoder: nn.Module) -> list[TensorDictModule]:
+@runtime_checkable
+class _ChainedEncoder(Protocol):
+    """An encoder that offers its own TensorDict chain (Lift3D: tokenizer, then ViT)."""
+
+    def td_modules(self) -> list[TensorDictModule]: ...
+
+
+def _encoder_modules(encoder: Encoder) -> list[TensorDictModule]:
     """The encoder as TensorDictModules: its own chain if it offers one, else one module."""
-    if hasattr(encoder, "td_modules"):
+    if isinstance(encoder, _ChainedEncoder):
         return list(encoder.td_modules())
     return [TensorDictModule(encoder, in_keys=list(encoder.in_keys), out_keys=[EMBEDDING])]
 

@@ -29,13 +29,16 @@ import hashlib
 import json
 import os
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import torch
 from tensordict import TensorDictBase
 from torch import nn
 
 from lift3d_rl.keys import POINT_CLOUD, TOKEN_INDEX
+
+if TYPE_CHECKING:  # imported where used: the encoder module loads the backbones
+    from lift3d_rl.models.encoders.lift3d import PointTokenize
 
 TOKEN_CACHE_MODES = ("memory", "disk", "off")
 CACHE_VERSION = 1  # bump when the index layout changes
@@ -65,7 +68,7 @@ def cache_mode(cfg: Any) -> str:
     return "off" if augmentation_on(cfg) else mode
 
 
-def find_tokenize(policy: nn.Module) -> nn.Module | None:
+def find_tokenize(policy: nn.Module) -> PointTokenize | None:
     """The policy's :class:`~lift3d_rl.models.encoders.lift3d.PointTokenize` (None: no
     Lift3D tokenizer reads ``point_cloud``, so there is nothing to cache)."""
     from lift3d_rl.models.encoders.lift3d import TokenizeModule
@@ -74,7 +77,7 @@ def find_tokenize(policy: nn.Module) -> nn.Module | None:
     return found[0] if len(found) == 1 else None
 
 
-def settings_of(tokenize: nn.Module, num_points: int) -> dict[str, Any]:
+def settings_of(tokenize: PointTokenize, num_points: int) -> dict[str, Any]:
     """Everything the index depends on besides the clouds (the cache key's settings part)."""
     from lift3d_rl.models import tokenizer as tok
 
@@ -92,7 +95,7 @@ def _dtype(num_points: int) -> torch.dtype:
 
 
 @torch.no_grad()
-def token_index(tokenize: nn.Module, points: torch.Tensor, chunk: int = CHUNK) -> torch.Tensor:
+def token_index(tokenize: PointTokenize, points: torch.Tensor, chunk: int = CHUNK) -> torch.Tensor:
     """The token index ``(M, L)`` of clouds ``(M, N, 3)``, in chunks, on their device.
 
     Stored as int16 (int32 past 32767 points): the paper's 1024-point index is 58,240
@@ -103,7 +106,7 @@ def token_index(tokenize: nn.Module, points: torch.Tensor, chunk: int = CHUNK) -
     return torch.cat(parts).to(_dtype(n))
 
 
-def cache_key(tokenize: nn.Module, points: torch.Tensor) -> str:
+def cache_key(tokenize: PointTokenize, points: torch.Tensor) -> str:
     """Hex digest of the tokenizer settings and the clouds' bytes."""
     h = hashlib.sha256(json.dumps(settings_of(tokenize, points.shape[-2]),
                                   sort_keys=True).encode())
@@ -112,7 +115,7 @@ def cache_key(tokenize: nn.Module, points: torch.Tensor) -> str:
     return h.hexdigest()[:24]
 
 
-def _load_or_compute(tokenize: nn.Module, points: torch.Tensor, cache_dir: Path | None
+def _load_or_compute(tokenize: PointTokenize, points: torch.Tensor, cache_dir: Path | None
                      ) -> torch.Tensor:
     if cache_dir is None:
         return token_index(tokenize, points)

@@ -28,6 +28,9 @@ it per demonstration cloud (:mod:`lift3d_rl.models.token_cache`).
 
 from __future__ import annotations
 
+from collections.abc import Iterable
+from typing import cast
+
 import torch
 from torch import nn
 
@@ -160,6 +163,10 @@ class PointTokenizer(nn.Module):
         )
         self.proj = nn.Linear(widths[-1], out_dim) if widths[-1] != out_dim else nn.Identity()
 
+    def _stages(self) -> Iterable[TokenizerStage]:
+        """``stages``, typed (to a type checker a ``ModuleList`` holds plain modules)."""
+        return cast("Iterable[TokenizerStage]", self.stages)
+
     def centre_schedule(self, num_points: int) -> list[int]:
         """Centres kept by each stage for a cloud of ``num_points`` points."""
         if num_points < self.num_tokens:
@@ -199,7 +206,7 @@ class PointTokenizer(nn.Module):
         if xyz.dim() != 3 or xyz.shape[-1] != 3:
             raise ValueError(f"points must have shape (B, N, 3); got {tuple(xyz.shape)}")
         parts = []
-        for stage, (m, _) in zip(self.stages, self.index_layout(xyz.shape[1]), strict=True):
+        for stage, (m, _) in zip(self._stages(), self.index_layout(xyz.shape[1]), strict=True):
             centre_idx, neighbours = stage.groups(xyz, m)
             parts += [centre_idx, neighbours.flatten(1)]
             xyz = gather(xyz, centre_idx)
@@ -242,6 +249,6 @@ class PointTokenizer(nn.Module):
         groups = (self.split_index(index, xyz.shape[1]) if index is not None
                   else [None] * len(sched))
         feats = self.embed(xyz)
-        for stage, m, g in zip(self.stages, sched, groups, strict=True):
+        for stage, m, g in zip(self._stages(), sched, groups, strict=True):
             xyz, feats = stage(xyz, feats, m, g)
         return self.proj(feats), xyz

@@ -21,7 +21,8 @@ condition) it has 255,074,436 parameters, as the source.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
+from typing import cast
 
 import torch
 from torch import nn
@@ -161,12 +162,18 @@ class ConditionalUnet1D(nn.Module):
             c = torch.cat([c, cond], dim=-1)
         x = sample.transpose(1, 2)
         skips = []
-        for block1, block2, downsample in self.down:
+        for block1, block2, downsample in _levels(self.down):
             x = block2(block1(x, c), c)
             skips.append(x)
             x = downsample(x)
         for block in self.mid:
             x = block(x, c)
-        for block1, block2, upsample in self.up:
+        for block1, block2, upsample in _levels(self.up):
             x = upsample(block2(block1(torch.cat([x, skips.pop()], dim=1), c), c))
         return self.out(x).transpose(1, 2)
+
+
+def _levels(levels: nn.ModuleList) -> Iterable[Iterable[nn.Module]]:
+    """``levels`` typed as what it is, ``ModuleList``\ s of blocks (to a type checker a
+    ``ModuleList`` holds plain modules, which cannot be unpacked)."""
+    return cast("Iterable[Iterable[nn.Module]]", levels)

@@ -30,6 +30,7 @@ from lift3d_rl.data.frame_sources import ensure_frames
 from lift3d_rl.data.frames import load_frames
 from lift3d_rl.models.lora import lora_config_problems
 from lift3d_rl.models.mae import (
+    TaskAwareMAE,
     affordance_mask,
     build_mae,
     export_encoder,
@@ -75,12 +76,13 @@ class MAEObjective(Objective):
         grid_path: where the reconstruction grid goes (``None``: no grid).
     """
 
+    model: TaskAwareMAE
     name = "mae"
     score_key = M.VAL_LOSS
     score_mode = "min"
     metric_names = M.MAE_METRICS
 
-    def __init__(self, cfg: PretrainConfig, model: torch.nn.Module, train_data: TensorDictBase,
+    def __init__(self, cfg: PretrainConfig, model: TaskAwareMAE, train_data: TensorDictBase,
                  val_data: TensorDictBase, *, threshold: float,
                  val_texts: list[str] | None = None, grid_path: Path | None = None) -> None:
         self.cfg, self.model = cfg, model
@@ -155,7 +157,7 @@ class MAEObjective(Objective):
     def _grid(self, epoch: int, val_loss: float) -> None:
         n = self.val_data.batch_size[0]
         k = min(self.cfg.eval.grid_frames, n)
-        if k < 1:
+        if k < 1 or self.grid_path is None:
             return
         idx = torch.linspace(0, n - 1, k).round().long()
         batch = self.val_data[idx]
@@ -280,7 +282,7 @@ def pretrain(cfg: Any) -> dict[str, Any]:
         run.release()
 
 
-def _finish(cfg: PretrainConfig, run: RunDir, state: TrainState, model: torch.nn.Module,
+def _finish(cfg: PretrainConfig, run: RunDir, state: TrainState, model: TaskAwareMAE,
             frames_path: Path, train_scores: torch.Tensor, theta: float,
             num_val: int) -> dict[str, Any]:
     result: dict[str, Any] = {}

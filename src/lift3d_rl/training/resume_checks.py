@@ -88,11 +88,12 @@ def verify_finished_run(run: RunDir) -> dict[str, Any]:
 def _interrupted(err: BaseException) -> bool:
     """``err`` is, or was raised while handling, a ``KeyboardInterrupt``."""
     seen: set[int] = set()
-    while err is not None and id(err) not in seen:
-        if isinstance(err, KeyboardInterrupt):
+    cur: BaseException | None = err
+    while cur is not None and id(cur) not in seen:
+        if isinstance(cur, KeyboardInterrupt):
             return True
-        seen.add(id(err))
-        err = err.__cause__ or err.__context__  # type: ignore[assignment]
+        seen.add(id(cur))
+        cur = cur.__cause__ or cur.__context__
     return False
 
 

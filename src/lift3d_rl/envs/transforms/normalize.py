@@ -53,18 +53,21 @@ class NormalizePointCloud(ObservationStepTransform):
             mode = "box" if low is not None and high is not None else "unit_sphere"
         if mode not in NORMALIZE_MODES:
             raise ValueError(f"unknown mode {mode!r}; expected one of {list(NORMALIZE_MODES)}")
+        box: tuple[list[float], list[float]] | None = None
         if mode == "box":
             if low is None or high is None:
                 raise ValueError("mode='box' needs low and high (e.g. EnvConfig.crop_low/high)")
-            low, high = check_box(low, high)
+            box = check_box(low, high)
         elif low is not None or high is not None:
             raise ValueError(f"low/high are used by mode='box' only; got mode={mode!r}")
         super().__init__(in_keys=[in_key], out_keys=[out_key or in_key])
-        self.mode, self.low, self.high = mode, low, high
+        self.mode = mode
+        self.low: list[float] | None = box[0] if box is not None else None
+        self.high: list[float] | None = box[1] if box is not None else None
 
     def _apply_transform(self, points: torch.Tensor) -> torch.Tensor:
-        if self.mode == "box":
-            return geometry.normalize_to_box(points, self.low, self.high)  # type: ignore[arg-type]
+        if self.low is not None and self.high is not None:  # mode "box" (__init__ checks)
+            return geometry.normalize_to_box(points, self.low, self.high)
         return geometry.normalize_unit_sphere(points)
 
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:

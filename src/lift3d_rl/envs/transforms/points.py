@@ -152,7 +152,8 @@ class DepthToPointCloud(ObservationStepTransform):
         if (crop_low is None) != (crop_high is None):
             raise ValueError("give both crop_low and crop_high, or neither")
         self.crop: tuple[list[float], list[float]] | None = (
-            check_box(crop_low, crop_high) if crop_low is not None else None  # type: ignore[arg-type]
+            check_box(crop_low, crop_high)
+            if crop_low is not None and crop_high is not None else None
         )
         if not 0 < far_fraction <= 1:
             raise ValueError(f"far_fraction must be in (0, 1]; got {far_fraction}")

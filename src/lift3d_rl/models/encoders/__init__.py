@@ -15,9 +15,11 @@ package import). A new encoder is one new module plus one line here.
 from __future__ import annotations
 
 import importlib
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 if TYPE_CHECKING:
+    from tensordict import NestedKey
+
     from lift3d_rl.config import EncoderConfig, EnvConfig
 
 ENCODERS: dict[str, str] = {
@@ -30,6 +32,15 @@ ENCODERS: dict[str, str] = {
     "r3m": "lift3d_rl.models.encoders.image:build_r3m",
     "vc1": "lift3d_rl.models.encoders.image:build_vc1",
 }
+
+
+@runtime_checkable
+class Encoder(Protocol):
+    """The contract above as a type: ``isinstance(module, Encoder)`` checks that a module
+    has ``in_keys`` and ``embed_dim`` (and tells a type checker their types)."""
+
+    in_keys: list[NestedKey]
+    embed_dim: int
 
 
 def build_encoder(cfg: EncoderConfig, env_cfg: EnvConfig) -> Any:

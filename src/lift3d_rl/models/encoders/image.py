@@ -33,7 +33,7 @@ import logging
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, TypeVar
 
 import torch
 from torch import nn
@@ -46,6 +46,8 @@ from lift3d_rl.weights import read_state_dict
 
 if TYPE_CHECKING:
     from tensordict.utils import NestedKey
+    from timm.models.resnet import ResNet
+    from timm.models.vision_transformer import VisionTransformer
 
     from lift3d_rl.config import EncoderConfig, EnvConfig
 
@@ -140,9 +142,12 @@ class ImageEncoder(nn.Module):
         embed_dim: ``backbone.num_features``.
     """
 
+    mean: torch.Tensor  # buffers, (3, 1, 1)
+    std: torch.Tensor
+
     def __init__(
         self,
-        backbone: nn.Module,
+        backbone: VisionTransformer | ResNet,
         image_size: int,
         mean: Sequence[float],
         std: Sequence[float],
@@ -319,7 +324,8 @@ def build_vit(cfg: EncoderConfig, env_cfg: EnvConfig) -> ImageEncoder:
     return _apply_update(encoder, cfg, allow_lora=True)
 
 
-def _pretrained_vit(spec: Any, cfg: EncoderConfig, kwargs: dict[str, Any]) -> nn.Module:
+def _pretrained_vit(spec: Any, cfg: EncoderConfig, kwargs: dict[str, Any]
+                    ) -> VisionTransformer:
     """The ViT with timm's pretrained weights (hub cache first, else downloaded)."""
     if not spec.has_weights:
         raise ValueError(
@@ -344,9 +350,12 @@ def _weights_file(cfg: EncoderConfig, archs: dict[str, ArchSpec]) -> str:
     )
 
 
+_Model = TypeVar("_Model", bound=nn.Module)
+
+
 def _checkpoint_backbone(
-    cfg: EncoderConfig, archs: dict[str, ArchSpec], make: Callable[[ArchSpec], nn.Module]
-) -> nn.Module:
+    cfg: EncoderConfig, archs: dict[str, ArchSpec], make: Callable[[ArchSpec], _Model]
+) -> _Model:
     """Build ``archs[cfg.backbone]``; load ``cfg.checkpoint``, or the public copy if pretrained."""
     if cfg.backbone not in archs:
         raise ValueError(
@@ -368,7 +377,7 @@ def build_r3m(cfg: EncoderConfig, env_cfg: EnvConfig) -> ImageEncoder:
     import timm
     from timm.models.resnet import BasicBlock, ResNet
 
-    def make(spec: ArchSpec) -> nn.Module:
+    def make(spec: ArchSpec) -> ResNet:
         if spec.timm_name == _TINY_RESNET:
             return ResNet(BasicBlock, [1, 1, 1, 1], num_classes=0)
         return timm.create_model(spec.timm_name, pretrained=False, num_classes=0)
@@ -382,7 +391,7 @@ def build_vc1(cfg: EncoderConfig, env_cfg: EnvConfig) -> ImageEncoder:
     """Registry entry ``vc1``: VC-1's MAE ViT (class token after the final norm)."""
     import timm
 
-    def make(spec: ArchSpec) -> nn.Module:
+    def make(spec: ArchSpec) -> VisionTransformer:
         return timm.create_model(
             spec.timm_name,
             pretrained=False,

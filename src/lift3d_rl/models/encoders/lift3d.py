@@ -19,11 +19,13 @@ env step (``batch_size=[]``) and a replay-buffer batch both work.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import torch
 from tensordict.nn import TensorDictModule
 from torch import nn
 
-from lift3d_rl.config import EncoderConfig, EnvConfig
+from lift3d_rl.config import EncoderConfig, ResolvedEnvConfig
 from lift3d_rl.geometry import NORMALIZATIONS, normalize_points
 from lift3d_rl.keys import CENTERS, EMBEDDING, POINT_CLOUD, TOKEN_INDEX, TOKENS
 from lift3d_rl.models.backbones import build_backbone, class_position, positional_grid
@@ -36,6 +38,9 @@ from lift3d_rl.models.lifting import (
 )
 from lift3d_rl.models.lora import apply_update_strategy, lora_config_problems
 from lift3d_rl.models.tokenizer import PointTokenizer
+
+if TYPE_CHECKING:
+    from timm.models.vision_transformer import VisionTransformer
 
 POOLINGS = ("cls", "mean", "max")
 POSITIONAL_EMBEDDINGS = ("lifted", "learned")
@@ -75,7 +80,7 @@ def lift3d_problems(cfg: EncoderConfig, prefix: str = "policy.encoder") -> list[
     return out
 
 
-def _check(value: str, choices: tuple[str, ...], option: str) -> None:
+def _check(value: object, choices: tuple[object, ...], option: str) -> None:
     if value not in choices:
         raise ValueError(
             f"unknown {option} {value!r}; expected one of {list(choices)} "
@@ -91,6 +96,9 @@ class PointTokenize(nn.Module):
         normalize: ``"workspace"`` or ``"unit_sphere"``.
         crop_low, crop_high: the workspace box (metres, world frame) for ``"workspace"``.
     """
+
+    crop_low: torch.Tensor  # buffers, (3,)
+    crop_high: torch.Tensor
 
     def __init__(
         self,
@@ -174,9 +182,12 @@ class LiftedViT(nn.Module):
             encoder's :func:`build` sets the flags for its update strategy.
     """
 
+    cls_token: nn.Parameter  # class_token "copy" / "new" only
+    cls_pos: nn.Parameter
+
     def __init__(
         self,
-        backbone: nn.Module,
+        backbone: VisionTransformer,
         positional: nn.Module,
         *,
         pooling: str = "cls",
@@ -253,7 +264,7 @@ class Lift3DEncoder(nn.Module):
         self.embed_dim = lifted_vit.embed_dim
 
     @property
-    def backbone(self) -> nn.Module:
+    def backbone(self) -> VisionTransformer:
         """The timm ViT (for :func:`lift3d_rl.models.lora.merge_lora` and friends)."""
         return self.lifted_vit.backbone
 
@@ -269,7 +280,7 @@ class Lift3DEncoder(nn.Module):
         ]
 
 
-def build(cfg: EncoderConfig, env_cfg: EnvConfig) -> Lift3DEncoder:
+def build(cfg: EncoderConfig, env_cfg: ResolvedEnvConfig) -> Lift3DEncoder:
     """Registry entry: build the Lift3D encoder from its config section.
 
     Args:

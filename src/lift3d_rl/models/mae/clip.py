@@ -28,11 +28,14 @@ local directory saved with ``save_pretrained``.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import torch
 import torch.nn.functional as F
 from torch import nn
+
+if TYPE_CHECKING:
+    from transformers import CLIPModel
 
 __all__ = ["CLIP_MEAN", "CLIP_STD", "ClipAttention", "ClipUnavailableError"]
 
@@ -52,7 +55,10 @@ class ClipAttention(nn.Module):
         tokenizer: its tokenizer (callable on a list of strings).
     """
 
-    def __init__(self, model: nn.Module, tokenizer: Any) -> None:
+    mean: torch.Tensor  # buffers, (1, 3, 1, 1)
+    std: torch.Tensor
+
+    def __init__(self, model: CLIPModel, tokenizer: Any) -> None:
         super().__init__()
         self.model = model.eval().requires_grad_(False)
         self.tokenizer = tokenizer

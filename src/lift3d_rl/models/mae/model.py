@@ -25,6 +25,7 @@ from __future__ import annotations
 import contextlib
 import copy
 from collections.abc import Iterator
+from typing import TYPE_CHECKING
 
 import torch
 from torch import nn
@@ -37,6 +38,9 @@ from lift3d_rl.models.mae.targets import (
     rgb_target,
     target_channels,
 )
+
+if TYPE_CHECKING:
+    from timm.models.vision_transformer import VisionTransformer
 
 __all__ = ["MAEDecoder", "MAEEncoder", "TaskAwareMAE", "adapters_disabled", "sincos_2d"]
 
@@ -91,7 +95,10 @@ class MAEEncoder(nn.Module):
         patch_size, grid, num_patches, embed_dim.
     """
 
-    def __init__(self, vit: nn.Module, image_size: int) -> None:
+    mean: torch.Tensor  # buffers, (3,)
+    std: torch.Tensor
+
+    def __init__(self, vit: VisionTransformer, image_size: int) -> None:
         super().__init__()
         self.vit = vit
         self.patch_size = int(vit.patch_embed.patch_size[0])
@@ -155,6 +162,8 @@ class MAEDecoder(nn.Module):
         out_dim: values predicted per patch (``P * P * channels``).
         dim, depth, heads: decoder width, blocks and attention heads.
     """
+
+    pos: torch.Tensor  # buffer (not saved), (1, 1 + N, dim)
 
     def __init__(self, embed_dim: int, grid: int, out_dim: int, *, dim: int = 128,
                  depth: int = 2, heads: int = 4) -> None:
