@@ -263,7 +263,7 @@ def log_rerun(dataset: str | os.PathLike, *, episode: int = 0, split: str = "tra
     action = _np(td, keys.ACTION)
     low, high = cloud_bounds(clouds)
     set_time = getattr(rr, "set_time_sequence", None)
-    scalar: Any = getattr(rr, "Scalars", None) or getattr(rr, "Scalar", None)  # < 0.23: Scalar
+    scalar: Any = getattr(rr, "Scalars", None) or getattr(rr, "Scalar", None)  # older rerun: Scalar
     for t in range(td.batch_size[0]):
         if set_time is not None:
             set_time("step", t)

@@ -15,7 +15,7 @@ FPS) is the shared stack of :func:`lift3d_rl.envs.stack.make_point_cloud_env`, s
 suite emits the same keys (:mod:`lift3d_rl.keys`) and feeds the same policies.
 
 Examples:
-    >>> from lift3d_rl.config import EnvConfig, ResolvedEnvConfig
+    >>> from lift3d_rl.config import EnvConfig
     >>> from lift3d_rl.envs import make_env, resolve_env_config
     >>> cfg = resolve_env_config(EnvConfig(suite="adroit", task="pen"))
     >>> cfg.max_episode_steps, len(cfg.robot_state_indices)
