@@ -56,8 +56,10 @@ __all__ = [
     "RealDataset",
     "RecordedEpisode",
     "RecordingError",
+    "RecordingSetup",
     "import_episodes",
     "load_real_dataset",
+    "sample_recorded_cloud",
 ]
 
 SUITE = "real"  # metadata "suite" of imported recordings (no simulator behind them)
@@ -163,6 +165,11 @@ class CloudBuilder:
         self.sample = FarthestPointSample(num_points, companion_keys=(), method=fps_method)
         self.num_points = num_points
 
+    def to_metres(self, raw: Sequence[np.ndarray]) -> list[np.ndarray]:
+        """Each camera's stored depth (its units, ``(..., H, W)``) -> float32 metres, readings
+        outside its ``depth_range`` set to 0 (no point), in calibration order."""
+        return [cal.to_metres(r) for cal, r in zip(self.calibration.cameras, raw, strict=True)]
+
     def per_pixel(self, depth_m: Sequence[np.ndarray]) -> torch.Tensor:
         """``(sum_c H_c W_c, 3)`` world points (NaN rows: no point) of one frame."""
         td = TensorDict({f"depth_{i}": torch.from_numpy(np.ascontiguousarray(d))
@@ -227,7 +234,7 @@ def _episode_steps(ep: RecordedEpisode, builder: CloudBuilder | None, settings: 
         clouds, counts = _sample_given_clouds(ep, settings)
     else:
         assert builder is not None and calibration is not None
-        metres = [cal.to_metres(ep.depth[cal.name]) for cal in calibration.cameras]
+        metres = builder.to_metres([ep.depth[name] for name in calibration.names])
         out = [builder([m[t] for m in metres]) for t in range(n)]
         clouds = torch.stack([c for c, _ in out])
         counts = torch.tensor([[k] for _, k in out], dtype=torch.int64)
@@ -256,21 +263,31 @@ def _episode_steps(ep: RecordedEpisode, builder: CloudBuilder | None, settings: 
     return td
 
 
+def sample_recorded_cloud(points: np.ndarray | torch.Tensor, num_points: int, *,
+                          crop_low: Sequence[float] | None, crop_high: Sequence[float] | None,
+                          fps_method: str = "bucket") -> tuple[torch.Tensor, torch.Tensor]:
+    """A cloud recorded as points ``(P, 3 or more)`` (DP3): xyz cropped to the box (when
+    given), then FPS to ``num_points``, with the simulator stack's transforms. Returns
+    ``((num_points, 3), (1,) valid point count)``."""
+    from lift3d_rl.envs.transforms import CropBox, FarthestPointSample
+
+    pts = torch.as_tensor(np.asarray(points[..., :3], dtype=np.float32))
+    if crop_low is not None and crop_high is not None:
+        pts = CropBox(crop_low, crop_high)(
+            TensorDict({keys.POINT_CLOUD: pts})).get(keys.POINT_CLOUD)
+    td = FarthestPointSample(num_points, companion_keys=(), method=fps_method)(
+        TensorDict({keys.POINT_CLOUD: pts}))
+    return td.get(keys.POINT_CLOUD), td.get(keys.NUM_VALID_POINTS)
+
+
 def _sample_given_clouds(ep: RecordedEpisode, settings: ImportSettings
                          ) -> tuple[torch.Tensor, torch.Tensor]:
     """Clouds recorded as points (DP3): crop, then FPS to ``num_points`` (same transforms)."""
-    from lift3d_rl.envs.transforms import CropBox, FarthestPointSample
-
     assert ep.point_cloud is not None
-    pts = torch.from_numpy(np.asarray(ep.point_cloud[..., :3], dtype=np.float32))
-    if settings.crop_low is not None and settings.crop_high is not None:
-        pts = CropBox(settings.crop_low, settings.crop_high)(
-            TensorDict({keys.POINT_CLOUD: pts}, batch_size=[pts.shape[0]])).get(keys.POINT_CLOUD)
-    sampler = FarthestPointSample(settings.num_points, companion_keys=(),
-                                  method=settings.fps_method)
-    outs = [sampler(TensorDict({keys.POINT_CLOUD: p})) for p in pts]
-    return (torch.stack([o.get(keys.POINT_CLOUD) for o in outs]),
-            torch.stack([o.get(keys.NUM_VALID_POINTS) for o in outs]))
+    outs = [sample_recorded_cloud(p, settings.num_points, crop_low=settings.crop_low,
+                                  crop_high=settings.crop_high, fps_method=settings.fps_method)
+            for p in np.asarray(ep.point_cloud)]
+    return torch.stack([c for c, _ in outs]), torch.stack([n for _, n in outs])
 
 
 def _held_out(indices: Sequence[int], settings: ImportSettings) -> set[int]:
@@ -449,6 +466,138 @@ class RealDataset:
         from lift3d_rl.envs.suite import EnvSpecs
 
         return EnvSpecs.from_dict(self.meta["specs"])
+
+    def setup(self) -> RecordingSetup:
+        """What a policy trained on this dataset needs to act on new frames."""
+        return RecordingSetup.from_meta(self.meta, self.path)
+
+
+SETUP_VERSION = 1
+
+
+@dataclass(frozen=True)
+class RecordingSetup:
+    """An imported recording's setup: what a policy trained on it needs on the robot.
+
+    Training stores it in every checkpoint (:func:`~lift3d_rl.training.offline.train_offline`),
+    so a run deploys without its dataset: :meth:`cloud_builder` turns new depth frames
+    into clouds with the importer's own :class:`CloudBuilder` (same cameras, units, crop,
+    point count and FPS method), :meth:`sample_points` does the same for recorded clouds,
+    and the action layout and stats give the actions their physical meaning.
+
+    Attributes:
+        task: the dataset's name.
+        frame: the frame of the clouds (``world``: the robot base; ``camera``; for recorded
+            clouds what ``--frame`` said).
+        calibration: every camera (intrinsics, pose, depth units and range), or None for
+            recordings made of clouds.
+        num_points: points per cloud.
+        crop_low, crop_high: the importer's crop box (None: no crop was given).
+        workspace_low, workspace_high: the box the ``workspace`` point normalisation maps
+            to ``[-1, 1]^3`` (the crop box, or the training clouds' padded bounds).
+        fps_method: the importer's FPS method.
+        layout: the recorded action columns.
+        stats: the training split's per-dimension action stats.
+        action_names: names of the training representation's dimensions.
+        specs: the policy's sizes (:meth:`~lift3d_rl.envs.EnvSpecs.to_dict` layout).
+        state_key: the recorded robot-state feature (None: unknown or no state).
+        source: where the recording came from (format, path, ...).
+        dataset: the dataset directory at training time (for messages only).
+    """
+
+    task: str
+    frame: str
+    calibration: Calibration | None
+    num_points: int
+    crop_low: list[float] | None
+    crop_high: list[float] | None
+    workspace_low: list[float]
+    workspace_high: list[float]
+    fps_method: str
+    layout: ActionLayout
+    stats: ActionStats
+    action_names: list[str]
+    specs: dict[str, Any]
+    state_key: str | None = None
+    source: dict[str, Any] = field(default_factory=dict)
+    dataset: str = ""
+
+    @classmethod
+    def from_meta(cls, meta: dict[str, Any], path: str | os.PathLike = "") -> RecordingSetup:
+        """From an imported dataset's metadata."""
+        given = bool(meta.get("crop_given", True))
+        cal = meta.get("calibration")
+        source = dict(meta.get("source") or {})
+        return cls(
+            task=str(meta["task"]), frame=str(meta.get("frame", "unknown")),
+            calibration=None if cal is None else Calibration.from_dict(
+                cal, source=f"the calibration of {path or meta['task']}"),
+            num_points=int(meta["num_points"]),
+            crop_low=[float(v) for v in meta["crop_low"]] if given else None,
+            crop_high=[float(v) for v in meta["crop_high"]] if given else None,
+            workspace_low=[float(v) for v in meta["crop_low"]],
+            workspace_high=[float(v) for v in meta["crop_high"]],
+            fps_method=str(meta.get("settings", {}).get("fps_method", "bucket")),
+            layout=ActionLayout.from_dict(meta["actions"]["layout"]),
+            stats=ActionStats.from_dict(meta["actions"]["stats"]),
+            action_names=[str(n) for n in meta["actions"]["names"]],
+            specs=meta["specs"], state_key=source.get("state_key"), source=source,
+            dataset=str(path))
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain containers (JSON, a checkpoint payload)."""
+        return {
+            "version": SETUP_VERSION, "task": self.task, "frame": self.frame,
+            "calibration": None if self.calibration is None else self.calibration.to_dict(),
+            "num_points": self.num_points, "crop_low": self.crop_low, "crop_high": self.crop_high,
+            "workspace_low": self.workspace_low, "workspace_high": self.workspace_high,
+            "fps_method": self.fps_method, "layout": self.layout.to_dict(),
+            "stats": self.stats.to_dict(), "action_names": list(self.action_names),
+            "specs": self.specs, "state_key": self.state_key, "source": self.source,
+            "dataset": self.dataset}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> RecordingSetup:
+        """Inverse of :meth:`to_dict`.
+
+        Raises:
+            DatasetError: a setup written by a newer lift3d_rl.
+        """
+        version = d.get("version")
+        if version != SETUP_VERSION:
+            raise DatasetError(f"recording setup version {version!r}; this lift3d_rl reads "
+                               f"version {SETUP_VERSION} (upgrade lift3d_rl)")
+        cal = d.get("calibration")
+        return cls(
+            task=d["task"], frame=d["frame"],
+            calibration=None if cal is None else Calibration.from_dict(
+                cal, source=f"the recorded calibration of {d['task']}"),
+            num_points=int(d["num_points"]), crop_low=d["crop_low"], crop_high=d["crop_high"],
+            workspace_low=d["workspace_low"], workspace_high=d["workspace_high"],
+            fps_method=d["fps_method"], layout=ActionLayout.from_dict(d["layout"]),
+            stats=ActionStats.from_dict(d["stats"]), action_names=list(d["action_names"]),
+            specs=d["specs"], state_key=d.get("state_key"), source=dict(d.get("source") or {}),
+            dataset=str(d.get("dataset", "")))
+
+    def env_specs(self) -> Any:
+        from lift3d_rl.envs.suite import EnvSpecs
+
+        return EnvSpecs.from_dict(self.specs)
+
+    def cloud_builder(self, calibration: Calibration | None = None) -> CloudBuilder:
+        """The importer's :class:`CloudBuilder` for these cameras (or ``calibration``'s)."""
+        cal = calibration if calibration is not None else self.calibration
+        if cal is None:
+            raise RecordingError(f"{self.task} was recorded as point clouds, without a camera "
+                                 "calibration: give point clouds, or a calibration")
+        return CloudBuilder(cal, self.num_points, crop_low=self.crop_low,
+                            crop_high=self.crop_high, fps_method=self.fps_method)
+
+    def sample_points(self, points: np.ndarray | torch.Tensor
+                      ) -> tuple[torch.Tensor, torch.Tensor]:
+        """A ready cloud ``(P, 3)`` as the importer samples recorded clouds."""
+        return sample_recorded_cloud(points, self.num_points, crop_low=self.crop_low,
+                                     crop_high=self.crop_high, fps_method=self.fps_method)
 
 
 def load_real_dataset(path: str | os.PathLike, *, verify: bool = True) -> RealDataset:

@@ -9,12 +9,17 @@ it: ``physical = offset + scale * clip(action, low, high)``.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+import torch
 
-__all__ = ["ActionGroup", "ActionMeaning", "action_meaning"]
+from lift3d_rl.data.actions import rot6d_to_matrix
+
+__all__ = ["ActionGroup", "ActionMeaning", "RecordedActionMeaning", "action_meaning",
+           "recorded_action_meaning"]
 
 
 @dataclass(frozen=True)
@@ -99,3 +104,71 @@ def action_meaning(suite: str, raw_env: Any, dim: int, low: float, high: float) 
             pass
     return ActionMeaning(dim, low, high, f"{suite}: {dim}-D action in the env's own units",
                          (ActionGroup("action", 0, dim, "env units", "as the env takes it"),))
+
+
+@dataclass(frozen=True)
+class RecordedActionMeaning(ActionMeaning):
+    """The actions of a policy trained on an imported recording.
+
+    The policy outputs the training representation normalised with the dataset's stats;
+    :meth:`physical` gives the groups of that representation in physical units
+    (``position`` m, ``rotation_6d``, ``gripper``; or ``action`` for layouts without a
+    pose) and, under ``"recorded"``, the action in the recording's own columns (the
+    rotation in its format, the position in its units): what the robot's controller took
+    when the demonstrations were recorded. Pose layouts also give ``rotation_matrix``
+    ``(..., 3, 3)``.
+    """
+
+    layout: Any = None  # lift3d_rl.data.actions.ActionLayout
+
+    def physical(self, action: np.ndarray) -> dict[str, np.ndarray]:
+        out = super().physical(action)
+        value = np.clip(np.asarray(action, dtype=np.float64), self.low, self.high)
+        value = np.asarray(self.offset) + np.asarray(self.scale) * value
+        flat = value.reshape(-1, self.dim)
+        lead = value.shape[:-1]
+        recorded = self.layout.from_training(flat)
+        out["recorded"] = recorded.reshape(*lead, recorded.shape[-1]).astype(np.float32)
+        if self.layout.is_pose:
+            mat = rot6d_to_matrix(torch.from_numpy(flat[:, 3:9])).numpy()
+            out["rotation_matrix"] = mat.reshape(*lead, 3, 3).astype(np.float32)
+        return out
+
+
+def recorded_action_meaning(layout: Any, names: list[str], offset: Any, scale: Any,
+                            frame: str) -> RecordedActionMeaning:
+    """The meaning of an offline run's actions: its recorded ``layout``
+    (:class:`~lift3d_rl.data.actions.ActionLayout`), the training dimensions' ``names`` and
+    the checkpoint's action stats (``physical = offset + scale * action``)."""
+    off = tuple(float(v) for v in np.asarray(offset, dtype=np.float64).reshape(-1))
+    sc = tuple(float(v) for v in np.asarray(scale, dtype=np.float64).reshape(-1))
+    dim = len(off)
+    rec = layout.source_dim() or dim
+    units = ("position in metres" if layout.position_scale == 1
+             else f"position in units of {layout.position_scale} m")
+    if layout.is_pose:
+        groups: tuple[ActionGroup, ...] = (
+            ActionGroup("position", 0, 3, "m", f"end-effector position ({layout.mode}), "
+                        f"the recording's {frame} frame"),
+            ActionGroup("rotation_6d", 3, 9, "unitless",
+                        "6-D rotation (first two columns of the rotation matrix; "
+                        "Gram-Schmidt gives rotation_matrix)"),
+            *((ActionGroup("gripper", 9, 10, "recorded units", "the recorded gripper "
+                           "command"),) if layout.gripper else ()))
+        what = (f"position (m), 6-D rotation{', gripper' if layout.gripper else ''}; "
+                f"recorded as {rec} columns: position, rotation {layout.rotation}"
+                f"{' (degrees)' if layout.degrees and layout.rotation in ('euler', 'rotvec') else ''}"
+                f"{', gripper' if layout.gripper else ''} ({units}), {layout.mode}")
+    else:
+        groups = (ActionGroup("action", 0, dim, "recorded units",
+                              "the recorded action's dimensions"),)
+        what = f"{dim} recorded action dimensions, as recorded"
+    return RecordedActionMeaning(
+        dim, -math.inf, math.inf,
+        "the policy outputs its training representation normalised with the dataset's "
+        f"per-dimension statistics: physical = offset + scale * action gives {what}; "
+        "physical['recorded'] is the action in the recording's own columns",
+        groups, sc, off,
+        {"names": list(names), "layout": layout.to_dict(),
+         "recorded_shape": [rec]},
+        layout=layout)

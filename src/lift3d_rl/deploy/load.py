@@ -2,7 +2,9 @@
 
 The policy is rebuilt the way checkpoint evaluation rebuilds it (the config upgraded to
 today's layout, the digest verified, no weight downloaded); the run's simulator gives the
-camera the policy was trained with and the meaning of its actions.
+camera the policy was trained with and the meaning of its actions. A run trained on an
+imported recording (``recipes/bc_offline.py``) builds no simulator: its checkpoint holds
+the recording's setup (:mod:`lift3d_rl.deploy.offline`).
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ import torch
 
 from lift3d_rl.deploy.actions import ActionGroup, ActionMeaning, action_meaning
 from lift3d_rl.deploy.calibration import Calibration, as_calibration
+from lift3d_rl.deploy.offline import is_offline_payload, load_offline_policy
 from lift3d_rl.deploy.policy import DeployedPolicy
 from lift3d_rl.envs.cameras import PinholeCamera
 
@@ -98,11 +101,15 @@ def load_policy(path: str | Path, *, device: str | torch.device = "cpu",
         device: where the model runs (``"cpu"``, ``"cuda"``, ...).
         calibration: the camera, replacing the run's (a :class:`Calibration`, its dict or
             a JSON/YAML file). Default: ``<run>/calibration.json`` if there is one, else the
-            simulator camera the run was trained with.
+            simulator camera the run was trained with. Offline runs: the calibration
+            recorded in the checkpoint (all cameras); a replacement is a calibration in
+            the dataset's layout (:mod:`lift3d_rl.data.calibration`), or for one camera
+            any of the above.
         accept_calibration: accept calibrations that differ from the run's camera.
         seed: seeds the sampling noise of diffusion policies (DP3); None: torch's global RNG.
         torch_threads: intra-op threads for ``act`` (None: torch's setting).
-        env_factory: ``make_env``-like callable (tests); default ``lift3d_rl.envs.make_env``.
+        env_factory: ``make_env``-like callable (tests); default ``lift3d_rl.envs.make_env``
+            (offline runs build no env).
 
     Raises:
         FileNotFoundError: nothing loadable at ``path`` (the message lists what is there).
@@ -119,6 +126,10 @@ def load_policy(path: str | Path, *, device: str | torch.device = "cpu",
 
     ckpt = _checkpoint_path(path)
     payload = load_checkpoint(ckpt)
+    if is_offline_payload(payload):  # trained on an imported recording: no simulator
+        return load_offline_policy(ckpt, payload, device=device, calibration=calibration,
+                                   accept_calibration=accept_calibration, seed=seed,
+                                   torch_threads=torch_threads)
     bc_cfg = bc_config_from_dict(payload["config"])
     enc = dataclasses.replace(bc_cfg.policy.encoder, pretrained=False, checkpoint=None)
     bc_cfg = dataclasses.replace(bc_cfg, policy=dataclasses.replace(bc_cfg.policy, encoder=enc))

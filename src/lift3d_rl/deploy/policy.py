@@ -172,9 +172,6 @@ class DeployedPolicy:
         if state is not None:
             obs[ROBOT_STATE] = {"shape": list(state), "dtype": "float32",
                                 "units": self.robot_state_doc, "required": True}
-        cam = self.camera
-        cal = (cam if isinstance(cam, Calibration) or cam is None
-               else Calibration.from_camera(cam))
         cfg = self.config
         chunk = None
         if self.chunked:
@@ -190,7 +187,7 @@ class DeployedPolicy:
                        "method": cfg.policy.method},
             "observation": obs,
             "batch": "a leading batch dimension B on every entry acts for B robots at once",
-            "calibration": None if cal is None else cal.to_dict(),
+            "calibration": self._calibration_metadata(),
             "camera_moves": self.camera_moves,
             "frames": "clouds, crop box and end-effector positions in the world frame of the "
                       "run (MetaWorld: the simulator's world; imported data: the robot base "
@@ -202,10 +199,16 @@ class DeployedPolicy:
             "chunk": chunk,
         }
 
+    def _calibration_metadata(self) -> dict[str, Any] | None:
+        cam = self.camera
+        cal = (cam if isinstance(cam, Calibration) or cam is None
+               else Calibration.from_camera(cam))
+        return None if cal is None else cal.to_dict()
+
     # -- episodes -----------------------------------------------------------------------
     def session(self) -> DeployedPolicy:
         """A policy over the same weights with its own episode state (reset)."""
-        other = object.__new__(DeployedPolicy)
+        other = object.__new__(type(self))
         other.__dict__.update(self.__dict__)
         from lift3d_rl.envs.transforms import DepthToPointCloud, FarthestPointSample
 

@@ -113,6 +113,7 @@ def save_checkpoint(
     config: Mapping[str, Any],
     counters: Mapping[str, Any],
     rng_state: Mapping[str, Any] | None = None,
+    extras: Mapping[str, Any] | None = None,
 ) -> Path:
     """Write a checkpoint of plain containers atomically, with its sha256 digest.
 
@@ -124,6 +125,9 @@ def save_checkpoint(
         config: the resolved run config as a plain dict (``dataclasses.asdict``).
         counters: epoch, step, best success rate, metric history, ... (plain data).
         rng_state: RNG states; defaults to the current ones (:func:`get_rng_state`).
+        extras: more top-level entries of plain data (covered by the digest), e.g. an
+            offline run's recording setup (``"deployment"``); they may not replace the
+            entries above.
 
     Returns:
         The written path.
@@ -143,6 +147,10 @@ def save_checkpoint(
         "counters": dict(counters),
         "rng": dict(rng_state) if rng_state is not None else get_rng_state(),
     }
+    clash = sorted(set(extras or {}) & (set(payload) | {INTEGRITY_KEY}))
+    if clash:
+        raise ValueError(f"checkpoint extras may not replace the entries {clash}")
+    payload.update(extras or {})
     return write_checkpoint(payload, path)
 
 

@@ -280,7 +280,8 @@ def _save(path, cfg: RunConfig, state: TrainState, objective: Objective,
           rng_state: dict[str, Any]) -> None:
     ckpt.save_checkpoint(path, model=objective.model, optimizer=objective.optimizer,
                          scheduler=objective.scheduler, config=config_dict(cfg),
-                         counters=state.to_dict(), rng_state=rng_state)
+                         counters=state.to_dict(), rng_state=rng_state,
+                         extras=getattr(objective, "checkpoint_extras", None))
 
 
 def fit(cfg: RunConfig, objective: Objective, run: RunDir, *, resume: bool = False,

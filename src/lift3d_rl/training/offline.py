@@ -43,9 +43,11 @@ from lift3d_rl.training import metrics as M
 from lift3d_rl.training.bc import LOSS_KEY, BCObjective, BCUpdater, validation_loss
 from lift3d_rl.training.device import autocast
 
-__all__ = ["OfflineBCConfig", "OfflineBCObjective", "RotationAwareLoss", "train_offline"]
+__all__ = ["DEPLOYMENT", "OfflineBCConfig", "OfflineBCObjective", "RotationAwareLoss",
+           "offline_config_from_dict", "train_offline"]
 
 REPLAY_PLOT = "replay.png"
+DEPLOYMENT = "deployment"  # checkpoint entry: the recording's setup (RecordingSetup.to_dict)
 
 
 @dataclass
@@ -146,6 +148,9 @@ class OfflineBCObjective(BCObjective):
     name = "offline_bc"
     score_key = M.VAL_LOSS
     score_mode = "min"
+    # extra checkpoint entries (the fit loop stores them): train_offline sets the recording's
+    # setup, so the run deploys without its dataset
+    checkpoint_extras: dict[str, Any] | None = None
 
     def __init__(self, cfg: OfflineBCConfig, policy: TensorDictModuleBase,
                  train_data: TensorDictBase, val_data: TensorDictBase, layout: ActionLayout,
@@ -212,6 +217,16 @@ def replay_plot(objective: OfflineBCObjective, path: Any, episodes: int) -> Any:
     return path
 
 
+def offline_config_from_dict(d: dict[str, Any]) -> OfflineBCConfig:
+    """An :class:`OfflineBCConfig` from a checkpoint's plain-dict config (type-checked)."""
+    from omegaconf import OmegaConf
+
+    from lift3d_rl.config import upgrade_config_dict
+
+    return as_offline_config(
+        OmegaConf.merge(OmegaConf.structured(OfflineBCConfig), upgrade_config_dict(d)))
+
+
 def as_offline_config(cfg: Any) -> OfflineBCConfig:
     if not isinstance(cfg, OfflineBCConfig):
         from omegaconf import OmegaConf
@@ -265,6 +280,8 @@ def train_offline(cfg: Any) -> dict[str, Any]:
             train_td, val_td = (_normalised(ds.train, stats), _normalised(ds.val, stats))
         objective = OfflineBCObjective(cfg, policy, train_td.to(device), val_td.to(device),
                                        ds.layout, stats)
+        # what deployment needs (cameras, crop, FPS, action layout): in every checkpoint
+        objective.checkpoint_extras = {DEPLOYMENT: ds.setup().to_dict()}
         state = fit(cfg, objective, run, resume=mode == "resume", start_time=start)
         plot = replay_plot(objective, run.root / REPLAY_PLOT, cfg.replay_episodes)
         close_logger(objective.logger)

@@ -1,0 +1,386 @@
+"""Policies trained on an imported recording (``recipes/bc_offline.py``), on the robot.
+
+An offline run's checkpoint carries its recording's setup
+(:class:`~lift3d_rl.data.real.RecordingSetup`: every camera's calibration and depth units,
+the crop box, point count and FPS method, the action layout, the robot-state feature), so
+:func:`load_offline_policy` needs neither a simulator nor the dataset. Depth frames go
+through the importer's own :class:`~lift3d_rl.data.real.CloudBuilder` (each camera's
+depth units and range, back-projection, crop, fusion of the cameras, FPS): the cloud a
+policy sees on the robot is made exactly as its training clouds were.
+
+Examples:
+    >>> policy = load_policy("runs/offline/2026-12-20_18-00-00")  # doctest: +SKIP
+    >>> out = policy.act({"depth": {"left": raw_left, "right": raw_right},
+    ...                   "robot_state": state})  # doctest: +SKIP
+    >>> out.physical["recorded"]  # the action in the recording's columns  # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any, cast
+
+import numpy as np
+import torch
+from tensordict import TensorDict
+
+from lift3d_rl import keys
+from lift3d_rl.data.calibration import Calibration as RecordingCalibration
+from lift3d_rl.data.calibration import CalibrationError, CameraCalibration
+from lift3d_rl.data.real import SUITE, CloudBuilder, RecordingSetup
+from lift3d_rl.deploy.actions import recorded_action_meaning
+from lift3d_rl.deploy.calibration import Calibration, as_calibration
+from lift3d_rl.deploy.policy import (
+    DEPTH,
+    POINT_CLOUD,
+    ROBOT_STATE,
+    CalibrationMismatchError,
+    DeployedPolicy,
+    ObservationError,
+)
+from lift3d_rl.envs.cameras import PinholeCamera
+
+__all__ = ["RecordedPolicy", "is_offline_payload", "load_offline_policy"]
+
+
+def is_offline_payload(payload: Mapping[str, Any]) -> bool:
+    """Whether a checkpoint comes from ``train_offline`` (its config names a ``dataset``)."""
+    cfg = payload.get("config")
+    return isinstance(cfg, Mapping) and bool(cfg.get("dataset"))
+
+
+def _key(cal: RecordingCalibration) -> str:
+    return json.dumps(cal.to_dict(), sort_keys=True)
+
+
+class RecordedPolicy(DeployedPolicy):
+    """A :class:`DeployedPolicy` of an offline run: clouds made as the importer made them.
+
+    ``act`` takes ``depth`` as ``{camera name: (H, W)}`` in each camera's stored units
+    (``value * depth_scale`` = metres; a one-camera run also takes the ``(H, W)`` array),
+    or ``point_cloud`` ``(M, 3)`` in the recording's frame; ``robot_state`` as recorded.
+    """
+
+    def __init__(self, module: Any, *, setup: RecordingSetup, **kwargs: Any) -> None:
+        self.setup = setup
+        self._builder: tuple[str, CloudBuilder] | None = None
+        self._accepted_keys: list[str] = []
+        super().__init__(module, camera=setup.calibration, camera_moves=False, **kwargs)
+
+    @property
+    def camera_names(self) -> list[str]:
+        cal = self.camera
+        return list(cal.names) if isinstance(cal, RecordingCalibration) else []
+
+    @property
+    def image_size(self) -> tuple[int, int] | None:
+        cal = self.camera
+        if not isinstance(cal, RecordingCalibration):
+            return None
+        first = cal.cameras[0]
+        return (first.height, first.width)
+
+    def session(self) -> DeployedPolicy:
+        other = cast(RecordedPolicy, super().session())
+        other._builder = None  # its own transforms (sessions run on several threads)
+        other._accepted_keys = list(self._accepted_keys)
+        return other
+
+    # -- what the policy expects ----------------------------------------------------------
+    def _calibration_metadata(self) -> dict[str, Any] | None:
+        cal = self.camera
+        return cal.to_dict() if isinstance(cal, RecordingCalibration) else None
+
+    def metadata(self) -> dict[str, Any]:
+        meta = super().metadata()
+        s, cal = self.setup, self.camera
+        obs = meta["observation"]
+        if isinstance(cal, RecordingCalibration):
+            one = len(cal.cameras) == 1
+            obs[DEPTH] = {
+                "cameras": {c.name: {"shape": [c.height, c.width],
+                                     "depth_scale": c.depth_scale,
+                                     "depth_range": list(c.to_dict()["depth_range"])}
+                            for c in cal.cameras},
+                "shape": [cal.cameras[0].height, cal.cameras[0].width] if one else None,
+                "dtype": "the recording's (uint16 or float)",
+                "units": "as recorded: value * depth_scale = metres (z-depth); outside "
+                         "depth_range (0, NaN, too far): no reading",
+                "give": "{camera name: (H, W)} for every camera, fused as at import"
+                        + (" (one camera: the (H, W) array itself)" if one else ""),
+                "required": "this or point_cloud",
+            }
+        else:
+            obs[DEPTH] = {"required": False, "note": "the recording holds clouds and no camera "
+                          "calibration: give point_cloud (or a calibration with depth)"}
+        obs[POINT_CLOUD]["units"] = (
+            f"m, the recording's {s.frame} frame; cropped and farthest-point sampled to "
+            f"{s.num_points} points as the importer did")
+        if ROBOT_STATE in obs:
+            obs[ROBOT_STATE]["units"] = self.robot_state_doc
+        meta.update({
+            "suite": SUITE, "camera": "+".join(self.camera_names) or "recorded",
+            "frames": f"clouds, the crop box and positions in the recording's {s.frame!r} "
+                      "frame (world: the robot base, as in the calibration's camera_to_world)",
+            "crop_box": ({"low": s.crop_low, "high": s.crop_high, "units": f"m, {s.frame} frame"}
+                         if s.crop_low is not None else None),
+            "recording": {"task": s.task, "frame": s.frame, "dataset": s.dataset,
+                          "source": s.source, "state_key": s.state_key,
+                          "num_points": s.num_points, "fps_method": s.fps_method,
+                          "workspace": {"low": s.workspace_low, "high": s.workspace_high}},
+        })
+        return meta
+
+    # -- observation ------------------------------------------------------------------------
+    def _parse(self, observation: Mapping[str, Any]) -> dict[str, Any]:
+        if not isinstance(observation, Mapping) or observation.get(DEPTH) is None:
+            return super()._parse(observation)
+        frames = self._depth_frames(observation[DEPTH])
+        first = next(iter(frames.values()))
+        out = super()._parse({**observation, DEPTH: first})
+        lead = first.shape[:-2]
+        for name, arr in frames.items():
+            if arr.ndim != first.ndim or arr.shape[:-2] != lead:
+                raise ObservationError(f"depth of camera {name!r} has shape {arr.shape}; the "
+                                       f"cameras disagree on the batch (first: {first.shape})")
+        out[DEPTH] = frames
+        return out
+
+    def _depth_frames(self, depth: Any) -> dict[str, np.ndarray]:
+        names = self.camera_names
+        if not names:
+            raise ObservationError(
+                f"{self.setup.task} was recorded as point clouds without a camera "
+                "calibration: give point_cloud (M, 3), or pass calibration=... for depth")
+        if not isinstance(depth, Mapping):
+            if len(names) > 1:
+                raise ObservationError(
+                    f"this run fuses the cameras {names}: give depth={{name: (H, W) array}} "
+                    "for each of them")
+            depth = {names[0]: depth}
+        unknown = sorted(set(depth) - set(names))
+        missing = [n for n in names if n not in depth]
+        if unknown or missing:
+            raise ObservationError(f"depth is given for cameras {sorted(depth)}; the run "
+                                   f"fuses {names}" + (f" (missing {missing})" if missing else "")
+                                   + (f" (unknown {unknown})" if unknown else ""))
+        out = {}
+        for n in names:
+            value = depth[n]
+            if torch.is_tensor(value):
+                value = value.detach().cpu().numpy()
+            arr = np.asarray(value)
+            if arr.dtype == object or arr.ndim not in (2, 3):
+                raise ObservationError(f"depth of camera {n!r} must be an (H, W) array (or "
+                                       f"B x (H, W)); got {arr.dtype} of shape {arr.shape}")
+            out[n] = arr
+        return out
+
+    def _as_recording_calibration(self, value: Any) -> RecordingCalibration:
+        """A calibration in the dataset's layout (all cameras), or for a one-camera run
+        one camera in any layout :func:`~lift3d_rl.deploy.calibration.as_calibration` reads."""
+        run = self.run_camera
+        if isinstance(value, RecordingCalibration):
+            return self._in_run_order(value)
+        if isinstance(value, str | Path):
+            path = Path(value)
+            text = path.read_text()
+            if path.suffix.lower() == ".json":
+                value = json.loads(text)
+            else:
+                import yaml
+
+                value = yaml.safe_load(text)
+        if isinstance(value, Mapping) and ("cameras" in value or "image_size" in value):
+            return self._in_run_order(
+                RecordingCalibration.from_dict(value, source="the given calibration"))
+        names = self.camera_names
+        if isinstance(value, CameraCalibration):
+            one = value
+        else:
+            if len(names) != 1 or not isinstance(run, RecordingCalibration):
+                raise ValueError(
+                    f"this run fuses the cameras {names}: give a calibration of all of them "
+                    "(the dataset's layout: version, frame, cameras: {name: ...}; see "
+                    "policy.metadata()['calibration'])")
+            cam = as_calibration(value)
+            if isinstance(cam, PinholeCamera):
+                cam = Calibration.from_camera(cam)
+            rec = run.cameras[0]
+            d = {"image_size": [cam.height, cam.width],
+                 "intrinsics": {"fx": cam.fx, "fy": cam.fy, "cx": cam.cx, "cy": cam.cy},
+                 "convention": cam.convention, "camera_to_world": cam.pose.tolist(),
+                 "depth_scale": cam.depth_scale,
+                 "depth_range": [rec.depth_range[0], cam.max_depth if cam.max_depth is not None
+                                 else rec.to_dict()["depth_range"][1]]}
+            one = CameraCalibration.from_dict(names[0], d, source="the given calibration")
+        frame = run.frame if isinstance(run, RecordingCalibration) else "world"
+        return RecordingCalibration((one,), frame=frame, source="the given calibration")
+
+    def _in_run_order(self, cal: RecordingCalibration) -> RecordingCalibration:
+        """The cameras in the run's order (the order their points were fused in)."""
+        names = self.camera_names
+        if sorted(cal.names) != sorted(names) or cal.names == names:
+            return cal  # another set of cameras: _check names it
+        return RecordingCalibration(tuple(cal[n] for n in names), frame=cal.frame,
+                                    source=cal.source)
+
+    def _camera(self, calibration: Any, accept: bool | None,
+                obs: Mapping[str, Any]) -> tuple[Any, float]:
+        if DEPTH not in obs:
+            return None, 1.0
+        accept = self.accept_calibration if accept is None else accept
+        if calibration is None:
+            return self.camera, 1.0
+        try:
+            cal = self._as_recording_calibration(calibration)
+        except (TypeError, ValueError, OSError) as err:
+            raise ObservationError(f"bad calibration: {err}") from None
+        self._check(cal, accept)
+        return cal, 1.0
+
+    def _check(self, cam: Any, accept: bool) -> None:
+        """Refuse another set of cameras always, and a moved or different camera unless
+        accepted (a fixed calibration is checked once)."""
+        run = self.run_camera
+        if not isinstance(run, RecordingCalibration):
+            return
+        if not isinstance(cam, RecordingCalibration):
+            cam = self._as_recording_calibration(cam)
+        if sorted(cam.names) != sorted(run.names) or cam.frame != run.frame:
+            raise ObservationError(
+                f"the calibration lists cameras {cam.names} in frame {cam.frame!r}; the run was "
+                f"trained on {run.names} in frame {run.frame!r} (a policy needs the cameras "
+                "it was trained with, fused the same way)")
+        key = _key(cam)
+        if accept or key in self._accepted_keys:
+            return
+        diffs = []
+        for mine in cam.cameras:
+            theirs = run[mine.name]
+            d = Calibration.from_dict(mine.to_dict()).differences(
+                Calibration.from_dict(theirs.to_dict()))
+            if run.frame == "camera":  # clouds in the camera's own frame: its pose is unused
+                d = [x for x in d if not x.startswith("camera ")]
+            diffs += [f"{mine.name}: {x}" for x in d]
+        if diffs:
+            raise CalibrationMismatchError(
+                "the calibration differs from the cameras the policy was trained with ("
+                + "; ".join(diffs) + "). A policy sees a moved or different camera as a "
+                "different scene; to run it anyway pass accept_calibration=True (the server: "
+                "--accept-calibration, or accept_calibration in the act request)")
+        self._accepted_keys = [*self._accepted_keys[-7:], key]
+
+    def _builder_for(self, cal: RecordingCalibration) -> CloudBuilder:
+        key = _key(cal)
+        if self._builder is None or self._builder[0] != key:
+            self._builder = (key, self.setup.cloud_builder(cal))
+        return self._builder[1]
+
+    def _one(self, obs: Mapping[str, Any], i: int, camera: Any, scale: float) -> TensorDict:
+        """Element ``i``'s cloud as the importer made it (depth) or sampled it (clouds)."""
+        batched = bool(obs["batch"])
+        hint = (f"Check the depth units (each camera's depth_scale), the camera_to_world "
+                f"poses and the run's crop box {self.setup.crop_low}..{self.setup.crop_high}")
+        try:
+            if DEPTH in obs:
+                cal = cast(RecordingCalibration, camera)
+                raw = []
+                for c in cal.cameras:
+                    d = obs[DEPTH][c.name]
+                    d = d[i] if batched else d
+                    if tuple(d.shape) != (c.height, c.width):
+                        raise ObservationError(
+                            f"the depth image of camera {c.name!r} is {d.shape[0]}x{d.shape[1]} "
+                            f"(H x W) but its calibration is for {c.height}x{c.width}; pass the "
+                            "calibration of this camera at this resolution, or resize the image")
+                    raw.append(d)
+                builder = self._builder_for(cal)
+                cloud, n = builder(builder.to_metres(raw))
+                count = torch.tensor([n])
+            else:
+                pts = obs[POINT_CLOUD][i] if batched else obs[POINT_CLOUD]
+                cloud, count = self.setup.sample_points(np.asarray(pts, dtype=np.float32))
+        except (ValueError, RuntimeError) as err:
+            if isinstance(err, ObservationError):
+                raise
+            raise ObservationError(f"{err}. {hint}") from None
+        td = TensorDict({keys.POINT_CLOUD: cloud.float(),
+                         keys.NUM_VALID_POINTS: count.reshape(1).long()}, [])
+        if self.specs.robot_state_shape is not None:
+            state = obs[ROBOT_STATE][i] if batched else obs[ROBOT_STATE]
+            td.set(keys.ROBOT_STATE, torch.from_numpy(
+                np.require(state, dtype=np.float32, requirements=["C", "W"])))
+        return td
+
+
+def _setup_of(payload: Mapping[str, Any], dataset: str, ckpt: Path) -> RecordingSetup:
+    from lift3d_rl.data.storage import DatasetError, read_metadata
+    from lift3d_rl.training.offline import DEPLOYMENT
+
+    record = payload.get(DEPLOYMENT)
+    if record is not None:
+        return RecordingSetup.from_dict(dict(record))
+    try:  # an offline checkpoint of an earlier release: read the dataset's metadata
+        meta = read_metadata(dataset, what="imported dataset")
+    except (DatasetError, OSError) as err:
+        raise FileNotFoundError(
+            f"{ckpt} predates recording setups in checkpoints and its dataset {dataset} "
+            f"cannot be read ({type(err).__name__}): restore the dataset at that path to load "
+            "it (or retrain the run with this lift3d_rl)") from None
+    return RecordingSetup.from_meta(meta, dataset)
+
+
+def load_offline_policy(ckpt: Path, payload: Mapping[str, Any], *,
+                        device: str | torch.device = "cpu", calibration: Any = None,
+                        accept_calibration: bool = False, seed: int | None = None,
+                        torch_threads: int | None = None) -> RecordedPolicy:
+    """The policy of an offline run's verified checkpoint ``payload`` (see :func:`load_policy`).
+
+    The policy is built from the recorded specs (no env), its camera is the recorded
+    calibration (or ``calibration``, checked against it), and its actions' meaning comes
+    from the recorded layout and the checkpoint's action stats.
+    """
+    from lift3d_rl.data.actions import action_stats_from_state_dict, attach_action_stats
+    from lift3d_rl.models import make_policy_for_env
+    from lift3d_rl.training.checkpoint import load_model_state
+    from lift3d_rl.training.device import resolve_device
+    from lift3d_rl.training.offline import offline_config_from_dict
+
+    cfg = offline_config_from_dict(dict(payload["config"]))
+    enc = dataclasses.replace(cfg.policy.encoder, pretrained=False, checkpoint=None)
+    cfg = dataclasses.replace(cfg, policy=dataclasses.replace(cfg.policy, encoder=enc))
+    setup = _setup_of(payload, str(cfg.dataset), ckpt)
+    specs = setup.env_specs()
+    dev = resolve_device(str(device))
+    module = make_policy_for_env(cfg.policy, cfg.env, specs)
+    stats = action_stats_from_state_dict(payload["model"])
+    if stats is not None:  # trained on normalised actions: the stats live on the policy
+        attach_action_stats(module, setup.stats)
+    module = module.to(dev)
+    load_model_state(module, payload["model"])
+    module.eval()
+    if seed is not None and hasattr(module, "diffusion"):
+        module.diffusion.generator = torch.Generator(dev).manual_seed(int(seed))
+    offset, scale = (stats if stats is not None else
+                     (torch.zeros(specs.action_dim), torch.ones(specs.action_dim)))
+    meaning = recorded_action_meaning(setup.layout, setup.action_names, offset, scale,
+                                      setup.frame)
+    state = (f"{specs.state_dim} values as recorded"
+             + (f" in the dataset's {setup.state_key!r} feature" if setup.state_key else "")
+             + " (the recording's order and units)")
+    policy = RecordedPolicy(
+        module, setup=setup, config=cfg, env_cfg=cfg.env, specs=specs, checkpoint=ckpt,
+        actions=meaning, robot_state_doc=state, device=dev, torch_threads=torch_threads,
+        accept_calibration=accept_calibration)
+    if calibration is not None:
+        try:
+            given = policy._as_recording_calibration(calibration)
+        except CalibrationError as err:
+            raise ValueError(f"bad calibration: {err}") from None
+        policy._check(given, accept_calibration)
+        policy.camera = given
+    return policy
