@@ -15,8 +15,14 @@ from real_scene import camera, one_camera, render, two_cameras
 from scipy.spatial.transform import Rotation
 
 from lift3d_rl import keys
-from lift3d_rl.config import EncoderConfig, EvalConfig, HeadConfig, LoggerConfig, OptimConfig
-from lift3d_rl.config import PolicyConfig
+from lift3d_rl.config import (
+    EncoderConfig,
+    EvalConfig,
+    HeadConfig,
+    LoggerConfig,
+    OptimConfig,
+    PolicyConfig,
+)
 from lift3d_rl.data.actions import ActionLayout, attach_action_stats
 from lift3d_rl.data.calibration import Calibration
 from lift3d_rl.data.real import ImportSettings, RecordedEpisode, import_episodes, load_real_dataset
@@ -272,3 +278,26 @@ def test_the_server_answers_for_an_offline_run(fused):
         with pytest.raises(PolicyServerError, match="fuses"):
             client.act({"depth": eps[2].depth["left"][3], "robot_state": eps[2].state[3]})
         assert client.health()["status"] == "ok"  # still serving
+
+
+def test_a_dp3_offline_run_deploys_with_its_history_and_chunks(single, tmp_path):
+    """A diffusion policy on the same recording: chunks of action_steps, seeded sampling."""
+    from lift3d_rl.config import DiffusionConfig
+
+    ds, _, eps = single
+    train_offline(OfflineBCConfig(
+        dataset=str(ds), run_dir=str(tmp_path / "run"),
+        policy=PolicyConfig(name="diffusion", encoder=EncoderConfig(name="dp3_encoder"),
+                            diffusion=DiffusionConfig(horizon=4, obs_steps=2, action_steps=2,
+                                                      down_dims=[16, 32], inference_steps=2,
+                                                      state_mlp=[16], ema=False)),
+        optim=OptimConfig(batch_size=8, epochs=1), logger=LoggerConfig(backend="csv"),
+        replay_episodes=1))
+    runs = [load_policy(tmp_path / "run", seed=3) for _ in range(2)]
+    outs = [[p.act({"depth": eps[0].depth["front"][t], "robot_state": eps[0].state[t]})
+             for t in range(4)] for p in runs]
+    assert [int(o.chunk_step[0]) for o in outs[0]] == [0, 1, 0, 1]
+    assert outs[0][0].chunk.shape == (2, 10) and outs[0][0].physical["recorded"].shape == (8,)
+    np.testing.assert_allclose(outs[0][1].action, outs[0][0].chunk[1], atol=1e-6)
+    for a, b in zip(*outs, strict=True):
+        np.testing.assert_array_equal(a.action, b.action)

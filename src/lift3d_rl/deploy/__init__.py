@@ -8,7 +8,9 @@ Examples:
     >>> out.action, out.physical["ee_displacement"]  # doctest: +SKIP
 
 See :mod:`lift3d_rl.deploy.policy` (the policy), :mod:`lift3d_rl.deploy.calibration`
-(cameras) and :mod:`lift3d_rl.serve` (a policy server for a robot process).
+(cameras), :mod:`lift3d_rl.deploy.offline` (runs trained on an imported recording: no
+simulator, one depth frame per recorded camera) and :mod:`lift3d_rl.serve` (a policy
+server for a robot process).
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ from __future__ import annotations
 from lift3d_rl.deploy.actions import ActionGroup, ActionMeaning
 from lift3d_rl.deploy.calibration import CONVENTIONS, CalibratedCamera, Calibration
 from lift3d_rl.deploy.load import load_policy
+from lift3d_rl.deploy.offline import RecordedPolicy
 from lift3d_rl.deploy.policy import (
     OBSERVATION_KEYS,
     ActResult,
@@ -35,5 +38,6 @@ __all__ = [
     "CalibrationMismatchError",
     "DeployedPolicy",
     "ObservationError",
+    "RecordedPolicy",
     "load_policy",
 ]

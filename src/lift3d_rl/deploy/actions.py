@@ -155,10 +155,10 @@ def recorded_action_meaning(layout: Any, names: list[str], offset: Any, scale: A
                         "Gram-Schmidt gives rotation_matrix)"),
             *((ActionGroup("gripper", 9, 10, "recorded units", "the recorded gripper "
                            "command"),) if layout.gripper else ()))
-        what = (f"position (m), 6-D rotation{', gripper' if layout.gripper else ''}; "
-                f"recorded as {rec} columns: position, rotation {layout.rotation}"
-                f"{' (degrees)' if layout.degrees and layout.rotation in ('euler', 'rotvec') else ''}"
-                f"{', gripper' if layout.gripper else ''} ({units}), {layout.mode}")
+        grip = ", gripper" if layout.gripper else ""
+        deg = " (degrees)" if layout.degrees and layout.rotation in ("euler", "rotvec") else ""
+        what = (f"position (m), 6-D rotation{grip}; recorded as {rec} columns: position, "
+                f"rotation {layout.rotation}{deg}{grip} ({units}), {layout.mode}")
     else:
         groups = (ActionGroup("action", 0, dim, "recorded units",
                               "the recorded action's dimensions"),)

@@ -68,7 +68,8 @@ class RecordedPolicy(DeployedPolicy):
         self.setup = setup
         self._builder: tuple[str, CloudBuilder] | None = None
         self._accepted_keys: list[str] = []
-        super().__init__(module, camera=setup.calibration, camera_moves=False, **kwargs)
+        super().__init__(module, camera=cast(Any, setup.calibration), camera_moves=False,
+                         **kwargs)
 
     @property
     def camera_names(self) -> list[str]:
@@ -382,5 +383,5 @@ def load_offline_policy(ckpt: Path, payload: Mapping[str, Any], *,
         except CalibrationError as err:
             raise ValueError(f"bad calibration: {err}") from None
         policy._check(given, accept_calibration)
-        policy.camera = given
+        policy.camera = cast(Any, given)
     return policy

@@ -69,10 +69,13 @@ class ActResult:
 
     Attributes:
         action: ``(A,)`` float32: the action in the units the run was trained on, exactly
-            what evaluation sends to the env (which clips it to the action bounds).
+            what evaluation sends to the env (which clips it to the action bounds); for a
+            run on an imported recording, the normalised training representation.
         physical: per group of dimensions, the clipped action in physical units (see
             :class:`~lift3d_rl.deploy.actions.ActionMeaning`; MetaWorld:
-            ``ee_displacement`` in m, ``gripper``).
+            ``ee_displacement`` in m, ``gripper``; imported recordings: ``position`` in m,
+            ``rotation_6d``, ``rotation_matrix``, ``gripper`` and ``recorded``, the action
+            in the recording's own columns).
         chunk: ``(T_a, A)``: the chunk the action was taken from (chunked policies, DP3),
             else None.
         chunk_step: index of ``action`` inside ``chunk`` (``(1,)`` int), else None.
