@@ -244,6 +244,11 @@ def test_one_camera_run_takes_a_bare_depth_frame_and_its_calibration(single):
         ref = model(data.train[row:row + 1].exclude(keys.ACTION)).get(keys.ACTION)
     out = policy.act({"depth": eps[1].depth["front"][4], "robot_state": eps[1].state[4]})
     np.testing.assert_allclose(_physical(out), data.stats.denormalize(ref)[0].numpy(), atol=1e-5)
+    # the dataset's own cloud of that step as a ready cloud: cropped and sampled as recorded
+    # clouds are at import (64 of 64 points: reordered), the same action
+    ready = policy.act({"point_cloud": data.train.get(keys.POINT_CLOUD)[row].numpy(),
+                        "robot_state": eps[1].state[4]})
+    np.testing.assert_allclose(ready.action, out.action, atol=1e-5)
     # the one camera in deploy's layout (K, camera_to_world, depth_scale) is the same camera
     front = policy.run_camera["front"]
     same = OneCamera.from_matrices([[front.fx, 0, front.cx], [0, front.fy, front.cy], [0, 0, 1]],
