@@ -16,7 +16,10 @@ Actions are normalised with the per-dimension stats stored with the dataset
 checkpoint carries them and a loaded policy's outputs map back to metres, the rotation and
 the gripper command (:func:`~lift3d_rl.data.actions.action_stats_from_state_dict`).
 The run directory, checkpoints, resume and logging are the generic loop's
-(:func:`~lift3d_rl.training.loop.fit`).
+(:func:`~lift3d_rl.training.loop.fit`). Every checkpoint also holds the recording's setup
+under :data:`DEPLOYMENT` (:class:`~lift3d_rl.data.real.RecordingSetup`: cameras, crop box,
+FPS, action layout), so :func:`lift3d_rl.deploy.load_policy` deploys the run from its
+``best.pt`` alone, without a simulator or the dataset.
 """
 
 from __future__ import annotations
