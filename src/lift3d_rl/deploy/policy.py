@@ -69,10 +69,13 @@ class ActResult:
 
     Attributes:
         action: ``(A,)`` float32: the action in the units the run was trained on, exactly
-            what evaluation sends to the env (which clips it to the action bounds).
+            what evaluation sends to the env (which clips it to the action bounds); for a
+            run on an imported recording, the normalised training representation.
         physical: per group of dimensions, the clipped action in physical units (see
             :class:`~lift3d_rl.deploy.actions.ActionMeaning`; MetaWorld:
-            ``ee_displacement`` in m, ``gripper``).
+            ``ee_displacement`` in m, ``gripper``; imported recordings: ``position`` in m,
+            ``rotation_6d``, ``rotation_matrix``, ``gripper`` and ``recorded``, the action
+            in the recording's own columns).
         chunk: ``(T_a, A)``: the chunk the action was taken from (chunked policies, DP3),
             else None.
         chunk_step: index of ``action`` inside ``chunk`` (``(1,)`` int), else None.
@@ -172,9 +175,6 @@ class DeployedPolicy:
         if state is not None:
             obs[ROBOT_STATE] = {"shape": list(state), "dtype": "float32",
                                 "units": self.robot_state_doc, "required": True}
-        cam = self.camera
-        cal = (cam if isinstance(cam, Calibration) or cam is None
-               else Calibration.from_camera(cam))
         cfg = self.config
         chunk = None
         if self.chunked:
@@ -190,7 +190,7 @@ class DeployedPolicy:
                        "method": cfg.policy.method},
             "observation": obs,
             "batch": "a leading batch dimension B on every entry acts for B robots at once",
-            "calibration": None if cal is None else cal.to_dict(),
+            "calibration": self._calibration_metadata(),
             "camera_moves": self.camera_moves,
             "frames": "clouds, crop box and end-effector positions in the world frame of the "
                       "run (MetaWorld: the simulator's world; imported data: the robot base "
@@ -202,10 +202,16 @@ class DeployedPolicy:
             "chunk": chunk,
         }
 
+    def _calibration_metadata(self) -> dict[str, Any] | None:
+        cam = self.camera
+        cal = (cam if isinstance(cam, Calibration) or cam is None
+               else Calibration.from_camera(cam))
+        return None if cal is None else cal.to_dict()
+
     # -- episodes -----------------------------------------------------------------------
     def session(self) -> DeployedPolicy:
         """A policy over the same weights with its own episode state (reset)."""
-        other = object.__new__(DeployedPolicy)
+        other = object.__new__(type(self))
         other.__dict__.update(self.__dict__)
         from lift3d_rl.envs.transforms import DepthToPointCloud, FarthestPointSample
 
