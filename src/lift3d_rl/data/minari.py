@@ -51,7 +51,7 @@ from tensordict import TensorDict
 from tensordict.nn import TensorDictModule
 
 from lift3d_rl import keys
-from lift3d_rl.config import DataConfig, EnvConfig
+from lift3d_rl.config import DataConfig, EnvConfig, ResolvedEnvConfig
 from lift3d_rl.data.episodes import (
     SplitResult,
     collection_env_cfg,
@@ -154,7 +154,7 @@ def load_minari_dataset(dataset_id: str, *, download: bool = False) -> Any:
     return minari.load_dataset(dataset_id)
 
 
-def _make_replay_env(cfg: EnvConfig) -> tuple[Any, ReplayGym]:
+def _make_replay_env(cfg: ResolvedEnvConfig) -> tuple[Any, ReplayGym]:
     """The shared point-cloud stack over ``AdroitGym(ReplayGym(raw env))``."""
     replay = ReplayGym(make_raw_adroit(cfg.task, max_episode_steps=cfg.max_episode_steps))
     return make_point_cloud_env(AdroitGym(replay), cfg), replay
@@ -186,6 +186,7 @@ def _import_split(
     """Replay dataset episodes until ``num`` pass the success filter."""
     from tqdm.auto import tqdm
 
+    accepted: list[TensorDict]
     result, accepted, reports = SplitResult(data=TensorDict()), [], []
     low, high = float(env.action_spec.space.low.min()), float(env.action_spec.space.high.max())
     with tqdm(total=num, desc=name, unit="ep", disable=not progress) as bar:
