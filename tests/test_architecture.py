@@ -51,6 +51,8 @@ SUBLAYERS: dict[str, tuple[tuple[str, ...], ...]] = {
     "lift3d_rl.data": (
         ("signature", "expert", "sequences", "calibration", "actions"),
         ("storage",),
+        ("real_episodes", "real_clouds"),  # recorded episodes, their checks and clouds
+        ("real_import", "real_cli", "real_dataset"),  # write, command line, read back
         ("frames", "episodes", "checks", "replay", "view", "real", "minari_replay"),
         ("collect", "minari", "frames_sim", "frames_lerobot",  # the sources
          "import_lerobot", "import_zarr", "export_lerobot"),

@@ -1,0 +1,136 @@
+"""Recorded (real-robot) episodes as the importers read them, and their checks.
+
+:class:`RecordedEpisode` is what every importer (:mod:`lift3d_rl.data.import_lerobot`,
+:mod:`lift3d_rl.data.import_zarr`) produces; :class:`ImportSettings` says how episodes
+become a dataset; :func:`check_episode` finds every problem of one episode (lengths agree,
+no NaN actions, the cameras' keys exist, depth units fit) *before* anything is written.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from lift3d_rl.data.actions import ActionLayout
+from lift3d_rl.data.calibration import Calibration, check_depth_units
+from lift3d_rl.data.storage import DatasetError
+
+__all__ = ["SUITE", "ImportSettings", "RecordedEpisode", "RecordingError", "check_episode"]
+
+SUITE = "real"  # metadata "suite" of imported recordings (no simulator behind them)
+
+
+class RecordingError(DatasetError, ValueError):
+    """A recording cannot be imported as it is (the message names the file and the fix)."""
+
+
+@dataclass
+class RecordedEpisode:
+    """One recorded episode as an importer reads it (numpy, time first).
+
+    Attributes:
+        index: the episode's id in the source dataset.
+        source: the file(s) it came from (named in error messages).
+        action: ``(T, A)`` recorded actions.
+        state: ``(T, S)`` robot state (proprioception), or None.
+        depth: ``{camera name: (T, H, W)}`` depth as stored (units: the calibration's).
+        rgb: ``{camera name: (T, H, W, 3)}`` uint8, optional.
+        point_cloud: ``(T, P, 3 or 6)`` clouds already made (DP3 zarr), used when no depth.
+        task: the task text.
+    """
+
+    index: int
+    source: str
+    action: np.ndarray
+    state: np.ndarray | None = None
+    depth: dict[str, np.ndarray] = field(default_factory=dict)
+    rgb: dict[str, np.ndarray] = field(default_factory=dict)
+    point_cloud: np.ndarray | None = None
+    task: str = ""
+
+    @property
+    def length(self) -> int:
+        return int(self.action.shape[0])
+
+
+@dataclass
+class ImportSettings:
+    """How recordings become a dataset (shared by every importer's command line).
+
+    Attributes:
+        num_points: points per cloud after FPS.
+        crop_low, crop_high: world-frame crop box (metres; the calibration's frame), or
+            None: no crop (only invalid and out-of-range depth is dropped).
+        actions: the recorded action columns (:class:`~lift3d_rl.data.actions.ActionLayout`).
+        normalization: action normalisation the stats define (``zscore``, ``minmax``,
+            ``none``); rotation columns are never rescaled.
+        val_episodes: episodes held out for validation (seeded choice), or None for
+            ``val_fraction``.
+        val_fraction: fraction held out when ``val_episodes`` is None (at least one of two
+            or more episodes).
+        val_episode_ids: hold out exactly these source episodes (overrides both).
+        seed: seeds the held-out choice.
+        store_depth: also keep the metric depth ``(T, H, W)`` of the first camera.
+        store_pixels: also keep its RGB frames (when recorded).
+        task: dataset name (default: the first episode's task text, else the source name).
+        fps_method: :data:`~lift3d_rl.envs.transforms.FPS_METHODS` entry.
+    """
+
+    num_points: int = 1024
+    crop_low: list[float] | None = None
+    crop_high: list[float] | None = None
+    actions: ActionLayout = field(default_factory=ActionLayout)
+    normalization: str = "zscore"
+    val_episodes: int | None = None
+    val_fraction: float = 0.1
+    val_episode_ids: list[int] | None = None
+    seed: int = 0
+    store_depth: bool = False
+    store_pixels: bool = False
+    task: str | None = None
+    fps_method: str = "bucket"
+
+
+
+def check_episode(ep: RecordedEpisode, calibration: Calibration | None,
+                   layout: ActionLayout, cal_file: str | None) -> None:
+    """Every problem of one episode, raised before anything is written."""
+    where = f"episode {ep.index} ({ep.source})"
+    if ep.action.ndim != 2 or ep.length == 0:
+        raise RecordingError(f"{where}: actions must be (T, A) with T >= 1; got "
+                             f"{ep.action.shape}")
+    lengths = {"action": ep.length}
+    if ep.state is not None:
+        lengths["state"] = int(ep.state.shape[0])
+    for name, arr in {**ep.depth, **{f"{k} rgb": v for k, v in ep.rgb.items()}}.items():
+        lengths[f"{name} frames" if " rgb" not in name else name] = int(arr.shape[0])
+    if ep.point_cloud is not None:
+        lengths["point_cloud"] = int(ep.point_cloud.shape[0])
+    if len(set(lengths.values())) > 1:
+        raise RecordingError(
+            f"{where}: its streams disagree in length ({', '.join(f'{k} {v}' for k, v in lengths.items())}); "  # noqa: E501
+            "every frame needs its action and state: re-export the episode, or drop it")
+    bad = np.flatnonzero(~np.isfinite(np.asarray(ep.action, dtype=np.float64)).all(1))
+    if bad.size:
+        raise RecordingError(f"{where}: NaN/inf actions at frames {bad[:5].tolist()}"
+                             f"{' ...' if bad.size > 5 else ''}; repair or drop those frames "
+                             "before importing (nothing was written)")
+    if ep.state is not None and not np.isfinite(ep.state).all():
+        raise RecordingError(f"{where}: NaN/inf robot state; repair it before importing")
+    try:
+        layout.check(ep.action, source=where)
+    except ValueError as err:
+        raise RecordingError(str(err)) from None
+    if ep.point_cloud is None:
+        if calibration is None:
+            raise RecordingError(f"{where}: depth needs a calibration file (--calibration)")
+        missing = [c.name for c in calibration.cameras if c.name not in ep.depth]
+        if missing:
+            raise RecordingError(
+                f"{where}: no depth for camera(s) {missing} of {cal_file or 'the calibration'} "
+                f"(recorded: {sorted(ep.depth)}); set each camera's `key` to its dataset feature")
+        for cal in calibration.cameras:
+            check_depth_units(ep.depth[cal.name][: min(ep.length, 8)], cal, source=where,
+                              calibration_file=cal_file)
+
