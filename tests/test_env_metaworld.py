@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import gc
 import warnings
 
 import numpy as np
@@ -252,6 +253,27 @@ def test_renderer_is_closed_with_the_env_and_unwrap_errors(tiny_env_cfg):
     assert render._renderer is None
     with pytest.raises(TypeError, match="make_env"):
         unwrap_metaworld(SerialEnv(1, functools.partial(make_env, tiny_env_cfg)))
+
+
+def test_the_renderer_survives_torchrl_dropping_its_cached_parent_clones(tiny_env_cfg):
+    # DepthToPointCloud reads the camera through `self.parent`, which TorchRL builds from
+    # clones of the transforms before it (the depth renderer among them); `env.to(...)`,
+    # called by every new collector, drops that cache. A clone that shared the renderer
+    # closed it then: a reused env (persistent eval workers) failed on its next render.
+    from lift3d_rl.envs import MujocoDepthRender
+
+    env = make_env(tiny_env_cfg, seed=0)
+    first = env.reset(seed=3)[keys.POINT_CLOUD]
+    env = env.to("cpu")  # what Collector.__init__ does to its env
+    gc.collect()
+    torch.testing.assert_close(env.reset(seed=3)[keys.POINT_CLOUD], first)
+    render = next(t for t in env.transform if isinstance(t, MujocoDepthRender))
+    twin = render.clone()  # owns no renderer: it would make its own
+    assert twin._renderer is None and render._renderer is not None
+    del twin
+    gc.collect()
+    env.close()
+    assert render._renderer is None
 
 
 @pytest.mark.slow

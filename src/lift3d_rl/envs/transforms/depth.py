@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import os
-from typing import Any
+from typing import Any, Self
 
 import numpy as np
 import torch
@@ -120,6 +120,22 @@ class MujocoDepthRender(ObservationStepTransform):
         state["_renderer"] = None
         state["_sim"] = None
         return state
+
+    def clone(self) -> Self:
+        """A copy that owns no renderer (it makes its own if it is ever asked to render).
+
+        TorchRL clones the transforms before a transform into that transform's cached
+        ``parent`` env (which :class:`DepthToPointCloud` reads the camera from), and
+        ``Transform.clone`` copies ``__dict__`` past :meth:`__getstate__`. A clone that
+        shared the renderer closed it from its ``__del__`` when the cache was dropped:
+        ``env.to(device)`` drops it, and every new collector calls it, so an env reused by
+        a second collector (persistent evaluation workers) failed with "render cannot be
+        called after close".
+        """
+        twin = super().clone()
+        twin.__dict__["_renderer"] = None
+        twin.__dict__["_sim"] = None
+        return twin
 
     def __del__(self) -> None:
         try:
