@@ -117,3 +117,50 @@ def test_parallel_workers_start_once_match_fresh_ones_and_leave_no_process():
             assert all(w.is_alive() for w in workers)
             raise RuntimeError("boom")
     assert workers and not any(w.is_alive() for w in workers)
+
+
+# --- the real renderer: MetaWorld --------------------------------------------------------
+
+MW_ENV = EnvConfig(task="button-press", image_size=32, num_points=64, max_episode_steps=60)
+
+
+class NoisyExpert(torch.nn.Module):
+    """MetaWorld's scripted expert plus a term read from the point cloud (so the actions
+    depend on every render), recording its actions; it succeeds on some seeds only."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        from lift3d_rl.data.expert import ScriptedExpert
+
+        torch.manual_seed(0)
+        self.noise = torch.nn.Linear(3, 4)
+        self.expert = ScriptedExpert("button-press")
+        self.actions: list[torch.Tensor] = []
+
+    def forward(self, point_cloud, privileged_state):
+        a = (self.expert(privileged_state)
+             + 0.2 * torch.tanh(self.noise(point_cloud.mean(-2)))).clamp(-1, 1)
+        self.actions.append(a.detach().clone())
+        return a
+
+
+def _mw_evaluations(cfg: EvalConfig, persistent: bool, n: int):
+    p = TensorDictModule(NoisyExpert(), [keys.POINT_CLOUD, keys.PRIVILEGED_STATE], [keys.ACTION])
+    with EvalWorkers(enabled=persistent) as pool:
+        outs = [_results(evaluate(p, MW_ENV, cfg)) for _ in range(n)]
+        starts = pool.started
+    return outs, torch.cat(p.module.actions), starts
+
+
+@pytest.mark.mujoco
+@pytest.mark.parametrize("num_envs,parallel", [
+    (1, False), (2, False), pytest.param(2, True, marks=pytest.mark.slow)])
+def test_kept_metaworld_workers_replay_fresh_ones_at_the_second_evaluation(num_envs, parallel):
+    # The quickstart's set-up (MetaWorld's depth renderer, a kept env) failed at its second
+    # evaluation with "render cannot be called after close" (MujocoDepthRender.clone).
+    cfg = EvalConfig(episodes=2, num_envs=num_envs, parallel=parallel, stop_on_success=True)
+    (fresh,), fresh_actions, _ = _mw_evaluations(cfg, persistent=False, n=1)
+    kept, kept_actions, starts = _mw_evaluations(cfg, persistent=True, n=2)
+    assert starts == 1 and kept == [fresh, fresh]
+    assert [ok for _, ok, *_ in fresh] == [True, False]  # a success and a failure
+    assert torch.equal(kept_actions, torch.cat([fresh_actions, fresh_actions]))
