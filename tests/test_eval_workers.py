@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import dataclasses
 import multiprocessing
 
+import numpy as np
 import pytest
 import torch
 from tensordict.nn import TensorDictModule
@@ -164,3 +166,37 @@ def test_kept_metaworld_workers_replay_fresh_ones_at_the_second_evaluation(num_e
     assert starts == 1 and kept == [fresh, fresh]
     assert [ok for _, ok, *_ in fresh] == [True, False]  # a success and a failure
     assert torch.equal(kept_actions, torch.cat([fresh_actions, fresh_actions]))
+
+
+@pytest.mark.mujoco
+def test_videos_reuse_the_kept_single_env_with_the_frames_of_a_video_env(monkeypatch, tmp_path):
+    from lift3d_rl.envs import make_env
+    from lift3d_rl.training import video
+
+    films: list = []
+    monkeypatch.setattr(video, "write_mp4", lambda frames, path, fps: films.append(frames) or path)
+    builds: list = []
+
+    def factory(cfg, **kw):
+        builds.append(cfg.render_rgb)
+        return make_env(cfg, **kw)
+
+    env = dataclasses.replace(MW_ENV, max_episode_steps=12)
+    cfg = EvalConfig(episodes=1, num_envs=1, stop_on_success=True)
+    p = TensorDictModule(NoisyExpert(), [keys.POINT_CLOUD, keys.PRIVILEGED_STATE], [keys.ACTION])
+    fresh_paths = video.record_videos(p, env, [100001, 100000], tmp_path, env_factory=factory)
+    assert builds == [True]  # outside a pool: a video env of its own, rendering RGB
+    fresh_actions = torch.cat(p.module.actions)
+    p.module.actions.clear()
+    with EvalWorkers() as pool:
+        first = _results(evaluate(p, env, cfg, env_factory=factory))
+        p.module.actions.clear()
+        kept_paths = video.record_videos(p, env, [100001, 100000], tmp_path, env_factory=factory)
+        kept_actions = torch.cat(p.module.actions)
+        again = _results(evaluate(p, env, cfg, env_factory=factory))  # rewound after it
+        assert pool.started == 1
+    assert builds == [True, False]  # the videos were filmed on the kept eval env
+    assert kept_paths == fresh_paths and len(films) == 4
+    for a, b in zip(films[:2], films[2:], strict=True):
+        assert a.shape[0] == 13 and np.array_equal(a, b)  # reset + 12 steps
+    assert torch.equal(kept_actions, fresh_actions) and again == first

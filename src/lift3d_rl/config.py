@@ -281,11 +281,10 @@ class EvalConfig:
     videos: int = 2
     mode: str = "collector"  # "collector" (TorchRL Collector over Serial/ParallelEnv) | "loop"
     torch_threads: int = 1  # intra-op threads during rollouts (batch-1 inference + renderer)
-    # keep the eval workers of a training run between evaluations (training/eval_workers.py).
-    # Opt-in: with MetaWorld's depth renderer, a run's second evaluation on the kept env
-    # failed ("render cannot be called after close") in the quickstart; the toy-env tests
-    # pass, the real renderer's life cycle under reuse is not fixed yet.
-    persistent_workers: bool = False
+    # keep the eval workers of a training run between evaluations, and film the videos on
+    # a kept one-worker env (training/eval_workers.py, training/video.py): the same seeds,
+    # results and actions as fresh workers; false: every evaluation builds its own
+    persistent_workers: bool = True
     # Perturbed evaluation (lift3d_rl.envs.perturb): camera, depth noise, lighting,
     # distractors, wider layouts; all off by default.
     perturb: PerturbConfig = field(default_factory=PerturbConfig)

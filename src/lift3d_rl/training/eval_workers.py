@@ -28,7 +28,7 @@ import contextvars
 import dataclasses
 import weakref
 from collections.abc import Callable, Sequence
-from typing import Any
+from typing import Any, NamedTuple
 
 from torchrl.envs import EnvBase, TransformedEnv
 from torchrl.envs.batched_envs import BatchedEnvBase
@@ -77,6 +77,15 @@ class EvalWorkerEnv(TransformedEnv):
         super().__init__(env, tag)
         self.episode_seed_list = [int(s) for s in seeds]
 
+    def cue_episodes(self, seeds: Sequence[int]) -> bool:
+        """Play ``seeds`` at the next resets (a video pass); :meth:`rewind_episodes` after
+        it restores the worker's own. False when the env cannot do it."""
+        owner = _seed_queue_owner(self.base_env)
+        if owner is None:
+            return False
+        owner.set_episode_seeds([int(s) for s in seeds])
+        return True
+
     def rewind_episodes(self) -> bool:
         """Replay the worker's seeds from the first; False when the env cannot do it."""
         owner = _seed_queue_owner(self.base_env)
@@ -105,14 +114,35 @@ def rewind(env: EnvBase) -> bool:
     return False
 
 
+class EnvKey(NamedTuple):
+    """What makes two evaluations' envs interchangeable (:func:`env_key`)."""
+
+    env: str  # repr of the env config, with the evaluation's terminate_on_success
+    seeds: tuple[int, ...]
+    workers: int
+    parallel: bool
+    factory: Any
+    policy: int  # id of the policy, whose env_transforms the env carries
+    perturb: str | None  # repr of eval.perturb when a factor is on, else None
+
+
+def _perturb_key(cfg: Any) -> str | None:
+    perturb = getattr(cfg, "perturb", None)
+    if perturb is None:
+        return None
+    from lift3d_rl.envs.perturb import active_factors
+
+    return repr(perturb) if active_factors(perturb) else None
+
+
 def env_key(env_cfg: Any, cfg: Any, seeds: Sequence[int], env_factory: Any,
-            policy: Any) -> tuple:
+            policy: Any) -> EnvKey:
     """What makes two evaluations' envs interchangeable: the env config (with the eval's
     ``terminate_on_success``), the seeds, the number of workers, serial/parallel, the env
-    factory and the policy (whose ``env_transforms`` the env carries)."""
-    return (repr(dataclasses.replace(env_cfg, terminate_on_success=cfg.stop_on_success)),
-            tuple(int(s) for s in seeds), max(1, min(cfg.num_envs, len(seeds))),
-            bool(cfg.parallel), env_factory, id(policy))
+    factory, the policy (whose ``env_transforms`` the env carries) and the perturbation."""
+    return EnvKey(repr(dataclasses.replace(env_cfg, terminate_on_success=cfg.stop_on_success)),
+                  tuple(int(s) for s in seeds), max(1, min(cfg.num_envs, len(seeds))),
+                  bool(cfg.parallel), env_factory, id(policy), _perturb_key(cfg))
 
 
 def _close_all(envs: dict) -> None:
@@ -134,7 +164,7 @@ class EvalWorkers:
 
     def __init__(self, enabled: bool = True) -> None:
         self.enabled = enabled
-        self._envs: dict[tuple, EnvBase] = {}
+        self._envs: dict[EnvKey, EnvBase] = {}
         self._token: contextvars.Token | None = None
         self.started = 0  # envs built (a test and benchmark counter)
         self._finalizer = weakref.finalize(self, _close_all, self._envs)
@@ -152,7 +182,7 @@ class EvalWorkers:
                 _ACTIVE.reset(self._token)
                 self._token = None
 
-    def acquire(self, key: tuple, build: Callable[[], EnvBase]) -> EnvBase:
+    def acquire(self, key: EnvKey, build: Callable[[], EnvBase]) -> EnvBase:
         """The started env for ``key`` (:func:`env_key`), rewound; ``build()`` makes it the
         first time (the eval env with the policy's transforms) and whenever a kept one
         cannot be rewound."""
@@ -170,6 +200,17 @@ class EvalWorkers:
         if rewind(env):  # only envs that can be rewound are kept
             self._envs[key] = env
         return env
+
+    def in_process_env(self, env_cfg: Any, env_factory: Any, policy: Any) -> EnvBase | None:
+        """A kept one-worker env, in this process, of ``env_cfg`` (its
+        ``terminate_on_success`` as given), ``env_factory`` and ``policy``, with no
+        perturbation; ``None`` if there is none (video recording reuses it)."""
+        want = repr(env_cfg)
+        for key, env in self._envs.items():
+            if (key.env == want and key.workers == 1 and key.factory is env_factory
+                    and key.policy == id(policy) and key.perturb is None):
+                return env
+        return None
 
     def holds(self, env: EnvBase) -> bool:
         """True when ``env`` belongs to the pool (the caller must not close it)."""

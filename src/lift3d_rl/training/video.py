@@ -3,7 +3,17 @@
 RGB renders are expensive on CPU (software GL), so videos are recorded in a separate
 pass over the first ``eval.videos`` evaluation seeds, only at the final evaluation.
 The policy sees the same point clouds as during evaluation (the ``pixels`` key is
-produced alongside and never read by the policy). Each frame shows the camera image
+produced alongside and never read by the policy).
+
+Inside a run's :class:`~lift3d_rl.training.eval_workers.EvalWorkers` block, the pass
+reuses the kept evaluation env when it is one worker in this process (``eval.num_envs:
+1``, no ``eval.perturb``): the env is cued to the video seeds, a second renderer on the
+same simulator and camera films the RGB frame of every observation the policy acts on
+(the depth renders, and so the clouds and actions, are the env's own), and the env is
+rewound afterwards. Batched envs (``num_envs > 1``) get a video env of their own, as
+outside the block: their simulators live in the workers (in other processes for
+``ParallelEnv``), and a started batched env cannot grow a ``pixels`` entry (its buffers
+are laid out from the specs at start-up). Each frame shows the camera image
 (or, without one, the depth map) next to the policy's point cloud, projected by
 :func:`lift3d_rl.viz.render_point_cloud` from a fixed three-quarter view, coloured by
 height (:func:`episode_frames`).
@@ -13,7 +23,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -21,13 +31,16 @@ import numpy as np
 import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
-from torchrl.envs import ExplorationType, set_exploration_type
+from torchrl.envs import Compose, EnvBase, ExplorationType, TransformedEnv, set_exploration_type
 
 from lift3d_rl import keys
 from lift3d_rl.config import EnvConfig
 from lift3d_rl.envs.suite import resolve_env_config
 from lift3d_rl.envs.task_list import is_multitask, task_configs
+from lift3d_rl.envs.transforms import MujocoDepthRender
 from lift3d_rl.threads import torch_threads
+from lift3d_rl.training import eval_workers
+from lift3d_rl.training.eval_workers import EvalWorkerEnv
 from lift3d_rl.training.evaluate import EnvFactory, default_env_factory, with_policy_transforms
 from lift3d_rl.viz import (  # write_mp4: re-exported, its home is viz now
     cloud_bounds,
@@ -92,6 +105,13 @@ def record_videos(policy: TensorDictModuleBase, env_cfg: EnvConfig, seeds: Seque
     factory = env_factory or default_env_factory()
     cfg = dataclasses.replace(resolve_env_config(env_cfg), render_rgb=True,
                               terminate_on_success=stop_on_success)
+    pool = eval_workers.active()
+    kept = (pool.in_process_env(dataclasses.replace(cfg, render_rgb=env_cfg.render_rgb),
+                                env_factory, policy) if pool is not None else None)
+    if kept is not None:
+        paths = _record_on_kept_env(kept, policy, cfg, seeds, out_dir, fps)
+        if paths is not None:
+            return paths
     env = with_policy_transforms(factory(cfg, episode_seeds=list(seeds)), policy)
     was_training = policy.training
     policy.eval()
@@ -106,6 +126,82 @@ def record_videos(policy: TensorDictModuleBase, env_cfg: EnvConfig, seeds: Seque
                                        Path(out_dir) / f"seed_{seed}.mp4", fps))
     finally:
         env.close()
+        policy.train(was_training)
+    return paths
+
+
+class _Filming(TensorDictModuleBase):
+    """``policy``, filming one frame (``film()``) of every observation before acting."""
+
+    def __init__(self, policy: TensorDictModuleBase, film: Callable[[], None]) -> None:
+        super().__init__()
+        self.policy = policy
+        self.film = film
+        self.in_keys, self.out_keys = list(policy.in_keys), list(policy.out_keys)
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        self.film()
+        return self.policy(tensordict)
+
+
+def _parts_of(env: EnvBase) -> tuple[EvalWorkerEnv | None, MujocoDepthRender | None]:
+    """The worker env and the (first camera's) depth renderer inside a kept eval env."""
+    worker, render, obj = None, None, env
+    while isinstance(obj, TransformedEnv):
+        if isinstance(obj, EvalWorkerEnv) and worker is None:
+            worker = obj
+        transforms = obj.transform if isinstance(obj.transform, Compose) else [obj.transform]
+        render = render or next((t for t in transforms if isinstance(t, MujocoDepthRender)),
+                                None)
+        obj = obj.base_env
+    return worker, render
+
+
+def _record_on_kept_env(env: EnvBase, policy: TensorDictModuleBase, cfg: EnvConfig,
+                        seeds: Sequence[int], out_dir: str | os.PathLike,
+                        fps: int) -> list[Path] | None:
+    """:func:`record_videos` on a kept one-worker eval env (see the module docstring);
+    ``None`` when the env is not a MuJoCo point-cloud env that can be cued to seeds."""
+    worker, depth = _parts_of(env)
+    if worker is None or depth is None or not worker.cue_episodes(seeds):
+        return None
+    camera: MujocoDepthRender | None = None
+    frames: list[torch.Tensor] = []
+
+    def film() -> None:
+        nonlocal camera
+        if camera is None:  # on the simulator the depth renderer draws (known after a reset)
+            if depth._sim is None:
+                raise RuntimeError("the kept evaluation env has not rendered yet")
+            model, data = depth._sim
+            samples = model.vis.quality.offsamples  # fast_rgb zeroes it for its own context
+            camera = MujocoDepthRender.for_simulator(
+                model, data, depth.camera, depth.height, depth.width, rgb=True,
+                fast_rgb=cfg.fast_rgb)
+            camera._ensure_renderer()
+            model.vis.quality.offsamples = samples
+        frames.append(torch.from_numpy(camera.render()[1]))
+
+    was_training = policy.training
+    policy.eval()
+    paths = []
+    try:
+        with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC), \
+                torch_threads(1):
+            for seed in seeds:
+                frames.clear()
+                td = env.rollout(cfg.max_episode_steps, _Filming(policy, film),
+                                 break_when_any_done=True, auto_cast_to_device=True)
+                film()  # the last observation
+                shown = torch.stack(frames)
+                td.set(keys.PIXELS, shown[:-1])
+                td.set(("next", keys.PIXELS), shown[1:])
+                paths.append(write_mp4(episode_frames(td),
+                                       Path(out_dir) / f"seed_{seed}.mp4", fps))
+    finally:
+        if camera is not None:
+            camera.close()
+        worker.rewind_episodes()  # the next evaluation plays its own seeds again
         policy.train(was_training)
     return paths
 

@@ -74,12 +74,22 @@ class MujocoDepthRender(ObservationStepTransform):
         self._sim: tuple[Any, Any] | None = None
         self._cam_id = -1
 
+    @classmethod
+    def for_simulator(cls, model: Any, data: Any, camera: str, height: int,
+                      width: int | None = None, **kwargs: Any) -> MujocoDepthRender:
+        """A renderer of ``(model, data)`` outside any env: call :meth:`render`, then
+        :meth:`close` (e.g. RGB video frames of a running env that renders depth only)."""
+        render = cls(camera, height, width, **kwargs)
+        render._sim = (model, data)
+        return render
+
     # -- renderer lifecycle -------------------------------------------------------------
     def _ensure_renderer(self) -> tuple[Any, Any]:
         if self._renderer is None:
             import mujoco
 
-            model, data = find_mujoco_sim(self)
+            # a preset simulator (one outside any env: video frames of a kept eval env)
+            model, data = self._sim if self._sim is not None else find_mujoco_sim(self)
             self._cam_id = camera_id(model, self.camera)
             vis = model.vis.global_
             vis.offwidth = max(int(vis.offwidth), self.width)
