@@ -6,6 +6,7 @@ import math
 
 import pytest
 import torch
+from tensordict import TensorDict
 from test_training_toys import tiny_bc_config, toy_data_factory, toy_policy_factory
 
 from lift3d_rl import keys
@@ -13,6 +14,7 @@ from lift3d_rl.config import OptimConfig
 from lift3d_rl.training import (
     BCUpdater,
     EpochSampler,
+    GradientStep,
     NonFiniteLossError,
     make_loss,
     make_optimizer,
@@ -54,6 +56,50 @@ def test_nan_loss_names_step_and_batch(tmp_path):
     batch[keys.POINT_CLOUD][0, 0, 0] = float("nan")
     with pytest.raises(NonFiniteLossError, match=r"step 7.*point_cloud.*non_finite=1"):
         BCUpdater(loss, opt)(batch, step=7)
+
+
+def _regression_step(check_every):
+    torch.manual_seed(0)
+    net = torch.nn.Linear(3, 1)
+
+    def loss_fn(b):
+        return TensorDict(loss=((net(b["x"]).squeeze(-1) - b["y"]) ** 2).mean())
+
+    x = torch.randn(8, 3)
+    batch = TensorDict(x=x, y=x.sum(-1), batch_size=[8])
+    step = GradientStep(loss_fn, torch.optim.SGD(net.parameters(), lr=0.1), grad_clip=1.0,
+                        check_every=check_every)
+    return step, batch
+
+
+def test_the_nan_guard_reads_the_host_only_every_check_every_steps(monkeypatch):
+    step, batch = _regression_step(check_every=4)
+    reads: list[str] = []
+    for name in ("__bool__", "__float__", "item"):  # every way a tensor reaches the host
+        real = getattr(torch.Tensor, name)
+        monkeypatch.setattr(torch.Tensor, name,
+                            lambda t, _r=real, _n=name: reads.append(_n) or _r(t))
+    for s in range(3):
+        step(batch, step=s)
+    assert reads == []  # no host sync on the steps between two checks
+    step(batch, step=3)
+    assert reads == ["__bool__"]  # one read of the device flag at the 4th step
+    monkeypatch.undo()
+    bad = batch.clone()
+    bad["x"][2, 1] = float("nan")
+    step(batch, step=4)
+    step(bad, step=5)  # noted on the device, not raised yet
+    step(bad, step=6)
+    with pytest.raises(NonFiniteLossError,
+                       match=r"loss nan at step 5 \(checked steps 4-7\).*'x'.*non_finite=1"):
+        step(batch, step=7)
+    # the weights took step 5's update (nan); the record restarted after the error
+    step(batch, step=8)
+    with pytest.raises(NonFiniteLossError, match=r"loss nan at step 8; batch"):
+        step.check_finite()  # an explicit check (fit's, before a checkpoint)
+    step.check_finite()  # nothing pending
+    with pytest.raises(ValueError, match="check_every"):
+        _regression_step(check_every=0)
 
 
 @pytest.mark.parametrize("schedule,warmup,expect", [

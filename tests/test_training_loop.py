@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 
 import pytest
 import torch
@@ -13,7 +14,14 @@ from test_training_toys import (
     toy_policy_factory,
 )
 
-from lift3d_rl.training import CheckpointMismatchError, RunDir, load_checkpoint, train
+from lift3d_rl import keys
+from lift3d_rl.training import (
+    CheckpointMismatchError,
+    NonFiniteLossError,
+    RunDir,
+    load_checkpoint,
+    train,
+)
 from lift3d_rl.training import metrics as M
 from lift3d_rl.training.logger import read_metrics_csv
 
@@ -127,3 +135,29 @@ def test_resume_with_other_config_or_architecture_fails(tmp_path):
 def test_bad_loop_settings_name_the_option(tmp_path, key, value, match):
     with pytest.raises(ValueError, match=match):
         train(tiny_bc_config(tmp_path, **{key: value}), **TOYS)
+
+
+def _nan_data(env_cfg, data_cfg):
+    train_td, val_td = toy_data_factory(env_cfg, data_cfg)
+    train_td[keys.POINT_CLOUD][37, 0, 0] = float("nan")  # one sample of one batch
+    return train_td, val_td
+
+
+@pytest.mark.parametrize("every", [None, 1])
+def test_a_nan_loss_stops_the_run_before_any_checkpoint_takes_its_weights(tmp_path, every):
+    # the steps check their loss lazily (no host sync per step); fit checks before every
+    # checkpoint and at the epoch's end, so the error names the bad step and no file
+    # holds the weights it updated
+    cfg = tiny_bc_config(tmp_path, **{"eval.videos": 0, "checkpoint_every_steps": every})
+    with pytest.raises(NonFiniteLossError, match=r"loss nan at step (\d+).*non_finite=1") as e:
+        train(cfg, **{**TOYS, "data_factory": _nan_data})
+    bad = int(re.search(r"at step (\d+)", str(e.value)).group(1))
+    assert bad == 6  # in the first epoch (8 steps), where the seeded shuffle puts it
+    run = RunDir(cfg.run_dir)
+    if every is None:  # checked at the epoch's end: all 8 steps, nothing saved
+        assert "(checked steps 0-7)" in str(e.value) and not run.last.exists()
+    else:  # the last checkpoint is the one before the bad step (6), its weights finite
+        saved = load_checkpoint(run.last)
+        assert saved["counters"]["step"] == bad
+        assert all(torch.isfinite(v).all() for v in saved["model"].values()
+                   if v.is_floating_point())

@@ -26,7 +26,12 @@ from lift3d_rl.training import distributed
 from lift3d_rl.training.device import autocast, static_batches
 from lift3d_rl.training.evaluate import EnvFactory, evaluate
 from lift3d_rl.training.loop import EpochSampler, Objective
-from lift3d_rl.training.optim import GradientStep, make_optimizer, make_scheduler
+from lift3d_rl.training.optim import (
+    FINITE_CHECK_EVERY,
+    GradientStep,
+    make_optimizer,
+    make_scheduler,
+)
 
 LOSS_KEY = "loss_bc"
 
@@ -56,13 +61,15 @@ class BCUpdater(GradientStep):
         scheduler: stepped after every optimiser step (or ``None``).
         grad_clip: max total gradient norm, or ``None`` for no clipping.
         precision: ``"fp32"`` or ``"bf16"`` (autocast of the forward pass and loss).
+        check_every: steps between host reads of the loss's finiteness (:class:`GradientStep`).
     """
 
     def __init__(self, loss: BCLoss, optimizer: torch.optim.Optimizer,
                  scheduler: torch.optim.lr_scheduler.LRScheduler | None = None,
-                 grad_clip: float | None = None, precision: str = "fp32") -> None:
+                 grad_clip: float | None = None, precision: str = "fp32",
+                 check_every: int = 1) -> None:
         super().__init__(loss, optimizer, scheduler, grad_clip, loss_key=LOSS_KEY, name="BC",
-                         precision=precision)
+                         precision=precision, check_every=check_every)
         self.loss = loss
 
 
@@ -149,7 +156,7 @@ class BCObjective(Objective):
         steps = self.make_sampler(distributed.current()).steps_per_epoch
         self.scheduler = make_scheduler(cfg.optim, self.optimizer, cfg.optim.epochs * steps)
         self.step_fn = BCUpdater(self.loss, self.optimizer, self.scheduler, cfg.optim.grad_clip,
-                                 precision=cfg.precision)
+                                 precision=cfg.precision, check_every=FINITE_CHECK_EVERY)
 
     def make_sampler(self, info: Any) -> EpochSampler:
         """The loop's batches: balanced over the tasks with ``data.balance_tasks``."""

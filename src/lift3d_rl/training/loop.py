@@ -256,6 +256,18 @@ class Objective(abc.ABC):
             return not math.isnan(score)
         return score > best if self.score_mode == "max" else score < best
 
+    def check_finite(self) -> None:
+        """Raise if an :meth:`update` since the last check had a non-finite loss.
+
+        Updates need not read their loss on the host (a sync per step): the default
+        checks a :class:`~lift3d_rl.training.optim.GradientStep` under ``step_fn``, whose
+        ``check_every`` says how often it checks by itself; :func:`fit` calls this before
+        every checkpoint and evaluation, so no weights after a bad step are kept.
+        """
+        check = getattr(getattr(self, "step_fn", None), "check_finite", None)
+        if callable(check):
+            check()
+
     def train_metrics(self, means: dict[str, float]) -> dict[str, float]:
         """Map the epoch means of :meth:`update`'s scalars to metric names.
 
@@ -281,6 +293,11 @@ def _save(path, cfg: RunConfig, state: TrainState, objective: Objective,
     ckpt.save_checkpoint(path, model=objective.model, optimizer=objective.optimizer,
                          scheduler=objective.scheduler, config=config_dict(cfg),
                          counters=state.to_dict(), rng_state=rng_state)
+
+
+def _floats(sums: dict[str, Any]) -> dict[str, float]:
+    """The loop's running sums (device scalars) as floats: one host sync."""
+    return {k: float(v) for k, v in sums.items()}
 
 
 def fit(cfg: RunConfig, objective: Objective, run: RunDir, *, resume: bool = False,
@@ -327,7 +344,7 @@ def fit(cfg: RunConfig, objective: Objective, run: RunDir, *, resume: bool = Fal
     bar.update(state.epoch)
     for epoch in range(state.epoch, cfg.optim.epochs):
         # a resumed epoch continues the sums of its steps before the interruption
-        sums: dict[str, float] = dict(state.epoch_sums) if state.step_in_epoch else {}
+        sums: dict[str, Any] = dict(state.epoch_sums) if state.step_in_epoch else {}
         earlier = state.step_in_epoch if sums else 0  # steps in sums from before
         n_steps, n_samples, timer = 0, 0, Timer()
         steps_bar = console.progress(desc=f"epoch {epoch + 1}", unit="step", leave=False,
@@ -336,27 +353,33 @@ def fit(cfg: RunConfig, objective: Objective, run: RunDir, *, resume: bool = Fal
         with timer:
             for idx in sampler.batches(epoch, skip=state.step_in_epoch):
                 out = objective.update(objective.train_data[idx], step=state.step)
-                for k, v in out.items():
-                    sums[k] = sums.get(k, 0.0) + float(v)
+                for k, v in out.items():  # summed on their device (float64, as floats
+                    # would be): no host sync per step
+                    sums[k] = sums.get(k, 0.0) + (v.detach().double() if torch.is_tensor(v)
+                                                  else float(v))
                 n_steps += 1
                 n_samples += int(idx.shape[0])
                 state.step += 1
                 state.step_in_epoch += 1
                 steps_bar.update()
                 if not steps_bar.disable and (n_steps % 10 == 0 or n_steps < 10):
-                    # float(v) above already synchronised; this reads the running means
+                    # the log interval: the one place in the loop that reads a step's loss
                     steps_bar.set_postfix(console.step_postfix(
-                        sums.get("loss", float("nan")) / n_steps,
+                        float(sums.get("loss", float("nan"))) / n_steps,
                         objective.optimizer.param_groups[0]["lr"],
                         n_samples / max(timer.running_s, 1e-9)),
                         refresh=n_steps == 1)  # drawn at once, then at tqdm's pace
                 if state.step >= max_steps:
                     break
-                if every and state.step % every == 0 and info.is_main:  # mid-epoch resume point
-                    state.elapsed_s = elapsed_before + time.perf_counter() - start
-                    state.epoch_sums = dict(sums)
-                    save(run.last, ckpt.get_rng_state())
+                if every and state.step % every == 0:  # mid-epoch resume point
+                    objective.check_finite()  # (every rank) no weights after a bad loss
+                    if info.is_main:
+                        state.elapsed_s = elapsed_before + time.perf_counter() - start
+                        state.epoch_sums = _floats(sums)
+                        save(run.last, ckpt.get_rng_state())
         steps_bar.close()
+        objective.check_finite()  # the epoch's steps, before its metrics and checkpoints
+        sums = _floats(sums)
         distributed.broadcast_module(objective.model, buffers_only=True)
         if state.step_in_epoch >= sampler.steps_per_epoch:
             state.epoch, state.step_in_epoch = epoch + 1, 0

@@ -43,7 +43,12 @@ from lift3d_rl.training import distributed
 from lift3d_rl.training.device import autocast, resolve_device
 from lift3d_rl.training.loop import EpochSampler, Objective, TrainState, fit, start_run
 from lift3d_rl.training.mae_grid import plot_reconstructions
-from lift3d_rl.training.optim import GradientStep, make_optimizer, make_scheduler
+from lift3d_rl.training.optim import (
+    FINITE_CHECK_EVERY,
+    GradientStep,
+    make_optimizer,
+    make_scheduler,
+)
 from lift3d_rl.training.resume_checks import say_how_to_resume, verify_finished_run
 from lift3d_rl.training.rundir import RunDir, write_json_atomic
 
@@ -95,7 +100,8 @@ class MAEObjective(Objective):
                              distributed.current()).steps_per_epoch
         self.scheduler = make_scheduler(cfg.optim, self.optimizer, cfg.optim.epochs * steps)
         self.step_fn = GradientStep(self.losses, self.optimizer, self.scheduler,
-                                    cfg.optim.grad_clip, name="MAE", precision=cfg.precision)
+                                    cfg.optim.grad_clip, name="MAE", precision=cfg.precision,
+                                    check_every=FINITE_CHECK_EVERY)
 
     def masks(self, scores: torch.Tensor, generator: torch.Generator | None = None
               ) -> tuple[torch.Tensor, torch.Tensor]:

@@ -42,6 +42,7 @@ from lift3d_rl.data.actions import (
 from lift3d_rl.training import metrics as M
 from lift3d_rl.training.bc import LOSS_KEY, BCObjective, BCUpdater, validation_loss
 from lift3d_rl.training.device import autocast
+from lift3d_rl.training.optim import FINITE_CHECK_EVERY
 
 __all__ = ["OfflineBCConfig", "OfflineBCObjective", "RotationAwareLoss", "train_offline"]
 
@@ -161,7 +162,8 @@ class OfflineBCObjective(BCObjective):
                                  "imported with --action-rotation ...) and a feed-forward policy")
             self.loss = RotationAwareLoss(policy, cfg.rotation_weight)
             self.step_fn = BCUpdater(self.loss, self.optimizer, self.scheduler,
-                                     cfg.optim.grad_clip, precision=cfg.precision)
+                                     cfg.optim.grad_clip, precision=cfg.precision,
+                                     check_every=FINITE_CHECK_EVERY)
 
     def physical(self, normalised: torch.Tensor) -> torch.Tensor:
         return self.stats.denormalize(normalised) if self.stats is not None else normalised

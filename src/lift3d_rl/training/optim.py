@@ -28,6 +28,12 @@ class NonFiniteLossError(FloatingPointError):
     """The loss became NaN/inf; the message names the step and the batch statistics."""
 
 
+# Steps between two host reads of the finiteness flag in training runs (the objectives'
+# GradientStep): reading a device value syncs host and device, which stalls a GPU's queue
+# of launches every step; 10 steps is also the progress bar's refresh of the loss.
+FINITE_CHECK_EVERY = 10
+
+
 def make_optimizer(cfg: OptimConfig, params: Iterable[torch.nn.Parameter]) -> torch.optim.Adam:
     """``cfg.optimizer`` (Adam or AdamW) with ``cfg.lr``, ``cfg.betas``, ``cfg.weight_decay``."""
     if len(cfg.betas) != 2:
@@ -93,12 +99,29 @@ class GradientStep:
         name: what the loss is called in error messages ("BC", "MAE").
         precision: ``"fp32"``, or ``"bf16"``: the loss (forward pass) runs under
             ``torch.autocast`` on the parameters' device; backward and the step stay fp32.
+        check_every: read the loss's finiteness on the host every this many steps. ``1``
+            (default): every step, raising before the bad step's update. More: the steps
+            in between only update a flag on the device (no host sync); the check raises
+            for the first bad step of the interval, naming it, its loss and its batch. A
+            bad step's update has then already reached the weights: call
+            :meth:`check_finite` before saving them (:func:`~lift3d_rl.training.loop.fit`
+            does, before every checkpoint and at every epoch end).
     """
 
     def __init__(self, loss_fn: LossFn, optimizer: torch.optim.Optimizer,
                  scheduler: torch.optim.lr_scheduler.LRScheduler | None = None,
                  grad_clip: float | None = None, *, loss_key: str = "loss",
-                 name: str = "training", precision: str = "fp32") -> None:
+                 name: str = "training", precision: str = "fp32",
+                 check_every: int = 1) -> None:
+        if check_every < 1:
+            raise ValueError(f"check_every must be >= 1; got {check_every}")
+        self.check_every = int(check_every)
+        # unchecked steps: (step, batch), and on the device: any non-finite loss yet, the
+        # first bad step and its loss
+        self._pending: list[tuple[int, TensorDictBase]] = []
+        self._bad: torch.Tensor | None = None
+        self._first: torch.Tensor | None = None
+        self._first_loss: torch.Tensor | None = None
         self.loss_fn = loss_fn
         self.optimizer = optimizer
         self.scheduler = scheduler
@@ -118,7 +141,8 @@ class GradientStep:
             scalar entries of the loss output.
 
         Raises:
-            NonFiniteLossError: if the loss is NaN/inf (names ``step`` and batch stats).
+            NonFiniteLossError: at a check (``check_every``) when a loss since the last
+                one was NaN/inf (names the step, its loss and its batch statistics).
         """
         self.optimizer.zero_grad(set_to_none=True)
         if self.device.type == "cuda":  # a new step for CUDA graphs (compile_mode=reduce-overhead)
@@ -126,14 +150,9 @@ class GradientStep:
         with autocast(self.device, self.precision):
             out = self.loss_fn(batch)
         loss = out[self.loss_key].float()
-        if not distributed.all_true(bool(torch.isfinite(loss))):
-            where = "" if torch.isfinite(loss) else f" {loss.item()}"
-            raise NonFiniteLossError(
-                f"non-finite {self.name} loss{where} at step {step}; batch statistics (rank "
-                f"{distributed.current().rank}): "
-                f"{batch_statistics(batch)}. Lower optim.lr, set optim.grad_clip, or check "
-                "the training data for NaNs."
-            )
+        self._record(loss.detach(), step, batch)
+        if len(self._pending) >= self.check_every:
+            self.check_finite()  # before this step's update reaches the weights
         loss.backward()
         distributed.average_gradients(self.params)
         max_norm = self.grad_clip if self.grad_clip is not None else float("inf")
@@ -150,6 +169,50 @@ class GradientStep:
         return result
 
     __call__ = update
+
+    def _record(self, loss: torch.Tensor, step: int, batch: TensorDictBase) -> None:
+        """Note ``loss``'s finiteness on its device (no host sync)."""
+        bad = ~torch.isfinite(loss)
+        at = torch.full_like(loss, step, dtype=torch.int64)
+        if self._bad is None or self._first is None or self._first_loss is None:
+            self._bad, self._first, self._first_loss = bad, at, loss
+        else:
+            new = bad & ~self._bad  # the first bad step of the interval
+            self._first = torch.where(new, at, self._first)
+            self._first_loss = torch.where(new, loss, self._first_loss)
+            self._bad = self._bad | bad
+        self._pending.append((step, batch))
+
+    def check_finite(self) -> None:
+        """Read the flag of the steps since the last check (one host sync; on every DDP
+        rank together) and forget them.
+
+        Raises:
+            NonFiniteLossError: one of those steps had a NaN/inf loss.
+        """
+        if not self._pending or self._bad is None:
+            return
+        pending, bad = self._pending, bool(self._bad)
+        first, first_loss = self._first, self._first_loss
+        self._pending, self._bad, self._first, self._first_loss = [], None, None, None
+        if distributed.all_true(not bad):
+            return
+        steps = (f"steps {pending[0][0]}-{pending[-1][0]}" if len(pending) > 1
+                 else f"step {pending[0][0]}")
+        if bad and first is not None and first_loss is not None:
+            at = int(first.item())
+            batch = next(b for s, b in pending if s == at)
+            where = (f" {first_loss.item()} at step {at}"
+                     + (f" (checked {steps})" if len(pending) > 1 else ""))
+            rank = distributed.current().rank
+            stats = f"batch statistics (rank {rank}): {batch_statistics(batch)}"
+        else:  # another rank's loss
+            where = f" on another rank, in {steps}"
+            stats = f"this rank (rank {distributed.current().rank}) was finite"
+        raise NonFiniteLossError(
+            f"non-finite {self.name} loss{where}; {stats}. Lower optim.lr, set "
+            "optim.grad_clip, or check the training data for NaNs."
+        )
 
 
 def batch_statistics(batch: TensorDictBase) -> dict[str, str]:
