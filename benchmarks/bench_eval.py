@@ -139,7 +139,8 @@ def bench_persistent(policy, env_cfg, ecfg_of, n: int, count: int, repeats: int)
     print(f"\n{count} evaluations of a run, total wall time incl. worker start-up "
           f"(median over {repeats} interleaved repeat(s)):")
     for label, e in ((f"ParallelEnv({n})", ecfg_of(num_envs=n, parallel=True)),
-                     (f"SerialEnv({n})", ecfg_of(num_envs=n))):
+                     (f"SerialEnv({n})", ecfg_of(num_envs=n)),
+                     ("1 env", ecfg_of(num_envs=1))):  # the quickstart's evaluation
         walls: dict[bool, list[float]] = {False: [], True: []}
         same = True
         for _ in range(repeats):

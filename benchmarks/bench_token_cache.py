@@ -2,6 +2,7 @@
 
     python benchmarks/bench_token_cache.py                    # quickstart + paper policy
     python benchmarks/bench_token_cache.py --configs quickstart --steps 5 --repeats 3
+    python benchmarks/bench_token_cache.py --compile --batch 4  # + cached and compiled
 
 For each policy (the ``quickstart`` preset's and the ``paper`` preset's ViT-B/32 + LoRA,
 random-init weights: same compute as pretrained), the real BC update (``BCUpdater``:
@@ -11,7 +12,9 @@ carries :data:`~lift3d_rl.keys.TOKEN_INDEX`, as training batches do by default).
 variants alternate within each repeat (the machine is shared), and the medians are
 compared. The tokenizer's share of a step is measured separately on the same batch: its
 forward (normalisation, FPS + kNN when live, Linear + max-pool) and backward, over the
-whole step's time.
+whole step's time. ``--compile`` adds a third variant, cached and compiled
+(``compile=true``, inductor's default mode: on a CPU, C++/OpenMP kernels; CUDA graphs
+need a GPU), whose compilation time (the first step) is printed apart.
 """
 
 from __future__ import annotations
@@ -28,6 +31,7 @@ from lift3d_rl import keys
 from lift3d_rl.models import make_policy
 from lift3d_rl.models.token_cache import attach_token_index, token_index
 from lift3d_rl.training import BCUpdater, make_loss, make_optimizer
+from lift3d_rl.training.device import compile_policy
 
 
 def synthetic_batch(cfg, batch: int):
@@ -44,9 +48,11 @@ def synthetic_batch(cfg, batch: int):
 class Variant:
     """One policy + optimiser; ``step()`` times one update, ``split()`` the tokenizer part."""
 
-    def __init__(self, cfg, batch: int, cached: bool) -> None:
+    def __init__(self, cfg, batch: int, cached: bool, compiled: bool = False) -> None:
         torch.manual_seed(0)
         self.policy = make_policy(cfg.policy, cfg.env, action_dim=4, state_dim=4).train()
+        if compiled:
+            compile_policy(self.policy, "default")  # what compile=true does to a run's policy
         self.update = BCUpdater(make_loss(self.policy),
                                 make_optimizer(cfg.optim, self.policy.parameters()))
         self.data = synthetic_batch(cfg, batch)
@@ -78,6 +84,8 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=3, help="timed updates per variant per repeat")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--threads", type=int, default=None, help="torch intra-op threads")
+    ap.add_argument("--compile", action="store_true",
+                    help="also time the cached policy compiled (compile=true)")
     args = ap.parse_args()
     if args.threads:
         torch.set_num_threads(args.threads)
@@ -90,11 +98,14 @@ def main() -> None:
         enc = cfg.policy.encoder
         variants = {"live": Variant(cfg, args.batch, False),
                     "cached": Variant(cfg, args.batch, True)}
+        if args.compile:
+            variants["cached+compile"] = Variant(cfg, args.batch, True, compiled=True)
         t0 = time.perf_counter()
         token_index(variants["cached"].tokenize, variants["cached"].data[keys.POINT_CLOUD])
         build_s = (time.perf_counter() - t0) / args.batch
-        for v in variants.values():  # warm-up (lazy Adam state, allocator)
-            v.step()
+        warm = {}
+        for k, v in variants.items():  # warm-up (lazy Adam state, allocator, compilation)
+            warm[k] = v.step()
             v.tokenizer_seconds()
         steps: dict[str, list[float]] = {k: [] for k in variants}
         toks: dict[str, list[float]] = {k: [] for k in variants}
@@ -107,11 +118,16 @@ def main() -> None:
         print(f"\n{name}: {enc.backbone} {enc.update}, {cfg.env.num_points} points, "
               f"{enc.num_tokens} tokens, k={enc.knn}, {enc.tokenizer_stages} stages")
         for k in variants:
-            print(f"  {k:7s} step {med[k]:7.3f} s = {args.batch / med[k]:7.1f} samples/s | "
+            print(f"  {k:14s} step {med[k]:7.3f} s = {args.batch / med[k]:7.1f} samples/s | "
                   f"tokenizer fwd+bwd {tok[k]:7.3f} s = {100 * tok[k] / med[k]:5.1f} % of a step"
                   f" (min-max step {min(steps[k]):.3f}-{max(steps[k]):.3f} s)")
         print(f"  ratio cached / live samples/s = {med['live'] / med['cached']:.2f}x; "
               f"building the cache: {1e3 * build_s:.1f} ms per cloud, once per dataset")
+        if args.compile:
+            c = med["cached+compile"]
+            print(f"  ratio cached+compile / live = {med['live'] / c:.2f}x, / cached = "
+                  f"{med['cached'] / c:.2f}x; compiling (first step): "
+                  f"{warm['cached+compile']:.1f} s")
 
 
 if __name__ == "__main__":
