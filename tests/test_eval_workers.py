@@ -100,6 +100,20 @@ def test_the_pool_is_only_active_inside_its_block_and_closes_on_error():
         assert off.started == 0
 
 
+@pytest.mark.parametrize("max_workers,starts", [(3, 2), (2, 3)])
+def test_the_least_recently_used_env_is_closed_beyond_max_workers(max_workers, starts):
+    two = EvalConfig(episodes=4, seed_start=40, num_envs=2)  # 2 workers
+    one = EvalConfig(episodes=2, seed_start=50, num_envs=1)  # 1 worker
+    p = policy()
+    with EvalWorkers(max_workers=max_workers) as pool:
+        first = _results(evaluate(p, ENV, two, env_factory=make_toy_env))
+        (kept,) = pool._envs.values()
+        evaluate(p, ENV, one, env_factory=make_toy_env)
+        assert kept.is_closed == (max_workers == 2)  # 2 + 1 workers do not fit in 2
+        assert _results(evaluate(p, ENV, two, env_factory=make_toy_env)) == first
+        assert pool.started == starts and sum(k.workers for k in pool._envs) <= max_workers
+
+
 @pytest.mark.slow
 def test_parallel_workers_start_once_match_fresh_ones_and_leave_no_process():
     cfg = EvalConfig(episodes=4, seed_start=40, num_envs=2, parallel=True, stop_on_success=True)

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import contextvars
 import dataclasses
+import os
 import weakref
 from collections.abc import Callable, Sequence
 from typing import Any, NamedTuple
@@ -160,10 +161,18 @@ class EvalWorkers:
     One env (with its workers) per distinct evaluation: env config, seeds, number of
     workers, serial/parallel, env factory and policy. ``enabled=False`` makes the block a
     no-op (every evaluation builds and closes its own workers).
+
+    Args:
+        enabled: keep envs at all.
+        max_workers: most workers kept together (an env of ``n`` workers counts ``n``);
+            beyond it the least recently used envs are closed (a task list evaluated with
+            many ``ParallelEnv`` workers per task would otherwise keep every task's
+            processes alive). Default: 16, or the number of cores when larger.
     """
 
-    def __init__(self, enabled: bool = True) -> None:
+    def __init__(self, enabled: bool = True, max_workers: int | None = None) -> None:
         self.enabled = enabled
+        self.max_workers = max_workers if max_workers is not None else max(16, os.cpu_count() or 1)
         self._envs: dict[EnvKey, EnvBase] = {}
         self._token: contextvars.Token | None = None
         self.started = 0  # envs built (a test and benchmark counter)
@@ -186,12 +195,13 @@ class EvalWorkers:
         """The started env for ``key`` (:func:`env_key`), rewound; ``build()`` makes it the
         first time (the eval env with the policy's transforms) and whenever a kept one
         cannot be rewound."""
-        env = self._envs.get(key)
+        env = self._envs.pop(key, None)  # re-inserted last: the most recently used
         if env is not None:
             if rewind(env):
+                self._envs[key] = env
                 return env
-            del self._envs[key]
             env.close(raise_if_closed=False)
+        self._evict(room_for=key.workers)
         env = build()
         self.started += 1
         base = env.base_env if type(env) is TransformedEnv else env
@@ -200,6 +210,12 @@ class EvalWorkers:
         if rewind(env):  # only envs that can be rewound are kept
             self._envs[key] = env
         return env
+
+    def _evict(self, room_for: int) -> None:
+        """Close the least recently used envs until ``room_for`` more workers fit."""
+        while self._envs and sum(k.workers for k in self._envs) + room_for > self.max_workers:
+            oldest = next(iter(self._envs))
+            self._envs.pop(oldest).close(raise_if_closed=False)
 
     def in_process_env(self, env_cfg: Any, env_factory: Any, policy: Any) -> EnvBase | None:
         """A kept one-worker env, in this process, of ``env_cfg`` (its
