@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import dataclasses
 import multiprocessing
 
+import numpy as np
 import pytest
 import torch
 from tensordict.nn import TensorDictModule
@@ -98,6 +100,20 @@ def test_the_pool_is_only_active_inside_its_block_and_closes_on_error():
         assert off.started == 0
 
 
+@pytest.mark.parametrize("max_workers,starts", [(3, 2), (2, 3)])
+def test_the_least_recently_used_env_is_closed_beyond_max_workers(max_workers, starts):
+    two = EvalConfig(episodes=4, seed_start=40, num_envs=2)  # 2 workers
+    one = EvalConfig(episodes=2, seed_start=50, num_envs=1)  # 1 worker
+    p = policy()
+    with EvalWorkers(max_workers=max_workers) as pool:
+        first = _results(evaluate(p, ENV, two, env_factory=make_toy_env))
+        (kept,) = pool._envs.values()
+        evaluate(p, ENV, one, env_factory=make_toy_env)
+        assert kept.is_closed == (max_workers == 2)  # 2 + 1 workers do not fit in 2
+        assert _results(evaluate(p, ENV, two, env_factory=make_toy_env)) == first
+        assert pool.started == starts and sum(k.workers for k in pool._envs) <= max_workers
+
+
 @pytest.mark.slow
 def test_parallel_workers_start_once_match_fresh_ones_and_leave_no_process():
     cfg = EvalConfig(episodes=4, seed_start=40, num_envs=2, parallel=True, stop_on_success=True)
@@ -117,3 +133,84 @@ def test_parallel_workers_start_once_match_fresh_ones_and_leave_no_process():
             assert all(w.is_alive() for w in workers)
             raise RuntimeError("boom")
     assert workers and not any(w.is_alive() for w in workers)
+
+
+# --- the real renderer: MetaWorld --------------------------------------------------------
+
+MW_ENV = EnvConfig(task="button-press", image_size=32, num_points=64, max_episode_steps=60)
+
+
+class NoisyExpert(torch.nn.Module):
+    """MetaWorld's scripted expert plus a term read from the point cloud (so the actions
+    depend on every render), recording its actions; it succeeds on some seeds only."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        from lift3d_rl.data.expert import ScriptedExpert
+
+        torch.manual_seed(0)
+        self.noise = torch.nn.Linear(3, 4)
+        self.expert = ScriptedExpert("button-press")
+        self.actions: list[torch.Tensor] = []
+
+    def forward(self, point_cloud, privileged_state):
+        a = (self.expert(privileged_state)
+             + 0.2 * torch.tanh(self.noise(point_cloud.mean(-2)))).clamp(-1, 1)
+        self.actions.append(a.detach().clone())
+        return a
+
+
+def _mw_evaluations(cfg: EvalConfig, persistent: bool, n: int):
+    p = TensorDictModule(NoisyExpert(), [keys.POINT_CLOUD, keys.PRIVILEGED_STATE], [keys.ACTION])
+    with EvalWorkers(enabled=persistent) as pool:
+        outs = [_results(evaluate(p, MW_ENV, cfg)) for _ in range(n)]
+        starts = pool.started
+    return outs, torch.cat(p.module.actions), starts
+
+
+@pytest.mark.mujoco
+@pytest.mark.parametrize("num_envs,parallel", [
+    (1, False), (2, False), pytest.param(2, True, marks=pytest.mark.slow)])
+def test_kept_metaworld_workers_replay_fresh_ones_at_the_second_evaluation(num_envs, parallel):
+    # The quickstart's set-up (MetaWorld's depth renderer, a kept env) failed at its second
+    # evaluation with "render cannot be called after close" (MujocoDepthRender.clone).
+    cfg = EvalConfig(episodes=2, num_envs=num_envs, parallel=parallel, stop_on_success=True)
+    (fresh,), fresh_actions, _ = _mw_evaluations(cfg, persistent=False, n=1)
+    kept, kept_actions, starts = _mw_evaluations(cfg, persistent=True, n=2)
+    assert starts == 1 and kept == [fresh, fresh]
+    assert [ok for _, ok, *_ in fresh] == [True, False]  # a success and a failure
+    assert torch.equal(kept_actions, torch.cat([fresh_actions, fresh_actions]))
+
+
+@pytest.mark.mujoco
+def test_videos_reuse_the_kept_single_env_with_the_frames_of_a_video_env(monkeypatch, tmp_path):
+    from lift3d_rl.envs import make_env
+    from lift3d_rl.training import video
+
+    films: list = []
+    monkeypatch.setattr(video, "write_mp4", lambda frames, path, fps: films.append(frames) or path)
+    builds: list = []
+
+    def factory(cfg, **kw):
+        builds.append(cfg.render_rgb)
+        return make_env(cfg, **kw)
+
+    env = dataclasses.replace(MW_ENV, max_episode_steps=12)
+    cfg = EvalConfig(episodes=1, num_envs=1, stop_on_success=True)
+    p = TensorDictModule(NoisyExpert(), [keys.POINT_CLOUD, keys.PRIVILEGED_STATE], [keys.ACTION])
+    fresh_paths = video.record_videos(p, env, [100001, 100000], tmp_path, env_factory=factory)
+    assert builds == [True]  # outside a pool: a video env of its own, rendering RGB
+    fresh_actions = torch.cat(p.module.actions)
+    p.module.actions.clear()
+    with EvalWorkers() as pool:
+        first = _results(evaluate(p, env, cfg, env_factory=factory))
+        p.module.actions.clear()
+        kept_paths = video.record_videos(p, env, [100001, 100000], tmp_path, env_factory=factory)
+        kept_actions = torch.cat(p.module.actions)
+        again = _results(evaluate(p, env, cfg, env_factory=factory))  # rewound after it
+        assert pool.started == 1
+    assert builds == [True, False]  # the videos were filmed on the kept eval env
+    assert kept_paths == fresh_paths and len(films) == 4
+    for a, b in zip(films[:2], films[2:], strict=True):
+        assert a.shape[0] == 13 and np.array_equal(a, b)  # reset + 12 steps
+    assert torch.equal(kept_actions, fresh_actions) and again == first

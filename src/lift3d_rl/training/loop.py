@@ -256,6 +256,18 @@ class Objective(abc.ABC):
             return not math.isnan(score)
         return score > best if self.score_mode == "max" else score < best
 
+    def check_finite(self) -> None:
+        """Raise if an :meth:`update` since the last check had a non-finite loss.
+
+        Updates need not read their loss on the host (a sync per step): the default
+        checks a :class:`~lift3d_rl.training.optim.GradientStep` under ``step_fn``, whose
+        ``check_every`` says how often it checks by itself; :func:`fit` calls this before
+        every checkpoint and evaluation, so no weights after a bad step are kept.
+        """
+        check = getattr(getattr(self, "step_fn", None), "check_finite", None)
+        if callable(check):
+            check()
+
     def train_metrics(self, means: dict[str, float]) -> dict[str, float]:
         """Map the epoch means of :meth:`update`'s scalars to metric names.
 
@@ -282,6 +294,11 @@ def _save(path, cfg: RunConfig, state: TrainState, objective: Objective,
                          scheduler=objective.scheduler, config=config_dict(cfg),
                          counters=state.to_dict(), rng_state=rng_state,
                          extras=getattr(objective, "checkpoint_extras", None))
+
+
+def _floats(sums: dict[str, Any]) -> dict[str, float]:
+    """The loop's running sums (device scalars) as floats: one host sync."""
+    return {k: float(v) for k, v in sums.items()}
 
 
 def fit(cfg: RunConfig, objective: Objective, run: RunDir, *, resume: bool = False,
@@ -382,7 +399,7 @@ class _Fit:
         """The gradient steps of ``epoch`` still to do (all, unless resumed mid-epoch)."""
         state = self.state
         # a resumed epoch continues the sums of its steps before the interruption
-        sums: dict[str, float] = dict(state.epoch_sums) if state.step_in_epoch else {}
+        sums: dict[str, Any] = dict(state.epoch_sums) if state.step_in_epoch else {}
         ep = _EpochPass(sums, earlier=state.step_in_epoch if sums else 0)
         steps_bar = console.progress(desc=f"epoch {epoch + 1}", unit="step", leave=False,
                                      total=self.sampler.steps_per_epoch - state.step_in_epoch,
@@ -390,31 +407,37 @@ class _Fit:
         with ep.timer:
             for idx in self.sampler.batches(epoch, skip=state.step_in_epoch):
                 out = self.objective.update(self.objective.train_data[idx], step=state.step)
-                for k, v in out.items():
-                    sums[k] = sums.get(k, 0.0) + float(v)
+                for k, v in out.items():  # summed on their device (float64, as floats
+                    # would be): no host sync per step
+                    sums[k] = sums.get(k, 0.0) + (v.detach().double() if torch.is_tensor(v)
+                                                  else float(v))
                 ep.n_steps += 1
                 ep.n_samples += int(idx.shape[0])
                 state.step += 1
                 state.step_in_epoch += 1
                 steps_bar.update()
                 if not steps_bar.disable and (ep.n_steps % 10 == 0 or ep.n_steps < 10):
-                    # float(v) above already synchronised; this reads the running means
+                    # the log interval: the one place in the loop that reads a step's loss
                     steps_bar.set_postfix(console.step_postfix(
-                        sums.get("loss", float("nan")) / ep.n_steps,
+                        float(sums.get("loss", float("nan"))) / ep.n_steps,
                         self.objective.optimizer.param_groups[0]["lr"],
                         ep.n_samples / max(ep.timer.running_s, 1e-9)),
                         refresh=ep.n_steps == 1)  # drawn at once, then at tqdm's pace
                 if state.step >= self.max_steps:
                     break
-                if self.every and state.step % self.every == 0 and self.info.is_main:
-                    self.save_mid_epoch(sums)
+                if self.every and state.step % self.every == 0:  # mid-epoch resume point
+                    self.objective.check_finite()  # (every rank) no weights after a bad loss
+                    if self.info.is_main:
+                        self.save_mid_epoch(sums)
         steps_bar.close()
+        self.objective.check_finite()  # the epoch's steps, before its metrics and checkpoints
+        ep.sums = _floats(sums)
         return ep
 
-    def save_mid_epoch(self, sums: dict[str, float]) -> None:
+    def save_mid_epoch(self, sums: dict[str, Any]) -> None:
         """``last.pt`` in the middle of an epoch (``checkpoint_every_steps``): a resume point."""
         self.state.elapsed_s = self.elapsed_before + time.perf_counter() - self.start
-        self.state.epoch_sums = dict(sums)
+        self.state.epoch_sums = _floats(sums)
         self.save(self.run.last, ckpt.get_rng_state())
 
     def epoch_row(self, ep: _EpochPass) -> dict[str, Any]:

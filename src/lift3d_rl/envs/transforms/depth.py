@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import os
-from typing import Any
+from typing import Any, Self
 
 import numpy as np
 import torch
@@ -74,13 +74,23 @@ class MujocoDepthRender(ObservationStepTransform):
         self._sim: tuple[Any, Any] | None = None
         self._cam_id = -1
 
+    @classmethod
+    def for_simulator(cls, model: Any, data: Any, camera: str, height: int,
+                      width: int | None = None, **kwargs: Any) -> MujocoDepthRender:
+        """A renderer of ``(model, data)`` outside any env: call :meth:`render`, then
+        :meth:`close` (e.g. RGB video frames of a running env that renders depth only)."""
+        render = cls(camera, height, width, **kwargs)
+        render._sim = (model, data)
+        return render
+
     # -- renderer lifecycle -------------------------------------------------------------
     def _ensure_renderer(self) -> tuple[Any, Any]:
         if self._renderer is None:
             configure_mujoco_gl()  # the GL back-end is chosen here, where it is needed
             import mujoco
 
-            model, data = find_mujoco_sim(self)
+            # a preset simulator (one outside any env: video frames of a kept eval env)
+            model, data = self._sim if self._sim is not None else find_mujoco_sim(self)
             self._cam_id = camera_id(model, self.camera)
             vis = model.vis.global_
             vis.offwidth = max(int(vis.offwidth), self.width)
@@ -120,6 +130,22 @@ class MujocoDepthRender(ObservationStepTransform):
         state["_renderer"] = None
         state["_sim"] = None
         return state
+
+    def clone(self) -> Self:
+        """A copy that owns no renderer (it makes its own if it is ever asked to render).
+
+        TorchRL clones the transforms before a transform into that transform's cached
+        ``parent`` env (which :class:`DepthToPointCloud` reads the camera from), and
+        ``Transform.clone`` copies ``__dict__`` past :meth:`__getstate__`. A clone that
+        shared the renderer closed it from its ``__del__`` when the cache was dropped:
+        ``env.to(device)`` drops it, and every new collector calls it, so an env reused by
+        a second collector (persistent evaluation workers) failed with "render cannot be
+        called after close".
+        """
+        twin = super().clone()
+        twin.__dict__["_renderer"] = None
+        twin.__dict__["_sim"] = None
+        return twin
 
     def __del__(self) -> None:
         try:
