@@ -158,6 +158,8 @@ def test_loads_from_the_checkpoint_alone_without_dataset_or_simulator(fused, tmp
                                                                      monkeypatch):
     """Only best.pt copied, the dataset moved away, any env build fails: it loads and acts."""
     import lift3d_rl.envs
+    import lift3d_rl.envs.adroit
+    import lift3d_rl.envs.metaworld
 
     ds, run, eps = fused
     expected = load_policy(run).act({"depth": {n: eps[1].depth[n][2] for n in ("left", "right")},
@@ -167,6 +169,9 @@ def test_loads_from_the_checkpoint_alone_without_dataset_or_simulator(fused, tmp
         raise AssertionError("an offline run must not build a simulator env")
 
     monkeypatch.setattr(lift3d_rl.envs, "make_env", no_env)
+    # every suite env is built by these two, however a caller bound make_env
+    monkeypatch.setattr(lift3d_rl.envs.metaworld, "make_raw_metaworld", no_env)
+    monkeypatch.setattr(lift3d_rl.envs.adroit, "make_raw_adroit", no_env)
     alone = tmp_path / "best.pt"
     shutil.copy(run / "checkpoints" / "best.pt", alone)
     away = tmp_path / "moved_dataset"

@@ -55,6 +55,7 @@ from typing import Any
 
 import numpy as np
 
+from lift3d_rl.atomic import write_text_atomic
 from lift3d_rl.envs.cameras import PinholeCamera
 
 __all__ = [
@@ -400,8 +401,6 @@ def load_calibration(path: str | os.PathLike, *, dataset: str | os.PathLike | No
 
 def save_calibration(calibration: Calibration, path: str | os.PathLike) -> Path:
     """Write ``calibration`` as YAML (or JSON for a ``.json`` path), atomically."""
-    from lift3d_rl.atomic import write_text_atomic
-
     path = Path(path)
     data = calibration.to_dict()
     if path.suffix.lower() == ".json":

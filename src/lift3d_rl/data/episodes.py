@@ -38,6 +38,7 @@ from lift3d_rl import keys
 from lift3d_rl.config import DataConfig, EnvConfig, ResolvedEnvConfig
 from lift3d_rl.data.signature import data_signature, env_signature
 from lift3d_rl.data.storage import DatasetError, split_nbytes
+from lift3d_rl.envs.instructions import task_instruction
 from lift3d_rl.envs.suite import EnvSpecs
 
 __all__ = [
@@ -163,8 +164,6 @@ def _transform_reprs(env: EnvBase) -> list[str]:
 
 
 def _instruction(env_cfg: EnvConfig) -> str:
-    from lift3d_rl.envs.instructions import task_instruction
-
     return task_instruction(env_cfg.suite, env_cfg.task)
 
 

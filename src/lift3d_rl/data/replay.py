@@ -21,6 +21,7 @@ from lift3d_rl.data.storage import (
     dataset_dir,
     load_split_dir,
 )
+from lift3d_rl.envs.instructions import task_instruction
 from lift3d_rl.envs.suite import EnvSpecs
 
 __all__ = ["dataset_instruction", "load_demos", "load_split"]
@@ -88,8 +89,6 @@ def load_split(
 
 def dataset_instruction(meta: dict, env_cfg: EnvConfig) -> str:
     """A dataset's instruction: its metadata's, or (older datasets) its task's description."""
-    from lift3d_rl.envs.instructions import task_instruction
-
     stored = meta.get("language_instruction")
     if isinstance(stored, str) and stored:
         return stored

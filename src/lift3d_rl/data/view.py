@@ -26,10 +26,12 @@ from tensordict import TensorDictBase
 
 from lift3d_rl import keys
 from lift3d_rl.atomic import atomic_path
+from lift3d_rl.config import DataConfig, EnvConfig
 from lift3d_rl.data.storage import METADATA_FILE as METADATA
-from lift3d_rl.data.storage import DatasetCorruptedError, load_split_dir, verify_files
+from lift3d_rl.data.storage import DatasetCorruptedError, dataset_dir, load_split_dir, verify_files
 from lift3d_rl.viz import (
     cloud_bounds,
+    depth_image,
     height_colours,
     render_point_cloud,
     side_by_side,
@@ -55,9 +57,6 @@ def resolve_dataset(path: str | os.PathLike, split: str = "train",
         return p.parent, p.name
     if (p / "config.yaml").is_file():
         import yaml
-
-        from lift3d_rl.config import DataConfig, EnvConfig
-        from lift3d_rl.data.storage import dataset_dir
 
         config = yaml.safe_load((p / "config.yaml").read_text())
         if config.get("dataset"):  # an offline run (recipes/bc_offline.py): its import
@@ -160,8 +159,6 @@ def episode_sheet(td: TensorDictBase, steps: list[int], path: Path, title: str,
     def pictures(t: int) -> list[tuple[str, np.ndarray]]:
         pics = [] if pixels is None else [("camera", pixels[t])]
         if depth is not None:
-            from lift3d_rl.viz import depth_image
-
             pics.append(("depth", depth_image(depth[t])))
         pics += [(f"{view} view", render_point_cloud(clouds[t], 256, bounds=bounds, view=view))
                  for view in ("oblique", "top")]

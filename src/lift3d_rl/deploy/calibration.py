@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from lift3d_rl.atomic import atomic_path
 from lift3d_rl.data.calibration import CalibratedCamera  # one camera model for both paths
 from lift3d_rl.envs.cameras import PinholeCamera
 
@@ -258,8 +259,6 @@ class Calibration:
 
     def save(self, path: str | Path) -> Path:
         """Write :meth:`to_dict` as JSON, atomically."""
-        from lift3d_rl.atomic import atomic_path
-
         path = Path(path)
         with atomic_path(path) as tmp:
             Path(tmp).write_text(json.dumps(self.to_dict(), indent=2))

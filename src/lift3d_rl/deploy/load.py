@@ -21,15 +21,21 @@ from lift3d_rl.deploy.actions import ActionGroup, ActionMeaning, action_meaning
 from lift3d_rl.deploy.calibration import Calibration, as_calibration
 from lift3d_rl.deploy.offline import is_offline_payload, load_offline_policy
 from lift3d_rl.deploy.policy import DeployedPolicy
-from lift3d_rl.envs.cameras import PinholeCamera
+from lift3d_rl.envs import camera_from_mujoco, make_env
+from lift3d_rl.envs.cameras import PinholeCamera, camera_id
+from lift3d_rl.envs.stack import task_gym
+from lift3d_rl.envs.suite import resolve_env_config
+from lift3d_rl.training.checkpoint import load_checkpoint, load_model_state
+from lift3d_rl.training.device import resolve_device
+from lift3d_rl.training.evaluate_checkpoint import bc_config_from_dict, checkpoint_file
+from lift3d_rl.training.multitask import policy_env
+from lift3d_rl.training.run import make_policy_default
 
 __all__ = ["ACTION_STATS", "CALIBRATION_FILE", "load_policy"]
 
 CALIBRATION_FILE = "calibration.json"  # a run directory's camera (imported datasets)
 
 def _checkpoint_path(path: str | Path) -> Path:
-    from lift3d_rl.training.evaluate_checkpoint import checkpoint_file
-
     path = Path(path)
     ckpt = checkpoint_file(path)
     if ckpt.is_dir():
@@ -45,10 +51,6 @@ def _checkpoint_path(path: str | Path) -> Path:
 
 def _sim_camera(env_cfg: Any, env_factory: Any) -> tuple[Any, bool, Any]:
     """The run's camera at an episode start, whether it moves, and the raw sim env."""
-    from lift3d_rl.envs import camera_from_mujoco, make_env
-    from lift3d_rl.envs.cameras import camera_id
-    from lift3d_rl.envs.stack import task_gym
-
     env = (env_factory or make_env)(env_cfg)
     try:
         env.reset()
@@ -117,13 +119,6 @@ def load_policy(path: str | Path, *, device: str | torch.device = "cpu",
         CheckpointMismatchError: not a lift3d_rl checkpoint, or a newer format.
         CalibrationMismatchError: ``calibration`` differs from the run's camera.
     """
-    from lift3d_rl.envs.suite import resolve_env_config
-    from lift3d_rl.training.checkpoint import load_checkpoint, load_model_state
-    from lift3d_rl.training.device import resolve_device
-    from lift3d_rl.training.evaluate_checkpoint import bc_config_from_dict
-    from lift3d_rl.training.multitask import policy_env
-    from lift3d_rl.training.run import make_policy_default
-
     ckpt = _checkpoint_path(path)
     payload = load_checkpoint(ckpt)
     if is_offline_payload(payload):  # trained on an imported recording: no simulator

@@ -28,9 +28,11 @@ import torch
 from tensordict import TensorDict
 
 from lift3d_rl import keys
+from lift3d_rl.data.actions import action_stats_from_state_dict, attach_action_stats
 from lift3d_rl.data.calibration import Calibration as RecordingCalibration
 from lift3d_rl.data.calibration import CalibrationError, CameraCalibration
 from lift3d_rl.data.real import SUITE, CloudBuilder, RecordingSetup
+from lift3d_rl.data.storage import DatasetError, read_metadata
 from lift3d_rl.deploy.actions import recorded_action_meaning
 from lift3d_rl.deploy.calibration import Calibration, as_calibration
 from lift3d_rl.deploy.policy import (
@@ -42,6 +44,10 @@ from lift3d_rl.deploy.policy import (
     ObservationError,
 )
 from lift3d_rl.envs.cameras import PinholeCamera
+from lift3d_rl.models import make_policy_for_env
+from lift3d_rl.training.checkpoint import load_model_state
+from lift3d_rl.training.device import resolve_device
+from lift3d_rl.training.offline import DEPLOYMENT, offline_config_from_dict
 
 __all__ = ["RecordedPolicy", "is_offline_payload", "load_offline_policy"]
 
@@ -319,9 +325,6 @@ class RecordedPolicy(DeployedPolicy):
 
 
 def _setup_of(payload: Mapping[str, Any], dataset: str, ckpt: Path) -> RecordingSetup:
-    from lift3d_rl.data.storage import DatasetError, read_metadata
-    from lift3d_rl.training.offline import DEPLOYMENT
-
     record = payload.get(DEPLOYMENT)
     if record is not None:
         return RecordingSetup.from_dict(dict(record))
@@ -345,12 +348,6 @@ def load_offline_policy(ckpt: Path, payload: Mapping[str, Any], *,
     calibration (or ``calibration``, checked against it), and its actions' meaning comes
     from the recorded layout and the checkpoint's action stats.
     """
-    from lift3d_rl.data.actions import action_stats_from_state_dict, attach_action_stats
-    from lift3d_rl.models import make_policy_for_env
-    from lift3d_rl.training.checkpoint import load_model_state
-    from lift3d_rl.training.device import resolve_device
-    from lift3d_rl.training.offline import offline_config_from_dict
-
     cfg = offline_config_from_dict(dict(payload["config"]))
     enc = dataclasses.replace(cfg.policy.encoder, pretrained=False, checkpoint=None)
     cfg = dataclasses.replace(cfg, policy=dataclasses.replace(cfg.policy, encoder=enc))

@@ -36,6 +36,8 @@ from lift3d_rl.deploy.actions import ActionMeaning
 from lift3d_rl.deploy.calibration import Calibration, as_calibration
 from lift3d_rl.deploy.feed import ObservationFeed
 from lift3d_rl.envs.cameras import PinholeCamera
+from lift3d_rl.envs.transforms import CropBox, DepthToPointCloud, FarthestPointSample
+from lift3d_rl.threads import torch_threads
 
 __all__ = [
     "OBSERVATION_KEYS",
@@ -113,8 +115,6 @@ class DeployedPolicy:
                  camera_moves: bool, actions: ActionMeaning, robot_state_doc: str,
                  device: torch.device, torch_threads: int | None,
                  accept_calibration: bool = False) -> None:
-        from lift3d_rl.envs.transforms import CropBox, DepthToPointCloud, FarthestPointSample
-
         self.module = module
         self.config, self.env_cfg, self.specs = config, env_cfg, specs
         self.checkpoint = checkpoint
@@ -208,8 +208,6 @@ class DeployedPolicy:
         """A policy over the same weights with its own episode state (reset)."""
         other = object.__new__(type(self))
         other.__dict__.update(self.__dict__)
-        from lift3d_rl.envs.transforms import DepthToPointCloud, FarthestPointSample
-
         other._to_cloud = DepthToPointCloud(
             "unset", crop_low=self.crop[0], crop_high=self.crop[1],
             rgb_key=keys.PIXELS if self.env_cfg.point_rgb else None)
@@ -263,8 +261,6 @@ class DeployedPolicy:
         with self.lock:
             td = self._advance(fed, (batch,) if batch else ())
             with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
-                from lift3d_rl.threads import torch_threads
-
                 with torch_threads(self.torch_threads):
                     out = self.module(td.to(self.device))
             out = out.to("cpu")

@@ -15,13 +15,13 @@ from __future__ import annotations
 
 import functools
 
+from lift3d_rl.envs.benchmark import BENCHMARKS, load_benchmark
+
 __all__ = ["task_instruction", "task_instructions"]
 
 
 @functools.cache
 def _descriptions(suite: str) -> dict[str, str]:
-    from lift3d_rl.envs.benchmark import BENCHMARKS, load_benchmark
-
     if suite not in BENCHMARKS:
         return {}
     return {str(k): str(v) for k, v in (load_benchmark(suite).get("descriptions") or {}).items()}

@@ -33,6 +33,7 @@ from lift3d_rl import keys
 from lift3d_rl.config import ResolvedEnvConfig
 from lift3d_rl.envs.cameras import camera_id
 from lift3d_rl.envs.info import SuccessReader
+from lift3d_rl.envs.instructions import task_instruction
 from lift3d_rl.envs.registry import RESOLVED_FIELDS
 from lift3d_rl.envs.transforms import (
     DepthToPointCloud,
@@ -220,7 +221,5 @@ def make_point_cloud_env(gym_env: Any, cfg: ResolvedEnvConfig) -> Any:
         drop.append(keys.PIXELS)  # rendered only for point_rgb
     if drop:
         env.append_transform(ExcludeTransform(*drop))
-    from lift3d_rl.envs.instructions import task_instruction
-
     env.append_transform(LanguageInstruction(task_instruction(cfg.suite, cfg.task)))
     return env

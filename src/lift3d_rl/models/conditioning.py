@@ -42,6 +42,8 @@ from tensordict.nn import TensorDictModule, TensorDictModuleBase
 from torch import nn
 
 from lift3d_rl.keys import CONDITION_TOKEN, EMBEDDING, LANGUAGE_INSTRUCTION, TOKENS
+from lift3d_rl.models.encoders.lift3d import Lift3DEncoder
+from lift3d_rl.models.mae.clip import load_clip
 
 __all__ = [
     "CONDITIONINGS",
@@ -195,8 +197,6 @@ class TextEmbedding(nn.Module):
 
 @functools.cache
 def _text_tower(text_model: str) -> Any:
-    from lift3d_rl.models.mae.clip import load_clip
-
     return load_clip(text_model, used_for="policy.conditioning=text",
                      local_key="policy.text_model", instead="policy.conditioning=task_id")
 
@@ -331,8 +331,6 @@ def conditioned_modules(cfg: Any, encoder: nn.Module, encoder_modules: list[Tens
     else:
         table = TextEmbedding(instructions, cfg.text_model)
     if cfg.condition_at == "token":
-        from lift3d_rl.models.encoders.lift3d import Lift3DEncoder
-
         if not isinstance(encoder, Lift3DEncoder):
             raise ValueError("policy.condition_at=token needs the lift3d encoder; use film "
                              "or concat")

@@ -39,6 +39,8 @@ from torchrl.modules.tensordict_module.actors import MultiStepActorWrapper
 
 from lift3d_rl import keys
 from lift3d_rl.config import DiffusionConfig
+from lift3d_rl.data.sequences import sequence_samples
+from lift3d_rl.envs.transforms.history import ObservationHistory
 from lift3d_rl.models.unet1d import ConditionalUnet1D
 
 SCHEDULERS = ("ddim", "ddpm")
@@ -379,8 +381,6 @@ class ActionChunkPolicy(MultiStepActorWrapper):
         """Transforms the env needs for this policy: ``InitTracker`` and the histories."""
         from torchrl.envs.transforms import InitTracker
 
-        from lift3d_rl.envs.transforms.history import ObservationHistory
-
         obs = [keys.POINT_CLOUD, keys.ROBOT_STATE][: len(self.history_keys)]
         return [InitTracker(init_key=keys.IS_INIT),
                 ObservationHistory(self.diffusion.cfg.obs_steps, in_keys=obs,
@@ -398,8 +398,6 @@ class ActionChunkPolicy(MultiStepActorWrapper):
         Returns:
             Batch ``[W]``: the histories and :data:`keys.ACTION_HORIZON` ``(W, H, A)``.
         """
-        from lift3d_rl.data.sequences import sequence_samples
-
         d = self.diffusion
         if fit:
             d.action_norm.fit(steps.get(keys.ACTION))

@@ -16,7 +16,11 @@ from torch import nn
 
 from lift3d_rl.config import EnvConfig, PolicyConfig
 from lift3d_rl.console import say
+from lift3d_rl.envs.instructions import task_instructions
+from lift3d_rl.envs.suite import EnvSpecs
 from lift3d_rl.keys import ACTION, EMBEDDING, ROBOT_STATE
+from lift3d_rl.models.conditioning import conditioned_modules, conditioning_problems
+from lift3d_rl.models.diffusion import make_diffusion_policy
 from lift3d_rl.models.encoders import Encoder, build_encoder
 from lift3d_rl.models.heads import build_head
 
@@ -103,23 +107,16 @@ def make_policy(
             f"state_dim ({state_dim}) too; read them from the env's specs (env_specs)"
         )
     if getattr(cfg, "conditioning", "none") != "none":
-        from lift3d_rl.models.conditioning import conditioning_problems
-
         if conditioning_problems(cfg):
             raise ValueError("; ".join(conditioning_problems(cfg)))
     encoder = build_encoder(cfg.encoder, env_cfg)
     if cfg.name == "diffusion":
-        from lift3d_rl.models.diffusion import make_diffusion_policy
-
         chunked = make_diffusion_policy(encoder, cfg.diffusion, action_dim=action_dim,
                                         state_dim=state_dim if cfg.use_robot_state else 0)
         _report(cfg, chunked, "diffusion_unet")
         return chunked
     modules, embed_dim = _encoder_modules(encoder), encoder.embed_dim
     if getattr(cfg, "conditioning", "none") != "none":
-        from lift3d_rl.envs.instructions import task_instructions
-        from lift3d_rl.models.conditioning import conditioned_modules
-
         names = [env_cfg.task] if tasks is None else [str(t) for t in tasks]
         modules, embed_dim, _ = conditioned_modules(
             cfg, encoder, modules, tasks=names,
@@ -152,8 +149,6 @@ def make_policy_for_env(cfg: PolicyConfig, env_cfg: EnvConfig, env: Any,
             :class:`~lift3d_rl.envs.EnvSpecs`.
         tasks: the training tasks (see :func:`make_policy`).
     """
-    from lift3d_rl.envs.suite import EnvSpecs
-
     specs = env if isinstance(env, EnvSpecs) else EnvSpecs.from_env(env)
     if cfg.use_robot_state and specs.robot_state_shape is None:
         raise ValueError(

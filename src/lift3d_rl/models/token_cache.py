@@ -36,6 +36,8 @@ from tensordict import TensorDictBase
 from torch import nn
 
 from lift3d_rl.keys import POINT_CLOUD, TOKEN_INDEX
+from lift3d_rl.models import tokenizer as tok
+from lift3d_rl.models.encoders.lift3d import TokenizeModule
 
 if TYPE_CHECKING:  # imported where used: the encoder module loads the backbones
     from lift3d_rl.models.encoders.lift3d import PointTokenize
@@ -71,16 +73,12 @@ def cache_mode(cfg: Any) -> str:
 def find_tokenize(policy: nn.Module) -> PointTokenize | None:
     """The policy's :class:`~lift3d_rl.models.encoders.lift3d.PointTokenize` (None: no
     Lift3D tokenizer reads ``point_cloud``, so there is nothing to cache)."""
-    from lift3d_rl.models.encoders.lift3d import TokenizeModule
-
     found = [m.module for m in policy.modules() if isinstance(m, TokenizeModule)]
     return found[0] if len(found) == 1 else None
 
 
 def settings_of(tokenize: PointTokenize, num_points: int) -> dict[str, Any]:
     """Everything the index depends on besides the clouds (the cache key's settings part)."""
-    from lift3d_rl.models import tokenizer as tok
-
     t = tokenize.tokenizer
     return {
         "version": CACHE_VERSION, "num_points": num_points, "normalize": tokenize.normalize,

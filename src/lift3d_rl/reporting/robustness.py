@@ -19,6 +19,7 @@ from collections.abc import Iterable, Sequence
 from pathlib import Path
 
 from lift3d_rl import metrics as M
+from lift3d_rl.reporting.runs import method_label
 
 __all__ = ["Evaluation", "RobustnessTable", "load_evaluations", "robustness_table"]
 
@@ -41,8 +42,6 @@ class Evaluation:
 
 def _method(checkpoint: str) -> str:
     import yaml
-
-    from lift3d_rl.reporting.runs import method_label
 
     config = Path(checkpoint).parent.parent / "config.yaml"
     if not config.is_file():

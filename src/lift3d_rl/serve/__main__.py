@@ -6,6 +6,9 @@ import argparse
 import logging
 import sys
 
+from lift3d_rl.deploy import load_policy
+from lift3d_rl.serve.server import PolicyServer
+
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p = argparse.ArgumentParser(
@@ -29,9 +32,6 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="[lift3d_rl.serve] %(message)s")
-    from lift3d_rl.deploy import load_policy
-    from lift3d_rl.serve.server import PolicyServer
-
     policy = load_policy(args.run, device=args.device, calibration=args.calibration,
                          accept_calibration=args.accept_calibration, seed=args.seed,
                          torch_threads=args.torch_threads)

@@ -8,6 +8,7 @@ from tensordict import TensorDictBase
 
 from lift3d_rl import keys
 from lift3d_rl.config import BCConfig
+from lift3d_rl.envs.suite import get_suite
 from lift3d_rl.envs.transforms.augment import Augmentation, make_augmentation
 
 __all__ = ["bc_augmentation"]
@@ -22,8 +23,6 @@ def _key(data: TensorDictBase, leaf: str) -> Any:
 
 def _frame(cfg: BCConfig) -> tuple[list[int] | None, list[int] | None, list[float]]:
     """``(robot-state position starts, action delta starts, box centre)`` of the run's env."""
-    from lift3d_rl.envs.suite import get_suite
-
     suite = get_suite(cfg.env.suite)
     defaults = suite.definition["env"]
     task = cfg.env.task if isinstance(cfg.env.task, str) else cfg.env.task[0]

@@ -23,6 +23,7 @@ from lift3d_rl.config import BCConfig
 from lift3d_rl.envs.task_list import is_multitask, task_list
 from lift3d_rl.models.token_cache import prepare_training_data
 from lift3d_rl.training import distributed
+from lift3d_rl.training.augment import bc_augmentation
 from lift3d_rl.training.device import autocast, static_batches
 from lift3d_rl.training.evaluate import EnvFactory, evaluate
 from lift3d_rl.training.loop import EpochSampler, Objective
@@ -32,6 +33,7 @@ from lift3d_rl.training.optim import (
     make_optimizer,
     make_scheduler,
 )
+from lift3d_rl.training.task_balance import make_sampler
 
 LOSS_KEY = "loss_bc"
 
@@ -140,8 +142,6 @@ class BCObjective(Objective):
         if samples is not None:
             train_data, val_data = samples(train_data, fit=True), samples(val_data)
         self.train_data, self.val_data = train_data, val_data
-        from lift3d_rl.training.augment import bc_augmentation
-
         self.augment = bc_augmentation(cfg, train_data, policy)  # None: augment.* all off
         # FPS centres + kNN groups once per demonstration cloud (not under augmentation)
         self.token_cache = ("off" if self.augment is not None
@@ -160,8 +160,6 @@ class BCObjective(Objective):
 
     def make_sampler(self, info: Any) -> EpochSampler:
         """The loop's batches: balanced over the tasks with ``data.balance_tasks``."""
-        from lift3d_rl.training.task_balance import make_sampler
-
         return make_sampler(self.train_data, self.batch_size, self.cfg.seed, info,
                             self.cfg.data.balance_tasks, drop_last=static_batches(self.cfg))
 

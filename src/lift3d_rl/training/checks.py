@@ -32,6 +32,7 @@ from lift3d_rl.envs.checks import env_problems, task_envs
 from lift3d_rl.envs.perturb import perturb_problems
 from lift3d_rl.envs.suite import resolve_env_config
 from lift3d_rl.models.checks import knn_problems, policy_problems
+from lift3d_rl.models.conditioning import conditioning_problems
 from lift3d_rl.models.token_cache import TOKEN_CACHE_MODES
 from lift3d_rl.training.device import COMPILE_MODES, PRECISIONS
 from lift3d_rl.training.evaluate import EVAL_MODES
@@ -119,8 +120,6 @@ def check_bc_config(cfg: BCConfig) -> None:
                          for p in data_problems(cfg.data, env, min_val_episodes=1)])
     problems += optim_problems(cfg.optim) + eval_problems(cfg.eval)
     problems += logger_problems(cfg.logger) + policy_problems(cfg.policy) + run_problems(cfg)
-    from lift3d_rl.models.conditioning import conditioning_problems
-
     problems += conditioning_problems(cfg.policy)
     problems += choice(cfg.data.token_cache, TOKEN_CACHE_MODES, "data.token_cache")
     problems += unique([p for env in envs for p in knn_problems(cfg.policy.encoder, env)])

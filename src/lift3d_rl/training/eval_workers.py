@@ -34,6 +34,8 @@ from typing import Any, NamedTuple
 from torchrl.envs import EnvBase, TransformedEnv
 from torchrl.envs.batched_envs import BatchedEnvBase
 
+from lift3d_rl.envs.perturb import active_factors
+
 _ACTIVE: contextvars.ContextVar[EvalWorkers | None] = contextvars.ContextVar(
     "lift3d_rl_eval_workers", default=None)
 
@@ -131,8 +133,6 @@ def _perturb_key(cfg: Any) -> str | None:
     perturb = getattr(cfg, "perturb", None)
     if perturb is None:
         return None
-    from lift3d_rl.envs.perturb import active_factors
-
     return repr(perturb) if active_factors(perturb) else None
 
 

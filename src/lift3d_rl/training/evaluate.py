@@ -29,6 +29,8 @@ from torchrl.envs.transforms import Transform
 from lift3d_rl import console, keys
 from lift3d_rl import metrics as M
 from lift3d_rl.config import EnvConfig, EvalConfig
+from lift3d_rl.envs import make_env
+from lift3d_rl.envs.perturb import active_factors, describe, perturbed_factory
 from lift3d_rl.envs.suite import resolve_env_config
 from lift3d_rl.envs.task_list import is_multitask, task_configs
 from lift3d_rl.threads import torch_threads
@@ -43,9 +45,7 @@ EnvFactory = Callable[..., EnvBase]
 
 
 def default_env_factory() -> EnvFactory:
-    """``lift3d_rl.envs.make_env`` (imported lazily: it pulls in MuJoCo)."""
-    from lift3d_rl.envs import make_env
-
+    """``lift3d_rl.envs.make_env``, the evaluation env factory when none is given."""
     return make_env
 
 
@@ -170,8 +170,6 @@ def make_eval_env(env_cfg: EnvConfig, cfg: EvalConfig, seeds: Sequence[int],
     factory = env_factory or default_env_factory()
     perturb = getattr(cfg, "perturb", None)
     if perturb is not None:  # eval.perturb: the factory's envs get the scene perturbations
-        from lift3d_rl.envs.perturb import perturbed_factory
-
         factory = perturbed_factory(factory, perturb)
     env_cfg = dataclasses.replace(env_cfg, terminate_on_success=cfg.stop_on_success)
     n = max(1, min(cfg.num_envs, len(seeds)))
@@ -364,8 +362,6 @@ def evaluate(policy: TensorDictModuleBase, env_cfg: EnvConfig, cfg: EvalConfig, 
         elapsed = max(t for _, t in gathered)
     out = summarize(episodes, elapsed)
     if getattr(cfg, "perturb", None) is not None:
-        from lift3d_rl.envs.perturb import active_factors, describe
-
         if active_factors(cfg.perturb):
             out["perturbation"] = describe(cfg.perturb)
     if point_cloud_sample and sample is not None:

@@ -24,6 +24,8 @@ from lift3d_rl.checks import ConfigError
 from lift3d_rl.config import BCConfig, EnvConfig, EvalConfig, upgrade_config_dict
 from lift3d_rl.disk import MB, check_free_space
 from lift3d_rl.envs.checks import env_problems
+from lift3d_rl.envs.instructions import task_instructions
+from lift3d_rl.envs.perturb import active_factors, perturbed_factory
 from lift3d_rl.envs.registry import RESOLVED_FIELDS
 from lift3d_rl.envs.suite import get_suite, make_env, resolve_env_config
 from lift3d_rl.envs.task_list import (
@@ -35,6 +37,7 @@ from lift3d_rl.envs.task_list import (
     task_list,
     task_problems,
 )
+from lift3d_rl.models.conditioning import UnknownInstructionError, check_instructions
 from lift3d_rl.training.checkpoint import (
     CheckpointMismatchError,
     load_checkpoint,
@@ -42,7 +45,7 @@ from lift3d_rl.training.checkpoint import (
 )
 from lift3d_rl.training.checks import check_eval_config, eval_seed_overlap
 from lift3d_rl.training.eval_output import output_problems, unused_path
-from lift3d_rl.training.evaluate import EnvFactory, eval_seeds, evaluate
+from lift3d_rl.training.evaluate import EnvFactory, default_env_factory, eval_seeds, evaluate
 from lift3d_rl.training.resume_checks import stage1_problem
 from lift3d_rl.training.run import PolicyFactory, make_policy_default
 from lift3d_rl.training.rundir import write_json_atomic
@@ -238,9 +241,6 @@ def _rebuild_config(payload: dict[str, Any]) -> BCConfig:
 
 def _video_factory(env_factory: EnvFactory | None, eval_cfg: EvalConfig) -> EnvFactory | None:
     """The videos show the perturbed scenes the evaluation played (``eval.perturb``)."""
-    from lift3d_rl.envs.perturb import active_factors, perturbed_factory
-    from lift3d_rl.training.evaluate import default_env_factory
-
     if not active_factors(eval_cfg.perturb):
         return env_factory
     return perturbed_factory(env_factory or default_env_factory(), eval_cfg.perturb)
@@ -303,9 +303,6 @@ def evaluate_checkpoint(cfg: EvalRunConfig, *, env_factory: EnvFactory | None = 
     policy = policy_factory(bc_cfg).to(cfg.device)
     load_model_state(policy, payload["model"])
     check_compatible(policy, trained, target, env_factory)
-    from lift3d_rl.envs.instructions import task_instructions
-    from lift3d_rl.models.conditioning import UnknownInstructionError, check_instructions
-
     try:  # a task_id policy knows its training tasks only
         check_instructions(policy, task_instructions(target.suite, task_list(target)))
     except UnknownInstructionError as err:

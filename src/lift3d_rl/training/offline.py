@@ -34,7 +34,8 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
 from lift3d_rl import keys
-from lift3d_rl.config import BCConfig
+from lift3d_rl.atomic import atomic_path
+from lift3d_rl.config import BCConfig, upgrade_config_dict
 from lift3d_rl.data.actions import (
     ActionLayout,
     ActionStats,
@@ -42,10 +43,16 @@ from lift3d_rl.data.actions import (
     attach_action_stats,
     rotation_loss,
 )
+from lift3d_rl.data.real import load_real_dataset
+from lift3d_rl.models import make_policy_for_env
+from lift3d_rl.training import checkpoint as ckpt
 from lift3d_rl.training import metrics as M
 from lift3d_rl.training.bc import LOSS_KEY, BCObjective, BCUpdater, validation_loss
-from lift3d_rl.training.device import autocast
+from lift3d_rl.training.device import autocast, resolve_device
+from lift3d_rl.training.logger import close_logger
+from lift3d_rl.training.loop import fit, start_run
 from lift3d_rl.training.optim import FINITE_CHECK_EVERY
+from lift3d_rl.training.rundir import write_json_atomic
 
 __all__ = ["DEPLOYMENT", "OfflineBCConfig", "OfflineBCObjective", "RotationAwareLoss",
            "offline_config_from_dict", "train_offline"]
@@ -194,8 +201,6 @@ def replay_plot(objective: OfflineBCObjective, path: Any, episodes: int) -> Any:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from lift3d_rl.atomic import atomic_path
-
     data = objective.val_data
     pred, target = predict(objective.model, data, objective.batch_size)
     pred, target = objective.physical(pred.float()), objective.physical(target.float())
@@ -226,8 +231,6 @@ def offline_config_from_dict(d: dict[str, Any]) -> OfflineBCConfig:
     """An :class:`OfflineBCConfig` from a checkpoint's plain-dict config (type-checked)."""
     from omegaconf import OmegaConf
 
-    from lift3d_rl.config import upgrade_config_dict
-
     return as_offline_config(
         OmegaConf.merge(OmegaConf.structured(OfflineBCConfig), upgrade_config_dict(d)))
 
@@ -253,14 +256,6 @@ def train_offline(cfg: Any) -> dict[str, Any]:
         The dict written to ``summary.json``: best and last validation loss, the physical
         errors of the last evaluation, the replay plot's path, run facts.
     """
-    from lift3d_rl.data.real import load_real_dataset
-    from lift3d_rl.models import make_policy_for_env
-    from lift3d_rl.training import checkpoint as ckpt
-    from lift3d_rl.training.device import resolve_device
-    from lift3d_rl.training.logger import close_logger
-    from lift3d_rl.training.loop import fit, start_run
-    from lift3d_rl.training.rundir import write_json_atomic
-
     cfg = as_offline_config(cfg)
     ds = load_real_dataset(cfg.dataset, verify=cfg.verify)
     if ds.val.batch_size[0] == 0:

@@ -9,15 +9,27 @@ from typing import Any
 import numpy as np
 
 from lift3d_rl.config import EnvConfig, PerturbConfig
+from lift3d_rl.envs.cameras import PinholeCamera, camera_id
+from lift3d_rl.envs.perturb.camera import world_pose
+from lift3d_rl.envs.perturb.distractors import add_distractor_slots
+from lift3d_rl.envs.perturb.layout import widen_reset_space
+from lift3d_rl.envs.perturb.noise import DepthNoise, noise_active, resolve_noise
+from lift3d_rl.envs.perturb.scene import (
+    APPEARANCE_MODES,
+    SceneFacts,
+    ScenePerturbation,
+    camera_active,
+    lighting_active,
+)
+from lift3d_rl.envs.stack import gym_env_of
+from lift3d_rl.envs.suite import resolve_env_config
+from lift3d_rl.envs.transforms import DepthToPointCloud, MujocoDepthRender
 
 __all__ = ["active_factors", "describe", "perturb_env", "perturb_problems", "perturbed_factory"]
 
 
 def active_factors(cfg: PerturbConfig) -> list[str]:
     """Names of the factors ``cfg`` switches on (``[]``: the original scene)."""
-    from lift3d_rl.envs.perturb.noise import noise_active
-    from lift3d_rl.envs.perturb.scene import camera_active, lighting_active
-
     out = []
     if camera_active(cfg):
         out.append("camera_nominal" if cfg.camera.pose == "nominal" else "camera")
@@ -34,9 +46,6 @@ def active_factors(cfg: PerturbConfig) -> list[str]:
 
 def perturb_problems(cfg: PerturbConfig, prefix: str = "eval.perturb") -> list[str]:
     """Every bad option of ``cfg``, each naming its field (checked before any rollout)."""
-    from lift3d_rl.envs.perturb.noise import resolve_noise
-    from lift3d_rl.envs.perturb.scene import APPEARANCE_MODES
-
     out = []
 
     def rng(values: Any, name: str, low: float = float("-inf")) -> None:
@@ -90,21 +99,6 @@ def perturb_env(env: Any, cfg: PerturbConfig, env_cfg: EnvConfig) -> Any:
     Raises:
         ValueError: bad options (each names the field), or a factor the suite lacks.
     """
-    from lift3d_rl.envs.cameras import PinholeCamera, camera_id
-    from lift3d_rl.envs.perturb.camera import world_pose
-    from lift3d_rl.envs.perturb.distractors import add_distractor_slots
-    from lift3d_rl.envs.perturb.layout import widen_reset_space
-    from lift3d_rl.envs.perturb.noise import DepthNoise, noise_active
-    from lift3d_rl.envs.perturb.scene import (
-        SceneFacts,
-        ScenePerturbation,
-        camera_active,
-        lighting_active,
-    )
-    from lift3d_rl.envs.stack import gym_env_of
-    from lift3d_rl.envs.suite import resolve_env_config
-    from lift3d_rl.envs.transforms import DepthToPointCloud, MujocoDepthRender
-
     if cfg.camera.pose not in ("true", "nominal"):
         raise ValueError(f"eval.perturb.camera.pose must be 'true' or 'nominal'; got "
                          f"{cfg.camera.pose!r}")

@@ -19,9 +19,12 @@ from tensordict import TensorDictBase
 from torchrl.envs.transforms import Transform
 
 from lift3d_rl.config import PerturbConfig
+from lift3d_rl.envs.benchmark import load_benchmark
+from lift3d_rl.envs.cameras import camera_id
 from lift3d_rl.envs.perturb.camera import orbit, set_world_pose, world_pose
 from lift3d_rl.envs.perturb.distractors import place_distractors
 from lift3d_rl.envs.perturb.seeding import episode_rng
+from lift3d_rl.envs.stack import gym_env_of
 from lift3d_rl.envs.transforms._base import find_mujoco_sim
 
 __all__ = ["APPEARANCE_MODES", "SceneFacts", "ScenePerturbation", "camera_active",
@@ -47,8 +50,6 @@ class SceneFacts:
         Raises:
             ValueError: the definition has no ``perturb`` section.
         """
-        from lift3d_rl.envs.benchmark import load_benchmark
-
         facts = load_benchmark(suite).get("perturb")
         if not facts:
             raise ValueError(f"{suite}.yaml has no `perturb` section (table bodies, table top): "
@@ -124,8 +125,6 @@ class ScenePerturbation(Transform):
 
     # -- nominal scene ------------------------------------------------------------------
     def _snapshot(self, model: Any) -> dict[str, Any]:
-        from lift3d_rl.envs.cameras import camera_id
-
         cam = camera_id(model, self.camera)
         table = _body_geoms(model, self.facts.table_bodies)
         background = _body_geoms(model, self.facts.background_bodies)
@@ -209,8 +208,6 @@ class ScenePerturbation(Transform):
 
     def _paths(self) -> list[tuple[np.ndarray, np.ndarray]]:
         """Object -> goal segments of a MetaWorld task (empty for other suites)."""
-        from lift3d_rl.envs.stack import gym_env_of
-
         raw = getattr(gym_env_of(self.parent), "unwrapped", None) if self.parent else None
         goal = getattr(raw, "_target_pos", None)
         get_objects = getattr(raw, "_get_pos_objects", None)

@@ -7,14 +7,14 @@ from typing import Any
 
 import numpy as np
 
+from lift3d_rl.envs.stack import task_gym
+
 __all__ = ["episode_rng", "layout_seed_of"]
 
 
 def layout_seed_of(transform: Any) -> int | None:
     """The layout seed of the episode the env under ``transform`` just reset to, or None
     (not inside a :func:`~lift3d_rl.envs.make_env` env, or an unseeded reset)."""
-    from lift3d_rl.envs.stack import task_gym
-
     parent = getattr(transform, "parent", None)
     if parent is None:
         return None

@@ -17,6 +17,8 @@ from __future__ import annotations
 import importlib
 from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
+from lift3d_rl.envs.suite import resolve_env_config
+
 if TYPE_CHECKING:
     from tensordict import NestedKey
 
@@ -54,8 +56,6 @@ def build_encoder(cfg: EncoderConfig, env_cfg: EnvConfig) -> Any:
             f"unknown encoder {cfg.name!r}; expected one of {sorted(ENCODERS)} "
             "(set policy.encoder.name=...)"
         )
-    from lift3d_rl.envs.suite import resolve_env_config  # the task's workspace box
-
     module_name, fn_name = ENCODERS[cfg.name].split(":")
     fn = getattr(importlib.import_module(module_name), fn_name)
     return fn(cfg, resolve_env_config(env_cfg))
