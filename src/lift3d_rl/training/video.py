@@ -21,9 +21,10 @@ height (:func:`episode_frames`).
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import os
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -113,12 +114,9 @@ def record_videos(policy: TensorDictModuleBase, env_cfg: EnvConfig, seeds: Seque
         if paths is not None:
             return paths
     env = with_policy_transforms(factory(cfg, episode_seeds=list(seeds)), policy)
-    was_training = policy.training
-    policy.eval()
     paths = []
     try:
-        with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC), \
-                torch_threads(1):
+        with _acting(policy):
             for seed in seeds:
                 td = env.rollout(cfg.max_episode_steps, policy, break_when_any_done=True,
                                  auto_cast_to_device=True)  # policy may sit on a GPU
@@ -126,8 +124,21 @@ def record_videos(policy: TensorDictModuleBase, env_cfg: EnvConfig, seeds: Seque
                                        Path(out_dir) / f"seed_{seed}.mp4", fps))
     finally:
         env.close()
-        policy.train(was_training)
     return paths
+
+
+@contextlib.contextmanager
+def _acting(policy: TensorDictModuleBase) -> Iterator[None]:
+    """``policy`` filmed as evaluation acts: eval mode, no grad, deterministic, one thread;
+    its training mode is restored afterwards."""
+    was_training = policy.training
+    policy.eval()
+    try:
+        with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC), \
+                torch_threads(1):
+            yield
+    finally:
+        policy.train(was_training)
 
 
 class _Filming(TensorDictModuleBase):
@@ -182,12 +193,9 @@ def _record_on_kept_env(env: EnvBase, policy: TensorDictModuleBase, cfg: EnvConf
             model.vis.quality.offsamples = samples
         frames.append(torch.from_numpy(camera.render()[1]))
 
-    was_training = policy.training
-    policy.eval()
     paths = []
     try:
-        with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC), \
-                torch_threads(1):
+        with _acting(policy):
             for seed in seeds:
                 frames.clear()
                 td = env.rollout(cfg.max_episode_steps, _Filming(policy, film),
@@ -202,7 +210,6 @@ def _record_on_kept_env(env: EnvBase, policy: TensorDictModuleBase, cfg: EnvConf
         if camera is not None:
             camera.close()
         worker.rewind_episodes()  # the next evaluation plays its own seeds again
-        policy.train(was_training)
     return paths
 
 
