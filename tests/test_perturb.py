@@ -221,8 +221,11 @@ def test_depth_noise_transform_is_seeded_per_episode(tiny_env_cfg):
 
 
 # --- lighting ------------------------------------------------------------------------
-def test_lighting_changes_rgb_and_leaves_depth_clouds_bit_identical(tiny_env_cfg):
-    cfg = dataclasses.replace(tiny_env_cfg, keep_depth=True, render_rgb=True)
+@pytest.mark.parametrize("task", ["button-press", "drawer-open"])
+def test_lighting_changes_rgb_and_leaves_depth_clouds_bit_identical(tiny_env_cfg, task):
+    # drawer-open moves its drawer at the end of its reset: the plain env's first frame
+    # must already show it where the lighting env's own position update does
+    cfg = dataclasses.replace(tiny_env_cfg, task=task, keep_depth=True, render_rgb=True)
     light = LightingConfig(intensity=[0.3, 0.6], color=0.3, direction=40, table="texture",
                            background="color")
     env, plain = _perturbed(cfg, PerturbConfig(lighting=light)), make_env(cfg)

@@ -18,6 +18,7 @@ import sys
 from collections.abc import Sequence
 from typing import Any
 
+import mujoco
 import numpy as np
 
 from lift3d_rl.config import ResolvedEnvConfig
@@ -86,6 +87,16 @@ class MetaWorldGym(TaskGym):
 
     Actions are clipped to MetaWorld's ``[-1, 1]^4`` (its scripted experts exceed it).
 
+    After every reset the simulator's positions are recomputed (:func:`update_positions`)
+    and the observation is taken again: 11 of the 50 tasks (``assembly``, ``coffee-pull``,
+    ``coffee-push``, ``dial-turn``, ``door-lock``, ``drawer-open``, ``faucet-open``,
+    ``lever-pull``, ``peg-insert-side``, ``window-close``, ``window-open``) move an object
+    by editing ``model.body_pos`` at the end of ``reset_model`` without a forward pass, so
+    the first frame of each episode (the depth render, the object position in the state)
+    otherwise shows the object where the previous layout draw put it, up to 20 cm away.
+    The physics is untouched: ``mj_step`` recomputes these quantities before it
+    integrates (tested bit for bit).
+
     Args:
         env: a raw MetaWorld env from :func:`make_raw_metaworld`.
         episode_seeds: layout seeds used, in order, by the next unseeded resets.
@@ -97,7 +108,30 @@ class MetaWorldGym(TaskGym):
     ) -> tuple[np.ndarray, dict[str, Any]]:
         if seed is not None:
             self.env.unwrapped.seed(int(seed))
-        return self.env.reset()
+        _, info = self.env.reset()
+        return fresh_reset_observation(self.env.unwrapped), info
+
+
+def update_positions(model: Any, data: Any) -> None:
+    """Recompute the position-dependent quantities (bodies, geoms, sites, cameras, lights)
+    from ``qpos`` and the model; velocities, forces and the solver's warm start are left
+    alone, so the trajectory that follows is bit-identical (a full ``mj_forward`` perturbs
+    it at round-off level, ~1e-16)."""
+    mujoco.mj_kinematics(model, data)
+    mujoco.mj_comPos(model, data)
+    mujoco.mj_camlight(model, data)
+
+
+def fresh_reset_observation(raw: Any) -> np.ndarray:
+    """Bring a just-reset MetaWorld env's derived state up to date; its first observation.
+
+    ``SawyerXYZEnv.reset`` stacks the first frame twice (``obs[18:36] = obs[:18]``) and
+    keeps it as ``_prev_obs``; the recomputed observation does the same.
+    """
+    update_positions(raw.model, raw.data)
+    obs = np.asarray(raw._get_obs(), dtype=np.float64)  # also sets raw._prev_obs
+    obs[18:36] = obs[:18]
+    return obs
 
 
 class MetaWorldSuite(Suite):
