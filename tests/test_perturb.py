@@ -244,8 +244,9 @@ def test_lighting_changes_rgb_and_leaves_depth_clouds_bit_identical(tiny_env_cfg
 
 
 # --- distractors ---------------------------------------------------------------------
-def test_distractors_appear_in_the_cloud_and_never_overlap_task_objects():
-    cfg = EnvConfig(task="pick-place", camera="corner", image_size=128, num_points=512,
+@pytest.mark.parametrize("task", ["pick-place", "drawer-open"])  # drawer-open: moved at reset
+def test_distractors_appear_in_the_cloud_and_never_overlap_task_objects(task):
+    cfg = EnvConfig(task=task, camera="corner", image_size=128, num_points=512,
                     keep_depth=True)
     env = _perturbed(cfg, PerturbConfig(distractors=DistractorConfig(count=3)))
     plain = make_env(cfg)
