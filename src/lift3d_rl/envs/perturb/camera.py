@@ -21,10 +21,10 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["CameraOrbit", "camera_target", "orbit", "set_world_pose", "world_pose"]
+__all__ = ["CameraOrbit", "axis_rotation", "camera_target", "orbit", "set_world_pose", "world_pose"]
 
 
-def _rot(axis: np.ndarray, angle: float) -> np.ndarray:
+def axis_rotation(axis: np.ndarray, angle: float) -> np.ndarray:
     """Rotation matrix about unit ``axis`` by ``angle`` radians (Rodrigues)."""
     x, y, z = axis / np.linalg.norm(axis)
     k = np.array([[0, -z, y], [z, 0, -x], [-y, x, 0]])
@@ -85,7 +85,7 @@ def orbit(position: np.ndarray, rotation: np.ndarray, centre: Sequence[float] | 
         raise ValueError(f"distance offset {distance} m puts the camera within 5 cm of its "
                          f"target ({radius:.3f} m away); use a smaller offset")
     z = np.array([0.0, 0.0, 1.0])
-    q_az = _rot(z, np.deg2rad(azimuth))
+    q_az = axis_rotation(z, np.deg2rad(azimuth))
     v_az = q_az @ v
     axis = np.cross(v_az, z)
     if np.linalg.norm(axis) < 1e-6 * radius:
@@ -96,7 +96,7 @@ def orbit(position: np.ndarray, rotation: np.ndarray, centre: Sequence[float] | 
         # clamp so the camera stays between 1 and 89 degrees above the target's horizon
         current = np.degrees(np.arcsin(np.clip(v_az[2] / radius, -1, 1)))
         elevation = float(np.clip(current + elevation, -89.0, 89.0) - current)
-        q = _rot(axis, np.deg2rad(elevation)) @ q_az
+        q = axis_rotation(axis, np.deg2rad(elevation)) @ q_az
     return CameraOrbit(target, q, (radius + distance) / radius,
                        (float(azimuth), float(elevation), float(distance)))
 

@@ -14,6 +14,7 @@ import dataclasses
 from collections.abc import Sequence
 from typing import Any
 
+import mujoco
 import numpy as np
 from tensordict import TensorDictBase
 from torchrl.envs.transforms import Transform
@@ -21,7 +22,7 @@ from torchrl.envs.transforms import Transform
 from lift3d_rl.config import PerturbConfig
 from lift3d_rl.envs.benchmark import load_benchmark
 from lift3d_rl.envs.cameras import camera_id
-from lift3d_rl.envs.perturb.camera import orbit, set_world_pose, world_pose
+from lift3d_rl.envs.perturb.camera import axis_rotation, orbit, set_world_pose, world_pose
 from lift3d_rl.envs.perturb.distractors import place_distractors
 from lift3d_rl.envs.perturb.seeding import episode_rng
 from lift3d_rl.envs.stack import gym_env_of
@@ -77,8 +78,6 @@ def lighting_active(cfg: PerturbConfig) -> bool:
 
 
 def _body_geoms(model: Any, names: Sequence[str]) -> list[int]:
-    import mujoco
-
     ids = []
     for name in names:
         b = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, name)
@@ -176,13 +175,11 @@ class ScenePerturbation(Transform):
         head.ambient, head.diffuse, head.specular = (np.clip(v * gain, 0, 1) for v in
                                                      (amb, dif, spec))
         if li.direction:
-            from lift3d_rl.envs.perturb.camera import _rot
-
             for i in range(model.nlight):
                 d = nominal["light"]["light_dir"][i]
                 axis = np.cross(d, rng.standard_normal(3))
                 angle = np.deg2rad(rng.uniform(0, li.direction))
-                model.light_dir[i] = _rot(axis, angle) @ d
+                model.light_dir[i] = axis_rotation(axis, angle) @ d
         records = {"intensity": float(scale), "tint": tint.tolist()}
         for part in ("table", "background"):
             mode = getattr(li, part)
@@ -201,8 +198,6 @@ class ScenePerturbation(Transform):
                 mat = int(choices[int(rng.integers(len(choices)))])
                 for g in geoms:
                     model.geom_matid[g] = mat
-                import mujoco
-
                 records[part] = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_MATERIAL, mat)
         return records
 
@@ -218,8 +213,6 @@ class ScenePerturbation(Transform):
 
     # -- TorchRL hooks ------------------------------------------------------------------
     def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase):
-        import mujoco
-
         model, data = find_mujoco_sim(self)
         if self._nominal is None:
             self._nominal = self._snapshot(model)
