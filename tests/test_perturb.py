@@ -28,6 +28,7 @@ from lift3d_rl.envs import (
     make_raw_metaworld,
     unwrap_metaworld,
 )
+from lift3d_rl.envs.metaworld import METAWORLD_TASKS
 from lift3d_rl.envs.perturb import (
     DepthNoise,
     ScenePerturbation,
@@ -244,7 +245,10 @@ def test_lighting_changes_rgb_and_leaves_depth_clouds_bit_identical(tiny_env_cfg
 
 
 # --- distractors ---------------------------------------------------------------------
-@pytest.mark.parametrize("task", ["pick-place", "drawer-open"])  # drawer-open: moved at reset
+# drawer-open: moved at reset; pick-out-of-hole: a raised plate over the table; hand-insert:
+# a raised table with a hole and no retaining wall
+@pytest.mark.parametrize("task", ["pick-place", "drawer-open", "pick-out-of-hole",
+                                  "hand-insert"])
 def test_distractors_appear_in_the_cloud_and_never_overlap_task_objects(task):
     cfg = EnvConfig(task=task, camera="corner", image_size=128, num_points=512,
                     keep_depth=True)
@@ -261,9 +265,19 @@ def test_distractors_appear_in_the_cloud_and_never_overlap_task_objects(task):
         dense = torch.from_numpy(backproject(
             td[keys.DEPTH].numpy(), camera_from_mujoco(model, data, "corner", 128, 128)))
         dense = dense[torch.isfinite(dense).all(-1)]
-        keep_out = _scene(env)._nominal["keep_out"]
+        keep_out, support, table = (_scene(env)._nominal[k]
+                                    for k in ("keep_out", "support", "table"))
         for g, rec in zip(distractor_geoms(model), records, strict=True):
             np.testing.assert_allclose(data.geom_xpos[g], rec["pos"], atol=1e-9)
+            # it stands on a support surface: straight down from its centre, past its own
+            # bottom, the first thing met is the table (or a plate) at support_z
+            hit = np.zeros(1, np.int32)
+            down = mujoco.mj_ray(model, data, np.asarray(rec["pos"], np.float64),
+                                 np.array([0.0, 0.0, -1.0]), None, 1,
+                                 int(model.geom_bodyid[g]), hit)
+            assert int(hit[0]) in set(support) | set(table)
+            assert rec["pos"][2] - down == pytest.approx(rec["support_z"], abs=1e-6)
+            assert rec["support_z"] >= -1e-3  # on the table top or above: never in a hole
             seen += _nearest(dense, rec["pos"]) < max(rec["size"]) + 0.03
             for other in keep_out:  # the task objects and the robot
                 dist = mujoco.mj_geomDistance(model, data, g, other, 1.0, None)
@@ -274,6 +288,28 @@ def test_distractors_appear_in_the_cloud_and_never_overlap_task_objects(task):
     assert seen >= 10  # of 12 (one may hide behind the robot)
     env.close()
     plain.close()
+
+
+@pytest.mark.slow
+def test_every_factor_runs_on_every_metaworld_task():
+    """All factors at once on each of the 50 scenes: builds, resets, steps, places every
+    distractor (the scenes differ: raised plates, tables with holes, missing walls)."""
+    perturb = PerturbConfig(camera=SHIFT, noise=DepthNoiseConfig(preset="realsense"),
+                            lighting=LightingConfig(intensity=[0.5, 1.5], table="texture",
+                                                    background="color"),
+                            distractors=DistractorConfig(count=3), layout=LayoutConfig(factor=1.5))
+    unplaced = {}
+    for task in METAWORLD_TASKS:
+        cfg = EnvConfig(task=task, image_size=48, num_points=64, max_episode_steps=2)
+        env = _perturbed(cfg, perturb)
+        for seed in (0, 1):
+            td = env.rand_step(env.reset(seed=seed))
+            assert torch.isfinite(td["next", keys.POINT_CLOUD]).all()
+            missing = sum(not r["placed"] for r in _scene(env).last["distractors"])
+            if missing:
+                unplaced[(task, seed)] = missing
+        env.close()
+    assert not unplaced
 
 
 def _expert_rollout(raw, task: str, seed: int, steps: int = 150):

@@ -167,11 +167,14 @@ paper:
 # Scene facts for perturbed evaluation (lift3d_rl.envs.perturb): the bodies whose geoms are
 # the table and the background (the appearance factor recolours them), and the table-top
 # region (x, y bounds in metres, top at z) that distractors and widened layouts stay in
-# (the table is x +-0.7, y 0.2-1.0, inside retaining walls at x +-0.69, y 0.21 and 0.99).
+# (the table is x +-0.7, y 0.2-1.0, inside retaining walls at x +-0.69, y 0.21 and 0.99);
+# distractors stand on level static plates up to max_raise above the top (pick-out-of-hole's
+# plate, hand-insert's table are 5 cm higher), never in a hole. A body missing from a task's
+# scene is skipped (hand-insert and sweep-into have no retaining wall).
 perturb:
   table_bodies: [tablelink]
   background_bodies: [world, RetainingWall]
-  table_top: {low: [-0.6, 0.3], high: [0.6, 0.95], z: 0.0}
+  table_top: {low: [-0.6, 0.3], high: [0.6, 0.95], z: 0.0, max_raise: 0.06}
 # Entries in the world frame (training-time rigid augmentation moves them with the cloud):
 # start indices of xyz triples in the raw observation (the end effector) and in the action
 # (the end effector's xyz motion).

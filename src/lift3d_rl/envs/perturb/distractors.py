@@ -11,17 +11,24 @@ actuator gains) are carried over to the new model.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Collection, Sequence
 from typing import Any
 
 import numpy as np
 
-__all__ = ["DISTRACTOR_PREFIX", "SHAPES", "add_distractor_slots", "distractor_geoms",
-           "place_distractors"]
+__all__ = ["DISTRACTOR_PREFIX", "FLAT", "PLATE", "SHAPES", "add_distractor_slots",
+           "distractor_geoms", "place_distractors", "support_surfaces"]
 
 DISTRACTOR_PREFIX = "lift3d_distractor"
 SHAPES = ("box", "sphere", "cylinder", "capsule", "ellipsoid")
 _PARK = np.array([0.0, 0.0, -5.0])  # below the floor, outside every crop box
+FLAT = 0.06
+"""Half-thickness (m) up to which a static, level box is a surface a distractor may stand on."""
+PLATE = 0.15
+"""Half-width (m) from which a static level plate outside the table body extends the table."""
+_LEVEL_TOL = 1e-3  # m: the whole footprint stands on one level
+_BELOW = 5e-3  # m: never lower than the table top (not in a task's hole)
+_FOOTPRINT = np.array([[i, j] for i in (-1, 0, 1) for j in (-1, 0, 1)], dtype=np.float64)
 
 
 def _model_arrays(model: Any) -> dict[str, np.ndarray]:
@@ -136,22 +143,69 @@ def _segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
     return float(np.linalg.norm(p - (a + t * ab)))
 
 
+def support_surfaces(model: Any, data: Any, candidates: Sequence[int],
+                     table: Collection[int] = ()) -> list[int]:
+    """The geoms of ``candidates`` a distractor may stand on: boxes of static bodies
+    (welded to the world, not mocap), axis-aligned and level, at most :data:`FLAT` thick,
+    and either part of the ``table`` or a plate at least ``2 * PLATE`` wide both ways.
+
+    The table top is one; so are raised plates that extend a task's table (MetaWorld's
+    pick-out-of-hole plate; hand-insert's table around its hole is its table body). The
+    thin boards of a task's fixtures (a drawer case, a button box, a window frame) are
+    smaller and stay obstacles.
+    """
+    import mujoco
+
+    out = []
+    for g in candidates:
+        body = int(model.geom_bodyid[g])
+        if (int(model.geom_type[g]) != mujoco.mjtGeom.mjGEOM_BOX
+                or int(model.body_weldid[body]) != 0 or int(model.body_mocapid[body]) >= 0):
+            continue
+        rot = np.abs(np.asarray(data.geom_xmat[g]).reshape(3, 3))
+        if not np.allclose(rot, np.round(rot), atol=1e-6) or rot[2, 2] < 1 - 1e-6:
+            continue  # not a signed permutation keeping z: tilted or yawed off the axes
+        half = rot @ model.geom_size[g]
+        if half[2] <= FLAT and (g in table or min(half[0], half[1]) >= PLATE):
+            out.append(g)
+    return out
+
+
+def _surface_tops(model: Any, data: Any, support: Sequence[int],
+                  points: np.ndarray) -> np.ndarray:
+    """``(P,)`` height of the highest support surface above each ``(P, 2)`` point (-inf: none)."""
+    if not support:
+        return np.full(len(points), -np.inf)
+    idx = list(support)
+    centre = np.asarray(data.geom_xpos[idx], dtype=np.float64)
+    rot = np.abs(np.asarray(data.geom_xmat[idx], dtype=np.float64).reshape(-1, 3, 3))
+    half = np.einsum("gij,gj->gi", rot, np.asarray(model.geom_size[idx], dtype=np.float64))
+    inside = (np.abs(points[:, None, :] - centre[None, :, :2]) <= half[None, :, :2]).all(-1)
+    return np.where(inside, (centre[:, 2] + half[:, 2])[None, :], -np.inf).max(axis=1)
+
+
 def place_distractors(model: Any, data: Any, bodies: Sequence[int], rng: np.random.Generator,
                       *, region: tuple[Sequence[float], Sequence[float]], table_z: float,
                       size: Sequence[float], clearance: float, keep_out: Sequence[int],
                       paths: Sequence[tuple[np.ndarray, np.ndarray]] = (),
+                      support: Sequence[int] | None = None, max_raise: float = 0.0,
                       tries: int = 200) -> list[dict[str, Any]]:
     """Sample shape, size, colour, yaw and a free spot on the table for each distractor.
 
     A spot is free when the distractor's bounding sphere keeps ``clearance`` from the
     bounding sphere of every geom in ``keep_out`` (the task's objects, at their current
     positions, and the robot) and, in the table plane, from every segment of ``paths``
-    (object -> goal: where the task will move things). A distractor without a free spot
-    after ``tries`` samples is parked under the floor (the record says ``placed: False``).
+    (object -> goal: where the task will move things). With ``support`` (geoms from
+    :func:`support_surfaces`, not in ``keep_out``) the distractor stands on the highest
+    support surface under it, which must cover its whole footprint at one level between
+    ``table_z`` and ``table_z + max_raise`` (so never in a hole, never on a shelf); without,
+    on a flat table top at ``table_z``. A distractor without a free spot after ``tries``
+    samples is parked under the floor (the record says ``placed: False``).
     Updates ``data`` (``mj_kinematics``) so the cameras see the new scene.
 
     Returns:
-        One record per distractor: ``shape``, ``size``, ``pos``, ``rgba``, ``placed``.
+        One record per distractor: ``shape``, ``size``, ``pos``, ``rgba``, ``placed``,
+        ``support_z`` (the height of the surface it stands on; None when not placed).
     """
     import mujoco
 
@@ -169,17 +223,23 @@ def place_distractors(model: Any, data: Any, bodies: Sequence[int], rng: np.rand
         elif shape in ("cylinder", "capsule"):
             s[2] = 0.0
         r = _footprint(shape, s)
-        z = table_z + _half_height(shape, s)
         rgba = np.append(rng.uniform(0.05, 1.0, 3), 1.0)
         yaw = rng.uniform(0, np.pi)
-        pos = None
+        pos, support_z = None, None
         for _ in range(tries):
             xy = rng.uniform(lo + r, hi - r)
-            p = np.array([xy[0], xy[1], z])
+            level = table_z
+            if support is not None:
+                tops = _surface_tops(model, data, support, xy + r * _FOOTPRINT)
+                level = float(tops[4])  # under the centre
+                if (not np.isfinite(tops).all() or np.ptp(tops) > _LEVEL_TOL
+                        or not table_z - _BELOW <= level <= table_z + max_raise):
+                    continue
+            p = np.array([xy[0], xy[1], level + _half_height(shape, s)])
             if all(np.linalg.norm(p - c) > rad + r + clearance for c, rad in spheres + placed) \
                     and all(_segment_distance(p[:2], a[:2], b[:2]) > r + clearance
                             for a, b in paths):
-                pos = p
+                pos, support_z = p, level
                 break
         model.geom_type[geom] = getattr(mujoco.mjtGeom, f"mjGEOM_{shape.upper()}")
         model.geom_size[geom] = s
@@ -191,6 +251,6 @@ def place_distractors(model: Any, data: Any, bodies: Sequence[int], rng: np.rand
             placed.append((pos, r))
         records.append({"shape": shape, "size": s.tolist(), "rgba": rgba.tolist(),
                         "pos": (_PARK if pos is None else pos).tolist(),
-                        "placed": pos is not None})
+                        "placed": pos is not None, "support_z": support_z})
     mujoco.mj_kinematics(model, data)
     return records

@@ -23,7 +23,7 @@ from lift3d_rl.config import PerturbConfig
 from lift3d_rl.envs.benchmark import load_benchmark
 from lift3d_rl.envs.cameras import camera_id
 from lift3d_rl.envs.perturb.camera import axis_rotation, orbit, set_world_pose, world_pose
-from lift3d_rl.envs.perturb.distractors import place_distractors
+from lift3d_rl.envs.perturb.distractors import place_distractors, support_surfaces
 from lift3d_rl.envs.perturb.seeding import episode_rng
 from lift3d_rl.envs.stack import gym_env_of
 from lift3d_rl.envs.transforms._base import find_mujoco_sim
@@ -43,6 +43,7 @@ class SceneFacts:
     table_low: tuple[float, float]
     table_high: tuple[float, float]
     table_z: float
+    max_raise: float = 0.0  # m: static plates up to this far above the top count as table
 
     @classmethod
     def of_suite(cls, suite: str) -> SceneFacts:
@@ -57,7 +58,8 @@ class SceneFacts:
                              "perturbed evaluation needs it")
         top = facts["table_top"]
         return cls(tuple(facts["table_bodies"]), tuple(facts["background_bodies"]),
-                   tuple(top["low"]), tuple(top["high"]), float(top["z"]))
+                   tuple(top["low"]), tuple(top["high"]), float(top["z"]),
+                   float(top.get("max_raise", 0.0)))
 
 
 def _range(values: Sequence[float], name: str) -> tuple[float, float]:
@@ -77,13 +79,14 @@ def lighting_active(cfg: PerturbConfig) -> bool:
             or li.table != "none" or li.background != "none")
 
 
-def _body_geoms(model: Any, names: Sequence[str]) -> list[int]:
-    ids = []
-    for name in names:
-        b = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, name)
-        if b < 0:
-            raise ValueError(f"the scene has no body {name!r} (benchmark `perturb` section)")
-        ids.append(b)
+def _body_geoms(model: Any, names: Sequence[str], part: str) -> list[int]:
+    """Geoms of the named bodies this scene has (a task's scene may lack some, e.g.
+    MetaWorld's hand-insert has no retaining wall); none of them at all is an error."""
+    ids = {b for b in (mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, n) for n in names)
+           if b >= 0}
+    if not ids:
+        raise ValueError(f"the scene has none of the {part} bodies {list(names)} "
+                         f"(benchmark `perturb` section, {part}_bodies)")
     return [g for g in range(model.ngeom) if int(model.geom_bodyid[g]) in ids]
 
 
@@ -123,13 +126,15 @@ class ScenePerturbation(Transform):
         self.last: dict[str, Any] = {}
 
     # -- nominal scene ------------------------------------------------------------------
-    def _snapshot(self, model: Any) -> dict[str, Any]:
+    def _snapshot(self, model: Any, data: Any) -> dict[str, Any]:
         cam = camera_id(model, self.camera)
-        table = _body_geoms(model, self.facts.table_bodies)
-        background = _body_geoms(model, self.facts.background_bodies)
+        table = _body_geoms(model, self.facts.table_bodies, "table")
+        background = _body_geoms(model, self.facts.background_bodies, "background")
         background = [g for g in background if not self._is_distractor(model, g)]
-        keep_out = [g for g in range(model.ngeom) if g not in table and g not in background
-                    and not self._is_distractor(model, g)]
+        scene = [g for g in range(model.ngeom)
+                 if g not in background and not self._is_distractor(model, g)]
+        support = support_surfaces(model, data, scene, set(table))
+        keep_out = [g for g in scene if g not in table and g not in support]
         head = model.vis.headlight
         return {
             "cam": cam, "cam_pose": world_pose(model, cam) if camera_active(self.cfg) else None,
@@ -138,6 +143,7 @@ class ScenePerturbation(Transform):
             "head": (np.array(head.ambient), np.array(head.diffuse), np.array(head.specular)),
             "matid": np.array(model.geom_matid), "rgba": np.array(model.geom_rgba),
             "table": table, "background": background, "keep_out": keep_out,
+            "support": support,
         }
 
     def _is_distractor(self, model: Any, geom: int) -> bool:
@@ -215,7 +221,7 @@ class ScenePerturbation(Transform):
     def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase):
         model, data = find_mujoco_sim(self)
         if self._nominal is None:
-            self._nominal = self._snapshot(model)
+            self._nominal = self._snapshot(model, data)
         nominal = self._nominal
         self._restore(model, nominal)
         rng = episode_rng(self, self.cfg.seed, "scene")
@@ -229,7 +235,8 @@ class ScenePerturbation(Transform):
             last["distractors"] = place_distractors(
                 model, data, self.distractor_bodies, rng, region=(f.table_low, f.table_high),
                 table_z=f.table_z, size=_range(d.size, "distractors.size"),
-                clearance=d.clearance, keep_out=nominal["keep_out"], paths=self._paths())
+                clearance=d.clearance, keep_out=nominal["keep_out"], paths=self._paths(),
+                support=nominal["support"], max_raise=f.max_raise)
         mujoco.mj_kinematics(model, data)
         mujoco.mj_camlight(model, data)
         self.last = last
