@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import filecmp
 import json
+import logging
 from pathlib import Path
 
 import numpy as np
@@ -361,3 +362,23 @@ def test_store_depth_needs_env_depth():
         from torchrl.envs import SerialEnv
 
         collect_episode(SerialEnv(1, make_toy_env), goal_expert(), 0, max_steps=3)
+
+
+def test_demos_of_a_stale_reset_task_from_before_the_fix_are_flagged(tmp_path, caplog):
+    """drawer-open demos without the position-update mark: reused, with a warning that
+    says how to collect them again; with the mark (what collection writes now), silent."""
+    env_cfg, data_cfg = configs(tmp_path)
+    env_cfg = dataclasses.replace(env_cfg, task="drawer-open")
+    path = collect(env_cfg, data_cfg)
+    meta_file = path / storage.METADATA_FILE
+    meta = json.loads(meta_file.read_text())
+    assert meta["metaworld_reset_positions"] == "updated"
+    with caplog.at_level(logging.WARNING, logger="lift3d_rl.data.collect"):
+        assert collect(env_cfg, data_cfg) == path
+    assert "recomputed MetaWorld's positions" not in caplog.text
+    del meta["metaworld_reset_positions"]
+    meta_file.write_text(json.dumps(meta))
+    with caplog.at_level(logging.WARNING, logger="lift3d_rl.data.collect"):
+        assert collect(env_cfg, data_cfg) == path  # reused, not recollected behind one's back
+    assert "recomputed MetaWorld's positions" in caplog.text
+    assert "overwrite=true" in caplog.text

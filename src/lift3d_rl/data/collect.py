@@ -44,10 +44,12 @@ from lift3d_rl.data.signature import SCRIPTED, demo_source  # noqa: F401  (re-ex
 from lift3d_rl.data.storage import (
     DatasetError,
     dataset_dir,
+    read_metadata,
     reuse_complete,
     write_dataset,
 )
 from lift3d_rl.disk import check_free_space
+from lift3d_rl.envs.metaworld import STALE_RESET_TASKS
 from lift3d_rl.envs.suite import get_suite, make_env, resolve_env_config
 from lift3d_rl.threads import torch_threads
 
@@ -197,6 +199,22 @@ def collect_split(
     return result
 
 
+def warn_stale_first_frames(path: Path, env_cfg: ResolvedEnvConfig) -> bool:
+    """Warn (and return True) when ``path`` holds MetaWorld demos of a task in
+    :data:`~lift3d_rl.envs.metaworld.STALE_RESET_TASKS` collected before lift3d_rl updated
+    positions after reset: each episode's first frame shows the object elsewhere."""
+    if env_cfg.suite != "metaworld" or env_cfg.task not in STALE_RESET_TASKS:
+        return False
+    if read_metadata(path).get("metaworld_reset_positions") == "updated":
+        return False
+    log.warning("dataset %s was collected before lift3d_rl recomputed MetaWorld's positions "
+                "after each reset: the first frame of every episode shows the %s object where "
+                "the previous layout draw put it (up to 20 cm away). Collect it again: "
+                "python recipes/collect_metaworld.py overwrite=true (same settings), or delete "
+                "%s", path, env_cfg.task, path)
+    return True
+
+
 def collect_scripted_demos(env_cfg: EnvConfig, data_cfg: DataConfig, *,
                            env: EnvBase | None = None,
                            expert: TensorDictModuleBase | None = None,
@@ -210,6 +228,7 @@ def collect_scripted_demos(env_cfg: EnvConfig, data_cfg: DataConfig, *,
     env_cfg = resolve_env_config(env_cfg)
     path = dataset_dir(env_cfg, data_cfg)
     if not overwrite and reuse_complete(path, env_cfg, data_cfg, redo="recollecting"):
+        warn_stale_first_frames(path, env_cfg)
         return path
     own_env = env is None
     if env is None:

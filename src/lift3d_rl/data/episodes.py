@@ -219,6 +219,9 @@ def dataset_metadata(
         "transforms": _transform_reprs(env),
         "action": _ACTION_NOTE,
         "next_observation_stored": False,
+        # first frames rendered after MetaWorldGym's position update (older datasets of
+        # STALE_RESET_TASKS show the object where the previous layout draw put it)
+        "metaworld_reset_positions": "updated",
         "expert": f"metaworld.policies.ENV_POLICY_MAP['{env_cfg.task}-v3']",
         "versions": {
             "lift3d_rl": lift3d_rl.__version__,

@@ -28,12 +28,15 @@ from lift3d_rl.envs.suite import Suite, make_suite_env
 
 __all__ = [
     "METAWORLD_TASKS",
+    "STALE_RESET_TASKS",
     "MetaWorldGym",
     "MetaWorldSuite",
     "make_metaworld_env",
     "make_raw_metaworld",
     "metaworld_gym",
     "unwrap_metaworld",
+    "update_positions",
+    "fresh_reset_observation",
 ]
 
 METAWORLD_TASKS: tuple[str, ...] = (
@@ -49,6 +52,13 @@ METAWORLD_TASKS: tuple[str, ...] = (
     "window-close", "window-open",
 )  # fmt: skip
 """The 50 MetaWorld v3 tasks, named without the ``-v3`` suffix."""
+
+
+STALE_RESET_TASKS: tuple[str, ...] = (
+    "assembly", "coffee-pull", "coffee-push", "dial-turn", "door-lock", "drawer-open",
+    "faucet-open", "lever-pull", "peg-insert-side", "window-close", "window-open",
+)  # fmt: skip
+"""Tasks whose raw reset leaves positions stale (measured over the 50; see MetaWorldGym)."""
 
 
 def _task_name(task: str) -> str:
