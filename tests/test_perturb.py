@@ -22,6 +22,7 @@ from lift3d_rl.config import (
     PerturbConfig,
 )
 from lift3d_rl.envs import (
+    DepthToPointCloud,
     backproject,
     camera_from_mujoco,
     make_env,
@@ -113,6 +114,38 @@ def test_moved_camera_cloud_matches_the_simulator_bodies(camera):
     table = (np.abs(dense[:, 0]) < 0.4) & (dense[:, 1] > 0.4) & (dense[:, 1] < 0.85) & (
         np.abs(dense[:, 2]) < 0.05)
     assert (np.abs(dense[table, 2]) < 0.002).mean() > 0.9
+    env.close()
+    plain.close()
+
+
+def test_a_fused_rig_moves_and_noises_each_camera_on_its_own():
+    cfg = EnvConfig(task="assembly", camera=["corner", "corner2"])
+    ranged = CameraShiftConfig(azimuth=[-15, 15], elevation=[-10, 10], distance=[-0.1, 0.1])
+    env = _perturbed(cfg, PerturbConfig(camera=ranged, noise=DepthNoiseConfig(sigma=0.002)))
+    plain = make_env(cfg, seed=0)
+    td, _ = env.reset(seed=3), plain.reset(seed=3)
+    raw, ref = unwrap_metaworld(env), unwrap_metaworld(plain)
+    shifts = _scene(env).last["cameras"]
+    assert list(shifts) == ["corner", "corner2"]
+    assert shifts["corner"].offset != shifts["corner2"].offset  # one draw per camera
+    assert _scene(env).last["camera"] is shifts["corner"]
+    for name, shift in shifts.items():
+        cam = mujoco.mj_name2id(raw.model, mujoco.mjtObj.mjOBJ_CAMERA, name)
+        moved = shift.apply(ref.data.cam_xpos[cam], ref.data.cam_xmat[cam].reshape(3, 3))
+        np.testing.assert_allclose(raw.data.cam_xpos[cam], moved[0], atol=1e-6)
+    for obj in raw._get_pos_objects().reshape(-1, 3):  # the fused cloud: still world frame
+        assert _nearest(td[keys.POINT_CLOUD], obj) < 0.025
+    noises = [t for t in env.transform if isinstance(t, DepthNoise)]
+    assert [t.depth_key for t in noises] == [keys.DEPTH, f"{keys.DEPTH}_corner2"]
+    assert noises[0].rng.random() != noises[1].rng.random()  # each camera its own noise
+    env.close()
+    # calibration error: every camera back-projects with its own unmoved pose
+    env = _perturbed(cfg, PerturbConfig(camera=dataclasses.replace(ranged, pose="nominal")))
+    clouds = [t for t in env.transform if isinstance(t, DepthToPointCloud)]
+    assert len(clouds) == 2
+    for t, name in zip(clouds, ("corner", "corner2"), strict=True):
+        cam = mujoco.mj_name2id(ref.model, mujoco.mjtObj.mjOBJ_CAMERA, name)
+        np.testing.assert_allclose(t.camera.position, ref.data.cam_xpos[cam], atol=1e-6)
     env.close()
     plain.close()
 

@@ -115,27 +115,30 @@ def perturb_env(env: Any, cfg: PerturbConfig, env_cfg: EnvConfig) -> Any:
     if cfg.layout.factor != 1:
         widen_reset_space(raw, cfg.layout.factor, facts.table_low, facts.table_high)
     bodies = add_distractor_slots(raw, cfg.distractors.count) if cfg.distractors.count else []
-    transforms = list(env.transform)
-    render = next(i for i, t in enumerate(transforms) if isinstance(t, MujocoDepthRender))
+    renders = [i for i, t in enumerate(env.transform) if isinstance(t, MujocoDepthRender)]
+    if noise_active(cfg.noise):  # after each camera's render, last first (indices hold)
+        for k, i in reversed(list(enumerate(renders))):
+            render = env.transform[i]
+            stream = "noise" if k == 0 else f"noise/{render.camera}"
+            env.insert_transform(i + 1, DepthNoise(cfg.noise, cfg.seed,
+                                                   depth_key=render.depth_key, stream=stream))
     centre = (np.asarray(env_cfg.crop_low) + np.asarray(env_cfg.crop_high)) / 2
     if camera_active(cfg) or lighting_active(cfg) or bodies:
-        env.insert_transform(render, ScenePerturbation(cfg, env_cfg.camera, centre, facts,
-                                                       bodies))
-        render += 1
-    if noise_active(cfg.noise):
-        env.insert_transform(render + 1, DepthNoise(cfg.noise, cfg.seed))
+        env.insert_transform(renders[0], ScenePerturbation(cfg, env_cfg.camera, centre, facts,
+                                                           bodies))
     if camera_active(cfg) and cfg.camera.pose == "nominal":
-        model = raw.model
-        pos, rot = world_pose(model, camera_id(model, env_cfg.camera))
-        size = env_cfg.image_size
-        nominal = PinholeCamera.from_arrays(
-            model.cam_fovy[camera_id(model, env_cfg.camera)], size, size, [float(v) for v in pos],
-            rot,
-            float(model.vis.map.zfar * model.stat.extent))
         for t in env.transform:
-            if isinstance(t, DepthToPointCloud):
-                t.camera = nominal
+            if isinstance(t, DepthToPointCloud) and isinstance(t.camera, str):
+                t.camera = _fixed_camera(raw.model, t.camera, env_cfg.image_size)
     return env
+
+
+def _fixed_camera(model: Any, name: str, size: int) -> PinholeCamera:
+    """Camera ``name`` at its current (unmoved) pose, fixed: what an uncalibrated cloud uses."""
+    cam = camera_id(model, name)
+    pos, rot = world_pose(model, cam)
+    return PinholeCamera.from_arrays(model.cam_fovy[cam], size, size, [float(v) for v in pos],
+                                     rot, float(model.vis.map.zfar * model.stat.extent))
 
 
 def _make(factory: Any, cfg: PerturbConfig, env_cfg: EnvConfig, **kwargs: Any) -> Any:

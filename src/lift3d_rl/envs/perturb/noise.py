@@ -109,6 +109,7 @@ class DepthNoise(ObservationStepTransform):
         cfg: noise parameters (or a preset).
         seed: the perturbation seed.
         depth_key: the depth map ``(..., H, W)``.
+        stream: names this transform's random stream (each camera of a rig draws its own).
 
     Examples:
         >>> t = DepthNoise(DepthNoiseConfig(quantization=0.01))
@@ -118,15 +119,16 @@ class DepthNoise(ObservationStepTransform):
     """
 
     def __init__(self, cfg: DepthNoiseConfig, seed: int = 0, *,
-                 depth_key: str = keys.DEPTH) -> None:
+                 depth_key: str = keys.DEPTH, stream: str = "noise") -> None:
         super().__init__(in_keys=[depth_key], out_keys=[depth_key])
         self.cfg = resolve_noise(cfg)
         self.seed = int(seed)
         self.depth_key = depth_key
+        self.stream = stream
         self.rng = np.random.default_rng([self.seed, 1])
 
     def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase):
-        self.rng = episode_rng(self, self.seed, "noise")
+        self.rng = episode_rng(self, self.seed, self.stream)
         return super()._reset(tensordict, tensordict_reset)
 
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:

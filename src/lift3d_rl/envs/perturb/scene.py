@@ -27,6 +27,7 @@ from lift3d_rl.envs.perturb.distractors import place_distractors, support_surfac
 from lift3d_rl.envs.perturb.seeding import episode_rng
 from lift3d_rl.envs.stack import gym_env_of
 from lift3d_rl.envs.transforms._base import find_mujoco_sim
+from lift3d_rl.envs.transforms.fuse import camera_names
 
 __all__ = ["APPEARANCE_MODES", "SceneFacts", "ScenePerturbation", "camera_active",
            "lighting_active"]
@@ -95,7 +96,8 @@ class ScenePerturbation(Transform):
 
     Args:
         cfg: the perturbation config (its ``noise`` and ``layout`` parts act elsewhere).
-        camera: the env's camera name (the one shifted).
+        camera: the env's camera name, or its cameras' names (a fused rig): each is shifted
+            by its own draw from the ranges (cameras are mounted one by one).
         centre: ``(3,)`` workspace-box centre (the camera's orbit target is the point of
             its optical axis nearest it).
         facts: the suite's scene facts.
@@ -103,15 +105,16 @@ class ScenePerturbation(Transform):
             (:func:`~lift3d_rl.envs.perturb.distractors.add_distractor_slots`).
 
     Attributes:
-        last: what the latest reset drew (``camera``: ``(azimuth, elevation, distance)``
-            and the :class:`~lift3d_rl.envs.perturb.camera.CameraOrbit`, ``lights``,
-            ``distractors``: records), for tests and logs.
+        last: what the latest reset drew (``camera``: the first camera's
+            :class:`~lift3d_rl.envs.perturb.camera.CameraOrbit`, ``cameras``: every
+            camera's, by name; ``lights``; ``distractors``: records), for tests and logs.
     """
 
-    def __init__(self, cfg: PerturbConfig, camera: str, centre: Sequence[float],
+    def __init__(self, cfg: PerturbConfig, camera: str | Sequence[str], centre: Sequence[float],
                  facts: SceneFacts, distractor_bodies: Sequence[int] = ()) -> None:
         super().__init__(in_keys=[], out_keys=[])
-        self.cfg, self.camera, self.facts = cfg, camera, facts
+        self.cfg, self.facts = cfg, facts
+        self.cameras = camera_names(camera)
         self.centre = np.asarray(centre, dtype=np.float64)
         self.distractor_bodies = list(distractor_bodies)
         for name in ("azimuth", "elevation", "distance"):
@@ -127,7 +130,6 @@ class ScenePerturbation(Transform):
 
     # -- nominal scene ------------------------------------------------------------------
     def _snapshot(self, model: Any, data: Any) -> dict[str, Any]:
-        cam = camera_id(model, self.camera)
         table = _body_geoms(model, self.facts.table_bodies, "table")
         background = _body_geoms(model, self.facts.background_bodies, "background")
         background = [g for g in background if not self._is_distractor(model, g)]
@@ -137,7 +139,9 @@ class ScenePerturbation(Transform):
         keep_out = [g for g in scene if g not in table and g not in support]
         head = model.vis.headlight
         return {
-            "cam": cam, "cam_pose": world_pose(model, cam) if camera_active(self.cfg) else None,
+            "cams": {name: camera_id(model, name) for name in self.cameras},
+            "cam_poses": ({name: world_pose(model, camera_id(model, name)) for name in self.cameras}
+                          if camera_active(self.cfg) else None),
             "light": {f: np.array(getattr(model, f)) for f in
                       ("light_diffuse", "light_specular", "light_ambient", "light_dir")},
             "head": (np.array(head.ambient), np.array(head.diffuse), np.array(head.specular)),
@@ -156,18 +160,21 @@ class ScenePerturbation(Transform):
         head.ambient, head.diffuse, head.specular = (np.array(v) for v in nominal["head"])
         model.geom_matid[...] = nominal["matid"]
         model.geom_rgba[...] = nominal["rgba"]
-        if nominal["cam_pose"] is not None:
-            set_world_pose(model, nominal["cam"], *nominal["cam_pose"])
+        for name, pose in (nominal["cam_poses"] or {}).items():
+            set_world_pose(model, nominal["cams"][name], *pose)
 
     # -- the draws ----------------------------------------------------------------------
-    def _shift_camera(self, model: Any, nominal: dict[str, Any], rng: np.random.Generator):
+    def _shift_cameras(self, model: Any, nominal: dict[str, Any],
+                       rng: np.random.Generator) -> dict[str, Any]:
         c = self.cfg.camera
-        az, el, dist = (rng.uniform(*_range(getattr(c, n), f"camera.{n}"))
-                        for n in ("azimuth", "elevation", "distance"))
-        pos, rot = nominal["cam_pose"]
-        shift = orbit(pos, rot, self.centre, az, el, dist)
-        set_world_pose(model, nominal["cam"], *shift.apply(pos, rot))
-        return shift
+        shifts = {}
+        for name in self.cameras:  # in order: the first camera draws first
+            az, el, dist = (rng.uniform(*_range(getattr(c, n), f"camera.{n}"))
+                            for n in ("azimuth", "elevation", "distance"))
+            pos, rot = nominal["cam_poses"][name]
+            shifts[name] = orbit(pos, rot, self.centre, az, el, dist)
+            set_world_pose(model, nominal["cams"][name], *shifts[name].apply(pos, rot))
+        return shifts
 
     def _light(self, model: Any, nominal: dict[str, Any], rng: np.random.Generator):
         li = self.cfg.lighting
@@ -227,7 +234,8 @@ class ScenePerturbation(Transform):
         rng = episode_rng(self, self.cfg.seed, "scene")
         last: dict[str, Any] = {}
         if camera_active(self.cfg):
-            last["camera"] = self._shift_camera(model, nominal, rng)
+            last["cameras"] = self._shift_cameras(model, nominal, rng)
+            last["camera"] = last["cameras"][self.cameras[0]]
         if lighting_active(self.cfg):
             last["lights"] = self._light(model, nominal, rng)
         if self.distractor_bodies:
@@ -249,4 +257,5 @@ class ScenePerturbation(Transform):
         return tensordict
 
     def __repr__(self) -> str:
-        return f"{type(self).__name__}(camera={self.camera!r}, seed={self.cfg.seed})"
+        camera = self.cameras[0] if len(self.cameras) == 1 else self.cameras
+        return f"{type(self).__name__}(camera={camera!r}, seed={self.cfg.seed})"
