@@ -30,6 +30,7 @@ __all__ = [
     "focal_length",
     "is_upside_down",
     "pixel_rays",
+    "update_positions",
 ]
 
 CAMERAS: tuple[str, ...] = (
@@ -185,3 +186,16 @@ def camera_from_mujoco(model: Any, data: Any, name: str, height: int, width: int
     return PinholeCamera.from_arrays(
         model.cam_fovy[cid], height, width, data.cam_xpos[cid], data.cam_xmat[cid], far
     )
+
+
+def update_positions(model: Any, data: Any) -> None:
+    """Recompute what a render reads (body, geom and site poses, centres of mass, cameras,
+    lights) from ``qpos`` and the model, after the model was edited (a moved body or
+    camera). Velocities, forces and the solver's warm start are left alone, so the
+    trajectory that follows is bit-identical (a full ``mj_forward`` perturbs it at
+    round-off level, ~1e-16)."""
+    import mujoco
+
+    mujoco.mj_kinematics(model, data)
+    mujoco.mj_comPos(model, data)
+    mujoco.mj_camlight(model, data)

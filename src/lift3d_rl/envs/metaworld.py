@@ -18,10 +18,10 @@ import sys
 from collections.abc import Sequence
 from typing import Any
 
-import mujoco
 import numpy as np
 
 from lift3d_rl.config import ResolvedEnvConfig
+from lift3d_rl.envs.cameras import update_positions
 from lift3d_rl.envs.gl import configure_mujoco_gl
 from lift3d_rl.envs.stack import TaskGym, gym_env_of, task_gym
 from lift3d_rl.envs.suite import Suite, make_suite_env
@@ -35,7 +35,6 @@ __all__ = [
     "make_raw_metaworld",
     "metaworld_gym",
     "unwrap_metaworld",
-    "update_positions",
     "fresh_reset_observation",
 ]
 
@@ -97,13 +96,12 @@ class MetaWorldGym(TaskGym):
 
     Actions are clipped to MetaWorld's ``[-1, 1]^4`` (its scripted experts exceed it).
 
-    After every reset the simulator's positions are recomputed (:func:`update_positions`)
-    and the observation is taken again: 11 of the 50 tasks (``assembly``, ``coffee-pull``,
-    ``coffee-push``, ``dial-turn``, ``door-lock``, ``drawer-open``, ``faucet-open``,
-    ``lever-pull``, ``peg-insert-side``, ``window-close``, ``window-open``) move an object
-    by editing ``model.body_pos`` at the end of ``reset_model`` without a forward pass, so
-    the first frame of each episode (the depth render, the object position in the state)
-    otherwise shows the object where the previous layout draw put it, up to 20 cm away.
+    After every reset the simulator's positions are recomputed
+    (:func:`~lift3d_rl.envs.cameras.update_positions`) and the observation is taken
+    again: 11 of the 50 tasks (:data:`STALE_RESET_TASKS`) move an object by editing
+    ``model.body_pos`` at the end of ``reset_model`` without a forward pass, so the first
+    frame of each episode (the depth render, the object position in the state) otherwise
+    shows the object where the previous layout draw put it, up to 20 cm away.
     The physics is untouched: ``mj_step`` recomputes these quantities before it
     integrates (tested bit for bit).
 
@@ -120,16 +118,6 @@ class MetaWorldGym(TaskGym):
             self.env.unwrapped.seed(int(seed))
         _, info = self.env.reset()
         return fresh_reset_observation(self.env.unwrapped), info
-
-
-def update_positions(model: Any, data: Any) -> None:
-    """Recompute the position-dependent quantities (bodies, geoms, sites, cameras, lights)
-    from ``qpos`` and the model; velocities, forces and the solver's warm start are left
-    alone, so the trajectory that follows is bit-identical (a full ``mj_forward`` perturbs
-    it at round-off level, ~1e-16)."""
-    mujoco.mj_kinematics(model, data)
-    mujoco.mj_comPos(model, data)
-    mujoco.mj_camlight(model, data)
 
 
 def fresh_reset_observation(raw: Any) -> np.ndarray:

@@ -4,7 +4,7 @@
 every reset it restores the nominal scene, draws this episode's perturbation from
 ``(seed, layout seed)`` and writes it into the MuJoCo model (``cam_pos``/``cam_quat``,
 ``light_*``, ``geom_matid``/``geom_rgba``, the distractor bodies), then updates the
-derived positions (``mj_kinematics``, ``mj_camlight``). Nothing here touches ``qpos``,
+derived positions (:func:`~lift3d_rl.envs.cameras.update_positions`). Nothing here touches ``qpos``,
 ``qvel`` or any task body, so the task's observation, reward and success are unchanged.
 """
 
@@ -21,7 +21,7 @@ from torchrl.envs.transforms import Transform
 
 from lift3d_rl.config import PerturbConfig
 from lift3d_rl.envs.benchmark import load_benchmark
-from lift3d_rl.envs.cameras import camera_id
+from lift3d_rl.envs.cameras import camera_id, update_positions
 from lift3d_rl.envs.perturb.camera import axis_rotation, orbit, set_world_pose, world_pose
 from lift3d_rl.envs.perturb.distractors import place_distractors, support_surfaces
 from lift3d_rl.envs.perturb.seeding import episode_rng
@@ -245,8 +245,7 @@ class ScenePerturbation(Transform):
                 table_z=f.table_z, size=_range(d.size, "distractors.size"),
                 clearance=d.clearance, keep_out=nominal["keep_out"], paths=self._paths(),
                 support=nominal["support"], max_raise=f.max_raise)
-        mujoco.mj_kinematics(model, data)
-        mujoco.mj_camlight(model, data)
+        update_positions(model, data)
         self.last = last
         return tensordict_reset
 
