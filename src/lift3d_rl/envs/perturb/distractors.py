@@ -171,15 +171,21 @@ def support_surfaces(model: Any, data: Any, candidates: Sequence[int],
     return out
 
 
-def _surface_tops(model: Any, data: Any, support: Sequence[int],
-                  points: np.ndarray) -> np.ndarray:
-    """``(P,)`` height of the highest support surface above each ``(P, 2)`` point (-inf: none)."""
-    if not support:
-        return np.full(len(points), -np.inf)
+def _surface_boxes(model: Any, data: Any, support: Sequence[int]
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """World ``(S, 3)`` centres and half-extents of the support boxes, as placed now."""
     idx = list(support)
-    centre = np.asarray(data.geom_xpos[idx], dtype=np.float64)
+    centre = np.asarray(data.geom_xpos[idx], dtype=np.float64).reshape(-1, 3)
     rot = np.abs(np.asarray(data.geom_xmat[idx], dtype=np.float64).reshape(-1, 3, 3))
-    half = np.einsum("gij,gj->gi", rot, np.asarray(model.geom_size[idx], dtype=np.float64))
+    size = np.asarray(model.geom_size[idx], dtype=np.float64).reshape(-1, 3)
+    return centre, np.einsum("gij,gj->gi", rot, size)
+
+
+def _surface_tops(boxes: tuple[np.ndarray, np.ndarray], points: np.ndarray) -> np.ndarray:
+    """``(P,)`` height of the highest support box above each ``(P, 2)`` point (-inf: none)."""
+    centre, half = boxes
+    if not len(centre):
+        return np.full(len(points), -np.inf)
     inside = (np.abs(points[:, None, :] - centre[None, :, :2]) <= half[None, :, :2]).all(-1)
     return np.where(inside, (centre[:, 2] + half[:, 2])[None, :], -np.inf).max(axis=1)
 
@@ -212,6 +218,7 @@ def place_distractors(model: Any, data: Any, bodies: Sequence[int], rng: np.rand
     lo, hi = np.asarray(region[0], dtype=np.float64), np.asarray(region[1], dtype=np.float64)
     mujoco.mj_kinematics(model, data)
     spheres = [(np.array(data.geom_xpos[g]), float(model.geom_rbound[g])) for g in keep_out]
+    boxes = _surface_boxes(model, data, support) if support is not None else None
     placed: list[tuple[np.ndarray, float]] = []
     records = []
     for body in bodies:
@@ -229,8 +236,8 @@ def place_distractors(model: Any, data: Any, bodies: Sequence[int], rng: np.rand
         for _ in range(tries):
             xy = rng.uniform(lo + r, hi - r)
             level = table_z
-            if support is not None:
-                tops = _surface_tops(model, data, support, xy + r * _FOOTPRINT)
+            if boxes is not None:
+                tops = _surface_tops(boxes, xy + r * _FOOTPRINT)
                 level = float(tops[4])  # under the centre
                 if (not np.isfinite(tops).all() or np.ptp(tops) > _LEVEL_TOL
                         or not table_z - _BELOW <= level <= table_z + max_raise):
