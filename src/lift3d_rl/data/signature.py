@@ -92,8 +92,8 @@ def _hydra_string(text: str) -> str:
     (non-ASCII letters, spaces, ``,`` ``=`` ``:`` ... are not allowed unquoted).
 
     Examples:
-        >>> _hydra_string("data/demos"), _hydra_string("/tmp/démos")
-        ('data/demos', "'/tmp/démos'")
+        >>> _hydra_string("data/demos"), _hydra_string("data/démos")
+        ('data/demos', "'data/démos'")
     """
     if text and re.fullmatch(r"[A-Za-z0-9_./+-]+", text):
         return text

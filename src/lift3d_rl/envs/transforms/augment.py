@@ -20,6 +20,7 @@ observation history, an action chunk).
 
 from __future__ import annotations
 
+import abc
 import math
 from collections.abc import Sequence
 from typing import Any
@@ -41,7 +42,7 @@ __all__ = [
 ]
 
 
-class AugmentTransform(Transform):
+class AugmentTransform(Transform, abc.ABC):
     """Base: a seeded generator and the point-cloud key; subclasses implement ``augment``."""
 
     def __init__(self, *, cloud_key: Any = keys.POINT_CLOUD, seed: int = 0,
@@ -75,8 +76,9 @@ class AugmentTransform(Transform):
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
         return self.augment(next_tensordict)
 
-    def augment(self, td: TensorDictBase) -> TensorDictBase:  # pragma: no cover
-        raise NotImplementedError
+    @abc.abstractmethod
+    def augment(self, td: TensorDictBase) -> TensorDictBase:
+        """Transform the batch ``td`` in place (its cloud, and the keys that move with it)."""
 
 
 def _per_sample(values: torch.Tensor, lead: int, like: torch.Tensor) -> torch.Tensor:
