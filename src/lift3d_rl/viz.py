@@ -235,5 +235,5 @@ def write_mp4(frames: np.ndarray, path: str | os.PathLike, fps: int = 20) -> Pat
         tmp, fps=fps, format="FFMPEG", macro_block_size=1
     ) as writer:
         for frame in frames:
-            writer.append_data(frame)  # type: ignore[attr-defined]  # typed as the base class
+            writer.append_data(frame)
     return Path(path)
