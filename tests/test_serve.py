@@ -20,7 +20,7 @@ import torch
 from deploy_helpers import evaluate_recorded, write_checkpoint
 
 from lift3d_rl import keys
-from lift3d_rl.deploy import load_policy
+from lift3d_rl.deploy import DeployedPolicy, load_policy
 from lift3d_rl.serve.client import PolicyClient, PolicyServerError, packb, unpackb
 from lift3d_rl.serve.server import PolicyServer
 
@@ -101,7 +101,7 @@ def _raw(url: str):
     from websockets.sync.client import connect
 
     ws = connect(url, open_timeout=60, compression=None, max_size=None, proxy=None)
-    assert unpackb(ws.recv(timeout=60))["type"] == "metadata"
+    assert "observation" in unpackb(ws.recv(timeout=60))  # the bare metadata map
     return ws
 
 
@@ -110,9 +110,11 @@ def test_malformed_requests_get_error_replies_and_serving_goes_on(served):
     _, _, log, server = served
     ws = _raw(server.url)
     try:
+        ws.send(packb({"type": "health"}))  # from here on the server knows the convention
+        assert unpackb(ws.recv(timeout=60))["status"] == "ok"
         for message, kind in [(b"\xc1\x00garbage", "not a msgpack message"),
                               ("a text frame", "text frame"),
-                              (packb([1, 2]), 'a map with a "type"'),
+                              (packb([1, 2]), "a request is a map"),
                               (packb({"type": "fly"}), "unknown request type 'fly'"),
                               (packb({"type": "act", "observation": {"depth": np.zeros(3)}}),
                                "ObservationError"),
@@ -130,9 +132,147 @@ def test_malformed_requests_get_error_replies_and_serving_goes_on(served):
         assert unpackb(ws.recv(timeout=60))["action"].shape == (4,)
     finally:
         ws.close()
+    ws = _raw(server.url)  # a first message that names no convention: a text frame
+    try:
+        ws.send(b"\xc1\x00garbage")
+        assert ws.recv(timeout=60).startswith("WireError: not a msgpack message")
+    finally:
+        ws.close()
     with PolicyClient(server.url, timeout=60) as client, pytest.raises(
             PolicyServerError, match=r"ObservationError: .*lacks 'robot_state'"):
         client.act({"depth": log[0]["depth"]})
+
+
+@pytest.mark.mujoco
+def test_a_policy_that_raises_gets_an_error_reply_and_serving_goes_on(served, monkeypatch):
+    """An internal error is an error reply (ours: raised as PolicyServerError; openpi's:
+    a text frame, which its client raises), never an act reply."""
+    from openpi_wire import OpenpiStyleClient
+
+    _, _, log, server = served
+    obs = {"depth": log[0]["depth"], "robot_state": log[0]["robot_state"]}
+
+    def broken(self, observation, **kwargs):
+        raise RuntimeError("the GPU fell off the bus")
+
+    with PolicyClient(server.url, timeout=60) as client:
+        monkeypatch.setattr(DeployedPolicy, "act", broken)
+        with pytest.raises(PolicyServerError, match="the GPU fell off the bus") as err:
+            client.act(obs)
+        assert err.value.kind == "RuntimeError"
+        openpi = OpenpiStyleClient(server.url)
+        try:
+            with pytest.raises(RuntimeError, match="Error in inference server:\n"
+                                                   "RuntimeError: .*the GPU fell off"):
+                openpi.infer(obs)
+            monkeypatch.undo()
+            assert openpi.infer(obs)["actions"].shape == (1, 4)  # the same connection serves
+        finally:
+            openpi.close()
+        assert client.act(obs)["action"].shape == (4,)
+        assert client.health()["status"] == "ok"
+
+
+def test_our_wire_format_is_openpis_in_both_directions():
+    """Arrays and numpy scalars packed by openpi's rules decode here, and ours decode with
+    openpi's rules (bytes keys), dtypes and shapes kept."""
+    import openpi_wire
+
+    value = {"depth": np.arange(12, dtype=np.float32).reshape(3, 4), "n": np.int64(7),
+             "f": np.float32(0.5), "ok": np.bool_(True), "big": np.arange(3, dtype=">u2"),
+             "nested": {"x": [np.zeros((0, 3)), None, "text", 1.5]}}
+    for got in (unpackb(openpi_wire.packb(value)), openpi_wire.unpackb(packb(value))):
+        assert got["depth"].dtype == np.float32 and np.array_equal(got["depth"], value["depth"])
+        assert got["n"] == 7 and got["n"].dtype == np.int64
+        assert got["f"].dtype == np.float32 and got["ok"] == np.bool_(True)
+        assert got["big"].dtype == np.dtype(">u2") and got["big"].tolist() == [0, 1, 2]
+        assert got["nested"]["x"][0].shape == (0, 3) and got["nested"]["x"][1:] == [
+            None, "text", 1.5]
+    raw = __import__("msgpack").unpackb(packb({"a": np.ones(2)}))
+    assert set(raw["a"]) == {b"__ndarray__", b"data", b"dtype", b"shape"}
+
+
+@pytest.fixture(scope="module")
+def dp3_served(tmp_path_factory):
+    """A DP3 run (history of 2 observations, chunks of 4 actions) and its server."""
+    run = write_checkpoint("dp3", tmp_path_factory.mktemp("serve_dp3") / "run", seed=1)
+    with PolicyServer(load_policy(run, seed=3, torch_threads=1), host="127.0.0.1",
+                      port=0) as server:
+        yield server
+
+
+def _cloud_obs(seed: int) -> dict:
+    rng = np.random.default_rng(seed)
+    cloud = rng.uniform([-0.5, 0.4, 0.05], [0.5, 0.9, 0.3], (128, 3)).astype(np.float32)
+    return {"point_cloud": cloud, "robot_state": rng.uniform(-0.1, 0.1, 4).astype(np.float32)}
+
+
+@pytest.mark.mujoco
+def test_each_connection_has_its_own_episode(dp3_served):
+    """Two robots on one DP3 server: B's first reply starts its own chunk, and A's reset
+    leaves B's episode where it was."""
+    with PolicyClient(dp3_served.url, timeout=120) as a, \
+            PolicyClient(dp3_served.url, timeout=120) as b:
+        assert [int(a.act(_cloud_obs(t))["chunk_step"][0]) for t in range(2)] == [0, 1]
+        first_b = b.act(_cloud_obs(10))
+        assert int(first_b["chunk_step"][0]) == 0
+        np.testing.assert_array_equal(first_b["actions"], first_b["chunk"])
+        a.reset()
+        second_b = b.act(_cloud_obs(11))
+        assert int(second_b["chunk_step"][0]) == 1  # B's chunk goes on
+        np.testing.assert_array_equal(second_b["action"], first_b["chunk"][1])
+        assert int(a.act(_cloud_obs(2))["chunk_step"][0]) == 0  # A started again
+        assert int(b.act(_cloud_obs(12))["chunk_step"][0]) == 2
+
+
+@pytest.mark.mujoco
+def test_openpi_clients_get_the_rest_of_the_chunk_and_episodes_by_connection(dp3_served):
+    from openpi_wire import OpenpiStyleClient
+
+    client = OpenpiStyleClient(dp3_served.url)
+    try:
+        assert client.metadata["chunk"]["action_steps"] == 4
+        first = client.infer(_cloud_obs(0))
+        assert first["actions"].shape == (4, 4) and int(first["chunk_step"][0]) == 0
+        second = client.infer(_cloud_obs(1))  # one control step later: 3 actions left
+        np.testing.assert_array_equal(second["actions"], first["actions"][1:])
+        np.testing.assert_array_equal(second["actions"][0], second["action"])
+        assert "infer_ms" in second["server_timing"]
+        again = client.infer({**_cloud_obs(2), "reset": True})
+        assert int(again["chunk_step"][0]) == 0 and again["actions"].shape == (4, 4)
+    finally:
+        client.close()
+    fresh = OpenpiStyleClient(dp3_served.url)  # a new connection: a new episode
+    try:
+        assert int(fresh.infer(_cloud_obs(3))["chunk_step"][0]) == 0
+    finally:
+        fresh.close()
+
+
+@pytest.mark.mujoco
+def test_an_openpi_style_client_infers_the_in_process_action(served):
+    """openpi's wire format with an API key: bare metadata, a bare observation in,
+    ``actions`` (1, A) equal to ``DeployedPolicy.act`` on the same frame."""
+    from openpi_wire import OpenpiStyleClient
+
+    run, _, log, server = served
+    rec = log[3]
+    obs = {"depth": rec["depth"], "robot_state": rec["robot_state"]}
+    want = served[3].policy.session().act(obs)  # in-process, an episode of its own
+    with PolicyServer(server.policy, host="127.0.0.1", port=0, api_key="k3y") as keyed:
+        client = OpenpiStyleClient(keyed.url, api_key="k3y")
+        try:
+            assert client.metadata["num_points"] == 128 and "type" not in client.metadata
+            out = client.infer(obs)
+            assert "type" not in out and out["actions"].shape == (1, 4)
+            np.testing.assert_array_equal(out["actions"][0], want.action)
+            np.testing.assert_array_equal(out["physical"]["ee_displacement"],
+                                          want.physical["ee_displacement"])
+            assert out["num_valid_points"].tolist() == want.num_valid_points.tolist()
+            client.reset()  # openpi's reset sends nothing: the connection goes on
+            np.testing.assert_array_equal(client.infer(obs)["actions"][0], want.action)
+        finally:
+            client.close()
 
 
 @pytest.mark.mujoco
@@ -154,10 +294,21 @@ def test_a_dropped_client_does_not_stop_the_server(served):
 
 @pytest.mark.mujoco
 def test_the_command_line_serves_a_run_directory(served):
-    run = served[0]
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT / "src"),
-                                                        os.environ.get("PYTHONPATH", "")])}
-    proc = subprocess.Popen([sys.executable, "-m", "lift3d_rl.serve", str(run), "--port", "0"],
+    """``python -m lift3d_rl.serve RUN`` (API key from the environment): an ``act`` and an
+    openpi-style ``infer`` through it give the in-process ``DeployedPolicy.act`` action on
+    the same frame; ``GET /healthz`` answers 200."""
+    import urllib.request
+
+    from openpi_wire import OpenpiStyleClient
+
+    run, _, log, _ = served
+    rec = log[2]
+    obs = {"depth": rec["depth"], "robot_state": rec["robot_state"]}
+    want = served[3].policy.session().act(obs)  # in-process, an episode of its own
+    env = {**os.environ, "LIFT3D_SERVE_API_KEY": "s3cret",
+           "PYTHONPATH": os.pathsep.join([str(ROOT / "src"), os.environ.get("PYTHONPATH", "")])}
+    proc = subprocess.Popen([sys.executable, "-m", "lift3d_rl.serve", str(run), "--port", "0",
+                             "--torch-threads", "1"],
                             env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                             text=True)
     try:
@@ -170,9 +321,22 @@ def test_the_command_line_serves_a_run_directory(served):
             match = re.search(r"serving on (ws://\S+)", line)
             url = match.group(1) if match else None
         assert url, "".join(lines)[-3000:]
-        with PolicyClient(url, timeout=60) as client:
+        assert "an API key" in lines[-1]
+        with PolicyClient(url, timeout=60, api_key="s3cret") as client:
             assert client.health()["checkpoint"].endswith("best.pt")
-            assert client.get_metadata()["num_points"] == client.metadata["num_points"]
+            client.reset()
+            out = client.act(obs)
+        np.testing.assert_array_equal(out["action"], want.action)
+        np.testing.assert_array_equal(out["physical"]["ee_displacement"],
+                                      want.physical["ee_displacement"])
+        openpi = OpenpiStyleClient(url, api_key="s3cret")
+        try:
+            np.testing.assert_array_equal(openpi.infer(obs)["actions"], want.action[None])
+        finally:
+            openpi.close()
+        health = url.replace("ws://", "http://") + "/healthz"
+        with urllib.request.urlopen(health, timeout=30) as reply:
+            assert reply.status == 200 and reply.read() == b"OK\n"
     finally:
         proc.terminate()
         proc.wait(timeout=30)
