@@ -192,6 +192,20 @@ def test_our_wire_format_is_openpis_in_both_directions():
     assert set(raw["a"]) == {b"__ndarray__", b"data", b"dtype", b"shape"}
 
 
+def test_actions_start_at_the_current_step_of_each_robots_chunk():
+    from lift3d_rl.deploy import ActResult
+    from lift3d_rl.serve.server import _actions
+
+    chunk = np.arange(2 * 4 * 3, dtype=np.float32).reshape(2, 4, 3)
+    out = ActResult(action=chunk[[0, 1], [1, 2]], physical={}, chunk=chunk,
+                    chunk_step=np.array([[1], [2]]))
+    np.testing.assert_array_equal(_actions(out), np.stack([chunk[0, 1:3], chunk[1, 2:4]]))
+    one = ActResult(action=chunk[0, 3], physical={}, chunk=chunk[0], chunk_step=np.array([3]))
+    np.testing.assert_array_equal(_actions(one), chunk[0, 3:])
+    single = ActResult(action=np.ones((2, 3), np.float32), physical={})
+    assert _actions(single).shape == (2, 1, 3)
+
+
 @pytest.fixture(scope="module")
 def dp3_served(tmp_path_factory):
     """A DP3 run (history of 2 observations, chunks of 4 actions) and its server."""
