@@ -33,9 +33,10 @@ conventions share the port, told apart by each message:
 What a client can send is bounded: values only (a calibration is a map of values, never a
 file name: the server opens no file a client names), messages up to ``max_message_bytes``
 (the run's largest observation times ``max_batch``, plus slack; larger ones close the
-connection with code 1009; at most 4 are queued per connection), an optional API key (``Authorization: Api-Key <key>``; 401
-without it, 403 with another), and no browser page: a request carrying an ``Origin``
-header that is not explicitly allowed is refused with 403. ``GET /healthz`` answers 200
+connection with code 1009; at most 4 are queued per connection), an optional API key
+(``Authorization: Api-Key <key>``; 401 without it, 403 with another), and no browser
+page: a request carrying an ``Origin`` header that is not explicitly allowed is refused
+with 403. ``GET /healthz`` answers 200
 ``OK`` without a key, as openpi's server does.
 """
 
