@@ -112,6 +112,7 @@ def test_malformed_requests_get_error_replies_and_serving_goes_on(served):
     try:
         ws.send(packb({"type": "health"}))  # from here on the server knows the convention
         assert unpackb(ws.recv(timeout=60))["status"] == "ok"
+        rec = log[0]
         for message, kind in [(b"\xc1\x00garbage", "not a msgpack message"),
                               ("a text frame", "text frame"),
                               (packb([1, 2]), "a request is a map"),
@@ -119,7 +120,11 @@ def test_malformed_requests_get_error_replies_and_serving_goes_on(served):
                               (packb({"type": "act", "observation": {"depth": np.zeros(3)}}),
                                "ObservationError"),
                               (packb({"type": "act", "observation": {}, "extra": 1}),
-                               "unknown act fields")]:
+                               "unknown act fields"),
+                              (packb({"type": "act", "observation": {"depth": rec["depth"],
+                                                                     "robot_state": rec[
+                                                                         "robot_state"]},
+                                      "calibration": "/etc/passwd"}), "reads no file")]:
             ws.send(message)
             reply = unpackb(ws.recv(timeout=60))
             assert reply["type"] == "error", reply
@@ -130,6 +135,15 @@ def test_malformed_requests_get_error_replies_and_serving_goes_on(served):
         ws.send(packb({"type": "act", "observation": {"depth": rec["depth"],
                                                       "robot_state": rec["robot_state"]}}))
         assert unpackb(ws.recv(timeout=60))["action"].shape == (4,)
+        ws.send(packb({"type": "reset"}))
+        unpackb(ws.recv(timeout=60))
+        ws.send(packb({"type": "act", "observation": {
+            "depth": np.stack([rec["depth"]] * 2),
+            "robot_state": np.stack([rec["robot_state"]] * 2)}}))
+        assert unpackb(ws.recv(timeout=60))["actions"].shape == (2, 1, 4)
+        ws.send(packb({"type": "reset", "which": [5]}))  # a robot the batch does not have
+        reply = unpackb(ws.recv(timeout=60))
+        assert reply["error"] == "ValueError" and "reset which=[5]" in reply["message"]
     finally:
         ws.close()
     ws = _raw(server.url)  # a first message that names no convention: a text frame

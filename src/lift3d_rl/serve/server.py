@@ -322,7 +322,12 @@ class PolicyServer:
             return self._act(session, request.get("observation"), request.get("calibration"),
                              request.get("accept_calibration"))
         if kind == "reset":
-            session.reset(request.get("which"))
+            which = request.get("which")
+            try:
+                session.reset(which)
+            except IndexError as err:  # a row the batch does not have
+                raise ValueError(f"reset which={str(which)[:80]}: {err}; give row indices of "
+                                 "the batch (or a (B,) bool mask), or None for all") from None
             return {}
         if kind == "health":
             return {"status": "ok", "uptime_s": time.monotonic() - self.started,
