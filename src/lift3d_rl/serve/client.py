@@ -231,7 +231,7 @@ class PolicyClient:
                          proxy=None, additional_headers=headers)
         except InvalidStatus as err:
             status = err.response.status_code
-            body = err.response.body.decode("utf-8", "replace").strip()[:500]
+            body = (err.response.body or b"").decode("utf-8", "replace").strip()[:500]
             kind = {401: "Unauthorized", 403: "Forbidden"}.get(status, f"HTTP{status}")
             raise PolicyServerError(kind, f"{self.url} refused the connection (HTTP "
                                           f"{status}): {body}") from None
