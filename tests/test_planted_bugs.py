@@ -211,3 +211,57 @@ def test_bc_resume_continues_the_cosine_schedule(tmp_path):
     lr_a = [r[M.TRAIN_LR] for r in read_metrics_csv(RunDir(straight.run_dir).metrics)]
     lr_b = [r[M.TRAIN_LR] for r in read_metrics_csv(RunDir(part.run_dir).metrics)]
     assert lr_a[-1] == lr_b[-1] < straight.optim.lr
+
+
+# -- rotations: non-symmetric rotations, checked against scipy ----------------------------
+
+# a 30 degree target about a tilted axis, and a 10 degree error about another tilted axis:
+# R and R^T differ, and so do R_pred^T R_target and R_pred R_target
+ROT_TARGET = (30.0, [1.0, 2.0, 3.0])
+ROT_ERROR = (10.0, [-2.0, 1.0, 0.5])
+
+
+def _rotvec(deg: float, axis: list[float]):
+    import numpy as np
+
+    a = np.asarray(axis) / np.linalg.norm(axis)
+    return np.deg2rad(deg) * a
+
+
+def _target_and_prediction():
+    from scipy.spatial.transform import Rotation
+
+    target = Rotation.from_rotvec(_rotvec(*ROT_TARGET))
+    pred = Rotation.from_rotvec(_rotvec(*ROT_ERROR)) * target  # 10 degrees away from target
+    return target, pred
+
+
+def test_rotation_loss_is_zero_on_the_target_and_the_chordal_distance_of_the_error():
+    import numpy as np
+
+    from lift3d_rl.data.actions import matrix_to_rot6d, rotation_loss
+
+    target, pred = _target_and_prediction()
+    t6 = torch.tensor(matrix_to_rot6d(target.as_matrix())[None])
+    p6 = torch.tensor(matrix_to_rot6d(pred.as_matrix())[None])
+    assert float(rotation_loss(t6, t6)) == pytest.approx(0.0, abs=1e-10)
+    # the squared Frobenius norm of the matrices' difference, computed by numpy
+    expected = float(np.square(pred.as_matrix() - target.as_matrix()).sum())
+    assert expected == pytest.approx(8 * np.sin(np.deg2rad(ROT_ERROR[0]) / 2) ** 2)
+    assert float(rotation_loss(p6, t6)) == pytest.approx(expected, rel=1e-6)
+
+
+def test_action_errors_rot_deg_is_the_angle_between_prediction_and_target():
+    import numpy as np
+
+    from lift3d_rl.data.actions import ActionLayout, action_errors
+
+    target, pred = _target_and_prediction()
+    layout = ActionLayout(rotation="quat_xyzw")
+    t = layout.to_training(np.array([[0.5, 0.0, 0.2, *target.as_quat(), 1.0]]))
+    p = layout.to_training(np.array([[0.5, 0.0, 0.2, *pred.as_quat(), 1.0]]))
+    angle = float(np.rad2deg((pred.inv() * target).magnitude()))  # scipy, not the function
+    assert angle == pytest.approx(ROT_ERROR[0], abs=1e-6)
+    errs = action_errors(torch.tensor(p), torch.tensor(t), layout)
+    assert errs["rot_deg"] == pytest.approx(angle, abs=1e-4)
+    assert action_errors(torch.tensor(t), torch.tensor(t), layout)["rot_deg"] < 1e-3
