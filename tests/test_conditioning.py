@@ -72,9 +72,10 @@ def test_changing_only_the_instruction_changes_the_action(conditioning, at, clip
     a, b = _act(policy, obs(TEXTS[0])), _act(policy, obs(TEXTS[1]))
     assert (a - b).abs().min() > 1e-6  # every sample's action moved
     torch.testing.assert_close(_act(policy, obs(TEXTS[0])), a)  # and nothing else did
-    # a batch of mixed instructions (a NonTensorStack) acts as each sample alone
-    mixed = torch.stack([obs(TEXTS[0])[0], obs(TEXTS[1])[1], obs(TEXTS[0])[2]])
-    expected = torch.stack([a[0], b[1], a[2]])
+    # a batch of mixed instructions (a NonTensorStack, not a palindrome) acts as each
+    # sample alone
+    mixed = torch.stack([obs(TEXTS[0])[0], obs(TEXTS[1])[1], obs(TEXTS[1])[2]])
+    expected = torch.stack([a[0], b[1], b[2]])
     torch.testing.assert_close(_act(policy, mixed), expected, atol=1e-5, rtol=1e-5)
     one = obs(TEXTS[1])[1]  # a single env step, batch_size []
     torch.testing.assert_close(_act(policy, one), b[1], atol=1e-5, rtol=1e-5)

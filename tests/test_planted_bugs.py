@@ -265,3 +265,22 @@ def test_action_errors_rot_deg_is_the_angle_between_prediction_and_target():
     errs = action_errors(torch.tensor(p), torch.tensor(t), layout)
     assert errs["rot_deg"] == pytest.approx(angle, abs=1e-4)
     assert action_errors(torch.tensor(t), torch.tensor(t), layout)["rot_deg"] < 1e-3
+
+
+# -- a mixed batch's instructions, in batch order -------------------------------------------
+
+
+def test_instruction_list_keeps_a_mixed_batchs_order():
+    from lift3d_rl.models.conditioning import instruction_list
+
+    texts = ["open the drawer", "press the button", "press the button", "slide the plate"]
+    assert instruction_list(texts, 4) == texts  # not a palindrome
+    assert instruction_list([texts[:2], texts[2:]], 4) == texts  # nested: row-major
+    rows = [TensorDict({}, []) for _ in texts]
+    for row, t in zip(rows, texts, strict=True):
+        row.set_non_tensor(keys.LANGUAGE_INSTRUCTION, t)
+    mixed = torch.stack(rows)  # what a replay sample of several tasks holds
+    assert instruction_list(mixed.get(keys.LANGUAGE_INSTRUCTION), 4) == texts
+    assert instruction_list("one task", 3) == ["one task"] * 3
+    with pytest.raises(ValueError, match="3 instructions for a batch of 4"):
+        instruction_list(texts[:3], 4)
