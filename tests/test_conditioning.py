@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 
 import pytest
@@ -21,6 +22,7 @@ from lift3d_rl.models.conditioning import (
     TaskIdEmbedding,
     TextEmbedding,
     UnknownInstructionError,
+    instruction_list,
     text_embeddings,
 )
 
@@ -139,19 +141,28 @@ def test_missing_instruction_and_bad_options_are_named():
 
 
 def test_toy_env_with_the_instruction_transform_in_a_serial_env():
-    def make():
+    def make(text="reach the goal"):
         env = make_toy_env(EnvConfig(num_points=8, max_episode_steps=5))
-        return env.append_transform(LanguageInstruction("reach the goal"))
+        return env.append_transform(LanguageInstruction(text))
 
     env = make()
     td = env.rollout(3)
     assert list(td[keys.LANGUAGE_INSTRUCTION]) == ["reach the goal"] * 3
     assert list(td["next", keys.LANGUAGE_INSTRUCTION]) == ["reach the goal"] * 3
     assert env.observation_spec[keys.LANGUAGE_INSTRUCTION].shape == torch.Size([])
-    serial = SerialEnv(2, make)
-    out = serial.reset()
-    assert out[keys.LANGUAGE_INSTRUCTION] in ("reach the goal", ["reach the goal"] * 2)
-    serial.close()
+    # one instruction per worker, in worker order, as a stack of strings
+    serial = SerialEnv(2, [make, functools.partial(make, "push the block")])
+    try:
+        out = serial.reset()
+        got = out.get(keys.LANGUAGE_INSTRUCTION)
+        assert got.batch_size == torch.Size([2])
+        assert got.tolist() == ["reach the goal", "push the block"]
+        assert instruction_list(got, 2) == ["reach the goal", "push the block"]
+        rollout = serial.rollout(3)
+        assert rollout.get(keys.LANGUAGE_INSTRUCTION).tolist() == [
+            ["reach the goal"] * 3, ["push the block"] * 3]
+    finally:
+        serial.close()
     with pytest.raises(ValueError, match="non-empty string"):
         LanguageInstruction("")
 
