@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import json
+import warnings
 
 import pytest
 import torch
@@ -316,3 +317,22 @@ def test_old_checkpoints_without_the_fields_still_load(tmp_path):
     policy = make_policy_default(rebuilt, env_factory=instructed_toy_env)
     load_model_state(policy, payload["model"])  # the unconditioned layout is unchanged
     assert keys.LANGUAGE_INSTRUCTION not in policy.in_keys
+
+
+def test_empty_instruction_warns_and_an_overlong_one_names_clips_token_limit(clip_dir):
+    policy = tiny_policy("text", "film", text_model=clip_dir)
+    with pytest.warns(UserWarning, match=r"empty language instruction.*policy.conditioning=text"):
+        empty = _act(policy, obs(""))
+    assert torch.isfinite(empty).all()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a real instruction acts without a warning
+        _act(policy, obs(TEXTS[0]))
+    long = "slide the black plate " * 500  # 2,000 words
+    with pytest.raises(ValueError, match=r"reads at most 77 tokens.*CLIP's limit is 77"):
+        _act(policy, obs(long))
+    with pytest.raises(ValueError, match="2000 words"):
+        text_embeddings(clip_dir, [long])
+    edge = "a " * 75  # 75 tokens + start + end: exactly the context
+    assert text_embeddings(clip_dir, [edge]).shape[0] == 1
+    with pytest.raises(ValueError, match="is 78 tokens"):
+        text_embeddings(clip_dir, [edge + "a"])

@@ -33,6 +33,7 @@ The pieces are TensorDict modules inserted by :func:`conditioned_modules` into t
 from __future__ import annotations
 
 import functools
+import warnings
 from collections.abc import Sequence
 from typing import Any, cast
 
@@ -54,6 +55,7 @@ __all__ = [
     "TextEmbedding",
     "UnknownInstructionError",
     "check_instructions",
+    "check_text_length",
     "conditioned_modules",
     "conditioning_problems",
     "instruction_list",
@@ -182,7 +184,19 @@ class TextEmbedding(nn.Module):
         self._others: dict[str, torch.Tensor] = {}
 
     def forward(self, texts: Sequence[str]) -> torch.Tensor:
-        """``(len(texts), dim)`` unit-norm embeddings (no gradient)."""
+        """``(len(texts), dim)`` unit-norm embeddings (no gradient).
+
+        An empty (or blank) instruction is embedded, as CLIP embeds any text, but with a
+        warning: the embedding of no text names no task, so the policy acts on a condition
+        it was never trained with.
+        """
+        if any(not t.strip() for t in texts):
+            example = f", e.g. {self.instructions[0]!r}" if self.instructions else ""
+            warnings.warn(
+                "an empty language instruction reached a text-conditioned policy "
+                "(policy.conditioning=text): it acts on CLIP's embedding of no text, which "
+                f"names no task. Give the task's instruction (language_instruction{example})",
+                stacklevel=2)
         if all(t in self.index for t in texts):
             idx = torch.tensor([self.index[t] for t in texts], device=self.table.device)
             return self.table[idx]
@@ -213,15 +227,32 @@ def text_embeddings(text_model: str, texts: Sequence[str]) -> torch.Tensor:
 
     Raises:
         ClipUnavailableError: the model cannot be loaded (the message names the ways out).
+        ValueError: a text longer than the text tower's context (CLIP: 77 tokens).
     """
     missing = [t for t in dict.fromkeys(texts) if (text_model, t) not in _CACHE]
     if missing:
         tower = _text_tower(text_model)
         for t in missing:
+            check_text_length(tower, t)
+        for t in missing:
             _CACHE[(text_model, t)] = tower.text_embeddings([t])[0].detach().cpu()
     if not texts:
         return torch.zeros(0, 0)
     return torch.stack([_CACHE[(text_model, t)] for t in texts])
+
+
+def check_text_length(tower: Any, text: str) -> None:
+    """Raise a ValueError naming the limit when ``text`` is more tokens than the CLIP text
+    tower's context holds (77 for CLIP), instead of truncating it silently or letting
+    transformers fail on a position index."""
+    limit = int(tower.model.config.text_config.max_position_embeddings)
+    count = len(tower.tokenizer(text, truncation=False, verbose=False)["input_ids"])
+    if count > limit:
+        raise ValueError(
+            f"the instruction is {count} tokens ({len(text.split())} words) but the CLIP text "
+            f"model of policy.conditioning=text reads at most {limit} tokens (start and end "
+            f"tokens included; CLIP's limit is 77): shorten it, e.g. to the task's one-line "
+            f"instruction. It begins {text[:60]!r}")
 
 
 def check_instructions(policy: nn.Module, instructions: Sequence[str]) -> None:
