@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import warnings
 
 import pytest
 import torch
@@ -13,6 +14,7 @@ from lift3d_rl import keys
 from lift3d_rl.config import BCConfig, EncoderConfig, EnvConfig, PolicyConfig
 from lift3d_rl.models import make_policy
 from lift3d_rl.models import token_cache as tc
+from lift3d_rl.models import tokenizer as tok
 from lift3d_rl.models.tokenizer import PointTokenizer
 from lift3d_rl.training import make_loss
 from lift3d_rl.training.bc import BCObjective
@@ -135,6 +137,89 @@ def test_disk_cache_is_reused_and_invalidated_by_tokenizer_settings(tmp_path, mo
     # a corrupted file is detected and replaced
     files[0].write_bytes(b"not a tensor")
     fixed = batch((6,))
-    tc.attach_token_index(fixed, policy, cache_dir=tmp_path)
+    with pytest.warns(UserWarning, match="damaged.*cannot be read"):
+        tc.attach_token_index(fixed, policy, cache_dir=tmp_path)
     assert torch.equal(fixed[keys.TOKEN_INDEX], first)
-    assert torch.equal(torch.load(files[0]), first)
+    assert torch.equal(torch.load(files[0])["index"], first)
+
+
+def _flip_a_byte_of_the_index(path, index: torch.Tensor) -> None:
+    """Flip one bit of the stored index itself (not of the zip's bookkeeping)."""
+    data = bytearray(path.read_bytes())
+    raw = index.numpy().tobytes()
+    start = data.find(raw)
+    assert start >= 0, "the index's bytes are not stored as is"
+    data[start + len(raw) // 2 + 1] ^= 0x10  # the high byte of an int16 entry mid-index
+    path.write_bytes(bytes(data))
+
+
+def test_a_flipped_byte_in_a_cache_file_is_detected_and_recomputed(tmp_path):
+    policy = build()
+    clean = batch((6,))
+    tc.attach_token_index(clean, policy, cache_dir=tmp_path)
+    (path,) = tmp_path.glob("*.pt")
+    _flip_a_byte_of_the_index(path, clean[keys.TOKEN_INDEX])
+    again = batch((6,))
+    with pytest.warns(UserWarning, match=r"token cache file .* damaged \(its digest does not"):
+        tc.attach_token_index(again, policy, cache_dir=tmp_path)
+    assert torch.equal(again[keys.TOKEN_INDEX], clean[keys.TOKEN_INDEX])
+    # the file was replaced by an intact one: it now loads without a warning
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        third = batch((6,))
+        tc.attach_token_index(third, policy, cache_dir=tmp_path)
+    assert torch.equal(third[keys.TOKEN_INDEX], clean[keys.TOKEN_INDEX])
+    assert [p.name for p in tmp_path.iterdir()] == [path.name]  # no temporary left
+
+
+# every setting the index depends on, each changed from tiny_cfg()/env_cfg()'s value
+KEY_SETTINGS = {
+    "normalize": ({"normalize": "unit_sphere"}, None),
+    "num_tokens": ({"num_tokens": 8}, None),
+    "knn": ({"knn": 8}, None),
+    "tokenizer_stages": ({"tokenizer_stages": 2}, None),
+    "crop_low": ({}, {"crop_low": [-0.6, 0.3, -0.1]}),
+    "crop_high": ({}, {"crop_high": [0.6, 1.0, 0.4]}),
+}
+
+
+def _policy_with(encoder: dict, env: dict | None):
+    torch.manual_seed(0)
+    return make_policy(tiny_cfg(**encoder), dataclasses.replace(env_cfg(), **(env or {})),
+                       **SIZES)
+
+
+@pytest.mark.parametrize("setting", sorted(KEY_SETTINGS))
+def test_every_setting_that_changes_the_index_changes_the_cache_key(setting):
+    encoder, env = KEY_SETTINGS[setting]
+    base, other = tc.find_tokenize(build()), tc.find_tokenize(_policy_with(encoder, env))
+    pts = batch((2,))[keys.POINT_CLOUD]
+    if setting in ("normalize", "crop_low"):  # the setting really changes the index
+        assert not torch.equal(tc.token_index(base, pts), tc.token_index(other, pts))
+    assert tc.cache_key(base, pts) != tc.cache_key(other, pts)
+    assert tc.cache_key(base, pts) == tc.cache_key(tc.find_tokenize(build(seed=1)), pts)
+
+
+@pytest.mark.parametrize("backend", ["FPS_BACKEND", "KNN_BACKEND"])
+def test_the_search_backends_are_part_of_the_cache_key(backend, monkeypatch):
+    tokenize = tc.find_tokenize(build())
+    pts = batch((2,))[keys.POINT_CLOUD]
+    key = tc.cache_key(tokenize, pts)
+    monkeypatch.setattr(tok, backend, "torch")
+    assert tc.cache_key(tokenize, pts) != key
+    # the cloud count and size too
+    monkeypatch.undo()
+    assert tc.cache_key(tokenize, pts[:1]) != key
+    assert tc.cache_key(tokenize, pts[:, :128]) != key
+
+
+def test_runs_with_another_normalize_do_not_share_a_disk_cache(tmp_path):
+    data = batch((6,))
+    workspace, sphere = build(), _policy_with({"normalize": "unit_sphere"}, None)
+    a, b = data.clone(), data.clone()
+    tc.attach_token_index(a, workspace, cache_dir=tmp_path)
+    tc.attach_token_index(b, sphere, cache_dir=tmp_path)
+    assert len(list(tmp_path.glob("*.pt"))) == 2
+    live = tc.token_index(tc.find_tokenize(sphere), data[keys.POINT_CLOUD])
+    assert torch.equal(b[keys.TOKEN_INDEX], live)
+    assert not torch.equal(b[keys.TOKEN_INDEX], a[keys.TOKEN_INDEX])

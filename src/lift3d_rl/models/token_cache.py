@@ -14,7 +14,9 @@ computing them live.
 * ``"memory"`` (default): computed at dataset load, kept with the training data.
 * ``"disk"``: also saved as ``<data.root>/token_cache/<key>.pt`` (written to a temporary
   path, then renamed) and reused by later runs. The key hashes the tokenizer's settings
-  and the clouds' bytes, so a change of either computes a new file.
+  and the clouds' bytes, so a change of either computes a new file. Each file carries the
+  SHA-256 of its index, checked on load: a damaged file (flipped bits, a truncated copy)
+  is recomputed and replaced, with a warning, never used.
 * ``"off"``: tokenize live at every step.
 
 Augmentation changes the clouds at every step, so the cache must not be used then:
@@ -28,6 +30,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import warnings
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -35,6 +38,7 @@ import torch
 from tensordict import TensorDictBase
 from torch import nn
 
+from lift3d_rl.atomic import atomic_path
 from lift3d_rl.keys import POINT_CLOUD, TOKEN_INDEX
 from lift3d_rl.models import tokenizer as tok
 from lift3d_rl.models.encoders.lift3d import TokenizeModule
@@ -43,7 +47,7 @@ if TYPE_CHECKING:  # imported where used: the encoder module loads the backbones
     from lift3d_rl.models.encoders.lift3d import PointTokenize
 
 TOKEN_CACHE_MODES = ("memory", "disk", "off")
-CACHE_VERSION = 1  # bump when the index layout changes
+CACHE_VERSION = 2  # bump when the index or file layout changes (2: files carry a digest)
 # clouds tokenized per chunk while building the cache (bounds the kNN distance matrices)
 CHUNK = 256
 
@@ -113,23 +117,45 @@ def cache_key(tokenize: PointTokenize, points: torch.Tensor) -> str:
     return h.hexdigest()[:24]
 
 
+def index_digest(index: torch.Tensor) -> str:
+    """SHA-256 of an index's dtype, shape and bytes (what a cache file is checked against)."""
+    h = hashlib.sha256(f"{index.dtype}{tuple(index.shape)}".encode())
+    h.update(index.detach().contiguous().cpu().numpy().tobytes())
+    return h.hexdigest()
+
+
+def _read_cache_file(path: Path, expected_shape: tuple[int, int]) -> torch.Tensor | None:
+    """The index stored at ``path``, or None (with a warning naming the file) when it cannot
+    be read, has another shape or fails its digest."""
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+        index, digest = payload["index"], payload["sha256"]
+        problem = ("its digest does not match its content" if index_digest(index) != digest
+                   else None if tuple(index.shape) == expected_shape
+                   else f"it holds an index of shape {tuple(index.shape)}, not {expected_shape}")
+    except Exception as err:  # noqa: BLE001 - any unreadable file is recomputed
+        problem = f"it cannot be read ({type(err).__name__})"
+    if problem is None:
+        return index
+    warnings.warn(f"token cache file {path} is damaged ({problem}): recomputing the token "
+                  "index and replacing the file", stacklevel=3)
+    return None
+
+
 def _load_or_compute(tokenize: PointTokenize, points: torch.Tensor, cache_dir: Path | None
                      ) -> torch.Tensor:
     if cache_dir is None:
         return token_index(tokenize, points)
     path = cache_dir / f"{cache_key(tokenize, points)}.pt"
     if path.exists():
-        try:
-            index = torch.load(path, map_location=points.device, weights_only=True)
-            if index.shape == (points.shape[0], tokenize.tokenizer.index_size(points.shape[-2])):
-                return index
-        except Exception:  # noqa: BLE001 - a corrupted file is recomputed and replaced
-            pass
+        shape = (points.shape[0], tokenize.tokenizer.index_size(points.shape[-2]))
+        cached = _read_cache_file(path, shape)
+        if cached is not None:
+            return cached.to(points.device)
     index = token_index(tokenize, points)
-    cache_dir.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(f".tmp{os.getpid()}")
-    torch.save(index.cpu(), tmp)
-    os.replace(tmp, path)
+    cpu = index.cpu()
+    with atomic_path(path) as tmp:
+        torch.save({"index": cpu, "sha256": index_digest(cpu)}, tmp)
     return index
 
 
