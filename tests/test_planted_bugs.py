@@ -284,3 +284,41 @@ def test_instruction_list_keeps_a_mixed_batchs_order():
     assert instruction_list("one task", 3) == ["one task"] * 3
     with pytest.raises(ValueError, match="3 instructions for a batch of 4"):
         instruction_list(texts[:3], 4)
+
+
+# -- DP3's normalisers are fitted on the training split ------------------------------------
+
+
+def test_dp3_checkpoint_carries_the_training_splits_normaliser_statistics(tmp_path):
+    from pathlib import Path
+
+    import test_training_toys as toys
+    from test_diffusion_policy import tiny, toy_episode_data
+
+    from lift3d_rl.models.diffusion import LimitsNormalizer
+    from lift3d_rl.training import train
+    from lift3d_rl.training.checkpoint import load_checkpoint
+
+    def data_factory(env_cfg, data_cfg):
+        train_steps, val_steps = toy_episode_data(env_cfg, data_cfg)
+        # a validation split with other statistics: shifted and narrowed
+        val_steps[keys.ACTION] = 0.5 * val_steps[keys.ACTION] + 0.25
+        val_steps[keys.ROBOT_STATE] = 2.0 * val_steps[keys.ROBOT_STATE] - 1.0
+        return train_steps, val_steps
+
+    cfg = toys.tiny_bc_config(tmp_path, **{"policy.name": "diffusion", "torch_threads": 1,
+                                           "policy.encoder.name": "dp3_encoder",
+                                           "optim.epochs": 1})
+    cfg.policy.diffusion = tiny().diffusion
+    cfg.eval.episodes, cfg.eval.num_envs, cfg.eval.videos = 1, 1, 0
+    train(cfg, env_factory=toys.make_toy_env, data_factory=data_factory)
+    state = load_checkpoint(Path(cfg.run_dir) / "checkpoints" / "last.pt")["model"]
+    train_steps, val_steps = data_factory(cfg.env, cfg.data)
+    for name, key in (("action_norm", keys.ACTION), ("state_norm", keys.ROBOT_STATE)):
+        dim = train_steps.get(key).shape[-1]
+        want = LimitsNormalizer(dim).fit(train_steps.get(key))
+        other = LimitsNormalizer(dim).fit(val_steps.get(key))
+        assert not torch.equal(want.offset, other.offset)  # the test can tell them apart
+        for stat in ("scale", "offset"):
+            got = state[f"actor.module.{name}.{stat}"]
+            torch.testing.assert_close(got, getattr(want, stat), msg=f"{name}.{stat}")
