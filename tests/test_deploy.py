@@ -92,6 +92,26 @@ def test_a_ready_point_cloud_gives_the_same_actions(runs):
     assert np.array_equal(out.action, rec["action"])
 
 
+@pytest.mark.parametrize("bad", ["outside_the_box", "nan"])
+def test_a_cloud_of_exactly_num_points_with_bad_points_is_cropped_first(runs, bad):
+    """The ready-cloud shortcut takes a cloud of ``num_points`` points as is only when all
+    of them are finite and inside the crop box (here 5 are not: 123 valid points)."""
+    run, _, log = runs["pointnet"]
+    policy = load_policy(run)
+    rec = _steps(log)[0]
+    cloud = np.asarray(rec["point_cloud"], dtype=np.float32)
+    assert cloud.shape == (POINTS, 3) and np.isfinite(cloud).all()
+    rows = [2, 40, 41, 90, 127]
+    spoilt = cloud.copy()
+    spoilt[rows] = [0.0, 0.6, 5.0] if bad == "outside_the_box" else [np.nan, 0.6, 0.1]
+    out = policy.act({"point_cloud": spoilt, "robot_state": rec["robot_state"]})
+    assert int(out.num_valid_points[0]) == POINTS - 5
+    assert np.isfinite(out.action).all()
+    kept = np.delete(cloud, rows, axis=0)
+    np.testing.assert_array_equal(
+        out.action, policy.act({"point_cloud": kept, "robot_state": rec["robot_state"]}).action)
+
+
 def test_physical_units_follow_the_simulator(runs):
     run, _, log = runs["pointnet"]
     policy = load_policy(run)

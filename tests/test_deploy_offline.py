@@ -267,6 +267,30 @@ def test_one_camera_run_takes_a_bare_depth_frame_and_its_calibration(single):
                    calibration=same.replace(fx=70.0))
 
 
+@pytest.mark.parametrize("bad", ["outside_the_box", "nan"])
+def test_a_cloud_of_exactly_num_points_still_goes_through_the_crop(single, bad):
+    """A cloud of ``num_points`` points is only taken as ready when every point is finite
+    and inside the crop box; otherwise it is cropped and sampled like any other cloud."""
+    ds, run, eps = single
+    data = load_real_dataset(ds)
+    policy = load_policy(run)
+    row = _step(data, 2, 3)
+    cloud = data.train.get(keys.POINT_CLOUD)[row].numpy()
+    assert cloud.shape == (policy.num_points, 3) and np.isfinite(cloud).all()
+    state = eps[2].state[3]
+    spoilt = cloud.copy()
+    spoilt[[3, 17, 30, 41, 60]] = ([0.0, 0.0, 2.0] if bad == "outside_the_box"
+                                   else [np.nan, 0.0, 0.1])
+    out = policy.act({"point_cloud": spoilt, "robot_state": state})
+    assert int(out.num_valid_points[0]) == policy.num_points - 5
+    assert np.isfinite(out.action).all()
+    kept = np.delete(cloud, [3, 17, 30, 41, 60], axis=0)  # the 59 good points alone
+    np.testing.assert_allclose(
+        out.action, policy.act({"point_cloud": kept, "robot_state": state}).action, atol=1e-6)
+    ready = policy.act({"point_cloud": cloud, "robot_state": state})
+    assert int(ready.num_valid_points[0]) == policy.num_points
+
+
 def test_the_server_answers_for_an_offline_run(fused):
     from lift3d_rl.serve.client import PolicyClient, PolicyServerError
     from lift3d_rl.serve.server import PolicyServer
