@@ -315,23 +315,45 @@ def test_the_server_answers_for_an_offline_run(fused):
 
 
 def test_a_dp3_offline_run_deploys_with_its_history_and_chunks(single, tmp_path):
-    """A diffusion policy on the same recording: chunks of action_steps, seeded sampling."""
+    """A diffusion policy on the same recording: the deployed chunks are the trained model's
+    own, sampled from the dataset's clouds with the observation history and seed."""
     from lift3d_rl.config import DiffusionConfig
+    from lift3d_rl.models import make_policy_for_env
 
     ds, _, eps = single
+    policy_cfg = PolicyConfig(name="diffusion", encoder=EncoderConfig(name="dp3_encoder"),
+                              diffusion=DiffusionConfig(horizon=4, obs_steps=2, action_steps=2,
+                                                        down_dims=[16, 32], inference_steps=2,
+                                                        state_mlp=[16], ema=False))
     train_offline(OfflineBCConfig(
-        dataset=str(ds), run_dir=str(tmp_path / "run"),
-        policy=PolicyConfig(name="diffusion", encoder=EncoderConfig(name="dp3_encoder"),
-                            diffusion=DiffusionConfig(horizon=4, obs_steps=2, action_steps=2,
-                                                      down_dims=[16, 32], inference_steps=2,
-                                                      state_mlp=[16], ema=False)),
+        dataset=str(ds), run_dir=str(tmp_path / "run"), policy=policy_cfg,
         optim=OptimConfig(batch_size=8, epochs=1), logger=LoggerConfig(backend="csv"),
         replay_episodes=1))
-    runs = [load_policy(tmp_path / "run", seed=3) for _ in range(2)]
-    outs = [[p.act({"depth": eps[0].depth["front"][t], "robot_state": eps[0].state[t]})
-             for t in range(4)] for p in runs]
-    assert [int(o.chunk_step[0]) for o in outs[0]] == [0, 1, 0, 1]
-    assert outs[0][0].chunk.shape == (2, 10) and outs[0][0].physical["recorded"].shape == (8,)
-    np.testing.assert_allclose(outs[0][1].action, outs[0][0].chunk[1], atol=1e-6)
-    for a, b in zip(*outs, strict=True):
-        np.testing.assert_array_equal(a.action, b.action)
+    policy = load_policy(tmp_path / "run", seed=3)
+    outs = [policy.act({"depth": eps[0].depth["front"][t], "robot_state": eps[0].state[t]})
+            for t in range(4)]
+    assert [int(o.chunk_step[0]) for o in outs] == [0, 1, 0, 1]
+    assert outs[0].chunk.shape == (2, 10) and outs[0].physical["recorded"].shape == (8,)
+    for o in outs:
+        np.testing.assert_array_equal(o.action, o.chunk[int(o.chunk_step[0])])
+    np.testing.assert_array_equal(outs[1].chunk, outs[0].chunk)  # step 1 executes chunk 0
+    # the reference: the checkpoint's model as training built it, on the dataset's stored
+    # clouds, with the history the env keeps (the first step repeated at the start) and
+    # the same seeded noise, drawn in the same order
+    data = load_real_dataset(ds)
+    model = make_policy_for_env(policy_cfg, data.env_config(), data.specs())
+    attach_action_stats(model, data.stats)
+    model.load_state_dict(load_checkpoint(tmp_path / "run" / "checkpoints" / "best.pt")["model"])
+    model.eval()
+    model.diffusion.generator = torch.Generator().manual_seed(3)
+    rows = [_step(data, 0, t) for t in range(4)]
+    clouds, states = data.train.get(keys.POINT_CLOUD), data.train.get(keys.ROBOT_STATE)
+    for t, history in ((0, [0, 0]), (2, [1, 2])):
+        idx = [rows[h] for h in history]
+        with torch.no_grad():
+            ref = model.diffusion(clouds[idx][None], states[idx][None])[0].numpy()
+        np.testing.assert_allclose(outs[t].chunk, ref, atol=1e-5)
+        np.testing.assert_allclose(_physical(outs[t]),
+                                   data.stats.denormalize(torch.from_numpy(ref[0])).numpy(),
+                                   atol=1e-5)
+    assert not np.allclose(outs[2].chunk, outs[0].chunk)  # a new chunk from a new history
