@@ -88,8 +88,6 @@ def test_offline_run_reports_physical_errors_and_carries_stats(dataset, tmp_path
 
 
 def test_physical_errors_are_the_denormalised_errors(dataset, tmp_path):
-    from lift3d_rl.data.actions import action_errors
-
     cfg = _cfg(dataset, tmp_path / "run", rotation_loss=True)
     summary = train_offline(cfg)
     ds = load_real_dataset(dataset)
@@ -104,9 +102,28 @@ def test_physical_errors_are_the_denormalised_errors(dataset, tmp_path):
     policy.eval()
     with torch.no_grad():
         pred = policy.action_normalizer(policy(ds.val.exclude(keys.ACTION)).get(keys.ACTION))
-    errs = action_errors(pred, ds.val.get(keys.ACTION), ds.layout)
-    assert errs["pos_mm"] == pytest.approx(summary["val_errors"]["val/pos_mm"], rel=1e-4)
-    assert errs["rot_deg"] == pytest.approx(summary["val_errors"]["val/rot_deg"], rel=1e-4)
+    # computed here from the definitions (numpy, scipy), not with action_errors
+    p, t = pred.double().numpy(), ds.val.get(keys.ACTION).double().numpy()
+    pos_mm = np.linalg.norm(p[:, :3] - t[:, :3], axis=1).mean() * 1000
+    x_mm = np.abs(p[:, 0] - t[:, 0]).mean() * 1000
+    rel = Rotation.from_matrix(_gram_schmidt(p[:, 3:9])).inv() * Rotation.from_matrix(
+        _gram_schmidt(t[:, 3:9]))
+    rot_deg = np.rad2deg(rel.magnitude()).mean()
+    gripper = np.abs(p[:, 9] - t[:, 9]).mean()
+    val = summary["val_errors"]
+    assert val["val/pos_mm"] == pytest.approx(pos_mm, rel=1e-4)
+    assert val["val/x_mm"] == pytest.approx(x_mm, rel=1e-4)
+    assert val["val/rot_deg"] == pytest.approx(rot_deg, rel=1e-4, abs=1e-3)
+    assert val["val/gripper"] == pytest.approx(gripper, rel=1e-4)
+    assert pos_mm > 0.1 and rot_deg > 0.01  # an untrained-enough model: the errors are real
+
+
+def _gram_schmidt(r6: np.ndarray) -> np.ndarray:
+    """``(T, 6)`` (first column, second column) -> ``(T, 3, 3)`` rotation matrices."""
+    a = r6[:, :3] / np.linalg.norm(r6[:, :3], axis=1, keepdims=True)
+    b = r6[:, 3:] - (a * r6[:, 3:]).sum(1, keepdims=True) * a
+    b /= np.linalg.norm(b, axis=1, keepdims=True)
+    return np.stack([a, b, np.cross(a, b)], axis=-1)
 
 
 def test_offline_errors_name_the_fix(dataset, tmp_path):
