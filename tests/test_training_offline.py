@@ -168,7 +168,16 @@ def test_diffusion_preset_trains_offline(dataset, tmp_path):
                               diffusion=DiffusionConfig(horizon=4, obs_steps=2, action_steps=2,
                                                         down_dims=[16, 32], inference_steps=2,
                                                         state_mlp=[16], ema=False))
-    cfg.optim = OptimConfig(batch_size=8, epochs=1)
+    cfg.optim = OptimConfig(batch_size=8, epochs=2)
     summary = train_offline(cfg)
-    assert np.isfinite(summary["val_errors"]["val/pos_mm"])
+    rows = list(csv.DictReader((tmp_path / "run" / "metrics.csv").open()))
+    train_loss = [float(r["train/loss"]) for r in rows]
+    val_loss = [float(r["val/loss"]) for r in rows]
+    assert len(rows) == 2
+    # it learns: the denoising loss falls on both splits (seeded: 0.39 -> 0.29 train,
+    # 0.32 -> 0.29 validation when measured)
+    assert train_loss[1] < 0.9 * train_loss[0]
+    assert val_loss[1] < val_loss[0]
+    assert summary["best_val_loss"] == pytest.approx(min(val_loss))
+    assert all(np.isfinite(v) for v in summary["val_errors"].values())
     assert (tmp_path / "run" / REPLAY_PLOT).is_file()
