@@ -10,7 +10,14 @@ Each test ties a computation to its definition at the place the model or loop us
 * a current-format checkpoint whose digest was removed is refused, never loaded;
 * DP3's denoiser regresses the clean action sequence (``sample``) or the noise
   (``epsilon``), as configured;
-* a BC run resumed under a cosine schedule continues the schedule (same lr, same weights).
+* a BC run resumed under a cosine schedule continues the schedule (same lr, same weights);
+* the chordal rotation loss and ``action_errors``' ``rot_deg`` on non-symmetric rotations
+  (where ``R`` and ``R^T`` differ), against numpy/scipy;
+* a mixed batch's instructions stay in batch order (a batch that is no palindrome);
+* DP3's normalisers in the checkpoint are the training split's, not the validation's.
+
+Elsewhere: the ready-cloud shortcut of deploy (``test_deploy.py``), the token-cache key and
+digest (``test_token_cache.py``), the docstring examples (``test_doctests.py``).
 """
 
 from __future__ import annotations
