@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
+import warnings
 
 import pytest
 import torch
@@ -21,6 +23,7 @@ from lift3d_rl.models.conditioning import (
     TaskIdEmbedding,
     TextEmbedding,
     UnknownInstructionError,
+    instruction_list,
     text_embeddings,
 )
 
@@ -72,9 +75,10 @@ def test_changing_only_the_instruction_changes_the_action(conditioning, at, clip
     a, b = _act(policy, obs(TEXTS[0])), _act(policy, obs(TEXTS[1]))
     assert (a - b).abs().min() > 1e-6  # every sample's action moved
     torch.testing.assert_close(_act(policy, obs(TEXTS[0])), a)  # and nothing else did
-    # a batch of mixed instructions (a NonTensorStack) acts as each sample alone
-    mixed = torch.stack([obs(TEXTS[0])[0], obs(TEXTS[1])[1], obs(TEXTS[0])[2]])
-    expected = torch.stack([a[0], b[1], a[2]])
+    # a batch of mixed instructions (a NonTensorStack, not a palindrome) acts as each
+    # sample alone
+    mixed = torch.stack([obs(TEXTS[0])[0], obs(TEXTS[1])[1], obs(TEXTS[1])[2]])
+    expected = torch.stack([a[0], b[1], b[2]])
     torch.testing.assert_close(_act(policy, mixed), expected, atol=1e-5, rtol=1e-5)
     one = obs(TEXTS[1])[1]  # a single env step, batch_size []
     torch.testing.assert_close(_act(policy, one), b[1], atol=1e-5, rtol=1e-5)
@@ -138,19 +142,28 @@ def test_missing_instruction_and_bad_options_are_named():
 
 
 def test_toy_env_with_the_instruction_transform_in_a_serial_env():
-    def make():
+    def make(text="reach the goal"):
         env = make_toy_env(EnvConfig(num_points=8, max_episode_steps=5))
-        return env.append_transform(LanguageInstruction("reach the goal"))
+        return env.append_transform(LanguageInstruction(text))
 
     env = make()
     td = env.rollout(3)
     assert list(td[keys.LANGUAGE_INSTRUCTION]) == ["reach the goal"] * 3
     assert list(td["next", keys.LANGUAGE_INSTRUCTION]) == ["reach the goal"] * 3
     assert env.observation_spec[keys.LANGUAGE_INSTRUCTION].shape == torch.Size([])
-    serial = SerialEnv(2, make)
-    out = serial.reset()
-    assert out[keys.LANGUAGE_INSTRUCTION] in ("reach the goal", ["reach the goal"] * 2)
-    serial.close()
+    # one instruction per worker, in worker order, as a stack of strings
+    serial = SerialEnv(2, [make, functools.partial(make, "push the block")])
+    try:
+        out = serial.reset()
+        got = out.get(keys.LANGUAGE_INSTRUCTION)
+        assert got.batch_size == torch.Size([2])
+        assert got.tolist() == ["reach the goal", "push the block"]
+        assert instruction_list(got, 2) == ["reach the goal", "push the block"]
+        rollout = serial.rollout(3)
+        assert rollout.get(keys.LANGUAGE_INSTRUCTION).tolist() == [
+            ["reach the goal"] * 3, ["push the block"] * 3]
+    finally:
+        serial.close()
     with pytest.raises(ValueError, match="non-empty string"):
         LanguageInstruction("")
 
@@ -304,3 +317,22 @@ def test_old_checkpoints_without_the_fields_still_load(tmp_path):
     policy = make_policy_default(rebuilt, env_factory=instructed_toy_env)
     load_model_state(policy, payload["model"])  # the unconditioned layout is unchanged
     assert keys.LANGUAGE_INSTRUCTION not in policy.in_keys
+
+
+def test_empty_instruction_warns_and_an_overlong_one_names_clips_token_limit(clip_dir):
+    policy = tiny_policy("text", "film", text_model=clip_dir)
+    with pytest.warns(UserWarning, match=r"empty language instruction.*policy.conditioning=text"):
+        empty = _act(policy, obs(""))
+    assert torch.isfinite(empty).all()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a real instruction acts without a warning
+        _act(policy, obs(TEXTS[0]))
+    long = "slide the black plate " * 500  # 2,000 words
+    with pytest.raises(ValueError, match=r"reads at most 77 tokens.*CLIP's limit is 77"):
+        _act(policy, obs(long))
+    with pytest.raises(ValueError, match="2000 words"):
+        text_embeddings(clip_dir, [long])
+    edge = "a " * 75  # 75 tokens + start + end: exactly the context
+    assert text_embeddings(clip_dir, [edge]).shape[0] == 1
+    with pytest.raises(ValueError, match="is 78 tokens"):
+        text_embeddings(clip_dir, [edge + "a"])

@@ -10,7 +10,14 @@ Each test ties a computation to its definition at the place the model or loop us
 * a current-format checkpoint whose digest was removed is refused, never loaded;
 * DP3's denoiser regresses the clean action sequence (``sample``) or the noise
   (``epsilon``), as configured;
-* a BC run resumed under a cosine schedule continues the schedule (same lr, same weights).
+* a BC run resumed under a cosine schedule continues the schedule (same lr, same weights);
+* the chordal rotation loss and ``action_errors``' ``rot_deg`` on non-symmetric rotations
+  (where ``R`` and ``R^T`` differ), against numpy/scipy;
+* a mixed batch's instructions stay in batch order (a batch that is no palindrome);
+* DP3's normalisers in the checkpoint are the training split's, not the validation's.
+
+Elsewhere: the ready-cloud shortcut of deploy (``test_deploy.py``), the token-cache key and
+digest (``test_token_cache.py``), the docstring examples (``test_doctests.py``).
 """
 
 from __future__ import annotations
@@ -211,3 +218,114 @@ def test_bc_resume_continues_the_cosine_schedule(tmp_path):
     lr_a = [r[M.TRAIN_LR] for r in read_metrics_csv(RunDir(straight.run_dir).metrics)]
     lr_b = [r[M.TRAIN_LR] for r in read_metrics_csv(RunDir(part.run_dir).metrics)]
     assert lr_a[-1] == lr_b[-1] < straight.optim.lr
+
+
+# -- rotations: non-symmetric rotations, checked against scipy ----------------------------
+
+# a 30 degree target about a tilted axis, and a 10 degree error about another tilted axis:
+# R and R^T differ, and so do R_pred^T R_target and R_pred R_target
+ROT_TARGET = (30.0, [1.0, 2.0, 3.0])
+ROT_ERROR = (10.0, [-2.0, 1.0, 0.5])
+
+
+def _rotvec(deg: float, axis: list[float]):
+    import numpy as np
+
+    a = np.asarray(axis) / np.linalg.norm(axis)
+    return np.deg2rad(deg) * a
+
+
+def _target_and_prediction():
+    from scipy.spatial.transform import Rotation
+
+    target = Rotation.from_rotvec(_rotvec(*ROT_TARGET))
+    pred = Rotation.from_rotvec(_rotvec(*ROT_ERROR)) * target  # 10 degrees away from target
+    return target, pred
+
+
+def test_rotation_loss_is_zero_on_the_target_and_the_chordal_distance_of_the_error():
+    import numpy as np
+
+    from lift3d_rl.data.actions import matrix_to_rot6d, rotation_loss
+
+    target, pred = _target_and_prediction()
+    t6 = torch.tensor(matrix_to_rot6d(target.as_matrix())[None])
+    p6 = torch.tensor(matrix_to_rot6d(pred.as_matrix())[None])
+    assert float(rotation_loss(t6, t6)) == pytest.approx(0.0, abs=1e-10)
+    # the squared Frobenius norm of the matrices' difference, computed by numpy
+    expected = float(np.square(pred.as_matrix() - target.as_matrix()).sum())
+    assert expected == pytest.approx(8 * np.sin(np.deg2rad(ROT_ERROR[0]) / 2) ** 2)
+    assert float(rotation_loss(p6, t6)) == pytest.approx(expected, rel=1e-6)
+
+
+def test_action_errors_rot_deg_is_the_angle_between_prediction_and_target():
+    import numpy as np
+
+    from lift3d_rl.data.actions import ActionLayout, action_errors
+
+    target, pred = _target_and_prediction()
+    layout = ActionLayout(rotation="quat_xyzw")
+    t = layout.to_training(np.array([[0.5, 0.0, 0.2, *target.as_quat(), 1.0]]))
+    p = layout.to_training(np.array([[0.5, 0.0, 0.2, *pred.as_quat(), 1.0]]))
+    angle = float(np.rad2deg((pred.inv() * target).magnitude()))  # scipy, not the function
+    assert angle == pytest.approx(ROT_ERROR[0], abs=1e-6)
+    errs = action_errors(torch.tensor(p), torch.tensor(t), layout)
+    assert errs["rot_deg"] == pytest.approx(angle, abs=1e-4)
+    assert action_errors(torch.tensor(t), torch.tensor(t), layout)["rot_deg"] < 1e-3
+
+
+# -- a mixed batch's instructions, in batch order -------------------------------------------
+
+
+def test_instruction_list_keeps_a_mixed_batchs_order():
+    from lift3d_rl.models.conditioning import instruction_list
+
+    texts = ["open the drawer", "press the button", "press the button", "slide the plate"]
+    assert instruction_list(texts, 4) == texts  # not a palindrome
+    assert instruction_list([texts[:2], texts[2:]], 4) == texts  # nested: row-major
+    rows = [TensorDict({}, []) for _ in texts]
+    for row, t in zip(rows, texts, strict=True):
+        row.set_non_tensor(keys.LANGUAGE_INSTRUCTION, t)
+    mixed = torch.stack(rows)  # what a replay sample of several tasks holds
+    assert instruction_list(mixed.get(keys.LANGUAGE_INSTRUCTION), 4) == texts
+    assert instruction_list("one task", 3) == ["one task"] * 3
+    with pytest.raises(ValueError, match="3 instructions for a batch of 4"):
+        instruction_list(texts[:3], 4)
+
+
+# -- DP3's normalisers are fitted on the training split ------------------------------------
+
+
+def test_dp3_checkpoint_carries_the_training_splits_normaliser_statistics(tmp_path):
+    from pathlib import Path
+
+    import test_training_toys as toys
+    from test_diffusion_policy import tiny, toy_episode_data
+
+    from lift3d_rl.models.diffusion import LimitsNormalizer
+    from lift3d_rl.training import train
+    from lift3d_rl.training.checkpoint import load_checkpoint
+
+    def data_factory(env_cfg, data_cfg):
+        train_steps, val_steps = toy_episode_data(env_cfg, data_cfg)
+        # a validation split with other statistics: shifted and narrowed
+        val_steps[keys.ACTION] = 0.5 * val_steps[keys.ACTION] + 0.25
+        val_steps[keys.ROBOT_STATE] = 2.0 * val_steps[keys.ROBOT_STATE] - 1.0
+        return train_steps, val_steps
+
+    cfg = toys.tiny_bc_config(tmp_path, **{"policy.name": "diffusion", "torch_threads": 1,
+                                           "policy.encoder.name": "dp3_encoder",
+                                           "optim.epochs": 1})
+    cfg.policy.diffusion = tiny().diffusion
+    cfg.eval.episodes, cfg.eval.num_envs, cfg.eval.videos = 1, 1, 0
+    train(cfg, env_factory=toys.make_toy_env, data_factory=data_factory)
+    state = load_checkpoint(Path(cfg.run_dir) / "checkpoints" / "last.pt")["model"]
+    train_steps, val_steps = data_factory(cfg.env, cfg.data)
+    for name, key in (("action_norm", keys.ACTION), ("state_norm", keys.ROBOT_STATE)):
+        dim = train_steps.get(key).shape[-1]
+        want = LimitsNormalizer(dim).fit(train_steps.get(key))
+        other = LimitsNormalizer(dim).fit(val_steps.get(key))
+        assert not torch.equal(want.offset, other.offset)  # the test can tell them apart
+        for stat in ("scale", "offset"):
+            got = state[f"actor.module.{name}.{stat}"]
+            torch.testing.assert_close(got, getattr(want, stat), msg=f"{name}.{stat}")
