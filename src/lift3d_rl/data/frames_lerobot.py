@@ -14,11 +14,18 @@ HEVC). Both layouts are supported:
   ``videos/<key>/chunk-000/file-000.mp4``); ``meta/episodes/*/*.parquet`` gives each
   episode's rows and video time span, ``meta/tasks.parquet`` the task texts.
 
-A feature can hold the RGB image or the depth map as a ``video``, an ``image`` (PNG/JPEG
-bytes in the parquet; 16-bit PNG for depth) or a plain array column. Depth is converted to
-metres with ``depth_scale`` (metres per stored unit: ``0.001`` for millimetres; a depth
-video is decoded as 16-bit when its ``video.pix_fmt`` has 16 bits, else 8-bit); readings
-of 0 stay 0 (no reading). From each episode one random frame of every block of ``every``
+A feature can hold the RGB image or the depth map as a ``video``, an ``image`` (PNG/JPEG/TIFF
+bytes in the parquet; 16-bit PNG, uint16 or float32 TIFF for depth) or a plain array
+column. Depth is read in the units the recorder stored (:func:`depth_encoding`; LeRobot
+records them as the feature's ``info.depth_unit``: ``"mm"`` for integer frames, ``"m"``
+for float frames) and converted to metres with ``depth_scale`` (metres per stored unit:
+``0.001`` for millimetres). A depth video holds either linear 16-bit units (``gray16le``,
+e.g. FFV1) or LeRobot's 12-bit codes (``gray12le`` HEVC, the default of LeRobot >= 0.6),
+which are dequantised with the parameters recorded beside them (``video.depth_min``,
+``video.depth_max``, ``video.shift``, ``video.use_log``) exactly as LeRobot's reader does;
+a video whose encoding cannot be told from info.json is refused, never guessed. Readings
+of 0 stay 0 (no reading; LeRobot's code 0, which its reader returns as ``depth_min``, is
+no reading too). From each episode one random frame of every block of ``every``
 is kept (seeded), RGB is centre-cropped and resized to ``image_size`` (antialiased
 bilinear) and depth by nearest neighbour. A seeded subset of episodes
 (``val_fraction``) forms the validation split. The task text is each frame's
@@ -36,7 +43,9 @@ import argparse
 import io
 import json
 import logging
-from collections.abc import Sequence
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -56,7 +65,16 @@ from lift3d_rl.data.frames import (
 )
 from lift3d_rl.data.storage import DatasetError, DatasetMismatchError
 
-__all__ = ["LeRobotLayout", "convert_lerobot", "ensure_lerobot_frames", "lerobot_signature"]
+__all__ = [
+    "DEPTH_UNITS",
+    "DepthEncoding",
+    "LeRobotLayout",
+    "convert_lerobot",
+    "depth_encoding",
+    "ensure_lerobot_frames",
+    "is_depth_feature",
+    "lerobot_signature",
+]
 
 log = logging.getLogger(__name__)
 
@@ -68,6 +86,132 @@ def _pyarrow():
         raise ImportError("reading LeRobot datasets needs pyarrow: pip install "
                           "'lift3d_rl[frames]' (or pip install pyarrow)") from err
     return pq
+
+
+DEPTH_UNITS = {"mm": 0.001, "m": 1.0}
+"""LeRobot's ``info.depth_unit`` values and the metres per stored unit they name."""
+DEPTH_CODE_MAX = 4095  # LeRobot's depth codes are 12-bit whatever the pixel format
+_QUANT_FIELDS = ("video.depth_min", "video.depth_max", "video.shift", "video.use_log")
+_GRAY_BITS = {"gray": 8, "gray10le": 10, "gray12le": 12, "gray14le": 14, "gray16le": 16}
+
+
+def is_depth_feature(feature: Mapping[str, Any]) -> bool:
+    """LeRobot's test: ``info.is_depth_map`` (0.6) or the older ``info.video.is_depth_map``."""
+    info = feature.get("info") or {}
+    video_info = feature.get("video_info") or {}
+    return bool(info.get("is_depth_map") or info.get("video.is_depth_map")
+                or video_info.get("video.is_depth_map"))
+
+
+@dataclass(frozen=True)
+class DepthEncoding:
+    """How one depth feature stores depth, as its info.json entry records it.
+
+    ``kind``: ``"raw"`` (the stored values are the depth in ``unit``: images, arrays,
+    16-bit linear videos), ``"log"`` or ``"linear"`` (LeRobot's 12-bit codes, quantised
+    between ``depth_min`` and ``depth_max`` metres, on a log scale shifted by ``shift``
+    or linearly). ``bits``: bits per video sample (0 for images and arrays). ``unit``:
+    LeRobot's ``depth_unit`` (``"mm"``, ``"m"``, or None where it is not recorded).
+    """
+
+    kind: str = "raw"
+    bits: int = 0
+    unit: str | None = None
+    depth_min: float = 0.0
+    depth_max: float = 0.0
+    shift: float = 0.0
+
+    @property
+    def pix_fmt(self) -> str:
+        """The raw pixel format to decode the video to (native bits, no rescaling)."""
+        return {8: "gray", 16: "gray16le"}.get(self.bits, f"gray{self.bits}le")
+
+    def to_stored(self, values: np.ndarray) -> np.ndarray:
+        """Decoded samples -> depth in ``unit`` (float32; 0 stays 0 = no reading).
+
+        LeRobot's code ``c`` is depth ``exp(log(min + shift) + c * step) - shift`` metres
+        (log) or ``min + c * step`` (linear), ``step`` a 4095th of the range; code 0 is
+        everything at or below ``depth_min``, zero (no reading) included, so it becomes 0.
+        """
+        if self.kind == "raw":
+            return values
+        codes = np.asarray(values, dtype=np.float64)
+        if self.kind == "log":
+            low, high = math.log(self.depth_min + self.shift), math.log(self.depth_max + self.shift)
+            metres = np.exp(low + codes * ((high - low) / DEPTH_CODE_MAX)) - self.shift
+        else:
+            metres = self.depth_min + codes * ((self.depth_max - self.depth_min) / DEPTH_CODE_MAX)
+        metres = np.clip(metres, self.depth_min, self.depth_max)
+        metres[codes <= 0] = 0.0
+        scale = 1.0 / DEPTH_UNITS[self.unit or "mm"]
+        return (metres * scale).astype(np.float32)
+
+
+def depth_encoding(features: Mapping[str, Any], key: str, where: str | Path) -> DepthEncoding:
+    """The :class:`DepthEncoding` of feature ``key`` of ``where`` (an info.json path).
+
+    Raises:
+        DatasetError: an unknown ``depth_unit`` or depth pixel format, a video of LeRobot
+            codes without its quantisation parameters, or parameters out of range; the
+            message names the info.json field.
+    """
+    feature = features[key]
+    info = feature.get("info") or {}
+    field = f"{where}: features[{key!r}].info"
+    unit = info.get("depth_unit")
+    if unit is not None and unit not in DEPTH_UNITS:
+        raise DatasetError(f"{field}['depth_unit'] is {unit!r}; LeRobot records "
+                           f"{sorted(DEPTH_UNITS)} (millimetres for integer frames, metres "
+                           "for float frames): fix the field")
+    if feature.get("dtype") != "video":
+        return DepthEncoding(unit=unit)
+    pix_fmt = str(info.get("video.pix_fmt", ""))
+    if pix_fmt not in _GRAY_BITS:
+        raise DatasetError(f"{field}['video.pix_fmt'] is {pix_fmt or None!r}: not a depth "
+                           f"video encoding this reader knows (one-channel {sorted(_GRAY_BITS)})"
+                           "; re-encode the depth video (LeRobot: gray12le HEVC) or store depth "
+                           "as images")
+    bits = _GRAY_BITS[pix_fmt]
+    given = [f for f in _QUANT_FIELDS if info.get(f) is not None]
+    if not given:
+        if bits == 16:  # linear units, losslessly (FFV1, ...): nothing to dequantise
+            return DepthEncoding(bits=bits, unit=unit)
+        if bits < 12:
+            raise DatasetError(f"{field}['video.pix_fmt'] is {pix_fmt}: {bits} bits per sample "
+                               "is not a depth encoding (neither linear 16-bit units nor "
+                               "LeRobot's 12-bit codes); re-encode the depth video")
+        raise DatasetError(
+            f"{field} has a {bits}-bit depth video ({pix_fmt}) but no quantisation parameters "
+            f"({', '.join(_QUANT_FIELDS)}): its samples are LeRobot's quantised codes, not "
+            "linear depth units, and cannot be decoded without them. Add the parameters the "
+            "recorder used (LeRobot's defaults: video.depth_min 0.01, video.depth_max 10.0, "
+            "video.shift 3.5, video.use_log true) to that entry of info.json")
+    use_log = info.get("video.use_log")
+    needed = ["video.depth_min", "video.depth_max", "video.use_log"]
+    needed += ["video.shift"] if use_log else []
+    missing = [f for f in needed if info.get(f) is None]
+    if missing:
+        raise DatasetError(f"{field} records {given} but not {missing}: the depth codes "
+                           "cannot be dequantised without them; add them to info.json")
+    if not isinstance(use_log, bool):
+        raise DatasetError(f"{field}['video.use_log'] is {use_log!r}; expected true or false")
+    if bits < 12:
+        raise DatasetError(f"{field}: {pix_fmt} ({bits} bits) cannot hold LeRobot's 12-bit "
+                           "depth codes; fix 'video.pix_fmt' or re-encode the video")
+    try:
+        low, high = float(info["video.depth_min"]), float(info["video.depth_max"])
+        shift = float(info.get("video.shift") or 0.0)
+    except (TypeError, ValueError) as err:
+        raise DatasetError(f"{field}: video.depth_min/depth_max/shift must be numbers "
+                           f"({err})") from None
+    if not (math.isfinite(low) and math.isfinite(high) and 0 <= low < high):
+        raise DatasetError(f"{field}: need 0 <= video.depth_min < video.depth_max (metres), "
+                           f"got {low} and {high}")
+    if use_log and low + shift <= 0:
+        raise DatasetError(f"{field}: video.depth_min + video.shift must be > 0 for log "
+                           f"quantisation, got {low} + {shift}")
+    return DepthEncoding(kind="log" if use_log else "linear", bits=bits, unit=unit,
+                         depth_min=low, depth_max=high, shift=shift)
 
 
 class LeRobotLayout:
@@ -102,6 +246,11 @@ class LeRobotLayout:
         self.v3 = self.version.startswith("v3")
         self.fps = float(self.info["fps"])
         self.features: dict[str, Any] = self.info["features"]
+        self.info_path = info_path
+
+    def depth_encoding(self, key: str) -> DepthEncoding:
+        """How feature ``key`` stores depth (:func:`depth_encoding`)."""
+        return depth_encoding(self.features, key, self.info_path)
 
     # -- metadata ---------------------------------------------------------------------
     def tasks(self) -> dict[int, str]:
@@ -140,7 +289,7 @@ class LeRobotLayout:
             return wanted
         visual = [k for k, f in self.features.items() if f.get("dtype") in ("video", "image")]
         depthish = [k for k in visual if "depth" in k.lower()
-                    or self.features[k].get("info", {}).get("video.is_depth_map")]
+                    or is_depth_feature(self.features[k])]
         candidates = depthish if kind == "depth" else [k for k in visual if k not in depthish]
         if kind == "depth" and not candidates:
             candidates = [k for k in self.features if "depth" in k.lower()]
@@ -171,7 +320,8 @@ class LeRobotLayout:
         """Decode the frames of ``key`` at ``timestamps`` (seconds in the episode).
 
         Returns:
-            ``(K, H, W, 3)`` uint8 (RGB), or ``(K, H, W)`` uint16/uint8 for depth.
+            ``(K, H, W, 3)`` uint8 (RGB), or ``(K, H, W)`` depth samples as stored
+            (uint16 at the video's own bit depth: linear units or LeRobot's codes).
         """
         import imageio_ffmpeg
 
@@ -185,10 +335,11 @@ class LeRobotLayout:
         else:
             path = self.info["video_path"].format(episode_chunk=ep // chunks, video_key=key,
                                                   episode_index=ep)
-        info = self.features[key].get("info", {})
-        bits = _depth_bits(str(info.get("video.pix_fmt", ""))) if depth else 8
+        bits = self.depth_encoding(key).bits if depth else 8
         sixteen = bits > 8
-        pix_fmt = ("gray16le" if sixteen else "gray") if depth else "rgb24"
+        # depth is read at its native bit depth (gray12le: 12-bit samples in 16-bit words,
+        # not rescaled to 16 bits), so LeRobot's codes come back exactly
+        pix_fmt = self.depth_encoding(key).pix_fmt if depth else "rgb24"
         wanted = {int(round(t * self.fps)): i for i, t in enumerate(timestamps)}
         last = max(wanted)
         # bits_per_pixel sizes each raw frame read from ffmpeg's pipe (24 by default)
@@ -203,10 +354,7 @@ class LeRobotLayout:
         try:
             for n, buf in enumerate(reader):
                 if n in wanted:
-                    frame = np.frombuffer(buf, dtype=dtype).reshape(shape).copy()
-                    if 8 < bits < 16:  # ffmpeg scales 10/12-bit samples up to 16 bits
-                        frame >>= 16 - bits
-                    out[wanted[n]] = frame
+                    out[wanted[n]] = np.frombuffer(buf, dtype=dtype).reshape(shape).copy()
                 if n >= last:
                     break
         finally:
@@ -218,11 +366,16 @@ class LeRobotLayout:
 
     def decode(self, episode: dict[str, Any], key: str, rows: dict[str, list],
                idx: np.ndarray, *, depth: bool) -> np.ndarray:
-        """Frames ``idx`` of ``key`` as ``(K, H, W, 3)`` RGB or ``(K, H, W)`` depth values."""
+        """Frames ``idx`` of ``key`` as ``(K, H, W, 3)`` RGB or ``(K, H, W)`` depth values.
+
+        Depth comes in the units it was stored in (LeRobot's ``depth_unit``; a video's
+        12-bit codes dequantised to that unit, see :meth:`DepthEncoding.to_stored`).
+        """
         dtype = self.features[key].get("dtype")
         if dtype == "video":
-            return self.video_frames(episode, key, [rows["timestamp"][i] for i in idx],
-                                     depth=depth)
+            frames = self.video_frames(episode, key, [rows["timestamp"][i] for i in idx],
+                                       depth=depth)
+            return self.depth_encoding(key).to_stored(frames) if depth else frames
         values = [rows[key][i] for i in idx]
         if dtype == "image":
             from PIL import Image
@@ -240,14 +393,6 @@ class LeRobotLayout:
         if not depth and arr.ndim == 4 and arr.shape[1] == 3:  # (K, 3, H, W)
             arr = arr.transpose(0, 2, 3, 1)
         return arr
-
-
-def _depth_bits(pix_fmt: str) -> int:
-    """Bits per depth sample of a video pixel format (``gray16le`` 16, ``gray12le`` 12)."""
-    for bits in (16, 12, 10):
-        if str(bits) in pix_fmt:
-            return bits
-    return 8
 
 
 def lerobot_signature(cfg: Any) -> dict[str, Any]:

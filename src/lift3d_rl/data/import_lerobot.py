@@ -17,7 +17,13 @@ importer follows.
 
 Each camera of the calibration file (:mod:`lift3d_rl.data.calibration`) names its depth
 feature (``key``) and optionally its RGB feature (``rgb_key``); without ``--calibration``
-the dataset's own ``meta/calibration.yaml`` (or ``.json``) is used when it has one.
+the dataset's own ``meta/calibration.yaml`` (or ``.json``) is used when it has one, else
+per-camera features ``observation.intrinsics.<cam>`` (``[fx, fy, cx, cy]`` or a row-major
+3x3 matrix, pixels) and ``observation.extrinsics.<cam>`` (a row-major 4x4 or 3x4
+camera-to-world pose in OpenCV axes, metres) when the dataset records them
+(:func:`feature_calibration`). LeRobot itself records neither: its RealSense driver stores
+z16 depth as "mm" without the device's depth scale (an L515 counts 0.25 mm per unit), so
+a calibration file with the true ``depth_scale`` is what fixes such recordings.
 
 Command line::
 
@@ -37,8 +43,8 @@ from typing import cast
 
 import numpy as np
 
-from lift3d_rl.data.calibration import Calibration, CalibrationError
-from lift3d_rl.data.frames_lerobot import LeRobotLayout
+from lift3d_rl.data.calibration import Calibration, CalibrationError, CameraCalibration
+from lift3d_rl.data.frames_lerobot import DEPTH_UNITS, LeRobotLayout, is_depth_feature
 from lift3d_rl.data.real import (
     ImportSettings,
     RecordedEpisode,
@@ -49,9 +55,11 @@ from lift3d_rl.data.real import (
 )
 from lift3d_rl.data.storage import DatasetError
 
-__all__ = ["dataset_calibration", "import_lerobot", "read_lerobot_episodes"]
+__all__ = ["dataset_calibration", "feature_calibration", "import_lerobot",
+           "read_lerobot_episodes"]
 
 CALIBRATION_NAMES = ("calibration.yaml", "calibration.yml", "calibration.json")
+INTRINSICS_PREFIX, EXTRINSICS_PREFIX = "observation.intrinsics.", "observation.extrinsics."
 
 
 def dataset_calibration(root: str | os.PathLike) -> Path | None:
@@ -61,6 +69,80 @@ def dataset_calibration(root: str | os.PathLike) -> Path | None:
         if path.is_file():
             return path
     return None
+
+
+def _constant_feature(layout: LeRobotLayout, key: str, sizes: tuple[int, ...]) -> np.ndarray:
+    """The value of a per-frame feature that must not change (a static calibration)."""
+    first = layout.episodes()[0]
+    values = np.asarray(layout.episode_rows(first, ["frame_index", key])[key], np.float64)
+    values = values.reshape(len(values), -1)
+    where = f"{layout.info_path}: feature {key!r}"
+    if values.shape[1] not in sizes or not np.isfinite(values).all():
+        raise CalibrationError(f"{where} holds {values.shape[1]} values per frame (or non-finite "
+                               f"ones); expected one of {list(sizes)}. Pass --calibration FILE")
+    if not np.allclose(values, values[0], rtol=0, atol=1e-9):
+        raise CalibrationError(f"{where} changes between frames; a moving camera is not "
+                               "supported: pass --calibration FILE with its fixed pose")
+    return values[0]
+
+
+def feature_calibration(layout: LeRobotLayout) -> Calibration | None:
+    """Cameras from ``observation.intrinsics.<cam>`` / ``observation.extrinsics.<cam>``.
+
+    ``<cam>``'s depth is ``observation.images.<cam>_depth`` (or ``observation.images.<cam>``
+    when that is a depth map), its RGB ``observation.images.<cam>`` when that is colour.
+    The depth scale follows the feature's ``depth_unit`` (metres: 1, else 0.001). Without
+    extrinsics for every camera, clouds stay in the (single) camera's frame.
+
+    Returns:
+        None when the dataset has no intrinsics features.
+    """
+    feats = layout.features
+    names = sorted(k[len(INTRINSICS_PREFIX):] for k in feats if k.startswith(INTRINSICS_PREFIX))
+    if not names:
+        return None
+    cams, posed = [], []
+    for name in names:
+        image = f"observation.images.{name}"
+        depth_key = next((k for k in (f"{image}_depth", image)
+                          if k in feats and is_depth_feature(feats[k])), None)
+        if depth_key is None:
+            raise CalibrationError(
+                f"{layout.info_path}: {INTRINSICS_PREFIX}{name} has no depth feature "
+                f"{image}_depth (with info.is_depth_map true); pass --calibration FILE")
+        k = _constant_feature(layout, INTRINSICS_PREFIX + name, (4, 9))
+        fx, fy, cx, cy = (k if k.size == 4 else k[[0, 4, 2, 5]]).tolist()
+        pose = None
+        if EXTRINSICS_PREFIX + name in feats:
+            pose = _constant_feature(layout, EXTRINSICS_PREFIX + name, (12, 16)).reshape(-1, 4)
+        posed.append(pose is not None)
+        unit = (feats[depth_key].get("info") or {}).get("depth_unit") or "mm"
+        h, w = (int(v) for v in feats[depth_key]["shape"][:2])
+        rgb = image if image in feats and not is_depth_feature(feats[image]) else None
+        cams.append(CameraCalibration(
+            name=name, height=h, width=w, fx=fx, fy=fy, cx=cx, cy=cy,
+            camera_to_world=pose if pose is not None else np.eye(4), convention="opencv",
+            depth_scale=DEPTH_UNITS.get(unit, 0.001), key=depth_key, rgb_key=rgb))
+    if any(posed) and not all(posed):
+        raise CalibrationError(f"{layout.info_path}: {EXTRINSICS_PREFIX}<cam> exists for some "
+                               "cameras only; record it for every camera or pass --calibration")
+    return Calibration(tuple(cams), frame="world" if all(posed) else "camera",
+                       source=f"{layout.info_path} (observation.intrinsics/extrinsics features)")
+
+
+def _check_depth_unit(layout: LeRobotLayout, cam: CameraCalibration, cal_file: str) -> None:
+    """The calibration's depth_scale must fit the unit LeRobot recorded (``depth_unit``)."""
+    unit = layout.depth_encoding(str(cam.key)).unit
+    if unit == "m" and cam.depth_scale != 1.0:
+        raise CalibrationError(
+            f"{layout.info_path}: {cam.key} records depth_unit 'm' (metres, float frames) but "
+            f"camera {cam.name!r} of {cal_file} has depth_scale {cam.depth_scale}: set "
+            "depth_scale: 1.0 for it")
+    if unit == "mm" and cam.depth_scale >= 0.01:
+        raise CalibrationError(
+            f"{layout.info_path}: {cam.key} records depth_unit 'mm' but camera {cam.name!r} of "
+            f"{cal_file} has depth_scale {cam.depth_scale} (metres per unit): set 0.001, or the "
+            "device's own depth scale (RealSense L515: 0.00025)")
 
 
 def _feature(layout: LeRobotLayout, key: str | None, what: str, cal_file: str) -> str:
@@ -102,6 +184,8 @@ def read_lerobot_episodes(root: str | os.PathLike, calibration: Calibration, *,
             dataclasses.replace(calibration.cameras[0], key=only),))
     depth_keys = {c.name: _feature(layout, c.key, repr(c.name), cal_file)
                   for c in calibration.cameras}
+    for c in calibration.cameras:
+        _check_depth_unit(layout, c, cal_file)
     rgb_keys = ({c.name: _feature(layout, c.rgb_key, repr(c.name), cal_file)
                  for c in calibration.cameras if c.rgb_key} if rgb else {})
     for name, k in ((state_key, "state"), (action_key, "action")):
@@ -159,10 +243,11 @@ def import_lerobot(src: str | os.PathLike, dst: str | os.PathLike, settings: Imp
     """
     layout = LeRobotLayout(Path(src))
     if calibration is None:
-        calibration = dataset_calibration(src)
+        calibration = dataset_calibration(src) or feature_calibration(layout)
         if calibration is None:
             raise CalibrationError(
-                f"{src} has no meta/calibration.yaml and no --calibration was given. Real "
+                f"{src} has no meta/calibration.yaml, no observation.intrinsics.<cam> features "
+                "and no --calibration was given (LeRobot records no camera calibration). Real "
                 "depth needs each camera's intrinsics, camera_to_world and depth_scale: write "
                 "them to a YAML file (format: lift3d_rl.data.calibration) and pass "
                 "--calibration FILE")
