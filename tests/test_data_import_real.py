@@ -26,7 +26,7 @@ from lift3d_rl.data.real import (
     RecordingError,
     load_real_dataset,
 )
-from lift3d_rl.data.storage import DatasetCorruptedError
+from lift3d_rl.data.storage import DatasetCorruptedError, DatasetError
 
 pytest.importorskip("pyarrow")
 zarr = pytest.importorskip("zarr")
@@ -232,6 +232,14 @@ def test_millimetres_read_as_metres(tmp_path):
     wrong = Calibration((dataclasses.replace(cal.cameras[0], depth_scale=1.0),),
                         source=str(tmp_path / "cal.yaml"))
     save_calibration(wrong, tmp_path / "cal.yaml")
+    # LeRobot records the unit: the calibration must agree with it
+    with pytest.raises(CalibrationError, match=r"depth_unit 'mm'.*'front'.*depth_scale 1.0"):
+        import_lerobot(src, tmp_path / "out", _settings(), calibration=tmp_path / "cal.yaml")
+    # without a recorded unit, the depth medians give it away
+    info_path = src / "meta/info.json"
+    info = json.loads(info_path.read_text())
+    del info["features"]["observation.images.front_depth"]["info"]["depth_unit"]
+    info_path.write_text(json.dumps(info))
     with pytest.raises(CalibrationError,
                        match=r"episode 0.*not a plausible.*depth_scale: 0.001.*cal.yaml"):
         import_lerobot(src, tmp_path / "out", _settings(), calibration=tmp_path / "cal.yaml")
@@ -331,29 +339,67 @@ def test_command_line_importers(tmp_path, capsys):
     assert load_real_dataset(out).meta["frame"] == "robot_base"
 
 
-def test_12_bit_depth_video_is_scaled_back(tmp_path):
-    """A 12-bit depth video (values 0..4095 mm) decodes to the stored millimetres."""
-    import imageio_ffmpeg
+def _log_code_step(depth_m: np.ndarray) -> np.ndarray:
+    """Metres spanned by one of LeRobot's default 12-bit log codes at ``depth_m``."""
+    return (depth_m + 3.5) * (np.log(13.5) - np.log(3.51)) / 4095
 
+
+@pytest.mark.parametrize("version", ["v2.1", "v3.0"])
+def test_12_bit_log_depth_video_is_dequantised(tmp_path, version):
+    """LeRobot's default depth video (12-bit log codes, HEVC gray12le) decodes to the
+    recorded depth within half a code; zero readings stay zero. (The old reader took the
+    codes for millimetres: a 12-bit code of 3000 read as 3.0 m is ~1.35 m in truth.)"""
     cal = one_camera()
-    eps = _episodes(cal, (4, 4))
-    src = write_lerobot(tmp_path / "src", eps, cal, version="v2.1", depth_format="video")
+    eps = _episodes(cal, (4, 3))
+    src = write_lerobot(tmp_path / "src", eps, cal, version=version, depth_format="video")
     info = json.loads((src / "meta/info.json").read_text())
-    key = cal.cameras[0].key or "observation.images.front_depth"
-    info["features"][key]["info"]["video.pix_fmt"] = "gray12le"
-    (src / "meta/info.json").write_text(json.dumps(info))
-    for e, ep in enumerate(eps):  # re-encode as 12 bits (ffmpeg takes the top 12 of 16)
-        path = src / f"videos/chunk-000/{key}/episode_{e:06d}.mp4"
-        mm = quantize_depth(ep.depth["front"])
-        writer = imageio_ffmpeg.write_frames(str(path), (mm.shape[2], mm.shape[1]), fps=10,
-                                             codec="ffv1", pix_fmt_in="gray16le",
-                                             pix_fmt_out="gray12le", macro_block_size=1,
-                                             output_params=["-strict", "experimental"])
-        writer.send(None)
-        for f in mm:
-            writer.send(np.ascontiguousarray(f << 4))
-        writer.close()
+    feat = info["features"]["observation.images.front_depth"]
+    assert feat["info"]["video.pix_fmt"] == "gray12le" and feat["info"]["video.use_log"] is True
     out = import_lerobot(src, tmp_path / "out", _settings(val_episodes=0, store_depth=True))
     depth = load_real_dataset(out).train.get(keys.DEPTH).numpy()
-    ref = np.concatenate([ep.depth["front"] for ep in eps])
-    np.testing.assert_allclose(depth, ref, atol=1.5e-3)  # 1 mm + the 12-bit conversion's 1
+    ref = np.concatenate([quantize_depth(ep.depth["front"]) for ep in eps]) * 1e-3
+    seen = ref > 0
+    assert (depth[~seen] == 0).all() and (depth[seen] > 0).all()
+    err = np.abs(depth[seen] - ref[seen])
+    assert (err <= 0.5 * _log_code_step(ref[seen]) + 1e-6).all(), err.max()
+    assert err.max() > 1e-4  # really quantised (not a lossless path by accident)
+
+
+def test_linear_depth_video_uses_its_recorded_range(tmp_path):
+    cal = one_camera()
+    eps = _episodes(cal, (3,))
+    src = write_lerobot(tmp_path / "src", eps, cal, version="v3.0", depth_format="video",
+                        depth_video={"use_log": False, "depth_min": 0.01, "depth_max": 2.0})
+    out = import_lerobot(src, tmp_path / "out", _settings(val_episodes=0, store_depth=True))
+    depth = load_real_dataset(out).train.get(keys.DEPTH).numpy()
+    ref = quantize_depth(eps[0].depth["front"]) * 1e-3
+    seen = ref > 0
+    assert np.abs(depth[seen] - ref[seen]).max() <= 0.5 * 1.99 / 4095 + 1e-6
+
+
+@pytest.mark.parametrize(("edit", "match"), [
+    (lambda i: [i.pop(k) for k in ("video.depth_min", "video.depth_max", "video.shift",
+                                   "video.use_log")],
+     r"info\.json: features\['observation.images.front_depth'\]\.info has a 12-bit depth "
+     r"video \(gray12le\) but no quantisation parameters.*video\.depth_min"),
+    (lambda i: i.pop("video.shift"), r"records .*but not \['video\.shift'\]"),
+    (lambda i: i.update({"video.use_log": "yes"}), r"\['video\.use_log'\] is 'yes'"),
+    (lambda i: i.update({"video.pix_fmt": "yuv420p"}),
+     r"\['video\.pix_fmt'\] is 'yuv420p': not a depth video encoding"),
+    (lambda i: i.update({"video.pix_fmt": "gray"}), r"gray \(8 bits\) cannot hold LeRobot"),
+    (lambda i: i.update({"depth_unit": "cm"}), r"\['depth_unit'\] is 'cm'.*\['m', 'mm'\]"),
+    (lambda i: i.update({"video.depth_max": 0.005}), r"need 0 <= video\.depth_min < video"),
+])
+def test_depth_video_that_cannot_be_decoded_is_refused(tmp_path, edit, match):
+    """A depth video whose encoding info.json does not pin down is an error naming the
+    field, never a guess (a 12-bit video without its parameters is not linear mm)."""
+    cal = one_camera()
+    src = write_lerobot(tmp_path / "src", _episodes(cal, (3,)), cal, version="v3.0",
+                        depth_format="video")
+    info_path = src / "meta/info.json"
+    info = json.loads(info_path.read_text())
+    edit(info["features"]["observation.images.front_depth"]["info"])
+    info_path.write_text(json.dumps(info))
+    with pytest.raises(DatasetError, match=match):
+        import_lerobot(src, tmp_path / "out", _settings(val_episodes=0))
+    _nothing_written(tmp_path)
