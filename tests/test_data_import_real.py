@@ -159,6 +159,54 @@ def test_fused_lerobot_import_with_two_camera_calibration(tmp_path):
     assert on_box_face(pts, 0, 0.1, 2e-3).any() and on_box_face(pts, 0, -0.1, 2e-3).any()
 
 
+
+def test_calibration_read_from_intrinsics_and_extrinsics_features(tmp_path):
+    """``observation.intrinsics/extrinsics.<cam>`` (the DP3 pull request's names) stand in
+    for a calibration file: the same two-camera clouds as with meta/calibration.yaml."""
+    cal = two_cameras()
+    src = write_lerobot(tmp_path / "src", _episodes(cal, (3, 3)), cal, version="v3.0",
+                        depth_format="png", calibration_features=True)
+    info = json.loads((src / "meta/info.json").read_text())
+    assert info["features"]["observation.intrinsics.left"]["shape"] == [4]
+    assert info["features"]["observation.extrinsics.right"]["shape"] == [16]
+    settings = _settings(num_points=128, val_episodes=0)
+    with_file = load_real_dataset(import_lerobot(src, tmp_path / "a", settings))
+    (src / "meta/calibration.yaml").unlink()
+    from_features = load_real_dataset(import_lerobot(src, tmp_path / "b", settings))
+    assert from_features.meta["frame"] == "world"
+    assert from_features.meta["camera"] == "left+right"
+    np.testing.assert_allclose(from_features.train.get(keys.POINT_CLOUD).numpy(),
+                               with_file.train.get(keys.POINT_CLOUD).numpy(), atol=1e-5)
+
+
+def test_intrinsics_features_without_extrinsics_and_moving_cameras(tmp_path):
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from lift3d_rl.data.frames_lerobot import LeRobotLayout
+    from lift3d_rl.data.import_lerobot import feature_calibration
+
+    cal = one_camera()
+    src = write_lerobot(tmp_path / "src", _episodes(cal, (3, 3)), cal, version="v3.0",
+                        calibration_features=True)
+    info_path, data = src / "meta/info.json", src / "data/chunk-000/file-000.parquet"
+    info = json.loads(info_path.read_text())
+    del info["features"]["observation.extrinsics.front"]
+    info_path.write_text(json.dumps(info))
+    got = feature_calibration(LeRobotLayout(src))
+    assert got is not None and got.frame == "camera"  # no pose: clouds in the camera frame
+    c, ref = got.cameras[0], cal.cameras[0]
+    assert (c.fx, c.fy, c.cx, c.cy) == pytest.approx((ref.fx, ref.fy, ref.cx, ref.cy))
+    assert c.key == ref.key and c.depth_scale == 0.001
+    table = pq.read_table(data)
+    k = table.column("observation.intrinsics.front").to_pylist()
+    k[1] = [v + 1.0 for v in k[1]]  # the intrinsics change within the episode
+    i = table.schema.get_field_index("observation.intrinsics.front")
+    pq.write_table(table.set_column(i, "observation.intrinsics.front",
+                                    pa.array(k, table.schema.field(i).type)), data)
+    with pytest.raises(CalibrationError, match="observation.intrinsics.front' changes between"):
+        feature_calibration(LeRobotLayout(src))
+
 def _write_dp3(path: Path, fmt: int, lengths=LENGTHS, *, channels: int = 6, depth=None,
                state_len_delta: int = 0):
     import numcodecs

@@ -149,6 +149,18 @@ def _stats(values: np.ndarray, *, image: bool, rgb: bool) -> dict[str, list]:
     return out
 
 
+def _calibration_values(cams: Sequence[Any]) -> dict[str, np.ndarray]:
+    """``observation.intrinsics/extrinsics.<camera>`` values (OpenCV camera axes)."""
+    out = {}
+    for c in cams:
+        pose = np.array(c.camera_to_world, dtype=np.float64)
+        if c.convention != "opencv":
+            pose[:3, :3] = pose[:3, :3] @ np.diag([1.0, -1.0, -1.0])
+        out[f"observation.intrinsics.{c.name}"] = np.array([c.fx, c.fy, c.cx, c.cy], np.float32)
+        out[f"observation.extrinsics.{c.name}"] = pose.reshape(-1).astype(np.float32)
+    return out
+
+
 def _write_tasks(path: Path, tasks: Sequence[str]) -> None:
     """``meta/tasks.parquet``: ``task_index`` by task text (the pandas index LeRobot reads)."""
     import pyarrow as pa
@@ -176,6 +188,7 @@ def write_lerobot(
     max_depth: float = math.inf,
     depth_in_metres: bool = True,
     depth_video: Mapping[str, Any] | None = None,
+    calibration_features: bool = False,
     state_key: str = "observation.state",
     action_key: str = "action",
 ) -> Path:
@@ -196,6 +209,11 @@ def write_lerobot(
         max_depth: readings at or beyond this (metres) are stored as 0.
         depth_video: the 12-bit quantisation of ``depth_format="video"`` (default
             :data:`LEROBOT_DEPTH_VIDEO`); missing keys take LeRobot's defaults.
+        calibration_features: also record each camera as per-frame features
+            ``observation.intrinsics.<name>`` (``[fx, fy, cx, cy]``) and
+            ``observation.extrinsics.<name>`` (row-major 4x4 camera-to-world, OpenCV axes),
+            the names of LeRobot's open DP3 pull request. LeRobot treats them as state
+            features (a LeRobot policy would take them as inputs), hence off by default.
 
     Returns:
         ``root``.
@@ -250,6 +268,9 @@ def write_lerobot(
                     "names": ["height", "width", "channels"],
                     "info": (_video_info(c.height, c.width, fps, depth=False) if video
                              else {"is_depth_map": False})}
+        calib_values = _calibration_values(cams) if calibration_features else {}
+        for key, value in calib_values.items():
+            features[key] = {"dtype": "float32", "shape": [len(value)], "names": None}
         for name, dtype in (("timestamp", "float32"), ("frame_index", "int64"),
                             ("episode_index", "int64"), ("index", "int64"),
                             ("task_index", "int64")):
@@ -268,6 +289,8 @@ def write_lerobot(
             }
             if ep.state is not None:
                 cols[state_key] = list(np.asarray(ep.state, dtype=np.float32))
+            for key, value in calib_values.items():
+                cols[key] = [value] * n
             numeric = {k: np.asarray(v if not isinstance(v, list) else np.stack(v))
                        for k, v in cols.items()}
             stats_e = {k: _stats(v, image=False, rgb=False) for k, v in numeric.items()}
