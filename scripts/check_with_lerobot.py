@@ -2,7 +2,7 @@
 
 Two steps, two interpreters (``scripts/check_with_lerobot.sh`` runs both)::
 
-    python3 scripts/check_with_lerobot.py make DIR         # lift3d_rl's env: write exports
+    python3 scripts/check_with_lerobot.py make DIR [LAYOUT...]   # lift3d_rl's env: exports
     "$(scripts/lerobot_venv.sh --print-python)" scripts/check_with_lerobot.py check DIR
 
 ``make`` writes a synthetic recording (two episodes, two tasks, a tilted-plane depth map
@@ -33,7 +33,7 @@ H, W, LENGTHS = 24, 32, (4, 3)
 TASKS = ("push the block", "open the drawer")
 
 
-def make(out: Path) -> None:
+def make(out: Path, names: list[str]) -> None:
     from lift3d_rl.data.calibration import Calibration, CameraCalibration
     from lift3d_rl.data.export_lerobot import quantize_depth, write_lerobot
     from lift3d_rl.data.real import RecordedEpisode
@@ -57,13 +57,18 @@ def make(out: Path) -> None:
         ep_ids += [e] * n
         tasks += [TASKS[e]] * n
     out.mkdir(parents=True, exist_ok=True)
+    known = [f"{v}_{f}" for v, f in LAYOUTS]
+    if set(names) - set(known):
+        sys.exit(f"unknown layouts {sorted(set(names) - set(known))}; choose from {known}")
     for version, fmt in LAYOUTS:
+        if names and f"{version}_{fmt}" not in names:
+            continue
         write_lerobot(out / f"{version}_{fmt}", episodes, cal, version=version,
                       depth_format=fmt, fps=10)
     np.savez(out / "expected.npz", depth_mm=np.concatenate(depth_mm),
              action=np.concatenate(actions), episode=np.array(ep_ids), task=np.array(tasks),
              rgb=np.concatenate(colour))
-    print(f"wrote {len(LAYOUTS)} exports to {out}")
+    print(f"wrote {len(names or known)} exports to {out}")
 
 
 def _video_tolerance(mm: np.ndarray, info: dict) -> np.ndarray:
@@ -135,8 +140,8 @@ def check(out: Path) -> int:
     expected = {k: data[k] for k in data.files}
     print(f"LeRobot {lerobot.__version__}: LeRobotDataset over lift3d_rl's exports in {out}")
     failed = 0
-    for version, fmt in LAYOUTS:
-        name = f"{version}_{fmt}"
+    names = [f"{v}_{f}" for v, f in LAYOUTS if (out / f"{v}_{f}").is_dir()]
+    for name in names:
         try:
             line = check_one(out / name, expected)
             print(f"  OK    {name:12s} {line}")
@@ -145,14 +150,14 @@ def check(out: Path) -> int:
             last = traceback.extract_tb(err.__traceback__)[-1]
             print(f"  FAIL  {name:12s} {type(err).__name__}: {str(err)[:300]} "
                   f"({Path(last.filename).name}:{last.lineno})")
-    print(f"{len(LAYOUTS) - failed}/{len(LAYOUTS)} layouts read back by LeRobot")
+    print(f"{len(names) - failed}/{len(names)} layouts read back by LeRobot")
     return 1 if failed else 0
 
 
 if __name__ == "__main__":
-    if len(sys.argv) != 3 or sys.argv[1] not in ("make", "check"):
-        sys.exit("usage: check_with_lerobot.py make|check DIR")
+    if len(sys.argv) < 3 or sys.argv[1] not in ("make", "check"):
+        sys.exit("usage: check_with_lerobot.py make DIR [LAYOUT...] | check DIR")
     if sys.argv[1] == "make":
-        make(Path(sys.argv[2]))
+        make(Path(sys.argv[2]), sys.argv[3:])
     else:
         sys.exit(check(Path(sys.argv[2])))

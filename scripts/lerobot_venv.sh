@@ -42,8 +42,9 @@ PY
 }
 
 VENV=$(pick_venv)
-if [[ "${1:-}" == "--print-python" ]]; then
-  matches "$VENV" || { echo "no LeRobot $WANT venv at $VENV: run scripts/lerobot_venv.sh" >&2; exit 1; }
+if [[ "${1:-}" == "--print-python" ]]; then  # quick: the installed version, no torch import
+  "$VENV/bin/python" -c "import importlib.metadata as m, sys; sys.exit(m.version('lerobot') != '$WANT')" \
+    2>/dev/null || { echo "no LeRobot $WANT venv at $VENV: run scripts/lerobot_venv.sh" >&2; exit 1; }
   echo "$VENV/bin/python"; exit 0
 fi
 if matches "$VENV"; then

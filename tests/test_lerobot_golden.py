@@ -154,3 +154,39 @@ def test_golden_depth_units_must_match_the_calibration(tmp_path):
 def test_golden_files_are_small():
     total = sum(p.stat().st_size for p in GOLDEN.rglob("*") if p.is_file())
     assert total < 3_000_000, total
+
+
+# --- LeRobot's own reader over our exports (scripts/check_with_lerobot.sh) ---------------
+
+SCRIPTS = Path(__file__).resolve().parents[1] / "scripts"
+
+
+def _run_lerobot_check(tmp_path: Path, *layouts: str) -> str:
+    import os
+    import subprocess
+    import sys
+
+    found = subprocess.run([str(SCRIPTS / "lerobot_venv.sh"), "--print-python"],
+                           capture_output=True, text=True)
+    if found.returncode != 0:
+        pytest.skip(f"{found.stderr.strip()} (build it: scripts/lerobot_venv.sh)")
+    src = str(Path(__file__).resolve().parents[1] / "src")
+    env = {**os.environ, "PYTHON": sys.executable, "WORK_DIR": str(tmp_path),
+           "PYTHONPATH": os.pathsep.join([src, os.environ.get("PYTHONPATH", "")])}
+    run = subprocess.run([str(SCRIPTS / "check_with_lerobot.sh"), *layouts], env=env,
+                         capture_output=True, text=True, timeout=600)
+    assert run.returncode == 0, run.stdout + run.stderr[-3000:]
+    return run.stdout
+
+
+def test_lerobot_reads_our_depth_video_and_converts_our_v21(tmp_path):
+    """LeRobot 0.6.1's LeRobotDataset iterates our v3.0 depth-video export and (after its
+    convert_dataset_v21_to_v30) our v2.1 export: depth, task, action, episode, fps, stats."""
+    out = _run_lerobot_check(tmp_path, "v3.0_video", "v2.1_png")
+    assert "2/2 layouts read back by LeRobot" in out, out
+
+
+@pytest.mark.slow
+def test_lerobot_reads_every_export_layout(tmp_path):
+    out = _run_lerobot_check(tmp_path)
+    assert "7/7 layouts read back by LeRobot" in out, out
