@@ -204,8 +204,9 @@ def test_two_metaworld_cameras_fuse_and_import_as_two_calibrated_cameras(tmp_pat
         near_ee = [p[(p - ee).norm(dim=-1) < 0.08] for p in per.values()]
         assert all(len(p) >= 5 for p in near_ee)
         assert float((near_ee[0].mean(0) - near_ee[1].mean(0)).norm()) < 0.04
-    # the same frames recorded by two calibrated "real" cameras, imported: the fused
-    # clouds lie on the simulator's surfaces within the depth quantisation
+    # the same frames recorded by two calibrated "real" cameras as LeRobot's default depth
+    # video (millimetres, then 12-bit log codes), imported: the fused clouds lie on the
+    # simulator's surfaces within half a millimetre plus half a code
     cal = Calibration(tuple(
         calibration_from_pinhole(cams[c], c, depth_range=(0, 0.5 * cams[c].far)) for c in names))
     ep = RecordedEpisode(index=0, source="sim", task="reach",
@@ -218,14 +219,20 @@ def test_two_metaworld_cameras_fuse_and_import_as_two_calibrated_cameras(tmp_pat
         num_points=256, crop_low=low, crop_high=high, actions=ActionLayout(),
         val_episode_ids=[1]), state_key=None)
     imported = load_real_dataset(out).train
+    # a point just outside the crop can move inside by its quantisation: compare with the
+    # simulator's surface a little beyond the crop box too
+    margin_low, margin_high = np.asarray(low) - 0.005, np.asarray(high) + 0.005
     for t in range(len(fused)):
         union = torch.cat([torch.from_numpy(
             (lambda p: p[np.isfinite(p).all(1)])(
-                backproject(single[c][t].get(keys.DEPTH).numpy(), cams[c], low=low, high=high)))
+                backproject(single[c][t].get(keys.DEPTH).numpy(), cams[c], low=margin_low,
+                            high=margin_high)))
             for c in names])
         pts = imported.get(keys.POINT_CLOUD)[t]
-        tol = 0.5e-3 * max(float(np.linalg.norm(cams[c].rays_world(), axis=0).max())
-                           for c in names) + 1e-6
+        # half a log code at 2 m (the crop box is nearer to both cameras than that)
+        half_code = 0.5 * (2.0 + 3.5) * (np.log(13.5) - np.log(3.51)) / 4095
+        tol = (0.5e-3 + half_code) * max(
+            float(np.linalg.norm(cams[c].rays_world(), axis=0).max()) for c in names) + 1e-6
         assert float((pts[:, None] - union[None]).norm(dim=-1).amin(1).max()) <= tol
 
 
