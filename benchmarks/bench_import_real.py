@@ -6,7 +6,7 @@ storage). The same frames are then written as "real" recordings (uint16 millimet
 a calibration of the same camera) and imported, side by side in one run:
 
 * ``lerobot png``: LeRobot v2.1, 16-bit PNG depth images in the parquet tables;
-* ``lerobot video``: LeRobot v3.0, 16-bit FFV1 depth video;
+* ``lerobot video``: LeRobot v3.0, LeRobot's 12-bit log-quantised HEVC depth video;
 * ``zarr clouds``: a DP3 zarr buffer (format 2) with recorded per-pixel clouds (crop + FPS);
 
 and prints each path's frames/s and its ratio to the simulator's collection.

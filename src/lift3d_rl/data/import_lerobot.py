@@ -3,8 +3,8 @@
 The frames are read by :class:`~lift3d_rl.data.frames_lerobot.LeRobotLayout`, the reader
 the stage-1 frame importer uses (parquet through pyarrow, videos through the ffmpeg of
 ``imageio-ffmpeg``): depth as 16-bit PNG or TIFF images in the parquet (or next to it),
-as a plain array column, or as a depth video (16-bit ``gray16le`` such as FFV1, or
-10/12-bit formats, scaled back to their native range); optional RGB; ``observation.state``
+as a plain array column, or as a depth video (LeRobot's 12-bit codes, dequantised with the
+parameters info.json records, or 16-bit ``gray16le`` units); optional RGB; ``observation.state``
 and ``action``; the task text of every episode.
 
 TorchRL's own reader (``torchrl.data.datasets.LeRobotExperienceReplay``, torchrl 0.15)
