@@ -190,3 +190,31 @@ def test_lerobot_reads_our_depth_video_and_converts_our_v21(tmp_path):
 def test_lerobot_reads_every_export_layout(tmp_path):
     out = _run_lerobot_check(tmp_path)
     assert "7/7 layouts read back by LeRobot" in out, out
+
+
+def test_golden_stage1_frames_need_the_recorded_depth_unit(tmp_path):
+    """The stage-1 frame converter reads the golden video in metres with the right
+    --depth-scale, and refuses the wrong one naming the option."""
+    from lift3d_rl.config import FramesConfig
+    from lift3d_rl.data.frames_lerobot import convert_lerobot
+    from lift3d_rl.data.storage import DatasetError
+
+    def cfg(scale: float) -> FramesConfig:
+        return FramesConfig(source="lerobot", path=str(GOLDEN / "depth_log_video"),
+                            root=str(tmp_path), depth_key=DEPTH_KEY, depth_scale=scale,
+                            every=1, image_size=48, val_fraction=0.0)
+
+    with pytest.raises(DatasetError, match=r"depth_unit 'mm'.*frames.depth_scale=0.001"):
+        convert_lerobot(cfg(1.0), tmp_path / "bad", progress=False)
+    assert not (tmp_path / "bad").exists()
+    from lift3d_rl.data.frames import load_frames
+
+    out = convert_lerobot(cfg(0.001), tmp_path / "ok", progress=False)
+    frames = load_frames(out, "train")
+    assert sorted(frames.tasks) == sorted(e["task"] for e in SCENE["episodes"])
+    depth = frames.data.get(keys.DEPTH).numpy()
+    seen = depth > 0
+    truth = np.stack([GEN.render(_box_offset(e, t))[0][:, 8:56]  # the centre 48 x 48
+                      for e, ep in enumerate(SCENE["episodes"]) for t in range(ep["length"])])
+    # metres, not codes x 0.001 (the old reader's median: 0.61 m for the true 0.79 m)
+    assert abs(float(np.median(depth[seen])) - float(np.median(truth[truth > 0]))) < 2e-3

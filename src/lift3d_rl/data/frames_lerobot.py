@@ -447,6 +447,13 @@ def convert_lerobot(cfg: Any, dst: str | Path, *, progress: bool = True) -> Path
     layout = LeRobotLayout(cfg.path)
     rgb_key = layout.feature_key(cfg.rgb_key, "rgb")
     depth_key = layout.feature_key(cfg.depth_key, "depth")
+    unit = layout.depth_encoding(depth_key).unit
+    # "mm" may really be a device unit such as an L515's 0.25 mm (LeRobot never asks the
+    # camera), so any millimetre-sized scale is accepted for it
+    if (unit == "m" and cfg.depth_scale != 1.0) or (unit == "mm" and cfg.depth_scale >= 0.01):
+        raise DatasetError(f"{layout.info_path}: {depth_key} records depth_unit {unit!r} but "
+                           f"frames.depth_scale is {cfg.depth_scale} metres per unit; set "
+                           f"frames.depth_scale={DEPTH_UNITS[unit]} (--depth-scale)")
     task_table = layout.tasks()
     episodes = layout.episodes()
     rng = np.random.default_rng(cfg.seed_start)
