@@ -451,3 +451,19 @@ def test_depth_video_that_cannot_be_decoded_is_refused(tmp_path, edit, match):
     with pytest.raises(DatasetError, match=match):
         import_lerobot(src, tmp_path / "out", _settings(val_episodes=0))
     _nothing_written(tmp_path)
+
+
+def test_depth_video_export_without_libx265_says_what_to_do(tmp_path, monkeypatch):
+    import imageio_ffmpeg
+
+    def no_x265(*args, **kwargs):
+        def writer():
+            raise OSError("Unknown encoder 'libx265'")
+            yield
+        return writer()
+
+    monkeypatch.setattr(imageio_ffmpeg, "write_frames", no_x265)
+    cal = one_camera()
+    with pytest.raises(RuntimeError, match=r"HEVC gray12le.*depth_format='tiff'.*libx265"):
+        write_lerobot(tmp_path / "src", _episodes(cal, (2,)), cal, depth_format="video")
+    assert list(tmp_path.iterdir()) == []  # nothing half-written

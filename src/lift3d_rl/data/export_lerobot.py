@@ -112,10 +112,19 @@ def _write_video(path: Path, frames: np.ndarray, fps: int, *, depth: bool) -> No
         writer = imageio_ffmpeg.write_frames(str(path), (w, h), fps=fps, codec="libx264",
                                              pix_fmt_out="yuv420p", macro_block_size=1,
                                              output_params=["-qp", "0"])
-    writer.send(None)
-    for f in frames:
-        writer.send(np.ascontiguousarray(f))
-    writer.close()
+    try:
+        writer.send(None)
+        for f in frames:
+            writer.send(np.ascontiguousarray(f))
+        writer.close()
+    except (OSError, RuntimeError) as err:
+        if not depth:
+            raise
+        raise RuntimeError(
+            f"{path}: the ffmpeg of imageio-ffmpeg ({imageio_ffmpeg.get_ffmpeg_exe()}) could not "
+            "encode the depth video as LeRobot does (HEVC gray12le, libx265 lossless): "
+            "upgrade imageio-ffmpeg (its bundled ffmpeg has libx265) or export with "
+            f"depth_format='tiff' ({type(err).__name__}: {str(err)[-300:]})") from err
 
 
 def _video_info(h: int, w: int, fps: int, *, depth: bool,
