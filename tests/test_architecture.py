@@ -49,7 +49,8 @@ SUBLAYERS: dict[str, tuple[tuple[str, ...], ...]] = {
         ("checks",),
     ),
     "lift3d_rl.data": (
-        ("signature", "expert", "sequences", "calibration", "actions"),
+        ("signature", "expert", "sequences", "calibration_checks", "calibration",
+         "actions"),
         ("storage",),
         ("real_episodes", "real_clouds"),  # recorded episodes, their checks and clouds
         ("real_import", "real_cli", "real_dataset"),  # write, command line, read back

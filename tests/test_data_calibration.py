@@ -89,7 +89,7 @@ def test_missing_and_malformed_calibration_errors(tmp_path):
     bad.write_text(json.dumps({"cameras": {"front": {
         "image_size": [4, 4], "depth_scale": 0.001, "K": np.eye(3).tolist(),
         "camera_to_world": np.diag([1.0, 1, -1, 1]).tolist()}}}))
-    with pytest.raises(CalibrationError, match="not a proper rotation"):
+    with pytest.raises(CalibrationError, match="determinant -1.000: a reflection"):
         load_calibration(bad)
     bad.write_text(json.dumps({"cameras": {"front": {
         "image_size": [4, 4], "depth_scale": 0.001, "K": np.eye(3).tolist(), "convention": "x"}}}))

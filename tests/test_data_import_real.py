@@ -242,8 +242,10 @@ def test_image_size_mismatch(tmp_path):
     cal = one_camera()
     src = write_lerobot(tmp_path / "src", _episodes(cal, (3, 3)), cal)
     c = cal.cameras[0]
-    bad = Calibration((dataclasses.replace(c, height=20),), source="cal.yaml")
-    with pytest.raises(CalibrationError, match=r"are 48x64 .* image_size \[20, 64\]"):
+    # intrinsics consistent with themselves (a principal point outside the image would be
+    # refused when the calibration is read), but for half-size frames
+    bad = Calibration((c.scaled(24, 32),), source="cal.yaml")
+    with pytest.raises(CalibrationError, match=r"are 48x64 .* image_size \[24, 32\]"):
         import_lerobot(src, tmp_path / "out", _settings(), calibration=bad)
     _nothing_written(tmp_path)
 

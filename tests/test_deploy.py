@@ -247,12 +247,12 @@ def test_general_intrinsics_back_project_to_the_pinhole_formula():
     from lift3d_rl.envs.transforms import backproject
 
     rot = np.array([[1.0, 0, 0], [0, 0, -1], [0, 1, 0]])  # OpenCV axes: looks along +y
-    cal = Calibration.from_matrices([[300, 0, 20.3], [0, 280, 11.7], [0, 0, 1]],
+    cal = Calibration.from_matrices([[30, 0, 20.3], [0, 28, 11.7], [0, 0, 1]],
                                     _pose(rot, [0.1, -0.2, 0.3]), width=40, height=30)
     depth = np.full((30, 40), 2.0, dtype=np.float32)
     pts = backproject(depth, cal.camera()).reshape(30, 40, 3)
     u, v = 33, 7
-    cam = 2.0 * np.array([(u - 20.3) / 300, (v - 11.7) / 280, 1.0])
+    cam = 2.0 * np.array([(u - 20.3) / 30, (v - 11.7) / 28, 1.0])
     np.testing.assert_allclose(pts[v, u], rot @ cam + [0.1, -0.2, 0.3], atol=1e-5)
     gl = Calibration.from_matrices(cal.intrinsics, _pose(rot @ np.diag([1, -1, -1]),
                                                          [0.1, -0.2, 0.3]),

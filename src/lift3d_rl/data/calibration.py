@@ -56,7 +56,16 @@ from typing import Any
 import numpy as np
 
 from lift3d_rl.atomic import write_text_atomic
+from lift3d_rl.data.calibration_checks import (
+    cross_camera_warnings,
+    intrinsics_problems,
+    number,
+    pose_warnings,
+    read_mapping_file,
+    rotation_problem,
+)
 from lift3d_rl.envs.cameras import PinholeCamera
+from lift3d_rl.envs.transforms import backproject
 
 __all__ = [
     "CONVENTIONS",
@@ -67,6 +76,8 @@ __all__ = [
     "Calibration",
     "calibration_from_pinhole",
     "check_depth_units",
+    "image_size_from",
+    "intrinsics_from_fields",
     "load_calibration",
     "save_calibration",
 ]
@@ -166,12 +177,12 @@ class CameraCalibration:
         if m.shape != (4, 4) or not np.isfinite(m).all():
             raise CalibrationError(f"camera {self.name!r}: camera_to_world must be a finite 4x4 "
                                    f"(or 3x4) matrix; got shape {m.shape}")
-        rot = m[:3, :3]
-        if not np.allclose(rot @ rot.T, np.eye(3), atol=1e-3) or np.linalg.det(rot) < 0:
-            raise CalibrationError(
-                f"camera {self.name!r}: the rotation part of camera_to_world is not a proper "
-                "rotation (orthonormal, det +1); a world-to-camera matrix or a scaled/mirrored "
-                "one? Invert it, or re-export the extrinsics")
+        if not np.allclose(m[3], [0, 0, 0, 1], atol=1e-6):
+            raise CalibrationError(f"camera {self.name!r}: the last row of camera_to_world "
+                                   f"must be [0, 0, 0, 1]; got {m[3].tolist()} (a transposed "
+                                   "matrix? give it row by row)")
+        if (why := rotation_problem(m[:3, :3])) is not None:
+            raise CalibrationError(f"camera {self.name!r}: {why}")
         object.__setattr__(self, "camera_to_world", m)
         conv = _CONVENTION_ALIASES.get(str(self.convention).lower())
         if conv is None:
@@ -183,6 +194,10 @@ class CameraCalibration:
         if not (self.fx > 0 and self.fy > 0 and math.isfinite(self.cx + self.cy)):
             raise CalibrationError(f"camera {self.name!r}: intrinsics need fx, fy > 0 and "
                                    "finite cx, cy (pixels)")
+        problems = intrinsics_problems(self.height, self.width, self.fx, self.fy, self.cx,
+                                       self.cy)
+        if problems:
+            raise CalibrationError(f"camera {self.name!r}: " + "; ".join(problems))
         if not self.depth_scale > 0:
             raise CalibrationError(f"camera {self.name!r}: depth_scale must be > 0 (metres per "
                                    "stored depth unit, e.g. 0.001 for millimetres)")
@@ -239,6 +254,31 @@ class CameraCalibration:
         d[~np.isfinite(d) | (d < lo) | (d > hi)] = 0.0
         return d
 
+    def fov_deg(self) -> tuple[float, float]:
+        """Horizontal and vertical field of view, degrees."""
+        return (math.degrees(2 * math.atan(self.width / (2 * self.fx))),
+                math.degrees(2 * math.atan(self.height / (2 * self.fy))))
+
+    def pose_warnings(self, box_low: Sequence[float], box_high: Sequence[float]) -> list[str]:
+        """Heuristic: does this camera look at the crop box? (see
+        :func:`~lift3d_rl.data.calibration_checks.pose_warnings`); when the inverse of
+        ``camera_to_world`` would, the message says to invert it."""
+        def found(cal: CameraCalibration) -> list[str]:
+            return pose_warnings(cal.camera_to_world[:3, 3], cal.rotation_opencv[:, 2],
+                                 cal.fov_deg(), box_low, box_high)
+
+        problems = found(self)
+        if not problems:
+            return []
+        inverse = _replace(self, camera_to_world=np.linalg.inv(self.camera_to_world))
+        hint = ("its inverse would place the camera at "
+                f"{np.round(inverse.camera_to_world[:3, 3], 3).tolist()} looking at the box: "
+                "camera_to_world is probably world-to-camera; invert it"
+                if not found(inverse) else
+                "check camera_to_world (world-to-camera given? relative to another frame? "
+                "millimetres?) and the crop box")
+        return [f"camera {self.name!r}: " + "; ".join(problems) + f"; {hint}"]
+
     # -- (de)serialisation ------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
         out: dict[str, Any] = {
@@ -272,30 +312,81 @@ class CameraCalibration:
             if req not in d:
                 raise CalibrationError(f"{where} has no {req!r}; add it (see the calibration "
                                        "format in lift3d_rl.data.calibration)")
-        if "intrinsics" in d:
-            k = d["intrinsics"]
-            missing = [n for n in ("fx", "fy", "cx", "cy") if n not in k]
-            if missing:
-                raise CalibrationError(f"{where}: intrinsics lack {missing}")
-            fx, fy, cx, cy = (float(k[n]) for n in ("fx", "fy", "cx", "cy"))
-        elif "K" in d:  # a 3x3 camera matrix, as OpenCV writes it
-            km = np.asarray(d["K"], dtype=np.float64).reshape(3, 3)
-            fx, fy, cx, cy = km[0, 0], km[1, 1], km[0, 2], km[1, 2]
-        else:
-            raise CalibrationError(f"{where} has no 'intrinsics' ({{fx, fy, cx, cy}}) or 'K'")
-        size = list(d["image_size"])
-        if len(size) != 2:
-            raise CalibrationError(f"{where}: image_size must be [height, width]")
-        rng = d.get("depth_range", [0.0, None])
-        rng = (float(rng[0] or 0.0), math.inf if rng[1] is None else float(rng[1]))
         try:
-            return cls(name=name, height=int(size[0]), width=int(size[1]), fx=fx, fy=fy, cx=cx,
-                       cy=cy, camera_to_world=d.get("camera_to_world", np.eye(4)),
-                       convention=d.get("convention", "opencv"),
-                       depth_scale=float(d["depth_scale"]), depth_range=rng,
+            fx, fy, cx, cy = intrinsics_from_fields(d)
+            height, width = image_size_from(d["image_size"])
+            rng = d.get("depth_range", [0.0, None])
+            if not isinstance(rng, Sequence) or isinstance(rng, str) or len(rng) != 2:
+                raise ValueError(f"depth_range must be [min, max] metres; got {rng!r}")
+            rng = (number(rng[0] or 0.0, "depth_range[0]"),
+                   math.inf if rng[1] is None else number(rng[1], "depth_range[1]"))
+            c2w = _matrix_field(d.get("camera_to_world", np.eye(4)), "camera_to_world",
+                                ((4, 4), (3, 4)))
+            for k in ("key", "rgb_key"):
+                if d.get(k) is not None and not isinstance(d[k], str):
+                    raise ValueError(f"{k} must be a dataset feature name (a string); got "
+                                     f"{d[k]!r}")
+            return cls(name=name, height=height, width=width, fx=fx, fy=fy, cx=cx, cy=cy,
+                       camera_to_world=c2w, convention=d.get("convention", "opencv"),
+                       depth_scale=number(d["depth_scale"], "depth_scale"), depth_range=rng,
                        key=d.get("key"), rgb_key=d.get("rgb_key"))
         except CalibrationError as err:
             raise CalibrationError(f"{source}: {err}") from None
+        except ValueError as err:
+            raise CalibrationError(f"{where}: {err}") from None
+
+
+def _matrix_field(value: Any, field: str, shapes: Sequence[tuple[int, int]]) -> np.ndarray:
+    """``value`` (nested lists of numbers) as a float64 matrix of one of ``shapes``."""
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"{field} must be a matrix of numbers, given row by row; got "
+                         f"{value!r}") from None
+    if arr.shape not in shapes:
+        want = " or ".join(f"{a}x{b}" for a, b in shapes)
+        raise ValueError(f"{field} must be a {want} matrix (a list of rows); got shape "
+                         f"{arr.shape}")
+    if not np.isfinite(arr).all():
+        raise ValueError(f"{field} holds NaN or inf")
+    return arr
+
+
+def image_size_from(value: Any) -> tuple[int, int]:
+    """``image_size: [height, width]`` as two positive integers (errors name the field)."""
+    if not isinstance(value, Sequence) or isinstance(value, str) or len(value) != 2:
+        raise ValueError(f"image_size must be [height, width] in pixels; got {value!r}")
+    h, w = (number(v, f"image_size[{i}]") for i, v in enumerate(value))
+    if h != int(h) or w != int(w) or min(h, w) < 1:
+        raise ValueError(f"image_size must be two positive integers [height, width]; got "
+                         f"{list(value)}")
+    return int(h), int(w)
+
+
+def intrinsics_from_fields(d: Mapping[str, Any]) -> tuple[float, float, float, float]:
+    """``fx, fy, cx, cy`` from ``intrinsics: {fx, fy, cx, cy}`` or a 3x3 ``K`` (pixels).
+
+    Raises:
+        ValueError: naming the field (a missing entry, a non-number, a K of another shape,
+            or a K whose last row is not ``[0, 0, 1]``: transposed).
+    """
+    if "intrinsics" in d:
+        k = d["intrinsics"]
+        if not isinstance(k, Mapping):
+            raise ValueError(f"intrinsics must be a mapping {{fx, fy, cx, cy}} (pixels); got "
+                             f"{k!r} (a 3x3 matrix goes in 'K')")
+        missing = [n for n in ("fx", "fy", "cx", "cy") if n not in k]
+        if missing:
+            raise ValueError(f"intrinsics lack {missing}")
+        fx, fy, cx, cy = (number(k[n], f"intrinsics.{n}") for n in ("fx", "fy", "cx", "cy"))
+        return fx, fy, cx, cy
+    if "K" in d:  # a 3x3 camera matrix, as OpenCV writes it
+        km = _matrix_field(d["K"], "K", ((3, 3),))
+        if not np.allclose(km[2], [0, 0, 1]):
+            raise ValueError(f"K's last row must be [0, 0, 1]; got {km[2].tolist()} (a "
+                             "transposed matrix? K is [[fx, 0, cx], [0, fy, cy], [0, 0, 1]])")
+        return float(km[0, 0]), float(km[1, 1]), float(km[0, 2]), float(km[1, 2])
+    raise ValueError("no 'intrinsics' ({fx, fy, cx, cy}) or 'K' (3x3); add one")
 
 
 def _replace(cal: CameraCalibration, **kw: Any) -> CameraCalibration:
@@ -324,6 +415,19 @@ class Calibration:
         if self.frame not in FRAMES:
             raise CalibrationError(f"{self.source}: frame must be one of {list(FRAMES)}; got "
                                    f"{self.frame!r}")
+        names = [c.name for c in self.cameras]
+        twice = sorted({n for n in names if names.count(n) > 1})
+        if twice:
+            raise CalibrationError(f"{self.source}: cameras {twice} are listed more than once; "
+                                   "give each camera one entry under a unique name")
+        keys = [(c.name, c.key) for c in self.cameras if c.key is not None]
+        for key in sorted({k for _, k in keys}):
+            readers = [n for n, k in keys if k == key]
+            if len(readers) > 1:
+                raise CalibrationError(
+                    f"{self.source}: cameras {readers} all read depth from key {key!r}: each "
+                    "camera's `key` must name its own depth feature (one camera recorded "
+                    "twice would fuse one image with two poses)")
         if self.frame == "camera" and len(self.cameras) > 1:
             raise CalibrationError(
                 f"{self.source}: frame 'camera' expresses clouds in one camera's frame, but "
@@ -339,6 +443,30 @@ class Calibration:
             if c.name == name:
                 return c
         raise CalibrationError(f"{self.source} has no camera {name!r}; cameras: {self.names}")
+
+    def scene_warnings(self, depth_m: Sequence[np.ndarray] | None = None, *,
+                       box_low: Sequence[float] | None = None,
+                       box_high: Sequence[float] | None = None) -> list[str]:
+        """Heuristic doubts about the cameras' poses, in words naming this file.
+
+        Args:
+            depth_m: one ``(H, W)`` metric depth frame per camera (calibration order): with
+                two or more cameras, their tables must agree in height
+                (:func:`~lift3d_rl.data.calibration_checks.cross_camera_warnings`).
+            box_low: crop box (world frame): every camera must look at it.
+            box_high: crop box corner.
+        """
+        if self.frame != "world":
+            return []
+        out = []
+        if box_low is not None and box_high is not None:
+            for c in self.cameras:
+                out += c.pose_warnings(box_low, box_high)
+        if depth_m is not None and len(self.cameras) > 1:
+            clouds = {c.name: backproject(np.asarray(d, np.float32), c.camera(), far_fraction=1.0)
+                      for c, d in zip(self.cameras, depth_m, strict=True)}
+            out += cross_camera_warnings(clouds, box_low=box_low, box_high=box_high)
+        return [f"{self.source}: {w}" for w in out]
 
     def pinholes(self) -> list[CalibratedCamera]:
         """One :class:`CalibratedCamera` per camera, in :attr:`frame`."""
@@ -388,14 +516,9 @@ def load_calibration(path: str | os.PathLike, *, dataset: str | os.PathLike | No
             "with --calibration")
     text = path.read_text()
     try:
-        if path.suffix.lower() == ".json":
-            data = json.loads(text)
-        else:
-            import yaml
-
-            data = yaml.safe_load(text)
-    except Exception as err:  # noqa: BLE001  (yaml and json raise their own types)
-        raise CalibrationError(f"{path} is not valid {path.suffix[1:] or 'YAML'}: {err}") from err
+        data = read_mapping_file(path, text)
+    except ValueError as err:  # invalid JSON/YAML, or a key given twice
+        raise CalibrationError(str(err)) from None
     return Calibration.from_dict(data, source=str(path))
 
 

@@ -101,7 +101,17 @@ class LeRobotLayout:
                                "supported; expected v2.x or v3.0")
         self.v3 = self.version.startswith("v3")
         self.fps = float(self.info["fps"])
-        self.features: dict[str, Any] = self.info["features"]
+        features = self.info["features"]
+        bad = ([] if not isinstance(features, dict) else
+               sorted(k for k, v in features.items() if not isinstance(v, dict)))
+        if not isinstance(features, dict) or bad:
+            got = (f"a {type(features).__name__}" if not isinstance(features, dict) else
+                   f"non-mapping entries for {bad[:5]}")
+            raise DatasetError(
+                f"{info_path}: 'features' must map each feature name to its description "
+                f"({{\"observation.images.depth\": {{\"dtype\": \"video\", \"shape\": [...]}}, "
+                f"...}}, LeRobot's layout); got {got}. Re-export the dataset with LeRobot")
+        self.features: dict[str, Any] = features
 
     # -- metadata ---------------------------------------------------------------------
     def tasks(self) -> dict[int, str]:

@@ -14,6 +14,7 @@ into place only when complete. Nothing is written before every episode has passe
 from __future__ import annotations
 
 import os
+import warnings
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any, cast
@@ -114,6 +115,10 @@ def _convert_episodes(episodes: Iterable[RecordedEpisode], settings: ImportSetti
             builder = CloudBuilder(calibration, settings.num_points,
                                    crop_low=settings.crop_low, crop_high=settings.crop_high,
                                    fps_method=settings.fps_method)
+            first = builder.to_metres([ep.depth[n][0] for n in calibration.names])
+            for doubt in calibration.scene_warnings(first, box_low=settings.crop_low,
+                                                    box_high=settings.crop_high):
+                warnings.warn(doubt, stacklevel=2)
         converted.append((ep.index, _episode_steps(ep, builder if ep.point_cloud is None
                                                    else None, settings, calibration)))
         tasks.append(ep.task)

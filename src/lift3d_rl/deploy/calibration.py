@@ -30,7 +30,17 @@ from typing import Any
 import numpy as np
 
 from lift3d_rl.atomic import atomic_path
-from lift3d_rl.data.calibration import CalibratedCamera  # one camera model for both paths
+from lift3d_rl.data.calibration import (  # one camera model and one set of checks
+    CalibratedCamera,
+    CalibrationError,
+    image_size_from,
+)
+from lift3d_rl.data.calibration_checks import (
+    intrinsics_problems,
+    number,
+    read_mapping_file,
+    rotation_problem,
+)
 from lift3d_rl.envs.cameras import PinholeCamera
 
 __all__ = ["CONVENTIONS", "CalibratedCamera", "Calibration", "as_calibration"]
@@ -40,7 +50,11 @@ _FLIP_YZ = np.diag([1.0, -1.0, -1.0])
 
 
 def _matrix(value: Any, shape: tuple[int, ...], name: str) -> np.ndarray:
-    arr = np.asarray(value, dtype=np.float64)
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise CalibrationError(f"calibration {name} must be a {shape} matrix of numbers, given "
+                               f"row by row; got {value!r}") from None
     if arr.shape != shape or not np.isfinite(arr).all():
         raise ValueError(f"calibration {name} must be a finite {shape} matrix; got shape "
                          f"{arr.shape}" + ("" if arr.shape != shape else " with NaN/inf"))
@@ -90,11 +104,13 @@ class Calibration:
         if not (math.isfinite(self.depth_scale) and self.depth_scale > 0):
             raise ValueError(f"depth_scale must be positive (metres per unit); got "
                              f"{self.depth_scale}")
+        problems = intrinsics_problems(self.height, self.width, self.fx, self.fy, self.cx,
+                                       self.cy)
+        if problems:
+            raise CalibrationError("calibration intrinsics: " + "; ".join(problems))
         pose = _matrix(self.camera_to_world, (4, 4), "camera_to_world")
-        rot = pose[:3, :3]
-        if not np.allclose(rot.T @ rot, np.eye(3), atol=1e-4) or np.linalg.det(rot) < 0:
-            raise ValueError("calibration camera_to_world must hold a rotation (orthonormal, "
-                             "det +1) in its top-left 3x3; got " + np.array2string(rot))
+        if (why := rotation_problem(pose[:3, :3])) is not None:
+            raise CalibrationError(f"calibration: {why}")
 
     # -- construction ------------------------------------------------------------------
     @classmethod
@@ -102,7 +118,12 @@ class Calibration:
                       convention: str = "opencv", depth_scale: float = 1.0,
                       max_depth: float | None = None) -> Calibration:
         """From a ``(3, 3)`` intrinsic matrix ``K`` and a ``(4, 4)`` camera-to-world pose."""
-        k = _matrix(intrinsics, (3, 3), "intrinsics")
+        k = _matrix(intrinsics, (3, 3), "intrinsics (K)")
+        if not np.allclose(k[2], [0, 0, 1]):
+            raise CalibrationError(
+                f"calibration intrinsics (K): the last row must be [0, 0, 1]; got "
+                f"{k[2].tolist()} (a transposed matrix? K is [[fx, 0, cx], [0, fy, cy], "
+                "[0, 0, 1]])")
         pose = _matrix(camera_to_world, (4, 4), "camera_to_world")
         return cls(int(width), int(height), float(k[0, 0]), float(k[1, 1]), float(k[0, 2]),
                    float(k[1, 2]), tuple(tuple(float(x) for x in row) for row in pose),
@@ -209,9 +230,9 @@ class Calibration:
             raise ValueError(f"unknown calibration entries {unknown}; expected {sorted(known)}")
         missing = [] if "camera_to_world" in d else ["camera_to_world"]
         if "image_size" in d:
-            height, width = (int(v) for v in d["image_size"])
+            height, width = image_size_from(d["image_size"])
         elif "width" in d and "height" in d:
-            width, height = int(d["width"]), int(d["height"])
+            height, width = image_size_from([d["height"], d["width"]])
         else:
             missing.append("width and height (or image_size [H, W])")
         k = d.get("intrinsics", d.get("K"))
@@ -223,32 +244,34 @@ class Calibration:
             if any(v is None for v in k.values()):
                 missing.append("intrinsics fx, fy, cx, cy")
             else:
-                k = [[k["fx"], 0, k["cx"]], [0, k["fy"], k["cy"]], [0, 0, 1]]
+                fx, fy, cx, cy = (number(k[n], f"intrinsics.{n}") for n in ("fx", "fy", "cx", "cy"))
+                k = [[fx, 0, cx], [0, fy, cy], [0, 0, 1]]
         elif k is None:
             missing.append("intrinsics (3x3 K, or fx, fy, cx, cy)")
         if missing:
             raise ValueError(f"calibration lacks {missing}")
         max_depth = d.get("max_depth")
         if max_depth is None and d.get("depth_range") is not None:
-            max_depth = d["depth_range"][1]
+            rng = d["depth_range"]
+            if not isinstance(rng, list | tuple) or len(rng) != 2:
+                raise CalibrationError(f"calibration depth_range must be [min, max] metres; "
+                                       f"got {rng!r}")
+            max_depth = rng[1]
         convention = {"ros": "opencv", "realsense": "opencv", "mujoco": "opengl"}.get(
             str(d.get("convention", "opencv")).lower(), str(d.get("convention", "opencv")))
         return cls.from_matrices(k, d["camera_to_world"], width, height,
                                  convention=convention,
-                                 depth_scale=float(d.get("depth_scale", 1.0)),
-                                 max_depth=None if max_depth is None else float(max_depth))
+                                 depth_scale=number(d.get("depth_scale", 1.0), "depth_scale"),
+                                 max_depth=None if max_depth is None else number(max_depth,
+                                                                                 "max_depth"))
 
     @classmethod
     def load(cls, path: str | Path) -> Calibration:
         """Read a JSON or YAML calibration file (the layout of :meth:`to_dict`)."""
         path = Path(path)
         text = path.read_text()
-        if path.suffix in (".yaml", ".yml"):
-            from omegaconf import OmegaConf
-
-            data = OmegaConf.to_container(OmegaConf.create(text))
-        else:
-            data = json.loads(text)
+        data = read_mapping_file(path, text,
+                                 fmt="yaml" if path.suffix in (".yaml", ".yml") else "json")
         if not isinstance(data, Mapping):
             raise ValueError(f"{path}: a calibration file holds one mapping; got "
                              f"{type(data).__name__}")

@@ -1,0 +1,266 @@
+"""Plausibility checks of camera calibrations, shared by both calibration readers.
+
+:mod:`lift3d_rl.data.calibration` (a dataset's cameras) and
+:mod:`lift3d_rl.deploy.calibration` (one camera at deployment) read the same fields; both
+call these functions, so a calibration that is refused on import is refused on deployment
+too, with the same words. Each check returns what is wrong in words that name the field
+and the fix; the callers add the file and the camera.
+
+What can be decided from the numbers alone is an error: a principal point outside the
+image, focal lengths that imply a field of view no depth camera has, a rotation that is a
+reflection or not orthonormal, duplicate camera names or keys. What needs an assumption
+about the scene is a warning (:func:`pose_warnings`, :func:`cross_camera_warnings`).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = [
+    "FOV_RANGE_DEG",
+    "MAX_TABLE_DISAGREEMENT_M",
+    "DuplicateKeyError",
+    "cross_camera_warnings",
+    "intrinsics_problems",
+    "number",
+    "pose_warnings",
+    "read_mapping_file",
+    "rotation_problem",
+]
+
+FOV_RANGE_DEG = (10.0, 170.0)
+"""Plausible horizontal and vertical fields of view of a depth camera, degrees. RealSense
+D4xx/L515, Azure Kinect, ZED and Orbbec cameras lie between about 40 and 120 degrees; a
+value outside this range is intrinsics of another image size, or in other units."""
+MAX_TABLE_DISAGREEMENT_M = 0.05
+"""Two cameras that see the same table should place it at the same height (metres)."""
+
+
+class DuplicateKeyError(ValueError):
+    """A YAML/JSON mapping names one key twice (the reader would keep only the last)."""
+
+
+def number(value: Any, field: str) -> float:
+    """``value`` as a finite float, or a ValueError naming ``field`` and the value."""
+    if isinstance(value, bool) or value is None:
+        raise ValueError(f"{field} must be a number; got {value!r}")
+    try:
+        out = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{field} must be a number; got {value!r}") from None
+    if not math.isfinite(out):
+        raise ValueError(f"{field} must be finite; got {value!r}")
+    return out
+
+
+def _fov_deg(size: int, focal: float) -> float:
+    return math.degrees(2.0 * math.atan(size / (2.0 * focal)))
+
+
+def intrinsics_problems(height: int, width: int, fx: float, fy: float, cx: float,
+                        cy: float) -> list[str]:
+    """What is implausible about pinhole intrinsics for a ``height x width`` image.
+
+    Pixel centres are at integers (OpenCV), so the image spans ``[-0.5, W - 0.5]``; the
+    principal point lies inside it for every real camera (and a cropped image). The
+    fields of view ``2 atan(W / 2 fx)`` and ``2 atan(H / 2 fy)`` must lie in
+    :data:`FOV_RANGE_DEG`.
+
+    Returns:
+        One sentence per problem (empty: plausible).
+    """
+    out = []
+    if not (fx > 0 and fy > 0):
+        return [f"fx, fy must be positive focal lengths in pixels; got fx={fx}, fy={fy}"]
+    outside = [f"{name}={value:g} lies outside the image ({size} pixels {axis}: {name} must "
+               f"be in [-0.5, {size - 0.5:g}], about {size / 2 - 0.5:g} when centred)"
+               for name, value, size, axis in (("cx", cx, width, "wide"),
+                                               ("cy", cy, height, "high"))
+               if not -0.5 <= value <= size - 0.5]
+    if outside:
+        out.append(f"principal point {' and '.join(outside)}: intrinsics of another image "
+                   f"size? (cx, cy fit an image of about {2 * (cx + 0.5):.0f}x"
+                   f"{2 * (cy + 0.5):.0f} W x H; image_size is [{height}, {width}]); scale fx, "
+                   "fy, cx, cy with the image, or fix image_size")
+    lo, hi = FOV_RANGE_DEG
+    for name, focal, size, which in (("fx", fx, width, "horizontal"),
+                                     ("fy", fy, height, "vertical")):
+        fov = _fov_deg(size, focal)
+        if not lo <= fov <= hi:
+            plausible = size / (2.0 * math.tan(math.radians(60.0) / 2.0))
+            out.append(f"{name}={focal:g} pixels gives a {which} field of view of {fov:.1f} "
+                       f"degrees over {size} pixels, not a depth camera's ({lo:g} to {hi:g}; "
+                       f"60 degrees would be {name} = {plausible:.0f}): intrinsics of another "
+                       "image size, or in other units (mm instead of pixels)?")
+    return out
+
+
+def rotation_problem(rot: np.ndarray) -> str | None:
+    """Why the ``(3, 3)`` part of a camera pose is not a rotation, if it is not one."""
+    rot = np.asarray(rot, dtype=np.float64)
+    det = float(np.linalg.det(rot))
+    if not np.allclose(rot.T @ rot, np.eye(3), atol=1e-3):
+        norms = np.linalg.norm(rot, axis=0).round(4).tolist()
+        return ("the rotation part (top-left 3x3) of camera_to_world is not orthonormal (column "
+                f"norms {norms}, determinant {det:.4g}): a scaled or sheared matrix, or rows "
+                "typed wrong; re-export the extrinsics as a rigid transform")
+    if det < 0:
+        return ("the rotation part (top-left 3x3) of camera_to_world has determinant "
+                f"{det:.3f}: a reflection (one axis flipped), not a rotation. A left-handed "
+                "frame or a flipped axis: check the convention (opencv: +y down, +z forward; "
+                "opengl: +y up, -z forward) and negate the flipped column")
+    return None
+
+
+def _unique_pairs(source: str) -> Any:
+    def hook(pairs: Sequence[tuple[str, Any]]) -> dict[str, Any]:
+        seen: dict[str, Any] = {}
+        for k, v in pairs:
+            if k in seen:
+                raise DuplicateKeyError(f"{source} names {k!r} twice in one mapping (only the "
+                                        "last would be read): give each camera and field once")
+            seen[k] = v
+        return seen
+    return hook
+
+
+def _yaml_loader(source: str) -> Any:
+    import yaml
+
+    class UniqueKeyLoader(yaml.SafeLoader):
+        """``yaml.SafeLoader`` that refuses duplicate keys (PyYAML keeps the last)."""
+
+    def construct(loader: Any, node: Any, deep: bool = False) -> dict[Any, Any]:
+        loader.flatten_mapping(node)
+        out: dict[Any, Any] = {}
+        for key_node, value_node in node.value:
+            key = loader.construct_object(key_node, deep=deep)
+            if key in out:
+                raise DuplicateKeyError(
+                    f"{source} line {key_node.start_mark.line + 1}: {key!r} appears twice in "
+                    "one mapping (only the last would be read): give each camera and field "
+                    "once")
+            out[key] = loader.construct_object(value_node, deep=deep)
+        return out
+
+    UniqueKeyLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, construct)
+    return UniqueKeyLoader
+
+
+def read_mapping_file(path: Path, text: str, *, fmt: str | None = None) -> Any:
+    """Parse ``text`` of ``path`` as JSON or YAML, refusing duplicate keys.
+
+    Args:
+        path: the file (named in messages).
+        text: its content.
+        fmt: ``"json"`` or ``"yaml"``; default: JSON for a ``.json`` suffix, else YAML.
+
+    Raises:
+        DuplicateKeyError: a key given twice in one mapping.
+        ValueError: not valid JSON/YAML (the message names the file).
+    """
+    if (fmt or ("json" if path.suffix.lower() == ".json" else "yaml")) == "json":
+        try:
+            return json.loads(text, object_pairs_hook=_unique_pairs(str(path)))
+        except DuplicateKeyError:
+            raise
+        except ValueError as err:
+            raise ValueError(f"{path} is not valid JSON: {err}") from err
+    import yaml
+
+    try:
+        return yaml.load(text, Loader=_yaml_loader(str(path)))  # noqa: S506 (a SafeLoader)
+    except DuplicateKeyError:
+        raise
+    except yaml.YAMLError as err:
+        raise ValueError(f"{path} is not valid YAML: {err}") from err
+
+
+def pose_warnings(position: np.ndarray, axis: np.ndarray, fov_deg: tuple[float, float],
+                  box_low: Sequence[float], box_high: Sequence[float]) -> list[str]:
+    """Heuristic checks that a camera looks at the workspace box (world frame, metres).
+
+    A camera that records a workspace looks at it: the box centre lies within its field of
+    view. A world-to-camera matrix given as ``camera_to_world``
+    usually puts the camera elsewhere, looking away. The box may be larger than the view,
+    so a miss is a warning, not an error.
+
+    Args:
+        position: ``(3,)`` camera centre in the world.
+        axis: ``(3,)`` optical axis (the direction the camera looks) in the world.
+        fov_deg: horizontal and vertical fields of view.
+        box_low: crop box corner.
+        box_high: crop box corner.
+
+    Returns:
+        One sentence per suspicion (empty: plausible).
+    """
+    low, high = np.asarray(box_low, np.float64), np.asarray(box_high, np.float64)
+    centre = (low + high) / 2.0
+    to_box = centre - np.asarray(position, np.float64)
+    dist = float(np.linalg.norm(to_box))
+    out = []
+    if dist > 1e-9:
+        cos = float(np.dot(to_box / dist, axis / np.linalg.norm(axis)))
+        off = math.degrees(math.acos(max(-1.0, min(1.0, cos))))
+        half = max(fov_deg) / 2.0
+        if off > half:
+            out.append(f"the crop box centre {np.round(centre, 3).tolist()} is {off:.0f} degrees "
+                       f"off the optical axis (the view reaches {half:.0f} degrees)"
+                       + (": behind the camera" if off > 90 else ""))
+    return out
+
+
+def _table_height(points: np.ndarray, bin_m: float = 0.01) -> float | None:
+    """The height of the most populated horizontal layer (the table, for a tabletop)."""
+    z = points[np.isfinite(points).all(1), 2]
+    if z.size < 50:
+        return None
+    edges = np.arange(z.min(), z.max() + 2 * bin_m, bin_m)
+    counts, edges = np.histogram(z, bins=edges)
+    i = int(np.argmax(counts))
+    return float((edges[i] + edges[i + 1]) / 2)
+
+
+def cross_camera_warnings(clouds: Mapping[str, np.ndarray], *,
+                          box_low: Sequence[float] | None = None,
+                          box_high: Sequence[float] | None = None,
+                          tolerance_m: float = MAX_TABLE_DISAGREEMENT_M) -> list[str]:
+    """Heuristic: cameras of one scene place its table at one height (world z up).
+
+    Each camera's first frame, back-projected to the world and cut to the crop box (when
+    given: outside it, one camera may see more floor than table), has its densest horizontal
+    layer at the table top (a tabletop scene seen from above). When two cameras disagree
+    by more than ``tolerance_m``, one ``camera_to_world`` is likely wrong (inverted,
+    relative to another frame, or in other units). Scenes without a dominant horizontal
+    surface, or worlds whose z is not up, can give false alarms: hence a warning.
+
+    Args:
+        clouds: ``{camera: (N, 3)}`` world points of one frame per camera (metres).
+        box_low: crop box corner (world frame).
+        box_high: crop box corner.
+        tolerance_m: allowed disagreement.
+    """
+    def in_box(p: np.ndarray) -> np.ndarray:
+        if box_low is None or box_high is None:
+            return p
+        return p[np.all((p >= np.asarray(box_low)) & (p <= np.asarray(box_high)), axis=1)]
+
+    heights = {n: h for n, p in clouds.items()
+               if (h := _table_height(in_box(np.asarray(p, np.float64)))) is not None}
+    if len(heights) < 2:
+        return []
+    lo, hi = min(heights, key=heights.__getitem__), max(heights, key=heights.__getitem__)
+    if heights[hi] - heights[lo] <= tolerance_m:
+        return []
+    listed = ", ".join(f"{n} z={h:.3f} m" for n, h in heights.items())
+    return [f"the cameras disagree on where the table is (its densest horizontal layer: "
+            f"{listed}; {heights[hi] - heights[lo]:.2f} m apart): the camera_to_world of "
+            f"{lo!r} or {hi!r} is likely wrong (inverted, relative to another frame, or in "
+            "other units). This check assumes a tabletop scene with world z up"]
