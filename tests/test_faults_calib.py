@@ -14,6 +14,7 @@ import warnings
 import numpy as np
 import pytest
 from real_scene import camera, look_at, render, two_cameras
+from scipy.spatial.transform import Rotation
 
 from lift3d_rl.data.calibration import Calibration, CalibrationError, load_calibration
 from lift3d_rl.data.calibration_checks import cross_camera_warnings
@@ -198,3 +199,116 @@ def test_lerobot_features_given_as_a_list_name_the_file(tmp_path):
     with pytest.raises(DatasetError, match=r"meta/info.json: 'features' must map each feature "
                                            r"name to its description.*got a list"):
         LeRobotLayout(tmp_path)
+
+
+# -- recorded rotations ---------------------------------------------------------------
+
+
+def _actions(rot: np.ndarray) -> np.ndarray:
+    """``(T, 3 + w + 1)`` actions: position, the given rotation columns, gripper."""
+    n = len(rot)
+    return np.concatenate([np.full((n, 3), 0.4), rot, np.zeros((n, 1))], 1)
+
+
+def _quat(n=4):
+    return Rotation.random(n, random_state=0).as_quat()
+
+
+@pytest.mark.parametrize("norm", [0.0, 1e-12])
+def test_zero_and_near_zero_quaternions_are_refused_naming_the_frames(norm):
+    from lift3d_rl.data.actions import ActionLayout
+
+    q = _quat()
+    q[2] = [0.0, 0.0, 0.0, norm]  # normalised, 1e-12 would become a 180 degree turn
+    layout = ActionLayout(rotation="quat_xyzw")
+    for call in (lambda: layout.check(_actions(q), source="episode 3 (rec)"),
+                 lambda: layout.to_training(_actions(q), source="episode 3 (rec)")):
+        with pytest.raises(ValueError, match=rf"episode 3 \(rec\): quaternions of norm "
+                                             rf"{norm:.3g} at frames \[2\].*no rotation"):
+            call()
+
+
+def test_quaternions_far_from_unit_norm_are_warned_about():
+    from lift3d_rl.data.actions import ActionLayout
+
+    q = _quat()
+    layout = ActionLayout(rotation="quat_wxyz")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        layout.check(_actions(q * 1.001), source="episode 0 (rec)")  # rounding: quiet
+    q[1] *= 3
+    with pytest.warns(UserWarning, match=r"episode 0 \(rec\): quaternions of norm 3 to 3 at "
+                                         r"frames \[1\], not 1"):
+        layout.check(_actions(q), source="episode 0 (rec)")
+
+
+@pytest.mark.parametrize("rotation", ["euler", "rotvec"])
+def test_angles_in_degrees_without_the_option_are_warned_about(rotation):
+    from lift3d_rl.data.actions import ActionLayout
+
+    deg = Rotation.random(4, random_state=1).as_euler("xyz", degrees=True)
+    deg[0] = [10.0, 170.0, -90.0]
+    if rotation == "rotvec":
+        deg = Rotation.from_euler("xyz", deg, degrees=True).as_rotvec(degrees=True)
+    with pytest.warns(UserWarning, match=r"episode 1 \(rec\): (Euler angles|rotation vectors) "
+                                         r"up to .* beyond 2 pi radians: degrees\? pass "
+                                         r"--degrees"):
+        ActionLayout(rotation=rotation).check(_actions(deg), source="episode 1 (rec)")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        ActionLayout(rotation=rotation, degrees=True).check(_actions(deg), source="e")
+        ActionLayout(rotation=rotation).check(_actions(np.radians(deg)), source="e")
+
+
+@pytest.mark.parametrize("bad", ["zeros", "parallel"])
+def test_degenerate_6d_rotations_are_refused(bad):
+    from lift3d_rl.data.actions import ActionLayout, matrix_to_rot6d
+
+    r6 = matrix_to_rot6d(Rotation.random(3, random_state=2).as_matrix())
+    r6[1] = 0.0 if bad == "zeros" else np.r_[r6[1, :3], 2 * r6[1, :3]]
+    with pytest.raises(ValueError, match=r"episode 2 \(rec\): 6-D rotations with a zero column "
+                                         r"or parallel columns at frames \[1\]"):
+        ActionLayout(rotation="rot6d").check(_actions(r6), source="episode 2 (rec)")
+
+
+def test_a_reflection_given_as_a_rotation_matrix_is_refused():
+    from lift3d_rl.data.actions import ActionLayout
+
+    m = Rotation.random(3, random_state=3).as_matrix()
+    m[2, :, 0] *= -1
+    with pytest.raises(ValueError, match=r"rotation matrices that are not rotations at frames "
+                                         r"\[2\] \(determinant -1"):
+        ActionLayout(rotation="matrix").to_training(_actions(m.reshape(3, 9)))
+
+
+@pytest.mark.parametrize("order", ["xxy", "abc", "xyzx", "xYz"])
+def test_a_bad_euler_order_lists_the_valid_ones(order):
+    from lift3d_rl.data.actions import ActionLayout
+
+    with pytest.raises(ValueError, match=rf"unknown Euler axis sequence '{order}' "
+                                         r"\(--euler-order\); expected one of \['xyx', 'xyz'"
+                                         r".*'ZYZ'\]"):
+        ActionLayout(rotation="euler", euler_order=order)
+
+
+@pytest.mark.parametrize("scale", [0.0, -1.0, float("inf")])
+def test_a_zero_or_negative_position_scale_is_refused(scale):
+    from lift3d_rl.data.actions import ActionLayout
+
+    with pytest.raises(ValueError, match=r"position_scale \(--position-scale\) must be a "
+                                         r"positive number"):
+        ActionLayout(rotation="quat_xyzw", position_scale=scale)
+
+
+def test_the_importer_names_the_episode_of_a_zero_quaternion(tmp_path):
+    from test_data_import_real import _episodes, _settings
+
+    from lift3d_rl.data.real import RecordingError, import_episodes
+
+    cal = Calibration((camera("front", (0.0, 0.0, 1.0), depth_scale=1.0),))
+    eps = _episodes(cal, (2, 3))
+    eps[1].action[2, 3:7] = 0.0
+    with pytest.raises(RecordingError, match=r"episode 1 \(mem\): quaternions of norm 0 at "
+                                             r"frames \[2\]"):
+        import_episodes(eps, tmp_path / "out", _settings(), calibration=cal, source={})
+    assert not (tmp_path / "out").exists()

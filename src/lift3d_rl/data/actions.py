@@ -33,6 +33,7 @@ Examples:
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass
 from typing import Any
@@ -43,6 +44,7 @@ from torch import nn
 
 __all__ = [
     "ACTION_MODES",
+    "EULER_ORDERS",
     "NORMALIZATIONS",
     "ROTATIONS",
     "ActionLayout",
@@ -59,6 +61,15 @@ __all__ = [
 ROTATIONS = ("none", "quat_xyzw", "quat_wxyz", "euler", "rotvec", "matrix", "rot6d")
 """Recorded rotation formats; ``euler`` uses :attr:`ActionLayout.euler_order`."""
 _ROT_WIDTH = {"quat_xyzw": 4, "quat_wxyz": 4, "euler": 3, "rotvec": 3, "matrix": 9, "rot6d": 6}
+EULER_ORDERS = tuple(a + b + c for a in "xyz" for b in "xyz" for c in "xyz" if a != b != c)
+"""scipy axis sequences: lower case extrinsic (``xyz``), upper case intrinsic (``XYZ``);
+neighbouring axes differ (``xyx`` is valid, ``xxy`` is not)."""
+EULER_ORDERS = EULER_ORDERS + tuple(o.upper() for o in EULER_ORDERS)
+MIN_QUAT_NORM = 1e-3
+"""Below this norm a quaternion is no rotation: normalising it gives an arbitrary one."""
+QUAT_NORM_TOLERANCE = 0.05
+"""Recorded quaternions are unit quaternions up to rounding: a norm further from 1 than
+this is warned about (the recording stored something else, or scaled them)."""
 ACTION_MODES = ("absolute", "delta")
 NORMALIZATIONS = ("zscore", "minmax", "none")
 """``zscore``: (a - mean) / std; ``minmax``: [min, max] -> [-1, 1]; ``none``: as recorded."""
@@ -114,6 +125,17 @@ class ActionLayout:
         if self.mode not in ACTION_MODES:
             raise ValueError(f"unknown action mode {self.mode!r}; expected one of "
                              f"{list(ACTION_MODES)}")
+        if self.rotation == "euler" and self.euler_order not in EULER_ORDERS:
+            raise ValueError(f"unknown Euler axis sequence {self.euler_order!r} "
+                             f"(--euler-order); expected one of {list(EULER_ORDERS)} (lower "
+                             "case: extrinsic, about the fixed axes; upper case: intrinsic, "
+                             "about the rotating axes)")
+        scale = self.position_scale
+        if isinstance(scale, bool) or not isinstance(scale, int | float) \
+                or not (np.isfinite(scale) and scale > 0):
+            raise ValueError(f"position_scale (--position-scale) must be a positive number of "
+                             f"metres per recorded unit (1 for metres, 0.001 for millimetres); "
+                             f"got {scale!r}")
 
     @property
     def is_pose(self) -> bool:
@@ -133,21 +155,97 @@ class ActionLayout:
         return ["x", "y", "z", *[f"r6_{i}" for i in range(6)]] + (["gripper"] * self.gripper)
 
     def check(self, actions: np.ndarray, *, source: str) -> None:
-        """Raise a ValueError naming ``source`` when the columns do not fit this layout."""
-        want = self.source_dim()
-        if want is not None and actions.shape[-1] != want:
-            raise ValueError(
-                f"{source}: actions have {actions.shape[-1]} columns, but the layout "
-                f"(rotation={self.rotation}, gripper={self.gripper}) needs {want} (position 3 "
-                f"+ rotation {_ROT_WIDTH[self.rotation]} + gripper {int(self.gripper)}); set "
-                "--action-rotation / --no-gripper to what the recording holds")
+        """Raise a ValueError naming ``source`` when the columns do not fit this layout or a
+        rotation is degenerate (naming the frames); warn on implausible rotations.
 
-    def to_training(self, actions: np.ndarray) -> np.ndarray:
-        """``(T, source)`` recorded -> ``(T, training)`` float32 training representation."""
+        Warned (:class:`UserWarning`), not refused, because they can be legitimate:
+        quaternions whose norm is far from 1 (they are normalised), and Euler angles or
+        rotation vectors beyond 2 pi radians without ``degrees`` (unwrapped angles, or
+        degrees read as radians).
+        """
+        self._check_columns(actions, source)
+        if self.is_pose:
+            for doubt in self._rotation_problems(np.asarray(actions, np.float64), source):
+                warnings.warn(doubt, stacklevel=2)
+
+    def _check_columns(self, actions: np.ndarray, source: str) -> None:
+        want = self.source_dim()
+        if want is not None and (actions.ndim != 2 or actions.shape[-1] != want):
+            raise ValueError(
+                f"{source}: actions have shape {actions.shape}, but the layout "
+                f"(rotation={self.rotation}, gripper={self.gripper}) needs (T, {want}) "
+                f"(position 3 + rotation {_ROT_WIDTH[self.rotation]} + gripper "
+                f"{int(self.gripper)}); set --action-rotation / --no-gripper to what the "
+                "recording holds")
+
+    def _rotation_problems(self, a: np.ndarray, source: str) -> list[str]:
+        """Raise on degenerate rotations; return the warnings (one per kind of doubt)."""
+        w = _ROT_WIDTH[self.rotation]
+        rot = a[:, 3:3 + w]
+
+        def frames(mask: np.ndarray) -> str:
+            idx = np.flatnonzero(mask)
+            return f"frames {idx[:5].tolist()}{' ...' if idx.size > 5 else ''}"
+
+        doubts = []
+        if self.rotation in ("quat_xyzw", "quat_wxyz"):
+            norm = np.linalg.norm(rot, axis=1)
+            tiny = norm < MIN_QUAT_NORM
+            if tiny.any():
+                raise ValueError(
+                    f"{source}: quaternions of norm {float(norm[tiny].min()):.3g} at "
+                    f"{frames(tiny)} (below {MIN_QUAT_NORM}): a zero quaternion is no "
+                    "rotation, and normalising one gives an arbitrary turn; repair or drop "
+                    "those frames (nothing was written)")
+            off = np.abs(norm - 1) > QUAT_NORM_TOLERANCE
+            if off.any():
+                doubts.append(f"{source}: quaternions of norm {float(norm[off].min()):.3g} to "
+                              f"{float(norm[off].max()):.3g} at {frames(off)}, not 1: they are "
+                              "normalised, but a recording stores unit quaternions; check "
+                              "that these columns are a quaternion (--action-rotation)")
+        elif self.rotation in ("euler", "rotvec") and not self.degrees:
+            size = np.abs(rot).max(1) if self.rotation == "euler" else np.linalg.norm(rot, axis=1)
+            big = size > 2 * np.pi
+            if big.any():
+                what = "Euler angles" if self.rotation == "euler" else "rotation vectors"
+                doubts.append(f"{source}: {what} up to {float(size.max()):.3g} at {frames(big)}"
+                              ", beyond 2 pi radians: degrees? pass --degrees "
+                              "(ActionLayout(degrees=True)); unwrapped radians are used as "
+                              "they are")
+        elif self.rotation == "rot6d":
+            x, y = rot[:, :3], rot[:, 3:]
+            nx, ny = np.linalg.norm(x, axis=1), np.linalg.norm(y, axis=1)
+            cross = np.linalg.norm(np.cross(x, y), axis=1)
+            bad = (nx < 1e-6) | (ny < 1e-6) | (cross < 1e-3 * nx * ny)
+            if bad.any():
+                raise ValueError(f"{source}: 6-D rotations with a zero column or parallel "
+                                 f"columns at {frames(bad)}: they define no rotation (the "
+                                 "two columns must span a plane); repair or drop those frames")
+        elif self.rotation == "matrix":
+            m = rot.reshape(-1, 3, 3)
+            err = np.abs(m @ m.transpose(0, 2, 1) - np.eye(3)).max((1, 2))
+            det = np.linalg.det(m)
+            bad = (err > 1e-2) | (det < 0)
+            if bad.any():
+                raise ValueError(
+                    f"{source}: rotation matrices that are not rotations at {frames(bad)} "
+                    f"(determinant {float(det[bad][0]):.3g}, orthonormality error "
+                    f"{float(err[bad][0]):.3g}): a reflection, a scaled matrix or columns "
+                    "in another order (the 9 columns are the matrix row by row)")
+        return doubts
+
+    def to_training(self, actions: np.ndarray, *, source: str = "actions") -> np.ndarray:
+        """``(T, source)`` recorded -> ``(T, training)`` float32 training representation.
+
+        Raises:
+            ValueError: columns that do not fit, or degenerate rotations (see
+                :meth:`check`, which also warns; this only raises).
+        """
         a = np.asarray(actions, dtype=np.float64)
         if not self.is_pose:
             return a.astype(np.float32)
-        self.check(a, source="actions")
+        self._check_columns(a, source)
+        self._rotation_problems(a, source)
         pos = a[:, :3] * self.position_scale
         w = _ROT_WIDTH[self.rotation]
         rot = a[:, 3:3 + w]
