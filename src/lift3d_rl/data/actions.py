@@ -170,13 +170,14 @@ class ActionLayout:
 
     def _check_columns(self, actions: np.ndarray, source: str) -> None:
         want = self.source_dim()
-        if want is not None and (actions.ndim != 2 or actions.shape[-1] != want):
+        if want is not None and actions.ndim != 2:
+            raise ValueError(f"{source}: actions must be (T, {want}); got shape {actions.shape}")
+        if want is not None and actions.shape[-1] != want:
             raise ValueError(
-                f"{source}: actions have shape {actions.shape}, but the layout "
-                f"(rotation={self.rotation}, gripper={self.gripper}) needs (T, {want}) "
-                f"(position 3 + rotation {_ROT_WIDTH[self.rotation]} + gripper "
-                f"{int(self.gripper)}); set --action-rotation / --no-gripper to what the "
-                "recording holds")
+                f"{source}: actions have {actions.shape[-1]} columns, but the layout "
+                f"(rotation={self.rotation}, gripper={self.gripper}) needs {want} (position 3 "
+                f"+ rotation {_ROT_WIDTH[self.rotation]} + gripper {int(self.gripper)}); set "
+                "--action-rotation / --no-gripper to what the recording holds")
 
     def _rotation_problems(self, a: np.ndarray, source: str) -> list[str]:
         """Raise on degenerate rotations; return the warnings (one per kind of doubt)."""
