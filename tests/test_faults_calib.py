@@ -312,3 +312,146 @@ def test_the_importer_names_the_episode_of_a_zero_quaternion(tmp_path):
                                              r"frames \[2\]"):
         import_episodes(eps, tmp_path / "out", _settings(), calibration=cal, source={})
     assert not (tmp_path / "out").exists()
+
+
+# -- deployment inputs ----------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def sim_run(tmp_path_factory):
+    """A tiny random-init MetaWorld PointNet run and its loaded policy."""
+    pytest.importorskip("metaworld")
+    from deploy_helpers import write_checkpoint
+
+    from lift3d_rl.deploy import load_policy
+
+    run = write_checkpoint("pointnet", tmp_path_factory.mktemp("faults_calib") / "run")
+    return run, load_policy(run, torch_threads=1)
+
+
+@pytest.fixture(scope="module")
+def fused_run(tmp_path_factory):
+    """A two-camera offline run (the deploy_offline tests' recording, trained 2 epochs)."""
+    from test_deploy_offline import _train
+
+    from lift3d_rl.deploy import load_policy
+
+    _, run, eps = _train(tmp_path_factory.mktemp("faults_calib_fused"), two_cameras(), "fused")
+    return load_policy(run), eps
+
+
+def _sim_obs(policy, depth):
+    return {"depth": depth, "robot_state": np.zeros(policy.specs.robot_state_shape, np.float32)}
+
+
+@pytest.mark.mujoco
+def test_depth_with_a_trailing_channel_axis_says_how_to_pass_it(sim_run):
+    from lift3d_rl.deploy import ObservationError
+
+    _, policy = sim_run
+    h, w = policy.image_size
+    depth = np.full((h, w), 1.0, np.float32)
+    policy.act(_sim_obs(policy, depth))  # (H, W) acts
+    policy.reset()
+    with pytest.raises(ObservationError, match=rf"'depth' has shape \({h}, {w}, 1\): a trailing "
+                                               r"channel axis .*pass depth\[\.\.\., 0\]"):
+        policy.act(_sim_obs(policy, depth[..., None]))
+    batch = {"depth": np.stack([depth, depth])[..., None],
+             "robot_state": np.zeros((2, *policy.specs.robot_state_shape), np.float32)}
+    with pytest.raises(ObservationError, match=r"image \(B, H, W, 1\).*depth is \(B, H, W\)"):
+        policy.act(batch)
+
+
+@pytest.mark.mujoco
+def test_a_list_of_frames_of_two_sizes_names_the_sizes(sim_run):
+    from lift3d_rl.deploy import ObservationError
+
+    _, policy = sim_run
+    h, w = policy.image_size
+    frames = [np.ones((h, w), np.float32), np.ones((h // 2, w // 2), np.float32)]
+    with pytest.raises(ObservationError, match=rf"'depth' is a list of 2 arrays of shapes "
+                                               rf"\[\({h}, {w}\), \({h // 2}, {w // 2}\)\]"):
+        policy.act(_sim_obs(policy, frames))
+
+
+def test_a_fused_run_given_a_list_or_channel_axis_names_the_cameras(fused_run):
+    from lift3d_rl.deploy import ObservationError
+
+    policy, eps = fused_run
+    left, right = (eps[0].depth[n][0] for n in ("left", "right"))
+    state = np.zeros(2, np.float32)
+    policy.act({"depth": {"left": left, "right": right}, "robot_state": state})
+    with pytest.raises(ObservationError, match=r"fuses the cameras \['left', 'right'\] \(left "
+                                               r"48x64, right 48x64, H x W\).*got a list of 2 "
+                                               r"arrays of shapes \[\(48, 64\), \(24, 32\)\]"):
+        policy.act({"depth": [left, right[::2, ::2]], "robot_state": state})
+    with pytest.raises(ObservationError, match=r"depth of camera 'right' has shape "
+                                               r"\(48, 64, 1\): a trailing channel axis"):
+        policy.act({"depth": {"left": left, "right": right[..., None]}, "robot_state": state})
+
+
+def test_a_pickled_module_or_bare_state_dict_is_not_our_checkpoint(tmp_path):
+    import torch
+
+    from lift3d_rl.deploy import load_policy
+    from lift3d_rl.training.checkpoint import CheckpointMismatchError
+
+    torch.save(torch.nn.Linear(3, 2), tmp_path / "linear.pt")
+    with pytest.raises(CheckpointMismatchError, match=r"linear.pt is not a lift3d_rl checkpoint: "
+                       r"it holds a pickled Python object \(torch.nn.modules.linear.Linear\).*"
+                       r"Pass a lift3d_rl run directory or its checkpoints/best.pt"):
+        load_policy(tmp_path / "linear.pt")
+    torch.save(torch.nn.Linear(3, 2).state_dict(), tmp_path / "state.pt")
+    with pytest.raises(CheckpointMismatchError, match=r"state.pt is not a lift3d_rl checkpoint: "
+                       r"it holds a bare state dict of 2 tensors \(bias, weight\).*"
+                       r"policy.encoder.checkpoint=<file>"):
+        load_policy(tmp_path / "state.pt")
+
+
+def _stage1_run(root):
+    """A stage-1 (MAE) run's checkpoints: best.pt with its PretrainConfig, and encoder.pt."""
+    import dataclasses
+
+    import torch
+
+    from lift3d_rl.config import PretrainConfig
+    from lift3d_rl.weights import FORMAT_VERSION, write_checkpoint
+
+    (root / "checkpoints").mkdir(parents=True)
+    state = {"w": torch.zeros(2)}
+    write_checkpoint({"format_version": FORMAT_VERSION, "model": state,
+                      "config": dataclasses.asdict(PretrainConfig()),
+                      "counters": {"epoch": 1, "step": 1}}, root / "checkpoints" / "best.pt")
+    write_checkpoint({"format_version": FORMAT_VERSION, "model": state,
+                      "meta": {"format": "lift3d_rl.mae_encoder"}},
+                     root / "checkpoints" / "encoder.pt")
+    return root
+
+
+@pytest.mark.parametrize("given", ["encoder.pt", "best.pt", "run_dir"])
+def test_a_stage1_checkpoint_or_run_given_to_deploy_says_what_to_pass(tmp_path, given):
+    from lift3d_rl.deploy import load_policy
+    from lift3d_rl.training.checkpoint import CheckpointMismatchError
+
+    run = _stage1_run(tmp_path / "mae")
+    path = run if given == "run_dir" else run / "checkpoints" / given
+    encoder = run / "checkpoints" / "encoder.pt"
+    with pytest.raises(CheckpointMismatchError, match=r"is a stage-1 \(MAE pretraining\) "
+                       r"checkpoint, not a stage-2 policy: it cannot be deployed\. Use its "
+                       rf"encoder in a BC run: policy.encoder.checkpoint={encoder}, then deploy "
+                       r"that BC run"):
+        load_policy(path)
+
+
+def test_a_lift3d_file_without_a_policy_is_named(tmp_path):
+    import torch
+
+    from lift3d_rl.deploy import load_policy
+    from lift3d_rl.training.checkpoint import CheckpointMismatchError
+    from lift3d_rl.weights import FORMAT_VERSION, write_checkpoint
+
+    write_checkpoint({"format_version": FORMAT_VERSION, "model": {"w": torch.zeros(1)}},
+                     tmp_path / "weights.pt")
+    with pytest.raises(CheckpointMismatchError, match=r"weights.pt is a lift3d_rl file but no "
+                                                      r"policy checkpoint: it lacks \['config'\]"):
+        load_policy(tmp_path / "weights.pt")

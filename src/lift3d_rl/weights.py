@@ -21,6 +21,7 @@ from __future__ import annotations
 import argparse
 import hashlib
 import os
+import re
 import warnings
 from collections import OrderedDict
 from collections.abc import Iterator, Mapping, Sequence
@@ -190,6 +191,15 @@ def load_torch_file(path: Path) -> Any:
     except (PermissionError, IsADirectoryError):
         raise
     except Exception as err:  # truncated zip, garbage bytes, a damaged pickle: many types
+        if (obj := _pickled_object(err)) is not None:  # an intact file of another program
+            raise CheckpointMismatchError(
+                f"{path} is not a lift3d_rl checkpoint: it holds a pickled Python object "
+                f"({obj}), as torch.save(model) or another library writes, and lift3d_rl "
+                "never unpickles objects (that could run any code). Pass a lift3d_rl run "
+                "directory or its checkpoints/best.pt (plain state dicts, the run's config "
+                "and counters); to start a BC run from another program's encoder weights, save "
+                "its state_dict() with torch.save and pass policy.encoder.checkpoint=<file>"
+                ) from None
         if (kind := _text_kind(path)) is not None:  # e.g. checkpoint=<run>/summary.json
             raise CheckpointMismatchError(
                 f"{path} is not a checkpoint but a {kind} file; pass a .pt checkpoint (e.g. "
@@ -197,6 +207,15 @@ def load_torch_file(path: Path) -> Any:
         first = str(err).strip().split(". ")[0][:160]  # torch's advice on miniz errors is moot
         raise _corrupted(path, f"unreadable, truncated or not a torch file: "
                                f"{type(err).__name__}: {first}") from err
+
+
+def _pickled_object(err: Exception) -> str | None:
+    """The class a ``weights_only`` load refused, when ``err`` says so (the file is intact)."""
+    text = str(err)
+    if "Weights only load failed" not in text:
+        return None
+    found = re.search(r"Unsupported global: GLOBAL ([\w.]+)", text)
+    return found.group(1) if found else "not plain tensors and containers"
 
 
 def _text_kind(path: Path) -> str | None:

@@ -25,10 +25,15 @@ from lift3d_rl.envs import camera_from_mujoco, make_env
 from lift3d_rl.envs.cameras import PinholeCamera, camera_id
 from lift3d_rl.envs.stack import task_gym
 from lift3d_rl.envs.suite import resolve_env_config
-from lift3d_rl.training.checkpoint import load_checkpoint, load_model_state
+from lift3d_rl.training.checkpoint import (
+    CheckpointMismatchError,
+    load_checkpoint,
+    load_model_state,
+)
 from lift3d_rl.training.device import resolve_device
 from lift3d_rl.training.evaluate_checkpoint import bc_config_from_dict, checkpoint_file
 from lift3d_rl.training.multitask import policy_env
+from lift3d_rl.training.resume_checks import stage1_problem
 from lift3d_rl.training.run import make_policy_default
 
 __all__ = ["ACTION_STATS", "CALIBRATION_FILE", "load_policy"]
@@ -47,6 +52,22 @@ def _checkpoint_path(path: str | Path) -> Path:
     if not ckpt.exists():
         raise FileNotFoundError(f"no checkpoint at {path} (pass a run directory or a .pt file)")
     return ckpt
+
+
+def _check_is_policy(payload: Mapping[str, Any], given: str | Path, ckpt: Path) -> None:
+    """Refuse a lift3d_rl file that is no stage-2 policy (a stage-1 MAE checkpoint or its
+    ``encoder.pt``), saying what it is and what to pass instead."""
+    if problem := stage1_problem(payload, given if ckpt.name != "encoder.pt" else ckpt,
+                                 "deployed"):
+        raise CheckpointMismatchError(
+            f"{problem}, then deploy that BC run (its directory, or "
+            "<run>/checkpoints/best.pt)")
+    missing = [k for k in ("model", "config") if not isinstance(payload.get(k), dict)]
+    if missing:
+        raise CheckpointMismatchError(
+            f"{ckpt} is a lift3d_rl file but no policy checkpoint: it lacks {missing} (it "
+            f"holds {sorted(payload)}). Pass the directory of a BC run (recipes/bc_metaworld.py "
+            "or recipes/bc_offline.py) or its checkpoints/best.pt")
 
 
 def _sim_camera(env_cfg: Any, env_factory: Any) -> tuple[Any, bool, Any]:
@@ -116,11 +137,13 @@ def load_policy(path: str | Path, *, device: str | torch.device = "cpu",
     Raises:
         FileNotFoundError: nothing loadable at ``path`` (the message lists what is there).
         CheckpointCorruptedError: the file is damaged (digest, truncation, NaN weights).
-        CheckpointMismatchError: not a lift3d_rl checkpoint, or a newer format.
+        CheckpointMismatchError: not a lift3d_rl checkpoint (e.g. ``torch.save(model)``),
+            a newer format, or no policy (a stage-1 MAE checkpoint or its ``encoder.pt``).
         CalibrationMismatchError: ``calibration`` differs from the run's camera.
     """
     ckpt = _checkpoint_path(path)
     payload = load_checkpoint(ckpt)
+    _check_is_policy(payload, path, ckpt)
     if is_offline_payload(payload):  # trained on an imported recording: no simulator
         return load_offline_policy(ckpt, payload, device=device, calibration=calibration,
                                    accept_calibration=accept_calibration, seed=seed,

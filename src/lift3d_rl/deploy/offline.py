@@ -42,6 +42,8 @@ from lift3d_rl.deploy.policy import (
     CalibrationMismatchError,
     DeployedPolicy,
     ObservationError,
+    depth_array,
+    list_shapes,
 )
 from lift3d_rl.envs.cameras import PinholeCamera
 from lift3d_rl.models import make_policy_for_env
@@ -164,9 +166,14 @@ class RecordedPolicy(DeployedPolicy):
                 "calibration: give point_cloud (M, 3), or pass calibration=... for depth")
         if not isinstance(depth, Mapping):
             if len(names) > 1:
+                got = (f"a list of {len(depth)} arrays of shapes {list_shapes(depth)}"
+                       if isinstance(depth, list | tuple) else f"shape {np.shape(depth)}")
+                cal = self.setup.calibration
+                sizes = ", ".join(f"{c.name} {c.height}x{c.width}"
+                                  for c in (cal.cameras if cal is not None else ()))
                 raise ObservationError(
-                    f"this run fuses the cameras {names}: give depth={{name: (H, W) array}} "
-                    "for each of them")
+                    f"this run fuses the cameras {names} ({sizes}, H x W): give "
+                    f"depth={{name: (H, W) array}} for each of them; got {got}")
             depth = {names[0]: depth}
         unknown = sorted(set(depth) - set(names))
         missing = [n for n in names if n not in depth]
@@ -176,11 +183,8 @@ class RecordedPolicy(DeployedPolicy):
                                    + (f" (unknown {unknown})" if unknown else ""))
         out = {}
         for n in names:
-            value = depth[n]
-            if torch.is_tensor(value):
-                value = value.detach().cpu().numpy()
-            arr = np.asarray(value)
-            if arr.dtype == object or arr.ndim not in (2, 3):
+            arr = depth_array(depth[n], f"depth of camera {n!r}")
+            if arr.ndim not in (2, 3):
                 raise ObservationError(f"depth of camera {n!r} must be an (H, W) array (or "
                                        f"B x (H, W)); got {arr.dtype} of shape {arr.shape}")
             out[n] = arr

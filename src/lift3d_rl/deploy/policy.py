@@ -45,6 +45,7 @@ __all__ = [
     "CalibrationMismatchError",
     "DeployedPolicy",
     "ObservationError",
+    "depth_array",
 ]
 
 # what act() takes (robot-side names; the TensorDict keys are in lift3d_rl.keys)
@@ -86,12 +87,51 @@ class ActResult:
     num_valid_points: np.ndarray | None = None
 
 
-def _array(value: Any, name: str) -> np.ndarray:
+def list_shapes(value: Any) -> list[Any]:
+    """The shapes of a sequence's elements (for messages)."""
+    out: list[Any] = []
+    for v in list(value)[:8]:
+        try:
+            out.append(tuple(np.shape(v)))
+        except ValueError:  # itself ragged
+            out.append("ragged")
+    return out
+
+
+def _array(value: Any, label: str) -> np.ndarray:
+    """``value`` as a numeric array; ``label`` names it in messages (``"'rgb'"``)."""
     if torch.is_tensor(value):
         value = value.detach().cpu().numpy()
-    arr = np.asarray(value)
+    try:
+        arr = np.asarray(value)
+    except ValueError:  # numpy refuses a ragged list
+        arr = np.empty(0, dtype=object)
     if arr.dtype == object:
-        raise ObservationError(f"observation {name!r} is not a numeric array")
+        if isinstance(value, list | tuple):
+            shapes = list_shapes(value)
+            raise ObservationError(
+                f"{label} is a list of {len(value)} arrays of shapes {shapes}: a "
+                "batch (a leading B axis) needs one shape for all robots; give one array per "
+                "call, resize the frames to the calibration's size, or (runs fusing several "
+                "cameras) a dict {camera name: (H, W) array}")
+        raise ObservationError(f"{label} is not a numeric array")
+    return arr
+
+
+def depth_array(value: Any, label: str = repr(DEPTH)) -> np.ndarray:
+    """A depth observation as an array, refusing a trailing channel axis.
+
+    ``(H, W, 1)`` (how LeRobot and OpenCV store one-channel images) is refused rather than
+    squeezed: with a batch, ``(B, H, W)`` and ``(H, W, 1)`` are both three-dimensional, and
+    guessing which one was meant would silently act on the wrong image.
+    """
+    arr = _array(value, label)
+    if arr.ndim in (3, 4) and arr.shape[-1] == 1 and arr.shape[-2] > 1:
+        lead = "B, " if arr.ndim == 4 else ""
+        raise ObservationError(
+            f"{label} has shape {arr.shape}: a trailing channel axis (depth stored as an "
+            f"image ({lead}H, W, 1), as LeRobot and OpenCV do); depth is ({lead}H, W): pass "
+            "depth[..., 0]")
     return arr
 
 
@@ -313,7 +353,8 @@ class DeployedPolicy:
         if unknown:
             raise ObservationError(f"unknown observation keys {unknown}; expected some of "
                                    f"{list(OBSERVATION_KEYS)} (see policy.metadata())")
-        got = {k: _array(v, k) for k, v in observation.items() if v is not None}
+        got = {k: depth_array(v) if k == DEPTH else _array(v, f"observation {k!r}")
+               for k, v in observation.items() if v is not None}
         missing = []
         if DEPTH not in got and POINT_CLOUD not in got:
             missing.append(f"{DEPTH!r} (H, W) or {POINT_CLOUD!r} (M, 3)")

@@ -172,11 +172,26 @@ def load_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
         raise FileNotFoundError(f"no checkpoint at {path}")
     payload = load_torch_file(path)
     if not isinstance(payload, dict) or "format_version" not in payload:
-        raise CheckpointMismatchError(f"{path} is not a lift3d_rl checkpoint")
+        raise CheckpointMismatchError(
+            f"{path} is not a lift3d_rl checkpoint: it holds {_describe(payload)}, not the "
+            "entries a run writes (format_version, model, config, counters, integrity). Pass "
+            "a lift3d_rl run directory or its checkpoints/best.pt; a bare state dict of "
+            "encoder weights goes to a BC run as policy.encoder.checkpoint=<file>")
     verify_payload(payload, path)
     if isinstance(payload.get("config"), dict):  # saved by an older version: today's keys
         payload["config"] = upgrade_config_dict(payload["config"])
     return payload
+
+
+def _describe(obj: Any) -> str:
+    """What a loaded file holds, in a few words (for messages)."""
+    if isinstance(obj, Mapping):
+        tensors = sum(torch.is_tensor(v) for v in obj.values())
+        names = short_list(sorted(str(k) for k in obj), 4)
+        if obj and tensors == len(obj):
+            return f"a bare state dict of {tensors} tensors ({names})"
+        return f"a dict with the entries {names}"
+    return f"a {type(obj).__name__}"
 
 
 def flatten_config(cfg: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
