@@ -455,3 +455,21 @@ def test_a_lift3d_file_without_a_policy_is_named(tmp_path):
     with pytest.raises(CheckpointMismatchError, match=r"weights.pt is a lift3d_rl file but no "
                                                       r"policy checkpoint: it lacks \['config'\]"):
         load_policy(tmp_path / "weights.pt")
+
+
+@pytest.mark.mujoco
+def test_an_inverted_deployment_calibration_is_warned_about_even_when_accepted(sim_run):
+    _, policy = sim_run
+    cal = DeployCalibration.from_camera(policy.run_camera)
+    depth = np.full(policy.image_size, 1.0, np.float32)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the run's own camera looks at its crop box
+        policy.session().act(_sim_obs(policy, depth), calibration=cal)
+    inverted = cal.replace(camera_to_world=tuple(map(tuple, np.linalg.inv(cal.pose))))
+    with pytest.warns(UserWarning, match=r"calibration: the crop box centre .* degrees off the "
+                                         r"optical axis.*probably world-to-camera; invert it"):
+        try:
+            policy.session().act(_sim_obs(policy, depth), calibration=inverted,
+                                 accept_calibration=True)
+        except ValueError:  # it sees nothing inside the crop box: also refused
+            pass

@@ -22,7 +22,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -38,6 +38,7 @@ from lift3d_rl.data.calibration import (  # one camera model and one set of chec
 from lift3d_rl.data.calibration_checks import (
     intrinsics_problems,
     number,
+    pose_warnings,
     read_mapping_file,
     rotation_problem,
 )
@@ -176,6 +177,25 @@ class Calibration:
         return CalibratedCamera(base.fovy, base.height, base.width, base.position,
                                 base.rotation, base.far, fx=self.fx, fy=self.fy, cx=self.cx,
                                 cy=self.cy)
+
+    def pose_warnings(self, box_low: Sequence[float], box_high: Sequence[float]) -> list[str]:
+        """Heuristic: does the camera look at the crop box? (as on import, see
+        :func:`~lift3d_rl.data.calibration_checks.pose_warnings`); names the inverse when
+        it would."""
+        def found(cal: Calibration) -> list[str]:
+            fov = (math.degrees(2 * math.atan(cal.width / (2 * cal.fx))),
+                   math.degrees(2 * math.atan(cal.height / (2 * cal.fy))))
+            return pose_warnings(cal.pose[:3, 3], -cal.opengl_rotation()[:, 2], fov,
+                                 box_low, box_high)
+
+        problems = found(self)
+        if not problems:
+            return []
+        inverse = self.replace(camera_to_world=tuple(map(tuple, np.linalg.inv(self.pose))))
+        hint = ("its inverse would look at the box: camera_to_world is probably "
+                "world-to-camera; invert it" if not found(inverse) else
+                "check camera_to_world (world-to-camera given? another frame? millimetres?)")
+        return ["calibration: " + "; ".join(problems) + f"; {hint}"]
 
     def replace(self, **changes: Any) -> Calibration:
         return dataclasses.replace(self, **changes)

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import dataclasses
 import threading
+import warnings
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any, cast
@@ -432,8 +433,14 @@ class DeployedPolicy:
         return cam, 1.0
 
     def _check(self, cam: Calibration | PinholeCamera, accept: bool) -> None:
-        """Refuse a calibration unlike the run's (cached: a fixed camera is checked once)."""
-        if accept or self.run_camera is None or any(cam == c for c in self._accepted):
+        """Refuse a calibration unlike the run's (cached: a fixed camera is checked once);
+        warn when a new one does not look at the run's crop box."""
+        if any(cam == c for c in self._accepted):
+            return
+        if isinstance(cam, Calibration):  # (Python shows one warning once per place)
+            for doubt in cam.pose_warnings(*self.crop):
+                warnings.warn(doubt, stacklevel=3)
+        if accept or self.run_camera is None:
             return
         mine = cam if isinstance(cam, Calibration) else Calibration.from_camera(cam)
         run = self.run_camera
