@@ -214,8 +214,9 @@ def _pickled_object(err: Exception) -> str | None:
     text = str(err)
     if "Weights only load failed" not in text:
         return None
+    # only a named class means an intact file: a damaged pickle fails in other ways
     found = re.search(r"Unsupported global: GLOBAL ([\w.]+)", text)
-    return found.group(1) if found else "not plain tensors and containers"
+    return found.group(1) if found else None
 
 
 def _text_kind(path: Path) -> str | None:
