@@ -473,3 +473,13 @@ def test_an_inverted_deployment_calibration_is_warned_about_even_when_accepted(s
                                  accept_calibration=True)
         except ValueError:  # it sees nothing inside the crop box: also refused
             pass
+
+
+def test_a_translation_in_millimetres_is_warned_about_with_or_without_a_crop_box():
+    mm = camera("front", (0.0, -800.0, 800.0))
+    (with_box,) = Calibration((mm,)).scene_warnings(box_low=[-0.3, -0.3, 0.0],
+                                                    box_high=[0.3, 0.3, 0.3])
+    assert "is 1131.3 m from the crop box centre: a translation in millimetres?" in with_box
+    (without,) = Calibration((mm,)).scene_warnings()
+    assert "1131.4 m from the world origin (robot base): a translation in millimetres?" in without
+    assert Calibration((camera("front", (0.0, -0.8, 0.8)),)).scene_warnings() == []

@@ -58,6 +58,7 @@ import numpy as np
 from lift3d_rl.atomic import write_text_atomic
 from lift3d_rl.data.calibration_checks import (
     cross_camera_warnings,
+    distance_warning,
     intrinsics_problems,
     number,
     pose_warnings,
@@ -462,6 +463,11 @@ class Calibration:
         if box_low is not None and box_high is not None:
             for c in self.cameras:
                 out += c.pose_warnings(box_low, box_high)
+        else:  # no box: only the distance from the robot base (the world origin)
+            for c in self.cameras:
+                far = distance_warning(c.camera_to_world[:3, 3], [0.0, 0.0, 0.0],
+                                       "the world origin (robot base)")
+                out += [] if far is None else [f"camera {c.name!r}: {far}"]
         if depth_m is not None and len(self.cameras) > 1:
             clouds = {c.name: backproject(np.asarray(d, np.float32), c.camera(), far_fraction=1.0)
                       for c, d in zip(self.cameras, depth_m, strict=True)}

@@ -24,9 +24,11 @@ import numpy as np
 
 __all__ = [
     "FOV_RANGE_DEG",
+    "MAX_CAMERA_DISTANCE_M",
     "MAX_TABLE_DISAGREEMENT_M",
     "DuplicateKeyError",
     "cross_camera_warnings",
+    "distance_warning",
     "intrinsics_problems",
     "number",
     "pose_warnings",
@@ -38,6 +40,9 @@ FOV_RANGE_DEG = (10.0, 170.0)
 """Plausible horizontal and vertical fields of view of a depth camera, degrees. RealSense
 D4xx/L515, Azure Kinect, ZED and Orbbec cameras lie between about 40 and 120 degrees; a
 value outside this range is intrinsics of another image size, or in other units."""
+MAX_CAMERA_DISTANCE_M = 10.0
+"""A tabletop camera is this close to the robot base and the crop box (metres); further
+away, the translation is most likely in millimetres."""
 MAX_TABLE_DISAGREEMENT_M = 0.05
 """Two cameras that see the same table should place it at the same height (metres)."""
 
@@ -182,6 +187,17 @@ def read_mapping_file(path: Path, text: str, *, fmt: str | None = None) -> Any:
         raise ValueError(f"{path} is not valid YAML: {err}") from err
 
 
+def distance_warning(position: np.ndarray, point: Sequence[float] | np.ndarray, what: str
+                     ) -> str | None:
+    """A warning when the camera centre is more than :data:`MAX_CAMERA_DISTANCE_M` from
+    ``point`` (the crop box centre, or the robot base without a box)."""
+    dist = float(np.linalg.norm(np.asarray(point, np.float64) - np.asarray(position)))
+    if dist <= MAX_CAMERA_DISTANCE_M:
+        return None
+    return (f"the camera centre {np.round(position, 3).tolist()} is {dist:.1f} m from {what}: "
+            "a translation in millimetres? (camera_to_world's last column is in metres)")
+
+
 def pose_warnings(position: np.ndarray, axis: np.ndarray, fov_deg: tuple[float, float],
                   box_low: Sequence[float], box_high: Sequence[float]) -> list[str]:
     """Heuristic checks that a camera looks at the workspace box (world frame, metres).
@@ -206,7 +222,9 @@ def pose_warnings(position: np.ndarray, axis: np.ndarray, fov_deg: tuple[float, 
     to_box = centre - np.asarray(position, np.float64)
     dist = float(np.linalg.norm(to_box))
     out = []
-    if dist > 1e-9:
+    if (far := distance_warning(position, centre, "the crop box centre")) is not None:
+        out.append(far)
+    elif dist > 1e-9:
         cos = float(np.dot(to_box / dist, axis / np.linalg.norm(axis)))
         off = math.degrees(math.acos(max(-1.0, min(1.0, cos))))
         half = max(fov_deg) / 2.0
