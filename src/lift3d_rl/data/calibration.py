@@ -28,6 +28,16 @@ clouds already), so they come from a small YAML or JSON file next to the dataset
 Pixel coordinates follow OpenCV: pixel ``(u, v)`` (column, row) has its centre at
 ``(u, v)``, so a centred principal point is ``cx = (W - 1) / 2``.
 
+Reading a file checks what the numbers alone decide (:mod:`lift3d_rl.data.calibration_checks`,
+shared with the deployment reader): a principal point inside the image, focal lengths
+that give a field of view of 10 to 170 degrees, a proper rotation in ``camera_to_world``
+(a reflection or a scaled matrix is named), each camera and depth ``key`` once (also
+against duplicate keys in the YAML/JSON text). On import,
+:meth:`Calibration.scene_warnings` adds heuristic warnings: a camera that does not look
+at the crop box (with the inverse named when it would: a world-to-camera matrix), a
+camera more than 10 m away (millimetres), and cameras that disagree on the height of the
+table they see.
+
 :meth:`CameraCalibration.camera` turns one entry into a :class:`CalibratedCamera`, a
 :class:`~lift3d_rl.envs.cameras.PinholeCamera` that
 :class:`~lift3d_rl.envs.transforms.DepthToPointCloud` back-projects exactly like a
