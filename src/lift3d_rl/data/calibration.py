@@ -69,7 +69,10 @@ from lift3d_rl.atomic import write_text_atomic
 from lift3d_rl.data.calibration_checks import (
     cross_camera_warnings,
     distance_warning,
+    image_size_from,
+    intrinsics_from_fields,
     intrinsics_problems,
+    matrix_field,
     number,
     pose_warnings,
     read_mapping_file,
@@ -87,8 +90,6 @@ __all__ = [
     "Calibration",
     "calibration_from_pinhole",
     "check_depth_units",
-    "image_size_from",
-    "intrinsics_from_fields",
     "load_calibration",
     "save_calibration",
 ]
@@ -331,7 +332,7 @@ class CameraCalibration:
                 raise ValueError(f"depth_range must be [min, max] metres; got {rng!r}")
             rng = (number(rng[0] or 0.0, "depth_range[0]"),
                    math.inf if rng[1] is None else number(rng[1], "depth_range[1]"))
-            c2w = _matrix_field(d.get("camera_to_world", np.eye(4)), "camera_to_world",
+            c2w = matrix_field(d.get("camera_to_world", np.eye(4)), "camera_to_world",
                                 ((4, 4), (3, 4)))
             for k in ("key", "rgb_key"):
                 if d.get(k) is not None and not isinstance(d[k], str):
@@ -345,59 +346,6 @@ class CameraCalibration:
             raise CalibrationError(f"{source}: {err}") from None
         except ValueError as err:
             raise CalibrationError(f"{where}: {err}") from None
-
-
-def _matrix_field(value: Any, field: str, shapes: Sequence[tuple[int, int]]) -> np.ndarray:
-    """``value`` (nested lists of numbers) as a float64 matrix of one of ``shapes``."""
-    try:
-        arr = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise ValueError(f"{field} must be a matrix of numbers, given row by row; got "
-                         f"{value!r}") from None
-    if arr.shape not in shapes:
-        want = " or ".join(f"{a}x{b}" for a, b in shapes)
-        raise ValueError(f"{field} must be a {want} matrix (a list of rows); got shape "
-                         f"{arr.shape}")
-    if not np.isfinite(arr).all():
-        raise ValueError(f"{field} holds NaN or inf")
-    return arr
-
-
-def image_size_from(value: Any) -> tuple[int, int]:
-    """``image_size: [height, width]`` as two positive integers (errors name the field)."""
-    if not isinstance(value, Sequence) or isinstance(value, str) or len(value) != 2:
-        raise ValueError(f"image_size must be [height, width] in pixels; got {value!r}")
-    h, w = (number(v, f"image_size[{i}]") for i, v in enumerate(value))
-    if h != int(h) or w != int(w) or min(h, w) < 1:
-        raise ValueError(f"image_size must be two positive integers [height, width]; got "
-                         f"{list(value)}")
-    return int(h), int(w)
-
-
-def intrinsics_from_fields(d: Mapping[str, Any]) -> tuple[float, float, float, float]:
-    """``fx, fy, cx, cy`` from ``intrinsics: {fx, fy, cx, cy}`` or a 3x3 ``K`` (pixels).
-
-    Raises:
-        ValueError: naming the field (a missing entry, a non-number, a K of another shape,
-            or a K whose last row is not ``[0, 0, 1]``: transposed).
-    """
-    if "intrinsics" in d:
-        k = d["intrinsics"]
-        if not isinstance(k, Mapping):
-            raise ValueError(f"intrinsics must be a mapping {{fx, fy, cx, cy}} (pixels); got "
-                             f"{k!r} (a 3x3 matrix goes in 'K')")
-        missing = [n for n in ("fx", "fy", "cx", "cy") if n not in k]
-        if missing:
-            raise ValueError(f"intrinsics lack {missing}")
-        fx, fy, cx, cy = (number(k[n], f"intrinsics.{n}") for n in ("fx", "fy", "cx", "cy"))
-        return fx, fy, cx, cy
-    if "K" in d:  # a 3x3 camera matrix, as OpenCV writes it
-        km = _matrix_field(d["K"], "K", ((3, 3),))
-        if not np.allclose(km[2], [0, 0, 1]):
-            raise ValueError(f"K's last row must be [0, 0, 1]; got {km[2].tolist()} (a "
-                             "transposed matrix? K is [[fx, 0, cx], [0, fy, cy], [0, 0, 1]])")
-        return float(km[0, 0]), float(km[1, 1]), float(km[0, 2]), float(km[1, 2])
-    raise ValueError("no 'intrinsics' ({fx, fy, cx, cy}) or 'K' (3x3); add one")
 
 
 def _replace(cal: CameraCalibration, **kw: Any) -> CameraCalibration:

@@ -33,9 +33,9 @@ from lift3d_rl.atomic import atomic_path
 from lift3d_rl.data.calibration import (  # one camera model and one set of checks
     CalibratedCamera,
     CalibrationError,
-    image_size_from,
 )
 from lift3d_rl.data.calibration_checks import (
+    image_size_from,
     intrinsics_problems,
     number,
     pose_warnings,
