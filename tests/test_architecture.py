@@ -50,8 +50,9 @@ SUBLAYERS: dict[str, tuple[tuple[str, ...], ...]] = {
     ),
     "lift3d_rl.data": (
         ("signature", "expert", "sequences", "calibration", "actions"),
-        ("storage",),
+        ("storage", "storage_stream"),
         ("real_episodes", "real_clouds"),  # recorded episodes, their checks and clouds
+        ("real_diagnose",),  # why a frame gave no point
         ("real_import", "real_cli", "real_dataset"),  # write, command line, read back
         ("frames", "episodes", "checks", "replay", "view", "real", "minari_replay"),
         ("collect", "minari", "frames_sim", "frames_lerobot",  # the sources

@@ -1,22 +1,32 @@
 """Recorded episodes -> a demonstration dataset on disk (:func:`import_episodes`).
 
-The steps, in order: the target and settings checked (:func:`_check_target`); every
-episode checked and converted (:func:`_convert_episodes`: clouds by
+The steps, in order: the target and settings checked (:func:`_check_target`: ``--out``
+never overlaps the recording, and only a dataset of ours is ever replaced); every episode
+checked, then converted and staged block by block (:func:`_stage_episode`: clouds by
 :class:`~lift3d_rl.data.real_clouds.CloudBuilder` or, for recorded clouds, by
 :func:`~lift3d_rl.data.real_clouds.sample_recorded_cloud`; actions to the training
-representation); the validation split (:func:`_split`); the metadata with the training
+representation); the validation split (:func:`_held_out`); the metadata with the training
 split's action stats (:func:`_metadata`); then
-:func:`~lift3d_rl.data.storage.write_dataset`: memory-mapped TensorDicts with the same
-keys as collected demos, sha256 checksums, written to a temporary directory and renamed
-into place only when complete. Nothing is written before every episode has passed.
+:class:`~lift3d_rl.data.storage_stream.StreamedDataset` lays out memory-mapped TensorDicts
+with the same keys as collected demos and sha256 checksums, in a temporary directory
+renamed into place only when complete: nothing appears at ``dst`` unless every episode
+passed.
+
+Memory: episodes are read and converted :func:`block_frames` frames at a time (the
+frames of one block take at most :data:`BLOCK_BYTES`, 64 MB, as decoded depth plus its
+metric copy, e.g. 35 frames of 480x640 depth), and each block's steps go to disk before the
+next is read. The peak is that block, one frame's per-pixel cloud (12 bytes a pixel per
+camera, with its temporaries a few times that) and each episode's actions and state
+(~100 bytes a frame): it does not grow with the length of an episode.
 """
 
 from __future__ import annotations
 
 import os
 from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, cast
+from typing import Any
 
 import numpy as np
 import torch
@@ -27,6 +37,7 @@ from lift3d_rl import keys
 from lift3d_rl.data.actions import ActionStats
 from lift3d_rl.data.calibration import Calibration
 from lift3d_rl.data.real_clouds import CloudBuilder, sample_recorded_cloud
+from lift3d_rl.data.real_diagnose import no_point_error, no_recorded_point_error
 from lift3d_rl.data.real_episodes import (
     SUITE,
     ImportSettings,
@@ -34,9 +45,26 @@ from lift3d_rl.data.real_episodes import (
     RecordingError,
     check_episode,
 )
-from lift3d_rl.data.storage import write_dataset
+from lift3d_rl.data.storage import check_output_dir
+from lift3d_rl.data.storage_stream import StreamedDataset
 
-__all__ = ["import_episodes"]
+__all__ = ["BLOCK_BYTES", "block_frames", "import_episodes"]
+
+BLOCK_BYTES = 64 << 20  # decoded frames held at once (see the module docstring)
+MAX_BLOCK_FRAMES = 1024
+
+
+@dataclass
+class _Staged:
+    """What is kept of a staged episode: its id, length, task, training-form actions and
+    the bounds of its clouds (for the metadata; the steps themselves are on disk)."""
+
+    index: int
+    length: int
+    task: str
+    actions: torch.Tensor
+    low: torch.Tensor
+    high: torch.Tensor
 
 
 def import_episodes(
@@ -51,13 +79,19 @@ def import_episodes(
 ) -> Path:
     """Check, convert and write recorded episodes as a demonstration dataset at ``dst``.
 
+    Episodes are converted and written block by block (see the module docstring for the
+    memory bound); their depth may be arrays or lazily read frames (anything with a
+    ``shape`` whose slices ``[a:b]`` are arrays).
+
     Args:
-        episodes: what an importer read (checked one by one, all before writing).
+        episodes: what an importer read (checked one by one, each before it is converted).
         dst: the dataset directory to write (atomically).
         settings: points, crop box, action layout, validation split.
         calibration: the cameras of depth recordings (None for recorded clouds).
-        source: where the recording came from (format, path, version; stored).
-        overwrite: replace an existing dataset at ``dst``.
+        source: where the recording came from (format, ``path``, version; stored). ``dst``
+            may not be, be inside, or contain ``source["path"]``.
+        overwrite: replace an existing dataset at ``dst`` (only a dataset written by
+            lift3d_rl: anything else there is never deleted).
 
     Returns:
         ``dst``.
@@ -65,45 +99,61 @@ def import_episodes(
     Raises:
         RecordingError: a bad episode or setting (the message names the file and the fix);
             nothing is written.
+        DatasetError: ``dst`` overlaps the recording, or is not a dataset of ours.
         FileExistsError: ``dst`` exists and ``overwrite`` is false.
     """
     dst = Path(dst)
-    _check_target(dst, settings, overwrite=overwrite)
-    converted, tasks = _convert_episodes(tqdm(episodes, desc=f"import {dst.name}",
-                                              disable=not progress), settings, calibration)
-    if not converted:
-        raise RecordingError(f"{source.get('path', 'the recording')} holds no episodes")
-    parts = _split(converted, settings)
-    splits = {k: cast(TensorDict, torch.cat(v, 0)) for k, v in parts.items() if v}
-    meta = _metadata(dst, settings, calibration, source, parts, splits, tasks)
-    return write_dataset(dst, splits, meta)
+    _check_target(dst, settings, source, overwrite=overwrite)
+    with StreamedDataset(dst, option="--out") as out:
+        staged = _stage_episodes(tqdm(episodes, desc=f"import {dst.name}",
+                                      disable=not progress), settings, calibration, out)
+        if not staged:
+            raise RecordingError(f"{source.get('path', 'the recording')} holds no episodes")
+        val_ids = _held_out([e.index for e in staged], settings)
+        parts = {"train": [e for e in staged if e.index not in val_ids],
+                 "val": [e for e in staged if e.index in val_ids]}
+        parts = {k: v for k, v in parts.items() if v}
+        meta = _metadata(dst, settings, calibration, source, parts, out.keys_info)
+        return out.finish({k: [e.index for e in v] for k, v in parts.items()}, meta)
 
 
-def _check_target(dst: Path, settings: ImportSettings, *, overwrite: bool) -> None:
-    """The settings that fail before any episode is read: an existing ``dst``, half a crop box."""
-    if dst.exists() and not overwrite:
-        raise FileExistsError(f"{dst} already exists; pass --overwrite to replace it (or pick "
-                              "another --out)")
+def _check_target(dst: Path, settings: ImportSettings, source: dict[str, Any], *,
+                  overwrite: bool) -> None:
+    """What fails before any episode is read: an output that overlaps the recording or is
+    not ours to replace, an existing ``dst`` without ``overwrite``, half a crop box."""
+    check_output_dir(dst, sources=[source["path"]] if source.get("path") else [],
+                     overwrite=overwrite, option="--out")
     if (settings.crop_low is None) != (settings.crop_high is None):
         raise RecordingError("give both crop_low and crop_high (--crop-low/--crop-high), or "
                              "neither")
 
 
-def _convert_episodes(episodes: Iterable[RecordedEpisode], settings: ImportSettings,
-                      calibration: Calibration | None
-                      ) -> tuple[list[tuple[int, TensorDict]], list[str]]:
-    """Every episode checked, then converted to steps: ``([(source index, steps)], tasks)``.
+def block_frames(ep: RecordedEpisode, calibration: Calibration | None,
+                 settings: ImportSettings) -> int:
+    """Frames per block: as many as fit :data:`BLOCK_BYTES` of decoded input (1 to 1024)."""
+    per_frame = 0
+    if ep.point_cloud is not None:
+        per_frame += int(np.prod(ep.point_cloud.shape[1:])) * 8  # as read + float32 xyz
+    elif calibration is not None:  # stored depth (<= 4 bytes), its metres, stored depth
+        per_frame += sum(c.height * c.width * (8 + 4 * settings.store_depth + 3 * bool(ep.rgb))
+                         for c in calibration.cameras)
+    return int(np.clip(BLOCK_BYTES // max(per_frame, 1), 1, MAX_BLOCK_FRAMES))
 
-    One pass, episode by episode: check it, then convert it (only its clouds are kept, not
-    its depth frames); nothing is written until every episode has passed.
-    """
+
+def _stage_episodes(episodes: Iterable[RecordedEpisode], settings: ImportSettings,
+                    calibration: Calibration | None, out: StreamedDataset) -> list[_Staged]:
+    """Every episode checked, then converted and written to ``out`` block by block."""
     cal_file = calibration.source if calibration is not None else None
     builder: CloudBuilder | None = None
-    converted: list[tuple[int, TensorDict]] = []
-    tasks: list[str] = []
+    staged: list[_Staged] = []
     dims: set[tuple[int, int]] = set()
+    seen: set[int] = set()
     for ep in episodes:
         check_episode(ep, calibration, settings.actions, cal_file)
+        if ep.index in seen:
+            raise RecordingError(f"episode {ep.index} ({ep.source}) appears twice; episode "
+                                 "ids must be unique")
+        seen.add(ep.index)
         dims.add((int(ep.action.shape[1]), 0 if ep.state is None else int(ep.state.shape[1])))
         if len(dims) > 1:
             raise RecordingError(f"episode {ep.index} ({ep.source}): episodes disagree in "
@@ -114,35 +164,109 @@ def _convert_episodes(episodes: Iterable[RecordedEpisode], settings: ImportSetti
             builder = CloudBuilder(calibration, settings.num_points,
                                    crop_low=settings.crop_low, crop_high=settings.crop_high,
                                    fps_method=settings.fps_method)
-        converted.append((ep.index, _episode_steps(ep, builder if ep.point_cloud is None
-                                                   else None, settings, calibration)))
-        tasks.append(ep.task)
-    return converted, tasks
+        staged.append(_stage_episode(ep, builder if ep.point_cloud is None else None,
+                                     settings, calibration, out))
+    return staged
 
 
-def _split(converted: Sequence[tuple[int, TensorDict]], settings: ImportSettings
-           ) -> dict[str, list[TensorDict]]:
-    """The converted episodes as ``{"train": [...], "val": [...]}`` (see :func:`_held_out`)."""
-    val_ids = _held_out([i for i, _ in converted], settings)
-    parts: dict[str, list[TensorDict]] = {"train": [], "val": []}
-    for index, td in converted:
-        parts["val" if index in val_ids else "train"].append(td)
-    return parts
+def _stage_episode(ep: RecordedEpisode, builder: CloudBuilder | None,
+                   settings: ImportSettings, calibration: Calibration | None,
+                   out: StreamedDataset) -> _Staged:
+    """One checked episode converted and appended to ``out``, one block at a time."""
+    actions = torch.from_numpy(settings.actions.to_training(ep.action))
+    low = torch.full((3,), float("inf"))
+    high = torch.full((3,), float("-inf"))
+    step = block_frames(ep, calibration, settings)
+    for t0 in range(0, ep.length, step):
+        block = _block_steps(ep, t0, min(t0 + step, ep.length), builder, settings,
+                             calibration, actions)
+        pts = block.get(keys.POINT_CLOUD).reshape(-1, 3)
+        low, high = torch.minimum(low, pts.amin(0)), torch.maximum(high, pts.amax(0))
+        out.append(ep.index, block)
+    return _Staged(ep.index, ep.length, ep.task, actions, low, high)
+
+
+def _clouds(ep: RecordedEpisode, t0: int, t1: int, builder: CloudBuilder | None,
+            settings: ImportSettings, calibration: Calibration | None
+            ) -> tuple[torch.Tensor, torch.Tensor, np.ndarray | None]:
+    """Frames ``t0:t1``: ``((n, num_points, 3) clouds, (n, 1) counts, first camera's metric
+    depth or None)``; a frame without any point raises the diagnosing error."""
+    where = f"episode {ep.index} ({ep.source})"
+    if builder is None:
+        assert ep.point_cloud is not None
+        recorded = np.asarray(ep.point_cloud[t0:t1])
+        outs = []
+        for t, p in enumerate(recorded, start=t0):
+            try:
+                outs.append(sample_recorded_cloud(p, settings.num_points,
+                                                  crop_low=settings.crop_low,
+                                                  crop_high=settings.crop_high,
+                                                  fps_method=settings.fps_method))
+            except ValueError as err:
+                if "no valid point" not in str(err):
+                    raise
+                raise no_recorded_point_error(where, t, p, settings.crop_low,
+                                              settings.crop_high) from None
+        return (torch.stack([c for c, _ in outs]), torch.stack([k for _, k in outs]), None)
+    assert calibration is not None
+    raw = [np.asarray(ep.depth[name][t0:t1]) for name in calibration.names]
+    metres = builder.to_metres(raw)
+    clouds, counts = [], []
+    for t in range(t1 - t0):
+        rows = builder.per_pixel([m[t] for m in metres])
+        if not torch.isfinite(rows).all(-1).any():
+            raise no_point_error(where, t0 + t, calibration, [r[t] for r in raw],
+                                 settings.crop_low, settings.crop_high)
+        cloud, k = builder.sample_points(rows)
+        clouds.append(cloud)
+        counts.append([k])
+    return torch.stack(clouds), torch.tensor(counts, dtype=torch.int64), metres[0]
+
+
+def _block_steps(ep: RecordedEpisode, t0: int, t1: int, builder: CloudBuilder | None,
+                 settings: ImportSettings, calibration: Calibration | None,
+                 actions: torch.Tensor) -> TensorDict:
+    """The demonstration steps ``t0:t1`` of one checked episode (the collected demos' keys)."""
+    n = t1 - t0
+    clouds, counts, depth_m = _clouds(ep, t0, t1, builder, settings, calibration)
+    last = torch.zeros(n, 1, dtype=torch.bool)
+    last[-1] = t1 == ep.length
+    td = TensorDict({
+        keys.POINT_CLOUD: clouds.float(),
+        keys.NUM_VALID_POINTS: counts,
+        keys.ACTION: actions[t0:t1],
+        keys.EPISODE: torch.full((n, 1), ep.index, dtype=torch.int64),
+        keys.STEP: torch.arange(t0, t1, dtype=torch.int64).unsqueeze(1),
+        keys.SEED: torch.full((n, 1), ep.index, dtype=torch.int64),
+        "next": {"done": last.clone(), "terminated": torch.zeros(n, 1, dtype=torch.bool),
+                 "truncated": last.clone(), "reward": torch.zeros(n, 1),
+                 keys.SUCCESS: torch.zeros(n, 1, dtype=torch.bool)},
+    }, batch_size=[n])
+    if ep.state is not None:  # no robot state recorded: no key (a zero-size file cannot map)
+        td.set(keys.ROBOT_STATE, torch.from_numpy(np.asarray(ep.state[t0:t1], dtype=np.float32)))
+    if settings.store_depth and depth_m is not None:
+        td.set(keys.DEPTH, torch.from_numpy(depth_m))
+    if settings.store_pixels and calibration is not None and ep.rgb:
+        first = calibration.cameras[0].name
+        if first in ep.rgb:
+            td.set(keys.PIXELS, torch.from_numpy(np.ascontiguousarray(ep.rgb[first][t0:t1])))
+    return td
 
 
 def _metadata(dst: Path, settings: ImportSettings, calibration: Calibration | None,
-              source: dict[str, Any], parts: dict[str, list[TensorDict]],
-              splits: dict[str, TensorDict], tasks: Sequence[str]) -> dict[str, Any]:
+              source: dict[str, Any], parts: dict[str, list[_Staged]],
+              keys_info: dict[str, dict[str, Any]]) -> dict[str, Any]:
     """The dataset's metadata: task, cameras, crop / workspace box, action layout and the
     training split's stats, specs, splits, settings and the stored keys."""
     layout = settings.actions
-    a_dim = int(splits["train"].get(keys.ACTION).shape[-1])
-    stats = ActionStats.fit(splits["train"].get(keys.ACTION),
-                            normalization=settings.normalization,
+    train_actions = torch.cat([e.actions for e in parts["train"]])
+    a_dim = int(train_actions.shape[-1])
+    stats = ActionStats.fit(train_actions, normalization=settings.normalization,
                             identity_dims=range(3, 9) if layout.is_pose else ())
-    crop_low, crop_high = _workspace(settings, splits["train"])
-    state = splits["train"].get(keys.ROBOT_STATE, None)
-    state_dim = 0 if state is None else int(state.shape[-1])
+    crop_low, crop_high = _workspace(settings, parts["train"])
+    state = keys_info.get(keys.ROBOT_STATE)
+    state_dim = 0 if state is None else int(state["shape"][-1])
+    tasks = [e.task for v in parts.values() for e in v]
     name = settings.task or next((t for t in tasks if t), "") or Path(
         str(source.get("path", dst.name))).name
     camera = "+".join(calibration.names) if calibration is not None else "recorded"
@@ -159,67 +283,16 @@ def _metadata(dst: Path, settings: ImportSettings, calibration: Calibration | No
         "specs": {"action": {"shape": [a_dim], "low": float(min(stats.low)),
                              "high": float(max(stats.high))},
                   "robot_state": {"shape": [state_dim] if state_dim else None}},
-        "splits": {k: {"episodes": len(v), "steps": int(sum(t.shape[0] for t in v)),
-                       "source_episodes": [int(t.get(keys.EPISODE)[0]) for t in v]}
-                   for k, v in parts.items() if v},
-        "max_episode_steps": max(int(td.batch_size[0]) for v in parts.values() for td in v),
+        "splits": {k: {"episodes": len(v), "steps": int(sum(e.length for e in v)),
+                       "source_episodes": [e.index for e in v]}
+                   for k, v in parts.items()},
+        "max_episode_steps": max(e.length for v in parts.values() for e in v),
         "settings": {"val_episodes": settings.val_episodes, "val_fraction": settings.val_fraction,
                      "val_episode_ids": settings.val_episode_ids,
                      "seed": settings.seed, "normalization": settings.normalization,
                      "fps_method": settings.fps_method},
-        "keys": {".".join(k) if isinstance(k, tuple) else k:
-                 {"shape": list(splits["train"].get(k).shape[1:]),
-                  "dtype": str(splits["train"].get(k).dtype).removeprefix("torch.")}
-                 for k in sorted(splits["train"].keys(True, True), key=str)},
+        "keys": keys_info,
     }
-
-
-def _episode_steps(ep: RecordedEpisode, builder: CloudBuilder | None, settings: ImportSettings,
-                   calibration: Calibration | None) -> TensorDict:
-    """The demonstration steps of one checked episode (the collected demos' keys)."""
-    n = ep.length
-    if ep.point_cloud is not None and builder is None:
-        clouds, counts = _sample_given_clouds(ep, settings)
-    else:
-        assert builder is not None and calibration is not None
-        metres = builder.to_metres([ep.depth[name] for name in calibration.names])
-        out = [builder([m[t] for m in metres]) for t in range(n)]
-        clouds = torch.stack([c for c, _ in out])
-        counts = torch.tensor([[k] for _, k in out], dtype=torch.int64)
-    last = torch.zeros(n, 1, dtype=torch.bool)
-    last[-1] = True
-    td = TensorDict({
-        keys.POINT_CLOUD: clouds.float(),
-        keys.NUM_VALID_POINTS: counts,
-        keys.ACTION: torch.from_numpy(settings.actions.to_training(ep.action)),
-        keys.EPISODE: torch.full((n, 1), ep.index, dtype=torch.int64),
-        keys.STEP: torch.arange(n, dtype=torch.int64).unsqueeze(1),
-        keys.SEED: torch.full((n, 1), ep.index, dtype=torch.int64),
-        "next": {"done": last.clone(), "terminated": torch.zeros(n, 1, dtype=torch.bool),
-                 "truncated": last.clone(), "reward": torch.zeros(n, 1),
-                 keys.SUCCESS: torch.zeros(n, 1, dtype=torch.bool)},
-    }, batch_size=[n])
-    if ep.state is not None:  # no robot state recorded: no key (a zero-size file cannot map)
-        td.set(keys.ROBOT_STATE, torch.from_numpy(np.asarray(ep.state, dtype=np.float32)))
-    if settings.store_depth and calibration is not None and ep.depth:
-        cal = calibration.cameras[0]
-        td.set(keys.DEPTH, torch.from_numpy(cal.to_metres(ep.depth[cal.name])))
-    if settings.store_pixels and calibration is not None and ep.rgb:
-        first = calibration.cameras[0].name
-        if first in ep.rgb:
-            td.set(keys.PIXELS, torch.from_numpy(np.ascontiguousarray(ep.rgb[first])))
-    return td
-
-
-
-def _sample_given_clouds(ep: RecordedEpisode, settings: ImportSettings
-                         ) -> tuple[torch.Tensor, torch.Tensor]:
-    """Clouds recorded as points (DP3): crop, then FPS to ``num_points`` (same transforms)."""
-    assert ep.point_cloud is not None
-    outs = [sample_recorded_cloud(p, settings.num_points, crop_low=settings.crop_low,
-                                  crop_high=settings.crop_high, fps_method=settings.fps_method)
-            for p in np.asarray(ep.point_cloud)]
-    return torch.stack([c for c, _ in outs]), torch.stack([n for _, n in outs])
 
 
 def _held_out(indices: Sequence[int], settings: ImportSettings) -> set[int]:
@@ -243,13 +316,14 @@ def _held_out(indices: Sequence[int], settings: ImportSettings) -> set[int]:
     return {int(indices[i]) for i in perm}
 
 
-def _workspace(settings: ImportSettings, train: TensorDict) -> tuple[list[float], list[float]]:
+def _workspace(settings: ImportSettings, train: Sequence[_Staged]
+               ) -> tuple[list[float], list[float]]:
     """The crop box, or (no crop given) the training clouds' bounds padded by 5 %: the
     box the ``workspace`` point normalisation maps to ``[-1, 1]^3``."""
     if settings.crop_low is not None and settings.crop_high is not None:
         return [float(v) for v in settings.crop_low], [float(v) for v in settings.crop_high]
-    pts = train.get(keys.POINT_CLOUD).reshape(-1, 3)
-    lo, hi = pts.amin(0), pts.amax(0)
+    lo = torch.stack([e.low for e in train]).amin(0)
+    hi = torch.stack([e.high for e in train]).amax(0)
     pad = (hi - lo).clamp_min(1e-3) * 0.05
     return (lo - pad).tolist(), (hi + pad).tolist()
 

@@ -65,7 +65,9 @@ __all__ = [
     "DatasetMismatchError",
     "DatasetNotFoundError",
     "check_dataset",
+    "check_output_dir",
     "check_specs",
+    "is_our_dataset",
     "collect_command",
     "data_signature",
     "dataset_dir",
@@ -176,8 +178,71 @@ def _write_split(td: TensorDictBase, prefix: Path) -> None:
             os.fsync(f.fileno())
 
 
+def is_our_dataset(path: str | os.PathLike) -> bool:
+    """Whether ``path`` is a directory written by :func:`write_dataset`: its ``metadata.json``
+    is a JSON object with our integer ``format_version`` and a ``files`` checksum table.
+
+    Only such a directory may be replaced when asked to (``--overwrite``); anything else at
+    an output path (a recording, a thesis, a run) is never deleted.
+    """
+    path = Path(path)
+    try:
+        meta = json.loads((path / METADATA_FILE).read_text())
+    except (OSError, ValueError):
+        return False
+    return (isinstance(meta, dict) and isinstance(meta.get("format_version"), int)
+            and 1 <= meta["format_version"] <= FORMAT_VERSION
+            and isinstance(meta.get("files"), dict))
+
+
+def check_output_dir(dst: str | os.PathLike, *, sources: Collection[str | os.PathLike] = (),
+                     overwrite: bool = False, option: str = "--out") -> None:
+    """Refuse an output directory whose writing would destroy something of the user's.
+
+    Args:
+        dst: the dataset directory about to be written.
+        sources: what is read to make it (a recording): ``dst`` may be neither one of them,
+            nor inside one, nor contain one (symlinks resolved).
+        overwrite: whether an existing ``dst`` may be replaced: only an (empty directory or)
+            dataset of ours (:func:`is_our_dataset`) ever is.
+        option: the option that names ``dst`` (for the messages).
+
+    Raises:
+        DatasetError: ``dst`` overlaps a source, is a link or a file, or is a non-empty
+            directory that is not one of our datasets.
+        FileExistsError: ``dst`` exists and ``overwrite`` is false.
+    """
+    dst = Path(dst)
+    target = dst.resolve()
+    for src in sources:
+        s = Path(src).resolve()
+        if target == s or s in target.parents or target in s.parents:
+            how = ("is" if target == s else "is inside" if s in target.parents
+                   else "contains")
+            raise DatasetError(
+                f"{option} {dst} {how} the recording being imported ({s}): writing there "
+                f"would replace the recording. Pick an {option} outside it (nothing was written)")
+    if not dst.exists() and not dst.is_symlink():
+        return
+    if not overwrite:
+        raise FileExistsError(f"{dst} already exists; pass --overwrite to replace it (or pick "
+                              f"another {option})")
+    if dst.is_symlink() or not dst.is_dir():
+        kind = "a symbolic link" if dst.is_symlink() else "a file"
+        raise DatasetError(f"{option} {dst} is {kind}, not a dataset directory; --overwrite "
+                           f"replaces only a dataset written by lift3d_rl. Pick another "
+                           f"{option} (nothing was deleted)")
+    if not is_our_dataset(dst) and any(dst.iterdir()):
+        raise DatasetError(
+            f"{option} {dst} is a non-empty directory that is not a dataset written by "
+            f"lift3d_rl (no {METADATA_FILE} of format version <= {FORMAT_VERSION}); "
+            f"--overwrite replaces only such a dataset, never other files. Pick another "
+            f"{option}, or empty that directory yourself (nothing was deleted)")
+
+
 def write_dataset(
-    path: str | os.PathLike, splits: Mapping[str, TensorDictBase], metadata: Mapping[str, Any]
+    path: str | os.PathLike, splits: Mapping[str, TensorDictBase], metadata: Mapping[str, Any],
+    *, option: str = "data.root",
 ) -> Path:
     """Write splits + metadata atomically: temp directory first, then rename.
 
@@ -186,6 +251,7 @@ def write_dataset(
         splits: ``{"train": td, "val": td}``; each td has batch_size ``[T_total]``.
         metadata: JSON-serialisable description; ``files`` (sha256 per file),
             ``format_version`` and ``complete`` are added here.
+        option: the option that moves ``path`` elsewhere (named by a full-disk error).
 
     Returns:
         ``path`` as a ``Path``.
@@ -203,11 +269,11 @@ def write_dataset(
     _remove_stale_tmp_dirs(path)
     need = sum(split_nbytes(td) for td in splits.values())
     what = f"dataset {path.name}"
-    check_free_space(path.parent, need, what=what, option="data.root")
+    check_free_space(path.parent, need, what=what, option=option)
     tmp = path.parent / f".{path.name}{_TMP_MARK}{os.getpid()}-{uuid.uuid4().hex[:8]}"
     kept = f"the existing {path} is unchanged" if path.exists() else "no dataset was created"
     try:
-        with disk_full_guard(tmp, what=what, option="data.root", need=need, kept=kept):
+        with disk_full_guard(tmp, what=what, option=option, need=need, kept=kept):
             tmp.mkdir()
             for name in SPLITS:
                 if name in splits:
