@@ -105,13 +105,22 @@ class LeRobotLayout:
 
     # -- metadata ---------------------------------------------------------------------
     def tasks(self) -> dict[int, str]:
-        """``task_index -> text``."""
+        """``task_index -> text``.
+
+        Raises:
+            DatasetError: the tasks file is missing or unreadable (the message names it).
+        """
         meta = self.root / "meta"
         if not self.v3:
-            lines = (meta / "tasks.jsonl").read_text().splitlines()
-            rows = [json.loads(line) for line in lines if line.strip()]
-            return {int(r["task_index"]): str(r["task"]) for r in rows}
-        table = _pyarrow().read_table(meta / "tasks.parquet").to_pydict()
+            path = meta / "tasks.jsonl"
+            try:
+                rows = _jsonl(path)
+                return {int(r["task_index"]): str(r["task"]) for r in rows}
+            except (KeyError, TypeError, ValueError) as err:
+                raise DatasetError(f"{path}: every line must be a JSON object with task_index "
+                                   f"and task ({type(err).__name__}: {err}); re-export the "
+                                   "dataset's meta/") from None
+        table = _read_parquet(meta / "tasks.parquet").to_pydict()
         text_col = "task" if "task" in table else "__index_level_0__"
         if text_col not in table:
             raise DatasetError(f"{meta / 'tasks.parquet'} has no task text column")
@@ -121,12 +130,19 @@ class LeRobotLayout:
         """One dict per episode (``episode_index``, ``length`` and, for v3, file indices)."""
         meta = self.root / "meta"
         if not self.v3:
-            lines = (meta / "episodes.jsonl").read_text().splitlines()
-            return [json.loads(line) for line in lines if line.strip()]
-        pq = _pyarrow()
+            entries = _jsonl(meta / "episodes.jsonl")
+            bad = [r for r in entries if not isinstance(r, dict) or "episode_index" not in r]
+            if bad:
+                raise DatasetError(f"{meta / 'episodes.jsonl'}: a line without episode_index "
+                                   f"({str(bad[0])[:80]}); re-export the dataset's meta/")
+            return entries
+        files = sorted((meta / "episodes").glob("*/*.parquet"))
+        if not files:
+            raise DatasetError(f"{meta / 'episodes'} holds no episode tables "
+                               "(meta/episodes/chunk-*/file-*.parquet); re-export the dataset")
         rows: list[dict[str, Any]] = []
-        for path in sorted((meta / "episodes").glob("*/*.parquet")):
-            table = pq.read_table(path).to_pydict()
+        for path in files:
+            table = _read_parquet(path).to_pydict()
             names = list(table)
             rows += [{k: table[k][i] for k in names} for i in range(len(table[names[0]]))]
         return sorted(rows, key=lambda r: int(r["episode_index"]))
@@ -151,16 +167,25 @@ class LeRobotLayout:
         return candidates[0]
 
     # -- data -------------------------------------------------------------------------
-    def episode_rows(self, episode: dict[str, Any], columns: Sequence[str]) -> dict[str, list]:
-        """The parquet columns of one episode's frames, in frame order."""
-        pq, ep = _pyarrow(), int(episode["episode_index"])
-        chunks = int(self.info.get("chunks_size", 1000))
+    def data_file(self, episode: dict[str, Any]) -> Path:
+        """The parquet file that holds ``episode``'s frames."""
+        ep, chunks = int(episode["episode_index"]), int(self.info.get("chunks_size", 1000))
         if self.v3:
             path = self.info["data_path"].format(chunk_index=int(episode["data/chunk_index"]),
                                                  file_index=int(episode["data/file_index"]))
         else:
             path = self.info["data_path"].format(episode_chunk=ep // chunks, episode_index=ep)
-        table = pq.read_table(self.root / path, columns=list({*columns, "episode_index"}))
+        return self.root / path
+
+    def episode_rows(self, episode: dict[str, Any], columns: Sequence[str]) -> dict[str, list]:
+        """The parquet columns of one episode's frames, in frame order.
+
+        Raises:
+            DatasetError: the file is missing, unreadable or lacks a column (named).
+        """
+        ep = int(episode["episode_index"])
+        table = _read_parquet(self.data_file(episode), list({*columns, "episode_index"}),
+                              what=f"episode {ep}")
         data = table.to_pydict()
         keep = [i for i, e in enumerate(data["episode_index"]) if int(e) == ep]
         order = sorted(keep, key=lambda i: int(data["frame_index"][i]))
@@ -240,6 +265,46 @@ class LeRobotLayout:
         if not depth and arr.ndim == 4 and arr.shape[1] == 3:  # (K, 3, H, W)
             arr = arr.transpose(0, 2, 3, 1)
         return arr
+
+
+def _jsonl(path: Path) -> list[Any]:
+    """The JSON values of a ``.jsonl`` file (errors name the file and the line)."""
+    try:
+        lines = path.read_text().splitlines()
+    except OSError as err:
+        raise DatasetError(f"{path} cannot be read ({type(err).__name__}: {err}); a LeRobot "
+                           "v2 dataset needs it: re-download or re-export the dataset") from None
+    out = []
+    for n, line in enumerate(lines, 1):
+        if line.strip():
+            try:
+                out.append(json.loads(line))
+            except ValueError as err:
+                raise DatasetError(f"{path} line {n} is not JSON ({err}); re-export the "
+                                   "dataset's meta/") from None
+    return out
+
+
+def _read_parquet(path: Path, columns: Sequence[str] | None = None, *, what: str = ""):
+    """A parquet table (pyarrow); a missing, truncated or column-less file -> DatasetError."""
+    pq = _pyarrow()
+    for_what = f" ({what})" if what else ""
+    try:
+        names = pq.read_schema(path).names
+        missing = sorted(set(columns or ()) - set(names))
+        if missing:
+            raise DatasetError(f"{path}{for_what} has no column {missing} (columns: {names}); "
+                               "the feature is in meta/info.json but not in the data: "
+                               "re-export the dataset, or pick another feature")
+        return pq.read_table(path, columns=list(columns) if columns is not None else None)
+    except FileNotFoundError:
+        raise DatasetError(f"{path}{for_what} is missing; re-download or re-export the "
+                           "dataset") from None
+    except DatasetError:
+        raise
+    except Exception as err:  # noqa: BLE001  (pyarrow raises ArrowInvalid, OSError, ...)
+        raise DatasetError(f"{path}{for_what} cannot be read as parquet ({type(err).__name__}: "
+                           f"{err}): truncated or corrupt? re-download or re-export it") from None
 
 
 def _depth_bits(pix_fmt: str) -> int:

@@ -29,11 +29,12 @@ Command line::
 from __future__ import annotations
 
 import argparse
+import collections
 import dataclasses
 import os
 from collections.abc import Iterator, Sequence
 from pathlib import Path
-from typing import cast
+from typing import Any, cast
 
 import numpy as np
 
@@ -41,6 +42,7 @@ from lift3d_rl.data.calibration import Calibration, CalibrationError
 from lift3d_rl.data.frames_lerobot import LeRobotLayout
 from lift3d_rl.data.real import (
     ImportSettings,
+    LazyFrames,
     RecordedEpisode,
     RecordingError,
     import_episodes,
@@ -74,11 +76,116 @@ def _feature(layout: LeRobotLayout, key: str | None, what: str, cal_file: str) -
     return key
 
 
+class _TableFrames:
+    """One in-table visual column (images or arrays) of one episode, read a block at a time.
+
+    The parquet file is streamed in small record batches (in file order, which is frame
+    order in the files LeRobot writes), so memory holds about one row group, not the
+    episode. Rows out of frame order fall back to reading the column whole.
+    """
+
+    BATCH_ROWS = 32
+
+    def __init__(self, layout: LeRobotLayout, episode: dict, key: str,
+                 frame_index: Sequence[int]) -> None:
+        self.layout, self.episode, self.key = layout, episode, key
+        self.ep = int(episode["episode_index"])
+        self.path = layout.data_file(episode)
+        self.expected = [int(f) for f in frame_index]
+        self._it: Iterator[Any] | None = None
+        self._pending: collections.deque[tuple[int, Any]] = collections.deque()
+        self._pos = 0
+        self._all: list[Any] | None = None
+
+    def _restart(self) -> None:
+        import pyarrow.parquet as pq
+
+        self._it = pq.ParquetFile(self.path).iter_batches(
+            batch_size=self.BATCH_ROWS, columns=[self.key, "episode_index", "frame_index"])
+        self._pending.clear()
+        self._pos = 0
+
+    def values(self, start: int, stop: int) -> list[Any]:
+        """The column's values of frames ``start:stop`` (frame order)."""
+        if self._all is not None:
+            return self._all[start:stop]
+        if self._it is None or start < self._pos:
+            self._restart()
+        assert self._it is not None
+        out: list[Any] = []
+        while self._pos < stop:
+            if not self._pending:
+                batch = next(self._it, None)
+                if batch is None:
+                    break
+                d = batch.to_pydict()
+                self._pending.extend((int(f), v) for e, f, v in zip(
+                    d["episode_index"], d["frame_index"], d[self.key], strict=True)
+                    if int(e) == self.ep)
+                continue
+            frame, value = self._pending.popleft()
+            if frame != self.expected[self._pos]:  # not in frame order: read it whole
+                self._all = self.layout.episode_rows(self.episode, [self.key])[self.key]
+                return self._all[start:stop]
+            if self._pos >= start:
+                out.append(value)
+            self._pos += 1
+        return out
+
+
+def _frames(layout: LeRobotLayout, episode: dict, key: str, rows: dict[str, list], *,
+            depth: bool, source: str) -> LazyFrames:
+    """Feature ``key`` of one episode as :class:`LazyFrames` (decoded a block at a time).
+
+    Decoding errors (a missing video, a garbage or wrongly sized image) name the episode,
+    the frames, the feature and its file.
+    """
+    n = len(rows["frame_index"])
+    video = layout.features[key].get("dtype") == "video"
+    table = None if video else _TableFrames(layout, episode, key, rows["frame_index"])
+    first: list[tuple[int, ...]] = []
+    where = f"the episode's video of {key!r}" if video else str(layout.data_file(episode))
+
+    def read(start: int, stop: int) -> np.ndarray:
+        if stop <= start:
+            return np.zeros((0, 0, 0))
+        try:
+            if table is None:
+                out = layout.decode(episode, key, {"timestamp": rows["timestamp"]},
+                                    np.arange(start, stop), depth=depth)
+            else:
+                values = table.values(start, stop)
+                if len(values) < stop - start:
+                    raise DatasetError(f"{where} holds {start + len(values)} rows of the "
+                                       f"episode, not {n}")
+                out = layout.decode(episode, key, {key: values}, np.arange(len(values)),
+                                    depth=depth)
+        except DatasetError as err:
+            raise RecordingError(f"{source}: feature {key!r}: {err}") from None
+        except (OSError, ValueError, RuntimeError, SyntaxError, KeyError, TypeError) as err:
+            raise RecordingError(
+                f"{source}: frames {start}..{stop - 1} of feature {key!r} ({where}) cannot be "
+                f"decoded ({type(err).__name__}: {err}): a garbage, missing or differently "
+                "sized image? Re-export the episode, or drop it") from None
+        shape = tuple(out.shape[1:])
+        first.append(shape) if not first else None
+        if shape != first[0]:
+            raise RecordingError(f"{source}: frames {start}..{stop - 1} of feature {key!r} "
+                                 f"({where}) are {shape}, earlier frames {first[0]}: every "
+                                 "frame of a camera must have one size; re-export the episode")
+        return out
+
+    return LazyFrames(n, read)
+
+
 def read_lerobot_episodes(root: str | os.PathLike, calibration: Calibration, *,
                           state_key: str | None = "observation.state",
                           action_key: str = "action", rgb: bool = False,
                           episodes: Sequence[int] | None = None) -> Iterator[RecordedEpisode]:
-    """Yield the episodes of a LeRobot dataset as :class:`RecordedEpisode` (all frames).
+    """Yield the episodes of a LeRobot dataset as :class:`RecordedEpisode`.
+
+    Depth and colour are :class:`~lift3d_rl.data.real_episodes.LazyFrames`: decoded when a
+    block of frames is asked for, so an episode is never held in memory whole.
 
     Args:
         root: the dataset directory (``meta/info.json``).
@@ -89,7 +196,9 @@ def read_lerobot_episodes(root: str | os.PathLike, calibration: Calibration, *,
         episodes: only these episode indices (default: all).
 
     Raises:
-        DatasetError: not a LeRobot dataset; RecordingError: a missing feature.
+        DatasetError: not a LeRobot dataset, or a missing/unreadable file; RecordingError:
+            a missing feature, an empty episode, metadata and data that disagree (length,
+            task index).
     """
     layout = LeRobotLayout(Path(root))
     cal_file = calibration.source
@@ -110,10 +219,10 @@ def read_lerobot_episodes(root: str | os.PathLike, calibration: Calibration, *,
             raise RecordingError(f"{layout.root / 'meta/info.json'} has no {k} feature "
                                  f"{name!r}; features: {sorted(layout.features)}; set {flag}")
     tasks = layout.tasks()
-    visual = {*depth_keys.values(), *rgb_keys.values()}
+    tasks_file = "meta/tasks.parquet" if layout.v3 else "meta/tasks.jsonl"
+    episodes_file = "meta/episodes/" if layout.v3 else "meta/episodes.jsonl"
     columns = ["timestamp", "frame_index", "task_index", action_key]
     columns += [state_key] if state_key else []
-    columns += [k for k in visual if layout.features[k].get("dtype") != "video"]
     wanted = None if episodes is None else {int(e) for e in episodes}
     for ep in layout.episodes():
         index = int(ep["episode_index"])
@@ -121,22 +230,31 @@ def read_lerobot_episodes(root: str | os.PathLike, calibration: Calibration, *,
             continue
         rows = layout.episode_rows(ep, columns)
         n = len(rows["frame_index"])
-        idx = np.arange(n)
         source = f"{layout.root} episode {index}"
-        try:
-            depth = {cam: layout.decode(ep, k, rows, idx, depth=True)
-                     for cam, k in depth_keys.items()}
-            colour = {cam: layout.decode(ep, k, rows, idx, depth=False)
-                      for cam, k in rgb_keys.items()}
-        except DatasetError as err:  # a video shorter than the table, ...
-            raise RecordingError(f"{source}: {err}") from None
-        task_ids = rows["task_index"]
+        data_file = layout.data_file(ep).relative_to(layout.root)
+        if n == 0:
+            raise RecordingError(f"{source}: {data_file} holds no frame of episode {index} "
+                                 f"(an empty episode); re-export it, or drop it from "
+                                 f"{episodes_file}")
+        if ep.get("length") is not None and int(ep["length"]) != n:
+            raise RecordingError(
+                f"{source}: {episodes_file} says {int(ep['length'])} frames but {data_file} "
+                f"holds {n}: a truncated or re-written episode; re-export it, or drop it")
+        task_ids = sorted({int(t) for t in rows["task_index"]} - set(tasks))
+        if task_ids:
+            raise RecordingError(f"{source}: task_index {task_ids} of {data_file} is not in "
+                                 f"{tasks_file} (task indices {sorted(tasks)[:10]}); add the "
+                                 "task or fix the episode's task_index")
+        depth = {cam: _frames(layout, ep, k, rows, depth=True, source=source)
+                 for cam, k in depth_keys.items()}
+        colour = {cam: _frames(layout, ep, k, rows, depth=False, source=source)
+                  for cam, k in rgb_keys.items()}
         yield RecordedEpisode(
             index=index, source=source,
             action=np.asarray(rows[action_key], dtype=np.float64).reshape(n, -1),
             state=(np.asarray(rows[state_key], dtype=np.float32).reshape(n, -1)
                    if state_key else None),
-            depth=depth, rgb=colour, task=tasks.get(int(task_ids[0]), "") if n else "")
+            depth=dict(depth), rgb=dict(colour), task=tasks[int(rows["task_index"][0])])
 
 
 def import_lerobot(src: str | os.PathLike, dst: str | os.PathLike, settings: ImportSettings,

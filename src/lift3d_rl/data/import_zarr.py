@@ -37,9 +37,11 @@ import numpy as np
 from lift3d_rl.data.calibration import Calibration
 from lift3d_rl.data.real import (
     ImportSettings,
+    LazyFrames,
     RecordedEpisode,
     RecordingError,
     import_episodes,
+    positive_float,
     resolve_calibration,
     run_importer,
 )
@@ -79,30 +81,80 @@ def _array(group, name: str, path: Path, *, required: bool):
         return None
 
 
+MAX_CLOUD_M = 20.0  # recorded points farther than this (median) are not in metres
+
+
+def _slices(arr, s: int, e: int, scale: float = 1.0) -> LazyFrames:
+    """Steps ``s:e`` of a zarr array, read a block at a time (xyz scaled by ``scale``)."""
+    def read(a: int, b: int) -> np.ndarray:
+        out = np.asarray(arr[s + a:s + b], dtype=np.float32)
+        if scale != 1.0:
+            out[..., :3] *= np.float32(scale)
+        return out
+
+    return LazyFrames(e - s, read, frame_shape=tuple(arr.shape[1:]))
+
+
+def _check_cloud(cloud, path: Path, scale: float) -> None:
+    """``data/point_cloud`` is ``(T, P, 3+)`` and its first frames' points are in metres."""
+    if len(cloud.shape) != 3 or cloud.shape[-1] < 3:
+        raise RecordingError(f"{path}: data/point_cloud has shape {tuple(cloud.shape)}; a DP3 "
+                             "buffer stores (T, P, 3) xyz or (T, P, 6) xyz+rgb clouds")
+    head = np.asarray(cloud[: min(int(cloud.shape[0]), 8)], dtype=np.float64)[..., :3] * scale
+    dist = np.linalg.norm(head.reshape(-1, 3), axis=1)
+    dist = dist[np.isfinite(dist)]
+    if dist.size and float(np.median(dist)) > MAX_CLOUD_M:
+        med = float(np.median(dist))
+        raise RecordingError(
+            f"{path}: the points of data/point_cloud lie a median {med:.4g} m from the origin "
+            f"(with --cloud-scale {scale:g}): not metres (millimetres?). Pass --cloud-scale "
+            f"0.001 for millimetres (metres per recorded unit; cloud_scale= in Python)")
+
+
 def read_zarr_episodes(path: str | os.PathLike, *, calibration: Calibration | None = None,
-                       state_key: str | None = "state") -> Iterator[RecordedEpisode]:
-    """Yield the episodes of a DP3 zarr buffer.
+                       state_key: str | None = "state",
+                       cloud_scale: float = 1.0) -> Iterator[RecordedEpisode]:
+    """Yield the episodes of a DP3 zarr buffer (clouds and depth read a block at a time).
 
     Args:
         path: the ``.zarr`` directory.
         calibration: make clouds from ``data/depth`` with this (single) camera instead of
             using ``data/point_cloud``.
         state_key: the robot-state array under ``data/`` (None: no state).
+        cloud_scale: metres per recorded point unit (0.001: clouds in millimetres).
+
+    Raises:
+        RecordingError: a missing array, inconsistent lengths, ``episode_ends`` that are not
+            1-D increasing ends, clouds that are not ``(T, P, 3+)`` or not in metres.
     """
     path = Path(path)
+    if not cloud_scale > 0 or not np.isfinite(cloud_scale):
+        raise RecordingError(f"cloud_scale (--cloud-scale) must be a positive number of metres "
+                             f"per recorded unit; got {cloud_scale}")
     g = _open(path)
-    ends = np.asarray(_array(g, "meta/episode_ends", path, required=True)[:], dtype=np.int64)
+    ends_arr = _array(g, "meta/episode_ends", path, required=True)
+    if len(ends_arr.shape) != 1:
+        raise RecordingError(f"{path}/meta/episode_ends has shape {tuple(ends_arr.shape)}; it "
+                             "must be 1-D: the exclusive end step of each episode")
+    ends = np.asarray(ends_arr[:], dtype=np.int64)
     action = _array(g, "data/action", path, required=True)
+    if len(action.shape) != 2:
+        raise RecordingError(f"{path}: data/action has shape {tuple(action.shape)}; expected "
+                             "(T, A)")
     state = _array(g, f"data/{state_key}", path, required=True) if state_key else None
     if calibration is not None:
         if len(calibration.cameras) != 1:
             raise RecordingError(f"{path}: data/depth is one camera; the calibration lists "
                                  f"{calibration.names}")
         depth = _array(g, "data/depth", path, required=True)
+        if len(depth.shape) != 3:
+            raise RecordingError(f"{path}: data/depth has shape {tuple(depth.shape)}; "
+                                 "expected (T, H, W)")
         cloud = None
     else:
         depth = None
         cloud = _array(g, "data/point_cloud", path, required=True)
+        _check_cloud(cloud, path, cloud_scale)
     total = int(action.shape[0])
     if ends.size == 0 or (np.diff(ends) <= 0).any() or ends[0] <= 0:
         raise RecordingError(f"{path}/meta/episode_ends must be increasing positive ends; "
@@ -121,8 +173,8 @@ def read_zarr_episodes(path: str | os.PathLike, *, calibration: Calibration | No
         yield RecordedEpisode(
             index=i, source=src, action=np.asarray(action[s:e], dtype=np.float64),
             state=None if state is None else np.asarray(state[s:e], dtype=np.float32),
-            depth={} if depth is None else {depth_camera: np.asarray(depth[s:e])},
-            point_cloud=None if cloud is None else np.asarray(cloud[s:e], dtype=np.float32))
+            depth={} if depth is None else {depth_camera: _slices(depth, s, e)},
+            point_cloud=None if cloud is None else _slices(cloud, s, e, cloud_scale))
 
 
 def zarr_format(path: str | os.PathLike) -> int:
@@ -133,7 +185,8 @@ def zarr_format(path: str | os.PathLike) -> int:
 def import_zarr(src: str | os.PathLike, dst: str | os.PathLike, settings: ImportSettings, *,
                 calibration: str | os.PathLike | Calibration | None = None,
                 frame: str = "unknown", state_key: str | None = "state",
-                overwrite: bool = False, progress: bool = False) -> Path:
+                cloud_scale: float = 1.0, overwrite: bool = False,
+                progress: bool = False) -> Path:
     """Import the DP3 zarr buffer at ``src`` as a demonstration dataset at ``dst``.
 
     Args:
@@ -143,14 +196,17 @@ def import_zarr(src: str | os.PathLike, dst: str | os.PathLike, settings: Import
         calibration: make clouds from ``data/depth`` with it (else the recorded clouds).
         frame: the frame the recorded clouds are in (recorded in the metadata).
         state_key: the state array under ``data/``.
-        overwrite: replace an existing ``dst``.
+        cloud_scale: metres per recorded point unit (0.001: clouds in millimetres; clouds
+            whose points lie farther than 20 m are refused as not metres).
+        overwrite: replace an existing ``dst`` (only a dataset written by lift3d_rl).
     """
     cal = resolve_calibration(calibration, src)
     src = Path(src)
     source = {"format": "dp3_zarr", "path": str(src.resolve()), "zarr_format": zarr_format(src),
               "frame": cal.frame if cal is not None else frame,
-              "clouds": "depth" if cal is not None else "recorded"}
-    return import_episodes(read_zarr_episodes(src, calibration=cal, state_key=state_key), dst,
+              "clouds": "depth" if cal is not None else "recorded", "cloud_scale": cloud_scale}
+    return import_episodes(read_zarr_episodes(src, calibration=cal, state_key=state_key,
+                                              cloud_scale=cloud_scale), dst,
                            settings, calibration=cal, source=source, overwrite=overwrite,
                            progress=progress)
 
@@ -164,9 +220,12 @@ def main(argv: Sequence[str] | None = None) -> Path:
                    help="frame of the recorded clouds (e.g. robot_base, dp3_camera)")
     p.add_argument("--state-key", default="state")
     p.add_argument("--no-state", action="store_true")
+    p.add_argument("--cloud-scale", type=positive_float, default=1.0,
+                   help="metres per recorded point unit (0.001: clouds in millimetres)")
     return run_importer(p, argv, lambda a, settings: import_zarr(
         a.src, a.out, settings, calibration=a.calibration, frame=a.frame,
-        state_key=None if a.no_state else a.state_key, overwrite=a.overwrite, progress=True))
+        state_key=None if a.no_state else a.state_key, cloud_scale=a.cloud_scale,
+        overwrite=a.overwrite, progress=True))
 
 
 if __name__ == "__main__":

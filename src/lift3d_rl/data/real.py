@@ -29,6 +29,7 @@ from __future__ import annotations
 from lift3d_rl.data.real_cli import (
     add_common_args,
     describe,
+    positive_float,
     resolve_calibration,
     run_importer,
     settings_from_args,
@@ -40,7 +41,13 @@ from lift3d_rl.data.real_dataset import (
     RecordingSetup,
     load_real_dataset,
 )
-from lift3d_rl.data.real_episodes import SUITE, ImportSettings, RecordedEpisode, RecordingError
+from lift3d_rl.data.real_episodes import (
+    SUITE,
+    ImportSettings,
+    LazyFrames,
+    RecordedEpisode,
+    RecordingError,
+)
 from lift3d_rl.data.real_import import import_episodes
 
 __all__ = [
@@ -48,6 +55,7 @@ __all__ = [
     "SUITE",
     "CloudBuilder",
     "ImportSettings",
+    "LazyFrames",
     "RealDataset",
     "RecordedEpisode",
     "RecordingError",
@@ -56,6 +64,7 @@ __all__ = [
     "describe",
     "import_episodes",
     "load_real_dataset",
+    "positive_float",
     "resolve_calibration",
     "run_importer",
     "sample_recorded_cloud",

@@ -3,23 +3,77 @@
 :func:`run_importer` adds the shared options (:func:`add_common_args`) to an importer's
 parser, turns them into :class:`~lift3d_rl.data.real_episodes.ImportSettings`
 (:func:`settings_from_args`), runs the importer and prints the dataset's line
-(:func:`describe`).
+(:func:`describe`). Values that cannot be right (a scale of 0, a negative count, a fraction
+outside [0, 1)) are refused by argparse; a user error raised by the importer (a bad
+recording, calibration or ``--out``) prints one ``error: ...`` line and exits with status 2,
+while a bug keeps its traceback.
 """
 
 from __future__ import annotations
 
+import argparse
+import math
 import os
+import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 from lift3d_rl.data.actions import ActionLayout
-from lift3d_rl.data.calibration import Calibration, load_calibration
+from lift3d_rl.data.calibration import Calibration, CalibrationError, load_calibration
 from lift3d_rl.data.real_episodes import ImportSettings
-from lift3d_rl.data.storage import read_metadata
+from lift3d_rl.data.storage import DatasetError, read_metadata
+from lift3d_rl.disk import DiskFullError
 
-__all__ = ["add_common_args", "describe", "resolve_calibration", "run_importer",
+__all__ = ["USER_ERRORS", "add_common_args", "describe", "fraction", "non_negative_int",
+           "positive_float", "positive_int", "resolve_calibration", "run_importer",
            "settings_from_args"]
+
+# What an importer raises for a bad recording, calibration, option or output (not a bug).
+USER_ERRORS = (CalibrationError, DatasetError, FileExistsError, DiskFullError, ImportError)
+
+
+def _number(text: str, kind: type) -> Any:
+    try:
+        value = kind(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number; got {text!r}") from None
+    if isinstance(value, float) and not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"expected a finite number; got {text!r}")
+    return value
+
+
+def positive_float(text: str) -> float:
+    """argparse type: a finite number > 0 (a scale: 0 or a negative one cannot be right)."""
+    value = _number(text, float)
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"must be > 0; got {text} (0.001: millimetres)")
+    return float(value)
+
+
+def positive_int(text: str) -> int:
+    """argparse type: an integer >= 1."""
+    value = _number(text, int)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1; got {text}")
+    return int(value)
+
+
+def non_negative_int(text: str) -> int:
+    """argparse type: an integer >= 0."""
+    value = _number(text, int)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0 (a number of episodes); got {text}")
+    return int(value)
+
+
+def fraction(text: str) -> float:
+    """argparse type: a fraction in [0, 1)."""
+    value = _number(text, float)
+    if not 0 <= value < 1:
+        raise argparse.ArgumentTypeError(f"must be in [0, 1) (0.1: hold out a tenth of the "
+                                         f"episodes); got {text}")
+    return float(value)
 
 
 def describe(meta: dict[str, Any]) -> str:
@@ -48,7 +102,7 @@ def add_common_args(p: Any) -> None:
     """The importers' shared options (points, crop, actions, split, output)."""
     p.add_argument("--out", required=True, help="dataset directory to write")
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out")
-    p.add_argument("--num-points", type=int, default=1024)
+    p.add_argument("--num-points", type=positive_int, default=1024)
     p.add_argument("--crop-low", type=float, nargs=3, metavar=("X", "Y", "Z"))
     p.add_argument("--crop-high", type=float, nargs=3, metavar=("X", "Y", "Z"))
     p.add_argument("--action-rotation", default="none",
@@ -58,11 +112,13 @@ def add_common_args(p: Any) -> None:
     p.add_argument("--degrees", action="store_true", help="Euler angles/rotvec in degrees")
     p.add_argument("--no-gripper", action="store_true", help="no gripper column")
     p.add_argument("--action-mode", default="absolute", choices=["absolute", "delta"])
-    p.add_argument("--position-scale", type=float, default=1.0,
+    p.add_argument("--position-scale", type=positive_float, default=1.0,
                    help="metres per recorded position unit (0.001: millimetres)")
     p.add_argument("--normalization", default="zscore", choices=["zscore", "minmax", "none"])
-    p.add_argument("--val-episodes", type=int)
-    p.add_argument("--val-fraction", type=float, default=0.1)
+    p.add_argument("--val-episodes", type=non_negative_int,
+                   help="episodes held out for validation (default: --val-fraction)")
+    p.add_argument("--val-fraction", type=fraction, default=0.1,
+                   help="fraction of episodes held out, in [0, 1) (default 0.1)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--store-depth", action="store_true")
     p.add_argument("--store-pixels", action="store_true")
@@ -88,6 +144,19 @@ def run_importer(p: Any, argv: Sequence[str] | None,
     (:func:`add_common_args`), then ``run(args, settings)``; prints the dataset's line."""
     add_common_args(p)
     args = p.parse_args(argv)
-    out = run(args, settings_from_args(args))
+    try:
+        settings = settings_from_args(args)
+    except ValueError as err:  # an unknown rotation, Euler order, ...
+        _user_error(err)
+    try:
+        out = run(args, settings)
+    except USER_ERRORS as err:
+        _user_error(err)
     print(f"{out}: {describe(read_metadata(out))}")
     return out
+
+
+def _user_error(err: BaseException) -> NoReturn:
+    """One ``error: ...`` line on stderr and exit status 2 (argparse's, for user errors)."""
+    print(f"error: {err}", file=sys.stderr)
+    raise SystemExit(2)

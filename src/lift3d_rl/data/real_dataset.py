@@ -206,27 +206,56 @@ class RecordingSetup:
                                      crop_high=self.crop_high, fps_method=self.fps_method)
 
 
+def _not_a_dataset(path: Path, command: str) -> str | None:
+    """What ``path`` is when it is a directory but no imported dataset (else None)."""
+    if (path / METADATA_FILE).exists() or not path.is_dir():
+        return None
+    name = path.name or "recording"
+    if (path / "meta" / "info.json").is_file():
+        return (f"{path} is a raw LeRobot recording, not an imported dataset: import it first "
+                f"with python -m lift3d_rl.data.import_lerobot {path} --calibration CAL.yaml "
+                f"--out data/real/{name} (see its --help), then train with "
+                f"dataset=data/real/{name}")
+    if (path / ".zgroup").exists() or (path / "zarr.json").exists():
+        return (f"{path} is a zarr buffer (DP3), not an imported dataset: import it first "
+                f"with python -m lift3d_rl.data.import_zarr {path} --out data/real/{name}, "
+                f"then train with dataset=data/real/{name}")
+    if (path / "checkpoints").is_dir() or (path / "config.yaml").is_file():
+        return (f"{path} is a training run directory (checkpoints/, config.yaml), not a "
+                "dataset: give dataset= the imported dataset (its config.yaml names the one "
+                f"it was trained on); to continue that run use resume={path}")
+    return (f"{path} holds no {METADATA_FILE}: it is not a dataset imported by lift3d_rl. "
+            f"Give dataset= the --out of an import ({command})")
+
+
 def load_real_dataset(path: str | os.PathLike, *, verify: bool = True) -> RealDataset:
     """Read an imported dataset (checksums verified with ``verify``).
 
     Raises:
         DatasetNotFoundError: nothing at ``path`` (the message names the importers).
         DatasetCorruptedError: incomplete, damaged or another format version.
-        DatasetError: a demonstration dataset that is not an imported recording.
+        DatasetError: a directory that is not an imported dataset (a raw LeRobot recording,
+            a zarr buffer, a run directory: the message says which and what to do; it
+            never advises deleting it).
     """
     path = Path(path)
     command = ("python -m lift3d_rl.data.import_lerobot SRC --calibration CAL --out "
                f"{path} (or lift3d_rl.data.import_zarr)")
     if not (path / METADATA_FILE).exists() and not path.is_dir():
         raise DatasetNotFoundError(f"no imported dataset at {path}; import it first: {command}")
-    meta = read_metadata(path, command=command, what="imported dataset")
+    what_it_is = _not_a_dataset(path, command)
+    if what_it_is is not None:
+        raise DatasetError(what_it_is)
+    redo = f"import the recording again, to this --out with --overwrite: {command} --overwrite"
+    meta = read_metadata(path, command=command, what="imported dataset", redo=redo)
     if meta.get("suite") != SUITE or "actions" not in meta:
         raise DatasetError(f"{path} is a {meta.get('suite')!r} demonstration dataset, not an "
                            "imported recording; train on it with recipes/bc_metaworld.py")
-    verify_files(path, meta, verify=verify, redo=f"delete it and import again: {command}")
+    verify_files(path, meta, verify=verify,
+                 redo=f"it was damaged after it was written: import again over it: {command} "
+                 "--overwrite")
     train = load_split_dir(path, "train").clone()
     val = (load_split_dir(path, "val").clone() if "val" in meta["splits"]
            else train[:0].clone())
     return RealDataset(path, meta, train, val, ActionLayout.from_dict(meta["actions"]["layout"]),
                        ActionStats.from_dict(meta["actions"]["stats"]))
-

@@ -8,7 +8,9 @@ no NaN actions, the cameras' keys exist, depth units fit) *before* anything is w
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -16,13 +18,57 @@ from lift3d_rl.data.actions import ActionLayout
 from lift3d_rl.data.calibration import Calibration, check_depth_units
 from lift3d_rl.data.storage import DatasetError
 
-__all__ = ["SUITE", "ImportSettings", "RecordedEpisode", "RecordingError", "check_episode"]
+__all__ = ["SUITE", "ImportSettings", "LazyFrames", "RecordedEpisode", "RecordingError",
+           "check_episode"]
 
 SUITE = "real"  # metadata "suite" of imported recordings (no simulator behind them)
 
 
 class RecordingError(DatasetError, ValueError):
     """A recording cannot be imported as it is (the message names the file and the fix)."""
+
+
+class LazyFrames:
+    """Frames read on demand, a block at a time: ``frames[a:b]`` is an array, time first.
+
+    The importers give long recordings' depth, colour and clouds as these, so that an
+    episode is never held in memory whole (:func:`~lift3d_rl.data.real.import_episodes`
+    reads it block by block). ``np.asarray(frames)`` reads every frame.
+
+    Args:
+        length: the number of frames.
+        read: ``read(start, stop)`` -> the frames ``start:stop`` as one array.
+        frame_shape: the shape of one frame, when known before reading (else ``()``).
+
+    Examples:
+        >>> f = LazyFrames(5, lambda a, b: np.arange(a, b))
+        >>> f.shape, f[1:3].tolist(), len(f)
+        ((5,), [1, 2], 5)
+    """
+
+    def __init__(self, length: int, read: Callable[[int, int], np.ndarray], *,
+                 frame_shape: tuple[int, ...] = ()) -> None:
+        self.length = int(length)
+        self._read = read
+        self.shape = (self.length, *frame_shape)
+
+    def __len__(self) -> int:
+        return self.length
+
+    def __getitem__(self, index: slice) -> np.ndarray:
+        if not isinstance(index, slice) or index.step not in (None, 1):
+            raise TypeError(f"LazyFrames reads contiguous slices [a:b]; got {index!r}")
+        start, stop, _ = index.indices(self.length)
+        return self._read(start, max(start, stop))
+
+    def __array__(self, dtype: Any = None, copy: Any = None) -> np.ndarray:
+        out = self._read(0, self.length)
+        return out if dtype is None else out.astype(dtype)
+
+
+# An array or LazyFrames (typed as Any until every consumer of RecordedEpisode, the LeRobot
+# exporter among them, takes LazyFrames: they read them with np.asarray or slices).
+Frames = Any
 
 
 @dataclass
@@ -34,9 +80,11 @@ class RecordedEpisode:
         source: the file(s) it came from (named in error messages).
         action: ``(T, A)`` recorded actions.
         state: ``(T, S)`` robot state (proprioception), or None.
-        depth: ``{camera name: (T, H, W)}`` depth as stored (units: the calibration's).
-        rgb: ``{camera name: (T, H, W, 3)}`` uint8, optional.
-        point_cloud: ``(T, P, 3 or 6)`` clouds already made (DP3 zarr), used when no depth.
+        depth: ``{camera name: (T, H, W)}`` depth as stored (units: the calibration's), an
+            array or :class:`LazyFrames`.
+        rgb: ``{camera name: (T, H, W, 3)}`` uint8, optional (array or :class:`LazyFrames`).
+        point_cloud: ``(T, P, 3 or 6)`` clouds already made (DP3 zarr), used when no depth
+            (array or :class:`LazyFrames`).
         task: the task text.
     """
 
@@ -44,9 +92,9 @@ class RecordedEpisode:
     source: str
     action: np.ndarray
     state: np.ndarray | None = None
-    depth: dict[str, np.ndarray] = field(default_factory=dict)
-    rgb: dict[str, np.ndarray] = field(default_factory=dict)
-    point_cloud: np.ndarray | None = None
+    depth: dict[str, Frames] = field(default_factory=dict)
+    rgb: dict[str, Frames] = field(default_factory=dict)
+    point_cloud: Frames | None = None
     task: str = ""
 
     @property

@@ -306,7 +306,7 @@ def _replace_dir(src: Path, dst: Path) -> None:
 
 def read_metadata(
     path: str | os.PathLike, *, command: str | None = None, what: str = "demonstration dataset",
-    versions: Collection[int] = (FORMAT_VERSION,),
+    versions: Collection[int] = (FORMAT_VERSION,), redo: str | None = None,
 ) -> dict[str, Any]:
     """Read ``metadata.json`` of a complete dataset.
 
@@ -316,6 +316,8 @@ def read_metadata(
         what: what the dataset is, for error messages.
         versions: the format versions accepted (frame datasets, which hold no state
             vector, read versions 1 and 2).
+        redo: what the errors tell the user to do (default: delete it and re-run
+            ``command``; pass another for data that cannot be made again by a command).
 
     Raises:
         DatasetNotFoundError: ``path`` does not exist.
@@ -323,7 +325,9 @@ def read_metadata(
             format version.
     """
     path = Path(path)
-    redo = f"delete {path} and re-run: {command}" if command else f"delete {path} and recollect"
+    if redo is None:
+        redo = (f"delete {path} and re-run: {command}" if command
+                else f"delete {path} and recollect")
     if not path.is_dir():
         hint = f"collect it with: {command}" if command else "collect it first"
         raise DatasetNotFoundError(f"no {what} at {path}; {hint}")
@@ -499,5 +503,6 @@ def load_split_dir(path: str | os.PathLike, split: str) -> TensorDict:
     except Exception as err:  # tensordict raises various types on damaged dirs
         raise DatasetCorruptedError(
             f"cannot load split {split!r} from {split_dir} ({type(err).__name__}: {err}); "
-            "delete the dataset and recollect"
+            "the dataset is damaged: make it again (collect it with overwrite=true, or import "
+            "it again with --overwrite)"
         ) from err
