@@ -100,7 +100,13 @@ class _TableFrames:
     def _restart(self) -> None:
         import pyarrow.parquet as pq
 
-        self._it = pq.ParquetFile(self.path).iter_batches(
+        table = pq.ParquetFile(self.path)
+        if self.key not in table.schema_arrow.names:
+            raise DatasetError(f"{self.path} (episode {self.ep}) has no column [{self.key!r}] "
+                               f"(columns: {table.schema_arrow.names}); the feature is in "
+                               "meta/info.json but not in the data: re-export the dataset, or "
+                               "set the camera's key to another feature")
+        self._it = table.iter_batches(
             batch_size=self.BATCH_ROWS, columns=[self.key, "episode_index", "frame_index"])
         self._pending.clear()
         self._pos = 0
