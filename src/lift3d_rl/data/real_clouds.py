@@ -64,15 +64,10 @@ class CloudBuilder:
             td = t(td)
         return torch.cat([td.get(f"cloud_{i}") for i in range(len(self.to_cloud))], 0)
 
-    def sample_points(self, points: torch.Tensor) -> tuple[torch.Tensor, int]:
-        """FPS of one frame's :meth:`per_pixel` rows (at least one finite) ->
-        ``((num_points, 3), valid point count)``."""
-        td = self.sample(TensorDict({keys.POINT_CLOUD: points}))
-        return td.get(keys.POINT_CLOUD), int(td.get(keys.NUM_VALID_POINTS))
-
     def __call__(self, depth_m: Sequence[np.ndarray]) -> tuple[torch.Tensor, int]:
         """One frame: metric depth per camera -> ``((num_points, 3), valid point count)``."""
-        return self.sample_points(self.per_pixel(depth_m))
+        td = self.sample(TensorDict({keys.POINT_CLOUD: self.per_pixel(depth_m)}))
+        return td.get(keys.POINT_CLOUD), int(td.get(keys.NUM_VALID_POINTS))
 
 
 

@@ -213,11 +213,13 @@ def _clouds(ep: RecordedEpisode, t0: int, t1: int, builder: CloudBuilder | None,
     metres = builder.to_metres(raw)
     clouds, counts = [], []
     for t in range(t1 - t0):
-        rows = builder.per_pixel([m[t] for m in metres])
-        if not torch.isfinite(rows).all(-1).any():
+        try:  # the sampler finds the valid rows anyway: no second pass over them here
+            cloud, k = builder([m[t] for m in metres])
+        except ValueError as err:
+            if "no valid point" not in str(err):
+                raise
             raise no_point_error(where, t0 + t, calibration, [r[t] for r in raw],
-                                 settings.crop_low, settings.crop_high)
-        cloud, k = builder.sample_points(rows)
+                                 settings.crop_low, settings.crop_high) from None
         clouds.append(cloud)
         counts.append([k])
     return torch.stack(clouds), torch.tensor(counts, dtype=torch.int64), metres[0]
