@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 from real_scene import one_camera, render
 from test_data_import_real import _episodes, _settings, _write_dp3
 
@@ -27,6 +28,7 @@ from lift3d_rl import disk
 from lift3d_rl.data import import_lerobot as lr
 from lift3d_rl.data import import_zarr as iz
 from lift3d_rl.data import real_import
+from lift3d_rl.data.actions import ActionLayout
 from lift3d_rl.data.calibration import Calibration
 from lift3d_rl.data.export_lerobot import quantize_depth, write_lerobot
 from lift3d_rl.data.import_lerobot import import_lerobot
@@ -164,6 +166,35 @@ def test_import_memory_does_not_grow_with_episode_length(tmp_path, monkeypatch):
     long = _peak_numpy_bytes(tmp_path, 600, "long")
     long_metres = 600 * c.height * c.width * 4  # what holding the episode whole takes
     assert long - short < long_metres / 10, (short, long, long_metres)
+
+
+@pytest.mark.parametrize("fmt", ["v2.1 png", "v2.1 video", "v3.0 video", "v3.0 array",
+                                 "zarr depth"])
+def test_an_import_in_blocks_of_two_frames_equals_the_import_in_one_block(tmp_path, fmt,
+                                                                          monkeypatch):
+    cal = one_camera()
+    eps = _episodes(cal, (5, 7))
+    if fmt == "zarr depth":
+        src, _ = _write_dp3(tmp_path / "buf.zarr", 2, (5, 7),
+                            depth=np.concatenate([e.depth["front"] for e in eps]))
+        cal, settings = _metric(cal), _settings(actions=ActionLayout(), val_episodes=0)
+
+        def run(out):
+            return import_zarr(src, out, settings, calibration=cal)
+    else:
+        version, depth_format = fmt.split()
+        src = write_lerobot(tmp_path / "rec", eps, cal, version=version,
+                            depth_format=depth_format)
+
+        def run(out):
+            return import_lerobot(src, out, _settings(val_episodes=0, store_depth=True))
+    whole = load_real_dataset(run(tmp_path / "whole")).train
+    c = cal.cameras[0]
+    monkeypatch.setattr(real_import, "BLOCK_BYTES", 2 * c.height * c.width * 12)
+    blocks = load_real_dataset(run(tmp_path / "blocks")).train
+    assert whole.batch_size == blocks.batch_size == (12,)
+    for key in whole.keys(True, True):
+        assert torch.equal(whole.get(key), blocks.get(key)), key
 
 
 # --- silent: metadata against data, tasks, units, impossible options ----------------------

@@ -139,6 +139,26 @@ class _TableFrames:
         return out
 
 
+def _video_block(layout: LeRobotLayout, episode: dict, key: str, timestamps: Sequence[float],
+                 start: int, stop: int, *, depth: bool) -> np.ndarray:
+    """Frames ``start:stop`` of a video feature.
+
+    v3.0 episodes start at ``videos/<key>/from_timestamp`` of a shared file: moving that
+    start to the block's first frame makes ffmpeg seek there, so each block decodes only its
+    own frames. A v2.x episode has a video of its own, read from its first frame: its k-th
+    block decodes the k blocks before it too (time grows with the square of the episode's
+    length; memory does not).
+    """
+    if not layout.v3:
+        return layout.decode(episode, key, {"timestamp": list(timestamps)},
+                             np.arange(start, stop), depth=depth)
+    offset = start / layout.fps
+    field = f"videos/{key}/from_timestamp"
+    moved = {**episode, field: float(episode[field]) + offset}
+    return layout.decode(moved, key, {"timestamp": [t - offset for t in timestamps[start:stop]]},
+                         np.arange(stop - start), depth=depth)
+
+
 def _frames(layout: LeRobotLayout, episode: dict, key: str, rows: dict[str, list], *,
             depth: bool, source: str) -> LazyFrames:
     """Feature ``key`` of one episode as :class:`LazyFrames` (decoded a block at a time).
@@ -157,8 +177,8 @@ def _frames(layout: LeRobotLayout, episode: dict, key: str, rows: dict[str, list
             return np.zeros((0, 0, 0))
         try:
             if table is None:
-                out = layout.decode(episode, key, {"timestamp": rows["timestamp"]},
-                                    np.arange(start, stop), depth=depth)
+                out = _video_block(layout, episode, key, rows["timestamp"], start, stop,
+                                   depth=depth)
             else:
                 values = table.values(start, stop)
                 if len(values) < stop - start:
