@@ -18,6 +18,8 @@ depth instead (:class:`~lift3d_rl.data.real.CloudBuilder`). DP3's clouds are in 
 its scripts chose (their MetaWorld clouds in a rotated camera frame, real-robot clouds in
 the robot base frame after their crop): ``--frame`` records which one the buffer holds,
 and training never mixes datasets of different frames silently (it is in the metadata).
+Clouds must be in metres: a buffer whose points lie a median of more than 20 m from the
+origin is refused, and ``--cloud-scale 0.001`` imports one recorded in millimetres.
 
 Command line::
 

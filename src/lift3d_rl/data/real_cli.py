@@ -101,7 +101,9 @@ def settings_from_args(args: Any) -> ImportSettings:
 def add_common_args(p: Any) -> None:
     """The importers' shared options (points, crop, actions, split, output)."""
     p.add_argument("--out", required=True, help="dataset directory to write")
-    p.add_argument("--overwrite", action="store_true", help="replace an existing --out")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace an existing --out, if it is a dataset written by lift3d_rl "
+                        "(anything else is never deleted)")
     p.add_argument("--num-points", type=positive_int, default=1024)
     p.add_argument("--crop-low", type=float, nargs=3, metavar=("X", "Y", "Z"))
     p.add_argument("--crop-high", type=float, nargs=3, metavar=("X", "Y", "Z"))
