@@ -42,8 +42,8 @@ class LazyFrames:
 
     Examples:
         >>> f = LazyFrames(5, lambda a, b: np.arange(a, b))
-        >>> f.shape, f[1:3].tolist(), len(f)
-        ((5,), [1, 2], 5)
+        >>> f.shape, f[1:3].tolist(), int(f[-1]), len(f)
+        ((5,), [1, 2], 4, 5)
     """
 
     def __init__(self, length: int, read: Callable[[int, int], np.ndarray], *,
@@ -55,9 +55,15 @@ class LazyFrames:
     def __len__(self) -> int:
         return self.length
 
-    def __getitem__(self, index: slice) -> np.ndarray:
+    def __getitem__(self, index: int | slice) -> np.ndarray:
+        if isinstance(index, (int, np.integer)):  # one frame, as an array's [t] gives it
+            t = int(index) + (self.length if index < 0 else 0)
+            if not 0 <= t < self.length:
+                raise IndexError(f"frame {int(index)} of {self.length}")
+            return self._read(t, t + 1)[0]
         if not isinstance(index, slice) or index.step not in (None, 1):
-            raise TypeError(f"LazyFrames reads contiguous slices [a:b]; got {index!r}")
+            raise TypeError(f"LazyFrames reads one frame [t] or contiguous slices [a:b]; "
+                            f"got {index!r}")
         start, stop, _ = index.indices(self.length)
         return self._read(start, max(start, stop))
 
