@@ -184,7 +184,7 @@ def test_the_importer_warns_about_an_inverted_pose(tmp_path):
     object.__setattr__(cal.cameras[0], "camera_to_world", np.linalg.inv(look_at(eye)))
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        with pytest.raises(ValueError, match="no valid point"):  # it sees nothing in the box
+        with pytest.raises(ValueError, match="has no point inside the crop box"):  # sees nothing
             import_episodes(eps, tmp_path / "out", _settings(), calibration=cal, source={})
     assert any("probably world-to-camera; invert it" in str(w.message) for w in caught)
 

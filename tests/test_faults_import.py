@@ -58,7 +58,8 @@ def _tree(root: Path) -> dict[str, str]:
 def rec(tmp_path) -> Path:
     """A small LeRobot v2.1 recording (PNG depth) with its calibration inside."""
     cal = one_camera()
-    return write_lerobot(tmp_path / "rec", _episodes(cal, (3, 3)), cal, depth_format="png")
+    return write_lerobot(tmp_path / "rec", _episodes(cal, (3, 3)), cal, depth_format="png",
+                        version="v2.1")
 
 
 def _no_temp_left(parent: Path) -> None:
@@ -391,7 +392,8 @@ def test_an_empty_episode_is_named(tmp_path, rec):
 
 def test_a_missing_depth_video_is_named(tmp_path):
     cal = one_camera()
-    rec = write_lerobot(tmp_path / "rec", _episodes(cal, (3, 3)), cal, depth_format="video")
+    rec = write_lerobot(tmp_path / "rec", _episodes(cal, (3, 3)), cal, depth_format="video",
+                        version="v2.1")
     video = rec / "videos/chunk-000/observation.images.front_depth/episode_000001.mp4"
     video.unlink()
     with pytest.raises(RecordingError, match=r"episode 1: frames 0..\d of feature "

@@ -177,6 +177,8 @@ def _rollout(env_cfg: EnvConfig, actions: torch.Tensor) -> list:
         env.close()
 
 
+# the simulator's own two cameras agree: the cross-camera heuristic must stay quiet on them
+@pytest.mark.filterwarnings("error:.*cameras disagree")
 def test_two_metaworld_cameras_fuse_and_import_as_two_calibrated_cameras(tmp_path):
     from lift3d_rl.envs import resolve_env_config
 

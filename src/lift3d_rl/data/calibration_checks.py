@@ -291,14 +291,28 @@ def pose_warnings(position: np.ndarray, axis: np.ndarray, fov_deg: tuple[float, 
     return out
 
 
+MIN_TABLE_SHARE = 0.25  # of a camera's in-box points, for its densest layer to be a table
+MIN_TABLE_SPAN_M = 0.15  # the layer's extent in x and in y (5th-95th percentile)
+
+
 def _table_height(points: np.ndarray, bin_m: float = 0.01) -> float | None:
-    """The height of the most populated horizontal layer (the table, for a tabletop)."""
-    z = points[np.isfinite(points).all(1), 2]
+    """The height of the most populated horizontal layer when it looks like a table: at
+    least :data:`MIN_TABLE_SHARE` of the points, spread over :data:`MIN_TABLE_SPAN_M` in x
+    and in y. None when no layer does (e.g. the crop box cuts the table away and leaves
+    objects, whose tops differ between viewpoints): then nothing is compared."""
+    pts = points[np.isfinite(points).all(1)]
+    z = pts[:, 2]
     if z.size < 50:
         return None
     edges = np.arange(z.min(), z.max() + 2 * bin_m, bin_m)
     counts, edges = np.histogram(z, bins=edges)
     i = int(np.argmax(counts))
+    layer = pts[(z >= edges[i]) & (z <= edges[i + 1])]
+    if len(layer) < MIN_TABLE_SHARE * len(pts):
+        return None
+    span = np.percentile(layer[:, :2], 95, axis=0) - np.percentile(layer[:, :2], 5, axis=0)
+    if (span < MIN_TABLE_SPAN_M).any():
+        return None
     return float((edges[i] + edges[i + 1]) / 2)
 
 

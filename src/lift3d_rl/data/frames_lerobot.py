@@ -351,8 +351,13 @@ class LeRobotLayout:
         return {c: [data[c][i] for i in order] for c in columns}
 
     def video_frames(self, episode: dict[str, Any], key: str, timestamps: Sequence[float],
-                     *, depth: bool = False) -> np.ndarray:
+                     *, depth: bool = False, first_frame: int = 0) -> np.ndarray:
         """Decode the frames of ``key`` at ``timestamps`` (seconds in the episode).
+
+        ffmpeg seeks to the episode's frame ``first_frame`` (every timestamp must be at or
+        after it), so a block of a long episode decodes only its own frames. The seek aims
+        half a frame early: a frame stamped exactly at the seek time may be stamped a hair
+        before it in the file's time base, and ffmpeg's accurate seek would drop it.
 
         Returns:
             ``(K, H, W, 3)`` uint8 (RGB), or ``(K, H, W)`` depth samples as stored
@@ -375,11 +380,14 @@ class LeRobotLayout:
         # depth is read at its native bit depth (gray12le: 12-bit samples in 16-bit words,
         # not rescaled to 16 bits), so LeRobot's codes come back exactly
         pix_fmt = self.depth_encoding(key).pix_fmt if depth else "rgb24"
-        wanted = {int(round(t * self.fps)): i for i, t in enumerate(timestamps)}
+        seek = start + (first_frame - 0.5) / self.fps
+        wanted = {int(round(t * self.fps)) - first_frame: i for i, t in enumerate(timestamps)}
+        if min(wanted) < 0:
+            raise ValueError(f"timestamps before frame {first_frame}: {min(timestamps)}")
         last = max(wanted)
         # bits_per_pixel sizes each raw frame read from ffmpeg's pipe (24 by default)
         reader = imageio_ffmpeg.read_frames(str(self.root / path), pix_fmt=pix_fmt,
-                                            input_params=["-ss", f"{start:.6f}"],
+                                            input_params=["-ss", f"{max(seek, 0.0):.6f}"],
                                             bits_per_pixel=16 if sixteen else 8 if depth else 24)
         meta = next(reader)
         w, h = meta["size"]
@@ -400,7 +408,7 @@ class LeRobotLayout:
         return np.stack(frames)
 
     def decode(self, episode: dict[str, Any], key: str, rows: dict[str, list],
-               idx: np.ndarray, *, depth: bool) -> np.ndarray:
+               idx: np.ndarray, *, depth: bool, first_frame: int = 0) -> np.ndarray:
         """Frames ``idx`` of ``key`` as ``(K, H, W, 3)`` RGB or ``(K, H, W)`` depth values.
 
         Depth comes in the units it was stored in (LeRobot's ``depth_unit``; a video's
@@ -409,7 +417,7 @@ class LeRobotLayout:
         dtype = self.features[key].get("dtype")
         if dtype == "video":
             frames = self.video_frames(episode, key, [rows["timestamp"][i] for i in idx],
-                                       depth=depth)
+                                       depth=depth, first_frame=first_frame)
             return self.depth_encoding(key).to_stored(frames) if depth else frames
         values = [rows[key][i] for i in idx]
         if dtype == "image":

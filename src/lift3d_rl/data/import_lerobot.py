@@ -223,22 +223,12 @@ class _TableFrames:
 
 def _video_block(layout: LeRobotLayout, episode: dict, key: str, timestamps: Sequence[float],
                  start: int, stop: int, *, depth: bool) -> np.ndarray:
-    """Frames ``start:stop`` of a video feature.
-
-    v3.0 episodes start at ``videos/<key>/from_timestamp`` of a shared file: moving that
-    start to the block's first frame makes ffmpeg seek there, so each block decodes only its
-    own frames. A v2.x episode has a video of its own, read from its first frame: its k-th
-    block decodes the k blocks before it too (time grows with the square of the episode's
-    length; memory does not).
-    """
-    if not layout.v3:
-        return layout.decode(episode, key, {"timestamp": list(timestamps)},
-                             np.arange(start, stop), depth=depth)
-    offset = start / layout.fps
-    field = f"videos/{key}/from_timestamp"
-    moved = {**episode, field: float(episode[field]) + offset}
-    return layout.decode(moved, key, {"timestamp": [t - offset for t in timestamps[start:stop]]},
-                         np.arange(stop - start), depth=depth)
+    """Frames ``start:stop`` of a video feature: ffmpeg seeks to the block's first frame
+    (:meth:`~lift3d_rl.data.frames_lerobot.LeRobotLayout.video_frames`), so each block
+    decodes only its own frames, in v2.x (a video per episode) and v3.0 (episodes at
+    ``videos/<key>/from_timestamp`` of a shared file) alike."""
+    return layout.decode(episode, key, {"timestamp": list(timestamps[start:stop])},
+                         np.arange(stop - start), depth=depth, first_frame=start)
 
 
 def _frames(layout: LeRobotLayout, episode: dict, key: str, rows: dict[str, list], *,
