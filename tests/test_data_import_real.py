@@ -160,7 +160,8 @@ def test_fused_lerobot_import_with_two_camera_calibration(tmp_path):
 
 
 def _write_dp3(path: Path, fmt: int, lengths=LENGTHS, *, channels: int = 6, depth=None,
-               state_len_delta: int = 0):
+               state_len_delta: int = 0, img=None):
+    """A DP3 buffer: xyz uniform in [-0.3, 0.3] m, rgb (channels 6) 0-255 as DP3 renders."""
     import numcodecs
 
     g = zarr.open_group(str(path), mode="w", zarr_format=fmt)
@@ -168,7 +169,10 @@ def _write_dp3(path: Path, fmt: int, lengths=LENGTHS, *, channels: int = 6, dept
     total = sum(lengths)
     rng = np.random.default_rng(1)
     cloud = rng.uniform(-0.3, 0.3, (total, 300, channels)).astype(np.float32)
+    cloud[..., 3:] = rng.integers(0, 256, (total, 300, channels - 3))
     g.create_array("data/point_cloud", data=cloud, chunks=(10, 300, channels), **kw)
+    if img is not None:
+        g.create_array("data/img", data=img, **kw)
     g.create_array("data/state", data=rng.normal(size=(total + state_len_delta, 9))
                    .astype(np.float32), **kw)
     g.create_array("data/action", data=rng.uniform(-1, 1, (total, 4)).astype(np.float32), **kw)
@@ -194,6 +198,94 @@ def test_dp3_zarr_buffers_import(tmp_path, fmt):
         assert (td[keys.POINT_CLOUD][:, None] - rec[None]).norm(dim=-1).amin(1).max() < 1e-7
     assert steps.get(keys.ACTION).shape[1:] == (4,)  # rotation "none": kept as recorded
     assert ds.layout.rotation == "none"
+
+
+def _recorded_match(td, cloud: np.ndarray, starts) -> np.ndarray:
+    """Index of the recorded point each sampled point of step ``td`` is (asserted exact)."""
+    rec = torch.from_numpy(cloud[starts[int(td[keys.EPISODE])] + int(td[keys.STEP]), :, :3])
+    dist, idx = (td[keys.POINT_CLOUD][:, None] - rec[None]).norm(dim=-1).min(1)
+    assert dist.max() < 1e-7
+    return idx.numpy()
+
+
+def test_dp3_colours_follow_their_points_and_the_name_loses_the_suffix(tmp_path):
+    src, cloud = _write_dp3(tmp_path / "reach_expert.zarr", 2)
+    out = import_zarr(src, tmp_path / "out", ImportSettings(num_points=64, val_episodes=1,
+                                                            crop_low=[-0.2, -0.2, -0.2],
+                                                            crop_high=[0.2, 0.2, 0.2]))
+    ds = load_real_dataset(out)
+    assert ds.meta["task"] == "reach_expert"  # not "reach_expert.zarr"
+    assert ds.meta["keys"][keys.POINT_RGB] == {"shape": [64, 3], "dtype": "float32"}
+    steps = torch.cat([ds.train, ds.val])
+    starts = np.concatenate([[0], np.cumsum(LENGTHS)[:-1]])
+    for td in steps:  # each point keeps its own recorded colour (0-255 -> [0, 1])
+        idx = _recorded_match(td, cloud, starts)
+        g = starts[int(td[keys.EPISODE])] + int(td[keys.STEP])
+        np.testing.assert_allclose(td[keys.POINT_RGB].numpy(), cloud[g, idx, 3:] / 255.0,
+                                   rtol=0, atol=1e-7)
+    dropped = import_zarr(src, tmp_path / "plain", ImportSettings(num_points=32),
+                          color_scale="none")
+    assert keys.POINT_RGB not in load_real_dataset(dropped).train.keys()
+    xyz, _ = _write_dp3(tmp_path / "xyz.zarr", 3, channels=3)
+    assert keys.POINT_RGB not in load_real_dataset(import_zarr(
+        xyz, tmp_path / "xyz", ImportSettings(num_points=32))).train.keys()
+
+
+def test_dp3_colours_in_0_1_and_bad_colours(tmp_path):
+    src, cloud = _write_dp3(tmp_path / "b.zarr", 3, (4, 4))
+    g = zarr.open_group(str(src), mode="r+")
+    unit = cloud.copy()
+    unit[..., 3:] /= 255.0
+    g["data/point_cloud"][:] = unit
+    for scale in ("auto", "1"):
+        out = import_zarr(src, tmp_path / scale, ImportSettings(num_points=300, val_episodes=1),
+                          color_scale=scale)
+        rgb = load_real_dataset(out).train.get(keys.POINT_RGB)
+        assert rgb.max() > 0.9 and rgb.min() >= 0  # kept as 0-1, not divided again
+    unit[2, 5, 4] = -3.0
+    g["data/point_cloud"][:] = unit
+    with pytest.raises(RecordingError, match=r"b.zarr/data/point_cloud\[0:4\]: point colours "
+                                             r"span \[-3, .*--color-scale 255.*none"):
+        import_zarr(src, tmp_path / "out", ImportSettings(num_points=32))
+    _nothing_written(tmp_path)
+    g2 = zarr.open_group(str(tmp_path / "c.zarr"), mode="w")
+    g2.create_array("data/point_cloud", data=np.zeros((3, 10, 4), np.float32))
+    g2.create_array("data/action", data=np.zeros((3, 4), np.float32))
+    g2.create_array("data/state", data=np.zeros((3, 2), np.float32))
+    g2.create_array("meta/episode_ends", data=np.array([3]))
+    with pytest.raises(RecordingError, match=r"c.zarr/data/point_cloud has shape \(3, 10, 4\); "
+                                             r"DP3 clouds are \(T, P, 3\) xyz or \(T, P, 6\)"):
+        import_zarr(tmp_path / "c.zarr", tmp_path / "out", ImportSettings(num_points=8))
+    with pytest.raises(RecordingError, match="unknown colour scale 'rgb'.*--color-scale"):
+        import_zarr(src, tmp_path / "out", ImportSettings(num_points=8), color_scale="rgb")
+
+
+def test_dp3_images_are_kept_as_pixels_when_asked(tmp_path):
+    total = sum(LENGTHS)
+    img = np.random.default_rng(3).integers(0, 256, (total, 12, 16, 3), dtype=np.uint8)
+    src, cloud = _write_dp3(tmp_path / "b.zarr", 2, img=img)
+    settings = ImportSettings(num_points=32, val_episodes=1, store_pixels=True)
+    ds = load_real_dataset(import_zarr(src, tmp_path / "out", settings))
+    assert ds.meta["keys"][keys.PIXELS] == {"shape": [12, 16, 3], "dtype": "uint8"}
+    starts = np.concatenate([[0], np.cumsum(LENGTHS)[:-1]])
+    for td in torch.cat([ds.train, ds.val]):
+        g = starts[int(td[keys.EPISODE])] + int(td[keys.STEP])
+        np.testing.assert_array_equal(td[keys.PIXELS].numpy(), img[g])
+    plain = load_real_dataset(import_zarr(src, tmp_path / "plain", ImportSettings(num_points=32)))
+    assert keys.PIXELS not in plain.train.keys()  # only when asked
+
+
+@pytest.mark.parametrize("img, match", [
+    (np.zeros((17, 12, 16, 3), np.uint8), r"data/img has 17 steps but data/action has 18"),
+    (np.zeros((18, 3, 12, 16), np.uint8), r"data/img is uint8 \(18, 3, 12, 16\).*channels last"),
+    (np.zeros((18, 12, 16, 3), np.float32), r"data/img is float32.*needs uint8"),
+    (None, r"--store-pixels: .*b.zarr has no data/img.*drop --store-pixels"),
+])
+def test_dp3_bad_images(tmp_path, img, match):
+    src, _ = _write_dp3(tmp_path / "b.zarr", 3, img=img)
+    with pytest.raises(RecordingError, match=match):
+        import_zarr(src, tmp_path / "out", ImportSettings(num_points=32, store_pixels=True))
+    _nothing_written(tmp_path)
 
 
 def test_dp3_zarr_from_depth_with_calibration(tmp_path):

@@ -4,7 +4,7 @@ The layout is the one 3D Diffusion Policy writes (``gen_demonstration_*.py``,
 ``convert_real_robot_data.py``) and its ``ReplayBuffer.copy_from_path`` reads::
 
     <buffer>.zarr/
-        data/point_cloud   float32 (T, P, 3 or 6)   xyz (+ rgb)
+        data/point_cloud   float32 (T, P, 3 or 6)   xyz (+ rgb, 0-255 as DP3 renders it)
         data/state         float32 (T, S)           robot state (MetaWorld: 9-D agent_pos)
         data/action        float32 (T, A)
         data/depth         float32 (T, H, W)        optional
@@ -18,6 +18,13 @@ depth instead (:class:`~lift3d_rl.data.real.CloudBuilder`). DP3's clouds are in 
 its scripts chose (their MetaWorld clouds in a rotated camera frame, real-robot clouds in
 the robot base frame after their crop): ``--frame`` records which one the buffer holds,
 and training never mixes datasets of different frames silently (it is in the metadata).
+
+What a buffer carries is kept: the rgb channels of a 6-channel ``data/point_cloud`` become
+each point's colour (``point_rgb``, float32 in ``[0, 1]``; DP3 records 0-255, read as such
+unless ``--color-scale 1`` says the buffer holds 0-1, ``--color-scale none`` drops
+them) and follow their points through the crop and the sampling; with ``--store-pixels``
+``data/img`` (uint8 ``(T, H, W, 3)``) is kept as ``pixels``. The dataset is named after
+the buffer without its ``.zarr`` suffix (or ``--task``).
 
 Command line::
 
@@ -44,7 +51,12 @@ from lift3d_rl.data.real import (
     run_importer,
 )
 
-__all__ = ["import_zarr", "read_zarr_episodes"]
+__all__ = ["COLOR_SCALES", "import_zarr", "read_zarr_episodes"]
+
+# How the rgb channels of a 6-channel data/point_cloud are scaled to [0, 1]: "auto" (0-255
+# unless every value is within [0, 1]), "255" (DP3's renders: 0-255), "1" (already 0-1),
+# "none" (drop them).
+COLOR_SCALES = ("auto", "255", "1", "none")
 
 
 def _zarr():
@@ -80,7 +92,8 @@ def _array(group, name: str, path: Path, *, required: bool):
 
 
 def read_zarr_episodes(path: str | os.PathLike, *, calibration: Calibration | None = None,
-                       state_key: str | None = "state") -> Iterator[RecordedEpisode]:
+                       state_key: str | None = "state", pixels: bool = False,
+                       color_scale: str = "auto") -> Iterator[RecordedEpisode]:
     """Yield the episodes of a DP3 zarr buffer.
 
     Args:
@@ -88,7 +101,16 @@ def read_zarr_episodes(path: str | os.PathLike, *, calibration: Calibration | No
         calibration: make clouds from ``data/depth`` with this (single) camera instead of
             using ``data/point_cloud``.
         state_key: the robot-state array under ``data/`` (None: no state).
+        pixels: also read ``data/img`` (uint8 ``(T, H, W, 3)``) as the episodes' RGB.
+        color_scale: how the rgb of 6-channel clouds maps to ``[0, 1]``
+            (:data:`COLOR_SCALES`).
+
+    Raises:
+        RecordingError: a missing or inconsistent array (the message names it and the fix).
     """
+    if color_scale not in COLOR_SCALES:
+        raise RecordingError(f"unknown colour scale {color_scale!r}; expected one of "
+                             f"{list(COLOR_SCALES)} (--color-scale)")
     path = Path(path)
     g = _open(path)
     ends = np.asarray(_array(g, "meta/episode_ends", path, required=True)[:], dtype=np.int64)
@@ -103,26 +125,74 @@ def read_zarr_episodes(path: str | os.PathLike, *, calibration: Calibration | No
     else:
         depth = None
         cloud = _array(g, "data/point_cloud", path, required=True)
+        _check_cloud_layout(cloud, path)
+    img = _image_array(g, path) if pixels else None
     total = int(action.shape[0])
     if ends.size == 0 or (np.diff(ends) <= 0).any() or ends[0] <= 0:
         raise RecordingError(f"{path}/meta/episode_ends must be increasing positive ends; "
                              f"got {ends[:5].tolist()}...")
-    for name, arr in (("state", state), ("point_cloud", cloud), ("depth", depth)):
+    for name, arr in (("state", state), ("point_cloud", cloud), ("depth", depth), ("img", img)):
         if arr is not None and int(arr.shape[0]) != total:
             raise RecordingError(f"{path}: data/{name} has {arr.shape[0]} steps but data/action "
                                  f"has {total}; the buffer is inconsistent (re-export it)")
     if int(ends[-1]) != total:
         raise RecordingError(f"{path}: meta/episode_ends ends at {int(ends[-1])} but data/action "
                              f"has {total} steps; the buffer is inconsistent (re-export it)")
+    with_colour = cloud is not None and int(cloud.shape[-1]) == 6 and color_scale != "none"
+    scale = (_colour_scale(cloud, path) if with_colour and color_scale == "auto"
+             else float(color_scale) if with_colour else 1.0)
     starts = np.concatenate([[0], ends[:-1]])
-    depth_camera = calibration.cameras[0].name if calibration is not None else ""
+    camera = calibration.cameras[0].name if calibration is not None else "img"
     for i, (s, e) in enumerate(zip(starts.tolist(), ends.tolist(), strict=True)):
         src = f"{path} episode {i} (steps {s}:{e})"
+        points = None if cloud is None else np.asarray(cloud[s:e], dtype=np.float32)
         yield RecordedEpisode(
             index=i, source=src, action=np.asarray(action[s:e], dtype=np.float64),
             state=None if state is None else np.asarray(state[s:e], dtype=np.float32),
-            depth={} if depth is None else {depth_camera: np.asarray(depth[s:e])},
-            point_cloud=None if cloud is None else np.asarray(cloud[s:e], dtype=np.float32))
+            depth={} if depth is None else {camera: np.asarray(depth[s:e])},
+            rgb={} if img is None else {camera: np.asarray(img[s:e])},
+            point_cloud=None if points is None else np.ascontiguousarray(points[..., :3]),
+            point_rgb=(_colours(points[..., 3:6], scale, f"{path}/data/point_cloud[{s}:{e}]")
+                       if with_colour and points is not None else None))
+
+
+def _check_cloud_layout(cloud, path: Path) -> None:
+    """``(T, P, 3)`` xyz or ``(T, P, 6)`` xyz + rgb, as DP3 writes them."""
+    if cloud.ndim != 3 or int(cloud.shape[-1]) not in (3, 6) or int(cloud.shape[1]) == 0:
+        raise RecordingError(f"{path}/data/point_cloud has shape {tuple(cloud.shape)}; DP3 "
+                             "clouds are (T, P, 3) xyz or (T, P, 6) xyz + rgb with P >= 1")
+
+
+def _image_array(g, path: Path):
+    """``data/img`` checked: uint8 ``(T, H, W, 3)``, channels last as DP3 stores it."""
+    img = _array(g, "data/img", path, required=False)
+    if img is None:
+        raise RecordingError(f"--store-pixels: {path} has no data/img (has data/"
+                             f"{sorted(g['data'].keys())}); drop --store-pixels")
+    if img.ndim != 4 or int(img.shape[-1]) != 3 or np.dtype(img.dtype) != np.uint8:
+        raise RecordingError(f"{path}/data/img is {img.dtype} {tuple(img.shape)}; --store-pixels "
+                             "needs uint8 (T, H, W, 3) RGB, channels last (DP3 transposes "
+                             "(T, 3, H, W) images before writing them)")
+    return img
+
+
+def _colour_scale(cloud, path: Path) -> float:
+    """``auto``: 255 (DP3's renders) unless the first episode's colours are all in [0, 1]."""
+    first = np.asarray(cloud[: min(int(cloud.shape[0]), 16)][..., 3:6])
+    top = float(np.nanmax(first)) if first.size else 0.0
+    return 1.0 if top <= 1.0 else 255.0
+
+
+def _colours(rgb: np.ndarray, scale: float, where: str) -> np.ndarray:
+    """Recorded rgb -> float32 ``[0, 1]``; values outside ``[0, scale]`` are an error."""
+    out = np.asarray(rgb, dtype=np.float32) / np.float32(scale)
+    if not np.isfinite(out).all() or out.min(initial=0.0) < 0 or out.max(initial=0.0) > 1:
+        lo, hi = float(np.nanmin(rgb)), float(np.nanmax(rgb))
+        raise RecordingError(
+            f"{where}: point colours span [{lo:g}, {hi:g}], outside [0, {scale:g}]; channels "
+            "3-5 must be rgb: give --color-scale 255 (0-255, DP3's renders) or 1 (0-1), or "
+            "drop them with --color-scale none")
+    return out
 
 
 def zarr_format(path: str | os.PathLike) -> int:
@@ -133,7 +203,8 @@ def zarr_format(path: str | os.PathLike) -> int:
 def import_zarr(src: str | os.PathLike, dst: str | os.PathLike, settings: ImportSettings, *,
                 calibration: str | os.PathLike | Calibration | None = None,
                 frame: str = "unknown", state_key: str | None = "state",
-                overwrite: bool = False, progress: bool = False) -> Path:
+                color_scale: str = "auto", overwrite: bool = False,
+                progress: bool = False) -> Path:
     """Import the DP3 zarr buffer at ``src`` as a demonstration dataset at ``dst``.
 
     Args:
@@ -143,14 +214,21 @@ def import_zarr(src: str | os.PathLike, dst: str | os.PathLike, settings: Import
         calibration: make clouds from ``data/depth`` with it (else the recorded clouds).
         frame: the frame the recorded clouds are in (recorded in the metadata).
         state_key: the state array under ``data/``.
+        color_scale: how the rgb of 6-channel clouds maps to ``[0, 1]``
+            (:data:`COLOR_SCALES`; ``none`` drops it).
         overwrite: replace an existing ``dst``.
+
+    ``settings.store_pixels`` keeps ``data/img`` as ``pixels`` (an error if there is none).
     """
     cal = resolve_calibration(calibration, src)
     src = Path(src)
     source = {"format": "dp3_zarr", "path": str(src.resolve()), "zarr_format": zarr_format(src),
               "frame": cal.frame if cal is not None else frame,
-              "clouds": "depth" if cal is not None else "recorded"}
-    return import_episodes(read_zarr_episodes(src, calibration=cal, state_key=state_key), dst,
+              "clouds": "depth" if cal is not None else "recorded",
+              "name": src.resolve().name.removesuffix(".zarr"), "color_scale": color_scale}
+    episodes = read_zarr_episodes(src, calibration=cal, state_key=state_key,
+                                  pixels=settings.store_pixels, color_scale=color_scale)
+    return import_episodes(episodes, dst,
                            settings, calibration=cal, source=source, overwrite=overwrite,
                            progress=progress)
 
@@ -164,9 +242,13 @@ def main(argv: Sequence[str] | None = None) -> Path:
                    help="frame of the recorded clouds (e.g. robot_base, dp3_camera)")
     p.add_argument("--state-key", default="state")
     p.add_argument("--no-state", action="store_true")
+    p.add_argument("--color-scale", default="auto", choices=COLOR_SCALES,
+                   help="rgb of 6-channel clouds: 255 (DP3: 0-255), 1 (0-1), auto (255 unless "
+                        "all <= 1), none (drop the colours)")
     return run_importer(p, argv, lambda a, settings: import_zarr(
         a.src, a.out, settings, calibration=a.calibration, frame=a.frame,
-        state_key=None if a.no_state else a.state_key, overwrite=a.overwrite, progress=True))
+        state_key=None if a.no_state else a.state_key, color_scale=a.color_scale,
+        overwrite=a.overwrite, progress=True))
 
 
 if __name__ == "__main__":

@@ -10,7 +10,8 @@ one module per step, and every public name imports from here:
 * :mod:`~lift3d_rl.data.real_clouds`: :class:`CloudBuilder` (each camera's depth to
   metres, :class:`~lift3d_rl.envs.transforms.DepthToPointCloud` with the calibrated
   camera and crop box, fusion, :class:`~lift3d_rl.envs.transforms.FarthestPointSample`)
-  and :func:`sample_recorded_cloud` for clouds recorded as points. The encoders then
+  and :func:`sample_recorded_cloud` / :func:`sample_recorded_points` (with each point's
+  colour) for clouds recorded as points. The encoders then
   normalise the clouds exactly as for simulator demos (workspace box or unit sphere).
 * :mod:`~lift3d_rl.data.real_import`: :func:`import_episodes` (actions converted by
   :mod:`lift3d_rl.data.actions`, stats of the training split, written atomically by
@@ -33,7 +34,7 @@ from lift3d_rl.data.real_cli import (
     run_importer,
     settings_from_args,
 )
-from lift3d_rl.data.real_clouds import CloudBuilder, sample_recorded_cloud
+from lift3d_rl.data.real_clouds import CloudBuilder, sample_recorded_cloud, sample_recorded_points
 from lift3d_rl.data.real_dataset import (
     SETUP_VERSION,
     RealDataset,
@@ -59,5 +60,6 @@ __all__ = [
     "resolve_calibration",
     "run_importer",
     "sample_recorded_cloud",
+    "sample_recorded_points",
     "settings_from_args",
 ]

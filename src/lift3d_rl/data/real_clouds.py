@@ -1,12 +1,14 @@
 """Clouds of recorded frames, made with the simulator stack's own transforms.
 
-:class:`CloudBuilder`: each camera's stored depth -> metres (:meth:`CloudBuilder.to_metres`),
-one :class:`~lift3d_rl.envs.transforms.DepthToPointCloud` per calibrated camera (invalid
-depth, far readings and the world-frame crop box become NaN rows), the cameras' rows
-concatenated (fusion), then :class:`~lift3d_rl.envs.transforms.FarthestPointSample` keeps
-``num_points``. :func:`sample_recorded_cloud` does the crop and FPS for clouds recorded as
-points (DP3). The importer and a deployed policy both use these, so a robot's new frames
-become clouds exactly as the training data did.
+:class:`CloudBuilder`: each camera's stored depth -> metres
+(:meth:`CloudBuilder.to_metres`), one :class:`~lift3d_rl.envs.transforms.DepthToPointCloud`
+per calibrated camera (invalid depth, far readings and the world-frame crop box become NaN
+rows), the cameras' rows concatenated (fusion), then
+:class:`~lift3d_rl.envs.transforms.FarthestPointSample` keeps ``num_points``.
+:func:`sample_recorded_cloud` does the crop and FPS for clouds recorded as points (DP3),
+:func:`sample_recorded_points` the same with each point's colour. The importer and a
+deployed policy both use these, so a robot's new frames become clouds exactly as the
+training data did.
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ from lift3d_rl import keys
 from lift3d_rl.data.calibration import Calibration
 from lift3d_rl.envs.transforms import CropBox, DepthToPointCloud, FarthestPointSample
 
-__all__ = ["CloudBuilder", "sample_recorded_cloud"]
+__all__ = ["CloudBuilder", "sample_recorded_cloud", "sample_recorded_points"]
 
 
 class CloudBuilder:
@@ -76,12 +78,27 @@ def sample_recorded_cloud(points: np.ndarray | torch.Tensor, num_points: int, *,
                           fps_method: str = "bucket") -> tuple[torch.Tensor, torch.Tensor]:
     """A cloud recorded as points ``(P, 3 or more)`` (DP3): xyz cropped to the box (when
     given), then FPS to ``num_points``, with the simulator stack's transforms. Returns
-    ``((num_points, 3), (1,) valid point count)``."""
-    pts = torch.as_tensor(np.asarray(points[..., :3], dtype=np.float32))
-    if crop_low is not None and crop_high is not None:
-        pts = CropBox(crop_low, crop_high)(
-            TensorDict({keys.POINT_CLOUD: pts})).get(keys.POINT_CLOUD)
-    td = FarthestPointSample(num_points, companion_keys=(), method=fps_method)(
-        TensorDict({keys.POINT_CLOUD: pts}))
-    return td.get(keys.POINT_CLOUD), td.get(keys.NUM_VALID_POINTS)
+    ``((num_points, 3), (1,) valid point count)``; channels after xyz are not kept (see
+    :func:`sample_recorded_points` for per-point colour)."""
+    cloud, _, count = sample_recorded_points(points, None, num_points, crop_low=crop_low,
+                                             crop_high=crop_high, fps_method=fps_method)
+    return cloud, count
 
+
+def sample_recorded_points(points: np.ndarray | torch.Tensor,
+                           colors: np.ndarray | torch.Tensor | None, num_points: int, *,
+                           crop_low: Sequence[float] | None, crop_high: Sequence[float] | None,
+                           fps_method: str = "bucket"
+                           ) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor]:
+    """:func:`sample_recorded_cloud` with each point's colour ``(P, 3)`` (or None) kept
+    alongside: the colours of the sampled points are gathered with the same indices.
+    Returns ``((num_points, 3), (num_points, 3) or None, (1,) valid point count)``."""
+    pts = torch.as_tensor(np.asarray(points[..., :3], dtype=np.float32))
+    td = TensorDict({keys.POINT_CLOUD: pts})
+    if colors is not None:
+        td.set(keys.POINT_RGB, torch.as_tensor(np.asarray(colors, dtype=np.float32)))
+    if crop_low is not None and crop_high is not None:
+        td = CropBox(crop_low, crop_high)(td)  # NaN rows; the colours stay, FPS drops them
+    td = FarthestPointSample(num_points, method=fps_method)(td)
+    return (td.get(keys.POINT_CLOUD), td.get(keys.POINT_RGB, None),
+            td.get(keys.NUM_VALID_POINTS))

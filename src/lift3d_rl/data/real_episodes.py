@@ -36,7 +36,9 @@ class RecordedEpisode:
         state: ``(T, S)`` robot state (proprioception), or None.
         depth: ``{camera name: (T, H, W)}`` depth as stored (units: the calibration's).
         rgb: ``{camera name: (T, H, W, 3)}`` uint8, optional.
-        point_cloud: ``(T, P, 3 or 6)`` clouds already made (DP3 zarr), used when no depth.
+        point_cloud: ``(T, P, 3)`` xyz of clouds already made (DP3 zarr), used when no depth.
+        point_rgb: ``(T, P, 3)`` float32 colour in ``[0, 1]`` of each point of
+            ``point_cloud`` (DP3's 6-channel clouds), or None: no colour recorded.
         task: the task text.
     """
 
@@ -47,6 +49,7 @@ class RecordedEpisode:
     depth: dict[str, np.ndarray] = field(default_factory=dict)
     rgb: dict[str, np.ndarray] = field(default_factory=dict)
     point_cloud: np.ndarray | None = None
+    point_rgb: np.ndarray | None = None
     task: str = ""
 
     @property
@@ -72,7 +75,8 @@ class ImportSettings:
         val_episode_ids: hold out exactly these source episodes (overrides both).
         seed: seeds the held-out choice.
         store_depth: also keep the metric depth ``(T, H, W)`` of the first camera.
-        store_pixels: also keep its RGB frames (when recorded).
+        store_pixels: also keep the RGB frames ``(T, H, W, 3)`` uint8 of the first camera
+            (DP3 zarr: ``data/img``) as ``pixels``.
         task: dataset name (default: the first episode's task text, else the source name).
         fps_method: :data:`~lift3d_rl.envs.transforms.FPS_METHODS` entry.
     """
@@ -107,6 +111,12 @@ def check_episode(ep: RecordedEpisode, calibration: Calibration | None,
         lengths[f"{name} frames" if " rgb" not in name else name] = int(arr.shape[0])
     if ep.point_cloud is not None:
         lengths["point_cloud"] = int(ep.point_cloud.shape[0])
+    if ep.point_rgb is not None:
+        if ep.point_cloud is None or ep.point_rgb.shape != ep.point_cloud.shape[:-1] + (3,):
+            raise RecordingError(
+                f"{where}: point colours {tuple(ep.point_rgb.shape)} do not match its "
+                f"points {None if ep.point_cloud is None else tuple(ep.point_cloud.shape)}; "
+                "each point needs one (r, g, b)")
     if len(set(lengths.values())) > 1:
         raise RecordingError(
             f"{where}: its streams disagree in length ({', '.join(f'{k} {v}' for k, v in lengths.items())}); "  # noqa: E501

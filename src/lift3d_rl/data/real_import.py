@@ -3,8 +3,8 @@
 The steps, in order: the target and settings checked (:func:`_check_target`); every
 episode checked and converted (:func:`_convert_episodes`: clouds by
 :class:`~lift3d_rl.data.real_clouds.CloudBuilder` or, for recorded clouds, by
-:func:`~lift3d_rl.data.real_clouds.sample_recorded_cloud`; actions to the training
-representation); the validation split (:func:`_split`); the metadata with the training
+:func:`~lift3d_rl.data.real_clouds.sample_recorded_points`, with their colours; actions to
+the training representation); the validation split (:func:`_split`); the metadata with the training
 split's action stats (:func:`_metadata`); then
 :func:`~lift3d_rl.data.storage.write_dataset`: memory-mapped TensorDicts with the same
 keys as collected demos, sha256 checksums, written to a temporary directory and renamed
@@ -26,7 +26,7 @@ from tqdm.auto import tqdm
 from lift3d_rl import keys
 from lift3d_rl.data.actions import ActionStats
 from lift3d_rl.data.calibration import Calibration
-from lift3d_rl.data.real_clouds import CloudBuilder, sample_recorded_cloud
+from lift3d_rl.data.real_clouds import CloudBuilder, sample_recorded_points
 from lift3d_rl.data.real_episodes import (
     SUITE,
     ImportSettings,
@@ -143,8 +143,8 @@ def _metadata(dst: Path, settings: ImportSettings, calibration: Calibration | No
     crop_low, crop_high = _workspace(settings, splits["train"])
     state = splits["train"].get(keys.ROBOT_STATE, None)
     state_dim = 0 if state is None else int(state.shape[-1])
-    name = settings.task or next((t for t in tasks if t), "") or Path(
-        str(source.get("path", dst.name))).name
+    name = settings.task or next((t for t in tasks if t), "") or str(
+        source.get("name") or Path(str(source.get("path", dst.name))).name)
     camera = "+".join(calibration.names) if calibration is not None else "recorded"
     return {
         "suite": SUITE, "task": name, "tasks": sorted({t for t in tasks if t}),
@@ -178,8 +178,9 @@ def _episode_steps(ep: RecordedEpisode, builder: CloudBuilder | None, settings: 
                    calibration: Calibration | None) -> TensorDict:
     """The demonstration steps of one checked episode (the collected demos' keys)."""
     n = ep.length
+    colours: torch.Tensor | None = None
     if ep.point_cloud is not None and builder is None:
-        clouds, counts = _sample_given_clouds(ep, settings)
+        clouds, colours, counts = _sample_given_clouds(ep, settings)
     else:
         assert builder is not None and calibration is not None
         metres = builder.to_metres([ep.depth[name] for name in calibration.names])
@@ -201,11 +202,14 @@ def _episode_steps(ep: RecordedEpisode, builder: CloudBuilder | None, settings: 
     }, batch_size=[n])
     if ep.state is not None:  # no robot state recorded: no key (a zero-size file cannot map)
         td.set(keys.ROBOT_STATE, torch.from_numpy(np.asarray(ep.state, dtype=np.float32)))
+    if colours is not None:
+        td.set(keys.POINT_RGB, colours.float())
     if settings.store_depth and calibration is not None and ep.depth:
         cal = calibration.cameras[0]
         td.set(keys.DEPTH, torch.from_numpy(cal.to_metres(ep.depth[cal.name])))
-    if settings.store_pixels and calibration is not None and ep.rgb:
-        first = calibration.cameras[0].name
+    if settings.store_pixels and ep.rgb:
+        # the first calibrated camera's frames; recorded clouds (DP3): the one image stream
+        first = calibration.cameras[0].name if calibration is not None else next(iter(ep.rgb))
         if first in ep.rgb:
             td.set(keys.PIXELS, torch.from_numpy(np.ascontiguousarray(ep.rgb[first])))
     return td
@@ -213,13 +217,17 @@ def _episode_steps(ep: RecordedEpisode, builder: CloudBuilder | None, settings: 
 
 
 def _sample_given_clouds(ep: RecordedEpisode, settings: ImportSettings
-                         ) -> tuple[torch.Tensor, torch.Tensor]:
-    """Clouds recorded as points (DP3): crop, then FPS to ``num_points`` (same transforms)."""
+                         ) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor]:
+    """Clouds recorded as points (DP3): crop, then FPS to ``num_points`` (same transforms);
+    each point's colour (when recorded) follows its point."""
     assert ep.point_cloud is not None
-    outs = [sample_recorded_cloud(p, settings.num_points, crop_low=settings.crop_low,
-                                  crop_high=settings.crop_high, fps_method=settings.fps_method)
-            for p in np.asarray(ep.point_cloud)]
-    return torch.stack([c for c, _ in outs]), torch.stack([n for _, n in outs])
+    colours = None if ep.point_rgb is None else np.asarray(ep.point_rgb)
+    outs = [sample_recorded_points(p, None if colours is None else colours[t],
+                                   settings.num_points, crop_low=settings.crop_low,
+                                   crop_high=settings.crop_high, fps_method=settings.fps_method)
+            for t, p in enumerate(np.asarray(ep.point_cloud))]
+    rgb = None if colours is None else torch.stack([c for _, c, _ in outs])  # type: ignore[misc]
+    return torch.stack([p for p, _, _ in outs]), rgb, torch.stack([n for _, _, n in outs])
 
 
 def _held_out(indices: Sequence[int], settings: ImportSettings) -> set[int]:
