@@ -138,6 +138,11 @@ class EncoderConfig:
     # std 0.02, as the official Lift3dCLIP initialises them)
     class_token: str = "backbone"
     normalize: str = "workspace"  # "workspace" (fixed box -> [-1, 1]^3) | "unit_sphere"
+    # Per-point colour (point_rgb, (N, 3) in [0, 1]) as 3 more input channels per point, as
+    # DP3's use_pc_color: pointnet, pointnet_lite, pointnet2 and dp3_encoder read it (the data
+    # must carry it: env.point_rgb=true, or an imported 6-channel DP3 cloud); lift3d (its
+    # tokenizer and lifted ViT see xyz positions only) and the image encoders ignore it.
+    use_color: bool = False
 
 
 @dataclass

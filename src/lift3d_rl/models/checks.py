@@ -10,7 +10,7 @@ from lift3d_rl.checks import at_least, choice, fraction
 from lift3d_rl.config import DiffusionConfig, EncoderConfig, EnvConfig, PolicyConfig
 from lift3d_rl.geometry import NORMALIZATIONS
 from lift3d_rl.models.backbones import BACKBONES
-from lift3d_rl.models.diffusion import PREDICTION_TYPES, SCHEDULERS
+from lift3d_rl.models.diffusion import COLOR_HISTORY_PROBLEM, PREDICTION_TYPES, SCHEDULERS
 from lift3d_rl.models.encoders import ENCODERS
 from lift3d_rl.models.encoders.lift3d import (
     CLASS_TOKENS,
@@ -24,8 +24,11 @@ from lift3d_rl.models.lifting import PLANE_SETS
 from lift3d_rl.models.lora import UPDATE_STRATEGIES, lora_config_problems
 from lift3d_rl.models.policy import POLICIES
 
-__all__ = ["CHECKPOINT_ENCODERS", "checkpoint_problems", "diffusion_problems", "knn_problems",
-           "policy_problems", "tokenizer_stage_points"]
+__all__ = ["CHECKPOINT_ENCODERS", "COLOR_ENCODERS", "checkpoint_problems", "color_problems",
+           "diffusion_problems", "knn_problems", "policy_problems", "tokenizer_stage_points"]
+
+# the encoders that read per-point colour with policy.encoder.use_color (the others ignore it)
+COLOR_ENCODERS = ("pointnet", "pointnet_lite", "pointnet2", "dp3_encoder")
 
 
 def policy_problems(cfg: PolicyConfig) -> list[str]:
@@ -57,7 +60,19 @@ def policy_problems(cfg: PolicyConfig) -> list[str]:
         out.append(f"policy.head.hidden={list(cfg.head.hidden)!r}: widths must be >= 1")
     out += fraction(cfg.head.dropout, "policy.head.dropout")
     out += choice(cfg.name, POLICIES, "policy.name")
+    if cfg.name == "diffusion" and enc.use_color and enc.name in COLOR_ENCODERS:
+        out.append(COLOR_HISTORY_PROBLEM)
     return out + (diffusion_problems(cfg.diffusion) if cfg.name == "diffusion" else [])
+
+
+def color_problems(enc: EncoderConfig, env: EnvConfig, prefix: str = "policy.encoder"
+                   ) -> list[str]:
+    """A colour-reading encoder asked for colour needs an env that renders it."""
+    if enc.use_color and enc.name in COLOR_ENCODERS and not env.point_rgb:
+        return [f"{prefix}.use_color=true: {enc.name} reads per-point colour, which the env "
+                "does not emit; set env.point_rgb=true (a lit RGB render) or "
+                f"{prefix}.use_color=false"]
+    return []
 
 
 def diffusion_problems(cfg: DiffusionConfig, pre: str = "policy.diffusion") -> list[str]:

@@ -185,6 +185,13 @@ class EMA(nn.Module, Generic[_M]):
         self.updates += 1
 
 
+# The observation history holds xyz clouds and robot states only, not point colours.
+COLOR_HISTORY_PROBLEM = ("policy.encoder.use_color=true is not supported with "
+                         "policy.name=diffusion (its observation history carries xyz clouds "
+                         "only); set policy.encoder.use_color=false or use policy.name="
+                         "feedforward")
+
+
 @runtime_checkable
 class _HasEmbedDim(Protocol):
     """What the diffusion policy reads off its encoder (it feeds the encoder itself)."""
@@ -220,6 +227,8 @@ class DiffusionPolicy(nn.Module):
         if not isinstance(encoder, _HasEmbedDim):
             raise TypeError(f"{type(encoder).__name__} has no embed_dim (the size of its "
                             "embedding; see lift3d_rl.models.encoders)")
+        if getattr(encoder, "use_color", False):
+            raise ValueError(COLOR_HISTORY_PROBLEM)
         self.cfg, self.action_dim, self.state_dim = cfg, action_dim, state_dim
         nets: dict[str, nn.Module] = {"encoder": encoder}
         feature = encoder.embed_dim

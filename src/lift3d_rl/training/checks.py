@@ -31,7 +31,7 @@ from lift3d_rl.data.checks import data_problems, dataset_needs_writing
 from lift3d_rl.envs.checks import env_problems, task_envs
 from lift3d_rl.envs.perturb import perturb_problems
 from lift3d_rl.envs.suite import resolve_env_config
-from lift3d_rl.models.checks import knn_problems, policy_problems
+from lift3d_rl.models.checks import color_problems, knn_problems, policy_problems
 from lift3d_rl.models.conditioning import conditioning_problems
 from lift3d_rl.models.token_cache import TOKEN_CACHE_MODES
 from lift3d_rl.training.device import COMPILE_MODES, PRECISIONS
@@ -123,6 +123,7 @@ def check_bc_config(cfg: BCConfig) -> None:
     problems += conditioning_problems(cfg.policy)
     problems += choice(cfg.data.token_cache, TOKEN_CACHE_MODES, "data.token_cache")
     problems += unique([p for env in envs for p in knn_problems(cfg.policy.encoder, env)])
+    problems += unique([p for env in envs for p in color_problems(cfg.policy.encoder, env)])
     problems += [p for p in [eval_seed_overlap(cfg.data, cfg.eval)] if p]
     if problems:
         raise_problems(problems)

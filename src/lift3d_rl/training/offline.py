@@ -45,6 +45,7 @@ from lift3d_rl.data.actions import (
 )
 from lift3d_rl.data.real import load_real_dataset
 from lift3d_rl.models import make_policy_for_env
+from lift3d_rl.models.checks import COLOR_ENCODERS
 from lift3d_rl.training import checkpoint as ckpt
 from lift3d_rl.training import metrics as M
 from lift3d_rl.training.bc import LOSS_KEY, BCObjective, BCUpdater, validation_loss
@@ -264,6 +265,11 @@ def train_offline(cfg: Any) -> dict[str, Any]:
     specs = ds.specs()
     if cfg.policy.use_robot_state and specs.state_dim == 0:
         raise ValueError(f"{cfg.dataset} records no robot state; set policy.use_robot_state=false")
+    if (cfg.policy.encoder.use_color and cfg.policy.encoder.name in COLOR_ENCODERS
+            and keys.POINT_RGB not in ds.train.keys()):
+        raise ValueError(f"{cfg.dataset} has no per-point colour ({keys.POINT_RGB}); set "
+                         "policy.encoder.use_color=false, or import clouds that carry it (a "
+                         "6-channel DP3 data/point_cloud: xyz + rgb)")
     cfg = dataclasses.replace(cfg, env=ds.env_config())
     start = time.perf_counter()
     run, mode = start_run(cfg)

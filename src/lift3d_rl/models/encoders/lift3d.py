@@ -15,6 +15,11 @@ its own ``TensorDictModule`` by :meth:`Lift3DEncoder.td_modules`:
 
 Leading batch dimensions are arbitrary (``(*B, N, 3)`` in, ``(*B, D)`` out), so a single
 env step (``batch_size=[]``) and a replay-buffer batch both work.
+
+Per-point colour is not used: the tokenizer groups and embeds xyz positions and the lifting
+places tokens by their 3D centres, so ``policy.encoder.use_color`` is ignored here (said
+once when the encoder is built); the colour-reading encoders are ``pointnet``,
+``pointnet_lite``, ``pointnet2`` and ``dp3_encoder``.
 """
 
 from __future__ import annotations
@@ -26,6 +31,7 @@ from tensordict.nn import TensorDictModule
 from torch import nn
 
 from lift3d_rl.config import EncoderConfig, ResolvedEnvConfig
+from lift3d_rl.console import say
 from lift3d_rl.geometry import NORMALIZATIONS, normalize_points
 from lift3d_rl.keys import CENTERS, EMBEDDING, POINT_CLOUD, TOKEN_INDEX, TOKENS
 from lift3d_rl.models.backbones import build_backbone, class_position, positional_grid
@@ -251,6 +257,8 @@ class LiftedViT(nn.Module):
 class Lift3DEncoder(nn.Module):
     """Point cloud -> embedding (registry contract: ``in_keys``, ``embed_dim``).
 
+    Reads xyz only (``in_keys = [POINT_CLOUD]``); per-point colour is ignored.
+
     Args:
         tokenize: :class:`PointTokenize`.
         lifted_vit: :class:`LiftedViT`.
@@ -296,6 +304,10 @@ def build(cfg: EncoderConfig, env_cfg: ResolvedEnvConfig) -> Lift3DEncoder:
     _check(cfg.pooling, POOLINGS, "pooling")
     _check(cfg.normalize, NORMALIZATIONS, "normalize")
     _check(cfg.class_token, CLASS_TOKENS, "class_token")
+    if getattr(cfg, "use_color", False):
+        say("policy.encoder.use_color=true is ignored by the lift3d encoder: its tokenizer "
+            "and lifted ViT read xyz positions only (pointnet, pointnet2, dp3_encoder read "
+            "colour)")
     if cfg.positional_embedding == "lifted":  # before any download
         _check(cfg.num_planes, tuple(PLANE_SETS), "num_planes")
     extra = list(cfg.lora.train_extra) if cfg.update == "lora" else []

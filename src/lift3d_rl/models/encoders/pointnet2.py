@@ -19,7 +19,9 @@ the normalised frame (``policy.encoder.normalize``: the official code normalises
 cloud to the unit sphere). The ball query is the source's: the first ``k`` points in index
 order within the radius, short groups padded with the first one found (the clouds come
 out of farthest point sampling, so index order is a spread-out subset of the ball).
-Fewer than 512 / 128 input points use them all as centres.
+Fewer than 512 / 128 input points use them all as centres. With
+``policy.encoder.use_color=true`` each point's colour is its input feature (the source's
+``normal_channel=True`` layout: SA1 reads ``3 + 3`` channels, offset and colour).
 
 One deliberate difference: farthest point sampling starts at index 0 (the source draws a
 random start at every forward pass, in evaluation too), so an evaluation is repeatable.
@@ -136,7 +138,7 @@ class PointNet2Encoder(PointCloudEncoder):
         dropout: float = 0.4,
     ) -> None:
         super().__init__(cfg, env_cfg)
-        blocks, in_dim = [], 0
+        blocks, in_dim = [], self.in_channels - 3  # colour: the first level's point feature
         for level in levels:
             blocks.append(SetAbstraction(level, in_dim))
             in_dim = blocks[-1].out_dim
@@ -151,8 +153,9 @@ class PointNet2Encoder(PointCloudEncoder):
         self.embed_dim = width
 
     def encode(self, xyz: torch.Tensor) -> torch.Tensor:
-        """``(B, N, 3) -> (B, 256)``."""
-        feats = None
+        """``(B, N, 3 or 6) -> (B, 256)``; channels after xyz are point features."""
+        feats = xyz[..., 3:] if xyz.shape[-1] > 3 else None
+        xyz = xyz[..., :3]
         for level in self.levels:
             xyz, feats = level(xyz, feats)
         assert feats is not None  # there is at least one level
