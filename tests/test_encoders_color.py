@@ -150,6 +150,11 @@ def test_offline_training_on_dp3_colours_and_the_error_without_them(tmp_path):
     coloured = import_zarr(GOLDEN / "metaworld_box_slide.zarr", tmp_path / "rgb", settings)
     summary = train_offline(_offline(coloured, tmp_path / "run", use_color=True))
     assert summary["steps"] > 0 and torch.isfinite(torch.tensor(summary["best_val_loss"]))
+    from lift3d_rl.deploy import load_policy
+
+    with pytest.raises(ValueError, match="reads per-point colour.*deployment does not take "
+                                         "yet.*use_color=false"):
+        load_policy(tmp_path / "run")  # a clear refusal, not a KeyError at the first act
     plain = import_zarr(GOLDEN / "xyz_box_slide.zarr", tmp_path / "xyz", settings)
     with pytest.raises(ValueError, match=r"xyz has no per-point colour \(point_rgb\); set "
                                          r"policy.encoder.use_color=false, or import"):

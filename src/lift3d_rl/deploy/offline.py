@@ -45,6 +45,7 @@ from lift3d_rl.deploy.policy import (
 )
 from lift3d_rl.envs.cameras import PinholeCamera
 from lift3d_rl.models import make_policy_for_env
+from lift3d_rl.models.checks import COLOR_ENCODERS
 from lift3d_rl.training.checkpoint import load_model_state
 from lift3d_rl.training.device import resolve_device
 from lift3d_rl.training.offline import DEPLOYMENT, offline_config_from_dict
@@ -349,6 +350,11 @@ def load_offline_policy(ckpt: Path, payload: Mapping[str, Any], *,
     from the recorded layout and the checkpoint's action stats.
     """
     cfg = offline_config_from_dict(dict(payload["config"]))
+    if cfg.policy.encoder.use_color and cfg.policy.encoder.name in COLOR_ENCODERS:
+        raise ValueError(f"{ckpt}: this run reads per-point colour (policy.encoder.use_color="
+                         "true), which deployment does not take yet (observations carry xyz "
+                         "clouds or depth); train with policy.encoder.use_color=false to "
+                         "deploy")
     enc = dataclasses.replace(cfg.policy.encoder, pretrained=False, checkpoint=None)
     cfg = dataclasses.replace(cfg, policy=dataclasses.replace(cfg.policy, encoder=enc))
     setup = _setup_of(payload, str(cfg.dataset), ckpt)
