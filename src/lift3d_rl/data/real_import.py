@@ -4,8 +4,9 @@ The steps, in order: the target and settings checked (:func:`_check_target`: ``-
 never overlaps the recording, and only a dataset of ours is ever replaced); every episode
 checked, then converted and staged block by block (:func:`_stage_episode`: clouds by
 :class:`~lift3d_rl.data.real_clouds.CloudBuilder` or, for recorded clouds, by
-:func:`~lift3d_rl.data.real_clouds.sample_recorded_cloud`; actions to the training
-representation); the validation split (:func:`_held_out`); the metadata with the training
+:func:`~lift3d_rl.data.real_clouds.sample_recorded_points`, with their colours;
+actions to the training representation); the validation split (:func:`_held_out`); the
+metadata with the training
 split's action stats (:func:`_metadata`); then
 :class:`~lift3d_rl.data.storage_stream.StreamedDataset` lays out memory-mapped TensorDicts
 with the same keys as collected demos and sha256 checksums, in a temporary directory
@@ -37,7 +38,7 @@ from tqdm.auto import tqdm
 from lift3d_rl import keys
 from lift3d_rl.data.actions import ActionStats
 from lift3d_rl.data.calibration import Calibration
-from lift3d_rl.data.real_clouds import CloudBuilder, sample_recorded_cloud
+from lift3d_rl.data.real_clouds import CloudBuilder, sample_recorded_points
 from lift3d_rl.data.real_diagnose import no_point_error, no_recorded_point_error
 from lift3d_rl.data.real_episodes import (
     SUITE,
@@ -194,26 +195,31 @@ def _stage_episode(ep: RecordedEpisode, builder: CloudBuilder | None,
 
 def _clouds(ep: RecordedEpisode, t0: int, t1: int, builder: CloudBuilder | None,
             settings: ImportSettings, calibration: Calibration | None
-            ) -> tuple[torch.Tensor, torch.Tensor, np.ndarray | None]:
-    """Frames ``t0:t1``: ``((n, num_points, 3) clouds, (n, 1) counts, first camera's metric
-    depth or None)``; a frame without any point raises the diagnosing error."""
+            ) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor, np.ndarray | None]:
+    """Frames ``t0:t1``: ``((n, num_points, 3) clouds, (n, num_points, 3) colours of recorded
+    coloured clouds or None, (n, 1) counts, first camera's metric depth or None)``; a frame
+    without any point raises the diagnosing error."""
     where = f"episode {ep.index} ({ep.source})"
     if builder is None:
         assert ep.point_cloud is not None
         recorded = np.asarray(ep.point_cloud[t0:t1])
+        colours = None if ep.point_rgb is None else np.asarray(ep.point_rgb[t0:t1])
         outs = []
-        for t, p in enumerate(recorded, start=t0):
-            try:
-                outs.append(sample_recorded_cloud(p, settings.num_points,
-                                                  crop_low=settings.crop_low,
-                                                  crop_high=settings.crop_high,
-                                                  fps_method=settings.fps_method))
+        for t, p in enumerate(recorded):
+            try:  # each point's colour (when recorded) follows its point through crop and FPS
+                outs.append(sample_recorded_points(p, None if colours is None else colours[t],
+                                                   settings.num_points,
+                                                   crop_low=settings.crop_low,
+                                                   crop_high=settings.crop_high,
+                                                   fps_method=settings.fps_method))
             except ValueError as err:
                 if "no valid point" not in str(err):
                     raise
-                raise no_recorded_point_error(where, t, p, settings.crop_low,
+                raise no_recorded_point_error(where, t0 + t, p, settings.crop_low,
                                               settings.crop_high) from None
-        return (torch.stack([c for c, _ in outs]), torch.stack([k for _, k in outs]), None)
+        rgb = None if colours is None else torch.stack([_given(c) for _, c, _ in outs])
+        return (torch.stack([c for c, _, _ in outs]), rgb,
+                torch.stack([k for _, _, k in outs]), None)
     assert calibration is not None
     raw = [np.asarray(ep.depth[name][t0:t1]) for name in calibration.names]
     metres = builder.to_metres(raw)
@@ -228,7 +234,13 @@ def _clouds(ep: RecordedEpisode, t0: int, t1: int, builder: CloudBuilder | None,
                                  settings.crop_low, settings.crop_high) from None
         clouds.append(cloud)
         counts.append([k])
-    return torch.stack(clouds), torch.tensor(counts, dtype=torch.int64), metres[0]
+    return torch.stack(clouds), None, torch.tensor(counts, dtype=torch.int64), metres[0]
+
+
+def _given(colour: torch.Tensor | None) -> torch.Tensor:
+    """A sampled cloud's colours, which :func:`sample_recorded_points` returns when given."""
+    assert colour is not None
+    return colour
 
 
 def _block_steps(ep: RecordedEpisode, t0: int, t1: int, builder: CloudBuilder | None,
@@ -236,7 +248,7 @@ def _block_steps(ep: RecordedEpisode, t0: int, t1: int, builder: CloudBuilder | 
                  actions: torch.Tensor) -> TensorDict:
     """The demonstration steps ``t0:t1`` of one checked episode (the collected demos' keys)."""
     n = t1 - t0
-    clouds, counts, depth_m = _clouds(ep, t0, t1, builder, settings, calibration)
+    clouds, colours, counts, depth_m = _clouds(ep, t0, t1, builder, settings, calibration)
     last = torch.zeros(n, 1, dtype=torch.bool)
     last[-1] = t1 == ep.length
     td = TensorDict({
@@ -252,10 +264,13 @@ def _block_steps(ep: RecordedEpisode, t0: int, t1: int, builder: CloudBuilder | 
     }, batch_size=[n])
     if ep.state is not None:  # no robot state recorded: no key (a zero-size file cannot map)
         td.set(keys.ROBOT_STATE, torch.from_numpy(np.asarray(ep.state[t0:t1], dtype=np.float32)))
+    if colours is not None:
+        td.set(keys.POINT_RGB, colours.float())
     if settings.store_depth and depth_m is not None:
         td.set(keys.DEPTH, torch.from_numpy(depth_m))
-    if settings.store_pixels and calibration is not None and ep.rgb:
-        first = calibration.cameras[0].name
+    if settings.store_pixels and ep.rgb:
+        # the first calibrated camera's frames; recorded clouds (DP3): the one image stream
+        first = calibration.cameras[0].name if calibration is not None else next(iter(ep.rgb))
         if first in ep.rgb:
             td.set(keys.PIXELS, torch.from_numpy(np.ascontiguousarray(ep.rgb[first][t0:t1])))
     return td
@@ -275,8 +290,8 @@ def _metadata(dst: Path, settings: ImportSettings, calibration: Calibration | No
     state = keys_info.get(keys.ROBOT_STATE)
     state_dim = 0 if state is None else int(state["shape"][-1])
     tasks = [e.task for v in parts.values() for e in v]
-    name = settings.task or next((t for t in tasks if t), "") or Path(
-        str(source.get("path", dst.name))).name
+    name = settings.task or next((t for t in tasks if t), "") or str(
+        source.get("name") or Path(str(source.get("path", dst.name))).name)
     camera = "+".join(calibration.names) if calibration is not None else "recorded"
     return {
         "suite": SUITE, "task": name, "tasks": sorted({t for t in tasks if t}),
