@@ -217,7 +217,8 @@ def _write_dp3(path: Path, fmt: int, lengths=LENGTHS, *, channels: int = 6, dept
     total = sum(lengths)
     rng = np.random.default_rng(1)
     cloud = rng.uniform(-0.3, 0.3, (total, 300, channels)).astype(np.float32)
-    cloud[..., 3:] = rng.integers(0, 256, (total, 300, channels - 3))
+    if channels > 3:
+        cloud[..., 3:] = rng.integers(0, 256, (total, 300, channels - 3))
     g.create_array("data/point_cloud", data=cloud, chunks=(10, 300, channels), **kw)
     if img is not None:
         g.create_array("data/img", data=img, **kw)

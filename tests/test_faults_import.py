@@ -412,8 +412,8 @@ def test_episode_ends_not_1d_and_two_channel_clouds_are_named(tmp_path):
                                              r"must be 1-D"):
         import_zarr(src, tmp_path / "out", ImportSettings(num_points=32))
     src, _ = _write_dp3(tmp_path / "b.zarr", 2, channels=2)
-    with pytest.raises(RecordingError, match=r"b.zarr: data/point_cloud has shape \(18, 300, 2\)"
-                                             r"; a DP3 buffer stores \(T, P, 3\)"):
+    with pytest.raises(RecordingError, match=r"b.zarr/data/point_cloud has shape \(18, 300, 2\)"
+                                             r"; DP3 clouds are \(T, P, 3\) xyz"):
         import_zarr(src, tmp_path / "out", ImportSettings(num_points=32))
 
 

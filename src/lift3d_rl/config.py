@@ -531,6 +531,8 @@ def upgrade_config_dict(d: dict) -> dict:
         if "lifting" not in encoder:
             encoder["lifting"] = "mirror" if encoder.get("name") == "lift3d" else "auto"
         encoder.setdefault("class_token", "backbone")  # the only behaviour before the option
+    if isinstance(encoder, dict):  # saved before the colour option: no encoder read colour
+        encoder.setdefault("use_color", False)
     if "policy" in out:  # BC runs saved before augmentation / perturbed evaluation: both off
         out.setdefault("augment", dataclasses.asdict(AugmentConfig()))
         if isinstance(out.get("eval"), dict):
