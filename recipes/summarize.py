@@ -26,7 +26,8 @@ of our best success next to the paper's Table 6 number per task and group
 ``--robustness``: instead, the perturbed-evaluation table (success on the original scene
 and under each ``eval.perturb`` factor, with absolute and relative drops, per method and
 task) from the ``recipes/eval_metaworld.py`` JSONs under the paths, written to
-``robustness.md``, ``robustness.csv`` and ``robustness.png``.
+``robustness.md``, ``robustness.csv`` and ``robustness.png`` (under ``--out``, with the same
+default).
 """
 
 from __future__ import annotations
@@ -35,6 +36,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from lift3d_rl.atomic import write_text_atomic
 from lift3d_rl.envs.benchmark import BENCHMARKS
 from lift3d_rl.reporting import build_tables, load_runs, suite_tasks, write_outputs
 
@@ -97,18 +99,13 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _robustness(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
     from lift3d_rl.reporting.robustness import load_evaluations, robustness_table
 
     table = robustness_table(load_evaluations(args.runs))
     print(table.markdown())
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    md = out / "robustness.md"
-    md.with_suffix(".md.tmp").write_text(table.markdown() + "\n")
-    md.with_suffix(".md.tmp").replace(md)
-    paths = [md, table.write_csv(out / "robustness.csv")]
+    out = Path(args.out) if args.out else _default_out(args.runs[0])
+    paths = [write_text_atomic(table.markdown() + "\n", out / "robustness.md"),
+             table.write_csv(out / "robustness.csv")]
     if not args.no_plot:
         paths.append(table.plot(out / "robustness.png"))
     for path in paths:

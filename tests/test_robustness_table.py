@@ -71,3 +71,15 @@ def test_summarize_writes_the_table_csv_and_plot(tmp_path, capsys):
     assert (out / "robustness.md").read_text().startswith("### Perturbed evaluation")
     with pytest.raises(FileNotFoundError, match="no evaluation results"):
         load_evaluations([tmp_path / "out"])
+
+
+def test_summarize_robustness_without_out_writes_beside_the_runs(tmp_path, capsys):
+    """No ``--out``: the default ``<first runs argument>/results`` (was a TypeError)."""
+    runs = tmp_path / "runs"
+    runs.mkdir()
+    assert _summarize().main([str(_runs(runs)), "--robustness", "--no-plot"]) == 0
+    out = runs / "results"
+    assert (out / "robustness.md").read_text().startswith("### Perturbed evaluation")
+    assert len(list(csv.DictReader((out / "robustness.csv").open()))) == 12
+    assert sorted(p.name for p in out.iterdir()) == ["robustness.csv", "robustness.md"]
+    assert f"wrote {out / 'robustness.md'}" in capsys.readouterr().out

@@ -19,6 +19,7 @@ from collections.abc import Iterable, Sequence
 from pathlib import Path
 
 from lift3d_rl import metrics as M
+from lift3d_rl.atomic import atomic_path
 from lift3d_rl.reporting.runs import method_label
 
 __all__ = ["Evaluation", "RobustnessTable", "load_evaluations", "robustness_table"]
@@ -141,14 +142,12 @@ class RobustnessTable:
 
     def write_csv(self, path: str | os.PathLike) -> Path:
         path = Path(path)
-        tmp = path.with_suffix(".csv.tmp")
-        with tmp.open("w", newline="") as fh:
+        with atomic_path(path) as tmp, tmp.open("w", newline="") as fh:
             w = csv.writer(fh)
             w.writerow(["method", "task", "factor", "success_rate", "episodes", "drop_points",
                         "relative_drop_percent"])
             for row in self.cells():
                 w.writerow(["" if v is None else v for v in row])
-        tmp.replace(path)
         return path
 
     def plot(self, path: str | os.PathLike) -> Path:
@@ -175,10 +174,9 @@ class RobustnessTable:
         ax.set_title("Perturbed evaluation (mean over tasks)")
         fig.tight_layout()
         path = Path(path)
-        tmp = path.with_name(path.stem + ".tmp.png")
-        fig.savefig(tmp, dpi=120)
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, format="png", dpi=120)
         plt.close(fig)
-        tmp.replace(path)
         return path
 
 
