@@ -85,6 +85,28 @@ def test_split_run_dir_and_cli(dataset: Path, tmp_path: Path, capsys):
     assert "neither a dataset" in capsys.readouterr().err
 
 
+def test_load_episode_takes_a_str_path_as_a_path(dataset: Path):
+    from lift3d_rl.data.view import load_episode
+
+    by_str, by_path = load_episode(str(dataset), "train", 1), load_episode(dataset, "train", 1)
+    assert by_str.batch_size == torch.Size([STEPS])
+    assert torch.equal(by_str[keys.POINT_CLOUD], by_path[keys.POINT_CLOUD])
+    assert set(by_str[keys.EPISODE].reshape(-1).tolist()) == {1}
+    with pytest.raises(ValueError, match=r"has no split 'test'"):
+        load_episode(str(dataset), "test", 0)
+
+
+def test_rerun_app_ids_are_entry_names():
+    """Rerun renames (and warns about) an id with '/' or '.': ours have neither."""
+    import re
+
+    from lift3d_rl.data.view import rerun_app_id
+
+    app_id = rerun_app_id("data/demos/button-press_corner_1.5cm", "val", 2)
+    assert re.fullmatch(r"[A-Za-z0-9_-]+", app_id), app_id
+    assert app_id == "lift3d_rl-button-press_corner_1-5cm-val-episode2"
+
+
 def test_bad_episode_names_the_ones_there_are(dataset: Path, tmp_path: Path):
     with pytest.raises(ValueError, match=r"no episode 9 .* episodes: 0..1 \(2\)"):
         export_episode(dataset, tmp_path / "x", episode=9)

@@ -83,11 +83,12 @@ def test_rerun_save_writes_the_episode_to_a_recording(dataset, tmp_path):
 def test_rerun_viewer_path_logs_the_same_episode(dataset, tmp_path, monkeypatch):
     from lift3d_rl.data.view import load_episode
 
-    out, spawned = tmp_path / "viewer.rrd", []
+    out, spawned, app_ids = tmp_path / "viewer.rrd", [], []
     real_init = rr.init
 
     def init_without_window(app_id, *, spawn=False, **kw):
         spawned.append(spawn)
+        app_ids.append(app_id)
         real_init(app_id, spawn=False, **kw)
         rr.save(str(out))  # what the viewer would have received
 
@@ -96,6 +97,7 @@ def test_rerun_viewer_path_logs_the_same_episode(dataset, tmp_path, monkeypatch)
     assert _recipe().main([str(run_dir), "--split", "val", "--rerun"]) == 0
     rr.disconnect()
     assert spawned == [True]
+    assert app_ids == [f"lift3d_rl-{dataset.name}-val-episode0"]  # no '/': rerun warns on it
     recording = _read(out)
     _check(recording, load_episode(dataset, "val", 0))
     assert "/camera/image" not in recording  # the val split has no pixels

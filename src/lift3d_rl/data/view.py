@@ -16,6 +16,7 @@ the whole episode to the rerun viewer (or an ``.rrd`` file): cloud, image, actio
 from __future__ import annotations
 
 import json
+import re
 import os
 from pathlib import Path
 from typing import Any
@@ -86,12 +87,13 @@ def resolve_dataset(path: str | os.PathLike, split: str = "train",
         "data/demos/button-press_corner_1024pts_224px (python recipes/collect_metaworld.py)")
 
 
-def load_episode(dataset: Path, split: str, episode: int) -> TensorDictBase:
+def load_episode(dataset: str | os.PathLike, split: str, episode: int) -> TensorDictBase:
     """The steps of ``episode`` (value of the ``episode`` key) in ``dataset/split``, in order.
 
     Raises:
         ValueError: an unknown split or episode (names the ones there are).
     """
+    dataset = Path(dataset)
     verify_files(dataset, _metadata(dataset),  # a flipped byte is refused, as training does
                  redo="delete it and collect (or import) it again")
     if not (dataset / split).is_dir():
@@ -141,13 +143,14 @@ def _colours(td: TensorDictBase) -> np.ndarray | None:
     return None if rgb is None else (np.clip(rgb, 0, 1) * 255).round().astype(np.uint8)
 
 
-def episode_sheet(td: TensorDictBase, steps: list[int], path: Path, title: str,
+def episode_sheet(td: TensorDictBase, steps: list[int], path: str | os.PathLike, title: str,
                   action_names: list[str] | None = None) -> Path:
     """The PNG sheet: one row per step (image | oblique | top), then actions and state.
 
     Without stored RGB the stored depth map (imported recordings) is shown instead."""
     import matplotlib
 
+    path = Path(path)
     matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
 
@@ -203,8 +206,9 @@ def episode_sheet(td: TensorDictBase, steps: list[int], path: Path, title: str,
     return path
 
 
-def episode_video(td: TensorDictBase, path: Path, fps: int = 20) -> Path:
+def episode_video(td: TensorDictBase, path: str | os.PathLike, fps: int = 20) -> Path:
     """Every step as camera image (if stored) | point cloud, as an MP4."""
+    path = Path(path)
     clouds, pixels = _clouds(td), _np(td, keys.PIXELS)
     bounds = cloud_bounds(clouds)
     size = pixels.shape[1] if pixels is not None else 224
@@ -239,6 +243,20 @@ def export_episode(dataset: str | os.PathLike, out: str | os.PathLike, *, episod
     return written
 
 
+def rerun_app_id(dataset: str | os.PathLike, split: str, episode: int) -> str:
+    """The rerun application id of an episode's recording.
+
+    Rerun ids are entry names (letters, digits, ``_`` and ``-``); any other character
+    (a ``/``, a ``.``) makes rerun rename the id and warn on every save.
+
+    Examples:
+        >>> rerun_app_id("data/demos/reach_corner_1024pts", "train", 3)
+        'lift3d_rl-reach_corner_1024pts-train-episode3'
+    """
+    name = f"lift3d_rl-{Path(dataset).name}-{split}-episode{episode}"
+    return re.sub(r"[^A-Za-z0-9_-]+", "-", name)
+
+
 def log_rerun(dataset: str | os.PathLike, *, episode: int = 0, split: str = "train",
               save: str | os.PathLike | None = None, task: str | None = None) -> None:
     """Stream the episode to the rerun viewer (spawned), or to an ``.rrd`` file ``save``.
@@ -253,7 +271,7 @@ def log_rerun(dataset: str | os.PathLike, *, episode: int = 0, split: str = "tra
                           "rerun-sdk); without it, use the PNG/MP4/PLY export") from err
     root, split = resolve_dataset(dataset, split, task)
     td = load_episode(root, split, episode)
-    rr.init(f"lift3d_rl/{root.name}/{split}/episode{episode}", spawn=save is None)
+    rr.init(rerun_app_id(root, split, episode), spawn=save is None)
     if save is not None:
         rr.save(str(save))
     clouds, pixels, rgb = _clouds(td), _np(td, keys.PIXELS), _colours(td)
