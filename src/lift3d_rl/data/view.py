@@ -16,8 +16,8 @@ the whole episode to the rerun viewer (or an ``.rrd`` file): cloud, image, actio
 from __future__ import annotations
 
 import json
-import re
 import os
+import re
 from pathlib import Path
 from typing import Any
 
