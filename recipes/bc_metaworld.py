@@ -1,6 +1,6 @@
 """Behaviour cloning of a point-cloud policy on MetaWorld, with periodic evaluation.
 
-    python recipes/bc_metaworld.py                                  # quickstart (CPU, ~20 min)
+    python recipes/bc_metaworld.py                               # quickstart (3-4 min, 2 CPU cores)
     python recipes/bc_metaworld.py --config-name paper env.task=assembly
     python recipes/bc_metaworld.py env.task=drawer-open policy.encoder.name=pointnet
     python recipes/bc_metaworld.py 'env.task=[reach,assembly]'      # one policy, two tasks

@@ -95,3 +95,14 @@ def test_readme_block_runs_as_written(block: Block, tmp_path):
     where = f"README.md:{block.line}"
     assert out.returncode == 0, f"{where} failed:\n{out.stderr[-4000:]}"
     assert "Traceback" not in out.stderr, f"{where} printed a traceback:\n{out.stderr[-4000:]}"
+
+
+def test_the_recipe_docstring_gives_the_readmes_quickstart_time():
+    """``recipes/bc_metaworld.py``'s usage line quotes the time the README measured."""
+    readme = (ROOT / "README.md").read_text()
+    measured = re.search(r"the quickstart takes (\d+-\d+) minutes", readme)
+    assert measured, "the README no longer states the quickstart's time"
+    usage = next(line for line in (ROOT / "recipes" / "bc_metaworld.py").read_text().splitlines()
+                 if "# quickstart" in line)
+    stated = re.search(r"(\d+(?:-\d+)?) min", usage)
+    assert stated and stated.group(1) == measured.group(1), (usage, measured.group(0))
