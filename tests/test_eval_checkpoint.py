@@ -159,3 +159,19 @@ def test_a_task_list_override_evaluates_each_task(run, tmp_path, capsys):
     assert result["eval/reach/num_episodes"] == result["eval/button-press/num_episodes"] == 1
     with pytest.raises(ConfigError, match="listed more than once"):
         _eval(run, tmp_path / "again", task=["reach", "reach"])  # e.json is never replaced
+
+
+def test_output_with_a_trailing_slash_is_a_directory(run, tmp_path):
+    """``output=<new dir>/``: the results go inside it (was a JSON file named like it)."""
+    cfg = EvalRunConfig(checkpoint=str(run.root), output=str(tmp_path / "results") + "/")
+    cfg.eval.episodes, cfg.eval.videos = 1, 0
+    result = evaluate_checkpoint(cfg, env_factory=make_toy_env,
+                                 policy_factory=TOYS["policy_factory"])
+    assert (tmp_path / "results").is_dir()
+    written = list((tmp_path / "results").iterdir())
+    assert written == [Path(result["output"])]
+    assert written[0].name.startswith("best_button-press_corner_") and written[0].suffix == ".json"
+    assert json.loads(written[0].read_text())["eval/num_episodes"] == 1
+    again = evaluate_checkpoint(cfg, env_factory=make_toy_env,  # an existing directory
+                                policy_factory=TOYS["policy_factory"])
+    assert Path(again["output"]).parent == tmp_path / "results"

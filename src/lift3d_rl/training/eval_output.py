@@ -1,16 +1,37 @@
 """Where an evaluation of a saved checkpoint writes, without ever replacing a user's file.
 
-``output=`` names a new JSON file or an existing directory (a file of this evaluation's
-own goes inside). An existing file is refused before anything is played: it may be the
-checkpoint being evaluated, a run's ``summary.json`` or an earlier evaluation, and
-evaluation output must not destroy any of them.
+``output=`` names a new JSON file, or a directory (an existing one, or any path ending
+in ``/``, created if needed): a file of this evaluation's own goes inside. An existing
+file is refused before anything is played: it may be the checkpoint being evaluated, a
+run's ``summary.json`` or an earlier evaluation, and evaluation output must not destroy
+any of them.
 """
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
-__all__ = ["output_problems", "unused_path"]
+__all__ = ["output_problems", "output_target", "unused_path"]
+
+
+def output_target(output: str | None) -> tuple[Path | None, bool]:
+    """``(path, is_directory)`` of ``output=`` (``(None, False)``: not given).
+
+    A trailing ``/`` says "a directory" even before it exists (``Path`` drops the slash,
+    so ``output=results/`` would otherwise become a file named ``results``).
+
+    Examples:
+        >>> output_target("/nonexistent/results/")
+        (PosixPath('/nonexistent/results'), True)
+        >>> output_target("/nonexistent/results/e.json")
+        (PosixPath('/nonexistent/results/e.json'), False)
+    """
+    if not output:
+        return None, False
+    seps = (os.sep, os.altsep) if os.altsep else (os.sep,)
+    path = Path(output)
+    return path, output.endswith(seps) or path.is_dir()
 
 
 def output_problems(output: Path, checkpoint: Path) -> list[str]:

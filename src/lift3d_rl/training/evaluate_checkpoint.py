@@ -44,7 +44,7 @@ from lift3d_rl.training.checkpoint import (
     load_model_state,
 )
 from lift3d_rl.training.checks import check_eval_config, eval_seed_overlap
-from lift3d_rl.training.eval_output import output_problems, unused_path
+from lift3d_rl.training.eval_output import output_problems, output_target, unused_path
 from lift3d_rl.training.evaluate import EnvFactory, default_env_factory, eval_seeds, evaluate
 from lift3d_rl.training.resume_checks import stage1_problem
 from lift3d_rl.training.run import PolicyFactory, make_policy_default
@@ -83,7 +83,8 @@ class EvalRunConfig:
     env: EnvOverrides = dataclasses.field(default_factory=EnvOverrides)  # type: ignore[valid-type]
     eval: EvalConfig = dataclasses.field(default_factory=EvalConfig)
     device: str = "cpu"
-    # JSON path; default <run dir>/eval/<ckpt>_<task>_<camera>_<time>.json
+    # a JSON path, or a directory (existing, or ending in "/") that receives
+    # <ckpt>_<task>_<camera>_<time>.json; default: <run dir>/eval/
     output: str | None = None
 
 
@@ -262,8 +263,8 @@ def evaluate_checkpoint(cfg: EvalRunConfig, *, env_factory: EnvFactory | None = 
     """
     path = checkpoint_file(cfg.checkpoint)
     run_root = path.parent.parent
-    given = Path(cfg.output) if cfg.output else None
-    out_dir = (given if given.is_dir() else given.parent) if given else run_root / "eval"
+    given, as_dir = output_target(cfg.output)  # "results/": a directory, even a new one
+    out_dir = (given if as_dir else given.parent) if given else run_root / "eval"
     check_eval_config(cfg.eval, cfg.device, str(path), out_dir)
     if given is not None and (problems := output_problems(given, path)):
         raise ConfigError(problems)  # nothing a user has is ever replaced
@@ -316,7 +317,7 @@ def evaluate_checkpoint(cfg: EvalRunConfig, *, env_factory: EnvFactory | None = 
     if "perturbation" in result:  # eval.perturb: the factor names the file too
         tag += f"_{result['perturbation']['factor']}"
     stamped = f"{tag}_{datetime.now():%Y-%m-%d_%H-%M-%S}"
-    if given is None or given.is_dir():
+    if given is None or as_dir:
         out = unused_path((given or run_root / "eval") / f"{stamped}.json")
     else:
         out = unused_path(given)  # only if another process created it meanwhile
