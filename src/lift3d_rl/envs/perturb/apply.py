@@ -44,18 +44,42 @@ def active_factors(cfg: PerturbConfig) -> list[str]:
     return out
 
 
+# offsets beyond these are no viewpoint change a camera can make (a full turn, or a tilt
+# past the vertical; the orbit clamps the elevation to 1..89 degrees above the target)
+CAMERA_LIMITS = {"azimuth": (-180.0, 180.0), "elevation": (-90.0, 90.0)}
+
+
+def unknown_fields(cfg: Any, prefix: str) -> list[str]:
+    """Keys set on ``cfg`` (a dataclass tree) that are none of its fields, e.g. hydra's
+    ``+eval.perturb.blur=3``: accepted by the config, then ignored (an unperturbed run)."""
+    if not dataclasses.is_dataclass(cfg) or isinstance(cfg, type):
+        return []
+    names = [f.name for f in dataclasses.fields(cfg)]
+    out = [f"{prefix}.{k}: unknown option; {prefix} has {names}"
+           for k in vars(cfg) if k not in names and not k.startswith("_")]
+    for name in names:
+        out += unknown_fields(getattr(cfg, name), f"{prefix}.{name}")
+    return out
+
+
 def perturb_problems(cfg: PerturbConfig, prefix: str = "eval.perturb") -> list[str]:
     """Every bad option of ``cfg``, each naming its field (checked before any rollout)."""
-    out = []
+    out = unknown_fields(cfg, prefix)
+    if out:  # the factors are {camera, noise, lighting, distractors, layout} (+ seed)
+        return out
 
-    def rng(values: Any, name: str, low: float = float("-inf")) -> None:
+    def rng(values: Any, name: str, low: float = float("-inf"),
+            high: float = float("inf")) -> None:
         v = list(values)
-        if len(v) != 2 or v[0] > v[1] or v[0] < low:
-            bound = f", low >= {low}" if low > float("-inf") else ""
-            out.append(f"{prefix}.{name}={v}: must be a [low, high] range{bound}")
+        if len(v) != 2 or not all(isinstance(x, int | float) and np.isfinite(x) for x in v) \
+                or v[0] > v[1] or v[0] < low or v[1] > high:
+            bound = (f" within [{low:g}, {high:g}]" if high < float("inf")
+                     else f", low >= {low}" if low > float("-inf") else "")
+            out.append(f"{prefix}.{name}={v}: must be a [low, high] range of finite "
+                       f"numbers{bound}")
 
     for name in ("azimuth", "elevation", "distance"):
-        rng(getattr(cfg.camera, name), f"camera.{name}")
+        rng(getattr(cfg.camera, name), f"camera.{name}", *CAMERA_LIMITS.get(name, ()))
     if cfg.camera.pose not in ("true", "nominal"):
         out.append(f"{prefix}.camera.pose={cfg.camera.pose!r}: must be 'true' or 'nominal'")
     try:
