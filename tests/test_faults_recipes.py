@@ -4,16 +4,23 @@ what was already computed (toy env, no simulator)."""
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import pytest
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
+from test_training_offline import _cfg, dataset  # noqa: F401 (the imported-dataset fixture)
 
 from lift3d_rl.checks import ConfigError
-from lift3d_rl.config import CameraShiftConfig, EvalConfig, PerturbConfig
+from lift3d_rl.config import CameraShiftConfig, EvalConfig, PerturbConfig, register_configs
 from lift3d_rl.training.checks import check_eval_config, eval_problems
 from lift3d_rl.training.evaluate_checkpoint import register_eval_config
+from lift3d_rl.training.offline import (
+    check_offline_config,
+    register_offline_config,
+    train_offline,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -62,3 +69,30 @@ def test_an_unknown_perturbation_factor_is_refused_naming_the_valid_ones(overrid
     if name == "eval.perturb.blur":
         for factor in ("camera", "noise", "lighting", "distractors", "layout"):
             assert f"'{factor}'" in text, factor
+
+
+def _offline_cfg(overrides: list[str]):
+    register_configs()
+    register_offline_config()
+    with initialize_config_dir(str(ROOT / "recipes" / "conf"), version_base="1.3"):
+        return OmegaConf.to_object(compose("offline", overrides=overrides))
+
+
+def test_the_offline_presets_pass_the_up_front_checks():
+    check_offline_config(_offline_cfg(["dataset=x"]))
+    check_offline_config(_offline_cfg(["dataset=x", "+method=pointnet_lite"]))
+
+
+@pytest.mark.parametrize("optim, field", [
+    ({"epochs": 0}, "optim.epochs=0"),  # exited 0 with no checkpoint, best_val_loss NaN
+    ({"lr": -1.0}, "optim.lr=-1.0"),  # failed only after the run directory was claimed
+    ({"schedule": "cosine_typo"}, "optim.schedule='cosine_typo'"),
+])
+def test_offline_bc_refuses_bad_optim_options_before_writing(dataset, tmp_path, optim,  # noqa: F811
+                                                             field):
+    cfg = _cfg(dataset, tmp_path / "run")
+    cfg.optim = dataclasses.replace(cfg.optim, **optim)
+    with pytest.raises(ConfigError, match="nothing was run") as err:
+        train_offline(cfg)
+    assert field in str(err.value), str(err.value)
+    assert not (tmp_path / "run").exists()  # no run directory claimed

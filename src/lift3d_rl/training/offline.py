@@ -25,6 +25,7 @@ FPS, action layout), so :func:`lift3d_rl.deploy.load_policy` deploys the run fro
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -35,6 +36,7 @@ from tensordict.nn import TensorDictModuleBase
 
 from lift3d_rl import keys
 from lift3d_rl.atomic import atomic_path
+from lift3d_rl.checks import at_least, raise_problems
 from lift3d_rl.config import BCConfig, upgrade_config_dict
 from lift3d_rl.data.actions import (
     ActionLayout,
@@ -45,9 +47,11 @@ from lift3d_rl.data.actions import (
 )
 from lift3d_rl.data.real import load_real_dataset
 from lift3d_rl.models import make_policy_for_env
+from lift3d_rl.models.checks import policy_problems
 from lift3d_rl.training import checkpoint as ckpt
 from lift3d_rl.training import metrics as M
 from lift3d_rl.training.bc import LOSS_KEY, BCObjective, BCUpdater, validation_loss
+from lift3d_rl.training.checks import logger_problems, optim_problems, run_problems
 from lift3d_rl.training.device import autocast, resolve_device
 from lift3d_rl.training.logger import close_logger
 from lift3d_rl.training.loop import fit, start_run
@@ -55,7 +59,7 @@ from lift3d_rl.training.optim import FINITE_CHECK_EVERY
 from lift3d_rl.training.rundir import write_json_atomic
 
 __all__ = ["DEPLOYMENT", "OfflineBCConfig", "OfflineBCObjective", "RotationAwareLoss",
-           "offline_config_from_dict", "train_offline"]
+           "check_offline_config", "offline_config_from_dict", "train_offline"]
 
 REPLAY_PLOT = "replay.png"
 DEPLOYMENT = "deployment"  # checkpoint entry: the recording's setup (RecordingSetup.to_dict)
@@ -249,6 +253,23 @@ def as_offline_config(cfg: Any) -> OfflineBCConfig:
     return cfg
 
 
+def check_offline_config(cfg: OfflineBCConfig) -> None:
+    """The checks of the BC recipe that apply without a simulator, before anything is written.
+
+    Raises:
+        ConfigError: listing every invalid option (``optim.epochs=0``, ``optim.lr=-1``, an
+            unknown ``optim.schedule``, policy names, ``run_dir``, ...), its value and what is
+            allowed.
+    """
+    problems = optim_problems(cfg.optim) + at_least(cfg.eval.every_epochs, 1, "eval.every_epochs")
+    problems += logger_problems(cfg.logger) + policy_problems(cfg.policy) + run_problems(cfg)
+    problems += at_least(cfg.replay_episodes, 0, "replay_episodes")
+    if not (isinstance(cfg.rotation_weight, int | float) and cfg.rotation_weight > 0
+            and math.isfinite(cfg.rotation_weight)):
+        problems.append(f"rotation_weight={cfg.rotation_weight!r}: must be a finite number > 0")
+    raise_problems(problems)
+
+
 def train_offline(cfg: Any) -> dict[str, Any]:
     """Train ``cfg.policy`` on the imported dataset ``cfg.dataset``; returns the summary.
 
@@ -257,6 +278,7 @@ def train_offline(cfg: Any) -> dict[str, Any]:
         errors of the last evaluation, the replay plot's path, run facts.
     """
     cfg = as_offline_config(cfg)
+    check_offline_config(cfg)  # before the dataset is read or a run directory claimed
     ds = load_real_dataset(cfg.dataset, verify=cfg.verify)
     if ds.val.batch_size[0] == 0:
         raise ValueError(f"{cfg.dataset} holds no held-out episodes; import it again with "
