@@ -5,15 +5,23 @@ what was already computed (toy env, no simulator)."""
 from __future__ import annotations
 
 import dataclasses
+import os
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import pytest
+import torch
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 from test_training_offline import _cfg, dataset  # noqa: F401 (the imported-dataset fixture)
+from test_training_toys import make_toy_env, tiny_bc_config, toy_data_factory, toy_policy_factory
 
 from lift3d_rl.checks import ConfigError
 from lift3d_rl.config import CameraShiftConfig, EvalConfig, PerturbConfig, register_configs
+from lift3d_rl.training import RunDir, load_checkpoint, train
 from lift3d_rl.training.checks import check_eval_config, eval_problems
 from lift3d_rl.training.evaluate_checkpoint import register_eval_config
 from lift3d_rl.training.offline import (
@@ -23,6 +31,7 @@ from lift3d_rl.training.offline import (
 )
 
 ROOT = Path(__file__).resolve().parents[1]
+ENV = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT / "src"), str(ROOT / "tests")])}
 
 
 def _eval_cfg(overrides: list[str]):
@@ -96,3 +105,69 @@ def test_offline_bc_refuses_bad_optim_options_before_writing(dataset, tmp_path, 
         train_offline(cfg)
     assert field in str(err.value), str(err.value)
     assert not (tmp_path / "run").exists()  # no run directory claimed
+
+
+class InterruptAtEvaluation:
+    """``make_env`` stand-in that raises ``KeyboardInterrupt`` (a Ctrl-C) when the env of
+    evaluation number ``at`` is built (one build per evaluation: no kept workers)."""
+
+    def __init__(self, at: int) -> None:
+        self.at, self.calls = at, 0
+
+    def __call__(self, cfg, **kw):
+        self.calls += 1
+        if self.calls == self.at:
+            raise KeyboardInterrupt
+        return make_toy_env(cfg, **kw)
+
+
+def _toy_run(tmp_path: Path, name: str, **over):
+    cfg = tiny_bc_config(tmp_path / name, **{"optim.epochs": 3, "eval.episodes": 2,
+                                             "eval.num_envs": 1, "eval.videos": 0,
+                                             "eval.persistent_workers": False, **over})
+    cfg.run_dir = str(tmp_path / name)
+    return cfg
+
+
+def test_ctrl_c_in_an_evaluation_keeps_the_epoch_and_resume_evaluates_it(tmp_path, capsys):
+    """The epoch's last.pt came after its evaluation: a Ctrl-C there lost the epoch."""
+    cfg = _toy_run(tmp_path, "run")
+    with pytest.raises(KeyboardInterrupt):
+        train(cfg, env_factory=InterruptAtEvaluation(at=2), policy_factory=toy_policy_factory,
+              data_factory=toy_data_factory)
+    run = RunDir(cfg.run_dir)
+    counters = load_checkpoint(run.last)["counters"]
+    assert counters["epoch"] == 2 and counters["num_evals"] == 1  # epoch 2 trained, kept
+    assert counters["pending_row"]["epoch"] == 2
+    assert f"resume with: resume={run.root}" in capsys.readouterr().err
+    resumed = train(dataclasses.replace(cfg, resume=str(run.root)), env_factory=make_toy_env,
+                    policy_factory=toy_policy_factory, data_factory=toy_data_factory)
+    whole = train(_toy_run(tmp_path, "whole"), env_factory=make_toy_env,
+                  policy_factory=toy_policy_factory, data_factory=toy_data_factory)
+    for key in ("best_success_rate", "best_epoch", "last_success_rate", "num_evals",
+                "epochs_completed", "steps"):
+        assert resumed[key] == whole[key], key
+    assert [r["epoch"] for r in load_checkpoint(run.last)["counters"]["rows"]] == [1, 2, 3]
+    a = load_checkpoint(run.last)["model"]
+    b = load_checkpoint(RunDir(tmp_path / "whole").last)["model"]
+    assert all(torch.equal(a[k], b[k]) for k in a)  # the same weights as without the Ctrl-C
+
+
+def test_the_success_rate_is_saved_before_the_videos(tmp_path, monkeypatch):
+    """A full disk while the videos are written lost summary.json (the success rate)."""
+    import errno
+
+    from lift3d_rl.training import run as run_module
+
+    def no_space(*args, **kwargs):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(run_module, "record_videos", no_space)
+    cfg = _toy_run(tmp_path, "run", **{"optim.epochs": 1, "eval.videos": 1})
+    with pytest.raises(OSError, match="results are saved in .*summary.json") as err:
+        train(cfg, env_factory=make_toy_env, policy_factory=toy_policy_factory,
+              data_factory=toy_data_factory)
+    assert err.value.errno == errno.ENOSPC
+    summary = RunDir(cfg.run_dir).read_summary()
+    assert summary["best_success_rate"] is not None and summary["epochs_completed"] == 1
+    assert (tmp_path / "run" / "metrics.csv").is_file()

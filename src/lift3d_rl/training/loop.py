@@ -178,6 +178,9 @@ class TrainState:
     # sums of update()'s scalars over the steps done in the unfinished epoch, so that a
     # resumed epoch logs the mean of all its steps, as an uninterrupted run does
     epoch_sums: dict[str, float] = dataclasses.field(default_factory=dict)
+    # the training row of an epoch whose evaluation had not finished when last.pt was
+    # saved (it is saved before evaluating): a resumed run evaluates and records it first
+    pending_row: dict[str, Any] | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -364,6 +367,7 @@ class _Fit:
         self.max_steps = (cfg.optim.max_steps if cfg.optim.max_steps is not None
                           else float("inf"))
         self.every = cfg.checkpoint_every_steps
+        self.improved = False  # the last evaluation's score beat the best (best.pt due)
 
     def save(self, path: Any, rng_state: dict[str, Any]) -> None:
         _save(path, self.cfg, self.state, self.objective, rng_state)
@@ -375,6 +379,14 @@ class _Fit:
         self.bar = console.progress(desc="epochs", total=cfg.optim.epochs, unit="epoch",
                                     disable=not self.show)
         self.bar.update(state.epoch)
+        if state.pending_row is not None:  # interrupted during that epoch's evaluation
+            row, rng = dict(state.pending_row), ckpt.get_rng_state()  # last.pt restored both
+            done = state.epoch >= cfg.optim.epochs or state.step >= self.max_steps
+            self.record(row, self.evaluate(row, rng), rng)
+            if done:
+                self.bar.close()
+                state.elapsed_s = self.elapsed_before + time.perf_counter() - self.start
+                return state
         for epoch in range(state.epoch, cfg.optim.epochs):
             trained = self.train_epoch(epoch)
             distributed.broadcast_module(self.objective.model, buffers_only=True)
@@ -387,6 +399,9 @@ class _Fit:
             media: dict[str, Any] = {}
             if done or (state.epoch > 0 and state.epoch % self.objective.eval_every_epochs == 0
                         and state.step_in_epoch == 0):
+                # the epoch's training is kept before its evaluation: a Ctrl-C or a crash
+                # there resumes with that evaluation, not with the epoch trained again
+                self.save_before_evaluation(row, rng_after_training)
                 media = self.evaluate(row, rng_after_training)
             self.record(row, media, rng_after_training)
             if done:
@@ -440,6 +455,16 @@ class _Fit:
         self.state.epoch_sums = _floats(sums)
         self.save(self.run.last, ckpt.get_rng_state())
 
+    def save_before_evaluation(self, row: dict[str, Any], rng_state: dict[str, Any]) -> None:
+        """``last.pt`` with the epoch's training row pending (rank 0)."""
+        self.state.elapsed_s = self.elapsed_before + time.perf_counter() - self.start
+        self.state.pending_row = dict(row)
+        try:
+            if self.info.is_main:
+                self.save(self.run.last, rng_state)
+        finally:
+            self.state.pending_row = None
+
     def epoch_row(self, ep: _EpochPass) -> dict[str, Any]:
         """The epoch's training metrics (means over all its steps), printed on rank 0."""
         state = self.state
@@ -472,10 +497,9 @@ class _Fit:
         state.last_score = float(results[objective.score_key])
         state.last_eval_epoch = state.epoch
         state.num_evals += 1
-        if objective.improved(state.last_score, state.best_score):
+        self.improved = objective.improved(state.last_score, state.best_score)
+        if self.improved:
             state.best_score, state.best_epoch = state.last_score, state.epoch
-            if self.info.is_main:
-                self.save(self.run.best, rng_after_training)
         short = objective.score_key.split("/")[-1]
         self.bar.set_postfix({short: f"{state.last_score:.3g}",
                               "best": f"{state.best_score:.3g}"})
@@ -487,13 +511,18 @@ class _Fit:
 
     def record(self, row: dict[str, Any], media: dict[str, Any],
                rng_after_training: dict[str, Any]) -> None:
-        """The epoch's row into ``metrics.csv`` and the logger, then ``last.pt`` (rank 0)."""
+        """The epoch's row into ``metrics.csv`` and the logger, then ``best.pt`` (if the
+        evaluation improved) and ``last.pt`` (rank 0): the scores are on disk before any
+        checkpoint (a full disk loses no success rate)."""
         state = self.state
         state.elapsed_s = self.elapsed_before + time.perf_counter() - self.start
         row[M.TIME_TOTAL] = state.elapsed_s
+        improved, self.improved = self.improved, False
         if self.info.is_main:
             self.csv.append(row)
             log_metrics(self.logger, row, step=state.step)
             log_media(self.logger, media, step=state.step)
             state.rows = self.csv.rows
+            if improved:
+                self.save(self.run.best, rng_after_training)
             self.save(self.run.last, rng_after_training)

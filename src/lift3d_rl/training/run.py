@@ -193,18 +193,27 @@ def summary(cfg: BCConfig, state: TrainState, policy: torch.nn.Module, wall_s: f
 
 def finish(cfg: BCConfig, run: RunDir, state: TrainState, policy: torch.nn.Module,
            env_factory: EnvFactory | None, logger: Any | None = None) -> dict[str, Any]:
-    """Videos, the success-rate plot and ``summary.json`` (rank 0); returns the summary.
+    """The success-rate plot, ``summary.json``, then the videos (rank 0); returns the summary.
 
-    The plot and the videos also go to ``logger`` (wandb) when there is one.
+    The summary is written before the videos (and again with them): a video that fails (a
+    full disk) loses no success rate. The plot and the videos also go to ``logger`` (wandb)
+    when there is one.
     """
     info = distributed.current()
     result: dict[str, Any] = {}
     t0 = time.perf_counter()
     if info.is_main:
-        videos = record_videos(policy, cfg.env, eval_seeds(cfg.eval)[: cfg.eval.videos],
-                               run.videos, stop_on_success=cfg.eval.stop_on_success,
-                               env_factory=env_factory)
         plot_success_curve(state.rows, run.plot, title=f"{task_label(cfg.env)} ({cfg.env.camera})")
+        result = summary(cfg, state, policy, state.elapsed_s + time.perf_counter() - t0, run, [])
+        write_json_atomic(result, run.summary)
+        try:
+            videos = record_videos(policy, cfg.env, eval_seeds(cfg.eval)[: cfg.eval.videos],
+                                   run.videos, stop_on_success=cfg.eval.stop_on_success,
+                                   env_factory=env_factory)
+        except OSError as err:  # a full disk: ENOSPC, or a broken ffmpeg pipe
+            raise OSError(err.errno, f"writing the videos failed ({err}); the run's results "
+                          f"are saved in {run.summary} and {run.metrics} (without videos). "
+                          "Free space, or set eval.videos=0") from err
         log_media(logger, {M.PLOT_SUCCESS_RATE: run.plot,
                            **{f"{M.VIDEO_PREFIX}{p.relative_to(run.videos).with_suffix('')}": p
                               for p in videos}}, step=state.step)
