@@ -18,10 +18,12 @@ from omegaconf import DictConfig
 
 from lift3d_rl.config import register_configs
 from lift3d_rl.launchers import quiet_schema_matching_warning
-from lift3d_rl.training.recipe import report
+from lift3d_rl.training.recipe import report, run_recipe
 from lift3d_rl.training.recipe import run_bc as main  # the BC recipe's main
+from lift3d_rl.training.rundir import register_output_dir_resolver
 
 register_configs()
+register_output_dir_resolver()  # hydra's run dir (its .hydra/ and log) follows run_dir=
 quiet_schema_matching_warning()
 
 
@@ -31,4 +33,4 @@ def hydra_main(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
-    hydra_main()
+    run_recipe(hydra_main)  # Ctrl-C: the resume line, exit 130, no traceback

@@ -25,9 +25,11 @@ from omegaconf import DictConfig
 
 from lift3d_rl.config import BCConfig, register_configs
 from lift3d_rl.launchers import quiet_schema_matching_warning
-from lift3d_rl.training.recipe import report, run_bc
+from lift3d_rl.training.recipe import report, run_bc, run_recipe
+from lift3d_rl.training.rundir import register_output_dir_resolver
 
 register_configs()
+register_output_dir_resolver()  # hydra's run dir (its .hydra/ and log) follows run_dir=
 quiet_schema_matching_warning()  # hydra/launcher=joblib etc. share the plugins' names
 
 
@@ -42,4 +44,4 @@ def hydra_main(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
-    hydra_main()
+    run_recipe(hydra_main)  # Ctrl-C: the resume line, exit 130, no traceback

@@ -9,8 +9,9 @@
 Each run writes ``config.yaml``, ``checkpoints/{last,best}.pt`` (with the action stats),
 ``metrics.csv`` (validation loss and per-dimension errors in mm / degrees / gripper units
 on held-out episodes), ``replay.png`` (open-loop replay: predicted vs recorded actions)
-and ``summary.json`` into ``runs/offline/<date_time>``; ``resume=<run dir>`` continues a
-run. The loop is :func:`lift3d_rl.training.offline.train_offline`.
+and ``summary.json`` into ``runs/offline/<date_time>`` (or ``run_dir=<dir>``; hydra's
+``.hydra/`` and log go there too); ``resume=<run dir>`` continues a run. The loop is
+:func:`lift3d_rl.training.offline.train_offline`.
 """
 
 from __future__ import annotations
@@ -23,9 +24,12 @@ from omegaconf import DictConfig
 
 from lift3d_rl.config import register_configs
 from lift3d_rl.training.offline import register_offline_config
+from lift3d_rl.training.recipe import run_recipe
+from lift3d_rl.training.rundir import register_output_dir_resolver
 
 register_configs()
 register_offline_config()
+register_output_dir_resolver()  # hydra's run dir (its .hydra/ and log) follows run_dir=
 
 
 def main(cfg: Any) -> dict[str, Any]:
@@ -43,4 +47,4 @@ def hydra_main(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
-    hydra_main()
+    run_recipe(hydra_main)  # Ctrl-C: the resume line, exit 130, no traceback

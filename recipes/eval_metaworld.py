@@ -27,6 +27,7 @@ from lift3d_rl.training.evaluate_checkpoint import (
     evaluate_checkpoint,
     register_eval_config,
 )
+from lift3d_rl.training.recipe import run_recipe
 
 register_eval_config()
 
@@ -39,4 +40,4 @@ def hydra_main(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
-    hydra_main()
+    run_recipe(hydra_main)  # Ctrl-C: exit 130 without a traceback

@@ -31,8 +31,11 @@ from omegaconf import DictConfig
 
 from lift3d_rl.config import PretrainConfig, register_configs
 from lift3d_rl.training.mae import pretrain
+from lift3d_rl.training.recipe import run_recipe
+from lift3d_rl.training.rundir import register_output_dir_resolver
 
 register_configs()
+register_output_dir_resolver()  # hydra's run dir (its .hydra/ and log) follows run_dir=
 
 
 def main(cfg: PretrainConfig | DictConfig) -> dict[str, Any]:
@@ -50,4 +53,4 @@ def hydra_main(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
-    hydra_main()
+    run_recipe(hydra_main)  # Ctrl-C: the resume line, exit 130, no traceback

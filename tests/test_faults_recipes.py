@@ -171,3 +171,85 @@ def test_the_success_rate_is_saved_before_the_videos(tmp_path, monkeypatch):
     summary = RunDir(cfg.run_dir).read_summary()
     assert summary["best_success_rate"] is not None and summary["epochs_completed"] == 1
     assert (tmp_path / "run" / "metrics.csv").is_file()
+
+
+def _recipe(name: str, args: list[str], cwd: Path) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, str(ROOT / "recipes" / name), *args], cwd=cwd,
+                            env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+@pytest.mark.slow  # about 20 s: the recipe's imports, the dataset check, an epoch
+def test_bc_offline_writes_only_into_run_dir_and_ctrl_c_exits_130_quietly(dataset,  # noqa: F811
+                                                                          tmp_path):
+    """hydra's .hydra/ and log went to runs/offline/<date>/ in the current directory, and a
+    Ctrl-C printed a 66-line traceback after the resume line."""
+    cwd, run = tmp_path / "cwd", tmp_path / "elsewhere" / "run"
+    cwd.mkdir()
+    proc = _recipe("bc_offline.py", [f"dataset={dataset}", "+method=pointnet_lite",
+                                     "optim.epochs=100000", "optim.batch_size=8",
+                                     "eval.every_epochs=1", f"run_dir={run}"], cwd)
+    deadline = time.monotonic() + 120
+    while not (run / "checkpoints" / "last.pt").is_file():  # an epoch is done: training
+        assert proc.poll() is None, proc.communicate()[1][-3000:]
+        assert time.monotonic() < deadline, "no checkpoint within 120 s"
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert proc.returncode == 130, err[-3000:]
+    assert "Traceback" not in err and lines, err[-3000:]
+    assert lines[-1].startswith("[lift3d_rl] interrupted; the last checkpoint is"), lines[-3:]
+    assert f"resume={run}" in lines[-1]
+    assert list(cwd.iterdir()) == []  # nothing where the command was started
+    assert (run / ".hydra" / "config.yaml").is_file() and (run / "bc_offline.log").is_file()
+
+
+def test_bc_metaworld_puts_hydras_files_into_run_dir(tmp_path):
+    """Even a run refused up front leaves nothing in the current directory."""
+    cwd, run = tmp_path / "cwd", tmp_path / "elsewhere"
+    cwd.mkdir()
+    proc = _recipe("bc_metaworld.py", [f"run_dir={run}", "optim.epochs=0"], cwd)
+    _, err = proc.communicate(timeout=300)
+    assert proc.returncode == 1 and "optim.epochs=0: must be >= 1" in err, err[-3000:]
+    assert list(cwd.iterdir()) == []
+    assert (run / ".hydra" / "overrides.yaml").is_file()
+
+
+TOY_RECIPE = """
+import os, signal, sys
+from pathlib import Path
+from test_training_toys import make_toy_env, tiny_bc_config, toy_data_factory, toy_policy_factory
+from lift3d_rl.training import train
+from lift3d_rl.training.recipe import run_recipe
+
+builds = []
+
+def env_factory(cfg, **kw):  # Ctrl-C while the second evaluation starts
+    builds.append(1)
+    if len(builds) == 2:
+        os.kill(os.getpid(), signal.SIGINT)
+    return make_toy_env(cfg, **kw)
+
+def main():
+    cfg = tiny_bc_config(Path(sys.argv[1]), **{
+        "optim.epochs": 3, "eval.episodes": 2, "eval.num_envs": 1, "eval.videos": 0,
+        "eval.persistent_workers": False})
+    train(cfg, env_factory=env_factory, policy_factory=toy_policy_factory,
+          data_factory=toy_data_factory)
+
+run_recipe(main)
+"""
+
+
+def test_ctrl_c_prints_the_resume_line_and_exits_130_without_a_traceback(tmp_path):
+    script = tmp_path / "toy_recipe.py"
+    script.write_text(TOY_RECIPE)
+    done = subprocess.run([sys.executable, str(script), str(tmp_path)], env=ENV,
+                          capture_output=True, text=True, timeout=300)
+    lines = [line for line in done.stderr.splitlines() if line.strip()]
+    assert done.returncode == 130, done.stderr[-3000:]
+    assert "Traceback" not in done.stderr and lines, done.stderr[-3000:]
+    assert lines[-1] == (f"[lift3d_rl] interrupted; the last checkpoint is "
+                         f"{tmp_path / 'run' / 'checkpoints' / 'last.pt'}; resume with: "
+                         f"resume={tmp_path / 'run'} (add checkpoint_every_steps=N for resume "
+                         "points inside an epoch)")

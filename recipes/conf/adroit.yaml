@@ -70,7 +70,7 @@ hydra:
   job:
     chdir: false
   run:
-    dir: runs/${logger.exp_name}/${now:%Y-%m-%d_%H-%M-%S-%f}
+    dir: ${lift3d_output_dir:${run_dir},${resume},runs/${logger.exp_name}/${now:%Y-%m-%d_%H-%M-%S-%f}}
   sweep:
     dir: runs/${logger.exp_name}/multirun/${now:%Y-%m-%d_%H-%M-%S-%f}
     subdir: ${hydra.job.num}

@@ -62,15 +62,15 @@ logger:
   exp_name: paper
 
 # Outputs (config.yaml, checkpoints/, metrics.csv, success_rate.png, videos/, summary.json)
-# go to hydra's run dir below (one per job in a -m sweep); run_dir=<dir> writes them
-# elsewhere (hydra's own .hydra/ and log stay in its dir).
+# go to hydra's run dir below (one per job in a -m sweep); run_dir=<dir> (or resume=<dir>)
+# writes them there, hydra's own .hydra/ and log included: nothing lands elsewhere.
 run_dir: null
 
 hydra:
   job:
     chdir: false
   run:
-    dir: runs/${logger.exp_name}/${now:%Y-%m-%d_%H-%M-%S-%f}
+    dir: ${lift3d_output_dir:${run_dir},${resume},runs/${logger.exp_name}/${now:%Y-%m-%d_%H-%M-%S-%f}}
   sweep:
     dir: runs/${logger.exp_name}/multirun/${now:%Y-%m-%d_%H-%M-%S-%f}
     subdir: ${hydra.job.num}

@@ -64,7 +64,7 @@ hydra:
   job:
     chdir: false
   run:
-    dir: runs/${logger.exp_name}/${now:%Y-%m-%d_%H-%M-%S}
+    dir: ${lift3d_output_dir:${run_dir},${resume},runs/${logger.exp_name}/${now:%Y-%m-%d_%H-%M-%S}}
   sweep:
     dir: runs/${logger.exp_name}/multirun/${now:%Y-%m-%d_%H-%M-%S}
     subdir: ${hydra.job.num}

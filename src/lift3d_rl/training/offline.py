@@ -56,6 +56,7 @@ from lift3d_rl.training.device import autocast, resolve_device
 from lift3d_rl.training.logger import close_logger
 from lift3d_rl.training.loop import fit, start_run
 from lift3d_rl.training.optim import FINITE_CHECK_EVERY
+from lift3d_rl.training.resume_checks import say_how_to_resume
 from lift3d_rl.training.rundir import write_json_atomic
 
 __all__ = ["DEPLOYMENT", "OfflineBCConfig", "OfflineBCObjective", "RotationAwareLoss",
@@ -304,7 +305,8 @@ def train_offline(cfg: Any) -> dict[str, Any]:
                                        ds.layout, stats)
         # what deployment needs (cameras, crop, FPS, action layout): in every checkpoint
         objective.checkpoint_extras = {DEPLOYMENT: ds.setup().to_dict()}
-        state = fit(cfg, objective, run, resume=mode == "resume", start_time=start)
+        with say_how_to_resume(run):  # Ctrl-C: one line naming the resume= to pass
+            state = fit(cfg, objective, run, resume=mode == "resume", start_time=start)
         plot = replay_plot(objective, run.root / REPLAY_PLOT, cfg.replay_episodes)
         close_logger(objective.logger)
         last = state.rows[-1] if state.rows else {}
