@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -18,6 +19,7 @@ from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 from test_training_offline import _cfg, dataset  # noqa: F401 (the imported-dataset fixture)
 from test_training_toys import make_toy_env, tiny_bc_config, toy_data_factory, toy_policy_factory
+from torchrl.envs.transforms import Transform
 
 from lift3d_rl.checks import ConfigError
 from lift3d_rl.config import CameraShiftConfig, EvalConfig, PerturbConfig, register_configs
@@ -219,6 +221,7 @@ TOY_RECIPE = """
 import os, signal, sys
 from pathlib import Path
 from test_training_toys import make_toy_env, tiny_bc_config, toy_data_factory, toy_policy_factory
+from torchrl.envs.transforms import Transform
 from lift3d_rl.training import train
 from lift3d_rl.training.recipe import run_recipe
 
@@ -253,3 +256,84 @@ def test_ctrl_c_prints_the_resume_line_and_exits_130_without_a_traceback(tmp_pat
                          f"{tmp_path / 'run' / 'checkpoints' / 'last.pt'}; resume with: "
                          f"resume={tmp_path / 'run'} (add checkpoint_every_steps=N for resume "
                          "points inside an epoch)")
+
+
+class _KillAtStep(Transform):
+    """SIGKILLs the worker process that steps it for the ``at``-th time (an OOM kill)."""
+
+    def __init__(self, at: int) -> None:
+        super().__init__()
+        self.at, self.steps = at, 0
+
+    def _step(self, tensordict, next_tensordict):
+        self.steps += 1
+        if self.steps == self.at:
+            os.kill(os.getpid(), signal.SIGKILL)
+        return next_tensordict
+
+
+def killed_worker_env(cfg, **kw):
+    """A toy env; in worker 0 of a ``ParallelEnv`` (seed 40 first) it is killed mid-episode."""
+    import multiprocessing
+
+    env = make_toy_env(cfg, **kw)
+    if multiprocessing.parent_process() is not None and (kw.get("episode_seeds") or [0])[0] == 40:
+        env = env.append_transform(_KillAtStep(3))
+    return env
+
+
+@pytest.mark.slow  # ParallelEnv workers
+def test_a_killed_evaluation_worker_is_named_in_one_clear_error():
+    """A SIGKILLed worker surfaced as a bare ``EOFError``."""
+    from test_training_toys import always_right_policy
+
+    from lift3d_rl.config import EnvConfig
+    from lift3d_rl.training.evaluate import EvalWorkerError, evaluate
+
+    cfg = EvalConfig(episodes=4, seed_start=40, num_envs=2, parallel=True)
+    with pytest.raises(EvalWorkerError) as err:
+        evaluate(always_right_policy(), EnvConfig(num_points=8, max_episode_steps=20), cfg,
+                 env_factory=killed_worker_env)
+    text = str(err.value)
+    assert "\n" not in text and re.search(r"worker 0 \(pid \d+, exit code -9\)", text), text
+    assert "task 'button-press' on seeds 40..43" in text and "eval.num_envs" in text, text
+
+
+PARALLEL_EVAL = """
+import sys, time
+from test_training_toys import always_right_policy, make_toy_env
+from lift3d_rl.config import EnvConfig, EvalConfig
+from lift3d_rl.training.evaluate import evaluate
+from lift3d_rl.training.recipe import run_recipe
+
+def slow_env(cfg, **kw):
+    time.sleep(0.5)  # workers up: the parent's marker below comes after them
+    return make_toy_env(cfg, **kw)
+
+def main():
+    cfg = EvalConfig(episodes=4, seed_start=40, num_envs=2, parallel=True)
+    evaluate(always_right_policy(), EnvConfig(num_points=8, max_episode_steps=20), cfg,
+             env_factory=slow_env)
+    print("evaluated", flush=True)
+    while True:
+        evaluate(always_right_policy(), EnvConfig(num_points=8, max_episode_steps=20), cfg,
+                 env_factory=slow_env)
+
+if __name__ == "__main__":  # the workers are spawned: they import this file
+    run_recipe(main)
+"""
+
+
+@pytest.mark.slow  # ParallelEnv workers in a subprocess
+def test_ctrl_c_with_parallel_evaluation_workers_prints_no_worker_tracebacks(tmp_path):
+    """Ctrl-C reaches the terminal's whole process group: 190 lines of worker tracebacks."""
+    script = tmp_path / "parallel_eval.py"
+    script.write_text(PARALLEL_EVAL)
+    proc = subprocess.Popen([sys.executable, str(script)], env=ENV, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    assert proc.stdout.readline().strip() == "evaluated", proc.communicate()[1][-3000:]
+    time.sleep(1.5)  # inside the next evaluation
+    os.killpg(proc.pid, signal.SIGINT)  # what Ctrl-C in a terminal does
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err[-3000:]
+    assert "Traceback" not in err and "KeyboardInterrupt" not in err, err[-3000:]

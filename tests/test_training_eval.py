@@ -124,5 +124,5 @@ def test_parallel_wait_sleeps_until_every_worker_is_done_and_clears_the_flags():
     waiter._workers[1].alive = False
     waiter._shutdown_workers = lambda: None
     waiter.MAX_SLEEP_S = 1e-3
-    with pytest.raises(RuntimeError, match="worker 1 died"):
+    with pytest.raises(RuntimeError, match=r"worker 1 \(pid .*exit code .*\) died"):
         waiter._wait_for_workers([1])

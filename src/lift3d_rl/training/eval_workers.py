@@ -232,6 +232,11 @@ class EvalWorkers:
         """True when ``env`` belongs to the pool (the caller must not close it)."""
         return any(e is env for e in self._envs.values())
 
+    def discard(self, env: EnvBase) -> None:
+        """Drop ``env`` from the pool and close it (a worker of it died: not reusable)."""
+        for key in [k for k, e in self._envs.items() if e is env]:
+            _close_all({key: self._envs.pop(key)})
+
     def close(self) -> None:
         """Close every env and its workers (idempotent)."""
         _close_all(self._envs)

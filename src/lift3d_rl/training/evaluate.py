@@ -14,7 +14,9 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+import multiprocessing
 import os
+import signal
 import time
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -24,7 +26,7 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torchrl.data import Unbounded
 from torchrl.envs import EnvBase, ExplorationType, ParallelEnv, SerialEnv, set_exploration_type
-from torchrl.envs.transforms import Transform
+from torchrl.envs.transforms import Transform, TransformedEnv
 
 from lift3d_rl import console, keys
 from lift3d_rl import metrics as M
@@ -42,6 +44,59 @@ EVAL_SEED = "eval_seed"  # (1,) int64: layout seed assigned to the episode, -1 =
 EVAL_MODES = ("collector", "loop")
 
 EnvFactory = Callable[..., EnvBase]
+
+
+class EvalWorkerError(RuntimeError):
+    """An evaluation env worker process stopped in the middle of an evaluation."""
+
+
+class WorkerDied(RuntimeError):
+    """Raised by :class:`SharedMemoryParallelEnv` when worker processes are gone."""
+
+    def __init__(self, workers: list[str]) -> None:
+        super().__init__(f"evaluation env {', '.join(workers)} died")
+        self.workers = workers
+
+
+def _describe_worker(i: int, proc: Any) -> str:
+    return (f"worker {i} (pid {getattr(proc, 'pid', '?')}, exit code "
+            f"{getattr(proc, 'exitcode', '?')})")
+
+
+def _dead_workers(env: EnvBase) -> list[str]:
+    """``"worker i (pid p, exit code c)"`` of each worker process of ``env`` that is gone."""
+    base = env
+    while isinstance(base, TransformedEnv):  # the policy's transforms
+        base = base.base_env
+    out = []  # (vars: a batched env forwards unknown attributes to its workers' envs)
+    for i, proc in enumerate(vars(base).get("_workers") or []):
+        try:
+            if not proc.is_alive():
+                out.append(_describe_worker(i, proc))
+        except (AttributeError, ValueError):  # closed by the env's own shut-down
+            continue
+    return out
+
+
+def _worker_failure(env: EnvBase, err: BaseException, env_cfg: EnvConfig,
+                    seeds: Sequence[int]) -> EvalWorkerError | None:
+    """The one-line error of a dead worker behind ``err`` (``None``: no worker died)."""
+    chain, cur = [], err  # an error raised while shutting down hides the first one
+    while cur is not None and len(chain) < 10:
+        chain.append(cur)
+        cur = cur.__cause__ or cur.__context__
+    died = [w for e in chain if isinstance(e, WorkerDied) for w in e.workers]
+    dead = died or _dead_workers(env)
+    pipe = any(isinstance(e, EOFError | BrokenPipeError | ConnectionResetError) for e in chain)
+    if not dead and not pipe:
+        return None
+    who = ", ".join(dead) or "a worker (its pipe closed)"
+    return EvalWorkerError(
+        f"evaluation env {who} stopped while evaluating task {env_cfg.task!r} on seeds "
+        f"{seeds[0]}..{seeds[-1]}: it was killed (exit code -9: SIGKILL, often out of "
+        "memory) or crashed (its own error is printed above). Nothing of this evaluation is "
+        "counted; resume the run, or evaluate with fewer workers (eval.num_envs) or "
+        "eval.parallel=false")
 
 
 def default_env_factory() -> EnvFactory:
@@ -124,13 +179,13 @@ class SharedMemoryParallelEnv(ParallelEnv):
             now = time.monotonic()
             if now - last_check > 1.0:  # health checks, as the parent class does
                 last_check = now
-                dead = [i for i in workers if not flags[index[i]]
-                        and not self._workers[i].is_alive()]
+                dead = [_describe_worker(i, self._workers[i]) for i in workers
+                        if not flags[index[i]] and not self._workers[i].is_alive()]
                 if dead:
                     try:
                         self._shutdown_workers()
                     finally:
-                        raise RuntimeError(f"evaluation env worker {dead[0]} died")
+                        raise WorkerDied(dead)
                 if now - start > self.BATCHED_PIPE_TIMEOUT:
                     raise RuntimeError(f"env workers did not finish a step within "
                                        f"{self.BATCHED_PIPE_TIMEOUT} s (BATCHED_PIPE_TIMEOUT)")
@@ -154,6 +209,11 @@ def _worker_env(env_factory: EnvFactory, env_cfg: EnvConfig, seeds: Sequence[int
     """
     os.environ.setdefault("LP_NUM_THREADS", "1")  # read when the worker's GL context is made
     torch.set_num_threads(1)
+    # Ctrl-C reaches every process of the terminal's group: the main process stops the
+    # workers (closing its env); a worker of its own would only add a traceback. (Only in a
+    # worker process: this function may also run in the main one, for the env's specs.)
+    if multiprocessing.parent_process() is not None:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
     return _tagged_env(env_factory, env_cfg, seeds)
 
 
@@ -341,21 +401,34 @@ def evaluate(policy: TensorDictModuleBase, env_cfg: EnvConfig, cfg: EvalConfig, 
         env = (pool.acquire(eval_workers.env_key(env_cfg, ecfg, mine, env_factory, policy), build)
                if pool is not None else build())
         keep = pool is not None and pool.holds(env)
+        failure: EvalWorkerError | None = None
         try:
             if isinstance(env, ParallelEnv) and env.is_closed:
                 env.start()  # spawn the workers now: their start-up is not rollout time
             with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
                 with torch_threads(cfg.torch_threads):  # timed inside: rollouts only
-                    if mode == "collector":
-                        episodes, elapsed, sample = _collect(
-                            env, policy, mine, env_cfg.max_episode_steps, keep_env=keep)
-                    else:
-                        episodes, elapsed, sample = _loop(env, policy, mine,
-                                                          env_cfg.max_episode_steps)
+                    try:
+                        if mode == "collector":
+                            episodes, elapsed, sample = _collect(
+                                env, policy, mine, env_cfg.max_episode_steps, keep_env=keep)
+                        else:
+                            episodes, elapsed, sample = _loop(env, policy, mine,
+                                                              env_cfg.max_episode_steps)
+                    except (EOFError, OSError, RuntimeError) as err:
+                        if (failure := _worker_failure(env, err, env_cfg, mine)) is None:
+                            raise
         finally:
-            if not keep:
-                env.close(raise_if_closed=False)  # the collector may have closed it
+            try:
+                if failure is not None and pool is not None:
+                    pool.discard(env)  # a dead worker's env is not kept
+                elif not keep or failure is not None:
+                    env.close(raise_if_closed=False)  # the collector may have closed it
+            except (RuntimeError, ValueError, OSError):
+                if failure is None:
+                    raise  # (with a dead worker the closing fails too: say why it died)
             policy.train(was_training)
+        if failure is not None:
+            raise failure from None
     if split_across_ranks:
         gathered = distributed.gather_objects((episodes, elapsed))
         episodes = sorted((e for part, _ in gathered for e in part), key=lambda e: e["seed"])
