@@ -81,7 +81,8 @@ def _dead_workers(env: EnvBase) -> list[str]:
 def _worker_failure(env: EnvBase, err: BaseException, env_cfg: EnvConfig,
                     seeds: Sequence[int]) -> EvalWorkerError | None:
     """The one-line error of a dead worker behind ``err`` (``None``: no worker died)."""
-    chain, cur = [], err  # an error raised while shutting down hides the first one
+    chain: list[BaseException] = []  # an error raised while shutting down hides the first
+    cur: BaseException | None = err
     while cur is not None and len(chain) < 10:
         chain.append(cur)
         cur = cur.__cause__ or cur.__context__
