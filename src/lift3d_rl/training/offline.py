@@ -25,6 +25,7 @@ FPS, action layout), so :func:`lift3d_rl.deploy.load_policy` deploys the run fro
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -35,6 +36,7 @@ from tensordict.nn import TensorDictModuleBase
 
 from lift3d_rl import keys
 from lift3d_rl.atomic import atomic_path
+from lift3d_rl.checks import at_least, raise_problems
 from lift3d_rl.config import BCConfig, upgrade_config_dict
 from lift3d_rl.data.actions import (
     ActionLayout,
@@ -45,18 +47,20 @@ from lift3d_rl.data.actions import (
 )
 from lift3d_rl.data.real import load_real_dataset
 from lift3d_rl.models import make_policy_for_env
-from lift3d_rl.models.checks import COLOR_ENCODERS
+from lift3d_rl.models.checks import COLOR_ENCODERS, policy_problems
 from lift3d_rl.training import checkpoint as ckpt
 from lift3d_rl.training import metrics as M
 from lift3d_rl.training.bc import LOSS_KEY, BCObjective, BCUpdater, validation_loss
+from lift3d_rl.training.checks import logger_problems, optim_problems, run_problems
 from lift3d_rl.training.device import autocast, resolve_device
 from lift3d_rl.training.logger import close_logger
 from lift3d_rl.training.loop import fit, start_run
 from lift3d_rl.training.optim import FINITE_CHECK_EVERY
+from lift3d_rl.training.resume_checks import say_how_to_resume
 from lift3d_rl.training.rundir import write_json_atomic
 
 __all__ = ["DEPLOYMENT", "OfflineBCConfig", "OfflineBCObjective", "RotationAwareLoss",
-           "offline_config_from_dict", "train_offline"]
+           "check_offline_config", "offline_config_from_dict", "train_offline"]
 
 REPLAY_PLOT = "replay.png"
 DEPLOYMENT = "deployment"  # checkpoint entry: the recording's setup (RecordingSetup.to_dict)
@@ -250,6 +254,23 @@ def as_offline_config(cfg: Any) -> OfflineBCConfig:
     return cfg
 
 
+def check_offline_config(cfg: OfflineBCConfig) -> None:
+    """The checks of the BC recipe that apply without a simulator, before anything is written.
+
+    Raises:
+        ConfigError: listing every invalid option (``optim.epochs=0``, ``optim.lr=-1``, an
+            unknown ``optim.schedule``, policy names, ``run_dir``, ...), its value and what is
+            allowed.
+    """
+    problems = optim_problems(cfg.optim) + at_least(cfg.eval.every_epochs, 1, "eval.every_epochs")
+    problems += logger_problems(cfg.logger) + policy_problems(cfg.policy) + run_problems(cfg)
+    problems += at_least(cfg.replay_episodes, 0, "replay_episodes")
+    if not (isinstance(cfg.rotation_weight, int | float) and cfg.rotation_weight > 0
+            and math.isfinite(cfg.rotation_weight)):
+        problems.append(f"rotation_weight={cfg.rotation_weight!r}: must be a finite number > 0")
+    raise_problems(problems)
+
+
 def train_offline(cfg: Any) -> dict[str, Any]:
     """Train ``cfg.policy`` on the imported dataset ``cfg.dataset``; returns the summary.
 
@@ -258,6 +279,7 @@ def train_offline(cfg: Any) -> dict[str, Any]:
         errors of the last evaluation, the replay plot's path, run facts.
     """
     cfg = as_offline_config(cfg)
+    check_offline_config(cfg)  # before the dataset is read or a run directory claimed
     ds = load_real_dataset(cfg.dataset, verify=cfg.verify)
     if ds.val.batch_size[0] == 0:
         raise ValueError(f"{cfg.dataset} holds no held-out episodes; import it again with "
@@ -288,7 +310,8 @@ def train_offline(cfg: Any) -> dict[str, Any]:
                                        ds.layout, stats)
         # what deployment needs (cameras, crop, FPS, action layout): in every checkpoint
         objective.checkpoint_extras = {DEPLOYMENT: ds.setup().to_dict()}
-        state = fit(cfg, objective, run, resume=mode == "resume", start_time=start)
+        with say_how_to_resume(run):  # Ctrl-C: one line naming the resume= to pass
+            state = fit(cfg, objective, run, resume=mode == "resume", start_time=start)
         plot = replay_plot(objective, run.root / REPLAY_PLOT, cfg.replay_episodes)
         close_logger(objective.logger)
         last = state.rows[-1] if state.rows else {}
