@@ -765,7 +765,11 @@ def test_metrics_after_kill_and_resume_equal_an_uninterrupted_run(tmp_path, monk
         train(cut, **factories)
     monkeypatch.setattr(GradientStep, "__call__", real_update)
     counters = ckpt.load_checkpoint(RunDir(cut.run_dir).last)["counters"]
-    assert counters["step_in_epoch"] == (4 if kill == "mid_epoch" else 8)
+    if kill == "mid_epoch":
+        assert counters["step_in_epoch"] == 4
+    else:  # last.pt is saved before the evaluation: the epoch is done, its row pending
+        assert counters["epoch"] == 1 and counters["step_in_epoch"] == 0
+        assert counters["pending_row"] is not None
     cut.resume = cut.run_dir
     train(cut, env_factory=make_toy_env, policy_factory=toy_policy_factory,
           data_factory=toy_data_factory)
