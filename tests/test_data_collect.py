@@ -332,7 +332,8 @@ def test_errors_missing_incomplete_corrupted_mismatch(tmp_path):
         load_split(env_cfg, data_cfg)
 
     meta_file.write_text(json.dumps({**meta, "complete": False}))
-    with pytest.raises(DatasetCorruptedError, match="not marked complete.*delete"):
+    with pytest.raises(DatasetCorruptedError,
+                       match="not marked complete.*make it again with: python recipes/collect"):
         load_split(env_cfg, data_cfg)
     meta_file.write_text("{truncated")
     with pytest.raises(DatasetCorruptedError, match="unreadable"):

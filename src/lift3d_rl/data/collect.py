@@ -210,8 +210,8 @@ def warn_stale_first_frames(path: Path, env_cfg: ResolvedEnvConfig) -> bool:
     log.warning("dataset %s was collected before lift3d_rl recomputed MetaWorld's positions "
                 "after each reset: the first frame of every episode shows the %s object where "
                 "the previous layout draw put it (up to 20 cm away). Collect it again: "
-                "python recipes/collect_metaworld.py overwrite=true (same settings), or delete "
-                "%s", path, env_cfg.task, path)
+                "python recipes/collect_metaworld.py overwrite=true (same settings; it replaces "
+                "this dataset), or with another data.root to keep it", path, env_cfg.task)
     return True
 
 

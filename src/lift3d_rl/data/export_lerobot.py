@@ -242,7 +242,8 @@ def write_lerobot(
                          f"< depth_max (metres); got {dict(depth_video or {})}")
     root = Path(root)
     if root.exists():
-        raise FileExistsError(f"{root} exists; remove it or pick another path")
+        raise FileExistsError(f"{root} exists; pick another path (an existing directory is "
+                              "never replaced)")
     if not episodes:
         raise ValueError("no episodes to write")
     cams = tuple(dataclasses.replace(

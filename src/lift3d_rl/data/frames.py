@@ -200,7 +200,9 @@ def check_frames(
     # frame datasets hold no state vector: version 1 reads the same
     meta = read_metadata(path, command=command, what="frame dataset",
                          versions=(1, FORMAT_VERSION))
-    redo = f"delete {path} and rebuild it" + (f": {command}" if command else "")
+    redo = ("it is derived from its source: set frames.root (or frames.path) to another "
+            "directory to build it afresh there; this one is kept"
+            + (f" ({command})" if command else ""))
     if meta.get("format") != FRAMES_FORMAT:
         raise DatasetCorruptedError(
             f"{path} is not a frame dataset (format {meta.get('format')!r}); point "

@@ -18,8 +18,10 @@ from lift3d_rl.data.storage import (
     DatasetNotFoundError,
     check_dataset,
     check_specs,
+    collect_command,
     dataset_dir,
     load_split_dir,
+    remake_advice,
 )
 from lift3d_rl.envs.instructions import task_instruction
 from lift3d_rl.envs.suite import EnvSpecs
@@ -80,7 +82,7 @@ def load_split(
     if td.batch_size != torch.Size([info["steps"]]):
         raise DatasetCorruptedError(
             f"split {split!r} of {path} has {tuple(td.batch_size)} steps, metadata says "
-            f"{info['steps']}; delete the dataset and recollect"
+            f"{info['steps']}; {remake_advice(collect_command(env_cfg, data_cfg))}"
         )
     td = td.clone() if in_memory else td.copy()
     td.set_non_tensor(keys.LANGUAGE_INSTRUCTION, dataset_instruction(meta, env_cfg))

@@ -59,6 +59,7 @@ if TYPE_CHECKING:
 __all__ = [
     "FORMAT_VERSION",
     "METADATA_FILE",
+    "REMAKE_ADVICE",
     "SPLITS",
     "DatasetCorruptedError",
     "DatasetError",
@@ -75,6 +76,7 @@ __all__ = [
     "env_signature",
     "is_complete",
     "read_metadata",
+    "remake_advice",
     "reuse_complete",
     "signature_overrides",
     "verify_files",
@@ -304,6 +306,21 @@ def _replace_dir(src: Path, dst: Path) -> None:
         os.replace(src, dst)
 
 
+REMAKE_ADVICE = ("make it again the way it was made (its collect command with overwrite=true, or "
+           "its import command with --overwrite: either replaces only this dataset), or to "
+           "another path to keep this copy")
+
+
+def remake_advice(command: str) -> str:
+    """What an error about a broken dataset that ``command`` makes tells the user to do.
+
+    The collect and import commands rebuild an incomplete or damaged dataset of ours in
+    place; the user is never told to delete anything (it may be their only copy).
+    """
+    return (f"make it again with: {command} (it rebuilds this dataset in place), or with "
+            "another data.root to keep this copy")
+
+
 def read_metadata(
     path: str | os.PathLike, *, command: str | None = None, what: str = "demonstration dataset",
     versions: Collection[int] = (FORMAT_VERSION,), redo: str | None = None,
@@ -316,8 +333,10 @@ def read_metadata(
         what: what the dataset is, for error messages.
         versions: the format versions accepted (frame datasets, which hold no state
             vector, read versions 1 and 2).
-        redo: what the errors tell the user to do (default: delete it and re-run
-            ``command``; pass another for data that cannot be made again by a command).
+        redo: what the errors tell the user to do (default: make it again with ``command``,
+            which rebuilds it in place, or elsewhere to keep this copy; pass another for
+            data that cannot be made again by a command). Never advise deleting it: it may
+            be the only copy of someone's data.
 
     Raises:
         DatasetNotFoundError: ``path`` does not exist.
@@ -326,8 +345,7 @@ def read_metadata(
     """
     path = Path(path)
     if redo is None:
-        redo = (f"delete {path} and re-run: {command}" if command
-                else f"delete {path} and recollect")
+        redo = (remake_advice(command) if command else REMAKE_ADVICE)
     if not path.is_dir():
         hint = f"collect it with: {command}" if command else "collect it first"
         raise DatasetNotFoundError(f"no {what} at {path}; {hint}")
@@ -397,7 +415,7 @@ def check_dataset(
             "use the dataset's settings, or use a fresh data.root (the dataset is collected "
             f"there), or recollect it in place (replacing it): {command} overwrite=true"
         )
-    verify_files(path, meta, verify=verify, redo=f"delete it and re-run: {command}")
+    verify_files(path, meta, verify=verify, redo=remake_advice(command))
     return meta
 
 
@@ -447,7 +465,7 @@ def verify_files(
         if bad:
             raise DatasetCorruptedError(
                 f"{path} fails its file {what} ({len(bad)} files differ, e.g. {bad[:3]}); "
-                f"{redo or 'delete it and rebuild it'}"
+                f"{redo or REMAKE_ADVICE}"
             )
 
 
@@ -479,7 +497,8 @@ def check_specs(meta: Mapping[str, Any], specs: Any, path: str | os.PathLike) ->
     if stored is None:
         raise DatasetMismatchError(
             f"dataset {path} records no env specs (collected by an older lift3d_rl); "
-            "delete it and collect it again"
+            "collect it again with this lift3d_rl, to another data.root (this one is kept) "
+            "or in place with overwrite=true (which replaces it)"
         )
     want, have = specs.to_dict(), stored
     diffs = [

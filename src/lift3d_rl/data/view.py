@@ -29,7 +29,13 @@ from lift3d_rl import keys
 from lift3d_rl.atomic import atomic_path
 from lift3d_rl.config import DataConfig, EnvConfig
 from lift3d_rl.data.storage import METADATA_FILE as METADATA
-from lift3d_rl.data.storage import DatasetCorruptedError, dataset_dir, load_split_dir, verify_files
+from lift3d_rl.data.storage import (
+    REMAKE_ADVICE,
+    DatasetCorruptedError,
+    dataset_dir,
+    load_split_dir,
+    verify_files,
+)
 from lift3d_rl.viz import (
     cloud_bounds,
     depth_image,
@@ -95,7 +101,7 @@ def load_episode(dataset: str | os.PathLike, split: str, episode: int) -> Tensor
     """
     dataset = Path(dataset)
     verify_files(dataset, _metadata(dataset),  # a flipped byte is refused, as training does
-                 redo="delete it and collect (or import) it again")
+                 redo=f"it was damaged after it was written; {REMAKE_ADVICE}")
     if not (dataset / split).is_dir():
         there = sorted(d.name for d in dataset.iterdir() if d.is_dir() and not
                        d.name.startswith("."))
@@ -114,11 +120,11 @@ def _metadata(dataset: Path) -> dict[str, Any]:
     try:
         meta = json.loads((dataset / METADATA).read_text())
     except (OSError, ValueError) as err:
-        raise DatasetCorruptedError(f"{dataset}/{METADATA} is unreadable ({err}); delete the "
-                                    "dataset and collect it again") from err
+        raise DatasetCorruptedError(f"{dataset}/{METADATA} is unreadable ({err}); "
+                                    f"{REMAKE_ADVICE}") from err
     if not isinstance(meta, dict) or meta.get("complete") is not True:
-        raise DatasetCorruptedError(f"{dataset} is not marked complete; delete it and collect "
-                                    "it again")
+        raise DatasetCorruptedError(f"{dataset} is not marked complete (its writing was "
+                                    f"interrupted); {REMAKE_ADVICE}")
     return meta
 
 

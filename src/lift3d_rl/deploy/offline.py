@@ -329,17 +329,23 @@ class RecordedPolicy(DeployedPolicy):
         return td
 
 
+# an imported dataset is the only copy of the recording's conversion: never advise deleting it
+_REIMPORT = ("import its recording again with this lift3d_rl (python -m "
+             "lift3d_rl.data.import_lerobot or import_zarr) to a new --out, or over it with "
+             "--overwrite")
+
+
 def _setup_of(payload: Mapping[str, Any], dataset: str, ckpt: Path) -> RecordingSetup:
     record = payload.get(DEPLOYMENT)
     if record is not None:
         return RecordingSetup.from_dict(dict(record))
     try:  # an offline checkpoint of an earlier release: read the dataset's metadata
-        meta = read_metadata(dataset, what="imported dataset")
+        meta = read_metadata(dataset, what="imported dataset", redo=_REIMPORT)
     except (DatasetError, OSError) as err:
         raise FileNotFoundError(
             f"{ckpt} predates recording setups in checkpoints and its dataset {dataset} "
-            f"cannot be read ({type(err).__name__}): restore the dataset at that path to load "
-            "it (or retrain the run with this lift3d_rl)") from None
+            f"cannot be read ({type(err).__name__}: {err}); restore the dataset at that path "
+            "to load it (or retrain the run with this lift3d_rl)") from None
     return RecordingSetup.from_meta(meta, dataset)
 
 

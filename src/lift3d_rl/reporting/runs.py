@@ -334,7 +334,8 @@ def load_runs(paths: Iterable[str | os.PathLike], method_key: str = "auto") -> l
         except (ValueError, OSError, TypeError, KeyError) as err:  # a truncated summary.json
             # (JSONDecodeError is a ValueError), an unreadable config.yaml
             warnings.warn(f"skipped run {p}: unreadable ({type(err).__name__}: "
-                          f"{str(err)[:120]}); fix or delete its summary.json/config.yaml",
+                          f"{str(err)[:120]}); fix its summary.json/config.yaml, or leave that run "
+                          "out of the paths given",
                           RuntimeWarning, stacklevel=2)
     seen: dict[tuple[str, str, str, int], Path] = {}
     for r in runs:
