@@ -357,3 +357,47 @@ def test_a_dp3_offline_run_deploys_with_its_history_and_chunks(single, tmp_path)
                                    data.stats.denormalize(torch.from_numpy(ref[0])).numpy(),
                                    atol=1e-5)
     assert not np.allclose(outs[2].chunk, outs[0].chunk)  # a new chunk from a new history
+
+
+def test_a_run_on_dp3_clouds_recorded_in_millimetres_takes_the_recorders_clouds(tmp_path):
+    """A DP3 buffer of millimetre clouds imported with --cloud-scale 0.001: the deployed
+    policy takes the robot's clouds in millimetres too (as its recorder records them) and
+    acts as the trained model does on the stored (metre) clouds."""
+    import zarr
+    from test_data_import_real import LENGTHS, _write_dp3
+
+    from lift3d_rl.data.import_zarr import import_zarr
+
+    src, cloud = _write_dp3(tmp_path / "buf.zarr", 3, channels=3)
+    mm = cloud * 1000 + np.array([400.0, 0, 300], dtype=np.float32)  # a rig ~0.5 m away
+    zarr.open_group(str(src), mode="r+")["data/point_cloud"][:] = mm
+    ds = import_zarr(src, tmp_path / "ds", ImportSettings(
+        num_points=32, crop_low=[0.05, -0.5, 0.0], crop_high=[1.0, 0.5, 0.6], val_episodes=1),
+        cloud_scale=0.001)
+    run = tmp_path / "run"
+    train_offline(OfflineBCConfig(
+        dataset=str(ds), run_dir=str(run),
+        policy=PolicyConfig(encoder=EncoderConfig(name="pointnet_lite"),
+                            head=HeadConfig(name="mlp", hidden=[32])),
+        optim=OptimConfig(batch_size=8, epochs=1, lr=1e-3), eval=EvalConfig(every_epochs=1),
+        logger=LoggerConfig(backend="csv", exp_name="offline"), replay_episodes=0))
+    model, data = _trained_model(run, ds)
+    policy = load_policy(run)
+    assert policy.cloud_scale == 0.001
+    units = policy.metadata()["observation"]["point_cloud"]
+    assert units["cloud_scale"] == 0.001 and "value * 0.001 = m" in units["units"]
+    state = zarr.open_group(str(src), mode="r")["data/state"]
+    episode = int(data.train.get(keys.EPISODE)[0])
+    start = int(np.concatenate([[0], np.cumsum(LENGTHS)])[episode])
+    for t in (0, 3):
+        row = _step(data, episode, t)
+        with torch.no_grad():
+            ref = model(data.train[row:row + 1].exclude(keys.ACTION)).get(keys.ACTION)
+        policy.reset()
+        out = policy.act({"point_cloud": mm[start + t], "robot_state": state[start + t]})
+        assert int(out.num_valid_points[0]) == int(data.train.get(keys.NUM_VALID_POINTS)[row, 0])
+        np.testing.assert_allclose(out.action, ref[0].numpy(), atol=1e-5)
+    # the same cloud already in metres is not what this run's robot sends: nothing of it
+    # lies in the crop box, and the error names the scale
+    with pytest.raises(ObservationError, match=r"value \* 0.001 = metres.*--cloud-scale"):
+        policy.act({"point_cloud": mm[0] * 0.001, "robot_state": state[0]})

@@ -15,10 +15,10 @@ import re
 from pathlib import Path
 
 import pytest
+from test_data_storage import make_demo_td
 
 from lift3d_rl.data import storage, view
 from lift3d_rl.data.storage import DatasetCorruptedError
-from tests.test_data_storage import make_demo_td
 
 ROOT = Path(__file__).resolve().parents[1]
 ADVICE = re.compile(r"\b(delete|remove|erase|wipe)\b|\brm\s+-", re.IGNORECASE)

@@ -71,6 +71,9 @@ class RecordedPolicy(DeployedPolicy):
     ``act`` takes ``depth`` as ``{camera name: (H, W)}`` in each camera's stored units
     (``value * depth_scale`` = metres; a one-camera run also takes the ``(H, W)`` array),
     or ``point_cloud`` ``(M, 3)`` in the recording's frame; ``robot_state`` as recorded.
+    A run on recorded clouds takes ``point_cloud`` in the recorder's units, as the import
+    read them: ``value * cloud_scale`` = metres (:attr:`cloud_scale`, the importer's
+    ``--cloud-scale``), so the robot sends what its recorder recorded.
     """
 
     def __init__(self, module: Any, *, setup: RecordingSetup, **kwargs: Any) -> None:
@@ -84,6 +87,15 @@ class RecordedPolicy(DeployedPolicy):
     def camera_names(self) -> list[str]:
         cal = self.camera
         return list(cal.names) if isinstance(cal, RecordingCalibration) else []
+
+    @property
+    def cloud_scale(self) -> float:
+        """Metres per unit of a given ``point_cloud``: the import's ``--cloud-scale`` for a
+        recording of clouds (1.0 for clouds made from depth, which are metres)."""
+        source = self.setup.source
+        if source.get("clouds") != "recorded":
+            return 1.0
+        return float(source.get("cloud_scale", 1.0))
 
     @property
     def image_size(self) -> tuple[int, int] | None:
@@ -126,9 +138,12 @@ class RecordedPolicy(DeployedPolicy):
         else:
             obs[DEPTH] = {"required": False, "note": "the recording holds clouds and no camera "
                           "calibration: give point_cloud (or a calibration with depth)"}
+        units = ("m" if self.cloud_scale == 1.0 else
+                 f"the recorder's: value * {self.cloud_scale:g} = m (the import's --cloud-scale)")
         obs[POINT_CLOUD]["units"] = (
-            f"m, the recording's {s.frame} frame; cropped and farthest-point sampled to "
+            f"{units}, the recording's {s.frame} frame; cropped and farthest-point sampled to "
             f"{s.num_points} points as the importer did")
+        obs[POINT_CLOUD]["cloud_scale"] = self.cloud_scale
         if ROBOT_STATE in obs:
             obs[ROBOT_STATE]["units"] = self.robot_state_doc
         meta.update({
@@ -295,8 +310,12 @@ class RecordedPolicy(DeployedPolicy):
     def _one(self, obs: Mapping[str, Any], i: int, camera: Any, scale: float) -> TensorDict:
         """Element ``i``'s cloud as the importer made it (depth) or sampled it (clouds)."""
         batched = bool(obs["batch"])
+        box = f"the run's crop box {self.setup.crop_low}..{self.setup.crop_high} (m)"
         hint = (f"Check the depth units (each camera's depth_scale), the camera_to_world "
-                f"poses and the run's crop box {self.setup.crop_low}..{self.setup.crop_high}")
+                f"poses and {box}" if DEPTH in obs else
+                f"Check the cloud's units (this run takes value * {self.cloud_scale:g} = "
+                f"metres, as its import's --cloud-scale), its frame ({self.setup.frame!r}) "
+                f"and {box}")
         try:
             if DEPTH in obs:
                 cal = cast(RecordingCalibration, camera)
@@ -314,8 +333,11 @@ class RecordedPolicy(DeployedPolicy):
                 cloud, n = builder(builder.to_metres(raw))
                 count = torch.tensor([n])
             else:
-                pts = obs[POINT_CLOUD][i] if batched else obs[POINT_CLOUD]
-                cloud, count = self.setup.sample_points(np.asarray(pts, dtype=np.float32))
+                pts = np.array(obs[POINT_CLOUD][i] if batched else obs[POINT_CLOUD],
+                               dtype=np.float32)
+                if self.cloud_scale != 1.0:  # the recorder's units, scaled as at import
+                    pts[..., :3] *= np.float32(self.cloud_scale)
+                cloud, count = self.setup.sample_points(pts)
         except (ValueError, RuntimeError) as err:
             if isinstance(err, ObservationError):
                 raise
