@@ -174,6 +174,6 @@ class ConditionalUnet1D(nn.Module):
 
 
 def _levels(levels: nn.ModuleList) -> Iterable[Iterable[nn.Module]]:
-    """``levels`` typed as what it is, ``ModuleList``\ s of blocks (to a type checker a
+    """``levels`` typed as what it is, a ``ModuleList`` of block lists (to a type checker a
     ``ModuleList`` holds plain modules, which cannot be unpacked)."""
     return cast("Iterable[Iterable[nn.Module]]", levels)
