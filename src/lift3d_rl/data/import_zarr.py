@@ -242,7 +242,7 @@ def _colour_scale(cloud, path: Path) -> float:
 def _colours(rgb: np.ndarray, scale: float, where: str) -> np.ndarray:
     """Recorded rgb -> float32 ``[0, 1]``; values outside ``[0, scale]`` are an error."""
     out = np.asarray(rgb, dtype=np.float32) / np.float32(scale)
-    if not np.isfinite(out).all() or out.min(initial=0.0) < 0 or out.max(initial=0.0) > 1:
+    if not np.isfinite(out).all() or ((out < 0) | (out > 1)).any():
         lo, hi = float(np.nanmin(rgb)), float(np.nanmax(rgb))
         raise RecordingError(
             f"{where}: point colours span [{lo:g}, {hi:g}], outside [0, {scale:g}]; channels "

@@ -6,8 +6,6 @@ import dataclasses
 import functools
 from typing import Any
 
-import numpy as np
-
 from lift3d_rl.config import EnvConfig, PerturbConfig
 from lift3d_rl.envs.cameras import PinholeCamera, camera_id
 from lift3d_rl.envs.perturb.camera import world_pose
@@ -122,7 +120,7 @@ def perturb_env(env: Any, cfg: PerturbConfig, env_cfg: EnvConfig) -> Any:
             stream = "noise" if k == 0 else f"noise/{render.camera}"
             env.insert_transform(i + 1, DepthNoise(cfg.noise, cfg.seed,
                                                    depth_key=render.depth_key, stream=stream))
-    centre = (np.asarray(env_cfg.crop_low) + np.asarray(env_cfg.crop_high)) / 2
+    centre = [(lo + hi) / 2 for lo, hi in zip(env_cfg.crop_low, env_cfg.crop_high, strict=True)]
     if camera_active(cfg) or lighting_active(cfg) or bodies:
         env.insert_transform(renders[0], ScenePerturbation(cfg, env_cfg.camera, centre, facts,
                                                            bodies))
