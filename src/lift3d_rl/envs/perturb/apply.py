@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import math
 from typing import Any
 
 from lift3d_rl.config import EnvConfig, PerturbConfig
@@ -69,7 +70,7 @@ def perturb_problems(cfg: PerturbConfig, prefix: str = "eval.perturb") -> list[s
     def rng(values: Any, name: str, low: float = float("-inf"),
             high: float = float("inf")) -> None:
         v = list(values)
-        if len(v) != 2 or not all(isinstance(x, int | float) and np.isfinite(x) for x in v) \
+        if len(v) != 2 or not all(isinstance(x, int | float) and math.isfinite(x) for x in v) \
                 or v[0] > v[1] or v[0] < low or v[1] > high:
             bound = (f" within [{low:g}, {high:g}]" if high < float("inf")
                      else f", low >= {low}" if low > float("-inf") else "")
