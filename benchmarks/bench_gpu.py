@@ -50,10 +50,10 @@ import torch  # noqa: E402
 from bench_encoders import _batch  # noqa: E402
 from bench_train import preset  # noqa: E402
 
+from lift3d_rl import metrics as M  # noqa: E402
 from lift3d_rl.config import EncoderConfig, EnvConfig, EvalConfig, OptimConfig, PolicyConfig  # noqa: E402,E501
 from lift3d_rl.models.policy import count_parameters, make_policy  # noqa: E402
 from lift3d_rl.training import BCUpdater, make_loss, make_optimizer  # noqa: E402
-from lift3d_rl.training import metrics as M  # noqa: E402
 from lift3d_rl.training.device import compile_policy  # noqa: E402
 
 FULL = {

@@ -13,12 +13,12 @@ from tensordict.nn import TensorDictModule
 from torch import nn
 
 from lift3d_rl import keys
+from lift3d_rl import metrics as M
 from lift3d_rl.config import BCConfig, EncoderConfig, EnvConfig, EvalConfig, register_configs
 from lift3d_rl.envs import env_specs, make_env, task_gym
 from lift3d_rl.envs.adroit import unwrap_adroit
 from lift3d_rl.models.encoders import ENCODERS
 from lift3d_rl.training import RunDir, evaluate, load_checkpoint
-from lift3d_rl.training import metrics as M
 from lift3d_rl.training.run import as_bc_config, make_policy_default
 
 pytestmark = pytest.mark.mujoco

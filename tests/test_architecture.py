@@ -1,29 +1,36 @@
 """The layering contract, read from the code's own imports (grimp's import graph).
 
-Layers from the ground floor up (README "What is in the box"): a module may import its own
-layer and the ones below, never one above, and no set of modules may import each other in
-a loop. Function-level imports count too: a lazy import does not make an upward
-dependency go away. A new module must be given a layer here (the test names it).
+Layers from the ground floor up (README "### The layers", checked against LAYERS below): a
+module may import its own layer and the ones below, never one above, and no set of modules
+may import each other in a loop. Function-level imports count too: a lazy import does not
+make an upward dependency go away. A new module must be given a layer here (the test names
+it), and a new module of a package with floors (SUBLAYERS) a floor.
 """
 
 from __future__ import annotations
 
+import re
 import sys
+from collections.abc import Iterable
 from pathlib import Path
 
 import grimp
 import pytest
 
-SRC = Path(__file__).resolve().parents[1] / "src"
+REPO = Path(__file__).resolve().parents[1]
+SRC = REPO / "src"
 
-# (layer, module prefixes), ground floor first. A module belongs to the layer of its
-# longest matching prefix; a prefix "a.b" matches "a.b" and "a.b.*".
+# (layer, module names), ground floor first. A module belongs to the layer of its longest
+# matching name; a name "a.b" matches "a.b" and "a.b.*", except the root package
+# "lift3d_rl", which matches itself only: there is no catch-all, so a new module must be
+# listed here (test_every_module_has_a_layer names it).
+ROOT = "lift3d_rl"
 LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("foundation", (
-        "lift3d_rl", "lift3d_rl.keys", "lift3d_rl.config", "lift3d_rl.atomic", "lift3d_rl.disk",
-        "lift3d_rl.threads", "lift3d_rl.geometry", "lift3d_rl.metrics", "lift3d_rl.console",
-        "lift3d_rl.checks", "lift3d_rl.weights", "lift3d_rl.viz", "lift3d_rl.launchers",
-        "lift3d_rl.testing",
+        ROOT, "lift3d_rl.keys", "lift3d_rl.config", "lift3d_rl.atomic", "lift3d_rl.disk",
+        "lift3d_rl.threads", "lift3d_rl.geometry", "lift3d_rl.fps_triton", "lift3d_rl.metrics",
+        "lift3d_rl.console", "lift3d_rl.checks", "lift3d_rl.weights", "lift3d_rl.viz",
+        "lift3d_rl.launchers", "lift3d_rl.testing",
     )),
     ("envs", ("lift3d_rl.envs",)),
     ("data", ("lift3d_rl.data",)),
@@ -32,9 +39,6 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("reporting", ("lift3d_rl.reporting",)),
     # a trained policy out: load a run and act (deploy), serve it to a robot process (serve)
     ("deploy", ("lift3d_rl.deploy", "lift3d_rl.serve")),
-    # aliases of moved modules, kept for one release: they import their new homes
-    ("compat", ("lift3d_rl.validate", "lift3d_rl.multitask", "lift3d_rl.results",
-                "lift3d_rl.catalog")),
 )
 
 # Inside a package: the same rule between its own floors (package facades excluded).
@@ -60,6 +64,26 @@ SUBLAYERS: dict[str, tuple[tuple[str, ...], ...]] = {
          "import_lerobot", "import_zarr", "export_lerobot"),
         ("demos", "frame_sources"),  # the dispatchers above them
     ),
+    "lift3d_rl.models": (
+        ("heads", "hub", "lifting", "lora", "losses", "tokenizer", "unet1d"),
+        ("diffusion", "official"),  # the DP head; the official Lift3D's weights
+        ("backbones", "check_official"),
+        ("encoders", "mae"),
+        ("conditioning", "lifting_probe", "token_cache"),
+        ("policy",),
+        ("checks",),  # the policy section of a config, over every registry
+    ),
+    "lift3d_rl.training": (
+        ("augment", "checkpoint", "device", "distributed", "eval_output", "eval_workers",
+         "logger", "mae_grid", "plots"),
+        ("evaluate", "optim", "rundir"),
+        ("checks", "resume_checks", "video"),
+        ("loop", "multitask"),
+        ("mae", "task_balance"),
+        ("bc",),
+        ("offline", "run"),  # the two trainers
+        ("evaluate_checkpoint", "recipe"),  # what the recipes call
+    ),
     "lift3d_rl.reporting": (
         ("runs", "robustness", "catalog"),
         ("cells",),  # a cell's mean or what it misses
@@ -79,13 +103,31 @@ def graph() -> grimp.ImportGraph:
         sys.path.remove(str(SRC))
 
 
+def _matches(module: str, name: str) -> bool:
+    return module == name or (name != ROOT and module.startswith(name + "."))
+
+
 def _layer(module: str) -> int | None:
-    best: tuple[int, int] | None = None  # (prefix length, layer index)
-    for i, (_, prefixes) in enumerate(LAYERS):
-        for p in prefixes:
-            if (module == p or module.startswith(p + ".")) and (best is None or len(p) > best[0]):
+    """The index in LAYERS of ``module``'s layer, or None where no entry names it."""
+    best: tuple[int, int] | None = None  # (name length, layer index)
+    for i, (_, names) in enumerate(LAYERS):
+        for p in names:
+            if _matches(module, p) and (best is None or len(p) > best[0]):
                 best = (len(p), i)
     return None if best is None else best[1]
+
+
+def _floor(package: str, module: str) -> int | None:
+    """The index in SUBLAYERS[package] of ``module``'s floor, or None where none names it."""
+    for i, names in enumerate(SUBLAYERS[package]):
+        for name in names:
+            if _matches(module, f"{package}.{name}"):
+                return i
+    return None
+
+
+def _unplaced(modules: Iterable[str]) -> list[str]:
+    return sorted(m for m in modules if _layer(m) is None)
 
 
 def _imports(graph: grimp.ImportGraph) -> list[tuple[str, str]]:
@@ -97,8 +139,19 @@ def _where(graph: grimp.ImportGraph, importer: str, imported: str) -> str:
     return ", ".join(f"line {d['line_number']}" for d in details) or "?"
 
 
+def test_a_new_module_has_no_layer_until_listed():
+    # what test_every_module_has_a_layer reports for a module nobody listed
+    assert _layer("lift3d_rl.zz_new") is None
+    assert _unplaced(["lift3d_rl", "lift3d_rl.keys", "lift3d_rl.zz_new"]) == ["lift3d_rl.zz_new"]
+    assert _layer("lift3d_rl") == 0 and _layer("lift3d_rl.keys") == 0
+    assert _layer("lift3d_rl.envs.zz_new") == [n for n, _ in LAYERS].index("envs")
+    assert _layer("lift3d_rl.serve.zz_new") == [n for n, _ in LAYERS].index("deploy")
+    for package in SUBLAYERS:
+        assert _floor(package, f"{package}.zz_new") is None
+
+
 def test_every_module_has_a_layer(graph):
-    missing = sorted(m for m in graph.modules if _layer(m) is None)
+    missing = _unplaced(graph.modules)
     assert not missing, f"give these modules a layer in tests/test_architecture.py: {missing}"
 
 
@@ -114,14 +167,8 @@ def test_no_lower_layer_imports_a_higher_one(graph):
 
 @pytest.mark.parametrize("package", sorted(SUBLAYERS))
 def test_no_upward_import_inside_a_package(graph, package):
-    floors = {f"{package}.{name}": i
-              for i, names in enumerate(SUBLAYERS[package]) for name in names}
-
     def floor(module: str) -> int | None:
-        for name, i in floors.items():
-            if module == name or module.startswith(name + "."):
-                return i
-        return None
+        return _floor(package, module)
 
     children = sorted(m for m in graph.modules if m.startswith(package + ".")
                       and m.count(".") == package.count(".") + 1)
@@ -186,3 +233,41 @@ def test_no_import_loops(graph):
     loops = _cycles(_imports(graph))
     assert not loops, "import loops (each line: modules that import each other):\n  " + \
         "\n  ".join(" <-> ".join(c) for c in loops)
+
+
+def _readme_layers() -> dict[str, set[str]]:
+    """The README's "### The layers" table: layer -> the modules and packages (``envs/``) of
+    its second column (characters 14 to 46; a row's continuation lines leave the first
+    column blank; parentheses are comments)."""
+    text = (REPO / "README.md").read_text()
+    block = re.search(r"^### The layers\n.*?^```text\n(.*?)^```", text, re.S | re.M)
+    assert block, 'README.md has no "### The layers" section with a ```text table'
+    table: dict[str, set[str]] = {}
+    layer = ""
+    for line in block.group(1).splitlines():
+        layer = line[:14].strip() or layer
+        names = re.sub(r"\([^)]*\)", "", line[14:46])
+        table.setdefault(layer, set()).update(re.findall(r"[A-Za-z_][\w/]*", names))
+    return table
+
+
+def _contract_names() -> dict[str, set[str]]:
+    """LAYERS as the README shows it: a package as ``name/``, a module as ``name``, the root
+    package's own ``__init__`` as ``__init__``."""
+    def shown(name: str) -> str:
+        if name == ROOT:
+            return "__init__"
+        rel = name.removeprefix(ROOT + ".").replace(".", "/")
+        return rel + "/" if (SRC / name.replace(".", "/")).is_dir() else rel
+
+    return {layer: {shown(n) for n in names} for layer, names in LAYERS}
+
+
+def test_readme_layer_table_matches_the_contract():
+    table, contract = _readme_layers(), _contract_names()
+    assert list(table) == [name for name, _ in reversed(LAYERS)], \
+        "README.md's layer table: one row per layer of LAYERS, the top floor first"
+    wrong = [f"{layer}: README lists {sorted(table[layer] - names)}, "
+             f"tests/test_architecture.py LAYERS lists {sorted(names - table[layer])}"
+             for layer, names in contract.items() if table.get(layer) != names]
+    assert not wrong, "README.md '### The layers' differs from LAYERS:\n  " + "\n  ".join(wrong)

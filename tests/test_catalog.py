@@ -8,11 +8,11 @@ from pathlib import Path
 
 import pytest
 
-from lift3d_rl import catalog
 from lift3d_rl.envs.benchmark import benchmark_tasks, load_benchmark
 from lift3d_rl.models.backbones import BACKBONES
 from lift3d_rl.models.encoders import ENCODERS
 from lift3d_rl.models.heads import HEADS
+from lift3d_rl.reporting import catalog
 
 REPO = Path(__file__).resolve().parents[1]
 

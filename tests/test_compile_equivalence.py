@@ -65,7 +65,8 @@ def test_compile_modes_are_checked_and_cuda_graphs_get_one_batch_shape():
     assert static_batches(cfg)
     assert EpochSampler(60, 8, 0).steps_per_epoch == 8  # 7 full + a trailing 4
     assert EpochSampler(60, 8, 0, drop_last=True).steps_per_epoch == 7
-    from lift3d_rl.validate import ConfigError, check_bc_config
+    from lift3d_rl.checks import ConfigError
+    from lift3d_rl.training.checks import check_bc_config
 
     with pytest.raises(ConfigError, match="compile_mode"):
         check_bc_config(BCConfig(compile=True, compile_mode="fast"))

@@ -275,9 +275,9 @@ def _run(tmp_path, conditioning, clip_dir, **over):
 @pytest.mark.parametrize("conditioning", ["task_id", "text"])
 def test_conditioned_checkpoint_evaluates_per_task_and_on_a_new_task(tmp_path, conditioning,
                                                                      clip_dir):
+    from lift3d_rl import metrics as M
     from lift3d_rl.checks import ConfigError
     from lift3d_rl.training import RunDir
-    from lift3d_rl.training import metrics as M
     from lift3d_rl.training.evaluate_checkpoint import EvalRunConfig, evaluate_checkpoint
     from lift3d_rl.training.logger import read_metrics_csv
 

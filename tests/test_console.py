@@ -7,7 +7,7 @@ import re
 from test_training_toys import make_toy_env, tiny_bc_config, toy_data_factory, toy_policy_factory
 
 from lift3d_rl import console
-from lift3d_rl.training import metrics as M
+from lift3d_rl import metrics as M
 from lift3d_rl.training import train
 
 TOYS = dict(env_factory=make_toy_env, policy_factory=toy_policy_factory,

@@ -310,8 +310,9 @@ def test_bad_settings_are_clear_errors():
 
 
 def test_the_config_validation_names_bad_diffusion_and_optimiser_options():
+    from lift3d_rl.checks import ConfigError
     from lift3d_rl.config import BCConfig
-    from lift3d_rl.validate import ConfigError, check_bc_config
+    from lift3d_rl.training.checks import check_bc_config
 
     cfg = BCConfig()
     cfg.policy.name, cfg.policy.encoder.name = "diffusion", "dp3_encoder"

@@ -427,7 +427,7 @@ def _toys():
 
 @pytest.mark.parametrize("name", POINT_ENCODERS)
 def test_point_encoder_trains_through_the_recipe_loop(name, tmp_path):
-    from lift3d_rl.results import load_run
+    from lift3d_rl.reporting import load_run
     from lift3d_rl.training import train
 
     toys = _toys()

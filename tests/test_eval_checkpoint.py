@@ -17,6 +17,7 @@ from omegaconf import OmegaConf
 from test_training_rundir import QUICK, TOYS
 from test_training_toys import make_toy_env, tiny_bc_config
 
+from lift3d_rl.checks import ConfigError
 from lift3d_rl.training import RunDir, train
 from lift3d_rl.training import checkpoint as ckpt
 from lift3d_rl.training.evaluate_checkpoint import (
@@ -25,7 +26,6 @@ from lift3d_rl.training.evaluate_checkpoint import (
     evaluate_checkpoint,
     register_eval_config,
 )
-from lift3d_rl.validate import ConfigError
 
 ROOT = Path(__file__).resolve().parents[1]
 

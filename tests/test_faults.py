@@ -34,6 +34,7 @@ from test_training_rundir import QUICK, TOYS
 from test_training_toys import tiny_bc_config, toy_policy_factory
 
 from lift3d_rl import disk, geometry, keys, weights
+from lift3d_rl.checks import ConfigError
 from lift3d_rl.config import EnvConfig
 from lift3d_rl.data import DatasetMismatchError, load_split, storage
 from lift3d_rl.disk import DiskFullError
@@ -45,9 +46,9 @@ from lift3d_rl.training.checkpoint import (
     CheckpointMismatchError,
     NonFiniteWeightsError,
 )
+from lift3d_rl.training.checks import check_bc_config
 from lift3d_rl.training.evaluate_checkpoint import EvalRunConfig, evaluate_checkpoint
 from lift3d_rl.training.logger import read_metrics_csv
-from lift3d_rl.validate import ConfigError, check_bc_config
 
 
 class ExpensiveWorkStarted(AssertionError):
@@ -659,7 +660,7 @@ def test_more_points_than_the_image_has_pixels_is_refused_before_any_work(tmp_pa
         train(cfg, env_factory=_never, policy_factory=_never, data_factory=_never)
     assert not (tmp_path / "run").exists()
     from lift3d_rl.config import CollectConfig
-    from lift3d_rl.validate import check_collect_config
+    from lift3d_rl.data.checks import check_collect_config
 
     collect_cfg = CollectConfig(env=EnvConfig(num_points=5000, image_size=64))
     with pytest.raises(ConfigError, match="env.num_points=5000: more than the 4096 pixels"):
@@ -959,7 +960,7 @@ def test_malformed_lerobot_info_json_names_the_file(tmp_path, info):
 def test_summarize_skips_and_names_a_truncated_summary(tmp_path):
     from test_summarize import make_run
 
-    from lift3d_rl.results import load_runs
+    from lift3d_rl.reporting import load_runs
 
     good = make_run(tmp_path / "runs", "pointnet", "button-press", "corner", 0, 1.0, 0.8)
     bad = make_run(tmp_path / "runs", "pointnet", "button-press", "corner", 1, 1.0, 0.8)

@@ -9,6 +9,7 @@ import torch
 import torch.nn.functional as F
 
 from lift3d_rl.config import EncoderConfig, PolicyConfig
+from lift3d_rl.models.checks import policy_problems
 from lift3d_rl.models.encoders.lift3d import resolve_lifting
 from lift3d_rl.models.lifting import (
     LIFTINGS,
@@ -24,7 +25,6 @@ from lift3d_rl.models.lifting_probe import (
     recovery_accuracy,
     sincos_grid,
 )
-from lift3d_rl.validate import policy_problems
 
 GRIDS = {"sincos": sincos_grid(7, 256), "random": random_grid(7, 256)}
 

@@ -263,7 +263,7 @@ def test_class_token_options():
 
 
 def test_bad_lora_settings_are_reported_with_their_option():
-    from lift3d_rl.validate import policy_problems
+    from lift3d_rl.models.checks import policy_problems
 
     cfg = PolicyConfig(encoder=EncoderConfig(update="lora",
         lora=LoRAConfig(rank=0, dropout=1.0, targets="qkvo", train_extra=["bias"])))

@@ -15,20 +15,20 @@ from test_training_toys import (
 )
 
 from lift3d_rl import keys
+from lift3d_rl import metrics as M
+from lift3d_rl.checks import ConfigError
 from lift3d_rl.config import EnvConfig
-from lift3d_rl.multitask import (
+from lift3d_rl.envs.task_list import (
     normalize_tasks,
     resolve_tasks,
     task_configs,
     task_label,
     task_problems,
 )
-from lift3d_rl.results import build_tables, load_run, load_runs
+from lift3d_rl.reporting import build_tables, load_run, load_runs
 from lift3d_rl.training import RunDir, load_checkpoint, train
-from lift3d_rl.training import metrics as M
 from lift3d_rl.training.logger import read_metrics_csv
 from lift3d_rl.training.multitask import concat_task_demos, policy_env
-from lift3d_rl.validate import ConfigError
 
 TASKS = ["reach", "button-press"]
 TOYS = dict(env_factory=make_toy_env, policy_factory=toy_policy_factory)
@@ -236,7 +236,8 @@ def test_metaworld_recipe_with_two_tasks(tmp_path):
 
 def test_validation_counts_every_tasks_steps_and_collection_takes_one_task(tmp_path):
     from lift3d_rl.config import CollectConfig
-    from lift3d_rl.validate import check_bc_config, check_collect_config
+    from lift3d_rl.data.checks import check_collect_config
+    from lift3d_rl.training.checks import check_bc_config
 
     cfg = multi_cfg(tmp_path, **{"optim.batch_size": 121})  # 3 episodes x (20 + 20) steps
     with pytest.raises(ConfigError, match=r"env.max_episode_steps=\(20 \+ 20\) = 120 steps"):

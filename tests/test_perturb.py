@@ -454,7 +454,7 @@ def test_adroit_distractors_keep_its_physics_and_layouts_are_refused():
 
 
 def test_bad_options_are_reported_before_any_rollout():
-    from lift3d_rl.validate import eval_problems
+    from lift3d_rl.training.checks import eval_problems
 
     bad = PerturbConfig(camera=CameraShiftConfig(azimuth=[5, -5], pose="calibrated"),
                         noise=DepthNoiseConfig(holes=2.0),

@@ -195,8 +195,8 @@ def test_bc_resume_continues_the_cosine_schedule(tmp_path):
         toy_policy_factory,
     )
 
+    from lift3d_rl import metrics as M
     from lift3d_rl.training import RunDir, load_checkpoint, train
-    from lift3d_rl.training import metrics as M
     from lift3d_rl.training.logger import read_metrics_csv
 
     toys = dict(env_factory=make_toy_env, policy_factory=toy_policy_factory,

@@ -13,9 +13,9 @@ import torch
 from hydra import compose, initialize_config_dir
 from hydra.errors import ConfigCompositionException, MissingConfigException
 
+from lift3d_rl import metrics as M
 from lift3d_rl.config import register_configs
 from lift3d_rl.training import RunDir, load_checkpoint
-from lift3d_rl.training import metrics as M
 from lift3d_rl.training.logger import read_metrics_csv
 from lift3d_rl.training.run import as_bc_config
 

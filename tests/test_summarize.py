@@ -14,7 +14,7 @@ import yaml
 
 from lift3d_rl.config import BCConfig
 from lift3d_rl.envs import load_benchmark
-from lift3d_rl.results import (
+from lift3d_rl.reporting import (
     RUN_FORMAT,
     build_tables,
     find_run_dirs,

@@ -7,9 +7,9 @@ import dataclasses
 import pytest
 from test_training_toys import always_right_policy, always_right_succeeds, make_toy_env
 
+from lift3d_rl import metrics as M
 from lift3d_rl.config import EnvConfig, EvalConfig
 from lift3d_rl.training import eval_seeds, evaluate
-from lift3d_rl.training import metrics as M
 
 HORIZON = 12
 ENV = EnvConfig(num_points=8, max_episode_steps=HORIZON)

@@ -6,9 +6,9 @@ import os
 
 import pytest
 
+from lift3d_rl import metrics as M
 from lift3d_rl.config import LoggerConfig
 from lift3d_rl.training import make_logger
-from lift3d_rl.training import metrics as M
 from lift3d_rl.training.logger import MetricsCSV, log_metrics, read_metrics_csv, wandb_mode
 from lift3d_rl.training.plots import plot_success_curve
 

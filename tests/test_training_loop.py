@@ -15,6 +15,7 @@ from test_training_toys import (
 )
 
 from lift3d_rl import keys
+from lift3d_rl import metrics as M
 from lift3d_rl.training import (
     CheckpointMismatchError,
     NonFiniteLossError,
@@ -22,7 +23,6 @@ from lift3d_rl.training import (
     load_checkpoint,
     train,
 )
-from lift3d_rl.training import metrics as M
 from lift3d_rl.training.logger import read_metrics_csv
 
 TOYS = dict(env_factory=make_toy_env, policy_factory=toy_policy_factory,

@@ -8,7 +8,7 @@ import torch
 from tensordict import TensorDict
 
 from lift3d_rl import keys
-from lift3d_rl.training import metrics as M
+from lift3d_rl import metrics as M
 from lift3d_rl.training.plots import success_figure, x_range
 from lift3d_rl.training.video import episode_frames
 from lift3d_rl.viz import (

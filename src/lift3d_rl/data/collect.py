@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import logging
 from pathlib import Path
-from typing import Any
 
 import torch
 from tensordict import TensorDict
@@ -267,17 +266,3 @@ def collect_scripted_demos(env_cfg: EnvConfig, data_cfg: DataConfig, *,
             env.close()
     splits = {name: r.data for name, r in results.items()}
     return write_dataset(path, splits, metadata)
-
-
-def __getattr__(name: str) -> Any:
-    """``collect_demos`` / ``ensure_demos``: moved to :mod:`lift3d_rl.data.demos` (the
-    dispatcher above the sources); these aliases stay for one release, resolved lazily so
-    that the dispatcher can import this module without an import loop."""
-    if name in ("collect_demos", "ensure_demos"):
-        import importlib
-        import warnings
-
-        warnings.warn(f"lift3d_rl.data.collect.{name} moved to lift3d_rl.data.demos.{name}",
-                      DeprecationWarning, stacklevel=2)
-        return getattr(importlib.import_module("lift3d_rl.data.demos"), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

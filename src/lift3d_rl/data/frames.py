@@ -315,18 +315,3 @@ def resize_depth(depth: torch.Tensor, size: int, *, crop: bool = True) -> torch.
 
 
 FRAME_SOURCES = ("metaworld", "lerobot", "path")
-
-
-def __getattr__(name: str) -> Any:
-    """``frames.ensure_frames``: moved to :mod:`lift3d_rl.data.frame_sources` (the
-    dispatcher above the sources); this alias stays for one release, resolved lazily so
-    that the sources can import this module without an import loop."""
-    if name == "ensure_frames":
-        import importlib
-        import warnings
-
-        warnings.warn("lift3d_rl.data.frames.ensure_frames moved to "
-                      "lift3d_rl.data.frame_sources.ensure_frames", DeprecationWarning,
-                      stacklevel=2)
-        return importlib.import_module("lift3d_rl.data.frame_sources").ensure_frames
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

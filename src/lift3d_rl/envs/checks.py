@@ -65,7 +65,7 @@ def size_problems(env: EnvConfig, prefix: str = "env") -> list[str]:
 
 
 def task_name_problems(env: EnvConfig, prefix: str = "env") -> list[str]:
-    """An unknown task name (one task; lists are checked by :mod:`lift3d_rl.multitask`)."""
+    """An unknown task name (one task; lists are checked by :mod:`lift3d_rl.envs.task_list`)."""
     if not isinstance(env.task, str):
         return []
     try:

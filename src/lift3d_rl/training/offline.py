@@ -35,6 +35,7 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
 from lift3d_rl import keys
+from lift3d_rl import metrics as M
 from lift3d_rl.atomic import atomic_path
 from lift3d_rl.checks import at_least, raise_problems
 from lift3d_rl.config import BCConfig, upgrade_config_dict
@@ -49,7 +50,6 @@ from lift3d_rl.data.real import load_real_dataset
 from lift3d_rl.models import make_policy_for_env
 from lift3d_rl.models.checks import COLOR_ENCODERS, policy_problems
 from lift3d_rl.training import checkpoint as ckpt
-from lift3d_rl.training import metrics as M
 from lift3d_rl.training.bc import LOSS_KEY, BCObjective, BCUpdater, validation_loss
 from lift3d_rl.training.checks import logger_problems, optim_problems, run_problems
 from lift3d_rl.training.device import autocast, resolve_device
