@@ -1,9 +1,10 @@
 """Every Python file of the repository compiles without a warning on the running Python.
 
 Python 3.12 turned an invalid escape sequence in a plain string (``"\\ "``, ``"\\d"``) from a
-DeprecationWarning, which the suite's filter hides, into a SyntaxWarning printed on every
-fresh import; a later Python makes it a SyntaxError. The suite runs on 3.11 and 3.12, so
-the check compiles the sources itself with every warning turned into an error.
+DeprecationWarning, raised only when a file is first compiled (a cached .pyc hides it),
+into a SyntaxWarning printed on every fresh import; a later Python makes it a SyntaxError.
+The suite runs on 3.11 and 3.12, so the check compiles the sources itself with every
+warning turned into an error.
 """
 
 from __future__ import annotations
