@@ -29,11 +29,11 @@ from lift3d_rl.config import EncoderConfig, EnvConfig, PolicyConfig
 from lift3d_rl.models import count_parameters, make_policy
 from lift3d_rl.training.checkpoint import (
     FORMAT_VERSION,
-    atomic_torch_save,
     get_rng_state,
     load_checkpoint,
     write_checkpoint,
 )
+from lift3d_rl.weights import atomic_torch_save
 
 
 def _best(fn, repeats: int) -> float:

@@ -11,6 +11,7 @@ from tensordict import TensorDict
 from lift3d_rl import keys
 from lift3d_rl.config import DataConfig, EnvConfig
 from lift3d_rl.data import storage
+from lift3d_rl.data.signature import dataset_dir
 
 
 def make_demo_td(n_episodes: int = 2, T: int = 5, n_points: int = 64, image: int = 8) -> TensorDict:
@@ -78,7 +79,7 @@ def test_truncated_tensor_file_is_detected_without_hashing(tmp_path):
     env_cfg, data_cfg = EnvConfig(), DataConfig(root=str(tmp_path))
     meta = {"env": storage.env_signature(env_cfg), "data": storage.data_signature(data_cfg)}
     path = storage.write_dataset(
-        storage.dataset_dir(env_cfg, data_cfg), {"train": make_demo_td()}, meta
+        dataset_dir(env_cfg, data_cfg), {"train": make_demo_td()}, meta
     )
     storage.check_dataset(path, env_cfg, data_cfg, verify=False)
     victim = path / "train" / f"{keys.POINT_CLOUD}.memmap"

@@ -23,6 +23,7 @@ from lift3d_rl.deploy import (
     load_policy,
 )
 from lift3d_rl.training import checkpoint as ckpt
+from lift3d_rl.weights import CheckpointCorruptedError
 
 pytestmark = pytest.mark.mujoco
 KINDS = ("lift3d", "pointnet", "dp3")
@@ -199,7 +200,7 @@ def test_damaged_missing_and_old_checkpoints(runs, tmp_path):
     data = bytearray(best.read_bytes())
     data[len(data) // 2] ^= 0xFF
     (bad / "best.pt").write_bytes(bytes(data))
-    with pytest.raises(ckpt.CheckpointCorruptedError, match="corrupted"):
+    with pytest.raises(CheckpointCorruptedError, match="corrupted"):
         load_policy(bad.parent)
     (bad / "best.pt").rename(bad / "last.pt")
     with pytest.raises(FileNotFoundError, match=r"without checkpoints/best\.pt.*last\.pt"):

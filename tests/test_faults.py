@@ -42,13 +42,12 @@ from lift3d_rl.envs.transforms import CropBox, FarthestPointSample, NormalizePoi
 from lift3d_rl.training import RunDir, claim_run_dir, train
 from lift3d_rl.training import checkpoint as ckpt
 from lift3d_rl.training.checkpoint import (
-    CheckpointCorruptedError,
     CheckpointMismatchError,
-    NonFiniteWeightsError,
 )
 from lift3d_rl.training.checks import check_bc_config
 from lift3d_rl.training.evaluate_checkpoint import EvalRunConfig, evaluate_checkpoint
 from lift3d_rl.training.logger import read_metrics_csv
+from lift3d_rl.weights import CheckpointCorruptedError, NonFiniteWeightsError, payload_digest
 
 
 class ExpensiveWorkStarted(AssertionError):
@@ -192,7 +191,7 @@ def test_nonfinite_weights_in_a_checkpoint_are_refused(finished_run, tmp_path):
     payload = torch.load(finished_run.best, weights_only=True)
     first = next(iter(payload["model"]))
     payload["model"][first] = torch.full_like(payload["model"][first], float("nan"))
-    payload["integrity"] = {"algorithm": "sha256", "digest": ckpt.payload_digest(payload)}
+    payload["integrity"] = {"algorithm": "sha256", "digest": payload_digest(payload)}
     torch.save(payload, tmp_path / "nan.pt")  # a valid digest: only the values are wrong
     with pytest.raises(CheckpointCorruptedError, match=rf"NaN/inf.*{first}"):
         ckpt.load_checkpoint(tmp_path / "nan.pt")
@@ -708,7 +707,8 @@ def test_visualizing_a_dataset_with_a_flipped_byte_is_refused(tmp_path, capsys):
     from test_visualize import REPO, _split
 
     from lift3d_rl.config import BCConfig
-    from lift3d_rl.data.storage import DatasetCorruptedError, dataset_dir, write_dataset
+    from lift3d_rl.data.signature import dataset_dir
+    from lift3d_rl.data.storage import DatasetCorruptedError, write_dataset
     from lift3d_rl.data.view import export_episode
 
     cfg = BCConfig()

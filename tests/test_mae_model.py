@@ -118,7 +118,7 @@ def test_loss_is_the_weighted_sum_and_switches_work():
 
 
 def test_merged_export_computes_what_the_adapted_encoder_computes(tmp_path):
-    from lift3d_rl.models.backbones import load_checkpoint
+    from lift3d_rl.models.backbones import load_backbone_weights
     from lift3d_rl.models.mae import export_encoder
 
     model = _model()
@@ -136,7 +136,7 @@ def test_merged_export_computes_what_the_adapted_encoder_computes(tmp_path):
     from lift3d_rl.models.backbones import build_backbone
 
     plain = build_backbone("tiny", keep_patch_embed=True)
-    missing, unexpected = load_checkpoint(plain, path)
+    missing, unexpected = load_backbone_weights(plain, path)
     assert not missing and not unexpected
     with torch.no_grad():
         merged = MAEEncoder(plain, SIZE)(pixels, visible)

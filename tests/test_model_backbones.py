@@ -6,7 +6,12 @@ import pytest
 import torch
 
 from lift3d_rl.config import EncoderConfig, EnvConfig
-from lift3d_rl.models.backbones import BACKBONES, build_backbone, load_checkpoint, positional_grid
+from lift3d_rl.models.backbones import (
+    BACKBONES,
+    build_backbone,
+    load_backbone_weights,
+    positional_grid,
+)
 from lift3d_rl.models.encoders import build_encoder
 
 
@@ -36,12 +41,12 @@ def test_checkpoint_round_trip_and_key_report(tmp_path):
 
     kwargs = BACKBONES["tiny"].kwargs
     model = timm.create_model("vit_base_patch32_clip_224", num_classes=0, **kwargs)
-    missing, unexpected = load_checkpoint(model, path)
+    missing, unexpected = load_backbone_weights(model, path)
     assert unexpected == ["extra.weight"]
     assert missing == []  # the checkpoint lacks patch_embed (never run, not saved): no report
     del state["norm.weight"]
     torch.save(state, path)
-    missing, _ = load_checkpoint(model, path)
+    missing, _ = load_backbone_weights(model, path)
     assert missing == ["norm.weight"]
 
 

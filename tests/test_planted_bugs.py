@@ -127,6 +127,7 @@ def test_batched_fps_maps_indices_through_the_valid_rows(num_points):
 
 def test_current_format_checkpoint_without_its_digest_is_refused(tmp_path):
     from lift3d_rl.training import checkpoint as ckpt
+    from lift3d_rl.weights import CheckpointCorruptedError, load_weights_file
 
     model = torch.nn.Linear(3, 2)
     opt = torch.optim.Adam(model.parameters())
@@ -139,10 +140,10 @@ def test_current_format_checkpoint_without_its_digest_is_refused(tmp_path):
     torch.save(payload, stripped)
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # a warning instead of the refusal fails too
-        with pytest.raises(ckpt.CheckpointCorruptedError, match="digest is missing"):
+        with pytest.raises(CheckpointCorruptedError, match="digest is missing"):
             ckpt.load_checkpoint(stripped)
-        with pytest.raises(ckpt.CheckpointCorruptedError, match="digest is missing"):
-            ckpt.load_weights_file(stripped)  # the policy.encoder.checkpoint reader
+        with pytest.raises(CheckpointCorruptedError, match="digest is missing"):
+            load_weights_file(stripped)  # the policy.encoder.checkpoint reader
     ckpt.load_checkpoint(path)  # the intact file loads
 
 

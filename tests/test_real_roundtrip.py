@@ -242,7 +242,8 @@ def test_camera_list_override_names_one_fused_dataset():
     from omegaconf import OmegaConf
 
     from lift3d_rl.config import BCConfig
-    from lift3d_rl.data.storage import collect_command, dataset_dir
+    from lift3d_rl.data.signature import dataset_dir
+    from lift3d_rl.data.storage import collect_command
     from lift3d_rl.envs.transforms.fuse import camera_names
     from lift3d_rl.training.run import as_bc_config, validate_config
 

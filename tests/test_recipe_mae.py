@@ -104,7 +104,7 @@ def test_random_masking_and_bad_settings(frames_dir, tmp_path):
 def test_stage1_encoder_hands_over_to_stage2_with_a_fresh_adapter(frames_dir, tmp_path):
     from lift3d_rl.models import LiftedViT, make_policy
     from lift3d_rl.models.backbones import build_backbone
-    from lift3d_rl.models.backbones import load_checkpoint as load_backbone
+    from lift3d_rl.models.backbones import load_backbone_weights as load_backbone
     from lift3d_rl.training.run import as_bc_config
 
     _recipe("pretrain_mae").main(_compose("pretrain_mae", _tiny(

@@ -14,7 +14,8 @@ from tensordict import TensorDict
 
 from lift3d_rl import keys
 from lift3d_rl.config import BCConfig
-from lift3d_rl.data.storage import dataset_dir, write_dataset
+from lift3d_rl.data.signature import dataset_dir
+from lift3d_rl.data.storage import write_dataset
 from lift3d_rl.data.view import export_episode, frame_steps, resolve_dataset
 from lift3d_rl.viz import read_ply
 

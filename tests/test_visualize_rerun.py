@@ -17,7 +17,8 @@ from test_visualize import REPO, STEPS, _split
 
 from lift3d_rl import keys
 from lift3d_rl.config import BCConfig
-from lift3d_rl.data.storage import dataset_dir, write_dataset
+from lift3d_rl.data.signature import dataset_dir
+from lift3d_rl.data.storage import write_dataset
 
 rr = pytest.importorskip("rerun", reason="the viz extra (rerun-sdk) is not installed")
 chunk = pytest.importorskip("rerun.chunk", reason="this rerun-sdk has no RRD reader")

@@ -23,7 +23,7 @@ from lift3d_rl.data.episodes import dataset_summary
 from lift3d_rl.data.expert import ScriptedExpert, expert_task_names, make_expert
 from lift3d_rl.data.minari import import_minari_demos, load_minari_dataset
 from lift3d_rl.data.replay import load_demos, load_split
-from lift3d_rl.data.signature import demo_source
+from lift3d_rl.data.signature import dataset_dir, demo_source
 from lift3d_rl.data.storage import (
     DatasetCorruptedError,
     DatasetError,
@@ -32,7 +32,6 @@ from lift3d_rl.data.storage import (
     check_dataset,
     check_specs,
     collect_command,
-    dataset_dir,
     read_metadata,
 )
 

@@ -7,7 +7,8 @@ from typing import Any
 
 from lift3d_rl.checks import at_least, optional_at_least, raise_problems, writable_problem
 from lift3d_rl.config import CollectConfig, DataConfig, EnvConfig
-from lift3d_rl.data.storage import dataset_dir, is_complete
+from lift3d_rl.data.signature import dataset_dir
+from lift3d_rl.data.storage import is_complete
 from lift3d_rl.envs.checks import env_problems, task_name_problems
 from lift3d_rl.envs.suite import get_suite, resolve_env_config
 

@@ -30,19 +30,17 @@ from torchrl.envs import EnvBase
 
 from lift3d_rl import console, keys
 from lift3d_rl.config import DataConfig, EnvConfig, ResolvedEnvConfig
-from lift3d_rl.data.episodes import (  # re-exported: the shared episode format
+from lift3d_rl.data.episodes import (
     SplitResult,
     collection_env_cfg,
     dataset_metadata,
-    dataset_summary,
     estimated_nbytes,
     format_episode,
 )
 from lift3d_rl.data.expert import make_expert
-from lift3d_rl.data.signature import SCRIPTED, demo_source  # noqa: F401  (re-exported)
+from lift3d_rl.data.signature import dataset_dir
 from lift3d_rl.data.storage import (
     DatasetError,
-    dataset_dir,
     read_metadata,
     reuse_complete,
     write_dataset,
@@ -53,15 +51,12 @@ from lift3d_rl.envs.suite import get_suite, make_env, resolve_env_config
 from lift3d_rl.threads import torch_threads
 
 __all__ = [
-    "SCRIPTED",
     "SplitResult",
     "collect_episode",
     "collect_scripted_demos",
     "collect_split",
     "collection_env_cfg",
     "dataset_metadata",
-    "dataset_summary",
-    "demo_source",
     "format_episode",
 ]
 

@@ -58,7 +58,7 @@ def collect_demos(
         progress: tqdm bars per split.
 
     Returns:
-        The dataset directory (:func:`~lift3d_rl.data.storage.dataset_dir`).
+        The dataset directory (:func:`~lift3d_rl.data.signature.dataset_dir`).
 
     Raises:
         ConfigError: invalid env or data options (checked for every source).

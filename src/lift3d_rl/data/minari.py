@@ -59,18 +59,15 @@ from lift3d_rl.data.episodes import (
     dist_version,
     format_episode,
 )
-from lift3d_rl.data.minari_replay import (  # noqa: F401  (re-exported for one release)
-    REPLAY_MODES,
+from lift3d_rl.data.minari_replay import (
     RecordedActions,
     RecordedEpisode,
     ReplayGym,
-    ReplayStats,
 )
-from lift3d_rl.data.signature import (  # noqa: F401  (import_command: re-exported)
+from lift3d_rl.data.signature import (
     dataset_dir,
     demo_source,
     download_command,
-    import_command,
 )
 from lift3d_rl.data.storage import (
     DatasetError,
@@ -85,11 +82,9 @@ from lift3d_rl.envs.suite import get_suite, resolve_env_config
 from lift3d_rl.threads import torch_threads
 
 __all__ = [
-    "REPLAY_MODES",
     "RecordedEpisode",
     "ReplayGym",
     "download_command",
-    "import_command",
     "import_minari_demos",
     "load_minari_dataset",
     "require_minari",
@@ -257,7 +252,7 @@ def import_minari_demos(
             recorded observations that is accepted.
 
     Returns:
-        The dataset directory (:func:`~lift3d_rl.data.storage.dataset_dir`).
+        The dataset directory (:func:`~lift3d_rl.data.signature.dataset_dir`).
 
     Raises:
         ImportError: minari is missing (names the install command).

@@ -12,6 +12,7 @@ from torchrl.data import (
 
 from lift3d_rl import keys
 from lift3d_rl.config import DataConfig, EnvConfig
+from lift3d_rl.data.signature import dataset_dir
 from lift3d_rl.data.storage import (
     SPLITS,
     DatasetCorruptedError,
@@ -19,7 +20,6 @@ from lift3d_rl.data.storage import (
     check_dataset,
     check_specs,
     collect_command,
-    dataset_dir,
     load_split_dir,
     remake_advice,
 )

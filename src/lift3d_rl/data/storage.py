@@ -41,15 +41,12 @@ import torch
 from tensordict import MemoryMappedTensor, TensorDict, TensorDictBase
 
 from lift3d_rl.config import DataConfig, EnvConfig
-from lift3d_rl.data.signature import (  # re-exported: the dataset's names live there now
+from lift3d_rl.data.signature import (
     collect_command,
     data_signature,
-    dataset_dir,
-    dataset_name,
     env_signature,
     field_default,
     jsonable,
-    signature_overrides,
 )
 from lift3d_rl.disk import check_free_space, disk_full_guard
 
@@ -71,14 +68,11 @@ __all__ = [
     "is_our_dataset",
     "collect_command",
     "data_signature",
-    "dataset_dir",
-    "dataset_name",
     "env_signature",
     "is_complete",
     "read_metadata",
     "remake_advice",
     "reuse_complete",
-    "signature_overrides",
     "verify_files",
     "write_dataset",
 ]

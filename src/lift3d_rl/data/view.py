@@ -28,11 +28,11 @@ from tensordict import TensorDictBase
 from lift3d_rl import keys
 from lift3d_rl.atomic import atomic_path
 from lift3d_rl.config import DataConfig, EnvConfig
+from lift3d_rl.data.signature import dataset_dir
 from lift3d_rl.data.storage import METADATA_FILE as METADATA
 from lift3d_rl.data.storage import (
     REMAKE_ADVICE,
     DatasetCorruptedError,
-    dataset_dir,
     load_split_dir,
     verify_files,
 )

@@ -6,7 +6,6 @@ from lift3d_rl.models.backbones import (
     BACKBONES,
     build_backbone,
     load_backbone_weights,
-    load_checkpoint,  # the old name of load_backbone_weights, for one release
 )
 from lift3d_rl.models.diffusion import ActionChunkPolicy, DiffusionPolicy, make_diffusion_policy
 from lift3d_rl.models.encoders.lift3d import Lift3DEncoder, LiftedViT, PointTokenize
@@ -52,7 +51,6 @@ __all__ = [
     "count_parameters",
     "inject_lora",
     "load_backbone_weights",
-    "load_checkpoint",
     "make_diffusion_policy",
     "make_policy",
     "make_policy_for_env",

@@ -24,7 +24,7 @@ from torch import nn
 
 from lift3d_rl.models import official
 from lift3d_rl.models.hub import hub_file
-from lift3d_rl.weights import read_state_dict  # re-exported: its home is weights now
+from lift3d_rl.weights import read_state_dict
 
 if TYPE_CHECKING:  # timm is imported where a model is built (import time)
     from timm.models.vision_transformer import VisionTransformer
@@ -162,8 +162,7 @@ def load_backbone_weights(
 ) -> tuple[list[str], list[str]]:
     """Load a local weights file into ``model`` (:func:`read_state_dict` + :func:`load_state`).
 
-    (Called ``load_checkpoint`` before; that name stays an alias for one release. A run's
-    checkpoint is read by :func:`lift3d_rl.training.checkpoint.load_checkpoint`.)
+    (A run's checkpoint is read by :func:`lift3d_rl.training.checkpoint.load_checkpoint`.)
 
     Returns:
         ``(missing_keys, unexpected_keys)``.
@@ -176,8 +175,6 @@ def load_backbone_weights(
     """
     return load_state(model, read_state_dict(path), str(path), ignore_missing=ignore_missing)
 
-
-load_checkpoint = load_backbone_weights  # the name of earlier releases (one more)
 
 
 def timm_hub_files(timm_id: str) -> tuple[str, list[str]]:

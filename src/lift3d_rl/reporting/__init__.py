@@ -12,6 +12,7 @@
 
 from __future__ import annotations
 
+from lift3d_rl.reporting.layout import Tables
 from lift3d_rl.reporting.runs import (
     RUN_FORMAT,
     Run,
@@ -22,7 +23,7 @@ from lift3d_rl.reporting.runs import (
     paper_rows,
     suite_tasks,
 )
-from lift3d_rl.reporting.tables import Tables, build_tables, write_outputs
+from lift3d_rl.reporting.tables import build_tables, write_outputs
 
 __all__ = [
     "RUN_FORMAT",

@@ -28,9 +28,7 @@ Examples:
 The pieces: :mod:`~lift3d_rl.reporting.cells` (a cell's mean or what it misses),
 :mod:`~lift3d_rl.reporting.layout` (:class:`Tables`: the columns and the Markdown/CSV
 text), :mod:`~lift3d_rl.reporting.curves` (the PNG); this module aggregates runs into
-them (:func:`build_tables`) and writes the outputs (:func:`write_outputs`). ``Cell``,
-``Tables``, ``mean_key`` and ``plot_curves``, which lived here, stay importable from here
-for one release.
+them (:func:`build_tables`) and writes the outputs (:func:`write_outputs`).
 """
 
 from __future__ import annotations
@@ -41,7 +39,7 @@ from pathlib import Path
 
 from lift3d_rl.atomic import write_text_atomic
 from lift3d_rl.envs.benchmark import BENCHMARKS
-from lift3d_rl.reporting.cells import Cell, group_cell, mean_key, task_cell  # noqa: F401
+from lift3d_rl.reporting.cells import Cell, group_cell, mean_key, task_cell
 from lift3d_rl.reporting.curves import plot_curves
 from lift3d_rl.reporting.layout import Tables
 from lift3d_rl.reporting.runs import (

@@ -2,8 +2,7 @@
 
 The file format itself (plain containers, atomic writes, the sha256 ``"integrity"`` entry
 and its check) lives in :mod:`lift3d_rl.weights`, below both models and training; this
-module adds what a *run* stores and how a resumed run is checked against it. Names of
-:mod:`lift3d_rl.weights` are re-exported here for the callers of earlier releases.
+module adds what a *run* stores and how a resumed run is checked against it.
 """
 
 from __future__ import annotations
@@ -19,17 +18,11 @@ import numpy as np
 import torch
 
 from lift3d_rl.config import upgrade_config_dict
-from lift3d_rl.weights import (  # noqa: F401  (re-exported: the format moved to weights)
+from lift3d_rl.weights import (
     FORMAT_VERSION,
     INTEGRITY_KEY,
-    CheckpointCorruptedError,
     CheckpointMismatchError,
-    NonFiniteWeightsError,
-    atomic_torch_save,
     load_torch_file,
-    load_weights_file,
-    nonfinite_tensors,
-    payload_digest,
     short_list,
     verify_payload,
     write_checkpoint,

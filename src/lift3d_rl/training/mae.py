@@ -52,6 +52,7 @@ from lift3d_rl.training.optim import (
 )
 from lift3d_rl.training.resume_checks import say_how_to_resume, verify_finished_run
 from lift3d_rl.training.rundir import RunDir, write_json_atomic
+from lift3d_rl.weights import atomic_torch_save
 
 __all__ = ["MAEObjective", "encoder_path", "frame_tensors", "pretrain"]
 
@@ -227,7 +228,7 @@ def _frames_and_scores(cfg: PretrainConfig, run: RunDir, patch: int):
         else:
             scores = affordance_scores(frames, cfg.affordance, image_size=size, patch_size=patch)
             if cfg.affordance.source == "clip" and distributed.current().is_main:
-                ckpt.atomic_torch_save({"key": key, "scores": scores}, cache)
+                atomic_torch_save({"key": key, "scores": scores}, cache)
         out.append((frames, scores))
     return path, out
 

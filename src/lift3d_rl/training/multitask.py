@@ -9,11 +9,12 @@
   :class:`~lift3d_rl.training.loop.EpochSampler` shuffles the concatenated steps, so
   every demonstration step is equally likely and a task weighs in proportion to its
   steps (equal with the same episode counts and horizons);
-* :func:`evaluate_tasks`: the usual seeded evaluation on every task (same seeds, each
-  task's own horizon), logged as ``eval/<task>/success_rate`` etc., with
-  ``eval/success_rate`` the mean over the tasks (it picks ``best.pt``);
-* :func:`task_results` and :func:`record_task_videos` for ``summary.json`` and
-  ``videos/<task>/``.
+* :func:`~lift3d_rl.training.evaluate.evaluate_tasks`: the usual seeded evaluation on
+  every task (same seeds, each task's own horizon), logged as
+  ``eval/<task>/success_rate`` etc., with ``eval/success_rate`` the mean over the tasks
+  (it picks ``best.pt``);
+* :func:`task_results` and :func:`~lift3d_rl.training.video.record_task_videos` for
+  ``summary.json`` and ``videos/<task>/``.
 """
 
 from __future__ import annotations
@@ -30,15 +31,12 @@ from lift3d_rl import metrics as M
 from lift3d_rl.config import DataConfig, EnvConfig
 from lift3d_rl.envs.suite import env_specs
 from lift3d_rl.envs.task_list import is_multitask, task_configs, task_list
-from lift3d_rl.training.evaluate import EnvFactory, evaluate_tasks  # noqa: F401  (re-export)
-from lift3d_rl.training.video import record_task_videos  # noqa: F401  (re-export)
+from lift3d_rl.training.evaluate import EnvFactory
 
 __all__ = [
     "concat_task_demos",
-    "evaluate_tasks",
     "load_task_splits",
     "policy_env",
-    "record_task_videos",
     "task_results",
 ]
 

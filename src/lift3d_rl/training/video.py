@@ -43,7 +43,7 @@ from lift3d_rl.threads import torch_threads
 from lift3d_rl.training import eval_workers
 from lift3d_rl.training.eval_workers import EvalWorkerEnv
 from lift3d_rl.training.evaluate import EnvFactory, default_env_factory, with_policy_transforms
-from lift3d_rl.viz import (  # write_mp4: re-exported, its home is viz now
+from lift3d_rl.viz import (
     cloud_bounds,
     depth_image,
     render_point_cloud,
