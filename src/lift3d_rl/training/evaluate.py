@@ -17,6 +17,8 @@ import math
 import multiprocessing
 import os
 import signal
+import sys
+import threading
 import time
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -163,6 +165,83 @@ class SharedMemoryParallelEnv(ParallelEnv):
 
     SPIN = 200  # flag checks before the first sleep
     MAX_SLEEP_S = 2e-4
+
+    def _start_workers(self) -> None:
+        """Start the workers with SIGINT blocked, so that they never see a Ctrl-C.
+
+        A terminal sends Ctrl-C's SIGINT to its whole foreground process group, workers
+        included; a worker then printed its own ``KeyboardInterrupt`` traceback (53-150
+        lines each), most often while it was still importing (spawned workers start a
+        fresh interpreter, so a handler set in the worker's env factory comes too late).
+        A blocked signal mask survives fork and exec, so the workers start, and stay,
+        deaf to SIGINT; the main process gets the ``KeyboardInterrupt`` and closes them
+        (``shutdown_timeout``, then terminate). A Ctrl-C in the main process while the
+        workers start is held until they have started, then raised as usual.
+        """
+        if threading.current_thread() is not threading.main_thread():
+            return super()._start_workers()  # signal masks are per thread; rare path
+        old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+        try:
+            super()._start_workers()
+        except BaseException:
+            signal.pthread_sigmask(signal.SIG_SETMASK, old)
+            self._terminate_workers()
+            raise
+        try:
+            signal.pthread_sigmask(signal.SIG_SETMASK, old)  # a held Ctrl-C is raised here
+        except KeyboardInterrupt:
+            # the env may not be anyone's yet (specs read while it is being built), so
+            # nobody else would close these workers
+            self._terminate_workers()
+            raise
+
+    def _shutdown_workers(self) -> None:
+        """Close the workers; while a Ctrl-C unwinds, terminate them instead.
+
+        After an interrupted step the workers' pipes may be out of step with the main
+        process: the polite "close" then waited its full timeout per worker and the
+        workers died printing ``ConnectionResetError`` tracebacks. Terminated
+        (SIGTERM, then SIGKILL after 2 s), they hold nothing worth keeping: an
+        evaluation's results are the main process's.
+        """
+        if not _interrupted() or self.is_closed:
+            return super()._shutdown_workers()
+        self._terminate_workers()
+
+    def _terminate_workers(self) -> None:
+        """SIGTERM the workers (SIGKILL after 2 s) and release what refers to them."""
+        if not hasattr(self, "_workers"):
+            return
+        for proc in self._workers:
+            if proc.is_alive():
+                proc.terminate()
+        for proc in self._workers:
+            proc.join(2.0)
+            if proc.is_alive():
+                proc.kill()
+                proc.join(2.0)
+        for channel in getattr(self, "parent_channels", []):
+            channel.close()
+        if self._use_buffers and hasattr(self, "shared_tensordicts"):
+            del self.shared_tensordicts, self.shared_tensordict_parent
+        del self._workers
+        if hasattr(self, "parent_channels"):
+            del self.parent_channels
+        self._cuda_events = None
+        self._events = None
+        self.event = None
+
+
+def _interrupted() -> bool:
+    """A ``KeyboardInterrupt`` is being handled (or caused the exception being handled)."""
+    err = sys.exc_info()[1]
+    for _ in range(32):
+        if err is None:
+            return False
+        if isinstance(err, KeyboardInterrupt):
+            return True
+        err = err.__context__
+    return False
 
     def _wait_for_workers(self, workers_range) -> None:
         if not getattr(self, "_use_buffers", False):
