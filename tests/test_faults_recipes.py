@@ -332,8 +332,18 @@ def test_ctrl_c_with_parallel_evaluation_workers_prints_no_worker_tracebacks(tmp
     proc = subprocess.Popen([sys.executable, str(script)], env=ENV, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, start_new_session=True)
     assert proc.stdout.readline().strip() == "evaluated", proc.communicate()[1][-3000:]
-    time.sleep(1.5)  # inside the next evaluation
-    os.killpg(proc.pid, signal.SIGINT)  # what Ctrl-C in a terminal does
-    _, err = proc.communicate(timeout=120)
+    time.sleep(1.5)  # inside the next evaluation (its workers starting or stepping)
+    os.killpg(proc.pid, signal.SIGINT)  # what Ctrl-C in a terminal does: the whole group
+    sent = time.monotonic()
+    try:
+        _, err = proc.communicate(timeout=60)
+    except subprocess.TimeoutExpired:  # a hang: never leave it running
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.communicate()
+        pytest.fail("the interrupted evaluation did not exit within 60 s")
+    took = time.monotonic() - sent
     assert proc.returncode == 130, err[-3000:]
+    # workers printed their own KeyboardInterrupt (while importing, or stepping), then
+    # ConnectionResetError/BrokenPipeError once the main process was gone: 96-120 lines
     assert "Traceback" not in err and "KeyboardInterrupt" not in err, err[-3000:]
+    assert took < 20, f"{took:.1f} s from Ctrl-C to exit: the workers were not stopped"
