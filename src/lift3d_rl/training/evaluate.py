@@ -174,8 +174,8 @@ class SharedMemoryParallelEnv(ParallelEnv):
         lines each), most often while it was still importing (spawned workers start a
         fresh interpreter, so a handler set in the worker's env factory comes too late).
         A blocked signal mask survives fork and exec, so the workers start, and stay,
-        deaf to SIGINT; the main process gets the ``KeyboardInterrupt`` and closes them
-        (``shutdown_timeout``, then terminate). A Ctrl-C in the main process while the
+        deaf to SIGINT; the main process gets the ``KeyboardInterrupt`` and terminates
+        them (:meth:`_shutdown_workers`). A Ctrl-C in the main process while the
         workers start is held until they have started, then raised as usual.
         """
         if threading.current_thread() is not threading.main_thread():
@@ -232,17 +232,6 @@ class SharedMemoryParallelEnv(ParallelEnv):
         self.event = None
 
 
-def _interrupted() -> bool:
-    """A ``KeyboardInterrupt`` is being handled (or caused the exception being handled)."""
-    err = sys.exc_info()[1]
-    for _ in range(32):
-        if err is None:
-            return False
-        if isinstance(err, KeyboardInterrupt):
-            return True
-        err = err.__context__
-    return False
-
     def _wait_for_workers(self, workers_range) -> None:
         if not getattr(self, "_use_buffers", False):
             return super()._wait_for_workers(workers_range)  # pipe path already blocks
@@ -271,6 +260,18 @@ def _interrupted() -> bool:
                                        f"{self.BATCHED_PIPE_TIMEOUT} s (BATCHED_PIPE_TIMEOUT)")
         for i in workers:
             flags[index[i]] = 0
+
+
+def _interrupted() -> bool:
+    """A ``KeyboardInterrupt`` is being handled (or caused the exception being handled)."""
+    err = sys.exc_info()[1]
+    for _ in range(32):
+        if err is None:
+            return False
+        if isinstance(err, KeyboardInterrupt):
+            return True
+        err = err.__context__
+    return False
 
 
 def _tagged_env(env_factory: EnvFactory, env_cfg: EnvConfig, seeds: Sequence[int]) -> EnvBase:
