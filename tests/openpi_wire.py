@@ -55,7 +55,7 @@ class OpenpiStyleClient:
         headers = {"Authorization": f"Api-Key {api_key}"} if api_key else None
         # proxy=None only keeps a proxy variable of the test machine out of the loopback test
         self.ws = connect(url, compression=None, max_size=None, additional_headers=headers,
-                          proxy=None, open_timeout=60)
+                          proxy=None, open_timeout=60).__enter__()
         self.metadata = unpackb(self.ws.recv(timeout=60))
 
     def infer(self, obs: dict) -> dict:

@@ -59,13 +59,18 @@ def _train(tmp, cal: Calibration, name: str):
         actions=ActionLayout(rotation="quat_xyzw"), val_episode_ids=[3]),
         calibration=cal, source={"format": "memory", "state_key": "observation.state"})
     run = tmp / f"{name}_run"
-    train_offline(OfflineBCConfig(
+    train_offline(_small_offline_config(ds, run, epochs=2, replay_episodes=1))
+    return ds, run, eps
+
+
+def _small_offline_config(ds, run, *, epochs: int, replay_episodes: int) -> OfflineBCConfig:
+    """A small PointNet run on dataset ``ds`` into ``run``."""
+    return OfflineBCConfig(
         dataset=str(ds), run_dir=str(run),
         policy=PolicyConfig(encoder=EncoderConfig(name="pointnet_lite"),
                             head=HeadConfig(name="mlp", hidden=[32])),
-        optim=OptimConfig(batch_size=8, epochs=2, lr=1e-3), eval=EvalConfig(every_epochs=1),
-        logger=LoggerConfig(backend="csv", exp_name="offline"), replay_episodes=1))
-    return ds, run, eps
+        optim=OptimConfig(batch_size=8, epochs=epochs, lr=1e-3), eval=EvalConfig(every_epochs=1),
+        logger=LoggerConfig(backend="csv", exp_name="offline"), replay_episodes=replay_episodes)
 
 
 @pytest.fixture(scope="module")
@@ -375,12 +380,7 @@ def test_a_run_on_dp3_clouds_recorded_in_millimetres_takes_the_recorders_clouds(
         num_points=32, crop_low=[0.05, -0.5, 0.0], crop_high=[1.0, 0.5, 0.6], val_episodes=1),
         cloud_scale=0.001)
     run = tmp_path / "run"
-    train_offline(OfflineBCConfig(
-        dataset=str(ds), run_dir=str(run),
-        policy=PolicyConfig(encoder=EncoderConfig(name="pointnet_lite"),
-                            head=HeadConfig(name="mlp", hidden=[32])),
-        optim=OptimConfig(batch_size=8, epochs=1, lr=1e-3), eval=EvalConfig(every_epochs=1),
-        logger=LoggerConfig(backend="csv", exp_name="offline"), replay_episodes=0))
+    train_offline(_small_offline_config(ds, run, epochs=1, replay_episodes=0))
     model, data = _trained_model(run, ds)
     policy = load_policy(run)
     assert policy.cloud_scale == 0.001

@@ -58,7 +58,8 @@ def obs(policy):
 
 
 def _raw(url: str, **kw):
-    ws = connect(url, open_timeout=60, compression=None, max_size=None, proxy=None, **kw)
+    ws = connect(url, open_timeout=60, compression=None, max_size=None, proxy=None,
+                 **kw).__enter__()
     assert "observation" in unpackb(ws.recv(timeout=60))
     return ws
 
@@ -170,7 +171,8 @@ def test_the_api_key_is_required_and_checked(policy, obs, monkeypatch):
         for headers, status in (({}, 401), ({"Authorization": "Bearer right-key"}, 403),
                                 ({"Authorization": "Api-Key right-keyX"}, 403)):
             with pytest.raises(InvalidStatus) as raw:
-                connect(keyed.url, open_timeout=30, proxy=None, additional_headers=headers)
+                connect(keyed.url, open_timeout=30, proxy=None,
+                        additional_headers=headers).__enter__()
             assert raw.value.response.status_code == status
             assert raw.value.response.body.startswith(b"refused: ")
         with pytest.raises(InvalidStatus):  # openpi's client without the key
@@ -199,7 +201,7 @@ def test_a_web_page_is_refused_unless_its_origin_is_allowed(policy, obs):
         for origin in ("http://evil.example", "null", "http://localhost:3001"):
             with pytest.raises(InvalidStatus) as err:
                 connect(srv.url, open_timeout=30, proxy=None, origin=origin,
-                        additional_headers=auth)
+                        additional_headers=auth).__enter__()
             assert err.value.response.status_code == 403
             assert b"--allow-origin" in err.value.response.body
         ws = _raw(srv.url, origin="http://localhost:3000", additional_headers=auth)

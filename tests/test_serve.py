@@ -100,7 +100,8 @@ def test_a_client_drives_an_episode_as_in_process_evaluation(served):
 def _raw(url: str):
     from websockets.sync.client import connect
 
-    ws = connect(url, open_timeout=60, compression=None, max_size=None, proxy=None)
+    ws = connect(url, open_timeout=60, compression=None, max_size=None,
+                 proxy=None).__enter__()
     assert "observation" in unpackb(ws.recv(timeout=60))  # the bare metadata map
     return ws
 

@@ -227,8 +227,10 @@ class PolicyClient:
 
         headers = {"Authorization": f"Api-Key {self._api_key}"} if self._api_key else None
         try:
+            # held open across calls: websockets 17 deprecates a connect() outside a `with`
+            # block; entering it opens and returns the connection in websockets 15 to 17 alike
             ws = connect(self.url, open_timeout=self.timeout, compression=None, max_size=None,
-                         proxy=None, additional_headers=headers)
+                         proxy=None, additional_headers=headers).__enter__()
         except InvalidStatus as err:
             status = err.response.status_code
             body = (err.response.body or b"").decode("utf-8", "replace").strip()[:500]
