@@ -27,7 +27,11 @@ if command -v apt-get >/dev/null 2>&1; then
     fi
 fi
 
+source scripts/need_disk.sh
 if [ ! -x "$VENV/bin/python" ]; then
+    # torch's CUDA wheels from PyPI make the venv ~8 GiB; pip unpacks them in $TMPDIR first
+    need_disk "$VENV" 9 "install.sh (a new venv at $VENV)"
+    need_disk "${TMPDIR:-/tmp}" 3 "install.sh (pip's unpacking in ${TMPDIR:-/tmp})"
     "${PYTHON:-python3}" -m venv "$VENV"
 fi
 PY="$VENV/bin/python"

@@ -61,6 +61,8 @@ if [[ -z "$PY312" ]] && command -v pyenv >/dev/null; then
   [[ -n "$V" ]] && PY312="$(pyenv root)/versions/$V/bin/python"
 fi
 [[ -x "${PY312:-}" ]] || { echo "LeRobot $WANT needs Python >= 3.12: install it or set LIFT3D_PYTHON312" >&2; exit 1; }
+source "$(dirname "$0")/need_disk.sh"
+need_disk "$VENV" 8 "lerobot_venv.sh (LeRobot's venv at $VENV, ~5.4 GiB)"
 start=$(date +%s)
 mkdir -p "$(dirname "$VENV")"
 # venvs are not relocatable, so it is built in place; a failed build is removed again
