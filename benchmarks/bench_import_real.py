@@ -42,16 +42,16 @@ import numpy as np  # noqa: E402
 from lift3d_rl import keys  # noqa: E402
 from lift3d_rl.config import DataConfig, EnvConfig  # noqa: E402
 from lift3d_rl.data import collect_demos, load_split  # noqa: E402
-from lift3d_rl.data.actions import ActionLayout  # noqa: E402
 from lift3d_rl.data.calibration import (  # noqa: E402
     Calibration,
     CameraCalibration,
     calibration_from_pinhole,
 )
-from lift3d_rl.data.export_lerobot import write_lerobot  # noqa: E402
-from lift3d_rl.data.import_lerobot import import_lerobot  # noqa: E402
-from lift3d_rl.data.import_zarr import import_zarr  # noqa: E402
-from lift3d_rl.data.real import ImportSettings, RecordedEpisode  # noqa: E402
+from lift3d_rl.data.lerobot.recordings import import_lerobot  # noqa: E402
+from lift3d_rl.data.lerobot.writer import write_lerobot  # noqa: E402
+from lift3d_rl.data.recordings import ImportSettings, RecordedEpisode  # noqa: E402
+from lift3d_rl.data.recordings.actions import ActionLayout  # noqa: E402
+from lift3d_rl.data.recordings.dp3_zarr import import_zarr  # noqa: E402
 from lift3d_rl.envs import make_env, resolve_env_config  # noqa: E402
 from lift3d_rl.envs.cameras import camera_from_mujoco  # noqa: E402
 from lift3d_rl.envs.stack import gym_env_of  # noqa: E402

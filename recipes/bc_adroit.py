@@ -8,7 +8,7 @@
 The BC recipe ``recipes/bc_metaworld.py`` (same loop, outputs and options) with the
 preset ``recipes/conf/adroit.yaml`` (env group ``env=adroit``); it is the same as
 ``python recipes/bc_metaworld.py --config-name adroit``. Missing demos are imported from
-Minari on first use (``lift3d_rl.data.minari``).
+Minari on first use (``lift3d_rl.data.demos.minari``).
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """Behaviour cloning on an imported real-robot recording, without a simulator.
 
-    python -m lift3d_rl.data.import_lerobot /data/franka_pick --calibration cal.yaml \
+    python -m lift3d_rl.data.lerobot.recordings /data/franka_pick --calibration cal.yaml \
         --out data/real/franka_pick --action-rotation quat_xyzw
     python recipes/bc_offline.py dataset=data/real/franka_pick
     python recipes/bc_offline.py dataset=data/real/franka_pick +method=pointnet_lite

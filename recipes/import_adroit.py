@@ -23,7 +23,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from lift3d_rl.config import CollectConfig, register_configs
 from lift3d_rl.data import dataset_summary, read_metadata
-from lift3d_rl.data.demos import collect_each
+from lift3d_rl.data.demos.sources import collect_each
 
 register_configs()
 

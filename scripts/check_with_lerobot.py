@@ -7,7 +7,7 @@ Two steps, two interpreters (``scripts/check_with_lerobot.sh`` runs both)::
 
 ``make`` writes a synthetic recording (two episodes, two tasks, a tilted-plane depth map
 with a block of missing readings, RGB, 7-D state and action) with
-:func:`lift3d_rl.data.export_lerobot.write_lerobot` in every layout, and the expected
+:func:`lift3d_rl.data.lerobot.writer.write_lerobot` in every layout, and the expected
 values to ``DIR/expected.npz``. ``check`` (LeRobot's venv; no lift3d_rl import) opens each
 one with ``LeRobotDataset(repo_id, root=...)`` -- v2.1 exports after LeRobot's own
 ``convert_dataset_v21_to_v30`` -- iterates every frame and compares depth (exact for
@@ -35,8 +35,8 @@ TASKS = ("push the block", "open the drawer")
 
 def make(out: Path, names: list[str]) -> None:
     from lift3d_rl.data.calibration import Calibration, CameraCalibration
-    from lift3d_rl.data.export_lerobot import quantize_depth, write_lerobot
-    from lift3d_rl.data.real import RecordedEpisode
+    from lift3d_rl.data.lerobot.writer import quantize_depth, write_lerobot
+    from lift3d_rl.data.recordings import RecordedEpisode
 
     cal = Calibration((CameraCalibration(name="front", height=H, width=W, fx=30.0, fy=30.0,
                                          cx=(W - 1) / 2, cy=(H - 1) / 2),))

@@ -41,7 +41,8 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("deploy", ("lift3d_rl.deploy", "lift3d_rl.serve")),
 )
 
-# Inside a package: the same rule between its own floors (package facades excluded).
+# Inside a package: the same rule between its own floors, which name modules of its
+# subpackages too ("recordings.cli"); package facades (``__init__``) are excluded.
 SUBLAYERS: dict[str, tuple[tuple[str, ...], ...]] = {
     "lift3d_rl.envs": (
         ("registry", "gl", "cameras", "info", "transforms"),
@@ -53,16 +54,17 @@ SUBLAYERS: dict[str, tuple[tuple[str, ...], ...]] = {
         ("checks",),
     ),
     "lift3d_rl.data": (
-        ("signature", "expert", "sequences", "calibration_checks", "calibration",
-         "actions"),
+        ("signature", "demos.expert", "sequences", "calibration_checks", "calibration",
+         "recordings.actions"),
         ("storage", "storage_stream"),
-        ("real_episodes", "real_clouds"),  # recorded episodes, their checks and clouds
-        ("real_diagnose",),  # why a frame gave no point
-        ("real_import", "real_cli", "real_dataset"),  # write, command line, read back
-        ("frames", "episodes", "checks", "replay", "view", "real", "minari_replay"),
-        ("collect", "minari", "frames_sim", "frames_lerobot",  # the sources
-         "import_lerobot", "import_zarr", "export_lerobot"),
-        ("demos", "frame_sources"),  # the dispatchers above them
+        ("recordings.episodes", "recordings.clouds"),  # recorded episodes, their checks and clouds
+        ("recordings.diagnose",),  # why a frame gave no point
+        # write, command line, read back; the LeRobot format read (one reader for all uses)
+        ("recordings.importer", "recordings.cli", "recordings.dataset", "lerobot.reader"),
+        ("frames.store", "episodes", "checks", "replay", "view", "demos.minari_replay"),
+        ("demos.collect", "demos.minari", "frames.sim", "frames.lerobot",  # the sources
+         "lerobot.recordings", "recordings.dp3_zarr", "lerobot.writer"),
+        ("demos.sources", "frames.sources"),  # the dispatchers above them
     ),
     "lift3d_rl.models": (
         ("heads", "hub", "lifting", "lora", "losses", "tokenizer", "unet1d"),
@@ -126,6 +128,10 @@ def _floor(package: str, module: str) -> int | None:
     return None
 
 
+def _is_package(module: str) -> bool:
+    return (SRC / module.replace(".", "/")).is_dir()
+
+
 def _unplaced(modules: Iterable[str]) -> list[str]:
     return sorted(m for m in modules if _layer(m) is None)
 
@@ -167,11 +173,12 @@ def test_no_lower_layer_imports_a_higher_one(graph):
 
 @pytest.mark.parametrize("package", sorted(SUBLAYERS))
 def test_no_upward_import_inside_a_package(graph, package):
-    def floor(module: str) -> int | None:
-        return _floor(package, module)
+    def floor(module: str) -> int | None:  # a subpackage's facade (its __init__) has none
+        return None if _is_package(module) else _floor(package, module)
 
-    children = sorted(m for m in graph.modules if m.startswith(package + ".")
-                      and m.count(".") == package.count(".") + 1)
+    # every module of the package, those of its subpackages too (``data.recordings.cli``)
+    children = sorted(m for m in graph.modules
+                      if m.startswith(package + ".") and not _is_package(m))
     unplaced = [m for m in children if floor(m) is None]
     assert not unplaced, f"give these modules a floor of {package} in SUBLAYERS: {unplaced}"
     upward = [f"{a} imports {b} at {_where(graph, a, b)}" for a, b in _imports(graph)

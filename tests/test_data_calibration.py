@@ -9,15 +9,6 @@ import pytest
 import torch
 from scipy.spatial.transform import Rotation
 
-from lift3d_rl.data.actions import (
-    ActionLayout,
-    ActionStats,
-    action_errors,
-    action_stats_from_state_dict,
-    attach_action_stats,
-    rot6d_to_matrix,
-    rotation_loss,
-)
 from lift3d_rl.data.calibration import (
     Calibration,
     CalibrationError,
@@ -26,6 +17,15 @@ from lift3d_rl.data.calibration import (
     check_depth_units,
     load_calibration,
     save_calibration,
+)
+from lift3d_rl.data.recordings.actions import (
+    ActionLayout,
+    ActionStats,
+    action_errors,
+    action_stats_from_state_dict,
+    attach_action_stats,
+    rot6d_to_matrix,
+    rotation_loss,
 )
 from lift3d_rl.envs.cameras import PinholeCamera
 from lift3d_rl.envs.transforms import backproject

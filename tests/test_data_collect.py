@@ -269,7 +269,7 @@ def test_rerun_skips_complete_dataset(tmp_path, monkeypatch):
     def boom(*a, **k):
         raise AssertionError("collection should have been skipped")
 
-    monkeypatch.setattr("lift3d_rl.data.collect.collect_split", boom)
+    monkeypatch.setattr("lift3d_rl.data.demos.collect.collect_split", boom)
     assert collect(env_cfg, data_cfg) == path
     assert ensure_demos(env_cfg, data_cfg) == path
     assert (path / storage.METADATA_FILE).stat().st_mtime_ns == mtime
@@ -374,12 +374,12 @@ def test_demos_of_a_stale_reset_task_from_before_the_fix_are_flagged(tmp_path, c
     meta_file = path / storage.METADATA_FILE
     meta = json.loads(meta_file.read_text())
     assert meta["metaworld_reset_positions"] == "updated"
-    with caplog.at_level(logging.WARNING, logger="lift3d_rl.data.collect"):
+    with caplog.at_level(logging.WARNING, logger="lift3d_rl.data.demos.collect"):
         assert collect(env_cfg, data_cfg) == path
     assert "recomputed MetaWorld's positions" not in caplog.text
     del meta["metaworld_reset_positions"]
     meta_file.write_text(json.dumps(meta))
-    with caplog.at_level(logging.WARNING, logger="lift3d_rl.data.collect"):
+    with caplog.at_level(logging.WARNING, logger="lift3d_rl.data.demos.collect"):
         assert collect(env_cfg, data_cfg) == path  # reused, not recollected behind one's back
     assert "recomputed MetaWorld's positions" in caplog.text
     assert "overwrite=true" in caplog.text

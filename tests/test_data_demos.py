@@ -1,4 +1,4 @@
-"""The demonstrations dispatcher (``lift3d_rl.data.demos``): every source gets the same
+"""The demonstrations dispatcher (``lift3d_rl.data.demos.sources``): every source gets the same
 config checks before any work, and the recipes' loop checks the whole config first."""
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ import pytest
 from lift3d_rl.checks import ConfigError
 from lift3d_rl.config import CollectConfig, DataConfig, EnvConfig
 from lift3d_rl.data import collect_demos
-from lift3d_rl.data.demos import collect_each
+from lift3d_rl.data.demos.sources import collect_each
 from lift3d_rl.data.signature import demo_source
 
 BAD = {"train_episodes": 0, "min_success_steps": 500}  # 500 > Adroit's 200-step horizon
@@ -20,7 +20,7 @@ def test_minari_sourced_demos_are_validated_like_scripted_ones(tmp_path, monkeyp
     def no_import(*args, **kwargs):
         raise AssertionError("the Minari importer ran before the config was checked")
 
-    monkeypatch.setattr("lift3d_rl.data.minari.import_minari_demos", no_import)
+    monkeypatch.setattr("lift3d_rl.data.demos.minari.import_minari_demos", no_import)
     env_cfg = EnvConfig(suite="adroit", task="door")
     data_cfg = DataConfig(root=str(tmp_path), **BAD)
     assert demo_source(env_cfg, data_cfg).startswith("D4RL/door/")  # the Minari path
@@ -38,7 +38,7 @@ def test_minari_sourced_demos_are_validated_like_scripted_ones(tmp_path, monkeyp
 
 def test_valid_minari_config_reaches_the_importer(tmp_path, monkeypatch):
     calls = []
-    monkeypatch.setattr("lift3d_rl.data.minari.import_minari_demos",
+    monkeypatch.setattr("lift3d_rl.data.demos.minari.import_minari_demos",
                         lambda env_cfg, data_cfg, **kw: calls.append(env_cfg.task) or tmp_path)
     assert collect_demos(EnvConfig(suite="adroit", task="pen"), DataConfig(root=str(tmp_path)))\
         == tmp_path

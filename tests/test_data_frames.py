@@ -8,7 +8,7 @@ import torch
 from tensordict import TensorDict
 
 from lift3d_rl import keys
-from lift3d_rl.data.frames import (
+from lift3d_rl.data.frames.store import (
     block_sample,
     check_frames,
     load_frames,
@@ -97,7 +97,7 @@ def test_resize_crops_to_the_centre_and_keeps_depth_values():
 def test_rendered_frames_mask_the_task_objects_and_the_gripper():
     import mujoco
 
-    from lift3d_rl.data.frames_sim import SceneRenderer, affordance_bodies
+    from lift3d_rl.data.frames.sim import SceneRenderer, affordance_bodies
     from lift3d_rl.envs import MetaWorldGym, make_raw_metaworld
     from lift3d_rl.envs.cameras import camera_from_mujoco
 
@@ -131,8 +131,8 @@ def test_rendered_frames_mask_the_task_objects_and_the_gripper():
 @pytest.mark.mujoco
 def test_sim_frames_are_built_once_with_texts_and_seeds(tmp_path):
     from lift3d_rl.config import FramesConfig
-    from lift3d_rl.data.frame_sources import ensure_frames
-    from lift3d_rl.data.frames_sim import task_descriptions
+    from lift3d_rl.data.frames.sim import task_descriptions
+    from lift3d_rl.data.frames.sources import ensure_frames
 
     cfg = FramesConfig(root=str(tmp_path), tasks=["reach"], cameras=["corner2"], image_size=64,
                        every=20, train_episodes=1, val_episodes=1, max_steps=40)
@@ -156,7 +156,7 @@ def test_sim_frames_are_built_once_with_texts_and_seeds(tmp_path):
 ])
 def test_bad_sim_frame_settings_name_the_option(tmp_path, over, match):
     from lift3d_rl.config import FramesConfig
-    from lift3d_rl.data.frame_sources import ensure_frames
+    from lift3d_rl.data.frames.sources import ensure_frames
 
     cfg = FramesConfig(**{"root": str(tmp_path), "tasks": ["reach"], "train_episodes": 2, **over})
     with pytest.raises(ValueError, match=match):

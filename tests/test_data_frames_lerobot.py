@@ -11,8 +11,8 @@ import torch
 
 from lift3d_rl import keys
 from lift3d_rl.config import FramesConfig
-from lift3d_rl.data.frame_sources import ensure_frames
-from lift3d_rl.data.frames import load_frames
+from lift3d_rl.data.frames.sources import ensure_frames
+from lift3d_rl.data.frames.store import load_frames
 from lift3d_rl.data.storage import DatasetError
 
 pa = pytest.importorskip("pyarrow")
@@ -178,7 +178,7 @@ def test_importer_errors_name_the_fix(tmp_path):
 
 
 def test_command_line_converter(tmp_path, capsys):
-    from lift3d_rl.data.frames_lerobot import main
+    from lift3d_rl.data.frames.lerobot import main
 
     src = write_v21(tmp_path / "ds")
     out = main([str(src), "--root", str(tmp_path / "f"), "--depth-scale", "0.001",

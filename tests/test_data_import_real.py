@@ -14,18 +14,18 @@ from real_scene import BOX_HIGH, on_box_face, one_camera, render, two_cameras
 from scipy.spatial.transform import Rotation
 
 from lift3d_rl import keys
-from lift3d_rl.data.actions import ActionLayout
 from lift3d_rl.data.calibration import Calibration, CalibrationError, save_calibration
-from lift3d_rl.data.export_lerobot import quantize_depth, write_lerobot
-from lift3d_rl.data.import_lerobot import import_lerobot
-from lift3d_rl.data.import_zarr import import_zarr
-from lift3d_rl.data.real import (
+from lift3d_rl.data.lerobot.recordings import import_lerobot
+from lift3d_rl.data.lerobot.writer import quantize_depth, write_lerobot
+from lift3d_rl.data.recordings import (
     CloudBuilder,
     ImportSettings,
     RecordedEpisode,
     RecordingError,
     load_real_dataset,
 )
+from lift3d_rl.data.recordings.actions import ActionLayout
+from lift3d_rl.data.recordings.dp3_zarr import import_zarr
 from lift3d_rl.data.storage import DatasetCorruptedError, DatasetError
 
 pytest.importorskip("pyarrow")
@@ -183,8 +183,8 @@ def test_intrinsics_features_without_extrinsics_and_moving_cameras(tmp_path):
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    from lift3d_rl.data.frames_lerobot import LeRobotLayout
-    from lift3d_rl.data.import_lerobot import feature_calibration
+    from lift3d_rl.data.lerobot.reader import LeRobotLayout
+    from lift3d_rl.data.lerobot.recordings import feature_calibration
 
     cal = one_camera()
     src = write_lerobot(tmp_path / "src", _episodes(cal, (3, 3)), cal, version="v3.0",
@@ -431,7 +431,7 @@ def test_streams_disagreeing_in_length(tmp_path):
     cal = Calibration((dataclasses.replace(one_camera().cameras[0], depth_scale=1.0),))
     eps = _episodes(cal, (3, 4))  # in-memory depth in metres
     eps[1].depth["front"] = eps[1].depth["front"][:3]
-    from lift3d_rl.data.real import import_episodes
+    from lift3d_rl.data.recordings import import_episodes
 
     with pytest.raises(RecordingError, match=r"episode 1 .*disagree in length \(action 4, .*"
                                              r"front frames 3\)"):
@@ -466,8 +466,8 @@ def test_corrupted_import_is_detected(tmp_path):
 
 
 def test_command_line_importers(tmp_path, capsys):
-    from lift3d_rl.data import import_lerobot as lr
-    from lift3d_rl.data import import_zarr as iz
+    from lift3d_rl.data.lerobot import recordings as lr
+    from lift3d_rl.data.recordings import dp3_zarr as iz
 
     cal = one_camera()
     src = write_lerobot(tmp_path / "src", _episodes(cal, (3, 3)), cal, version="v3.0")

@@ -23,9 +23,14 @@ from lift3d_rl.config import (
     OptimConfig,
     PolicyConfig,
 )
-from lift3d_rl.data.actions import ActionLayout, attach_action_stats
 from lift3d_rl.data.calibration import Calibration
-from lift3d_rl.data.real import ImportSettings, RecordedEpisode, import_episodes, load_real_dataset
+from lift3d_rl.data.recordings import (
+    ImportSettings,
+    RecordedEpisode,
+    import_episodes,
+    load_real_dataset,
+)
+from lift3d_rl.data.recordings.actions import ActionLayout, attach_action_stats
 from lift3d_rl.deploy import CalibrationMismatchError, ObservationError, load_policy
 from lift3d_rl.training.checkpoint import load_checkpoint
 from lift3d_rl.training.offline import DEPLOYMENT, OfflineBCConfig, train_offline
@@ -371,7 +376,7 @@ def test_a_run_on_dp3_clouds_recorded_in_millimetres_takes_the_recorders_clouds(
     import zarr
     from test_data_import_real import LENGTHS, _write_dp3
 
-    from lift3d_rl.data.import_zarr import import_zarr
+    from lift3d_rl.data.recordings.dp3_zarr import import_zarr
 
     src, cloud = _write_dp3(tmp_path / "buf.zarr", 3, channels=3)
     mm = cloud * 1000 + np.array([400.0, 0, 300], dtype=np.float32)  # a rig ~0.5 m away

@@ -18,8 +18,8 @@ import pytest
 import torch
 
 from lift3d_rl import keys
-from lift3d_rl.data.import_zarr import import_zarr, zarr_format
-from lift3d_rl.data.real import ImportSettings, RecordingError, load_real_dataset
+from lift3d_rl.data.recordings import ImportSettings, RecordingError, load_real_dataset
+from lift3d_rl.data.recordings.dp3_zarr import import_zarr, zarr_format
 
 pytest.importorskip("zarr")
 
@@ -141,7 +141,7 @@ def test_xyz_buffer_has_no_colour_and_no_image(tmp_path):
 
 
 def test_command_line_keeps_colours_and_images(tmp_path, capsys):
-    from lift3d_rl.data import import_zarr as iz
+    from lift3d_rl.data.recordings import dp3_zarr as iz
 
     out = iz.main([str(GOLDEN / "realrobot_box_slide.zarr"), "--out", str(tmp_path / "a"),
                    "--num-points", "32", "--store-pixels", "--color-scale", "255",

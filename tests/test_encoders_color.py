@@ -142,8 +142,8 @@ def _offline(dataset: Path, run: Path, use_color: bool):
 
 def test_offline_training_on_dp3_colours_and_the_error_without_them(tmp_path):
     pytest.importorskip("zarr")
-    from lift3d_rl.data.import_zarr import import_zarr
-    from lift3d_rl.data.real import ImportSettings
+    from lift3d_rl.data.recordings import ImportSettings
+    from lift3d_rl.data.recordings.dp3_zarr import import_zarr
     from lift3d_rl.training.offline import train_offline
 
     settings = ImportSettings(num_points=N, val_episodes=1)

@@ -146,7 +146,7 @@ class NoisyExpert(torch.nn.Module):
 
     def __init__(self) -> None:
         super().__init__()
-        from lift3d_rl.data.expert import ScriptedExpert
+        from lift3d_rl.data.demos.expert import ScriptedExpert
 
         torch.manual_seed(0)
         self.noise = torch.nn.Linear(3, 4)

@@ -948,7 +948,7 @@ def test_a_json_file_given_as_checkpoint_is_named_as_such(finished_run, tmp_path
 
 @pytest.mark.parametrize("info", ["{not json", '{"codebase_version": "v3.0", "fps": 10}'])
 def test_malformed_lerobot_info_json_names_the_file(tmp_path, info):
-    from lift3d_rl.data.frames_lerobot import LeRobotLayout
+    from lift3d_rl.data.lerobot.reader import LeRobotLayout
     from lift3d_rl.data.storage import DatasetError
 
     (tmp_path / "meta").mkdir()

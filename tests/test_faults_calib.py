@@ -176,7 +176,7 @@ def test_cameras_disagreeing_on_the_table_height_are_warned_about():
 def test_the_importer_warns_about_an_inverted_pose(tmp_path):
     from test_data_import_real import _episodes, _settings
 
-    from lift3d_rl.data.real import import_episodes
+    from lift3d_rl.data.recordings import import_episodes
 
     eye = (0.0, -0.8, 0.8)
     cal = Calibration((camera("front", eye, depth_scale=1.0),))  # depth in metres
@@ -190,7 +190,7 @@ def test_the_importer_warns_about_an_inverted_pose(tmp_path):
 
 
 def test_lerobot_features_given_as_a_list_name_the_file(tmp_path):
-    from lift3d_rl.data.frames_lerobot import LeRobotLayout
+    from lift3d_rl.data.lerobot.reader import LeRobotLayout
     from lift3d_rl.data.storage import DatasetError
 
     (tmp_path / "meta").mkdir()
@@ -216,7 +216,7 @@ def _quat(n=4):
 
 @pytest.mark.parametrize("norm", [0.0, 1e-12])
 def test_zero_and_near_zero_quaternions_are_refused_naming_the_frames(norm):
-    from lift3d_rl.data.actions import ActionLayout
+    from lift3d_rl.data.recordings.actions import ActionLayout
 
     q = _quat()
     q[2] = [0.0, 0.0, 0.0, norm]  # normalised, 1e-12 would become a 180 degree turn
@@ -229,7 +229,7 @@ def test_zero_and_near_zero_quaternions_are_refused_naming_the_frames(norm):
 
 
 def test_quaternions_far_from_unit_norm_are_warned_about():
-    from lift3d_rl.data.actions import ActionLayout
+    from lift3d_rl.data.recordings.actions import ActionLayout
 
     q = _quat()
     layout = ActionLayout(rotation="quat_wxyz")
@@ -244,7 +244,7 @@ def test_quaternions_far_from_unit_norm_are_warned_about():
 
 @pytest.mark.parametrize("rotation", ["euler", "rotvec"])
 def test_angles_in_degrees_without_the_option_are_warned_about(rotation):
-    from lift3d_rl.data.actions import ActionLayout
+    from lift3d_rl.data.recordings.actions import ActionLayout
 
     deg = Rotation.random(4, random_state=1).as_euler("xyz", degrees=True)
     deg[0] = [10.0, 170.0, -90.0]
@@ -262,7 +262,7 @@ def test_angles_in_degrees_without_the_option_are_warned_about(rotation):
 
 @pytest.mark.parametrize("bad", ["zeros", "parallel"])
 def test_degenerate_6d_rotations_are_refused(bad):
-    from lift3d_rl.data.actions import ActionLayout, matrix_to_rot6d
+    from lift3d_rl.data.recordings.actions import ActionLayout, matrix_to_rot6d
 
     r6 = matrix_to_rot6d(Rotation.random(3, random_state=2).as_matrix())
     r6[1] = 0.0 if bad == "zeros" else np.r_[r6[1, :3], 2 * r6[1, :3]]
@@ -272,7 +272,7 @@ def test_degenerate_6d_rotations_are_refused(bad):
 
 
 def test_a_reflection_given_as_a_rotation_matrix_is_refused():
-    from lift3d_rl.data.actions import ActionLayout
+    from lift3d_rl.data.recordings.actions import ActionLayout
 
     m = Rotation.random(3, random_state=3).as_matrix()
     m[2, :, 0] *= -1
@@ -283,7 +283,7 @@ def test_a_reflection_given_as_a_rotation_matrix_is_refused():
 
 @pytest.mark.parametrize("order", ["xxy", "abc", "xyzx", "xYz"])
 def test_a_bad_euler_order_lists_the_valid_ones(order):
-    from lift3d_rl.data.actions import ActionLayout
+    from lift3d_rl.data.recordings.actions import ActionLayout
 
     with pytest.raises(ValueError, match=rf"unknown Euler axis sequence '{order}' "
                                          r"\(--euler-order\); expected one of \['xyx', 'xyz'"
@@ -293,7 +293,7 @@ def test_a_bad_euler_order_lists_the_valid_ones(order):
 
 @pytest.mark.parametrize("scale", [0.0, -1.0, float("inf")])
 def test_a_zero_or_negative_position_scale_is_refused(scale):
-    from lift3d_rl.data.actions import ActionLayout
+    from lift3d_rl.data.recordings.actions import ActionLayout
 
     with pytest.raises(ValueError, match=r"position_scale \(--position-scale\) must be a "
                                          r"positive number"):
@@ -303,7 +303,7 @@ def test_a_zero_or_negative_position_scale_is_refused(scale):
 def test_the_importer_names_the_episode_of_a_zero_quaternion(tmp_path):
     from test_data_import_real import _episodes, _settings
 
-    from lift3d_rl.data.real import RecordingError, import_episodes
+    from lift3d_rl.data.recordings import RecordingError, import_episodes
 
     cal = Calibration((camera("front", (0.0, 0.0, 1.0), depth_scale=1.0),))
     eps = _episodes(cal, (2, 3))

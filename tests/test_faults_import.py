@@ -25,21 +25,21 @@ from real_scene import one_camera, render
 from test_data_import_real import _episodes, _settings, _write_dp3
 
 from lift3d_rl import disk
-from lift3d_rl.data import import_lerobot as lr
-from lift3d_rl.data import import_zarr as iz
-from lift3d_rl.data import real_import
-from lift3d_rl.data.actions import ActionLayout
 from lift3d_rl.data.calibration import Calibration
-from lift3d_rl.data.export_lerobot import quantize_depth, write_lerobot
-from lift3d_rl.data.import_lerobot import import_lerobot
-from lift3d_rl.data.import_zarr import import_zarr
-from lift3d_rl.data.real import (
+from lift3d_rl.data.lerobot import recordings as lr
+from lift3d_rl.data.lerobot.recordings import import_lerobot
+from lift3d_rl.data.lerobot.writer import quantize_depth, write_lerobot
+from lift3d_rl.data.recordings import (
     ImportSettings,
     RecordedEpisode,
     RecordingError,
     import_episodes,
     load_real_dataset,
 )
+from lift3d_rl.data.recordings import dp3_zarr as iz
+from lift3d_rl.data.recordings import importer as real_import
+from lift3d_rl.data.recordings.actions import ActionLayout
+from lift3d_rl.data.recordings.dp3_zarr import import_zarr
 from lift3d_rl.data.storage import DatasetError
 from lift3d_rl.disk import DiskFullError
 
@@ -430,7 +430,7 @@ def test_a_user_error_on_the_command_line_is_one_line_without_traceback(tmp_path
 
 def test_training_on_a_raw_lerobot_recording_says_to_import_it(rec):
     with pytest.raises(DatasetError, match=r"raw LeRobot recording.*python -m "
-                                           r"lift3d_rl.data.import_lerobot") as err:
+                                           r"lift3d_rl.data.lerobot.recordings") as err:
         load_real_dataset(rec)
     assert "delete" not in str(err.value).lower()
 

@@ -21,9 +21,9 @@ import pytest
 
 from lift3d_rl import keys
 from lift3d_rl.data.calibration import Calibration, CalibrationError, CameraCalibration
-from lift3d_rl.data.frames_lerobot import LeRobotLayout
-from lift3d_rl.data.import_lerobot import import_lerobot, read_lerobot_episodes
-from lift3d_rl.data.real import ImportSettings, load_real_dataset
+from lift3d_rl.data.lerobot.reader import LeRobotLayout
+from lift3d_rl.data.lerobot.recordings import import_lerobot, read_lerobot_episodes
+from lift3d_rl.data.recordings import ImportSettings, load_real_dataset
 
 pytest.importorskip("pyarrow")
 
@@ -196,7 +196,7 @@ def test_golden_stage1_frames_need_the_recorded_depth_unit(tmp_path):
     """The stage-1 frame converter reads the golden video in metres with the right
     --depth-scale, and refuses the wrong one naming the option."""
     from lift3d_rl.config import FramesConfig
-    from lift3d_rl.data.frames_lerobot import convert_lerobot
+    from lift3d_rl.data.frames.lerobot import convert_lerobot
     from lift3d_rl.data.storage import DatasetError
 
     def cfg(scale: float) -> FramesConfig:
@@ -207,7 +207,7 @@ def test_golden_stage1_frames_need_the_recorded_depth_unit(tmp_path):
     with pytest.raises(DatasetError, match=r"depth_unit 'mm'.*frames.depth_scale=0.001"):
         convert_lerobot(cfg(1.0), tmp_path / "bad", progress=False)
     assert not (tmp_path / "bad").exists()
-    from lift3d_rl.data.frames import load_frames
+    from lift3d_rl.data.frames.store import load_frames
 
     out = convert_lerobot(cfg(0.001), tmp_path / "ok", progress=False)
     frames = load_frames(out, "train")

@@ -205,7 +205,7 @@ def test_clip_scores_feed_the_masking(tiny_clip_dir):
 
     from lift3d_rl import keys
     from lift3d_rl.config import AffordanceConfig
-    from lift3d_rl.data.frames import FrameSet
+    from lift3d_rl.data.frames.store import FrameSet
     from lift3d_rl.models.mae.affordance import affordance_scores, threshold
 
     pixels = _batch(3)[0]

@@ -247,7 +247,7 @@ def _target_and_prediction():
 def test_rotation_loss_is_zero_on_the_target_and_the_chordal_distance_of_the_error():
     import numpy as np
 
-    from lift3d_rl.data.actions import matrix_to_rot6d, rotation_loss
+    from lift3d_rl.data.recordings.actions import matrix_to_rot6d, rotation_loss
 
     target, pred = _target_and_prediction()
     t6 = torch.tensor(matrix_to_rot6d(target.as_matrix())[None])
@@ -262,7 +262,7 @@ def test_rotation_loss_is_zero_on_the_target_and_the_chordal_distance_of_the_err
 def test_action_errors_rot_deg_is_the_angle_between_prediction_and_target():
     import numpy as np
 
-    from lift3d_rl.data.actions import ActionLayout, action_errors
+    from lift3d_rl.data.recordings.actions import ActionLayout, action_errors
 
     target, pred = _target_and_prediction()
     layout = ActionLayout(rotation="quat_xyzw")

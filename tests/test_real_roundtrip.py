@@ -17,11 +17,16 @@ import torch
 
 from lift3d_rl import keys
 from lift3d_rl.config import DataConfig, EncoderConfig, EnvConfig, HeadConfig, PolicyConfig
-from lift3d_rl.data.actions import ActionLayout
 from lift3d_rl.data.calibration import Calibration, calibration_from_pinhole
-from lift3d_rl.data.export_lerobot import quantize_depth, write_lerobot
-from lift3d_rl.data.import_lerobot import import_lerobot
-from lift3d_rl.data.real import CloudBuilder, ImportSettings, RecordedEpisode, load_real_dataset
+from lift3d_rl.data.lerobot.recordings import import_lerobot
+from lift3d_rl.data.lerobot.writer import quantize_depth, write_lerobot
+from lift3d_rl.data.recordings import (
+    CloudBuilder,
+    ImportSettings,
+    RecordedEpisode,
+    load_real_dataset,
+)
+from lift3d_rl.data.recordings.actions import ActionLayout
 from lift3d_rl.envs.transforms import backproject
 
 pytestmark = pytest.mark.mujoco

@@ -24,10 +24,10 @@ from lift3d_rl.config import (
     OptimConfig,
     PolicyConfig,
 )
-from lift3d_rl.data.actions import ActionLayout, action_stats_from_state_dict
-from lift3d_rl.data.export_lerobot import write_lerobot
-from lift3d_rl.data.import_lerobot import import_lerobot
-from lift3d_rl.data.real import ImportSettings, RecordedEpisode, load_real_dataset
+from lift3d_rl.data.lerobot.recordings import import_lerobot
+from lift3d_rl.data.lerobot.writer import write_lerobot
+from lift3d_rl.data.recordings import ImportSettings, RecordedEpisode, load_real_dataset
+from lift3d_rl.data.recordings.actions import ActionLayout, action_stats_from_state_dict
 from lift3d_rl.training.checkpoint import load_checkpoint
 from lift3d_rl.training.offline import REPLAY_PLOT, OfflineBCConfig, train_offline
 
@@ -95,7 +95,7 @@ def test_physical_errors_are_the_denormalised_errors(dataset, tmp_path):
     from lift3d_rl.models import make_policy_for_env
 
     policy = make_policy_for_env(cfg.policy, ds.env_config(), ds.specs())
-    from lift3d_rl.data.actions import attach_action_stats
+    from lift3d_rl.data.recordings.actions import attach_action_stats
 
     attach_action_stats(policy, ds.stats)
     policy.load_state_dict(payload["model"])

@@ -2,7 +2,7 @@
 #   minari download D4RL/door/expert-v2          # once (or data.download=true)
 #   python recipes/bc_adroit.py env.task=door     # hammer, door, pen (relocate also works)
 # Demos: 100 recorded expert episodes (Minari D4RL/{task}/expert-v2) of 100 steps, replayed
-# in the env and rendered (lift3d_rl.data.minari), imported on first use. CLIP ViT-B/32
+# in the env and rendered (lift3d_rl.data.demos.minari), imported on first use. CLIP ViT-B/32
 # lifted to 3D, LoRA; Adam (0.9, 0.999), lr 1e-3, cosine schedule with 10 % linear warm-up,
 # 100 epochs, batch 16; 25 evaluation rollouts every 10 epochs on the task's horizon
 # (envs/adroit.yaml: 200 steps, pen 100), success = the env's `success` flag at any step.

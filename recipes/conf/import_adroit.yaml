@@ -1,5 +1,5 @@
 # Recorded Adroit expert demos (Minari D4RL/{task}/expert-v2), replayed and rendered in
-# our env (see lift3d_rl.data.minari):
+# our env (see lift3d_rl.data.demos.minari):
 #   minari download D4RL/door/expert-v2            # once, or data.download=true
 #   python recipes/import_adroit.py task=door       # shorthands: task, camera, episodes
 #   python recipes/import_adroit.py 'tasks=[hammer,door,pen]' data.download=true

@@ -2,7 +2,7 @@
 #   python recipes/bc_offline.py dataset=data/real/franka_pick
 #   python recipes/bc_offline.py dataset=data/real/franka_pick +method=dp3 rotation_loss=false
 #   python recipes/bc_offline.py dataset=... resume=runs/offline/2026-01-01_12-00-00
-# Import the dataset first (python -m lift3d_rl.data.import_lerobot / import_zarr). The
+# Import the dataset first (python -m lift3d_rl.data.lerobot.recordings / import_zarr). The
 # env settings (points, workspace box, state size) come from the dataset; the best
 # checkpoint is the one with the lowest validation loss on the held-out episodes.
 defaults:

@@ -416,7 +416,7 @@ class CollectConfig:
 
 @dataclass
 class FramesConfig:
-    """Stage-1 frame dataset (see :mod:`lift3d_rl.data.frames`): where frames come from.
+    """Stage-1 frame dataset (see :mod:`lift3d_rl.data.frames.store`): where frames come from.
 
     ``source``: ``"metaworld"`` renders frames along scripted-expert rollouts (offline,
     the default); ``"lerobot"`` converts the LeRobot dataset at ``path`` (v2.x/v3.0 on-disk

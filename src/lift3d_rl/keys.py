@@ -35,7 +35,7 @@ EPISODE = "episode"  # (1,) int64  episode index inside a dataset
 STEP = "step_count"  # (1,) int64  TorchRL StepCounter's key
 SEED = "seed"  # (1,) int64  layout seed of the episode (imported demos: source episode id)
 
-# --- written by stage-1 frame datasets (lift3d_rl.data.frames) --------------------------
+# --- written by stage-1 frame datasets (lift3d_rl.data.frames.store) --------------------------
 AFFORDANCE = "affordance"  # (H, W) bool  pixels of the task's objects and the gripper (sim)
 TASK_INDEX = "task_index"  # (1,) int64  index into the dataset's task descriptions
 FRAME_INDEX = "frame_index"  # (1,) int64  frame index inside its episode

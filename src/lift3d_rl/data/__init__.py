@@ -17,11 +17,11 @@ Examples:
 
 from __future__ import annotations
 
-from lift3d_rl.data.collect import SplitResult, collect_episode, collect_split
-from lift3d_rl.data.demos import collect_demos, ensure_demos
+from lift3d_rl.data.demos.collect import SplitResult, collect_episode, collect_split
+from lift3d_rl.data.demos.expert import ScriptedExpert, expert_task_names, make_expert
+from lift3d_rl.data.demos.minari import import_minari_demos, load_minari_dataset
+from lift3d_rl.data.demos.sources import collect_demos, ensure_demos
 from lift3d_rl.data.episodes import dataset_summary
-from lift3d_rl.data.expert import ScriptedExpert, expert_task_names, make_expert
-from lift3d_rl.data.minari import import_minari_demos, load_minari_dataset
 from lift3d_rl.data.replay import load_demos, load_split
 from lift3d_rl.data.signature import dataset_dir, demo_source
 from lift3d_rl.data.storage import (

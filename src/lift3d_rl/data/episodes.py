@@ -3,8 +3,9 @@
 How a rollout becomes stored steps (:func:`format_episode`), one split's result
 (:class:`SplitResult`), the env settings demos are rendered with
 (:func:`collection_env_cfg`) and a dataset's ``metadata.json`` (:func:`dataset_metadata`).
-The sources (:mod:`~lift3d_rl.data.collect`: scripted experts; :mod:`~lift3d_rl.data.minari`:
-recorded Adroit episodes) both build on it, so neither imports the other.
+The sources (:mod:`~lift3d_rl.data.demos.collect`: scripted experts;
+:mod:`~lift3d_rl.data.demos.minari`: recorded Adroit episodes) both build on it, so neither
+imports the other.
 
 What a stored step holds (batch_size ``[T_total]``, episodes concatenated):
 

@@ -2,8 +2,8 @@
 that makes it, and where its demonstrations come from.
 
 The ground floor of :mod:`lift3d_rl.data`: the storage layer (:mod:`~lift3d_rl.data.storage`),
-the sources (:mod:`~lift3d_rl.data.collect`, :mod:`~lift3d_rl.data.minari`) and the
-dispatcher above them (:mod:`~lift3d_rl.data.demos`) all read it, so none of them asks
+the sources (:mod:`~lift3d_rl.data.demos.collect`, :mod:`~lift3d_rl.data.demos.minari`) and the
+dispatcher above them (:mod:`~lift3d_rl.data.demos.sources`) all read it, so none of them asks
 another for a name or a command.
 """
 

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from lift3d_rl.data.actions import rot6d_to_matrix
+from lift3d_rl.data.recordings.actions import rot6d_to_matrix
 
 __all__ = ["ActionGroup", "ActionMeaning", "RecordedActionMeaning", "action_meaning",
            "recorded_action_meaning"]
@@ -119,7 +119,7 @@ class RecordedActionMeaning(ActionMeaning):
     ``(..., 3, 3)``.
     """
 
-    layout: Any = None  # lift3d_rl.data.actions.ActionLayout
+    layout: Any = None  # lift3d_rl.data.recordings.actions.ActionLayout
 
     def physical(self, action: np.ndarray) -> dict[str, np.ndarray]:
         out = super().physical(action)
@@ -138,8 +138,8 @@ class RecordedActionMeaning(ActionMeaning):
 def recorded_action_meaning(layout: Any, names: list[str], offset: Any, scale: Any,
                             frame: str) -> RecordedActionMeaning:
     """The meaning of an offline run's actions: its recorded ``layout``
-    (:class:`~lift3d_rl.data.actions.ActionLayout`), the training dimensions' ``names`` and
-    the checkpoint's action stats (``physical = offset + scale * action``)."""
+    (:class:`~lift3d_rl.data.recordings.actions.ActionLayout`), the training dimensions'
+    ``names`` and the checkpoint's action stats (``physical = offset + scale * action``)."""
     off = tuple(float(v) for v in np.asarray(offset, dtype=np.float64).reshape(-1))
     sc = tuple(float(v) for v in np.asarray(scale, dtype=np.float64).reshape(-1))
     dim = len(off)

@@ -1,10 +1,10 @@
 """Policies trained on an imported recording (``recipes/bc_offline.py``), on the robot.
 
 An offline run's checkpoint carries its recording's setup
-(:class:`~lift3d_rl.data.real.RecordingSetup`: every camera's calibration and depth units,
+(:class:`~lift3d_rl.data.recordings.RecordingSetup`: every camera's calibration and depth units,
 the crop box, point count and FPS method, the action layout, the robot-state feature), so
 :func:`load_offline_policy` needs neither a simulator nor the dataset. Depth frames go
-through the importer's own :class:`~lift3d_rl.data.real.CloudBuilder` (each camera's
+through the importer's own :class:`~lift3d_rl.data.recordings.CloudBuilder` (each camera's
 depth units and range, back-projection, crop, fusion of the cameras, FPS): the cloud a
 policy sees on the robot is made exactly as its training clouds were.
 
@@ -28,10 +28,10 @@ import torch
 from tensordict import TensorDict
 
 from lift3d_rl import keys
-from lift3d_rl.data.actions import action_stats_from_state_dict, attach_action_stats
 from lift3d_rl.data.calibration import Calibration as RecordingCalibration
 from lift3d_rl.data.calibration import CalibrationError, CameraCalibration
-from lift3d_rl.data.real import SUITE, CloudBuilder, RecordingSetup
+from lift3d_rl.data.recordings import SUITE, CloudBuilder, RecordingSetup
+from lift3d_rl.data.recordings.actions import action_stats_from_state_dict, attach_action_stats
 from lift3d_rl.data.storage import DatasetError, read_metadata
 from lift3d_rl.deploy.actions import recorded_action_meaning
 from lift3d_rl.deploy.calibration import Calibration, as_calibration
@@ -353,7 +353,7 @@ class RecordedPolicy(DeployedPolicy):
 
 # an imported dataset is the only copy of the recording's conversion: never advise deleting it
 _REIMPORT = ("import its recording again with this lift3d_rl (python -m "
-             "lift3d_rl.data.import_lerobot or import_zarr) to a new --out, or over it with "
+             "lift3d_rl.data.lerobot.recordings or import_zarr) to a new --out, or over it with "
              "--overwrite")
 
 

@@ -24,7 +24,7 @@ relocate), reported at every step; the episode counts as solved if it is True on
 The simulator state (qpos, qvel and the task's layout: door, board, target pen or ball
 positions) is read and restored through the env's own ``get_env_state`` /
 ``set_env_state`` (:func:`get_adroit_state`, :func:`set_adroit_state`), which is how
-recorded demonstrations are replayed (:mod:`lift3d_rl.data.minari`).
+recorded demonstrations are replayed (:mod:`lift3d_rl.data.demos.minari`).
 """
 
 from __future__ import annotations

@@ -2,7 +2,7 @@
 
 Nothing here runs at import: the env builders (``make_raw_metaworld``, ``make_raw_adroit``)
 and the renderers (:class:`~lift3d_rl.envs.transforms.MujocoDepthRender`,
-:class:`~lift3d_rl.data.frames_sim.SceneRenderer`) call :func:`configure_mujoco_gl` just
+:class:`~lift3d_rl.data.frames.sim.SceneRenderer`) call :func:`configure_mujoco_gl` just
 before they need GL, so ``import mujoco`` (which ``torchrl.envs`` does) may come first.
 The rules:
 

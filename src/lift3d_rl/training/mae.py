@@ -26,8 +26,8 @@ from lift3d_rl import keys
 from lift3d_rl import metrics as M
 from lift3d_rl.config import PretrainConfig
 from lift3d_rl.data.checks import frames_problems
-from lift3d_rl.data.frame_sources import ensure_frames
-from lift3d_rl.data.frames import load_frames
+from lift3d_rl.data.frames.sources import ensure_frames
+from lift3d_rl.data.frames.store import load_frames
 from lift3d_rl.models.lora import lora_config_problems
 from lift3d_rl.models.mae import (
     TaskAwareMAE,

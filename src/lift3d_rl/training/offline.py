@@ -12,12 +12,12 @@ workspace box) from the dataset's metadata, and the evaluation is on held-out ep
   and the recorded action of every dimension over each episode.
 
 Actions are normalised with the per-dimension stats stored with the dataset
-(:mod:`lift3d_rl.data.actions`); the stats are registered on the policy, so every
+(:mod:`lift3d_rl.data.recordings.actions`); the stats are registered on the policy, so every
 checkpoint carries them and a loaded policy's outputs map back to metres, the rotation and
-the gripper command (:func:`~lift3d_rl.data.actions.action_stats_from_state_dict`).
+the gripper command (:func:`~lift3d_rl.data.recordings.actions.action_stats_from_state_dict`).
 The run directory, checkpoints, resume and logging are the generic loop's
 (:func:`~lift3d_rl.training.loop.fit`). Every checkpoint also holds the recording's setup
-under :data:`DEPLOYMENT` (:class:`~lift3d_rl.data.real.RecordingSetup`: cameras, crop box,
+under :data:`DEPLOYMENT` (:class:`~lift3d_rl.data.recordings.RecordingSetup`: cameras, crop box,
 FPS, action layout), so :func:`lift3d_rl.deploy.load_policy` deploys the run from its
 ``best.pt`` alone, without a simulator or the dataset.
 """
@@ -39,14 +39,14 @@ from lift3d_rl import metrics as M
 from lift3d_rl.atomic import atomic_path
 from lift3d_rl.checks import at_least, raise_problems
 from lift3d_rl.config import BCConfig, upgrade_config_dict
-from lift3d_rl.data.actions import (
+from lift3d_rl.data.recordings import load_real_dataset
+from lift3d_rl.data.recordings.actions import (
     ActionLayout,
     ActionStats,
     action_errors,
     attach_action_stats,
     rotation_loss,
 )
-from lift3d_rl.data.real import load_real_dataset
 from lift3d_rl.models import make_policy_for_env
 from lift3d_rl.models.checks import COLOR_ENCODERS, policy_problems
 from lift3d_rl.training import checkpoint as ckpt
@@ -250,7 +250,7 @@ def as_offline_config(cfg: Any) -> OfflineBCConfig:
                             f"{type(cfg).__name__}")
     if not cfg.dataset:
         raise ValueError("set dataset=<an imported dataset directory> (import one with python -m "
-                         "lift3d_rl.data.import_lerobot or lift3d_rl.data.import_zarr)")
+                         "lift3d_rl.data.lerobot.recordings or lift3d_rl.data.recordings.dp3_zarr)")
     return cfg
 
 

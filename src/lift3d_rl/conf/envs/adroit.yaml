@@ -76,7 +76,7 @@ task_env:
                           19, 20, 21, 22, 23, 24, 25, 26, 27, 28, 29]
 # Demonstrations: no expert policy ships offline (DAPG/VRL3 made the paper's), so the
 # recorded expert episodes of Minari's D4RL datasets are replayed in these envs and
-# rendered (lift3d_rl.data.minari). The paper uses 100 episodes of 100 steps per task.
+# rendered (lift3d_rl.data.demos.minari). The paper uses 100 episodes of 100 steps per task.
 demos:
   source: D4RL/{task}/expert-v2  # a Minari dataset id; {task} is the task name
   episodes: 100

@@ -1,7 +1,7 @@
 """Per-patch affordance scores of a frame set, from one of three sources.
 
 * ``sim``: the simulator's ground-truth mask of the task objects and the gripper, stored
-  with the frames (``affordance``, :mod:`lift3d_rl.data.frames_sim`). A patch's score is
+  with the frames (``affordance``, :mod:`lift3d_rl.data.frames.sim`). A patch's score is
   the fraction of its pixels on those bodies; default threshold 0.05 (a patch with at
   least 5 % of task-object pixels is task-related: with 32-px patches a button or a puck
   rarely fills half a patch, so the paper's 0.5, meant for CLIP's smooth maps, would
@@ -19,7 +19,7 @@ import torch
 
 from lift3d_rl import keys
 from lift3d_rl.config import AffordanceConfig
-from lift3d_rl.data.frames import FrameSet
+from lift3d_rl.data.frames.store import FrameSet
 from lift3d_rl.models.mae.clip import ClipAttention
 from lift3d_rl.models.mae.masking import patch_scores
 

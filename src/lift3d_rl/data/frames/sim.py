@@ -33,8 +33,8 @@ from tensordict import TensorDict
 
 from lift3d_rl import keys
 from lift3d_rl.config import FramesConfig
-from lift3d_rl.data.expert import ScriptedExpert
-from lift3d_rl.data.frames import (
+from lift3d_rl.data.demos.expert import ScriptedExpert
+from lift3d_rl.data.frames.store import (
     block_sample,
     check_frames,
     frames_signature_hash,

@@ -25,7 +25,7 @@ simulator). The recorded success flags and rewards are kept (``("next", "success
 100 steps per task (``envs/adroit.yaml``: ``demos``).
 
 The replay itself (:class:`RecordedEpisode`, :class:`ReplayGym`) lives in
-:mod:`lift3d_rl.data.minari_replay`; this module opens the Minari dataset, drives the
+:mod:`lift3d_rl.data.demos.minari_replay`; this module opens the Minari dataset, drives the
 replays through the point-cloud stack and writes the demos.
 
 Output: the same memory-mapped TensorDict format, metadata and checksums as the
@@ -52,17 +52,17 @@ from tensordict.nn import TensorDictModule
 
 from lift3d_rl import keys
 from lift3d_rl.config import DataConfig, EnvConfig, ResolvedEnvConfig
+from lift3d_rl.data.demos.minari_replay import (
+    RecordedActions,
+    RecordedEpisode,
+    ReplayGym,
+)
 from lift3d_rl.data.episodes import (
     SplitResult,
     collection_env_cfg,
     dataset_metadata,
     dist_version,
     format_episode,
-)
-from lift3d_rl.data.minari_replay import (
-    RecordedActions,
-    RecordedEpisode,
-    ReplayGym,
 )
 from lift3d_rl.data.signature import (
     dataset_dir,

@@ -1,7 +1,7 @@
 """Recorded (real-robot) episodes as the importers read them, and their checks.
 
-:class:`RecordedEpisode` is what every importer (:mod:`lift3d_rl.data.import_lerobot`,
-:mod:`lift3d_rl.data.import_zarr`) produces; :class:`ImportSettings` says how episodes
+:class:`RecordedEpisode` is what every importer (:mod:`lift3d_rl.data.lerobot.recordings`,
+:mod:`lift3d_rl.data.recordings.dp3_zarr`) produces; :class:`ImportSettings` says how episodes
 become a dataset; :func:`check_episode` finds every problem of one episode (lengths agree,
 no NaN actions, the cameras' keys exist, depth units fit) *before* anything is written.
 """
@@ -14,8 +14,8 @@ from typing import Any
 
 import numpy as np
 
-from lift3d_rl.data.actions import ActionLayout
 from lift3d_rl.data.calibration import Calibration, check_depth_units
+from lift3d_rl.data.recordings.actions import ActionLayout
 from lift3d_rl.data.storage import DatasetError
 
 __all__ = ["SUITE", "ImportSettings", "LazyFrames", "RecordedEpisode", "RecordingError",
@@ -32,7 +32,7 @@ class LazyFrames:
     """Frames read on demand, a block at a time: ``frames[a:b]`` is an array, time first.
 
     The importers give long recordings' depth, colour and clouds as these, so that an
-    episode is never held in memory whole (:func:`~lift3d_rl.data.real.import_episodes`
+    episode is never held in memory whole (:func:`~lift3d_rl.data.recordings.import_episodes`
     reads it block by block). ``np.asarray(frames)`` reads every frame.
 
     Args:
@@ -120,7 +120,8 @@ class ImportSettings:
         num_points: points per cloud after FPS.
         crop_low, crop_high: world-frame crop box (metres; the calibration's frame), or
             None: no crop (only invalid and out-of-range depth is dropped).
-        actions: the recorded action columns (:class:`~lift3d_rl.data.actions.ActionLayout`).
+        actions: the recorded action columns
+            (:class:`~lift3d_rl.data.recordings.actions.ActionLayout`).
         normalization: action normalisation the stats define (``zscore``, ``minmax``,
             ``none``); rotation columns are never rescaled.
         val_episodes: episodes held out for validation (seeded choice), or None for

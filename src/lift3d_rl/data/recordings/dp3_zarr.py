@@ -14,7 +14,7 @@ The layout is the one 3D Diffusion Policy writes (``gen_demonstration_*.py``,
 Read with the ``zarr`` package (format 2 and 3 stores alike). By default the recorded
 clouds are used (cropped and farthest-point sampled by the same transforms as simulator
 clouds); with ``--calibration`` and a ``data/depth`` array the clouds are made from the
-depth instead (:class:`~lift3d_rl.data.real.CloudBuilder`). DP3's clouds are in the frame
+depth instead (:class:`~lift3d_rl.data.recordings.CloudBuilder`). DP3's clouds are in the frame
 its scripts chose (their MetaWorld clouds in a rotated camera frame, real-robot clouds in
 the robot base frame after their crop): ``--frame`` records which one the buffer holds,
 and training never mixes datasets of different frames silently (it is in the metadata).
@@ -30,7 +30,7 @@ the buffer without its ``.zarr`` suffix (or ``--task``).
 
 Command line::
 
-    python -m lift3d_rl.data.import_zarr data/metaworld_reach_expert.zarr \\
+    python -m lift3d_rl.data.recordings.dp3_zarr data/metaworld_reach_expert.zarr \\
         --out data/real/dp3_reach --frame dp3_camera --num-points 512
 """
 
@@ -44,16 +44,14 @@ from pathlib import Path
 import numpy as np
 
 from lift3d_rl.data.calibration import Calibration
-from lift3d_rl.data.real import (
+from lift3d_rl.data.recordings.cli import positive_float, resolve_calibration, run_importer
+from lift3d_rl.data.recordings.episodes import (
     ImportSettings,
     LazyFrames,
     RecordedEpisode,
     RecordingError,
-    import_episodes,
-    positive_float,
-    resolve_calibration,
-    run_importer,
 )
+from lift3d_rl.data.recordings.importer import import_episodes
 
 __all__ = ["COLOR_SCALES", "import_zarr", "read_zarr_episodes"]
 
@@ -293,7 +291,7 @@ def import_zarr(src: str | os.PathLike, dst: str | os.PathLike, settings: Import
 
 
 def main(argv: Sequence[str] | None = None) -> Path:
-    """``python -m lift3d_rl.data.import_zarr SRC --out DST [options]``."""
+    """``python -m lift3d_rl.data.recordings.dp3_zarr SRC --out DST [options]``."""
     p = argparse.ArgumentParser(description="Import a DP3/iDP3 zarr replay buffer as demos.")
     p.add_argument("src", help="the .zarr directory")
     p.add_argument("--calibration", help="make clouds from data/depth with this calibration")

@@ -25,8 +25,8 @@ key                       shape / dtype   meaning
 ``frame_index``           (1,) int64      frame index inside its episode
 ========================  ==============  ===================================================
 
-Sources: :mod:`lift3d_rl.data.frames_sim` renders MetaWorld frames along scripted-expert
-rollouts (offline, the default); :mod:`lift3d_rl.data.frames_lerobot` converts a LeRobot
+Sources: :mod:`lift3d_rl.data.frames.sim` renders MetaWorld frames along scripted-expert
+rollouts (offline, the default); :mod:`lift3d_rl.data.lerobot.reader` converts a LeRobot
 dataset on disk (v2.x or v3.0 layout, read without the ``lerobot`` package).
 """
 

@@ -1,6 +1,6 @@
 """Import a LeRobot dataset on disk (v2.1 / v3.0) with depth as demonstrations.
 
-The frames are read by :class:`~lift3d_rl.data.frames_lerobot.LeRobotLayout`, the reader
+The frames are read by :class:`~lift3d_rl.data.lerobot.reader.LeRobotLayout`, the reader
 the stage-1 frame importer uses (parquet through pyarrow, videos through the ffmpeg of
 ``imageio-ffmpeg``): depth as 16-bit PNG or TIFF images in the parquet (or next to it),
 as a plain array column, or as a depth video (LeRobot's 12-bit codes, dequantised with the
@@ -27,7 +27,7 @@ a calibration file with the true ``depth_scale`` is what fixes such recordings.
 
 Command line::
 
-    python -m lift3d_rl.data.import_lerobot /data/franka_pick --calibration cal.yaml \\
+    python -m lift3d_rl.data.lerobot.recordings /data/franka_pick --calibration cal.yaml \\
         --out data/real/franka_pick --action-rotation quat_xyzw \\
         --crop-low -0.3 -0.5 0.0 --crop-high 0.7 0.5 0.6 --num-points 1024
 """
@@ -45,16 +45,15 @@ from typing import Any, cast
 import numpy as np
 
 from lift3d_rl.data.calibration import Calibration, CalibrationError, CameraCalibration
-from lift3d_rl.data.frames_lerobot import DEPTH_UNITS, LeRobotLayout, is_depth_feature
-from lift3d_rl.data.real import (
+from lift3d_rl.data.lerobot.reader import DEPTH_UNITS, LeRobotLayout, is_depth_feature
+from lift3d_rl.data.recordings.cli import resolve_calibration, run_importer
+from lift3d_rl.data.recordings.episodes import (
     ImportSettings,
     LazyFrames,
     RecordedEpisode,
     RecordingError,
-    import_episodes,
-    resolve_calibration,
-    run_importer,
 )
+from lift3d_rl.data.recordings.importer import import_episodes
 from lift3d_rl.data.storage import DatasetError
 
 __all__ = ["dataset_calibration", "feature_calibration", "import_lerobot",
@@ -224,7 +223,7 @@ class _TableFrames:
 def _video_block(layout: LeRobotLayout, episode: dict, key: str, timestamps: Sequence[float],
                  start: int, stop: int, *, depth: bool) -> np.ndarray:
     """Frames ``start:stop`` of a video feature: ffmpeg seeks to the block's first frame
-    (:meth:`~lift3d_rl.data.frames_lerobot.LeRobotLayout.video_frames`), so each block
+    (:meth:`~lift3d_rl.data.lerobot.reader.LeRobotLayout.video_frames`), so each block
     decodes only its own frames, in v2.x (a video per episode) and v3.0 (episodes at
     ``videos/<key>/from_timestamp`` of a shared file) alike."""
     return layout.decode(episode, key, {"timestamp": list(timestamps[start:stop])},
@@ -282,7 +281,7 @@ def read_lerobot_episodes(root: str | os.PathLike, calibration: Calibration, *,
                           episodes: Sequence[int] | None = None) -> Iterator[RecordedEpisode]:
     """Yield the episodes of a LeRobot dataset as :class:`RecordedEpisode`.
 
-    Depth and colour are :class:`~lift3d_rl.data.real_episodes.LazyFrames`: decoded when a
+    Depth and colour are :class:`~lift3d_rl.data.recordings.episodes.LazyFrames`: decoded when a
     block of frames is asked for, so an episode is never held in memory whole.
 
     Args:
@@ -366,7 +365,7 @@ def import_lerobot(src: str | os.PathLike, dst: str | os.PathLike, settings: Imp
     Args:
         src: the LeRobot dataset directory.
         dst: the dataset directory to write (atomically; see
-            :func:`~lift3d_rl.data.real.import_episodes`).
+            :func:`~lift3d_rl.data.recordings.import_episodes`).
         settings: points, crop box, actions, validation split.
         calibration: a calibration file (or object); default: ``src/meta/calibration.*``.
         state_key, action_key: the state and action features.
@@ -397,7 +396,7 @@ def import_lerobot(src: str | os.PathLike, dst: str | os.PathLike, settings: Imp
 
 
 def main(argv: Sequence[str] | None = None) -> Path:
-    """``python -m lift3d_rl.data.import_lerobot SRC --out DST [options]``."""
+    """``python -m lift3d_rl.data.lerobot.recordings SRC --out DST [options]``."""
     p = argparse.ArgumentParser(description="Import a LeRobot dataset with depth as demos.")
     p.add_argument("src", help="LeRobot dataset directory (holds meta/info.json)")
     p.add_argument("--calibration", help="calibration YAML/JSON (default: SRC/meta/calibration.*)")

@@ -17,8 +17,8 @@ import numpy as np
 import torch
 
 from lift3d_rl.data.calibration import Calibration
-from lift3d_rl.data.real_clouds import CloudBuilder
-from lift3d_rl.data.real_episodes import RecordingError
+from lift3d_rl.data.recordings.clouds import CloudBuilder
+from lift3d_rl.data.recordings.episodes import RecordingError
 
 __all__ = ["no_point_error", "no_recorded_point_error"]
 

@@ -1,7 +1,7 @@
 """The importers' shared command line: options, settings, calibration, the summary line.
 
 :func:`run_importer` adds the shared options (:func:`add_common_args`) to an importer's
-parser, turns them into :class:`~lift3d_rl.data.real_episodes.ImportSettings`
+parser, turns them into :class:`~lift3d_rl.data.recordings.episodes.ImportSettings`
 (:func:`settings_from_args`), runs the importer and prints the dataset's line
 (:func:`describe`). Values that cannot be right (a scale of 0, a negative count, a fraction
 outside [0, 1)) are refused by argparse; a user error raised by the importer (a bad
@@ -19,9 +19,9 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, NoReturn
 
-from lift3d_rl.data.actions import ActionLayout
 from lift3d_rl.data.calibration import Calibration, CalibrationError, load_calibration
-from lift3d_rl.data.real_episodes import ImportSettings
+from lift3d_rl.data.recordings.actions import ActionLayout
+from lift3d_rl.data.recordings.episodes import ImportSettings
 from lift3d_rl.data.storage import DatasetError, read_metadata
 from lift3d_rl.disk import DiskFullError
 

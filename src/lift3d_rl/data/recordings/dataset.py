@@ -20,10 +20,10 @@ from tensordict import TensorDict
 
 from lift3d_rl import keys
 from lift3d_rl.config import EnvConfig
-from lift3d_rl.data.actions import ActionLayout, ActionStats
 from lift3d_rl.data.calibration import Calibration
-from lift3d_rl.data.real_clouds import CloudBuilder, sample_recorded_cloud
-from lift3d_rl.data.real_episodes import SUITE, RecordingError
+from lift3d_rl.data.recordings.actions import ActionLayout, ActionStats
+from lift3d_rl.data.recordings.clouds import CloudBuilder, sample_recorded_cloud
+from lift3d_rl.data.recordings.episodes import SUITE, RecordingError
 from lift3d_rl.data.storage import (
     METADATA_FILE,
     DatasetError,
@@ -213,12 +213,12 @@ def _not_a_dataset(path: Path, command: str) -> str | None:
     name = path.name or "recording"
     if (path / "meta" / "info.json").is_file():
         return (f"{path} is a raw LeRobot recording, not an imported dataset: import it first "
-                f"with python -m lift3d_rl.data.import_lerobot {path} --calibration CAL.yaml "
+                f"with python -m lift3d_rl.data.lerobot.recordings {path} --calibration CAL.yaml "
                 f"--out data/real/{name} (see its --help), then train with "
                 f"dataset=data/real/{name}")
     if (path / ".zgroup").exists() or (path / "zarr.json").exists():
         return (f"{path} is a zarr buffer (DP3), not an imported dataset: import it first "
-                f"with python -m lift3d_rl.data.import_zarr {path} --out data/real/{name}, "
+                f"with python -m lift3d_rl.data.recordings.dp3_zarr {path} --out data/real/{name}, "
                 f"then train with dataset=data/real/{name}")
     if (path / "checkpoints").is_dir() or (path / "config.yaml").is_file():
         return (f"{path} is a training run directory (checkpoints/, config.yaml), not a "
@@ -239,8 +239,8 @@ def load_real_dataset(path: str | os.PathLike, *, verify: bool = True) -> RealDa
             never advises deleting it).
     """
     path = Path(path)
-    command = ("python -m lift3d_rl.data.import_lerobot SRC --calibration CAL --out "
-               f"{path} (or lift3d_rl.data.import_zarr)")
+    command = ("python -m lift3d_rl.data.lerobot.recordings SRC --calibration CAL --out "
+               f"{path} (or lift3d_rl.data.recordings.dp3_zarr)")
     if not (path / METADATA_FILE).exists() and not path.is_dir():
         raise DatasetNotFoundError(f"no imported dataset at {path}; import it first: {command}")
     what_it_is = _not_a_dataset(path, command)

@@ -30,6 +30,7 @@ from torchrl.envs import EnvBase
 
 from lift3d_rl import console, keys
 from lift3d_rl.config import DataConfig, EnvConfig, ResolvedEnvConfig
+from lift3d_rl.data.demos.expert import make_expert
 from lift3d_rl.data.episodes import (
     SplitResult,
     collection_env_cfg,
@@ -37,7 +38,6 @@ from lift3d_rl.data.episodes import (
     estimated_nbytes,
     format_episode,
 )
-from lift3d_rl.data.expert import make_expert
 from lift3d_rl.data.signature import dataset_dir
 from lift3d_rl.data.storage import (
     DatasetError,
@@ -215,7 +215,7 @@ def collect_scripted_demos(env_cfg: EnvConfig, data_cfg: DataConfig, *,
                            overwrite: bool = False, progress: bool = True) -> Path:
     """Roll out the scripted expert for the train and val splits and write them to disk.
 
-    The scripted source behind :func:`lift3d_rl.data.demos.collect_demos`, which resolves
+    The scripted source behind :func:`lift3d_rl.data.demos.sources.collect_demos`, which resolves
     and validates the configs first (call that one; the arguments, return value and errors
     are the same). ``env`` given is left open; ``None`` builds and closes one.
     """

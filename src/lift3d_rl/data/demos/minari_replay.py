@@ -3,7 +3,7 @@
 A :class:`RecordedEpisode` holds one recorded episode as numpy arrays; :class:`ReplayGym`
 plays it back on a raw Adroit env in the best mode the recording allows
 (:data:`REPLAY_MODES`: per-step ``state``, ``initial_state`` or ``seed``; see
-:mod:`lift3d_rl.data.minari`) and measures how far the replay's observations are from the
+:mod:`lift3d_rl.data.demos.minari`) and measures how far the replay's observations are from the
 recorded ones; :class:`RecordedActions` is the policy that feeds the recorded actions.
 """
 
@@ -24,7 +24,7 @@ from lift3d_rl.envs.adroit import adroit_state_dict, set_adroit_state
 __all__ = ["REPLAY_MODES", "RecordedActions", "RecordedEpisode", "ReplayGym", "ReplayStats"]
 
 REPLAY_MODES = ("state", "initial_state", "seed")
-"""How an episode is replayed, best first (see :mod:`lift3d_rl.data.minari`)."""
+"""How an episode is replayed, best first (see :mod:`lift3d_rl.data.demos.minari`)."""
 
 
 @dataclasses.dataclass

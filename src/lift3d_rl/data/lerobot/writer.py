@@ -20,7 +20,7 @@ default, RealSense's format); readings that are missing, non-positive or at leas
 * ``array``: a plain uint16 column.
 
 The cameras' calibration goes to ``meta/calibration.yaml``
-(:mod:`lift3d_rl.data.calibration`), which :mod:`lift3d_rl.data.import_lerobot` reads by
+(:mod:`lift3d_rl.data.calibration`), which :mod:`lift3d_rl.data.lerobot.recordings` reads by
 default: LeRobot itself records no intrinsics or extrinsics.
 
 Used to hand simulator demonstrations to LeRobot tooling, and by the tests, which export
@@ -43,8 +43,8 @@ from typing import Any
 import numpy as np
 
 from lift3d_rl.data.calibration import Calibration, save_calibration
-from lift3d_rl.data.frames_lerobot import DEPTH_CODE_MAX
-from lift3d_rl.data.real import RecordedEpisode
+from lift3d_rl.data.lerobot.reader import DEPTH_CODE_MAX
+from lift3d_rl.data.recordings.episodes import RecordedEpisode
 
 __all__ = ["DEPTH_FORMATS", "LEROBOT_DEPTH_VIDEO", "depth_codes", "quantize_depth",
            "write_lerobot"]
@@ -73,7 +73,7 @@ def depth_codes(depth_m: np.ndarray, depth_min: float, depth_max: float, shift: 
                 use_log: bool = True) -> np.ndarray:
     """Depth (metres; 0 = no reading) -> LeRobot's 12-bit codes (``uint16`` 0..4095).
 
-    The inverse of :meth:`lift3d_rl.data.frames_lerobot.DepthEncoding.to_stored`: the
+    The inverse of :meth:`lift3d_rl.data.lerobot.reader.DepthEncoding.to_stored`: the
     depth's place between ``depth_min`` and ``depth_max`` (on a log scale of depth +
     ``shift`` when ``use_log``), rounded to one of 4096 codes; 0 and everything at or
     below ``depth_min`` is code 0.

@@ -2,8 +2,8 @@
 
 ``data.source`` (else the suite's ``demos.source`` in ``envs/<suite>.yaml``) picks the
 source: ``scripted`` rolls out MetaWorld's scripted experts
-(:func:`~lift3d_rl.data.collect.collect_scripted_demos`), a Minari dataset id replays
-recorded Adroit episodes (:func:`~lift3d_rl.data.minari.import_minari_demos`). Both get
+(:func:`~lift3d_rl.data.demos.collect.collect_scripted_demos`), a Minari dataset id replays
+recorded Adroit episodes (:func:`~lift3d_rl.data.demos.minari.import_minari_demos`). Both get
 the same config checks first (:func:`~lift3d_rl.data.checks.data_problems`), so an
 imported dataset is held to the rules a collected one is. The sources share the episode
 format (:mod:`~lift3d_rl.data.episodes`) and never import each other or this module.
@@ -20,8 +20,8 @@ from torchrl.envs import EnvBase
 
 from lift3d_rl.checks import ConfigError
 from lift3d_rl.config import CollectConfig, DataConfig, EnvConfig
-from lift3d_rl.data import collect, minari
 from lift3d_rl.data.checks import check_collect_config, data_problems
+from lift3d_rl.data.demos import collect, minari
 from lift3d_rl.data.signature import SCRIPTED, dataset_dir, demo_source
 from lift3d_rl.data.storage import DatasetError, DatasetMismatchError, check_dataset
 from lift3d_rl.envs.checks import env_problems
@@ -53,7 +53,7 @@ def collect_demos(
             ``source``.
         env: an already built unbatched env (it is left open; scripted collection with a
             given env or expert always uses the scripted path).
-        expert: action source; ``None`` uses :func:`~lift3d_rl.data.expert.make_expert`.
+        expert: action source; ``None`` uses :func:`~lift3d_rl.data.demos.expert.make_expert`.
         overwrite: recollect even if a complete dataset exists.
         progress: tqdm bars per split.
 

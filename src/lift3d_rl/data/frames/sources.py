@@ -1,8 +1,8 @@
 """Stage-1 frames from any source: the dispatcher above the frame sources.
 
-:mod:`lift3d_rl.data.frames` is the frame-dataset format (write, check, load) that every
-source writes; :mod:`~lift3d_rl.data.frames_sim` (rendered MetaWorld episodes) and
-:mod:`~lift3d_rl.data.frames_lerobot` (LeRobot datasets on disk) are the sources; this
+:mod:`lift3d_rl.data.frames.store` is the frame-dataset format (write, check, load) that every
+source writes; :mod:`~lift3d_rl.data.frames.sim` (rendered MetaWorld episodes) and
+:mod:`~lift3d_rl.data.lerobot.reader` (LeRobot datasets on disk) are the sources; this
 module picks one from ``frames.source``, so no source imports another.
 """
 
@@ -11,9 +11,9 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from lift3d_rl.data.frames import FRAME_SOURCES, check_frames
-from lift3d_rl.data.frames_lerobot import ensure_lerobot_frames
-from lift3d_rl.data.frames_sim import ensure_sim_frames
+from lift3d_rl.data.frames.lerobot import ensure_lerobot_frames
+from lift3d_rl.data.frames.sim import ensure_sim_frames
+from lift3d_rl.data.frames.store import FRAME_SOURCES, check_frames
 
 __all__ = ["ensure_frames"]
 
@@ -21,9 +21,9 @@ __all__ = ["ensure_frames"]
 def ensure_frames(cfg: Any, *, progress: bool = True) -> Path:
     """The frame dataset ``cfg`` (a :class:`~lift3d_rl.config.FramesConfig`) describes.
 
-    ``metaworld`` renders it if missing (:func:`~lift3d_rl.data.frames_sim.ensure_sim_frames`),
+    ``metaworld`` renders it if missing (:func:`~lift3d_rl.data.frames.sim.ensure_sim_frames`),
     ``lerobot`` converts ``cfg.path`` once
-    (:func:`~lift3d_rl.data.frames_lerobot.ensure_lerobot_frames`), ``path`` checks the
+    (:func:`~lift3d_rl.data.frames.lerobot.ensure_lerobot_frames`), ``path`` checks the
     frame dataset at ``cfg.path``.
 
     Raises:

@@ -3,8 +3,8 @@
 The steps, in order: the target and settings checked (:func:`_check_target`: ``--out``
 never overlaps the recording, and only a dataset of ours is ever replaced); every episode
 checked, then converted and staged block by block (:func:`_stage_episode`: clouds by
-:class:`~lift3d_rl.data.real_clouds.CloudBuilder` or, for recorded clouds, by
-:func:`~lift3d_rl.data.real_clouds.sample_recorded_points`, with their colours;
+:class:`~lift3d_rl.data.recordings.clouds.CloudBuilder` or, for recorded clouds, by
+:func:`~lift3d_rl.data.recordings.clouds.sample_recorded_points`, with their colours;
 actions to the training representation); the validation split (:func:`_held_out`); the
 metadata with the training
 split's action stats (:func:`_metadata`); then
@@ -36,11 +36,11 @@ from tensordict import TensorDict
 from tqdm.auto import tqdm
 
 from lift3d_rl import keys
-from lift3d_rl.data.actions import ActionStats
 from lift3d_rl.data.calibration import Calibration
-from lift3d_rl.data.real_clouds import CloudBuilder, sample_recorded_points
-from lift3d_rl.data.real_diagnose import no_point_error, no_recorded_point_error
-from lift3d_rl.data.real_episodes import (
+from lift3d_rl.data.recordings.actions import ActionStats
+from lift3d_rl.data.recordings.clouds import CloudBuilder, sample_recorded_points
+from lift3d_rl.data.recordings.diagnose import no_point_error, no_recorded_point_error
+from lift3d_rl.data.recordings.episodes import (
     SUITE,
     ImportSettings,
     RecordedEpisode,
