@@ -47,7 +47,9 @@ def string_imports(modules: set[str]) -> list[tuple[str, str]]:
         tree = ast.parse(path.read_text())
         skip = _docstrings(tree)
         for node in ast.walk(tree):
-            if isinstance(node, ast.Constant) and isinstance(node.value, str) and id(node) not in skip:
+            if not (isinstance(node, ast.Constant) and isinstance(node.value, str)):
+                continue
+            if id(node) not in skip:
                 m = MODULE_STRING.match(node.value)
                 if m and m.group(1) in modules and m.group(1) != mod:
                     edges.append((mod, m.group(1)))
