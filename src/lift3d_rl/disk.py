@@ -100,7 +100,8 @@ def disk_full_guard(path: str | os.PathLike, *, what: str, option: str,
 
     Args:
         path: what the block writes (for the message).
-        what, option: as in :func:`check_free_space`.
+        what: as in :func:`check_free_space`.
+        option: as in :func:`check_free_space`.
         need: bytes the block writes, if known.
         kept: what is still intact (e.g. "the previous last.pt is intact").
     """

@@ -394,7 +394,9 @@ def check_dataset(
         The metadata dict.
 
     Raises:
-        DatasetNotFoundError, DatasetCorruptedError, DatasetMismatchError.
+        DatasetNotFoundError: no dataset at ``path``.
+        DatasetCorruptedError: a file fails its size or checksum.
+        DatasetMismatchError: the dataset was made with other settings.
     """
     path = Path(path)
     command = collect_command(env_cfg, data_cfg)

@@ -173,9 +173,6 @@ def convert_official_checkpoint(
 
     Examples:
         >>> import torch
-
-from lift3d_rl.models.hub import hub_file
-from lift3d_rl.weights import read_state_dict
         >>> d, s = 8, {"cls_token": torch.zeros(1, 1, 8), "cls_pos": torch.ones(1, 1, 8),
         ...            "norm.weight": torch.ones(8), "norm.bias": torch.zeros(8)}
         >>> for n in "qkv":

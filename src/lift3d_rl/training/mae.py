@@ -75,8 +75,9 @@ class MAEObjective(Objective):
     Args:
         cfg: the run config (``optim``, ``eval``, ``mae``, ``seed``).
         model: :class:`~lift3d_rl.models.mae.TaskAwareMAE` (adapters + decoder trainable).
-        train_data, val_data: :func:`frame_tensors` of the two splits (any device; batches
+        train_data: :func:`frame_tensors` of the training split (any device; batches
             move to ``cfg.device``).
+        val_data: the same, of the validation split.
         threshold: patch score above which a patch is an affordance patch.
         val_texts: task text of each validation frame (grid labels).
         grid_path: where the reconstruction grid goes (``None``: no grid).

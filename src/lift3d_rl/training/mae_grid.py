@@ -67,8 +67,11 @@ def plot_reconstructions(
         path: the PNG.
         pixels: ``(K, S, S, 3)`` uint8 frames.
         texts: their task texts.
-        mask, random_mask, affordance: ``(K, N)`` bool.
-        target, pred: ``(K, N, P * P * C)`` (C = 1, 3 or 4; depth shown when present).
+        mask: ``(K, N)`` bool.
+        random_mask: ``(K, N)`` bool.
+        affordance: ``(K, N)`` bool.
+        target: ``(K, N, P * P * C)`` (C = 1, 3 or 4; depth shown when present).
+        pred: ``(K, N, P * P * C)``, as ``target``.
         patch: patch side.
         target_kind: ``"depth"``, ``"rgb"`` or ``"rgb+depth"``.
         title: figure title (epoch, losses).

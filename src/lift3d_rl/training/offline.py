@@ -156,7 +156,8 @@ class OfflineBCObjective(BCObjective):
     Args:
         cfg: the run config.
         policy: outputs normalised actions (the stats are registered on it).
-        train_data, val_data: normalised demonstration steps.
+        train_data: normalised demonstration steps (training split).
+        val_data: the same, validation split.
         layout: the dataset's recorded action layout.
         stats: its action stats (de-normalise predictions for the physical errors).
     """

@@ -35,7 +35,9 @@ class TaskBalancedSampler(EpochSampler):
 
     Args:
         task_index: ``(N,)`` or ``(N, 1)`` int64 task of every training sample.
-        batch_size, seed, dist_info: as for :class:`EpochSampler`.
+        batch_size: as for :class:`EpochSampler`.
+        seed: as for :class:`EpochSampler`.
+        dist_info: as for :class:`EpochSampler`.
     """
 
     def __init__(self, task_index: torch.Tensor, batch_size: int, seed: int,

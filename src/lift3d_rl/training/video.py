@@ -62,7 +62,7 @@ def episode_frames(td: TensorDictBase, *, bounds=None, view: str = "oblique") ->
     Args:
         td: an ``env.rollout`` TensorDict of shape ``(T,)`` holding ``point_cloud`` (and
             ``pixels`` or ``depth``) at the root and under ``"next"``.
-        bounds: ``(low, high)`` of the view box (e.g. the env's crop box).
+        bounds (tuple | None): ``(low, high)`` of the view box (e.g. the env's crop box).
         view: see :data:`lift3d_rl.viz.VIEWS`.
     """
     def both(key):

@@ -132,7 +132,8 @@ def collect_split(
     ``min_success_steps`` steps; a rejected seed is skipped for the next unused one.
 
     Args:
-        env, expert: see :func:`collect_episode`.
+        env: see :func:`collect_episode`.
+        expert: see :func:`collect_episode`.
         num_episodes: accepted episodes wanted (>= 1).
         seed_start: first layout seed.
         max_steps: steps per episode.
@@ -140,7 +141,8 @@ def collect_split(
         max_retries: rejections tolerated; one more raises.
         name: label used in the progress bar and errors (e.g. ``"button-press/corner train"``).
         progress: show a tqdm bar (one tick per accepted episode).
-        store_depth, store_pixels: see :func:`collect_episode`.
+        store_depth: see :func:`collect_episode`.
+        store_pixels: see :func:`collect_episode`.
         num_threads: torch intra-op threads while collecting (see :func:`torch_threads`).
 
     Raises:

@@ -179,7 +179,8 @@ class RecordedActions(nn.Module):
 
     Args:
         actions: ``(T, A)`` recorded actions.
-        low, high: the env's action bounds.
+        low: the env's lower action bound.
+        high: the env's upper action bound.
     """
 
     actions: torch.Tensor  # a buffer (follows the module's device)

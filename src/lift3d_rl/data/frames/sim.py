@@ -118,7 +118,8 @@ class SceneRenderer:
     """Lit RGB, metric depth and an affordance mask of one camera, upright.
 
     Args:
-        model, data: the MuJoCo model and data (``unwrap_metaworld(env).model`` ...).
+        model: the MuJoCo model (``unwrap_metaworld(env).model`` ...).
+        data: its MuJoCo data (``unwrap_metaworld(env).data``).
         camera: camera name (see :data:`lift3d_rl.envs.CAMERAS`).
         size: square image side in pixels.
         fast_rgb: shadows/reflections/skybox off for the RGB frame (cheaper, less real).

@@ -194,7 +194,9 @@ def check_frames(
         The metadata.
 
     Raises:
-        DatasetNotFoundError, DatasetCorruptedError, DatasetMismatchError.
+        DatasetNotFoundError: no dataset at ``path``.
+        DatasetCorruptedError: a file fails its size or checksum.
+        DatasetMismatchError: the dataset was made with other settings.
     """
     path = Path(path)
     # frame datasets hold no state vector: version 1 reads the same

@@ -368,7 +368,8 @@ def import_lerobot(src: str | os.PathLike, dst: str | os.PathLike, settings: Imp
             :func:`~lift3d_rl.data.recordings.import_episodes`).
         settings: points, crop box, actions, validation split.
         calibration: a calibration file (or object); default: ``src/meta/calibration.*``.
-        state_key, action_key: the state and action features.
+        state_key: the state feature.
+        action_key: the action feature.
         overwrite: replace an existing ``dst``.
 
     Returns:

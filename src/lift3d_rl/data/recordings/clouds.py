@@ -38,7 +38,8 @@ class CloudBuilder:
     Args:
         calibration: the cameras (their ``depth_scale`` and ``depth_range`` apply).
         num_points: points per output cloud.
-        crop_low, crop_high: optional crop box in the calibration's frame.
+        crop_low: optional crop box in the calibration's frame, its low corner.
+        crop_high: its high corner.
         fps_method: FPS method of the sampler.
     """
 

@@ -77,7 +77,8 @@ def no_point_error(where: str, frame: int, calibration: Calibration,
         frame: the frame's index in the episode.
         calibration: the cameras.
         raw: each camera's stored depth ``(H, W)`` of that frame (calibration order).
-        crop_low, crop_high: the crop box (None: no crop).
+        crop_low: the crop box's low corner (None: no crop).
+        crop_high: its high corner (None: no crop).
     """
     causes = [c for i, r in enumerate(raw) if (c := _camera_cause(r, calibration, i))]
     if not causes:

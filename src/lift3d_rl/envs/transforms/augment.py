@@ -258,8 +258,9 @@ def make_augmentation(cfg: Any, *, centre: Sequence[float] = (0.0, 0.0, 0.0),
     when every option is off. Order: random FPS, dropout, jitter, rigid.
 
     Args:
-        state_positions, action_deltas: see :class:`RandomRigid`; None: the suite's state
-            and action cannot follow a moved frame (then rigid options are refused).
+        state_positions: see :class:`RandomRigid`; None: the suite's state and action
+            cannot follow a moved frame (then rigid options are refused).
+        action_deltas: see :class:`RandomRigid`; None as for ``state_positions``.
 
     Raises:
         ValueError: a rigid option without frame entries, or a bad value (named).

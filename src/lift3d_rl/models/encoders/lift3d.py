@@ -100,7 +100,8 @@ class PointTokenize(nn.Module):
     Args:
         tokenizer: the point tokenizer.
         normalize: ``"workspace"`` or ``"unit_sphere"``.
-        crop_low, crop_high: the workspace box (metres, world frame) for ``"workspace"``.
+        crop_low: the workspace box's low corner (metres, world frame) for ``"workspace"``.
+        crop_high: its high corner.
     """
 
     crop_low: torch.Tensor  # buffers, (3,)

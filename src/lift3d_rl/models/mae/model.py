@@ -92,7 +92,10 @@ class MAEEncoder(nn.Module):
             left as it is, so the weights still fit stage 2.
 
     Attributes:
-        patch_size, grid, num_patches, embed_dim.
+        patch_size: the backbone's patch size (pixels).
+        grid: patches per side.
+        num_patches: ``grid * grid``.
+        embed_dim: the backbone's width.
     """
 
     mean: torch.Tensor  # buffers, (3,)
@@ -160,7 +163,9 @@ class MAEDecoder(nn.Module):
         embed_dim: encoder width ``D``.
         grid: patch grid side (``N = grid ** 2``).
         out_dim: values predicted per patch (``P * P * channels``).
-        dim, depth, heads: decoder width, blocks and attention heads.
+        dim: decoder width.
+        depth: decoder blocks.
+        heads: decoder attention heads.
     """
 
     pos: torch.Tensor  # buffer (not saved), (1, 1 + N, dim)
@@ -201,10 +206,14 @@ class TaskAwareMAE(nn.Module):
         encoder: :class:`MAEEncoder` whose ViT has peft LoRA adapters.
         target: ``"depth"`` | ``"rgb"`` | ``"rgb+depth"``.
         distill: add the distillation loss.
-        distill_weight, recon_weight: loss weights.
+        distill_weight: the distillation loss's weight.
+        recon_weight: the reconstruction loss's weight.
         distill_cls: also distil the class token.
-        depth_norm, max_depth: see :mod:`lift3d_rl.models.mae.targets`.
-        decoder_dim, decoder_depth, decoder_heads: decoder size.
+        depth_norm: see :mod:`lift3d_rl.models.mae.targets`.
+        max_depth: see :mod:`lift3d_rl.models.mae.targets`.
+        decoder_dim: decoder width.
+        decoder_depth: decoder blocks.
+        decoder_heads: decoder attention heads.
     """
 
     def __init__(self, encoder: MAEEncoder, *, target: str = "depth", distill: bool = True,

@@ -123,7 +123,8 @@ def masked_l1(pred: torch.Tensor, target: torch.Tensor, valid: torch.Tensor,
     """Mean absolute error over the valid values of the masked patches.
 
     Args:
-        pred, target: ``(B, N, K)``.
+        pred: ``(B, N, K)``.
+        target: ``(B, N, K)``.
         valid: ``(B, N, K)`` bool (invalid depth readings weigh nothing).
         mask: ``(B, N)`` bool, ``True`` = masked (only these patches count).
 
