@@ -1,8 +1,8 @@
 """The layering contract, read from the code's own imports (grimp's import graph).
 
-Layers from the ground floor up (README "### The layers", checked against LAYERS below): a
-module may import its own layer and the ones below, never one above, and no set of modules
-may import each other in a loop. Function-level imports count too: a lazy import does not
+Layers from the ground floor up (docs/architecture.md "### The layers", checked against LAYERS
+below): a module may import its own layer and the ones below, never one above, and no set of
+modules may import each other in a loop. Function-level imports count too: a lazy import does not
 make an upward dependency go away. A new module must be given a layer here (the test names
 it), and a new module of a package with floors (SUBLAYERS) a floor.
 """
@@ -243,12 +243,12 @@ def test_no_import_loops(graph):
 
 
 def _readme_layers() -> dict[str, set[str]]:
-    """The README's "### The layers" table: layer -> the modules and packages (``envs/``) of
-    its second column (characters 14 to 46; a row's continuation lines leave the first
-    column blank; parentheses are comments)."""
-    text = (REPO / "README.md").read_text()
+    """docs/architecture.md's "### The layers" table: layer -> the modules and packages
+    (``envs/``) of its second column (characters 14 to 46; a row's continuation lines leave
+    the first column blank; parentheses are comments)."""
+    text = (REPO / "docs" / "architecture.md").read_text()
     block = re.search(r"^### The layers\n.*?^```text\n(.*?)^```", text, re.S | re.M)
-    assert block, 'README.md has no "### The layers" section with a ```text table'
+    assert block, 'docs/architecture.md has no "### The layers" section with a ```text table'
     table: dict[str, set[str]] = {}
     layer = ""
     for line in block.group(1).splitlines():
@@ -259,8 +259,8 @@ def _readme_layers() -> dict[str, set[str]]:
 
 
 def _contract_names() -> dict[str, set[str]]:
-    """LAYERS as the README shows it: a package as ``name/``, a module as ``name``, the root
-    package's own ``__init__`` as ``__init__``."""
+    """LAYERS as docs/architecture.md shows it: a package as ``name/``, a module as
+    ``name``, the root package's own ``__init__`` as ``__init__``."""
     def shown(name: str) -> str:
         if name == ROOT:
             return "__init__"
@@ -273,8 +273,9 @@ def _contract_names() -> dict[str, set[str]]:
 def test_readme_layer_table_matches_the_contract():
     table, contract = _readme_layers(), _contract_names()
     assert list(table) == [name for name, _ in reversed(LAYERS)], \
-        "README.md's layer table: one row per layer of LAYERS, the top floor first"
-    wrong = [f"{layer}: README lists {sorted(table[layer] - names)}, "
+        "docs/architecture.md's layer table: one row per layer of LAYERS, the top floor first"
+    wrong = [f"{layer}: docs/architecture.md lists {sorted(table[layer] - names)}, "
              f"tests/test_architecture.py LAYERS lists {sorted(names - table[layer])}"
              for layer, names in contract.items() if table.get(layer) != names]
-    assert not wrong, "README.md '### The layers' differs from LAYERS:\n  " + "\n  ".join(wrong)
+    assert not wrong, ("docs/architecture.md '### The layers' differs from LAYERS:\n  "
+                       + "\n  ".join(wrong))
