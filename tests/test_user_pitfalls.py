@@ -68,4 +68,4 @@ def test_naive_loss_on_a_demo_batch_is_zero_and_make_loss_is_not():
     torch.testing.assert_close(bc, kept)
     assert bc.item() > 0.01
     naive = torch.nn.functional.mse_loss(policy(batch)[keys.ACTION], batch[keys.ACTION])
-    assert naive.item() == 0.0  # the pitfall the docstrings and the README warn about
+    assert naive.item() == 0.0  # the pitfall the docstrings and the docs warn about

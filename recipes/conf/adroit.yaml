@@ -23,7 +23,7 @@ policy:
     pretrained: true
     num_tokens: 128
     update: lora
-    lora:                     # the paper preset's model (paper.yaml, README "The paper preset")
+    lora:                     # the paper preset's model (paper.yaml; docs/models.md)
       rank: 2
       alpha: 1.0
       rslora: true

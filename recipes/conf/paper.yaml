@@ -16,7 +16,7 @@ defaults:
 env:
   task: button-press
 
-# Model: what produced the paper's tables (the official code; README "The paper preset").
+# Model: what produced the paper's tables (the official code; docs/models.md "The paper preset").
 policy:
   encoder:
     name: lift3d

@@ -4,8 +4,8 @@
 # Narrow it on the command line (a command-line value replaces the sweep's list), e.g.
 #   ... -m +method=pointnet,pointnet2 env.task=button-press,drawer-open seed=0
 # Paper-table reproduction of the weight-free baselines with the paper's numbers beside
-# ours: --config-name reproduce_table6 (README).
-# Pretrained weights download on first use (README "Use pretrained weights"); run one job
+# ours: --config-name reproduce_table6 (docs/comparing-runs.md).
+# Pretrained weights download on first use (docs/models.md "Use pretrained weights"); run one job
 # first, or set HF_HUB_OFFLINE=1 after filling the cache. Methods: recipes/conf/method/*.yaml.
 defaults:
   - paper

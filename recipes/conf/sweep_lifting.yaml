@@ -4,7 +4,8 @@
 # box-close, 2 cameras x 3 seeds.
 #   python recipes/bc_metaworld.py --config-name sweep_lifting -m
 #   python recipes/summarize.py runs/sweep_lifting --out results/lifting
-# CPU-sized (what the README reports): add +method=lift3d_tiny and e.g.
+# CPU-sized (what docs/results/2026-12-20-lifted-pe-ablation.md reports): add
+# +method=lift3d_tiny and e.g.
 #   env.task=hammer,assembly seed=0 optim.epochs=6 eval.every_epochs=3
 defaults:
   - paper

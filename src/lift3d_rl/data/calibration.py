@@ -476,7 +476,7 @@ def load_calibration(path: str | os.PathLike, *, dataset: str | os.PathLike | No
         raise CalibrationError(
             f"no calibration file at {path}{for_what}. Real depth needs each camera's "
             "intrinsics, camera_to_world and depth_scale: write them to a YAML file (format: "
-            "lift3d_rl.data.calibration; README 'Your own robot's recordings') and pass it "
+            "lift3d_rl.data.calibration; docs/real-robots.md, 'Calibration') and pass it "
             "with --calibration")
     text = path.read_text()
     try:

@@ -133,7 +133,7 @@ def load_demos(
         A sample holds the demonstrated ``action``, and a policy called on it writes its
         own ``action`` over it: ``mse(policy(batch)["action"], batch["action"])`` is
         exactly 0. Use :func:`lift3d_rl.training.make_loss` (TorchRL's ``BCLoss``) or
-        ``policy(batch.exclude("action"))``; see the README's "Your own training loop".
+        ``policy(batch.exclude("action"))``; see "Your own training loop" in docs/training.md.
         ``privileged_state`` (the simulator's state, object and goal positions included)
         is for experts and checks, not a policy input.
 
