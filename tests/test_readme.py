@@ -139,3 +139,22 @@ def test_the_recipe_docstring_gives_the_readmes_quickstart_time():
                  if "# quickstart" in line)
     stated = re.search(r"(\d+(?:-\d+)?) min", usage)
     assert stated and stated.group(1) == measured.group(1), (usage, measured.group(0))
+
+
+def _setup_block(text: str) -> str:
+    block = re.search(r"^## Set-up[^\n]*\n+```bash\n(.*?)^```", text, re.S | re.M)
+    assert block, "no '## Set-up' section opening with a ```bash block"
+    return block.group(1)
+
+
+def test_the_setup_commands_are_the_same_everywhere():
+    """The README's two set-up commands: CI runs its test command (``.ci/run``, after the
+    "keep in sync" line), and the docs' pages that repeat them repeat them exactly."""
+    commands = _setup_block(README.read_text())
+    lines = [line.split("  #")[0].strip() for line in commands.splitlines()]
+    assert len(lines) == 2 and lines[1] == ".venv/bin/python -m pytest -q", lines
+    ci = (ROOT / ".ci" / "run").read_text().splitlines()
+    marker = next(i for i, line in enumerate(ci) if "keep in sync with README.md" in line)
+    assert ci[marker + 1].strip() == lines[1], (ci[marker + 1], lines[1])
+    for page in ("docs/index.md", "docs/getting-started.md"):
+        assert commands in (ROOT / page).read_text(), f"{page} does not repeat the set-up"
