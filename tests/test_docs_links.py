@@ -97,7 +97,7 @@ def test_the_readme_links_the_docs():
                    for t in _LINK.findall(index.read_text(encoding="utf-8"))}
     unlinked = [p.relative_to(ROOT).as_posix() for p in sorted(DOCS.rglob("*.md"))
                 if p.resolve() not in linked and p.parent.name != "hooks"]
-    assert not unlinked, f"docs pages no index links: {unlinked}"
+    assert not unlinked, f"docs pages that neither the README nor an index links: {unlinked}"
 
 
 def test_results_pages_are_dated_and_name_their_command():
