@@ -13,6 +13,7 @@ newest first.
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 from mkdocs.structure.files import File
@@ -75,3 +76,14 @@ def on_files(files, config, **kwargs):
     for uri, content in generated.items():
         files.append(File.generated(config, uri, content=content))
     return files
+
+
+# the docstrings cross-reference in Sphinx's roles (``:func:`name```), which Markdown leaves
+# as text: the API pages show the name as code, without the role
+_ROLE = re.compile(r":(?:py:)?(?:func|class|mod|meth|data|attr|exc|obj|const):(<code>)~?")
+
+
+def on_page_content(html, page, **kwargs):
+    if page.file.src_uri.startswith("api/"):
+        html = _ROLE.sub(r"\1", html)
+    return html
