@@ -33,12 +33,12 @@ import torch  # noqa: E402
 from tensordict import TensorDict  # noqa: E402
 
 from lift3d_rl import keys  # noqa: E402
+from lift3d_rl.cameras import backproject  # noqa: E402
 from lift3d_rl.config import EnvConfig  # noqa: E402
 from lift3d_rl.envs import (  # noqa: E402
     DepthToPointCloud,
     FarthestPointSample,
     MujocoDepthRender,
-    backproject,
     camera_from_mujoco,
     make_env,
     make_raw_metaworld,

@@ -40,13 +40,9 @@ configure_mujoco_gl()
 import numpy as np  # noqa: E402
 
 from lift3d_rl import keys  # noqa: E402
+from lift3d_rl.cameras import CameraCalibration, CameraRig, backproject  # noqa: E402
 from lift3d_rl.config import DataConfig, EnvConfig  # noqa: E402
 from lift3d_rl.data import collect_demos, load_split  # noqa: E402
-from lift3d_rl.data.calibration import (  # noqa: E402
-    Calibration,
-    CameraCalibration,
-    calibration_from_pinhole,
-)
 from lift3d_rl.data.lerobot.recordings import import_lerobot  # noqa: E402
 from lift3d_rl.data.lerobot.writer import write_lerobot  # noqa: E402
 from lift3d_rl.data.recordings import ImportSettings, RecordedEpisode  # noqa: E402
@@ -55,17 +51,16 @@ from lift3d_rl.data.recordings.dp3_zarr import import_zarr  # noqa: E402
 from lift3d_rl.envs import make_env, resolve_env_config  # noqa: E402
 from lift3d_rl.envs.cameras import camera_from_mujoco  # noqa: E402
 from lift3d_rl.envs.stack import gym_env_of  # noqa: E402
-from lift3d_rl.envs.transforms import backproject  # noqa: E402
 
 MEMORY_FORMATS = ("lerobot_png", "lerobot_video", "zarr_depth")
 
 
-def _looking_down(height: int, width: int, depth_scale: float) -> Calibration:
+def _looking_down(height: int, width: int, depth_scale: float) -> CameraRig:
     """One camera 1 m above the table, looking straight down (OpenCV axes)."""
     pose = np.diag([1.0, -1.0, -1.0, 1.0])
     pose[2, 3] = 1.0
     f = 0.8 * width
-    return Calibration((CameraCalibration(
+    return CameraRig((CameraCalibration(
         name="front", height=height, width=width, fx=f, fy=f, cx=(width - 1) / 2,
         cy=(height - 1) / 2, camera_to_world=pose, depth_scale=depth_scale,
         depth_range=(0.05, 3.0), key="observation.images.front_depth"),))
@@ -195,8 +190,8 @@ def main() -> None:
                                  a.image_size)
         env.close()
         far = 0.5 * cam.far
-        cal = Calibration((calibration_from_pinhole(cam, env_cfg.camera,
-                                                    depth_range=(0.0, far)),))
+        cal = CameraRig((CameraCalibration.from_pinhole(cam, env_cfg.camera, depth_scale=0.001,
+                                                        depth_range=(0.0, far)),))
         episodes = []
         for e in td.get(keys.EPISODE).unique().tolist():
             ep = td[td.get(keys.EPISODE).flatten() == e]

@@ -34,11 +34,11 @@ TASKS = ("push the block", "open the drawer")
 
 
 def make(out: Path, names: list[str]) -> None:
-    from lift3d_rl.data.calibration import Calibration, CameraCalibration
+    from lift3d_rl.cameras import CameraCalibration, CameraRig
     from lift3d_rl.data.lerobot.writer import quantize_depth, write_lerobot
     from lift3d_rl.data.recordings import RecordedEpisode
 
-    cal = Calibration((CameraCalibration(name="front", height=H, width=W, fx=30.0, fy=30.0,
+    cal = CameraRig((CameraCalibration(name="front", height=H, width=W, fx=30.0, fy=30.0,
                                          cx=(W - 1) / 2, cy=(H - 1) / 2),))
     rng = np.random.default_rng(0)
     u, v = np.meshgrid(np.arange(W), np.arange(H))

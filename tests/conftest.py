@@ -21,8 +21,8 @@ from torchrl.data import Bounded, Composite, Unbounded  # noqa: E402
 from torchrl.envs import EnvBase  # noqa: E402
 
 from lift3d_rl import keys  # noqa: E402
+from lift3d_rl.cameras import PinholeCamera  # noqa: E402
 from lift3d_rl.config import EnvConfig  # noqa: E402
-from lift3d_rl.envs.cameras import PinholeCamera  # noqa: E402
 from lift3d_rl.envs.gl import configure_mujoco_gl  # noqa: E402
 
 

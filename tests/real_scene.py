@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from lift3d_rl.data.calibration import Calibration, CameraCalibration
+from lift3d_rl.cameras import CameraCalibration, CameraRig
 
 BOX_LOW = np.array([-0.1, -0.1, 0.0])
 BOX_HIGH = np.array([0.1, 0.1, 0.2])
@@ -57,12 +57,12 @@ def render(cal: CameraCalibration, box_offset=(0.0, 0.0)) -> np.ndarray:
     return np.minimum(t_table, t_box).astype(np.float32)
 
 
-def one_camera() -> Calibration:
-    return Calibration((camera("front", (0.0, 0.0, 1.0)),))
+def one_camera() -> CameraRig:
+    return CameraRig((camera("front", (0.0, 0.0, 1.0)),))
 
 
-def two_cameras() -> Calibration:
-    return Calibration((camera("left", (0.6, 0.05, 0.6)), camera("right", (-0.6, -0.05, 0.6))))
+def two_cameras() -> CameraRig:
+    return CameraRig((camera("left", (0.6, 0.05, 0.6)), camera("right", (-0.6, -0.05, 0.6))))
 
 
 def on_box_face(points: np.ndarray, axis: int, value: float, tol: float) -> np.ndarray:

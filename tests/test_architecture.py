@@ -32,6 +32,8 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
         "lift3d_rl.console", "lift3d_rl.checks", "lift3d_rl.weights", "lift3d_rl.viz",
         "lift3d_rl.launchers", "lift3d_rl.testing",
     )),
+    # the one camera model: pinhole rays, conventions, calibrations, rigs, their files
+    ("cameras", ("lift3d_rl.cameras",)),
     ("envs", ("lift3d_rl.envs",)),
     ("data", ("lift3d_rl.data",)),
     ("models", ("lift3d_rl.models",)),
@@ -44,6 +46,12 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
 # Inside a package: the same rule between its own floors, which name modules of its
 # subpackages too ("recordings.cli"); package facades (``__init__``) are excluded.
 SUBLAYERS: dict[str, tuple[tuple[str, ...], ...]] = {
+    "lift3d_rl.cameras": (
+        ("conventions", "pinhole", "checks", "io"),
+        ("fields",),  # the one parser of a camera's mapping
+        ("calibration",),  # one camera
+        ("rig",),  # several
+    ),
     "lift3d_rl.envs": (
         ("registry", "gl", "cameras", "info", "transforms"),
         ("benchmark",),
@@ -54,8 +62,7 @@ SUBLAYERS: dict[str, tuple[tuple[str, ...], ...]] = {
         ("checks",),
     ),
     "lift3d_rl.data": (
-        ("signature", "demos.expert", "sequences", "calibration_checks", "calibration",
-         "recordings.actions"),
+        ("signature", "demos.expert", "sequences", "recordings.actions"),
         ("storage", "storage_stream"),
         ("recordings.episodes", "recordings.clouds"),  # recorded episodes, their checks and clouds
         ("recordings.diagnose",),  # why a frame gave no point

@@ -1,4 +1,4 @@
-"""Calibration files and 7-DoF action representation/normalisation of real recordings."""
+"""CameraRig files and 7-DoF action representation/normalisation of real recordings."""
 
 from __future__ import annotations
 
@@ -9,14 +9,13 @@ import pytest
 import torch
 from scipy.spatial.transform import Rotation
 
-from lift3d_rl.data.calibration import (
-    Calibration,
+from lift3d_rl.cameras import (
     CalibrationError,
     CameraCalibration,
-    calibration_from_pinhole,
+    CameraRig,
+    PinholeCamera,
+    backproject,
     check_depth_units,
-    load_calibration,
-    save_calibration,
 )
 from lift3d_rl.data.recordings.actions import (
     ActionLayout,
@@ -27,8 +26,6 @@ from lift3d_rl.data.recordings.actions import (
     rot6d_to_matrix,
     rotation_loss,
 )
-from lift3d_rl.envs.cameras import PinholeCamera
-from lift3d_rl.envs.transforms import backproject
 
 
 def _sim_camera(upside_down: bool) -> PinholeCamera:
@@ -42,16 +39,16 @@ def _sim_camera(upside_down: bool) -> PinholeCamera:
 @pytest.mark.parametrize("upside_down", [False, True])
 def test_sim_camera_written_as_opencv_back_projects_identically(upside_down, tmp_path):
     cam = _sim_camera(upside_down)
-    cal = calibration_from_pinhole(cam, "front")
-    path = save_calibration(Calibration((cal,)), tmp_path / "cal.yaml")
-    loaded = load_calibration(path)
+    cal = CameraCalibration.from_pinhole(cam, "front")
+    path = CameraRig((cal,)).save(tmp_path / "cal.yaml")
+    loaded = CameraRig.load(path)
     depth = np.random.default_rng(0).uniform(0.5, 1.5, (12, 16)).astype(np.float32)
     np.testing.assert_allclose(backproject(depth, loaded.pinholes()[0]), backproject(depth, cam),
                                atol=2e-6)
 
 
 def test_opengl_and_opencv_conventions_agree():
-    cv = calibration_from_pinhole(_sim_camera(False), "a")
+    cv = CameraCalibration.from_pinhole(_sim_camera(False), "a")
     gl_m = cv.camera_to_world.copy()
     gl_m[:3, :3] = cv.rotation_opengl
     gl = CameraCalibration(name="a", height=12, width=16, fx=cv.fx, fy=cv.fy, cx=cv.cx,
@@ -62,7 +59,7 @@ def test_opengl_and_opencv_conventions_agree():
 
 
 def test_camera_frame_option_gives_opencv_optical_frame():
-    cal = calibration_from_pinhole(_sim_camera(False), "a")
+    cal = CameraCalibration.from_pinhole(_sim_camera(False), "a")
     pts = backproject(np.full((12, 16), 2.0, np.float32), cal.camera(frame="camera"))
     np.testing.assert_allclose(pts[:, 2], 2.0, atol=1e-6)  # +z forward
     centre = pts.reshape(12, 16, 3)
@@ -71,7 +68,7 @@ def test_camera_frame_option_gives_opencv_optical_frame():
 
 
 def test_scaled_intrinsics_keep_the_geometry():
-    cal = calibration_from_pinhole(_sim_camera(False), "a")
+    cal = CameraCalibration.from_pinhole(_sim_camera(False), "a")
     half = cal.scaled(6, 8)
     full = backproject(np.ones((12, 16), np.float32), cal.camera()).reshape(12, 16, 3)
     small = backproject(np.ones((6, 8), np.float32), half.camera()).reshape(6, 8, 3)
@@ -81,20 +78,20 @@ def test_scaled_intrinsics_keep_the_geometry():
 
 def test_missing_and_malformed_calibration_errors(tmp_path):
     with pytest.raises(CalibrationError, match="no calibration file.*--calibration"):
-        load_calibration(tmp_path / "nope.yaml", dataset="/data/set")
+        CameraRig.load(tmp_path / "nope.yaml", dataset="/data/set")
     bad = tmp_path / "bad.json"
     bad.write_text(json.dumps({"cameras": {"front": {"image_size": [4, 4]}}}))
     with pytest.raises(CalibrationError, match=r"bad.json: camera 'front' has no 'depth_scale'"):
-        load_calibration(bad)
+        CameraRig.load(bad)
     bad.write_text(json.dumps({"cameras": {"front": {
         "image_size": [4, 4], "depth_scale": 0.001, "K": np.eye(3).tolist(),
         "camera_to_world": np.diag([1.0, 1, -1, 1]).tolist()}}}))
     with pytest.raises(CalibrationError, match="determinant -1.000: a reflection"):
-        load_calibration(bad)
+        CameraRig.load(bad)
     bad.write_text(json.dumps({"cameras": {"front": {
         "image_size": [4, 4], "depth_scale": 0.001, "K": np.eye(3).tolist(), "convention": "x"}}}))
     with pytest.raises(CalibrationError, match="unknown convention"):
-        load_calibration(bad)
+        CameraRig.load(bad)
 
 
 def test_depth_unit_and_size_checks():

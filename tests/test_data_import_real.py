@@ -14,7 +14,7 @@ from real_scene import BOX_HIGH, on_box_face, one_camera, render, two_cameras
 from scipy.spatial.transform import Rotation
 
 from lift3d_rl import keys
-from lift3d_rl.data.calibration import Calibration, CalibrationError, save_calibration
+from lift3d_rl.cameras import CalibrationError, CameraRig
 from lift3d_rl.data.lerobot.recordings import import_lerobot
 from lift3d_rl.data.lerobot.writer import quantize_depth, write_lerobot
 from lift3d_rl.data.recordings import (
@@ -35,7 +35,7 @@ LENGTHS = (5, 7, 6)
 QUAT = ActionLayout(rotation="quat_xyzw")
 
 
-def _episodes(cal: Calibration, lengths=LENGTHS, *, rgb: bool = False) -> list[RecordedEpisode]:
+def _episodes(cal: CameraRig, lengths=LENGTHS, *, rgb: bool = False) -> list[RecordedEpisode]:
     """Episodes whose box slides along x; 7-DoF quaternion actions + gripper, 7-D state."""
     rng = np.random.default_rng(0)
     out = []
@@ -344,7 +344,7 @@ def test_dp3_zarr_from_depth_with_calibration(tmp_path):
     metric = dataclasses.replace(c, depth_scale=1.0)  # DP3 stores depth in metres
     src, _ = _write_dp3(tmp_path / "buf.zarr", 2, depth=depth)
     out = import_zarr(src, tmp_path / "out", _settings(actions=ActionLayout()),
-                      calibration=Calibration((metric,)))
+                      calibration=CameraRig((metric,)))
     pts = load_real_dataset(out).train.get(keys.POINT_CLOUD).reshape(-1, 3).numpy()
     assert np.all(np.abs(pts[:, 2] - 0.2) < 1e-5)  # exact depth: exactly on the box top
 
@@ -370,9 +370,9 @@ def test_missing_calibration(tmp_path):
 def test_millimetres_read_as_metres(tmp_path):
     cal = one_camera()
     src = write_lerobot(tmp_path / "src", _episodes(cal, (3, 3)), cal)
-    wrong = Calibration((dataclasses.replace(cal.cameras[0], depth_scale=1.0),),
+    wrong = CameraRig((dataclasses.replace(cal.cameras[0], depth_scale=1.0),),
                         source=str(tmp_path / "cal.yaml"))
-    save_calibration(wrong, tmp_path / "cal.yaml")
+    wrong.save(tmp_path / "cal.yaml")
     # LeRobot records the unit: the calibration must agree with it
     with pytest.raises(CalibrationError, match=r"depth_unit 'mm'.*'front'.*depth_scale 1.0"):
         import_lerobot(src, tmp_path / "out", _settings(), calibration=tmp_path / "cal.yaml")
@@ -393,7 +393,7 @@ def test_image_size_mismatch(tmp_path):
     c = cal.cameras[0]
     # intrinsics consistent with themselves (a principal point outside the image would be
     # refused when the calibration is read), but for half-size frames
-    bad = Calibration((c.scaled(24, 32),), source="cal.yaml")
+    bad = CameraRig((c.scaled(24, 32),), source="cal.yaml")
     with pytest.raises(CalibrationError, match=r"are 48x64 .* image_size \[24, 32\]"):
         import_lerobot(src, tmp_path / "out", _settings(), calibration=bad)
     _nothing_written(tmp_path)
@@ -402,9 +402,9 @@ def test_image_size_mismatch(tmp_path):
 def test_missing_camera_key(tmp_path):
     cal = one_camera()
     src = write_lerobot(tmp_path / "src", _episodes(cal, (3, 3)), cal)
-    keyless = Calibration((dataclasses.replace(cal.cameras[0], key=None),), source="cal.yaml")
+    keyless = CameraRig((dataclasses.replace(cal.cameras[0], key=None),), source="cal.yaml")
     import_lerobot(src, tmp_path / "found", _settings(), calibration=keyless)  # the only depth
-    bad = Calibration((dataclasses.replace(cal.cameras[0], key="observation.images.wrist"),),
+    bad = CameraRig((dataclasses.replace(cal.cameras[0], key="observation.images.wrist"),),
                       source="cal.yaml")
     with pytest.raises(RecordingError,
                        match=r"info.json has no feature 'observation.images.wrist'.*key"):
@@ -428,7 +428,7 @@ def test_streams_disagreeing_in_length(tmp_path):
     with pytest.raises(RecordingError, match=r"buf.zarr: data/state has 16 steps but data/action "
                                              r"has 18.*re-export"):
         import_zarr(src, tmp_path / "out", ImportSettings(num_points=32))
-    cal = Calibration((dataclasses.replace(one_camera().cameras[0], depth_scale=1.0),))
+    cal = CameraRig((dataclasses.replace(one_camera().cameras[0], depth_scale=1.0),))
     eps = _episodes(cal, (3, 4))  # in-memory depth in metres
     eps[1].depth["front"] = eps[1].depth["front"][:3]
     from lift3d_rl.data.recordings import import_episodes

@@ -16,8 +16,8 @@ import pytest
 import torch
 from deploy_helpers import IMAGE, POINTS, evaluate_recorded, write_checkpoint
 
+from lift3d_rl.cameras import CameraCalibration
 from lift3d_rl.deploy import (
-    Calibration,
     CalibrationMismatchError,
     ObservationError,
     load_policy,
@@ -66,7 +66,7 @@ def test_act_returns_the_actions_of_collector_evaluation(runs, kind):
         # three ways to give the camera: the simulator's matrices, a calibration dict
         # (intrinsics + camera_to_world, as a robot sends it), the run's own (none)
         calibration = {"lift3d": rec["camera"],
-                       "pointnet": Calibration.from_camera(rec["camera"]).to_dict(),
+                       "pointnet": CameraCalibration.from_pinhole(rec["camera"]).to_dict(),
                        "dp3": None}[kind]
         out = policy.act(_observation(rec), calibration=calibration)
         assert np.array_equal(out.action, rec["action"]), (kind, i, out.action, rec["action"])
@@ -85,7 +85,7 @@ def test_a_ready_point_cloud_gives_the_same_actions(runs):
         out = policy.act({"point_cloud": rec["point_cloud"], "robot_state": rec["robot_state"]})
         assert np.array_equal(out.action, rec["action"])
     # an unsampled cloud (every pixel, NaN rows included) is cropped and sampled first
-    from lift3d_rl.envs.transforms import backproject
+    from lift3d_rl.cameras import backproject
 
     rec = _steps(log)[0]
     dense = backproject(rec["depth"], rec["camera"])
@@ -125,7 +125,8 @@ def test_physical_units_follow_the_simulator(runs):
     assert meta["observation"]["depth"]["shape"] == [IMAGE, IMAGE]
     assert meta["observation"]["robot_state"]["shape"] == [4]
     assert meta["action"]["groups"][0]["unit"] == "m" and meta["num_points"] == POINTS
-    assert Calibration.from_dict(meta["calibration"]) == Calibration.from_camera(rec["camera"])
+    assert (CameraCalibration.from_dict(meta["calibration"])
+            == CameraCalibration.from_pinhole(rec["camera"]))
 
 
 def test_batched_act_matches_single_and_resets_per_robot(runs):
@@ -167,7 +168,7 @@ def test_bad_observations_are_named(runs):
     millimetres = (rec["depth"] * 1000).astype(np.uint16)  # read as metres: nothing in the box
     with pytest.raises(ObservationError, match="depth_scale"):
         policy.act({"depth": millimetres, "robot_state": rec["robot_state"]})
-    cal = Calibration.from_camera(rec["camera"]).replace(depth_scale=0.001)
+    cal = CameraCalibration.from_pinhole(rec["camera"]).replace(depth_scale=0.001)
     out = policy.act({"depth": millimetres, "robot_state": rec["robot_state"]}, calibration=cal)
     assert out.num_valid_points.item() > 0.8 * policy.act(_observation(rec)).num_valid_points.item()
 
@@ -175,7 +176,7 @@ def test_bad_observations_are_named(runs):
 def test_a_calibration_unlike_the_runs_is_refused_unless_accepted(runs):
     run, _, log = runs["pointnet"]
     rec = _steps(log)[0]
-    cal = Calibration.from_camera(rec["camera"])
+    cal = CameraCalibration.from_pinhole(rec["camera"])
     pose = cal.pose
     pose[:3, 3] += [0.05, 0.0, 0.0]
     moved = cal.replace(camera_to_world=tuple(map(tuple, pose)))
@@ -248,7 +249,7 @@ def test_calibration_file_in_the_run_directory_is_the_runs_camera(runs, tmp_path
     rec = _steps(log)[0]
     copy = tmp_path / "run"
     shutil.copytree(run, copy)
-    cal = Calibration.from_camera(rec["camera"])
+    cal = CameraCalibration.from_pinhole(rec["camera"])
     cal.save(copy / "calibration.json")
     policy = load_policy(copy)
     assert policy.run_camera == cal
@@ -265,44 +266,44 @@ def _pose(rot, pos):
 
 
 def test_general_intrinsics_back_project_to_the_pinhole_formula():
-    from lift3d_rl.envs.transforms import backproject
+    from lift3d_rl.cameras import backproject
 
     rot = np.array([[1.0, 0, 0], [0, 0, -1], [0, 1, 0]])  # OpenCV axes: looks along +y
-    cal = Calibration.from_matrices([[30, 0, 20.3], [0, 28, 11.7], [0, 0, 1]],
+    cal = CameraCalibration.from_matrices([[30, 0, 20.3], [0, 28, 11.7], [0, 0, 1]],
                                     _pose(rot, [0.1, -0.2, 0.3]), width=40, height=30)
     depth = np.full((30, 40), 2.0, dtype=np.float32)
     pts = backproject(depth, cal.camera()).reshape(30, 40, 3)
     u, v = 33, 7
     cam = 2.0 * np.array([(u - 20.3) / 30, (v - 11.7) / 28, 1.0])
     np.testing.assert_allclose(pts[v, u], rot @ cam + [0.1, -0.2, 0.3], atol=1e-5)
-    gl = Calibration.from_matrices(cal.intrinsics, _pose(rot @ np.diag([1, -1, -1]),
+    gl = CameraCalibration.from_matrices(cal.intrinsics, _pose(rot @ np.diag([1, -1, -1]),
                                                          [0.1, -0.2, 0.3]),
                                    width=40, height=30, convention="opengl")
     np.testing.assert_array_equal(backproject(depth, gl.camera()).reshape(30, 40, 3), pts)
 
 
 def test_calibration_round_trips_and_errors(tmp_path):
-    cal = Calibration.from_matrices(np.diag([500.0, 510.0, 1.0]) + [[0, 0, 320], [0, 0, 240],
+    cal = CameraCalibration.from_matrices(np.diag([500.0, 510.0, 1.0]) + [[0, 0, 320], [0, 0, 240],
                                                                       [0, 0, 0]],
                                     np.eye(4), 640, 480, depth_scale=0.001, max_depth=3.0)
-    assert Calibration.from_dict(cal.to_dict()) == cal
-    assert Calibration.load(cal.save(tmp_path / "cam.json")) == cal
+    assert CameraCalibration.from_dict(cal.to_dict()) == cal
+    assert CameraCalibration.load(cal.save(tmp_path / "cam.json")) == cal
     (tmp_path / "cam.yaml").write_text(
         "width: 640\nheight: 480\nfx: 500\nfy: 510\ncx: 320\ncy: 240\n"
         "camera_to_world: [[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]\ndepth_scale: 0.001\n"
         "max_depth: 3.0\n")
-    assert Calibration.load(tmp_path / "cam.yaml") == cal
+    assert CameraCalibration.load(tmp_path / "cam.yaml") == cal
     entry = {"name": "front", "key": "observation.images.depth", "image_size": [480, 640],
              "intrinsics": {"fx": 500, "fy": 510, "cx": 320, "cy": 240}, "convention": "ros",
              "camera_to_world": np.eye(4).tolist(), "depth_scale": 0.001,
              "depth_range": [0.0, 3.0]}  # a dataset calibration file's camera entry
-    assert Calibration.from_dict(entry) == cal
+    assert CameraCalibration.from_dict(entry) == cal
     with pytest.raises(ValueError, match="lacks.*camera_to_world"):
-        Calibration.from_dict({"width": 1, "height": 1, "fx": 1, "fy": 1, "cx": 0, "cy": 0})
+        CameraCalibration.from_dict({"width": 1, "height": 1, "fx": 1, "fy": 1, "cx": 0, "cy": 0})
     with pytest.raises(ValueError, match="unknown calibration entries"):
-        Calibration.from_dict({**cal.to_dict(), "focal": 1})
+        CameraCalibration.from_dict({**cal.to_dict(), "focal": 1})
     with pytest.raises(ValueError, match="rotation"):
-        Calibration.from_matrices(np.eye(3), np.diag([2.0, 1, 1, 1]), 4, 4)
+        CameraCalibration.from_matrices(np.eye(3), np.diag([2.0, 1, 1, 1]), 4, 4)
     with pytest.raises(ValueError, match="convention"):
         cal.replace(convention="ros")
     assert cal.differences(cal) == []

@@ -15,6 +15,7 @@ from real_scene import camera, one_camera, render, two_cameras
 from scipy.spatial.transform import Rotation
 
 from lift3d_rl import keys
+from lift3d_rl.cameras import CameraRig
 from lift3d_rl.config import (
     EncoderConfig,
     EvalConfig,
@@ -23,7 +24,6 @@ from lift3d_rl.config import (
     OptimConfig,
     PolicyConfig,
 )
-from lift3d_rl.data.calibration import Calibration
 from lift3d_rl.data.recordings import (
     ImportSettings,
     RecordedEpisode,
@@ -42,7 +42,7 @@ def _mm(depth_m: np.ndarray) -> np.ndarray:
     return np.where(np.isfinite(depth_m), np.round(depth_m * 1000), 0).astype(np.uint16)
 
 
-def _recording(cal: Calibration, n_eps: int = 4, steps: int = 6) -> list[RecordedEpisode]:
+def _recording(cal: CameraRig, n_eps: int = 4, steps: int = 6) -> list[RecordedEpisode]:
     """The box slides along x; the (quaternion) action follows it."""
     eps = []
     for e in range(n_eps):
@@ -57,7 +57,7 @@ def _recording(cal: Calibration, n_eps: int = 4, steps: int = 6) -> list[Recorde
     return eps
 
 
-def _train(tmp, cal: Calibration, name: str):
+def _train(tmp, cal: CameraRig, name: str):
     eps = _recording(cal)
     ds = import_episodes(eps, tmp / f"{name}_ds", ImportSettings(
         num_points=64, crop_low=[-0.5, -0.5, 0.01], crop_high=[0.5, 0.5, 0.5],
@@ -220,7 +220,7 @@ def test_another_calibration_is_refused_unless_accepted(fused):
            "robot_state": eps[0].state[2]}
     policy = load_policy(run)
     cal = policy.run_camera
-    moved = Calibration((camera("left", (0.65, 0.05, 0.6)), cal["right"]))
+    moved = CameraRig((camera("left", (0.65, 0.05, 0.6)), cal["right"]))
     with pytest.raises(CalibrationMismatchError, match="left: camera position"):
         policy.act(obs, calibration=moved)
     with pytest.raises(CalibrationMismatchError, match="accept_calibration=True"):
@@ -230,11 +230,11 @@ def test_another_calibration_is_refused_unless_accepted(fused):
     again = load_policy(run, calibration=moved, accept_calibration=True)
     np.testing.assert_allclose(again.act(obs).action, accepted.action, atol=1e-6)
     # the same cameras listed in another order: the same calibration, fused in the run's order
-    swapped = Calibration((cal["right"], cal["left"]))
+    swapped = CameraRig((cal["right"], cal["left"]))
     np.testing.assert_array_equal(policy.act(obs, calibration=swapped).action,
                                   policy.act(obs).action)
     with pytest.raises(ObservationError, match=r"trained on \['left', 'right'\]"):
-        policy.act(obs, calibration=Calibration((cal["left"],)))
+        policy.act(obs, calibration=CameraRig((cal["left"],)))
     with pytest.raises(ObservationError, match=r"fuses the cameras \['left', 'right'\]"):
         policy.act({"depth": eps[0].depth["left"][2], "robot_state": eps[0].state[2]})
     with pytest.raises(ObservationError, match=r"missing \['right'\]"):
@@ -249,7 +249,7 @@ def test_another_calibration_is_refused_unless_accepted(fused):
 
 
 def test_one_camera_run_takes_a_bare_depth_frame_and_its_calibration(single):
-    from lift3d_rl.deploy import Calibration as OneCamera
+    from lift3d_rl.cameras import CameraCalibration as OneCamera
 
     ds, run, eps = single
     model, data = _trained_model(run, ds)

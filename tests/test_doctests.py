@@ -17,12 +17,15 @@ import pytest
 import torch
 from tensordict import TensorDict
 
-PACKAGES = ("lift3d_rl.envs.transforms", "lift3d_rl.envs.perturb")
+PACKAGES = ("lift3d_rl.cameras", "lift3d_rl.envs.transforms", "lift3d_rl.envs.perturb")
 MODULES = ("lift3d_rl.data.sequences",)
 # examples that need a built MuJoCo env (a MetaWorld scene) to run
 NEEDS_AN_ENV = {"lift3d_rl.envs.transforms.depth.MujocoDepthRender"}
 # docstrings that must be found (a discovery that finds nothing must not pass)
 EXPECTED = {
+    "lift3d_rl.cameras.calibration",
+    "lift3d_rl.cameras.pinhole",
+    "lift3d_rl.cameras.rig",
     "lift3d_rl.data.sequences",
     "lift3d_rl.envs.transforms.crop.CropBox",
     "lift3d_rl.envs.transforms.history.ObservationHistory",

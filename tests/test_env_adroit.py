@@ -13,10 +13,10 @@ from torchrl.envs import SerialEnv
 from torchrl.envs.utils import check_env_specs
 
 from lift3d_rl import keys
+from lift3d_rl.cameras import backproject
 from lift3d_rl.config import EnvConfig
 from lift3d_rl.envs import (
     ADROIT_TASKS,
-    backproject,
     camera_from_mujoco,
     load_benchmark,
     make_adroit_env,

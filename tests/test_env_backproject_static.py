@@ -9,9 +9,8 @@ import torch
 from conftest import toy_camera, toy_depth
 from tensordict import TensorDict
 
-from lift3d_rl.envs.cameras import PinholeCamera
+from lift3d_rl.cameras import PinholeCamera, backproject
 from lift3d_rl.envs.transforms import DepthToPointCloud
-from lift3d_rl.envs.transforms.points import backproject
 
 
 def _same(a: np.ndarray, b: np.ndarray) -> bool:

@@ -14,11 +14,11 @@ from torchrl.envs import SerialEnv
 from torchrl.envs.utils import check_env_specs
 
 from lift3d_rl import keys
+from lift3d_rl.cameras import backproject
 from lift3d_rl.config import EnvConfig
 from lift3d_rl.envs import (
     CAMERAS,
     METAWORLD_TASKS,
-    backproject,
     camera_from_mujoco,
     make_env,
     make_metaworld_env,

@@ -14,18 +14,16 @@ from torchrl.envs import CatTensors, Compose, TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
 from lift3d_rl import geometry, keys
+from lift3d_rl.cameras import PinholeCamera, backproject
+from lift3d_rl.cameras.pinhole import focal_length, is_upside_down, pixel_rays
 from lift3d_rl.envs import (
     CropBox,
     DepthToPointCloud,
     FarthestPointSample,
     NormalizePointCloud,
-    PinholeCamera,
     RobotState,
-    backproject,
     fps_indices,
-    pixel_rays,
 )
-from lift3d_rl.envs.cameras import focal_length, is_upside_down
 
 LOW, HIGH = [-1.0, -1.0, 0.05], [1.0, 1.0, 0.5]
 

@@ -1,9 +1,9 @@
 """Hostile inputs to calibrations, recorded rotations and deployment: each is refused or
 warned about in words that name the file, camera, episode or option and the fix.
 
-The calibration cases run through both readers (a dataset's calibration file,
-:mod:`lift3d_rl.data.calibration`, and a deployment camera, :mod:`lift3d_rl.deploy.calibration`),
-which share their checks.
+The calibration cases run through both entry points of the one reader (a dataset's
+calibration file, :class:`~lift3d_rl.cameras.CameraRig`, and a deployment camera,
+:class:`~lift3d_rl.cameras.CameraCalibration`), which share their checks.
 """
 
 from __future__ import annotations
@@ -16,9 +16,8 @@ import pytest
 from real_scene import camera, look_at, render, two_cameras
 from scipy.spatial.transform import Rotation
 
-from lift3d_rl.data.calibration import Calibration, CalibrationError, load_calibration
-from lift3d_rl.data.calibration_checks import cross_camera_warnings
-from lift3d_rl.deploy.calibration import Calibration as DeployCalibration
+from lift3d_rl.cameras import CalibrationError, CameraCalibration, CameraRig
+from lift3d_rl.cameras.checks import cross_camera_warnings
 
 # a RealSense-like 640x480 camera 1 m above the table, looking down at the origin
 CAM_YAML = """\
@@ -56,9 +55,9 @@ def _deploy_entry(**change):
 
 
 def test_a_plausible_calibration_loads_in_both_readers(tmp_path):
-    cal = load_calibration(_write(tmp_path, _cam_yaml()))
+    cal = CameraRig.load(_write(tmp_path, _cam_yaml()))
     assert cal["front"].fov_deg()[0] == pytest.approx(55.8, abs=0.1)
-    assert DeployCalibration.from_dict(_deploy_entry()).fx == 605.1
+    assert CameraCalibration.from_dict(_deploy_entry()).fx == 605.1
 
 
 def test_intrinsics_of_another_image_size_name_the_principal_point(tmp_path):
@@ -67,9 +66,9 @@ def test_intrinsics_of_another_image_size_name_the_principal_point(tmp_path):
     with pytest.raises(CalibrationError, match=r"cal.yaml: camera 'front': principal point "
                        r"cx=321.2 lies outside the image \(320 pixels wide.*another image size"
                        r".*about 643x482"):
-        load_calibration(path)
+        CameraRig.load(path)
     with pytest.raises(CalibrationError, match=r"cy=240.7 lies outside the image \(240 pixels"):
-        DeployCalibration.from_dict(_deploy_entry(width=320, height=240))
+        CameraCalibration.from_dict(_deploy_entry(width=320, height=240))
 
 
 def test_a_focal_length_ten_times_too_large_names_the_field_of_view(tmp_path):
@@ -77,37 +76,37 @@ def test_a_focal_length_ten_times_too_large_names_the_field_of_view(tmp_path):
     with pytest.raises(CalibrationError, match=r"cal.yaml: camera 'front': fx=6051 pixels gives "
                        r"a horizontal field of view of 6.1 degrees over 640 pixels.*10 to 170; "
                        r"60 degrees would be fx = 554"):
-        load_calibration(path)
+        CameraRig.load(path)
     with pytest.raises(CalibrationError, match=r"fy=6048 pixels gives a vertical field of "
                        r"view of 4.5 degrees over 480 pixels"):
-        DeployCalibration.from_dict(_deploy_entry(fy=6048.0))
+        CameraCalibration.from_dict(_deploy_entry(fy=6048.0))
     with pytest.raises(CalibrationError, match=r"fx=6.051 pixels gives a horizontal field of "
                        r"view of 177.8 degrees"):
-        DeployCalibration.from_dict(_deploy_entry(fx=6.051))
+        CameraCalibration.from_dict(_deploy_entry(fx=6.051))
 
 
 def test_two_cameras_reading_one_depth_key_are_refused(tmp_path):
     text = _cam_yaml() + _cam_yaml().split("cameras:\n")[1].replace("front:", "side:")
     with pytest.raises(CalibrationError, match=r"cal.yaml: cameras \['front', 'side'\] all read "
                        r"depth from key 'observation.images.depth'"):
-        load_calibration(_write(tmp_path, text))
+        CameraRig.load(_write(tmp_path, text))
 
 
 def test_one_camera_name_twice_is_refused_in_yaml_json_and_code(tmp_path):
     text = _cam_yaml() + _cam_yaml().split("cameras:\n")[1].replace("depth\n", "depth2\n")
     with pytest.raises(CalibrationError, match=r"cal.yaml line 14: 'front' appears twice"):
-        load_calibration(_write(tmp_path, text))
+        CameraRig.load(_write(tmp_path, text))
     entry = json.dumps({"image_size": [480, 640], "depth_scale": 0.001,
                         "intrinsics": {"fx": 605, "fy": 605, "cx": 320, "cy": 240}})
     path = _write(tmp_path, f'{{"cameras": {{"front": {entry}, "front": {entry}}}}}', "cal.json")
     with pytest.raises(CalibrationError, match=r"cal.json names 'front' twice"):
-        load_calibration(path)
-    one = load_calibration(_write(tmp_path, _cam_yaml()))["front"]
+        CameraRig.load(path)
+    one = CameraRig.load(_write(tmp_path, _cam_yaml()))["front"]
     with pytest.raises(CalibrationError, match=r"cameras \['front'\] are listed more than once"):
-        Calibration((one, one))
+        CameraRig((one, one))
     (tmp_path / "cam.yaml").write_text("fx: 605\nfx: 600\n")
     with pytest.raises(ValueError, match="'fx' appears twice"):
-        DeployCalibration.load(tmp_path / "cam.yaml")
+        CameraCalibration.load(tmp_path / "cam.yaml")
 
 
 @pytest.mark.parametrize("field, value, message", [
@@ -133,23 +132,23 @@ def test_malformed_fields_are_named_in_both_readers(tmp_path, field, value, mess
         entry[field] = value
     path = _write(tmp_path, json.dumps(data), "cal.json")
     with pytest.raises(CalibrationError, match=rf"cal.json: camera 'front'.*{message}"):
-        load_calibration(path)
+        CameraRig.load(path)
     deploy_message = message.replace(
         "K must be a 3x3 matrix \\(a list of rows\\)",
         "intrinsics \\(K\\) must be a finite \\(3, 3\\) matrix").replace("K's last row",
                                                                          "the last row")
     with pytest.raises(ValueError, match=deploy_message):
-        DeployCalibration.from_dict(entry)
+        CameraCalibration.from_dict(entry)
 
 
 def test_an_inverted_camera_to_world_is_warned_about_with_its_fix():
     box_low, box_high = [-0.3, -0.3, 0.0], [0.3, 0.3, 0.3]
     # a camera in front of and above the table, looking down at it at 45 degrees
     good = camera("front", (0.0, -0.8, 0.8))
-    assert Calibration((good,)).scene_warnings(box_low=box_low, box_high=box_high) == []
+    assert CameraRig((good,)).scene_warnings(box_low=box_low, box_high=box_high) == []
     inverted = camera("front", (0.0, -0.8, 0.8))
     object.__setattr__(inverted, "camera_to_world", np.linalg.inv(look_at((0.0, -0.8, 0.8))))
-    (doubt,) = Calibration((inverted,), source="cal.yaml").scene_warnings(
+    (doubt,) = CameraRig((inverted,), source="cal.yaml").scene_warnings(
         box_low=box_low, box_high=box_high)
     assert doubt.startswith("cal.yaml: camera 'front': the crop box centre [0.0, 0.0, 0.15] is ")
     assert "degrees off the optical axis" in doubt
@@ -164,7 +163,7 @@ def test_cameras_disagreeing_on_the_table_height_are_warned_about():
     left, right = cal.cameras
     moved = right.camera_to_world.copy()
     moved[2, 3] += 0.3  # the right camera's height measured from another origin
-    shifted = Calibration((left, camera("right", moved[:3, 3])), source="cal.yaml")
+    shifted = CameraRig((left, camera("right", moved[:3, 3])), source="cal.yaml")
     object.__setattr__(shifted.cameras[1], "camera_to_world", moved)
     (doubt,) = shifted.scene_warnings(depth)
     assert doubt.startswith("cal.yaml: the cameras disagree on where the table is")
@@ -179,7 +178,7 @@ def test_the_importer_warns_about_an_inverted_pose(tmp_path):
     from lift3d_rl.data.recordings import import_episodes
 
     eye = (0.0, -0.8, 0.8)
-    cal = Calibration((camera("front", eye, depth_scale=1.0),))  # depth in metres
+    cal = CameraRig((camera("front", eye, depth_scale=1.0),))  # depth in metres
     eps = _episodes(cal, (2, 2))
     object.__setattr__(cal.cameras[0], "camera_to_world", np.linalg.inv(look_at(eye)))
     with warnings.catch_warnings(record=True) as caught:
@@ -305,7 +304,7 @@ def test_the_importer_names_the_episode_of_a_zero_quaternion(tmp_path):
 
     from lift3d_rl.data.recordings import RecordingError, import_episodes
 
-    cal = Calibration((camera("front", (0.0, 0.0, 1.0), depth_scale=1.0),))
+    cal = CameraRig((camera("front", (0.0, 0.0, 1.0), depth_scale=1.0),))
     eps = _episodes(cal, (2, 3))
     eps[1].action[2, 3:7] = 0.0
     with pytest.raises(RecordingError, match=r"episode 1 \(mem\): quaternions of norm 0 at "
@@ -460,7 +459,7 @@ def test_a_lift3d_file_without_a_policy_is_named(tmp_path):
 @pytest.mark.mujoco
 def test_an_inverted_deployment_calibration_is_warned_about_even_when_accepted(sim_run):
     _, policy = sim_run
-    cal = DeployCalibration.from_camera(policy.run_camera)
+    cal = CameraCalibration.from_pinhole(policy.run_camera)
     depth = np.full(policy.image_size, 1.0, np.float32)
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # the run's own camera looks at its crop box
@@ -477,9 +476,9 @@ def test_an_inverted_deployment_calibration_is_warned_about_even_when_accepted(s
 
 def test_a_translation_in_millimetres_is_warned_about_with_or_without_a_crop_box():
     mm = camera("front", (0.0, -800.0, 800.0))
-    (with_box,) = Calibration((mm,)).scene_warnings(box_low=[-0.3, -0.3, 0.0],
+    (with_box,) = CameraRig((mm,)).scene_warnings(box_low=[-0.3, -0.3, 0.0],
                                                     box_high=[0.3, 0.3, 0.3])
     assert "is 1131.3 m from the crop box centre: a translation in millimetres?" in with_box
-    (without,) = Calibration((mm,)).scene_warnings()
+    (without,) = CameraRig((mm,)).scene_warnings()
     assert "1131.4 m from the world origin (robot base): a translation in millimetres?" in without
-    assert Calibration((camera("front", (0.0, -0.8, 0.8)),)).scene_warnings() == []
+    assert CameraRig((camera("front", (0.0, -0.8, 0.8)),)).scene_warnings() == []

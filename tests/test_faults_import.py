@@ -25,7 +25,7 @@ from real_scene import one_camera, render
 from test_data_import_real import _episodes, _settings, _write_dp3
 
 from lift3d_rl import disk
-from lift3d_rl.data.calibration import Calibration
+from lift3d_rl.cameras import CameraRig
 from lift3d_rl.data.lerobot import recordings as lr
 from lift3d_rl.data.lerobot.recordings import import_lerobot
 from lift3d_rl.data.lerobot.writer import quantize_depth, write_lerobot
@@ -267,8 +267,8 @@ def test_cloud_scale_zero_is_refused_by_the_zarr_command_line(tmp_path, capsys):
 
 # --- unclear: an empty cloud names the episode, frame, camera, option and cause -----------
 
-def _metric(cal: Calibration) -> Calibration:
-    return Calibration(tuple(dataclasses.replace(c, depth_scale=1.0) for c in cal.cameras))
+def _metric(cal: CameraRig) -> CameraRig:
+    return CameraRig(tuple(dataclasses.replace(c, depth_scale=1.0) for c in cal.cameras))
 
 
 def test_a_crop_box_missing_the_scene_names_episode_frame_and_the_crop_options(tmp_path):
@@ -301,7 +301,7 @@ def test_a_camera_pose_in_millimetres_is_named_as_the_cause(tmp_path):
     pose = c.camera_to_world.copy()
     pose[:3, 3] *= 1000
     eps = _episodes(cal, (3,))
-    mm = Calibration((dataclasses.replace(c, camera_to_world=pose),))
+    mm = CameraRig((dataclasses.replace(c, camera_to_world=pose),))
     with pytest.raises(RecordingError, match="frame 0 .*1000 from the origin: a translation in "
                                              "millimetres"):
         import_episodes(eps, tmp_path / "out", _settings(val_episodes=0), calibration=mm,

@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 
 from lift3d_rl import keys
-from lift3d_rl.data.calibration import Calibration, CalibrationError, CameraCalibration
+from lift3d_rl.cameras import CalibrationError, CameraCalibration, CameraRig
 from lift3d_rl.data.lerobot.reader import LeRobotLayout
 from lift3d_rl.data.lerobot.recordings import import_lerobot, read_lerobot_episodes
 from lift3d_rl.data.recordings import ImportSettings, load_real_dataset
@@ -46,11 +46,11 @@ def _generator():
 GEN = _generator()
 
 
-def _calibration(name: str) -> Calibration:
+def _calibration(name: str) -> CameraRig:
     cam = SCENE["camera"]
     unit = LeRobotLayout(GOLDEN / name).depth_encoding(DEPTH_KEY).unit
     h, w = SCENE["image_size"]
-    return Calibration((CameraCalibration(
+    return CameraRig((CameraCalibration(
         name=cam["name"], height=h, width=w, **cam["intrinsics"],
         camera_to_world=np.array(cam["camera_to_world"]), convention=cam["convention"],
         depth_scale={"mm": 0.001, "m": 1.0}[unit], depth_range=(0.05, 3.0), key=cam["key"],

@@ -11,6 +11,7 @@ import torch
 from tensordict import TensorDict
 
 from lift3d_rl import keys
+from lift3d_rl.cameras import backproject
 from lift3d_rl.config import (
     CameraShiftConfig,
     DepthNoiseConfig,
@@ -23,7 +24,6 @@ from lift3d_rl.config import (
 )
 from lift3d_rl.envs import (
     DepthToPointCloud,
-    backproject,
     camera_from_mujoco,
     make_env,
     make_raw_metaworld,

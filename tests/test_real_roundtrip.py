@@ -16,8 +16,8 @@ import pytest
 import torch
 
 from lift3d_rl import keys
+from lift3d_rl.cameras import CameraCalibration, CameraRig, backproject
 from lift3d_rl.config import DataConfig, EncoderConfig, EnvConfig, HeadConfig, PolicyConfig
-from lift3d_rl.data.calibration import Calibration, calibration_from_pinhole
 from lift3d_rl.data.lerobot.recordings import import_lerobot
 from lift3d_rl.data.lerobot.writer import quantize_depth, write_lerobot
 from lift3d_rl.data.recordings import (
@@ -27,7 +27,6 @@ from lift3d_rl.data.recordings import (
     load_real_dataset,
 )
 from lift3d_rl.data.recordings.actions import ActionLayout
-from lift3d_rl.envs.transforms import backproject
 
 pytestmark = pytest.mark.mujoco
 
@@ -63,7 +62,7 @@ def roundtrip(tmp_path_factory):
     orig = {s: load_split(env_cfg, data_cfg, s) for s in ("train", "val")}
     cam = sim_camera(env_cfg)
     # the robot's view of the same episodes: millimetres, no reading beyond the far range
-    cal = Calibration((calibration_from_pinhole(cam, "corner", depth_scale=0.001,
+    cal = CameraRig((CameraCalibration.from_pinhole(cam, "corner", depth_scale=0.001,
                                                 depth_range=(0.0, 0.5 * cam.far)),))
     episodes, index = [], 0
     for split in ("train", "val"):
@@ -87,9 +86,8 @@ def roundtrip(tmp_path_factory):
 
 def test_imported_clouds_match_the_simulator_within_quantisation(roundtrip):
     env_cfg, cam, orig, ds, src = roundtrip
-    from lift3d_rl.data.calibration import load_calibration
 
-    cal = load_calibration(src / "meta" / "calibration.yaml")
+    cal = CameraRig.load(src / "meta" / "calibration.yaml")
     builder = CloudBuilder(cal, env_cfg.num_points, crop_low=env_cfg.crop_low,
                            crop_high=env_cfg.crop_high)
     sim_depth = orig["train"].get(keys.DEPTH).numpy()
@@ -214,8 +212,9 @@ def test_two_metaworld_cameras_fuse_and_import_as_two_calibrated_cameras(tmp_pat
     # the same frames recorded by two calibrated "real" cameras as LeRobot's default depth
     # video (millimetres, then 12-bit log codes), imported: the fused clouds lie on the
     # simulator's surfaces within half a millimetre plus half a code
-    cal = Calibration(tuple(
-        calibration_from_pinhole(cams[c], c, depth_range=(0, 0.5 * cams[c].far)) for c in names))
+    cal = CameraRig(tuple(
+        CameraCalibration.from_pinhole(cams[c], c, depth_scale=0.001,
+                                       depth_range=(0, 0.5 * cams[c].far)) for c in names))
     ep = RecordedEpisode(index=0, source="sim", task="reach",
                          action=np.concatenate([actions.numpy(), np.zeros((1, 4))]),
                          depth={c: np.stack([s.get(keys.DEPTH).numpy() for s in single[c]])

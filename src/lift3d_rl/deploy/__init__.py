@@ -7,16 +7,15 @@ Examples:
     >>> out = policy.act({"depth": depth, "robot_state": state})  # doctest: +SKIP
     >>> out.action, out.physical["ee_displacement"]  # doctest: +SKIP
 
-See :mod:`lift3d_rl.deploy.policy` (the policy), :mod:`lift3d_rl.deploy.calibration`
-(cameras), :mod:`lift3d_rl.deploy.offline` (runs trained on an imported recording: no
-simulator, one depth frame per recorded camera) and :mod:`lift3d_rl.serve` (a policy
-server for a robot process).
+See :mod:`lift3d_rl.deploy.policy` (the policy), :mod:`lift3d_rl.deploy.offline` (runs
+trained on an imported recording: no simulator, one depth frame per recorded camera) and
+:mod:`lift3d_rl.serve` (a policy server for a robot process); cameras and their
+calibrations are :mod:`lift3d_rl.cameras`.
 """
 
 from __future__ import annotations
 
 from lift3d_rl.deploy.actions import ActionGroup, ActionMeaning
-from lift3d_rl.deploy.calibration import CONVENTIONS, CalibratedCamera, Calibration
 from lift3d_rl.deploy.load import load_policy
 from lift3d_rl.deploy.offline import RecordedPolicy
 from lift3d_rl.deploy.policy import (
@@ -28,13 +27,10 @@ from lift3d_rl.deploy.policy import (
 )
 
 __all__ = [
-    "CONVENTIONS",
     "OBSERVATION_KEYS",
     "ActResult",
     "ActionGroup",
     "ActionMeaning",
-    "CalibratedCamera",
-    "Calibration",
     "CalibrationMismatchError",
     "DeployedPolicy",
     "ObservationError",

@@ -17,12 +17,12 @@ from typing import Any
 
 import torch
 
+from lift3d_rl.cameras import CameraCalibration, PinholeCamera, as_camera
 from lift3d_rl.deploy.actions import ActionGroup, ActionMeaning, action_meaning
-from lift3d_rl.deploy.calibration import Calibration, as_calibration
 from lift3d_rl.deploy.offline import is_offline_payload, load_offline_policy
 from lift3d_rl.deploy.policy import DeployedPolicy
 from lift3d_rl.envs import camera_from_mujoco, make_env
-from lift3d_rl.envs.cameras import PinholeCamera, camera_id
+from lift3d_rl.envs.cameras import camera_id
 from lift3d_rl.envs.stack import task_gym
 from lift3d_rl.envs.suite import resolve_env_config
 from lift3d_rl.training.checkpoint import (
@@ -122,11 +122,12 @@ def load_policy(path: str | Path, *, device: str | torch.device = "cpu",
     Args:
         path: a run directory or a ``.pt`` checkpoint.
         device: where the model runs (``"cpu"``, ``"cuda"``, ...).
-        calibration: the camera, replacing the run's (a :class:`Calibration`, its dict or
+        calibration: the camera, replacing the run's (a
+            :class:`~lift3d_rl.cameras.CameraCalibration`, its dict or
             a JSON/YAML file). Default: ``<run>/calibration.json`` if there is one, else the
             simulator camera the run was trained with. Offline runs: the calibration
             recorded in the checkpoint (all cameras); a replacement is a calibration in
-            the dataset's layout (:mod:`lift3d_rl.data.calibration`), or for one camera
+            the dataset's layout (:mod:`lift3d_rl.cameras.rig`), or for one camera
             any of the above.
         accept_calibration: accept calibrations that differ from the run's camera.
         seed: seeds the sampling noise of diffusion policies (DP3); None: torch's global RNG.
@@ -165,8 +166,8 @@ def load_policy(path: str | Path, *, device: str | torch.device = "cpu",
     env_cfg = resolve_env_config(env_cfg)
     cam, moves, raw = _sim_camera(env_cfg, env_factory)
     run_file = ckpt.parent.parent / CALIBRATION_FILE
-    run_camera: Calibration | PinholeCamera = (Calibration.load(run_file) if run_file.is_file()
-                                               else cam)
+    run_camera: CameraCalibration | PinholeCamera = (
+        CameraCalibration.load(run_file) if run_file.is_file() else cam)
     meaning = action_meaning(env_cfg.suite, raw, specs.action_dim, specs.action_low,
                              specs.action_high)
     if stats is not None:
@@ -184,7 +185,7 @@ def load_policy(path: str | Path, *, device: str | torch.device = "cpu",
         robot_state_doc=_ROBOT_STATE_DOCS.get(env_cfg.suite, "the run's robot state"),
         device=dev, torch_threads=torch_threads, accept_calibration=accept_calibration)
     if calibration is not None:
-        given = as_calibration(calibration)
+        given = as_camera(calibration)
         policy._check(given, accept_calibration)
         policy.camera = given
         policy._accepted.append(given)

@@ -28,13 +28,18 @@ import torch
 from tensordict import TensorDict
 
 from lift3d_rl import keys
-from lift3d_rl.data.calibration import Calibration as RecordingCalibration
-from lift3d_rl.data.calibration import CalibrationError, CameraCalibration
+from lift3d_rl.cameras import (
+    CalibrationError,
+    CameraCalibration,
+    CameraRig,
+    PinholeCamera,
+    as_camera,
+)
+from lift3d_rl.cameras.io import read_mapping_file
 from lift3d_rl.data.recordings import SUITE, CloudBuilder, RecordingSetup
 from lift3d_rl.data.recordings.actions import action_stats_from_state_dict, attach_action_stats
 from lift3d_rl.data.storage import DatasetError, read_metadata
 from lift3d_rl.deploy.actions import recorded_action_meaning
-from lift3d_rl.deploy.calibration import Calibration, as_calibration
 from lift3d_rl.deploy.policy import (
     DEPTH,
     POINT_CLOUD,
@@ -45,7 +50,6 @@ from lift3d_rl.deploy.policy import (
     depth_array,
     list_shapes,
 )
-from lift3d_rl.envs.cameras import PinholeCamera
 from lift3d_rl.models import make_policy_for_env
 from lift3d_rl.models.checks import COLOR_ENCODERS
 from lift3d_rl.training.checkpoint import load_model_state
@@ -61,7 +65,7 @@ def is_offline_payload(payload: Mapping[str, Any]) -> bool:
     return isinstance(cfg, Mapping) and bool(cfg.get("dataset"))
 
 
-def _key(cal: RecordingCalibration) -> str:
+def _key(cal: CameraRig) -> str:
     return json.dumps(cal.to_dict(), sort_keys=True)
 
 
@@ -86,7 +90,7 @@ class RecordedPolicy(DeployedPolicy):
     @property
     def camera_names(self) -> list[str]:
         cal = self.camera
-        return list(cal.names) if isinstance(cal, RecordingCalibration) else []
+        return list(cal.names) if isinstance(cal, CameraRig) else []
 
     @property
     def cloud_scale(self) -> float:
@@ -100,7 +104,7 @@ class RecordedPolicy(DeployedPolicy):
     @property
     def image_size(self) -> tuple[int, int] | None:
         cal = self.camera
-        if not isinstance(cal, RecordingCalibration):
+        if not isinstance(cal, CameraRig):
             return None
         first = cal.cameras[0]
         return (first.height, first.width)
@@ -114,18 +118,18 @@ class RecordedPolicy(DeployedPolicy):
     # -- what the policy expects ----------------------------------------------------------
     def _calibration_metadata(self) -> dict[str, Any] | None:
         cal = self.camera
-        return cal.to_dict() if isinstance(cal, RecordingCalibration) else None
+        return cal.to_dict() if isinstance(cal, CameraRig) else None
 
     def metadata(self) -> dict[str, Any]:
         meta = super().metadata()
         s, cal = self.setup, self.camera
         obs = meta["observation"]
-        if isinstance(cal, RecordingCalibration):
+        if isinstance(cal, CameraRig):
             one = len(cal.cameras) == 1
             obs[DEPTH] = {
                 "cameras": {c.name: {"shape": [c.height, c.width],
                                      "depth_scale": c.depth_scale,
-                                     "depth_range": list(c.to_dict()["depth_range"])}
+                                     "depth_range": c.to_entry()["depth_range"]}
                             for c in cal.cameras},
                 "shape": [cal.cameras[0].height, cal.cameras[0].width] if one else None,
                 "dtype": "the recording's (uint16 or float)",
@@ -206,54 +210,41 @@ class RecordedPolicy(DeployedPolicy):
             out[n] = arr
         return out
 
-    def _as_recording_calibration(self, value: Any) -> RecordingCalibration:
-        """A calibration in the dataset's layout (all cameras), or for a one-camera run
-        one camera in any layout :func:`~lift3d_rl.deploy.calibration.as_calibration` reads."""
+    def _as_rig(self, value: Any) -> CameraRig:
+        """A rig in the dataset's layout (all cameras), or for a one-camera run one camera
+        in any form :func:`~lift3d_rl.cameras.as_camera` reads."""
         run = self.run_camera
-        if isinstance(value, RecordingCalibration):
+        if isinstance(value, CameraRig):
             return self._in_run_order(value)
-        if isinstance(value, str | Path):
+        if isinstance(value, str | Path):  # the one reader of calibration files
             path = Path(value)
-            text = path.read_text()
-            if path.suffix.lower() == ".json":
-                value = json.loads(text)
-            else:
-                import yaml
-
-                value = yaml.safe_load(text)
+            value = read_mapping_file(path, path.read_text())
         if isinstance(value, Mapping) and ("cameras" in value or "image_size" in value):
-            return self._in_run_order(
-                RecordingCalibration.from_dict(value, source="the given calibration"))
+            return self._in_run_order(CameraRig.from_dict(value, source="the given calibration"))
         names = self.camera_names
-        if isinstance(value, CameraCalibration):
-            one = value
+        if isinstance(value, CameraCalibration) and value.name in names:
+            one = value  # a camera of the rig, by its name
         else:
-            if len(names) != 1 or not isinstance(run, RecordingCalibration):
+            if len(names) != 1 or not isinstance(run, CameraRig):
                 raise ValueError(
                     f"this run fuses the cameras {names}: give a calibration of all of them "
                     "(the dataset's layout: version, frame, cameras: {name: ...}; see "
                     "policy.metadata()['calibration'])")
-            cam = as_calibration(value)
+            cam = as_camera(value)
             if isinstance(cam, PinholeCamera):
-                cam = Calibration.from_camera(cam)
-            rec = run.cameras[0]
-            d = {"image_size": [cam.height, cam.width],
-                 "intrinsics": {"fx": cam.fx, "fy": cam.fy, "cx": cam.cx, "cy": cam.cy},
-                 "convention": cam.convention, "camera_to_world": cam.pose.tolist(),
-                 "depth_scale": cam.depth_scale,
-                 "depth_range": [rec.depth_range[0], cam.max_depth if cam.max_depth is not None
-                                 else rec.to_dict()["depth_range"][1]]}
-            one = CameraCalibration.from_dict(names[0], d, source="the given calibration")
-        frame = run.frame if isinstance(run, RecordingCalibration) else "world"
-        return RecordingCalibration((one,), frame=frame, source="the given calibration")
+                cam = CameraCalibration.from_pinhole(cam, depth_scale=1.0)
+            rec = run.cameras[0]  # its name; the near limit and (unless given) the far one
+            far = cam.depth_range[1] if np.isfinite(cam.depth_range[1]) else rec.depth_range[1]
+            one = cam.replace(name=names[0], depth_range=(rec.depth_range[0], far))
+        frame = run.frame if isinstance(run, CameraRig) else "world"
+        return CameraRig((one,), frame=frame, source="the given calibration")
 
-    def _in_run_order(self, cal: RecordingCalibration) -> RecordingCalibration:
+    def _in_run_order(self, cal: CameraRig) -> CameraRig:
         """The cameras in the run's order (the order their points were fused in)."""
         names = self.camera_names
         if sorted(cal.names) != sorted(names) or cal.names == names:
             return cal  # another set of cameras: _check names it
-        return RecordingCalibration(tuple(cal[n] for n in names), frame=cal.frame,
-                                    source=cal.source)
+        return CameraRig(tuple(cal[n] for n in names), frame=cal.frame, source=cal.source)
 
     def _camera(self, calibration: Any, accept: bool | None,
                 obs: Mapping[str, Any]) -> tuple[Any, float]:
@@ -263,7 +254,7 @@ class RecordedPolicy(DeployedPolicy):
         if calibration is None:
             return self.camera, 1.0
         try:
-            cal = self._as_recording_calibration(calibration)
+            cal = self._as_rig(calibration)
         except (TypeError, ValueError, OSError) as err:
             raise ObservationError(f"bad calibration: {err}") from None
         self._check(cal, accept)
@@ -273,10 +264,10 @@ class RecordedPolicy(DeployedPolicy):
         """Refuse another set of cameras always, and a moved or different camera unless
         accepted (a fixed calibration is checked once)."""
         run = self.run_camera
-        if not isinstance(run, RecordingCalibration):
+        if not isinstance(run, CameraRig):
             return
-        if not isinstance(cam, RecordingCalibration):
-            cam = self._as_recording_calibration(cam)
+        if not isinstance(cam, CameraRig):
+            cam = self._as_rig(cam)
         if sorted(cam.names) != sorted(run.names) or cam.frame != run.frame:
             raise ObservationError(
                 f"the calibration lists cameras {cam.names} in frame {cam.frame!r}; the run was "
@@ -288,8 +279,7 @@ class RecordedPolicy(DeployedPolicy):
         diffs = []
         for mine in cam.cameras:
             theirs = run[mine.name]
-            d = Calibration.from_dict(mine.to_dict()).differences(
-                Calibration.from_dict(theirs.to_dict()))
+            d = mine.differences(theirs)
             if run.frame == "camera":  # clouds in the camera's own frame: its pose is unused
                 d = [x for x in d if not x.startswith("camera ")]
             diffs += [f"{mine.name}: {x}" for x in d]
@@ -301,7 +291,7 @@ class RecordedPolicy(DeployedPolicy):
                 "--accept-calibration, or accept_calibration in the act request)")
         self._accepted_keys = [*self._accepted_keys[-7:], key]
 
-    def _builder_for(self, cal: RecordingCalibration) -> CloudBuilder:
+    def _builder_for(self, cal: CameraRig) -> CloudBuilder:
         key = _key(cal)
         if self._builder is None or self._builder[0] != key:
             self._builder = (key, self.setup.cloud_builder(cal))
@@ -318,7 +308,7 @@ class RecordedPolicy(DeployedPolicy):
                 f"and {box}")
         try:
             if DEPTH in obs:
-                cal = cast(RecordingCalibration, camera)
+                cal = cast(CameraRig, camera)
                 raw = []
                 for c in cal.cameras:
                     d = obs[DEPTH][c.name]
@@ -414,7 +404,7 @@ def load_offline_policy(ckpt: Path, payload: Mapping[str, Any], *,
         accept_calibration=accept_calibration)
     if calibration is not None:
         try:
-            given = policy._as_recording_calibration(calibration)
+            given = policy._as_rig(calibration)
         except CalibrationError as err:
             raise ValueError(f"bad calibration: {err}") from None
         policy._check(given, accept_calibration)

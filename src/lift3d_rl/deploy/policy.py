@@ -33,10 +33,9 @@ from torchrl.data import Bounded, Composite, Unbounded
 from torchrl.envs import ExplorationType, TransformedEnv, set_exploration_type
 
 from lift3d_rl import keys
+from lift3d_rl.cameras import CameraCalibration, PinholeCamera, as_camera
 from lift3d_rl.deploy.actions import ActionMeaning
-from lift3d_rl.deploy.calibration import Calibration, as_calibration
 from lift3d_rl.deploy.feed import ObservationFeed
-from lift3d_rl.envs.cameras import PinholeCamera
 from lift3d_rl.envs.transforms import CropBox, DepthToPointCloud, FarthestPointSample
 from lift3d_rl.threads import torch_threads
 
@@ -142,6 +141,13 @@ def _writable(arr: np.ndarray, dtype: Any) -> np.ndarray:
     return np.require(arr, dtype=dtype, requirements=["C", "W"])
 
 
+def _as_calibration(camera: CameraCalibration | PinholeCamera) -> CameraCalibration:
+    """A camera as a calibration: a simulator camera renders metres (depth_scale 1.0)."""
+    if isinstance(camera, CameraCalibration):
+        return camera
+    return CameraCalibration.from_pinhole(camera, depth_scale=1.0)
+
+
 class DeployedPolicy:
     """A trained policy with its run's observation pipeline, episode state and action meaning.
 
@@ -152,7 +158,7 @@ class DeployedPolicy:
     """
 
     def __init__(self, module: Any, *, config: Any, env_cfg: Any, specs: Any,
-                 checkpoint: Path, camera: Calibration | PinholeCamera | None,
+                 checkpoint: Path, camera: CameraCalibration | PinholeCamera | None,
                  camera_moves: bool, actions: ActionMeaning, robot_state_doc: str,
                  device: torch.device, torch_threads: int | None,
                  accept_calibration: bool = False) -> None:
@@ -240,9 +246,7 @@ class DeployedPolicy:
 
     def _calibration_metadata(self) -> dict[str, Any] | None:
         cam = self.camera
-        cal = (cam if isinstance(cam, Calibration) or cam is None
-               else Calibration.from_camera(cam))
-        return None if cal is None else cal.to_dict()
+        return None if cam is None else _as_calibration(cam).to_dict()
 
     # -- episodes -----------------------------------------------------------------------
     def session(self) -> DeployedPolicy:
@@ -283,7 +287,8 @@ class DeployedPolicy:
                 calibration's ``depth_scale``) or ``point_cloud`` ``(M, 3)`` (metres,
                 world frame); ``rgb`` ``(H, W, 3)`` uint8 when the run used colour;
                 ``robot_state`` ``(S,)``. Numpy arrays or tensors.
-            calibration: the camera for this frame: a :class:`Calibration`, its dict, a
+            calibration: the camera for this frame: a
+                :class:`~lift3d_rl.cameras.CameraCalibration`, its dict, a
                 simulator :class:`~lift3d_rl.envs.PinholeCamera`; default: the policy's
                 (the run's simulator camera, or the one given to :func:`load_policy`).
             accept_calibration: use a calibration that differs from the run's camera
@@ -424,28 +429,25 @@ class DeployedPolicy:
                                        "pass calibration=... (intrinsics, camera_to_world)")
         else:
             try:
-                cam = as_calibration(calibration)
+                cam = as_camera(calibration)
             except (TypeError, ValueError) as err:
                 raise ObservationError(f"bad calibration: {err}") from None
             self._check(cam, accept)
-        if isinstance(cam, Calibration):
+        if isinstance(cam, CameraCalibration):
             return cam.camera(), cam.depth_scale
         return cam, 1.0
 
-    def _check(self, cam: Calibration | PinholeCamera, accept: bool) -> None:
+    def _check(self, cam: CameraCalibration | PinholeCamera, accept: bool) -> None:
         """Refuse a calibration unlike the run's (cached: a fixed camera is checked once);
         warn when a new one does not look at the run's crop box."""
         if any(cam == c for c in self._accepted):
             return
-        if isinstance(cam, Calibration):  # (Python shows one warning once per place)
+        if isinstance(cam, CameraCalibration):  # (Python shows one warning once per place)
             for doubt in cam.pose_warnings(*self.crop):
-                warnings.warn(doubt, stacklevel=3)
+                warnings.warn(f"calibration: {doubt}", stacklevel=3)
         if accept or self.run_camera is None:
             return
-        mine = cam if isinstance(cam, Calibration) else Calibration.from_camera(cam)
-        run = self.run_camera
-        theirs = run if isinstance(run, Calibration) else Calibration.from_camera(run)
-        diffs = mine.differences(theirs)
+        diffs = _as_calibration(cam).differences(_as_calibration(self.run_camera))
         if self.camera_moves:  # only the intrinsics and size are the run's
             diffs = [d for d in diffs if not d.startswith("camera ")]
         if diffs:

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 from lift3d_rl.envs.adroit import ADROIT_TASKS, make_adroit_env
 from lift3d_rl.envs.benchmark import load_benchmark
-from lift3d_rl.envs.cameras import CAMERAS, PinholeCamera, camera_from_mujoco, pixel_rays
+from lift3d_rl.envs.cameras import CAMERAS, camera_from_mujoco
 from lift3d_rl.envs.gl import MujocoGLError, configure_mujoco_gl
 from lift3d_rl.envs.info import SuccessReader
 from lift3d_rl.envs.metaworld import (
@@ -48,7 +48,6 @@ from lift3d_rl.envs.transforms import (
     MujocoDepthRender,
     NormalizePointCloud,
     RobotState,
-    backproject,
     fps_indices,
 )
 
@@ -64,13 +63,11 @@ __all__ = [
     "MujocoDepthRender",
     "MujocoGLError",
     "NormalizePointCloud",
-    "PinholeCamera",
     "RobotState",
     "SUITES",
     "Suite",
     "SuccessReader",
     "TaskGym",
-    "backproject",
     "camera_from_mujoco",
     "configure_mujoco_gl",
     "env_specs",
@@ -84,7 +81,6 @@ __all__ = [
     "make_raw_metaworld",
     "make_suite_env",
     "metaworld_gym",
-    "pixel_rays",
     "resolve_env_config",
     "task_gym",
     "unwrap_metaworld",

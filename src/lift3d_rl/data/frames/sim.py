@@ -32,6 +32,7 @@ import torch
 from tensordict import TensorDict
 
 from lift3d_rl import keys
+from lift3d_rl.cameras.pinhole import is_upside_down
 from lift3d_rl.config import FramesConfig
 from lift3d_rl.data.demos.expert import ScriptedExpert
 from lift3d_rl.data.frames.store import (
@@ -48,7 +49,7 @@ from lift3d_rl.envs import (
     load_benchmark,
     make_raw_metaworld,
 )
-from lift3d_rl.envs.cameras import camera_id, is_upside_down
+from lift3d_rl.envs.cameras import camera_id
 from lift3d_rl.envs.gl import configure_mujoco_gl
 
 __all__ = [

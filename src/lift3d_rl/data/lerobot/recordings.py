@@ -15,7 +15,7 @@ not installed here either), and it needs the ``datasets`` package. Its column ma
 (``observation.state`` -> state, ``action``, ``episode_index`` -> episode) is what this
 importer follows.
 
-Each camera of the calibration file (:mod:`lift3d_rl.data.calibration`) names its depth
+Each camera of the calibration file (:mod:`lift3d_rl.cameras.rig`) names its depth
 feature (``key``) and optionally its RGB feature (``rgb_key``); without ``--calibration``
 the dataset's own ``meta/calibration.yaml`` (or ``.json``) is used when it has one, else
 per-camera features ``observation.intrinsics.<cam>`` (``[fx, fy, cx, cy]`` or a row-major
@@ -44,7 +44,7 @@ from typing import Any, cast
 
 import numpy as np
 
-from lift3d_rl.data.calibration import Calibration, CalibrationError, CameraCalibration
+from lift3d_rl.cameras import CalibrationError, CameraCalibration, CameraRig
 from lift3d_rl.data.lerobot.reader import DEPTH_UNITS, LeRobotLayout, is_depth_feature
 from lift3d_rl.data.recordings.cli import resolve_calibration, run_importer
 from lift3d_rl.data.recordings.episodes import (
@@ -87,7 +87,7 @@ def _constant_feature(layout: LeRobotLayout, key: str, sizes: tuple[int, ...]) -
     return values[0]
 
 
-def feature_calibration(layout: LeRobotLayout) -> Calibration | None:
+def feature_calibration(layout: LeRobotLayout) -> CameraRig | None:
     """Cameras from ``observation.intrinsics.<cam>`` / ``observation.extrinsics.<cam>``.
 
     ``<cam>``'s depth is ``observation.images.<cam>_depth`` (or ``observation.images.<cam>``
@@ -127,7 +127,7 @@ def feature_calibration(layout: LeRobotLayout) -> Calibration | None:
     if any(posed) and not all(posed):
         raise CalibrationError(f"{layout.info_path}: {EXTRINSICS_PREFIX}<cam> exists for some "
                                "cameras only; record it for every camera or pass --calibration")
-    return Calibration(tuple(cams), frame="world" if all(posed) else "camera",
+    return CameraRig(tuple(cams), frame="world" if all(posed) else "camera",
                        source=f"{layout.info_path} (observation.intrinsics/extrinsics features)")
 
 
@@ -275,7 +275,7 @@ def _frames(layout: LeRobotLayout, episode: dict, key: str, rows: dict[str, list
     return LazyFrames(n, read)
 
 
-def read_lerobot_episodes(root: str | os.PathLike, calibration: Calibration, *,
+def read_lerobot_episodes(root: str | os.PathLike, calibration: CameraRig, *,
                           state_key: str | None = "observation.state",
                           action_key: str = "action", rgb: bool = False,
                           episodes: Sequence[int] | None = None) -> Iterator[RecordedEpisode]:
@@ -357,7 +357,7 @@ def read_lerobot_episodes(root: str | os.PathLike, calibration: Calibration, *,
 
 
 def import_lerobot(src: str | os.PathLike, dst: str | os.PathLike, settings: ImportSettings,
-                   *, calibration: str | os.PathLike | Calibration | None = None,
+                   *, calibration: str | os.PathLike | CameraRig | None = None,
                    state_key: str | None = "observation.state", action_key: str = "action",
                    overwrite: bool = False, progress: bool = False) -> Path:
     """Import the LeRobot dataset at ``src`` into a demonstration dataset at ``dst``.
@@ -382,9 +382,9 @@ def import_lerobot(src: str | os.PathLike, dst: str | os.PathLike, settings: Imp
                 f"{src} has no meta/calibration.yaml, no observation.intrinsics.<cam> features "
                 "and no --calibration was given (LeRobot records no camera calibration). Real "
                 "depth needs each camera's intrinsics, camera_to_world and depth_scale: write "
-                "them to a YAML file (format: lift3d_rl.data.calibration) and pass "
+                "them to a YAML file (format: lift3d_rl.cameras.rig) and pass "
                 "--calibration FILE")
-    cal = cast(Calibration, resolve_calibration(calibration, src))  # not None: see above
+    cal = cast(CameraRig, resolve_calibration(calibration, src))  # not None: see above
     episodes = read_lerobot_episodes(src, cal, state_key=state_key, action_key=action_key,
                                      rgb=settings.store_pixels)
     source = {"format": "lerobot", "path": str(Path(src).resolve()),

@@ -20,7 +20,7 @@ default, RealSense's format); readings that are missing, non-positive or at leas
 * ``array``: a plain uint16 column.
 
 The cameras' calibration goes to ``meta/calibration.yaml``
-(:mod:`lift3d_rl.data.calibration`), which :mod:`lift3d_rl.data.lerobot.recordings` reads by
+(:mod:`lift3d_rl.cameras.rig`), which :mod:`lift3d_rl.data.lerobot.recordings` reads by
 default: LeRobot itself records no intrinsics or extrinsics.
 
 Used to hand simulator demonstrations to LeRobot tooling, and by the tests, which export
@@ -42,7 +42,7 @@ from typing import Any
 
 import numpy as np
 
-from lift3d_rl.data.calibration import Calibration, save_calibration
+from lift3d_rl.cameras import CameraRig
 from lift3d_rl.data.lerobot.reader import DEPTH_CODE_MAX
 from lift3d_rl.data.recordings.episodes import RecordedEpisode
 
@@ -189,7 +189,7 @@ def _write_tasks(path: Path, tasks: Sequence[str]) -> None:
 def write_lerobot(
     root: str | os.PathLike,
     episodes: Sequence[RecordedEpisode],
-    calibration: Calibration,
+    calibration: CameraRig,
     *,
     version: str = "v3.0",
     depth_format: str = "png",
@@ -398,7 +398,7 @@ def write_lerobot(
         else:
             dataset_info.update({"data_files_size_in_mb": 100, "video_files_size_in_mb": 200})
         (meta / "info.json").write_text(json.dumps(dataset_info, indent=2))
-        save_calibration(calibration, meta / "calibration.yaml")
+        calibration.save(meta / "calibration.yaml")
         os.replace(tmp, root)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)

@@ -19,7 +19,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, NoReturn
 
-from lift3d_rl.data.calibration import Calibration, CalibrationError, load_calibration
+from lift3d_rl.cameras import CalibrationError, CameraRig
 from lift3d_rl.data.recordings.actions import ActionLayout
 from lift3d_rl.data.recordings.episodes import ImportSettings
 from lift3d_rl.data.storage import DatasetError, read_metadata
@@ -127,17 +127,17 @@ def add_common_args(p: Any) -> None:
     p.add_argument("--task", help="dataset name (default: the recorded task text)")
 
 
-def resolve_calibration(calibration: str | os.PathLike | Calibration | None,
-                        dataset: str | os.PathLike) -> Calibration | None:
-    """The importers' ``calibration`` argument as a :class:`Calibration` (None stays None).
+def resolve_calibration(calibration: str | os.PathLike | CameraRig | None,
+                        dataset: str | os.PathLike) -> CameraRig | None:
+    """The importers' ``calibration`` argument as a :class:`CameraRig` (None stays None).
 
     Args:
         calibration: a calibration file (YAML/JSON), an already loaded one, or None.
         dataset: the recording it calibrates (its relative paths and messages).
     """
-    if calibration is None or isinstance(calibration, Calibration):
+    if calibration is None or isinstance(calibration, CameraRig):
         return calibration
-    return load_calibration(calibration, dataset=dataset)
+    return CameraRig.load(calibration, dataset=dataset)
 
 
 def run_importer(p: Any, argv: Sequence[str] | None,

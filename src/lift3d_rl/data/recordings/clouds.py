@@ -20,7 +20,7 @@ import torch
 from tensordict import TensorDict
 
 from lift3d_rl import keys
-from lift3d_rl.data.calibration import Calibration
+from lift3d_rl.cameras import CameraRig
 from lift3d_rl.envs.transforms import CropBox, DepthToPointCloud, FarthestPointSample
 
 __all__ = ["CloudBuilder", "sample_recorded_cloud", "sample_recorded_points"]
@@ -31,7 +31,7 @@ class CloudBuilder:
 
     Uses the simulator stack's transforms on each frame: one
     :class:`~lift3d_rl.envs.transforms.DepthToPointCloud` per camera (with its
-    :class:`~lift3d_rl.data.calibration.CalibratedCamera`, the crop box inside), the rows
+    :class:`~lift3d_rl.cameras.CalibratedCamera`, the crop box inside), the rows
     of all cameras concatenated, then one
     :class:`~lift3d_rl.envs.transforms.FarthestPointSample`.
 
@@ -42,7 +42,7 @@ class CloudBuilder:
         fps_method: FPS method of the sampler.
     """
 
-    def __init__(self, calibration: Calibration, num_points: int, *,
+    def __init__(self, calibration: CameraRig, num_points: int, *,
                  crop_low: Sequence[float] | None = None,
                  crop_high: Sequence[float] | None = None, fps_method: str = "bucket") -> None:
         self.calibration = calibration

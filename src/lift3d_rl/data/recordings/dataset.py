@@ -19,8 +19,8 @@ import torch
 from tensordict import TensorDict
 
 from lift3d_rl import keys
+from lift3d_rl.cameras import CameraRig
 from lift3d_rl.config import EnvConfig
-from lift3d_rl.data.calibration import Calibration
 from lift3d_rl.data.recordings.actions import ActionLayout, ActionStats
 from lift3d_rl.data.recordings.clouds import CloudBuilder, sample_recorded_cloud
 from lift3d_rl.data.recordings.episodes import SUITE, RecordingError
@@ -115,7 +115,7 @@ class RecordingSetup:
 
     task: str
     frame: str
-    calibration: Calibration | None
+    calibration: CameraRig | None
     num_points: int
     crop_low: list[float] | None
     crop_high: list[float] | None
@@ -138,7 +138,7 @@ class RecordingSetup:
         source = dict(meta.get("source") or {})
         return cls(
             task=str(meta["task"]), frame=str(meta.get("frame", "unknown")),
-            calibration=None if cal is None else Calibration.from_dict(
+            calibration=None if cal is None else CameraRig.from_dict(
                 cal, source=f"the calibration of {path or meta['task']}"),
             num_points=int(meta["num_points"]),
             crop_low=[float(v) for v in meta["crop_low"]] if given else None,
@@ -178,7 +178,7 @@ class RecordingSetup:
         cal = d.get("calibration")
         return cls(
             task=d["task"], frame=d["frame"],
-            calibration=None if cal is None else Calibration.from_dict(
+            calibration=None if cal is None else CameraRig.from_dict(
                 cal, source=f"the recorded calibration of {d['task']}"),
             num_points=int(d["num_points"]), crop_low=d["crop_low"], crop_high=d["crop_high"],
             workspace_low=d["workspace_low"], workspace_high=d["workspace_high"],
@@ -190,7 +190,7 @@ class RecordingSetup:
     def env_specs(self) -> Any:
         return EnvSpecs.from_dict(self.specs)
 
-    def cloud_builder(self, calibration: Calibration | None = None) -> CloudBuilder:
+    def cloud_builder(self, calibration: CameraRig | None = None) -> CloudBuilder:
         """The importer's :class:`CloudBuilder` for these cameras (or ``calibration``'s)."""
         cal = calibration if calibration is not None else self.calibration
         if cal is None:

@@ -16,7 +16,7 @@ from collections.abc import Sequence
 import numpy as np
 import torch
 
-from lift3d_rl.data.calibration import Calibration
+from lift3d_rl.cameras import CameraRig
 from lift3d_rl.data.recordings.clouds import CloudBuilder
 from lift3d_rl.data.recordings.episodes import RecordingError
 
@@ -39,7 +39,7 @@ def _crop(crop_low: Sequence[float] | None, crop_high: Sequence[float] | None) -
             and crop_high is not None else "none")
 
 
-def _camera_cause(raw: np.ndarray, cal: Calibration, i: int) -> str | None:
+def _camera_cause(raw: np.ndarray, cal: CameraRig, i: int) -> str | None:
     """The likely reason camera ``i`` sees nothing in this frame, if one is evident."""
     cam = cal.cameras[i]
     vals = np.asarray(raw)
@@ -67,7 +67,7 @@ def _camera_cause(raw: np.ndarray, cal: Calibration, i: int) -> str | None:
     return None
 
 
-def no_point_error(where: str, frame: int, calibration: Calibration,
+def no_point_error(where: str, frame: int, calibration: CameraRig,
                    raw: Sequence[np.ndarray], crop_low: Sequence[float] | None,
                    crop_high: Sequence[float] | None) -> RecordingError:
     """The error for a frame whose cameras gave no point inside the crop box.

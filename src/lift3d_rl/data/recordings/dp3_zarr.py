@@ -43,7 +43,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lift3d_rl.data.calibration import Calibration
+from lift3d_rl.cameras import CameraRig
 from lift3d_rl.data.recordings.cli import positive_float, resolve_calibration, run_importer
 from lift3d_rl.data.recordings.episodes import (
     ImportSettings,
@@ -137,7 +137,7 @@ def _check_cloud(cloud, path: Path, scale: float) -> None:
             f"0.001 for millimetres (metres per recorded unit; cloud_scale= in Python)")
 
 
-def read_zarr_episodes(path: str | os.PathLike, *, calibration: Calibration | None = None,
+def read_zarr_episodes(path: str | os.PathLike, *, calibration: CameraRig | None = None,
                        state_key: str | None = "state",
                        cloud_scale: float = 1.0, pixels: bool = False,
                        color_scale: str = "auto") -> Iterator[RecordedEpisode]:
@@ -255,7 +255,7 @@ def zarr_format(path: str | os.PathLike) -> int:
 
 
 def import_zarr(src: str | os.PathLike, dst: str | os.PathLike, settings: ImportSettings, *,
-                calibration: str | os.PathLike | Calibration | None = None,
+                calibration: str | os.PathLike | CameraRig | None = None,
                 frame: str = "unknown", state_key: str | None = "state",
                 cloud_scale: float = 1.0, color_scale: str = "auto", overwrite: bool = False,
                 progress: bool = False) -> Path:

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from lift3d_rl.data.calibration import Calibration, check_depth_units
+from lift3d_rl.cameras import CameraRig, check_depth_units
 from lift3d_rl.data.recordings.actions import ActionLayout
 from lift3d_rl.data.storage import DatasetError
 
@@ -153,7 +153,7 @@ class ImportSettings:
 
 
 
-def check_episode(ep: RecordedEpisode, calibration: Calibration | None,
+def check_episode(ep: RecordedEpisode, calibration: CameraRig | None,
                    layout: ActionLayout, cal_file: str | None) -> None:
     """Every problem of one episode, raised before anything is written."""
     where = f"episode {ep.index} ({ep.source})"

@@ -36,7 +36,7 @@ from tensordict import TensorDict
 from tqdm.auto import tqdm
 
 from lift3d_rl import keys
-from lift3d_rl.data.calibration import Calibration
+from lift3d_rl.cameras import CameraRig
 from lift3d_rl.data.recordings.actions import ActionStats
 from lift3d_rl.data.recordings.clouds import CloudBuilder, sample_recorded_points
 from lift3d_rl.data.recordings.diagnose import no_point_error, no_recorded_point_error
@@ -74,7 +74,7 @@ def import_episodes(
     dst: str | os.PathLike,
     settings: ImportSettings,
     *,
-    calibration: Calibration | None,
+    calibration: CameraRig | None,
     source: dict[str, Any],
     overwrite: bool = False,
     progress: bool = False,
@@ -130,7 +130,7 @@ def _check_target(dst: Path, settings: ImportSettings, source: dict[str, Any], *
                              "neither")
 
 
-def block_frames(ep: RecordedEpisode, calibration: Calibration | None,
+def block_frames(ep: RecordedEpisode, calibration: CameraRig | None,
                  settings: ImportSettings) -> int:
     """Frames per block: as many as fit :data:`BLOCK_BYTES` of decoded input (1 to 1024)."""
     per_frame = 0
@@ -143,7 +143,7 @@ def block_frames(ep: RecordedEpisode, calibration: Calibration | None,
 
 
 def _stage_episodes(episodes: Iterable[RecordedEpisode], settings: ImportSettings,
-                    calibration: Calibration | None, out: StreamedDataset) -> list[_Staged]:
+                    calibration: CameraRig | None, out: StreamedDataset) -> list[_Staged]:
     """Every episode checked, then converted and written to ``out`` block by block."""
     cal_file = calibration.source if calibration is not None else None
     builder: CloudBuilder | None = None
@@ -177,7 +177,7 @@ def _stage_episodes(episodes: Iterable[RecordedEpisode], settings: ImportSetting
 
 
 def _stage_episode(ep: RecordedEpisode, builder: CloudBuilder | None,
-                   settings: ImportSettings, calibration: Calibration | None,
+                   settings: ImportSettings, calibration: CameraRig | None,
                    out: StreamedDataset) -> _Staged:
     """One checked episode converted and appended to ``out``, one block at a time."""
     actions = torch.from_numpy(settings.actions.to_training(ep.action))
@@ -194,7 +194,7 @@ def _stage_episode(ep: RecordedEpisode, builder: CloudBuilder | None,
 
 
 def _clouds(ep: RecordedEpisode, t0: int, t1: int, builder: CloudBuilder | None,
-            settings: ImportSettings, calibration: Calibration | None
+            settings: ImportSettings, calibration: CameraRig | None
             ) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor, np.ndarray | None]:
     """Frames ``t0:t1``: ``((n, num_points, 3) clouds, (n, num_points, 3) colours of recorded
     coloured clouds or None, (n, 1) counts, first camera's metric depth or None)``; a frame
@@ -244,7 +244,7 @@ def _given(colour: torch.Tensor | None) -> torch.Tensor:
 
 
 def _block_steps(ep: RecordedEpisode, t0: int, t1: int, builder: CloudBuilder | None,
-                 settings: ImportSettings, calibration: Calibration | None,
+                 settings: ImportSettings, calibration: CameraRig | None,
                  actions: torch.Tensor) -> TensorDict:
     """The demonstration steps ``t0:t1`` of one checked episode (the collected demos' keys)."""
     n = t1 - t0
@@ -276,7 +276,7 @@ def _block_steps(ep: RecordedEpisode, t0: int, t1: int, builder: CloudBuilder | 
     return td
 
 
-def _metadata(dst: Path, settings: ImportSettings, calibration: Calibration | None,
+def _metadata(dst: Path, settings: ImportSettings, calibration: CameraRig | None,
               source: dict[str, Any], parts: dict[str, list[_Staged]],
               keys_info: dict[str, dict[str, Any]]) -> dict[str, Any]:
     """The dataset's metadata: task, cameras, crop / workspace box, action layout and the

@@ -7,8 +7,9 @@ import functools
 import math
 from typing import Any
 
+from lift3d_rl.cameras import PinholeCamera
 from lift3d_rl.config import EnvConfig, PerturbConfig
-from lift3d_rl.envs.cameras import PinholeCamera, camera_id
+from lift3d_rl.envs.cameras import camera_id
 from lift3d_rl.envs.perturb.camera import world_pose
 from lift3d_rl.envs.perturb.distractors import add_distractor_slots
 from lift3d_rl.envs.perturb.layout import widen_reset_space

@@ -7,13 +7,13 @@ the simulator, the others also run on batched tensors and replay-buffer samples.
 
 from __future__ import annotations
 
-from lift3d_rl.envs.transforms.crop import CropBox, box_mask
+from lift3d_rl.envs.transforms.crop import CropBox
 from lift3d_rl.envs.transforms.depth import MujocoDepthRender
 from lift3d_rl.envs.transforms.fuse import ConcatPointClouds
 from lift3d_rl.envs.transforms.history import ObservationHistory
 from lift3d_rl.envs.transforms.instruction import LanguageInstruction
 from lift3d_rl.envs.transforms.normalize import NORMALIZE_MODES, NormalizePointCloud
-from lift3d_rl.envs.transforms.points import DepthToPointCloud, backproject
+from lift3d_rl.envs.transforms.points import DepthToPointCloud
 from lift3d_rl.envs.transforms.sampling import FPS_METHODS, FarthestPointSample, fps_indices
 from lift3d_rl.envs.transforms.state import METAWORLD_ROBOT_STATE, RobotState
 
@@ -30,7 +30,5 @@ __all__ = [
     "NormalizePointCloud",
     "ObservationHistory",
     "RobotState",
-    "backproject",
-    "box_mask",
     "fps_indices",
 ]

@@ -11,9 +11,10 @@ from tensordict import TensorDictBase
 from torchrl.data import Composite
 
 from lift3d_rl import keys
+from lift3d_rl.cameras.pinhole import box_mask
 from lift3d_rl.envs.transforms._base import ObservationStepTransform
 
-__all__ = ["CropBox", "box_mask", "check_box"]
+__all__ = ["CropBox", "check_box"]
 
 
 def check_box(low: Sequence[float], high: Sequence[float]) -> tuple[list[float], list[float]]:
@@ -34,18 +35,6 @@ def check_box(low: Sequence[float], high: Sequence[float]) -> tuple[list[float],
     if any(lo >= hi for lo, hi in zip(low_l, high_l, strict=True)):
         raise ValueError(f"crop box must have low < high on every axis; got {low_l} / {high_l}")
     return low_l, high_l
-
-
-def box_mask(x: Any, y: Any, z: Any, low: Sequence[float], high: Sequence[float]) -> Any:
-    """Inclusive inside-the-box mask from coordinate arrays (numpy or torch, any shape).
-
-    Taking the three coordinates separately keeps the mask cheap on structure-of-arrays
-    data; NaN coordinates compare False, so they count as outside.
-    """
-    return (
-        (x >= low[0]) & (x <= high[0]) & (y >= low[1]) & (y <= high[1])
-        & (z >= low[2]) & (z <= high[2])
-    )  # fmt: skip
 
 
 class CropBox(ObservationStepTransform):

@@ -11,7 +11,8 @@ from tensordict import TensorDictBase
 from torchrl.data import Bounded, Composite, Unbounded
 
 from lift3d_rl import keys
-from lift3d_rl.envs.cameras import camera_id, is_upside_down
+from lift3d_rl.cameras.pinhole import is_upside_down
+from lift3d_rl.envs.cameras import camera_id
 from lift3d_rl.envs.gl import MujocoGLError, configure_mujoco_gl
 from lift3d_rl.envs.transforms._base import ObservationStepTransform, find_mujoco_sim
 

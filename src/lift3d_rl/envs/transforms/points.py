@@ -2,107 +2,20 @@
 
 from __future__ import annotations
 
-import functools
 from collections.abc import Sequence
 from typing import Any
 
-import numpy as np
 import torch
 from tensordict import TensorDictBase
 from torchrl.data import Composite, Unbounded
 
 from lift3d_rl import keys
-from lift3d_rl.envs.cameras import PinholeCamera, camera_from_mujoco
+from lift3d_rl.cameras.pinhole import PinholeCamera, backproject
+from lift3d_rl.envs.cameras import camera_from_mujoco
 from lift3d_rl.envs.transforms._base import ObservationStepTransform, find_mujoco_sim
-from lift3d_rl.envs.transforms.crop import box_mask, check_box
+from lift3d_rl.envs.transforms.crop import check_box
 
-__all__ = ["DepthToPointCloud", "backproject"]
-
-
-def backproject(
-    depth: np.ndarray,
-    camera: PinholeCamera,
-    *,
-    far_fraction: float = 0.5,
-    low: Sequence[float] | None = None,
-    high: Sequence[float] | None = None,
-    static: bool = False,
-) -> np.ndarray:
-    """Back-project upright metric z-depth to world-frame points.
-
-    Each pixel becomes ``p = camera_position + depth * (R @ ray)`` with precomputed rays
-    (one multiply-add per pixel and axis). Pixels whose depth is NaN, inf, ``<= 0`` or at
-    least ``far_fraction * camera.far`` (background) become NaN rows, and so do points
-    outside the optional box ``[low, high]``.
-
-    Args:
-        depth: ``(..., H, W)`` float metres along the optical axis, upright.
-        camera: the camera that took the depth image (same ``H, W``).
-        far_fraction: background threshold as a fraction of the far plane.
-        low: optional ``(3,)`` crop box lower corner (world frame, metres).
-        high: optional ``(3,)`` crop box upper corner.
-        static: the camera keeps this pose over many calls (e.g. a world-fixed camera).
-            With a box and one ``(H, W)`` image, the box is then turned once into a
-            per-pixel depth range, and only the pixels in range are back-projected; the
-            result is identical, several times cheaper.
-
-    Returns:
-        ``(..., H * W, 3)`` float32 points, NaN rows where there is no valid point.
-    """
-    if depth.shape[-2:] != (camera.height, camera.width):
-        raise ValueError(
-            f"depth of shape {depth.shape} does not match the camera's "
-            f"{camera.height}x{camera.width} image"
-        )
-    lead = depth.shape[:-2]
-    d = depth.reshape(*lead, -1).astype(np.float32, copy=False)
-    rays = camera.rays_world()
-    pos = camera.position
-    far = far_fraction * camera.far
-    if static and not lead and low is not None and high is not None:
-        # Candidates: pixels whose depth lies in the (slightly widened) box range; the
-        # exact tests below then run on those alone, with the same arithmetic as the
-        # dense path, so both paths return the same points bit for bit.
-        d_lo, d_hi = _box_depth_range(camera, tuple(low), tuple(high))
-        sel = np.flatnonzero((d >= d_lo) & (d <= d_hi))
-        ds = d[sel]
-        x, y, z = coords = [pos[i] + ds * rays[i][sel] for i in range(3)]
-        keep = (ds > 0) & (ds < far) & np.isfinite(ds) & box_mask(x, y, z, low, high)
-        points = np.full((d.shape[0], 3), np.nan, dtype=np.float32)
-        points[sel[keep]] = np.stack(coords, axis=-1)[keep]
-        return points
-    # NaN compares False, so NaN depth is dropped by the same test.
-    valid = (d > 0) & (d < far) & np.isfinite(d)
-    coords = [pos[i] + d * rays[i] for i in range(3)]
-    if low is not None and high is not None:
-        valid &= box_mask(coords[0], coords[1], coords[2], low, high)
-    points = np.stack(coords, axis=-1)
-    np.copyto(points, np.float32(np.nan), where=~valid[..., None])
-    return points
-
-
-@functools.lru_cache(maxsize=8)
-def _box_depth_range(
-    camera: PinholeCamera, low: tuple[float, ...], high: tuple[float, ...]
-) -> tuple[np.ndarray, np.ndarray]:
-    """Per pixel, the z-depth range ``[d_lo, d_hi]`` whose point lies in the box.
-
-    Slab method per axis in float64, widened by a relative 1e-4 so that it is a superset
-    of the exact float32 box test (which the caller re-applies). Returns ``(H * W,)``
-    float32 arrays; an empty range has ``d_lo > d_hi``.
-    """
-    rays = camera.rays_world().astype(np.float64)
-    pos = np.asarray(camera.position, dtype=np.float64)[:, None]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t1 = (np.asarray(low, dtype=np.float64)[:, None] - pos) / rays
-        t2 = (np.asarray(high, dtype=np.float64)[:, None] - pos) / rays
-    # A zero ray component gives +-inf (no constraint, or an empty slab) or, with the
-    # camera exactly on a face, NaN: treat that as no constraint (the exact test decides).
-    enter = np.nan_to_num(np.minimum(t1, t2), nan=-np.inf).max(axis=0)
-    leave = np.nan_to_num(np.maximum(t1, t2), nan=np.inf).min(axis=0)
-    d_lo = enter - 1e-4 * np.abs(enter) - 1e-6
-    d_hi = leave + 1e-4 * np.abs(leave) + 1e-6
-    return d_lo.astype(np.float32), d_hi.astype(np.float32)
+__all__ = ["DepthToPointCloud"]
 
 
 class DepthToPointCloud(ObservationStepTransform):

@@ -1,24 +1,27 @@
-"""Parsing and plausibility checks of camera calibrations, shared by both readers.
+"""Plausibility checks of camera calibrations, in words that name the field and the fix.
 
-:mod:`lift3d_rl.data.calibration` (a dataset's cameras) and
-:mod:`lift3d_rl.deploy.calibration` (one camera at deployment) read the same fields; both
-call these functions, so a calibration that is refused on import is refused on deployment
-too, with the same words. Each check returns what is wrong in words that name the field
-and the fix; the callers add the file and the camera.
+Every reader of a calibration (:mod:`lift3d_rl.cameras.calibration`: one camera, a rig of
+several) calls these functions, so what is refused on import is refused on deployment
+too, with the same words. Each check returns what is wrong; the callers add the file and
+the camera.
 
 What can be decided from the numbers alone is an error: a principal point outside the
 image, focal lengths that imply a field of view no depth camera has, a rotation that is a
 reflection or not orthonormal, duplicate camera names or keys. What needs an assumption
 about the scene is a warning (:func:`pose_warnings`, :func:`cross_camera_warnings`).
+
+Examples:
+    >>> intrinsics_problems(480, 640, 605.0, 605.0, 319.5, 239.5)
+    []
+    >>> rotation_problem(np.diag([1.0, 1.0, -1.0]))[:44]
+    'the rotation part (top-left 3x3) of camera_t'
 """
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Mapping, Sequence
-from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -26,16 +29,18 @@ __all__ = [
     "FOV_RANGE_DEG",
     "MAX_CAMERA_DISTANCE_M",
     "MAX_TABLE_DISAGREEMENT_M",
-    "DuplicateKeyError",
+    "PLAUSIBLE_DEPTH_M",
+    "CalibrationError",
+    "check_depth_units",
     "cross_camera_warnings",
     "distance_warning",
     "image_size_from",
     "intrinsics_from_fields",
     "intrinsics_problems",
+    "k_matrix",
     "matrix_field",
     "number",
     "pose_warnings",
-    "read_mapping_file",
     "rotation_problem",
 ]
 
@@ -49,9 +54,13 @@ away, the translation is most likely in millimetres."""
 MAX_TABLE_DISAGREEMENT_M = 0.05
 """Two cameras that see the same table should place it at the same height (metres)."""
 
+PLAUSIBLE_DEPTH_M = (0.03, 15.0)
+"""Depth medians (metres) outside this range are not a tabletop scene seen by a depth
+camera: almost always the wrong depth_scale (millimetres read as metres, or the reverse)."""
 
-class DuplicateKeyError(ValueError):
-    """A YAML/JSON mapping names one key twice (the reader would keep only the last)."""
+
+class CalibrationError(ValueError):
+    """A calibration is missing, malformed, or does not fit the recorded frames."""
 
 
 def number(value: Any, field: str) -> float:
@@ -112,12 +121,23 @@ def intrinsics_from_fields(d: Mapping[str, Any]) -> tuple[float, float, float, f
         fx, fy, cx, cy = (number(k[n], f"intrinsics.{n}") for n in ("fx", "fy", "cx", "cy"))
         return fx, fy, cx, cy
     if "K" in d:  # a 3x3 camera matrix, as OpenCV writes it
-        km = matrix_field(d["K"], "K", ((3, 3),))
-        if not np.allclose(km[2], [0, 0, 1]):
-            raise ValueError(f"K's last row must be [0, 0, 1]; got {km[2].tolist()} (a "
-                             "transposed matrix? K is [[fx, 0, cx], [0, fy, cy], [0, 0, 1]])")
+        km = k_matrix(d["K"])
         return float(km[0, 0]), float(km[1, 1]), float(km[0, 2]), float(km[1, 2])
     raise ValueError("no 'intrinsics' ({fx, fy, cx, cy}) or 'K' (3x3); add one")
+
+
+def k_matrix(value: Any) -> np.ndarray:
+    """A ``(3, 3)`` camera matrix ``K = [[fx, 0, cx], [0, fy, cy], [0, 0, 1]]`` (pixels).
+
+    Raises:
+        ValueError: another shape, a non-number, or a last row other than ``[0, 0, 1]``
+            (a transposed matrix).
+    """
+    km = matrix_field(value, "K", ((3, 3),))
+    if not np.allclose(km[2], [0, 0, 1]):
+        raise ValueError(f"K's last row must be [0, 0, 1]; got {km[2].tolist()} (a "
+                         "transposed matrix? K is [[fx, 0, cx], [0, fy, cy], [0, 0, 1]])")
+    return km
 
 
 def _fov_deg(size: int, focal: float) -> float:
@@ -177,70 +197,6 @@ def rotation_problem(rot: np.ndarray) -> str | None:
                 "frame or a flipped axis: check the convention (opencv: +y down, +z forward; "
                 "opengl: +y up, -z forward) and negate the flipped column")
     return None
-
-
-def _unique_pairs(source: str) -> Any:
-    def hook(pairs: Sequence[tuple[str, Any]]) -> dict[str, Any]:
-        seen: dict[str, Any] = {}
-        for k, v in pairs:
-            if k in seen:
-                raise DuplicateKeyError(f"{source} names {k!r} twice in one mapping (only the "
-                                        "last would be read): give each camera and field once")
-            seen[k] = v
-        return seen
-    return hook
-
-
-def _yaml_loader(source: str) -> Any:
-    import yaml
-
-    class UniqueKeyLoader(yaml.SafeLoader):
-        """``yaml.SafeLoader`` that refuses duplicate keys (PyYAML keeps the last)."""
-
-    def construct(loader: Any, node: Any, deep: bool = False) -> dict[Any, Any]:
-        loader.flatten_mapping(node)
-        out: dict[Any, Any] = {}
-        for key_node, value_node in node.value:
-            key = loader.construct_object(key_node, deep=deep)
-            if key in out:
-                raise DuplicateKeyError(
-                    f"{source} line {key_node.start_mark.line + 1}: {key!r} appears twice in "
-                    "one mapping (only the last would be read): give each camera and field "
-                    "once")
-            out[key] = loader.construct_object(value_node, deep=deep)
-        return out
-
-    UniqueKeyLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, construct)
-    return UniqueKeyLoader
-
-
-def read_mapping_file(path: Path, text: str, *, fmt: str | None = None) -> Any:
-    """Parse ``text`` of ``path`` as JSON or YAML, refusing duplicate keys.
-
-    Args:
-        path: the file (named in messages).
-        text: its content.
-        fmt: ``"json"`` or ``"yaml"``; default: JSON for a ``.json`` suffix, else YAML.
-
-    Raises:
-        DuplicateKeyError: a key given twice in one mapping.
-        ValueError: not valid JSON/YAML (the message names the file).
-    """
-    if (fmt or ("json" if path.suffix.lower() == ".json" else "yaml")) == "json":
-        try:
-            return json.loads(text, object_pairs_hook=_unique_pairs(str(path)))
-        except DuplicateKeyError:
-            raise
-        except ValueError as err:
-            raise ValueError(f"{path} is not valid JSON: {err}") from err
-    import yaml
-
-    try:
-        return yaml.load(text, Loader=_yaml_loader(str(path)))  # noqa: S506 (a SafeLoader)
-    except DuplicateKeyError:
-        raise
-    except yaml.YAMLError as err:
-        raise ValueError(f"{path} is not valid YAML: {err}") from err
 
 
 def distance_warning(position: np.ndarray, point: Sequence[float] | np.ndarray, what: str
@@ -352,3 +308,60 @@ def cross_camera_warnings(clouds: Mapping[str, np.ndarray], *,
             f"{listed}; {heights[hi] - heights[lo]:.2f} m apart): the camera_to_world of "
             f"{lo!r} or {hi!r} is likely wrong (inverted, relative to another frame, or in "
             "other units). This check assumes a tabletop scene with world z up"]
+
+
+class DepthUnits(Protocol):
+    """What :func:`check_depth_units` reads of a camera's calibration."""
+
+    @property
+    def name(self) -> str: ...
+    @property
+    def height(self) -> int: ...
+    @property
+    def width(self) -> int: ...
+    @property
+    def depth_scale(self) -> float: ...
+
+
+def check_depth_units(raw: np.ndarray, cal: DepthUnits, *, source: str,
+                      calibration_file: str | None = None) -> None:
+    """Raise when stored depth values do not fit the stated units or image size.
+
+    Args:
+        raw: ``(..., H, W)`` depth values as stored (before ``depth_scale``).
+        cal: the camera's calibration.
+        source: the file the frames came from (named in the message).
+        calibration_file: the calibration file (named in the message).
+
+    Raises:
+        CalibrationError: frames of another size than ``image_size``, no valid reading at
+            all, or a median depth outside
+            :data:`PLAUSIBLE_DEPTH_M` (names the depth_scale
+            that would fit).
+    """
+    cal_file = calibration_file or "the calibration file"
+    hw = tuple(np.shape(raw)[-2:])
+    if hw != (cal.height, cal.width):
+        raise CalibrationError(
+            f"{source}: depth frames of camera {cal.name!r} are {hw[0]}x{hw[1]} (HxW) but "
+            f"{cal_file} says image_size [{cal.height}, {cal.width}]; fix image_size (and "
+            "scale the intrinsics with the image) or use the frames the camera was "
+            "calibrated at")
+    vals = np.asarray(raw, dtype=np.float64)
+    vals = vals[np.isfinite(vals) & (vals > 0)]
+    if vals.size == 0:
+        raise CalibrationError(f"{source}: camera {cal.name!r} has no valid depth reading "
+                               "(all 0/NaN); wrong depth key, or a broken recording")
+    median = float(np.median(vals)) * cal.depth_scale
+    lo, hi = PLAUSIBLE_DEPTH_M
+    if lo <= median <= hi:
+        return
+    typical = float(np.median(vals))
+    fit = 1.0 if 0.1 <= typical <= 5 else 0.001 if 100 <= typical <= 5000 else None
+    hint = (f"set depth_scale: {fit} for camera {cal.name!r} in {cal_file}" if fit is not None
+            else f"check depth_scale of camera {cal.name!r} in {cal_file} (metres per unit)")
+    kind = "millimetres read as metres?" if median > hi else "metres scaled as millimetres?"
+    raise CalibrationError(
+        f"{source}: depth of camera {cal.name!r} has median {median:.4g} m with depth_scale "
+        f"{cal.depth_scale} (stored median {typical:.4g}): not a plausible scene depth "
+        f"({kind}); {hint}")
