@@ -133,11 +133,7 @@ def test_malformed_fields_are_named_in_both_readers(tmp_path, field, value, mess
     path = _write(tmp_path, json.dumps(data), "cal.json")
     with pytest.raises(CalibrationError, match=rf"cal.json: camera 'front'.*{message}"):
         CameraRig.load(path)
-    deploy_message = message.replace(
-        "K must be a 3x3 matrix \\(a list of rows\\)",
-        "intrinsics \\(K\\) must be a finite \\(3, 3\\) matrix").replace("K's last row",
-                                                                         "the last row")
-    with pytest.raises(ValueError, match=deploy_message):
+    with pytest.raises(ValueError, match=message):  # one parser: the same words
         CameraCalibration.from_dict(entry)
 
 
