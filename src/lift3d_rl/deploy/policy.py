@@ -289,7 +289,7 @@ class DeployedPolicy:
                 ``robot_state`` ``(S,)``. Numpy arrays or tensors.
             calibration: the camera for this frame: a
                 :class:`~lift3d_rl.cameras.CameraCalibration`, its dict, a
-                simulator :class:`~lift3d_rl.envs.PinholeCamera`; default: the policy's
+                simulator :class:`~lift3d_rl.cameras.PinholeCamera`; default: the policy's
                 (the run's simulator camera, or the one given to :func:`load_policy`).
             accept_calibration: use a calibration that differs from the run's camera
                 (default: the policy's setting).

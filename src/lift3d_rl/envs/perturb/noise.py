@@ -5,7 +5,7 @@ Per pixel, in this order: Gaussian noise with a standard deviation growing with 
 random holes; dropout at depth edges (pixels with a neighbour more than
 ``edge_threshold`` nearer or farther: stereo matching fails at silhouettes); quantisation
 to ``quantization`` metres. A pixel without a reading gets depth 0, as RealSense streams
-report it, and :func:`~lift3d_rl.envs.transforms.backproject` drops it. Pixels farther
+report it, and :func:`~lift3d_rl.cameras.backproject` drops it. Pixels farther
 than :data:`MAX_RANGE` (the background at the far plane) are left alone.
 """
 
