@@ -371,7 +371,7 @@ def test_millimetres_read_as_metres(tmp_path):
     cal = one_camera()
     src = write_lerobot(tmp_path / "src", _episodes(cal, (3, 3)), cal)
     wrong = CameraRig((dataclasses.replace(cal.cameras[0], depth_scale=1.0),),
-                        source=str(tmp_path / "cal.yaml"))
+                      source=str(tmp_path / "cal.yaml"))
     wrong.save(tmp_path / "cal.yaml")
     # LeRobot records the unit: the calibration must agree with it
     with pytest.raises(CalibrationError, match=r"depth_unit 'mm'.*'front'.*depth_scale 1.0"):
@@ -405,7 +405,7 @@ def test_missing_camera_key(tmp_path):
     keyless = CameraRig((dataclasses.replace(cal.cameras[0], key=None),), source="cal.yaml")
     import_lerobot(src, tmp_path / "found", _settings(), calibration=keyless)  # the only depth
     bad = CameraRig((dataclasses.replace(cal.cameras[0], key="observation.images.wrist"),),
-                      source="cal.yaml")
+                    source="cal.yaml")
     with pytest.raises(RecordingError,
                        match=r"info.json has no feature 'observation.images.wrist'.*key"):
         import_lerobot(src, tmp_path / "out", _settings(), calibration=bad)

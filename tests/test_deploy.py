@@ -270,22 +270,22 @@ def test_general_intrinsics_back_project_to_the_pinhole_formula():
 
     rot = np.array([[1.0, 0, 0], [0, 0, -1], [0, 1, 0]])  # OpenCV axes: looks along +y
     cal = CameraCalibration.from_matrices([[30, 0, 20.3], [0, 28, 11.7], [0, 0, 1]],
-                                    _pose(rot, [0.1, -0.2, 0.3]), width=40, height=30)
+                                          _pose(rot, [0.1, -0.2, 0.3]), width=40, height=30)
     depth = np.full((30, 40), 2.0, dtype=np.float32)
     pts = backproject(depth, cal.camera()).reshape(30, 40, 3)
     u, v = 33, 7
     cam = 2.0 * np.array([(u - 20.3) / 30, (v - 11.7) / 28, 1.0])
     np.testing.assert_allclose(pts[v, u], rot @ cam + [0.1, -0.2, 0.3], atol=1e-5)
     gl = CameraCalibration.from_matrices(cal.intrinsics, _pose(rot @ np.diag([1, -1, -1]),
-                                                         [0.1, -0.2, 0.3]),
-                                   width=40, height=30, convention="opengl")
+                                                               [0.1, -0.2, 0.3]),
+                                         width=40, height=30, convention="opengl")
     np.testing.assert_array_equal(backproject(depth, gl.camera()).reshape(30, 40, 3), pts)
 
 
 def test_calibration_round_trips_and_errors(tmp_path):
-    cal = CameraCalibration.from_matrices(np.diag([500.0, 510.0, 1.0]) + [[0, 0, 320], [0, 0, 240],
-                                                                      [0, 0, 0]],
-                                    np.eye(4), 640, 480, depth_scale=0.001, max_depth=3.0)
+    k = np.diag([500.0, 510.0, 1.0]) + [[0, 0, 320], [0, 0, 240], [0, 0, 0]]
+    cal = CameraCalibration.from_matrices(k, np.eye(4), 640, 480, depth_scale=0.001,
+                                          max_depth=3.0)
     assert CameraCalibration.from_dict(cal.to_dict()) == cal
     assert CameraCalibration.load(cal.save(tmp_path / "cam.json")) == cal
     (tmp_path / "cam.yaml").write_text(

@@ -128,7 +128,7 @@ def feature_calibration(layout: LeRobotLayout) -> CameraRig | None:
         raise CalibrationError(f"{layout.info_path}: {EXTRINSICS_PREFIX}<cam> exists for some "
                                "cameras only; record it for every camera or pass --calibration")
     return CameraRig(tuple(cams), frame="world" if all(posed) else "camera",
-                       source=f"{layout.info_path} (observation.intrinsics/extrinsics features)")
+                     source=f"{layout.info_path} (observation.intrinsics/extrinsics features)")
 
 
 def _check_depth_unit(layout: LeRobotLayout, cam: CameraCalibration, cal_file: str) -> None:
