@@ -371,7 +371,8 @@ class CameraCalibration:
         Raises:
             CalibrationError: naming the source, the camera and the field to fix.
         """
-        label = str(d.get("name", name or "camera")) if isinstance(d, Mapping) else name
+        label = name if name is not None else (
+            str(d.get("name", "camera")) if isinstance(d, Mapping) else "camera")
         where = f"{source + ': ' if source else ''}camera {label!r}"
         if not isinstance(d, Mapping):
             raise CalibrationError(f"{where} must be a mapping of fields")
