@@ -23,13 +23,9 @@ import hydra
 from omegaconf import DictConfig
 
 from lift3d_rl.config import register_configs
-from lift3d_rl.training.offline import register_offline_config
 from lift3d_rl.training.recipe import run_recipe
-from lift3d_rl.training.rundir import register_output_dir_resolver
 
-register_configs()
-register_offline_config()
-register_output_dir_resolver()  # hydra's run dir (its .hydra/ and log) follows run_dir=
+register_configs()  # every schema, and the resolver that puts hydra's run dir at run_dir=
 
 
 def main(cfg: Any) -> dict[str, Any]:

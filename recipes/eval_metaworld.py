@@ -22,14 +22,11 @@ import json
 import hydra
 from omegaconf import DictConfig, OmegaConf
 
-from lift3d_rl.training.evaluate_checkpoint import (
-    EvalRunConfig,
-    evaluate_checkpoint,
-    register_eval_config,
-)
+from lift3d_rl.config import EvalRunConfig, register_configs
+from lift3d_rl.training.evaluate_checkpoint import evaluate_checkpoint
 from lift3d_rl.training.recipe import run_recipe
 
-register_eval_config()
+register_configs()  # every schema, and the resolver that puts hydra's run dir at run_dir=
 
 
 @hydra.main(config_path="conf", config_name="eval", version_base="1.3")

@@ -32,10 +32,8 @@ from omegaconf import DictConfig
 from lift3d_rl.config import PretrainConfig, register_configs
 from lift3d_rl.training.mae import pretrain
 from lift3d_rl.training.recipe import run_recipe
-from lift3d_rl.training.rundir import register_output_dir_resolver
 
-register_configs()
-register_output_dir_resolver()  # hydra's run dir (its .hydra/ and log) follows run_dir=
+register_configs()  # every schema, and the resolver that puts hydra's run dir at run_dir=
 
 
 def main(cfg: PretrainConfig | DictConfig) -> dict[str, Any]:

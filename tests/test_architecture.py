@@ -44,6 +44,13 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
 # Inside a package: the same rule between its own floors, which name modules of its
 # subpackages too ("recordings.cli"); package facades (``__init__``) are excluded.
 SUBLAYERS: dict[str, tuple[tuple[str, ...], ...]] = {
+    "lift3d_rl.config": (
+        ("env", "policy", "evaluation"),  # the sections
+        ("data",),  # data, and the collect recipe's schema (an env + data)
+        ("train",),  # what every training run shares; BCConfig
+        ("offline", "checkpoint_eval", "stage1", "upgrade"),  # the other recipes; old saves
+        ("store",),  # the one hydra registration, over every recipe's schema
+    ),
     "lift3d_rl.envs": (
         ("registry", "gl", "cameras", "info", "transforms"),
         ("benchmark",),

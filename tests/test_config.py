@@ -20,12 +20,13 @@ def _schemas() -> list[type]:
     return [
         obj
         for obj in vars(config).values()
-        if dataclasses.is_dataclass(obj) and obj.__module__ == config.__name__
+        if dataclasses.is_dataclass(obj) and obj.__module__.startswith(config.__name__ + ".")
     ]
 
 
 def _code() -> str:
-    files = [p for p in (ROOT / "src" / "lift3d_rl").rglob("*.py") if p.name != "config.py"]
+    schemas = ROOT / "src" / "lift3d_rl" / "config"
+    files = [p for p in (ROOT / "src" / "lift3d_rl").rglob("*.py") if schemas not in p.parents]
     files += list((ROOT / "recipes").glob("*.py"))
     return "\n".join(p.read_text() for p in files)
 
@@ -87,3 +88,49 @@ def test_recipe_env_group_matches_the_benchmark_definition(suite):
         assert quick.env.crop_low == bench["env"]["crop_low"]
     else:  # per-task values are left to the suite
         assert paper.env.crop_low is None and paper.env.max_episode_steps is None
+
+
+def test_the_schemas_live_in_the_config_package_only():
+    """One home: every dataclass the recipes compose is exported by ``lift3d_rl.config``."""
+    names = {s.__name__ for s in _schemas()}
+    assert {"OfflineBCConfig", "EvalRunConfig", "EnvOverrides"} <= names
+    assert set(config.SCHEMAS.values()) <= set(_schemas())
+    assert set(config.__all__) >= names
+
+
+def test_env_overrides_mirror_env_config():
+    """``EnvOverrides`` is written out: the same fields as ``EnvConfig``, in its order, each
+    one's type made optional (``None``: the checkpoint's value), every default ``None``."""
+    import typing
+
+    env = typing.get_type_hints(config.EnvConfig)
+    over = typing.get_type_hints(config.EnvOverrides)
+    assert [f.name for f in dataclasses.fields(config.EnvOverrides)] == [
+        f.name for f in dataclasses.fields(config.EnvConfig)]
+    for name, hint in env.items():  # Any (task, camera) takes None as it is
+        want = hint if hint is typing.Any else typing.Optional[hint]  # noqa: UP045
+        assert over[name] == want, name
+    assert all(f.default is None for f in dataclasses.fields(config.EnvOverrides))
+
+
+def test_one_registration_stores_every_schema_and_the_resolver():
+    from hydra.core.config_store import ConfigStore
+    from omegaconf import OmegaConf
+
+    config.register_configs()
+    config.register_configs()  # idempotent: every recipe and test may call it
+    repo = ConfigStore.instance().repo
+    assert {f"{name}.yaml" for name in config.SCHEMAS} <= set(repo)
+    assert OmegaConf.has_resolver(config.OUTPUT_DIR_RESOLVER)
+    cfg = OmegaConf.create({"d": "${lift3d_output_dir:out/run1,null,runs/x}"})
+    assert cfg.d == "out/run1"
+
+
+def test_the_schemas_import_without_hydra():
+    import subprocess
+    import sys
+
+    code = ("import sys; import lift3d_rl.config; "
+            "assert 'hydra' not in sys.modules and 'omegaconf' not in sys.modules")
+    subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT,
+                   env={**__import__("os").environ, "PYTHONPATH": str(ROOT / "src")})

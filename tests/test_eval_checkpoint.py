@@ -18,13 +18,13 @@ from test_training_rundir import QUICK, TOYS
 from test_training_toys import make_toy_env, tiny_bc_config
 
 from lift3d_rl.checks import ConfigError
+from lift3d_rl.config import register_configs
 from lift3d_rl.training import RunDir, train
 from lift3d_rl.training import checkpoint as ckpt
 from lift3d_rl.training.evaluate_checkpoint import (
     EvalRunConfig,
     IncompatibleEnvError,
     evaluate_checkpoint,
-    register_eval_config,
 )
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -137,7 +137,7 @@ def test_pretrained_run_evaluates_offline_without_cache(tmp_path, monkeypatch):
 
 
 def _compose(overrides):
-    register_eval_config()
+    register_configs()
     with initialize_config_dir(str(ROOT / "recipes" / "conf"), version_base="1.3"):
         return compose("eval", overrides=overrides)
 

@@ -25,19 +25,14 @@ from lift3d_rl.checks import ConfigError
 from lift3d_rl.config import CameraShiftConfig, EvalConfig, PerturbConfig, register_configs
 from lift3d_rl.training import RunDir, load_checkpoint, train
 from lift3d_rl.training.checks import check_eval_config, eval_problems
-from lift3d_rl.training.evaluate_checkpoint import register_eval_config
-from lift3d_rl.training.offline import (
-    check_offline_config,
-    register_offline_config,
-    train_offline,
-)
+from lift3d_rl.training.offline import check_offline_config, train_offline
 
 ROOT = Path(__file__).resolve().parents[1]
 ENV = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT / "src"), str(ROOT / "tests")])}
 
 
 def _eval_cfg(overrides: list[str]):
-    register_eval_config()
+    register_configs()
     with initialize_config_dir(str(ROOT / "recipes" / "conf"), version_base="1.3"):
         return OmegaConf.to_object(compose("eval", overrides=["checkpoint=x.pt", *overrides]))
 
@@ -84,7 +79,6 @@ def test_an_unknown_perturbation_factor_is_refused_naming_the_valid_ones(overrid
 
 def _offline_cfg(overrides: list[str]):
     register_configs()
-    register_offline_config()
     with initialize_config_dir(str(ROOT / "recipes" / "conf"), version_base="1.3"):
         return OmegaConf.to_object(compose("offline", overrides=overrides))
 

@@ -128,11 +128,10 @@ def test_eval_recipe_on_another_camera_and_task(smoke_run, tmp_path, capsys):
     from lift3d_rl.training.evaluate_checkpoint import (
         IncompatibleEnvError,
         evaluate_checkpoint,
-        register_eval_config,
     )
 
     run_dir, _ = smoke_run
-    register_eval_config()
+    register_configs()
     common = [f"checkpoint={run_dir}", "eval.episodes=1", "eval.videos=0",
               f"output={tmp_path / 'e.json'}"]
     with initialize_config_dir(CONF, version_base="1.3"):

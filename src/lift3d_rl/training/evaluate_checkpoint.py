@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import typing
 import warnings
 from datetime import datetime
 from pathlib import Path
@@ -21,7 +20,14 @@ from typing import Any
 
 from lift3d_rl import keys
 from lift3d_rl.checks import ConfigError
-from lift3d_rl.config import BCConfig, EnvConfig, EvalConfig, upgrade_config_dict
+from lift3d_rl.config import (
+    BCConfig,
+    EnvConfig,
+    EnvOverrides,
+    EvalConfig,
+    EvalRunConfig,
+    upgrade_config_dict,
+)
 from lift3d_rl.disk import MB, check_free_space
 from lift3d_rl.envs.checks import env_problems
 from lift3d_rl.envs.instructions import task_instructions
@@ -59,44 +65,11 @@ __all__ = [
     "checkpoint_file",
     "evaluate_checkpoint",
     "evaluation_env",
-    "register_eval_config",
 ]
-
-
-def _optional_fields() -> list[tuple[str, Any, Any]]:
-    hints = typing.get_type_hints(EnvConfig)
-    return [(f.name, typing.Optional[hints[f.name]], dataclasses.field(default=None))  # noqa: UP045
-            for f in dataclasses.fields(EnvConfig)]
-
-
-EnvOverrides = dataclasses.make_dataclass("EnvOverrides", _optional_fields())
-EnvOverrides.__doc__ = """Every :class:`~lift3d_rl.config.EnvConfig` field, ``None`` = the
-checkpoint's value (``env.camera=corner2`` on the command line sets one)."""
-
-
-@dataclasses.dataclass
-class EvalRunConfig:
-    """Schema of ``recipes/conf/eval.yaml``."""
-
-    checkpoint: str = "???"  # a ``last.pt`` / ``best.pt``, or a run directory (its best.pt)
-    # (made from EnvConfig's fields at import: mypy cannot see a make_dataclass class)
-    env: EnvOverrides = dataclasses.field(default_factory=EnvOverrides)  # type: ignore[valid-type]
-    eval: EvalConfig = dataclasses.field(default_factory=EvalConfig)
-    device: str = "cpu"
-    # a JSON path, or a directory (existing, or ending in "/") that receives
-    # <ckpt>_<task>_<camera>_<time>.json; default: <run dir>/eval/
-    output: str | None = None
 
 
 class IncompatibleEnvError(ValueError):
     """An ``env.*`` override changes an observation or action shape the policy was built for."""
-
-
-def register_eval_config() -> None:
-    """Store :class:`EvalRunConfig` as ``eval_schema`` in hydra's ConfigStore."""
-    from hydra.core.config_store import ConfigStore
-
-    ConfigStore.instance().store(name="eval_schema", node=EvalRunConfig)
 
 
 def bc_config_from_dict(d: dict[str, Any]) -> BCConfig:

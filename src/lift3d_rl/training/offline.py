@@ -27,7 +27,6 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from dataclasses import dataclass
 from typing import Any
 
 import torch
@@ -38,7 +37,7 @@ from lift3d_rl import keys
 from lift3d_rl import metrics as M
 from lift3d_rl.atomic import atomic_path
 from lift3d_rl.checks import at_least, raise_problems
-from lift3d_rl.config import BCConfig, upgrade_config_dict
+from lift3d_rl.config import OfflineBCConfig, upgrade_config_dict
 from lift3d_rl.data.recordings import load_real_dataset
 from lift3d_rl.data.recordings.actions import (
     ActionLayout,
@@ -64,29 +63,6 @@ __all__ = ["DEPLOYMENT", "OfflineBCConfig", "OfflineBCObjective", "RotationAware
 
 REPLAY_PLOT = "replay.png"
 DEPLOYMENT = "deployment"  # checkpoint entry: the recording's setup (RecordingSetup.to_dict)
-
-
-@dataclass
-class OfflineBCConfig(BCConfig):
-    """:class:`~lift3d_rl.config.BCConfig` plus what training on a recording needs.
-
-    ``env`` is filled in from the dataset (its points and workspace box); ``data`` and
-    ``eval`` rollouts are unused.
-    """
-
-    dataset: str | None = None  # an imported dataset (python -m lift3d_rl.data.import_*)
-    normalize_actions: bool = True  # train on actions normalised with the dataset's stats
-    rotation_loss: bool = False  # 6-D rotations: chordal SO(3) loss instead of their MSE
-    rotation_weight: float = 1.0
-    replay_episodes: int = 2  # held-out episodes in replay.png
-    verify: bool = True  # check the dataset's sha256 checksums first
-
-
-def register_offline_config() -> None:
-    """Store :class:`OfflineBCConfig` in hydra's ConfigStore as ``offline_schema``."""
-    from hydra.core.config_store import ConfigStore
-
-    ConfigStore.instance().store(name="offline_schema", node=OfflineBCConfig)
 
 
 class RotationAwareLoss(torch.nn.Module):

@@ -25,9 +25,8 @@ from pathlib import Path
 from typing import Any
 
 from lift3d_rl.atomic import write_text_atomic
+from lift3d_rl.config.store import AUTO
 from lift3d_rl.training import distributed
-
-AUTO = "auto"
 
 
 class RunDirError(RuntimeError):
@@ -95,39 +94,6 @@ class RunDir:
             p.unlink(missing_ok=True)
         for d in (self.checkpoints, self.videos, self.root / "logs"):
             shutil.rmtree(d, ignore_errors=True)
-
-
-OUTPUT_DIR_RESOLVER = "lift3d_output_dir"
-
-
-def hydra_output_dir(run_dir: str | None, resume: str | None, default: str) -> str:
-    """The directory a recipe's command writes to, hydra's own files included.
-
-    The recipes' ``hydra.run.dir`` is ``${lift3d_output_dir:${run_dir},${resume},<default>}``,
-    so hydra's ``.hydra/`` and log go where the run goes: ``resume=<dir>``, else
-    ``run_dir=<dir>``, else the default ``runs/<exp_name>/<time>`` (nothing in the current
-    directory unless it is the one named).
-
-    Examples:
-        >>> hydra_output_dir("out/run1", None, "runs/bc/2026")
-        'out/run1'
-        >>> hydra_output_dir(None, "runs/bc/old", "runs/bc/2026")
-        'runs/bc/old'
-        >>> hydra_output_dir(None, "auto", "runs/bc/2026")
-        'runs/bc/2026'
-    """
-    if resume and resume != AUTO:
-        return str(resume)
-    return str(run_dir) if run_dir else str(default)
-
-
-def register_output_dir_resolver() -> None:
-    """Register :func:`hydra_output_dir` with OmegaConf (the recipes call it before
-    ``@hydra.main`` composes their config)."""
-    from omegaconf import OmegaConf
-
-    if not OmegaConf.has_resolver(OUTPUT_DIR_RESOLVER):
-        OmegaConf.register_new_resolver(OUTPUT_DIR_RESOLVER, hydra_output_dir)
 
 
 def default_run_root(exp_name: str) -> Path:
