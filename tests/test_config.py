@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import dataclasses
+import os
 import re
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -127,10 +130,7 @@ def test_one_registration_stores_every_schema_and_the_resolver():
 
 
 def test_the_schemas_import_without_hydra():
-    import subprocess
-    import sys
-
     code = ("import sys; import lift3d_rl.config; "
             "assert 'hydra' not in sys.modules and 'omegaconf' not in sys.modules")
     subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT,
-                   env={**__import__("os").environ, "PYTHONPATH": str(ROOT / "src")})
+                   env={**os.environ, "PYTHONPATH": str(ROOT / "src")})

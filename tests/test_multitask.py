@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import pytest
@@ -21,6 +22,7 @@ from lift3d_rl.config import EnvConfig
 from lift3d_rl.envs.task_list import (
     normalize_tasks,
     resolve_tasks,
+    settle_task_list,
     task_configs,
     task_label,
     task_problems,
@@ -74,6 +76,30 @@ def test_task_list_helpers():
     assert resolved.crop_low is not None and resolved.max_episode_steps is not None
     assert [c.task for c in task_configs(resolved)] == ["reach", "assembly"]
     assert task_problems(EnvConfig(task="reach")) == []
+
+
+def test_the_task_union_is_read_once_as_a_tuple():
+    """``EnvConfig.tasks`` is the one reading of ``task`` (a name or a list)."""
+    assert EnvConfig(task="reach").tasks == ("reach",)
+    assert EnvConfig(task=["reach", "assembly"]).tasks == ("reach", "assembly")
+    from omegaconf import OmegaConf  # what hydra hands over before to_object
+
+    assert EnvConfig(task=OmegaConf.create(["reach", "assembly"])).tasks == ("reach", "assembly")
+    assert normalize_tasks(EnvConfig(task=["reach"])).tasks == ("reach",)
+    assert "tasks" not in {f.name for f in dataclasses.fields(EnvConfig)}
+
+
+def test_settle_task_list_is_the_boundary_of_a_written_list():
+    name = EnvConfig(task="reach")
+    assert settle_task_list(name) == (name, [])  # a name: the env's checks
+    one, problems = settle_task_list(EnvConfig(task=["reach"]))
+    assert problems == [] and one.task == "reach" and one.max_episode_steps is not None
+    both, problems = settle_task_list(EnvConfig(task=["reach", "assembly"]))
+    assert problems == [] and both.tasks == ("reach", "assembly") and both.crop_low is not None
+    bad = EnvConfig(task=["reach", "reach"])
+    assert settle_task_list(bad) == (bad, task_problems(bad))
+    _, problems = settle_task_list(EnvConfig(suite="adroit", task=["door", "pen"]))
+    assert len(problems) == 1 and "robot states differ in size" in problems[0]
 
 
 def test_adroit_tasks_with_different_state_sizes_are_refused():

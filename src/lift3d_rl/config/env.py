@@ -20,7 +20,8 @@ class EnvConfig:
     suite: str = "metaworld"  # benchmark suite: a key of lift3d_rl.envs.SUITES
     # One task name, or a list of names of the suite: one policy on all of them
     # (lift3d_rl.envs.task_list; ``'env.task=[reach,assembly]'`` on the command line). ``Any``
-    # because structured configs cannot type ``str | list[str]``; validate.py checks it.
+    # because structured configs cannot type ``str | list[str]``: read it as ``.tasks``
+    # (a tuple); envs/task_list.py checks it.
     task: Any = "button-press"
     # None: the suite's (MetaWorld "corner", Adroit "vil_camera"); a list of names
     # ('env.camera=[corner,corner2]') fuses their clouds into one (``Any``: see ``task``)
@@ -40,6 +41,26 @@ class EnvConfig:
     robot_state_indices: list[int] | None = None
     terminate_on_success: bool = False
     device: str = "cpu"
+
+    @property
+    def tasks(self) -> tuple[str, ...]:
+        """The task names, in order: ``(task,)`` for one name, the list as a tuple.
+
+        The one reading of the name-or-list ``task`` field: code past the config boundary
+        (where :func:`lift3d_rl.envs.task_list.normalize_tasks` turns a one-element list
+        into its name and :func:`~lift3d_rl.envs.task_list.task_problems` rejects bad lists)
+        takes these and branches on ``len(tasks) > 1`` (one policy on several tasks).
+
+        Examples:
+            >>> EnvConfig(task="reach").tasks, EnvConfig(task=["reach", "assembly"]).tasks
+            (('reach',), ('reach', 'assembly'))
+        """
+        if isinstance(self.task, str):
+            return (self.task,)
+        try:
+            return tuple(str(t) for t in self.task)  # list, tuple, an OmegaConf ListConfig
+        except TypeError:  # not a sequence: task_problems names it
+            return (self.task,)
 
 
 @dataclass(eq=False)

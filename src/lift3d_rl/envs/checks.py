@@ -7,7 +7,12 @@ import math
 from lift3d_rl.checks import at_least, device_problems
 from lift3d_rl.config import EnvConfig
 from lift3d_rl.envs.suite import get_suite, make_env, resolve_env_config
-from lift3d_rl.envs.task_list import is_multitask, resolve_tasks, task_configs, task_problems
+from lift3d_rl.envs.task_list import (
+    normalize_tasks,
+    resolve_tasks,
+    task_configs,
+    task_problems,
+)
 
 __all__ = ["env_problems", "size_problems", "suite_env_problems", "task_envs",
            "task_name_problems"]
@@ -43,8 +48,11 @@ def task_envs(env: EnvConfig) -> tuple[list[EnvConfig], list[str]]:
     of the list itself: empty, duplicates, unknown or other-suite tasks, conflicting
     defaults). The caller raises when the second item is not empty."""
     problems = task_problems(env)
-    if problems or not is_multitask(env):
-        return ([] if problems else [env]), problems
+    if problems:
+        return [], problems
+    env = normalize_tasks(env)  # [reach]: the single-task run of reach
+    if len(env.tasks) == 1:
+        return [env], []
     try:
         return task_configs(resolve_tasks(env)), []
     except ValueError as err:
@@ -82,7 +90,7 @@ def suite_env_problems(cfg: EnvConfig, prefix: str = "env") -> list[str]:
     run this where the suite's own envs will be used, before anything is claimed.
     """
     problems = task_name_problems(cfg, prefix)
-    if problems or is_multitask(cfg):
+    if problems or len(cfg.tasks) > 1:
         return problems
     try:
         make_env(cfg).close()

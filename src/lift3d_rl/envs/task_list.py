@@ -6,14 +6,18 @@ evaluates it on every task (:mod:`lift3d_rl.training.multitask`). Everything els
 library sees one task at a time: :func:`task_configs` splits a multi-task config into
 the per-task configs that ``make_env``, ``ensure_demos`` and ``evaluate`` already take.
 
-A one-element list is the single-task run of that task (:func:`normalize_tasks`), so
-``env.task=[reach]`` and ``env.task=reach`` write the same run.
+The name-or-list union is read in one place, :attr:`EnvConfig.tasks
+<lift3d_rl.config.EnvConfig.tasks>` (a ``tuple[str, ...]``), and settled once at the config
+boundary (:func:`settle_task_list`, and ``as_bc_config`` for training): a one-element list
+is the single-task run of that task (:func:`normalize_tasks`), so ``env.task=[reach]`` and
+``env.task=reach`` write the same run, and a bad list is refused there. Past it, code takes
+``cfg.tasks`` and branches on ``len(tasks) > 1``.
 
 Examples:
     >>> from lift3d_rl.config import EnvConfig
     >>> cfg = EnvConfig(task=["reach", "assembly"])
-    >>> is_multitask(cfg), task_list(cfg), task_label(cfg)
-    (True, ['reach', 'assembly'], 'reach+assembly')
+    >>> cfg.tasks, task_label(cfg)
+    (('reach', 'assembly'), 'reach+assembly')
     >>> task_problems(EnvConfig(task=[]))
     ['env.task=[]: name at least one task, e.g. env.task=[reach,assembly]']
 """
@@ -31,12 +35,11 @@ from lift3d_rl.envs.suite import get_suite, resolve_env_config
 
 __all__ = [
     "LABEL_SEP",
-    "is_multitask",
     "normalize_tasks",
     "resolve_tasks",
+    "settle_task_list",
     "task_configs",
     "task_label",
-    "task_list",
     "task_problems",
 ]
 
@@ -53,20 +56,9 @@ def _as_list(task: Any) -> list[Any] | None:
         return None
 
 
-def is_multitask(cfg: EnvConfig) -> bool:
-    """True when ``cfg.task`` is a list of (two or more) task names."""
-    return not isinstance(cfg.task, str)
-
-
-def task_list(cfg: EnvConfig) -> list[str]:
-    """The tasks of ``cfg``: ``[cfg.task]`` for one task, the list for several."""
-    names = _as_list(cfg.task)
-    return [cfg.task] if names is None else [str(t) for t in names]
-
-
 def task_label(cfg: EnvConfig) -> str:
     """``reach`` or ``reach+assembly``: how titles and tables name the run's tasks."""
-    return LABEL_SEP.join(task_list(cfg))
+    return LABEL_SEP.join(cfg.tasks)
 
 
 def normalize_tasks(cfg: EnvConfig) -> EnvConfig:
@@ -143,7 +135,7 @@ def task_configs(cfg: EnvConfig) -> list[EnvConfig]:
     Each takes its own suite defaults (e.g. its horizon) where ``cfg`` leaves a field
     ``None``; the settings ``cfg`` fixes are shared by all.
     """
-    return [resolve_env_config(dataclasses.replace(cfg, task=t)) for t in task_list(cfg)]
+    return [resolve_env_config(dataclasses.replace(cfg, task=t)) for t in cfg.tasks]
 
 
 _CONFLICT_FIX = {
@@ -163,10 +155,10 @@ def resolve_tasks(cfg: EnvConfig) -> EnvConfig:
     Raises:
         ValueError: the tasks' defaults disagree; the message names the values and the fix.
     """
-    if not is_multitask(cfg):
+    names = list(cfg.tasks)
+    if len(names) == 1:
         return resolve_env_config(cfg)
     per_task = task_configs(cfg)
-    names = task_list(cfg)
     fields: dict[str, Any] = {}
     for f in sorted(RESOLVED_FIELDS, key=lambda f: f != "robot_state_indices"):  # sizes first
         if getattr(cfg, f) is not None:
@@ -191,3 +183,25 @@ def resolve_tasks(cfg: EnvConfig) -> EnvConfig:
         raise ValueError(f"env.task={names}: the tasks' default env.{f} differ {shown}; {fix}, "
                          f"or train one policy per task with -m env.task={','.join(names)}")
     return dataclasses.replace(cfg, **fields)
+
+
+def settle_task_list(cfg: EnvConfig, prefix: str = "env") -> tuple[EnvConfig, list[str]]:
+    """The config boundary for a task list as the user wrote it (``env.task=[a,b]``).
+
+    A task name is returned as it is (its checks are the env's). A list is checked
+    (:func:`task_problems`), a one-element list becomes its name, and the suite defaults
+    its tasks share are filled in (:func:`resolve_tasks`).
+
+    Returns:
+        ``(cfg, problems)``: the settled config, or ``cfg`` unchanged with the problems
+        (the caller raises them).
+    """
+    if isinstance(cfg.task, str):
+        return cfg, []
+    problems = task_problems(cfg, prefix)
+    if problems:
+        return cfg, problems
+    try:
+        return resolve_tasks(normalize_tasks(cfg)), []
+    except ValueError as err:
+        return cfg, [str(err)]

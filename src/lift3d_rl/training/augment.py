@@ -25,7 +25,7 @@ def _frame(cfg: BCConfig) -> tuple[list[int] | None, list[int] | None, list[floa
     """``(robot-state position starts, action delta starts, box centre)`` of the run's env."""
     suite = get_suite(cfg.env.suite)
     defaults = suite.definition["env"]
-    task = cfg.env.task if isinstance(cfg.env.task, str) else cfg.env.task[0]
+    task = cfg.env.tasks[0]  # a task list shares one frame
     defaults = {**defaults, **suite.task_defaults(task)}
     low = cfg.env.crop_low or defaults["crop_low"]
     high = cfg.env.crop_high or defaults["crop_high"]

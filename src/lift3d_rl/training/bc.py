@@ -10,6 +10,7 @@ TorchRL collector and adds the validation loss on held-out demonstrations.
 from __future__ import annotations
 
 import warnings
+from collections.abc import Sequence
 from typing import Any
 
 import torch
@@ -20,7 +21,6 @@ from torchrl.objectives import BCLoss
 from lift3d_rl import keys
 from lift3d_rl import metrics as M
 from lift3d_rl.config import BCConfig
-from lift3d_rl.envs.task_list import is_multitask, task_list
 from lift3d_rl.models.token_cache import prepare_training_data
 from lift3d_rl.training import distributed
 from lift3d_rl.training.augment import bc_augmentation
@@ -97,7 +97,7 @@ def validation_loss(loss: BCLoss, data: TensorDictBase, batch_size: int) -> floa
     return total / count
 
 
-def per_task_validation_losses(loss: BCLoss, data: TensorDictBase, tasks: list[str],
+def per_task_validation_losses(loss: BCLoss, data: TensorDictBase, tasks: Sequence[str],
                                batch_size: int) -> dict[str, float]:
     """``val/<task>/loss`` for every task of ``data`` (steps tagged with ``task_index``,
     :func:`lift3d_rl.training.multitask.concat_task_demos`)."""
@@ -135,8 +135,9 @@ class BCObjective(Objective):
     def __init__(self, cfg: BCConfig, policy: TensorDictModuleBase, train_data: TensorDictBase,
                  val_data: TensorDictBase, *, env_factory: EnvFactory | None = None) -> None:
         self.cfg, self.env_factory = cfg, env_factory
-        if is_multitask(cfg.env):  # evaluated per task (training/multitask.py)
-            self.metric_names = (*M.BC_METRICS, *M.task_metric_names(task_list(cfg.env)))
+        self.tasks = cfg.env.tasks
+        if len(self.tasks) > 1:  # evaluated per task (training/multitask.py)
+            self.metric_names = (*M.BC_METRICS, *M.task_metric_names(self.tasks))
         self.model = policy
         samples = getattr(policy, "training_samples", None)  # e.g. DP3's history/chunk windows
         if samples is not None:
@@ -174,7 +175,7 @@ class BCObjective(Objective):
                            point_cloud_sample=self.logger is not None)  # for wandb's 3D view
         with autocast(self.step_fn.device, self.cfg.precision):
             results[M.VAL_LOSS] = validation_loss(self.loss, self.val_data, self.batch_size)
-            if is_multitask(self.cfg.env):  # val/<task>/loss
-                results |= per_task_validation_losses(self.loss, self.val_data,
-                                                      task_list(self.cfg.env), self.batch_size)
+            if len(self.tasks) > 1:  # val/<task>/loss
+                results |= per_task_validation_losses(self.loss, self.val_data, self.tasks,
+                                                      self.batch_size)
         return results

@@ -36,7 +36,7 @@ from lift3d_rl.config import EnvConfig, EvalConfig
 from lift3d_rl.envs import make_env
 from lift3d_rl.envs.perturb import active_factors, describe, perturbed_factory
 from lift3d_rl.envs.suite import resolve_env_config
-from lift3d_rl.envs.task_list import is_multitask, task_configs
+from lift3d_rl.envs.task_list import task_configs
 from lift3d_rl.threads import torch_threads
 from lift3d_rl.training import distributed, eval_workers
 from lift3d_rl.training.device import policy_device
@@ -458,7 +458,7 @@ def evaluate(policy: TensorDictModuleBase, env_cfg: EnvConfig, cfg: EvalConfig, 
         For a task list (``env_cfg.task``): the per-task results and their mean
         (:func:`evaluate_tasks`).
     """
-    if is_multitask(env_cfg):  # one policy, several tasks: per-task results and their mean
+    if len(env_cfg.tasks) > 1:  # one policy, several tasks: per-task results and their mean
         return evaluate_tasks(policy, env_cfg, cfg, seeds=seeds, env_factory=env_factory,
                               split_across_ranks=split_across_ranks,
                               point_cloud_sample=point_cloud_sample)

@@ -34,15 +34,7 @@ from lift3d_rl.envs.instructions import task_instructions
 from lift3d_rl.envs.perturb import active_factors, perturbed_factory
 from lift3d_rl.envs.registry import RESOLVED_FIELDS
 from lift3d_rl.envs.suite import get_suite, make_env, resolve_env_config
-from lift3d_rl.envs.task_list import (
-    is_multitask,
-    normalize_tasks,
-    resolve_tasks,
-    task_configs,
-    task_label,
-    task_list,
-    task_problems,
-)
+from lift3d_rl.envs.task_list import settle_task_list, task_configs, task_label
 from lift3d_rl.models.conditioning import UnknownInstructionError, check_instructions
 from lift3d_rl.training.checkpoint import (
     CheckpointMismatchError,
@@ -133,10 +125,9 @@ def evaluation_env(trained: EnvConfig, overrides: Any) -> tuple[EnvConfig, dict[
 
 def _shared_defaults(trained: EnvConfig) -> dict[str, Any]:
     """The suite defaults of the checkpoint's task, or those all its tasks share (a list)."""
-    tasks = task_list(trained) if is_multitask(trained) else [trained.task]
     try:
         suite = get_suite(trained.suite)
-        per_task = [suite.task_defaults(t) for t in tasks]
+        per_task = [suite.task_defaults(t) for t in trained.tasks]
     except (ValueError, TypeError):
         return {}
     return {k: v for k, v in per_task[0].items() if all(d.get(k) == v for d in per_task)}
@@ -159,7 +150,7 @@ def _leaf(key: Any) -> Any:
 
 
 def _shapes(cfg: EnvConfig, env_factory: EnvFactory | None) -> dict[Any, tuple[int, ...]]:
-    if is_multitask(cfg):  # the tasks share one observation layout (policy_env checks it)
+    if len(cfg.tasks) > 1:  # the tasks share one observation layout (policy_env checks it)
         cfg = task_configs(cfg)[0]
     env = (env_factory or make_env)(cfg)
     try:
@@ -250,15 +241,11 @@ def evaluate_checkpoint(cfg: EvalRunConfig, *, env_factory: EnvFactory | None = 
     bc_cfg = _rebuild_config(payload)
     trained = resolve_env_config(bc_cfg.env)
     target, changed = evaluation_env(trained, cfg.env)
-    problems = task_problems(target) if is_multitask(target) else []
-    if not problems and is_multitask(target):  # the defaults its tasks share, or why not
-        try:
-            target = resolve_tasks(normalize_tasks(target))
-        except ValueError as err:
-            problems.append(str(err))
+    # the config boundary: a task list checked, with the defaults its tasks share, or why not
+    target, problems = settle_task_list(target)
     problems = problems or env_problems(target)
     if not problems and "task" in changed:
-        for task in task_list(target):
+        for task in target.tasks:
             try:
                 get_suite(target.suite).task_name(task)
             except ValueError as err:
@@ -278,7 +265,7 @@ def evaluate_checkpoint(cfg: EvalRunConfig, *, env_factory: EnvFactory | None = 
     load_model_state(policy, payload["model"])
     check_compatible(policy, trained, target, env_factory)
     try:  # a task_id policy knows its training tasks only
-        check_instructions(policy, task_instructions(target.suite, task_list(target)))
+        check_instructions(policy, task_instructions(target.suite, list(target.tasks)))
     except UnknownInstructionError as err:
         raise ConfigError([f"env.task={task_label(target)}: {err}"]) from None
     result = evaluate(policy, target, cfg.eval, env_factory=env_factory)

@@ -30,7 +30,7 @@ from lift3d_rl import keys
 from lift3d_rl import metrics as M
 from lift3d_rl.config import DataConfig, EnvConfig
 from lift3d_rl.envs.suite import env_specs
-from lift3d_rl.envs.task_list import is_multitask, task_configs, task_list
+from lift3d_rl.envs.task_list import task_configs
 from lift3d_rl.training.evaluate import EnvFactory
 
 __all__ = [
@@ -57,7 +57,7 @@ def policy_env(env_cfg: EnvConfig, env_factory: EnvFactory | None = None) -> tup
     Raises:
         ValueError: the tasks' action or robot-state sizes differ.
     """
-    if not is_multitask(env_cfg):
+    if len(env_cfg.tasks) == 1:
         return env_cfg, env_specs(env_cfg, env_factory)
     cfgs = task_configs(env_cfg)
     specs = [env_specs(c, env_factory) for c in cfgs]
@@ -116,7 +116,7 @@ def load_task_splits(data_factory: DataFactory, env_cfg: EnvConfig, data_cfg: Da
                      ) -> tuple[TensorDict, TensorDict]:
     """``data_factory(env_cfg, data_cfg)`` for one task; for several, each task's splits
     (collected first if missing, as for one task) concatenated by :func:`concat_task_demos`."""
-    if not is_multitask(env_cfg):
+    if len(env_cfg.tasks) == 1:
         return data_factory(env_cfg, data_cfg)
     cfgs = task_configs(env_cfg)
     names = [c.task for c in cfgs]
@@ -125,7 +125,7 @@ def load_task_splits(data_factory: DataFactory, env_cfg: EnvConfig, data_cfg: Da
             concat_task_demos([p[1] for p in parts], names, "val"))
 
 
-def task_results(rows: Sequence[Mapping[str, Any]], env_cfg: EnvConfig,
+def task_results(rows: Sequence[Mapping[str, Any]], tasks: Sequence[str],
                  checkpoint_epoch: int) -> dict[str, dict[str, Any]]:
     """Per-task outcome of a multi-task run from its metric rows (``summary.json``: ``tasks``).
 
@@ -135,7 +135,7 @@ def task_results(rows: Sequence[Mapping[str, Any]], env_cfg: EnvConfig,
     by the mean over the tasks).
     """
     out: dict[str, dict[str, Any]] = {}
-    for task in task_list(env_cfg):
+    for task in tasks:
         key = M.task_metric(task, M.EVAL_SUCCESS_RATE)
         evals = [(int(float(r[M.EPOCH])), float(r[key])) for r in rows
                  if r.get(key, "") != ""]

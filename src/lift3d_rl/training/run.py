@@ -25,14 +25,7 @@ from lift3d_rl.config import BCConfig, DataConfig, EnvConfig
 from lift3d_rl.data import ensure_demos, load_split
 from lift3d_rl.envs.checks import suite_env_problems
 from lift3d_rl.envs.suite import env_specs, resolve_env_config
-from lift3d_rl.envs.task_list import (
-    is_multitask,
-    normalize_tasks,
-    resolve_tasks,
-    task_label,
-    task_list,
-    task_problems,
-)
+from lift3d_rl.envs.task_list import normalize_tasks, resolve_tasks, task_label, task_problems
 from lift3d_rl.models import make_policy_for_env
 from lift3d_rl.models.policy import count_parameters
 from lift3d_rl.training import checkpoint as ckpt
@@ -68,8 +61,10 @@ def as_bc_config(cfg: Any) -> BCConfig:
         if not isinstance(cfg, BCConfig):
             raise TypeError(
                 f"expected a BCConfig (compose with bc_schema); got {type(cfg).__name__}")
+    # the config boundary of training: past it, cfg.env.task is one name or a checked list
+    # of two or more (code reads cfg.env.tasks)
     env = normalize_tasks(cfg.env)  # a task list: one policy on several tasks
-    if is_multitask(env) or task_problems(env):
+    if len(env.tasks) > 1 or task_problems(env):
         try:  # a bad list, or defaults that differ: validate_config reports it
             env = env if task_problems(env) else resolve_tasks(env)
         except ValueError:
@@ -97,7 +92,7 @@ def make_policy_default(cfg: BCConfig, env_factory: EnvFactory | None = None
             ``lift3d_rl.envs.make_env``, cached per config).
     """
     return make_policy_for_env(cfg.policy, *policy_env(cfg.env, env_factory),
-                               tasks=task_list(cfg.env))
+                               tasks=cfg.env.tasks)
 
 
 def load_demo_splits(env_cfg: EnvConfig, data_cfg: DataConfig) -> tuple[TensorDict, TensorDict]:
@@ -138,7 +133,7 @@ def train(cfg: Any, *, env_factory: EnvFactory | None = None,
     validate_config(cfg)
     if env_factory is None:  # the suite's own envs: unknown task/camera before any work
         raise_problems(suite_env_problems(cfg.env))
-    if is_multitask(cfg.env):  # one observation layout for all tasks, before any work
+    if len(cfg.env.tasks) > 1:  # one observation layout for all tasks, before any work
         policy_env(cfg.env, env_factory)
     start = time.perf_counter()
     run, mode = start_run(cfg)
@@ -171,8 +166,8 @@ def summary(cfg: BCConfig, state: TrainState, policy: torch.nn.Module, wall_s: f
     """What ``summary.json`` holds: best and last success rate, epoch of best, times, sizes."""
     trainable, total = count_parameters(policy)
     d = cfg.data
-    tasks = ({"tasks": task_results(state.rows, cfg.env, state.best_epoch)}
-             if is_multitask(cfg.env) else {})
+    tasks = ({"tasks": task_results(state.rows, cfg.env.tasks, state.best_epoch)}
+             if len(cfg.env.tasks) > 1 else {})
     return {
         "task": cfg.env.task, "camera": cfg.env.camera,
         "encoder": cfg.policy.encoder.name, "backbone": cfg.policy.encoder.backbone,

@@ -37,7 +37,7 @@ from torchrl.envs import Compose, EnvBase, ExplorationType, TransformedEnv, set_
 from lift3d_rl import keys
 from lift3d_rl.config import EnvConfig
 from lift3d_rl.envs.suite import resolve_env_config
-from lift3d_rl.envs.task_list import is_multitask, task_configs
+from lift3d_rl.envs.task_list import task_configs
 from lift3d_rl.envs.transforms import MujocoDepthRender
 from lift3d_rl.threads import torch_threads
 from lift3d_rl.training import eval_workers
@@ -100,7 +100,7 @@ def record_videos(policy: TensorDictModuleBase, env_cfg: EnvConfig, seeds: Seque
     """
     if not seeds:
         return []
-    if is_multitask(env_cfg):
+    if len(env_cfg.tasks) > 1:
         return record_task_videos(policy, env_cfg, seeds, out_dir, stop_on_success=stop_on_success,
                                   env_factory=env_factory, fps=fps)
     factory = env_factory or default_env_factory()
