@@ -134,3 +134,22 @@ def test_the_schemas_import_without_hydra():
             "assert 'hydra' not in sys.modules and 'omegaconf' not in sys.modules")
     subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT,
                    env={**os.environ, "PYTHONPATH": str(ROOT / "src")})
+
+
+@pytest.mark.parametrize("schema", ["BCConfig", "OfflineBCConfig"])
+def test_an_old_runs_saved_config_still_loads(schema):
+    """Checkpoints and run dirs keep configs as plain dicts; one saved before LoRA had its
+    own section, before augmentation and perturbed evaluation, with a task list, loads."""
+    from omegaconf import OmegaConf
+
+    cls = getattr(config, schema)
+    saved = dataclasses.asdict(cls(env=config.EnvConfig(task=["reach", "assembly"])))
+    del saved["augment"], saved["eval"]["perturb"]
+    encoder = saved["policy"]["encoder"]
+    del encoder["lora"], encoder["lifting"], encoder["class_token"], encoder["use_color"]
+    encoder |= {"lora_rank": 2, "lora_alpha": 1.0, "lora_dropout": 0.25}
+    cfg = OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(cls),
+                                              config.upgrade_config_dict(saved)))
+    assert type(cfg) is cls and cfg.env.tasks == ("reach", "assembly")
+    assert (cfg.policy.encoder.lora.rank, cfg.policy.encoder.lora.dropout) == (2, 0.25)
+    assert cfg.policy.encoder.lifting == "mirror" and cfg.augment == config.AugmentConfig()
