@@ -52,6 +52,13 @@ SUBLAYERS: dict[str, tuple[tuple[str, ...], ...]] = {
         ("calibration",),  # one camera
         ("rig",),  # several
     ),
+    "lift3d_rl.config": (
+        ("env", "policy", "evaluation"),  # the sections
+        ("data",),  # data, and the collect recipe's schema (an env + data)
+        ("train",),  # what every training run shares; BCConfig
+        ("offline", "checkpoint_eval", "stage1", "upgrade"),  # the other recipes; old saves
+        ("store",),  # the one hydra registration, over every recipe's schema
+    ),
     "lift3d_rl.envs": (
         ("registry", "gl", "cameras", "info", "transforms"),
         ("benchmark",),

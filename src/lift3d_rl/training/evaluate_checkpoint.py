@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import typing
 import warnings
 from datetime import datetime
 from pathlib import Path
@@ -21,22 +20,21 @@ from typing import Any
 
 from lift3d_rl import keys
 from lift3d_rl.checks import ConfigError
-from lift3d_rl.config import BCConfig, EnvConfig, EvalConfig, upgrade_config_dict
+from lift3d_rl.config import (
+    BCConfig,
+    EnvConfig,
+    EnvOverrides,
+    EvalConfig,
+    EvalRunConfig,
+    upgrade_config_dict,
+)
 from lift3d_rl.disk import MB, check_free_space
 from lift3d_rl.envs.checks import env_problems
 from lift3d_rl.envs.instructions import task_instructions
 from lift3d_rl.envs.perturb import active_factors, perturbed_factory
 from lift3d_rl.envs.registry import RESOLVED_FIELDS
 from lift3d_rl.envs.suite import get_suite, make_env, resolve_env_config
-from lift3d_rl.envs.task_list import (
-    is_multitask,
-    normalize_tasks,
-    resolve_tasks,
-    task_configs,
-    task_label,
-    task_list,
-    task_problems,
-)
+from lift3d_rl.envs.task_list import settle_task_list, task_configs, task_label
 from lift3d_rl.models.conditioning import UnknownInstructionError, check_instructions
 from lift3d_rl.training.checkpoint import (
     CheckpointMismatchError,
@@ -59,44 +57,11 @@ __all__ = [
     "checkpoint_file",
     "evaluate_checkpoint",
     "evaluation_env",
-    "register_eval_config",
 ]
-
-
-def _optional_fields() -> list[tuple[str, Any, Any]]:
-    hints = typing.get_type_hints(EnvConfig)
-    return [(f.name, typing.Optional[hints[f.name]], dataclasses.field(default=None))  # noqa: UP045
-            for f in dataclasses.fields(EnvConfig)]
-
-
-EnvOverrides = dataclasses.make_dataclass("EnvOverrides", _optional_fields())
-EnvOverrides.__doc__ = """Every :class:`~lift3d_rl.config.EnvConfig` field, ``None`` = the
-checkpoint's value (``env.camera=corner2`` on the command line sets one)."""
-
-
-@dataclasses.dataclass
-class EvalRunConfig:
-    """Schema of ``recipes/conf/eval.yaml``."""
-
-    checkpoint: str = "???"  # a ``last.pt`` / ``best.pt``, or a run directory (its best.pt)
-    # (made from EnvConfig's fields at import: mypy cannot see a make_dataclass class)
-    env: EnvOverrides = dataclasses.field(default_factory=EnvOverrides)  # type: ignore[valid-type]
-    eval: EvalConfig = dataclasses.field(default_factory=EvalConfig)
-    device: str = "cpu"
-    # a JSON path, or a directory (existing, or ending in "/") that receives
-    # <ckpt>_<task>_<camera>_<time>.json; default: <run dir>/eval/
-    output: str | None = None
 
 
 class IncompatibleEnvError(ValueError):
     """An ``env.*`` override changes an observation or action shape the policy was built for."""
-
-
-def register_eval_config() -> None:
-    """Store :class:`EvalRunConfig` as ``eval_schema`` in hydra's ConfigStore."""
-    from hydra.core.config_store import ConfigStore
-
-    ConfigStore.instance().store(name="eval_schema", node=EvalRunConfig)
 
 
 def bc_config_from_dict(d: dict[str, Any]) -> BCConfig:
@@ -160,10 +125,9 @@ def evaluation_env(trained: EnvConfig, overrides: Any) -> tuple[EnvConfig, dict[
 
 def _shared_defaults(trained: EnvConfig) -> dict[str, Any]:
     """The suite defaults of the checkpoint's task, or those all its tasks share (a list)."""
-    tasks = task_list(trained) if is_multitask(trained) else [trained.task]
     try:
         suite = get_suite(trained.suite)
-        per_task = [suite.task_defaults(t) for t in tasks]
+        per_task = [suite.task_defaults(t) for t in trained.tasks]
     except (ValueError, TypeError):
         return {}
     return {k: v for k, v in per_task[0].items() if all(d.get(k) == v for d in per_task)}
@@ -186,7 +150,7 @@ def _leaf(key: Any) -> Any:
 
 
 def _shapes(cfg: EnvConfig, env_factory: EnvFactory | None) -> dict[Any, tuple[int, ...]]:
-    if is_multitask(cfg):  # the tasks share one observation layout (policy_env checks it)
+    if len(cfg.tasks) > 1:  # the tasks share one observation layout (policy_env checks it)
         cfg = task_configs(cfg)[0]
     env = (env_factory or make_env)(cfg)
     try:
@@ -277,15 +241,11 @@ def evaluate_checkpoint(cfg: EvalRunConfig, *, env_factory: EnvFactory | None = 
     bc_cfg = _rebuild_config(payload)
     trained = resolve_env_config(bc_cfg.env)
     target, changed = evaluation_env(trained, cfg.env)
-    problems = task_problems(target) if is_multitask(target) else []
-    if not problems and is_multitask(target):  # the defaults its tasks share, or why not
-        try:
-            target = resolve_tasks(normalize_tasks(target))
-        except ValueError as err:
-            problems.append(str(err))
+    # the config boundary: a task list checked, with the defaults its tasks share, or why not
+    target, problems = settle_task_list(target)
     problems = problems or env_problems(target)
     if not problems and "task" in changed:
-        for task in task_list(target):
+        for task in target.tasks:
             try:
                 get_suite(target.suite).task_name(task)
             except ValueError as err:
@@ -305,7 +265,7 @@ def evaluate_checkpoint(cfg: EvalRunConfig, *, env_factory: EnvFactory | None = 
     load_model_state(policy, payload["model"])
     check_compatible(policy, trained, target, env_factory)
     try:  # a task_id policy knows its training tasks only
-        check_instructions(policy, task_instructions(target.suite, task_list(target)))
+        check_instructions(policy, task_instructions(target.suite, list(target.tasks)))
     except UnknownInstructionError as err:
         raise ConfigError([f"env.task={task_label(target)}: {err}"]) from None
     result = evaluate(policy, target, cfg.eval, env_factory=env_factory)
