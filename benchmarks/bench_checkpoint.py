@@ -6,7 +6,7 @@ side by side in this run:
 
 * :func:`atomic_torch_save` of the payload (temp file + rename: what a checkpoint cost
   before digests),
-* :func:`lift3d_rl.training.checkpoint.write_checkpoint` (finite check, digest, free-space
+* :func:`lift3d_rl.runs.checkpoint.write_checkpoint` (finite check, digest, free-space
   check, atomic save),
 * ``torch.load(weights_only=True)`` vs :func:`load_checkpoint` (load + digest + finite check).
 
@@ -27,13 +27,8 @@ import torch
 
 from lift3d_rl.config import EncoderConfig, EnvConfig, PolicyConfig
 from lift3d_rl.models import count_parameters, make_policy
-from lift3d_rl.training.checkpoint import (
-    FORMAT_VERSION,
-    get_rng_state,
-    load_checkpoint,
-    write_checkpoint,
-)
-from lift3d_rl.weights import atomic_torch_save
+from lift3d_rl.runs.checkpoint import get_rng_state, load_checkpoint
+from lift3d_rl.weights import FORMAT_VERSION, atomic_torch_save, write_checkpoint
 
 
 def _best(fn, repeats: int) -> float:

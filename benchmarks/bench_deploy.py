@@ -52,8 +52,8 @@ def compose(name: str, overrides: list[str]):
 
 
 def write_run(model: str, root: Path) -> Path:
-    from lift3d_rl.training.checkpoint import save_checkpoint
-    from lift3d_rl.training.run import make_policy_default
+    from lift3d_rl.runs.checkpoint import save_checkpoint
+    from lift3d_rl.runs.policy import make_policy_default
 
     cfg = compose(*MODELS[model])
     torch.manual_seed(0)

@@ -47,8 +47,8 @@ from torchrl.envs import ParallelEnv  # noqa: E402
 from lift3d_rl import metrics as M  # noqa: E402
 from lift3d_rl.config import EvalConfig  # noqa: E402
 from lift3d_rl.envs import make_env  # noqa: E402
+from lift3d_rl.runs.policy import make_policy_default  # noqa: E402
 from lift3d_rl.training import evaluate  # noqa: E402
-from lift3d_rl.training.run import make_policy_default  # noqa: E402
 
 ev = importlib.import_module("lift3d_rl.training.evaluate")  # the module (not the function)
 

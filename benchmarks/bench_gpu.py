@@ -300,8 +300,8 @@ def bench_ops(args) -> None:
 
 
 def bench_eval_workers(args, device: torch.device) -> None:
+    from lift3d_rl.runs.policy import make_policy_default
     from lift3d_rl.training import evaluate
-    from lift3d_rl.training.run import make_policy_default
 
     cfg = preset("quickstart" if args.reduced else "paper")
     cfg.policy.encoder.pretrained = False

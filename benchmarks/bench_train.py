@@ -17,8 +17,9 @@ from tensordict import TensorDict
 
 from lift3d_rl import keys
 from lift3d_rl.config import BCConfig
+from lift3d_rl.runs.policy import make_policy_default
 from lift3d_rl.training import BCUpdater, make_loss, make_optimizer
-from lift3d_rl.training.run import as_bc_config, make_policy_default
+from lift3d_rl.training.run import as_bc_config
 
 
 def preset(name: str) -> BCConfig:

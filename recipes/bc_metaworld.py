@@ -25,8 +25,8 @@ from omegaconf import DictConfig
 
 from lift3d_rl.config import BCConfig, register_configs
 from lift3d_rl.launchers import quiet_schema_matching_warning
+from lift3d_rl.training.claim import register_output_dir_resolver
 from lift3d_rl.training.recipe import report, run_bc, run_recipe
-from lift3d_rl.training.rundir import register_output_dir_resolver
 
 register_configs()
 register_output_dir_resolver()  # hydra's run dir (its .hydra/ and log) follows run_dir=

@@ -23,9 +23,9 @@ import hydra
 from omegaconf import DictConfig
 
 from lift3d_rl.config import register_configs
+from lift3d_rl.training.claim import register_output_dir_resolver
 from lift3d_rl.training.offline import register_offline_config
 from lift3d_rl.training.recipe import run_recipe
-from lift3d_rl.training.rundir import register_output_dir_resolver
 
 register_configs()
 register_offline_config()

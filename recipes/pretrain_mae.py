@@ -30,9 +30,9 @@ import hydra
 from omegaconf import DictConfig
 
 from lift3d_rl.config import PretrainConfig, register_configs
+from lift3d_rl.training.claim import register_output_dir_resolver
 from lift3d_rl.training.mae import pretrain
 from lift3d_rl.training.recipe import run_recipe
-from lift3d_rl.training.rundir import register_output_dir_resolver
 
 register_configs()
 register_output_dir_resolver()  # hydra's run dir (its .hydra/ and log) follows run_dir=

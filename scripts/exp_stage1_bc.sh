@@ -36,7 +36,7 @@ if [ ! -f "$CTRL" ]; then
   $PY - "$ENC" "$CTRL" <<'PY'
 import sys, torch
 from lift3d_rl.models.backbones import build_backbone, read_state_dict
-from lift3d_rl.training.checkpoint import FORMAT_VERSION, write_checkpoint
+from lift3d_rl.weights import FORMAT_VERSION, write_checkpoint
 from lift3d_rl.training.loop import seed_everything
 seed_everything(0)  # the stage-1 run's seed: the same random init
 own = build_backbone("tiny", keep_patch_embed=True).state_dict()

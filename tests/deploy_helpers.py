@@ -45,8 +45,9 @@ def tiny_config(kind: str, run_dir: Path, **env: Any) -> BCConfig:
 
 def write_checkpoint(kind: str, run_dir: Path, seed: int = 0, **env: Any) -> Path:
     """A random-init checkpoint of ``kind`` at ``run_dir/checkpoints/best.pt``; returns run_dir."""
-    from lift3d_rl.training import checkpoint as ckpt
-    from lift3d_rl.training.run import as_bc_config, make_policy_default
+    from lift3d_rl.runs import checkpoint as ckpt
+    from lift3d_rl.runs.policy import make_policy_default
+    from lift3d_rl.training.run import as_bc_config
 
     cfg = as_bc_config(tiny_config(kind, run_dir, **env))
     torch.manual_seed(seed)

@@ -18,8 +18,10 @@ from lift3d_rl.config import BCConfig, EncoderConfig, EnvConfig, EvalConfig, reg
 from lift3d_rl.envs import env_specs, make_env, task_gym
 from lift3d_rl.envs.adroit import unwrap_adroit
 from lift3d_rl.models.encoders import ENCODERS
-from lift3d_rl.training import RunDir, evaluate, load_checkpoint
-from lift3d_rl.training.run import as_bc_config, make_policy_default
+from lift3d_rl.runs import RunDir, load_checkpoint
+from lift3d_rl.runs.policy import make_policy_default
+from lift3d_rl.training import evaluate
+from lift3d_rl.training.run import as_bc_config
 
 pytestmark = pytest.mark.mujoco
 

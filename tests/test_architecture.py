@@ -35,6 +35,8 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("envs", ("lift3d_rl.envs",)),
     ("data", ("lift3d_rl.data",)),
     ("models", ("lift3d_rl.models",)),
+    # a run on disk -> its config and its module: what training writes and the rest reads
+    ("runs", ("lift3d_rl.runs",)),
     ("training", ("lift3d_rl.training",)),
     ("reporting", ("lift3d_rl.reporting",)),
     # a trained policy out: load a run and act (deploy), serve it to a robot process (serve)
@@ -75,10 +77,14 @@ SUBLAYERS: dict[str, tuple[tuple[str, ...], ...]] = {
         ("policy",),
         ("checks",),  # the policy section of a config, over every registry
     ),
+    "lift3d_rl.runs": (
+        ("checkpoint", "config", "device", "rundir"),
+        ("policy",),  # built from a config, its weights from a checkpoint
+    ),
     "lift3d_rl.training": (
-        ("augment", "checkpoint", "device", "distributed", "eval_output", "eval_workers",
-         "logger", "mae_grid", "plots"),
-        ("evaluate", "optim", "rundir"),
+        ("augment", "device", "distributed", "eval_output", "eval_workers", "logger",
+         "mae_grid", "plots"),
+        ("claim", "evaluate", "optim"),
         ("checks", "resume_checks", "video"),
         ("loop", "multitask"),
         ("mae", "task_balance"),
@@ -93,6 +99,16 @@ SUBLAYERS: dict[str, tuple[tuple[str, ...], ...]] = {
         ("curves",),
         ("tables",),  # build_tables, write_outputs
     ),
+}
+
+
+# Upward imports that wait for a move on another branch, each with what ends it (the layer,
+# loop and deploy checks skip them); a test fails once an entry is gone from the code, so
+# the list cannot outlive its reason.
+PENDING_UPWARD: dict[tuple[str, str], str] = {
+    ("lift3d_rl.runs.config", "lift3d_rl.training.offline"):
+        "OfflineBCConfig, the schema offline_config_from_dict reads, moves to lift3d_rl.config "
+        "(branch configs); then import it from there and drop this entry",
 }
 
 
@@ -152,6 +168,7 @@ def test_a_new_module_has_no_layer_until_listed():
     assert _layer("lift3d_rl") == 0 and _layer("lift3d_rl.keys") == 0
     assert _layer("lift3d_rl.envs.zz_new") == [n for n, _ in LAYERS].index("envs")
     assert _layer("lift3d_rl.serve.zz_new") == [n for n, _ in LAYERS].index("deploy")
+    assert _layer("lift3d_rl.runs.zz_new") == [n for n, _ in LAYERS].index("runs")
     for package in SUBLAYERS:
         assert _floor(package, f"{package}.zz_new") is None
 
@@ -167,8 +184,46 @@ def test_no_lower_layer_imports_a_higher_one(graph):
         f"{a} ({names[_layer(a)]}) imports {b} ({names[_layer(b)]}) at {_where(graph, a, b)}"
         for a, b in _imports(graph)
         if _layer(a) is not None and _layer(b) is not None and _layer(a) < _layer(b)
+        and (a, b) not in PENDING_UPWARD
     ]
     assert not upward, "imports from a lower layer up:\n  " + "\n  ".join(upward)
+
+
+def test_pending_upward_imports_still_exist(graph):
+    stale = sorted(pair for pair in PENDING_UPWARD if pair not in set(_imports(graph)))
+    assert not stale, f"drop these entries of PENDING_UPWARD, their imports are gone: {stale}"
+
+
+def _reached(edges: Iterable[tuple[str, str]], start: Iterable[str]) -> set[str]:
+    """Every module imported, directly or through others, by a module of ``start``."""
+    adj: dict[str, list[str]] = {}
+    for a, b in edges:
+        adj.setdefault(a, []).append(b)
+    seen: set[str] = set()
+    todo = list(start)
+    while todo:
+        for b in adj.get(todo.pop(), []):
+            if b not in seen:
+                seen.add(b)
+                todo.append(b)
+    return seen
+
+
+def test_reached_follows_chains():
+    assert _reached([("a", "b"), ("b", "c"), ("d", "a")], ["a"]) == {"b", "c"}
+
+
+@pytest.mark.parametrize("package", ["lift3d_rl.deploy", "lift3d_rl.serve"])
+def test_deploy_and_serve_import_nothing_from_training(graph, package):
+    # a policy on a robot needs a run's files (lift3d_rl.runs), never the trainer: not
+    # directly, and not through the modules it imports
+    edges = [e for e in _imports(graph) if e not in PENDING_UPWARD]
+    direct = sorted(f"{a} imports {b} at {_where(graph, a, b)}" for a, b in edges
+                    if _matches(a, package) and _matches(b, "lift3d_rl.training"))
+    assert not direct, f"{package} imports the trainer:\n  " + "\n  ".join(direct)
+    reached = _reached(edges, [m for m in graph.modules if _matches(m, package)])
+    trainer = sorted(m for m in reached if _matches(m, "lift3d_rl.training"))
+    assert not trainer, f"{package} reaches the trainer through its imports: {trainer}"
 
 
 @pytest.mark.parametrize("package", sorted(SUBLAYERS))
@@ -237,7 +292,7 @@ def test_cycle_finder_finds_a_loop():
 
 
 def test_no_import_loops(graph):
-    loops = _cycles(_imports(graph))
+    loops = _cycles([e for e in _imports(graph) if e not in PENDING_UPWARD])
     assert not loops, "import loops (each line: modules that import each other):\n  " + \
         "\n  ".join(" <-> ".join(c) for c in loops)
 

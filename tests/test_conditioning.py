@@ -277,7 +277,7 @@ def test_conditioned_checkpoint_evaluates_per_task_and_on_a_new_task(tmp_path, c
                                                                      clip_dir):
     from lift3d_rl import metrics as M
     from lift3d_rl.checks import ConfigError
-    from lift3d_rl.training import RunDir
+    from lift3d_rl.runs import RunDir
     from lift3d_rl.training.evaluate_checkpoint import EvalRunConfig, evaluate_checkpoint
     from lift3d_rl.training.logger import read_metrics_csv
 
@@ -301,10 +301,10 @@ def test_conditioned_checkpoint_evaluates_per_task_and_on_a_new_task(tmp_path, c
 
 
 def test_old_checkpoints_without_the_fields_still_load(tmp_path):
-    from lift3d_rl.training import load_checkpoint
-    from lift3d_rl.training.checkpoint import load_model_state
-    from lift3d_rl.training.evaluate_checkpoint import bc_config_from_dict
-    from lift3d_rl.training.run import make_policy_default
+    from lift3d_rl.runs import load_checkpoint
+    from lift3d_rl.runs.checkpoint import load_model_state
+    from lift3d_rl.runs.config import bc_config_from_dict
+    from lift3d_rl.runs.policy import make_policy_default
 
     cfg, _ = _run(tmp_path, "none", None, **{"data.balance_tasks": False})
     payload = load_checkpoint(f"{cfg.run_dir}/checkpoints/best.pt")

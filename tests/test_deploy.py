@@ -22,7 +22,7 @@ from lift3d_rl.deploy import (
     ObservationError,
     load_policy,
 )
-from lift3d_rl.training import checkpoint as ckpt
+from lift3d_rl.runs import checkpoint as ckpt
 from lift3d_rl.weights import CheckpointCorruptedError
 
 pytestmark = pytest.mark.mujoco

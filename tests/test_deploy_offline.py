@@ -32,8 +32,8 @@ from lift3d_rl.data.recordings import (
 )
 from lift3d_rl.data.recordings.actions import ActionLayout, attach_action_stats
 from lift3d_rl.deploy import CalibrationMismatchError, ObservationError, load_policy
-from lift3d_rl.training.checkpoint import load_checkpoint
-from lift3d_rl.training.offline import DEPLOYMENT, OfflineBCConfig, train_offline
+from lift3d_rl.runs.checkpoint import DEPLOYMENT, load_checkpoint
+from lift3d_rl.training.offline import OfflineBCConfig, train_offline
 from lift3d_rl.weights import INTEGRITY_KEY, write_checkpoint
 
 

@@ -353,8 +353,8 @@ def toy_episode_data(env_cfg, data_cfg):
 
 
 def test_dp3_trains_with_its_diffusion_loss_through_the_bc_loop(tmp_path):
+    from lift3d_rl.runs.checkpoint import load_checkpoint
     from lift3d_rl.training import train
-    from lift3d_rl.training.checkpoint import load_checkpoint
 
     cfg = toys.tiny_bc_config(tmp_path, **{"policy.name": "diffusion", "torch_threads": 1,
                                            "policy.encoder.name": "dp3_encoder",

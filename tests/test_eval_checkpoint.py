@@ -18,8 +18,9 @@ from test_training_rundir import QUICK, TOYS
 from test_training_toys import make_toy_env, tiny_bc_config
 
 from lift3d_rl.checks import ConfigError
-from lift3d_rl.training import RunDir, train
-from lift3d_rl.training import checkpoint as ckpt
+from lift3d_rl.runs import RunDir
+from lift3d_rl.runs import checkpoint as ckpt
+from lift3d_rl.training import train
 from lift3d_rl.training.evaluate_checkpoint import (
     EvalRunConfig,
     IncompatibleEnvError,
@@ -113,7 +114,7 @@ def test_unknown_task_override_is_a_config_error(run, tmp_path):
 def test_pretrained_run_evaluates_offline_without_cache(tmp_path, monkeypatch):
     """The checkpoint says pretrained=true and names a stage-1 file that is gone: the
     evaluation rebuilds the encoder without either (the weights are in the checkpoint)."""
-    from lift3d_rl.training.run import make_policy_default
+    from lift3d_rl.runs.policy import make_policy_default
 
     cfg = tiny_bc_config(tmp_path, **QUICK)
     cfg.env.num_points = 16

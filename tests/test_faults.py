@@ -39,15 +39,18 @@ from lift3d_rl.config import EnvConfig
 from lift3d_rl.data import DatasetMismatchError, load_split, storage
 from lift3d_rl.disk import DiskFullError
 from lift3d_rl.envs.transforms import CropBox, FarthestPointSample, NormalizePointCloud
-from lift3d_rl.training import RunDir, claim_run_dir, train
-from lift3d_rl.training import checkpoint as ckpt
-from lift3d_rl.training.checkpoint import (
-    CheckpointMismatchError,
-)
+from lift3d_rl.runs import RunDir
+from lift3d_rl.runs import checkpoint as ckpt
+from lift3d_rl.training import claim_run_dir, train
 from lift3d_rl.training.checks import check_bc_config
 from lift3d_rl.training.evaluate_checkpoint import EvalRunConfig, evaluate_checkpoint
 from lift3d_rl.training.logger import read_metrics_csv
-from lift3d_rl.weights import CheckpointCorruptedError, NonFiniteWeightsError, payload_digest
+from lift3d_rl.weights import (
+    CheckpointCorruptedError,
+    CheckpointMismatchError,
+    NonFiniteWeightsError,
+    payload_digest,
+)
 
 
 class ExpensiveWorkStarted(AssertionError):
@@ -563,7 +566,7 @@ def test_a_default_dir_just_created_by_another_process_is_not_shared(tmp_path, m
     monkeypatch.chdir(tmp_path)
     root = tmp_path / "runs" / "e" / "same-microsecond"
     root.mkdir(parents=True)  # the other process's mkdir; its lock does not exist yet
-    monkeypatch.setattr("lift3d_rl.training.rundir.default_run_root", lambda name: root)
+    monkeypatch.setattr("lift3d_rl.training.claim.default_run_root", lambda name: root)
     run, mode = claim_run_dir(None, None, False, "e")
     try:
         assert mode == "fresh" and run.root == root.with_name("same-microsecond-1")
@@ -572,7 +575,7 @@ def test_a_default_dir_just_created_by_another_process_is_not_shared(tmp_path, m
 
 
 def _claim_in_child(root: str, barrier, queue) -> None:
-    import lift3d_rl.training.rundir as rundir
+    import lift3d_rl.training.claim as rundir
 
     rundir.default_run_root = lambda name: Path(root)
     barrier.wait()

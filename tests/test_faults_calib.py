@@ -394,7 +394,7 @@ def test_a_pickled_module_or_bare_state_dict_is_not_our_checkpoint(tmp_path):
     import torch
 
     from lift3d_rl.deploy import load_policy
-    from lift3d_rl.training.checkpoint import CheckpointMismatchError
+    from lift3d_rl.weights import CheckpointMismatchError
 
     torch.save(torch.nn.Linear(3, 2), tmp_path / "linear.pt")
     with pytest.raises(CheckpointMismatchError, match=r"linear.pt is not a lift3d_rl checkpoint: "
@@ -431,7 +431,7 @@ def _stage1_run(root):
 @pytest.mark.parametrize("given", ["encoder.pt", "best.pt", "run_dir"])
 def test_a_stage1_checkpoint_or_run_given_to_deploy_says_what_to_pass(tmp_path, given):
     from lift3d_rl.deploy import load_policy
-    from lift3d_rl.training.checkpoint import CheckpointMismatchError
+    from lift3d_rl.weights import CheckpointMismatchError
 
     run = _stage1_run(tmp_path / "mae")
     path = run if given == "run_dir" else run / "checkpoints" / given
@@ -447,8 +447,7 @@ def test_a_lift3d_file_without_a_policy_is_named(tmp_path):
     import torch
 
     from lift3d_rl.deploy import load_policy
-    from lift3d_rl.training.checkpoint import CheckpointMismatchError
-    from lift3d_rl.weights import FORMAT_VERSION, write_checkpoint
+    from lift3d_rl.weights import FORMAT_VERSION, CheckpointMismatchError, write_checkpoint
 
     write_checkpoint({"format_version": FORMAT_VERSION, "model": {"w": torch.zeros(1)}},
                      tmp_path / "weights.pt")

@@ -23,7 +23,8 @@ from torchrl.envs.transforms import Transform
 
 from lift3d_rl.checks import ConfigError
 from lift3d_rl.config import CameraShiftConfig, EvalConfig, PerturbConfig, register_configs
-from lift3d_rl.training import RunDir, load_checkpoint, train
+from lift3d_rl.runs import RunDir, load_checkpoint
+from lift3d_rl.training import train
 from lift3d_rl.training.checks import check_eval_config, eval_problems
 from lift3d_rl.training.evaluate_checkpoint import register_eval_config
 from lift3d_rl.training.offline import (

@@ -296,7 +296,7 @@ def test_stage1_mae_shares_the_lora_config():
 
 def test_configs_saved_before_lora_had_its_section_still_load():
     from lift3d_rl.config import BCConfig
-    from lift3d_rl.training.evaluate_checkpoint import bc_config_from_dict
+    from lift3d_rl.runs.config import bc_config_from_dict
 
     old = {"policy": {"encoder": {"update": "lora", "lora_rank": 8, "lora_alpha": 16.0,
                                   "lora_dropout": 0.1}}}
@@ -320,7 +320,7 @@ def test_an_old_checkpoint_config_upgrades_to_the_model_it_trained():
     import dataclasses
 
     from lift3d_rl.config import BCConfig, upgrade_config_dict
-    from lift3d_rl.training.checkpoint import config_differences
+    from lift3d_rl.runs.checkpoint import config_differences
 
     saved = dataclasses.asdict(BCConfig())
     saved["policy"]["encoder"] = dict(ENCODER_BEFORE)

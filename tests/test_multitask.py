@@ -26,9 +26,11 @@ from lift3d_rl.envs.task_list import (
     task_problems,
 )
 from lift3d_rl.reporting import build_tables, load_run, load_runs
-from lift3d_rl.training import RunDir, load_checkpoint, train
+from lift3d_rl.runs import RunDir, load_checkpoint
+from lift3d_rl.runs.policy import policy_env
+from lift3d_rl.training import train
 from lift3d_rl.training.logger import read_metrics_csv
-from lift3d_rl.training.multitask import concat_task_demos, policy_env
+from lift3d_rl.training.multitask import concat_task_demos
 
 TASKS = ["reach", "button-press"]
 TOYS = dict(env_factory=make_toy_env, policy_factory=toy_policy_factory)
@@ -161,7 +163,7 @@ def test_multitask_run_logs_per_task_and_resumes(tmp_path):
 
 
 def test_resume_with_other_tasks_is_refused(tmp_path):
-    from lift3d_rl.training import CheckpointMismatchError
+    from lift3d_rl.weights import CheckpointMismatchError
 
     cfg = multi_cfg(tmp_path, **{"optim.max_steps": 2, "eval.episodes": 1, "eval.videos": 0})
     train(cfg, **TOYS, data_factory=task_data_factory)

@@ -126,7 +126,7 @@ def test_batched_fps_maps_indices_through_the_valid_rows(num_points):
 
 
 def test_current_format_checkpoint_without_its_digest_is_refused(tmp_path):
-    from lift3d_rl.training import checkpoint as ckpt
+    from lift3d_rl.runs import checkpoint as ckpt
     from lift3d_rl.weights import CheckpointCorruptedError, load_weights_file
 
     model = torch.nn.Linear(3, 2)
@@ -197,7 +197,8 @@ def test_bc_resume_continues_the_cosine_schedule(tmp_path):
     )
 
     from lift3d_rl import metrics as M
-    from lift3d_rl.training import RunDir, load_checkpoint, train
+    from lift3d_rl.runs import RunDir, load_checkpoint
+    from lift3d_rl.training import train
     from lift3d_rl.training.logger import read_metrics_csv
 
     toys = dict(env_factory=make_toy_env, policy_factory=toy_policy_factory,
@@ -304,8 +305,8 @@ def test_dp3_checkpoint_carries_the_training_splits_normaliser_statistics(tmp_pa
     from test_diffusion_policy import tiny, toy_episode_data
 
     from lift3d_rl.models.diffusion import LimitsNormalizer
+    from lift3d_rl.runs.checkpoint import load_checkpoint
     from lift3d_rl.training import train
-    from lift3d_rl.training.checkpoint import load_checkpoint
 
     def data_factory(env_cfg, data_cfg):
         train_steps, val_steps = toy_episode_data(env_cfg, data_cfg)

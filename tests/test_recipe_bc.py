@@ -15,7 +15,7 @@ from hydra.errors import ConfigCompositionException, MissingConfigException
 
 from lift3d_rl import metrics as M
 from lift3d_rl.config import register_configs
-from lift3d_rl.training import RunDir, load_checkpoint
+from lift3d_rl.runs import RunDir, load_checkpoint
 from lift3d_rl.training.logger import read_metrics_csv
 from lift3d_rl.training.run import as_bc_config
 

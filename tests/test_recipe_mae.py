@@ -12,7 +12,7 @@ from test_recipe_bc import _compose, _recipe
 
 from lift3d_rl import metrics as M
 from lift3d_rl.data.frames.store import write_frames
-from lift3d_rl.training import RunDir, load_checkpoint
+from lift3d_rl.runs import RunDir, load_checkpoint
 from lift3d_rl.training.logger import read_metrics_csv
 from lift3d_rl.training.mae import as_pretrain_config
 

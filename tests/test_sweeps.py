@@ -26,8 +26,8 @@ from lift3d_rl.launchers import (
     check_launcher_config,
     quiet_schema_matching_warning,
 )
-from lift3d_rl.training import RunDir
-from lift3d_rl.training.checkpoint import RESUMABLE_KEYS, flatten_config
+from lift3d_rl.runs import RunDir
+from lift3d_rl.runs.checkpoint import RESUMABLE_KEYS, flatten_config
 from lift3d_rl.training.logger import read_metrics_csv
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -10,8 +10,7 @@ import pytest
 import torch
 
 from lift3d_rl.config import BCConfig
-from lift3d_rl.training.checkpoint import (
-    CheckpointMismatchError,
+from lift3d_rl.runs.checkpoint import (
     check_config_matches,
     get_rng_state,
     load_checkpoint,
@@ -20,6 +19,7 @@ from lift3d_rl.training.checkpoint import (
     save_checkpoint,
     set_rng_state,
 )
+from lift3d_rl.weights import CheckpointMismatchError
 
 
 def _model(width=8):

@@ -11,7 +11,7 @@ import torch.multiprocessing as mp
 from test_training_toys import make_toy_env, tiny_bc_config, toy_data_factory, toy_policy_factory
 
 from lift3d_rl import metrics as M
-from lift3d_rl.training import RunDir, load_checkpoint
+from lift3d_rl.runs import RunDir, load_checkpoint
 from lift3d_rl.training.logger import read_metrics_csv
 
 

@@ -10,8 +10,10 @@ import torch
 from test_training_toys import make_toy_env, tiny_bc_config, toy_data_factory, toy_policy_factory
 
 from lift3d_rl.config import OptimConfig
-from lift3d_rl.training import GradientStep, load_checkpoint, make_optimizer, train
-from lift3d_rl.training.device import autocast, compile_policy, resolve_device
+from lift3d_rl.runs import load_checkpoint
+from lift3d_rl.runs.device import resolve_device
+from lift3d_rl.training import GradientStep, make_optimizer, train
+from lift3d_rl.training.device import autocast, compile_policy
 from lift3d_rl.training.evaluate import evaluate
 from lift3d_rl.training.logger import read_metrics_csv
 

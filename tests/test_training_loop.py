@@ -16,14 +16,10 @@ from test_training_toys import (
 
 from lift3d_rl import keys
 from lift3d_rl import metrics as M
-from lift3d_rl.training import (
-    CheckpointMismatchError,
-    NonFiniteLossError,
-    RunDir,
-    load_checkpoint,
-    train,
-)
+from lift3d_rl.runs import RunDir, load_checkpoint
+from lift3d_rl.training import NonFiniteLossError, train
 from lift3d_rl.training.logger import read_metrics_csv
+from lift3d_rl.weights import CheckpointMismatchError
 
 TOYS = dict(env_factory=make_toy_env, policy_factory=toy_policy_factory,
             data_factory=toy_data_factory)

@@ -28,7 +28,7 @@ from lift3d_rl.data.lerobot.recordings import import_lerobot
 from lift3d_rl.data.lerobot.writer import write_lerobot
 from lift3d_rl.data.recordings import ImportSettings, RecordedEpisode, load_real_dataset
 from lift3d_rl.data.recordings.actions import ActionLayout, action_stats_from_state_dict
-from lift3d_rl.training.checkpoint import load_checkpoint
+from lift3d_rl.runs.checkpoint import load_checkpoint
 from lift3d_rl.training.offline import REPLAY_PLOT, OfflineBCConfig, train_offline
 
 pytest.importorskip("pyarrow")

@@ -11,19 +11,10 @@ from tensordict import TensorDict
 from test_training_toys import make_toy_env, tiny_bc_config, toy_data_factory, toy_policy_factory
 
 from lift3d_rl.config import LoggerConfig, OptimConfig, RunConfig
-from lift3d_rl.training import (
-    GradientStep,
-    Objective,
-    RunDir,
-    RunDirError,
-    claim_run_dir,
-    fit,
-    load_checkpoint,
-    make_optimizer,
-    train,
-)
+from lift3d_rl.runs import RunDir, RunDirError, load_checkpoint
+from lift3d_rl.training import GradientStep, Objective, claim_run_dir, fit, make_optimizer, train
+from lift3d_rl.training.claim import default_run_root
 from lift3d_rl.training.logger import read_metrics_csv
-from lift3d_rl.training.rundir import default_run_root
 
 TOYS = dict(env_factory=make_toy_env, policy_factory=toy_policy_factory,
             data_factory=toy_data_factory)
@@ -77,7 +68,7 @@ def test_default_run_dirs_are_unique(tmp_path, monkeypatch):
     (run_a.checkpoints).mkdir(parents=True)
     run_a.last.write_bytes(b"x")  # a run wrote results there
     run_a.release()
-    monkeypatch.setattr("lift3d_rl.training.rundir.default_run_root", lambda name: run_a.root)
+    monkeypatch.setattr("lift3d_rl.training.claim.default_run_root", lambda name: run_a.root)
     run_b, mode = claim_run_dir(None, None, False, "e")
     assert mode == "fresh" and run_b.root == run_a.root.with_name(run_a.root.name + "-1")
     run_b.release()

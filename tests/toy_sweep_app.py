@@ -21,7 +21,7 @@ from test_training_toys import make_toy_env, toy_data_factory, toy_policy_factor
 
 from lift3d_rl.config import register_configs
 from lift3d_rl.launchers import quiet_schema_matching_warning
-from lift3d_rl.training.rundir import register_output_dir_resolver
+from lift3d_rl.training.claim import register_output_dir_resolver
 
 register_configs()
 register_output_dir_resolver()

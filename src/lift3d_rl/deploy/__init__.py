@@ -18,14 +18,9 @@ from __future__ import annotations
 from lift3d_rl.deploy.actions import ActionGroup, ActionMeaning
 from lift3d_rl.deploy.calibration import CONVENTIONS, CalibratedCamera, Calibration
 from lift3d_rl.deploy.load import load_policy
+from lift3d_rl.deploy.observation import OBSERVATION_KEYS, ObservationError
 from lift3d_rl.deploy.offline import RecordedPolicy
-from lift3d_rl.deploy.policy import (
-    OBSERVATION_KEYS,
-    ActResult,
-    CalibrationMismatchError,
-    DeployedPolicy,
-    ObservationError,
-)
+from lift3d_rl.deploy.policy import ActResult, CalibrationMismatchError, DeployedPolicy
 
 __all__ = [
     "CONVENTIONS",

@@ -9,7 +9,6 @@ the recording's setup (:mod:`lift3d_rl.deploy.offline`).
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from collections.abc import Mapping
 from pathlib import Path
@@ -17,26 +16,23 @@ from typing import Any
 
 import torch
 
+from lift3d_rl.data.recordings.actions import action_stats_from_state_dict, attach_action_stats
 from lift3d_rl.deploy.actions import ActionGroup, ActionMeaning, action_meaning
-from lift3d_rl.deploy.calibration import Calibration, as_calibration
+from lift3d_rl.deploy.calibration import Calibration
 from lift3d_rl.deploy.offline import is_offline_payload, load_offline_policy
 from lift3d_rl.deploy.policy import DeployedPolicy
 from lift3d_rl.envs import camera_from_mujoco, make_env
 from lift3d_rl.envs.cameras import PinholeCamera, camera_id
 from lift3d_rl.envs.stack import task_gym
 from lift3d_rl.envs.suite import resolve_env_config
-from lift3d_rl.training.checkpoint import (
-    CheckpointMismatchError,
-    load_checkpoint,
-    load_model_state,
-)
-from lift3d_rl.training.device import resolve_device
-from lift3d_rl.training.evaluate_checkpoint import bc_config_from_dict, checkpoint_file
-from lift3d_rl.training.multitask import policy_env
-from lift3d_rl.training.resume_checks import stage1_problem
-from lift3d_rl.training.run import make_policy_default
+from lift3d_rl.runs.checkpoint import load_checkpoint, stage1_problem
+from lift3d_rl.runs.config import bc_config_from_dict, without_weight_sources
+from lift3d_rl.runs.device import resolve_device
+from lift3d_rl.runs.policy import make_policy_default, policy_env, restore_policy
+from lift3d_rl.runs.rundir import checkpoint_file
+from lift3d_rl.weights import CheckpointMismatchError
 
-__all__ = ["ACTION_STATS", "CALIBRATION_FILE", "load_policy"]
+__all__ = ["CALIBRATION_FILE", "load_policy"]
 
 CALIBRATION_FILE = "calibration.json"  # a run directory's camera (imported datasets)
 
@@ -86,24 +82,6 @@ def _sim_camera(env_cfg: Any, env_factory: Any) -> tuple[Any, bool, Any]:
     return cam, moves, meaning_src
 
 
-ACTION_STATS = "action_normalizer"  # per-dimension action statistics in a model state dict
-
-
-class _ActionStats(torch.nn.Module):
-    """Holds a checkpoint's action statistics (``offset``, ``scale`` buffers) on the model,
-    so its state dict loads strictly; the policy still outputs normalised actions."""
-
-    def __init__(self, offset: torch.Tensor, scale: torch.Tensor) -> None:
-        super().__init__()
-        self.register_buffer("offset", offset.detach().clone())
-        self.register_buffer("scale", scale.detach().clone())
-
-
-def _action_stats(state: Mapping[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor] | None:
-    off, scale = state.get(f"{ACTION_STATS}.offset"), state.get(f"{ACTION_STATS}.scale")
-    return None if off is None or scale is None else (off, scale)
-
-
 _ROBOT_STATE_DOCS = {
     "metaworld": "end-effector (TCP) xyz in metres, world frame, + gripper opening in [0, 1]",
     "adroit": "arm + hand joint positions (rad; the arm's slides in m), the env's order",
@@ -148,19 +126,25 @@ def load_policy(path: str | Path, *, device: str | torch.device = "cpu",
         return load_offline_policy(ckpt, payload, device=device, calibration=calibration,
                                    accept_calibration=accept_calibration, seed=seed,
                                    torch_threads=torch_threads)
-    bc_cfg = bc_config_from_dict(payload["config"])
-    enc = dataclasses.replace(bc_cfg.policy.encoder, pretrained=False, checkpoint=None)
-    bc_cfg = dataclasses.replace(bc_cfg, policy=dataclasses.replace(bc_cfg.policy, encoder=enc))
+    policy = _load_sim_policy(ckpt, payload, device=device, seed=seed,
+                              torch_threads=torch_threads,
+                              accept_calibration=accept_calibration, env_factory=env_factory)
+    if calibration is not None:
+        policy.use_calibration(calibration, accept_calibration)
+    return policy
+
+
+def _load_sim_policy(ckpt: Path, payload: Mapping[str, Any], *, device: str | torch.device,
+                     seed: int | None, torch_threads: int | None, accept_calibration: bool,
+                     env_factory: Any) -> DeployedPolicy:
+    """The policy of a run on a simulator: its env gives the specs, camera and actions."""
+    bc_cfg = without_weight_sources(bc_config_from_dict(payload["config"]))
     dev = resolve_device(str(device))
     module = make_policy_default(bc_cfg, env_factory)
-    stats = _action_stats(payload["model"])
+    stats = action_stats_from_state_dict(payload["model"])
     if stats is not None:  # trained on normalised actions: keep the stats with the model
-        module.add_module(ACTION_STATS, _ActionStats(*stats))
-    module = module.to(dev)
-    load_model_state(module, payload["model"])
-    module.eval()
-    if seed is not None and hasattr(module, "diffusion"):
-        module.diffusion.generator = torch.Generator(dev).manual_seed(int(seed))
+        attach_action_stats(module, stats)
+    module = restore_policy(module, payload["model"], dev, seed)
     env_cfg, specs = policy_env(bc_cfg.env, env_factory)
     env_cfg = resolve_env_config(env_cfg)
     cam, moves, raw = _sim_camera(env_cfg, env_factory)
@@ -170,22 +154,20 @@ def load_policy(path: str | Path, *, device: str | torch.device = "cpu",
     meaning = action_meaning(env_cfg.suite, raw, specs.action_dim, specs.action_low,
                              specs.action_high)
     if stats is not None:
-        meaning = ActionMeaning(
-            specs.action_dim, -math.inf, math.inf,
-            "the policy outputs actions normalised with the training data's per-dimension "
-            "statistics; physical = offset + scale * action, in the dataset's units",
-            (ActionGroup("action", 0, specs.action_dim, "dataset units",
-                         "the recorded action's dimensions"),),
-            tuple(float(x) for x in stats[1].reshape(-1)),
-            tuple(float(x) for x in stats[0].reshape(-1)))
-    policy = DeployedPolicy(
+        meaning = _normalised_meaning(specs.action_dim, *stats)
+    return DeployedPolicy(
         module, config=bc_cfg, env_cfg=env_cfg, specs=specs, checkpoint=ckpt, camera=run_camera,
         camera_moves=moves, actions=meaning,
         robot_state_doc=_ROBOT_STATE_DOCS.get(env_cfg.suite, "the run's robot state"),
         device=dev, torch_threads=torch_threads, accept_calibration=accept_calibration)
-    if calibration is not None:
-        given = as_calibration(calibration)
-        policy._check(given, accept_calibration)
-        policy.camera = given
-        policy._accepted.append(given)
-    return policy
+
+
+def _normalised_meaning(dim: int, offset: torch.Tensor, scale: torch.Tensor) -> ActionMeaning:
+    """The actions of a policy trained on normalised actions: ``offset + scale * action``."""
+    return ActionMeaning(
+        dim, -math.inf, math.inf,
+        "the policy outputs actions normalised with the training data's per-dimension "
+        "statistics; physical = offset + scale * action, in the dataset's units",
+        (ActionGroup("action", 0, dim, "dataset units", "the recorded action's dimensions"),),
+        tuple(float(x) for x in scale.reshape(-1)),
+        tuple(float(x) for x in offset.reshape(-1)))

@@ -17,7 +17,6 @@ Examples:
 
 from __future__ import annotations
 
-import dataclasses
 import json
 from collections.abc import Mapping
 from pathlib import Path
@@ -35,22 +34,22 @@ from lift3d_rl.data.recordings.actions import action_stats_from_state_dict, atta
 from lift3d_rl.data.storage import DatasetError, read_metadata
 from lift3d_rl.deploy.actions import recorded_action_meaning
 from lift3d_rl.deploy.calibration import Calibration, as_calibration
-from lift3d_rl.deploy.policy import (
+from lift3d_rl.deploy.observation import (
     DEPTH,
     POINT_CLOUD,
     ROBOT_STATE,
-    CalibrationMismatchError,
-    DeployedPolicy,
     ObservationError,
     depth_array,
     list_shapes,
 )
+from lift3d_rl.deploy.policy import CalibrationMismatchError, DeployedPolicy
 from lift3d_rl.envs.cameras import PinholeCamera
 from lift3d_rl.models import make_policy_for_env
 from lift3d_rl.models.checks import COLOR_ENCODERS
-from lift3d_rl.training.checkpoint import load_model_state
-from lift3d_rl.training.device import resolve_device
-from lift3d_rl.training.offline import DEPLOYMENT, offline_config_from_dict
+from lift3d_rl.runs.checkpoint import DEPLOYMENT
+from lift3d_rl.runs.config import offline_config_from_dict, without_weight_sources
+from lift3d_rl.runs.device import resolve_device
+from lift3d_rl.runs.policy import restore_policy
 
 __all__ = ["RecordedPolicy", "is_offline_payload", "load_offline_policy"]
 
@@ -110,6 +109,14 @@ class RecordedPolicy(DeployedPolicy):
         other._builder = None  # its own transforms (sessions run on several threads)
         other._accepted_keys = list(self._accepted_keys)
         return other
+
+    def as_camera(self, calibration: Any) -> RecordingCalibration:
+        """A calibration in the dataset's layout (all cameras), or for a one-camera run one
+        camera in any layout :func:`~lift3d_rl.deploy.calibration.as_calibration` reads."""
+        try:
+            return self._as_recording_calibration(calibration)
+        except CalibrationError as err:
+            raise ValueError(f"bad calibration: {err}") from None
 
     # -- what the policy expects ----------------------------------------------------------
     def _calibration_metadata(self) -> dict[str, Any] | None:
@@ -387,8 +394,7 @@ def load_offline_policy(ckpt: Path, payload: Mapping[str, Any], *,
                          "true), which deployment does not take yet (observations carry xyz "
                          "clouds or depth); train with policy.encoder.use_color=false to "
                          "deploy")
-    enc = dataclasses.replace(cfg.policy.encoder, pretrained=False, checkpoint=None)
-    cfg = dataclasses.replace(cfg, policy=dataclasses.replace(cfg.policy, encoder=enc))
+    cfg = without_weight_sources(cfg)
     setup = _setup_of(payload, str(cfg.dataset), ckpt)
     specs = setup.env_specs()
     dev = resolve_device(str(device))
@@ -396,11 +402,7 @@ def load_offline_policy(ckpt: Path, payload: Mapping[str, Any], *,
     stats = action_stats_from_state_dict(payload["model"])
     if stats is not None:  # trained on normalised actions: the stats live on the policy
         attach_action_stats(module, setup.stats)
-    module = module.to(dev)
-    load_model_state(module, payload["model"])
-    module.eval()
-    if seed is not None and hasattr(module, "diffusion"):
-        module.diffusion.generator = torch.Generator(dev).manual_seed(int(seed))
+    module = restore_policy(module, payload["model"], dev, seed)
     offset, scale = (stats if stats is not None else
                      (torch.zeros(specs.action_dim), torch.ones(specs.action_dim)))
     meaning = recorded_action_meaning(setup.layout, setup.action_names, offset, scale,
@@ -413,10 +415,5 @@ def load_offline_policy(ckpt: Path, payload: Mapping[str, Any], *,
         actions=meaning, robot_state_doc=state, device=dev, torch_threads=torch_threads,
         accept_calibration=accept_calibration)
     if calibration is not None:
-        try:
-            given = policy._as_recording_calibration(calibration)
-        except CalibrationError as err:
-            raise ValueError(f"bad calibration: {err}") from None
-        policy._check(given, accept_calibration)
-        policy.camera = cast(Any, given)
+        policy.use_calibration(calibration, accept_calibration)
     return policy

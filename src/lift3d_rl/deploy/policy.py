@@ -36,27 +36,20 @@ from lift3d_rl import keys
 from lift3d_rl.deploy.actions import ActionMeaning
 from lift3d_rl.deploy.calibration import Calibration, as_calibration
 from lift3d_rl.deploy.feed import ObservationFeed
+from lift3d_rl.deploy.observation import (
+    DEPTH,
+    POINT_CLOUD,
+    RGB,
+    ROBOT_STATE,
+    ObservationError,
+    parse_observation,
+    writable,
+)
 from lift3d_rl.envs.cameras import PinholeCamera
 from lift3d_rl.envs.transforms import CropBox, DepthToPointCloud, FarthestPointSample
 from lift3d_rl.threads import torch_threads
 
-__all__ = [
-    "OBSERVATION_KEYS",
-    "ActResult",
-    "CalibrationMismatchError",
-    "DeployedPolicy",
-    "ObservationError",
-    "depth_array",
-]
-
-# what act() takes (robot-side names; the TensorDict keys are in lift3d_rl.keys)
-DEPTH, POINT_CLOUD, RGB, ROBOT_STATE = "depth", "point_cloud", "rgb", "robot_state"
-OBSERVATION_KEYS = (DEPTH, POINT_CLOUD, RGB, ROBOT_STATE)
-
-
-class ObservationError(ValueError):
-    """An observation the policy cannot take (missing key, wrong shape, no point left)."""
-
+__all__ = ["ActResult", "CalibrationMismatchError", "DeployedPolicy"]
 
 class CalibrationMismatchError(ValueError):
     """A camera calibration that differs from the run's (pass ``accept_calibration=True``)."""
@@ -86,60 +79,6 @@ class ActResult:
     chunk: np.ndarray | None = None
     chunk_step: np.ndarray | None = None
     num_valid_points: np.ndarray | None = None
-
-
-def list_shapes(value: Any) -> list[Any]:
-    """The shapes of a sequence's elements (for messages)."""
-    out: list[Any] = []
-    for v in list(value)[:8]:
-        try:
-            out.append(tuple(np.shape(v)))
-        except ValueError:  # itself ragged
-            out.append("ragged")
-    return out
-
-
-def _array(value: Any, label: str) -> np.ndarray:
-    """``value`` as a numeric array; ``label`` names it in messages (``"'rgb'"``)."""
-    if torch.is_tensor(value):
-        value = value.detach().cpu().numpy()
-    try:
-        arr = np.asarray(value)
-    except ValueError:  # numpy refuses a ragged list
-        arr = np.empty(0, dtype=object)
-    if arr.dtype == object:
-        if isinstance(value, list | tuple):
-            shapes = list_shapes(value)
-            raise ObservationError(
-                f"{label} is a list of {len(value)} arrays of shapes {shapes}: a "
-                "batch (a leading B axis) needs one shape for all robots; give one array per "
-                "call, resize the frames to the calibration's size, or (runs fusing several "
-                "cameras) a dict {camera name: (H, W) array}")
-        raise ObservationError(f"{label} is not a numeric array")
-    return arr
-
-
-def depth_array(value: Any, label: str = repr(DEPTH)) -> np.ndarray:
-    """A depth observation as an array, refusing a trailing channel axis.
-
-    ``(H, W, 1)`` (how LeRobot and OpenCV store one-channel images) is refused rather than
-    squeezed: with a batch, ``(B, H, W)`` and ``(H, W, 1)`` are both three-dimensional, and
-    guessing which one was meant would silently act on the wrong image.
-    """
-    arr = _array(value, label)
-    if arr.ndim in (3, 4) and arr.shape[-1] == 1 and arr.shape[-2] > 1:
-        lead = "B, " if arr.ndim == 4 else ""
-        raise ObservationError(
-            f"{label} has shape {arr.shape}: a trailing channel axis (depth stored as an "
-            f"image ({lead}H, W, 1), as LeRobot and OpenCV do); depth is ({lead}H, W): pass "
-            "depth[..., 0]")
-    return arr
-
-
-def _writable(arr: np.ndarray, dtype: Any) -> np.ndarray:
-    """``arr`` as a C-contiguous, writable array of ``dtype`` (received buffers are
-    read-only), copied only when needed."""
-    return np.require(arr, dtype=dtype, requirements=["C", "W"])
 
 
 class DeployedPolicy:
@@ -244,6 +183,27 @@ class DeployedPolicy:
                else Calibration.from_camera(cam))
         return None if cal is None else cal.to_dict()
 
+    # -- the camera ---------------------------------------------------------------------
+    def as_camera(self, calibration: Any) -> Any:
+        """``calibration`` (a :class:`Calibration`, its dict or a JSON/YAML file, a simulator
+        :class:`~lift3d_rl.envs.PinholeCamera`) as the camera this policy takes."""
+        return as_calibration(calibration)
+
+    def use_calibration(self, calibration: Any, accept: bool = False) -> None:
+        """Make ``calibration`` the camera :meth:`act` uses when it is given none.
+
+        It is checked as :meth:`act` checks one (refused when it differs from the run's
+        camera, unless ``accept``), then taken without a check for every later frame.
+
+        Raises:
+            CalibrationMismatchError: it differs from the run's camera and ``accept`` is
+                False.
+        """
+        given = self.as_camera(calibration)
+        self._check(given, accept)
+        self.camera = given
+        self._accepted.append(given)
+
     # -- episodes -----------------------------------------------------------------------
     def session(self) -> DeployedPolicy:
         """A policy over the same weights with its own episode state (reset)."""
@@ -347,68 +307,8 @@ class DeployedPolicy:
 
     # -- observation checks and preprocessing ---------------------------------------------
     def _parse(self, observation: Mapping[str, Any]) -> dict[str, Any]:
-        if not isinstance(observation, Mapping):
-            raise ObservationError(f"an observation is a dict of arrays; got "
-                                   f"{type(observation).__name__}")
-        unknown = sorted(set(observation) - set(OBSERVATION_KEYS))
-        if unknown:
-            raise ObservationError(f"unknown observation keys {unknown}; expected some of "
-                                   f"{list(OBSERVATION_KEYS)} (see policy.metadata())")
-        got = {k: depth_array(v) if k == DEPTH else _array(v, f"observation {k!r}")
-               for k, v in observation.items() if v is not None}
-        missing = []
-        if DEPTH not in got and POINT_CLOUD not in got:
-            missing.append(f"{DEPTH!r} (H, W) or {POINT_CLOUD!r} (M, 3)")
-        state_shape = self.specs.robot_state_shape
-        if state_shape is not None and ROBOT_STATE not in got:
-            missing.append(f"{ROBOT_STATE!r} {tuple(state_shape)} ({self.robot_state_doc})")
-        if self.needs_rgb and RGB not in got and DEPTH in got:
-            missing.append(f"{RGB!r} (H, W, 3) uint8 (the run used colour)")
-        if missing:
-            raise ObservationError(f"observation lacks {', '.join(missing)}; got keys "
-                                   f"{sorted(got)}")
-        if DEPTH in got and POINT_CLOUD in got:
-            raise ObservationError(f"give {DEPTH!r} or {POINT_CLOUD!r}, not both")
-        lead = {}
-        if DEPTH in got:
-            lead[DEPTH] = self._lead(got[DEPTH], 2, DEPTH, "(H, W)")
-        else:
-            lead[POINT_CLOUD] = self._lead(got[POINT_CLOUD], 2, POINT_CLOUD, "(M, 3)")
-            if got[POINT_CLOUD].shape[-1] != 3:
-                raise ObservationError(f"{POINT_CLOUD!r} must be (M, 3) xyz in metres; got "
-                                       f"shape {got[POINT_CLOUD].shape}")
-        if RGB in got:
-            lead[RGB] = self._lead(got[RGB], 3, RGB, "(H, W, 3)")
-            if got[RGB].shape[-1] != 3 or got[RGB].dtype != np.uint8:
-                raise ObservationError(f"{RGB!r} must be (H, W, 3) uint8; got shape "
-                                       f"{got[RGB].shape}, dtype {got[RGB].dtype}")
-        if state_shape is not None:
-            s = got[ROBOT_STATE]
-            lead[ROBOT_STATE] = self._lead(s, len(state_shape), ROBOT_STATE, str(state_shape))
-            if tuple(s.shape[s.ndim - len(state_shape):]) != tuple(state_shape):
-                raise ObservationError(
-                    f"{ROBOT_STATE!r} must have shape {tuple(state_shape)} "
-                    f"({self.robot_state_doc}); got {s.shape}")
-            if not np.isfinite(s).all():
-                raise ObservationError(f"{ROBOT_STATE!r} holds NaN or inf: {s}")
-        leads = set(lead.values())
-        if len(leads) > 1:
-            raise ObservationError(f"observation entries disagree on the batch size: {lead}")
-        (batch_shape,) = leads
-        if len(batch_shape) > 1:
-            raise ObservationError(f"one leading batch dimension at most; got {batch_shape}")
-        if batch_shape == (0,):
-            raise ObservationError("an empty batch (B = 0)")
-        out: dict[str, Any] = dict(got)
-        out["batch"] = batch_shape[0] if batch_shape else 0
-        return out
-
-    @staticmethod
-    def _lead(arr: np.ndarray, event_dims: int, name: str, shape: str) -> tuple[int, ...]:
-        if arr.ndim not in (event_dims, event_dims + 1):
-            raise ObservationError(f"{name!r} must be {shape} (or B x {shape} for a batch); got "
-                                   f"shape {arr.shape}")
-        return tuple(arr.shape[: arr.ndim - event_dims])
+        return parse_observation(observation, robot_state_shape=self.specs.robot_state_shape,
+                                 robot_state_doc=self.robot_state_doc, needs_rgb=self.needs_rgb)
 
     def _camera(self, calibration: Any, accept: bool | None,
                 obs: Mapping[str, Any]) -> tuple[PinholeCamera | None, float]:
@@ -475,7 +375,7 @@ class DeployedPolicy:
                     f"camera calibration is for {camera.height}x{camera.width} (the run: "
                     f"env.image_size={self.env_cfg.image_size}); pass the calibration of this "
                     "camera at this resolution (calibration=...), or resize the image")
-            depth = _writable(depth, np.float32)
+            depth = writable(depth, np.float32)
             if scale != 1.0:
                 depth = depth * np.float32(scale)
             td.set(keys.DEPTH, torch.from_numpy(depth))
@@ -484,12 +384,12 @@ class DeployedPolicy:
                 if rgb.shape[:2] != depth.shape:
                     raise ObservationError(f"rgb {rgb.shape[:2]} and depth {depth.shape} "
                                            "images differ in size (register them first)")
-                td.set(keys.PIXELS, torch.from_numpy(_writable(rgb, np.uint8)))
+                td.set(keys.PIXELS, torch.from_numpy(writable(rgb, np.uint8)))
             self._to_cloud.camera = camera
             self._to_cloud(td)
             td.exclude(keys.DEPTH, inplace=True)
         else:
-            cloud = torch.from_numpy(_writable(take(POINT_CLOUD), np.float32))
+            cloud = torch.from_numpy(writable(take(POINT_CLOUD), np.float32))
             td.set(keys.POINT_CLOUD, cloud)
             self._crop(td)
         cloud = td.get(keys.POINT_CLOUD)
@@ -504,5 +404,5 @@ class DeployedPolicy:
                     f"{err}. Check the depth units (calibration.depth_scale: metres per unit), "
                     f"the camera_to_world pose, and the run's crop box {self.crop}") from None
         if self.specs.robot_state_shape is not None:
-            td.set(keys.ROBOT_STATE, torch.from_numpy(_writable(take(ROBOT_STATE), np.float32)))
+            td.set(keys.ROBOT_STATE, torch.from_numpy(writable(take(ROBOT_STATE), np.float32)))
         return td

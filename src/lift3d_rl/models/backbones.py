@@ -162,7 +162,7 @@ def load_backbone_weights(
 ) -> tuple[list[str], list[str]]:
     """Load a local weights file into ``model`` (:func:`read_state_dict` + :func:`load_state`).
 
-    (A run's checkpoint is read by :func:`lift3d_rl.training.checkpoint.load_checkpoint`.)
+    (A run's checkpoint is read by :func:`lift3d_rl.runs.checkpoint.load_checkpoint`.)
 
     Returns:
         ``(missing_keys, unexpected_keys)``.

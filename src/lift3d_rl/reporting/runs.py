@@ -22,7 +22,7 @@ from typing import Any
 from lift3d_rl import metrics as M
 from lift3d_rl.config import EncoderConfig
 from lift3d_rl.envs.benchmark import load_benchmark
-from lift3d_rl.training.rundir import RunDir
+from lift3d_rl.runs.rundir import RunDir
 
 _RUN = RunDir(".")  # the training package's file names
 

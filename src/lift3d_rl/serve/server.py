@@ -52,7 +52,8 @@ from typing import Any
 
 import numpy as np
 
-from lift3d_rl.deploy.policy import OBSERVATION_KEYS, ActResult, DeployedPolicy
+from lift3d_rl.deploy.observation import OBSERVATION_KEYS
+from lift3d_rl.deploy.policy import ActResult, DeployedPolicy
 from lift3d_rl.serve.client import WireError, packb, unpackb
 
 __all__ = ["HEALTH_PATH", "PROTOCOL", "PolicyServer", "message_limit"]

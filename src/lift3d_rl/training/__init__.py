@@ -1,5 +1,8 @@
 """Behaviour cloning with collector-based evaluation, logging, checkpoints, resume, DDP.
 
+A run's files (its directory, checkpoints, saved config, policy builder) are
+:mod:`lift3d_rl.runs`'s, which evaluation, reporting and deployment read too.
+
 Examples:
     >>> from lift3d_rl.config import BCConfig
     >>> from lift3d_rl.training import train
@@ -10,11 +13,7 @@ Examples:
 from __future__ import annotations
 
 from lift3d_rl.training.bc import BCObjective, BCUpdater, make_loss, validation_loss
-from lift3d_rl.training.checkpoint import (
-    CheckpointMismatchError,
-    load_checkpoint,
-    save_checkpoint,
-)
+from lift3d_rl.training.claim import claim_run_dir
 from lift3d_rl.training.evaluate import eval_seeds, evaluate, make_eval_env
 from lift3d_rl.training.logger import make_logger
 from lift3d_rl.training.loop import (
@@ -31,30 +30,24 @@ from lift3d_rl.training.optim import (
     make_scheduler,
 )
 from lift3d_rl.training.run import train
-from lift3d_rl.training.rundir import RunDir, RunDirError, claim_run_dir
 
 __all__ = [
     "BCObjective",
     "BCUpdater",
-    "CheckpointMismatchError",
     "EpochSampler",
     "GradientStep",
     "NonFiniteLossError",
     "Objective",
-    "RunDir",
-    "RunDirError",
     "TrainState",
     "claim_run_dir",
     "eval_seeds",
     "evaluate",
     "fit",
-    "load_checkpoint",
     "make_eval_env",
     "make_logger",
     "make_loss",
     "make_optimizer",
     "make_scheduler",
-    "save_checkpoint",
     "seed_everything",
     "train",
     "validation_loss",

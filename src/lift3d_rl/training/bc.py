@@ -22,10 +22,11 @@ from lift3d_rl import metrics as M
 from lift3d_rl.config import BCConfig
 from lift3d_rl.envs.task_list import is_multitask, task_list
 from lift3d_rl.models.token_cache import prepare_training_data
+from lift3d_rl.runs.policy import EnvFactory
 from lift3d_rl.training import distributed
 from lift3d_rl.training.augment import bc_augmentation
 from lift3d_rl.training.device import autocast, static_batches
-from lift3d_rl.training.evaluate import EnvFactory, evaluate
+from lift3d_rl.training.evaluate import evaluate
 from lift3d_rl.training.loop import EpochSampler, Objective
 from lift3d_rl.training.optim import (
     FINITE_CHECK_EVERY,

@@ -150,7 +150,7 @@ def check_eval_config(eval_cfg: EvalConfig, device: str, checkpoint: str | None 
         eval_cfg: the evaluation protocol.
         device: where the policy runs.
         checkpoint: the checkpoint file (must exist; a run directory is resolved to its
-            ``best.pt`` first, see :func:`~lift3d_rl.training.evaluate_checkpoint.checkpoint_file`).
+            ``best.pt`` first, see :func:`~lift3d_rl.runs.rundir.checkpoint_file`).
         output_dir: where the results JSON (and videos) go (must be writable, so that
             the episodes are not played for nothing).
 

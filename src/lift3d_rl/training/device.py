@@ -13,9 +13,9 @@ compiles as ``"default"``); ``"max-autotune"`` (CUDA graphs + kernel autotuning)
 ``"max-autotune-no-cudagraphs"``. In the CUDA-graph modes the training batches keep one
 shape (the epoch's trailing partial batch is dropped, :func:`static_batches`).
 
+The device itself is :func:`lift3d_rl.runs.device.resolve_device`'s.
+
 Examples:
-    >>> resolve_device("cpu")
-    device(type='cpu')
     >>> with autocast(torch.device("cpu"), "bf16"):
     ...     (torch.ones(2, 2) @ torch.ones(2, 2)).dtype
     torch.bfloat16
@@ -31,23 +31,6 @@ from tensordict.nn import TensorDictModule, TensorDictModuleBase, TensorDictSequ
 PRECISIONS = ("fp32", "bf16")
 COMPILE_MODES = ("default", "reduce-overhead", "max-autotune", "max-autotune-no-cudagraphs")
 CUDA_GRAPH_MODES = ("reduce-overhead", "max-autotune")
-
-
-def resolve_device(device: str) -> torch.device:
-    """The ``torch.device`` of ``cfg.device`` (``cpu``, ``cuda``, ``cuda:N``).
-
-    Raises:
-        RuntimeError: CUDA asked for but not available, naming ``device=cpu``.
-    """
-    dev = torch.device(device)
-    if dev.type == "cuda":
-        if not torch.cuda.is_available():
-            raise RuntimeError(f"device={device} but torch sees no CUDA GPU (torch "
-                               f"{torch.__version__}, CUDA build {torch.version.cuda}); "
-                               "run with device=cpu")
-        if dev.index is None:
-            dev = torch.device("cuda", torch.cuda.current_device())
-    return dev
 
 
 def autocast(device: torch.device, precision: str) -> contextlib.AbstractContextManager:

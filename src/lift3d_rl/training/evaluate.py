@@ -20,7 +20,7 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from typing import Any
 
 import torch
@@ -37,6 +37,7 @@ from lift3d_rl.envs import make_env
 from lift3d_rl.envs.perturb import active_factors, describe, perturbed_factory
 from lift3d_rl.envs.suite import resolve_env_config
 from lift3d_rl.envs.task_list import is_multitask, task_configs
+from lift3d_rl.runs.policy import EnvFactory
 from lift3d_rl.threads import torch_threads
 from lift3d_rl.training import distributed, eval_workers
 from lift3d_rl.training.device import policy_device
@@ -45,7 +46,6 @@ from lift3d_rl.training.eval_workers import EvalWorkerEnv
 EVAL_SEED = "eval_seed"  # (1,) int64: layout seed assigned to the episode, -1 = surplus
 EVAL_MODES = ("collector", "loop")
 
-EnvFactory = Callable[..., EnvBase]
 
 
 class EvalWorkerError(RuntimeError):

@@ -16,12 +16,11 @@ import functools
 import typing
 import warnings
 from datetime import datetime
-from pathlib import Path
 from typing import Any
 
 from lift3d_rl import keys
 from lift3d_rl.checks import ConfigError
-from lift3d_rl.config import BCConfig, EnvConfig, EvalConfig, upgrade_config_dict
+from lift3d_rl.config import EnvConfig, EvalConfig
 from lift3d_rl.disk import MB, check_free_space
 from lift3d_rl.envs.checks import env_problems
 from lift3d_rl.envs.instructions import task_instructions
@@ -38,25 +37,21 @@ from lift3d_rl.envs.task_list import (
     task_problems,
 )
 from lift3d_rl.models.conditioning import UnknownInstructionError, check_instructions
-from lift3d_rl.training.checkpoint import (
-    CheckpointMismatchError,
-    load_checkpoint,
-    load_model_state,
-)
+from lift3d_rl.runs.checkpoint import load_checkpoint, load_model_state, stage1_problem
+from lift3d_rl.runs.config import bc_config_from_dict, without_weight_sources
+from lift3d_rl.runs.policy import EnvFactory, make_policy_default
+from lift3d_rl.runs.rundir import checkpoint_file, write_json_atomic
 from lift3d_rl.training.checks import check_eval_config, eval_seed_overlap
 from lift3d_rl.training.eval_output import output_problems, output_target, unused_path
-from lift3d_rl.training.evaluate import EnvFactory, default_env_factory, eval_seeds, evaluate
-from lift3d_rl.training.resume_checks import stage1_problem
-from lift3d_rl.training.run import PolicyFactory, make_policy_default
-from lift3d_rl.training.rundir import write_json_atomic
+from lift3d_rl.training.evaluate import default_env_factory, eval_seeds, evaluate
+from lift3d_rl.training.run import PolicyFactory
 from lift3d_rl.training.video import record_videos
+from lift3d_rl.weights import CheckpointMismatchError
 
 __all__ = [
     "EnvOverrides",
     "EvalRunConfig",
     "IncompatibleEnvError",
-    "bc_config_from_dict",
-    "checkpoint_file",
     "evaluate_checkpoint",
     "evaluation_env",
     "register_eval_config",
@@ -97,28 +92,6 @@ def register_eval_config() -> None:
     from hydra.core.config_store import ConfigStore
 
     ConfigStore.instance().store(name="eval_schema", node=EvalRunConfig)
-
-
-def bc_config_from_dict(d: dict[str, Any]) -> BCConfig:
-    """A :class:`BCConfig` from a checkpoint's plain-dict config (type-checked by omegaconf)."""
-    from omegaconf import OmegaConf
-
-    return OmegaConf.to_object(
-        OmegaConf.merge(OmegaConf.structured(BCConfig), upgrade_config_dict(d)))
-
-
-def checkpoint_file(path: str | Path) -> Path:
-    """``path`` itself, or for a run directory its ``checkpoints/best.pt`` (or ``best.pt``).
-
-    A directory without a best checkpoint is returned unchanged, and
-    :func:`~lift3d_rl.training.checks.check_eval_config` names the checkpoints it does hold.
-    """
-    path = Path(path)
-    if path.is_dir():
-        for candidate in (path / "checkpoints" / "best.pt", path / "best.pt"):
-            if candidate.is_file():
-                return candidate
-    return path
 
 
 def _where(cfg: EnvConfig) -> dict[str, Any]:
@@ -232,14 +205,6 @@ def check_compatible(policy: Any, trained: EnvConfig, target: EnvConfig,
             + "\nkeep those fields at the checkpoint's values (drop the override)")
 
 
-def _rebuild_config(payload: dict[str, Any]) -> BCConfig:
-    """The run config, with the weight sources switched off: the checkpoint has them all
-    (evaluating a CLIP run needs no hub access, a stage-1 ``encoder.pt`` need not exist)."""
-    bc_cfg = bc_config_from_dict(payload["config"])
-    enc = dataclasses.replace(bc_cfg.policy.encoder, pretrained=False, checkpoint=None)
-    return dataclasses.replace(bc_cfg, policy=dataclasses.replace(bc_cfg.policy, encoder=enc))
-
-
 def _video_factory(env_factory: EnvFactory | None, eval_cfg: EvalConfig) -> EnvFactory | None:
     """The videos show the perturbed scenes the evaluation played (``eval.perturb``)."""
     if not active_factors(eval_cfg.perturb):
@@ -274,7 +239,7 @@ def evaluate_checkpoint(cfg: EvalRunConfig, *, env_factory: EnvFactory | None = 
     payload = load_checkpoint(path)  # verifies the digest: a damaged file is refused
     if problem := stage1_problem(payload, cfg.checkpoint, "evaluated"):
         raise CheckpointMismatchError(problem)
-    bc_cfg = _rebuild_config(payload)
+    bc_cfg = without_weight_sources(bc_config_from_dict(payload["config"]))
     trained = resolve_env_config(bc_cfg.env)
     target, changed = evaluation_env(trained, cfg.env)
     problems = task_problems(target) if is_multitask(target) else []

@@ -31,13 +31,15 @@ from tensordict import TensorDict, TensorDictBase
 from lift3d_rl import console
 from lift3d_rl import metrics as M
 from lift3d_rl.config import RunConfig
-from lift3d_rl.training import checkpoint as ckpt
+from lift3d_rl.runs import checkpoint as ckpt
+from lift3d_rl.runs.checkpoint import stage1_problem
+from lift3d_rl.runs.rundir import RunDir, write_config_yaml
 from lift3d_rl.training import distributed
+from lift3d_rl.training.claim import claim_run_dir
 from lift3d_rl.training.device import static_batches
 from lift3d_rl.training.distributed import DistInfo
 from lift3d_rl.training.logger import MetricsCSV, log_media, log_metrics, make_logger, run_name
-from lift3d_rl.training.resume_checks import edited_config_note, stage1_problem
-from lift3d_rl.training.rundir import RunDir, claim_run_dir, write_config_yaml
+from lift3d_rl.training.resume_checks import edited_config_note
 
 
 def seed_everything(seed: int) -> None:
@@ -60,7 +62,7 @@ def start_run(cfg: RunConfig) -> tuple[RunDir, str]:
             ``logger.exp_name``, ``torch_threads``, ``seed``).
 
     Returns:
-        ``(run, mode)`` as :func:`~lift3d_rl.training.rundir.claim_run_dir` returns them.
+        ``(run, mode)`` as :func:`~lift3d_rl.training.claim.claim_run_dir` returns them.
         For ``"finished"`` nothing else happens (the caller returns the run's summary);
         otherwise the directory is locked, and the caller releases it
         (``run.release()``, in a ``finally``) when the run ends.

@@ -2,8 +2,8 @@
 
 :func:`~lift3d_rl.training.run.train` stays a single-task loop; for a task list it uses:
 
-* :func:`policy_env`: the env config and specs the policy is built for, after checking
-  that every task has the same action and robot-state sizes;
+* :func:`~lift3d_rl.runs.policy.policy_env`: the env config and specs the policy is built
+  for, after checking that every task has the same action and robot-state sizes;
 * :func:`load_task_splits`: each task's demos, loaded (collected first if missing) by the
   single-task data path, then concatenated. Batches mix tasks: the loop's
   :class:`~lift3d_rl.training.loop.EpochSampler` shuffles the concatenated steps, so
@@ -19,7 +19,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
@@ -29,47 +28,16 @@ from tensordict import TensorDict, TensorDictBase
 from lift3d_rl import keys
 from lift3d_rl import metrics as M
 from lift3d_rl.config import DataConfig, EnvConfig
-from lift3d_rl.envs.suite import env_specs
 from lift3d_rl.envs.task_list import is_multitask, task_configs, task_list
-from lift3d_rl.training.evaluate import EnvFactory
+from lift3d_rl.runs.policy import one_policy_per_task_hint
 
 __all__ = [
     "concat_task_demos",
     "load_task_splits",
-    "policy_env",
     "task_results",
 ]
 
 DataFactory = Callable[[EnvConfig, DataConfig], tuple[TensorDict, TensorDict]]
-
-
-def _retry_hint(names: Sequence[str]) -> str:
-    return f"train one policy per task with -m env.task={','.join(names)}"
-
-
-def policy_env(env_cfg: EnvConfig, env_factory: EnvFactory | None = None) -> tuple[EnvConfig, Any]:
-    """The env config and :class:`~lift3d_rl.envs.EnvSpecs` the policy is built for.
-
-    One task: ``env_cfg`` and its specs. Several: the first task's config (the settings
-    the policy reads, points, image size, crop box, are shared by all) and specs whose
-    action bounds cover every task.
-
-    Raises:
-        ValueError: the tasks' action or robot-state sizes differ.
-    """
-    if not is_multitask(env_cfg):
-        return env_cfg, env_specs(env_cfg, env_factory)
-    cfgs = task_configs(env_cfg)
-    specs = [env_specs(c, env_factory) for c in cfgs]
-    names = [c.task for c in cfgs]
-    for what, attr in (("action", "action_shape"), ("robot-state", "robot_state_shape")):
-        shapes = {t: getattr(s, attr) for t, s in zip(names, specs, strict=True)}
-        if len(set(shapes.values())) > 1:
-            raise ValueError(f"env.task={names}: the tasks' {what} sizes differ {shapes}; one "
-                             f"policy needs one size: {_retry_hint(names)}")
-    merged = dataclasses.replace(specs[0], action_low=min(s.action_low for s in specs),
-                                 action_high=max(s.action_high for s in specs))
-    return cfgs[0], merged
 
 
 def _layout(td: TensorDictBase) -> dict[str, tuple[tuple[int, ...], torch.dtype]]:
@@ -100,7 +68,7 @@ def concat_task_demos(parts: Sequence[TensorDictBase], tasks: Sequence[str],
                               for k in diff)
             raise ValueError(f"the {split} demos of {tasks[0]!r} and {task!r} differ in {shown} "
                              f"(shape, dtype per step); one policy needs one observation "
-                             f"layout: {_retry_hint(tasks)}")
+                             f"layout: {one_policy_per_task_hint(tasks)}")
         if keys.EPISODE in td.keys() and td.batch_size[0]:
             episode = td.get(keys.EPISODE)
             td = td.clone(recurse=False)  # shares every other tensor

@@ -17,9 +17,10 @@ checkpoint carries them and a loaded policy's outputs map back to metres, the ro
 the gripper command (:func:`~lift3d_rl.data.recordings.actions.action_stats_from_state_dict`).
 The run directory, checkpoints, resume and logging are the generic loop's
 (:func:`~lift3d_rl.training.loop.fit`). Every checkpoint also holds the recording's setup
-under :data:`DEPLOYMENT` (:class:`~lift3d_rl.data.recordings.RecordingSetup`: cameras, crop box,
-FPS, action layout), so :func:`lift3d_rl.deploy.load_policy` deploys the run from its
-``best.pt`` alone, without a simulator or the dataset.
+under :data:`~lift3d_rl.runs.checkpoint.DEPLOYMENT`
+(:class:`~lift3d_rl.data.recordings.RecordingSetup`: cameras, crop box, FPS, action layout),
+so :func:`lift3d_rl.deploy.load_policy` deploys the run from its ``best.pt`` alone, without a
+simulator or the dataset.
 """
 
 from __future__ import annotations
@@ -38,7 +39,7 @@ from lift3d_rl import keys
 from lift3d_rl import metrics as M
 from lift3d_rl.atomic import atomic_path
 from lift3d_rl.checks import at_least, raise_problems
-from lift3d_rl.config import BCConfig, upgrade_config_dict
+from lift3d_rl.config import BCConfig
 from lift3d_rl.data.recordings import load_real_dataset
 from lift3d_rl.data.recordings.actions import (
     ActionLayout,
@@ -49,21 +50,23 @@ from lift3d_rl.data.recordings.actions import (
 )
 from lift3d_rl.models import make_policy_for_env
 from lift3d_rl.models.checks import COLOR_ENCODERS, policy_problems
-from lift3d_rl.training import checkpoint as ckpt
+from lift3d_rl.runs import checkpoint as ckpt
+from lift3d_rl.runs.checkpoint import DEPLOYMENT
+from lift3d_rl.runs.config import as_offline_config
+from lift3d_rl.runs.device import resolve_device
+from lift3d_rl.runs.rundir import write_json_atomic
 from lift3d_rl.training.bc import LOSS_KEY, BCObjective, BCUpdater, validation_loss
 from lift3d_rl.training.checks import logger_problems, optim_problems, run_problems
-from lift3d_rl.training.device import autocast, resolve_device
+from lift3d_rl.training.device import autocast
 from lift3d_rl.training.logger import close_logger
 from lift3d_rl.training.loop import fit, start_run
 from lift3d_rl.training.optim import FINITE_CHECK_EVERY
 from lift3d_rl.training.resume_checks import say_how_to_resume
-from lift3d_rl.training.rundir import write_json_atomic
 
-__all__ = ["DEPLOYMENT", "OfflineBCConfig", "OfflineBCObjective", "RotationAwareLoss",
-           "check_offline_config", "offline_config_from_dict", "train_offline"]
+__all__ = ["OfflineBCConfig", "OfflineBCObjective", "RotationAwareLoss",
+           "check_offline_config", "train_offline"]
 
 REPLAY_PLOT = "replay.png"
-DEPLOYMENT = "deployment"  # checkpoint entry: the recording's setup (RecordingSetup.to_dict)
 
 
 @dataclass
@@ -230,28 +233,6 @@ def replay_plot(objective: OfflineBCObjective, path: Any, episodes: int) -> Any:
         fig.savefig(tmp, format="png", dpi=80)
     plt.close(fig)
     return path
-
-
-def offline_config_from_dict(d: dict[str, Any]) -> OfflineBCConfig:
-    """An :class:`OfflineBCConfig` from a checkpoint's plain-dict config (type-checked)."""
-    from omegaconf import OmegaConf
-
-    return as_offline_config(
-        OmegaConf.merge(OmegaConf.structured(OfflineBCConfig), upgrade_config_dict(d)))
-
-
-def as_offline_config(cfg: Any) -> OfflineBCConfig:
-    if not isinstance(cfg, OfflineBCConfig):
-        from omegaconf import OmegaConf
-
-        cfg = OmegaConf.to_object(cfg)
-        if not isinstance(cfg, OfflineBCConfig):
-            raise TypeError(f"expected an OfflineBCConfig (compose with offline_schema); got "
-                            f"{type(cfg).__name__}")
-    if not cfg.dataset:
-        raise ValueError("set dataset=<an imported dataset directory> (import one with python -m "
-                         "lift3d_rl.data.lerobot.recordings or lift3d_rl.data.recordings.dp3_zarr)")
-    return cfg
 
 
 def check_offline_config(cfg: OfflineBCConfig) -> None:

@@ -7,8 +7,6 @@
 * :func:`say_how_to_resume` -- Ctrl-C (or SIGTERM turned into ``KeyboardInterrupt``)
   during training ends with one line naming the checkpoint and the ``resume=`` to pass, and
   with the ``KeyboardInterrupt`` itself (not an error raised while unwinding from it).
-* :func:`stage1_problem` -- a stage-1 (MAE) file where a stage-2 (BC) checkpoint is
-  expected (evaluation, ``resume=``) is named as such, with the option that takes it.
 * :func:`verify_finished_run` -- ``resume=auto`` on a finished run returns its summary
   only after its own checkpoints pass their digests, and with ``run_dir`` pointing at
   *this* directory (a copied run's summary names the original's).
@@ -22,11 +20,10 @@ import sys
 from collections.abc import Iterator
 from typing import Any
 
-from lift3d_rl.training import checkpoint as ckpt
-from lift3d_rl.training.rundir import RunDir
+from lift3d_rl.runs import checkpoint as ckpt
+from lift3d_rl.runs.rundir import RunDir
 
-__all__ = ["EDITED_SUFFIX", "edited_config_note", "say_how_to_resume", "stage1_problem",
-           "verify_finished_run"]
+__all__ = ["EDITED_SUFFIX", "edited_config_note", "say_how_to_resume", "verify_finished_run"]
 
 EDITED_SUFFIX = ".edited"
 
@@ -115,33 +112,3 @@ def say_how_to_resume(run: RunDir) -> Iterator[None]:
         if isinstance(err, KeyboardInterrupt):
             raise
         raise KeyboardInterrupt(str(err)) from None  # not the error raised while unwinding
-
-
-def _is_stage1(payload: Any) -> bool:
-    meta = payload.get("meta") if isinstance(payload, dict) else None
-    if isinstance(meta, dict) and meta.get("format") == "lift3d_rl.mae_encoder":
-        return True
-    config = payload.get("config") if isinstance(payload, dict) else None
-    return isinstance(config, dict) and "frames" in config and "mae" in config
-
-
-def stage1_problem(payload: Any, path: str | os.PathLike, use: str) -> str | None:
-    """Why ``payload`` (a loaded checkpoint) cannot be ``use``d, if it is a stage-1 file.
-
-    Args:
-        payload: what :func:`~lift3d_rl.training.checkpoint.load_checkpoint` returned.
-        path: the file (or run directory) given.
-        use: what it was given for ("evaluated", "resumed as a BC run").
-    """
-    if not _is_stage1(payload):
-        return None
-    from pathlib import Path
-
-    p = Path(path)
-    run = p.parent.parent if p.suffix == ".pt" else p
-    encoder = run / "checkpoints" / "encoder.pt"
-    if p.name == "encoder.pt":
-        encoder = p
-    return (f"{path} is a stage-1 (MAE pretraining) checkpoint, not a stage-2 policy: it "
-            f"cannot be {use}. Use its encoder in a BC run: "
-            f"policy.encoder.checkpoint={encoder}")

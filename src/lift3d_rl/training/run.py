@@ -30,28 +30,24 @@ from lift3d_rl.envs.task_list import (
     normalize_tasks,
     resolve_tasks,
     task_label,
-    task_list,
     task_problems,
 )
-from lift3d_rl.models import make_policy_for_env
 from lift3d_rl.models.policy import count_parameters
-from lift3d_rl.training import checkpoint as ckpt
+from lift3d_rl.runs import checkpoint as ckpt
+from lift3d_rl.runs.device import resolve_device
+from lift3d_rl.runs.policy import EnvFactory, make_policy_default, policy_env
+from lift3d_rl.runs.rundir import RunDir, write_json_atomic
 from lift3d_rl.training import distributed
 from lift3d_rl.training.bc import BCObjective
 from lift3d_rl.training.checks import check_bc_config
-from lift3d_rl.training.device import compile_policy, resolve_device
+from lift3d_rl.training.device import compile_policy
 from lift3d_rl.training.eval_workers import EvalWorkers
-from lift3d_rl.training.evaluate import EnvFactory, eval_seeds
+from lift3d_rl.training.evaluate import eval_seeds
 from lift3d_rl.training.logger import close_logger, log_media
 from lift3d_rl.training.loop import TrainState, fit, start_run
-from lift3d_rl.training.multitask import (
-    load_task_splits,
-    policy_env,
-    task_results,
-)
+from lift3d_rl.training.multitask import load_task_splits, task_results
 from lift3d_rl.training.plots import plot_success_curve
 from lift3d_rl.training.resume_checks import say_how_to_resume, verify_finished_run
-from lift3d_rl.training.rundir import RunDir, write_json_atomic
 from lift3d_rl.training.video import record_videos
 
 PolicyFactory = Callable[[BCConfig], TensorDictModuleBase]
@@ -85,19 +81,6 @@ def validate_config(cfg: BCConfig) -> None:
         ConfigError: see :func:`lift3d_rl.training.checks.check_bc_config`.
     """
     check_bc_config(cfg)
-
-
-def make_policy_default(cfg: BCConfig, env_factory: EnvFactory | None = None
-                        ) -> TensorDictModuleBase:
-    """``make_policy_for_env``: action and robot-state sizes from the env's specs.
-
-    Args:
-        cfg: the run config.
-        env_factory: ``make_env``-like callable whose env gives the specs (default
-            ``lift3d_rl.envs.make_env``, cached per config).
-    """
-    return make_policy_for_env(cfg.policy, *policy_env(cfg.env, env_factory),
-                               tasks=task_list(cfg.env))
 
 
 def load_demo_splits(env_cfg: EnvConfig, data_cfg: DataConfig) -> tuple[TensorDict, TensorDict]:

@@ -39,10 +39,11 @@ from lift3d_rl.config import EnvConfig
 from lift3d_rl.envs.suite import resolve_env_config
 from lift3d_rl.envs.task_list import is_multitask, task_configs
 from lift3d_rl.envs.transforms import MujocoDepthRender
+from lift3d_rl.runs.policy import EnvFactory
 from lift3d_rl.threads import torch_threads
 from lift3d_rl.training import eval_workers
 from lift3d_rl.training.eval_workers import EvalWorkerEnv
-from lift3d_rl.training.evaluate import EnvFactory, default_env_factory, with_policy_transforms
+from lift3d_rl.training.evaluate import default_env_factory, with_policy_transforms
 from lift3d_rl.viz import (
     cloud_bounds,
     depth_image,

@@ -377,14 +377,21 @@ class ActionStats:
 
 
 class ActionNormalizer(nn.Module):
-    """The stats as buffers (``offset``, ``scale``), so they live in the state dict."""
+    """The stats as buffers (``offset``, ``scale``), so they live in the state dict.
+
+    Built from :class:`ActionStats` (training), or from the ``(offset, scale)`` a checkpoint
+    stored (:func:`action_stats_from_state_dict`: a loader rebuilding the policy).
+    """
 
     offset: torch.Tensor
     scale: torch.Tensor
 
-    def __init__(self, stats: ActionStats) -> None:
+    def __init__(self, stats: ActionStats | tuple[torch.Tensor, torch.Tensor]) -> None:
         super().__init__()
-        off, sc = stats.offset_scale()
+        if isinstance(stats, ActionStats):
+            off, sc = stats.offset_scale()
+        else:
+            off, sc = (t.detach().clone() for t in stats)
         self.register_buffer("offset", off)
         self.register_buffer("scale", sc)
 
@@ -393,9 +400,11 @@ class ActionNormalizer(nn.Module):
         return normalised * self.scale + self.offset
 
 
-def attach_action_stats(policy: nn.Module, stats: ActionStats) -> nn.Module:
+def attach_action_stats(policy: nn.Module,
+                        stats: ActionStats | tuple[torch.Tensor, torch.Tensor]) -> nn.Module:
     """Register ``stats`` on ``policy`` (as ``policy.action_normalizer``) so every checkpoint
-    of it carries them; returns ``policy``. The policy still outputs normalised actions."""
+    of it carries them; returns ``policy``. The policy still outputs normalised actions.
+    ``stats`` may be the ``(offset, scale)`` of :func:`action_stats_from_state_dict`."""
     policy.add_module(STATS_BUFFER, ActionNormalizer(stats))
     return policy
 

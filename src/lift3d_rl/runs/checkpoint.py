@@ -2,7 +2,9 @@
 
 The file format itself (plain containers, atomic writes, the sha256 ``"integrity"`` entry
 and its check) lives in :mod:`lift3d_rl.weights`, below both models and training; this
-module adds what a *run* stores and how a resumed run is checked against it.
+module adds what a *run* stores, what kind of file a loaded one is (:func:`stage1_problem`),
+and how a resumed run is checked against it. Training writes these files; evaluation,
+reporting and deployment read them.
 """
 
 from __future__ import annotations
@@ -27,6 +29,8 @@ from lift3d_rl.weights import (
     verify_payload,
     write_checkpoint,
 )
+
+DEPLOYMENT = "deployment"  # checkpoint entry: an offline run's recording setup
 
 # Config entries that may differ between an interrupted run and its resumption: they
 # change where/how long/how visibly the run goes, not what it computes.
@@ -283,3 +287,31 @@ def load_model_state(model: torch.nn.Module, state: Mapping[str, torch.Tensor]) 
     model.load_state_dict(state, strict=True)
 
 
+
+
+def _is_stage1(payload: Any) -> bool:
+    meta = payload.get("meta") if isinstance(payload, dict) else None
+    if isinstance(meta, dict) and meta.get("format") == "lift3d_rl.mae_encoder":
+        return True
+    config = payload.get("config") if isinstance(payload, dict) else None
+    return isinstance(config, dict) and "frames" in config and "mae" in config
+
+
+def stage1_problem(payload: Any, path: str | os.PathLike, use: str) -> str | None:
+    """Why ``payload`` (a loaded checkpoint) cannot be ``use``d, if it is a stage-1 file.
+
+    Args:
+        payload: what :func:`load_checkpoint` returned.
+        path: the file (or run directory) given.
+        use: what it was given for ("evaluated", "resumed as a BC run").
+    """
+    if not _is_stage1(payload):
+        return None
+    p = Path(path)
+    run = p.parent.parent if p.suffix == ".pt" else p
+    encoder = run / "checkpoints" / "encoder.pt"
+    if p.name == "encoder.pt":
+        encoder = p
+    return (f"{path} is a stage-1 (MAE pretraining) checkpoint, not a stage-2 policy: it "
+            f"cannot be {use}. Use its encoder in a BC run: "
+            f"policy.encoder.checkpoint={encoder}")
