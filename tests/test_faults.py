@@ -575,12 +575,12 @@ def test_a_default_dir_just_created_by_another_process_is_not_shared(tmp_path, m
 
 
 def _claim_in_child(root: str, barrier, queue) -> None:
-    import lift3d_rl.training.claim as rundir
+    import lift3d_rl.training.claim as claim
 
-    rundir.default_run_root = lambda name: Path(root)
+    claim.default_run_root = lambda name: Path(root)
     barrier.wait()
     try:
-        run, _ = rundir.claim_run_dir(None, None, False, "e")
+        run, _ = claim.claim_run_dir(None, None, False, "e")
         queue.put(str(run.root))
         barrier.wait()  # hold the lock until both have claimed
     except Exception as err:  # reported to the parent, which fails the test

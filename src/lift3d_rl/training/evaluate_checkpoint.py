@@ -16,6 +16,7 @@ import functools
 import typing
 import warnings
 from datetime import datetime
+from pathlib import Path
 from typing import Any
 
 from lift3d_rl import keys
@@ -241,23 +242,7 @@ def evaluate_checkpoint(cfg: EvalRunConfig, *, env_factory: EnvFactory | None = 
         raise CheckpointMismatchError(problem)
     bc_cfg = without_weight_sources(bc_config_from_dict(payload["config"]))
     trained = resolve_env_config(bc_cfg.env)
-    target, changed = evaluation_env(trained, cfg.env)
-    problems = task_problems(target) if is_multitask(target) else []
-    if not problems and is_multitask(target):  # the defaults its tasks share, or why not
-        try:
-            target = resolve_tasks(normalize_tasks(target))
-        except ValueError as err:
-            problems.append(str(err))
-    problems = problems or env_problems(target)
-    if not problems and "task" in changed:
-        for task in task_list(target):
-            try:
-                get_suite(target.suite).task_name(task)
-            except ValueError as err:
-                problems.append(f"env.task={task!r}: {err}")
-    if problems:
-        raise ConfigError(problems)
-    target = resolve_env_config(target)
+    target, changed = _target_env(trained, cfg.env)
     overlap = eval_seed_overlap(bc_cfg.data, cfg.eval)
     if overlap and "task" not in changed and "suite" not in changed:
         warnings.warn(f"{overlap}. This evaluation goes on, but its success rate is not a "
@@ -278,26 +263,64 @@ def evaluate_checkpoint(cfg: EvalRunConfig, *, env_factory: EnvFactory | None = 
     result |= {"checkpoint": str(path), "epoch": counters["epoch"], "step": counters["step"],
                "trained_on": _where(trained), "evaluated_on": _where(target),
                "env_overrides": changed}
+    out = _output_file(path, result, target, given, as_dir)
+    write_json_atomic(result, out)  # first: the results survive a video that fails
+    if cfg.eval.videos:  # beside the JSON, in a folder of this evaluation's own
+        result["videos"] = _write_videos(policy, target, cfg.eval, out, env_factory)
+        write_json_atomic(result, out)
+    result["output"] = str(out)
+    return result
+
+
+def _output_file(path: Path, result: dict[str, Any], target: EnvConfig, given: Path | None,
+                 as_dir: bool) -> Path:
+    """The results' JSON: ``output=`` itself, or a new file named after the checkpoint, the
+    env and the time in ``output=``'s directory (default: the run's ``eval/``)."""
     tag = f"{path.stem}_{task_label(target)}_{target.camera}"
     if "perturbation" in result:  # eval.perturb: the factor names the file too
         tag += f"_{result['perturbation']['factor']}"
     stamped = f"{tag}_{datetime.now():%Y-%m-%d_%H-%M-%S}"
     if given is None or as_dir:
-        out = unused_path((given or run_root / "eval") / f"{stamped}.json")
-    else:
-        out = unused_path(given)  # only if another process created it meanwhile
-    write_json_atomic(result, out)  # first: the results survive a video that fails
-    if cfg.eval.videos:  # beside the JSON, in a folder of this evaluation's own
+        return unused_path((given or path.parent.parent / "eval") / f"{stamped}.json")
+    return unused_path(given)  # only if another process created it meanwhile
+
+
+def _target_env(trained: EnvConfig, overrides: Any) -> tuple[EnvConfig, dict[str, Any]]:
+    """The evaluation env (resolved) and the overrides that changed it, once valid.
+
+    Raises:
+        ConfigError: the overridden env is invalid (an unknown task, a task list whose
+            defaults differ, ...).
+    """
+    target, changed = evaluation_env(trained, overrides)
+    problems = task_problems(target) if is_multitask(target) else []
+    if not problems and is_multitask(target):  # the defaults its tasks share, or why not
         try:
-            videos = record_videos(policy, target, eval_seeds(cfg.eval)[: cfg.eval.videos],
-                                   unused_path(out.parent / "videos" / out.stem),
-                                   stop_on_success=cfg.eval.stop_on_success,
-                                   env_factory=_video_factory(env_factory, cfg.eval))
-        except OSError as err:  # a full disk shows up as ENOSPC or a broken ffmpeg pipe
-            raise OSError(err.errno, f"writing the evaluation videos failed ({err}); the "
-                          f"results are saved in {out} (without videos). Free space, or "
-                          "set eval.videos=0") from err
-        result["videos"] = [str(v) for v in videos]
-        write_json_atomic(result, out)
-    result["output"] = str(out)
-    return result
+            target = resolve_tasks(normalize_tasks(target))
+        except ValueError as err:
+            problems.append(str(err))
+    problems = problems or env_problems(target)
+    if not problems and "task" in changed:
+        for task in task_list(target):
+            try:
+                get_suite(target.suite).task_name(task)
+            except ValueError as err:
+                problems.append(f"env.task={task!r}: {err}")
+    if problems:
+        raise ConfigError(problems)
+    return resolve_env_config(target), changed
+
+
+def _write_videos(policy: Any, target: EnvConfig, eval_cfg: EvalConfig, out: Path,
+                  env_factory: EnvFactory | None) -> list[str]:
+    """The evaluation's videos beside its JSON ``out``, in a folder of their own."""
+    try:
+        videos = record_videos(policy, target, eval_seeds(eval_cfg)[: eval_cfg.videos],
+                               unused_path(out.parent / "videos" / out.stem),
+                               stop_on_success=eval_cfg.stop_on_success,
+                               env_factory=_video_factory(env_factory, eval_cfg))
+    except OSError as err:  # a full disk shows up as ENOSPC or a broken ffmpeg pipe
+        raise OSError(err.errno, f"writing the evaluation videos failed ({err}); the "
+                      f"results are saved in {out} (without videos). Free space, or "
+                      "set eval.videos=0") from err
+    return [str(v) for v in videos]

@@ -377,11 +377,8 @@ class ActionStats:
 
 
 class ActionNormalizer(nn.Module):
-    """The stats as buffers (``offset``, ``scale``), so they live in the state dict.
-
-    Built from :class:`ActionStats` (training), or from the ``(offset, scale)`` a checkpoint
-    stored (:func:`action_stats_from_state_dict`: a loader rebuilding the policy).
-    """
+    """The stats as buffers (``offset``, ``scale``), so they live in the state dict; from
+    :class:`ActionStats`, or the ``(offset, scale)`` of :func:`action_stats_from_state_dict`."""
 
     offset: torch.Tensor
     scale: torch.Tensor
@@ -403,8 +400,7 @@ class ActionNormalizer(nn.Module):
 def attach_action_stats(policy: nn.Module,
                         stats: ActionStats | tuple[torch.Tensor, torch.Tensor]) -> nn.Module:
     """Register ``stats`` on ``policy`` (as ``policy.action_normalizer``) so every checkpoint
-    of it carries them; returns ``policy``. The policy still outputs normalised actions.
-    ``stats`` may be the ``(offset, scale)`` of :func:`action_stats_from_state_dict`."""
+    of it carries them; returns ``policy``. The policy still outputs normalised actions."""
     policy.add_module(STATS_BUFFER, ActionNormalizer(stats))
     return policy
 
