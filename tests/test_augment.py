@@ -153,7 +153,7 @@ def test_runs_saved_before_the_options_resume_with_them_off():
     import dataclasses
 
     from lift3d_rl.config import upgrade_config_dict
-    from lift3d_rl.runs.checkpoint import check_config_matches
+    from lift3d_rl.training.resume_checks import check_config_matches
 
     current = dataclasses.asdict(BCConfig())
     old = dataclasses.asdict(BCConfig())

@@ -320,7 +320,7 @@ def test_an_old_checkpoint_config_upgrades_to_the_model_it_trained():
     import dataclasses
 
     from lift3d_rl.config import BCConfig, upgrade_config_dict
-    from lift3d_rl.runs.checkpoint import config_differences
+    from lift3d_rl.training.resume_checks import config_differences
 
     saved = dataclasses.asdict(BCConfig())
     saved["policy"]["encoder"] = dict(ENCODER_BEFORE)

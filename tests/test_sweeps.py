@@ -27,8 +27,8 @@ from lift3d_rl.launchers import (
     quiet_schema_matching_warning,
 )
 from lift3d_rl.runs import RunDir
-from lift3d_rl.runs.checkpoint import RESUMABLE_KEYS, flatten_config
 from lift3d_rl.training.logger import read_metrics_csv
+from lift3d_rl.training.resume_checks import RESUMABLE_KEYS, flatten_config
 
 ROOT = Path(__file__).resolve().parents[1]
 CONF = ROOT / "recipes" / "conf"

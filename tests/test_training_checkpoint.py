@@ -11,7 +11,6 @@ import torch
 
 from lift3d_rl.config import BCConfig
 from lift3d_rl.runs.checkpoint import (
-    check_config_matches,
     get_rng_state,
     load_checkpoint,
     load_model_state,
@@ -19,6 +18,7 @@ from lift3d_rl.runs.checkpoint import (
     save_checkpoint,
     set_rng_state,
 )
+from lift3d_rl.training.resume_checks import check_config_matches
 from lift3d_rl.weights import CheckpointMismatchError
 
 

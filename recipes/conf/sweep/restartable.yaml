@@ -5,7 +5,7 @@
 #   runs/<exp_name>/<override_dirname>, e.g. runs/sweep_quick/+method=pointnet,env.camera=corner,...
 # Keys that do not change what a run computes (where it runs, how fast, how visibly) are
 # left out of the directory name, so a re-launch may change them: they are exactly the
-# keys a resumed run may change (lift3d_rl.runs.checkpoint.RESUMABLE_KEYS; a test
+# keys a resumed run may change (lift3d_rl.training.resume_checks.RESUMABLE_KEYS; a test
 # keeps the two lists equal). Choose another sweep with hydra.sweep.dir=<dir> or
 # logger.exp_name=<name>; summarise with python recipes/summarize.py runs/<exp_name>.
 resume: auto

@@ -2,9 +2,9 @@
 
 The file format itself (plain containers, atomic writes, the sha256 ``"integrity"`` entry
 and its check) lives in :mod:`lift3d_rl.weights`, below both models and training; this
-module adds what a *run* stores, what kind of file a loaded one is (:func:`stage1_problem`),
-and how a resumed run is checked against it. Training writes these files; evaluation,
-reporting and deployment read them.
+module adds what a *run* stores and what kind of file a loaded one is
+(:func:`stage1_problem`). Training writes these files (and checks a resumed run against
+one, :mod:`lift3d_rl.training.resume_checks`); evaluation, reporting and deployment read them.
 """
 
 from __future__ import annotations
@@ -31,26 +31,6 @@ from lift3d_rl.weights import (
 )
 
 DEPLOYMENT = "deployment"  # checkpoint entry: an offline run's recording setup
-
-# Config entries that may differ between an interrupted run and its resumption: they
-# change where/how long/how visibly the run goes, not what it computes.
-RESUMABLE_KEYS: tuple[str, ...] = (
-    "resume",
-    "overwrite",
-    "run_dir",
-    "optim.max_steps",
-    "checkpoint_every_steps",
-    "logger",
-    "eval",  # the evaluation protocol may change; train() prints what changed
-    "data.root",
-    "data.collect_if_missing",
-    "device",
-    "env.device",
-    "torch_threads",
-    "eval.torch_threads",
-    "compile",
-)
-
 
 def get_rng_state() -> dict[str, Any]:
     """Python, numpy and torch (CPU, and CUDA if initialised) RNG states as plain data."""
@@ -189,72 +169,6 @@ def _describe(obj: Any) -> str:
             return f"a bare state dict of {tensors} tensors ({names})"
         return f"a dict with the entries {names}"
     return f"a {type(obj).__name__}"
-
-
-def flatten_config(cfg: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
-    """``{"optim": {"lr": 1e-3}} -> {"optim.lr": 1e-3}`` (lists are leaves)."""
-    out: dict[str, Any] = {}
-    for k, v in cfg.items():
-        name = f"{prefix}{k}"
-        if isinstance(v, Mapping):
-            out.update(flatten_config(v, prefix=f"{name}."))
-        else:
-            out[name] = v
-    return out
-
-
-def config_differences(
-    saved: Mapping[str, Any], current: Mapping[str, Any], ignore: tuple[str, ...] = RESUMABLE_KEYS
-) -> dict[str, tuple[Any, Any]]:
-    """Config entries that differ, ``{key: (saved, current)}``, skipping ``ignore`` prefixes."""
-    a, b = flatten_config(saved), flatten_config(current)
-
-    def ignored(key: str) -> bool:
-        return any(key == p or key.startswith(p + ".") for p in ignore)
-
-    keys = sorted(k for k in set(a) | set(b) if not ignored(k))
-    missing = "<missing>"
-    return {k: (a.get(k, missing), b.get(k, missing)) for k in keys
-            if a.get(k, missing) != b.get(k, missing)}
-
-
-def check_config_matches(saved: Mapping[str, Any], current: Mapping[str, Any]) -> None:
-    """Raise if ``current`` changes anything but :data:`RESUMABLE_KEYS` of ``saved``.
-
-    Raises:
-        CheckpointMismatchError: listing each differing key with both values.
-    """
-    diff = config_differences(saved, current)
-    if diff:
-        lines = "\n".join(f"  {k}: checkpoint={a!r} config={b!r}" for k, (a, b) in diff.items())
-        raise CheckpointMismatchError(
-            "the config differs from the checkpoint's; resume with the same settings "
-            f"(only {', '.join(RESUMABLE_KEYS)} may change):\n{lines}"
-        )
-
-
-_BOOKKEEPING = ("resume", "overwrite", "run_dir")
-
-
-def resume_note(saved: Mapping[str, Any], current: Mapping[str, Any]) -> str | None:
-    """A note listing the resumable settings a resume changes (``None`` if none do).
-
-    Changes to ``eval.*`` are called out: evaluations from now on use the new protocol,
-    while earlier ``metrics.csv`` rows and the ``best.pt`` chosen so far used the old one.
-    """
-    a, b = flatten_config(saved), flatten_config(current)
-    missing = "<missing>"
-    changed = {k: (a.get(k, missing), b.get(k, missing)) for k in sorted(set(a) | set(b))
-               if a.get(k, missing) != b.get(k, missing)
-               and not any(k == p or k.startswith(p + ".") for p in _BOOKKEEPING)}
-    if not changed:
-        return None
-    lines = "; ".join(f"{k}: {x!r} -> {y!r}" for k, (x, y) in changed.items())
-    note = f"[lift3d_rl] resuming with changed settings: {lines}."
-    if any(k.startswith("eval.") for k in changed):
-        note += (" The evaluation protocol changed: evaluations from now on use the new one; "
-                 "earlier rows of metrics.csv and the best.pt chosen so far used the old one.")
-    return note
 
 
 def load_model_state(model: torch.nn.Module, state: Mapping[str, torch.Tensor]) -> None:

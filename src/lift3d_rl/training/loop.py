@@ -39,7 +39,7 @@ from lift3d_rl.training.claim import claim_run_dir
 from lift3d_rl.training.device import static_batches
 from lift3d_rl.training.distributed import DistInfo
 from lift3d_rl.training.logger import MetricsCSV, log_media, log_metrics, make_logger, run_name
-from lift3d_rl.training.resume_checks import edited_config_note
+from lift3d_rl.training.resume_checks import check_config_matches, edited_config_note, resume_note
 
 
 def seed_everything(seed: int) -> None:
@@ -82,11 +82,11 @@ def start_run(cfg: RunConfig) -> tuple[RunDir, str]:
             payload = ckpt.load_checkpoint(run.last)
             _check_same_stage(payload, run, cfg)
             saved = payload["config"]
-            ckpt.check_config_matches(saved, config_dict(cfg))
+            check_config_matches(saved, config_dict(cfg))
         except BaseException:
             run.release()
             raise
-        note = ckpt.resume_note(saved, config_dict(cfg))
+        note = resume_note(saved, config_dict(cfg))
         if note and distributed.current().is_main:
             print(note)
         if distributed.current().is_main:  # a hand-edited config.yaml does not win: say so
@@ -284,7 +284,7 @@ class Objective(abc.ABC):
 
 def _restore(run: RunDir, cfg: RunConfig, objective: Objective) -> TrainState:
     payload = ckpt.load_checkpoint(run.last)
-    ckpt.check_config_matches(payload["config"], config_dict(cfg))
+    check_config_matches(payload["config"], config_dict(cfg))
     ckpt.load_model_state(objective.model, payload["model"])
     objective.optimizer.load_state_dict(payload["optimizer"])
     if payload["scheduler"] is not None and objective.scheduler is not None:
