@@ -30,7 +30,9 @@ from lift3d_rl.weights import (
     write_checkpoint,
 )
 
-DEPLOYMENT = "deployment"  # checkpoint entry: an offline run's recording setup
+# checkpoint entry of an offline run: its recording's setup (RecordingSetup.to_dict)
+DEPLOYMENT = "deployment"
+
 
 def get_rng_state() -> dict[str, Any]:
     """Python, numpy and torch (CPU, and CUDA if initialised) RNG states as plain data."""
