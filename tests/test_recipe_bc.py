@@ -15,7 +15,7 @@ from hydra.errors import ConfigCompositionException, MissingConfigException
 
 from lift3d_rl import metrics as M
 from lift3d_rl.config import register_configs
-from lift3d_rl.training import RunDir, load_checkpoint
+from lift3d_rl.runs import RunDir, load_checkpoint
 from lift3d_rl.training.logger import read_metrics_csv
 from lift3d_rl.training.run import as_bc_config
 
@@ -109,7 +109,8 @@ def test_recipe_smoke_writes_every_output(smoke_run):
 
 @pytest.mark.mujoco
 def test_eval_recipe_on_saved_checkpoint(smoke_run, tmp_path):
-    from lift3d_rl.training.evaluate_checkpoint import EvalRunConfig, evaluate_checkpoint
+    from lift3d_rl.config import EvalRunConfig
+    from lift3d_rl.training.evaluate_checkpoint import evaluate_checkpoint
 
     run_dir, summary = smoke_run
     cfg = EvalRunConfig(checkpoint=str(RunDir(run_dir).best), output=str(tmp_path / "e.json"))

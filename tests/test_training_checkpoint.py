@@ -10,9 +10,7 @@ import pytest
 import torch
 
 from lift3d_rl.config import BCConfig
-from lift3d_rl.training.checkpoint import (
-    CheckpointMismatchError,
-    check_config_matches,
+from lift3d_rl.runs.checkpoint import (
     get_rng_state,
     load_checkpoint,
     load_model_state,
@@ -20,6 +18,8 @@ from lift3d_rl.training.checkpoint import (
     save_checkpoint,
     set_rng_state,
 )
+from lift3d_rl.training.resume_checks import check_config_matches
+from lift3d_rl.weights import CheckpointMismatchError
 
 
 def _model(width=8):
