@@ -8,7 +8,8 @@ imports included (modules, arrows between layers, arrows that run back up, loops
 The layers are tests/test_architecture.py's LAYERS (the contract the suite enforces). A string
 import is a string constant of the form ``lift3d_rl.<module>[:<name>]`` outside a docstring
 (the registries load suites and encoders that way): it counts as an arrow from the module that
-holds it, because that module imports the named one at run time.
+imports the named one at run time with ``importlib.import_module`` (the holder itself, or the
+loader that reads the holder's table).
 """
 
 from __future__ import annotations
@@ -16,7 +17,6 @@ from __future__ import annotations
 import argparse
 import ast
 import json
-import re
 import sys
 from pathlib import Path
 
@@ -24,43 +24,7 @@ import grimp
 
 REPO = Path(__file__).resolve().parents[1]
 SRC = REPO / "src"
-MODULE_STRING = re.compile(r"^(lift3d_rl(?:\.\w+)+)(?::\w+)?$")
 LONG_MODULE, LONG_FUNCTION = 450, 60
-
-
-def _docstrings(tree: ast.AST) -> set[int]:
-    ids = set()
-    for node in ast.walk(tree):
-        if isinstance(node, ast.Module | ast.ClassDef | ast.FunctionDef | ast.AsyncFunctionDef):
-            body = node.body
-            if body and isinstance(body[0], ast.Expr) and isinstance(body[0].value, ast.Constant):
-                ids.add(id(body[0].value))
-    return ids
-
-
-def string_imports(modules: set[str]) -> list[tuple[str, str]]:
-    """(module, module it names in a string constant) for every such constant under src/."""
-    edges = []
-    for path in sorted(SRC.rglob("*.py")):
-        rel = path.relative_to(SRC).with_suffix("")
-        mod = ".".join(rel.parts[:-1] if rel.name == "__init__" else rel.parts)
-        tree = ast.parse(path.read_text())
-        skip = _docstrings(tree)
-        for node in ast.walk(tree):
-            if not (isinstance(node, ast.Constant) and isinstance(node.value, str)):
-                continue
-            if id(node) not in skip:
-                m = MODULE_STRING.match(node.value)
-                if m and m.group(1) in modules and m.group(1) != mod:
-                    edges.append((mod, m.group(1)))
-    return sorted(set(edges))
-
-
-def _cycles(edges: list[tuple[str, str]]) -> list[list[str]]:
-    sys.path.insert(0, str(REPO / "tests"))
-    from test_architecture import _cycles as cycles  # the suite's own loop finder
-
-    return cycles(edges)
 
 
 def report() -> dict:
@@ -71,7 +35,7 @@ def report() -> dict:
     graph = grimp.build_graph("lift3d_rl", cache_dir=None)
     modules = set(graph.modules)
     static = sorted((a, b) for a in modules for b in graph.find_modules_directly_imported_by(a))
-    strings = string_imports(modules)
+    strings = contract.string_imports(graph)  # the suite's own reader
     edges = sorted(set(static) | set(strings))
     names = [n for n, _ in contract.LAYERS]
     layer = {m: contract._layer(m) for m in modules}
@@ -100,7 +64,7 @@ def report() -> dict:
         "string_arrows": len(strings),
         "arrows_between_layers": len(between),
         "arrows_up": [f"{a} -> {b}" for a, b in up],
-        "loops": [" <-> ".join(c) for c in _cycles(edges)],
+        "loops": [" <-> ".join(c) for c in contract._cycles(edges)],
         "layers": names,
         "modules_without_a_layer": unplaced,
         "deploy_or_serve_to_training": [f"{a} -> {b}" for a, b in dep_train],

@@ -9,6 +9,7 @@ it), and a new module of a package with floors (SUBLAYERS) a floor.
 
 from __future__ import annotations
 
+import ast
 import re
 import sys
 from collections.abc import Iterable
@@ -64,11 +65,11 @@ SUBLAYERS: dict[str, tuple[tuple[str, ...], ...]] = {
     "lift3d_rl.envs": (
         ("registry", "gl", "cameras", "info", "transforms"),
         ("benchmark",),
-        ("instructions",),
+        ("instructions", "suite_base"),  # suite_base: what a suite's module imports
         ("stack",),
         ("suite",),
         ("task_list", "metaworld", "adroit", "perturb"),
-        ("checks",),
+        ("checks", "builders"),  # builders: make_metaworld_env, make_adroit_env
     ),
     "lift3d_rl.data": (
         ("signature", "demos.expert", "sequences", "recordings.actions"),
@@ -160,6 +161,63 @@ def _imports(graph: grimp.ImportGraph) -> list[tuple[str, str]]:
     return sorted((m, d) for m in graph.modules for d in graph.find_modules_directly_imported_by(m))
 
 
+MODULE_STRING = re.compile(r"^(lift3d_rl(?:\.\w+)+)(?::\w+)?$")
+
+
+def _module_name(path: Path) -> str:
+    rel = path.relative_to(SRC).with_suffix("")
+    return ".".join(rel.parts[:-1] if rel.name == "__init__" else rel.parts)
+
+
+def _docstrings(tree: ast.AST) -> set[int]:
+    ids = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Module | ast.ClassDef | ast.FunctionDef | ast.AsyncFunctionDef):
+            body = node.body
+            if body and isinstance(body[0], ast.Expr) and isinstance(body[0].value, ast.Constant):
+                ids.add(id(body[0].value))
+    return ids
+
+
+def string_imports(graph: grimp.ImportGraph) -> list[tuple[str, str]]:
+    """(importer, module) for every string constant under src/ that names a module
+    (``"lift3d_rl.envs.metaworld:MetaWorldSuite"``), which grimp does not see.
+
+    The importer is the module that holds the string if it calls ``importlib.import_module``
+    itself, else each module that imports the holder and calls it (a registry's table of
+    names, read by its loader: the loader imports the named module at run time, the table's
+    module does not). Docstrings are not code.
+    """
+    modules = set(graph.modules)
+    named: dict[str, set[str]] = {}
+    loaders = set()
+    for path in sorted(SRC.rglob("*.py")):
+        mod, text = _module_name(path), path.read_text()
+        if "import_module(" in text:
+            loaders.add(mod)
+        tree = ast.parse(text)
+        skip = _docstrings(tree)
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Constant) and isinstance(node.value, str) \
+                    and id(node) not in skip:
+                m = MODULE_STRING.match(node.value)
+                if m and m.group(1) in modules and m.group(1) != mod:
+                    named.setdefault(mod, set()).add(m.group(1))
+    edges = set()
+    for holder, targets in named.items():
+        importers = {holder} if holder in loaders else {
+            m for m in loaders if holder in graph.find_modules_directly_imported_by(m)}
+        edges |= {(i, t) for i in importers for t in targets if i != t}
+    return sorted(edges)
+
+
+def test_string_imports_are_read(graph):
+    # the suite registry's table (envs.registry) is imported by its loader (envs.suite)
+    edges = string_imports(graph)
+    assert ("lift3d_rl.envs.suite", "lift3d_rl.envs.metaworld") in edges
+    assert not any(a == "lift3d_rl.envs.registry" for a, _ in edges)
+
+
 def _where(graph: grimp.ImportGraph, importer: str, imported: str) -> str:
     details = graph.get_import_details(importer=importer, imported=imported)
     return ", ".join(f"line {d['line_number']}" for d in details) or "?"
@@ -186,7 +244,7 @@ def test_no_lower_layer_imports_a_higher_one(graph):
     names = [name for name, _ in LAYERS]
     upward = [
         f"{a} ({names[_layer(a)]}) imports {b} ({names[_layer(b)]}) at {_where(graph, a, b)}"
-        for a, b in _imports(graph)
+        for a, b in sorted(set(_imports(graph)) | set(string_imports(graph)))
         if _layer(a) is not None and _layer(b) is not None and _layer(a) < _layer(b)
     ]
     assert not upward, "imports from a lower layer up:\n  " + "\n  ".join(upward)
@@ -290,7 +348,8 @@ def test_cycle_finder_finds_a_loop():
 
 
 def test_no_import_loops(graph):
-    loops = _cycles(_imports(graph))
+    # string imports count: a registry that loads a module by name imports it at run time
+    loops = _cycles(sorted(set(_imports(graph)) | set(string_imports(graph))))
     assert not loops, "import loops (each line: modules that import each other):\n  " + \
         "\n  ".join(" <-> ".join(c) for c in loops)
 

@@ -17,15 +17,15 @@ Examples:
 
 from __future__ import annotations
 
-from lift3d_rl.envs.adroit import ADROIT_TASKS, make_adroit_env
+from lift3d_rl.envs.adroit import ADROIT_TASKS
 from lift3d_rl.envs.benchmark import load_benchmark
+from lift3d_rl.envs.builders import make_adroit_env, make_metaworld_env
 from lift3d_rl.envs.cameras import CAMERAS, camera_from_mujoco
 from lift3d_rl.envs.gl import MujocoGLError, configure_mujoco_gl
 from lift3d_rl.envs.info import SuccessReader
 from lift3d_rl.envs.metaworld import (
     METAWORLD_TASKS,
     MetaWorldGym,
-    make_metaworld_env,
     make_raw_metaworld,
     metaworld_gym,
     unwrap_metaworld,
@@ -34,13 +34,13 @@ from lift3d_rl.envs.stack import TaskGym, make_point_cloud_env, task_gym
 from lift3d_rl.envs.suite import (
     SUITES,
     EnvSpecs,
-    Suite,
     env_specs,
     get_suite,
     make_env,
     make_suite_env,
     resolve_env_config,
 )
+from lift3d_rl.envs.suite_base import Suite
 from lift3d_rl.envs.transforms import (
     CropBox,
     DepthToPointCloud,

@@ -29,6 +29,7 @@ recorded demonstrations are replayed (:mod:`lift3d_rl.data.demos.minari`).
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -38,7 +39,7 @@ from lift3d_rl.config import ResolvedEnvConfig
 from lift3d_rl.envs.benchmark import load_benchmark
 from lift3d_rl.envs.gl import configure_mujoco_gl
 from lift3d_rl.envs.stack import TaskGym, gym_env_of
-from lift3d_rl.envs.suite import Suite, get_suite, make_suite_env
+from lift3d_rl.envs.suite_base import Suite
 
 __all__ = [
     "ADROIT_GYM_IDS",
@@ -48,9 +49,9 @@ __all__ = [
     "adroit_cameras",
     "adroit_crop_box",
     "adroit_state_dict",
+    "adroit_task_name",
     "get_adroit_state",
     "load_adroit_benchmark",
-    "make_adroit_env",
     "make_raw_adroit",
     "set_adroit_state",
     "unwrap_adroit",
@@ -88,10 +89,20 @@ class AdroitSuite(Suite):
         return env
 
 
-def _task_name(task: str) -> str:
+def adroit_task_name(task: str) -> str:
+    """``task`` if it is an Adroit task.
+
+    Raises:
+        ValueError: it is not (the message lists the tasks).
+    """
     if task not in ADROIT_GYM_IDS:
         raise ValueError(f"unknown Adroit task {task!r}; expected one of {list(ADROIT_TASKS)}")
     return task
+
+
+@functools.cache
+def _suite() -> AdroitSuite:
+    return AdroitSuite()
 
 
 def load_adroit_benchmark() -> dict[str, Any]:
@@ -101,7 +112,7 @@ def load_adroit_benchmark() -> dict[str, Any]:
 
 def adroit_crop_box(task: str) -> tuple[list[float], list[float]]:
     """The default world-frame crop box ``(low, high)`` of a task, in metres."""
-    defaults = get_suite("adroit").task_defaults(_task_name(task))
+    defaults = _suite().task_defaults(adroit_task_name(task))
     return [float(v) for v in defaults["crop_low"]], [float(v) for v in defaults["crop_high"]]
 
 
@@ -119,7 +130,7 @@ def make_raw_adroit(task: str, *, max_episode_steps: int = 200, sparse_reward: b
     import gymnasium_robotics
 
     gym.register_envs(gymnasium_robotics)
-    gym_id = ADROIT_GYM_IDS[_task_name(task)]
+    gym_id = ADROIT_GYM_IDS[adroit_task_name(task)]
     if sparse_reward:
         gym_id = gym_id.replace("-v1", "Sparse-v1")
     return gym.make(gym_id, max_episode_steps=max_episode_steps, render_mode=None)
@@ -131,29 +142,6 @@ def adroit_cameras(env_or_model: Any) -> list[str]:
 
     model = env_or_model if hasattr(env_or_model, "ncam") else unwrap_adroit(env_or_model).model
     return [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_CAMERA, i) for i in range(model.ncam)]
-
-
-def make_adroit_env(task: str, *, camera: str = "vil_camera", **kwargs: Any) -> Any:
-    """An Adroit task as a TorchRL ``TransformedEnv`` emitting world-frame point clouds.
-
-    Args:
-        task: one of :data:`ADROIT_TASKS`.
-        camera: a camera of the task's model (``vil_camera``, ``fixed``; pen: ``view_1..5``).
-        **kwargs: ``seed``, ``episode_seeds`` and any other
-            :class:`~lift3d_rl.config.EnvConfig` field, as
-            :func:`~lift3d_rl.envs.suite.make_suite_env` takes them (fewer points than
-            ``num_points`` surviving the crop are padded by repetition); the task's
-            ``max_episode_steps``, ``crop_low``/``crop_high`` and ``robot_state_indices``
-            default to ``envs/adroit.yaml``.
-
-    Raises:
-        ValueError: unknown task or camera (the message lists the valid names), bad sizes,
-            or only one crop corner.
-    """
-    task = _task_name(task)
-    if (kwargs.get("crop_low") is None) != (kwargs.get("crop_high") is None):
-        raise ValueError("give both crop_low and crop_high, or neither (task default)")
-    return make_suite_env("adroit", task, camera=camera, **kwargs)
 
 
 def unwrap_adroit(env: Any) -> Any:

@@ -24,14 +24,13 @@ from lift3d_rl.config import ResolvedEnvConfig
 from lift3d_rl.envs.cameras import update_positions
 from lift3d_rl.envs.gl import configure_mujoco_gl
 from lift3d_rl.envs.stack import TaskGym, gym_env_of, task_gym
-from lift3d_rl.envs.suite import Suite, make_suite_env
+from lift3d_rl.envs.suite_base import Suite
 
 __all__ = [
     "METAWORLD_TASKS",
     "STALE_RESET_TASKS",
     "MetaWorldGym",
     "MetaWorldSuite",
-    "make_metaworld_env",
     "make_raw_metaworld",
     "metaworld_gym",
     "unwrap_metaworld",
@@ -149,20 +148,6 @@ class MetaWorldSuite(Suite):
     ) -> MetaWorldGym:
         raw = make_raw_metaworld(cfg.task, seed=seed)
         return MetaWorldGym(raw, episode_seeds, terminate_on_success=cfg.terminate_on_success)
-
-
-def make_metaworld_env(task: str, *, camera: str = "corner", **kwargs: Any) -> Any:
-    """A MetaWorld v3 task as a TorchRL ``TransformedEnv`` emitting world-frame clouds.
-
-    Args:
-        task: task name without ``-v3`` (see :data:`METAWORLD_TASKS`).
-        camera: a camera of the Sawyer scene (:data:`~lift3d_rl.envs.cameras.CAMERAS`).
-        **kwargs: ``seed``, ``episode_seeds`` and any other
-            :class:`~lift3d_rl.config.EnvConfig` field (``num_points``, ``image_size``,
-            ``max_episode_steps``, ``crop_low``, ``crop_high``, ``point_rgb``, ...), as
-            :func:`~lift3d_rl.envs.suite.make_suite_env` takes them.
-    """
-    return make_suite_env("metaworld", task, camera=camera, **kwargs)
 
 
 def unwrap_metaworld(env: Any) -> Any:
