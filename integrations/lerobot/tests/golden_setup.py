@@ -8,7 +8,7 @@ from pathlib import Path
 
 GOLDEN = Path(__file__).resolve().parents[3] / "tests" / "golden" / "lerobot"
 DEPTH_SCALE = {"depth_mm_image": 0.001, "depth_m_image": 1.0, "depth_log_video": 0.001,
-               "depth_linear_video": 0.001}
+               "depth_linear_video": 1.0}
 # the importer settings the tests compare against (a box around the table and the box)
 NUM_POINTS, CROP_LOW, CROP_HIGH = 64, [-1.0, -1.0, -0.05], [1.0, 1.0, 0.5]
 

@@ -1,0 +1,259 @@
+"""The plugin inside the real LeRobot 0.6.1 (Python 3.12 venv; see README.md here).
+
+Run from the main suite (``tests/test_lerobot_plugin.py``), or directly::
+
+    PYTHONPATH=src:integrations/lerobot/src <lerobot-venv>/bin/python -m pytest integrations/lerobot/tests
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from golden_setup import CROP_HIGH, CROP_LOW, GOLDEN, NUM_POINTS, calibration_dict, write_calibration  # noqa: E402
+from plugin_env import plugin_env  # noqa: E402
+
+TINY = ["--policy.encoder.backbone=tiny", "--policy.encoder.num_tokens=16",
+        "--policy.encoder.knn=8", "--policy.encoder.tokenizer_stages=1",
+        "--policy.head.hidden=[32]"]
+TINY_DP3 = ["--policy.diffusion.down_dims=[16,32]", "--policy.diffusion.step_embed_dim=16",
+            "--policy.diffusion.kernel_size=3", "--policy.diffusion.groups=4",
+            "--policy.diffusion.horizon=4", "--policy.diffusion.action_steps=2",
+            "--policy.diffusion.inference_steps=3", "--policy.diffusion.state_mlp=[16]"]
+LOSS = re.compile(r"step:(\d+) .*? loss:([0-9.]+)")
+
+
+def train(tmp: Path, policy: str, dataset: str = "depth_mm_image", steps: int = 40,
+          extra: list[str] | None = None) -> tuple[Path, list[float], str]:
+    """``lerobot-train`` (its module, in a subprocess) on a golden dataset; the losses."""
+    cal = write_calibration(dataset, tmp / "calibration.json")
+    args = [sys.executable, "-m", "lerobot.scripts.lerobot_train", f"--policy.type={policy}",
+            f"--dataset.repo_id=golden/{dataset}", f"--dataset.root={GOLDEN / dataset}",
+            f"--policy.calibration_file={cal}", f"--policy.num_points={NUM_POINTS}",
+            f"--policy.crop_low={CROP_LOW}".replace(" ", ""),
+            f"--policy.crop_high={CROP_HIGH}".replace(" ", ""),
+            "--policy.device=cpu", "--policy.push_to_hub=false", "--policy.optimizer_lr=3e-3",
+            f"--steps={steps}", "--batch_size=9", "--num_workers=0", "--log_freq=5",
+            f"--save_freq={steps}", f"--output_dir={tmp / 'out'}", "--wandb.enable=false",
+            "--seed=0", *(extra or [])]
+    run = subprocess.run(args, env=plugin_env(tmp), capture_output=True, text=True, timeout=900)
+    log = run.stdout + run.stderr
+    assert run.returncode == 0, log[-4000:]
+    losses = [float(m.group(2)) for m in LOSS.finditer(log)]
+    return tmp / "out", losses, log
+
+
+@pytest.fixture(scope="module")
+def lift3d_run(tmp_path_factory):
+    return train(tmp_path_factory.mktemp("lift3d"), "lift3d", extra=TINY)
+
+
+def _layout_ok(out: Path, steps: int) -> Path:
+    ckpt = out / "checkpoints" / f"{steps:06d}"
+    model = ckpt / "pretrained_model"
+    for name in ("config.json", "model.safetensors", "train_config.json",
+                 "policy_preprocessor.json", "policy_postprocessor.json"):
+        assert (model / name).is_file(), sorted(p.name for p in model.iterdir())
+    assert (ckpt / "training_state" / "optimizer_state.safetensors").is_file()
+    assert (out / "checkpoints" / "last").resolve() == ckpt.resolve()
+    return model
+
+
+def test_plugin_is_discovered_by_lerobot(tmp_path):
+    """register_third_party_plugins imports the distribution by name: the types register."""
+    code = ("import logging; from lerobot.utils.import_utils import register_third_party_plugins;"
+            "from lerobot.configs.policies import PreTrainedConfig;"
+            "register_third_party_plugins();"
+            "print(sorted(c for c in PreTrainedConfig.get_known_choices() if 'lift3d' in c));"
+            "import sys; print('modeling' in str([m for m in sys.modules if 'lerobot_policy' in m]))")
+    run = subprocess.run([sys.executable, "-c", code], env=plugin_env(tmp_path),
+                         capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr[-3000:]
+    lines = run.stdout.split("\n")
+    assert lines[0] == "['lift3d', 'lift3d_dp3', 'lift3d_pointnet']", run.stdout
+    assert lines[1] == "False"  # the light __init__: no model code imported at start-up
+
+
+def test_lerobot_train_lift3d_loss_falls_and_writes_lerobot_checkpoints(lift3d_run):
+    out, losses, _ = lift3d_run
+    assert len(losses) == 8, losses
+    assert losses[-1] < 0.5 * losses[0], losses
+    model = _layout_ok(out, 40)
+    cfg = json.loads((model / "config.json").read_text())
+    assert cfg["type"] == "lift3d" and cfg["encoder"]["name"] == "lift3d"
+    assert cfg["calibration"] == calibration_dict("depth_mm_image")  # carried in the config
+    pre = json.loads((model / "policy_preprocessor.json").read_text())
+    assert [s["registry_name"] for s in pre["steps"]] == [
+        "rename_observations_processor", "to_batch_processor", "lift3d_depth_to_cloud",
+        "device_processor", "normalizer_processor"]
+
+
+@pytest.mark.parametrize("policy", ["lift3d_pointnet", "lift3d_dp3"])
+def test_lerobot_train_baselines(tmp_path, policy):
+    extra = ["--policy.encoder.name=pointnet_lite"] if policy == "lift3d_pointnet" else TINY_DP3
+    steps = 40 if policy == "lift3d_pointnet" else 30
+    out, losses, _ = train(tmp_path, policy, steps=steps, extra=extra)
+    assert losses[-1] < 0.7 * losses[0], losses
+    _layout_ok(out, steps)
+
+
+def _frames(name: str):
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    ds = LeRobotDataset(f"golden/{name}", root=GOLDEN / name)
+    return [ds[i] for i in range(len(ds))]
+
+
+def _importer_clouds(tmp: Path, name: str) -> np.ndarray:
+    from lift3d_rl import keys
+    from lift3d_rl.data.calibration import Calibration
+    from lift3d_rl.data.lerobot.recordings import import_lerobot
+    from lift3d_rl.data.recordings import ImportSettings, load_real_dataset
+
+    settings = ImportSettings(num_points=NUM_POINTS, crop_low=CROP_LOW, crop_high=CROP_HIGH,
+                              normalization="none", val_episodes=0)
+    cal = Calibration.from_dict(calibration_dict(name))
+    out = import_lerobot(GOLDEN / name, tmp / "imported", settings, calibration=cal)
+    steps = load_real_dataset(out).train
+    order = np.lexsort((steps.get(keys.STEP).numpy().reshape(-1),
+                       steps.get(keys.EPISODE).numpy().reshape(-1)))
+    return steps.get(keys.POINT_CLOUD).numpy()[order]
+
+
+@pytest.mark.parametrize("name", ["depth_mm_image", "depth_m_image"])
+def test_processor_clouds_equal_the_importers(tmp_path, name):
+    """The preprocessor's clouds from LeRobot's decoded frames = our importer's clouds of
+    the same recording: bit for bit for millimetre images; metre images differ by the
+    readers' float rounding (LeRobot hands m * 1000) only."""
+    from lerobot_policy_lift3d.processor_lift3d import Lift3DDepthToCloudStep
+
+    step = Lift3DDepthToCloudStep(calibration=calibration_dict(name), num_points=NUM_POINTS,
+                                  crop_low=CROP_LOW, crop_high=CROP_HIGH)
+    frames = _frames(name)
+    ours = np.stack([step.observation({k: v.unsqueeze(0) for k, v in f.items()
+                                       if isinstance(v, torch.Tensor)})
+                     ["observation.pointcloud"][0].numpy() for f in frames])
+    theirs = _importer_clouds(tmp_path, name)
+    assert ours.shape == theirs.shape == (9, NUM_POINTS, 3)
+    if name == "depth_mm_image":
+        np.testing.assert_array_equal(ours, theirs)
+    else:
+        np.testing.assert_allclose(ours, theirs, rtol=0, atol=1e-6)
+
+
+@pytest.mark.parametrize("name", ["depth_log_video", "depth_linear_video"])
+def test_processor_points_of_depth_video_match_the_importers(name):
+    """Depth video: LeRobot (PyAV) and our reader (ffmpeg) decode the same 12-bit codes to
+    within 0.5 mm; per pixel, the processor's back-projected points (before FPS, which may
+    then pick other points) are the importer's within 1.5 mm, with the same pixels kept
+    (LeRobot's no-reading code, depth_min = 10 mm, falls below the depth range as our 0)."""
+    from lift3d_rl.data.calibration import Calibration
+    from lift3d_rl.data.lerobot.recordings import read_lerobot_episodes
+
+    from lerobot_policy_lift3d.processor_lift3d import Lift3DDepthToCloudStep
+
+    step = Lift3DDepthToCloudStep(calibration=calibration_dict(name), num_points=NUM_POINTS,
+                                  crop_low=CROP_LOW, crop_high=CROP_HIGH)
+    b = step.builder
+    cal = Calibration.from_dict(calibration_dict(name))
+    eps = list(read_lerobot_episodes(GOLDEN / name, cal))
+    ref = np.concatenate([ep.depth["front"][0:ep.length] for ep in eps])
+    for f, raw in zip(_frames(name), ref, strict=True):
+        ours = b.per_pixel(b.to_metres([f["observation.images.front_depth"][0].numpy()])).numpy()
+        theirs = b.per_pixel([cal.cameras[0].to_metres(raw)]).numpy()
+        assert (np.isnan(ours) == np.isnan(theirs)).all()
+        kept = ~np.isnan(ours[:, 0])
+        assert np.abs(ours[kept] - theirs[kept]).max() < 1.5e-3
+
+
+def test_processor_keeps_batch_and_history_dims():
+    from lerobot_policy_lift3d.processor_lift3d import Lift3DDepthToCloudStep
+
+    step = Lift3DDepthToCloudStep(calibration=calibration_dict("depth_mm_image"),
+                                  num_points=NUM_POINTS, crop_low=CROP_LOW, crop_high=CROP_HIGH)
+    f = _frames("depth_mm_image")
+    depth = torch.stack([torch.stack([f[0]["observation.images.front_depth"],
+                                      f[1]["observation.images.front_depth"]])] * 3)  # (3,2,1,H,W)
+    out = step.observation({"observation.images.front_depth": depth})["observation.pointcloud"]
+    assert out.shape == (3, 2, NUM_POINTS, 3)
+    single = step.observation({"observation.images.front_depth":
+                               f[1]["observation.images.front_depth"][None]})
+    torch.testing.assert_close(out[2, 1], single["observation.pointcloud"][0], rtol=0, atol=0)
+    # a robot's raw (H, W, 1) uint16 millimetre frame gives the same cloud
+    raw = f[1]["observation.images.front_depth"][0].numpy().astype(np.uint16)[..., None]
+    robot = step.observation({"observation.images.front_depth": raw[None]})
+    torch.testing.assert_close(robot["observation.pointcloud"][0], out[2, 1], rtol=0, atol=0)
+
+
+def _load(model_dir: Path):
+    from lerobot.policies.factory import make_pre_post_processors
+
+    import lerobot_policy_lift3d  # noqa: F401  (registers the types)
+    from lerobot_policy_lift3d.modeling_lift3d import Lift3DPolicy
+
+    policy = Lift3DPolicy.from_pretrained(model_dir)
+    pre, post = make_pre_post_processors(policy.config, pretrained_path=str(model_dir))
+    return policy, pre, post
+
+
+def _act(policy, pre, post, frame) -> torch.Tensor:
+    batch = pre({k: v for k, v in frame.items() if k not in ("action",)})
+    return post(policy.select_action(batch))
+
+
+def test_from_pretrained_acts_and_loads_strictly(lift3d_run, tmp_path):
+    import shutil
+
+    from safetensors.torch import load_file, save_file
+
+    from lerobot_policy_lift3d.modeling_lift3d import Lift3DPolicy, StrictLoadError
+
+    model_dir = _layout_ok(lift3d_run[0], 40)
+    policy, pre, post = _load(model_dir)
+    frame = _frames("depth_mm_image")[4]
+    action = _act(policy, pre, post, frame)
+    assert action.shape == (1, 7) and torch.isfinite(action).all()
+    # trained on 9 frames: the action is near the recorded one (unnormalised, its units)
+    assert float((action[0] - frame["action"]).abs().mean()) < float(frame["action"].abs().mean())
+
+    def tampered(edit) -> Path:
+        d = tmp_path / f"t{len(list(tmp_path.iterdir()))}"
+        shutil.copytree(model_dir, d)
+        state = load_file(d / "model.safetensors")
+        edit(state)
+        save_file(state, d / "model.safetensors")
+        return d
+
+    first = sorted(load_file(model_dir / "model.safetensors"))[0]
+    with pytest.raises(StrictLoadError, match=r"missing \['" + re.escape(first)):
+        Lift3DPolicy.from_pretrained(tampered(lambda s: s.pop(first)))
+    with pytest.raises(StrictLoadError, match="unexpected"):
+        Lift3DPolicy.from_pretrained(tampered(lambda s: s.update(extra=torch.zeros(1))))
+    with pytest.raises(StrictLoadError, match="other shapes"):
+        Lift3DPolicy.from_pretrained(tampered(lambda s: s.update({first: torch.zeros(1, 2, 3)})))
+    with pytest.raises(StrictLoadError):  # strict=False is not honoured either
+        Lift3DPolicy.from_pretrained(tampered(lambda s: s.pop(first)), strict=False)
+
+
+def test_validate_features_names_the_depth_feature():
+    import lerobot_policy_lift3d  # noqa: F401
+    from lerobot.configs.types import FeatureType, PolicyFeature
+
+    from lerobot_policy_lift3d import Lift3DConfig
+
+    cfg = Lift3DConfig(device="cpu", calibration=calibration_dict("depth_mm_image"),
+                       crop_low=CROP_LOW, crop_high=CROP_HIGH)
+    cfg.input_features = {"observation.state": PolicyFeature(FeatureType.STATE, (7,))}
+    cfg.output_features = {"action": PolicyFeature(FeatureType.ACTION, (7,))}
+    with pytest.raises(ValueError, match="needs the depth feature 'observation.images.front_depth'"):
+        cfg.validate_features()
+    with pytest.raises(ValueError, match="calibration_file"):
+        Lift3DConfig(device="cpu").validate_features()
