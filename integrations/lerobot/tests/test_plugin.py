@@ -257,3 +257,46 @@ def test_validate_features_names_the_depth_feature():
         cfg.validate_features()
     with pytest.raises(ValueError, match="calibration_file"):
         Lift3DConfig(device="cpu").validate_features()
+
+
+def test_lerobot_061_async_inference_takes_no_plugin_policy():
+    """0.6.1's policy server accepts a fixed list of types (no plugins) and unpickles its
+    payloads; we point to lift3d_rl.serve instead (README). Fails when LeRobot changes."""
+    import inspect
+
+    from lerobot.async_inference import constants, policy_server
+
+    assert "lift3d" not in constants.SUPPORTED_POLICIES
+    src = inspect.getsource(policy_server)
+    assert "not in SUPPORTED_POLICIES" in src and "pickle.loads" in src
+    assert "register_third_party_plugins" not in src
+
+
+def test_lerobot_rollout_sends_the_policys_actions_to_a_stand_in_robot(lift3d_run, tmp_path):
+    """lerobot-rollout --policy.path=<checkpoint> on a lerobot_robot_* test plugin that
+    replays recorded frames (raw uint16 mm depth, joint positions) and logs the joint
+    targets it gets: each is the policy's action (preprocessor -> select_action ->
+    postprocessor, in-process) on the frame it answers."""
+    model_dir = _layout_ok(lift3d_run[0], 40)
+    log = tmp_path / "actions.jsonl"
+    plugins = Path(__file__).resolve().parent / "plugins"
+    env = plugin_env(tmp_path, plugins, plugins=("lerobot_policy_lift3d",
+                                                 "lerobot_robot_lift3d_replay"))
+    env["HF_LEROBOT_CALIBRATION"] = str(tmp_path / "calibration")
+    run = subprocess.run(
+        [sys.executable, "-m", "lerobot.scripts.lerobot_rollout", "--strategy.type=base",
+         f"--policy.path={model_dir}", "--policy.device=cpu", "--robot.type=lift3d_replay",
+         f"--robot.dataset_root={GOLDEN / 'depth_mm_image'}", f"--robot.log_path={log}",
+         "--robot.id=stand_in", "--fps=5", "--duration=3", "--play_sounds=false",
+         "--return_to_initial_position=false"],
+        env=env, capture_output=True, text=True, timeout=600)
+    assert run.returncode == 0, (run.stdout + run.stderr)[-4000:]
+    sent = [json.loads(line) for line in log.read_text().splitlines()]
+    assert len(sent) >= 3, sent
+    policy, pre, post = _load(model_dir)
+    frames = _frames("depth_mm_image")
+    names = ["x", "y", "z", "roll", "pitch", "yaw", "gripper"]
+    for entry in sent:
+        want = _act(policy, pre, post, frames[entry["frame"]])[0].numpy()
+        got = np.array([entry["action"][f"{n}.pos"] for n in names], np.float32)
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-6)

@@ -2,8 +2,9 @@
 
 LeRobot (``register_third_party_plugins``) imports this package in every command, so it
 only registers the configurations (``--policy.type=lift3d | lift3d_pointnet | lift3d_dp3``)
-and the processor step: the model code (:mod:`.modeling_lift3d`) and the processors
-(:mod:`.processor_lift3d`) are imported by LeRobot's factory when a policy is built.
+and the processor step (``lift3d_depth_to_cloud``, which a saved ``policy_preprocessor.json``
+names): the model code (:mod:`.modeling_lift3d`) is imported by LeRobot's factory when a
+policy is built, lift3d_rl's cloud code when the step first runs.
 """
 
 from lerobot_policy_lift3d.configuration_lift3d import (  # noqa: F401  (registers them)
@@ -11,6 +12,7 @@ from lerobot_policy_lift3d.configuration_lift3d import (  # noqa: F401  (registe
     Lift3DDP3Config,
     Lift3DPointNetConfig,
 )
+from lerobot_policy_lift3d.processor_lift3d import Lift3DDepthToCloudStep  # noqa: F401  (registers it)
 
 __version__ = "0.1.0"
-__all__ = ["Lift3DConfig", "Lift3DDP3Config", "Lift3DPointNetConfig", "__version__"]
+__all__ = ["Lift3DConfig", "Lift3DDepthToCloudStep", "Lift3DDP3Config", "Lift3DPointNetConfig", "__version__"]

@@ -1,5 +1,8 @@
 """Pre/post processors: LeRobot's steps around our depth -> point-cloud step.
 
+Imported by the package's ``__init__`` (so the step is registered when LeRobot loads a
+saved ``policy_preprocessor.json``): lift3d_rl itself is imported on first use only.
+
 Preprocessor: rename -> add batch dim -> :class:`Lift3DDepthToCloudStep` (each calibrated
 camera's depth -> one fused, cropped, FPS-sampled cloud per frame, lift3d_rl's own
 :class:`~lift3d_rl.data.recordings.CloudBuilder`, as our importer and ``DeployedPolicy``
@@ -33,7 +36,6 @@ from lerobot.processor.factory import (
     make_policy_processor_pipelines,
 )
 
-from lerobot_policy_lift3d._lift3d import Calibration, CloudBuilder
 from lerobot_policy_lift3d.configuration_lift3d import CLOUD_KEY, _PointCloudPolicyConfig
 
 __all__ = ["Lift3DDepthToCloudStep", "lerobot_depth_calibration",
@@ -43,9 +45,11 @@ __all__ = ["Lift3DDepthToCloudStep", "lerobot_depth_calibration",
 STEP_NAME = "lift3d_depth_to_cloud"  # not DP3 PR #4696's "depth_to_pointcloud_processor"
 
 
-def lerobot_depth_calibration(calibration: dict[str, Any]) -> Calibration:
+def lerobot_depth_calibration(calibration: dict[str, Any]) -> Any:
     """The calibration with each camera's ``depth_scale`` for the values LeRobot hands
     (millimetres: metre recordings are scaled by 1000 on read; see the module docstring)."""
+    from lerobot_policy_lift3d._lift3d import Calibration  # lazily: this module is light
+
     cal = Calibration.from_dict(calibration, source="policy.calibration")
     cams = tuple(dataclasses.replace(c, depth_scale=0.001) if c.depth_scale == 1.0 else c
                  for c in cal.cameras)
@@ -72,11 +76,15 @@ class Lift3DDepthToCloudStep(ObservationProcessorStep):
     drop_images: bool = True
 
     def __post_init__(self) -> None:
-        self._builder: CloudBuilder | None = None
+        self._builder: Any = None
 
     @property
-    def builder(self) -> CloudBuilder:
+    def builder(self) -> Any:
+        """The :class:`~lift3d_rl.data.recordings.CloudBuilder` (made on first use)."""
         if self._builder is None:
+            from lerobot_policy_lift3d._lift3d import CloudBuilder
+
+
             self._builder = CloudBuilder(lerobot_depth_calibration(self.calibration),
                                          self.num_points, crop_low=self.crop_low,
                                          crop_high=self.crop_high, fps_method=self.fps_method)

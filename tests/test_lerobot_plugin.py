@@ -1,0 +1,82 @@
+"""The LeRobot policy plugin (``integrations/lerobot``, distribution ``lerobot_policy_lift3d``).
+
+The plugin runs inside LeRobot 0.6.1, which needs Python >= 3.12 and its own pins, so its
+tests (``integrations/lerobot/tests``) run in the LeRobot venv that
+``scripts/lerobot_venv.sh`` builds once outside the clone (LeRobot 0.6.1 plus lift3d_rl's
+dependencies), with this clone's ``src`` and ``integrations/lerobot/src`` on PYTHONPATH:
+nothing of the clone is installed there. Without that venv they skip, saying how to build
+it. Here, in lift3d_rl's own environment, only the separation is checked: lift3d_rl never
+imports the plugin or LeRobot.
+"""
+
+from __future__ import annotations
+
+import ast
+import os
+import subprocess
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PLUGIN = ROOT / "integrations" / "lerobot"
+
+
+def test_lift3d_rl_never_imports_lerobot_or_the_plugin():
+    bad = []
+    for path in sorted((ROOT / "src" / "lift3d_rl").rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            names = ([a.name for a in node.names] if isinstance(node, ast.Import) else
+                     [node.module or ""] if isinstance(node, ast.ImportFrom) and not node.level
+                     else [])
+            bad += [f"{path.relative_to(ROOT)}:{node.lineno} {n}" for n in names
+                    if n.split(".")[0] in ("lerobot", "lerobot_policy_lift3d")]
+    assert not bad, bad
+
+
+def test_plugin_distribution_is_named_as_lerobot_discovers_it():
+    import tomllib
+
+    project = tomllib.loads((PLUGIN / "pyproject.toml").read_text())["project"]
+    assert project["name"] == "lerobot_policy_lift3d"  # underscores: = the import name
+    assert (PLUGIN / "src" / "lerobot_policy_lift3d" / "__init__.py").is_file()
+    for module in ("configuration_lift3d", "modeling_lift3d", "processor_lift3d"):
+        # LeRobot's factory derives modeling_*/processor_* from the configuration_* module
+        assert (PLUGIN / "src" / "lerobot_policy_lift3d" / f"{module}.py").is_file()
+
+
+def _plugin_python() -> str:
+    found = subprocess.run([str(ROOT / "scripts" / "lerobot_venv.sh"), "--print-python",
+                            "--plugin"], capture_output=True, text=True)
+    if found.returncode != 0:
+        pytest.skip(f"{found.stderr.strip()} (build it: scripts/lerobot_venv.sh)")
+    return found.stdout.strip()
+
+
+def _run_plugin_tests(*select: str) -> None:
+    python = _plugin_python()
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(
+        [str(ROOT / "src"), str(PLUGIN / "src")]), "HF_HUB_OFFLINE": "1"}
+    run = subprocess.run([python, "-m", "pytest", "-q", "-p", "no:cacheprovider",
+                          "--rootdir", str(PLUGIN), str(PLUGIN / "tests"), *select],
+                         env=env, capture_output=True, text=True, timeout=1800, cwd=PLUGIN)
+    tail = (run.stdout[-6000:] + run.stderr[-3000:])
+    assert run.returncode == 0, tail
+
+
+def test_plugin_in_lerobot_clouds_and_config():
+    """Discovery by LeRobot, the processor's clouds vs our importer's, validate_features."""
+    _run_plugin_tests("-k", "not train_ and not pretrained")
+
+
+def test_plugin_in_lerobot_trains_lift3d_and_loads_strictly():
+    """lerobot-train --policy.type=lift3d (tiny backbone, CPU, 40 steps) on a golden
+    dataset: the loss falls, LeRobot's checkpoint layout is written; then strict
+    from_pretrained of that checkpoint acts, and tampered weights are refused."""
+    _run_plugin_tests("-k", "lift3d_loss_falls or pretrained")
+
+
+@pytest.mark.slow
+def test_plugin_in_lerobot_trains_the_baselines():
+    """The same for lift3d_pointnet and lift3d_dp3."""
+    _run_plugin_tests("-k", "baselines")
