@@ -93,6 +93,8 @@ if [[ -e "$VENV" ]]; then
   exit 1
 fi
 PY312=${LIFT3D_PYTHON312:-$(command -v python3.12 || true)}
+# a pyenv shim of a version that is not selected is on PATH but does not run
+[[ -n "$PY312" ]] && ! "$PY312" -c "import sys" >/dev/null 2>&1 && PY312=""
 if [[ -z "$PY312" ]] && command -v pyenv >/dev/null; then
   V=$(pyenv versions --bare | grep -E '^3\.12' | tail -1 || true)
   [[ -n "$V" ]] && PY312="$(pyenv root)/versions/$V/bin/python"

@@ -262,12 +262,18 @@ def test_validate_features_names_the_depth_feature():
 def test_lerobot_061_async_inference_takes_no_plugin_policy():
     """0.6.1's policy server accepts a fixed list of types (no plugins) and unpickles its
     payloads; we point to lift3d_rl.serve instead (README). Fails when LeRobot changes."""
-    import inspect
+    import ast
+    import importlib.util
 
-    from lerobot.async_inference import constants, policy_server
-
-    assert "lift3d" not in constants.SUPPORTED_POLICIES
-    src = inspect.getsource(policy_server)
+    spec = importlib.util.find_spec("lerobot")  # the files only: the package needs grpcio
+    assert spec is not None and spec.origin is not None
+    where = Path(spec.origin).parent / "async_inference"
+    consts = ast.parse((where / "constants.py").read_text())
+    supported = next(ast.literal_eval(n.value) for n in ast.walk(consts)
+                     if isinstance(n, ast.Assign)
+                     and getattr(n.targets[0], "id", "") == "SUPPORTED_POLICIES")
+    assert "lift3d" not in supported and "act" in supported
+    src = (where / "policy_server.py").read_text()
     assert "not in SUPPORTED_POLICIES" in src and "pickle.loads" in src
     assert "register_third_party_plugins" not in src
 
@@ -300,3 +306,75 @@ def test_lerobot_rollout_sends_the_policys_actions_to_a_stand_in_robot(lift3d_ru
         want = _act(policy, pre, post, frames[entry["frame"]])[0].numpy()
         got = np.array([entry["action"][f"{n}.pos"] for n in names], np.float32)
         np.testing.assert_allclose(got, want, rtol=0, atol=1e-6)
+
+
+@pytest.fixture(scope="module")
+def offline_run(tmp_path_factory):
+    """A tiny recipes/bc_offline.py run (train_offline) on the imported golden recording."""
+    from lift3d_rl.config import EncoderConfig, EvalConfig, HeadConfig, LoggerConfig, \
+        OptimConfig, PolicyConfig
+    from lift3d_rl.data.calibration import Calibration
+    from lift3d_rl.data.lerobot.recordings import import_lerobot
+    from lift3d_rl.data.recordings import ImportSettings
+    from lift3d_rl.training.offline import OfflineBCConfig, train_offline
+
+    tmp = tmp_path_factory.mktemp("offline")
+    ds = import_lerobot(GOLDEN / "depth_mm_image", tmp / "ds", ImportSettings(
+        num_points=NUM_POINTS, crop_low=CROP_LOW, crop_high=CROP_HIGH, val_episode_ids=[1]),
+        calibration=Calibration.from_dict(calibration_dict("depth_mm_image")))
+    enc = EncoderConfig(name="lift3d", backbone="tiny", num_tokens=16, knn=8, tokenizer_stages=1)
+    torch.manual_seed(0)
+    train_offline(OfflineBCConfig(
+        dataset=str(ds), run_dir=str(tmp / "run"),
+        policy=PolicyConfig(encoder=enc, head=HeadConfig(name="mlp", hidden=[32])),
+        optim=OptimConfig(batch_size=5, epochs=3, lr=3e-3), eval=EvalConfig(every_epochs=1),
+        logger=LoggerConfig(backend="csv"), replay_episodes=0))
+    return tmp / "run"
+
+
+def _robot_obs(frame) -> dict:
+    depth = frame["observation.images.front_depth"][0].numpy().round().astype(np.uint16)
+    return {"depth": {"front": depth}, "robot_state": frame["observation.state"].numpy()}
+
+
+def test_converter_both_ways_same_action_and_rollout_equals_deployed_policy(offline_run,
+                                                                           tmp_path):
+    """Our offline run -> LeRobot pretrained_model/ -> our checkpoint again: on every frame
+    DeployedPolicy.act (ours, both checkpoints) and LeRobot's pipeline give the same action;
+    lerobot-rollout of the converted policy sends the stand-in robot those actions."""
+    from lift3d_rl.deploy import load_policy
+
+    from lerobot_policy_lift3d.convert import from_lerobot, to_lerobot
+
+    model_dir = to_lerobot(offline_run, tmp_path / "pretrained_model")
+    back = from_lerobot(model_dir, tmp_path / "back.pt")
+    ours, again = load_policy(offline_run), load_policy(back)
+    policy, pre, post = _load(model_dir)
+    frames = _frames("depth_mm_image")
+    want = {}
+    for i, f in enumerate(frames):
+        lerobot = _act(policy, pre, post, f)[0].numpy()
+        mine = ours.act(_robot_obs(f)).physical["recorded"]
+        np.testing.assert_allclose(lerobot, mine, rtol=0, atol=1e-6)
+        np.testing.assert_allclose(again.act(_robot_obs(f)).physical["recorded"], mine,
+                                   rtol=0, atol=1e-6)
+        want[i] = mine
+    log = tmp_path / "actions.jsonl"
+    plugins = Path(__file__).resolve().parent / "plugins"
+    env = plugin_env(tmp_path, plugins, plugins=("lerobot_policy_lift3d",
+                                                 "lerobot_robot_lift3d_replay"))
+    env["HF_LEROBOT_CALIBRATION"] = str(tmp_path / "calibration")
+    run = subprocess.run(
+        [sys.executable, "-m", "lerobot.scripts.lerobot_rollout", "--strategy.type=base",
+         f"--policy.path={model_dir}", "--policy.device=cpu", "--robot.type=lift3d_replay",
+         f"--robot.dataset_root={GOLDEN / 'depth_mm_image'}", f"--robot.log_path={log}",
+         "--robot.id=stand_in", "--fps=5", "--duration=3", "--play_sounds=false",
+         "--return_to_initial_position=false"],
+        env=env, capture_output=True, text=True, timeout=600)
+    assert run.returncode == 0, (run.stdout + run.stderr)[-4000:]
+    sent = [json.loads(line) for line in log.read_text().splitlines()]
+    assert len(sent) >= 3
+    names = ["x", "y", "z", "roll", "pitch", "yaw", "gripper"]
+    for entry in sent:
+        got = np.array([entry["action"][f"{n}.pos"] for n in names], np.float32)
+        np.testing.assert_allclose(got, want[entry["frame"]], rtol=0, atol=1e-6)

@@ -14,3 +14,26 @@ from lift3d_rl.models.policy import make_policy
 
 __all__ = ["Calibration", "CameraCalibration", "CloudBuilder", "EnvConfig", "keys",
            "make_policy"]
+
+# the converter (convert.py): our checkpoints and recording setups
+from lift3d_rl.data.recordings import RecordingSetup  # noqa: E402
+from lift3d_rl.data.recordings.actions import (  # noqa: E402
+    STATS_BUFFER,
+    ActionLayout,
+    ActionStats,
+    attach_action_stats,
+)
+from lift3d_rl.deploy.offline import is_offline_payload  # noqa: E402
+from lift3d_rl.envs.suite import EnvSpecs  # noqa: E402
+from lift3d_rl.training.checkpoint import load_checkpoint, save_checkpoint  # noqa: E402
+from lift3d_rl.training.evaluate_checkpoint import checkpoint_file  # noqa: E402
+from lift3d_rl.training.offline import (  # noqa: E402
+    DEPLOYMENT,
+    OfflineBCConfig,
+    offline_config_from_dict,
+)
+
+__all__ += ["DEPLOYMENT", "STATS_BUFFER", "ActionLayout", "ActionStats", "EnvSpecs",
+            "OfflineBCConfig", "RecordingSetup", "attach_action_stats", "checkpoint_file",
+            "is_offline_payload", "load_checkpoint", "offline_config_from_dict",
+            "save_checkpoint"]

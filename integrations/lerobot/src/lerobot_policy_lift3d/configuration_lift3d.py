@@ -45,9 +45,11 @@ def load_calibration_dict(path: str | Path) -> dict[str, Any]:
 
 
 def _default_norm() -> dict[str, NormalizationMode]:
-    # depth frames become clouds before normalisation; clouds stay in metres (the encoders
-    # normalise them with the workspace box, as in our recipes)
-    return {"VISUAL": NormalizationMode.IDENTITY, "STATE": NormalizationMode.MEAN_STD,
+    # as recipes/bc_offline.py: the state as recorded, the action z-scored (its mean/std);
+    # depth frames become clouds before normalisation and clouds stay in metres (the
+    # encoders normalise them with the workspace box). This also keeps LeRobot checkpoints
+    # and ours convertible both ways (convert.py).
+    return {"VISUAL": NormalizationMode.IDENTITY, "STATE": NormalizationMode.IDENTITY,
             "ACTION": NormalizationMode.MEAN_STD}
 
 
@@ -64,6 +66,9 @@ class _PointCloudPolicyConfig(PreTrainedConfig):
     num_points: int = 1024
     crop_low: list[float] | None = None  # world-frame crop box, metres; also the workspace
     crop_high: list[float] | None = None  # box the encoder normalises points with
+    # the box the encoder maps to [-1, 1]^3 (normalize=workspace); None: the crop box
+    workspace_low: list[float] | None = None
+    workspace_high: list[float] | None = None
     fps_method: str = "bucket"
     calibration: dict[str, Any] | None = None  # lift3d_rl.data.calibration layout
     calibration_file: str | None = None  # read into `calibration` (then cleared)
@@ -166,11 +171,19 @@ class _PointCloudPolicyConfig(PreTrainedConfig):
                              f"{sorted(feats)} (or set --policy.use_robot_state=false)")
         if not self.output_features or "action" not in self.output_features:
             raise ValueError("the policy needs an 'action' output feature")
-        if self.encoder.normalize == "workspace" and self.crop_low is None:
+        if self.encoder.normalize == "workspace" and self.workspace_box is None:
             raise ValueError(
                 "encoder.normalize=workspace maps the crop box to [-1, 1]^3: set "
                 "--policy.crop_low=[x,y,z] --policy.crop_high=[x,y,z] (metres, the "
                 "calibration's frame), or --policy.encoder.normalize=unit_sphere")
+
+    @property
+    def workspace_box(self) -> tuple[list[float], list[float]] | None:
+        if self.workspace_low is not None and self.workspace_high is not None:
+            return list(self.workspace_low), list(self.workspace_high)
+        if self.crop_low is not None and self.crop_high is not None:
+            return list(self.crop_low), list(self.crop_high)
+        return None
 
     def lift3d_policy_config(self) -> Any:
         """Our :class:`lift3d_rl.config.PolicyConfig` for these settings."""

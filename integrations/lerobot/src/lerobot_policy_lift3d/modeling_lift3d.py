@@ -47,8 +47,7 @@ def env_config(config: _PointCloudPolicyConfig) -> Any:
     """The lift3d_rl env config the encoders read: points and workspace box, no simulator."""
     state = config.input_features.get(STATE_KEY) if config.input_features else None
     state_dim = int(state.shape[0]) if state is not None else 0
-    box_lo = config.crop_low if config.crop_low is not None else [-1.0, -1.0, -1.0]
-    box_hi = config.crop_high if config.crop_high is not None else [1.0, 1.0, 1.0]
+    box_lo, box_hi = config.workspace_box or ([-1.0, -1.0, -1.0], [1.0, 1.0, 1.0])
     return EnvConfig(suite="metaworld", task="lerobot", camera="lerobot",
                      num_points=config.num_points, crop_low=list(box_lo), crop_high=list(box_hi),
                      max_episode_steps=1, robot_state_indices=list(range(state_dim)))
