@@ -56,8 +56,14 @@ def lerobot_rate(tmp: Path, root: Path, cal: Path, args: argparse.Namespace) -> 
 
 
 def ours_rate(tmp: Path, root: Path, cal: Path, args: argparse.Namespace) -> float:
-    from lift3d_rl.config import EncoderConfig, EvalConfig, HeadConfig, LoggerConfig, \
-        OptimConfig, PolicyConfig
+    from lift3d_rl.config import (
+        EncoderConfig,
+        EvalConfig,
+        HeadConfig,
+        LoggerConfig,
+        OptimConfig,
+        PolicyConfig,
+    )
     from lift3d_rl.data.lerobot.recordings import import_lerobot
     from lift3d_rl.data.recordings import ImportSettings
     from lift3d_rl.training.logger import read_metrics_csv
@@ -65,7 +71,7 @@ def ours_rate(tmp: Path, root: Path, cal: Path, args: argparse.Namespace) -> flo
 
     ds = import_lerobot(root, tmp / "imported", ImportSettings(
         num_points=args.num_points, crop_low=args.crop_low, crop_high=args.crop_high,
-        val_episodes=0), calibration=cal)
+        val_episode_ids=[1]), calibration=cal)
     enc = EncoderConfig(name="lift3d", **({} if args.full_size else TINY_ENCODER))
     run = tmp / "ours"
     cfg = OfflineBCConfig(
@@ -90,7 +96,7 @@ def main() -> None:
     p.add_argument("--num-points", type=int, default=NUM_POINTS)
     p.add_argument("--crop-low", type=float, nargs=3, default=CROP_LOW)
     p.add_argument("--crop-high", type=float, nargs=3, default=CROP_HIGH)
-    p.add_argument("--batch", type=int, default=9)
+    p.add_argument("--batch", type=int, default=5)  # the golden train split: 5 frames
     p.add_argument("--steps", type=int, default=40)
     p.add_argument("--workers", type=int, default=0, help="lerobot-train --num_workers")
     p.add_argument("--device", default="cpu")

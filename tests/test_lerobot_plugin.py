@@ -65,15 +65,18 @@ def _run_plugin_tests(*select: str) -> None:
 
 
 def test_plugin_in_lerobot_clouds_and_config():
-    """Discovery by LeRobot, the processor's clouds vs our importer's, validate_features."""
-    _run_plugin_tests("-k", "not train_ and not pretrained")
+    """Discovery by LeRobot, the processor's clouds vs our importer's, validate_features,
+    the async-inference fact."""
+    _run_plugin_tests("-k", "discovered or processor or validate or async")
 
 
-def test_plugin_in_lerobot_trains_lift3d_and_loads_strictly():
+def test_plugin_in_lerobot_trains_lift3d_rolls_out_and_converts():
     """lerobot-train --policy.type=lift3d (tiny backbone, CPU, 40 steps) on a golden
-    dataset: the loss falls, LeRobot's checkpoint layout is written; then strict
-    from_pretrained of that checkpoint acts, and tampered weights are refused."""
-    _run_plugin_tests("-k", "lift3d_loss_falls or pretrained")
+    dataset: the loss falls, LeRobot's checkpoint layout is written; strict from_pretrained
+    of that checkpoint acts, tampered weights are refused; lerobot-rollout on a stand-in
+    robot sends the policy's actions; the converter goes both ways between our offline run
+    and LeRobot's pretrained_model/ with DeployedPolicy.act's action on every frame."""
+    _run_plugin_tests("-k", "lift3d_loss_falls or pretrained or rollout or converter")
 
 
 @pytest.mark.slow

@@ -2,7 +2,7 @@
 
 Run from the main suite (``tests/test_lerobot_plugin.py``), or directly::
 
-    PYTHONPATH=src:integrations/lerobot/src <lerobot-venv>/bin/python -m pytest integrations/lerobot/tests
+    PYTHONPATH=src:integrations/lerobot/src <venv>/bin/python -m pytest integrations/lerobot/tests
 """
 
 from __future__ import annotations
@@ -18,7 +18,14 @@ import pytest
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from golden_setup import CROP_HIGH, CROP_LOW, GOLDEN, NUM_POINTS, calibration_dict, write_calibration  # noqa: E402
+from golden_setup import (  # noqa: E402
+    CROP_HIGH,
+    CROP_LOW,
+    GOLDEN,
+    NUM_POINTS,
+    calibration_dict,
+    write_calibration,
+)
 from plugin_env import plugin_env  # noqa: E402
 
 TINY = ["--policy.encoder.backbone=tiny", "--policy.encoder.num_tokens=16",
@@ -73,7 +80,8 @@ def test_plugin_is_discovered_by_lerobot(tmp_path):
             "from lerobot.configs.policies import PreTrainedConfig;"
             "register_third_party_plugins();"
             "print(sorted(c for c in PreTrainedConfig.get_known_choices() if 'lift3d' in c));"
-            "import sys; print('modeling' in str([m for m in sys.modules if 'lerobot_policy' in m]))")
+            "import sys; print('modeling' in str([m for m in sys.modules"
+            " if 'lerobot_policy' in m]))")
     run = subprocess.run([sys.executable, "-c", code], env=plugin_env(tmp_path),
                          capture_output=True, text=True, timeout=300)
     assert run.returncode == 0, run.stderr[-3000:]
@@ -155,10 +163,10 @@ def test_processor_points_of_depth_video_match_the_importers(name):
     within 0.5 mm; per pixel, the processor's back-projected points (before FPS, which may
     then pick other points) are the importer's within 1.5 mm, with the same pixels kept
     (LeRobot's no-reading code, depth_min = 10 mm, falls below the depth range as our 0)."""
+    from lerobot_policy_lift3d.processor_lift3d import Lift3DDepthToCloudStep
+
     from lift3d_rl.data.calibration import Calibration
     from lift3d_rl.data.lerobot.recordings import read_lerobot_episodes
-
-    from lerobot_policy_lift3d.processor_lift3d import Lift3DDepthToCloudStep
 
     step = Lift3DDepthToCloudStep(calibration=calibration_dict(name), num_points=NUM_POINTS,
                                   crop_low=CROP_LOW, crop_high=CROP_HIGH)
@@ -194,9 +202,8 @@ def test_processor_keeps_batch_and_history_dims():
 
 
 def _load(model_dir: Path):
-    from lerobot.policies.factory import make_pre_post_processors
-
     import lerobot_policy_lift3d  # noqa: F401  (registers the types)
+    from lerobot.policies.factory import make_pre_post_processors
     from lerobot_policy_lift3d.modeling_lift3d import Lift3DPolicy
 
     policy = Lift3DPolicy.from_pretrained(model_dir)
@@ -212,9 +219,8 @@ def _act(policy, pre, post, frame) -> torch.Tensor:
 def test_from_pretrained_acts_and_loads_strictly(lift3d_run, tmp_path):
     import shutil
 
-    from safetensors.torch import load_file, save_file
-
     from lerobot_policy_lift3d.modeling_lift3d import Lift3DPolicy, StrictLoadError
+    from safetensors.torch import load_file, save_file
 
     model_dir = _layout_ok(lift3d_run[0], 40)
     policy, pre, post = _load(model_dir)
@@ -246,14 +252,14 @@ def test_from_pretrained_acts_and_loads_strictly(lift3d_run, tmp_path):
 def test_validate_features_names_the_depth_feature():
     import lerobot_policy_lift3d  # noqa: F401
     from lerobot.configs.types import FeatureType, PolicyFeature
-
     from lerobot_policy_lift3d import Lift3DConfig
 
     cfg = Lift3DConfig(device="cpu", calibration=calibration_dict("depth_mm_image"),
                        crop_low=CROP_LOW, crop_high=CROP_HIGH)
     cfg.input_features = {"observation.state": PolicyFeature(FeatureType.STATE, (7,))}
     cfg.output_features = {"action": PolicyFeature(FeatureType.ACTION, (7,))}
-    with pytest.raises(ValueError, match="needs the depth feature 'observation.images.front_depth'"):
+    with pytest.raises(ValueError,
+                       match="needs the depth feature 'observation.images.front_depth'"):
         cfg.validate_features()
     with pytest.raises(ValueError, match="calibration_file"):
         Lift3DConfig(device="cpu").validate_features()
@@ -311,8 +317,14 @@ def test_lerobot_rollout_sends_the_policys_actions_to_a_stand_in_robot(lift3d_ru
 @pytest.fixture(scope="module")
 def offline_run(tmp_path_factory):
     """A tiny recipes/bc_offline.py run (train_offline) on the imported golden recording."""
-    from lift3d_rl.config import EncoderConfig, EvalConfig, HeadConfig, LoggerConfig, \
-        OptimConfig, PolicyConfig
+    from lift3d_rl.config import (
+        EncoderConfig,
+        EvalConfig,
+        HeadConfig,
+        LoggerConfig,
+        OptimConfig,
+        PolicyConfig,
+    )
     from lift3d_rl.data.calibration import Calibration
     from lift3d_rl.data.lerobot.recordings import import_lerobot
     from lift3d_rl.data.recordings import ImportSettings
@@ -342,9 +354,9 @@ def test_converter_both_ways_same_action_and_rollout_equals_deployed_policy(offl
     """Our offline run -> LeRobot pretrained_model/ -> our checkpoint again: on every frame
     DeployedPolicy.act (ours, both checkpoints) and LeRobot's pipeline give the same action;
     lerobot-rollout of the converted policy sends the stand-in robot those actions."""
-    from lift3d_rl.deploy import load_policy
-
     from lerobot_policy_lift3d.convert import from_lerobot, to_lerobot
+
+    from lift3d_rl.deploy import load_policy
 
     model_dir = to_lerobot(offline_run, tmp_path / "pretrained_model")
     back = from_lerobot(model_dir, tmp_path / "back.pt")

@@ -15,4 +15,5 @@ from lerobot_policy_lift3d.configuration_lift3d import (  # noqa: F401  (registe
 from lerobot_policy_lift3d.processor_lift3d import Lift3DDepthToCloudStep  # noqa: F401  (registers it)
 
 __version__ = "0.1.0"
-__all__ = ["Lift3DConfig", "Lift3DDepthToCloudStep", "Lift3DDP3Config", "Lift3DPointNetConfig", "__version__"]
+__all__ = ["Lift3DConfig", "Lift3DDP3Config", "Lift3DDepthToCloudStep", "Lift3DPointNetConfig",
+           "__version__"]
