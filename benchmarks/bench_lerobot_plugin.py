@@ -2,9 +2,10 @@
 
 Same LeRobot RGB-D dataset, same model (tiny Lift3D by default), same batch size, one run,
 side by side. LeRobot's path decodes depth and rebuilds every cloud per sample in its
-preprocessor (the plugin's ``lift3d_depth_to_cloud`` step); ours imports the recording
-once (``import_lerobot``: clouds made and cached) and trains on the cached clouds. Prints
-both rates and their ratio.
+preprocessor (the plugin's ``lift3d_depth_to_cloud`` step), or with
+``--policy.cache_clouds=true`` reuses each frame's cloud after the first epoch; ours
+imports the recording once (``import_lerobot``: clouds made and cached) and trains on the
+cached clouds. Prints the rates and their ratios.
 
 Runs in the LeRobot venv (it needs LeRobot and lift3d_rl)::
 
@@ -35,7 +36,8 @@ sys.path.insert(0, str(ROOT / "integrations" / "lerobot" / "tests"))
 TINY_ENCODER = {"backbone": "tiny", "num_tokens": 16, "knn": 8, "tokenizer_stages": 1}
 
 
-def lerobot_rate(tmp: Path, root: Path, cal: Path, args: argparse.Namespace) -> float:
+def lerobot_rate(tmp: Path, root: Path, cal: Path, args: argparse.Namespace,
+                 cache: bool = False) -> float:
     from plugin_env import plugin_env
 
     enc = [] if args.full_size else [f"--policy.encoder.{k}={v}" for k, v in TINY_ENCODER.items()]
@@ -47,7 +49,8 @@ def lerobot_rate(tmp: Path, root: Path, cal: Path, args: argparse.Namespace) -> 
            *enc, "--policy.head.hidden=[32]", f"--policy.device={args.device}",
            "--policy.push_to_hub=false", f"--steps={args.steps}", f"--batch_size={args.batch}",
            f"--num_workers={args.workers}", "--log_freq=5", f"--save_freq={args.steps}",
-           f"--output_dir={tmp / 'lerobot'}", "--wandb.enable=false"]
+           f"--output_dir={tmp / ('lerobot_cached' if cache else 'lerobot')}",
+           "--wandb.enable=false", f"--policy.cache_clouds={str(cache).lower()}"]
     run = subprocess.run(cmd, env=plugin_env(tmp), capture_output=True, text=True)
     if run.returncode:
         raise SystemExit((run.stdout + run.stderr)[-4000:])
@@ -106,12 +109,14 @@ def main() -> None:
         tmp = Path(t)
         cal = args.calibration or write_calibration(args.root.name, tmp / "cal.json")
         lerobot = lerobot_rate(tmp, args.root, cal, args)
+        cached = lerobot_rate(tmp, args.root, cal, args, cache=True)
         ours = ours_rate(tmp, args.root, cal, args)
     print(f"dataset {args.root} | {args.num_points} points | batch {args.batch} | "
           f"{args.steps} steps | {args.device}")
     print(f"lerobot-train (depth decoded, clouds rebuilt per sample): {lerobot:8.1f} samples/s")
+    print(f"lerobot-train --policy.cache_clouds=true:                {cached:8.1f} samples/s")
     print(f"bc_offline    (cached clouds of the import):             {ours:8.1f} samples/s")
-    print(f"ratio lerobot / ours: {lerobot / ours:.2f}")
+    print(f"ratio lerobot / ours: {lerobot / ours:.2f} (cache_clouds: {cached / ours:.2f})")
 
 
 if __name__ == "__main__":

@@ -7,6 +7,7 @@ Run from the main suite (``tests/test_lerobot_plugin.py``), or directly::
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import re
 import subprocess
@@ -390,3 +391,30 @@ def test_converter_both_ways_same_action_and_rollout_equals_deployed_policy(offl
     for entry in sent:
         got = np.array([entry["action"][f"{n}.pos"] for n in names], np.float32)
         np.testing.assert_allclose(got, want[entry["frame"]], rtol=0, atol=1e-6)
+
+
+def test_cache_clouds_reuses_each_training_frames_cloud():
+    from lerobot.processor import TransitionKey
+    from lerobot.processor.converters import create_transition
+    from lerobot_policy_lift3d.processor_lift3d import Lift3DDepthToCloudStep
+
+    f = _frames("depth_mm_image")
+    depth = torch.stack([f[i]["observation.images.front_depth"] for i in (2, 3)])
+    obs = {"observation.images.front_depth": depth}
+    plain = Lift3DDepthToCloudStep(calibration=calibration_dict("depth_mm_image"),
+                                   num_points=NUM_POINTS, crop_low=CROP_LOW, crop_high=CROP_HIGH)
+    cached = dataclasses.replace(plain, cache_clouds=True)
+    built = []
+    real = cached.builder.__class__.__call__
+    cached.builder.__class__.__call__ = lambda self, d: built.append(1) or real(self, d)
+    try:
+        def run(step):
+            t = create_transition(observation=dict(obs),
+                                  complementary_data={"index": torch.tensor([2, 3])})
+            return step(t)[TransitionKey.OBSERVATION]["observation.pointcloud"]
+        first, second = run(cached), run(cached)
+    finally:
+        cached.builder.__class__.__call__ = real
+    assert len(built) == 2  # built once per frame, then reused
+    torch.testing.assert_close(first, second, rtol=0, atol=0)
+    torch.testing.assert_close(first, run(plain), rtol=0, atol=0)

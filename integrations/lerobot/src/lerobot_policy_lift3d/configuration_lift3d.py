@@ -72,6 +72,9 @@ class _PointCloudPolicyConfig(PreTrainedConfig):
     fps_method: str = "bucket"
     calibration: dict[str, Any] | None = None  # lift3d_rl.data.calibration layout
     calibration_file: str | None = None  # read into `calibration` (then cleared)
+    # training: build each dataset frame's cloud once and reuse it in later epochs
+    # (lerobot-train --policy.cache_clouds=true; the preprocessor's lift3d_depth_to_cloud)
+    cache_clouds: bool = False
 
     # one action per step (feedforward heads)
     chunk_size: int = 1

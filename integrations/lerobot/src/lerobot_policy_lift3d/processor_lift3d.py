@@ -74,9 +74,26 @@ class Lift3DDepthToCloudStep(ObservationProcessorStep):
     fps_method: str = "bucket"
     cloud_key: str = CLOUD_KEY
     drop_images: bool = True
+    # keep each training frame's cloud in memory, keyed by the dataset's frame ``index``
+    # (and the history step): every epoch after the first reuses them, as our recipes'
+    # cached clouds (num_points * 12 bytes a frame); frames without an index (a robot's,
+    # an env's) are always rebuilt
+    cache_clouds: bool = False
 
     def __post_init__(self) -> None:
         self._builder: Any = None
+        self._cache: dict[tuple[int, int], torch.Tensor] = {}
+        self._index: Any = None
+
+    def __call__(self, transition: Any) -> Any:
+        from lerobot.processor import TransitionKey
+
+        comp = transition.get(TransitionKey.COMPLEMENTARY_DATA) or {}
+        self._index = comp.get("index") if self.cache_clouds else None
+        try:
+            return super().__call__(transition)
+        finally:
+            self._index = None
 
     @property
     def builder(self) -> Any:
@@ -116,8 +133,21 @@ class Lift3DDepthToCloudStep(ObservationProcessorStep):
             frames.append(arr)
             lead = lead_c
         assert lead is not None
-        clouds = [builder(builder.to_metres([f[i] for f in frames]))[0]
-                  for i in range(frames[0].shape[0])]
+        n = frames[0].shape[0]
+        keys: list[tuple[int, int]] | None = None
+        if self._index is not None and len(lead) >= 1:
+            index = torch.as_tensor(self._index).reshape(-1)
+            if index.numel() == lead[0]:
+                steps = n // lead[0]
+                keys = [(int(index[i // steps]), i % steps) for i in range(n)]
+        clouds = []
+        for i in range(n):
+            cloud = self._cache.get(keys[i]) if keys is not None else None
+            if cloud is None:
+                cloud = builder(builder.to_metres([f[i] for f in frames]))[0]
+                if keys is not None:
+                    self._cache[keys[i]] = cloud
+            clouds.append(cloud)
         out = dict(observation)
         out[self.cloud_key] = torch.stack(clouds).reshape(*lead, self.num_points, 3).float()
         for c in cams:
@@ -131,7 +161,7 @@ class Lift3DDepthToCloudStep(ObservationProcessorStep):
         return {"calibration": self.calibration, "num_points": self.num_points,
                 "crop_low": self.crop_low, "crop_high": self.crop_high,
                 "fps_method": self.fps_method, "cloud_key": self.cloud_key,
-                "drop_images": self.drop_images}
+                "drop_images": self.drop_images, "cache_clouds": self.cache_clouds}
 
     def transform_features(self, features: dict[PipelineFeatureType, dict[str, PolicyFeature]]
                            ) -> dict[PipelineFeatureType, dict[str, PolicyFeature]]:
@@ -149,7 +179,8 @@ def cloud_step(config: _PointCloudPolicyConfig) -> Lift3DDepthToCloudStep:
         config.validate_features()  # raises, saying what to pass
     return Lift3DDepthToCloudStep(
         calibration=dict(config.calibration or {}), num_points=config.num_points,
-        crop_low=config.crop_low, crop_high=config.crop_high, fps_method=config.fps_method)
+        crop_low=config.crop_low, crop_high=config.crop_high, fps_method=config.fps_method,
+        cache_clouds=config.cache_clouds)
 
 
 def make_lift3d_pre_post_processors(
