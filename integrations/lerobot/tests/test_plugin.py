@@ -418,3 +418,15 @@ def test_cache_clouds_reuses_each_training_frames_cloud():
     assert len(built) == 2  # built once per frame, then reused
     torch.testing.assert_close(first, second, rtol=0, atol=0)
     torch.testing.assert_close(first, run(plain), rtol=0, atol=0)
+
+
+def test_ready_clouds_pass_through():
+    from lerobot_policy_lift3d.processor_lift3d import Lift3DDepthToCloudStep
+
+    step = Lift3DDepthToCloudStep(calibration=calibration_dict("depth_mm_image"),
+                                  num_points=NUM_POINTS)
+    cloud = torch.rand(2, NUM_POINTS, 3)
+    out = step.observation({"observation.pointcloud": cloud})
+    assert out["observation.pointcloud"] is cloud
+    with pytest.raises(KeyError, match="no depth feature"):
+        step.observation({"observation.state": torch.zeros(2, 7)})

@@ -64,7 +64,8 @@ class Lift3DDepthToCloudStep(ObservationProcessorStep):
     Takes each camera's depth (its calibration ``key``) as ``(..., 1, H, W)`` or
     ``(..., H, W, 1)`` / ``(..., H, W)`` (tensors or arrays; leading batch and history
     dims kept) and writes ``(..., num_points, 3)`` float32 world-frame points. The depth
-    (and, with ``drop_images``, every other camera image) leaves the observation.
+    (and, with ``drop_images``, every other camera image) leaves the observation. An
+    observation that already holds ``observation.pointcloud`` and no depth passes as is.
     """
 
     calibration: dict[str, Any] = field(default_factory=dict)
@@ -122,6 +123,8 @@ class Lift3DDepthToCloudStep(ObservationProcessorStep):
         builder = self.builder
         cams = builder.calibration.cameras
         missing = [c.key for c in cams if c.key not in observation]
+        if missing and self.cloud_key in observation:  # a source of ready clouds (a sim env)
+            return dict(observation)
         if missing:
             raise KeyError(f"{STEP_NAME}: the observation has no depth feature {missing} "
                            f"(it has {sorted(observation)})")
