@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-FOLDERS = ("src", "tests", "recipes", "scripts", "benchmarks")
+FOLDERS = ("src", "tests", "recipes", "scripts", "benchmarks", "integrations")
 
 
 def _sources() -> list[Path]:
