@@ -57,8 +57,11 @@ def _run_plugin_tests(*select: str) -> None:
     python = _plugin_python()
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(
         [str(ROOT / "src"), str(PLUGIN / "src")]), "HF_HUB_OFFLINE": "1"}
+    # LeRobot's decoders log long tracebacks (torchcodec without FFmpeg, then PyAV): keep
+    # pytest's report to the failures themselves
     run = subprocess.run([python, "-m", "pytest", "-q", "-p", "no:cacheprovider",
-                          "--rootdir", str(PLUGIN), str(PLUGIN / "tests"), *select],
+                          "--show-capture=no", "--tb=short", "--rootdir", str(PLUGIN),
+                          str(PLUGIN / "tests"), *select],
                          env=env, capture_output=True, text=True, timeout=1800, cwd=PLUGIN)
     tail = (run.stdout[-6000:] + run.stderr[-3000:])
     assert run.returncode == 0, tail

@@ -36,6 +36,8 @@ TINY_DP3 = ["--policy.diffusion.down_dims=[16,32]", "--policy.diffusion.step_emb
             "--policy.diffusion.kernel_size=3", "--policy.diffusion.groups=4",
             "--policy.diffusion.horizon=4", "--policy.diffusion.action_steps=2",
             "--policy.diffusion.inference_steps=3", "--policy.diffusion.state_mlp=[16]"]
+STATE_MEAN_STD = ('--policy.normalization_mapping={"VISUAL": "IDENTITY", "STATE": "MEAN_STD", '
+                  '"ACTION": "MEAN_STD"}')
 LOSS = re.compile(r"step:(\d+) .*? loss:([0-9.]+)")
 
 
@@ -61,7 +63,9 @@ def train(tmp: Path, policy: str, dataset: str = "depth_mm_image", steps: int = 
 
 @pytest.fixture(scope="module")
 def lift3d_run(tmp_path_factory):
-    return train(tmp_path_factory.mktemp("lift3d"), "lift3d", extra=TINY)
+    # LeRobot's usual state normalisation (the golden states are ~0.06 +- 0.05 m: as
+    # recorded they carry little signal for 40 steps); the default is bc_offline's, as is
+    return train(tmp_path_factory.mktemp("lift3d"), "lift3d", extra=[*TINY, STATE_MEAN_STD])
 
 
 def _layout_ok(out: Path, steps: int) -> Path:
