@@ -21,7 +21,8 @@
 # enough for the reader checks) ~/.cache/lift3d_rl/lerobot-0.6.1, /opt/lift3d_rl/venvs/lerobot-0.6.1;
 # a new one goes to ~/.cache/lift3d_rl/lerobot-0.6.1-lift3d.
 # Which Python 3.12: $LIFT3D_PYTHON312, else python3.12 on PATH, else pyenv's 3.12.
-# The torch wheel comes from the default index (CUDA build, ~7 GB in all); set
+# Measured: 762 s to build (a shared 2-core machine, downloads included), 6.3 GB, pip check
+# clean. The torch wheel comes from the default index (CUDA build); set
 # PIP_EXTRA_INDEX_URL / PIP_INDEX_URL (e.g. https://download.pytorch.org/whl/cpu) for a
 # smaller CPU-only one.
 set -euo pipefail
@@ -101,7 +102,7 @@ if [[ -z "$PY312" ]] && command -v pyenv >/dev/null; then
 fi
 [[ -x "${PY312:-}" ]] || { echo "LeRobot $WANT needs Python >= 3.12: install it or set LIFT3D_PYTHON312" >&2; exit 1; }
 source "$HERE/need_disk.sh"
-need_disk "$VENV" 10 "lerobot_venv.sh (LeRobot's venv with lift3d_rl's dependencies at $VENV, ~7.3 GiB)"
+need_disk "$VENV" 10 "lerobot_venv.sh (LeRobot's venv with lift3d_rl's dependencies at $VENV, ~6.3 GiB)"
 start=$(date +%s)
 mkdir -p "$(dirname "$VENV")"
 # venvs are not relocatable, so it is built in place; a failed build is removed again
@@ -111,8 +112,11 @@ trap 'rc=$?; [[ $rc -ne 0 ]] && rm -rf "$VENV"; exit $rc' EXIT
 "$VENV/bin/python" -m pip install -q "${PINS[@]}"
 # lift3d_rl's dependencies at versions that agree with LeRobot's pins: install the clone
 # (not editable) with the constraints, then remove lift3d_rl itself, keeping its deps
+had_egg_info=0; [[ -e "$ROOT/src/lift3d_rl.egg-info" ]] && had_egg_info=1
 "$VENV/bin/python" -m pip install -q -c "$CONSTRAINTS" "$ROOT[real,serve]" "pytest==9.2.0"
 "$VENV/bin/python" -m pip uninstall -q -y lift3d_rl
+# setuptools leaves the build's metadata in the clone's src/
+[[ $had_egg_info == 0 ]] && rm -rf "$ROOT/src/lift3d_rl.egg-info"
 "$VENV/bin/python" -m pip check
 matches "$VENV" || { echo "built $VENV but LeRobot $WANT or lift3d_rl's dependencies do not import there" >&2; exit 1; }
 echo "built $VENV in $(( $(date +%s) - start )) s, $(du -sh "$VENV" | cut -f1)"
