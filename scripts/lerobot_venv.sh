@@ -112,11 +112,13 @@ trap 'rc=$?; [[ $rc -ne 0 ]] && rm -rf "$VENV"; exit $rc' EXIT
 "$VENV/bin/python" -m pip install -q "${PINS[@]}"
 # lift3d_rl's dependencies at versions that agree with LeRobot's pins: install the clone
 # (not editable) with the constraints, then remove lift3d_rl itself, keeping its deps
-had_egg_info=0; [[ -e "$ROOT/src/lift3d_rl.egg-info" ]] && had_egg_info=1
-"$VENV/bin/python" -m pip install -q -c "$CONSTRAINTS" "$ROOT[real,serve]" "pytest==9.2.0"
+# (from a copy of the sources: setuptools writes build/ and an egg-info into the tree)
+SRC_COPY=$(mktemp -d)
+cp -r "$ROOT/pyproject.toml" "$ROOT/src" "$SRC_COPY/"
+[[ -f "$ROOT/README.md" ]] && cp "$ROOT/README.md" "$SRC_COPY/"
+"$VENV/bin/python" -m pip install -q -c "$CONSTRAINTS" "$SRC_COPY[real,serve]" "pytest==9.2.0"
+rm -rf "$SRC_COPY"
 "$VENV/bin/python" -m pip uninstall -q -y lift3d_rl
-# setuptools leaves the build's metadata in the clone's src/
-[[ $had_egg_info == 0 ]] && rm -rf "$ROOT/src/lift3d_rl.egg-info"
 "$VENV/bin/python" -m pip check
 matches "$VENV" || { echo "built $VENV but LeRobot $WANT or lift3d_rl's dependencies do not import there" >&2; exit 1; }
 echo "built $VENV in $(( $(date +%s) - start )) s, $(du -sh "$VENV" | cut -f1)"
