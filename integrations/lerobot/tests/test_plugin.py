@@ -115,7 +115,19 @@ def test_lerobot_train_baselines(tmp_path, policy):
     steps = 40 if policy == "lift3d_pointnet" else 30
     out, losses, _ = train(tmp_path, policy, steps=steps, extra=extra)
     assert losses[-1] < 0.7 * losses[0], losses
-    _layout_ok(out, steps)
+    model_dir = _layout_ok(out, steps)
+    import lerobot_policy_lift3d  # noqa: F401
+    from lerobot.policies.factory import get_policy_class, make_pre_post_processors
+
+    cls = get_policy_class(policy)
+    loaded = cls.from_pretrained(model_dir)
+    pre, post = make_pre_post_processors(loaded.config, pretrained_path=str(model_dir))
+    loaded.reset()
+    frames = _frames("depth_mm_image")
+    actions = [_act(loaded, pre, post, f) for f in frames[:4]]
+    assert all(a.shape == (1, 7) and torch.isfinite(a).all() for a in actions)
+    if policy == "lift3d_dp3":  # a chunk of action_steps=2 per prediction, then popped
+        assert len(loaded._actions) == 0 and len(loaded._obs) == 2
 
 
 def _frames(name: str):
@@ -252,6 +264,26 @@ def test_from_pretrained_acts_and_loads_strictly(lift3d_run, tmp_path):
         Lift3DPolicy.from_pretrained(tampered(lambda s: s.update({first: torch.zeros(1, 2, 3)})))
     with pytest.raises(StrictLoadError):  # strict=False is not honoured either
         Lift3DPolicy.from_pretrained(tampered(lambda s: s.pop(first)), strict=False)
+
+
+def test_from_pretrained_never_fetches_the_backbone(lift3d_run, tmp_path):
+    """A config that trained from pretrained backbone weights loads from the checkpoint
+    alone: encoder.pretrained/checkpoint are switched off on load (nothing downloaded)."""
+    import shutil
+
+    from lerobot_policy_lift3d.modeling_lift3d import Lift3DPolicy
+
+    src = _layout_ok(lift3d_run[0], 40)
+    d = tmp_path / "pretrained_model"
+    shutil.copytree(src, d)
+    cfg = json.loads((d / "config.json").read_text())
+    cfg["encoder"]["pretrained"], cfg["encoder"]["checkpoint"] = True, "/nonexistent/weights.pt"
+    (d / "config.json").write_text(json.dumps(cfg))
+    policy = Lift3DPolicy.from_pretrained(d)
+    assert policy.config.encoder.pretrained is False and policy.config.encoder.checkpoint is None
+    ref = Lift3DPolicy.from_pretrained(src)
+    for (k, a), (_, b) in zip(ref.state_dict().items(), policy.state_dict().items(), strict=True):
+        assert torch.equal(a, b), k
 
 
 def test_validate_features_names_the_depth_feature():
