@@ -64,13 +64,14 @@ def ours_rate(tmp: Path, root: Path, cal: Path, args: argparse.Namespace) -> flo
         EvalConfig,
         HeadConfig,
         LoggerConfig,
+        OfflineBCConfig,
         OptimConfig,
         PolicyConfig,
     )
     from lift3d_rl.data.lerobot.recordings import import_lerobot
     from lift3d_rl.data.recordings import ImportSettings
     from lift3d_rl.training.logger import read_metrics_csv
-    from lift3d_rl.training.offline import OfflineBCConfig, train_offline
+    from lift3d_rl.training.offline import train_offline
 
     ds = import_lerobot(root, tmp / "imported", ImportSettings(
         num_points=args.num_points, crop_low=args.crop_low, crop_high=args.crop_high,

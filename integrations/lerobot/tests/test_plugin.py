@@ -139,13 +139,13 @@ def _frames(name: str):
 
 def _importer_clouds(tmp: Path, name: str) -> np.ndarray:
     from lift3d_rl import keys
-    from lift3d_rl.data.calibration import Calibration
+    from lift3d_rl.cameras import CameraRig
     from lift3d_rl.data.lerobot.recordings import import_lerobot
     from lift3d_rl.data.recordings import ImportSettings, load_real_dataset
 
     settings = ImportSettings(num_points=NUM_POINTS, crop_low=CROP_LOW, crop_high=CROP_HIGH,
                               normalization="none", val_episodes=0)
-    cal = Calibration.from_dict(calibration_dict(name))
+    cal = CameraRig.from_dict(calibration_dict(name))
     out = import_lerobot(GOLDEN / name, tmp / "imported", settings, calibration=cal)
     steps = load_real_dataset(out).train
     order = np.lexsort((steps.get(keys.STEP).numpy().reshape(-1),
@@ -182,13 +182,13 @@ def test_processor_points_of_depth_video_match_the_importers(name):
     (LeRobot's no-reading code, depth_min = 10 mm, falls below the depth range as our 0)."""
     from lerobot_policy_lift3d.processor_lift3d import Lift3DDepthToCloudStep
 
-    from lift3d_rl.data.calibration import Calibration
+    from lift3d_rl.cameras import CameraRig
     from lift3d_rl.data.lerobot.recordings import read_lerobot_episodes
 
     step = Lift3DDepthToCloudStep(calibration=calibration_dict(name), num_points=NUM_POINTS,
                                   crop_low=CROP_LOW, crop_high=CROP_HIGH)
     b = step.builder
-    cal = Calibration.from_dict(calibration_dict(name))
+    cal = CameraRig.from_dict(calibration_dict(name))
     eps = list(read_lerobot_episodes(GOLDEN / name, cal))
     ref = np.concatenate([ep.depth["front"][0:ep.length] for ep in eps])
     for f, raw in zip(_frames(name), ref, strict=True):
@@ -354,23 +354,24 @@ def test_lerobot_rollout_sends_the_policys_actions_to_a_stand_in_robot(lift3d_ru
 @pytest.fixture(scope="module")
 def offline_run(tmp_path_factory):
     """A tiny recipes/bc_offline.py run (train_offline) on the imported golden recording."""
+    from lift3d_rl.cameras import CameraRig
     from lift3d_rl.config import (
         EncoderConfig,
         EvalConfig,
         HeadConfig,
         LoggerConfig,
+        OfflineBCConfig,
         OptimConfig,
         PolicyConfig,
     )
-    from lift3d_rl.data.calibration import Calibration
     from lift3d_rl.data.lerobot.recordings import import_lerobot
     from lift3d_rl.data.recordings import ImportSettings
-    from lift3d_rl.training.offline import OfflineBCConfig, train_offline
+    from lift3d_rl.training.offline import train_offline
 
     tmp = tmp_path_factory.mktemp("offline")
     ds = import_lerobot(GOLDEN / "depth_mm_image", tmp / "ds", ImportSettings(
         num_points=NUM_POINTS, crop_low=CROP_LOW, crop_high=CROP_HIGH, val_episode_ids=[1]),
-        calibration=Calibration.from_dict(calibration_dict("depth_mm_image")))
+        calibration=CameraRig.from_dict(calibration_dict("depth_mm_image")))
     enc = EncoderConfig(name="lift3d", backbone="tiny", num_tokens=16, knn=8, tokenizer_stages=1)
     torch.manual_seed(0)
     train_offline(OfflineBCConfig(

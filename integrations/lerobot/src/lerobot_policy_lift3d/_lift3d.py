@@ -7,31 +7,28 @@ lift3d_rl moves a module, this is the file to change.
 from __future__ import annotations
 
 from lift3d_rl import keys
+from lift3d_rl.cameras import CameraCalibration, CameraRig
 from lift3d_rl.config import EnvConfig
-from lift3d_rl.data.calibration import Calibration, CameraCalibration
 from lift3d_rl.data.recordings import CloudBuilder
 from lift3d_rl.models.policy import make_policy
 
-__all__ = ["Calibration", "CameraCalibration", "CloudBuilder", "EnvConfig", "keys",
+__all__ = ["CameraCalibration", "CameraRig", "CloudBuilder", "EnvConfig", "keys",
            "make_policy"]
 
 # the converter (convert.py): our checkpoints and recording setups
+from lift3d_rl.config import OfflineBCConfig  # noqa: E402
 from lift3d_rl.data.recordings import RecordingSetup  # noqa: E402
 from lift3d_rl.data.recordings.actions import (  # noqa: E402
-    STATS_BUFFER,
-    ActionLayout,
-    ActionStats,
-    attach_action_stats,
+           STATS_BUFFER,
+           ActionLayout,
+           ActionStats,
+           attach_action_stats,
 )
 from lift3d_rl.deploy.offline import is_offline_payload  # noqa: E402
 from lift3d_rl.envs.suite import EnvSpecs  # noqa: E402
-from lift3d_rl.training.checkpoint import load_checkpoint, save_checkpoint  # noqa: E402
-from lift3d_rl.training.evaluate_checkpoint import checkpoint_file  # noqa: E402
-from lift3d_rl.training.offline import (  # noqa: E402
-    DEPLOYMENT,
-    OfflineBCConfig,
-    offline_config_from_dict,
-)
+from lift3d_rl.runs.checkpoint import DEPLOYMENT, load_checkpoint, save_checkpoint  # noqa: E402
+from lift3d_rl.runs.config import offline_config_from_dict  # noqa: E402
+from lift3d_rl.runs.rundir import checkpoint_file  # noqa: E402
 
 __all__ += ["DEPLOYMENT", "STATS_BUFFER", "ActionLayout", "ActionStats", "EnvSpecs",
             "OfflineBCConfig", "RecordingSetup", "attach_action_stats", "checkpoint_file",

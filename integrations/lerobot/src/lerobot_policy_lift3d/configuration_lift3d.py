@@ -6,7 +6,7 @@ option of our recipes is an option here: ``--policy.encoder.backbone=tiny
 --policy.encoder.num_tokens=16 --policy.head.hidden=[64]``.
 
 LeRobot records no camera calibration, so the config carries it (``calibration``, the
-:mod:`lift3d_rl.data.calibration` layout: per camera its intrinsics, ``camera_to_world``,
+:mod:`lift3d_rl.cameras.rig` layout: per camera its intrinsics, ``camera_to_world``,
 ``depth_scale`` and ``key``, the depth feature); ``--policy.calibration_file=cal.yaml``
 reads it once into the config, so ``config.json`` of every checkpoint holds it. Without
 either, the dataset's ``meta/calibration.yaml`` is used (when the policy is made from a
@@ -39,9 +39,9 @@ STATE_KEY = "observation.state"
 
 def load_calibration_dict(path: str | Path) -> dict[str, Any]:
     """A calibration file (YAML/JSON, lift3d_rl's layout), checked, as plain containers."""
-    from lift3d_rl.data.calibration import load_calibration
+    from lift3d_rl.cameras import CameraRig
 
-    return load_calibration(path).to_dict()
+    return CameraRig.load(path).to_dict()
 
 
 def _default_norm() -> dict[str, NormalizationMode]:
@@ -70,7 +70,7 @@ class _PointCloudPolicyConfig(PreTrainedConfig):
     workspace_low: list[float] | None = None
     workspace_high: list[float] | None = None
     fps_method: str = "bucket"
-    calibration: dict[str, Any] | None = None  # lift3d_rl.data.calibration layout
+    calibration: dict[str, Any] | None = None  # lift3d_rl.cameras.rig layout
     calibration_file: str | None = None  # read into `calibration` (then cleared)
     # training: build each dataset frame's cloud once and reuse it in later epochs
     # (lerobot-train --policy.cache_clouds=true; the preprocessor's lift3d_depth_to_cloud)
@@ -155,7 +155,7 @@ class _PointCloudPolicyConfig(PreTrainedConfig):
             raise ValueError(
                 f"policy.type={self.type} makes point clouds from depth and needs each "
                 "camera's calibration, which LeRobot does not record: pass "
-                "--policy.calibration_file=cal.yaml (lift3d_rl.data.calibration layout: per "
+                "--policy.calibration_file=cal.yaml (lift3d_rl.cameras.rig layout: per "
                 "camera fx, fy, cx, cy, camera_to_world, depth_scale and key, the depth "
                 "feature, e.g. observation.images.front_depth), or put it at "
                 "<dataset>/meta/calibration.yaml")

@@ -154,7 +154,7 @@ def from_lerobot(pretrained: str | Path, out: str | Path, *, task: str | None = 
                        robot_state_shape=tuple(state_ft.shape) if state_ft is not None else None)
     from lerobot_policy_lift3d.modeling_lift3d import env_config
 
-    cal = L.Calibration.from_dict(config.calibration, source=str(pretrained / "config.json"))
+    cal = L.CameraRig.from_dict(config.calibration, source=str(pretrained / "config.json"))
     box = config.workspace_box or ([-1.0] * 3, [1.0] * 3)
     name = task or pretrained.name
     setup = L.RecordingSetup(

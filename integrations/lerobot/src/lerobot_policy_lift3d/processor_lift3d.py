@@ -48,9 +48,9 @@ STEP_NAME = "lift3d_depth_to_cloud"  # not DP3 PR #4696's "depth_to_pointcloud_p
 def lerobot_depth_calibration(calibration: dict[str, Any]) -> Any:
     """The calibration with each camera's ``depth_scale`` for the values LeRobot hands
     (millimetres: metre recordings are scaled by 1000 on read; see the module docstring)."""
-    from lerobot_policy_lift3d._lift3d import Calibration  # lazily: this module is light
+    from lerobot_policy_lift3d._lift3d import CameraRig  # lazily: this module is light
 
-    cal = Calibration.from_dict(calibration, source="policy.calibration")
+    cal = CameraRig.from_dict(calibration, source="policy.calibration")
     cams = tuple(dataclasses.replace(c, depth_scale=0.001) if c.depth_scale == 1.0 else c
                  for c in cal.cameras)
     return dataclasses.replace(cal, cameras=cams)
