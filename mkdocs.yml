@@ -50,6 +50,7 @@ nav:
   - Scale out: scale-out.md
   - Real robots: real-robots.md
   - Deploy and serve: deploy.md
+  - Lift3D in LeRobot: lerobot.md
   - Comparing runs: comparing-runs.md
   - Differences from the official code: official-differences.md
   - Reference run: reference-run.md
