@@ -1,4 +1,4 @@
-"""The plugin inside the real LeRobot 0.6.1 (Python 3.12 venv; see README.md here).
+"""The plugin inside the real LeRobot, 0.6.1 or 0.7.x (Python 3.12 venv; see README.md here).
 
 Run from the main suite (``tests/test_lerobot_plugin.py``), or directly::
 
@@ -8,6 +8,7 @@ Run from the main suite (``tests/test_lerobot_plugin.py``), or directly::
 from __future__ import annotations
 
 import dataclasses
+import importlib.metadata
 import json
 import re
 import subprocess
@@ -17,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from packaging.version import Version
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from golden_setup import (  # noqa: E402
@@ -40,6 +42,13 @@ STATE_MEAN_STD = ('--policy.normalization_mapping={"VISUAL": "IDENTITY", "STATE"
                   '"ACTION": "MEAN_STD"}')
 LOSS = re.compile(r"step:(\d+) .*? loss:([0-9.]+)")
 
+# Where LeRobot 0.6.1 and 0.7.x differ for these tests (the plugin itself is the same):
+# 0.7 tracks runs with Trackio (--trackio.*, on by default) instead of W&B (--wandb.*), and
+# replaced async_inference/ (fixed policy list, pickle) by remote_inference/ (any type).
+LEROBOT = Version(importlib.metadata.version("lerobot"))
+LEROBOT_07 = LEROBOT >= Version("0.7")
+NO_TRACKING = "--trackio.enable=false" if LEROBOT_07 else "--wandb.enable=false"
+
 
 def train(tmp: Path, policy: str, dataset: str = "depth_mm_image", steps: int = 40,
           extra: list[str] | None = None) -> tuple[Path, list[float], str]:
@@ -52,7 +61,7 @@ def train(tmp: Path, policy: str, dataset: str = "depth_mm_image", steps: int = 
             f"--policy.crop_high={CROP_HIGH}".replace(" ", ""),
             "--policy.device=cpu", "--policy.push_to_hub=false", "--policy.optimizer_lr=3e-3",
             f"--steps={steps}", "--batch_size=9", "--num_workers=0", "--log_freq=5",
-            f"--save_freq={steps}", f"--output_dir={tmp / 'out'}", "--wandb.enable=false",
+            f"--save_freq={steps}", f"--output_dir={tmp / 'out'}", NO_TRACKING,
             "--seed=0", *(extra or [])]
     run = subprocess.run(args, env=plugin_env(tmp), capture_output=True, text=True, timeout=900)
     log = run.stdout + run.stderr
@@ -302,6 +311,7 @@ def test_validate_features_names_the_depth_feature():
         Lift3DConfig(device="cpu").validate_features()
 
 
+@pytest.mark.skipif(LEROBOT_07, reason="LeRobot 0.7 has no async_inference/")
 def test_lerobot_061_async_inference_takes_no_plugin_policy():
     """0.6.1's policy server accepts a fixed list of types (no plugins) and unpickles its
     payloads; we point to lift3d_rl.serve instead (README). Fails when LeRobot changes."""
@@ -319,6 +329,24 @@ def test_lerobot_061_async_inference_takes_no_plugin_policy():
     src = (where / "policy_server.py").read_text()
     assert "not in SUPPORTED_POLICIES" in src and "pickle.loads" in src
     assert "register_third_party_plugins" not in src
+
+
+@pytest.mark.skipif(not LEROBOT_07, reason="LeRobot 0.6.1: its async_inference (the test above)")
+def test_lerobot_07_remote_inference_replaced_async_inference_and_takes_any_type():
+    """0.7 replaced async_inference/ by remote_inference/ (``lerobot-policy-server``, over
+    Zenoh: the ``remote`` extra, not installed here), which registers third-party plugins
+    and loads any registered policy type. Not run here (README); fails when LeRobot changes."""
+    import importlib.util
+
+    spec = importlib.util.find_spec("lerobot")
+    assert spec is not None and spec.origin is not None
+    where = Path(spec.origin).parent
+    assert not (where / "async_inference").exists()
+    server = (where / "scripts" / "lerobot_policy_server.py").read_text()
+    assert "register_third_party_plugins()" in server
+    deployment = (where / "remote_inference" / "deployment.py").read_text()
+    assert "get_policy_class(policy_cfg.type)" in deployment
+    assert "SUPPORTED_POLICIES" not in deployment
 
 
 def test_lerobot_rollout_sends_the_policys_actions_to_a_stand_in_robot(lift3d_run, tmp_path):
