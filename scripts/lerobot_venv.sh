@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Build (or reuse) ONE Python 3.12 venv, outside the clone, with LeRobot 0.6.1 and
+# Build (or reuse) ONE Python 3.12 venv, outside the clone, with LeRobot 0.6.1 (or, with
+# LIFT3D_LEROBOT_VERSION=0.7.1, a second one with LeRobot 0.7.1) and
 # lift3d_rl's dependencies (versions from requirements/lerobot-0.6.1-py3.12.txt, which were
 # resolved together with LeRobot's pins), for the interoperability checks
 # (scripts/check_with_lerobot.sh, scripts/make_lerobot_golden.py) and the LeRobot policy
@@ -15,6 +16,7 @@
 #   scripts/lerobot_venv.sh                          # build or reuse; prints the venv's path
 #   scripts/lerobot_venv.sh --print-python           # its python: any LeRobot 0.6.1 venv
 #   scripts/lerobot_venv.sh --print-python --plugin  # one that also has lift3d_rl's deps
+#   LIFT3D_LEROBOT_VERSION=0.7.1 scripts/lerobot_venv.sh [...]   # the same for LeRobot 0.7.1
 #
 # Where: $LIFT3D_LEROBOT_VENV, else the first existing of ~/.cache/lift3d_rl/lerobot-0.6.1-lift3d,
 # /opt/lift3d_rl/venvs/lerobot-lift3d (with lift3d_rl's dependencies), then (LeRobot only,
@@ -22,21 +24,27 @@
 # a new one goes to ~/.cache/lift3d_rl/lerobot-0.6.1-lift3d.
 # Which Python 3.12: $LIFT3D_PYTHON312, else python3.12 on PATH, else pyenv's 3.12.
 # Measured: 762 s to build (a shared 2-core machine, downloads included), 6.3 GB, pip check
-# clean. The torch wheel comes from the default index (CUDA build); set
+# clean. LeRobot 0.7.1 (/opt/lift3d_rl/venvs/lerobot-0.7.1-lift3d, ~/.cache/lift3d_rl/
+# lerobot-0.7.1-lift3d): the same pins and constraints less LeRobot's own (every one is inside
+# 0.7.1's ranges), 128 s from a local wheel mirror, 6.3 GB, pip check clean. Nothing builds
+# it by default; the plugin tests run in it when it exists (tests/test_lerobot_plugin.py). The torch wheel comes from the default index (CUDA build); set
 # PIP_EXTRA_INDEX_URL / PIP_INDEX_URL (e.g. https://download.pytorch.org/whl/cpu) for a
 # smaller CPU-only one.
 set -euo pipefail
 HERE=$(cd "$(dirname "$0")" && pwd)
 ROOT=$(dirname "$HERE")
 
+WANT=${LIFT3D_LEROBOT_VERSION:-0.6.1}
+[[ "$WANT" == 0.6.1 || "$WANT" == 0.7.1 ]] || { echo "LIFT3D_LEROBOT_VERSION: 0.6.1 or 0.7.1, not $WANT" >&2; exit 1; }
+BUILD="$([[ $WANT == 0.6.1 ]] || echo "LIFT3D_LEROBOT_VERSION=$WANT ")scripts/lerobot_venv.sh"
 PINS=(
-  "lerobot[dataset]==0.6.1"
+  "lerobot[dataset]==$WANT"
   "torch==2.11.0" "torchvision==0.26.0" "numpy==2.2.6" "av==15.1.0"
   "datasets==4.8.5" "pandas==2.3.3" "pyarrow==26.0.1" "huggingface-hub==1.33.0"
 )
-CONSTRAINTS="$ROOT/requirements/lerobot-0.6.1-py3.12.txt"
-WANT=0.6.1
-FULL=("$HOME/.cache/lift3d_rl/lerobot-$WANT-lift3d" "/opt/lift3d_rl/venvs/lerobot-lift3d")
+CONSTRAINTS="$ROOT/requirements/lerobot-0.6.1-py3.12.txt"  # for 0.7.1: less its lerobot line
+FULL=("$HOME/.cache/lift3d_rl/lerobot-$WANT-lift3d"
+      "/opt/lift3d_rl/venvs/lerobot-$([[ $WANT == 0.6.1 ]] || echo "$WANT-")lift3d")
 BARE=("$HOME/.cache/lift3d_rl/lerobot-$WANT" "/opt/lift3d_rl/venvs/lerobot-$WANT")
 
 has_lerobot() {  # quick: the installed version, no torch import
@@ -78,9 +86,9 @@ PY
 if [[ "${1:-}" == "--print-python" ]]; then
   MODE=${2:-}; [[ "$MODE" == "--plugin" ]] && MODE=plugin
   VENV=$(pick_venv "$MODE")
-  has_lerobot "$VENV" || { echo "no LeRobot $WANT venv at $VENV: run scripts/lerobot_venv.sh" >&2; exit 1; }
+  has_lerobot "$VENV" || { echo "no LeRobot $WANT venv at $VENV: run $BUILD" >&2; exit 1; }
   if [[ "$MODE" == "plugin" ]] && ! has_lift3d_deps "$VENV"; then
-    echo "the LeRobot $WANT venv at $VENV lacks lift3d_rl's dependencies (the plugin tests need them): run scripts/lerobot_venv.sh" >&2; exit 1
+    echo "the LeRobot $WANT venv at $VENV lacks lift3d_rl's dependencies (the plugin tests need them): run $BUILD" >&2; exit 1
   fi
   echo "$VENV/bin/python"; exit 0
 fi
@@ -116,7 +124,8 @@ trap 'rc=$?; [[ $rc -ne 0 ]] && rm -rf "$VENV"; exit $rc' EXIT
 SRC_COPY=$(mktemp -d)
 cp -r "$ROOT/pyproject.toml" "$ROOT/src" "$SRC_COPY/"
 [[ -f "$ROOT/README.md" ]] && cp "$ROOT/README.md" "$SRC_COPY/"
-"$VENV/bin/python" -m pip install -q -c "$CONSTRAINTS" "$SRC_COPY[real,serve]" "pytest==9.2.0"
+grep -v '^lerobot==' "$CONSTRAINTS" > "$SRC_COPY/constraints.txt"  # LeRobot is installed above
+"$VENV/bin/python" -m pip install -q -c "$SRC_COPY/constraints.txt" "$SRC_COPY[real,serve]" "pytest==9.2.0"
 rm -rf "$SRC_COPY"
 "$VENV/bin/python" -m pip uninstall -q -y lift3d_rl
 "$VENV/bin/python" -m pip check

@@ -1,11 +1,12 @@
 """The LeRobot policy plugin (``integrations/lerobot``, distribution ``lerobot_policy_lift3d``).
 
-The plugin runs inside LeRobot 0.6.1, which needs Python >= 3.12 and its own pins, so its
-tests (``integrations/lerobot/tests``) run in the LeRobot venv that
+The plugin runs inside LeRobot 0.6.1 and 0.7.x, which need Python >= 3.12 and their own
+pins, so its tests (``integrations/lerobot/tests``) run in the LeRobot venv that
 ``scripts/lerobot_venv.sh`` builds once outside the clone (LeRobot 0.6.1 plus lift3d_rl's
-dependencies), with this clone's ``src`` and ``integrations/lerobot/src`` on PYTHONPATH:
-nothing of the clone is installed there. Without that venv they skip, saying how to build
-it. Here, in lift3d_rl's own environment, only the separation is checked: lift3d_rl never
+dependencies), and again in the LeRobot 0.7.1 one
+(``LIFT3D_LEROBOT_VERSION=0.7.1 scripts/lerobot_venv.sh``, never built by default), with this
+clone's ``src`` and ``integrations/lerobot/src`` on PYTHONPATH: nothing of the clone is
+installed there. Without a venv its runs skip, saying how to build it. Here, in lift3d_rl's own environment, only the separation is checked: lift3d_rl never
 imports the plugin or LeRobot.
 """
 
@@ -45,16 +46,28 @@ def test_plugin_distribution_is_named_as_lerobot_discovers_it():
         assert (PLUGIN / "src" / "lerobot_policy_lift3d" / f"{module}.py").is_file()
 
 
-def _plugin_python() -> str:
+# the LeRobot versions the plugin is tested with (its pin: >=0.6.1,<0.8)
+LEROBOT_VERSIONS = ["0.6.1", "0.7.1"]
+
+
+@pytest.fixture(params=LEROBOT_VERSIONS)
+def lerobot_version(request) -> str:
+    return request.param
+
+
+def _plugin_python(version: str) -> str:
     found = subprocess.run([str(ROOT / "scripts" / "lerobot_venv.sh"), "--print-python",
-                            "--plugin"], capture_output=True, text=True)
+                            "--plugin"], capture_output=True, text=True,
+                           env={**os.environ, "LIFT3D_LEROBOT_VERSION": version})
     if found.returncode != 0:
-        pytest.skip(f"{found.stderr.strip()} (build it: scripts/lerobot_venv.sh)")
+        build = ("scripts/lerobot_venv.sh" if version == "0.6.1" else
+                 f"LIFT3D_LEROBOT_VERSION={version} scripts/lerobot_venv.sh")
+        pytest.skip(f"{found.stderr.strip()} (build it: {build})")
     return found.stdout.strip()
 
 
-def _run_plugin_tests(*select: str) -> None:
-    python = _plugin_python()
+def _run_plugin_tests(version: str, *select: str) -> None:
+    python = _plugin_python(version)
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(
         [str(ROOT / "src"), str(PLUGIN / "src")]), "HF_HUB_OFFLINE": "1"}
     # LeRobot's decoders log long tracebacks (torchcodec without FFmpeg, then PyAV): keep
@@ -67,22 +80,23 @@ def _run_plugin_tests(*select: str) -> None:
     assert run.returncode == 0, tail
 
 
-def test_plugin_in_lerobot_clouds_and_config():
+def test_plugin_in_lerobot_clouds_and_config(lerobot_version):
     """Discovery by LeRobot, the processor's clouds vs our importer's, validate_features,
     the async-inference fact."""
-    _run_plugin_tests("-k", "discovered or processor or validate or async")
+    _run_plugin_tests(lerobot_version, "-k", "discovered or processor or validate or async")
 
 
-def test_plugin_in_lerobot_trains_lift3d_rolls_out_and_converts():
+def test_plugin_in_lerobot_trains_lift3d_rolls_out_and_converts(lerobot_version):
     """lerobot-train --policy.type=lift3d (tiny backbone, CPU, 40 steps) on a golden
     dataset: the loss falls, LeRobot's checkpoint layout is written; strict from_pretrained
     of that checkpoint acts, tampered weights are refused; lerobot-rollout on a stand-in
     robot sends the policy's actions; the converter goes both ways between our offline run
     and LeRobot's pretrained_model/ with DeployedPolicy.act's action on every frame."""
-    _run_plugin_tests("-k", "lift3d_loss_falls or pretrained or rollout or converter")
+    _run_plugin_tests(lerobot_version, "-k",
+                      "lift3d_loss_falls or pretrained or rollout or converter")
 
 
 @pytest.mark.slow
-def test_plugin_in_lerobot_trains_the_baselines():
+def test_plugin_in_lerobot_trains_the_baselines(lerobot_version):
     """The same for lift3d_pointnet and lift3d_dp3."""
-    _run_plugin_tests("-k", "baselines")
+    _run_plugin_tests(lerobot_version, "-k", "baselines")
