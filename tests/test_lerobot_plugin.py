@@ -6,8 +6,9 @@ pins, so its tests (``integrations/lerobot/tests``) run in the LeRobot venv that
 dependencies), and again in the LeRobot 0.7.1 one
 (``LIFT3D_LEROBOT_VERSION=0.7.1 scripts/lerobot_venv.sh``, never built by default), with this
 clone's ``src`` and ``integrations/lerobot/src`` on PYTHONPATH: nothing of the clone is
-installed there. Without a venv its runs skip, saying how to build it. Here, in lift3d_rl's own environment, only the separation is checked: lift3d_rl never
-imports the plugin or LeRobot.
+installed there. Without a venv its runs skip, saying how to build it. Here, in lift3d_rl's
+own environment, only the separation is checked: lift3d_rl never imports the plugin or
+LeRobot.
 """
 
 from __future__ import annotations
