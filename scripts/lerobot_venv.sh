@@ -26,7 +26,8 @@
 # Measured: 762 s to build (a shared 2-core machine, downloads included), 6.3 GB, pip check
 # clean. LeRobot 0.7.1 (/opt/lift3d_rl/venvs/lerobot-0.7.1-lift3d, ~/.cache/lift3d_rl/
 # lerobot-0.7.1-lift3d): the same pins and constraints less LeRobot's own (every one is inside
-# 0.7.1's ranges), 128 s from a local wheel mirror, 6.3 GB, pip check clean. Nothing builds
+# 0.7.1's ranges; torchcodec pinned to torch 2.11's 0.11, as 0.7.1 allows up to 0.17),
+# 101-128 s from a local wheel mirror, 6.3 GB, pip check clean. Nothing builds
 # it by default; the plugin tests run in it when it exists (tests/test_lerobot_plugin.py). The torch wheel comes from the default index (CUDA build); set
 # PIP_EXTRA_INDEX_URL / PIP_INDEX_URL (e.g. https://download.pytorch.org/whl/cpu) for a
 # smaller CPU-only one.
@@ -39,7 +40,7 @@ WANT=${LIFT3D_LEROBOT_VERSION:-0.6.1}
 BUILD="$([[ $WANT == 0.6.1 ]] || echo "LIFT3D_LEROBOT_VERSION=$WANT ")scripts/lerobot_venv.sh"
 PINS=(
   "lerobot[dataset]==$WANT"
-  "torch==2.11.0" "torchvision==0.26.0" "numpy==2.2.6" "av==15.1.0"
+  "torch==2.11.0" "torchvision==0.26.0" "torchcodec==0.11.1" "numpy==2.2.6" "av==15.1.0"
   "datasets==4.8.5" "pandas==2.3.3" "pyarrow==26.0.1" "huggingface-hub==1.33.0"
 )
 CONSTRAINTS="$ROOT/requirements/lerobot-0.6.1-py3.12.txt"  # for 0.7.1: less its lerobot line
