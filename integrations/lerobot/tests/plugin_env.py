@@ -1,4 +1,4 @@
-"""Run LeRobot 0.6.1 with this clone's lift3d_rl and plugin, without installing either.
+"""Run LeRobot (0.6.1 or 0.7.x) with this clone's lift3d_rl and plugin, without installing either.
 
 LeRobot finds plugins by distribution metadata (``importlib.metadata``), so a directory
 with a stub ``lerobot_policy_lift3d-*.dist-info`` goes on ``PYTHONPATH`` with the clone's
