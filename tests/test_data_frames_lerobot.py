@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import io
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -181,7 +182,8 @@ def test_command_line_converter(tmp_path, capsys):
     from lift3d_rl.data.frames.lerobot import main
 
     src = write_v21(tmp_path / "ds")
-    out = main([str(src), "--root", str(tmp_path / "f"), "--depth-scale", "0.001",
-                "--every", "4", "--image-size", "32", "--val-fraction", "0.34"])
-    assert str(out) in capsys.readouterr().out
+    assert main([str(src), "--root", str(tmp_path / "f"), "--depth-scale", "0.001",
+                 "--every", "4", "--image-size", "32", "--val-fraction", "0.34"]) == 0
+    out = Path(capsys.readouterr().out.strip())  # the result: the converted dataset's path
+    assert out.parent == tmp_path / "f"
     assert len(load_frames(out, "train")) + len(load_frames(out, "val")) == 14

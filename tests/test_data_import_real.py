@@ -471,14 +471,16 @@ def test_command_line_importers(tmp_path, capsys):
 
     cal = one_camera()
     src = write_lerobot(tmp_path / "src", _episodes(cal, (3, 3)), cal, version="v3.0")
-    out = lr.main([str(src), "--out", str(tmp_path / "a"), "--num-points", "32",
-                   "--action-rotation", "quat_xyzw", "--val-episodes", "1",
-                   "--crop-low", "-1", "-1", "0.01", "--crop-high", "1", "1", "1"])
+    out = tmp_path / "a"
+    assert lr.main([str(src), "--out", str(out), "--num-points", "32",
+                    "--action-rotation", "quat_xyzw", "--val-episodes", "1",
+                    "--crop-low", "-1", "-1", "0.01", "--crop-high", "1", "1", "1"]) == 0
     assert "train: 1 episodes" in capsys.readouterr().out
     assert load_real_dataset(out).layout == QUAT
     buf, _ = _write_dp3(tmp_path / "b.zarr", 2)
-    out = iz.main([str(buf), "--out", str(tmp_path / "b"), "--num-points", "32",
-                   "--frame", "robot_base"])
+    out = tmp_path / "b"
+    assert iz.main([str(buf), "--out", str(out), "--num-points", "32",
+                    "--frame", "robot_base"]) == 0
     assert load_real_dataset(out).meta["frame"] == "robot_base"
 
 

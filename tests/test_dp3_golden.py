@@ -143,13 +143,15 @@ def test_xyz_buffer_has_no_colour_and_no_image(tmp_path):
 def test_command_line_keeps_colours_and_images(tmp_path, capsys):
     from lift3d_rl.data.recordings import dp3_zarr as iz
 
-    out = iz.main([str(GOLDEN / "realrobot_box_slide.zarr"), "--out", str(tmp_path / "a"),
-                   "--num-points", "32", "--store-pixels", "--color-scale", "255",
-                   "--frame", "robot_base", "--val-episodes", "1"])
+    out = tmp_path / "a"
+    assert iz.main([str(GOLDEN / "realrobot_box_slide.zarr"), "--out", str(out),
+                    "--num-points", "32", "--store-pixels", "--color-scale", "255",
+                    "--frame", "robot_base", "--val-episodes", "1"]) == 0
     assert "realrobot_box_slide [recorded, frame robot_base]" in capsys.readouterr().out
     ds = load_real_dataset(out)
     assert {keys.POINT_RGB, keys.PIXELS} <= set(ds.train.keys())
     assert ds.meta["source"]["color_scale"] == "255"
-    out = iz.main([str(GOLDEN / "realrobot_box_slide.zarr"), "--out", str(tmp_path / "b"),
-                   "--num-points", "32", "--color-scale", "none"])
+    out = tmp_path / "b"
+    assert iz.main([str(GOLDEN / "realrobot_box_slide.zarr"), "--out", str(out),
+                    "--num-points", "32", "--color-scale", "none"]) == 0
     assert keys.POINT_RGB not in load_real_dataset(out).train.keys()

@@ -132,10 +132,9 @@ def test_the_free_space_error_names_out(tmp_path, rec, monkeypatch):
 
 def test_the_command_line_refuses_out_equal_to_the_recording_in_one_line(rec, capsys):
     before = _tree(rec)
-    with pytest.raises(SystemExit) as exit_:
-        lr.main([str(rec), "--out", str(rec), "--overwrite", "--num-points", "32"])
+    status = lr.main([str(rec), "--out", str(rec), "--overwrite", "--num-points", "32"])
     err = capsys.readouterr().err
-    assert exit_.value.code == 2 and "Traceback" not in err
+    assert status == 2 and "Traceback" not in err
     assert err.startswith("error: --out") and err.count("\n") == 1
     assert _tree(rec) == before
 
@@ -419,10 +418,9 @@ def test_episode_ends_not_1d_and_two_channel_clouds_are_named(tmp_path):
 
 def test_a_user_error_on_the_command_line_is_one_line_without_traceback(tmp_path, rec, capsys):
     (rec / "meta" / "calibration.yaml").unlink()
-    with pytest.raises(SystemExit) as exit_:
-        lr.main([str(rec), "--out", str(tmp_path / "out")])
+    status = lr.main([str(rec), "--out", str(tmp_path / "out")])
     err = capsys.readouterr().err
-    assert exit_.value.code == 2 and err.startswith("error: ") and err.count("\n") == 1
+    assert status == 2 and err.startswith("error: ") and err.count("\n") == 1
     assert "--calibration" in err and "Traceback" not in err
 
 

@@ -5,19 +5,19 @@ in ``eval()``; a file saved that way holds ``W + s B A`` and the official loader
 converter, which reproduces it) adds the delta a second time. This compares the stored
 q/k/v weights with OpenAI CLIP's ``in_proj_weight`` rows in ``ViT-B-32.pt``::
 
-    python -m lift3d_rl.models.check_official                       # files from the hub cache / hub
-    python -m lift3d_rl.models.check_official --checkpoint lift3d_clip_base.pth --clip ViT-B-32.pt
+    lift3d-check-official          # files from the hub cache / hub
+    lift3d-check-official --checkpoint lift3d_clip_base.pth --clip ViT-B-32.pt
 
+(or ``python -m lift3d_rl.models.check_official``)
 and prints the three distances and a verdict (``unmerged``, ``merged``, ``no-delta``,
 ``differs``; see :class:`lift3d_rl.models.official.LoraCheck`).
 """
 
 from __future__ import annotations
 
-import argparse
-import sys
 from collections.abc import Sequence
 
+from lift3d_rl import cli
 from lift3d_rl.models import official
 
 _VERDICTS = {
@@ -32,10 +32,10 @@ _VERDICTS = {
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m lift3d_rl.models.check_official [--checkpoint F] [--clip F]``."""
-    parser = argparse.ArgumentParser(
-        prog="python -m lift3d_rl.models.check_official",
-        description="Does lift3d_clip_base.pth already hold its LoRA delta? Compares its q/k/v "
+    """``lift3d-check-official [--checkpoint F] [--clip F]``: print the distances, verdict."""
+    parser = cli.parser(
+        "lift3d-check-official", "lift3d_rl.models.check_official",
+        "Does lift3d_clip_base.pth already hold its LoRA delta? Compares its q/k/v "
         "with OpenAI CLIP's (ViT-B-32.pt).",
     )
     parser.add_argument("--checkpoint", help=f"{official.OFFICIAL_CHECKPOINT} (default: hub)")
@@ -47,15 +47,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         state = official.read_official_checkpoint(ckpt)
         result = official.check_lora_delta(state, official.clip_state(clip))
     except (OSError, RuntimeError, ValueError) as err:  # incl. WeightsUnavailableError
-        print(f"error: {err}\n(or pass local files: --checkpoint F --clip F)", file=sys.stderr)
-        return 2
-    print(
+        return cli.fail(f"{err}\n(or pass local files: --checkpoint F --clip F)")
+    cli.emit(
         f"{ckpt}\n  max |W - W_clip|           = {result.to_clip:.3e}\n"
         f"  max |W - (W_clip + sBA)|   = {result.to_clip_plus_delta:.3e}\n"
         f"  max |sBA| (LoRA delta)     = {result.delta:.3e}\n"
         f"verdict: {result.verdict}: {_VERDICTS[result.verdict]}"
     )
-    return 0
+    return cli.OK
 
 
 if __name__ == "__main__":

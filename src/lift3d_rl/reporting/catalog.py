@@ -1,19 +1,19 @@
 """What there is to choose from: suites, tasks, cameras, methods, encoders, backbones, heads.
 
-``python recipes/list.py`` (or ``python -m lift3d_rl.reporting.catalog``) prints it; each section
-comes from the registry the code itself uses (benchmark YAMLs, ``ENCODERS``,
-``BACKBONES``, ``HEADS``, the method presets under ``recipes/conf/method``), so the list
-cannot drift from what a run accepts. Nothing heavy is imported (no MuJoCo, no weights).
+``lift3d-catalog`` (or ``python -m lift3d_rl.reporting.catalog``, ``python recipes/list.py``)
+prints it; each section comes from the registry the code itself uses (benchmark YAMLs,
+``ENCODERS``, ``BACKBONES``, ``HEADS``, the method presets under ``recipes/conf/method``),
+so the list cannot drift from what a run accepts. Nothing heavy is imported (no MuJoCo, no weights).
 """
 
 from __future__ import annotations
 
-import argparse
 import os
-import sys
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from lift3d_rl import cli
 from lift3d_rl.envs.benchmark import BENCHMARKS, load_benchmark
 from lift3d_rl.models.backbones import BACKBONES
 from lift3d_rl.models.encoders import ENCODERS
@@ -120,9 +120,12 @@ def render(sections: tuple[str, ...] = SECTIONS,
     return "\n".join(lines).rstrip() + "\n"
 
 
-def main(argv: list[str] | None = None, method_dir: str | os.PathLike = METHOD_DIR) -> int:
-    parser = argparse.ArgumentParser(
-        description="List the benchmark's suites, tasks and cameras, the method presets, "
+def main(argv: Sequence[str] | None = None, *,
+         method_dir: str | os.PathLike = METHOD_DIR) -> int:
+    """``lift3d-catalog [SECTION ...]``: print the catalogue (all sections by default)."""
+    parser = cli.parser(
+        "lift3d-catalog", "lift3d_rl.reporting.catalog",
+        "List the benchmark's suites, tasks and cameras, the method presets, "
         "encoders, backbones and heads.")
     parser.add_argument("sections", nargs="*", metavar="SECTION",
                         help=f"any of {', '.join(SECTIONS)} (default: all)")
@@ -130,9 +133,9 @@ def main(argv: list[str] | None = None, method_dir: str | os.PathLike = METHOD_D
     unknown = [s for s in args.sections if s not in SECTIONS]
     if unknown:
         parser.error(f"unknown section(s) {unknown}; expected any of {list(SECTIONS)}")
-    sys.stdout.write(render(tuple(args.sections) or SECTIONS, method_dir))
-    return 0
+    cli.emit(render(tuple(args.sections) or SECTIONS, method_dir))
+    return cli.OK
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    raise SystemExit(main())

@@ -1,22 +1,31 @@
-"""``python -m lift3d_rl.serve RUN [--host H] [--port P] ...``: serve a run's policy."""
+"""``lift3d-serve RUN [--host H] [--port P] ...`` (or ``python -m lift3d_rl.serve``): serve a
+run's policy (the command-line convention is :mod:`lift3d_rl.cli`'s)."""
 
 from __future__ import annotations
 
 import argparse
 import logging
 import os
-import sys
+from collections.abc import Sequence
 
-from lift3d_rl.deploy import load_policy
+from lift3d_rl import cli
+from lift3d_rl.data.calibration import CalibrationError
+from lift3d_rl.deploy import CalibrationMismatchError, load_policy
 from lift3d_rl.serve.client import API_KEY_ENV
 from lift3d_rl.serve.server import PolicyServer, message_limit
+from lift3d_rl.weights import CheckpointCorruptedError, CheckpointMismatchError
+
+# What load_policy raises for a run that cannot be served as given (not a bug).
+LOAD_ERRORS = (FileNotFoundError, CheckpointCorruptedError, CheckpointMismatchError,
+               CalibrationError, CalibrationMismatchError)
 
 
-def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(
-        prog="python -m lift3d_rl.serve",
-        description="Serve a trained lift3d_rl policy over websockets (msgpack + numpy; our "
-                    "PolicyClient and openpi's WebsocketClientPolicy both connect).")
+def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
+    """The server's options; argparse exits with status 2 on any that cannot be right."""
+    p = cli.parser(
+        "lift3d-serve", "lift3d_rl.serve",
+        "Serve a trained lift3d_rl policy over websockets (msgpack + numpy; our "
+        "PolicyClient and openpi's WebsocketClientPolicy both connect).")
     p.add_argument("run", help="a run directory (its checkpoints/best.pt) or a .pt checkpoint")
     p.add_argument("--host", default="127.0.0.1",
                    help="interface to listen on (default 127.0.0.1, this machine only; "
@@ -54,28 +63,32 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     return args
 
 
-def main(argv: list[str] | None = None) -> int:
+def main(argv: Sequence[str] | None = None) -> int:
+    """Load the run's policy and serve it until interrupted (Ctrl-C: status 0)."""
     args = parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="[lift3d_rl.serve] %(message)s")
-    policy = load_policy(args.run, device=args.device, calibration=args.calibration,
-                         accept_calibration=args.accept_calibration, seed=args.seed,
-                         torch_threads=args.torch_threads)
+    try:
+        policy = load_policy(args.run, device=args.device, calibration=args.calibration,
+                             accept_calibration=args.accept_calibration, seed=args.seed,
+                             torch_threads=args.torch_threads)
+    except LOAD_ERRORS as err:  # the run cannot be served as given: say why, no traceback
+        return cli.fail(err)
     limit = (message_limit(policy.metadata(), args.max_batch) if args.max_message_mb is None
              else int(args.max_message_mb * 2**20))
     server = PolicyServer(policy, args.host, args.port, api_key=args.api_key,
                           allow_origins=args.allow_origin, max_batch=args.max_batch,
                           max_message_bytes=limit)
     key = "an API key" if args.api_key else "no API key"
-    print(f"[lift3d_rl.serve] {policy.checkpoint} on {policy.device}: serving on {server.url} "
-          f"({key}, messages up to {limit / 2**20:.1f} MiB)", flush=True)
+    cli.emit(f"[lift3d_rl.serve] {policy.checkpoint} on {policy.device}: serving on {server.url} "
+             f"({key}, messages up to {limit / 2**20:.1f} MiB)")
     try:
         server.serve_forever()
     except KeyboardInterrupt:
         pass
     finally:
         server.shutdown()
-    return 0
+    return cli.OK
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    raise SystemExit(main())

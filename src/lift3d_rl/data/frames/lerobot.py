@@ -5,15 +5,15 @@ centre-cropped and resized to ``image_size`` (antialiased bilinear) and depth by
 neighbour. A seeded subset of episodes (``val_fraction``) forms the validation split. The
 task text is each frame's ``task_index`` entry of the task table.
 
-Command line (the converter; training converts on first use by itself)::
+Command line (``lift3d-frames-lerobot``, or ``python -m lift3d_rl.data.frames.lerobot``; training
+converts on first use by itself)::
 
-    python -m lift3d_rl.data.frames.lerobot /data/my_lerobot_set --root data/frames \\
+    lift3d-frames-lerobot /data/my_lerobot_set --root data/frames \\
         --depth-key observation.images.depth --depth-scale 0.001 --every 9 --image-size 224
 """
 
 from __future__ import annotations
 
-import argparse
 import logging
 from collections.abc import Sequence
 from pathlib import Path
@@ -23,7 +23,7 @@ import numpy as np
 import torch
 from tensordict import TensorDict
 
-from lift3d_rl import keys
+from lift3d_rl import cli, keys
 from lift3d_rl.config import FramesConfig
 from lift3d_rl.data.frames.store import (
     block_sample,
@@ -35,6 +35,7 @@ from lift3d_rl.data.frames.store import (
 )
 from lift3d_rl.data.lerobot.reader import DEPTH_UNITS, LeRobotLayout
 from lift3d_rl.data.storage import DatasetError, DatasetMismatchError
+from lift3d_rl.disk import DiskFullError
 
 __all__ = ["convert_lerobot", "ensure_lerobot_frames", "lerobot_frames_dir", "lerobot_signature"]
 
@@ -149,9 +150,10 @@ def ensure_lerobot_frames(cfg: Any, *, overwrite: bool = False, progress: bool =
     return convert_lerobot(cfg, path, progress=progress)
 
 
-def main(argv: Sequence[str] | None = None) -> Path:
-    """``python -m lift3d_rl.data.frames_lerobot SRC [options]``: convert and print the path."""
-    p = argparse.ArgumentParser(description="Convert a LeRobot dataset into stage-1 frames.")
+def main(argv: Sequence[str] | None = None) -> int:
+    """``lift3d-frames-lerobot SRC [options]``: convert (unless converted) and print the path."""
+    p = cli.parser("lift3d-frames-lerobot", "lift3d_rl.data.frames.lerobot",
+                   "Convert a LeRobot dataset into stage-1 frames.")
     p.add_argument("path", help="LeRobot dataset directory (holds meta/info.json)")
     p.add_argument("--root", default="data/frames", help="where frame datasets are written")
     p.add_argument("--rgb-key")
@@ -165,10 +167,13 @@ def main(argv: Sequence[str] | None = None) -> Path:
     cfg = FramesConfig(source="lerobot", path=a.path, root=a.root, rgb_key=a.rgb_key,
                        depth_key=a.depth_key, depth_scale=a.depth_scale, every=a.every,
                        image_size=a.image_size, val_fraction=a.val_fraction, seed_start=a.seed)
-    out = ensure_lerobot_frames(cfg)
-    print(out)
-    return out
+    try:
+        out = ensure_lerobot_frames(cfg)
+    except (DatasetError, DiskFullError, ImportError) as err:  # not a dataset; no pyarrow
+        return cli.fail(err)
+    cli.emit(str(out))
+    return cli.OK
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

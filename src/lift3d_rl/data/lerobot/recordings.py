@@ -25,16 +25,15 @@ camera-to-world pose in OpenCV axes, metres) when the dataset records them
 z16 depth as "mm" without the device's depth scale (an L515 counts 0.25 mm per unit), so
 a calibration file with the true ``depth_scale`` is what fixes such recordings.
 
-Command line::
+Command line (``lift3d-import-lerobot``, or ``python -m lift3d_rl.data.lerobot.recordings``)::
 
-    python -m lift3d_rl.data.lerobot.recordings /data/franka_pick --calibration cal.yaml \\
+    lift3d-import-lerobot /data/franka_pick --calibration cal.yaml \\
         --out data/real/franka_pick --action-rotation quat_xyzw \\
         --crop-low -0.3 -0.5 0.0 --crop-high 0.7 0.5 0.6 --num-points 1024
 """
 
 from __future__ import annotations
 
-import argparse
 import collections
 import dataclasses
 import os
@@ -44,6 +43,7 @@ from typing import Any, cast
 
 import numpy as np
 
+from lift3d_rl import cli
 from lift3d_rl.data.calibration import Calibration, CalibrationError, CameraCalibration
 from lift3d_rl.data.lerobot.reader import DEPTH_UNITS, LeRobotLayout, is_depth_feature
 from lift3d_rl.data.recordings.cli import resolve_calibration, run_importer
@@ -395,9 +395,10 @@ def import_lerobot(src: str | os.PathLike, dst: str | os.PathLike, settings: Imp
                            overwrite=overwrite, progress=progress)
 
 
-def main(argv: Sequence[str] | None = None) -> Path:
-    """``python -m lift3d_rl.data.lerobot.recordings SRC --out DST [options]``."""
-    p = argparse.ArgumentParser(description="Import a LeRobot dataset with depth as demos.")
+def main(argv: Sequence[str] | None = None) -> int:
+    """``lift3d-import-lerobot SRC --out DST [options]``: import, print the dataset's line."""
+    p = cli.parser("lift3d-import-lerobot", "lift3d_rl.data.lerobot.recordings",
+                   "Import a LeRobot dataset with depth as demos.")
     p.add_argument("src", help="LeRobot dataset directory (holds meta/info.json)")
     p.add_argument("--calibration", help="calibration YAML/JSON (default: SRC/meta/calibration.*)")
     p.add_argument("--state-key", default="observation.state")
@@ -410,6 +411,6 @@ def main(argv: Sequence[str] | None = None) -> Path:
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())
 
 

@@ -3,10 +3,10 @@
 :func:`run_importer` adds the shared options (:func:`add_common_args`) to an importer's
 parser, turns them into :class:`~lift3d_rl.data.recordings.episodes.ImportSettings`
 (:func:`settings_from_args`), runs the importer and prints the dataset's line
-(:func:`describe`). Values that cannot be right (a scale of 0, a negative count, a fraction
-outside [0, 1)) are refused by argparse; a user error raised by the importer (a bad
-recording, calibration or ``--out``) prints one ``error: ...`` line and exits with status 2,
-while a bug keeps its traceback.
+(:func:`describe`), the convention of :mod:`lift3d_rl.cli`. Values that cannot be right (a
+scale of 0, a negative count, a fraction outside [0, 1)) are refused by argparse; a user
+error raised by the importer (a bad recording, calibration or ``--out``) prints one
+``error: ...`` line and the status is 2, while a bug keeps its traceback.
 """
 
 from __future__ import annotations
@@ -14,11 +14,11 @@ from __future__ import annotations
 import argparse
 import math
 import os
-import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any, NoReturn
+from typing import Any
 
+from lift3d_rl import cli
 from lift3d_rl.data.calibration import Calibration, CalibrationError, load_calibration
 from lift3d_rl.data.recordings.actions import ActionLayout
 from lift3d_rl.data.recordings.episodes import ImportSettings
@@ -140,25 +140,20 @@ def resolve_calibration(calibration: str | os.PathLike | Calibration | None,
     return load_calibration(calibration, dataset=dataset)
 
 
-def run_importer(p: Any, argv: Sequence[str] | None,
-                 run: Callable[[Any, ImportSettings], Path]) -> Path:
-    """An importer's command line: its own options on ``p`` plus the shared ones
-    (:func:`add_common_args`), then ``run(args, settings)``; prints the dataset's line."""
+def run_importer(p: argparse.ArgumentParser, argv: Sequence[str] | None,
+                 run: Callable[[Any, ImportSettings], Path]) -> int:
+    """An importer's ``main``: its own options on ``p`` plus the shared ones
+    (:func:`add_common_args`), then ``run(args, settings)``; prints the dataset's line and
+    returns the exit status (:mod:`lift3d_rl.cli`)."""
     add_common_args(p)
     args = p.parse_args(argv)
     try:
         settings = settings_from_args(args)
     except ValueError as err:  # an unknown rotation, Euler order, ...
-        _user_error(err)
+        return cli.fail(err)
     try:
         out = run(args, settings)
     except USER_ERRORS as err:
-        _user_error(err)
-    print(f"{out}: {describe(read_metadata(out))}")
-    return out
-
-
-def _user_error(err: BaseException) -> NoReturn:
-    """One ``error: ...`` line on stderr and exit status 2 (argparse's, for user errors)."""
-    print(f"error: {err}", file=sys.stderr)
-    raise SystemExit(2)
+        return cli.fail(err)
+    cli.emit(f"{out}: {describe(read_metadata(out))}")
+    return cli.OK

@@ -28,21 +28,21 @@ them) and follow their points through the crop and the sampling; with ``--store-
 ``data/img`` (uint8 ``(T, H, W, 3)``) is kept as ``pixels``. The dataset is named after
 the buffer without its ``.zarr`` suffix (or ``--task``).
 
-Command line::
+Command line (``lift3d-import-zarr``, or ``python -m lift3d_rl.data.recordings.dp3_zarr``)::
 
-    python -m lift3d_rl.data.recordings.dp3_zarr data/metaworld_reach_expert.zarr \\
+    lift3d-import-zarr data/metaworld_reach_expert.zarr \\
         --out data/real/dp3_reach --frame dp3_camera --num-points 512
 """
 
 from __future__ import annotations
 
-import argparse
 import os
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 import numpy as np
 
+from lift3d_rl import cli
 from lift3d_rl.data.calibration import Calibration
 from lift3d_rl.data.recordings.cli import positive_float, resolve_calibration, run_importer
 from lift3d_rl.data.recordings.episodes import (
@@ -290,9 +290,10 @@ def import_zarr(src: str | os.PathLike, dst: str | os.PathLike, settings: Import
                            progress=progress)
 
 
-def main(argv: Sequence[str] | None = None) -> Path:
-    """``python -m lift3d_rl.data.recordings.dp3_zarr SRC --out DST [options]``."""
-    p = argparse.ArgumentParser(description="Import a DP3/iDP3 zarr replay buffer as demos.")
+def main(argv: Sequence[str] | None = None) -> int:
+    """``lift3d-import-zarr SRC --out DST [options]``: import, print the dataset's line."""
+    p = cli.parser("lift3d-import-zarr", "lift3d_rl.data.recordings.dp3_zarr",
+                   "Import a DP3/iDP3 zarr replay buffer as demos.")
     p.add_argument("src", help="the .zarr directory")
     p.add_argument("--calibration", help="make clouds from data/depth with this calibration")
     p.add_argument("--frame", default="unknown",
@@ -312,4 +313,4 @@ def main(argv: Sequence[str] | None = None) -> Path:
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

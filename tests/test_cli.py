@@ -1,0 +1,76 @@
+"""The command-line tools: one convention (:mod:`lift3d_rl.cli`), each a console script.
+
+Every ``[project.scripts]`` entry of pyproject.toml names a ``main(argv=None) -> int`` that
+imports, and whose module answers ``--help`` with status 0 through ``python -m`` (the
+other spelling every tool keeps). Read from pyproject rather than from an installed
+environment: an editable install made before an entry was added does not have it yet.
+"""
+
+from __future__ import annotations
+
+import importlib
+import inspect
+import os
+import subprocess
+import sys
+import tomllib
+from pathlib import Path
+
+import pytest
+
+from lift3d_rl import cli
+
+REPO = Path(__file__).resolve().parents[1]
+SCRIPTS: dict[str, str] = tomllib.loads((REPO / "pyproject.toml").read_text())["project"][
+    "scripts"]
+
+
+def _target(spec: str):
+    module, _, attr = spec.partition(":")
+    return module, getattr(importlib.import_module(module), attr)
+
+
+def test_the_console_scripts_are_the_argparse_tools():
+    assert set(SCRIPTS) == {"lift3d-catalog", "lift3d-check-official", "lift3d-frames-lerobot",
+                            "lift3d-import-lerobot", "lift3d-import-zarr", "lift3d-serve"}
+    assert all(name.startswith("lift3d-") for name in SCRIPTS)
+
+
+@pytest.mark.parametrize("script", sorted(SCRIPTS))
+def test_every_console_script_resolves_to_a_main_taking_argv(script):
+    module, main = _target(SCRIPTS[script])
+    assert callable(main) and main.__name__ == "main", module
+    argv = inspect.signature(main).parameters["argv"]
+    assert argv.default is None and argv.kind is inspect.Parameter.POSITIONAL_OR_KEYWORD
+    source = inspect.getsource(sys.modules[module])
+    assert 'if __name__ == "__main__":\n    raise SystemExit(main())' in source, module
+    assert f'"{script}"' in source, f"{module} builds no parser named {script}"
+
+
+@pytest.mark.parametrize("script", sorted(SCRIPTS))
+def test_help_exits_0_through_python_m(script):
+    module = SCRIPTS[script].partition(":")[0].removesuffix(".__main__")
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(REPO / "src"),
+                                                         os.environ.get("PYTHONPATH", "")])}
+    out = subprocess.run([sys.executable, "-m", module, "--help"], capture_output=True,
+                         text=True, env=env, timeout=300)
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert out.stdout.startswith(f"usage: {script} ")
+    assert f"python -m {module}" in out.stdout
+
+
+def test_a_user_error_is_one_line_on_stderr_and_status_2(capsys):
+    assert cli.fail(ValueError("no such file")) == cli.USAGE == 2
+    captured = capsys.readouterr()
+    assert captured.err == "error: no such file\n" and captured.out == ""
+    cli.emit("result\n")
+    assert capsys.readouterr().out == "result\n"
+
+
+def test_a_bad_command_line_exits_2_with_usage_on_stderr(capsys):
+    from lift3d_rl.reporting import catalog
+
+    with pytest.raises(SystemExit) as exit_:
+        catalog.main(["--no-such-option"])
+    assert exit_.value.code == 2
+    assert capsys.readouterr().err.startswith("usage: lift3d-catalog ")
