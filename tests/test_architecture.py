@@ -30,7 +30,7 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
         ROOT, "lift3d_rl.keys", "lift3d_rl.config", "lift3d_rl.atomic", "lift3d_rl.disk",
         "lift3d_rl.threads", "lift3d_rl.geometry", "lift3d_rl.fps_triton", "lift3d_rl.metrics",
         "lift3d_rl.console", "lift3d_rl.checks", "lift3d_rl.weights", "lift3d_rl.viz",
-        "lift3d_rl.launchers", "lift3d_rl.testing", "lift3d_rl.cli",
+        "lift3d_rl.launchers", "lift3d_rl.testing",
     )),
     ("envs", ("lift3d_rl.envs",)),
     ("data", ("lift3d_rl.data",)),

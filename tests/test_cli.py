@@ -1,4 +1,4 @@
-"""The command-line tools: one convention (:mod:`lift3d_rl.cli`), each a console script.
+"""The command-line tools: one convention (:mod:`lift3d_rl.console`), each a console script.
 
 Every ``[project.scripts]`` entry of pyproject.toml names a ``main(argv=None) -> int`` that
 imports, and whose module answers ``--help`` with status 0 through ``python -m`` (the
@@ -18,7 +18,7 @@ from pathlib import Path
 
 import pytest
 
-from lift3d_rl import cli
+from lift3d_rl import console
 
 REPO = Path(__file__).resolve().parents[1]
 SCRIPTS: dict[str, str] = tomllib.loads((REPO / "pyproject.toml").read_text())["project"][
@@ -60,10 +60,10 @@ def test_help_exits_0_through_python_m(script):
 
 
 def test_a_user_error_is_one_line_on_stderr_and_status_2(capsys):
-    assert cli.fail(ValueError("no such file")) == cli.USAGE == 2
+    assert console.fail(ValueError("no such file")) == console.USAGE == 2
     captured = capsys.readouterr()
     assert captured.err == "error: no such file\n" and captured.out == ""
-    cli.emit("result\n")
+    console.emit("result\n")
     assert capsys.readouterr().out == "result\n"
 
 

@@ -5,10 +5,25 @@
 * :func:`progress` is a tqdm bar on a terminal; when stderr is redirected (a file, a
   cluster log) it is silent, and the loops print one summary line per epoch and per
   evaluation instead (:func:`epoch_line`, :func:`eval_line`), so a log stays readable.
+
+The command-line tools (``[project.scripts]``: ``lift3d-serve``, ``lift3d-import-lerobot``,
+...) share one convention. Each is a module with ``main(argv: Sequence[str] | None = None)
+-> int`` that runs as its console script and as ``python -m <module>`` alike:
+
+* its parser comes from :func:`command_parser`: ``prog`` is the console script's name, and
+  ``--help`` ends with the ``python -m`` spelling;
+* ``main`` returns the exit status: :data:`OK` (0), or :data:`USAGE` (2) after :func:`fail`
+  printed ``error: ...`` on stderr for a user error (a bad file, a value that cannot be
+  right), without a traceback; argparse itself exits with 2 on a malformed command line and
+  0 after ``--help``; a bug keeps its traceback;
+* its result (a path, a table, a status line) goes to stdout through :func:`emit`, so it
+  can be piped; progress and logging go to stderr;
+* its module ends with ``if __name__ == "__main__": raise SystemExit(main())``.
 """
 
 from __future__ import annotations
 
+import argparse
 import logging
 import math
 import sys
@@ -20,6 +35,8 @@ from tqdm.auto import tqdm
 from lift3d_rl import metrics as M
 
 PREFIX = "[lift3d_rl]"
+OK = 0  # a command-line tool's exit status: done
+USAGE = 2  # argparse's status for a bad command line; the tools' for every user error
 logger = logging.getLogger("lift3d_rl")
 
 
@@ -99,3 +116,21 @@ def eval_line(row: Mapping[str, Any], *, best: float, best_epoch: int, score_key
                             (M.EVAL_ENV_STEPS_PER_S, "{} env steps/s", ".0f"),
                             (M.TIME_EVAL, "{} s", ".1f")))
     return " | ".join(parts)
+
+
+def command_parser(script: str, module: str, description: str) -> argparse.ArgumentParser:
+    """The argument parser of the console script ``script`` (also ``python -m module``)."""
+    return argparse.ArgumentParser(prog=script, description=description,
+                                   epilog=f"Also run as: python -m {module}")
+
+
+def fail(err: BaseException | str) -> int:
+    """Print ``error: <err>`` on stderr; return :data:`USAGE`, a tool's status for a user
+    error (``return console.fail(err)`` in its ``main``)."""
+    print(f"error: {err}", file=sys.stderr)
+    return USAGE
+
+
+def emit(text: str) -> None:
+    """Write a tool's result to stdout, flushed (a server's status line shows at once)."""
+    print(text.rstrip("\n"), flush=True)

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-from lift3d_rl import cli
+from lift3d_rl import console
 from lift3d_rl.models import official
 
 _VERDICTS = {
@@ -33,7 +33,7 @@ _VERDICTS = {
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``lift3d-check-official [--checkpoint F] [--clip F]``: print the distances, verdict."""
-    parser = cli.parser(
+    parser = console.command_parser(
         "lift3d-check-official", "lift3d_rl.models.check_official",
         "Does lift3d_clip_base.pth already hold its LoRA delta? Compares its q/k/v "
         "with OpenAI CLIP's (ViT-B-32.pt).",
@@ -47,14 +47,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         state = official.read_official_checkpoint(ckpt)
         result = official.check_lora_delta(state, official.clip_state(clip))
     except (OSError, RuntimeError, ValueError) as err:  # incl. WeightsUnavailableError
-        return cli.fail(f"{err}\n(or pass local files: --checkpoint F --clip F)")
-    cli.emit(
+        return console.fail(f"{err}\n(or pass local files: --checkpoint F --clip F)")
+    console.emit(
         f"{ckpt}\n  max |W - W_clip|           = {result.to_clip:.3e}\n"
         f"  max |W - (W_clip + sBA)|   = {result.to_clip_plus_delta:.3e}\n"
         f"  max |sBA| (LoRA delta)     = {result.delta:.3e}\n"
         f"verdict: {result.verdict}: {_VERDICTS[result.verdict]}"
     )
-    return cli.OK
+    return console.OK
 
 
 if __name__ == "__main__":

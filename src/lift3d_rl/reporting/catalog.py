@@ -13,7 +13,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from lift3d_rl import cli
+from lift3d_rl import console
 from lift3d_rl.envs.benchmark import BENCHMARKS, load_benchmark
 from lift3d_rl.models.backbones import BACKBONES
 from lift3d_rl.models.encoders import ENCODERS
@@ -123,7 +123,7 @@ def render(sections: tuple[str, ...] = SECTIONS,
 def main(argv: Sequence[str] | None = None, *,
          method_dir: str | os.PathLike = METHOD_DIR) -> int:
     """``lift3d-catalog [SECTION ...]``: print the catalogue (all sections by default)."""
-    parser = cli.parser(
+    parser = console.command_parser(
         "lift3d-catalog", "lift3d_rl.reporting.catalog",
         "List the benchmark's suites, tasks and cameras, the method presets, "
         "encoders, backbones and heads.")
@@ -133,8 +133,8 @@ def main(argv: Sequence[str] | None = None, *,
     unknown = [s for s in args.sections if s not in SECTIONS]
     if unknown:
         parser.error(f"unknown section(s) {unknown}; expected any of {list(SECTIONS)}")
-    cli.emit(render(tuple(args.sections) or SECTIONS, method_dir))
-    return cli.OK
+    console.emit(render(tuple(args.sections) or SECTIONS, method_dir))
+    return console.OK
 
 
 if __name__ == "__main__":

@@ -1,5 +1,5 @@
 """``lift3d-serve RUN [--host H] [--port P] ...`` (or ``python -m lift3d_rl.serve``): serve a
-run's policy (the command-line convention is :mod:`lift3d_rl.cli`'s)."""
+run's policy (the command-line convention is :mod:`lift3d_rl.console`'s)."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import logging
 import os
 from collections.abc import Sequence
 
-from lift3d_rl import cli
+from lift3d_rl import console
 from lift3d_rl.data.calibration import CalibrationError
 from lift3d_rl.deploy import CalibrationMismatchError, load_policy
 from lift3d_rl.serve.client import API_KEY_ENV
@@ -22,7 +22,7 @@ LOAD_ERRORS = (FileNotFoundError, CheckpointCorruptedError, CheckpointMismatchEr
 
 def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     """The server's options; argparse exits with status 2 on any that cannot be right."""
-    p = cli.parser(
+    p = console.command_parser(
         "lift3d-serve", "lift3d_rl.serve",
         "Serve a trained lift3d_rl policy over websockets (msgpack + numpy; our "
         "PolicyClient and openpi's WebsocketClientPolicy both connect).")
@@ -72,22 +72,22 @@ def main(argv: Sequence[str] | None = None) -> int:
                              accept_calibration=args.accept_calibration, seed=args.seed,
                              torch_threads=args.torch_threads)
     except LOAD_ERRORS as err:  # the run cannot be served as given: say why, no traceback
-        return cli.fail(err)
+        return console.fail(err)
     limit = (message_limit(policy.metadata(), args.max_batch) if args.max_message_mb is None
              else int(args.max_message_mb * 2**20))
     server = PolicyServer(policy, args.host, args.port, api_key=args.api_key,
                           allow_origins=args.allow_origin, max_batch=args.max_batch,
                           max_message_bytes=limit)
     key = "an API key" if args.api_key else "no API key"
-    cli.emit(f"[lift3d_rl.serve] {policy.checkpoint} on {policy.device}: serving on {server.url} "
-             f"({key}, messages up to {limit / 2**20:.1f} MiB)")
+    console.emit(f"[lift3d_rl.serve] {policy.checkpoint} on {policy.device}: serving on "
+                 f"{server.url} ({key}, messages up to {limit / 2**20:.1f} MiB)")
     try:
         server.serve_forever()
     except KeyboardInterrupt:
         pass
     finally:
         server.shutdown()
-    return cli.OK
+    return console.OK
 
 
 if __name__ == "__main__":

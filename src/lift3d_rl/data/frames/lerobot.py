@@ -23,7 +23,7 @@ import numpy as np
 import torch
 from tensordict import TensorDict
 
-from lift3d_rl import cli, keys
+from lift3d_rl import console, keys
 from lift3d_rl.config import FramesConfig
 from lift3d_rl.data.frames.store import (
     block_sample,
@@ -152,7 +152,7 @@ def ensure_lerobot_frames(cfg: Any, *, overwrite: bool = False, progress: bool =
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``lift3d-frames-lerobot SRC [options]``: convert (unless converted) and print the path."""
-    p = cli.parser("lift3d-frames-lerobot", "lift3d_rl.data.frames.lerobot",
+    p = console.command_parser("lift3d-frames-lerobot", "lift3d_rl.data.frames.lerobot",
                    "Convert a LeRobot dataset into stage-1 frames.")
     p.add_argument("path", help="LeRobot dataset directory (holds meta/info.json)")
     p.add_argument("--root", default="data/frames", help="where frame datasets are written")
@@ -170,9 +170,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         out = ensure_lerobot_frames(cfg)
     except (DatasetError, DiskFullError, ImportError) as err:  # not a dataset; no pyarrow
-        return cli.fail(err)
-    cli.emit(str(out))
-    return cli.OK
+        return console.fail(err)
+    console.emit(str(out))
+    return console.OK
 
 
 if __name__ == "__main__":

@@ -43,7 +43,7 @@ from typing import Any, cast
 
 import numpy as np
 
-from lift3d_rl import cli
+from lift3d_rl import console
 from lift3d_rl.data.calibration import Calibration, CalibrationError, CameraCalibration
 from lift3d_rl.data.lerobot.reader import DEPTH_UNITS, LeRobotLayout, is_depth_feature
 from lift3d_rl.data.recordings.cli import resolve_calibration, run_importer
@@ -397,7 +397,7 @@ def import_lerobot(src: str | os.PathLike, dst: str | os.PathLike, settings: Imp
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``lift3d-import-lerobot SRC --out DST [options]``: import, print the dataset's line."""
-    p = cli.parser("lift3d-import-lerobot", "lift3d_rl.data.lerobot.recordings",
+    p = console.command_parser("lift3d-import-lerobot", "lift3d_rl.data.lerobot.recordings",
                    "Import a LeRobot dataset with depth as demos.")
     p.add_argument("src", help="LeRobot dataset directory (holds meta/info.json)")
     p.add_argument("--calibration", help="calibration YAML/JSON (default: SRC/meta/calibration.*)")

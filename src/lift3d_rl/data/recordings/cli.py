@@ -3,10 +3,10 @@
 :func:`run_importer` adds the shared options (:func:`add_common_args`) to an importer's
 parser, turns them into :class:`~lift3d_rl.data.recordings.episodes.ImportSettings`
 (:func:`settings_from_args`), runs the importer and prints the dataset's line
-(:func:`describe`), the convention of :mod:`lift3d_rl.cli`. Values that cannot be right (a
-scale of 0, a negative count, a fraction outside [0, 1)) are refused by argparse; a user
-error raised by the importer (a bad recording, calibration or ``--out``) prints one
-``error: ...`` line and the status is 2, while a bug keeps its traceback.
+(:func:`describe`): the tools' convention of :mod:`lift3d_rl.console`. Values that cannot
+be right (a scale of 0, a negative count, a fraction outside [0, 1)) are refused by
+argparse; a user error raised by the importer (a bad recording, calibration or ``--out``)
+prints one ``error: ...`` line and the status is 2, while a bug keeps its traceback.
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from lift3d_rl import cli
+from lift3d_rl import console
 from lift3d_rl.data.calibration import Calibration, CalibrationError, load_calibration
 from lift3d_rl.data.recordings.actions import ActionLayout
 from lift3d_rl.data.recordings.episodes import ImportSettings
@@ -144,16 +144,16 @@ def run_importer(p: argparse.ArgumentParser, argv: Sequence[str] | None,
                  run: Callable[[Any, ImportSettings], Path]) -> int:
     """An importer's ``main``: its own options on ``p`` plus the shared ones
     (:func:`add_common_args`), then ``run(args, settings)``; prints the dataset's line and
-    returns the exit status (:mod:`lift3d_rl.cli`)."""
+    returns the exit status (:mod:`lift3d_rl.console`)."""
     add_common_args(p)
     args = p.parse_args(argv)
     try:
         settings = settings_from_args(args)
     except ValueError as err:  # an unknown rotation, Euler order, ...
-        return cli.fail(err)
+        return console.fail(err)
     try:
         out = run(args, settings)
     except USER_ERRORS as err:
-        return cli.fail(err)
-    cli.emit(f"{out}: {describe(read_metadata(out))}")
-    return cli.OK
+        return console.fail(err)
+    console.emit(f"{out}: {describe(read_metadata(out))}")
+    return console.OK

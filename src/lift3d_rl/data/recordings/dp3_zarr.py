@@ -42,7 +42,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lift3d_rl import cli
+from lift3d_rl import console
 from lift3d_rl.data.calibration import Calibration
 from lift3d_rl.data.recordings.cli import positive_float, resolve_calibration, run_importer
 from lift3d_rl.data.recordings.episodes import (
@@ -292,7 +292,7 @@ def import_zarr(src: str | os.PathLike, dst: str | os.PathLike, settings: Import
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``lift3d-import-zarr SRC --out DST [options]``: import, print the dataset's line."""
-    p = cli.parser("lift3d-import-zarr", "lift3d_rl.data.recordings.dp3_zarr",
+    p = console.command_parser("lift3d-import-zarr", "lift3d_rl.data.recordings.dp3_zarr",
                    "Import a DP3/iDP3 zarr replay buffer as demos.")
     p.add_argument("src", help="the .zarr directory")
     p.add_argument("--calibration", help="make clouds from data/depth with this calibration")
