@@ -57,7 +57,8 @@ SUBLAYERS: dict[str, tuple[tuple[str, ...], ...]] = {
         ("signature", "demos.expert", "sequences", "calibration_checks", "calibration",
          "recordings.actions"),
         ("storage", "storage_stream"),
-        ("recordings.episodes", "recordings.clouds"),  # recorded episodes, their checks and clouds
+        # recorded episodes, their checks and clouds; how LeRobot stores depth, its media files
+        ("recordings.episodes", "recordings.clouds", "lerobot.depth", "lerobot.media"),
         ("recordings.diagnose",),  # why a frame gave no point
         # write, command line, read back; the LeRobot format read (one reader for all uses)
         ("recordings.importer", "recordings.cli", "recordings.dataset", "lerobot.reader"),

@@ -33,7 +33,8 @@ from lift3d_rl.data.frames.store import (
     resize_rgb,
     write_frames,
 )
-from lift3d_rl.data.lerobot.reader import DEPTH_UNITS, LeRobotLayout
+from lift3d_rl.data.lerobot.depth import DEPTH_UNITS
+from lift3d_rl.data.lerobot.reader import LeRobotLayout
 from lift3d_rl.data.storage import DatasetError, DatasetMismatchError
 from lift3d_rl.disk import DiskFullError
 

@@ -45,7 +45,8 @@ import numpy as np
 
 from lift3d_rl import console
 from lift3d_rl.data.calibration import Calibration, CalibrationError, CameraCalibration
-from lift3d_rl.data.lerobot.reader import DEPTH_UNITS, LeRobotLayout, is_depth_feature
+from lift3d_rl.data.lerobot.depth import DEPTH_UNITS, is_depth_feature
+from lift3d_rl.data.lerobot.reader import LeRobotLayout
 from lift3d_rl.data.recordings.cli import resolve_calibration, run_importer
 from lift3d_rl.data.recordings.episodes import (
     ImportSettings,
