@@ -77,9 +77,9 @@ SUBLAYERS: dict[str, tuple[tuple[str, ...], ...]] = {
         ("checks",),  # the policy section of a config, over every registry
     ),
     "lift3d_rl.training": (
-        ("augment", "checkpoint", "device", "distributed", "eval_output", "eval_workers",
-         "logger", "mae_grid", "plots"),
-        ("evaluate", "optim", "rundir"),
+        ("augment", "checkpoint", "device", "distributed", "eval_envs", "eval_output",
+         "eval_workers", "logger", "mae_grid", "plots"),
+        ("evaluate", "objective", "optim", "rundir", "sampler"),
         ("checks", "resume_checks", "video"),
         ("loop", "multitask"),
         ("mae", "task_balance"),

@@ -12,7 +12,7 @@ from lift3d_rl.config import BCConfig
 from lift3d_rl.models.token_cache import attach_token_index
 from lift3d_rl.training import make_loss
 from lift3d_rl.training.device import compile_policy, static_batches
-from lift3d_rl.training.loop import EpochSampler
+from lift3d_rl.training.sampler import EpochSampler
 
 
 def _loss_and_grads(policy, td):

@@ -17,13 +17,8 @@ from lift3d_rl.training.checkpoint import (
 )
 from lift3d_rl.training.evaluate import eval_seeds, evaluate, make_eval_env
 from lift3d_rl.training.logger import make_logger
-from lift3d_rl.training.loop import (
-    EpochSampler,
-    Objective,
-    TrainState,
-    fit,
-    seed_everything,
-)
+from lift3d_rl.training.loop import TrainState, fit, seed_everything
+from lift3d_rl.training.objective import Objective
 from lift3d_rl.training.optim import (
     GradientStep,
     NonFiniteLossError,
@@ -32,6 +27,7 @@ from lift3d_rl.training.optim import (
 )
 from lift3d_rl.training.run import train
 from lift3d_rl.training.rundir import RunDir, RunDirError, claim_run_dir
+from lift3d_rl.training.sampler import EpochSampler
 
 __all__ = [
     "BCObjective",

@@ -26,13 +26,14 @@ from lift3d_rl.training import distributed
 from lift3d_rl.training.augment import bc_augmentation
 from lift3d_rl.training.device import autocast, static_batches
 from lift3d_rl.training.evaluate import EnvFactory, evaluate
-from lift3d_rl.training.loop import EpochSampler, Objective
+from lift3d_rl.training.objective import Objective
 from lift3d_rl.training.optim import (
     FINITE_CHECK_EVERY,
     GradientStep,
     make_optimizer,
     make_scheduler,
 )
+from lift3d_rl.training.sampler import EpochSampler
 from lift3d_rl.training.task_balance import make_sampler
 
 LOSS_KEY = "loss_bc"

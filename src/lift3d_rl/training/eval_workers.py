@@ -9,7 +9,7 @@ rebuilt) for the next ones, closed when the block ends, normally, on an error or
 Ctrl-C (and at interpreter exit as a last resort), so no worker process outlives it.
 
 Rewinding puts every worker in the state of a freshly built one: its
-:class:`~lift3d_rl.training.evaluate.EpisodeSeedTag` counter restarts and its env's queue
+:class:`~lift3d_rl.training.eval_envs.EpisodeSeedTag` counter restarts and its env's queue
 of layout seeds is set back to the worker's seeds (``set_episode_seeds``, which
 :class:`~lift3d_rl.envs.stack.TaskGym` provides). Each evaluation then plays exactly the
 seeds, in the order, that fresh workers would: the same success, returns and actions. An
@@ -72,7 +72,7 @@ class EvalWorkerEnv(TransformedEnv):
 
     Args:
         env: the env built by the factory with ``episode_seeds=seeds``.
-        tag: the worker's :class:`~lift3d_rl.training.evaluate.EpisodeSeedTag`.
+        tag: the worker's :class:`~lift3d_rl.training.eval_envs.EpisodeSeedTag`.
         seeds: the layout seeds this worker plays, in order.
     """
 

@@ -1,12 +1,12 @@
 """The objective-agnostic training loop: epochs, evaluation schedule, checkpoints, logging.
 
-An :class:`Objective` says *what* is trained (behaviour cloning in
-:mod:`lift3d_rl.training.bc`, the stage-1 masked autoencoder in
+An :class:`~lift3d_rl.training.objective.Objective` says *what* is trained (behaviour
+cloning in :mod:`lift3d_rl.training.bc`, the stage-1 masked autoencoder in
 :mod:`lift3d_rl.training.mae`): the model, its optimiser and scheduler, the training
 samples, one gradient step, and an evaluation that returns metrics. :func:`fit` says
-*how*: seeded shuffled mini-batches (:class:`EpochSampler`, sharded across DDP ranks),
-evaluation every ``objective.eval_every_epochs`` epochs and at the end, ``best.pt`` when
-the objective's score improves, ``last.pt`` after every epoch (and every
+*how*: seeded shuffled mini-batches (:class:`~lift3d_rl.training.sampler.EpochSampler`,
+sharded across DDP ranks), evaluation every ``objective.eval_every_epochs`` epochs and at
+the end, ``best.pt`` when the objective's score improves, ``last.pt`` after every epoch (and every
 ``checkpoint_every_steps`` steps), ``metrics.csv`` and the logger, bit-exact resume.
 
 Examples:
@@ -16,17 +16,13 @@ Examples:
 
 from __future__ import annotations
 
-import abc
 import dataclasses
-import math
 import random
 import time
-from collections.abc import Iterator
-from typing import Any, ClassVar
+from typing import Any
 
 import numpy as np
 import torch
-from tensordict import TensorDict, TensorDictBase
 
 from lift3d_rl import console
 from lift3d_rl import metrics as M
@@ -36,8 +32,10 @@ from lift3d_rl.training import distributed
 from lift3d_rl.training.device import static_batches
 from lift3d_rl.training.distributed import DistInfo
 from lift3d_rl.training.logger import MetricsCSV, log_media, log_metrics, make_logger, run_name
+from lift3d_rl.training.objective import Objective
 from lift3d_rl.training.resume_checks import edited_config_note, stage1_problem
 from lift3d_rl.training.rundir import RunDir, claim_run_dir, write_config_yaml
+from lift3d_rl.training.sampler import EpochSampler
 
 
 def seed_everything(seed: int) -> None:
@@ -109,57 +107,6 @@ def _check_same_stage(payload: dict[str, Any], run: RunDir, cfg: RunConfig) -> N
             "stage-1 runs only (resume it with recipes/bc_metaworld.py)")
 
 
-class EpochSampler:
-    """Seeded shuffled mini-batches of one epoch, sharded across DDP ranks.
-
-    Epoch ``e``'s permutation comes from a generator seeded with ``(seed, e)``, so a
-    resumed run replays exactly the same batches without storing generator state. Rank
-    ``r`` of ``w`` takes ``perm[r::w]`` (truncated to equal length, like
-    ``DistributedSampler(drop_last=True)``). A trailing batch of one sample is dropped
-    (BatchNorm heads cannot train on it); with ``drop_last`` any trailing partial batch
-    is (one batch shape for compiled / CUDA-graph steps).
-
-    Args:
-        num_samples: training-split size.
-        batch_size: per-rank batch size.
-        seed: run seed.
-        dist_info: rank and world size.
-        drop_last: drop every trailing partial batch.
-    """
-
-    def __init__(self, num_samples: int, batch_size: int, seed: int,
-                 dist_info: DistInfo | None = None, drop_last: bool = False) -> None:
-        info = dist_info or DistInfo()
-        if batch_size < 1:
-            raise ValueError(f"optim.batch_size must be >= 1; got {batch_size}")
-        self.per_rank = num_samples // info.world_size
-        if self.per_rank < 2:
-            raise ValueError(f"{num_samples} training samples are too few for "
-                             f"{info.world_size} rank(s); collect more data")
-        if batch_size > self.per_rank:  # one short batch per epoch would pose as an epoch
-            raise ValueError(
-                f"optim.batch_size={batch_size} is larger than the {self.per_rank} training "
-                f"samples per rank ({num_samples} samples, {info.world_size} rank(s)); lower "
-                "optim.batch_size or collect more episodes"
-            )
-        self.num_samples, self.batch_size, self.seed, self.info = (
-            num_samples, batch_size, seed, info)
-        full, rest = divmod(self.per_rank, batch_size)
-        self.steps_per_epoch = full + (1 if rest >= 2 and not drop_last else 0)
-
-    def permutation(self, epoch: int) -> torch.Tensor:
-        """This rank's sample order for ``epoch`` (``(per_rank,)`` int64)."""
-        g = torch.Generator().manual_seed(self.seed * 1_000_003 + epoch)
-        perm = torch.randperm(self.num_samples, generator=g)
-        return perm[self.info.rank :: self.info.world_size][: self.per_rank]
-
-    def batches(self, epoch: int, skip: int = 0) -> Iterator[torch.Tensor]:
-        """Index batches of ``epoch``, starting after the first ``skip`` ones."""
-        perm = self.permutation(epoch)
-        for i in range(skip, self.steps_per_epoch):
-            yield perm[i * self.batch_size : (i + 1) * self.batch_size]
-
-
 @dataclasses.dataclass
 class TrainState:
     """Counters saved in checkpoints (plain data)."""
@@ -207,77 +154,6 @@ class Timer:
     def running_s(self) -> float:
         """Seconds so far, including the ``with`` block still open."""
         return self.seconds + time.perf_counter() - self._t
-
-
-class Objective(abc.ABC):
-    """What one training objective contributes to :func:`fit`.
-
-    Subclasses set the attributes in ``__init__`` and implement :meth:`update` and
-    :meth:`evaluate`.
-
-    Attributes:
-        model: the module that trains; its ``state_dict`` is the checkpoint's ``model``.
-        optimizer, scheduler: stepped by :meth:`update`; saved and restored by the loop.
-        train_data: the training samples, a TensorDict of batch size ``[N]`` (on the
-            training device); the loop indexes it with :class:`EpochSampler` batches.
-        eval_every_epochs: evaluate after every this many epochs (and at the end).
-        batch_size: per-rank mini-batch size.
-        score_key: the metric of :meth:`evaluate` that picks ``best.pt``.
-        score_mode: ``"max"`` or ``"min"``.
-        metric_names: every metric name the objective reports (``metrics.csv`` columns).
-        name: short name for messages and progress bars ("bc", "mae").
-        logger: the run's logger (``None``: none, or not rank 0), set by :func:`fit`, so
-            that whoever finishes the run can log its media (plot, videos) there too.
-
-    :meth:`evaluate` may return pictures under :data:`metrics.MEDIA` (``{name: value}``,
-    see :func:`~lift3d_rl.training.logger.log_media`); the loop logs them with the scalars.
-    """
-
-    name: ClassVar[str] = "objective"
-    model: torch.nn.Module
-    optimizer: torch.optim.Optimizer
-    scheduler: torch.optim.lr_scheduler.LRScheduler | None
-    train_data: TensorDictBase
-    eval_every_epochs: int
-    batch_size: int
-    score_key: str
-    score_mode: str = "max"
-    metric_names: tuple[str, ...] = ()
-    logger: Any | None = None
-
-    @abc.abstractmethod
-    def update(self, batch: TensorDictBase, step: int) -> TensorDict:
-        """One gradient step; returns scalars ``loss``, ``grad_norm``, ``lr`` (+ others)."""
-
-    @abc.abstractmethod
-    def evaluate(self, epoch: int) -> dict[str, Any]:
-        """Metrics after ``epoch`` completed epochs; must hold :attr:`score_key`."""
-
-    def improved(self, score: float, best: float) -> bool:
-        """True when ``score`` beats ``best`` (``nan`` = no evaluation yet)."""
-        if math.isnan(best):
-            return not math.isnan(score)
-        return score > best if self.score_mode == "max" else score < best
-
-    def check_finite(self) -> None:
-        """Raise if an :meth:`update` since the last check had a non-finite loss.
-
-        Updates need not read their loss on the host (a sync per step): the default
-        checks a :class:`~lift3d_rl.training.optim.GradientStep` under ``step_fn``, whose
-        ``check_every`` says how often it checks by itself; :func:`fit` calls this before
-        every checkpoint and evaluation, so no weights after a bad step are kept.
-        """
-        check = getattr(getattr(self, "step_fn", None), "check_finite", None)
-        if callable(check):
-            check()
-
-    def train_metrics(self, means: dict[str, float]) -> dict[str, float]:
-        """Map the epoch means of :meth:`update`'s scalars to metric names.
-
-        ``loss`` -> ``train/loss``, ``grad_norm`` -> ``train/grad_norm``, any other key
-        ``k`` -> ``train/k``; ``lr`` is reported separately.
-        """
-        return {f"train/{k}": v for k, v in means.items() if k != "lr"}
 
 
 def _restore(run: RunDir, cfg: RunConfig, objective: Objective) -> TrainState:

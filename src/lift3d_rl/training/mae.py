@@ -42,8 +42,9 @@ from lift3d_rl.models.policy import count_parameters
 from lift3d_rl.training import checkpoint as ckpt
 from lift3d_rl.training import distributed
 from lift3d_rl.training.device import autocast, resolve_device
-from lift3d_rl.training.loop import EpochSampler, Objective, TrainState, fit, start_run
+from lift3d_rl.training.loop import TrainState, fit, start_run
 from lift3d_rl.training.mae_grid import plot_reconstructions
+from lift3d_rl.training.objective import Objective
 from lift3d_rl.training.optim import (
     FINITE_CHECK_EVERY,
     GradientStep,
@@ -52,6 +53,7 @@ from lift3d_rl.training.optim import (
 )
 from lift3d_rl.training.resume_checks import say_how_to_resume, verify_finished_run
 from lift3d_rl.training.rundir import RunDir, write_json_atomic
+from lift3d_rl.training.sampler import EpochSampler
 from lift3d_rl.weights import atomic_torch_save
 
 __all__ = ["MAEObjective", "encoder_path", "frame_tensors", "pretrain"]

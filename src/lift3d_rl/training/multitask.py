@@ -6,7 +6,7 @@
   that every task has the same action and robot-state sizes;
 * :func:`load_task_splits`: each task's demos, loaded (collected first if missing) by the
   single-task data path, then concatenated. Batches mix tasks: the loop's
-  :class:`~lift3d_rl.training.loop.EpochSampler` shuffles the concatenated steps, so
+  :class:`~lift3d_rl.training.sampler.EpochSampler` shuffles the concatenated steps, so
   every demonstration step is equally likely and a task weighs in proportion to its
   steps (equal with the same episode counts and horizons);
 * :func:`~lift3d_rl.training.evaluate.evaluate_tasks`: the usual seeded evaluation on

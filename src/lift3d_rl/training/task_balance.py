@@ -3,7 +3,7 @@
 With ``env.task=[a,b,...]`` the demonstrations of all tasks are concatenated
 (:func:`lift3d_rl.training.multitask.concat_task_demos`, which tags every step with its
 :data:`~lift3d_rl.keys.TASK_INDEX`). By default the loop's
-:class:`~lift3d_rl.training.loop.EpochSampler` shuffles all steps, so a task weighs in
+:class:`~lift3d_rl.training.sampler.EpochSampler` shuffles all steps, so a task weighs in
 proportion to its steps. ``data.balance_tasks=true`` uses :class:`TaskBalancedSampler`
 instead: every task contributes as many samples per epoch as the largest one (a
 smaller task's steps repeat, each once before any twice), as LeRobot's and the VLA
@@ -20,7 +20,7 @@ from tensordict import TensorDictBase
 
 from lift3d_rl import keys
 from lift3d_rl.training.distributed import DistInfo
-from lift3d_rl.training.loop import EpochSampler
+from lift3d_rl.training.sampler import EpochSampler
 
 __all__ = ["TaskBalancedSampler", "make_sampler"]
 
