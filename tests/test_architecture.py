@@ -56,7 +56,7 @@ SUBLAYERS: dict[str, tuple[tuple[str, ...], ...]] = {
     "lift3d_rl.data": (
         ("signature", "demos.expert", "sequences", "calibration_checks", "calibration",
          "recordings.actions"),
-        ("storage", "storage_stream"),
+        ("storage", "storage_guard", "storage_stream"),
         # recorded episodes, their checks and clouds; how LeRobot stores depth, its media files
         ("recordings.episodes", "recordings.clouds", "lerobot.depth", "lerobot.media"),
         ("recordings.diagnose",),  # why a frame gave no point

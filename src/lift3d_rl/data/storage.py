@@ -18,6 +18,9 @@ only once every file and the metadata (``"complete": true``) are on disk, so an
 interrupted collection never leaves a directory that loads. No pickles: tensors are raw
 ``.memmap`` files described by tensordict's ``meta.json``, and the metadata is JSON.
 
+Which output directories may be written, or replaced, is
+:mod:`lift3d_rl.data.storage_guard`'s to say.
+
 Full disks: the free space is checked before anything is written (the split sizes plus a
 margin), and the tensor files are filled with ordinary ``write`` calls rather than
 through memory maps, so a disk that fills up anyway raises one
@@ -54,27 +57,10 @@ if TYPE_CHECKING:
     from _typeshed import DataclassInstance
 
 __all__ = [
-    "FORMAT_VERSION",
-    "METADATA_FILE",
-    "REMAKE_ADVICE",
-    "SPLITS",
-    "DatasetCorruptedError",
-    "DatasetError",
-    "DatasetMismatchError",
-    "DatasetNotFoundError",
-    "check_dataset",
-    "check_output_dir",
-    "check_specs",
-    "is_our_dataset",
-    "collect_command",
-    "data_signature",
-    "env_signature",
-    "is_complete",
-    "read_metadata",
-    "remake_advice",
-    "reuse_complete",
-    "verify_files",
-    "write_dataset",
+    "FORMAT_VERSION", "METADATA_FILE", "REMAKE_ADVICE", "SPLITS", "DatasetCorruptedError",
+    "DatasetError", "DatasetMismatchError", "DatasetNotFoundError", "check_dataset",
+    "check_specs", "collect_command", "data_signature", "env_signature", "is_complete",
+    "read_metadata", "remake_advice", "reuse_complete", "verify_files", "write_dataset",
 ]
 
 log = logging.getLogger(__name__)
@@ -172,68 +158,6 @@ def _write_split(td: TensorDictBase, prefix: Path) -> None:
             f.write(flat.view(torch.uint8).numpy().data)
             f.flush()
             os.fsync(f.fileno())
-
-
-def is_our_dataset(path: str | os.PathLike) -> bool:
-    """Whether ``path`` is a directory written by :func:`write_dataset`: its ``metadata.json``
-    is a JSON object with our integer ``format_version`` and a ``files`` checksum table.
-
-    Only such a directory may be replaced when asked to (``--overwrite``); anything else at
-    an output path (a recording, a thesis, a run) is never deleted.
-    """
-    path = Path(path)
-    try:
-        meta = json.loads((path / METADATA_FILE).read_text())
-    except (OSError, ValueError):
-        return False
-    return (isinstance(meta, dict) and isinstance(meta.get("format_version"), int)
-            and 1 <= meta["format_version"] <= FORMAT_VERSION
-            and isinstance(meta.get("files"), dict))
-
-
-def check_output_dir(dst: str | os.PathLike, *, sources: Collection[str | os.PathLike] = (),
-                     overwrite: bool = False, option: str = "--out") -> None:
-    """Refuse an output directory whose writing would destroy something of the user's.
-
-    Args:
-        dst: the dataset directory about to be written.
-        sources: what is read to make it (a recording): ``dst`` may be neither one of them,
-            nor inside one, nor contain one (symlinks resolved).
-        overwrite: whether an existing ``dst`` may be replaced: only an (empty directory or)
-            dataset of ours (:func:`is_our_dataset`) ever is.
-        option: the option that names ``dst`` (for the messages).
-
-    Raises:
-        DatasetError: ``dst`` overlaps a source, is a link or a file, or is a non-empty
-            directory that is not one of our datasets.
-        FileExistsError: ``dst`` exists and ``overwrite`` is false.
-    """
-    dst = Path(dst)
-    target = dst.resolve()
-    for src in sources:
-        s = Path(src).resolve()
-        if target == s or s in target.parents or target in s.parents:
-            how = ("is" if target == s else "is inside" if s in target.parents
-                   else "contains")
-            raise DatasetError(
-                f"{option} {dst} {how} the recording being imported ({s}): writing there "
-                f"would replace the recording. Pick an {option} outside it (nothing was written)")
-    if not dst.exists() and not dst.is_symlink():
-        return
-    if not overwrite:
-        raise FileExistsError(f"{dst} already exists; pass --overwrite to replace it (or pick "
-                              f"another {option})")
-    if dst.is_symlink() or not dst.is_dir():
-        kind = "a symbolic link" if dst.is_symlink() else "a file"
-        raise DatasetError(f"{option} {dst} is {kind}, not a dataset directory; --overwrite "
-                           f"replaces only a dataset written by lift3d_rl. Pick another "
-                           f"{option} (nothing was deleted)")
-    if not is_our_dataset(dst) and any(dst.iterdir()):
-        raise DatasetError(
-            f"{option} {dst} is a non-empty directory that is not a dataset written by "
-            f"lift3d_rl (no {METADATA_FILE} of format version <= {FORMAT_VERSION}); "
-            f"--overwrite replaces only such a dataset, never other files. Pick another "
-            f"{option}, or empty that directory yourself (nothing was deleted)")
 
 
 def write_dataset(

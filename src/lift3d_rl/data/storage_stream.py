@@ -51,7 +51,7 @@ class StreamedDataset:
 
     Args:
         path: the final dataset directory (replaced on :meth:`finish` if it exists; check
-            first that it may be, with :func:`~lift3d_rl.data.storage.check_output_dir`).
+            first that it may be, with :func:`~lift3d_rl.data.storage_guard.check_output_dir`).
         option: the option that moves ``path`` elsewhere (named by full-disk errors).
 
     Examples:

@@ -47,7 +47,7 @@ from lift3d_rl.data.recordings.episodes import (
     RecordingError,
     check_episode,
 )
-from lift3d_rl.data.storage import check_output_dir
+from lift3d_rl.data.storage_guard import check_output_dir
 from lift3d_rl.data.storage_stream import StreamedDataset
 
 __all__ = ["BLOCK_BYTES", "block_frames", "import_episodes"]
