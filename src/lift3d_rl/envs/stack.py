@@ -143,6 +143,43 @@ def gym_env_of(env: Any) -> Any:
     return base._env if isinstance(base, GymWrapper) else None
 
 
+def _checked_cameras(gym_env: Any, cfg: ResolvedEnvConfig) -> list[str]:
+    """The config's cameras, once the config is resolved and the scene has them all."""
+    unresolved = [f for f in RESOLVED_FIELDS if getattr(cfg, f) is None]
+    if unresolved:
+        raise ValueError(f"resolve the env config first (resolve_env_config): {unresolved}")
+    if cfg.max_episode_steps <= 0:
+        raise ValueError(f"max_episode_steps must be positive; got {cfg.max_episode_steps}")
+    cameras = camera_names(cfg.camera)  # several: one fused cloud (world frame)
+    try:
+        for name in cameras:
+            camera_id(gym_env.unwrapped.model, name)  # fail now, listing the cameras
+    except ValueError as err:
+        raise ValueError(f"{cfg.suite} task {cfg.task!r}: {err}") from None
+    if len(cameras) > 1 and cfg.point_rgb:
+        raise ValueError("env.point_rgb with several cameras (env.camera a list) is not "
+                         "supported; use one camera or env.point_rgb=false")
+    return cameras
+
+
+def _append_fused_cloud(env: Any, cameras: Sequence[str], cfg: ResolvedEnvConfig, *,
+                        rgb: bool) -> None:
+    """Several cameras: each renders and back-projects on its own (the first one's depth
+    and RGB under the usual keys), then the per-pixel clouds are concatenated (sampled
+    once, later); the other cameras' depth maps are dropped."""
+    from torchrl.envs import ExcludeTransform
+
+    depth_keys = [keys.DEPTH] + [f"{keys.DEPTH}_{c}" for c in cameras[1:]]
+    for i, (name, dkey) in enumerate(zip(cameras, depth_keys, strict=True)):
+        env.append_transform(MujocoDepthRender(name, cfg.image_size, rgb=rgb and i == 0,
+                                               fast_rgb=cfg.fast_rgb, depth_key=dkey))
+        env.append_transform(DepthToPointCloud(name, crop_low=cfg.crop_low,
+                                               crop_high=cfg.crop_high, depth_key=dkey,
+                                               out_key=f"{keys.POINT_CLOUD}_{name}"))
+    env.append_transform(ConcatPointClouds([f"{keys.POINT_CLOUD}_{c}" for c in cameras]))
+    env.append_transform(ExcludeTransform(*depth_keys[1:]))
+
+
 def make_point_cloud_env(gym_env: Any, cfg: ResolvedEnvConfig) -> Any:
     """Wrap a suite's gymnasium env into the shared TorchRL point-cloud stack.
 
@@ -168,20 +205,7 @@ def make_point_cloud_env(gym_env: Any, cfg: ResolvedEnvConfig) -> Any:
     )
 
     try:
-        unresolved = [f for f in RESOLVED_FIELDS if getattr(cfg, f) is None]
-        if unresolved:
-            raise ValueError(f"resolve the env config first (resolve_env_config): {unresolved}")
-        if cfg.max_episode_steps <= 0:
-            raise ValueError(f"max_episode_steps must be positive; got {cfg.max_episode_steps}")
-        cameras = camera_names(cfg.camera)  # several: one fused cloud (world frame)
-        try:
-            for name in cameras:
-                camera_id(gym_env.unwrapped.model, name)  # fail now, listing the cameras
-        except ValueError as err:
-            raise ValueError(f"{cfg.suite} task {cfg.task!r}: {err}") from None
-        if len(cameras) > 1 and cfg.point_rgb:
-            raise ValueError("env.point_rgb with several cameras (env.camera a list) is not "
-                             "supported; use one camera or env.point_rgb=false")
+        cameras = _checked_cameras(gym_env, cfg)
     except BaseException:
         gym_env.close()
         raise
@@ -192,17 +216,7 @@ def make_point_cloud_env(gym_env: Any, cfg: ResolvedEnvConfig) -> Any:
     env.append_transform(RobotState(cfg.robot_state_indices))
     rgb = cfg.render_rgb or cfg.point_rgb
     if len(cameras) > 1:
-        # every camera renders and back-projects on its own (the first one's depth and RGB
-        # under the usual keys), then the per-pixel clouds are concatenated and sampled once
-        depth_keys = [keys.DEPTH] + [f"{keys.DEPTH}_{c}" for c in cameras[1:]]
-        for i, (name, dkey) in enumerate(zip(cameras, depth_keys, strict=True)):
-            env.append_transform(MujocoDepthRender(name, cfg.image_size, rgb=rgb and i == 0,
-                                                   fast_rgb=cfg.fast_rgb, depth_key=dkey))
-            env.append_transform(DepthToPointCloud(name, crop_low=cfg.crop_low,
-                                                   crop_high=cfg.crop_high, depth_key=dkey,
-                                                   out_key=f"{keys.POINT_CLOUD}_{name}"))
-        env.append_transform(ConcatPointClouds([f"{keys.POINT_CLOUD}_{c}" for c in cameras]))
-        env.append_transform(ExcludeTransform(*depth_keys[1:]))
+        _append_fused_cloud(env, cameras, cfg, rgb=rgb)
     else:
         env.append_transform(
             MujocoDepthRender(cameras[0], cfg.image_size, rgb=rgb, fast_rgb=cfg.fast_rgb)

@@ -173,9 +173,6 @@ def convert_official_checkpoint(
 
     Examples:
         >>> import torch
-
-from lift3d_rl.models.hub import hub_file
-from lift3d_rl.weights import read_state_dict
         >>> d, s = 8, {"cls_token": torch.zeros(1, 1, 8), "cls_pos": torch.ones(1, 1, 8),
         ...            "norm.weight": torch.ones(8), "norm.bias": torch.zeros(8)}
         >>> for n in "qkv":
@@ -194,12 +191,32 @@ from lift3d_rl.weights import read_state_dict
         (torch.Size([1, 5, 8]), 1.0)
     """
     state = _strip_prefixes(state_dict)
+    blocks = _block_indices(state)
+    out = _embeddings(state, positional_embedding)
+    for i in blocks:
+        out.update(_block_tensors(state, i, lora_alpha))
+    used = len([k for k in state if _BLOCK.match(k)]) + 6
+    logger.info("converted official Lift3D checkpoint: %d blocks, width %d; %d tensors not "
+                "used (Point-PN tokenizer, CLIP image stem)", len(blocks),
+                out["cls_token"].shape[-1], max(0, len(state) - used))
+    return {k: v.detach().float().contiguous() for k, v in out.items()}
+
+
+def _block_indices(state: Mapping[str, torch.Tensor]) -> list[int]:
+    """The blocks ``0..N-1`` of an official encoder state dict (``ValueError`` if not one)."""
     missing = [k for k in ("cls_token", "cls_pos", "norm.weight", "norm.bias") if k not in state]
     if missing:
         raise ValueError(f"not an official Lift3D encoder checkpoint: lacks {missing}")
     blocks = sorted({int(m.group(1)) for k in state if (m := _BLOCK.match(k))})
     if not blocks or blocks != list(range(len(blocks))):
         raise ValueError(f"official checkpoint blocks must be resblocks.0..N-1; found {blocks}")
+    return blocks
+
+
+def _embeddings(state: Mapping[str, torch.Tensor],
+                positional_embedding: torch.Tensor | None) -> dict[str, torch.Tensor]:
+    """The tensors outside the blocks in timm keys: ``cls_token``, ``pos_embed`` (the
+    checkpoint's ``cls_pos``, then the grid rows), ``norm.*``, ``patch_embed.proj.weight``."""
     cls_pos = state["cls_pos"].float()
     dim = cls_pos.shape[-1]
     rows = _grid_rows(state, positional_embedding).float()
@@ -216,22 +233,21 @@ from lift3d_rl.weights import read_state_dict
     }
     if "conv1.weight" in state:
         out["patch_embed.proj.weight"] = state["conv1.weight"]
-    for i in blocks:
-        p = f"resblocks.{i}."
-        out.update(_attention(state, p, lora_alpha))
-        for src, dst in _RENAMES:
-            for leaf in ("weight", "bias"):
-                key = f"{p}{src}.{leaf}"
-                if key not in state:
-                    raise ValueError(f"official checkpoint lacks {key}")
-                out[f"blocks.{i}.{dst}.{leaf}"] = state[key]
-    used = len([k for k in state if _BLOCK.match(k)]) + 6
-    logger.info(
-        "converted official Lift3D checkpoint: %d blocks, width %d; %d tensors not used "
-        "(Point-PN tokenizer, CLIP image stem)",
-        len(blocks), dim, max(0, len(state) - used),
-    )
-    return {k: v.detach().float().contiguous() for k, v in out.items()}
+    return out
+
+
+def _block_tensors(state: Mapping[str, torch.Tensor], i: int,
+                   lora_alpha: float) -> dict[str, torch.Tensor]:
+    """Block ``i`` in timm keys: its attention (LoRA merged), norms and MLP."""
+    p = f"resblocks.{i}."
+    out = _attention(state, p, lora_alpha)
+    for src, dst in _RENAMES:
+        for leaf in ("weight", "bias"):
+            key = f"{p}{src}.{leaf}"
+            if key not in state:
+                raise ValueError(f"official checkpoint lacks {key}")
+            out[f"blocks.{i}.{dst}.{leaf}"] = state[key]
+    return out
 
 
 def load_clip_positional_embedding(path: str | Path) -> torch.Tensor:

@@ -111,21 +111,22 @@ def collect_episode(
     )
 
 
-def collect_split(
-    env: EnvBase,
-    expert: TensorDictModuleBase,
-    *,
-    num_episodes: int,
-    seed_start: int,
-    max_steps: int,
-    min_success_steps: int,
-    max_retries: int,
-    name: str = "demos",
-    progress: bool = True,
-    store_depth: bool = False,
-    store_pixels: bool = False,
-    num_threads: int | None = 1,
-) -> SplitResult:
+def _too_many_rejections(name: str, result: SplitResult, min_success_steps: int,
+                         max_retries: int) -> DatasetError:
+    """The error of a split whose expert failed more than ``data.max_retries`` seeds."""
+    return DatasetError(
+        f"{name}: {len(result.rejected_seeds)} episodes (seeds "
+        f"{result.rejected_seeds[:10]}...) succeeded on fewer than "
+        f"{min_success_steps} steps, more than data.max_retries={max_retries}; "
+        "the scripted expert does not solve this task/camera reliably. "
+        "Raise data.max_retries or lower data.min_success_steps."
+    )
+
+
+def collect_split(env: EnvBase, expert: TensorDictModuleBase, *, num_episodes: int,
+                  seed_start: int, max_steps: int, min_success_steps: int, max_retries: int,
+                  name: str = "demos", progress: bool = True, store_depth: bool = False,
+                  store_pixels: bool = False, num_threads: int | None = 1) -> SplitResult:
     """Collect ``num_episodes`` accepted episodes from seeds ``seed_start, seed_start+1, ...``.
 
     An episode is accepted when ``("next", "success")`` is true on at least
@@ -158,15 +159,8 @@ def collect_split(
     bar = console.progress(total=num_episodes, desc=name, unit="ep", disable=not progress)
     with bar, torch_threads(num_threads):
         while len(episodes) < num_episodes:
-            td = collect_episode(
-                env,
-                expert,
-                seed,
-                max_steps=max_steps,
-                episode=len(episodes),
-                store_depth=store_depth,
-                store_pixels=store_pixels,
-            )
+            td = collect_episode(env, expert, seed, max_steps=max_steps, episode=len(episodes),
+                                 store_depth=store_depth, store_pixels=store_pixels)
             n_success = int(td.get(("next", keys.SUCCESS)).sum())
             if n_success >= min_success_steps:
                 episodes.append(td)
@@ -177,13 +171,7 @@ def collect_split(
                 result.rejected_seeds.append(seed)
                 bar.set_postfix(rejected=len(result.rejected_seeds))
                 if len(result.rejected_seeds) > max_retries:
-                    raise DatasetError(
-                        f"{name}: {len(result.rejected_seeds)} episodes (seeds "
-                        f"{result.rejected_seeds[:10]}...) succeeded on fewer than "
-                        f"{min_success_steps} steps, more than data.max_retries={max_retries}; "
-                        "the scripted expert does not solve this task/camera reliably. "
-                        "Raise data.max_retries or lower data.min_success_steps."
-                    )
+                    raise _too_many_rejections(name, result, min_success_steps, max_retries)
             seed += 1
     result.data = torch.cat(episodes, 0)
     if progress:

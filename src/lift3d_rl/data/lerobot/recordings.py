@@ -299,6 +299,40 @@ def read_lerobot_episodes(root: str | os.PathLike, calibration: Calibration, *,
             task index).
     """
     layout = LeRobotLayout(Path(root))
+    depth_keys, rgb_keys = _camera_features(layout, calibration, rgb=rgb)
+    for name, k in ((state_key, "state"), (action_key, "action")):
+        if name is not None and name not in layout.features:
+            flag = "--state-key (or --no-state)" if k == "state" else "--action-key"
+            raise RecordingError(f"{layout.root / 'meta/info.json'} has no {k} feature "
+                                 f"{name!r}; features: {sorted(layout.features)}; set {flag}")
+    tasks = layout.tasks()
+    columns = ["timestamp", "frame_index", "task_index", action_key]
+    columns += [state_key] if state_key else []
+    wanted = None if episodes is None else {int(e) for e in episodes}
+    for ep in layout.episodes():
+        index = int(ep["episode_index"])
+        if wanted is not None and index not in wanted:
+            continue
+        rows = layout.episode_rows(ep, columns)
+        n = len(rows["frame_index"])
+        source = f"{layout.root} episode {index}"
+        _check_episode(layout, ep, rows, tasks, source)
+        depth = {cam: _frames(layout, ep, k, rows, depth=True, source=source)
+                 for cam, k in depth_keys.items()}
+        colour = {cam: _frames(layout, ep, k, rows, depth=False, source=source)
+                  for cam, k in rgb_keys.items()}
+        yield RecordedEpisode(
+            index=index, source=source,
+            action=np.asarray(rows[action_key], dtype=np.float64).reshape(n, -1),
+            state=(np.asarray(rows[state_key], dtype=np.float32).reshape(n, -1)
+                   if state_key else None),
+            depth=dict(depth), rgb=dict(colour), task=tasks[int(rows["task_index"][0])])
+
+
+def _camera_features(layout: LeRobotLayout, calibration: Calibration, *,
+                     rgb: bool) -> tuple[dict[str, str], dict[str, str]]:
+    """``({camera: depth feature}, {camera: RGB feature})`` (RGB only with ``rgb``), each
+    checked to exist; one camera without a ``key`` takes the dataset's only depth feature."""
     cal_file = calibration.source
     if len(calibration.cameras) == 1 and calibration.cameras[0].key is None:
         try:  # one camera without a key: the dataset's only depth feature
@@ -313,48 +347,30 @@ def read_lerobot_episodes(root: str | os.PathLike, calibration: Calibration, *,
         _check_depth_unit(layout, c, cal_file)
     rgb_keys = ({c.name: _feature(layout, c.rgb_key, repr(c.name), cal_file)
                  for c in calibration.cameras if c.rgb_key} if rgb else {})
-    for name, k in ((state_key, "state"), (action_key, "action")):
-        if name is not None and name not in layout.features:
-            flag = "--state-key (or --no-state)" if k == "state" else "--action-key"
-            raise RecordingError(f"{layout.root / 'meta/info.json'} has no {k} feature "
-                                 f"{name!r}; features: {sorted(layout.features)}; set {flag}")
-    tasks = layout.tasks()
+    return depth_keys, rgb_keys
+
+
+def _check_episode(layout: LeRobotLayout, ep: dict[str, Any], rows: dict[str, list],
+                   tasks: dict[int, str], source: str) -> None:
+    """Refuse an episode that is empty, whose metadata gives another length than its
+    data file holds, or whose task index is not in the tasks table."""
+    index, n = int(ep["episode_index"]), len(rows["frame_index"])
     tasks_file = "meta/tasks.parquet" if layout.v3 else "meta/tasks.jsonl"
     episodes_file = "meta/episodes/" if layout.v3 else "meta/episodes.jsonl"
-    columns = ["timestamp", "frame_index", "task_index", action_key]
-    columns += [state_key] if state_key else []
-    wanted = None if episodes is None else {int(e) for e in episodes}
-    for ep in layout.episodes():
-        index = int(ep["episode_index"])
-        if wanted is not None and index not in wanted:
-            continue
-        rows = layout.episode_rows(ep, columns)
-        n = len(rows["frame_index"])
-        source = f"{layout.root} episode {index}"
-        data_file = layout.data_file(ep).relative_to(layout.root)
-        if n == 0:
-            raise RecordingError(f"{source}: {data_file} holds no frame of episode {index} "
-                                 f"(an empty episode); re-export it, or drop it from "
-                                 f"{episodes_file}")
-        if ep.get("length") is not None and int(ep["length"]) != n:
-            raise RecordingError(
-                f"{source}: {episodes_file} says {int(ep['length'])} frames but {data_file} "
-                f"holds {n}: a truncated or re-written episode; re-export it, or drop it")
-        task_ids = sorted({int(t) for t in rows["task_index"]} - set(tasks))
-        if task_ids:
-            raise RecordingError(f"{source}: task_index {task_ids} of {data_file} is not in "
-                                 f"{tasks_file} (task indices {sorted(tasks)[:10]}); add the "
-                                 "task or fix the episode's task_index")
-        depth = {cam: _frames(layout, ep, k, rows, depth=True, source=source)
-                 for cam, k in depth_keys.items()}
-        colour = {cam: _frames(layout, ep, k, rows, depth=False, source=source)
-                  for cam, k in rgb_keys.items()}
-        yield RecordedEpisode(
-            index=index, source=source,
-            action=np.asarray(rows[action_key], dtype=np.float64).reshape(n, -1),
-            state=(np.asarray(rows[state_key], dtype=np.float32).reshape(n, -1)
-                   if state_key else None),
-            depth=dict(depth), rgb=dict(colour), task=tasks[int(rows["task_index"][0])])
+    data_file = layout.data_file(ep).relative_to(layout.root)
+    if n == 0:
+        raise RecordingError(f"{source}: {data_file} holds no frame of episode {index} "
+                             f"(an empty episode); re-export it, or drop it from "
+                             f"{episodes_file}")
+    if ep.get("length") is not None and int(ep["length"]) != n:
+        raise RecordingError(
+            f"{source}: {episodes_file} says {int(ep['length'])} frames but {data_file} "
+            f"holds {n}: a truncated or re-written episode; re-export it, or drop it")
+    task_ids = sorted({int(t) for t in rows["task_index"]} - set(tasks))
+    if task_ids:
+        raise RecordingError(f"{source}: task_index {task_ids} of {data_file} is not in "
+                             f"{tasks_file} (task indices {sorted(tasks)[:10]}); add the "
+                             "task or fix the episode's task_index")
 
 
 def import_lerobot(src: str | os.PathLike, dst: str | os.PathLike, settings: ImportSettings,

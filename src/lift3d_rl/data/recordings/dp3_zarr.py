@@ -39,6 +39,7 @@ from __future__ import annotations
 import os
 from collections.abc import Iterator, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -175,31 +176,10 @@ def read_zarr_episodes(path: str | os.PathLike, *, calibration: Calibration | No
         raise RecordingError(f"{path}: data/action has shape {tuple(action.shape)}; expected "
                              "(T, A)")
     state = _array(g, f"data/{state_key}", path, required=True) if state_key else None
-    if calibration is not None:
-        if len(calibration.cameras) != 1:
-            raise RecordingError(f"{path}: data/depth is one camera; the calibration lists "
-                                 f"{calibration.names}")
-        depth = _array(g, "data/depth", path, required=True)
-        if len(depth.shape) != 3:
-            raise RecordingError(f"{path}: data/depth has shape {tuple(depth.shape)}; "
-                                 "expected (T, H, W)")
-        cloud = None
-    else:
-        depth = None
-        cloud = _array(g, "data/point_cloud", path, required=True)
-        _check_cloud(cloud, path, cloud_scale)
+    depth, cloud = _observation_arrays(g, path, calibration, cloud_scale)
     img = _image_array(g, path) if pixels else None
-    total = int(action.shape[0])
-    if ends.size == 0 or (np.diff(ends) <= 0).any() or ends[0] <= 0:
-        raise RecordingError(f"{path}/meta/episode_ends must be increasing positive ends; "
-                             f"got {ends[:5].tolist()}...")
-    for name, arr in (("state", state), ("point_cloud", cloud), ("depth", depth), ("img", img)):
-        if arr is not None and int(arr.shape[0]) != total:
-            raise RecordingError(f"{path}: data/{name} has {arr.shape[0]} steps but data/action "
-                                 f"has {total}; the buffer is inconsistent (re-export it)")
-    if int(ends[-1]) != total:
-        raise RecordingError(f"{path}: meta/episode_ends ends at {int(ends[-1])} but data/action "
-                             f"has {total} steps; the buffer is inconsistent (re-export it)")
+    _check_steps(path, ends, int(action.shape[0]),
+                 (("state", state), ("point_cloud", cloud), ("depth", depth), ("img", img)))
     with_colour = cloud is not None and int(cloud.shape[-1]) == 6 and color_scale != "none"
     scale = (_colour_scale(cloud, path) if with_colour and color_scale == "auto"
              else float(color_scale) if with_colour else 1.0)
@@ -215,6 +195,40 @@ def read_zarr_episodes(path: str | os.PathLike, *, calibration: Calibration | No
             point_cloud=None if cloud is None else _slices(cloud, s, e, cloud_scale),
             point_rgb=(_colour_slices(cloud, s, e, scale, f"{path}/data/point_cloud")
                        if with_colour else None))
+
+
+def _observation_arrays(g, path: Path, calibration: Calibration | None,
+                        cloud_scale: float) -> tuple[Any, Any]:
+    """``(data/depth, None)`` with a calibration (one camera), else ``(None,
+    data/point_cloud)``, each checked for its shape (and the cloud for its units)."""
+    if calibration is not None:
+        if len(calibration.cameras) != 1:
+            raise RecordingError(f"{path}: data/depth is one camera; the calibration lists "
+                                 f"{calibration.names}")
+        depth = _array(g, "data/depth", path, required=True)
+        if len(depth.shape) != 3:
+            raise RecordingError(f"{path}: data/depth has shape {tuple(depth.shape)}; "
+                                 "expected (T, H, W)")
+        return depth, None
+    cloud = _array(g, "data/point_cloud", path, required=True)
+    _check_cloud(cloud, path, cloud_scale)
+    return None, cloud
+
+
+def _check_steps(path: Path, ends: np.ndarray, total: int,
+                 arrays: Sequence[tuple[str, Any]]) -> None:
+    """``episode_ends`` are increasing positive ends up to ``total`` (data/action's steps),
+    and every other array present has ``total`` steps too."""
+    if ends.size == 0 or (np.diff(ends) <= 0).any() or ends[0] <= 0:
+        raise RecordingError(f"{path}/meta/episode_ends must be increasing positive ends; "
+                             f"got {ends[:5].tolist()}...")
+    for name, arr in arrays:
+        if arr is not None and int(arr.shape[0]) != total:
+            raise RecordingError(f"{path}: data/{name} has {arr.shape[0]} steps but data/action "
+                                 f"has {total}; the buffer is inconsistent (re-export it)")
+    if int(ends[-1]) != total:
+        raise RecordingError(f"{path}: meta/episode_ends ends at {int(ends[-1])} but data/action "
+                             f"has {total} steps; the buffer is inconsistent (re-export it)")
 
 
 def _image_array(g, path: Path):
