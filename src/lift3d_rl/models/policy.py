@@ -98,6 +98,21 @@ def make_policy(
         (TorchRL's ``BCLoss``, which runs the policy on a copy), or call the policy on
         ``batch.exclude("action")``. It never reads ``privileged_state``.
     """
+    _check_sizes_and_name(cfg, action_dim, state_dim)
+    encoder = build_encoder(cfg.encoder, env_cfg)
+    if cfg.name == "diffusion":
+        chunked = make_diffusion_policy(encoder, cfg.diffusion, action_dim=action_dim,
+                                        state_dim=state_dim if cfg.use_robot_state else 0)
+        _report(cfg, chunked, "diffusion_unet")
+        return chunked
+    policy = _feedforward_policy(cfg, env_cfg, encoder, action_dim=action_dim,
+                                 state_dim=state_dim, tasks=tasks)
+    _report(cfg, policy, cfg.head.name)
+    return policy
+
+
+def _check_sizes_and_name(cfg: PolicyConfig, action_dim: int, state_dim: int) -> None:
+    """A known policy name, sizes of at least 1, and a conditioning that can be built."""
     if cfg.name not in POLICIES:
         raise ValueError(f"unknown policy {cfg.name!r}; expected one of {list(POLICIES)} "
                          "(set policy.name=...)")
@@ -109,12 +124,12 @@ def make_policy(
     if getattr(cfg, "conditioning", "none") != "none":
         if conditioning_problems(cfg):
             raise ValueError("; ".join(conditioning_problems(cfg)))
-    encoder = build_encoder(cfg.encoder, env_cfg)
-    if cfg.name == "diffusion":
-        chunked = make_diffusion_policy(encoder, cfg.diffusion, action_dim=action_dim,
-                                        state_dim=state_dim if cfg.use_robot_state else 0)
-        _report(cfg, chunked, "diffusion_unet")
-        return chunked
+
+
+def _feedforward_policy(cfg: PolicyConfig, env_cfg: EnvConfig, encoder: Any, *,
+                        action_dim: int, state_dim: int,
+                        tasks: Sequence[str] | None) -> TensorDictSequential:
+    """Encoder (conditioned on the task's instruction, if asked) + head -> ``action``."""
     modules, embed_dim = _encoder_modules(encoder), encoder.embed_dim
     if getattr(cfg, "conditioning", "none") != "none":
         names = [env_cfg.task] if tasks is None else [str(t) for t in tasks]
@@ -133,7 +148,6 @@ def make_policy(
     # Bypassing nn.Module.__setattr__ keeps state_dict keys unique (no duplicate entries).
     object.__setattr__(policy, "encoder", encoder)
     object.__setattr__(policy, "head", head)
-    _report(cfg, policy, cfg.head.name)
     return policy
 
 

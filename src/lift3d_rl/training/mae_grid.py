@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -45,6 +46,28 @@ def _image(values: torch.Tensor, patch: int, channels: int) -> np.ndarray:
     """``(N, P * P * C)`` patches -> ``(S, S)`` or ``(S, S, 3)`` array for display."""
     img = unpatchify(values.unsqueeze(0).float(), patch, channels)[0]
     return img[0].numpy() if channels == 1 else img.permute(1, 2, 0).numpy()
+
+
+_COLUMNS = ("RGB", "affordance mask", "random mask", "target", "reconstruction")
+
+
+def _draw_row(axes: Any, panels: list[np.ndarray], affordance: np.ndarray, grid: int,
+              patch: int, depth_range: tuple[float, float] | None, *, titles: bool) -> None:
+    """One frame's row of the grid: the frame, its masks (the affordance outlined), the
+    target and the reconstruction (depth in one colour range, RGB stretched to [0, 1])."""
+    for j, (ax, panel) in enumerate(zip(axes, panels, strict=True)):
+        if j >= 3 and depth_range is not None:
+            ax.imshow(panel, cmap="viridis", vmin=depth_range[0], vmax=depth_range[1])
+        elif j >= 3:  # backbone-normalised RGB: stretch to [0, 1] for display
+            ax.imshow((panel - panel.min()) / max(float(np.ptp(panel)), 1e-6))
+        else:
+            ax.imshow(panel)
+        if j == 1:
+            _outline(ax, affordance, grid, patch)
+        ax.set_xticks([])
+        ax.set_yticks([])
+        if titles:
+            ax.set_title(_COLUMNS[j], fontsize=9)
 
 
 def plot_reconstructions(
@@ -88,28 +111,15 @@ def plot_reconstructions(
         target, pred = target[..., :3 * pp], pred[..., :3 * pp]
     channels = 1 if depth_shown else 3
     mixed = torch.where(mask.unsqueeze(-1), pred, target)
-    names = ["RGB", "affordance mask", "random mask", "target", "reconstruction"]
     fig, axes = plt.subplots(k, 5, figsize=(10, 2.1 * k + 0.4), dpi=100, squeeze=False)
     for i in range(k):
         rgb = pixels[i].numpy()
         panels = [rgb, _masked_rgb(rgb, mask[i].numpy(), grid, patch),
                   _masked_rgb(rgb, random_mask[i].numpy(), grid, patch),
                   _image(target[i], patch, channels), _image(mixed[i], patch, channels)]
-        if depth_shown:
-            lo, hi = float(target[i].min()), float(target[i].max())
-        for j, (ax, panel) in enumerate(zip(axes[i], panels, strict=True)):
-            if j >= 3 and depth_shown:
-                ax.imshow(panel, cmap="viridis", vmin=lo, vmax=hi)
-            elif j >= 3:  # backbone-normalised RGB: stretch to [0, 1] for display
-                ax.imshow((panel - panel.min()) / max(float(np.ptp(panel)), 1e-6))
-            else:
-                ax.imshow(panel)
-            if j == 1:
-                _outline(ax, affordance[i].numpy(), grid, patch)
-            ax.set_xticks([])
-            ax.set_yticks([])
-            if i == 0:
-                ax.set_title(names[j], fontsize=9)
+        depth_range = (float(target[i].min()), float(target[i].max())) if depth_shown else None
+        _draw_row(axes[i], panels, affordance[i].numpy(), grid, patch, depth_range,
+                  titles=i == 0)
         axes[i][0].set_ylabel(texts[i][:40] + ("..." if len(texts[i]) > 40 else ""),
                               fontsize=6)
     if title:

@@ -45,6 +45,30 @@ def _model_arrays(model: Any) -> dict[str, np.ndarray]:
     return out
 
 
+def _carry_over_changes(model: Any, old_model: Any, fresh: Any) -> None:
+    """Copy into ``model`` what the env changed in ``old_model`` after loading it: the
+    arrays that differ from a ``fresh`` load (the old entities come first in per-body or
+    per-geom arrays), and the ``opt``, ``vis`` and ``stat`` settings."""
+    new_arrays, old_arrays, fresh_arrays = (_model_arrays(m) for m in (model, old_model, fresh))
+    for name, old in old_arrays.items():
+        ref = fresh_arrays.get(name)
+        if ref is None or ref.shape != old.shape or np.array_equal(ref, old):
+            continue
+        new = new_arrays[name]
+        if new.shape == old.shape:
+            new[...] = old
+        elif new.ndim and new.shape[1:] == old.shape[1:] and new.shape[0] >= old.shape[0]:
+            new[: old.shape[0]] = old  # per-body/geom arrays: the old entities come first
+    for field in ("opt", "vis", "stat"):
+        for attr in dir(getattr(old_model, field)):
+            if attr.startswith("_"):
+                continue
+            try:
+                setattr(getattr(model, field), attr, getattr(getattr(old_model, field), attr))
+            except (AttributeError, TypeError):
+                pass
+
+
 def add_distractor_slots(raw: Any, count: int) -> list[int]:
     """Rebuild ``raw``'s model (a gymnasium ``MujocoEnv``) with ``count`` distractor bodies.
 
@@ -74,25 +98,7 @@ def add_distractor_slots(raw: Any, count: int) -> list[int]:
     if (model.nq, model.nv, model.nu, model.nmocap) != (
             old_model.nq, old_model.nv, old_model.nu, old_model.nmocap):
         raise RuntimeError("adding distractor bodies changed the model's degrees of freedom")
-    # Carry over what the env changed after loading (arrays that differ from a fresh load).
-    new_arrays, old_arrays, fresh_arrays = (_model_arrays(m) for m in (model, old_model, fresh))
-    for name, old in old_arrays.items():
-        ref = fresh_arrays.get(name)
-        if ref is None or ref.shape != old.shape or np.array_equal(ref, old):
-            continue
-        new = new_arrays[name]
-        if new.shape == old.shape:
-            new[...] = old
-        elif new.ndim and new.shape[1:] == old.shape[1:] and new.shape[0] >= old.shape[0]:
-            new[: old.shape[0]] = old  # per-body/geom arrays: the old entities come first
-    for field in ("opt", "vis", "stat"):
-        for attr in dir(getattr(old_model, field)):
-            if attr.startswith("_"):
-                continue
-            try:
-                setattr(getattr(model, field), attr, getattr(getattr(old_model, field), attr))
-            except (AttributeError, TypeError):
-                pass
+    _carry_over_changes(model, old_model, fresh)
     data = mujoco.MjData(model)
     for attr in ("qpos", "qvel", "act", "ctrl", "mocap_pos", "mocap_quat", "qacc_warmstart",
                  "qfrc_applied", "xfrc_applied"):
@@ -190,6 +196,34 @@ def _surface_tops(boxes: tuple[np.ndarray, np.ndarray], points: np.ndarray) -> n
     return np.where(inside, (centre[:, 2] + half[:, 2])[None, :], -np.inf).max(axis=1)
 
 
+def _sample_shape(rng: np.random.Generator, size: Sequence[float]
+                  ) -> tuple[str, np.ndarray, float]:
+    """A random shape, its MuJoCo ``size`` (half-extents in ``size``'s range) and the radius
+    of its bounding sphere."""
+    shape = SHAPES[int(rng.integers(len(SHAPES)))]
+    s = rng.uniform(size[0], size[1], 3)
+    if shape in ("sphere",):
+        s[1:] = s[0]
+    elif shape in ("cylinder", "capsule"):
+        s[2] = 0.0
+    return shape, s, _footprint(shape, s)
+
+
+def _set_distractor(model: Any, body: int, shape: str, s: np.ndarray, r: float,
+                    rgba: np.ndarray, yaw: float, pos: np.ndarray | None) -> None:
+    """Give distractor ``body``'s geom its shape, size and colour, and place it (under the
+    floor when ``pos`` is None)."""
+    import mujoco
+
+    geom = int(model.body_geomadr[body])
+    model.geom_type[geom] = getattr(mujoco.mjtGeom, f"mjGEOM_{shape.upper()}")
+    model.geom_size[geom] = s
+    model.geom_rbound[geom] = r
+    model.geom_rgba[geom] = rgba
+    model.body_pos[body] = _PARK if pos is None else pos
+    model.body_quat[body] = [np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)]
+
+
 def place_distractors(model: Any, data: Any, bodies: Sequence[int], rng: np.random.Generator,
                       *, region: tuple[Sequence[float], Sequence[float]], table_z: float,
                       size: Sequence[float], clearance: float, keep_out: Sequence[int],
@@ -222,14 +256,7 @@ def place_distractors(model: Any, data: Any, bodies: Sequence[int], rng: np.rand
     placed: list[tuple[np.ndarray, float]] = []
     records = []
     for body in bodies:
-        geom = int(model.body_geomadr[body])
-        shape = SHAPES[int(rng.integers(len(SHAPES)))]
-        s = rng.uniform(size[0], size[1], 3)
-        if shape in ("sphere",):
-            s[1:] = s[0]
-        elif shape in ("cylinder", "capsule"):
-            s[2] = 0.0
-        r = _footprint(shape, s)
+        shape, s, r = _sample_shape(rng, size)
         rgba = np.append(rng.uniform(0.05, 1.0, 3), 1.0)
         yaw = rng.uniform(0, np.pi)
         pos, support_z = None, None
@@ -248,12 +275,7 @@ def place_distractors(model: Any, data: Any, bodies: Sequence[int], rng: np.rand
                             for a, b in paths):
                 pos, support_z = p, level
                 break
-        model.geom_type[geom] = getattr(mujoco.mjtGeom, f"mjGEOM_{shape.upper()}")
-        model.geom_size[geom] = s
-        model.geom_rbound[geom] = r
-        model.geom_rgba[geom] = rgba
-        model.body_pos[body] = _PARK if pos is None else pos
-        model.body_quat[body] = [np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)]
+        _set_distractor(model, body, shape, s, r, rgba, yaw, pos)
         if pos is not None:
             placed.append((pos, r))
         records.append({"shape": shape, "size": s.tolist(), "rgba": rgba.tolist(),
