@@ -185,14 +185,6 @@ def dataset_metadata(
         **source: where the actions came from, overriding ``expert`` and ``action``
             (importers add their source dataset, replay fidelity, ...).
     """
-    first = next(iter(results.values())).data
-    stored = {
-        ".".join(k) if isinstance(k, tuple) else k: {
-            "shape": list(first.get(k).shape[1:]),
-            "dtype": str(first.get(k).dtype).removeprefix("torch."),
-        }
-        for k in sorted(first.keys(True, True), key=str)
-    }
     return {
         "suite": env_cfg.suite,
         "task": env_cfg.task,
@@ -215,7 +207,7 @@ def dataset_metadata(
             }
             for name, r in results.items()
         },
-        "keys": stored,
+        "keys": _stored_keys(next(iter(results.values())).data),
         "specs": EnvSpecs.from_env(env).to_dict(),
         "transforms": _transform_reprs(env),
         "action": _ACTION_NOTE,
@@ -224,16 +216,32 @@ def dataset_metadata(
         # STALE_RESET_TASKS show the object where the previous layout draw put it)
         "metaworld_reset_positions": "updated",
         "expert": f"metaworld.policies.ENV_POLICY_MAP['{env_cfg.task}-v3']",
-        "versions": {
-            "lift3d_rl": lift3d_rl.__version__,
-            "torch": torch.__version__,
-            "torchrl": torchrl.__version__,
-            "tensordict": tensordict.__version__,
-            "metaworld": dist_version("metaworld"),
-            "gymnasium_robotics": dist_version("gymnasium_robotics"),
-            "mujoco": dist_version("mujoco"),
-        },
+        "versions": _versions(),
         **source,
+    }
+
+
+def _stored_keys(td: TensorDict) -> dict[str, dict[str, Any]]:
+    """``{key (dotted): {"shape": per-step shape, "dtype"}}`` of every stored tensor."""
+    return {
+        ".".join(k) if isinstance(k, tuple) else k: {
+            "shape": list(td.get(k).shape[1:]),
+            "dtype": str(td.get(k).dtype).removeprefix("torch."),
+        }
+        for k in sorted(td.keys(True, True), key=str)
+    }
+
+
+def _versions() -> dict[str, str]:
+    """The versions of the libraries that made a dataset (recorded in its metadata)."""
+    return {
+        "lift3d_rl": lift3d_rl.__version__,
+        "torch": torch.__version__,
+        "torchrl": torchrl.__version__,
+        "tensordict": tensordict.__version__,
+        "metaworld": dist_version("metaworld"),
+        "gymnasium_robotics": dist_version("gymnasium_robotics"),
+        "mujoco": dist_version("mujoco"),
     }
 
 

@@ -149,6 +149,29 @@ def _colours(td: TensorDictBase) -> np.ndarray | None:
     return None if rgb is None else (np.clip(rgb, 0, 1) * 255).round().astype(np.uint8)
 
 
+def _plot_signals(ax: Any, td: TensorDictBase, steps: list[int],
+                  action_names: list[str] | None) -> None:
+    """The sheet's last row: actions (10 at most) and robot state (4), the pictured steps
+    marked, and the first success."""
+    action = _np(td, keys.ACTION)
+    if action is not None:
+        for i in range(min(action.shape[1], 10)):
+            name = action_names[i] if action_names and i < len(action_names) else f"[{i}]"
+            ax.plot(action[:, i], lw=1, label=f"action {name}")
+    state = _np(td, keys.ROBOT_STATE)
+    if state is not None:
+        for i in range(min(state.shape[1], 4)):
+            ax.plot(state[:, i], lw=1, ls="--", label=f"robot_state[{i}]")
+    for t in steps:
+        ax.axvline(t, color="grey", lw=0.5)
+    success = _np(td, ("next", keys.SUCCESS))
+    if success is not None and success.any():
+        ax.axvline(int(np.argmax(success.reshape(-1))), color="green", lw=1.5,
+                   label="first success")
+    ax.set_xlabel("step")
+    ax.legend(fontsize=6, ncol=4, loc="upper right")
+
+
 def episode_sheet(td: TensorDictBase, steps: list[int], path: str | os.PathLike, title: str,
                   action_names: list[str] | None = None) -> Path:
     """The PNG sheet: one row per step (image | oblique | top), then actions and state.
@@ -186,24 +209,7 @@ def episode_sheet(td: TensorDictBase, steps: list[int], path: str | os.PathLike,
             ax.imshow(pic)
             ax.set_title(f"step {t}: {name}", fontsize=8)
             ax.axis("off")
-    ax = fig.add_subplot(grid[-1, :])
-    action = _np(td, keys.ACTION)
-    if action is not None:
-        for i in range(min(action.shape[1], 10)):
-            name = action_names[i] if action_names and i < len(action_names) else f"[{i}]"
-            ax.plot(action[:, i], lw=1, label=f"action {name}")
-    state = _np(td, keys.ROBOT_STATE)
-    if state is not None:
-        for i in range(min(state.shape[1], 4)):
-            ax.plot(state[:, i], lw=1, ls="--", label=f"robot_state[{i}]")
-    for t in steps:
-        ax.axvline(t, color="grey", lw=0.5)
-    success = _np(td, ("next", keys.SUCCESS))
-    if success is not None and success.any():
-        ax.axvline(int(np.argmax(success.reshape(-1))), color="green", lw=1.5,
-                   label="first success")
-    ax.set_xlabel("step")
-    ax.legend(fontsize=6, ncol=4, loc="upper right")
+    _plot_signals(fig.add_subplot(grid[-1, :]), td, steps, action_names)
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     with atomic_path(path) as tmp:

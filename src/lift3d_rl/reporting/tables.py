@@ -74,6 +74,34 @@ def _default_groups(tasks: Iterable[str]) -> dict[str, tuple[str, ...]]:
     return out
 
 
+def _cells(runs: Sequence[Run], methods: Sequence[str], tasks: Sequence[str],
+           suite_cameras: dict[str, list[str]], seeds: Sequence[int],
+           groups: dict[str, tuple[str, ...]]
+           ) -> tuple[dict[tuple[str, str, str], Cell], dict[tuple[str, str, str], Cell]]:
+    """Every ``(metric, method, task)`` cell over the expected cameras and seeds, and every
+    ``(metric, method, group)`` cell: the groups, the mean and (several suites) each
+    suite's mean."""
+    suites = {suite_of(t) for t in tasks}
+    index = {(r.method, r.task, r.camera, r.seed): r for r in runs if r.finished}
+    task_cells: dict[tuple[str, str, str], Cell] = {}
+    group_cells: dict[tuple[str, str, str], Cell] = {}
+    means = [("Mean", tuple(tasks))]
+    if len(suites) > 1:
+        means += [(mean_key(s), tuple(t for t in tasks if suite_of(t) == s)) for s in suites]
+    for metric in METRICS:
+        for m in methods:
+            for t in tasks:
+                expected = [(c, s) for c in suite_cameras[suite_of(t)] for s in seeds]
+                task_cells[(metric, m, t)] = task_cell(
+                    [index.get((m, t, c, s)) for c, s in expected], expected, metric
+                )
+            for g, members in [*groups.items(), *means]:
+                group_cells[(metric, m, g)] = group_cell(
+                    [task_cells.get((metric, m, t)) for t in members], members
+                )
+    return task_cells, group_cells
+
+
 def build_tables(
     runs: Sequence[Run],
     *,
@@ -119,23 +147,7 @@ def build_tables(
     all_cameras = sorted({c for cams in suite_cameras.values() for c in cams})
     seeds = sorted(seeds or {r.seed for r in runs})
     methods = sorted({r.method for r in runs})
-    index = {(r.method, r.task, r.camera, r.seed): r for r in runs if r.finished}
-    task_cells: dict[tuple[str, str, str], Cell] = {}
-    group_cells: dict[tuple[str, str, str], Cell] = {}
-    means = [("Mean", tuple(tasks))]
-    if len(suites) > 1:
-        means += [(mean_key(s), tuple(t for t in tasks if suite_of(t) == s)) for s in suites]
-    for metric in METRICS:
-        for m in methods:
-            for t in tasks:
-                expected = [(c, s) for c in suite_cameras[suite_of(t)] for s in seeds]
-                task_cells[(metric, m, t)] = task_cell(
-                    [index.get((m, t, c, s)) for c, s in expected], expected, metric
-                )
-            for g, members in [*groups.items(), *means]:
-                group_cells[(metric, m, g)] = group_cell(
-                    [task_cells.get((metric, m, t)) for t in members], members
-                )
+    task_cells, group_cells = _cells(runs, methods, tasks, suite_cameras, seeds, groups)
     if paper is None:
         paper = paper_rows(sorted(suites))
     named = {m for m in methods if all(r.method_name == m for r in runs if r.method == m)}

@@ -274,18 +274,11 @@ def import_minari_demos(
     steps = data_cfg.episode_steps or int(get_suite("adroit").definition["demos"]["steps"])
     cfg = dataclasses.replace(collection_env_cfg(env_cfg, data_cfg), max_episode_steps=steps)
     env, replay = _make_replay_env(cfg)
-    episodes, results, reports = _episodes(dataset), {}, []
     start = time.perf_counter()
     try:
-        with torch_threads(1):
-            for split in ("train", "val"):
-                num = getattr(data_cfg, f"{split}_episodes")
-                if num > 0:
-                    results[split], rep = _import_split(
-                        env, replay, episodes, num=num, steps=steps, data_cfg=data_cfg,
-                        tolerance=tolerance, name=f"{source} {split}", progress=progress,
-                    )
-                    reports += rep
+        results, reports = _import_splits(env, replay, _episodes(dataset), data_cfg,
+                                          steps=steps, tolerance=tolerance, source=source,
+                                          progress=progress)
         seconds = time.perf_counter() - start
         metadata = dataset_metadata(
             env_cfg, data_cfg, results, env, **_source_metadata(dataset, source, steps,
@@ -294,6 +287,25 @@ def import_minari_demos(
     finally:
         env.close()
     return write_dataset(path, {k: r.data for k, r in results.items()}, metadata)
+
+
+def _import_splits(env: Any, replay: Any, episodes: Any, data_cfg: DataConfig, *, steps: int,
+                   tolerance: float, source: str, progress: bool
+                   ) -> tuple[dict[str, SplitResult], list[dict[str, Any]]]:
+    """The train split, then the val split, from the next unused episodes (one thread):
+    ``({split: result}, the replay reports)``."""
+    results: dict[str, SplitResult] = {}
+    reports: list[dict[str, Any]] = []
+    with torch_threads(1):
+        for split in ("train", "val"):
+            num = getattr(data_cfg, f"{split}_episodes")
+            if num > 0:
+                results[split], rep = _import_split(
+                    env, replay, episodes, num=num, steps=steps, data_cfg=data_cfg,
+                    tolerance=tolerance, name=f"{source} {split}", progress=progress,
+                )
+                reports += rep
+    return results, reports
 
 
 def _source_metadata(dataset: Any, source: str, steps: int, reports: list[dict[str, Any]],

@@ -30,7 +30,7 @@ mean/std inside :meth:`forward`.
 from __future__ import annotations
 
 import logging
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, TypeVar
@@ -193,6 +193,21 @@ class ImageEncoder(nn.Module):
         return self.backbone(x).reshape(*batch_shape, self.embed_dim)
 
 
+def _strip_keys(state: Mapping[str, torch.Tensor], strip_prefixes: Sequence[str],
+                ignore_prefixes: Sequence[str]) -> dict[str, torch.Tensor]:
+    """``state`` with the first matching prefix of ``strip_prefixes`` removed from each key,
+    and without the keys that then start with one of ``ignore_prefixes``."""
+    stripped: dict[str, torch.Tensor] = {}
+    for key, value in state.items():
+        for prefix in strip_prefixes:
+            if key.startswith(prefix):
+                key = key[len(prefix) :]
+                break
+        if not key.startswith(tuple(ignore_prefixes)):
+            stripped[key] = value
+    return stripped
+
+
 def load_prefixed_checkpoint(
     model: nn.Module,
     path: str | Path,
@@ -223,15 +238,7 @@ def load_prefixed_checkpoint(
         RuntimeError: a model parameter is missing from the checkpoint, or shapes differ.
     """
     path = Path(path)
-    state = read_state_dict(path)
-    stripped: dict[str, torch.Tensor] = {}
-    for key, value in state.items():
-        for prefix in strip_prefixes:
-            if key.startswith(prefix):
-                key = key[len(prefix) :]
-                break
-        if not key.startswith(tuple(ignore_prefixes)):
-            stripped[key] = value
+    stripped = _strip_keys(read_state_dict(path), strip_prefixes, ignore_prefixes)
     if convert is not None:
         stripped = convert(stripped)
     own = model.state_dict()
