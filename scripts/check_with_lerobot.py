@@ -35,7 +35,8 @@ TASKS = ("push the block", "open the drawer")
 
 def make(out: Path, names: list[str]) -> None:
     from lift3d_rl.data.calibration import Calibration, CameraCalibration
-    from lift3d_rl.data.lerobot.writer import quantize_depth, write_lerobot
+    from lift3d_rl.data.lerobot.depth import quantize_depth
+    from lift3d_rl.data.lerobot.writer import write_lerobot
     from lift3d_rl.data.recordings import RecordedEpisode
 
     cal = Calibration((CameraCalibration(name="front", height=H, width=W, fx=30.0, fy=30.0,

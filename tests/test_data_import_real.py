@@ -15,8 +15,9 @@ from scipy.spatial.transform import Rotation
 
 from lift3d_rl import keys
 from lift3d_rl.data.calibration import Calibration, CalibrationError, save_calibration
+from lift3d_rl.data.lerobot.depth import quantize_depth
 from lift3d_rl.data.lerobot.recordings import import_lerobot
-from lift3d_rl.data.lerobot.writer import quantize_depth, write_lerobot
+from lift3d_rl.data.lerobot.writer import write_lerobot
 from lift3d_rl.data.recordings import (
     CloudBuilder,
     ImportSettings,

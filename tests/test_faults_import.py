@@ -27,8 +27,9 @@ from test_data_import_real import _episodes, _settings, _write_dp3
 from lift3d_rl import disk
 from lift3d_rl.data.calibration import Calibration
 from lift3d_rl.data.lerobot import recordings as lr
+from lift3d_rl.data.lerobot.depth import quantize_depth
 from lift3d_rl.data.lerobot.recordings import import_lerobot
-from lift3d_rl.data.lerobot.writer import quantize_depth, write_lerobot
+from lift3d_rl.data.lerobot.writer import write_lerobot
 from lift3d_rl.data.recordings import (
     ImportSettings,
     RecordedEpisode,

@@ -18,8 +18,9 @@ import torch
 from lift3d_rl import keys
 from lift3d_rl.config import DataConfig, EncoderConfig, EnvConfig, HeadConfig, PolicyConfig
 from lift3d_rl.data.calibration import Calibration, calibration_from_pinhole
+from lift3d_rl.data.lerobot.depth import quantize_depth
 from lift3d_rl.data.lerobot.recordings import import_lerobot
-from lift3d_rl.data.lerobot.writer import quantize_depth, write_lerobot
+from lift3d_rl.data.lerobot.writer import write_lerobot
 from lift3d_rl.data.recordings import (
     CloudBuilder,
     ImportSettings,

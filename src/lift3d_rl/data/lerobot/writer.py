@@ -8,7 +8,8 @@ per-episode rows in ``meta/episodes/``.
 
 Depth in metres is quantised to ``uint16`` units of ``depth_scale`` (millimetres by
 default, RealSense's format); readings that are missing, non-positive or at least
-``max_depth`` become 0 (no reading). It is stored as
+``max_depth`` become 0 (no reading); the conversions are
+:mod:`lift3d_rl.data.lerobot.depth`'s. It is stored as
 
 * ``tiff`` / ``png``: 16-bit images in the parquet tables (lossless; LeRobot writes TIFF);
 * ``video``: LeRobot's depth video -- the units quantised to 12-bit codes (log scale
@@ -52,10 +53,7 @@ from lift3d_rl.data.lerobot.media import (
 )
 from lift3d_rl.data.recordings.episodes import RecordedEpisode
 
-# LEROBOT_DEPTH_VIDEO, depth_codes and quantize_depth live in lift3d_rl.data.lerobot.depth
-# (with their inverse, the reader's); named here too, as what this writer's callers need.
-__all__ = ["DEPTH_FORMATS", "LEROBOT_DEPTH_VIDEO", "depth_codes", "quantize_depth",
-           "write_lerobot"]
+__all__ = ["DEPTH_FORMATS", "write_lerobot"]
 
 DEPTH_FORMATS = ("png", "tiff", "video", "array")
 VERSIONS = ("v2.1", "v3.0")
