@@ -74,3 +74,14 @@ def test_a_bad_command_line_exits_2_with_usage_on_stderr(capsys):
         catalog.main(["--no-such-option"])
     assert exit_.value.code == 2
     assert capsys.readouterr().err.startswith("usage: lift3d-catalog ")
+
+
+@pytest.mark.parametrize("module", ["lift3d_rl.serve.__main__", "lift3d_rl.data.frames.lerobot"])
+def test_a_missing_input_is_status_2_and_one_error_line(module, tmp_path, capsys):
+    """A run or dataset that is not there: ``error: ...`` on stderr, nothing on stdout, no
+    traceback (the server and the frames converter raised one before the convention)."""
+    main = importlib.import_module(module).main
+    assert main([str(tmp_path / "nothing")]) == console.USAGE
+    captured = capsys.readouterr()
+    assert captured.err.startswith("error: ") and "Traceback" not in captured.err
+    assert captured.out == ""
