@@ -9,7 +9,6 @@ import os
 from collections.abc import Sequence
 
 from lift3d_rl import console
-from lift3d_rl.data.calibration import CalibrationError
 from lift3d_rl.deploy import CalibrationMismatchError, load_policy
 from lift3d_rl.serve.client import API_KEY_ENV
 from lift3d_rl.serve.server import PolicyServer, message_limit
@@ -17,7 +16,7 @@ from lift3d_rl.weights import CheckpointCorruptedError, CheckpointMismatchError
 
 # What load_policy raises for a run that cannot be served as given (not a bug).
 LOAD_ERRORS = (FileNotFoundError, CheckpointCorruptedError, CheckpointMismatchError,
-               CalibrationError, CalibrationMismatchError)
+               CalibrationMismatchError)
 
 
 def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
