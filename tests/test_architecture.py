@@ -1,8 +1,8 @@
 """The layering contract, read from the code's own imports (grimp's import graph).
 
-Layers from the ground floor up (README "### The layers", checked against LAYERS below): a
-module may import its own layer and the ones below, never one above, and no set of modules
-may import each other in a loop. Function-level imports count too: a lazy import does not
+Layers from the ground floor up (docs/architecture.md "### The layers", checked against LAYERS
+below): a module may import its own layer and the ones below, never one above, and no set of
+modules may import each other in a loop. Function-level imports count too: a lazy import does not
 make an upward dependency go away. A new module must be given a layer here (the test names
 it), and a new module of a package with floors (SUBLAYERS) a floor.
 """
@@ -32,9 +32,13 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
         "lift3d_rl.console", "lift3d_rl.checks", "lift3d_rl.weights", "lift3d_rl.viz",
         "lift3d_rl.launchers", "lift3d_rl.testing",
     )),
+    # the one camera model: pinhole rays, conventions, calibrations, rigs, their files
+    ("cameras", ("lift3d_rl.cameras",)),
     ("envs", ("lift3d_rl.envs",)),
     ("data", ("lift3d_rl.data",)),
     ("models", ("lift3d_rl.models",)),
+    # a run on disk -> its config and its module: what training writes and the rest reads
+    ("runs", ("lift3d_rl.runs",)),
     ("training", ("lift3d_rl.training",)),
     ("reporting", ("lift3d_rl.reporting",)),
     # a trained policy out: load a run and act (deploy), serve it to a robot process (serve)
@@ -44,6 +48,19 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
 # Inside a package: the same rule between its own floors, which name modules of its
 # subpackages too ("recordings.cli"); package facades (``__init__``) are excluded.
 SUBLAYERS: dict[str, tuple[tuple[str, ...], ...]] = {
+    "lift3d_rl.cameras": (
+        ("conventions", "pinhole", "checks", "io"),
+        ("fields",),  # the one parser of a camera's mapping
+        ("calibration",),  # one camera
+        ("rig",),  # several
+    ),
+    "lift3d_rl.config": (
+        ("env", "policy", "evaluation"),  # the sections
+        ("data",),  # data, and the collect recipe's schema (an env + data)
+        ("train",),  # what every training run shares; BCConfig
+        ("offline", "checkpoint_eval", "stage1", "upgrade"),  # the other recipes; old saves
+        ("store",),  # the one hydra registration, over every recipe's schema
+    ),
     "lift3d_rl.envs": (
         ("registry", "gl", "cameras", "info", "transforms"),
         ("benchmark",),
@@ -54,8 +71,7 @@ SUBLAYERS: dict[str, tuple[tuple[str, ...], ...]] = {
         ("checks",),
     ),
     "lift3d_rl.data": (
-        ("signature", "demos.expert", "sequences", "calibration_checks", "calibration",
-         "recordings.actions"),
+        ("signature", "demos.expert", "sequences", "recordings.actions"),
         ("storage", "storage_guard", "storage_stream"),
         # recorded episodes, their checks and clouds; how LeRobot stores depth, its media files
         ("recordings.episodes", "recordings.clouds", "lerobot.depth", "lerobot.media"),
@@ -76,10 +92,14 @@ SUBLAYERS: dict[str, tuple[tuple[str, ...], ...]] = {
         ("policy",),
         ("checks",),  # the policy section of a config, over every registry
     ),
+    "lift3d_rl.runs": (
+        ("checkpoint", "config", "device", "rundir"),
+        ("policy",),  # built from a config, its weights from a checkpoint
+    ),
     "lift3d_rl.training": (
-        ("augment", "checkpoint", "device", "distributed", "eval_envs", "eval_output",
-         "eval_workers", "logger", "mae_grid", "plots"),
-        ("evaluate", "objective", "optim", "rundir", "sampler"),
+        ("augment", "device", "distributed", "eval_envs", "eval_output", "eval_workers",
+         "logger", "mae_grid", "plots"),
+        ("claim", "evaluate", "objective", "optim", "sampler"),
         ("checks", "resume_checks", "video"),
         ("loop", "multitask"),
         ("mae", "task_balance"),
@@ -153,6 +173,7 @@ def test_a_new_module_has_no_layer_until_listed():
     assert _layer("lift3d_rl") == 0 and _layer("lift3d_rl.keys") == 0
     assert _layer("lift3d_rl.envs.zz_new") == [n for n, _ in LAYERS].index("envs")
     assert _layer("lift3d_rl.serve.zz_new") == [n for n, _ in LAYERS].index("deploy")
+    assert _layer("lift3d_rl.runs.zz_new") == [n for n, _ in LAYERS].index("runs")
     for package in SUBLAYERS:
         assert _floor(package, f"{package}.zz_new") is None
 
@@ -170,6 +191,38 @@ def test_no_lower_layer_imports_a_higher_one(graph):
         if _layer(a) is not None and _layer(b) is not None and _layer(a) < _layer(b)
     ]
     assert not upward, "imports from a lower layer up:\n  " + "\n  ".join(upward)
+
+
+def _reached(edges: Iterable[tuple[str, str]], start: Iterable[str]) -> set[str]:
+    """Every module imported, directly or through others, by a module of ``start``."""
+    adj: dict[str, list[str]] = {}
+    for a, b in edges:
+        adj.setdefault(a, []).append(b)
+    seen: set[str] = set()
+    todo = list(start)
+    while todo:
+        for b in adj.get(todo.pop(), []):
+            if b not in seen:
+                seen.add(b)
+                todo.append(b)
+    return seen
+
+
+def test_reached_follows_chains():
+    assert _reached([("a", "b"), ("b", "c"), ("d", "a")], ["a"]) == {"b", "c"}
+
+
+@pytest.mark.parametrize("package", ["lift3d_rl.deploy", "lift3d_rl.serve"])
+def test_deploy_and_serve_import_nothing_from_training(graph, package):
+    # a policy on a robot needs a run's files (lift3d_rl.runs), never the trainer: not
+    # directly, and not through the modules it imports
+    edges = _imports(graph)
+    direct = sorted(f"{a} imports {b} at {_where(graph, a, b)}" for a, b in edges
+                    if _matches(a, package) and _matches(b, "lift3d_rl.training"))
+    assert not direct, f"{package} imports the trainer:\n  " + "\n  ".join(direct)
+    reached = _reached(edges, [m for m in graph.modules if _matches(m, package)])
+    trainer = sorted(m for m in reached if _matches(m, "lift3d_rl.training"))
+    assert not trainer, f"{package} reaches the trainer through its imports: {trainer}"
 
 
 @pytest.mark.parametrize("package", sorted(SUBLAYERS))
@@ -244,12 +297,12 @@ def test_no_import_loops(graph):
 
 
 def _readme_layers() -> dict[str, set[str]]:
-    """The README's "### The layers" table: layer -> the modules and packages (``envs/``) of
-    its second column (characters 14 to 46; a row's continuation lines leave the first
-    column blank; parentheses are comments)."""
-    text = (REPO / "README.md").read_text()
+    """docs/architecture.md's "### The layers" table: layer -> the modules and packages
+    (``envs/``) of its second column (characters 14 to 46; a row's continuation lines leave
+    the first column blank; parentheses are comments)."""
+    text = (REPO / "docs" / "architecture.md").read_text()
     block = re.search(r"^### The layers\n.*?^```text\n(.*?)^```", text, re.S | re.M)
-    assert block, 'README.md has no "### The layers" section with a ```text table'
+    assert block, 'docs/architecture.md has no "### The layers" section with a ```text table'
     table: dict[str, set[str]] = {}
     layer = ""
     for line in block.group(1).splitlines():
@@ -260,8 +313,8 @@ def _readme_layers() -> dict[str, set[str]]:
 
 
 def _contract_names() -> dict[str, set[str]]:
-    """LAYERS as the README shows it: a package as ``name/``, a module as ``name``, the root
-    package's own ``__init__`` as ``__init__``."""
+    """LAYERS as docs/architecture.md shows it: a package as ``name/``, a module as
+    ``name``, the root package's own ``__init__`` as ``__init__``."""
     def shown(name: str) -> str:
         if name == ROOT:
             return "__init__"
@@ -274,8 +327,9 @@ def _contract_names() -> dict[str, set[str]]:
 def test_readme_layer_table_matches_the_contract():
     table, contract = _readme_layers(), _contract_names()
     assert list(table) == [name for name, _ in reversed(LAYERS)], \
-        "README.md's layer table: one row per layer of LAYERS, the top floor first"
-    wrong = [f"{layer}: README lists {sorted(table[layer] - names)}, "
+        "docs/architecture.md's layer table: one row per layer of LAYERS, the top floor first"
+    wrong = [f"{layer}: docs/architecture.md lists {sorted(table[layer] - names)}, "
              f"tests/test_architecture.py LAYERS lists {sorted(names - table[layer])}"
              for layer, names in contract.items() if table.get(layer) != names]
-    assert not wrong, "README.md '### The layers' differs from LAYERS:\n  " + "\n  ".join(wrong)
+    assert not wrong, ("docs/architecture.md '### The layers' differs from LAYERS:\n  "
+                       + "\n  ".join(wrong))

@@ -85,3 +85,20 @@ def test_a_missing_input_is_status_2_and_one_error_line(module, tmp_path, capsys
     captured = capsys.readouterr()
     assert captured.err.startswith("error: ") and "Traceback" not in captured.err
     assert captured.out == ""
+
+
+@pytest.mark.mujoco
+def test_a_malformed_calibration_file_is_status_2_and_one_error_line(tmp_path, capsys):
+    """``lift3d-serve RUN --calibration FILE`` with a file that is no camera: the cameras'
+    :class:`~lift3d_rl.cameras.CalibrationError` as one line, no traceback, no server."""
+    from deploy_helpers import write_checkpoint
+
+    from lift3d_rl.serve.__main__ import main
+
+    run = write_checkpoint("lift3d", tmp_path / "run")
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("fx: -3\nfy: banana\n")
+    assert main([str(run), "--calibration", str(bad), "--port", "0"]) == console.USAGE
+    captured = capsys.readouterr()
+    assert captured.err.startswith("error: ") and captured.err.count("\n") == 1
+    assert "bad.yaml" in captured.err and "Traceback" not in captured.err

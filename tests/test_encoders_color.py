@@ -130,7 +130,7 @@ def test_colour_config_problems_name_the_fix():
 
 
 def _offline(dataset: Path, run: Path, use_color: bool):
-    from lift3d_rl.training.offline import OfflineBCConfig
+    from lift3d_rl.config import OfflineBCConfig
 
     return OfflineBCConfig(
         dataset=str(dataset), run_dir=str(run),

@@ -15,7 +15,7 @@ from hydra.errors import ConfigCompositionException, MissingConfigException
 
 from lift3d_rl import metrics as M
 from lift3d_rl.config import register_configs
-from lift3d_rl.training import RunDir, load_checkpoint
+from lift3d_rl.runs import RunDir, load_checkpoint
 from lift3d_rl.training.logger import read_metrics_csv
 from lift3d_rl.training.run import as_bc_config
 
@@ -109,7 +109,8 @@ def test_recipe_smoke_writes_every_output(smoke_run):
 
 @pytest.mark.mujoco
 def test_eval_recipe_on_saved_checkpoint(smoke_run, tmp_path):
-    from lift3d_rl.training.evaluate_checkpoint import EvalRunConfig, evaluate_checkpoint
+    from lift3d_rl.config import EvalRunConfig
+    from lift3d_rl.training.evaluate_checkpoint import evaluate_checkpoint
 
     run_dir, summary = smoke_run
     cfg = EvalRunConfig(checkpoint=str(RunDir(run_dir).best), output=str(tmp_path / "e.json"))
@@ -128,11 +129,10 @@ def test_eval_recipe_on_another_camera_and_task(smoke_run, tmp_path, capsys):
     from lift3d_rl.training.evaluate_checkpoint import (
         IncompatibleEnvError,
         evaluate_checkpoint,
-        register_eval_config,
     )
 
     run_dir, _ = smoke_run
-    register_eval_config()
+    register_configs()
     common = [f"checkpoint={run_dir}", "eval.episodes=1", "eval.videos=0",
               f"output={tmp_path / 'e.json'}"]
     with initialize_config_dir(CONF, version_base="1.3"):

@@ -21,6 +21,7 @@ from lift3d_rl.config import (
     EvalConfig,
     HeadConfig,
     LoggerConfig,
+    OfflineBCConfig,
     OptimConfig,
     PolicyConfig,
 )
@@ -28,8 +29,8 @@ from lift3d_rl.data.lerobot.recordings import import_lerobot
 from lift3d_rl.data.lerobot.writer import write_lerobot
 from lift3d_rl.data.recordings import ImportSettings, RecordedEpisode, load_real_dataset
 from lift3d_rl.data.recordings.actions import ActionLayout, action_stats_from_state_dict
-from lift3d_rl.training.checkpoint import load_checkpoint
-from lift3d_rl.training.offline import REPLAY_PLOT, OfflineBCConfig, train_offline
+from lift3d_rl.runs.checkpoint import load_checkpoint
+from lift3d_rl.training.offline import REPLAY_PLOT, train_offline
 
 pytest.importorskip("pyarrow")
 ROOT = Path(__file__).resolve().parents[1]

@@ -9,14 +9,16 @@ import os
 from collections.abc import Sequence
 
 from lift3d_rl import console
+from lift3d_rl.cameras import CalibrationError
 from lift3d_rl.deploy import CalibrationMismatchError, load_policy
 from lift3d_rl.serve.client import API_KEY_ENV
 from lift3d_rl.serve.server import PolicyServer, message_limit
 from lift3d_rl.weights import CheckpointCorruptedError, CheckpointMismatchError
 
-# What load_policy raises for a run that cannot be served as given (not a bug).
+# What load_policy raises for a run that cannot be served as given (not a bug); a
+# --calibration file that cannot be read as a camera is the cameras' CalibrationError.
 LOAD_ERRORS = (FileNotFoundError, CheckpointCorruptedError, CheckpointMismatchError,
-               CalibrationMismatchError)
+               CalibrationError, CalibrationMismatchError)
 
 
 def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:

@@ -17,7 +17,7 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from typing import Any
 
 import torch
@@ -27,15 +27,13 @@ from torchrl.envs import EnvBase, ParallelEnv
 from torchrl.envs.transforms import Transform, TransformedEnv
 
 from lift3d_rl.config import EnvConfig
+from lift3d_rl.runs.policy import EnvFactory
 from lift3d_rl.training.eval_workers import EvalWorkerEnv
 
-__all__ = ["EVAL_SEED", "EnvFactory", "EpisodeSeedTag", "EvalWorkerError",
-           "SharedMemoryParallelEnv", "WorkerDied", "tagged_env", "worker_env",
-           "worker_failure"]
+__all__ = ["EVAL_SEED", "EpisodeSeedTag", "EvalWorkerError", "SharedMemoryParallelEnv",
+           "WorkerDied", "tagged_env", "worker_env", "worker_failure"]
 
 EVAL_SEED = "eval_seed"  # (1,) int64: layout seed assigned to the episode, -1 = surplus
-
-EnvFactory = Callable[..., EnvBase]  # ``make_env``-like: ``(env_cfg, *, episode_seeds)``
 
 
 class EvalWorkerError(RuntimeError):

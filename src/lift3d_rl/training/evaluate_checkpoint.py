@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import typing
 import warnings
 from datetime import datetime
 from pathlib import Path
@@ -21,104 +20,37 @@ from typing import Any
 
 from lift3d_rl import keys
 from lift3d_rl.checks import ConfigError
-from lift3d_rl.config import BCConfig, EnvConfig, EvalConfig, upgrade_config_dict
+from lift3d_rl.config import EnvConfig, EvalConfig, EvalRunConfig
 from lift3d_rl.disk import MB, check_free_space
 from lift3d_rl.envs.checks import env_problems
 from lift3d_rl.envs.instructions import task_instructions
 from lift3d_rl.envs.perturb import active_factors, perturbed_factory
 from lift3d_rl.envs.registry import RESOLVED_FIELDS
 from lift3d_rl.envs.suite import get_suite, make_env, resolve_env_config
-from lift3d_rl.envs.task_list import (
-    is_multitask,
-    normalize_tasks,
-    resolve_tasks,
-    task_configs,
-    task_label,
-    task_list,
-    task_problems,
-)
+from lift3d_rl.envs.task_list import settle_task_list, task_configs, task_label
 from lift3d_rl.models.conditioning import UnknownInstructionError, check_instructions
-from lift3d_rl.training.checkpoint import (
-    CheckpointMismatchError,
-    load_checkpoint,
-    load_model_state,
-)
+from lift3d_rl.runs.checkpoint import load_checkpoint, load_model_state, stage1_problem
+from lift3d_rl.runs.config import bc_config_from_dict, without_weight_sources
+from lift3d_rl.runs.policy import EnvFactory, make_policy_default
+from lift3d_rl.runs.rundir import checkpoint_file, write_json_atomic
 from lift3d_rl.training.checks import check_eval_config, eval_seed_overlap
 from lift3d_rl.training.eval_output import output_problems, output_target, unused_path
-from lift3d_rl.training.evaluate import EnvFactory, default_env_factory, eval_seeds, evaluate
-from lift3d_rl.training.resume_checks import stage1_problem
-from lift3d_rl.training.run import PolicyFactory, make_policy_default
-from lift3d_rl.training.rundir import write_json_atomic
+from lift3d_rl.training.evaluate import default_env_factory, eval_seeds, evaluate
+from lift3d_rl.training.run import PolicyFactory
 from lift3d_rl.training.video import record_videos
+from lift3d_rl.weights import CheckpointMismatchError
 
 __all__ = [
-    "EnvOverrides",
-    "EvalRunConfig",
     "IncompatibleEnvError",
-    "bc_config_from_dict",
-    "checkpoint_file",
     "evaluate_checkpoint",
     "evaluation_env",
-    "register_eval_config",
 ]
-
-
-def _optional_fields() -> list[tuple[str, Any, Any]]:
-    hints = typing.get_type_hints(EnvConfig)
-    return [(f.name, typing.Optional[hints[f.name]], dataclasses.field(default=None))  # noqa: UP045
-            for f in dataclasses.fields(EnvConfig)]
-
-
-EnvOverrides = dataclasses.make_dataclass("EnvOverrides", _optional_fields())
-EnvOverrides.__doc__ = """Every :class:`~lift3d_rl.config.EnvConfig` field, ``None`` = the
-checkpoint's value (``env.camera=corner2`` on the command line sets one)."""
-
-
-@dataclasses.dataclass
-class EvalRunConfig:
-    """Schema of ``recipes/conf/eval.yaml``."""
-
-    checkpoint: str = "???"  # a ``last.pt`` / ``best.pt``, or a run directory (its best.pt)
-    # (made from EnvConfig's fields at import: mypy cannot see a make_dataclass class)
-    env: EnvOverrides = dataclasses.field(default_factory=EnvOverrides)  # type: ignore[valid-type]
-    eval: EvalConfig = dataclasses.field(default_factory=EvalConfig)
-    device: str = "cpu"
-    # a JSON path, or a directory (existing, or ending in "/") that receives
-    # <ckpt>_<task>_<camera>_<time>.json; default: <run dir>/eval/
-    output: str | None = None
 
 
 class IncompatibleEnvError(ValueError):
     """An ``env.*`` override changes an observation or action shape the policy was built for."""
 
 
-def register_eval_config() -> None:
-    """Store :class:`EvalRunConfig` as ``eval_schema`` in hydra's ConfigStore."""
-    from hydra.core.config_store import ConfigStore
-
-    ConfigStore.instance().store(name="eval_schema", node=EvalRunConfig)
-
-
-def bc_config_from_dict(d: dict[str, Any]) -> BCConfig:
-    """A :class:`BCConfig` from a checkpoint's plain-dict config (type-checked by omegaconf)."""
-    from omegaconf import OmegaConf
-
-    return OmegaConf.to_object(
-        OmegaConf.merge(OmegaConf.structured(BCConfig), upgrade_config_dict(d)))
-
-
-def checkpoint_file(path: str | Path) -> Path:
-    """``path`` itself, or for a run directory its ``checkpoints/best.pt`` (or ``best.pt``).
-
-    A directory without a best checkpoint is returned unchanged, and
-    :func:`~lift3d_rl.training.checks.check_eval_config` names the checkpoints it does hold.
-    """
-    path = Path(path)
-    if path.is_dir():
-        for candidate in (path / "checkpoints" / "best.pt", path / "best.pt"):
-            if candidate.is_file():
-                return candidate
-    return path
 
 
 def _where(cfg: EnvConfig) -> dict[str, Any]:
@@ -160,10 +92,9 @@ def evaluation_env(trained: EnvConfig, overrides: Any) -> tuple[EnvConfig, dict[
 
 def _shared_defaults(trained: EnvConfig) -> dict[str, Any]:
     """The suite defaults of the checkpoint's task, or those all its tasks share (a list)."""
-    tasks = task_list(trained) if is_multitask(trained) else [trained.task]
     try:
         suite = get_suite(trained.suite)
-        per_task = [suite.task_defaults(t) for t in tasks]
+        per_task = [suite.task_defaults(t) for t in trained.tasks]
     except (ValueError, TypeError):
         return {}
     return {k: v for k, v in per_task[0].items() if all(d.get(k) == v for d in per_task)}
@@ -186,7 +117,7 @@ def _leaf(key: Any) -> Any:
 
 
 def _shapes(cfg: EnvConfig, env_factory: EnvFactory | None) -> dict[Any, tuple[int, ...]]:
-    if is_multitask(cfg):  # the tasks share one observation layout (policy_env checks it)
+    if len(cfg.tasks) > 1:  # the tasks share one observation layout (policy_env checks it)
         cfg = task_configs(cfg)[0]
     env = (env_factory or make_env)(cfg)
     try:
@@ -232,14 +163,6 @@ def check_compatible(policy: Any, trained: EnvConfig, target: EnvConfig,
             + "\nkeep those fields at the checkpoint's values (drop the override)")
 
 
-def _rebuild_config(payload: dict[str, Any]) -> BCConfig:
-    """The run config, with the weight sources switched off: the checkpoint has them all
-    (evaluating a CLIP run needs no hub access, a stage-1 ``encoder.pt`` need not exist)."""
-    bc_cfg = bc_config_from_dict(payload["config"])
-    enc = dataclasses.replace(bc_cfg.policy.encoder, pretrained=False, checkpoint=None)
-    return dataclasses.replace(bc_cfg, policy=dataclasses.replace(bc_cfg.policy, encoder=enc))
-
-
 def _video_factory(env_factory: EnvFactory | None, eval_cfg: EvalConfig) -> EnvFactory | None:
     """The videos show the perturbed scenes the evaluation played (``eval.perturb``)."""
     if not active_factors(eval_cfg.perturb):
@@ -274,25 +197,9 @@ def evaluate_checkpoint(cfg: EvalRunConfig, *, env_factory: EnvFactory | None = 
     payload = load_checkpoint(path)  # verifies the digest: a damaged file is refused
     if problem := stage1_problem(payload, cfg.checkpoint, "evaluated"):
         raise CheckpointMismatchError(problem)
-    bc_cfg = _rebuild_config(payload)
+    bc_cfg = without_weight_sources(bc_config_from_dict(payload["config"]))
     trained = resolve_env_config(bc_cfg.env)
-    target, changed = evaluation_env(trained, cfg.env)
-    problems = task_problems(target) if is_multitask(target) else []
-    if not problems and is_multitask(target):  # the defaults its tasks share, or why not
-        try:
-            target = resolve_tasks(normalize_tasks(target))
-        except ValueError as err:
-            problems.append(str(err))
-    problems = problems or env_problems(target)
-    if not problems and "task" in changed:
-        for task in task_list(target):
-            try:
-                get_suite(target.suite).task_name(task)
-            except ValueError as err:
-                problems.append(f"env.task={task!r}: {err}")
-    if problems:
-        raise ConfigError(problems)
-    target = resolve_env_config(target)
+    target, changed = _target_env(trained, cfg.env)
     overlap = eval_seed_overlap(bc_cfg.data, cfg.eval)
     if overlap and "task" not in changed and "suite" not in changed:
         warnings.warn(f"{overlap}. This evaluation goes on, but its success rate is not a "
@@ -305,7 +212,7 @@ def evaluate_checkpoint(cfg: EvalRunConfig, *, env_factory: EnvFactory | None = 
     load_model_state(policy, payload["model"])
     check_compatible(policy, trained, target, env_factory)
     try:  # a task_id policy knows its training tasks only
-        check_instructions(policy, task_instructions(target.suite, task_list(target)))
+        check_instructions(policy, task_instructions(target.suite, list(target.tasks)))
     except UnknownInstructionError as err:
         raise ConfigError([f"env.task={task_label(target)}: {err}"]) from None
     result = evaluate(policy, target, cfg.eval, env_factory=env_factory)
@@ -313,26 +220,60 @@ def evaluate_checkpoint(cfg: EvalRunConfig, *, env_factory: EnvFactory | None = 
     result |= {"checkpoint": str(path), "epoch": counters["epoch"], "step": counters["step"],
                "trained_on": _where(trained), "evaluated_on": _where(target),
                "env_overrides": changed}
+    out = _output_file(path, result, target, given, as_dir)
+    write_json_atomic(result, out)  # first: the results survive a video that fails
+    if cfg.eval.videos:  # beside the JSON, in a folder of this evaluation's own
+        result["videos"] = _write_videos(policy, target, cfg.eval, out, env_factory)
+        write_json_atomic(result, out)
+    result["output"] = str(out)
+    return result
+
+
+def _output_file(path: Path, result: dict[str, Any], target: EnvConfig, given: Path | None,
+                 as_dir: bool) -> Path:
+    """The results' JSON: ``output=`` itself, or a new file named after the checkpoint, the
+    env and the time in ``output=``'s directory (default: the run's ``eval/``)."""
     tag = f"{path.stem}_{task_label(target)}_{target.camera}"
     if "perturbation" in result:  # eval.perturb: the factor names the file too
         tag += f"_{result['perturbation']['factor']}"
     stamped = f"{tag}_{datetime.now():%Y-%m-%d_%H-%M-%S}"
     if given is None or as_dir:
-        out = unused_path((given or run_root / "eval") / f"{stamped}.json")
-    else:
-        out = unused_path(given)  # only if another process created it meanwhile
-    write_json_atomic(result, out)  # first: the results survive a video that fails
-    if cfg.eval.videos:  # beside the JSON, in a folder of this evaluation's own
-        try:
-            videos = record_videos(policy, target, eval_seeds(cfg.eval)[: cfg.eval.videos],
-                                   unused_path(out.parent / "videos" / out.stem),
-                                   stop_on_success=cfg.eval.stop_on_success,
-                                   env_factory=_video_factory(env_factory, cfg.eval))
-        except OSError as err:  # a full disk shows up as ENOSPC or a broken ffmpeg pipe
-            raise OSError(err.errno, f"writing the evaluation videos failed ({err}); the "
-                          f"results are saved in {out} (without videos). Free space, or "
-                          "set eval.videos=0") from err
-        result["videos"] = [str(v) for v in videos]
-        write_json_atomic(result, out)
-    result["output"] = str(out)
-    return result
+        return unused_path((given or path.parent.parent / "eval") / f"{stamped}.json")
+    return unused_path(given)  # only if another process created it meanwhile
+
+
+def _target_env(trained: EnvConfig, overrides: Any) -> tuple[EnvConfig, dict[str, Any]]:
+    """The evaluation env (resolved) and the overrides that changed it, once valid.
+
+    Raises:
+        ConfigError: the overridden env is invalid (an unknown task, a task list whose
+            defaults differ, ...).
+    """
+    target, changed = evaluation_env(trained, overrides)
+    # the config boundary: a task list checked, with the defaults its tasks share, or why not
+    target, problems = settle_task_list(target)
+    problems = problems or env_problems(target)
+    if not problems and "task" in changed:
+        for task in target.tasks:
+            try:
+                get_suite(target.suite).task_name(task)
+            except ValueError as err:
+                problems.append(f"env.task={task!r}: {err}")
+    if problems:
+        raise ConfigError(problems)
+    return resolve_env_config(target), changed
+
+
+def _write_videos(policy: Any, target: EnvConfig, eval_cfg: EvalConfig, out: Path,
+                  env_factory: EnvFactory | None) -> list[str]:
+    """The evaluation's videos beside its JSON ``out``, in a folder of their own."""
+    try:
+        videos = record_videos(policy, target, eval_seeds(eval_cfg)[: eval_cfg.videos],
+                               unused_path(out.parent / "videos" / out.stem),
+                               stop_on_success=eval_cfg.stop_on_success,
+                               env_factory=_video_factory(env_factory, eval_cfg))
+    except OSError as err:  # a full disk shows up as ENOSPC or a broken ffmpeg pipe
+        raise OSError(err.errno, f"writing the evaluation videos failed ({err}); the "
+                      f"results are saved in {out} (without videos). Free space, or "
+                      "set eval.videos=0") from err
+    return [str(v) for v in videos]

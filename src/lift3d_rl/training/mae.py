@@ -39,9 +39,11 @@ from lift3d_rl.models.mae import (
 )
 from lift3d_rl.models.mae.affordance import affordance_scores, threshold
 from lift3d_rl.models.policy import count_parameters
-from lift3d_rl.training import checkpoint as ckpt
+from lift3d_rl.runs import checkpoint as ckpt
+from lift3d_rl.runs.device import resolve_device
+from lift3d_rl.runs.rundir import RunDir, write_json_atomic
 from lift3d_rl.training import distributed
-from lift3d_rl.training.device import autocast, resolve_device
+from lift3d_rl.training.device import autocast
 from lift3d_rl.training.loop import TrainState, fit, start_run
 from lift3d_rl.training.mae_grid import plot_reconstructions
 from lift3d_rl.training.objective import Objective
@@ -52,7 +54,6 @@ from lift3d_rl.training.optim import (
     make_scheduler,
 )
 from lift3d_rl.training.resume_checks import say_how_to_resume, verify_finished_run
-from lift3d_rl.training.rundir import RunDir, write_json_atomic
 from lift3d_rl.training.sampler import EpochSampler
 from lift3d_rl.weights import atomic_torch_save
 
@@ -77,8 +78,9 @@ class MAEObjective(Objective):
     Args:
         cfg: the run config (``optim``, ``eval``, ``mae``, ``seed``).
         model: :class:`~lift3d_rl.models.mae.TaskAwareMAE` (adapters + decoder trainable).
-        train_data, val_data: :func:`frame_tensors` of the two splits (any device; batches
+        train_data: :func:`frame_tensors` of the training split (any device; batches
             move to ``cfg.device``).
+        val_data: the same, of the validation split.
         threshold: patch score above which a patch is an affordance patch.
         val_texts: task text of each validation frame (grid labels).
         grid_path: where the reconstruction grid goes (``None``: no grid).

@@ -37,12 +37,13 @@ from torchrl.envs import Compose, EnvBase, ExplorationType, TransformedEnv, set_
 from lift3d_rl import keys
 from lift3d_rl.config import EnvConfig
 from lift3d_rl.envs.suite import resolve_env_config
-from lift3d_rl.envs.task_list import is_multitask, task_configs
+from lift3d_rl.envs.task_list import task_configs
 from lift3d_rl.envs.transforms import MujocoDepthRender
+from lift3d_rl.runs.policy import EnvFactory
 from lift3d_rl.threads import torch_threads
 from lift3d_rl.training import eval_workers
 from lift3d_rl.training.eval_workers import EvalWorkerEnv
-from lift3d_rl.training.evaluate import EnvFactory, default_env_factory, with_policy_transforms
+from lift3d_rl.training.evaluate import default_env_factory, with_policy_transforms
 from lift3d_rl.viz import (
     cloud_bounds,
     depth_image,
@@ -62,7 +63,7 @@ def episode_frames(td: TensorDictBase, *, bounds=None, view: str = "oblique") ->
     Args:
         td: an ``env.rollout`` TensorDict of shape ``(T,)`` holding ``point_cloud`` (and
             ``pixels`` or ``depth``) at the root and under ``"next"``.
-        bounds: ``(low, high)`` of the view box (e.g. the env's crop box).
+        bounds (tuple | None): ``(low, high)`` of the view box (e.g. the env's crop box).
         view: see :data:`lift3d_rl.viz.VIEWS`.
     """
     def both(key):
@@ -100,7 +101,7 @@ def record_videos(policy: TensorDictModuleBase, env_cfg: EnvConfig, seeds: Seque
     """
     if not seeds:
         return []
-    if is_multitask(env_cfg):
+    if len(env_cfg.tasks) > 1:
         return record_task_videos(policy, env_cfg, seeds, out_dir, stop_on_success=stop_on_success,
                                   env_factory=env_factory, fps=fps)
     factory = env_factory or default_env_factory()

@@ -32,6 +32,7 @@ import torch
 from tensordict import TensorDict
 
 from lift3d_rl import keys
+from lift3d_rl.cameras.pinhole import is_upside_down
 from lift3d_rl.config import FramesConfig
 from lift3d_rl.data.demos.expert import ScriptedExpert
 from lift3d_rl.data.frames.store import (
@@ -48,7 +49,7 @@ from lift3d_rl.envs import (
     load_benchmark,
     make_raw_metaworld,
 )
-from lift3d_rl.envs.cameras import camera_id, is_upside_down
+from lift3d_rl.envs.cameras import camera_id
 from lift3d_rl.envs.gl import configure_mujoco_gl
 
 __all__ = [
@@ -118,7 +119,8 @@ class SceneRenderer:
     """Lit RGB, metric depth and an affordance mask of one camera, upright.
 
     Args:
-        model, data: the MuJoCo model and data (``unwrap_metaworld(env).model`` ...).
+        model: the MuJoCo model (``unwrap_metaworld(env).model`` ...).
+        data: its MuJoCo data (``unwrap_metaworld(env).data``).
         camera: camera name (see :data:`lift3d_rl.envs.CAMERAS`).
         size: square image side in pixels.
         fast_rgb: shadows/reflections/skybox off for the RGB frame (cheaper, less real).

@@ -21,7 +21,7 @@ default, RealSense's format); readings that are missing, non-positive or at leas
 * ``array``: a plain uint16 column.
 
 The cameras' calibration goes to ``meta/calibration.yaml``
-(:mod:`lift3d_rl.data.calibration`), which :mod:`lift3d_rl.data.lerobot.recordings` reads by
+(:mod:`lift3d_rl.cameras.rig`), which :mod:`lift3d_rl.data.lerobot.recordings` reads by
 default: LeRobot itself records no intrinsics or extrinsics.
 
 Used to hand simulator demonstrations to LeRobot tooling, and by the tests, which export
@@ -42,7 +42,7 @@ from typing import Any
 
 import numpy as np
 
-from lift3d_rl.data.calibration import Calibration, save_calibration
+from lift3d_rl.cameras import CameraRig
 from lift3d_rl.data.lerobot.depth import LEROBOT_DEPTH_VIDEO, depth_codes, quantize_depth
 from lift3d_rl.data.lerobot.media import (
     feature_stats,
@@ -104,8 +104,8 @@ def _layout(version: str, depth_format: str, fps: int, depth_video: Mapping[str,
     return _Layout(version=version, depth_format=depth_format, fps=int(fps), quant=quant, **rest)
 
 
-def _named_features(calibration: Calibration,
-                    episodes: Sequence[RecordedEpisode]) -> Calibration:
+def _named_features(calibration: CameraRig,
+                    episodes: Sequence[RecordedEpisode]) -> CameraRig:
     """``calibration`` with every camera's depth ``key`` set (default
     ``observation.images.<name>_depth``) and its ``rgb_key`` where every episode has RGB."""
     cams = tuple(dataclasses.replace(
@@ -308,7 +308,7 @@ def _dataset_info(layout: _Layout, w: _EpisodeWriter, features: Mapping[str, Any
 def write_lerobot(
     root: str | os.PathLike,
     episodes: Sequence[RecordedEpisode],
-    calibration: Calibration,
+    calibration: CameraRig,
     *,
     version: str = "v3.0",
     depth_format: str = "png",
@@ -367,7 +367,7 @@ def write_lerobot(
 
 
 def _write_dataset(tmp: Path, layout: _Layout, episodes: Sequence[RecordedEpisode],
-                   calibration: Calibration, calibration_features: bool) -> None:
+                   calibration: CameraRig, calibration_features: bool) -> None:
     """Every file of the dataset, under ``tmp``: the episodes' data, then ``meta/``."""
     cams = calibration.cameras
     tasks = sorted({ep.task for ep in episodes})
@@ -383,4 +383,4 @@ def _write_dataset(tmp: Path, layout: _Layout, episodes: Sequence[RecordedEpisod
                              if layout.version == "v3.0" else _finish_v21(meta, writer, tasks))
     info = _dataset_info(layout, writer, features, tasks, data_path, video_path)
     (meta / "info.json").write_text(json.dumps(info, indent=2))
-    save_calibration(calibration, meta / "calibration.yaml")
+    calibration.save(meta / "calibration.yaml")

@@ -44,7 +44,7 @@ from typing import Any
 import numpy as np
 
 from lift3d_rl import console
-from lift3d_rl.data.calibration import Calibration
+from lift3d_rl.cameras import CameraRig
 from lift3d_rl.data.recordings.cli import positive_float, resolve_calibration, run_importer
 from lift3d_rl.data.recordings.episodes import (
     ImportSettings,
@@ -138,7 +138,7 @@ def _check_cloud(cloud, path: Path, scale: float) -> None:
             f"0.001 for millimetres (metres per recorded unit; cloud_scale= in Python)")
 
 
-def read_zarr_episodes(path: str | os.PathLike, *, calibration: Calibration | None = None,
+def read_zarr_episodes(path: str | os.PathLike, *, calibration: CameraRig | None = None,
                        state_key: str | None = "state",
                        cloud_scale: float = 1.0, pixels: bool = False,
                        color_scale: str = "auto") -> Iterator[RecordedEpisode]:
@@ -197,7 +197,7 @@ def read_zarr_episodes(path: str | os.PathLike, *, calibration: Calibration | No
                        if with_colour else None))
 
 
-def _observation_arrays(g, path: Path, calibration: Calibration | None,
+def _observation_arrays(g, path: Path, calibration: CameraRig | None,
                         cloud_scale: float) -> tuple[Any, Any]:
     """``(data/depth, None)`` with a calibration (one camera), else ``(None,
     data/point_cloud)``, each checked for its shape (and the cloud for its units)."""
@@ -269,7 +269,7 @@ def zarr_format(path: str | os.PathLike) -> int:
 
 
 def import_zarr(src: str | os.PathLike, dst: str | os.PathLike, settings: ImportSettings, *,
-                calibration: str | os.PathLike | Calibration | None = None,
+                calibration: str | os.PathLike | CameraRig | None = None,
                 frame: str = "unknown", state_key: str | None = "state",
                 cloud_scale: float = 1.0, color_scale: str = "auto", overwrite: bool = False,
                 progress: bool = False) -> Path:
