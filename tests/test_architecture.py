@@ -392,3 +392,27 @@ def test_readme_layer_table_matches_the_contract():
              for layer, names in contract.items() if table.get(layer) != names]
     assert not wrong, ("docs/architecture.md '### The layers' differs from LAYERS:\n  "
                        + "\n  ".join(wrong))
+
+
+LONG_MODULE, LONG_FUNCTION = 450, 60  # lines (docs/architecture.md, "Sizes")
+
+
+def _sizes() -> tuple[list[str], list[str]]:
+    modules, functions = [], []
+    for path in sorted(SRC.rglob("*.py")):
+        text = path.read_text()
+        rel = path.relative_to(SRC)
+        if len(text.splitlines()) > LONG_MODULE:
+            modules.append(f"{rel} ({len(text.splitlines())} lines)")
+        for node in ast.walk(ast.parse(text)):
+            if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+                n = node.end_lineno - node.lineno + 1
+                if n > LONG_FUNCTION:
+                    functions.append(f"{rel}::{node.name} ({n} lines)")
+    return modules, functions
+
+
+def test_modules_and_functions_stay_small():
+    modules, functions = _sizes()
+    assert not modules, f"modules over {LONG_MODULE} lines (split them): {modules}"
+    assert not functions, f"functions over {LONG_FUNCTION} lines (split them): {functions}"

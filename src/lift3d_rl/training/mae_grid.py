@@ -70,6 +70,13 @@ def _draw_row(axes: Any, panels: list[np.ndarray], affordance: np.ndarray, grid:
             ax.set_title(_COLUMNS[j], fontsize=9)
 
 
+def _shown(values: torch.Tensor, patch: int, depth: bool) -> torch.Tensor:
+    """The part of each patch's target the grid shows: its depth (the last P*P values) when
+    the target holds depth, else its RGB (the first 3*P*P)."""
+    pp = patch * patch
+    return values[..., -pp:] if depth else values[..., :3 * pp]
+
+
 def plot_reconstructions(
     path: str | os.PathLike,
     *,
@@ -107,11 +114,7 @@ def plot_reconstructions(
     k, n = mask.shape
     grid = int(round(n**0.5))
     depth_shown = "depth" in target_kind
-    pp = patch * patch
-    if depth_shown:  # the depth values are the last P*P of each patch
-        target, pred = target[..., -pp:], pred[..., -pp:]
-    else:
-        target, pred = target[..., :3 * pp], pred[..., :3 * pp]
+    target, pred = _shown(target, patch, depth_shown), _shown(pred, patch, depth_shown)
     channels = 1 if depth_shown else 3
     mixed = torch.where(mask.unsqueeze(-1), pred, target)
     fig, axes = plt.subplots(k, 5, figsize=(10, 2.1 * k + 0.4), dpi=100, squeeze=False)
