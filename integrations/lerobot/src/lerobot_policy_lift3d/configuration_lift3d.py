@@ -150,8 +150,14 @@ class _PointCloudPolicyConfig(PreTrainedConfig):
         cams = self.calibration.get("cameras") or {}
         return [str(c.get("key") or f"observation.images.{n}_depth") for n, c in cams.items()]
 
+    @property
+    def takes_clouds(self) -> bool:
+        """No calibration and ``observation.pointcloud`` an input: ready clouds (a
+        simulator's, ``--env.type=lift3d_metaworld``) go to the policy as they are."""
+        return self.calibration is None and CLOUD_KEY in (self.input_features or {})
+
     def validate_features(self) -> None:
-        if self.calibration is None:
+        if self.calibration is None and not self.takes_clouds:
             raise ValueError(
                 f"policy.type={self.type} makes point clouds from depth and needs each "
                 "camera's calibration, which LeRobot does not record: pass "

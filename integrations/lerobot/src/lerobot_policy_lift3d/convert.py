@@ -37,6 +37,7 @@ from lerobot.configs.types import FeatureType, PolicyFeature
 
 from lerobot_policy_lift3d import _lift3d as L
 from lerobot_policy_lift3d.configuration_lift3d import (
+    CLOUD_KEY,
     STATE_KEY,
     Lift3DConfig,
     Lift3DPointNetConfig,
@@ -62,6 +63,8 @@ def to_lerobot(run: str | Path, out: str | Path) -> Path:
 
     ckpt = L.checkpoint_file(Path(run))
     payload = L.load_checkpoint(ckpt)
+    if not L.is_offline_payload(payload) and "env" in (payload.get("config") or {}):
+        return _sim_to_lerobot(ckpt, payload, Path(out))
     if not L.is_offline_payload(payload) or L.DEPLOYMENT not in payload:
         raise ConversionError(
             f"{ckpt} is not an offline run of this lift3d_rl (recipes/bc_offline.py on an "
@@ -112,6 +115,62 @@ def to_lerobot(run: str | Path, out: str | Path) -> Path:
     pre.save_pretrained(out)
     post.save_pretrained(out)
     return out
+
+
+def _save(config: _PointCloudPolicyConfig, state: dict[str, Any], offset: torch.Tensor,
+          scale: torch.Tensor, out: Path) -> Path:
+    from lerobot_policy_lift3d.processor_lift3d import make_lift3d_pre_post_processors
+
+    policy = _policy_class(config)(config)
+    policy.model.load_state_dict(state, strict=True)
+    policy.save_pretrained(out)
+    stats = {"action": {"mean": offset.float(), "std": scale.float()}}
+    pre, post = make_lift3d_pre_post_processors(config, dataset_stats=stats)
+    pre.save_pretrained(out)
+    post.save_pretrained(out)
+    return out
+
+
+def _sim_to_lerobot(ckpt: Path, payload: dict[str, Any], out: Path) -> Path:
+    """A simulator BC run (``recipes/bc_metaworld.py``, ``lift3d_rl.training.train``) ->
+    a policy of ready clouds for ``lerobot-eval --env.type=lift3d_metaworld``: the
+    checkpoint's resolved env (points, crop box = the encoder's workspace box, robot state)
+    becomes the config, the clouds come from the env (no calibration, no cloud step)."""
+    from lift3d_rl.envs.suite import resolve_env_config
+    from lift3d_rl.runs.config import bc_config_from_dict
+
+    cfg = bc_config_from_dict(dict(payload["config"]))
+    env = resolve_env_config(cfg.env)
+    if env.suite != "metaworld" or len(cfg.env.tasks) > 1:
+        raise ConversionError(f"{ckpt}: a {env.suite} run on {cfg.env.task!r}; one MetaWorld "
+                              "task converts (--env.type=lift3d_metaworld)")
+    if cfg.policy.name != "feedforward" or cfg.policy.conditioning != "none":
+        raise ConversionError(f"{ckpt}: policy.name={cfg.policy.name!r}, conditioning="
+                              f"{cfg.policy.conditioning!r}; only unconditioned feedforward "
+                              "policies (lift3d, pointnet*) convert yet")
+    if env.point_rgb or cfg.policy.encoder.use_color:
+        raise ConversionError(f"{ckpt}: coloured clouds (env.point_rgb) do not convert")
+    enc = dataclasses.replace(cfg.policy.encoder, pretrained=False, checkpoint=None)
+    cls = Lift3DConfig if enc.name == "lift3d" else Lift3DPointNetConfig
+    config = cls(
+        device="cpu", encoder=enc, head=dataclasses.replace(cfg.policy.head),
+        use_robot_state=cfg.policy.use_robot_state, num_points=env.num_points,
+        crop_low=list(env.crop_low), crop_high=list(env.crop_high), calibration=None,
+        push_to_hub=False,
+        normalization_mapping={"VISUAL": NormalizationMode.IDENTITY,
+                               "STATE": NormalizationMode.IDENTITY,
+                               "ACTION": NormalizationMode.MEAN_STD})
+    feats = {CLOUD_KEY: PolicyFeature(FeatureType.ENV, (env.num_points, 3))}
+    if cfg.policy.use_robot_state:
+        feats[STATE_KEY] = PolicyFeature(FeatureType.STATE, (len(env.robot_state_indices),))
+    config.input_features = feats
+    config.output_features = {"action": PolicyFeature(FeatureType.ACTION, (4,))}
+    state = dict(payload["model"])
+    offset = state.pop(f"{L.STATS_BUFFER}.offset", None)
+    scale = state.pop(f"{L.STATS_BUFFER}.scale", None)
+    if offset is None or scale is None:  # MetaWorld's actions are the policy's as they are
+        offset, scale = torch.zeros(4), torch.ones(4)
+    return _save(config, state, offset, scale, out)
 
 
 def from_lerobot(pretrained: str | Path, out: str | Path, *, task: str | None = None) -> Path:

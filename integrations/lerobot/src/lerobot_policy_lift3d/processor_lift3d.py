@@ -7,6 +7,8 @@ Preprocessor: rename -> add batch dim -> :class:`Lift3DDepthToCloudStep` (each c
 camera's depth -> one fused, cropped, FPS-sampled cloud per frame, lift3d_rl's own
 :class:`~lift3d_rl.data.recordings.CloudBuilder`, as our importer and ``DeployedPolicy``
 make them) -> device -> normalise (state, action; the cloud stays in metres).
+A policy of ready clouds (no calibration, ``observation.pointcloud`` an input: a
+simulator run, ``--env.type=lift3d_metaworld``) has no cloud step; its clouds pass as they are.
 Postprocessor: unnormalise the action -> CPU.
 
 Depth units: LeRobot hands depth in millimetres (``depth_output_unit="mm"``): frames
@@ -177,7 +179,10 @@ class Lift3DDepthToCloudStep(ObservationProcessorStep):
         return {**features, PipelineFeatureType.OBSERVATION: obs}
 
 
-def cloud_step(config: _PointCloudPolicyConfig) -> Lift3DDepthToCloudStep:
+def cloud_step(config: _PointCloudPolicyConfig) -> Lift3DDepthToCloudStep | None:
+    """The depth -> cloud step; None for a policy of ready clouds (no calibration)."""
+    if config.takes_clouds:
+        return None
     if config.calibration is None:
         config.validate_features()  # raises, saying what to pass
     return Lift3DDepthToCloudStep(
@@ -194,8 +199,9 @@ def make_lift3d_pre_post_processors(
     """LeRobot's default steps with the depth -> cloud step before the device move."""
     s = make_default_policy_processor_steps(config, dataset_stats)
     return make_policy_processor_pipelines(
-        input_steps=[s.rename_observations, s.add_batch_dim, cloud_step(config), s.to_device,
-                     s.normalize],
+        input_steps=[step for step in (s.rename_observations, s.add_batch_dim,
+                                       cloud_step(config), s.to_device, s.normalize)
+                     if step is not None],
         output_steps=[s.unnormalize, s.to_cpu])
 
 
