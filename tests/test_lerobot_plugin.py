@@ -86,3 +86,12 @@ def test_plugin_in_lerobot_trains_lift3d_rolls_out_and_converts():
 def test_plugin_in_lerobot_trains_the_baselines():
     """The same for lift3d_pointnet and lift3d_dp3."""
     _run_plugin_tests("-k", "baselines")
+
+
+@pytest.mark.slow
+@pytest.mark.mujoco
+def test_plugin_in_lerobot_eval_matches_our_evaluation():
+    """--env.type=lift3d_metaworld (registered by the plugin) over our MetaWorld stack: a
+    tiny BC run converted to LeRobot's pretrained_model/; lerobot-eval on seeds
+    100000..100002 gives our collector evaluation's per-episode success and return."""
+    _run_plugin_tests("-k", "env_config_is_registered or layout_seeds or lerobot_eval_matches")
