@@ -93,5 +93,7 @@ def test_plugin_in_lerobot_trains_the_baselines():
 def test_plugin_in_lerobot_eval_matches_our_evaluation():
     """--env.type=lift3d_metaworld (registered by the plugin) over our MetaWorld stack: a
     tiny BC run converted to LeRobot's pretrained_model/; lerobot-eval on seeds
-    100000..100002 gives our collector evaluation's per-episode success and return."""
-    _run_plugin_tests("-k", "env_config_is_registered or layout_seeds or lerobot_eval_matches")
+    100000..100002 gives our collector evaluation's per-episode success and return; the
+    scripted expert succeeds on both envs at the same step (is_success, final_info)."""
+    _run_plugin_tests("-k", "env_config_is_registered or layout_seeds or success_ends or "
+                      "lerobot_eval_matches")

@@ -128,3 +128,55 @@ def test_lerobot_eval_matches_our_evaluation(sim_run):
     np.testing.assert_allclose(theirs["sum_rewards"], [e["return"] for e in ours], rtol=0,
                                atol=1e-4)
     assert len({round(r, 3) for r in theirs["sum_rewards"]}) == N_EPISODES  # distinct layouts
+
+
+@pytest.mark.mujoco
+def test_env_success_ends_the_episode_as_ours():
+    """MetaWorld's scripted expert on both envs: the same per-step rewards and successes,
+    and with terminate_on_success the episode ends at the same step with is_success."""
+    from lerobot_policy_lift3d.env_gym import Lift3DGymEnv
+
+    from lift3d_rl import keys
+    from lift3d_rl.config import EnvConfig
+    from lift3d_rl.data.demos.expert import make_expert
+    from lift3d_rl.envs.suite import make_env
+
+    fields = {**ENV, "max_episode_steps": 80, "terminate_on_success": True}
+    expert = make_expert(ENV["task"])
+    ours = make_env(EnvConfig(**fields), episode_seeds=[EVAL_SEED_START])
+    td = ours.rollout(80, expert, break_when_any_done=True)
+    ours.close()
+    rewards = td.get(("next", "reward")).reshape(-1).tolist()
+    successes = td.get(("next", keys.SUCCESS)).reshape(-1).tolist()
+    assert successes[-1] and td.get(("next", "terminated")).reshape(-1)[-1]  # it succeeds
+    env = Lift3DGymEnv(**fields)
+    try:
+        env.reset(seed=EVAL_SEED_START)
+        got_r, got_s, terminated = [], [], False
+        while not terminated:
+            action = expert(env._td.clone()).get(keys.ACTION).numpy()
+            _, reward, terminated, truncated, info = env.step(action)
+            got_r.append(reward)
+            got_s.append(info["is_success"])
+            assert not truncated
+        assert got_s == successes
+        np.testing.assert_allclose(got_r, rewards, rtol=0, atol=1e-6)
+    finally:
+        env.close()
+    # the vector env lerobot-eval makes (SAME_STEP autoreset): the success of the last
+    # step arrives in info["final_info"]["is_success"], which lerobot-eval reads
+    from lerobot.envs.configs import EnvConfig as LeRobotEnvConfig
+
+    cfg = LeRobotEnvConfig.get_choice_class("lift3d_metaworld")(
+        task=ENV["task"], image_size=ENV["image_size"], num_points=ENV["num_points"],
+        max_episode_steps=80)
+    (vec,) = cfg.create_envs(n_envs=1)["lift3d_metaworld"].values()
+    try:
+        assert vec.call("_max_episode_steps")[0] == 80
+        vec.reset(seed=[EVAL_SEED_START])
+        for t, action in enumerate(td.get(keys.ACTION).numpy()):
+            _, reward, terminated, _, info = vec.step(action[None])
+            assert reward[0] == pytest.approx(rewards[t], abs=1e-6)
+        assert terminated[0] and bool(info["final_info"]["is_success"][0])
+    finally:
+        vec.close()
