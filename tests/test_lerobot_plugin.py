@@ -88,12 +88,19 @@ def test_plugin_in_lerobot_trains_the_baselines():
     _run_plugin_tests("-k", "baselines")
 
 
+@pytest.mark.mujoco
+def test_plugin_in_lerobot_env_plays_our_metaworld_stack():
+    """--env.type=lift3d_metaworld (registered by the plugin) over our MetaWorld stack:
+    LeRobot's features; reset(seed) plays our layout seed (the same cloud, state, rewards);
+    the scripted expert succeeds at the same step on both (is_success; final_info through
+    the vector env lerobot-eval makes)."""
+    _run_plugin_tests("-k", "env_config_is_registered or layout_seeds or success_ends")
+
+
 @pytest.mark.slow
 @pytest.mark.mujoco
 def test_plugin_in_lerobot_eval_matches_our_evaluation():
-    """--env.type=lift3d_metaworld (registered by the plugin) over our MetaWorld stack: a
-    tiny BC run converted to LeRobot's pretrained_model/; lerobot-eval on seeds
-    100000..100002 gives our collector evaluation's per-episode success and return; the
-    scripted expert succeeds on both envs at the same step (is_success, final_info)."""
-    _run_plugin_tests("-k", "env_config_is_registered or layout_seeds or success_ends or "
-                      "lerobot_eval_matches")
+    """A tiny MetaWorld BC run converted to LeRobot's pretrained_model/: lerobot-eval
+    --env.type=lift3d_metaworld on seeds 100000..100002 gives our collector evaluation's
+    per-episode success and return (about 70 s)."""
+    _run_plugin_tests("-k", "lerobot_eval_matches")

@@ -57,7 +57,6 @@ def test_env_config_is_registered_with_lerobots_features():
     assert cfg.type == "lift3d_metaworld" and cfg.terminate_on_success
 
 
-@pytest.mark.mujoco
 def test_env_plays_our_layout_seeds_and_reports_success():
     import torch
     from lerobot.envs.utils import preprocess_observation
@@ -94,7 +93,6 @@ def test_env_plays_our_layout_seeds_and_reports_success():
         ours.close()
 
 
-@pytest.mark.mujoco
 def test_lerobot_eval_matches_our_evaluation(sim_run):
     from lift3d_rl.config import EvalConfig
     from lift3d_rl.config.checkpoint_eval import EvalRunConfig
@@ -130,7 +128,6 @@ def test_lerobot_eval_matches_our_evaluation(sim_run):
     assert len({round(r, 3) for r in theirs["sum_rewards"]}) == N_EPISODES  # distinct layouts
 
 
-@pytest.mark.mujoco
 def test_env_success_ends_the_episode_as_ours():
     """MetaWorld's scripted expert on both envs: the same per-step rewards and successes,
     and with terminate_on_success the episode ends at the same step with is_success."""
