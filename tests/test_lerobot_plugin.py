@@ -102,5 +102,6 @@ def test_plugin_in_lerobot_env_plays_our_metaworld_stack():
 def test_plugin_in_lerobot_eval_matches_our_evaluation():
     """A tiny MetaWorld BC run converted to LeRobot's pretrained_model/: lerobot-eval
     --env.type=lift3d_metaworld on seeds 100000..100002 gives our collector evaluation's
-    per-episode success and return (about 70 s)."""
+    per-episode success and return, one env at a time and three in LeRobot's async vector
+    env (about 2 min on 2 cores)."""
     _run_plugin_tests("-k", "lerobot_eval_matches")

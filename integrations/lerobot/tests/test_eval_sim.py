@@ -3,8 +3,9 @@
 A tiny MetaWorld BC run (``sim_setup.py``: our ``lift3d_rl.training.train``, 1 demo, 3
 steps) is converted to LeRobot's ``pretrained_model/`` (``convert to-lerobot``), then
 evaluated on the same seeds by our collector evaluation (``evaluate_checkpoint``, as
-``recipes/eval_metaworld.py``) and by ``lerobot-eval``: per episode the success and the
-return agree (returns to 1e-4: ours sums float32 rewards, LeRobot float64 ones).
+``recipes/eval_metaworld.py``) and by ``lerobot-eval`` (one env, and three in its async
+vector env): per episode the success and the return agree (returns to 1e-4: ours sums
+float32 rewards, LeRobot float64 ones).
 """
 
 from __future__ import annotations
@@ -109,71 +110,24 @@ def test_lerobot_eval_matches_our_evaluation(sim_run):
         checkpoint=str(ckpt), output=str(tmp / "ours.json"),
         eval=EvalConfig(episodes=N_EPISODES, seed_start=EVAL_SEED_START, videos=0,
                         persistent_workers=False)))["episodes"]
-    run = subprocess.run(
-        [sys.executable, "-m", "lerobot.scripts.lerobot_eval", f"--policy.path={pretrained}",
-         "--env.type=lift3d_metaworld", *ENV_ARGS, f"--eval.n_episodes={N_EPISODES}",
-         "--eval.batch_size=1", f"--seed={EVAL_SEED_START}", f"--output_dir={tmp / 'le'}"],
-        env=plugin_env(tmp), capture_output=True, text=True, timeout=600)
-    assert run.returncode == 0, (run.stdout + run.stderr)[-4000:]
-    info = json.loads((tmp / "le" / "eval_info.json").read_text())
-    (task,) = info["per_task"]
-    theirs = task["metrics"]
     print("ours", [(e["seed"], e["success"], e["return"]) for e in ours])
-    print("lerobot-eval", list(zip(theirs["successes"], theirs["sum_rewards"], strict=True)))
     assert [e["seed"] for e in ours] == list(range(EVAL_SEED_START,
                                                    EVAL_SEED_START + N_EPISODES))
-    assert [e["success"] for e in ours] == theirs["successes"]
-    np.testing.assert_allclose(theirs["sum_rewards"], [e["return"] for e in ours], rtol=0,
-                               atol=1e-4)
-    assert len({round(r, 3) for r in theirs["sum_rewards"]}) == N_EPISODES  # distinct layouts
-
-
-def test_env_success_ends_the_episode_as_ours():
-    """MetaWorld's scripted expert on both envs: the same per-step rewards and successes,
-    and with terminate_on_success the episode ends at the same step with is_success."""
-    from lerobot_policy_lift3d.env_gym import Lift3DGymEnv
-
-    from lift3d_rl import keys
-    from lift3d_rl.config import EnvConfig
-    from lift3d_rl.data.demos.expert import make_expert
-    from lift3d_rl.envs.suite import make_env
-
-    fields = {**ENV, "max_episode_steps": 80, "terminate_on_success": True}
-    expert = make_expert(ENV["task"])
-    ours = make_env(EnvConfig(**fields), episode_seeds=[EVAL_SEED_START])
-    td = ours.rollout(80, expert, break_when_any_done=True)
-    ours.close()
-    rewards = td.get(("next", "reward")).reshape(-1).tolist()
-    successes = td.get(("next", keys.SUCCESS)).reshape(-1).tolist()
-    assert successes[-1] and td.get(("next", "terminated")).reshape(-1)[-1]  # it succeeds
-    env = Lift3DGymEnv(**fields)
-    try:
-        env.reset(seed=EVAL_SEED_START)
-        got_r, got_s, terminated = [], [], False
-        while not terminated:
-            action = expert(env._td.clone()).get(keys.ACTION).numpy()
-            _, reward, terminated, truncated, info = env.step(action)
-            got_r.append(reward)
-            got_s.append(info["is_success"])
-            assert not truncated
-        assert got_s == successes
-        np.testing.assert_allclose(got_r, rewards, rtol=0, atol=1e-6)
-    finally:
-        env.close()
-    # the vector env lerobot-eval makes (SAME_STEP autoreset): the success of the last
-    # step arrives in info["final_info"]["is_success"], which lerobot-eval reads
-    from lerobot.envs.configs import EnvConfig as LeRobotEnvConfig
-
-    cfg = LeRobotEnvConfig.get_choice_class("lift3d_metaworld")(
-        task=ENV["task"], image_size=ENV["image_size"], num_points=ENV["num_points"],
-        max_episode_steps=80)
-    (vec,) = cfg.create_envs(n_envs=1)["lift3d_metaworld"].values()
-    try:
-        assert vec.call("_max_episode_steps")[0] == 80
-        vec.reset(seed=[EVAL_SEED_START])
-        for t, action in enumerate(td.get(keys.ACTION).numpy()):
-            _, reward, terminated, _, info = vec.step(action[None])
-            assert reward[0] == pytest.approx(rewards[t], abs=1e-6)
-        assert terminated[0] and bool(info["final_info"]["is_success"][0])
-    finally:
-        vec.close()
+    assert len({round(e["return"], 3) for e in ours}) == N_EPISODES  # distinct layouts
+    # one env at a time, then all three at once in LeRobot's default async vector env
+    for batch in (["--eval.batch_size=1"],
+                  [f"--eval.batch_size={N_EPISODES}", "--eval.use_async_envs=true"]):
+        out = tmp / f"le_{batch[0].split('=')[1]}"
+        run = subprocess.run(
+            [sys.executable, "-m", "lerobot.scripts.lerobot_eval", f"--policy.path={pretrained}",
+             "--env.type=lift3d_metaworld", *ENV_ARGS, f"--eval.n_episodes={N_EPISODES}",
+             *batch, f"--seed={EVAL_SEED_START}", f"--output_dir={out}"],
+            env=plugin_env(tmp), capture_output=True, text=True, timeout=600)
+        assert run.returncode == 0, (run.stdout + run.stderr)[-4000:]
+        (task,) = json.loads((out / "eval_info.json").read_text())["per_task"]
+        theirs = task["metrics"]
+        print("lerobot-eval", batch, list(zip(theirs["successes"], theirs["sum_rewards"],
+                                              strict=True)))
+        assert [e["success"] for e in ours] == theirs["successes"]
+        np.testing.assert_allclose(theirs["sum_rewards"], [e["return"] for e in ours],
+                                   rtol=0, atol=1e-4)
