@@ -105,6 +105,10 @@ def test_lerobot_eval_matches_our_evaluation(sim_run):
     assert cfg["input_features"]["observation.pointcloud"]["shape"] == [ENV["num_points"], 3]
     steps = json.loads((pretrained / "policy_preprocessor.json").read_text())["steps"]
     assert not any("lift3d_depth_to_cloud" in json.dumps(s) for s in steps)  # ready clouds
+    from lerobot_policy_lift3d.convert import ConversionError, from_lerobot
+
+    with pytest.raises(ConversionError, match="ready clouds"):
+        from_lerobot(pretrained, tmp / "back.pt")  # the run itself is ours
 
     ours = evaluate_checkpoint(EvalRunConfig(
         checkpoint=str(ckpt), output=str(tmp / "ours.json"),

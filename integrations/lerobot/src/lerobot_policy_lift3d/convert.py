@@ -4,6 +4,10 @@
   ``pretrained_model/`` directory (``config.json`` with the recording's calibration, crop
   box and FPS settings; ``model.safetensors``; the pre/post processors, the action stats
   as the unnormaliser's mean/std).
+* :func:`to_lerobot` of a simulator BC run (``recipes/bc_metaworld.py``,
+  ``lift3d_rl.training.train`` on MetaWorld): a policy of ready clouds (no calibration,
+  ``observation.pointcloud`` an input, no cloud step) for ``lerobot-eval
+  --env.type=lift3d_metaworld`` (:mod:`.env_config`), its config from the run's resolved env.
 * :func:`from_lerobot`: a plugin policy's ``pretrained_model/`` -> an offline-run
   checkpoint that :func:`lift3d_rl.deploy.load_policy` deploys (its recording setup made
   from the config: cameras, crop box, FPS, action stats).
@@ -58,18 +62,17 @@ def _policy_class(config: _PointCloudPolicyConfig) -> Any:
 
 
 def to_lerobot(run: str | Path, out: str | Path) -> Path:
-    """Our offline run (directory or ``.pt``) -> LeRobot ``pretrained_model/`` at ``out``."""
-    from lerobot_policy_lift3d.processor_lift3d import make_lift3d_pre_post_processors
-
+    """Our offline (or simulator) run, directory or ``.pt`` -> LeRobot ``pretrained_model/``
+    at ``out``."""
     ckpt = L.checkpoint_file(Path(run))
     payload = L.load_checkpoint(ckpt)
     if not L.is_offline_payload(payload) and "env" in (payload.get("config") or {}):
         return _sim_to_lerobot(ckpt, payload, Path(out))
     if not L.is_offline_payload(payload) or L.DEPLOYMENT not in payload:
         raise ConversionError(
-            f"{ckpt} is not an offline run of this lift3d_rl (recipes/bc_offline.py on an "
-            "imported recording, with its recording setup): a simulator run's camera and "
-            "actions are the simulator's, which LeRobot robots do not have")
+            f"{ckpt} is neither an offline run of this lift3d_rl (recipes/bc_offline.py on "
+            "an imported recording, with its recording setup) nor a simulator BC run "
+            "(recipes/bc_metaworld.py)")
     cfg = L.offline_config_from_dict(dict(payload["config"]))
     setup = L.RecordingSetup.from_dict(dict(payload[L.DEPLOYMENT]))
     if cfg.policy.name != "feedforward":
@@ -101,20 +104,12 @@ def to_lerobot(run: str | Path, out: str | Path) -> Path:
         feats[STATE_KEY] = PolicyFeature(FeatureType.STATE, tuple(specs.robot_state_shape))
     config.input_features = feats
     config.output_features = {"action": PolicyFeature(FeatureType.ACTION, (specs.action_dim,))}
-    policy = _policy_class(config)(config)
     state = dict(payload["model"])
     offset = state.pop(f"{L.STATS_BUFFER}.offset", None)
     scale = state.pop(f"{L.STATS_BUFFER}.scale", None)
     if offset is None or scale is None:
         offset, scale = torch.zeros(specs.action_dim), torch.ones(specs.action_dim)
-    policy.model.load_state_dict(state, strict=True)
-    out = Path(out)
-    policy.save_pretrained(out)
-    stats = {"action": {"mean": offset.float(), "std": scale.float()}}
-    pre, post = make_lift3d_pre_post_processors(config, dataset_stats=stats)
-    pre.save_pretrained(out)
-    post.save_pretrained(out)
-    return out
+    return _save(config, state, offset, scale, Path(out))
 
 
 def _save(config: _PointCloudPolicyConfig, state: dict[str, Any], offset: torch.Tensor,
@@ -136,11 +131,8 @@ def _sim_to_lerobot(ckpt: Path, payload: dict[str, Any], out: Path) -> Path:
     a policy of ready clouds for ``lerobot-eval --env.type=lift3d_metaworld``: the
     checkpoint's resolved env (points, crop box = the encoder's workspace box, robot state)
     becomes the config, the clouds come from the env (no calibration, no cloud step)."""
-    from lift3d_rl.envs.suite import resolve_env_config
-    from lift3d_rl.runs.config import bc_config_from_dict
-
-    cfg = bc_config_from_dict(dict(payload["config"]))
-    env = resolve_env_config(cfg.env)
+    cfg = L.bc_config_from_dict(dict(payload["config"]))
+    env = L.resolve_env_config(cfg.env)
     if env.suite != "metaworld" or len(cfg.env.tasks) > 1:
         raise ConversionError(f"{ckpt}: a {env.suite} run on {cfg.env.task!r}; one MetaWorld "
                               "task converts (--env.type=lift3d_metaworld)")
@@ -192,6 +184,11 @@ def from_lerobot(pretrained: str | Path, out: str | Path, *, task: str | None = 
     if norm.get("ACTION") not in (NormalizationMode.MEAN_STD, NormalizationMode.IDENTITY):
         raise ConversionError(f"{pretrained}: ACTION {norm.get('ACTION')}; MEAN_STD or "
                               "IDENTITY convert")
+    if config.calibration is None:
+        raise ConversionError(
+            f"{pretrained} is a policy of ready clouds (no camera calibration: a simulator "
+            "run converted for lerobot-eval --env.type=lift3d_metaworld); our original run "
+            "is that policy's checkpoint (recipes/eval_metaworld.py evaluates it)")
     policy = _policy_class(config).from_pretrained(pretrained, config=config)
     _, post = make_pre_post_processors(config, pretrained_path=str(pretrained))
     a_dim = int(config.output_features["action"].shape[0])

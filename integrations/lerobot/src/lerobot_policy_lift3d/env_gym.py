@@ -13,6 +13,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
+from lerobot_policy_lift3d import _lift3d as L
 from lerobot_policy_lift3d.env_config import CLOUD_OBS, STATE_OBS
 
 __all__ = ["Lift3DGymEnv", "make_vector_env"]
@@ -28,12 +29,9 @@ class Lift3DGymEnv(gym.Env):
     metadata = {"render_modes": ["rgb_array"], "render_fps": 80}
 
     def __init__(self, **env_fields: Any) -> None:
-        from lift3d_rl.config import EnvConfig
-        from lift3d_rl.envs.suite import make_env, resolve_env_config
-
         super().__init__()
-        self.lift3d_config = resolve_env_config(EnvConfig(**env_fields))
-        self._env = make_env(self.lift3d_config)
+        self.lift3d_config = L.resolve_env_config(L.EnvConfig(**env_fields))
+        self._env = L.make_env(self.lift3d_config)
         self._max_episode_steps = int(self.lift3d_config.max_episode_steps)
         self.task = str(self.lift3d_config.task)
         self.task_description = self.task
@@ -49,17 +47,14 @@ class Lift3DGymEnv(gym.Env):
         self.layout_seed: int | None = None
 
     def _obs(self, td: Any) -> dict[str, np.ndarray]:
-        from lift3d_rl import keys
-
+        keys = L.keys
         return {CLOUD_OBS: td.get(keys.POINT_CLOUD).detach().cpu().numpy().astype(np.float32),
                 STATE_OBS: td.get(keys.ROBOT_STATE).detach().cpu().numpy().astype(np.float32)}
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
               ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-        from lift3d_rl.envs.stack import task_gym
-
         super().reset(seed=seed)
-        gym_env = task_gym(self._env)
+        gym_env = L.task_gym(self._env)
         if seed is not None:  # our layout seed: the next reset plays it
             gym_env.set_episode_seeds([int(seed)])
         self._td = self._env.reset()
@@ -70,8 +65,7 @@ class Lift3DGymEnv(gym.Env):
                                                  dict[str, Any]]:
         from torchrl.envs.utils import step_mdp
 
-        from lift3d_rl import keys
-
+        keys = L.keys
         if self._td is None:
             raise RuntimeError("reset the env before stepping it")
         td = self._td.clone(recurse=False)
@@ -89,8 +83,7 @@ class Lift3DGymEnv(gym.Env):
 
     def render(self) -> np.ndarray:
         # lerobot-eval films episodes; the stack renders depth only: a grey image of it
-        from lift3d_rl import keys
-
+        keys = L.keys
         td = self._td
         if td is not None and "depth" in td.keys():
             d = td.get("depth").detach().cpu().numpy().reshape(
