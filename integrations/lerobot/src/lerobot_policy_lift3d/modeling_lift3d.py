@@ -125,6 +125,11 @@ class _PointCloudPolicy(PreTrainedPolicy):
                            "(its depth -> cloud step) first; batch keys: "
                            f"{sorted(batch)}")
         cloud = batch[CLOUD_KEY].float()
+        if cloud.shape[-2] != self.config.num_points:  # a simulator's ready clouds
+            raise ValueError(
+                f"{CLOUD_KEY} has {cloud.shape[-2]} points; this policy was trained on "
+                f"{self.config.num_points} (for --env.type=lift3d_metaworld pass "
+                f"--env.num_points={self.config.num_points} and the run's other env.* values)")
         td = TensorDict({keys.POINT_CLOUD: cloud}, batch_size=cloud.shape[:1])
         if self.config.use_robot_state:
             td.set(keys.ROBOT_STATE, batch[STATE_KEY].float())
