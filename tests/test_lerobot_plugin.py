@@ -86,3 +86,22 @@ def test_plugin_in_lerobot_trains_lift3d_rolls_out_and_converts():
 def test_plugin_in_lerobot_trains_the_baselines():
     """The same for lift3d_pointnet and lift3d_dp3."""
     _run_plugin_tests("-k", "baselines")
+
+
+@pytest.mark.mujoco
+def test_plugin_in_lerobot_env_plays_our_metaworld_stack():
+    """--env.type=lift3d_metaworld (registered by the plugin) over our MetaWorld stack:
+    LeRobot's features; reset(seed) plays our layout seed (the same cloud, state, rewards);
+    the scripted expert succeeds at the same step on both (is_success; final_info through
+    the vector env lerobot-eval makes)."""
+    _run_plugin_tests("-k", "env_config_is_registered or layout_seeds or success_ends")
+
+
+@pytest.mark.slow
+@pytest.mark.mujoco
+def test_plugin_in_lerobot_eval_matches_our_evaluation():
+    """A tiny MetaWorld BC run converted to LeRobot's pretrained_model/: lerobot-eval
+    --env.type=lift3d_metaworld on seeds 100000..100002 gives our collector evaluation's
+    per-episode success and return, one env at a time and three in LeRobot's async vector
+    env (about 2 min on 2 cores)."""
+    _run_plugin_tests("-k", "lerobot_eval_matches")
