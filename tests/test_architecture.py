@@ -73,8 +73,9 @@ SUBLAYERS: dict[str, tuple[tuple[str, ...], ...]] = {
     ),
     "lift3d_rl.data": (
         ("signature", "demos.expert", "sequences", "recordings.actions"),
-        ("storage", "storage_stream"),
-        ("recordings.episodes", "recordings.clouds"),  # recorded episodes, their checks and clouds
+        ("storage", "storage_guard", "storage_stream"),
+        # recorded episodes, their checks and clouds; how LeRobot stores depth, its media files
+        ("recordings.episodes", "recordings.clouds", "lerobot.depth", "lerobot.media"),
         ("recordings.diagnose",),  # why a frame gave no point
         # write, command line, read back; the LeRobot format read (one reader for all uses)
         ("recordings.importer", "recordings.cli", "recordings.dataset", "lerobot.reader"),
@@ -97,9 +98,9 @@ SUBLAYERS: dict[str, tuple[tuple[str, ...], ...]] = {
         ("policy",),  # built from a config, its weights from a checkpoint
     ),
     "lift3d_rl.training": (
-        ("augment", "device", "distributed", "eval_output", "eval_workers", "logger",
-         "mae_grid", "plots"),
-        ("claim", "evaluate", "optim"),
+        ("augment", "device", "distributed", "eval_envs", "eval_output", "eval_workers",
+         "logger", "mae_grid", "plots"),
+        ("claim", "evaluate", "objective", "optim", "sampler"),
         ("checks", "resume_checks", "video"),
         ("loop", "multitask"),
         ("mae", "task_balance"),
@@ -391,3 +392,27 @@ def test_readme_layer_table_matches_the_contract():
              for layer, names in contract.items() if table.get(layer) != names]
     assert not wrong, ("docs/architecture.md '### The layers' differs from LAYERS:\n  "
                        + "\n  ".join(wrong))
+
+
+LONG_MODULE, LONG_FUNCTION = 450, 60  # lines (docs/architecture.md, "Sizes")
+
+
+def _sizes() -> tuple[list[str], list[str]]:
+    modules, functions = [], []
+    for path in sorted(SRC.rglob("*.py")):
+        text = path.read_text()
+        rel = path.relative_to(SRC)
+        if len(text.splitlines()) > LONG_MODULE:
+            modules.append(f"{rel} ({len(text.splitlines())} lines)")
+        for node in ast.walk(ast.parse(text)):
+            if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+                n = node.end_lineno - node.lineno + 1
+                if n > LONG_FUNCTION:
+                    functions.append(f"{rel}::{node.name} ({n} lines)")
+    return modules, functions
+
+
+def test_modules_and_functions_stay_small():
+    modules, functions = _sizes()
+    assert not modules, f"modules over {LONG_MODULE} lines (split them): {modules}"
+    assert not functions, f"functions over {LONG_FUNCTION} lines (split them): {functions}"

@@ -101,3 +101,23 @@ def test_plugin_in_lerobot_trains_lift3d_rolls_out_and_converts(lerobot_version)
 def test_plugin_in_lerobot_trains_the_baselines(lerobot_version):
     """The same for lift3d_pointnet and lift3d_dp3."""
     _run_plugin_tests(lerobot_version, "-k", "baselines")
+
+
+@pytest.mark.mujoco
+def test_plugin_in_lerobot_env_plays_our_metaworld_stack(lerobot_version):
+    """--env.type=lift3d_metaworld (registered by the plugin) over our MetaWorld stack:
+    LeRobot's features; reset(seed) plays our layout seed (the same cloud, state, rewards);
+    the scripted expert succeeds at the same step on both (is_success; final_info through
+    the vector env lerobot-eval makes)."""
+    _run_plugin_tests(lerobot_version, "-k",
+                      "env_config_is_registered or layout_seeds or success_ends")
+
+
+@pytest.mark.slow
+@pytest.mark.mujoco
+def test_plugin_in_lerobot_eval_matches_our_evaluation(lerobot_version):
+    """A tiny MetaWorld BC run converted to LeRobot's pretrained_model/: lerobot-eval
+    --env.type=lift3d_metaworld on seeds 100000..100002 gives our collector evaluation's
+    per-episode success and return, one env at a time and three in LeRobot's async vector
+    env (about 2 min on 2 cores)."""
+    _run_plugin_tests(lerobot_version, "-k", "lerobot_eval_matches")

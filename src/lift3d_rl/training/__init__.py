@@ -16,13 +16,8 @@ from lift3d_rl.training.bc import BCObjective, BCUpdater, make_loss, validation_
 from lift3d_rl.training.claim import claim_run_dir
 from lift3d_rl.training.evaluate import eval_seeds, evaluate, make_eval_env
 from lift3d_rl.training.logger import make_logger
-from lift3d_rl.training.loop import (
-    EpochSampler,
-    Objective,
-    TrainState,
-    fit,
-    seed_everything,
-)
+from lift3d_rl.training.loop import TrainState, fit, seed_everything
+from lift3d_rl.training.objective import Objective
 from lift3d_rl.training.optim import (
     GradientStep,
     NonFiniteLossError,
@@ -30,6 +25,7 @@ from lift3d_rl.training.optim import (
     make_scheduler,
 )
 from lift3d_rl.training.run import train
+from lift3d_rl.training.sampler import EpochSampler
 
 __all__ = [
     "BCObjective",
