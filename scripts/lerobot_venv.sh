@@ -27,8 +27,10 @@
 # clean. LeRobot 0.7.1 (/opt/lift3d_rl/venvs/lerobot-0.7.1-lift3d, ~/.cache/lift3d_rl/
 # lerobot-0.7.1-lift3d): the same pins and constraints less LeRobot's own (every one is inside
 # 0.7.1's ranges; torchcodec pinned to torch 2.11's 0.11, as 0.7.1 allows up to 0.17),
-# 101-128 s from a local wheel mirror, 6.3 GB, pip check clean. Nothing builds
-# it by default; the plugin tests run in it when it exists (tests/test_lerobot_plugin.py). The torch wheel comes from the default index (CUDA build); set
+# 101-128 s from a local wheel mirror, 6.3 GB, pip check clean. Nothing builds it by
+# default; the plugin tests run in it when it exists (tests/test_lerobot_plugin.py), for the
+# port to 0.7 (the plugin's pin is still <0.7: integrations/lerobot/README.md).
+# The torch wheel comes from the default index (CUDA build); set
 # PIP_EXTRA_INDEX_URL / PIP_INDEX_URL (e.g. https://download.pytorch.org/whl/cpu) for a
 # smaller CPU-only one.
 set -euo pipefail

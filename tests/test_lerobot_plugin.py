@@ -1,7 +1,8 @@
 """The LeRobot policy plugin (``integrations/lerobot``, distribution ``lerobot_policy_lift3d``).
 
-The plugin runs inside LeRobot 0.6.1 and 0.7.x, which need Python >= 3.12 and their own
-pins, so its tests (``integrations/lerobot/tests``) run in the LeRobot venv that
+The plugin runs inside LeRobot 0.6.1 (its pin; the policy side also passes on 0.7.1, the
+env's lerobot-eval test skips there), which needs Python >= 3.12 and its own pins, so its
+tests (``integrations/lerobot/tests``) run in the LeRobot venv that
 ``scripts/lerobot_venv.sh`` builds once outside the clone (LeRobot 0.6.1 plus lift3d_rl's
 dependencies), and again in the LeRobot 0.7.1 one
 (``LIFT3D_LEROBOT_VERSION=0.7.1 scripts/lerobot_venv.sh``, never built by default), with this
@@ -47,7 +48,7 @@ def test_plugin_distribution_is_named_as_lerobot_discovers_it():
         assert (PLUGIN / "src" / "lerobot_policy_lift3d" / f"{module}.py").is_file()
 
 
-# the LeRobot versions the plugin is tested with (its pin: >=0.6.1,<0.8)
+# the LeRobot versions the plugin is tested with (its pin: >=0.6.1,<0.7; 0.7.1 for the port)
 LEROBOT_VERSIONS = ["0.6.1", "0.7.1"]
 
 

@@ -1,4 +1,4 @@
-"""Run LeRobot (0.6.1 or 0.7.x) with this clone's lift3d_rl and plugin, without installing either.
+"""Run LeRobot (0.6.1, or 0.7.1) with this clone's lift3d_rl and plugin, without installing either.
 
 LeRobot finds plugins by distribution metadata (``importlib.metadata``), so a directory
 with a stub ``lerobot_policy_lift3d-*.dist-info`` goes on ``PYTHONPATH`` with the clone's
@@ -8,11 +8,19 @@ old one (PYTHONPATH comes before the venv's own ``.pth`` entries).
 
 from __future__ import annotations
 
+import importlib.metadata
 import os
 from pathlib import Path
 
+from packaging.version import Version
+
 ROOT = Path(__file__).resolve().parents[3]
 SOURCES = [ROOT / "src", ROOT / "integrations" / "lerobot" / "src"]
+
+# The LeRobot these tests run in (0.6.1: the pin; 0.7.1: the policy side passes, the env does
+# not yet, README.md "Tested with"); where the tests differ by version, they read this.
+LEROBOT = Version(importlib.metadata.version("lerobot"))
+LEROBOT_07 = LEROBOT >= Version("0.7")
 
 
 def stub_distribution(where: Path, name: str, version: str = "0.1.0") -> Path:

@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from plugin_env import plugin_env  # noqa: E402
+from plugin_env import LEROBOT_07, plugin_env  # noqa: E402
 from sim_setup import ENV, EVAL_SEED_START  # noqa: E402
 
 N_EPISODES = 3
@@ -94,6 +94,10 @@ def test_env_plays_our_layout_seeds_and_reports_success():
         ours.close()
 
 
+@pytest.mark.skipif(LEROBOT_07, reason=(
+    "LeRobot 0.7's make_env builds envs from EnvConfig.sim_settings() and refuses a "
+    "create_envs override (lerobot/envs/factory.py:111): lift3d_metaworld is 0.6.1's API "
+    "until ported (README.md, 'Tested with')"))
 def test_lerobot_eval_matches_our_evaluation(sim_run):
     from lift3d_rl.config import EvalConfig
     from lift3d_rl.config.checkpoint_eval import EvalRunConfig

@@ -1,4 +1,4 @@
-"""The plugin inside the real LeRobot, 0.6.1 or 0.7.x (Python 3.12 venv; see README.md here).
+"""The plugin inside the real LeRobot, 0.6.1 or 0.7.1 (Python 3.12 venv; see README.md here).
 
 Run from the main suite (``tests/test_lerobot_plugin.py``), or directly::
 
@@ -8,7 +8,6 @@ Run from the main suite (``tests/test_lerobot_plugin.py``), or directly::
 from __future__ import annotations
 
 import dataclasses
-import importlib.metadata
 import json
 import re
 import subprocess
@@ -18,7 +17,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from packaging.version import Version
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from golden_setup import (  # noqa: E402
@@ -29,7 +27,7 @@ from golden_setup import (  # noqa: E402
     calibration_dict,
     write_calibration,
 )
-from plugin_env import plugin_env  # noqa: E402
+from plugin_env import LEROBOT_07, plugin_env  # noqa: E402
 
 TINY = ["--policy.encoder.backbone=tiny", "--policy.encoder.num_tokens=16",
         "--policy.encoder.knn=8", "--policy.encoder.tokenizer_stages=1",
@@ -42,11 +40,9 @@ STATE_MEAN_STD = ('--policy.normalization_mapping={"VISUAL": "IDENTITY", "STATE"
                   '"ACTION": "MEAN_STD"}')
 LOSS = re.compile(r"step:(\d+) .*? loss:([0-9.]+)")
 
-# Where LeRobot 0.6.1 and 0.7.x differ for these tests (the plugin itself is the same):
+# Where LeRobot 0.6.1 and 0.7.x differ for these tests (the policy code is the same):
 # 0.7 tracks runs with Trackio (--trackio.*, on by default) instead of W&B (--wandb.*), and
 # replaced async_inference/ (fixed policy list, pickle) by remote_inference/ (any type).
-LEROBOT = Version(importlib.metadata.version("lerobot"))
-LEROBOT_07 = LEROBOT >= Version("0.7")
 NO_TRACKING = "--trackio.enable=false" if LEROBOT_07 else "--wandb.enable=false"
 
 
