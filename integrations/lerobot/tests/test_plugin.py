@@ -345,12 +345,9 @@ def test_lerobot_07_remote_inference_replaced_async_inference_and_takes_any_type
     assert "SUPPORTED_POLICIES" not in deployment
 
 
-def test_lerobot_rollout_sends_the_policys_actions_to_a_stand_in_robot(lift3d_run, tmp_path):
-    """lerobot-rollout --policy.path=<checkpoint> on a lerobot_robot_* test plugin that
-    replays recorded frames (raw uint16 mm depth, joint positions) and logs the joint
-    targets it gets: each is the policy's action (preprocessor -> select_action ->
-    postprocessor, in-process) on the frame it answers."""
-    model_dir = _layout_ok(lift3d_run[0], 40)
+def _rollout(model_dir: Path, tmp_path: Path) -> list[dict]:
+    """``lerobot-rollout`` of ``model_dir`` on the stand-in robot replaying the golden
+    ``depth_mm_image`` recording (3 s at 5 fps); the actions the robot logged, in order."""
     log = tmp_path / "actions.jsonl"
     plugins = Path(__file__).resolve().parent / "plugins"
     env = plugin_env(tmp_path, plugins, plugins=("lerobot_policy_lift3d",
@@ -364,7 +361,16 @@ def test_lerobot_rollout_sends_the_policys_actions_to_a_stand_in_robot(lift3d_ru
          "--return_to_initial_position=false"],
         env=env, capture_output=True, text=True, timeout=600)
     assert run.returncode == 0, (run.stdout + run.stderr)[-4000:]
-    sent = [json.loads(line) for line in log.read_text().splitlines()]
+    return [json.loads(line) for line in log.read_text().splitlines()]
+
+
+def test_lerobot_rollout_sends_the_policys_actions_to_a_stand_in_robot(lift3d_run, tmp_path):
+    """lerobot-rollout --policy.path=<checkpoint> on a lerobot_robot_* test plugin that
+    replays recorded frames (raw uint16 mm depth, joint positions) and logs the joint
+    targets it gets: each is the policy's action (preprocessor -> select_action ->
+    postprocessor, in-process) on the frame it answers."""
+    model_dir = _layout_ok(lift3d_run[0], 40)
+    sent = _rollout(model_dir, tmp_path)
     assert len(sent) >= 3, sent
     policy, pre, post = _load(model_dir)
     frames = _frames("depth_mm_image")
@@ -433,20 +439,7 @@ def test_converter_both_ways_same_action_and_rollout_equals_deployed_policy(offl
         np.testing.assert_allclose(again.act(_robot_obs(f)).physical["recorded"], mine,
                                    rtol=0, atol=1e-6)
         want[i] = mine
-    log = tmp_path / "actions.jsonl"
-    plugins = Path(__file__).resolve().parent / "plugins"
-    env = plugin_env(tmp_path, plugins, plugins=("lerobot_policy_lift3d",
-                                                 "lerobot_robot_lift3d_replay"))
-    env["HF_LEROBOT_CALIBRATION"] = str(tmp_path / "calibration")
-    run = subprocess.run(
-        [sys.executable, "-m", "lerobot.scripts.lerobot_rollout", "--strategy.type=base",
-         f"--policy.path={model_dir}", "--policy.device=cpu", "--robot.type=lift3d_replay",
-         f"--robot.dataset_root={GOLDEN / 'depth_mm_image'}", f"--robot.log_path={log}",
-         "--robot.id=stand_in", "--fps=5", "--duration=3", "--play_sounds=false",
-         "--return_to_initial_position=false"],
-        env=env, capture_output=True, text=True, timeout=600)
-    assert run.returncode == 0, (run.stdout + run.stderr)[-4000:]
-    sent = [json.loads(line) for line in log.read_text().splitlines()]
+    sent = _rollout(model_dir, tmp_path)
     assert len(sent) >= 3
     names = ["x", "y", "z", "roll", "pitch", "yaw", "gripper"]
     for entry in sent:
